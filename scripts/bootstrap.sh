@@ -1,0 +1,38 @@
+# Sourced by scripts/demo and scripts/test: make .venv with the project installed.
+# Idempotent: the venv is created once; pip runs again only when pyproject.toml changes.
+set -euo pipefail
+EHFDI_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+EHFDI_VENV="${EHFDI_VENV:-$EHFDI_ROOT/.venv}"
+_py="${PYTHON:-python3}"
+
+_make_venv() {
+  "$_py" -m venv "$EHFDI_VENV" >/dev/null 2>&1 && "$EHFDI_VENV/bin/python" -m pip --version >/dev/null 2>&1
+}
+
+if [ ! -x "$EHFDI_VENV/bin/python" ] || ! "$EHFDI_VENV/bin/python" -m pip --version >/dev/null 2>&1; then
+  echo "bootstrap: creating $EHFDI_VENV" >&2
+  rm -rf "$EHFDI_VENV"
+  if ! _make_venv; then
+    rm -rf "$EHFDI_VENV"
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+      echo "bootstrap: installing Debian's python3-venv" >&2
+      apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-venv python3-pip >/dev/null
+      _make_venv || { echo "bootstrap: cannot create a virtual environment with $_py" >&2; exit 1; }
+    else
+      echo "bootstrap: '$_py -m venv' failed; install python3-venv (sudo apt-get install python3-venv)" >&2
+      exit 1
+    fi
+  fi
+fi
+
+_stamp="$EHFDI_VENV/.ehfdi-installed"
+_want="$(cd "$EHFDI_ROOT" && cat pyproject.toml | sha256sum | cut -c1-16)"
+if [ ! -f "$_stamp" ] || [ "$(cat "$_stamp")" != "$_want" ]; then
+  echo "bootstrap: installing ehfdi and its dependencies into $EHFDI_VENV" >&2
+  "$EHFDI_VENV/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip 2>&1 | grep -v "^WARNING: Location" >&2 || true
+  "$EHFDI_VENV/bin/python" -m pip install -q --disable-pip-version-check -e "$EHFDI_ROOT[dev]" 2>&1 | grep -v "^WARNING: Location" >&2 || true
+  "$EHFDI_VENV/bin/python" -c "import service, sim_node, dbc, can, cantools, numba, mcap" \
+    || { echo "bootstrap: install failed" >&2; exit 1; }
+  echo "$_want" > "$_stamp"
+fi
+export PATH="$EHFDI_VENV/bin:$PATH"

@@ -1,0 +1,1 @@
+"""The ``ehfdi`` command line: one module per subcommand."""

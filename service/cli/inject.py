@@ -1,0 +1,110 @@
+"""``ehfdi inject``: send a FAULT_INJECT frame to the simulated node and wait for its ack.
+
+Exit codes: 0 accepted, 1 no acknowledgement within --timeout, 3 rejected by the node
+(the reason is printed), 2 bad arguments or config.
+"""
+
+import argparse
+import secrets
+import sys
+import time
+
+import can
+
+from dbc.codec import (
+    Codec,
+    FaultInject,
+    FaultInjectAck,
+    FaultKind,
+    InjectAction,
+    InjectResult,
+)
+from service.bus import add_bus_arguments, open_bus
+from service.config_io import ConfigError
+from sim_node.config import load_sim_node_config
+from sim_node.faults import UNITS, FaultSpec, load_catalogue
+
+
+def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    kinds = ", ".join(k.name for k in FaultKind)
+    p = sub.add_parser(
+        "inject",
+        help="inject or clear a fault on the simulated node",
+        description="Send FAULT_INJECT to the sim node over the bus and wait for "
+        "FAULT_INJECT_ACK. FAULT is a catalogue id from config/faults.yaml (L1, C1, S3, ...: "
+        "its reference size and ramp are the defaults) or a fault kind (" + kinds + "). "
+        "Exit 0 accepted, 1 no ack, 3 rejected by the node.",
+    )
+    p.add_argument("fault", nargs="?", help="catalogue id or fault kind (omit with --clear: all)")
+    p.add_argument("--magnitude", type=float,
+                   help="size in the kind's unit (leakage m^3/(s Pa), bulk modulus Pa, bias Pa, "
+                   "drift m/s, valve gain factor)")
+    p.add_argument("--ramp-s", type=float, help="ramp time in s (0 = step; 0.5 s steps, max 31.5)")
+    p.add_argument("--clear", action="store_true", help="clear this fault (all faults without FAULT)")
+    p.add_argument("--timeout", type=float, default=1.0, metavar="S",
+                   help="how long to wait for the acknowledgement (default 1 s)")
+    p.add_argument("--config", help="sim node YAML whose bus section to use (default config/sim_node.yaml)")
+    add_bus_arguments(p)
+    p.set_defaults(func=run)
+
+
+def build_request(args: argparse.Namespace, freshness: int) -> FaultInject:
+    """The request frame's content from the arguments. Raises ConfigError on bad input."""
+    if args.fault is None:
+        if not args.clear:
+            raise ConfigError("command line", "FAULT", "give a fault id or kind, or --clear")
+        return FaultInject(FaultKind.INTERNAL_LEAKAGE, InjectAction.CLEAR_ALL, 0.0, None, freshness, 0)
+    catalogue = load_catalogue()
+    if args.fault in catalogue:
+        entry = catalogue[args.fault]
+        kind, magnitude, ramp = entry.kind, entry.magnitude, entry.ramp_s
+    elif args.fault.upper() in FaultKind.__members__:
+        kind, magnitude, ramp = FaultKind[args.fault.upper()], None, 0.0
+    else:
+        raise ConfigError("command line", "FAULT", f"unknown fault {args.fault!r} "
+                          f"(catalogue: {', '.join(catalogue)}; kinds: {', '.join(FaultKind.__members__)})")
+    if args.clear:
+        return FaultInject(kind, InjectAction.CLEAR, 0.0, None, freshness, 0)
+    if args.magnitude is not None:
+        magnitude = args.magnitude
+    if args.ramp_s is not None:
+        ramp = args.ramp_s
+    if not 0.0 <= ramp <= 31.5:
+        raise ConfigError("command line", "--ramp-s", "must be within 0..31.5 s")
+    try:
+        FaultSpec(kind, magnitude, ramp)
+    except ValueError as exc:
+        raise ConfigError("command line", "--magnitude", f"{exc} [{UNITS[kind]}]") from None
+    return FaultInject(kind, InjectAction.INJECT, ramp, magnitude, freshness, 0)
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg, _ = load_sim_node_config(args.config)
+    codec = Codec()
+    request = build_request(args, secrets.randbelow(256))
+    try:
+        frame_id, payload = codec.encode(request)
+    except ValueError as exc:
+        raise ConfigError("command line", "--magnitude", f"not encodable: {exc}") from None
+    ack_id = codec.frame_id("FAULT_INJECT_ACK")
+    with open_bus(cfg.bus, args) as bus:
+        bus.send(can.Message(arbitration_id=frame_id, data=payload, is_extended_id=False))
+        deadline = time.monotonic() + args.timeout
+        while (remaining := deadline - time.monotonic()) > 0:
+            msg = bus.recv(timeout=remaining)
+            if msg is None or msg.arbitration_id != ack_id or msg.is_extended_id:
+                continue
+            ack = codec.decode(msg.arbitration_id, bytes(msg.data))
+            if not isinstance(ack, FaultInjectAck) or ack.freshness != request.freshness:
+                continue
+            active = [k.name for k in FaultKind if ack.active_faults & (1 << int(k))]
+            if ack.result is InjectResult.ACCEPTED:
+                print(f"{request.action.name} {request.kind.name} accepted; active faults: "
+                      f"{', '.join(active) or 'none'}")
+                return 0
+            print(f"{request.action.name} {request.kind.name} rejected by the node: "
+                  f"{ack.result.name}", file=sys.stderr)
+            return 3
+    print(f"no acknowledgement within {args.timeout:g} s (is the sim node running on this bus?)",
+          file=sys.stderr)
+    return 1

@@ -1,0 +1,227 @@
+"""Typed YAML configuration: parse once at the edge into frozen, validated dataclasses.
+
+Every problem (missing file, YAML syntax, unknown key, wrong type, value out of range,
+missing key) raises :class:`ConfigError`, whose one-line message names the file and the
+dotted key. The CLI turns it into that line on stderr and exit code 2.
+
+Range limits are declared on the dataclass fields with :func:`bounded`; cross-field rules
+go into ``__post_init__`` and raise ``ValueError``, which is reported against the
+dataclass's key.
+"""
+
+import dataclasses
+import enum
+import math
+import re
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+T = TypeVar("T")
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads ``1e7`` and ``2.0e-13`` as floats (YAML 1.2 style)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""",
+        re.X,
+    ),
+    list("-+0123456789."),
+)
+
+
+class ConfigError(Exception):
+    """A configuration file or value is unusable. ``str()`` is one line: file, key, reason."""
+
+    def __init__(self, source: str, key: str, message: str) -> None:
+        super().__init__(source, key, message)
+        self.source = source
+        self.key = key
+        self.message = message
+
+    def __str__(self) -> str:
+        where = f"{self.source}: {self.key}" if self.key else self.source
+        return f"{where}: {self.message}"
+
+
+def bounded(
+    default: Any = dataclasses.MISSING,
+    *,
+    ge: float | None = None,
+    le: float | None = None,
+    gt: float | None = None,
+    lt: float | None = None,
+) -> Any:
+    """A dataclass field with numeric limits checked by :func:`from_mapping`."""
+    limits = {"ge": ge, "le": le, "gt": gt, "lt": lt}
+    meta = {k: v for k, v in limits.items() if v is not None}
+    if default is dataclasses.MISSING:
+        return dataclasses.field(metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def _join(path: str, key: str | int) -> str:
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else key
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def _check_limits(value: float, meta: Mapping[str, Any], source: str, path: str) -> None:
+    if "ge" in meta and not value >= meta["ge"]:
+        raise ConfigError(source, path, f"must be >= {meta['ge']}, got {value}")
+    if "le" in meta and not value <= meta["le"]:
+        raise ConfigError(source, path, f"must be <= {meta['le']}, got {value}")
+    if "gt" in meta and not value > meta["gt"]:
+        raise ConfigError(source, path, f"must be > {meta['gt']}, got {value}")
+    if "lt" in meta and not value < meta["lt"]:
+        raise ConfigError(source, path, f"must be < {meta['lt']}, got {value}")
+
+
+def _convert(tp: Any, value: Any, source: str, path: str) -> Any:  # noqa: C901
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _convert(arg, value, source, path)
+            except ConfigError as exc:
+                errors.append(exc.message)
+        raise ConfigError(source, path, "; ".join(errors))
+    if origin is typing.Literal:
+        if value not in args:
+            raise ConfigError(source, path, f"must be one of {list(args)}, got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(source, path, f"must be a list, got {type(value).__name__}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, source, _join(path, i)) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(source, path, f"must have {len(args)} items, got {len(value)}")
+        return tuple(_convert(a, v, source, _join(path, i)) for i, (a, v) in enumerate(zip(args, value, strict=True)))
+    if origin in (dict, Mapping) or tp is dict:
+        if not isinstance(value, Mapping):
+            raise ConfigError(source, path, f"must be a mapping, got {type(value).__name__}")
+        key_tp, val_tp = args if args else (str, Any)
+        return types.MappingProxyType(
+            {
+                _convert(key_tp, k, source, _join(path, str(k))): _convert(
+                    val_tp, v, source, _join(path, str(k))
+                )
+                for k, v in value.items()
+            }
+        )
+    if tp is Any:
+        return value
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        return from_mapping(tp, value, source=source, path=path)
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        names = [m.name for m in tp] if not issubclass(tp, str) else [m.value for m in tp]
+        try:
+            return tp[value] if not issubclass(tp, str) else tp(value)
+        except (KeyError, ValueError, TypeError):
+            raise ConfigError(source, path, f"must be one of {names}, got {value!r}") from None
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(source, path, f"must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(source, path, f"must be an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(source, path, f"must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(source, path, f"must be finite, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(source, path, f"must be a string, got {value!r}")
+        return value
+    raise ConfigError(source, path, f"unsupported field type {_type_name(tp)}")
+
+
+def from_mapping(cls: type[T], data: Any, *, source: str, path: str = "") -> T:
+    """Build the frozen dataclass ``cls`` from parsed YAML ``data``.
+
+    Raises:
+        ConfigError: unknown or missing key, wrong type, value out of its limits, or a
+            ``ValueError`` from the dataclass's own ``__post_init__``.
+    """
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(source, path or "(top level)", f"must be a mapping, got {type(data).__name__}")
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r} is not a dataclass")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(str(k) for k in data if k not in fields)
+    if unknown:
+        allowed = ", ".join(sorted(fields))
+        raise ConfigError(source, _join(path, unknown[0]), f"unknown key (allowed: {allowed})")
+    kwargs: dict[str, Any] = {}
+    for name, field in fields.items():
+        key = _join(path, name)
+        if name not in data:
+            if field.default is dataclasses.MISSING and field.default_factory is dataclasses.MISSING:
+                raise ConfigError(source, key, "missing required key")
+            continue
+        value = _convert(hints[name], data[name], source, key)
+        if field.metadata and isinstance(value, int | float) and not isinstance(value, bool):
+            _check_limits(float(value), field.metadata, source, key)
+        kwargs[name] = value
+    try:
+        return cls(**kwargs)
+    except ValueError as exc:
+        raise ConfigError(source, path or "(top level)", str(exc)) from None
+
+
+def load_yaml(path: str | Path) -> Any:
+    """Parse a YAML file. Raises ConfigError for a missing file or a syntax error."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(str(p), "", "file not found") from None
+    except OSError as exc:
+        raise ConfigError(str(p), "", f"cannot read: {exc.strerror}") from None
+    try:
+        return yaml.load(text, Loader=_Loader)  # noqa: S506 (SafeLoader subclass)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "syntax"
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ConfigError(str(p), where, f"invalid YAML: {problem}") from None
+
+
+def load_file(cls: type[T], path: str | Path) -> T:
+    """Load and validate one YAML file into ``cls``."""
+    return from_mapping(cls, load_yaml(path), source=str(path))
+
+
+def repo_config_dir() -> Path:
+    """The shipped ``config/`` folder (next to the packages in a source checkout)."""
+    return Path(__file__).resolve().parent.parent / "config"

@@ -1,0 +1,96 @@
+"""Reference trajectories with analytic derivatives (pure).
+
+``sample(t)`` returns position, velocity, acceleration and jerk [m, m/s, m/s^2, m/s^3]:
+the ARC needs x_d and its first three derivatives (docs/controller.md).
+
+- ``sine``: x_d = A s(t) sin(2 pi f t) with the quintic taper s(t) = 10 r^3 - 15 r^4 + 6 r^5,
+  r = min(t / taper_s, 1): amplitude fades in over ``taper_s`` with continuous velocity and
+  acceleration (REFERENCE_PLANT.md: 50 mm, 0.5 Hz, 1 s taper).
+- ``point_to_point``: rest-to-rest quintic moves start -> end -> start ..., each lasting
+  ``move_s`` and followed by ``dwell_s`` at rest.
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from service.config_io import bounded
+
+
+@dataclass(frozen=True, slots=True)
+class TrajectoryConfig:
+    kind: Literal["sine", "point_to_point"] = "sine"
+    amplitude_m: float = bounded(0.05, ge=0.0, le=0.1)
+    frequency_hz: float = bounded(0.5, gt=0.0, le=50.0)
+    taper_s: float = bounded(1.0, ge=0.0)
+    start_m: float = bounded(0.0, ge=-0.1, le=0.1)
+    end_m: float = bounded(0.05, ge=-0.1, le=0.1)
+    move_s: float = bounded(1.0, gt=0.0)
+    dwell_s: float = bounded(1.0, ge=0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class TrajectoryPoint:
+    position_m: float
+    velocity_m_per_s: float
+    acceleration_m_per_s2: float
+    jerk_m_per_s3: float
+
+
+def _quintic(r: float) -> tuple[float, float, float, float]:
+    """s(r) = 10 r^3 - 15 r^4 + 6 r^5 and its first three derivatives in r, r in [0, 1]."""
+    r2 = r * r
+    return (
+        r2 * r * (10.0 - 15.0 * r + 6.0 * r2),
+        30.0 * r2 * (1.0 - r) ** 2,
+        60.0 * r * (1.0 - 3.0 * r + 2.0 * r2),
+        60.0 * (1.0 - 6.0 * r + 6.0 * r2),
+    )
+
+
+class Trajectory:
+    """A configured trajectory; ``sample`` is pure in t."""
+
+    def __init__(self, cfg: TrajectoryConfig) -> None:
+        self.cfg = cfg
+
+    def sample(self, t_s: float) -> TrajectoryPoint:
+        if self.cfg.kind == "sine":
+            return self._sine(t_s)
+        return self._p2p(t_s)
+
+    def _sine(self, t: float) -> TrajectoryPoint:
+        c = self.cfg
+        w = 2.0 * math.pi * c.frequency_hz
+        sn, cs = math.sin(w * t), math.cos(w * t)
+        g = (c.amplitude_m * sn, c.amplitude_m * w * cs, -c.amplitude_m * w * w * sn,
+             -c.amplitude_m * w**3 * cs)
+        if c.taper_s <= 0.0 or t >= c.taper_s:
+            return TrajectoryPoint(*g)
+        if t <= 0.0:
+            return TrajectoryPoint(0.0, 0.0, 0.0, 0.0)
+        s0, s1, s2, s3 = _quintic(t / c.taper_s)
+        k = 1.0 / c.taper_s
+        s = (s0, s1 * k, s2 * k * k, s3 * k**3)
+        # Leibniz rule for the derivatives of s(t) g(t)
+        return TrajectoryPoint(
+            s[0] * g[0],
+            s[1] * g[0] + s[0] * g[1],
+            s[2] * g[0] + 2.0 * s[1] * g[1] + s[0] * g[2],
+            s[3] * g[0] + 3.0 * s[2] * g[1] + 3.0 * s[1] * g[2] + s[0] * g[3],
+        )
+
+    def _p2p(self, t: float) -> TrajectoryPoint:
+        c = self.cfg
+        if t <= 0.0:
+            return TrajectoryPoint(c.start_m, 0.0, 0.0, 0.0)
+        cycle = c.move_s + c.dwell_s
+        n = int(t // cycle)
+        tau = t - n * cycle
+        a, b = (c.start_m, c.end_m) if n % 2 == 0 else (c.end_m, c.start_m)
+        if tau >= c.move_s:
+            return TrajectoryPoint(b, 0.0, 0.0, 0.0)
+        s0, s1, s2, s3 = _quintic(tau / c.move_s)
+        d = b - a
+        k = 1.0 / c.move_s
+        return TrajectoryPoint(a + d * s0, d * s1 * k, d * s2 * k * k, d * s3 * k**3)

@@ -1,0 +1,192 @@
+"""The valve node's protocol logic (pure): commands, watchdog, status, fault injection.
+
+The node is stepped by its runtime with explicit simulated time. One period k:
+
+1. :meth:`SimNode.begin_period` returns the frames to send at t_k: the sensor frame
+   (reading at t_k) and, when due, the status heartbeat;
+2. :meth:`SimNode.handle` is called for every frame received during the period;
+3. :meth:`SimNode.end_period` applies the latest valid command (zero-order hold) with the
+   watchdog, and integrates the plant over [t_k, t_k+1].
+
+So the command answering sensor frame k acts on [t_k+1, t_k+2]: one period of transport
+delay, the same in real-time and lockstep mode.
+"""
+
+import logging
+import math
+from dataclasses import dataclass
+
+from dbc.codec import (
+    Codec,
+    ControlWord,
+    FaultInject,
+    FaultInjectAck,
+    FaultKind,
+    FaultReaction,
+    InjectAction,
+    InjectResult,
+    NodeState,
+    NodeStatus,
+    Receiver,
+    Rejected,
+    SensorData,
+    ValveCommand,
+)
+from dbc.e2e import CounterTx
+from service.config_io import bounded
+from sim_node.faults import FaultSpec, check_magnitude
+from sim_node.simulator import Simulator
+
+log = logging.getLogger(__name__)
+
+Frame = tuple[int, bytes]
+
+
+@dataclass(frozen=True, slots=True)
+class NodeConfig:
+    """Protocol settings of the node (``config/sim_node.yaml``, section ``node``)."""
+
+    watchdog_s: float = bounded(0.010, gt=0.0, le=10.0)
+    status_period_s: float = bounded(0.050, gt=0.0, le=10.0)
+    injection_enabled: bool = True
+    max_counter_delta: int = bounded(3, ge=1, le=14)
+
+
+class SimNode:
+    """Protocol state machine around one :class:`Simulator`."""
+
+    def __init__(self, sim: Simulator, cfg: NodeConfig, codec: Codec, lockstep: bool) -> None:
+        self.sim = sim
+        self.cfg = cfg
+        self.codec = codec
+        self.lockstep = lockstep
+        self.state = NodeState.DISABLED
+        self.fault_reaction = FaultReaction.NONE
+        accepted = {"VALVE_CMD", "FAULT_INJECT"}
+        self.receiver = Receiver(codec, accepted, cfg.max_counter_delta)
+        # other messages of the contract (the node's own, the service's status) are not for it
+        self._ignored_ids = frozenset(
+            m.frame_id for m in codec.database.messages if m.name not in accepted
+        )
+        self._tx_sensor = CounterTx()
+        self._tx_status = CounterTx()
+        self._setpoint = 0.0
+        self._last_valid_s = -math.inf
+        self._next_status_s = 0.0
+        self.last_sensor_counter = -1
+        self.answered_counter = -1
+        self.commands_ok = 0
+        self.watchdog_trips = 0
+
+    @property
+    def t_s(self) -> float:
+        return self.sim.t_s
+
+    def begin_period(self) -> list[Frame]:
+        """Frames to send at the start of the period: sensor data, and status when due."""
+        reading = self.sim.measure()
+        counter = self._tx_sensor.next()
+        self.last_sensor_counter = counter
+        self.answered_counter = -1
+        frames = [
+            self.codec.encode(
+                SensorData(counter, self.state, reading.position_m, reading.p1_pa, reading.p2_pa)
+            )
+        ]
+        if self.t_s + 1e-9 >= self._next_status_s:
+            frames.append(self.status_frame())
+            self._next_status_s = self.t_s + self.cfg.status_period_s
+        return frames
+
+    def status_frame(self) -> Frame:
+        return self.codec.encode(
+            NodeStatus(
+                counter=self._tx_status.next(),
+                state=self.state,
+                fault_reaction=self.fault_reaction,
+                injection_enabled=self.cfg.injection_enabled,
+                lockstep=self.lockstep,
+                rejected=self.receiver.counts,
+            )
+        )
+
+    def handle(
+        self,
+        arbitration_id: int,
+        data: bytes,
+        *,
+        is_extended: bool = False,
+        is_remote: bool = False,
+        is_error: bool = False,
+    ) -> list[Frame]:
+        """Process one received frame; returns frames to send in reply (acks)."""
+        if not (is_error or is_extended) and arbitration_id in self._ignored_ids:
+            return []
+        result = self.receiver.receive(
+            arbitration_id, data, is_extended=is_extended, is_remote=is_remote, is_error=is_error
+        )
+        if isinstance(result, Rejected):
+            log.debug("node rejected frame 0x%X: %s", arbitration_id, result.detail)
+            return []
+        if isinstance(result, ValveCommand):
+            self._on_command(result)
+            return []
+        if isinstance(result, FaultInject):
+            return [self.codec.encode(self._on_inject(result))]
+        return []
+
+    def _on_command(self, cmd: ValveCommand) -> None:
+        self.commands_ok += 1
+        self.answered_counter = cmd.sensor_counter
+        self._last_valid_s = self.t_s
+        word = cmd.control_word
+        if word is ControlWord.ACTIVE:
+            self._setpoint = cmd.spool_setpoint
+            self.state = NodeState.ACTIVE
+            self.fault_reaction = FaultReaction.NONE
+        else:
+            self._setpoint = 0.0
+            if word is ControlWord.RESET_FAULT:
+                self.fault_reaction = FaultReaction.NONE
+                self.state = NodeState.DISABLED
+            elif self.fault_reaction is FaultReaction.NONE:
+                self.state = NodeState.HOLD if word is ControlWord.HOLD else NodeState.DISABLED
+
+    def _on_inject(self, req: FaultInject) -> FaultInjectAck:
+        def ack(result: InjectResult) -> FaultInjectAck:
+            return FaultInjectAck(req.kind, req.action, result, req.freshness,
+                                  self.sim.faults.active_mask())
+
+        if not self.cfg.injection_enabled:
+            return ack(InjectResult.INJECTION_DISABLED)
+        if req.action is InjectAction.CLEAR_ALL:
+            self.sim.clear(None)
+        elif req.action is InjectAction.CLEAR:
+            self.sim.clear(req.kind)
+        else:
+            try:
+                check_magnitude(req.kind, req.magnitude)
+            except ValueError as exc:
+                log.info("fault injection rejected: %s", exc)
+                return ack(InjectResult.BAD_MAGNITUDE)
+            self.sim.inject(FaultSpec(FaultKind(req.kind), req.magnitude, req.ramp_s))
+        log.info("fault %s %s at t=%.3f s", req.action.name, req.kind.name, self.t_s)
+        return ack(InjectResult.ACCEPTED)
+
+    def spool_command(self) -> float:
+        """The command in force for the coming period, after the watchdog (fail-safe: 0)."""
+        if self.state is NodeState.ACTIVE and self.t_s - self._last_valid_s > self.cfg.watchdog_s + 1e-9:
+            self.state = NodeState.FAULT_HOLD
+            self.fault_reaction = FaultReaction.COMMAND_TIMEOUT_CENTRE
+            self.watchdog_trips += 1
+            log.warning("watchdog: no valid command for %.1f ms, spool to centre",
+                        self.cfg.watchdog_s * 1e3)
+        if self.state is NodeState.ACTIVE:
+            return self._setpoint
+        return 0.0
+
+    def end_period(self) -> float:
+        """Apply the command (ZOH) and integrate the plant over one period; returns u."""
+        u = self.spool_command()
+        self.sim.step(u)
+        return u

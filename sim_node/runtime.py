@@ -1,0 +1,128 @@
+"""Thin I/O around :class:`SimNode`: a python-can bus and the wall clock.
+
+Two timing modes (``config/sim_node.yaml`` ``timing.mode``):
+
+- ``realtime``: period k starts at the wall deadline t0 + k * period (drift free: the
+  deadlines never accumulate the loop's own jitter); frames are received until the next
+  deadline. Late periods are counted as overruns, never skipped.
+- ``lockstep``: period k+1 starts as soon as the command answering sensor frame k has
+  arrived, or after ``lockstep_timeout_s`` of wall time without it (then the node runs on
+  with its watchdog in simulated time). Deterministic and as fast as the peer allows.
+"""
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import can
+
+from service.config_io import bounded
+from sim_node.node import Frame, SimNode
+
+log = logging.getLogger(__name__)
+
+Clock = Callable[[], float]
+
+
+@dataclass(frozen=True, slots=True)
+class TimingConfig:
+    mode: Literal["realtime", "lockstep"] = "realtime"
+    lockstep_timeout_s: float = bounded(0.1, gt=0.0, le=60.0)
+
+
+@dataclass(slots=True)
+class RuntimeStats:
+    periods: int = 0
+    overruns: int = 0
+    lockstep_timeouts: int = 0
+    send_errors: int = 0
+    frames_received: int = 0
+
+
+class NodeRuntime:
+    """Runs one :class:`SimNode` on one python-can bus."""
+
+    def __init__(self, bus: can.BusABC, node: SimNode, timing: TimingConfig,
+                 clock: Clock = time.monotonic) -> None:
+        self.bus = bus
+        self.node = node
+        self.timing = timing
+        self.clock = clock
+        self.stats = RuntimeStats()
+
+    def send(self, frame: Frame) -> bool:
+        """Send one frame; a python-can error is counted and logged, never raised."""
+        arbitration_id, data = frame
+        msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+        try:
+            self.bus.send(msg, timeout=0.01)
+        except can.CanError as exc:
+            self.stats.send_errors += 1
+            log.warning("send of 0x%X failed: %s", arbitration_id, exc)
+            return False
+        return True
+
+    def start_period(self) -> float:
+        """Send the period's frames, then integrate it with the command in force; returns u."""
+        for frame in self.node.begin_period():
+            self.send(frame)
+        u = self.node.end_period()
+        self.stats.periods += 1
+        return u
+
+    def _receive_one(self, timeout_s: float) -> None:
+        msg = self.bus.recv(timeout=max(timeout_s, 0.0))
+        if msg is None:
+            return
+        self.stats.frames_received += 1
+        for reply in self.node.handle(
+            msg.arbitration_id,
+            bytes(msg.data),
+            is_extended=msg.is_extended_id,
+            is_remote=msg.is_remote_frame,
+            is_error=msg.is_error_frame,
+        ):
+            self.send(reply)
+
+    def pump_until(self, deadline_s: float) -> None:
+        """Handle received frames until the wall-clock deadline."""
+        while True:
+            remaining = deadline_s - self.clock()
+            if remaining <= 0.0:
+                return
+            self._receive_one(remaining)
+
+    def pump_until_answered(self, timeout_s: float) -> bool:
+        """Handle frames until the last sensor frame is answered; False on timeout."""
+        deadline = self.clock() + timeout_s
+        counter = self.node.last_sensor_counter
+        while self.node.answered_counter != counter:
+            remaining = deadline - self.clock()
+            if remaining <= 0.0:
+                self.stats.lockstep_timeouts += 1
+                return False
+            self._receive_one(remaining)
+        return True
+
+    def run(self, stop: threading.Event, max_periods: int | None = None) -> RuntimeStats:
+        """Run until ``stop`` is set (or ``max_periods``); then send a final status."""
+        period = self.node.sim.period_s
+        t0 = self.clock()
+        k = 0
+        try:
+            while not stop.is_set() and (max_periods is None or k < max_periods):
+                self.start_period()
+                k += 1
+                if self.timing.mode == "lockstep":
+                    self.pump_until_answered(self.timing.lockstep_timeout_s)
+                else:
+                    deadline = t0 + k * period
+                    if self.clock() > deadline:
+                        self.stats.overruns += 1
+                    self.pump_until(deadline)
+        finally:
+            self.send(self.node.status_frame())
+        return self.stats

@@ -1,0 +1,209 @@
+"""The simulated axis: plant + sensors + disturbance + faults, stepped one period at a time.
+
+Pure: no bus, clock or file. Time is the period index k; ``t_s = k * period_s``.
+Per period the caller takes :meth:`Simulator.measure` (the sensor reading at t_k, the
+same on repeated calls) and then :meth:`Simulator.step` with the valve command held over
+[t_k, t_k+1]. Every random draw comes from generators seeded by the scenario seed, so
+a run is repeatable bit for bit.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from dbc.codec import FaultKind
+from sim_node import params as P
+from sim_node.faults import FaultSpec, FaultState, ScheduledFault, SensorEffects, pending_events
+from sim_node.params import PlantConfig
+from sim_node.plant import N_STATES, integrate_period
+
+NOISE_BLOCK = 4096
+
+
+@dataclass(frozen=True, slots=True)
+class SensorReading:
+    """One sample of the three sensors, quantised to their resolution, SI units."""
+
+    position_m: float
+    p1_pa: float
+    p2_pa: float
+
+
+@dataclass(frozen=True, slots=True)
+class PlantState:
+    """True physical state (for evaluation only: the service never sees it)."""
+
+    position_m: float
+    velocity_m_per_s: float
+    p1_pa: float
+    p2_pa: float
+    spool: float
+
+
+def quantise(value: float, resolution: float, low: float, high: float) -> float:
+    """Round to the sensor's resolution and clip to its range (sensor saturation)."""
+    counts = round(value / resolution)
+    lo = math.ceil(low / resolution - 1e-9)
+    hi = math.floor(high / resolution + 1e-9)
+    return min(max(counts, lo), hi) * resolution
+
+
+class _NormalStream:
+    """Standard normal draws in blocks (fast, and still one fixed sequence per seed)."""
+
+    def __init__(self, rng: np.random.Generator, width: int) -> None:
+        self._rng = rng
+        self._width = width
+        self._block = rng.standard_normal((NOISE_BLOCK, width))
+        self._row = 0
+
+    def next_row(self) -> np.ndarray:
+        if self._row == NOISE_BLOCK:
+            self._block = self._rng.standard_normal((NOISE_BLOCK, self._width))
+            self._row = 0
+        row = self._block[self._row]
+        self._row += 1
+        return row
+
+
+class Simulator:
+    """One simulated servovalve/cylinder axis."""
+
+    def __init__(
+        self, plant: PlantConfig, seed: int, schedule: tuple[ScheduledFault, ...] = ()
+    ) -> None:
+        self.config = plant
+        self.period_s = plant.timing.period_s
+        self.substeps = plant.timing.substeps
+        self._healthy = P.to_array(plant)
+        self._params = self._healthy.copy()
+        self.faults = FaultState(self._healthy)
+        self._events = pending_events(schedule)
+        self._next_event = 0
+        init = plant.initial
+        self._y = np.array(
+            [init.position_m, init.velocity_m_per_s, init.pressure_head_pa, init.pressure_rod_pa,
+             0.0, 0.0],
+            dtype=np.float64,
+        )
+        assert self._y.shape == (N_STATES,)
+        seeds = np.random.SeedSequence(seed).spawn(2)
+        self._sensor_noise = _NormalStream(np.random.default_rng(seeds[0]), 3)
+        self._dist_noise = _NormalStream(np.random.default_rng(seeds[1]), 1)
+        d = plant.disturbance
+        self._dist_a = math.exp(-2.0 * math.pi * d.noise_bandwidth_hz * self.period_s)
+        self._dist_b = d.noise_std_n * math.sqrt(1.0 - self._dist_a**2)
+        self._dist_state = d.noise_std_n * float(self._dist_noise.next_row()[0])
+        self.k = 0
+        self._reading: SensorReading | None = None
+        self._stuck: dict[str, float] = {}
+        self.last_command = 0.0
+        self._apply_events()
+
+    @property
+    def t_s(self) -> float:
+        """Simulated time of the current state [s]."""
+        return self.k * self.period_s
+
+    @property
+    def state(self) -> PlantState:
+        y = self._y
+        return PlantState(float(y[0]), float(y[1]), float(y[2]), float(y[3]), float(y[4]))
+
+    @property
+    def params(self) -> np.ndarray:
+        """The parameter vector in force for the current period (read-only view)."""
+        view = self._params.view()
+        view.flags.writeable = False
+        return view
+
+    def inject(self, spec: FaultSpec) -> None:
+        """Activate a fault now (onset = t_s)."""
+        self.faults.inject(spec, self.t_s)
+        self._refresh_params()
+
+    def clear(self, kind: FaultKind | None = None) -> bool:
+        """Clear the fault of ``kind`` or, with None, all of them. False if none was active."""
+        if kind is None:
+            had = bool(self.faults.active)
+            self.faults.clear_all()
+        else:
+            had = self.faults.clear(kind)
+        self._refresh_params()
+        return had
+
+    def disturbance_n(self) -> float:
+        """External force over the current period: sine plus band-limited noise [N]."""
+        d = self.config.disturbance
+        sine = d.sine_amplitude_n * math.sin(2.0 * math.pi * d.sine_frequency_hz * self.t_s)
+        return sine + self._dist_state
+
+    def measure(self) -> SensorReading:
+        """Sensor reading at t_s (noise, resolution, range, sensor faults)."""
+        if self._reading is not None:
+            return self._reading
+        s = self.config.sensors
+        n = self._sensor_noise.next_row()
+        fx = self.faults.sensor_effects(self.t_s)
+        y = self._y
+        pos = quantise(
+            y[0] + s.position_noise_std_m * n[0] + fx.position_bias_m,
+            s.position_resolution_m, *s.position_range_m,
+        )
+        p1 = quantise(
+            y[2] + s.pressure_noise_std_pa * n[1] + fx.p1_bias_pa,
+            s.pressure_resolution_pa, *s.pressure_range_pa,
+        )
+        p2 = quantise(
+            y[3] + s.pressure_noise_std_pa * n[2] + fx.p2_bias_pa,
+            s.pressure_resolution_pa, *s.pressure_range_pa,
+        )
+        reading = self._apply_stuck(SensorReading(pos, p1, p2), fx)
+        self._reading = reading
+        return reading
+
+    def _apply_stuck(self, r: SensorReading, fx: SensorEffects) -> SensorReading:
+        if not (fx.position_stuck or fx.p1_stuck or fx.p2_stuck):
+            self._stuck.clear()
+            return r
+        values = {"position_m": r.position_m, "p1_pa": r.p1_pa, "p2_pa": r.p2_pa}
+        for name, stuck in (("position_m", fx.position_stuck), ("p1_pa", fx.p1_stuck),
+                            ("p2_pa", fx.p2_stuck)):
+            if stuck:
+                values[name] = self._stuck.setdefault(name, values[name])
+            else:
+                self._stuck.pop(name, None)
+        return SensorReading(**values)
+
+    def step(self, command: float) -> None:
+        """Integrate [t_k, t_k+1] with the valve command held (saturated to its range)."""
+        v = self.config.valve
+        u = float(command)
+        u = min(max(u, v.command_min), v.command_max) if math.isfinite(u) else 0.0
+        self.measure()  # a period always has its reading, so noise streams stay aligned
+        self.last_command = u
+        integrate_period(self._y, u, self.disturbance_n(), self._params, self.period_s,
+                         self.substeps)
+        self._dist_state = self._dist_a * self._dist_state + self._dist_b * float(
+            self._dist_noise.next_row()[0]
+        )
+        self.k += 1
+        self._reading = None
+        self._apply_events()
+        if self.faults.active:
+            self._refresh_params()
+
+    def _apply_events(self) -> None:
+        t = self.t_s + 1e-9
+        while self._next_event < len(self._events) and self._events[self._next_event][0] <= t:
+            _, action, item = self._events[self._next_event]
+            self._next_event += 1
+            if action == 0:
+                self.faults.inject(item.spec, item.onset_s)
+            else:
+                self.faults.clear(item.spec.kind)
+            self._refresh_params()
+
+    def _refresh_params(self) -> None:
+        self.faults.plant_params(self.t_s, self._params)
