@@ -93,7 +93,7 @@ def _check_limits(value: float, meta: Mapping[str, Any], source: str, path: str)
         raise ConfigError(source, path, f"must be < {meta['lt']}, got {value}")
 
 
-def _convert(tp: Any, value: Any, source: str, path: str) -> Any:  # noqa: C901
+def _convert(tp: Any, value: Any, source: str, path: str) -> Any:
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if origin in (typing.Union, types.UnionType):
@@ -119,7 +119,8 @@ def _convert(tp: Any, value: Any, source: str, path: str) -> Any:  # noqa: C901
             return tuple(_convert(args[0], v, source, _join(path, i)) for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(source, path, f"must have {len(args)} items, got {len(value)}")
-        return tuple(_convert(a, v, source, _join(path, i)) for i, (a, v) in enumerate(zip(args, value, strict=True)))
+        pairs = enumerate(zip(args, value, strict=True))
+        return tuple(_convert(a, v, source, _join(path, i)) for i, (a, v) in pairs)
     if origin in (dict, Mapping) or tp is dict:
         if not isinstance(value, Mapping):
             raise ConfigError(source, path, f"must be a mapping, got {type(value).__name__}")
@@ -209,7 +210,7 @@ def load_yaml(path: str | Path) -> Any:
     except OSError as exc:
         raise ConfigError(str(p), "", f"cannot read: {exc.strerror}") from None
     try:
-        return yaml.load(text, Loader=_Loader)  # noqa: S506 (SafeLoader subclass)
+        return yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "syntax"

@@ -70,12 +70,12 @@ class Initial:
 
 @dataclass(frozen=True, slots=True)
 class Sensors:
+    position_range_m: tuple[float, float]
+    pressure_range_pa: tuple[float, float]
     position_resolution_m: float = bounded(gt=0.0)
     position_noise_std_m: float = bounded(ge=0.0)
-    position_range_m: tuple[float, float]
     pressure_resolution_pa: float = bounded(gt=0.0)
     pressure_noise_std_pa: float = bounded(ge=0.0)
-    pressure_range_pa: tuple[float, float]
 
     def __post_init__(self) -> None:
         for name in ("position_range_m", "pressure_range_pa"):

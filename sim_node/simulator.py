@@ -62,7 +62,7 @@ class _NormalStream:
         if self._row == NOISE_BLOCK:
             self._block = self._rng.standard_normal((NOISE_BLOCK, self._width))
             self._row = 0
-        row = self._block[self._row]
+        row: np.ndarray = self._block[self._row]
         self._row += 1
         return row
 

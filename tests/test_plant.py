@@ -27,7 +27,8 @@ def _reference_rhs(y: np.ndarray, u: float, f: float, p: np.ndarray) -> np.ndarr
     """Seed eqs (1)-(5) written out independently (valid away from stops/relief/cavitation,
     |dP| >> flow_linear_region)."""
     x, v, p1, p2, xv, w = y
-    force = p1 * p[P.I_A1] - p2 * p[P.I_A2] - p[P.I_DAMP] * v - p[P.I_FC] * math.tanh(v / p[P.I_VC]) + f
+    friction = p[P.I_DAMP] * v + p[P.I_FC] * math.tanh(v / p[P.I_VC])
+    force = p1 * p[P.I_A1] - p2 * p[P.I_A2] - friction + f
     v1 = p[P.I_VH1] + p[P.I_A1] * x
     v2 = p[P.I_VH2] - p[P.I_A2] * x
     if xv >= 0:
@@ -56,8 +57,9 @@ def test_rhs_matches_seed_equations(plant, x, v, p1, p2, xv, w, u, f) -> None:
     want = _reference_rhs(y, u, f, p)
     # the regularised sqrt differs from sqrt by < 0.2 % for |dP| >= 1 MPa = 100 dp_lin
     scale = np.abs(want) + np.array([1e-9, 1e-6, 1.0, 1.0, 1e-9, 1e-6])
-    # flows carry the regularisation error; the rest must be exact
-    assert np.all(np.abs(got - want) <= 2e-3 * scale + 2e-3 * np.abs(want).max() * np.array([0, 0, 1, 1, 0, 0]))
+    # the pressure rates carry the flow regularisation error; the rest must be exact
+    flow_slack = 2e-3 * np.abs(want).max() * np.array([0, 0, 1, 1, 0, 0])
+    assert np.all(np.abs(got - want) <= 2e-3 * scale + flow_slack)
     assert got[0] == want[0] and got[4] == want[4]
 
 

@@ -22,7 +22,7 @@ from dbc.codec import (
 from service.bus import add_bus_arguments, open_bus
 from service.config_io import ConfigError
 from sim_node.config import load_sim_node_config
-from sim_node.faults import UNITS, FaultSpec, load_catalogue
+from sim_node.faults import STUCK_KINDS, UNITS, FaultSpec, load_catalogue
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -53,7 +53,7 @@ def build_request(args: argparse.Namespace, freshness: int) -> FaultInject:
     if args.fault is None:
         if not args.clear:
             raise ConfigError("command line", "FAULT", "give a fault id or kind, or --clear")
-        return FaultInject(FaultKind.INTERNAL_LEAKAGE, InjectAction.CLEAR_ALL, 0.0, None, freshness, 0)
+        return FaultInject(FaultKind.INTERNAL_LEAKAGE, InjectAction.CLEAR_ALL, 0.0, 0.0, freshness, 0)
     catalogue = load_catalogue()
     if args.fault in catalogue:
         entry = catalogue[args.fault]
@@ -64,7 +64,9 @@ def build_request(args: argparse.Namespace, freshness: int) -> FaultInject:
         raise ConfigError("command line", "FAULT", f"unknown fault {args.fault!r} "
                           f"(catalogue: {', '.join(catalogue)}; kinds: {', '.join(FaultKind.__members__)})")
     if args.clear:
-        return FaultInject(kind, InjectAction.CLEAR, 0.0, None, freshness, 0)
+        # the multiplexed magnitude signal must be present; it means nothing when clearing
+        no_size = None if kind in STUCK_KINDS else 0.0
+        return FaultInject(kind, InjectAction.CLEAR, 0.0, no_size, freshness, 0)
     if args.magnitude is not None:
         magnitude = args.magnitude
     if args.ramp_s is not None:

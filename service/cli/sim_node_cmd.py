@@ -9,6 +9,7 @@ from types import FrameType
 from dbc.codec import Codec
 from service.bus import add_bus_arguments, open_bus
 from sim_node.config import load_sim_node_config
+from sim_node.faults import ScheduledFault
 from sim_node.node import SimNode
 from sim_node.params import load_plant
 from sim_node.runtime import NodeRuntime, TimingConfig
@@ -38,7 +39,8 @@ def run(args: argparse.Namespace) -> int:
     cfg, plant_path = load_sim_node_config(args.config)
     plant = load_plant(plant_path)
     scenario_name = args.scenario or cfg.scenario
-    seed, schedule = cfg.seed, ()
+    seed: int = cfg.seed
+    schedule: tuple[ScheduledFault, ...] = ()
     if scenario_name:
         scenario = load_scenario(scenario_name)
         plant = plant.with_overrides(scenario.plant)

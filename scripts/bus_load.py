@@ -1,0 +1,106 @@
+"""Worst-case CAN bus load of the ehfdi contract, from the DBC's GenMsgCycleTime.
+
+Classic CAN, standard (11-bit) data frames: ``47 + 8 * DLC`` bits nominal (SOF,
+arbitration, control, data, CRC, delimiters, ACK, EOF and the 3-bit intermission) and at
+worst ``floor((34 + 8 * DLC - 1) / 4)`` stuff bits on top. A message's load is bits per
+frame times frames per second over the bit rate. Event messages (no cycle time) count as
+0: they are rare and sporadic. CyclicAndOnChange messages count their cycle only.
+
+Usage: ``python scripts/bus_load.py [--dbc PATH] [--bitrate BIT_PER_S]``. Prints a table
+and, as the last line, one JSON object
+``{"total_worst_percent": ..., "total_nominal_percent": ..., "messages": {...}}``.
+"""
+
+import argparse
+import json
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from cantools.database.can import Database
+
+try:
+    from dbc.codec import DBC_PATH, load_database
+except ModuleNotFoundError:  # a checkout without `pip install -e .`
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from dbc.codec import DBC_PATH, load_database
+
+
+@dataclass(frozen=True, slots=True)
+class MessageLoad:
+    """Bus load of one message: bits per frame and percent of the bit rate."""
+
+    frame_id: str
+    dlc: int
+    send_type: str
+    cycle_ms: float | None
+    bits_nominal: int
+    bits_worst: int
+    nominal_percent: float
+    worst_percent: float
+
+
+def frame_bits(dlc: int) -> tuple[int, int]:
+    """Return (nominal, worst-case stuffed) bits of a classic standard data frame."""
+    nominal = 47 + 8 * dlc
+    return nominal, nominal + (34 + 8 * dlc - 1) // 4
+
+
+def message_loads(db: Database, bitrate: float) -> dict[str, MessageLoad]:
+    """Return message name -> its load, in frame id order."""
+    loads = {}
+    for m in sorted(db.messages, key=lambda m: m.frame_id):
+        nominal, worst = frame_bits(m.length)
+        cycle = float(m.cycle_time) if m.cycle_time else None
+        rate_hz = 1000.0 / cycle if cycle else 0.0
+        loads[m.name] = MessageLoad(
+            frame_id=f"0x{m.frame_id:03X}", dlc=m.length, send_type=str(m.send_type),
+            cycle_ms=cycle, bits_nominal=nominal, bits_worst=worst,
+            nominal_percent=round(100.0 * nominal * rate_hz / bitrate, 4),
+            worst_percent=round(100.0 * worst * rate_hz / bitrate, 4),
+        )
+    return loads
+
+
+def default_bitrate(db: Database) -> float:
+    """The DBC's Baudrate attribute [bit/s], 1 Mbit/s when absent."""
+    attribute = db.dbc.attributes.get("Baudrate") if db.dbc is not None else None
+    return float(attribute.value) if attribute is not None else 1e6
+
+
+def print_table(loads: dict[str, MessageLoad], bitrate: float) -> None:
+    """Print the per-message table and the totals."""
+    print(f"bus load at {bitrate / 1e6:g} Mbit/s (classic CAN, standard frames)")
+    print(f"{'message':18} {'id':>5} {'dlc':>3} {'cycle':>8} {'bits':>4} {'worst':>5}"
+          f" {'nominal %':>9} {'worst %':>8}")
+    for name, ld in loads.items():
+        cycle = f"{ld.cycle_ms:g} ms" if ld.cycle_ms else "event"
+        print(f"{name:18} {ld.frame_id:>5} {ld.dlc:>3} {cycle:>8} {ld.bits_nominal:>4}"
+              f" {ld.bits_worst:>5} {ld.nominal_percent:>9.3f} {ld.worst_percent:>8.3f}")
+    nominal = sum(ld.nominal_percent for ld in loads.values())
+    worst = sum(ld.worst_percent for ld in loads.values())
+    print(f"{'total':18} {'':>5} {'':>3} {'':>8} {'':>4} {'':>5} {nominal:>9.3f} {worst:>8.3f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Compute and print the bus load; the last line is JSON."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dbc", type=Path, default=DBC_PATH, help="DBC file")
+    parser.add_argument("--bitrate", type=float, default=None, help="bit/s (default: DBC)")
+    args = parser.parse_args(argv)
+    db = load_database(args.dbc)
+    bitrate = args.bitrate or default_bitrate(db)
+    loads = message_loads(db, bitrate)
+    print_table(loads, bitrate)
+    summary = {
+        "bitrate_bit_per_s": bitrate,
+        "total_worst_percent": round(sum(ld.worst_percent for ld in loads.values()), 4),
+        "total_nominal_percent": round(sum(ld.nominal_percent for ld in loads.values()), 4),
+        "messages": {name: asdict(ld) for name, ld in loads.items()},
+    }
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

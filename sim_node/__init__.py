@@ -1,0 +1,1 @@
+"""The simulated servovalve/cylinder node: plant model, sensors, faults and CAN runtime."""

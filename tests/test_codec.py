@@ -1,0 +1,740 @@
+"""Tests of dbc.codec: DBC contract, enums, round trips, rejections, fast paths."""
+
+import dataclasses
+import math
+from decimal import Decimal
+from typing import Any
+
+import cantools
+import pytest
+from cantools.autosar.end_to_end import compute_profile2_crc
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
+
+from dbc.codec import (
+    DBC_PATH,
+    ENUM_SIGNALS,
+    MESSAGE_NAMES,
+    AccommodationState,
+    Codec,
+    CommFault,
+    ControllerKind,
+    ControlWord,
+    DetectedClass,
+    EncodeRangeError,
+    FaultEstimate,
+    FaultInject,
+    FaultInjectAck,
+    FaultKind,
+    FaultReaction,
+    FaultStatus,
+    InjectAction,
+    InjectResult,
+    IsolatedFault,
+    Message,
+    NodeState,
+    NodeStatus,
+    Receiver,
+    RejectCounts,
+    Rejected,
+    RejectReason,
+    SensorData,
+    ServiceState,
+    ServiceStatus,
+    ValveCommand,
+    load_database,
+)
+from dbc.e2e import DATA_IDS, E2E_FRAME_IDS, E2EStatus, crc8_autosar_profile2
+
+CODEC = Codec()
+DB = CODEC.database
+MESSAGE_TYPES = (*MESSAGE_NAMES,)
+ALL_NAMES = [m.name for m in DB.messages]
+
+
+def dbc_signal(message: str, signal: str) -> Any:
+    """The cantools signal ``signal`` of ``message``."""
+    return DB.get_message_by_name(message).get_signal_by_name(signal)
+
+
+def reference_decode(name: str, data: bytes) -> dict[str, Any]:
+    """cantools' scaled decode (no choices) of ``data`` as message ``name``."""
+    decoded = DB.get_message_by_name(name).decode(data, decode_choices=False)
+    assert isinstance(decoded, dict)
+    return decoded
+
+
+def with_crc(name: str, data: bytes) -> bytes:
+    """Put the correct profile-2 CRC into byte 0 of ``data`` (for message ``name``)."""
+    crc = crc8_autosar_profile2(data, DATA_IDS[name][data[1] & 0x0F])
+    return bytes([crc]) + data[1:]
+
+
+def raw_frame(name: str, **raw: float) -> bytes:
+    """Encode raw counts with cantools (no range check) and a correct CRC if E2E."""
+    message = DB.get_message_by_name(name)
+    signals: dict[str, float] = {s.name: 0 for s in message.signals}
+    signals.update(raw)
+    kind = int(signals.get("FaultKind", 1))
+    if name == "FAULT_INJECT" and kind not in FaultKind.__members__.values():
+        signals["FaultKind"] = FaultKind.P1_STUCK  # cantools cannot encode an undefined mux
+        data = bytes([kind]) + bytes(message.encode(signals, scaling=False, strict=False))[1:]
+        return data
+    data = bytes(message.encode(signals, scaling=False, strict=False))
+    return with_crc(name, data) if name in DATA_IDS else data
+
+
+# --- strategies --------------------------------------------------------------------
+
+counters = st.integers(0, 15)
+
+
+def floats(lo: float, hi: float) -> st.SearchStrategy[float]:
+    """Finite floats in [lo, hi] (both ends included)."""
+    return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
+
+
+reject_counts = st.builds(RejectCounts, *[st.integers(0, 10**6)] * 5)
+sensor_data = st.builds(
+    SensorData, counters, st.sampled_from(NodeState), floats(-0.12, 0.12),
+    floats(0, 1e7), floats(0, 1e7),
+)
+valve_commands = st.builds(
+    ValveCommand, counters, counters, st.sampled_from(ControlWord), floats(-1, 1)
+)
+node_status = st.builds(
+    NodeStatus, counters, st.sampled_from(NodeState), st.sampled_from(FaultReaction),
+    st.booleans(), st.booleans(), reject_counts,
+)
+service_status = st.builds(
+    ServiceStatus, counters, st.sampled_from(ServiceState), st.sampled_from(CommFault),
+    st.sampled_from(ControllerKind), reject_counts,
+)
+fault_status = st.builds(
+    FaultStatus, counters, st.sampled_from(DetectedClass), st.sampled_from(IsolatedFault),
+    st.sampled_from(AccommodationState), st.booleans(), floats(0, 4294967.295),
+)
+fault_estimate = st.builds(
+    FaultEstimate, counters, st.sampled_from(IsolatedFault), floats(-3.4e38, 3.4e38)
+)
+
+
+def _magnitudes(kind: FaultKind) -> st.SearchStrategy[float | None]:
+    limits = CODEC.magnitude_range(kind)
+    return st.none() if limits is None else floats(*limits)
+
+
+fault_inject = st.sampled_from(FaultKind).flatmap(
+    lambda kind: st.builds(
+        FaultInject, st.just(kind), st.sampled_from(InjectAction), floats(0, 31.5),
+        _magnitudes(kind), st.integers(0, 255), st.integers(0, 2**24 - 1),
+    )
+)
+fault_inject_ack = st.builds(
+    FaultInjectAck, st.sampled_from(FaultKind), st.sampled_from(InjectAction),
+    st.sampled_from(InjectResult), st.integers(0, 255), st.integers(0, 65535),
+)
+messages: st.SearchStrategy[Message] = st.one_of(
+    sensor_data, valve_commands, node_status, service_status, fault_status, fault_estimate,
+    fault_inject, fault_inject_ack,
+)
+
+# --- the DBC -----------------------------------------------------------------------
+
+
+def test_dbc_loads_strict() -> None:
+    db = cantools.database.load_file(DBC_PATH, strict=True)
+    assert isinstance(db, cantools.database.can.Database)
+    assert sorted(m.name for m in db.messages) == sorted(ALL_NAMES)
+    assert load_database() is load_database()
+    assert all(not m.is_extended_frame for m in db.messages)
+
+
+def test_every_message_has_a_dataclass() -> None:
+    assert sorted(MESSAGE_NAMES.values()) == sorted(ALL_NAMES)
+
+
+def test_e2e_messages_are_those_with_crc_and_counter() -> None:
+    protected = {
+        m.name for m in DB.messages if {"Crc", "Counter"} <= {s.name for s in m.signals}
+    }
+    assert protected == set(DATA_IDS) == set(E2E_FRAME_IDS)
+    for name in protected:
+        assert E2E_FRAME_IDS[name] == CODEC.frame_id(name)
+        assert CODEC.is_e2e(name)
+        crc, counter = dbc_signal(name, "Crc"), dbc_signal(name, "Counter")
+        assert (crc.start, crc.length, counter.start, counter.length) == (0, 8, 8, 4)
+
+
+def test_enums_match_dbc_value_tables() -> None:
+    for enum, pairs in ENUM_SIGNALS.items():
+        members = {member.value: member.name for member in enum}
+        for message, signal in pairs:
+            choices = dbc_signal(message, signal).choices
+            assert {int(k): str(v) for k, v in choices.items()} == members, (message, signal)
+
+
+def test_every_dbc_value_table_has_an_enum() -> None:
+    covered = {pair for pairs in ENUM_SIGNALS.values() for pair in pairs}
+    with_tables = {(m.name, s.name) for m in DB.messages for s in m.signals if s.choices}
+    assert covered == with_tables
+
+
+def test_reject_reason_members() -> None:
+    assert [r.name for r in RejectReason] == [
+        "UNKNOWN_ID", "LENGTH", "CRC", "COUNTER", "RANGE", "OTHER",
+    ]
+
+
+def test_kinds_without_magnitude() -> None:
+    without = {k for k in FaultKind if CODEC.magnitude_signal(k) is None}
+    assert without == {FaultKind.P1_STUCK, FaultKind.P2_STUCK, FaultKind.POSITION_STUCK}
+    assert CODEC.magnitude_range(FaultKind.BULK_MODULUS) == (1e5, 6553500000.0)
+
+
+def test_codec_helpers() -> None:
+    assert CODEC.frame_id("SENSOR_DATA") == 0x181
+    assert CODEC.message_name(0x201) == "VALVE_CMD"
+    assert CODEC.message_name(0x7FF) is None
+    assert not CODEC.is_e2e("FAULT_INJECT")
+
+
+# --- round trips -------------------------------------------------------------------
+
+
+def _resolution(msg: Message, field: str) -> float:
+    """One count of ``field`` of ``msg`` in its unit."""
+    name = MESSAGE_NAMES[type(msg)]
+    signals = {
+        "position_m": "Position", "p1_pa": "P1", "p2_pa": "P2",
+        "spool_setpoint": "SpoolSetpoint", "detection_time_s": "DetectionTime",
+        "ramp_s": "RampTime",
+    }
+    if field == "magnitude":
+        assert isinstance(msg, FaultInject)
+        signal = CODEC.magnitude_signal(msg.kind)
+        assert signal is not None
+        return float(dbc_signal(name, signal).scale)
+    return float(dbc_signal(name, signals[field]).scale)
+
+
+def assert_round_trip(original: Message, decoded: Message) -> None:
+    """Equal fields; floats within half a count (float32: half an ulp); counts mod 256."""
+    assert type(decoded) is type(original)
+    for field in dataclasses.fields(original):
+        want, got = getattr(original, field.name), getattr(decoded, field.name)
+        if isinstance(want, RejectCounts):
+            assert got == RejectCounts(*(getattr(want, f.name) % 256 for f in dataclasses.fields(want)))
+        elif field.name == "size_estimate":
+            assert abs(got - want) <= max(abs(want) * 2.0**-24, 2.0**-149)
+        elif isinstance(want, float):
+            tolerance = _resolution(original, field.name) * (0.5 + 1e-9)
+            assert abs(got - want) <= tolerance, field.name
+        else:
+            assert got == want, field.name
+            assert type(got) is type(want) or isinstance(want, int), field.name
+
+
+@given(messages)
+def test_every_message_round_trips(msg: Message) -> None:
+    arbitration_id, data = CODEC.encode(msg)
+    assert arbitration_id == CODEC.frame_id(MESSAGE_NAMES[type(msg)])
+    assert len(data) == DB.get_message_by_frame_id(arbitration_id).length
+    decoded = CODEC.decode(arbitration_id, data)
+    assert not isinstance(decoded, Rejected), decoded
+    assert_round_trip(msg, decoded)
+    assert CODEC.encode(decoded) == (arbitration_id, data)
+
+
+def cantools_signals(msg: Message) -> dict[str, float]:
+    """Physical DBC signal values of ``msg``, written independently of the codec."""
+    values: dict[str, float] = {}
+    if isinstance(msg, SensorData):
+        values = {"NodeState": msg.node_state, "Position": msg.position_m, "P1": msg.p1_pa,
+                  "P2": msg.p2_pa}
+    elif isinstance(msg, ValveCommand):
+        values = {"SensorCounter": msg.sensor_counter, "ControlWord": msg.control_word,
+                  "SpoolSetpoint": msg.spool_setpoint}
+    elif isinstance(msg, NodeStatus | ServiceStatus):
+        r = msg.rejected
+        values = {"State": msg.state, "RejectedCrc": r.crc % 256,
+                  "RejectedCounter": r.counter % 256, "RejectedLength": r.length % 256,
+                  "RejectedRange": r.range % 256, "RejectedOther": r.other % 256}
+        if isinstance(msg, NodeStatus):
+            values |= {"FaultReaction": msg.fault_reaction,
+                       "InjectionEnabled": msg.injection_enabled, "Lockstep": msg.lockstep}
+        else:
+            values |= {"CommFault": msg.comm_fault, "Controller": msg.controller}
+    elif isinstance(msg, FaultStatus):
+        values = {"DetectedClass": msg.detected_class, "IsolatedFault": msg.isolated_fault,
+                  "Accommodation": msg.accommodation, "Alarm": msg.alarm,
+                  "DetectionTime": msg.detection_time_s}
+    elif isinstance(msg, FaultEstimate):
+        values = {"IsolatedFault": msg.isolated_fault, "SizeEstimate": msg.size_estimate}
+    elif isinstance(msg, FaultInject):
+        values = {"FaultKind": msg.kind, "Action": msg.action, "RampTime": msg.ramp_s,
+                  "Freshness": msg.freshness, "Mac": msg.mac}
+        signal = CODEC.magnitude_signal(msg.kind)
+        if signal is not None and msg.magnitude is not None:
+            values[signal] = msg.magnitude
+    else:
+        values = {"FaultKind": msg.kind, "Action": msg.action, "Result": msg.result,
+                  "Freshness": msg.freshness, "ActiveFaults": msg.active_faults}
+    if hasattr(msg, "counter"):
+        values["Counter"] = msg.counter
+    return {k: int(v) if isinstance(v, int) else v for k, v in values.items()}
+
+
+def cantools_encode(msg: Message) -> bytes:
+    """Reference encoding: cantools (strict, scaled) plus cantools' profile-2 CRC."""
+    name = MESSAGE_NAMES[type(msg)]
+    signals = cantools_signals(msg)
+    if name not in DATA_IDS:
+        return bytes(DB.get_message_by_name(name).encode(signals, strict=True))
+    data = bytes(DB.get_message_by_name(name).encode({"Crc": 0, **signals}, strict=True))
+    crc = compute_profile2_crc(data, DATA_IDS[name][int(signals["Counter"])])
+    assert crc is not None
+    return bytes([crc]) + data[1:]
+
+
+@settings(max_examples=300)
+@given(messages)
+def test_encoding_equals_cantools_for_every_message(msg: Message) -> None:
+    assert CODEC.encode(msg) == (CODEC.frame_id(MESSAGE_NAMES[type(msg)]), cantools_encode(msg))
+
+
+@pytest.mark.parametrize(
+    "msg",
+    [
+        SensorData(0, NodeState.ACTIVE, 0.12, 1e7, 0.0),
+        SensorData(15, NodeState.FAULT_DISABLED, -0.12, 0.0, 1e7),
+        ValveCommand(0, 15, ControlWord.RESET_FAULT, 1.0),
+        ValveCommand(15, 0, ControlWord.DISABLE, -1.0),
+        FaultStatus(0, DetectedClass.NONE, IsolatedFault.NONE, AccommodationState.OFF, False, 0),
+        FaultEstimate(3, IsolatedFault.UNKNOWN, 3.4e38),
+        FaultInject(FaultKind.BULK_MODULUS, InjectAction.CLEAR, 31.5, 6553500000.0, 255, 2**24 - 1),
+        FaultInject(FaultKind.P1_BIAS, InjectAction.INJECT, 0.0, -32768000.0, 0, 0),
+        FaultInject(FaultKind.POSITION_STUCK, InjectAction.CLEAR_ALL, 0.0, None, 1, 2),
+        NodeStatus(1, NodeState.HOLD, FaultReaction.INVALID_COMMAND_CENTRE, True, True,
+                   RejectCounts(255, 256, 257, 0, 1000)),
+    ],
+)
+def test_limits_round_trip(msg: Message) -> None:
+    arbitration_id, data = CODEC.encode(msg)
+    decoded = CODEC.decode(arbitration_id, data)
+    assert not isinstance(decoded, Rejected), decoded
+    assert_round_trip(msg, decoded)
+
+
+@given(count=st.integers(-120000, 120000), p1=st.integers(0, 10000), spool=st.integers(-16384, 16384))
+def test_decoded_values_are_nearest_doubles_of_decimal_values(
+    count: int, p1: int, spool: int
+) -> None:
+    sensor = CODEC.decode(0x181, raw_frame("SENSOR_DATA", Position=count, P1=p1, P2=p1))
+    assert isinstance(sensor, SensorData)
+    assert sensor.position_m == float(Decimal(count) * Decimal("0.000001"))
+    assert sensor.p1_pa == sensor.p2_pa == p1 * 1000.0
+    command = CODEC.decode(0x201, raw_frame("VALVE_CMD", SpoolSetpoint=spool))
+    assert isinstance(command, ValveCommand)
+    assert command.spool_setpoint == spool / 16384
+
+
+def test_no_float_noise() -> None:
+    sensor = CODEC.decode(0x181, raw_frame("SENSOR_DATA", Position=12345))
+    assert isinstance(sensor, SensorData)
+    assert sensor.position_m == 0.012345
+    status = CODEC.decode(0x090, raw_frame("FAULT_STATUS", DetectionTime=12345))
+    assert isinstance(status, FaultStatus)
+    assert status.detection_time_s == 12.345
+
+
+# --- encode range errors -----------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "msg",
+    [
+        SensorData(0, NodeState.ACTIVE, math.nan, 0.0, 0.0),
+        SensorData(0, NodeState.ACTIVE, 0.0, math.inf, 0.0),
+        SensorData(0, NodeState.ACTIVE, 0.1201, 0.0, 0.0),
+        SensorData(0, NodeState.ACTIVE, 0.0, -600.0, 0.0),
+        SensorData(0, NodeState.ACTIVE, 0.0, 0.0, 10_000_600.0),
+        SensorData(16, NodeState.ACTIVE, 0.0, 0.0, 0.0),
+        SensorData(0, 8, 0.0, 0.0, 0.0),  # type: ignore[arg-type]
+        ValveCommand(0, 0, ControlWord.ACTIVE, 1.0001),
+        ValveCommand(0, 0, ControlWord.ACTIVE, math.nan),
+        ValveCommand(0, -1, ControlWord.ACTIVE, 0.0),
+        ValveCommand(0, 0, 4, 0.0),  # type: ignore[arg-type]
+        FaultStatus(0, DetectedClass.NONE, 15, AccommodationState.OFF, False, 0.0),  # type: ignore[arg-type]
+        FaultStatus(0, DetectedClass.NONE, IsolatedFault.NONE, AccommodationState.OFF, False, -1.0),
+        FaultStatus(16, DetectedClass.NONE, IsolatedFault.NONE, AccommodationState.OFF, False, 0.0),
+        FaultEstimate(0, IsolatedFault.NONE, math.nan),
+        FaultEstimate(0, IsolatedFault.NONE, -math.inf),
+        FaultEstimate(0, IsolatedFault.NONE, 3.41e38),
+        FaultInject(FaultKind.BULK_MODULUS, InjectAction.INJECT, 0.0, None, 0, 0),
+        FaultInject(FaultKind.BULK_MODULUS, InjectAction.INJECT, 0.0, 0.0, 0, 0),
+        FaultInject(FaultKind.P1_STUCK, InjectAction.INJECT, 0.0, 1.0, 0, 0),
+        FaultInject(FaultKind.VALVE_GAIN, InjectAction.INJECT, 32.0, 1.0, 0, 0),
+        FaultInject(FaultKind.VALVE_GAIN, InjectAction.INJECT, 0.0, 1.0, 0, 2**24),
+        FaultInject(0, InjectAction.INJECT, 0.0, None, 0, 0),  # type: ignore[arg-type]
+        FaultInjectAck(FaultKind.P1_BIAS, InjectAction.INJECT, 7, 0, 0),  # type: ignore[arg-type]
+        NodeStatus(0, NodeState.INIT, FaultReaction.NONE, False, False, RejectCounts(crc=-1)),
+        ServiceStatus(0, 4, CommFault.OK, ControllerKind.P, RejectCounts()),  # type: ignore[arg-type]
+    ],
+)
+def test_out_of_range_values_raise(msg: Message) -> None:
+    with pytest.raises(EncodeRangeError):
+        CODEC.encode(msg)
+
+
+def test_encode_range_error_is_value_error() -> None:
+    assert issubclass(EncodeRangeError, ValueError)
+
+
+def test_encode_rejects_foreign_objects() -> None:
+    with pytest.raises(TypeError):
+        CODEC.encode(object())  # type: ignore[arg-type]
+
+
+def test_half_count_beyond_limit_is_the_limit() -> None:
+    _, data = CODEC.encode(SensorData(0, NodeState.ACTIVE, 0.1200004, 0.0, 0.0))
+    decoded = CODEC.decode(0x181, data)
+    assert isinstance(decoded, SensorData)
+    assert decoded.position_m == 0.12
+
+
+wild_floats = st.floats(allow_nan=True, allow_infinity=True) | floats(-2e7, 2e7)
+wild_ints = st.integers(-3, 20)
+
+
+@given(
+    st.one_of(
+        st.builds(SensorData, wild_ints, wild_ints, wild_floats, wild_floats, wild_floats),
+        st.builds(ValveCommand, wild_ints, wild_ints, wild_ints, wild_floats),
+        st.builds(FaultStatus, wild_ints, wild_ints, wild_ints, wild_ints, st.booleans(),
+                  wild_floats),
+        st.builds(FaultEstimate, wild_ints, wild_ints, wild_floats),
+        st.builds(FaultInject, wild_ints, st.integers(-1, 3), wild_floats,
+                  st.none() | wild_floats, st.integers(-1, 256), st.integers(-1, 2**24)),
+        st.builds(NodeStatus, wild_ints, wild_ints, wild_ints, st.booleans(), st.booleans(),
+                  st.builds(RejectCounts, *[st.integers(-2, 600)] * 5)),
+    )
+)
+def test_encode_succeeds_exactly_when_decode_accepts(msg: Any) -> None:
+    try:
+        arbitration_id, data = CODEC.encode(msg)
+    except EncodeRangeError:
+        return
+    assert not isinstance(CODEC.decode(arbitration_id, data), Rejected)
+
+
+# --- fast paths identical to cantools ----------------------------------------------
+
+
+def _cantools_e2e_encode(name: str, signals: dict[str, float]) -> bytes:
+    message = DB.get_message_by_name(name)
+    data = bytes(message.encode({"Crc": 0, **signals}, strict=True))
+    crc = compute_profile2_crc(data, DATA_IDS[name][int(signals["Counter"])])
+    assert crc is not None
+    return bytes([crc]) + data[1:]
+
+
+@given(sensor_data)
+@example(SensorData(0, NodeState.NOT_READY, -0.12, 0.0, 0.0))
+@example(SensorData(15, NodeState.FAULT_DISABLED, 0.12, 1e7, 1e7))
+@example(SensorData(1, NodeState.ACTIVE, 5e-7, 500.0, 1500.0))
+def test_sensor_fast_encode_equals_cantools(msg: SensorData) -> None:
+    expected = _cantools_e2e_encode("SENSOR_DATA", {
+        "Counter": msg.counter, "NodeState": int(msg.node_state), "Position": msg.position_m,
+        "P1": msg.p1_pa, "P2": msg.p2_pa,
+    })
+    assert CODEC.encode(msg) == (0x181, expected)
+
+
+@given(valve_commands)
+@example(ValveCommand(0, 0, ControlWord.DISABLE, -1.0))
+@example(ValveCommand(15, 15, ControlWord.RESET_FAULT, 1.0))
+@example(ValveCommand(3, 2, ControlWord.ACTIVE, 2.0**-15))
+def test_command_fast_encode_equals_cantools(msg: ValveCommand) -> None:
+    expected = _cantools_e2e_encode("VALVE_CMD", {
+        "Counter": msg.counter, "SensorCounter": msg.sensor_counter,
+        "ControlWord": int(msg.control_word), "SpoolSetpoint": msg.spool_setpoint,
+    })
+    assert CODEC.encode(msg) == (0x201, expected)
+
+
+def _same_value(ours: float, reference: float) -> bool:
+    """Equal, or one ulp apart (cantools multiplies by the inexact scale)."""
+    return abs(ours - reference) <= math.ulp(reference)
+
+
+@given(
+    counter=counters, state=st.integers(0, 7), position=st.integers(-120000, 120000),
+    p1=st.integers(0, 10000), p2=st.integers(0, 10000),
+)
+def test_sensor_fast_decode_equals_cantools(
+    counter: int, state: int, position: int, p1: int, p2: int
+) -> None:
+    data = raw_frame("SENSOR_DATA", Counter=counter, NodeState=state, Position=position,
+                     P1=p1, P2=p2)
+    ref = reference_decode("SENSOR_DATA", data)
+    ours = CODEC.decode(0x181, data)
+    assert isinstance(ours, SensorData)
+    assert (ours.counter, ours.node_state) == (ref["Counter"], ref["NodeState"])
+    assert _same_value(ours.position_m, ref["Position"])
+    assert (ours.p1_pa, ours.p2_pa) == (ref["P1"], ref["P2"])
+    assert CODEC.encode(ours)[1] == data
+
+
+@given(
+    counter=counters, sensor_counter=counters, word=st.integers(0, 3),
+    spool=st.integers(-16384, 16384), padding=st.integers(0, 15),
+)
+def test_command_fast_decode_equals_cantools(
+    counter: int, sensor_counter: int, word: int, spool: int, padding: int
+) -> None:
+    data = bytearray(raw_frame("VALVE_CMD", Counter=counter, SensorCounter=sensor_counter,
+                               ControlWord=word, SpoolSetpoint=spool))
+    data[2] |= padding << 4  # unused bits 20..23 are ignored, as by cantools
+    frame = with_crc("VALVE_CMD", bytes(data))
+    ref = reference_decode("VALVE_CMD", frame)
+    ours = CODEC.decode(0x201, frame)
+    assert isinstance(ours, ValveCommand)
+    assert (ours.counter, ours.sensor_counter, ours.control_word) == (
+        ref["Counter"], ref["SensorCounter"], ref["ControlWord"])
+    assert ours.spool_setpoint == ref["SpoolSetpoint"]
+
+
+# --- decode never raises -----------------------------------------------------------
+
+known_ids = st.sampled_from([m.frame_id for m in DB.messages])
+any_ids = st.one_of(known_ids, st.integers(0, 0x7FF), st.integers(0, 0x1FFFFFFF), st.integers())
+DECODED_TYPES = (*MESSAGE_TYPES, Rejected)
+
+
+@settings(max_examples=500)
+@given(
+    arbitration_id=any_ids, data=st.binary(max_size=64), is_extended=st.booleans(),
+    is_remote=st.booleans(), is_error=st.booleans(),
+)
+def test_decode_never_raises(
+    arbitration_id: int, data: bytes, is_extended: bool, is_remote: bool, is_error: bool
+) -> None:
+    result = CODEC.decode(arbitration_id, data, is_extended=is_extended, is_remote=is_remote,
+                          is_error=is_error)
+    assert isinstance(result, DECODED_TYPES)
+
+
+def _right_length_frames() -> st.SearchStrategy[tuple[int, bytes]]:
+    def frames(name: str) -> st.SearchStrategy[tuple[int, bytes]]:
+        message = DB.get_message_by_name(name)
+        payloads = st.binary(min_size=message.length, max_size=message.length)
+        if name in DATA_IDS:
+            payloads = payloads.map(lambda d: with_crc(name, d))
+        return payloads.map(lambda d: (message.frame_id, d))
+
+    return st.sampled_from(ALL_NAMES).flatmap(frames)
+
+
+@settings(max_examples=1000)
+@given(_right_length_frames())
+def test_random_frames_with_valid_crc_decode_or_are_out_of_range(frame: tuple[int, bytes]) -> None:
+    arbitration_id, data = frame
+    for buffer in (data, bytearray(data), memoryview(data)):
+        result = CODEC.decode(arbitration_id, buffer)
+        if isinstance(result, Rejected):
+            assert result.reason is RejectReason.RANGE, result
+        else:
+            again_id, again = CODEC.encode(result)
+            assert again_id == arbitration_id
+            assert CODEC.decode(again_id, again) == result
+
+
+@given(
+    frames=st.lists(
+        st.tuples(any_ids, st.binary(max_size=64), st.booleans(), st.booleans(), st.booleans())
+        | _right_length_frames().map(lambda f: (*f, False, False, False)),
+        max_size=30,
+    ),
+    accept=st.sets(st.sampled_from(ALL_NAMES)),
+)
+def test_receive_never_raises_and_counts_every_rejection(
+    frames: list[tuple[int, bytes, bool, bool, bool]], accept: set[str]
+) -> None:
+    receiver = Receiver(CODEC, accept)
+    rejected = 0
+    for arbitration_id, data, ext, rtr, err in frames:
+        result = receiver.receive(arbitration_id, data, is_extended=ext, is_remote=rtr,
+                                  is_error=err)
+        assert isinstance(result, DECODED_TYPES)
+        rejected += isinstance(result, Rejected)
+    assert sum(receiver.reason_counts.values()) == rejected
+    counts = receiver.counts
+    assert sum(getattr(counts, f.name) for f in dataclasses.fields(counts)) == rejected
+
+
+# --- each rejection reason from a crafted frame ------------------------------------
+
+GOOD_SENSOR = CODEC.encode(SensorData(5, NodeState.ACTIVE, 0.01, 2e6, 1e6))[1]
+
+
+def reason(arbitration_id: int, data: bytes, **flags: bool) -> RejectReason | None:
+    result = CODEC.decode(arbitration_id, data, **flags)
+    return result.reason if isinstance(result, Rejected) else None
+
+
+def test_good_frame_is_accepted() -> None:
+    assert reason(0x181, GOOD_SENSOR) is None
+
+
+def test_bad_crc() -> None:
+    assert reason(0x181, bytes([GOOD_SENSOR[0] ^ 1]) + GOOD_SENSOR[1:]) is RejectReason.CRC
+    flipped = bytearray(GOOD_SENSOR)
+    flipped[5] ^= 0x10
+    assert reason(0x181, bytes(flipped)) is RejectReason.CRC
+    _, status = CODEC.encode(ServiceStatus(1, ServiceState.RUNNING, CommFault.OK,
+                                           ControllerKind.ARC, RejectCounts()))
+    assert reason(0x710, bytes([status[0] ^ 0x80]) + status[1:]) is RejectReason.CRC
+
+
+def test_frame_of_one_message_under_another_id_fails_crc() -> None:
+    _, node = CODEC.encode(NodeStatus(2, NodeState.ACTIVE, FaultReaction.NONE, False, True,
+                                      RejectCounts()))
+    assert reason(0x710, node) is RejectReason.CRC
+
+
+@pytest.mark.parametrize(("arbitration_id", "data"), [
+    (0x181, GOOD_SENSOR[:7]), (0x181, GOOD_SENSOR + b"\x00"), (0x181, b""),
+    (0x201, GOOD_SENSOR), (0x6E2, b"\x01\x00\x00\x00"), (0x090, bytes(64)),
+])
+def test_wrong_length(arbitration_id: int, data: bytes) -> None:
+    assert reason(arbitration_id, data) is RejectReason.LENGTH
+
+
+def test_pressure_above_10_mpa_with_correct_crc_is_range() -> None:
+    assert reason(0x181, raw_frame("SENSOR_DATA", P1=10001)) is RejectReason.RANGE
+    assert reason(0x181, raw_frame("SENSOR_DATA", P1=10000)) is None
+    assert reason(0x181, raw_frame("SENSOR_DATA", P2=16383)) is RejectReason.RANGE
+
+
+@pytest.mark.parametrize(("name", "raw"), [
+    ("SENSOR_DATA", {"Position": 120001}),
+    ("SENSOR_DATA", {"Position": -120001}),
+    ("SENSOR_DATA", {"NodeState": 8}),
+    ("VALVE_CMD", {"SpoolSetpoint": 16385}),
+    ("VALVE_CMD", {"ControlWord": 4}),
+    ("FAULT_STATUS", {"IsolatedFault": 15}),
+    ("FAULT_STATUS", {"Accommodation": 3}),
+    ("FAULT_ESTIMATE", {"SizeEstimate": math.nan}),
+    ("FAULT_ESTIMATE", {"SizeEstimate": math.inf}),
+    ("NODE_STATUS", {"FaultReaction": 3}),
+    ("SERVICE_STATUS", {"Controller": 3}),
+    ("FAULT_INJECT", {"FaultKind": 0}),
+    ("FAULT_INJECT", {"FaultKind": 13}),
+    ("FAULT_INJECT", {"FaultKind": 2, "BulkModulus": 0}),
+    ("FAULT_INJECT", {"FaultKind": 1, "Action": 3}),
+    ("FAULT_INJECT_ACK", {"FaultKind": 1, "Result": 7}),
+])
+def test_undefined_or_out_of_range_values_are_range(name: str, raw: dict[str, float]) -> None:
+    defaults = {"FaultKind": 1} if name.startswith("FAULT_INJECT") else {}
+    assert reason(CODEC.frame_id(name), raw_frame(name, **{**defaults, **raw})) is (
+        RejectReason.RANGE
+    )
+
+
+def test_unknown_extended_remote_and_error_frames() -> None:
+    assert reason(0x7FF, GOOD_SENSOR) is RejectReason.UNKNOWN_ID
+    assert reason(0x181, GOOD_SENSOR, is_extended=True) is RejectReason.UNKNOWN_ID
+    assert reason(0x181, b"", is_remote=True) is RejectReason.OTHER
+    assert reason(0x181, GOOD_SENSOR, is_error=True) is RejectReason.OTHER
+
+
+# --- receiver ----------------------------------------------------------------------
+
+
+def sensor_frame(counter: int) -> bytes:
+    return CODEC.encode(SensorData(counter, NodeState.ACTIVE, 0.0, 1e6, 1e6))[1]
+
+
+def test_receiver_rejects_repeated_counter() -> None:
+    rx = Receiver(CODEC, {"SENSOR_DATA"})
+    assert isinstance(rx.receive(0x181, sensor_frame(3)), SensorData)
+    assert rx.status("SENSOR_DATA") is E2EStatus.INITIAL
+    result = rx.receive(0x181, sensor_frame(3))
+    assert isinstance(result, Rejected)
+    assert result.reason is RejectReason.COUNTER
+    assert rx.status("SENSOR_DATA") is E2EStatus.REPEATED
+    assert rx.counts == RejectCounts(counter=1)
+
+
+def test_receiver_counter_jump_then_resync() -> None:
+    rx = Receiver(CODEC, {"SENSOR_DATA"}, max_delta=3)
+    assert isinstance(rx.receive(0x181, sensor_frame(14)), SensorData)
+    assert isinstance(rx.receive(0x181, sensor_frame(1)), SensorData)  # 14 -> 1: 2 lost
+    assert rx.status("SENSOR_DATA") is E2EStatus.OK_SOME_LOST
+    jump = rx.receive(0x181, sensor_frame(9))
+    assert isinstance(jump, Rejected)
+    assert jump.reason is RejectReason.COUNTER
+    assert isinstance(rx.receive(0x181, sensor_frame(10)), SensorData)
+    assert rx.status("SENSOR_DATA") is E2EStatus.OK
+    assert rx.counts == RejectCounts(counter=1)
+
+
+def test_receiver_reset_after_timeout() -> None:
+    rx = Receiver(CODEC, {"SENSOR_DATA", "VALVE_CMD"})
+    rx.receive(0x181, sensor_frame(3))
+    rx.reset("SENSOR_DATA")
+    assert rx.status("SENSOR_DATA") is None
+    assert isinstance(rx.receive(0x181, sensor_frame(3)), SensorData)
+    assert rx.status("SENSOR_DATA") is E2EStatus.INITIAL
+    rx.reset()
+    assert isinstance(rx.receive(0x181, sensor_frame(3)), SensorData)
+
+
+def test_receiver_bad_frames_do_not_move_the_counter() -> None:
+    rx = Receiver(CODEC, {"SENSOR_DATA"})
+    rx.receive(0x181, sensor_frame(3))
+    bad = sensor_frame(4)
+    rx.receive(0x181, bytes([bad[0] ^ 1]) + bad[1:])
+    assert isinstance(rx.receive(0x181, sensor_frame(4)), SensorData)
+    assert rx.status("SENSOR_DATA") is E2EStatus.OK
+
+
+def test_receiver_counts_every_reason() -> None:
+    rx = Receiver(CODEC, {"SENSOR_DATA", "FAULT_INJECT"})
+    rx.receive(0x181, sensor_frame(0))
+    rx.receive(0x181, sensor_frame(0))                          # COUNTER
+    rx.receive(0x181, sensor_frame(1)[:5])                      # LENGTH
+    rx.receive(0x181, bytes([sensor_frame(1)[0] ^ 1]) + sensor_frame(1)[1:])  # CRC
+    rx.receive(0x181, raw_frame("SENSOR_DATA", Counter=1, P1=12000))  # RANGE
+    rx.receive(0x6E1, raw_frame("FAULT_INJECT", FaultKind=0))   # RANGE
+    rx.receive(0x201, b"\x00" * 5)                              # OTHER: not accepted
+    rx.receive(0x123, b"")                                      # UNKNOWN_ID -> other
+    rx.receive(0x181, sensor_frame(1), is_error=True)           # OTHER
+    assert rx.reason_counts == {
+        RejectReason.UNKNOWN_ID: 1, RejectReason.LENGTH: 1, RejectReason.CRC: 1,
+        RejectReason.COUNTER: 1, RejectReason.RANGE: 2, RejectReason.OTHER: 2,
+    }
+    assert rx.counts == RejectCounts(crc=1, counter=1, length=1, range=2, other=3)
+
+
+def test_receiver_non_e2e_messages_have_no_counter_check() -> None:
+    rx = Receiver(CODEC, {"FAULT_INJECT_ACK"})
+    frame = CODEC.encode(FaultInjectAck(FaultKind.P1_STUCK, InjectAction.INJECT,
+                                        InjectResult.ACCEPTED, 3, 1 << 8))
+    assert isinstance(rx.receive(*frame), FaultInjectAck)
+    assert isinstance(rx.receive(*frame), FaultInjectAck)
+    assert rx.counts == RejectCounts()
+
+
+def test_receiver_unknown_name() -> None:
+    with pytest.raises(KeyError):
+        Receiver(CODEC, {"NO_SUCH_MESSAGE"})
+
+
+def test_reject_counts_from_reasons() -> None:
+    counts = RejectCounts.from_reasons({
+        RejectReason.UNKNOWN_ID: 2, RejectReason.OTHER: 3, RejectReason.CRC: 4,
+        RejectReason.LENGTH: 5, RejectReason.RANGE: 6, RejectReason.COUNTER: 7,
+    })
+    assert counts == RejectCounts(crc=4, counter=7, length=5, range=6, other=5)

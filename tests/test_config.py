@@ -1,0 +1,103 @@
+"""Config errors: one clear line naming file and key, exit code 2, never a traceback."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from service.cli.main import main as ehfdi
+from service.config_io import ConfigError, load_file
+from sim_node.config import SimNodeConfig, load_sim_node_config
+from sim_node.params import load_plant
+from sim_node.scenario import available_scenarios, load_scenario
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def test_shipped_configs_load() -> None:
+    load_plant()
+    load_sim_node_config()
+    names = available_scenarios()
+    for fid in ("healthy", "L1", "L2", "L1r", "C1", "C1r", "C2", "E1", "S1", "S2", "S3", "S4", "V1"):
+        assert fid in names
+    for name in names:
+        assert load_scenario(name).schedule() is not None
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "words"),
+    [
+        ("bogus: 1\n", "bogus", "unknown key"),
+        ("node: {watchdog_s: -1}\n", "node.watchdog_s", "must be > 0"),
+        ("node: {watchdog_s: fast}\n", "node.watchdog_s", "must be a number"),
+        ("node: {injection_enabled: 1}\n", "node.injection_enabled", "true or false"),
+        ("timing: {mode: slow}\n", "timing.mode", "must be one of"),
+        ("bus: {interface: nosuch}\n", "bus", "not a python-can interface"),
+        ("seed: [1, 2\n", "line", "invalid YAML"),
+    ],
+)
+def test_bad_values_name_file_and_key(tmp_path: Path, text: str, key: str, words: str) -> None:
+    f = tmp_path / "node.yaml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_file(SimNodeConfig, f)
+    msg = str(info.value)
+    assert str(f) in msg and key in msg and words in msg
+    assert "\n" not in msg
+
+
+def test_plant_cross_checks(tmp_path: Path) -> None:
+    text = (REPO / "config" / "plant.yaml").read_text().replace(
+        "relief_pressure_pa: 8.0e6", "relief_pressure_pa: 5.0e6")
+    f = tmp_path / "plant.yaml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=r"hydraulics: relief_pressure_pa must be at least"):
+        load_plant(f)
+
+
+def test_missing_key_and_missing_file(tmp_path: Path) -> None:
+    f = tmp_path / "plant.yaml"
+    f.write_text("mechanics: {mass_kg: 40}\n")
+    with pytest.raises(ConfigError, match=r"mechanics\.viscous_damping_n_s_per_m: missing required key"):
+        load_plant(f)
+    with pytest.raises(ConfigError, match="file not found"):
+        load_plant(tmp_path / "nope.yaml")
+
+
+def test_scientific_notation_without_sign_is_a_float(tmp_path: Path) -> None:
+    assert load_plant().mechanics.end_stop_stiffness_n_per_m == 2.0e7
+
+
+def test_cli_exit_code_2_and_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "s.yaml"
+    bad.write_text("name: x\nfaults: [{id: L9}]\n")
+    assert ehfdi(["demo", "--scenario", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "faults[0].id" in err and "unknown fault id 'L9'" in err
+    assert ehfdi(["demo", "--scenario", "no-such-scenario"]) == 2
+    assert "no such scenario" in capsys.readouterr().err
+
+
+def test_cli_bad_config_in_a_subprocess_prints_no_traceback(tmp_path: Path) -> None:
+    bad = tmp_path / "node.yaml"
+    bad.write_text("node: {watchdog_s: 0}\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "service.cli.main", "sim-node", "--config", str(bad)],
+        capture_output=True, text=True, timeout=60, cwd=REPO,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "node.watchdog_s: must be > 0" in proc.stderr
+
+
+def test_every_subcommand_has_help(capsys: pytest.CaptureFixture[str]) -> None:
+    for cmd in ("demo", "sim-node", "inject"):
+        with pytest.raises(SystemExit) as info:
+            ehfdi([cmd, "--help"])
+        assert info.value.code == 0
+        out = capsys.readouterr().out
+        assert "usage: ehfdi " + cmd in out
+    with pytest.raises(SystemExit):
+        ehfdi(["sim-node", "--help"])
+    assert "--interface" in capsys.readouterr().out

@@ -1,0 +1,39 @@
+"""`ehfdi demo`: the main job end to end on the virtual bus."""
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+from service.cli.demo import run_scenario
+from service.cli.main import main as ehfdi
+from sim_node.scenario import load_scenario
+
+
+def test_demo_json_summary(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "demo.json"
+    assert ehfdi(["demo", "--scenario", "L1", "--duration", "10", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "tracking RMS 2 s..fault [mm]" in text and "P1 range [MPa]" in text
+    data = json.loads(out.read_text())
+    assert data["scenario"] == "L1" and data["mode"] == "lockstep"
+    assert data["fault_onset_s"] == 8.0
+    # the P loop tracks to within a few mm and the leakage fault degrades it
+    assert 0 < data["tracking_rms_before_fault_m"] < 0.005
+    assert data["tracking_rms_after_fault_m"] > data["tracking_rms_before_fault_m"]
+    assert data["lockstep_timeouts"] == 0 and data["watchdog_trips"] == 0
+    assert data["rejected_frames"] == 0
+    assert 0.0 < data["p1_range_pa"][0] < data["p1_range_pa"][1] < 7.0e6
+
+
+def test_demo_is_deterministic_in_lockstep() -> None:
+    sc = replace(load_scenario("healthy"), duration_s=3.0)
+    a, b = run_scenario(sc), run_scenario(sc)
+    assert a.tracking_rms_m == b.tracking_rms_m and a.p1_range_pa == b.p1_range_pa
+
+
+def test_demo_realtime_mode_runs() -> None:
+    sc = replace(load_scenario("healthy"), duration_s=2.5)
+    s = run_scenario(sc, realtime=True)
+    assert s.mode == "realtime"
+    assert s.realtime_factor <= 1.05
+    assert s.tracking_rms_m < 0.005

@@ -1,0 +1,50 @@
+"""Sim node and `ehfdi inject` as two OS processes, over python-can's udp_multicast bus
+inside a private network namespace (loopback only: nothing leaves the machine)."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+GROUP = "239.74.163.2"
+
+SCRIPT = f"""
+set -e
+ip link set lo up
+ip link set lo multicast on
+ip route add 224.0.0.0/4 dev lo
+EHFDI="{sys.executable} -m service.cli.main"
+$EHFDI sim-node --lockstep -i udp_multicast -c {GROUP} 2>node.err &
+NODE=$!
+sleep 3
+set +e
+$EHFDI inject L1 --timeout 5 -i udp_multicast -c {GROUP}; echo "inject=$?"
+$EHFDI inject L1 --clear --timeout 5 -i udp_multicast -c {GROUP}; echo "clear=$?"
+kill -INT $NODE; wait $NODE; echo "node=$?"
+cat node.err
+"""
+
+
+def _netns_available() -> bool:
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        return False
+    probe = subprocess.run(["unshare", "-n", "true"], capture_output=True)
+    return probe.returncode == 0
+
+
+@pytest.mark.skipif(
+    not _netns_available(), reason="needs `unshare -n` (root or user namespaces) and iproute2"
+)
+def test_inject_across_processes(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        ["unshare", "-n", "bash", "-c", SCRIPT],
+        capture_output=True, text=True, timeout=120, cwd=tmp_path,
+        env={"PATH": "/usr/sbin:/usr/bin:/sbin:/bin", "PYTHONPATH": str(REPO)},
+    )
+    out = proc.stdout
+    assert "INJECT INTERNAL_LEAKAGE accepted; active faults: INTERNAL_LEAKAGE" in out, out + proc.stderr
+    assert "inject=0" in out and "clear=0" in out
+    assert "node=0" in out and "sim-node: stopped at" in out, out
