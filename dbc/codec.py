@@ -54,6 +54,7 @@ __all__ = [
     "ENUM_SIGNALS",
     "MESSAGE_NAMES",
     "AccommodationState",
+    "Buffer",
     "Codec",
     "CommFault",
     "ControlWord",
@@ -88,6 +89,7 @@ DBC_PATH: Final = Path(__file__).with_name("ehfdi.dbc")
 """The contract's DBC file, next to this module."""
 
 Buffer: TypeAlias = bytes | bytearray | memoryview
+"""What ``decode``/``receive`` accept as frame data (python-can gives a bytearray)."""
 
 
 @lru_cache(maxsize=4)
@@ -626,7 +628,7 @@ class Codec:
 
     ``Codec()`` uses the contract DBC (:func:`load_database`). SENSOR_DATA and VALVE_CMD
     use hand-written bit arithmetic (byte-identical to cantools, a few us); the other
-    messages go through cantools (about 20 us).
+    messages go through cantools (roughly 10-40 us, see ``scripts/bench_codec.py``).
     """
 
     def __init__(self, database: Database | None = None) -> None:
@@ -900,6 +902,15 @@ class Codec:
         self._spool = s["VALVE_CMD", "SpoolSetpoint"]
         self._states = _enum_table(NodeState, s["SENSOR_DATA", "NodeState"])
         self._words = _enum_table(ControlWord, s["VALVE_CMD", "ControlWord"])
+        pos_div, spool_div = self._pos.reciprocal, self._spool.reciprocal
+        if pos_div is None or spool_div is None or self._p1.lo != 0 or self._p2.lo != 0:
+            raise ValueError("SENSOR_DATA/VALVE_CMD scaling or range unfit for the fast path")
+        # decode constants: (pos lo, pos hi, p1 hi, p2 hi, pos divisor, p scale)
+        self._sensor_k = (
+            int(self._pos.lo), int(self._pos.hi), int(self._p1.hi), int(self._p2.hi),
+            pos_div, float(self._p1.scale),
+        )
+        self._spool_k = (int(self._spool.lo), int(self._spool.hi), spool_div)
 
     def _encode_sensor(self, m: SensorData) -> bytes:
         """SENSOR_DATA by bit arithmetic: byte-identical to cantools + profile-2 CRC."""
@@ -921,19 +932,14 @@ class Codec:
             return Rejected(RejectReason.CRC, arbitration_id, "SENSOR_DATA: bad CRC")
         v = int.from_bytes(data, "little")
         state = self._states[(v >> 12) & 0x0F]
-        pos = (v >> 16) & 0xFFFFF
-        pos -= (pos & 0x80000) << 1
+        pos = (((v >> 16) & 0xFFFFF) ^ 0x80000) - 0x80000  # sign-extend 20 bits
         p1 = (v >> 36) & 0x3FFF
         p2 = v >> 50
-        pos_s, p1_s, p2_s = self._pos, self._p1, self._p2
-        if state is None or not (
-            pos_s.lo <= pos <= pos_s.hi and p1_s.lo <= p1 <= p1_s.hi and p2_s.lo <= p2 <= p2_s.hi
-        ):
+        pos_lo, pos_hi, p1_hi, p2_hi, pos_div, p_scale = self._sensor_k
+        if state is None or not (pos_lo <= pos <= pos_hi and p1 <= p1_hi and p2 <= p2_hi):
             detail = f"SENSOR_DATA: state={(v >> 12) & 0x0F} pos={pos} p1={p1} p2={p2} counts"
             return Rejected(RejectReason.RANGE, arbitration_id, detail)
-        return SensorData(
-            counter, state, pos_s.physical(pos), p1_s.physical(p1), p2_s.physical(p2)
-        )
+        return SensorData(counter, state, pos / pos_div, p1 * p_scale, p2 * p_scale)
 
     def _encode_command(self, m: ValveCommand) -> bytes:
         """VALVE_CMD by bit arithmetic: byte-identical to cantools + profile-2 CRC."""
@@ -953,13 +959,12 @@ class Codec:
         if data[0] != crc8_autosar_profile2(data, self._ids_command[counter]):
             return Rejected(RejectReason.CRC, arbitration_id, "VALVE_CMD: bad CRC")
         word = self._words[data[2] & 0x0F]
-        spool = data[3] | data[4] << 8
-        spool -= (spool & 0x8000) << 1
-        spool_s = self._spool
-        if word is None or not spool_s.lo <= spool <= spool_s.hi:
+        spool = ((data[3] | data[4] << 8) ^ 0x8000) - 0x8000  # sign-extend 16 bits
+        spool_lo, spool_hi, spool_div = self._spool_k
+        if word is None or not spool_lo <= spool <= spool_hi:
             detail = f"VALVE_CMD: control_word={data[2] & 0x0F} spool={spool} counts"
             return Rejected(RejectReason.RANGE, arbitration_id, detail)
-        return ValveCommand(counter, data[1] >> 4, word, spool_s.physical(spool))
+        return ValveCommand(counter, data[1] >> 4, word, spool / spool_div)
 
 
 def _fast_count(sig: _Sig, value: float) -> int:
@@ -1064,14 +1069,15 @@ class Receiver:
         self, arbitration_id: int, data: Buffer, is_extended: bool, is_remote: bool,
         is_error: bool,
     ) -> Decoded | Rejected:
-        name = None if is_extended or is_error else self._codec.message_name(arbitration_id)
-        if name is not None and arbitration_id not in self._accept:
-            return Rejected(RejectReason.OTHER, arbitration_id, f"{name} not accepted")
+        if arbitration_id not in self._accept and not (is_extended or is_error):
+            name = self._codec.message_name(arbitration_id)
+            if name is not None:
+                return Rejected(RejectReason.OTHER, arbitration_id, f"{name} not accepted")
         result = self._codec.decode(
             arbitration_id, data, is_extended=is_extended, is_remote=is_remote,
             is_error=is_error,
         )
-        rx = None if isinstance(result, Rejected) else self._rx.get(arbitration_id)
+        rx = None if result.__class__ is Rejected else self._rx.get(arbitration_id)
         if rx is None:
             return result
         last, counter = rx.last, data[1] & 0x0F
@@ -1079,5 +1085,6 @@ class Receiver:
         self._status[arbitration_id] = status
         if status.accepted:
             return result
+        name = self._codec.message_name(arbitration_id)
         detail = f"{name}: {status.name} counter {counter} after {last}"
         return Rejected(RejectReason.COUNTER, arbitration_id, detail)

@@ -81,8 +81,8 @@ def crc8_autosar_profile2(payload: bytes | bytearray | memoryview, data_id: int)
         raise ValueError(f"data_id must be 0..255, got {data_id}")
     table = _TABLE
     crc = _INIT
-    for i in range(1, len(payload)):
-        crc = table[crc ^ payload[i]]
+    for byte in payload[1:]:
+        crc = table[crc ^ byte]
     return table[crc ^ data_id] ^ _XOR_OUT
 
 
@@ -156,10 +156,7 @@ class E2EStatus(Enum):
     @property
     def accepted(self) -> bool:
         """True when a frame with this status should be used."""
-        return self in _ACCEPTED
-
-
-_ACCEPTED: Final = frozenset({E2EStatus.INITIAL, E2EStatus.OK, E2EStatus.OK_SOME_LOST})
+        return self is not E2EStatus.REPEATED and self is not E2EStatus.WRONG_SEQUENCE
 
 
 class CounterRx:

@@ -1,0 +1,117 @@
+"""Micro-benchmark of the ehfdi codec: median time per call [us] of each message's
+encode, decode and receive (decode + counter check), plus the CRC and cantools
+references. Uses timeit (autorange, 7 repeats, median).
+
+Usage: ``python scripts/bench_codec.py [--repeat N]``. Prints a table and, as the last
+line, one JSON object ``{"unit": "us", "messages": {NAME: {"encode": ..., "decode": ...,
+"receive": ...}}, "reference": {...}}``.
+"""
+
+import argparse
+import dataclasses
+import itertools
+import json
+import statistics
+import sys
+import timeit
+from collections.abc import Callable
+from pathlib import Path
+
+from cantools.autosar.end_to_end import compute_profile2_crc
+
+try:
+    from dbc import codec as c
+    from dbc.e2e import crc8_autosar_profile2
+except ModuleNotFoundError:  # a checkout without `pip install -e .`
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from dbc import codec as c
+    from dbc.e2e import crc8_autosar_profile2
+
+SAMPLES: tuple[c.Message, ...] = (
+    c.SensorData(0, c.NodeState.ACTIVE, 0.012345, 3.5e6, 1.2e6),
+    c.ValveCommand(0, 0, c.ControlWord.ACTIVE, -0.25),
+    c.NodeStatus(0, c.NodeState.ACTIVE, c.FaultReaction.NONE, True, True, c.RejectCounts(1)),
+    c.ServiceStatus(0, c.ServiceState.RUNNING, c.CommFault.OK, c.ControllerKind.ARC,
+                    c.RejectCounts()),
+    c.FaultStatus(0, c.DetectedClass.LEAKAGE, c.IsolatedFault.INTERNAL_LEAKAGE,
+                  c.AccommodationState.ACTIVE, True, 12.345),
+    c.FaultEstimate(0, c.IsolatedFault.INTERNAL_LEAKAGE, 2.5e-13),
+    c.FaultInject(c.FaultKind.INTERNAL_LEAKAGE, c.InjectAction.INJECT, 2.0, 3e-13, 1, 0),
+    c.FaultInjectAck(c.FaultKind.INTERNAL_LEAKAGE, c.InjectAction.INJECT,
+                     c.InjectResult.ACCEPTED, 1, 2),
+)
+
+
+def median_us(func: Callable[[], object], repeat: int) -> float:
+    """Median time of one call of ``func`` [us] over ``repeat`` timeit runs."""
+    timer = timeit.Timer(func)
+    number, _ = timer.autorange()
+    runs = timer.repeat(repeat=repeat, number=number)
+    return statistics.median(runs) / number * 1e6
+
+
+def frames_of(codec: c.Codec, msg: c.Message) -> list[tuple[int, bytes]]:
+    """16 frames of ``msg`` with consecutive counters (one frame if it has none)."""
+    if not hasattr(msg, "counter"):
+        return [codec.encode(msg)]
+    return [codec.encode(dataclasses.replace(msg, counter=k)) for k in range(16)]  # type: ignore[arg-type]
+
+
+def bench_message(codec: c.Codec, msg: c.Message, repeat: int) -> dict[str, float]:
+    """Encode/decode/receive medians [us] of one message."""
+    name = c.MESSAGE_NAMES[type(msg)]
+    arbitration_id, data = codec.encode(msg)
+    assert not isinstance(codec.decode(arbitration_id, data), c.Rejected)
+    receiver = c.Receiver(codec, {name})
+    frames = itertools.cycle(frames_of(codec, msg))
+
+    def receive() -> object:
+        frame_id, payload = next(frames)
+        return receiver.receive(frame_id, payload)
+
+    result = {
+        "encode": median_us(lambda: codec.encode(msg), repeat),
+        "decode": median_us(lambda: codec.decode(arbitration_id, data), repeat),
+        "receive": median_us(receive, repeat),
+    }
+    assert receiver.counts == c.RejectCounts(), receiver.counts
+    return result
+
+
+def bench_reference(codec: c.Codec, repeat: int) -> dict[str, float]:
+    """CRC (ours vs cantools) and cantools' own SENSOR_DATA encode/decode [us]."""
+    _, data = codec.encode(SAMPLES[0])
+    message = codec.database.get_message_by_name("SENSOR_DATA")
+    signals = message.decode(data, decode_choices=False)
+    assert isinstance(signals, dict)
+    return {
+        "crc8_profile2": median_us(lambda: crc8_autosar_profile2(data, 0x42), repeat),
+        "cantools_profile2_crc": median_us(lambda: compute_profile2_crc(data, 0x42), repeat),
+        "cantools_sensor_encode": median_us(lambda: message.encode(signals), repeat),
+        "cantools_sensor_decode": median_us(
+            lambda: message.decode(data, decode_choices=False), repeat
+        ),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print the table; the last line is JSON."""
+    parser = argparse.ArgumentParser(description="ehfdi codec micro-benchmark")
+    parser.add_argument("--repeat", type=int, default=7, help="timeit repeats (median)")
+    args = parser.parse_args(argv)
+    codec = c.Codec()
+    results = {c.MESSAGE_NAMES[type(m)]: bench_message(codec, m, args.repeat) for m in SAMPLES}
+    reference = bench_reference(codec, args.repeat)
+    print(f"{'message':18} {'encode us':>10} {'decode us':>10} {'receive us':>11}")
+    for name, r in results.items():
+        print(f"{name:18} {r['encode']:>10.2f} {r['decode']:>10.2f} {r['receive']:>11.2f}")
+    for name, value in reference.items():
+        print(f"{name:30} {value:>8.2f} us")
+    rounded = {n: {k: round(v, 3) for k, v in r.items()} for n, r in results.items()}
+    reference = {k: round(v, 3) for k, v in reference.items()}
+    print(json.dumps({"unit": "us", "messages": rounded, "reference": reference}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
