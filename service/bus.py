@@ -8,7 +8,6 @@ that :func:`can.cli.add_bus_arguments` defines (``-i``, ``-c``, ``-b``, ``--bus-
 import argparse
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any
 
 import can
@@ -24,7 +23,7 @@ class BusConfig:
     interface: str = "virtual"
     channel: str = "ehfdi"
     bitrate: int = 1_000_000
-    kwargs: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.interface not in can.VALID_INTERFACES:

@@ -125,7 +125,7 @@ def _convert(tp: Any, value: Any, source: str, path: str) -> Any:
         if not isinstance(value, Mapping):
             raise ConfigError(source, path, f"must be a mapping, got {type(value).__name__}")
         key_tp, val_tp = args if args else (str, Any)
-        return types.MappingProxyType(
+        return dict(
             {
                 _convert(key_tp, k, source, _join(path, str(k))): _convert(
                     val_tp, v, source, _join(path, str(k))

@@ -3,10 +3,11 @@
 ``sample(t)`` returns position, velocity, acceleration and jerk [m, m/s, m/s^2, m/s^3]:
 the ARC needs x_d and its first three derivatives (docs/controller.md).
 
-- ``sine``: x_d = A s(t) sin(2 pi f t) with the quintic taper s(t) = 10 r^3 - 15 r^4 + 6 r^5,
-  r = min(t / taper_s, 1): amplitude fades in over ``taper_s`` with continuous velocity and
-  acceleration (REFERENCE_PLANT.md: 50 mm, 0.5 Hz, 1 s taper).
-- ``point_to_point``: rest-to-rest quintic moves start -> end -> start ..., each lasting
+- ``sine``: x_d = A s(t) sin(2 pi f t) with the taper s(t) = 35 r^4 - 84 r^5 + 70 r^6 - 20 r^7,
+  r = min(t / taper_s, 1): amplitude fades in over ``taper_s`` with continuous velocity,
+  acceleration and jerk (REFERENCE_PLANT.md: 50 mm, 0.5 Hz, 1 s taper).
+- ``point_to_point``: rest-to-rest moves (the same 7th-order polynomial: a
+  quintic-like profile whose jerk is continuous too) start -> end -> start ..., each lasting
   ``move_s`` and followed by ``dwell_s`` at rest.
 """
 
@@ -37,14 +38,19 @@ class TrajectoryPoint:
     jerk_m_per_s3: float
 
 
-def _quintic(r: float) -> tuple[float, float, float, float]:
-    """s(r) = 10 r^3 - 15 r^4 + 6 r^5 and its first three derivatives in r, r in [0, 1]."""
+def _septic(r: float) -> tuple[float, float, float, float]:
+    """s(r) = 35 r^4 - 84 r^5 + 70 r^6 - 20 r^7 and its first three derivatives, r in [0, 1].
+
+    Rest to rest with zero velocity, acceleration and jerk at both ends, so the ARC's
+    alpha2 derivative (which contains the jerk of x1d) stays continuous.
+    """
+    q = 1.0 - r
     r2 = r * r
     return (
-        r2 * r * (10.0 - 15.0 * r + 6.0 * r2),
-        30.0 * r2 * (1.0 - r) ** 2,
-        60.0 * r * (1.0 - 3.0 * r + 2.0 * r2),
-        60.0 * (1.0 - 6.0 * r + 6.0 * r2),
+        r2 * r2 * (35.0 - 84.0 * r + 70.0 * r2 - 20.0 * r2 * r),
+        140.0 * r2 * r * q**3,
+        420.0 * r2 * q * q * (1.0 - 2.0 * r),
+        840.0 * r * q * (1.0 - 5.0 * r + 5.0 * r2),
     )
 
 
@@ -69,7 +75,7 @@ class Trajectory:
             return TrajectoryPoint(*g)
         if t <= 0.0:
             return TrajectoryPoint(0.0, 0.0, 0.0, 0.0)
-        s0, s1, s2, s3 = _quintic(t / c.taper_s)
+        s0, s1, s2, s3 = _septic(t / c.taper_s)
         k = 1.0 / c.taper_s
         s = (s0, s1 * k, s2 * k * k, s3 * k**3)
         # Leibniz rule for the derivatives of s(t) g(t)
@@ -90,7 +96,7 @@ class Trajectory:
         a, b = (c.start_m, c.end_m) if n % 2 == 0 else (c.end_m, c.start_m)
         if tau >= c.move_s:
             return TrajectoryPoint(b, 0.0, 0.0, 0.0)
-        s0, s1, s2, s3 = _quintic(tau / c.move_s)
+        s0, s1, s2, s3 = _septic(tau / c.move_s)
         d = b - a
         k = 1.0 / c.move_s
         return TrajectoryPoint(a + d * s0, d * s1 * k, d * s2 * k * k, d * s3 * k**3)

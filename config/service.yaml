@@ -1,0 +1,54 @@
+# The supervisory service's own knowledge of the axis and its tuning.
+# Nominal values and uncertainty sets: REFERENCE_PLANT.md, "What the service may assume".
+# Never read by the simulator, and the service never reads config/plant.yaml.
+controller: arc              # arc | pid (baseline)
+trajectory: {kind: sine, amplitude_m: 0.05, frequency_hz: 0.5, taper_s: 1.0}
+model:
+  area_head_m2: 4.91e-4
+  area_rod_m2: 2.90e-4
+  volume_head_m3: 1.2e-4
+  volume_rod_m3: 1.0e-4
+  supply_pressure_pa: 7.0e6
+  return_pressure_pa: 0.0
+  position_limit_m: 0.1
+  coulomb_smoothing_m_per_s: 0.005
+  mass_kg: {nominal: 40.0, min: 30.0, max: 60.0}
+  viscous_damping_n_s_per_m: {nominal: 45.0, min: 20.0, max: 100.0}
+  coulomb_friction_n: {nominal: 52.0, min: 0.0, max: 100.0}     # not in the reference bounds: our choice
+  lumped_force_n: {nominal: 0.0, min: -100.0, max: 100.0}
+  bulk_modulus_pa: {nominal: 2.0e8, min: 1.4e8, max: 2.8e8}
+  flow_gain_m3_per_s_sqrt_pa: {nominal: 8.91e-8, min: 8.019e-8, max: 9.801e-8}
+  internal_leakage_m3_per_s_pa: {nominal: 1.0e-13, min: 0.0, max: 5.0e-13}
+  external_leakage_1_m3_per_s_pa: {nominal: 0.0, min: 0.0, max: 2.0e-13}
+  external_leakage_2_m3_per_s_pa: {nominal: 0.0, min: 0.0, max: 2.0e-13}
+  force_uncertainty_n: 30.0          # |Delta_1|
+  flow_uncertainty_fraction: 0.02    # |Delta_2|, |Delta_3| as a fraction of rated flow
+  rated_pressure_drop_pa: 3.5e6      # rated flow = k_q sqrt(this) at u = 1
+arc:
+  pressure_scale_pa: 1.0e5           # S_c3: pressures in bar inside the controller
+  k1_per_s: 120.0
+  k2s: 60.0
+  k3s: 100.0
+  w3: 0.01
+  adaptation_rates: [10.0, 10.0, 10.0, 500.0, 0.2, 0.2]   # theta1 (mass), b, F_c, d_n, beta, beta*k_q
+  velocity_observer_rad_per_s: 1000.0
+  adapt: true
+  predict_delay: true               # control the state predicted one period ahead (transport delay)
+pid:
+  kp_per_m: 28.34
+  ki_per_m_s: 3578.0
+  kd_s_per_m: 0.0
+  kff_s_per_m: 2.721
+  derivative_filter_hz: 50.0
+  integrator_limit: 0.3
+runtime:
+  period_s: 0.001
+  sensor_timeout_s: 0.005            # no valid sensor frame this long -> safe state
+  status_period_s: 0.05              # SERVICE_STATUS heartbeat
+  max_counter_delta: 3
+  degraded_hold_s: 1.0               # lost frames flag DEGRADED for this long
+  safe_command_period_s: 0.01        # HOLD commands while in the safe state
+bus:
+  interface: virtual
+  channel: ehfdi
+  bitrate: 1000000

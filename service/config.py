@@ -1,0 +1,112 @@
+"""``config/service.yaml``: everything the service knows (never the simulator's truth).
+
+The model section holds the nominal values and uncertainty sets of REFERENCE_PLANT.md
+("What the service may assume"); the controller sections hold gains. Parsed once into
+frozen dataclasses (service/config_io.py).
+"""
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from service.bus import BusConfig
+from service.config_io import bounded, from_mapping, load_yaml, repo_config_dir
+from service.trajectory import TrajectoryConfig
+
+
+@dataclass(frozen=True, slots=True)
+class Bounds:
+    """A nominal value and its uncertainty set [min, max]."""
+
+    nominal: float
+    min: float
+    max: float
+
+    def __post_init__(self) -> None:
+        if not self.min <= self.nominal <= self.max:
+            raise ValueError(f"need min <= nominal <= max, got {self.min}, {self.nominal}, {self.max}")
+
+
+@dataclass(frozen=True, slots=True)
+class ModelConfig:
+    """Geometry (known) and uncertain parameters of the axis, SI units."""
+
+    mass_kg: Bounds
+    viscous_damping_n_s_per_m: Bounds
+    coulomb_friction_n: Bounds
+    lumped_force_n: Bounds
+    bulk_modulus_pa: Bounds
+    flow_gain_m3_per_s_sqrt_pa: Bounds
+    internal_leakage_m3_per_s_pa: Bounds
+    external_leakage_1_m3_per_s_pa: Bounds
+    external_leakage_2_m3_per_s_pa: Bounds
+    area_head_m2: float = bounded(gt=0.0)
+    area_rod_m2: float = bounded(gt=0.0)
+    volume_head_m3: float = bounded(gt=0.0)
+    volume_rod_m3: float = bounded(gt=0.0)
+    supply_pressure_pa: float = bounded(gt=0.0)
+    return_pressure_pa: float = bounded(ge=0.0)
+    position_limit_m: float = bounded(gt=0.0)
+    coulomb_smoothing_m_per_s: float = bounded(gt=0.0)
+    force_uncertainty_n: float = bounded(ge=0.0)
+    flow_uncertainty_fraction: float = bounded(ge=0.0, le=1.0)
+    rated_pressure_drop_pa: float = bounded(gt=0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class ArcConfig:
+    """Gains of the adaptive robust controller (docs/controller.md)."""
+
+    adaptation_rates: tuple[float, float, float, float, float, float]
+    k1_per_s: float = bounded(gt=0.0)
+    k2s: float = bounded(gt=0.0)
+    k3s: float = bounded(gt=0.0)
+    w3: float = bounded(gt=0.0)
+    velocity_observer_rad_per_s: float = bounded(gt=0.0)
+    pressure_scale_pa: float = bounded(1.0e5, gt=0.0)
+    adapt: bool = True
+    predict_delay: bool = True
+    prediction_horizon_s: float = bounded(0.001, ge=0.0, le=0.02)
+
+
+@dataclass(frozen=True, slots=True)
+class PidConfig:
+    """PID + velocity feed-forward baseline: u = kp e + ki int e + kd de/dt + kff v_d."""
+
+    kp_per_m: float = bounded(ge=0.0)
+    ki_per_m_s: float = bounded(ge=0.0)
+    kd_s_per_m: float = bounded(ge=0.0)
+    kff_s_per_m: float = bounded(ge=0.0)
+    derivative_filter_hz: float = bounded(gt=0.0)
+    integrator_limit: float = bounded(gt=0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class RuntimeConfig:
+    period_s: float = bounded(0.001, gt=0.0, le=0.1)
+    sensor_timeout_s: float = bounded(0.005, gt=0.0, le=10.0)
+    status_period_s: float = bounded(0.05, gt=0.0, le=10.0)
+    max_counter_delta: int = bounded(3, ge=1, le=14)
+    degraded_hold_s: float = bounded(1.0, ge=0.0)
+    safe_command_period_s: float = bounded(0.01, gt=0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class ServiceConfig:
+    model: ModelConfig
+    arc: ArcConfig
+    pid: PidConfig
+    controller: Literal["arc", "pid"] = "arc"
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+    bus: BusConfig = field(default_factory=BusConfig)
+
+
+def default_service_path() -> Path:
+    return repo_config_dir() / "service.yaml"
+
+
+def load_service_config(path: str | Path | None = None) -> ServiceConfig:
+    """Load ``config/service.yaml`` (or ``path``). Raises ConfigError."""
+    p = Path(path) if path is not None else default_service_path()
+    return from_mapping(ServiceConfig, load_yaml(p), source=str(p))

@@ -1,0 +1,139 @@
+"""Service model and ARC math: derivative checks against the simulator's right-hand side
+and finite differences, projection bounds under adversarial input, observer poles."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from service.arc import ArcController
+from service.config import ServiceConfig, load_service_config
+from service.model import TH_BETA, TH_Q, ScaledModel
+from service.trajectory import Trajectory, TrajectoryConfig, TrajectoryPoint
+from service.velocity import VelocityObserver
+from sim_node.params import PlantConfig, to_array
+from sim_node.plant import rhs
+
+
+@pytest.fixture(scope="module")
+def cfg() -> ServiceConfig:
+    return load_service_config()
+
+
+@pytest.fixture(scope="module")
+def model(cfg: ServiceConfig) -> ScaledModel:
+    return ScaledModel(cfg.model, cfg.arc.pressure_scale_pa)
+
+
+def _nominal_lossless_plant(plant: PlantConfig) -> np.ndarray:
+    h = dataclasses.replace(plant.hydraulics, internal_leakage_m3_per_s_pa=0.0)
+    return to_array(dataclasses.replace(plant, hydraulics=h))
+
+
+@settings(max_examples=300, deadline=None)
+@given(x1=st.floats(-0.09, 0.09), x2=st.floats(-0.3, 0.3), p1=st.floats(0.5e6, 6.5e6),
+       p2=st.floats(0.5e6, 6.5e6), u=st.floats(-1.0, 1.0))
+def test_model_matches_simulator_rhs(plant, model: ScaledModel, x1, x2, p1, p2, u) -> None:
+    """(M1), (M2) at nominal parameters against sim_node.plant.rhs (spool at x_v = u)."""
+    p = _nominal_lossless_plant(plant)
+    _, acc, dp1, dp2, _, _ = rhs(x1, x2, p1, p2, u, 0.0, u, 0.0, p)
+    th = model.theta.nominal
+    pl = model.load_pressure(p1, p2)
+    assert model.acceleration(th, pl, x2) * th[0] == pytest.approx(acc * th[0], abs=1e-9)
+    pl_dot = (dp1 - model.abar * dp2) / model.sc
+    g = model.flow_gain(x1, p1, p2, u >= 0.0)
+    want = -th[TH_BETA] * model.f_v(x1) * x2 + th[TH_Q] * g * u
+    # the simulator regularises sqrt below 10 kPa: < 0.2 % at >= 0.5 MPa drops
+    assert pl_dot == pytest.approx(want, rel=3e-3, abs=1e-6 * (abs(want) + 1))
+
+
+def _ref(t: float) -> TrajectoryPoint:
+    return Trajectory(TrajectoryConfig(taper_s=0.0)).sample(t)
+
+
+@pytest.mark.parametrize("kind", ["sine", "point_to_point"])
+def test_trajectory_derivatives_match_finite_differences(kind: str) -> None:
+    tr = Trajectory(TrajectoryConfig(kind=kind, taper_s=1.0, move_s=0.8, dwell_s=0.5))
+    h = 1e-6
+    for t in np.linspace(0.05, 3.9, 40):
+        a, b, c = tr.sample(t - h), tr.sample(t), tr.sample(t + h)
+        assert (c.position_m - a.position_m) / (2 * h) == pytest.approx(b.velocity_m_per_s, abs=1e-6)
+        assert (c.velocity_m_per_s - a.velocity_m_per_s) / (2 * h) == pytest.approx(
+            b.acceleration_m_per_s2, abs=1e-5)
+        assert (c.acceleration_m_per_s2 - a.acceleration_m_per_s2) / (2 * h) == pytest.approx(
+            b.jerk_m_per_s3, abs=1e-3, rel=1e-5)
+
+
+def test_alpha2_partials_match_finite_differences(cfg: ServiceConfig, model: ScaledModel) -> None:
+    arc = ArcController(model, cfg.arc, cfg.runtime.period_s)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        th = model.theta.lower + rng.random(6) * (model.theta.upper - model.theta.lower)
+        t, x1, x2 = rng.uniform(0, 2), rng.uniform(-0.05, 0.05), rng.uniform(-0.2, 0.2)
+        _, _, _, a0, da_dx1, da_dx2 = arc.alpha2_terms(_ref(t), x1, x2, th)
+        h = 1e-7
+        f = lambda t_, x1_, x2_: arc.alpha2_terms(_ref(t_), x1_, x2_, th)[3]  # noqa: E731
+        assert (f(t, x1 + h, x2) - f(t, x1 - h, x2)) / (2 * h) == pytest.approx(da_dx1, rel=1e-5)
+        assert (f(t, x1, x2 + h) - f(t, x1, x2 - h)) / (2 * h) == pytest.approx(da_dx2, rel=1e-4)
+        ht = 1e-6
+        dt_num = (f(t + ht, x1, x2) - f(t - ht, x1, x2)) / (2 * ht)
+        assert dt_num == pytest.approx(arc.alpha2_dt(_ref(t), th), rel=1e-4, abs=1e-3)
+
+
+def test_alpha2_total_derivative_along_a_motion(cfg: ServiceConfig, model: ScaledModel) -> None:
+    """d alpha2/dt along x1(t), x2(t) = chain rule with the true x2' (no estimate error)."""
+    arc = ArcController(model, cfg.arc, cfg.runtime.period_s)
+    th = model.theta.nominal
+    x1 = lambda t: 0.04 * math.sin(2.0 * t) + 0.001  # noqa: E731
+    x2 = lambda t: 0.08 * math.cos(2.0 * t)  # noqa: E731
+    x2dot = lambda t: -0.16 * math.sin(2.0 * t)  # noqa: E731
+    h = 1e-6
+    for t in np.linspace(0.1, 3.0, 20):
+        a = lambda s: arc.alpha2_terms(_ref(s), x1(s), x2(s), th)[3]  # noqa: E731
+        num = (a(t + h) - a(t - h)) / (2 * h)
+        _, _, _, _, dx1, dx2 = arc.alpha2_terms(_ref(t), x1(t), x2(t), th)
+        ana = dx1 * x2(t) + dx2 * x2dot(t) + arc.alpha2_dt(_ref(t), th)
+        assert num == pytest.approx(ana, rel=1e-4, abs=1e-3)
+
+
+def test_command_sign_follows_alpha3_and_is_continuous(cfg: ServiceConfig, model: ScaledModel) -> None:
+    """u = alpha3 / (thq G(sign alpha3)): no jump when alpha3 crosses zero."""
+    arc = ArcController(model, dataclasses.replace(cfg.arc, adapt=False), cfg.runtime.period_s)
+    ref = TrajectoryPoint(0.0, 0.0, 0.0, 0.0)
+    us = []
+    for p1 in np.linspace(2.0e6 - 2000, 2.0e6 + 2000, 401):
+        out = arc.step(ref, 0.0, 0.0, p1, 3.39e6, 1)
+        us.append(out.command)
+        assert math.copysign(1.0, out.command) == math.copysign(1.0, out.alpha3) or out.command == 0
+    assert np.max(np.abs(np.diff(us))) < 2e-3  # smooth through the land switch
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.floats(-0.2, 0.2), st.floats(-5.0, 5.0), st.floats(0.0, 1e7),
+                          st.floats(0.0, 1e7), st.floats(0.0, 5.0)), min_size=1, max_size=60))
+def test_projection_keeps_estimates_in_bounds_under_adversarial_input(cfg, model, samples) -> None:
+    fast = dataclasses.replace(cfg.arc, adaptation_rates=(1e3, 1e3, 1e3, 1e4, 1e3, 1e3))
+    arc = ArcController(model, fast, cfg.runtime.period_s)
+    tr = Trajectory(cfg.trajectory)
+    for x1, x2, p1, p2, t in samples:
+        out = arc.step(tr.sample(t), x1, x2, p1, p2, 3)
+        assert np.all(arc.theta_hat >= model.theta.lower) and np.all(arc.theta_hat <= model.theta.upper)
+        assert math.isfinite(out.command) and -1.0 <= out.command <= 1.0
+
+
+def test_velocity_observer_poles_and_convergence() -> None:
+    obs = VelocityObserver(300.0, 1e-3)
+    p = math.exp(-0.3)
+    a = np.array([[1.0, 1e-3], [0.0, 1.0]])
+    lc = np.array([[obs.l1, 0.0], [obs.l2, 0.0]])
+    eig = np.linalg.eigvals((np.eye(2) - lc) @ a)
+    assert np.allclose(eig, [p, p], atol=1e-6)
+    # known motion x = 0.05 sin(pi t), exact acceleration: the estimate converges to v
+    obs.reset(0.0)
+    for k in range(1, 2000):
+        t = k * 1e-3
+        v = obs.update(0.05 * math.sin(math.pi * t), -0.05 * math.pi**2 * math.sin(math.pi * t))
+    assert v == pytest.approx(0.05 * math.pi * math.cos(math.pi * t), abs=1e-4)
