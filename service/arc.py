@@ -68,8 +68,8 @@ class ArcController:
     def alpha2_dt(self, ref: TrajectoryPoint, th: np.ndarray) -> float:
         """Partial time derivative of alpha2 through the trajectory (C2)."""
         k1, k2s = self.cfg.k1_per_s, self.cfg.k2s
-        return (th[TH_M] * (ref.jerk_m_per_s3 + k1 * ref.acceleration_m_per_s2)
-                + k2s * (ref.acceleration_m_per_s2 + k1 * ref.velocity_m_per_s))
+        return float(th[TH_M] * (ref.jerk_m_per_s3 + k1 * ref.acceleration_m_per_s2)
+                     + k2s * (ref.acceleration_m_per_s2 + k1 * ref.velocity_m_per_s))
 
     def step(self, ref: TrajectoryPoint, x1: float, x2: float, p1_pa: float, p2_pa: float,
              periods: int = 1) -> ArcOutput:

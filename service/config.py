@@ -82,6 +82,41 @@ class PidConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class FdiConfig:
+    """Fault detection and isolation settings (docs/fdi.md)."""
+
+    enabled: bool = True
+    variant: Literal["adaptive", "fixed"] = "adaptive"
+    valve_omega_rad_per_s: float = bounded(628.0, gt=0.0)
+    valve_damping: float = bounded(0.7, gt=0.0)
+    filter_rad_per_s: float = bounded(50.0, gt=0.0)
+    window_s: float = bounded(0.3, gt=0.0)
+    force_window_s: float = bounded(1.0, gt=0.0)
+    hop_s: float = bounded(0.05, gt=0.0)
+    pe_min_leak: float = bounded(1e-3, ge=0.0)
+    pe_min_chambers: float = bounded(1e-4, ge=0.0)
+    pe_min_force: float = bounded(5e-3, ge=0.0)
+    covariance_inflation: float = bounded(2.0, gt=0.0)
+    k_sigma: float = bounded(4.0, gt=0.0)
+    relative_margin: float = bounded(0.1, ge=0.0)
+    component_persistence: int = bounded(3, ge=1)
+    leak_stability_windows: int = bounded(8, ge=2)
+    arsr_gain_per_s: float = bounded(200.0, gt=0.0)
+    velocity_arsr_gain_per_s: float = bounded(50.0, gt=0.0)
+    pressure_noise_band_pa: float = bounded(25e3, ge=0.0)
+    velocity_noise_band_m_per_s: float = bounded(2e-3, ge=0.0)
+    velocity_error_bound_m_per_s: float = bounded(5e-3, ge=0.0)
+    persistence_samples: int = bounded(5, ge=1)
+    jump_threshold_pa: float = bounded(1.0e5, gt=0.0)
+    jump_other_ratio: float = bounded(0.3, gt=0.0, le=1.0)
+    stuck_samples: int = bounded(30, ge=2)
+    drift_window_s: float = bounded(1.0, gt=0.0)
+    drift_threshold_m_per_s: float = bounded(8e-4, gt=0.0)
+    drift_confirm_s: float = bounded(0.5, ge=0.0)
+    isolation_timeout_s: float = bounded(3.0, gt=0.0)
+
+
+@dataclass(frozen=True, slots=True)
 class RuntimeConfig:
     period_s: float = bounded(0.001, gt=0.0, le=0.1)
     sensor_timeout_s: float = bounded(0.005, gt=0.0, le=10.0)
@@ -99,6 +134,7 @@ class ServiceConfig:
     controller: Literal["arc", "pid"] = "arc"
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+    fdi: FdiConfig = field(default_factory=FdiConfig)
     bus: BusConfig = field(default_factory=BusConfig)
 
 

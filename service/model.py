@@ -90,7 +90,7 @@ class ScaledModel:
     def acceleration(self, theta: np.ndarray, pl_bar: float, v: float) -> float:
         """x2' of (M1) without the uncertainty, m/s^2."""
         sf = math.tanh(v / self.vc)
-        return (pl_bar - theta[TH_B] * v - theta[TH_C] * sf + theta[TH_D]) / theta[TH_M]
+        return float((pl_bar - theta[TH_B] * v - theta[TH_C] * sf + theta[TH_D]) / theta[TH_M])
 
     def f_v(self, x1_m: float) -> float:
         v1, v2 = self.volumes(x1_m)

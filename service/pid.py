@@ -23,7 +23,8 @@ class PidController:
         self._e_filt: float | None = None
         self._de = 0.0
 
-    def command(self, error_m: float, desired_velocity_m_per_s: float, periods: int = 1) -> tuple[float, bool]:
+    def command(self, error_m: float, desired_velocity_m_per_s: float,
+                periods: int = 1) -> tuple[float, bool]:
         """(u in [-1, 1], saturated?) for the current error."""
         c = self.cfg
         dt = self.period_s * periods

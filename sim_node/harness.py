@@ -29,7 +29,8 @@ class ClosedLoopRun:
 
     @property
     def error_m(self) -> np.ndarray:
-        return self.position_m - self.reference_m
+        e: np.ndarray = self.position_m - self.reference_m
+        return e
 
     def rms(self, t_from_s: float, t_to_s: float | None = None) -> float:
         sel = (self.t_s >= t_from_s) & (self.t_s <= (t_to_s if t_to_s is not None else np.inf))

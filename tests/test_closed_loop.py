@@ -40,7 +40,7 @@ def test_point_to_point_settles(cfg: ServiceConfig) -> None:
     run = run_closed_loop(dataclasses.replace(load_scenario("point_to_point"), duration_s=6.0), cfg)
     # end of each dwell (t = 2, 4, 6 s): at rest on target
     for t_end in (1.999, 3.999, 5.999):
-        k = int(round(t_end / 1e-3))
+        k = round(t_end / 1e-3)
         assert abs(run.error_m[k]) < 20e-6
 
 

@@ -73,9 +73,9 @@ def test_alpha2_partials_match_finite_differences(cfg: ServiceConfig, model: Sca
     for _ in range(50):
         th = model.theta.lower + rng.random(6) * (model.theta.upper - model.theta.lower)
         t, x1, x2 = rng.uniform(0, 2), rng.uniform(-0.05, 0.05), rng.uniform(-0.2, 0.2)
-        _, _, _, a0, da_dx1, da_dx2 = arc.alpha2_terms(_ref(t), x1, x2, th)
+        _, _, _, _, da_dx1, da_dx2 = arc.alpha2_terms(_ref(t), x1, x2, th)
         h = 1e-7
-        f = lambda t_, x1_, x2_: arc.alpha2_terms(_ref(t_), x1_, x2_, th)[3]  # noqa: E731
+        f = lambda t_, x1_, x2_, th=th: arc.alpha2_terms(_ref(t_), x1_, x2_, th)[3]  # noqa: E731
         assert (f(t, x1 + h, x2) - f(t, x1 - h, x2)) / (2 * h) == pytest.approx(da_dx1, rel=1e-5)
         assert (f(t, x1, x2 + h) - f(t, x1, x2 - h)) / (2 * h) == pytest.approx(da_dx2, rel=1e-4)
         ht = 1e-6

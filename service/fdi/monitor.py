@@ -1,0 +1,390 @@
+"""Per-sample fault monitor: regressors -> batch LS -> ARSR residuals -> sensor checks ->
+single-fault decision, for both threshold variants at once (docs/fdi.md).
+
+``adaptive``: ARSR on the current estimates with thresholds narrowed by the batch-LS
+confidence, plus component alarms when an estimate leaves its healthy set.
+``fixed``: the same residuals on nominal parameters with worst-case thresholds from the
+full uncertainty sets, and no estimate-based alarms (the seed's robust strawman). Both use
+the same sensor checks; after a detection both isolate with the batch-LS signatures.
+"""
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dbc.codec import DetectedClass, IsolatedFault
+from service.config import FdiConfig, ModelConfig
+from service.fdi import regressors as G
+from service.fdi.arsr import ChannelState, PressureReconstruction, VelocityReconstruction
+from service.fdi.bls import HYPOTHESES, WindowedLeastSquares, WindowResult
+from service.fdi.sensors import DriftCheck, StuckCheck
+
+CLASS_OF: dict[IsolatedFault, DetectedClass] = {
+    IsolatedFault.NONE: DetectedClass.NONE,
+    IsolatedFault.INTERNAL_LEAKAGE: DetectedClass.LEAKAGE,
+    IsolatedFault.CONTAMINATION_AIR: DetectedClass.CONTAMINATION,
+    IsolatedFault.CONTAMINATION_WATER: DetectedClass.CONTAMINATION,
+    IsolatedFault.EXTERNAL_LEAKAGE_1: DetectedClass.EXTERNAL_LEAKAGE,
+    IsolatedFault.EXTERNAL_LEAKAGE_2: DetectedClass.EXTERNAL_LEAKAGE,
+    IsolatedFault.P1_SENSOR_BIAS: DetectedClass.SENSOR,
+    IsolatedFault.P2_SENSOR_BIAS: DetectedClass.SENSOR,
+    IsolatedFault.POSITION_SENSOR_DRIFT: DetectedClass.SENSOR,
+    IsolatedFault.P1_SENSOR_STUCK: DetectedClass.SENSOR,
+    IsolatedFault.P2_SENSOR_STUCK: DetectedClass.SENSOR,
+    IsolatedFault.POSITION_SENSOR_BIAS: DetectedClass.SENSOR,
+    IsolatedFault.POSITION_SENSOR_STUCK: DetectedClass.SENSOR,
+    IsolatedFault.VALVE_GAIN_LOSS: DetectedClass.VALVE,
+    IsolatedFault.UNKNOWN: DetectedClass.UNKNOWN,
+}
+STUCK = (IsolatedFault.POSITION_SENSOR_STUCK, IsolatedFault.P1_SENSOR_STUCK,
+         IsolatedFault.P2_SENSOR_STUCK)
+#: a leakage is significant but which one is not settled yet (detect, do not isolate)
+LEAK_PENDING = IsolatedFault.UNKNOWN
+LEAK_FAULT = {"I": IsolatedFault.INTERNAL_LEAKAGE, "E1": IsolatedFault.EXTERNAL_LEAKAGE_1,
+              "E2": IsolatedFault.EXTERNAL_LEAKAGE_2}
+
+
+@dataclass(frozen=True, slots=True)
+class FdiStatus:
+    """What the service reports (FAULT_STATUS / FAULT_ESTIMATE)."""
+
+    alarm: bool = False
+    detected_class: DetectedClass = DetectedClass.NONE
+    isolated: IsolatedFault = IsolatedFault.NONE
+    size: float = 0.0
+    detection_time_s: float | None = None
+    isolation_time_s: float | None = None
+
+
+@dataclass(slots=True)
+class Estimates:
+    """Current physical estimates and their standard deviations (SI)."""
+
+    bulk_modulus_pa: float
+    bulk_modulus_sd: float
+    flow_gain_factor: float
+    flow_gain_sd: float
+    leak: dict[str, float] = field(default_factory=dict)      # m^3/(s Pa), per hypothesis
+    leak_sd: dict[str, float] = field(default_factory=dict)
+    best_leak: str = "I"
+    mass_kg: float = math.nan
+    damping_n_s_per_m: float = math.nan
+    coulomb_n: float = math.nan
+    force_n: float = math.nan
+    accepted_windows: int = 0
+
+
+class Decision:
+    """Single-fault decision of one variant: first detection, then isolation, latched."""
+
+    def __init__(self, timeout_s: float) -> None:
+        self.timeout_s = timeout_s
+        self.status = FdiStatus()
+
+    def detect(self, t_s: float) -> None:
+        if self.status.detection_time_s is None:
+            self.status = FdiStatus(True, DetectedClass.UNKNOWN, IsolatedFault.NONE, 0.0, t_s, None)
+
+    def isolate(self, t_s: float, fault: IsolatedFault, size: float) -> None:
+        s = self.status
+        if s.isolated not in (IsolatedFault.NONE, IsolatedFault.UNKNOWN):
+            if s.isolated is fault:
+                self.status = FdiStatus(True, s.detected_class, fault, size, s.detection_time_s,
+                                        s.isolation_time_s)
+            return
+        det = s.detection_time_s if s.detection_time_s is not None else t_s
+        self.status = FdiStatus(True, CLASS_OF[fault], fault, size, det, t_s)
+
+    def tick(self, t_s: float) -> None:
+        s = self.status
+        if (s.detection_time_s is not None and s.isolated is IsolatedFault.NONE
+                and t_s - s.detection_time_s > self.timeout_s):
+            self.status = FdiStatus(True, DetectedClass.UNKNOWN, IsolatedFault.UNKNOWN, 0.0,
+                                    s.detection_time_s, t_s)
+
+
+def _samples(duration_s: float, period_s: float) -> int:
+    return max(1, round(duration_s / period_s))
+
+
+class FaultMonitor:
+    def __init__(self, fdi: FdiConfig, model: ModelConfig, period_s: float) -> None:
+        self.cfg = fdi
+        self.m = model
+        self.period_s = period_s
+        self.a1, self.a2 = model.area_head_m2, model.area_rod_m2
+        self.beta_n = model.bulk_modulus_pa.nominal
+        self.kq_n = model.flow_gain_m3_per_s_sqrt_pa.nominal
+        self.spool = G.SpoolModel(fdi.valve_omega_rad_per_s, fdi.valve_damping, period_s)
+        self.builder = G.RegressorBuilder(
+            a1=self.a1, a2=self.a2, vh1=model.volume_head_m3, vh2=model.volume_rod_m3,
+            ps=model.supply_pressure_pa, pr=model.return_pressure_pa, beta_n=self.beta_n,
+            kq_n=self.kq_n, mass_n=model.mass_kg.nominal,
+            damping_n=model.viscous_damping_n_s_per_m.nominal,
+            coulomb_n=model.coulomb_friction_n.nominal, force_scale_n=100.0,
+            vc=model.coulomb_smoothing_m_per_s, lam=fdi.filter_rad_per_s, period_s=period_s)
+        self.bls = WindowedLeastSquares(_samples(fdi.window_s, period_s),
+                                        _samples(fdi.force_window_s, period_s),
+                                        _samples(fdi.hop_s, period_s),
+                                        fdi.pe_min_leak, fdi.covariance_inflation,
+                                        (self.a1, self.a2))
+        self.bls_pe = {"leak": fdi.pe_min_leak, "chambers": fdi.pe_min_chambers,
+                       "force": fdi.pe_min_force}
+        self.arsr = {v: PressureReconstruction(fdi.arsr_gain_per_s, period_s,
+                                               fdi.pressure_noise_band_pa, fdi.persistence_samples)
+                     for v in ("adaptive", "fixed")}
+        self.varsr = {v: VelocityReconstruction(fdi.velocity_arsr_gain_per_s, period_s,
+                                                fdi.velocity_noise_band_m_per_s,
+                                                fdi.persistence_samples)
+                      for v in ("adaptive", "fixed")}
+        self.decision = {v: Decision(fdi.isolation_timeout_s) for v in ("adaptive", "fixed")}
+        self.stuck = StuckCheck(fdi.stuck_samples)
+        self.drift = (DriftCheck(_samples(fdi.drift_window_s, period_s)),
+                      DriftCheck(_samples(fdi.drift_window_s, period_s)))
+        self.drift_mean: float | None = None
+        self._drift_since: float | None = None
+        self.est = Estimates(self.beta_n, math.inf, 1.0, math.inf,
+                             dict.fromkeys(HYPOTHESES, model.internal_leakage_m3_per_s_pa.nominal),
+                             dict.fromkeys(HYPOTHESES, math.inf))
+        self.window: WindowResult | None = None
+        self._component_streak: tuple[IsolatedFault, int, float] = (IsolatedFault.NONE, 0, 0.0)
+        self._leak_active = False
+        self._leak_since: float | None = None
+        self._leak_hist: dict[str, deque[float]] = {
+            h: deque(maxlen=fdi.leak_stability_windows) for h in HYPOTHESES}
+        self.samples = 0
+
+    # --- parameter state -------------------------------------------------------------
+    def _widths(self, variant: str) -> tuple[float, float, float, float, float]:
+        """(w_beta, w_q, w_ctm, w_cem1, w_cem2) as relative beta/q and absolute leak widths."""
+        m = self.m
+        b, q = m.bulk_modulus_pa, m.flow_gain_m3_per_s_sqrt_pa
+        wb_full = max(b.max - b.nominal, b.nominal - b.min) / b.nominal
+        wq_full = max(b.max * q.max, b.nominal * q.nominal - b.min * q.min) / (b.nominal * q.nominal) - 1.0
+        wl = (m.internal_leakage_m3_per_s_pa.max, m.external_leakage_1_m3_per_s_pa.max,
+              m.external_leakage_2_m3_per_s_pa.max)
+        e = self.est
+        if variant == "fixed" or e.accepted_windows == 0:
+            return wb_full, max(wq_full, 0.0), wl[0], wl[1], wl[2]
+        k = self.cfg.k_sigma
+        wb = min(wb_full, max(k * e.bulk_modulus_sd / self.beta_n, 0.03))
+        wq = min(wq_full, max(k * e.flow_gain_sd, 0.03))
+        wlk = [min(w, max(k * e.leak_sd[h], 0.1 * w)) for w, h in zip(wl, HYPOTHESES, strict=True)]
+        return wb, wq, wlk[0], wlk[1], wlk[2]
+
+    def _on_window(self, w: WindowResult) -> None:
+        _c, e = self.cfg, self.est
+        ch = w.chambers
+        if ch.updated and ch.lambda_min >= self.bls_pe["chambers"]:
+            th_b, th_q = ch.theta
+            if th_b > 0:
+                e.bulk_modulus_pa = th_b * self.beta_n
+                e.bulk_modulus_sd = ch.sigma[0] * self.beta_n
+                e.flow_gain_factor = th_q / th_b
+                e.flow_gain_sd = max(ch.sigma[1], ch.sigma[0]) / th_b * 0.1 + 0.005
+                e.accepted_windows += 1
+        scale = G.LEAK_SCALE * self.beta_n / max(e.bulk_modulus_pa, 1.0)
+        for h in HYPOTHESES:
+            f = w.leak[h]
+            if f.updated and f.lambda_min >= self.bls_pe["leak"]:
+                e.leak[h] = f.theta[1] * scale
+                e.leak_sd[h] = f.sigma[1] * scale
+        fully_after = self._leak_since is None or w.t_s - self.cfg.window_s >= self._leak_since
+        for h in HYPOTHESES:
+            f = w.leak[h]
+            if f.updated and f.lambda_min >= self.bls_pe["leak"] and fully_after:
+                self._leak_hist[h].append(f.theta[1])  # raw: beta_hat jumps cancel out
+        best = self._stable_hypothesis()
+        e.best_leak = best if best is not None else w.best_leak
+        fo = w.force
+        if fo.updated and fo.lambda_min >= self.bls_pe["force"]:
+            mm = self.m
+            e.mass_kg = fo.theta[0] * mm.mass_kg.nominal
+            e.damping_n_s_per_m = fo.theta[1] * mm.viscous_damping_n_s_per_m.nominal
+            e.coulomb_n = fo.theta[2] * mm.coulomb_friction_n.nominal
+            e.force_n = fo.theta[3] * 100.0
+        self._component_alarm(w.t_s)
+
+    def _stable_hypothesis(self) -> str | None:
+        """The leakage hypothesis whose estimate is steadiest over the last windows
+        (smallest std/|mean|): the true one fits every window with the same value, the
+        wrong ones drift as the pressures' relative excursions change (docs/fdi.md)."""
+        hist = self._leak_hist
+        if any(len(hist[h]) < hist[h].maxlen for h in HYPOTHESES):  # type: ignore[operator]
+            return None
+        def cv(h: str) -> float:
+            a = np.array(hist[h])
+            return float(np.std(a) / max(abs(float(np.mean(a))), 1e-30))
+        return min(HYPOTHESES, key=cv)
+
+    def _component_candidate(self) -> tuple[IsolatedFault, float]:
+        c, e, m = self.cfg, self.est, self.m
+        if e.accepted_windows == 0:
+            return IsolatedFault.NONE, 0.0
+        k, marg = c.k_sigma, c.relative_margin
+        limits = {"I": m.internal_leakage_m3_per_s_pa.max, "E1": m.external_leakage_1_m3_per_s_pa.max,
+                  "E2": m.external_leakage_2_m3_per_s_pa.max}
+        over = [h for h in HYPOTHESES if (e.leak[h] - k * e.leak_sd[h]) * (1.0 - marg) > limits[h]]
+        if over and not self._leak_active:
+            # a leakage appeared: judge the hypotheses on windows from now on only
+            self._leak_active = True
+            self._leak_since = self.window.t_s if self.window is not None else 0.0
+            for hist in self._leak_hist.values():
+                hist.clear()
+        if over:
+            h = self._stable_hypothesis()
+            if h is None or h not in over:
+                return LEAK_PENDING, 0.0
+            return LEAK_FAULT[h], e.leak[h]
+        b = m.bulk_modulus_pa
+        if e.bulk_modulus_pa + k * e.bulk_modulus_sd < b.min * (1.0 - marg):
+            return IsolatedFault.CONTAMINATION_AIR, e.bulk_modulus_pa
+        if e.bulk_modulus_pa - k * e.bulk_modulus_sd > b.max * (1.0 + marg):
+            return IsolatedFault.CONTAMINATION_WATER, e.bulk_modulus_pa
+        q = m.flow_gain_m3_per_s_sqrt_pa
+        if e.flow_gain_factor + k * e.flow_gain_sd < q.min / q.nominal * (1.0 - marg):
+            return IsolatedFault.VALVE_GAIN_LOSS, e.flow_gain_factor
+        return IsolatedFault.NONE, 0.0
+
+    def _component_alarm(self, t_s: float) -> None:
+        fault, size = self._component_candidate()
+        prev, count, _ = self._component_streak
+        count = count + 1 if (fault is prev and fault is not IsolatedFault.NONE) else (
+            1 if fault is not IsolatedFault.NONE else 0)
+        self._component_streak = (fault, count, size)
+        if fault is LEAK_PENDING:
+            if count >= self.cfg.component_persistence:
+                self.decision["adaptive"].detect(t_s)
+            return
+        if count >= self.cfg.component_persistence:
+            self.decision["adaptive"].detect(t_s)
+            for d in self.decision.values():
+                if d.status.detection_time_s is not None:
+                    d.isolate(t_s, fault, size)
+
+    # --- per sample ------------------------------------------------------------------
+    def step(self, t_s: float, x: float, p1: float, p2: float, v: float, u_applied: float) -> None:
+        self.samples += 1
+        xv = self.spool.step(u_applied)
+        row = self.builder.update(x, p1, p2, v, xv)
+        w = self.bls.push(row, t_s)
+        if w is not None:
+            self.window = w
+            self._on_window(w)
+        self._residuals(t_s, x, p1, p2, v, xv)
+        self._sensor_checks(t_s, x, p1, p2, v, row)
+        for d in self.decision.values():
+            d.tick(t_s)
+
+    def _rates_and_bounds(self, variant: str, x: float, p1: float, p2: float, v: float,
+                          xv: float) -> tuple[tuple[float, float], tuple[float, float]]:
+        m, e, a1, a2 = self.m, self.est, self.a1, self.a2
+        v1 = m.volume_head_m3 + a1 * x
+        v2 = m.volume_rod_m3 - a2 * x
+        s1, s2 = G.flow_roots(xv, p1, p2, m.supply_pressure_pa, m.return_pressure_pa)
+        dp = p1 - p2
+        pr = m.return_pressure_pa
+        if variant == "adaptive" and e.accepted_windows:
+            beta, kq = e.bulk_modulus_pa, self.kq_n * e.flow_gain_factor
+            ctm = e.leak["I"] if e.best_leak == "I" else 0.0
+            cem1 = e.leak["E1"] if e.best_leak == "E1" else 0.0
+            cem2 = e.leak["E2"] if e.best_leak == "E2" else 0.0
+        else:
+            beta, kq = self.beta_n, self.kq_n
+            ctm, cem1, cem2 = m.internal_leakage_m3_per_s_pa.nominal, 0.0, 0.0
+        q1 = kq * xv * s1
+        q2 = kq * xv * s2
+        r1 = beta / v1 * (-a1 * v + q1 - ctm * dp - cem1 * (p1 - pr))
+        r2 = beta / v2 * (a2 * v - q2 + ctm * dp - cem2 * (p2 - pr))
+        wb, wq, wl, we1, we2 = self._widths(variant)
+        beta_max = m.bulk_modulus_pa.max
+        dq = m.flow_uncertainty_fraction * self.kq_n * math.sqrt(m.rated_pressure_drop_pa)
+        ev = self.cfg.velocity_error_bound_m_per_s
+        base1 = wb * beta * (a1 * abs(v) + abs(q1)) + wq * beta * abs(q1) + beta_max * (
+            wl * abs(dp) + we1 * abs(p1 - pr) + dq + a1 * ev)
+        base2 = wb * beta * (a2 * abs(v) + abs(q2)) + wq * beta * abs(q2) + beta_max * (
+            wl * abs(dp) + we2 * abs(p2 - pr) + dq + a2 * ev)
+        return (r1, r2), (base1 / v1, base2 / v2)
+
+    def _residuals(self, t_s: float, x: float, p1: float, p2: float, v: float, xv: float) -> None:
+        for variant, arsr in self.arsr.items():
+            rates, bounds = self._rates_and_bounds(variant, x, p1, p2, v, xv)
+            ch1, ch2 = arsr.step((p1, p2), rates, bounds)
+            d = self.decision[variant]
+            if ch1.alarm or ch2.alarm:
+                d.detect(t_s)
+            if variant == "adaptive":
+                self._jump_check(t_s, ch1, ch2)
+            accel = self._accel(p1, p2, v)
+            self.varsr[variant].step(v, accel, self._accel_bound(variant, p1, p2, v))
+            if self.varsr[variant].ch.alarm:
+                d.detect(t_s)
+
+    def _jump_check(self, t_s: float, ch1: ChannelState, ch2: ChannelState) -> None:
+        """A step in one pressure reading only: that sensor's bias (size = the jump)."""
+        c = self.cfg
+        for me, other, fault in ((ch1, ch2, IsolatedFault.P1_SENSOR_BIAS),
+                                 (ch2, ch1, IsolatedFault.P2_SENSOR_BIAS)):
+            if abs(me.jump) > c.jump_threshold_pa and abs(other.jump) < c.jump_other_ratio * abs(me.jump):
+                for d in self.decision.values():
+                    d.detect(t_s)
+                    d.isolate(t_s, fault, me.jump)
+
+    def _accel(self, p1: float, p2: float, v: float) -> float:
+        m = self.m
+        mass = m.mass_kg.nominal
+        f = self.a1 * p1 - self.a2 * p2 - m.viscous_damping_n_s_per_m.nominal * v - (
+            m.coulomb_friction_n.nominal * math.tanh(v / m.coulomb_smoothing_m_per_s))
+        return f / mass
+
+    def _accel_bound(self, variant: str, p1: float, p2: float, v: float) -> float:
+        m = self.m
+        f = abs(self.a1 * p1 - self.a2 * p2)
+        dm = max(m.mass_kg.max - m.mass_kg.nominal, m.mass_kg.nominal - m.mass_kg.min) / m.mass_kg.min
+        db = (m.viscous_damping_n_s_per_m.max - m.viscous_damping_n_s_per_m.min) * abs(v)
+        dc = m.coulomb_friction_n.max
+        dn = max(abs(m.lumped_force_n.min), abs(m.lumped_force_n.max))
+        return dm * f / m.mass_kg.nominal + (db + dc + dn + m.force_uncertainty_n) / m.mass_kg.min
+
+    def _sensor_checks(self, t_s: float, x: float, p1: float, p2: float, v: float,
+                       row: np.ndarray) -> None:
+        moving = abs(v) > 5e-3
+        stuck = self.stuck.step((x, p1, p2), moving)
+        if stuck is not None:
+            for d in self.decision.values():
+                d.detect(t_s)
+                d.isolate(t_s, STUCK[stuck], (x, p1, p2)[stuck])
+        e = self.est
+        if e.accepted_windows == 0 or not moving:
+            return
+        th_b = e.bulk_modulus_pa / self.beta_n
+        th_q = th_b * e.flow_gain_factor
+        sl = G.LEAK_SCALE * self.beta_n
+        c_i = e.leak["I"] * th_b * self.beta_n / sl if e.best_leak == "I" else 0.0
+        model1 = th_b * row[G.C_BB1] + th_q * row[G.C_QB1] + c_i * row[G.C_DB1]
+        model2 = th_b * row[G.C_BB2] + th_q * row[G.C_QB2] + c_i * row[G.C_DB2]
+        r1 = (row[G.C_ZB1] - model1) / (th_b * self.beta_n * self.a1)
+        r2 = -(row[G.C_ZB2] - model2) / (th_b * self.beta_n * self.a2)
+        # a drifting position reading biases both chambers' velocity alike; a leakage
+        # biases them with opposite signs (docs/fdi.md, signature table)
+        m1, m2 = self.drift[0].step(r1), self.drift[1].step(r2)
+        if m1 is None or m2 is None:
+            return
+        mean = 0.5 * (m1 + m2)
+        self.drift_mean = mean
+        lim = self.cfg.drift_threshold_m_per_s
+        consistent = min(abs(m1), abs(m2)) > lim and m1 * m2 > 0 and abs(m1 - m2) < 0.5 * abs(mean)
+        if not consistent or self._component_candidate()[0] is not IsolatedFault.NONE:
+            self._drift_since = None
+            return
+        if self._drift_since is None:
+            self._drift_since = t_s
+        if t_s - self._drift_since >= self.cfg.drift_confirm_s:
+            for d in self.decision.values():
+                d.detect(t_s)
+                d.isolate(t_s, IsolatedFault.POSITION_SENSOR_DRIFT, mean)
+
+    def status(self, variant: str = "adaptive") -> FdiStatus:
+        return self.decision[variant].status
