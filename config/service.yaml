@@ -52,3 +52,33 @@ bus:
   interface: virtual
   channel: ehfdi
   bitrate: 1000000
+fdi:                                 # fault detection and isolation (docs/fdi.md)
+  enabled: true
+  variant: adaptive                  # adaptive | fixed: which thresholds the bus reports
+  valve_omega_rad_per_s: 628.0       # valve datasheet: spool bandwidth and damping
+  valve_damping: 0.7
+  filter_rad_per_s: 50.0             # regressor filter H(s) = lam / (s + lam)
+  window_s: 0.3                      # batch least-squares window ...
+  force_window_s: 1.0                # ... (force equation: longer, it is less excited)
+  hop_s: 0.05                        # a window is solved every hop
+  pe_min_leak: 1.0e-3                # persistence-of-excitation levels (lambda_min of the
+  pe_min_chambers: 1.0e-4            #   normalised information matrix) below which the
+  pe_min_force: 5.0e-3               #   estimate is held
+  covariance_inflation: 2.0
+  k_sigma: 4.0                       # confidence multiple for alarms and adaptive thresholds
+  relative_margin: 0.1
+  component_persistence: 3           # consecutive windows before a component alarm
+  leak_stability_windows: 8
+  arsr_gain_per_s: 200.0
+  velocity_arsr_gain_per_s: 50.0
+  pressure_noise_band_pa: 25000.0
+  velocity_noise_band_m_per_s: 0.002
+  velocity_error_bound_m_per_s: 0.005
+  persistence_samples: 5             # residual above threshold this many samples -> alarm
+  jump_threshold_pa: 100000.0        # one-sample step in one pressure reading -> sensor bias
+  jump_other_ratio: 0.3
+  stuck_samples: 30
+  drift_window_s: 1.0
+  drift_threshold_m_per_s: 0.0008
+  drift_confirm_s: 0.5
+  isolation_timeout_s: 3.0

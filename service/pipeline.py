@@ -12,6 +12,7 @@ if TYPE_CHECKING:
     import numpy as np
 
     from service.config import ServiceConfig
+    from service.fdi.monitor import FdiStatus
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,6 +35,7 @@ class StepResult:
     z2_m_per_s: float = 0.0
     z3: float = 0.0
     saturated: bool = False
+    fault: "FdiStatus | None" = None
 
 
 class Pipeline:
@@ -53,6 +55,9 @@ class Pipeline:
         self.observer = VelocityObserver(cfg.arc.velocity_observer_rad_per_s, period)
         self.arc = ArcController(self.model, cfg.arc, period) if cfg.controller == "arc" else None
         self.pid = PidController(cfg.pid, period) if cfg.controller == "pid" else None
+        from service.fdi.monitor import FaultMonitor
+
+        self.monitor = FaultMonitor(cfg.fdi, cfg.model, period) if cfg.fdi.enabled else None
         self.samples = 0
         self._last_command = 0.0
 
@@ -74,6 +79,11 @@ class Pipeline:
         pl = self.model.load_pressure(m.p1_pa, m.p2_pa)
         accel = self.model.acceleration(self.theta_hat, pl, self.observer.velocity_m_per_s)
         v = self.observer.update(m.position_m, accel, periods)
+        fault = None
+        if self.monitor is not None:
+            # the command computed at the previous sample is the one acting from now on
+            self.monitor.step(t_s, m.position_m, m.p1_pa, m.p2_pa, v, self._last_command)
+            fault = self.monitor.status(self.cfg.fdi.variant)
         if self.arc is not None:
             x1, x2, p1, p2, ref_c = m.position_m, v, m.p1_pa, m.p2_pa, ref
             if self.cfg.arc.predict_delay:
@@ -88,7 +98,9 @@ class Pipeline:
                 ref_c = self.trajectory.sample(t_s + t_)
             out = self.arc.step(ref_c, x1, x2, p1, p2, periods)
             self._last_command = out.command
-            return StepResult(out.command, ref.position_m, v, out.z1, out.z2, out.z3, out.saturated)
+            return StepResult(out.command, ref.position_m, v, out.z1, out.z2, out.z3, out.saturated,
+                              fault)
         assert self.pid is not None
         u, sat = self.pid.command(ref.position_m - m.position_m, ref.velocity_m_per_s, periods)
-        return StepResult(u, ref.position_m, v, m.position_m - ref.position_m, 0.0, 0.0, sat)
+        self._last_command = u
+        return StepResult(u, ref.position_m, v, m.position_m - ref.position_m, 0.0, 0.0, sat, fault)

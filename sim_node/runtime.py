@@ -25,6 +25,8 @@ from sim_node.node import Frame, SimNode
 log = logging.getLogger(__name__)
 
 Clock = Callable[[], float]
+MessageHook = Callable[[can.Message], None]
+_LATE_DRAIN = 64  # at most this many waiting frames are handled by a late pump_until
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,11 +48,18 @@ class NodeRuntime:
     """Runs one :class:`SimNode` on one python-can bus."""
 
     def __init__(self, bus: can.BusABC, node: SimNode, timing: TimingConfig,
-                 clock: Clock = time.monotonic) -> None:
+                 clock: Clock = time.monotonic, *,
+                 on_sent: MessageHook | None = None,
+                 on_received: MessageHook | None = None) -> None:
+        """``on_sent``/``on_received``: optional hooks called with every frame sent
+        (after ``bus.send`` returned) and received (before it is handled), for
+        instrumentation such as latency measurements; keep them cheap."""
         self.bus = bus
         self.node = node
         self.timing = timing
         self.clock = clock
+        self.on_sent = on_sent
+        self.on_received = on_received
         self.stats = RuntimeStats()
 
     def send(self, frame: Frame) -> bool:
@@ -63,6 +72,8 @@ class NodeRuntime:
             self.stats.send_errors += 1
             log.warning("send of 0x%X failed: %s", arbitration_id, exc)
             return False
+        if self.on_sent is not None:
+            self.on_sent(msg)
         return True
 
     def start_period(self) -> float:
@@ -73,11 +84,13 @@ class NodeRuntime:
         self.stats.periods += 1
         return u
 
-    def _receive_one(self, timeout_s: float) -> None:
+    def _receive_one(self, timeout_s: float) -> bool:
         msg = self.bus.recv(timeout=max(timeout_s, 0.0))
         if msg is None:
-            return
+            return False
         self.stats.frames_received += 1
+        if self.on_received is not None:
+            self.on_received(msg)
         for reply in self.node.handle(
             msg.arbitration_id,
             bytes(msg.data),
@@ -86,12 +99,21 @@ class NodeRuntime:
             is_error=msg.is_error_frame,
         ):
             self.send(reply)
+        return True
 
     def pump_until(self, deadline_s: float) -> None:
-        """Handle received frames until the wall-clock deadline."""
+        """Handle received frames until the wall-clock deadline.
+
+        Frames that have already arrived are handled even when the deadline has passed
+        (a late period still uses the commands waiting for it), up to ``_LATE_DRAIN``
+        frames so that a flooded bus cannot stall the period loop.
+        """
         while True:
             remaining = deadline_s - self.clock()
             if remaining <= 0.0:
+                for _ in range(_LATE_DRAIN):
+                    if not self._receive_one(0.0):
+                        break
                 return
             self._receive_one(remaining)
 

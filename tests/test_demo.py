@@ -16,13 +16,27 @@ def test_demo_json_summary(tmp_path: Path, capsys) -> None:
     assert "tracking RMS 2 s..fault [mm]" in text and "P1 range [MPa]" in text
     data = json.loads(out.read_text())
     assert data["scenario"] == "L1" and data["mode"] == "lockstep"
+    assert data["controller"] == "arc"
     assert data["fault_onset_s"] == 8.0
-    # the P loop tracks to within a few mm and the leakage fault degrades it
-    assert 0 < data["tracking_rms_before_fault_m"] < 0.005
+    # the ARC tracks to well under 0.5 mm before the fault; the leakage fault degrades it
+    assert 0 < data["tracking_rms_before_fault_m"] < 0.5e-3
     assert data["tracking_rms_after_fault_m"] > data["tracking_rms_before_fault_m"]
+    assert data["tracking_rms_before_fault_m"] <= data["tracking_max_m"] < 2e-3
+    assert 0 < data["tracking_rms_m"] <= data["tracking_max_m"]
     assert data["lockstep_timeouts"] == 0 and data["watchdog_trips"] == 0
-    assert data["rejected_frames"] == 0
+    assert data["rejected_frames"] == 0 and data["service_rejected_frames"] == 0
+    assert data["service_samples"] == 10000 and data["service_timeouts"] == 0
+    assert data["nan_commands"] == 0
     assert 0.0 < data["p1_range_pa"][0] < data["p1_range_pa"][1] < 7.0e6
+
+
+def test_demo_pid_baseline_is_worse_than_arc() -> None:
+    sc = replace(load_scenario("healthy"), duration_s=4.0)
+    arc = run_scenario(sc, controller="arc")
+    pid = run_scenario(sc, controller="pid")
+    assert arc.controller == "arc" and pid.controller == "pid"
+    assert pid.tracking_rms_m < 5e-3  # the baseline still tracks within a few mm
+    assert arc.tracking_rms_m < 0.5 * pid.tracking_rms_m
 
 
 def test_demo_is_deterministic_in_lockstep() -> None:
@@ -36,4 +50,5 @@ def test_demo_realtime_mode_runs() -> None:
     s = run_scenario(sc, realtime=True)
     assert s.mode == "realtime"
     assert s.realtime_factor <= 1.05
-    assert s.tracking_rms_m < 0.005
+    # loose bound: a loaded CI machine may miss deadlines; an open loop is ~35 mm off
+    assert s.tracking_rms_m < 3e-3 and s.service_samples == 2500

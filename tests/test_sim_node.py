@@ -221,3 +221,23 @@ def test_sim_node_cli_runs_and_sends_final_status(capsys) -> None:
     assert names.count("SENSOR_DATA") == 5
     assert names[-1] == "NODE_STATUS" and names[0] == "SENSOR_DATA"
     assert "stopped at t=0.005" in capsys.readouterr().err
+
+
+def test_late_pump_still_handles_waiting_frames_and_hooks_see_them(plant: PlantConfig) -> None:
+    """A real-time period that starts late uses the command already waiting for it."""
+    node = SimNode(Simulator(plant, 1), NodeConfig(), CODEC, lockstep=False)
+    sent: list[int] = []
+    received: list[int] = []
+    channel = _channel()
+    with can.Bus(interface="virtual", channel=channel) as nb, \
+            can.Bus(interface="virtual", channel=channel) as peer:
+        rt = NodeRuntime(nb, node, TimingConfig("realtime"),
+                         on_sent=lambda m: sent.append(m.arbitration_id),
+                         on_received=lambda m: received.append(m.arbitration_id))
+        rt.start_period()
+        fid, data = _cmd(CounterTx(), node.last_sensor_counter, 0.3)
+        peer.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        rt.pump_until(rt.clock() - 1.0)  # deadline long past
+    assert node.commands_ok == 1 and node.state is NodeState.ACTIVE
+    assert received == [fid]
+    assert sent[0] == CODEC.frame_id("SENSOR_DATA")

@@ -1,6 +1,8 @@
-"""Sim node and `ehfdi inject` as two OS processes, over python-can's udp_multicast bus
-inside a private network namespace (loopback only: nothing leaves the machine)."""
+"""Sim node, `ehfdi inject` and `ehfdi service` as separate OS processes, over python-can's
+udp_multicast bus inside a private network namespace (loopback only: nothing leaves the
+machine)."""
 
+import re
 import shutil
 import subprocess
 import sys
@@ -28,6 +30,23 @@ cat node.err
 """
 
 
+LOOP_SCRIPT = f"""
+set -e
+ip link set lo up
+ip link set lo multicast on
+ip route add 224.0.0.0/4 dev lo
+EHFDI="{sys.executable} -m service.cli.main"
+$EHFDI service -i udp_multicast -c {GROUP} 2>service.err &
+SERVICE=$!
+for i in $(seq 600); do grep -q "^service: " service.err && break; sleep 0.1; done
+set +e
+$EHFDI sim-node --lockstep --scenario healthy --duration 3 -i udp_multicast -c {GROUP} \
+    2>node.err; echo "node=$?"
+kill -INT $SERVICE; wait $SERVICE; echo "service=$?"
+cat node.err service.err
+"""
+
+
 def _netns_available() -> bool:
     if shutil.which("unshare") is None or shutil.which("ip") is None:
         return False
@@ -48,3 +67,25 @@ def test_inject_across_processes(tmp_path: Path) -> None:
     assert "INJECT INTERNAL_LEAKAGE accepted; active faults: INTERNAL_LEAKAGE" in out, out + proc.stderr
     assert "inject=0" in out and "clear=0" in out
     assert "node=0" in out and "sim-node: stopped at" in out, out
+
+
+@pytest.mark.skipif(
+    not _netns_available(), reason="needs `unshare -n` (root or user namespaces) and iproute2"
+)
+def test_service_closes_the_loop_across_processes(tmp_path: Path) -> None:
+    """`ehfdi service` answers a lockstep sim node in another process: 3000 periods."""
+    proc = subprocess.run(
+        ["unshare", "-n", "bash", "-c", LOOP_SCRIPT],
+        capture_output=True, text=True, timeout=180, cwd=tmp_path,
+        env={"PATH": "/usr/sbin:/usr/bin:/sbin:/bin", "PYTHONPATH": str(REPO)},
+    )
+    out = proc.stdout
+    assert "node=0" in out and "service=0" in out, out + proc.stderr
+    node = re.search(r"sim-node: stopped at t=(\S+) s, (\d+) periods.*"
+                     r"commands_ok=(\d+) watchdog_trips=(\d+)", out)
+    assert node is not None, out
+    assert float(node[1]) == 3.0 and int(node[2]) == 3000
+    assert int(node[3]) >= 2900 and int(node[4]) == 0, out
+    service = re.search(r"service: stopped at .* samples=(\d+) timeouts=(\d+)", out)
+    assert service is not None, out
+    assert int(service[1]) >= 2900, out

@@ -10,10 +10,10 @@ import sys
 from collections.abc import Sequence
 
 from service.bus import BusOpenError
-from service.cli import demo, inject, sim_node_cmd
+from service.cli import demo, evaluate, inject, service_cmd, sim_node_cmd
 from service.config_io import ConfigError
 
-COMMANDS = (demo, sim_node_cmd, inject)
+COMMANDS = (demo, service_cmd, sim_node_cmd, inject, evaluate)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -65,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
         stats = runtime.run(stop, max_periods)
     print(f"sim-node: stopped at t={sim.t_s:.3f} s, {stats.periods} periods, "
           f"{stats.overruns} overruns, {stats.lockstep_timeouts} lockstep timeouts, "
-          f"{node.watchdog_trips} watchdog trips, rejected {node.receiver.counts}",
+          f"commands_ok={node.commands_ok} watchdog_trips={node.watchdog_trips}, "
+          f"rejected {node.receiver.counts}",
           file=sys.stderr)
     return 0

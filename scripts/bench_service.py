@@ -1,0 +1,312 @@
+#!/usr/bin/env python
+"""Benchmark the supervisory service: compute time per sample, latency in real time, speed.
+
+All figures come from one run of this script (the last line printed is one JSON object):
+
+1. ``Pipeline.step`` compute time. The healthy scenario (``--closed-loop-s``, default
+   20 s) is run in closed loop without a bus, like ``sim_node/harness.py`` (the command
+   from the sample at t_k acts over [t_k+1, t_k+2]); only ``pipeline.step`` is timed, with
+   ``time.perf_counter_ns``, one sample per 1 ms period: median, p99, max [us]. The
+   measurements of that run are kept.
+2. ``ServiceNode.handle`` compute time: the same measurements encoded as SENSOR_DATA frames
+   (consecutive counters) are fed to a fresh service node; one call = Receiver decode and
+   counter check + pipeline step + VALVE_CMD encode, timed like 1.
+3. Real time over python-can's ``virtual`` bus: the sim node's :class:`NodeRuntime` in
+   real-time mode in one thread, :meth:`ServiceRuntime.run` in another (two bus objects
+   on one channel), for ``--seconds`` (default 60 s). The node's hooks record when sensor
+   frame k was sent and when the ACTIVE command echoing it arrived (``time.perf_counter``):
+   latency p50/p99/max; a deadline is missed when that command has not arrived by the
+   start of period k+1 (the nominal deadline t0 + (k+1) * 1 ms, t0 = when frame 0 was
+   sent) or never ("unanswered" also counts commands more than 16 periods late, which
+   the 4-bit counter cannot match, e.g. after a stall of the node thread); node overruns
+   (periods that started late) and watchdog trips. Both threads share the GIL; for
+   scale, the round trip of a ``queue.Queue`` ping-pong between two threads is measured
+   first (the machine's thread wake-up floor). By default the process is pinned to one
+   CPU for both (``--cpu N``, ``--no-pin``): the two threads cannot run in parallel under
+   the GIL anyway, and handing the GIL over between two virtual CPUs costs a cross-CPU
+   wake-up each time (on the 2-vCPU CI machine unpinned runs had p99 latencies of 3-5 ms,
+   pinned ones 0.6 ms).
+4. Lockstep speed: the in-process demo loop (``ehfdi demo``'s ``run_scenario``, healthy,
+   ``--closed-loop-s``), simulated seconds per wall second.
+
+Usage: ``python scripts/bench_service.py [--seconds S] [--closed-loop-s S] [--cpu N | --no-pin]
+[--controller arc|pid]``.
+"""
+
+import argparse
+import contextlib
+import dataclasses
+import json
+import os
+import platform
+import queue
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import can
+import numpy as np
+
+try:
+    from dbc.codec import Codec, ControlWord, NodeState, SensorData, ValveCommand
+except ModuleNotFoundError:  # a checkout without `pip install -e .`
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from dbc.codec import Codec, ControlWord, NodeState, SensorData, ValveCommand
+
+from service.cli.demo import run_scenario
+from service.config import ServiceConfig, load_service_config
+from service.node import ServiceNode
+from service.pipeline import Measurement, Pipeline
+from service.runtime import ServiceRuntime
+from sim_node.config import load_sim_node_config
+from sim_node.node import SimNode
+from sim_node.params import load_plant
+from sim_node.runtime import NodeRuntime, TimingConfig
+from sim_node.scenario import Scenario, load_scenario
+from sim_node.simulator import Simulator
+
+
+def stats_us(ns: np.ndarray) -> dict[str, float]:
+    """Median, p99 and max of durations given in ns, in us."""
+    us = ns / 1e3
+    return {
+        "median_us": round(float(np.median(us)), 2),
+        "p99_us": round(float(np.percentile(us, 99)), 2),
+        "max_us": round(float(np.max(us)), 2),
+    }
+
+
+@dataclass(frozen=True, slots=True)
+class ClosedLoop:
+    step_ns: np.ndarray
+    measurements: list[Measurement]
+    rms_m: float
+
+
+def closed_loop(scenario: Scenario, service: ServiceConfig) -> ClosedLoop:
+    """Section 1: harness-style closed loop, timing only ``pipeline.step``."""
+    _, plant_path = load_sim_node_config()
+    sim = Simulator(load_plant(plant_path).with_overrides(scenario.plant), scenario.seed,
+                    scenario.schedule())
+    pipe = Pipeline(dataclasses.replace(service, trajectory=scenario.trajectory))
+    n = round(scenario.duration_s / sim.period_s)
+    step_ns = np.empty(n, dtype=np.int64)
+    err = np.empty(n)
+    measurements = []
+    pending = 0.0
+    clock = time.perf_counter_ns
+    for k in range(n):
+        r = sim.measure()
+        m = Measurement(r.position_m, r.p1_pa, r.p2_pa)
+        t0 = clock()
+        res = pipe.step(sim.t_s, m)
+        step_ns[k] = clock() - t0
+        err[k] = sim.state.position_m - res.reference_m
+        measurements.append(m)
+        sim.step(pending)
+        pending = res.command
+    settled = err[round(2.0 / sim.period_s):]
+    return ClosedLoop(step_ns, measurements, float(np.sqrt(np.mean(settled * settled))))
+
+
+def handle_times(measurements: list[Measurement], service: ServiceConfig,
+                 scenario: Scenario) -> np.ndarray:
+    """Section 2: ``ServiceNode.handle`` of each SENSOR_DATA frame [ns]."""
+    codec = Codec()
+    cfg = dataclasses.replace(service, trajectory=scenario.trajectory)
+    node = ServiceNode(Pipeline(cfg), cfg, codec)
+    frames = [
+        codec.encode(SensorData(k % 16, NodeState.ACTIVE, m.position_m, m.p1_pa, m.p2_pa))
+        for k, m in enumerate(measurements)
+    ]
+    period = cfg.runtime.period_s
+    out = np.empty(len(frames), dtype=np.int64)
+    clock = time.perf_counter_ns
+    for k, (fid, data) in enumerate(frames):
+        t_wall = k * period
+        t0 = clock()
+        replies = node.handle(t_wall, fid, data)
+        out[k] = clock() - t0
+        assert len(replies) == 1
+    assert node.samples == len(frames) and node.rejected.crc == 0
+    return out
+
+
+@contextlib.contextmanager
+def pinned(cpu: int | None) -> Iterator[None]:
+    """Pin the process to ``cpu`` inside the block (None: leave the affinity alone)."""
+    affinity = os.sched_getaffinity(0)
+    if cpu is not None:
+        os.sched_setaffinity(0, {cpu})
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, affinity)
+
+
+def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario) -> dict[str, float]:
+    node_cfg, plant_path = load_sim_node_config()
+    sim = Simulator(load_plant(plant_path).with_overrides(scenario.plant), scenario.seed,
+                    scenario.schedule())
+    codec = Codec()
+    node = SimNode(sim, node_cfg.node, codec, lockstep=False)
+    cfg = dataclasses.replace(service, trajectory=scenario.trajectory)
+    svc = ServiceNode(Pipeline(cfg), cfg, codec)
+    sensor_id, command_id = codec.frame_id("SENSOR_DATA"), codec.frame_id("VALVE_CMD")
+    n = round(seconds / sim.period_s)
+    sent = np.full(n, np.nan)
+    arrived = np.full(n, np.nan)
+    count = [0]
+    now = time.perf_counter
+
+    def on_sent(msg: can.Message) -> None:
+        if msg.arbitration_id == sensor_id and count[0] < n:
+            sent[count[0]] = now()
+            count[0] += 1
+
+    def on_received(msg: can.Message) -> None:
+        t = now()
+        if msg.arbitration_id != command_id or count[0] == 0:
+            return
+        cmd = codec.decode(msg.arbitration_id, bytes(msg.data))
+        if not isinstance(cmd, ValveCommand) or cmd.control_word is not ControlWord.ACTIVE:
+            return
+        last = count[0] - 1
+        k = last - ((last - cmd.sensor_counter) % 16)
+        if k >= 0 and np.isnan(arrived[k]):
+            arrived[k] = t
+
+    channel = f"ehfdi-bench-{os.getpid()}"
+    stop = threading.Event()
+    with can.Bus(interface="virtual", channel=channel) as node_bus, \
+            can.Bus(interface="virtual", channel=channel) as svc_bus:
+        rt = NodeRuntime(node_bus, node, TimingConfig("realtime"),
+                         on_sent=on_sent, on_received=on_received)
+        srt = ServiceRuntime(svc_bus, svc)
+        svc_thread = threading.Thread(target=srt.run, args=(stop,), name="service")
+        node_thread = threading.Thread(target=rt.run, args=(threading.Event(), n), name="node")
+        svc_thread.start()
+        time.sleep(0.05)
+        wall0 = now()
+        node_thread.start()
+        node_thread.join()
+        wall = now() - wall0
+        stop.set()
+        svc_thread.join()
+    latency = arrived - sent
+    answered = ~np.isnan(latency)
+    deadlines = sent[0] + (np.arange(n) + 1) * sim.period_s
+    missed = int(np.sum(~answered | (arrived > deadlines)))
+    lat_us = latency[answered] * 1e6
+    return {
+        "seconds": seconds,
+        "periods": rt.stats.periods,
+        "wall_s": round(wall, 3),
+        "latency_p50_us": round(float(np.percentile(lat_us, 50)), 1),
+        "latency_p99_us": round(float(np.percentile(lat_us, 99)), 1),
+        "latency_max_us": round(float(np.max(lat_us)), 1),
+        "unanswered": int(np.sum(~answered)),
+        "missed_deadlines": missed,
+        "node_overruns": rt.stats.overruns,
+        "watchdog_trips": node.watchdog_trips,
+        "service_timeouts": svc.timeouts,
+        "service_samples": svc.samples,
+    }
+
+
+def thread_wakeup_floor(n: int = 2000) -> dict[str, float]:
+    """Round trip of one object between two threads over ``queue.Queue`` [us], with a
+    0.5 ms pause between trips: what any two-thread exchange costs on this machine."""
+    ping: queue.Queue[int] = queue.Queue()
+    pong: queue.Queue[int] = queue.Queue()
+
+    def echo() -> None:
+        for _ in range(n):
+            pong.put(ping.get(timeout=5.0))
+
+    th = threading.Thread(target=echo)
+    th.start()
+    trips = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter_ns()
+        ping.put(i)
+        pong.get(timeout=5.0)
+        trips[i] = time.perf_counter_ns() - t0
+        time.sleep(0.0005)
+    th.join()
+    return {k: v for k, v in stats_us(trips).items() if k != "max_us"}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print the figures; the last line is JSON."""
+    parser = argparse.ArgumentParser(description="ehfdi service benchmark")
+    parser.add_argument("--seconds", type=float, default=60.0,
+                        help="duration of the real-time run over the virtual bus (default 60 s)")
+    parser.add_argument("--closed-loop-s", type=float, default=20.0,
+                        help="simulated duration of the compute-time and lockstep runs (default 20 s)")
+    parser.add_argument("--cpu", type=int, default=None,
+                        help="CPU to pin the real-time run to (default: the lowest allowed one)")
+    parser.add_argument("--no-pin", action="store_true",
+                        help="run the real-time section with the process's normal CPU affinity")
+    parser.add_argument("--controller", choices=("arc", "pid"), default=None,
+                        help="controller (default: config/service.yaml)")
+    args = parser.parse_args(argv)
+    controller: Literal["arc", "pid"] | None = args.controller
+    service = load_service_config()
+    if controller is not None:
+        service = dataclasses.replace(service, controller=controller)
+    scenario = dataclasses.replace(load_scenario("healthy"), duration_s=args.closed_loop_s)
+
+    cl = closed_loop(scenario, service)
+    step = stats_us(cl.step_ns)
+    print(f"controller {service.controller}, healthy scenario, {args.closed_loop_s:g} s, "
+          f"closed-loop RMS 2 s..end {cl.rms_m * 1e3:.3f} mm")
+    print(f"Pipeline.step          median {step['median_us']:7.1f} us   p99 {step['p99_us']:7.1f} us"
+          f"   max {step['max_us']:8.1f} us   (target median <= 100 us)")
+    handle = stats_us(handle_times(cl.measurements, service, scenario))
+    print(f"ServiceNode.handle     median {handle['median_us']:7.1f} us   p99 {handle['p99_us']:7.1f} us"
+          f"   max {handle['max_us']:8.1f} us")
+
+    cpu = None if args.no_pin else (args.cpu if args.cpu is not None
+                                    else min(os.sched_getaffinity(0)))
+    where = "not pinned" if cpu is None else f"pinned to CPU {cpu}"
+    with pinned(cpu):
+        floor = thread_wakeup_floor()
+        print(f"thread wake-up floor ({where}): queue ping-pong round trip median "
+              f"{floor['median_us']:.0f} us   p99 {floor['p99_us']:.0f} us")
+        rt = realtime_run(args.seconds, service,
+                          dataclasses.replace(scenario, duration_s=args.seconds))
+    print(f"real time, virtual bus, two threads ({where}), {args.seconds:g} s "
+          f"({rt['periods']} periods, {rt['wall_s']:.1f} s wall):")
+    print(f"  sensor -> command latency  p50 {rt['latency_p50_us']:.0f} us   "
+          f"p99 {rt['latency_p99_us']:.0f} us   max {rt['latency_max_us']:.0f} us   "
+          f"(target p99 <= 1000 us)")
+    print(f"  missed 1 ms deadlines {rt['missed_deadlines']} (unanswered {rt['unanswered']}), "
+          f"node overruns {rt['node_overruns']}, watchdog trips {rt['watchdog_trips']}, "
+          f"service timeouts {rt['service_timeouts']}")
+
+    demo = run_scenario(scenario, service=service)
+    print(f"lockstep demo loop (virtual bus, one thread): {demo.realtime_factor:.2f}x real time "
+          f"(target >= 3x), RMS 2 s..end {demo.tracking_rms_m * 1e3:.3f} mm")
+    result = {
+        "controller": service.controller,
+        "python": platform.python_version(),
+        "cpus": os.cpu_count(),
+        "pipeline_step": step,
+        "service_node_handle": handle,
+        "realtime": rt,
+        "realtime_cpu": cpu,
+        "thread_pingpong": floor,
+        "lockstep_realtime_factor": round(demo.realtime_factor, 2),
+        "closed_loop_rms_m": cl.rms_m,
+    }
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

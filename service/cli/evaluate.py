@@ -1,0 +1,73 @@
+"""``ehfdi evaluate``: Monte Carlo evaluation of detection and isolation, in-process.
+
+Runs every scenario ``--runs`` times with seeded parameter draws inside the service's
+uncertainty sets, on all cores (``--jobs``), shows progress, writes JSON and a Markdown
+table: per scenario and threshold variant (adaptive, fixed worst-case) the detection
+rate, detection delay, isolation accuracy, identified size against the truth and false
+alarms.
+"""
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
+from pathlib import Path
+
+from service.config_io import ConfigError
+from sim_node.evaluation import RunSpec, markdown_table, run_one, summarise
+from sim_node.scenario import load_scenario
+
+
+def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    p = sub.add_parser(
+        "evaluate",
+        help="Monte Carlo evaluation of fault detection and isolation (no bus)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--scenarios", default="healthy,L1,C1",
+                   help="comma-separated scenario names or YAML paths (default healthy,L1,C1)")
+    p.add_argument("--runs", type=int, default=20, help="seeded runs per scenario (default 20)")
+    p.add_argument("--seed", type=int, default=1, help="first seed (default 1)")
+    p.add_argument("--duration", type=float, metavar="S", help="override scenario durations")
+    p.add_argument("--magnitude", type=float, help="override the fault size of every scenario")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
+    p.add_argument("--config", help="service YAML (default config/service.yaml)")
+    p.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    p.add_argument("--markdown", metavar="PATH", help="write the table as Markdown")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    names = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    if not names or args.runs < 1 or args.jobs < 1:
+        raise ConfigError("command line", "--scenarios/--runs/--jobs",
+                          "need scenarios, runs >= 1, jobs >= 1")
+    labels = [load_scenario(n).name for n in names]  # validates every scenario first
+    specs = [RunSpec(n, args.seed + i, args.config, args.duration, args.magnitude)
+             for n in names for i in range(args.runs)]
+    t0 = time.perf_counter()
+    outcomes = []
+    with ProcessPoolExecutor(args.jobs) as pool:
+        for k, o in enumerate(pool.map(run_one, specs, chunksize=1), 1):
+            outcomes.append(o)
+            print(f"\r[{k}/{len(specs)}] {o.scenario} seed {o.seed} "
+                  f"{time.perf_counter() - t0:6.1f} s", end="", file=sys.stderr, flush=True)
+    wall = time.perf_counter() - t0
+    print(file=sys.stderr)
+    summary = summarise(outcomes)
+    table = markdown_table(summary)
+    print(table, end="")
+    print(f"{len(specs)} runs in {wall:.1f} s on {args.jobs} workers")
+    doc = {"scenarios": labels, "runs_per_scenario": args.runs, "wall_s": wall,
+           "jobs": args.jobs, "summary": summary, "runs": [asdict(o) for o in outcomes]}
+    if args.json:
+        Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
+        print(f"JSON written to {args.json}")
+    if args.markdown:
+        Path(args.markdown).write_text(table)
+        print(f"Markdown written to {args.markdown}")
+    return 0

@@ -1,0 +1,63 @@
+"""``ehfdi service``: run the supervisory service on a bus until SIGINT/SIGTERM."""
+
+import argparse
+import dataclasses
+import signal
+import sys
+import threading
+from types import FrameType
+
+from dbc.codec import Codec
+from service.bus import add_bus_arguments, open_bus
+from service.config import load_service_config
+from service.config_io import ConfigError
+from service.node import ServiceNode
+from service.pipeline import Pipeline
+from service.runtime import ServiceRuntime
+
+
+def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    p = sub.add_parser(
+        "service",
+        help="run the supervisory service (position controller) on a bus",
+        description="Run the service: answers every SENSOR_DATA frame with a VALVE_CMD from "
+        "the configured controller, supervises the sensor stream (timeout -> safe state with "
+        "HOLD commands, lost frames -> degraded) and sends SERVICE_STATUS every 50 ms. "
+        "Stops on SIGINT/SIGTERM (or after --duration) with a final HOLD command and "
+        "SERVICE_STATUS STOPPING.",
+    )
+    p.add_argument("--config", help="service YAML (default config/service.yaml)")
+    p.add_argument("--controller", choices=("arc", "pid"),
+                   help="position controller (default: the config's `controller`)")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="stop after this much wall time (default: run until stopped)")
+    add_bus_arguments(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = load_service_config(args.config)
+    if args.controller is not None:
+        cfg = dataclasses.replace(cfg, controller=args.controller)
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError("command line", "--duration", "must be positive")
+    node = ServiceNode(Pipeline(cfg), cfg, Codec())
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with open_bus(cfg.bus, args) as bus:
+            runtime = ServiceRuntime(bus, node)
+            print(f"service: {cfg.controller} on {bus.channel_info}, period "
+                  f"{cfg.runtime.period_s * 1e3:g} ms", file=sys.stderr, flush=True)
+            stats = runtime.run(stop, args.duration)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    print(f"service: stopped at t={node.t_s:.3f} s, samples={node.samples} "
+          f"timeouts={node.timeouts} nan_commands={node.nan_commands} "
+          f"send_errors={stats.send_errors}, rejected {node.rejected}", file=sys.stderr)
+    return 0

@@ -1,0 +1,246 @@
+"""The service's protocol logic (pure): sensor frames in, valve commands and status out.
+
+The runtime (``service/runtime.py``) passes every received frame to
+:meth:`ServiceNode.handle` and calls :meth:`ServiceNode.tick` regularly (at least every
+1 ms), both with the wall time it read; nothing in here reads a clock.
+
+Sample time. The node sends one SENSOR_DATA frame per period, so the service derives its
+sample time from the 4-bit alive counters, not from the arrival time: the first frame is
+t = 0, each valid frame advances t by the counter delta (mod 16, 1 when none was lost)
+times ``runtime.period_s``, and the pipeline is stepped with ``periods = delta``. A frame
+rejected as WRONG_SEQUENCE (more than ``max_counter_delta`` counts) still advances t by
+its delta without stepping. After a sensor timeout the counter check restarts and the
+first frame after it counts as one period. Identical in real-time and lockstep mode.
+
+Safety. Every VALVE_CMD carries a finite setpoint in [-1, 1]: the pipeline's command is
+clamped, and a non-finite one (NaN, +-inf) is replaced by 0 and counted
+(:attr:`ServiceNode.nan_commands`).
+
+Communication supervision (wall time passed in by the runtime):
+
+* no valid sensor frame for ``runtime.sensor_timeout_s`` after the first one: state
+  SAFE_STATE, CommFault.TIMEOUT, a HOLD command with setpoint 0 at once and then every
+  ``runtime.safe_command_period_s`` (HOLD = spool to centre, which holds the position; our
+  documented choice), and the counter check and the pipeline's estimators restart. The
+  next valid frame returns to RUNNING by itself;
+* frames lost (counter jumps, accepted or not): CommFault.DEGRADED for
+  ``runtime.degraded_hold_s``, then OK again.
+"""
+
+import logging
+import math
+
+from dbc.codec import (
+    Codec,
+    CommFault,
+    ControllerKind,
+    ControlWord,
+    Receiver,
+    RejectCounts,
+    Rejected,
+    RejectReason,
+    SensorData,
+    ServiceState,
+    ServiceStatus,
+    ValveCommand,
+)
+from dbc.e2e import CounterTx, E2EStatus
+from service.config import ServiceConfig
+from service.pipeline import Measurement, Pipeline, StepResult
+
+log = logging.getLogger(__name__)
+
+Frame = tuple[int, bytes]
+"""(arbitration id, payload) of an 11-bit data frame to send."""
+
+_CONTROLLER_KINDS = {"arc": ControllerKind.ARC, "pid": ControllerKind.PID}
+_EPS_S = 1e-9
+
+
+def safe_command(u: float) -> tuple[float, bool]:
+    """(u clamped to [-1, 1], False), or (0.0, True) when u is not finite."""
+    if not math.isfinite(u):
+        return 0.0, True
+    return min(max(u, -1.0), 1.0), False
+
+
+class ServiceNode:
+    """Protocol state machine around one :class:`Pipeline`."""
+
+    def __init__(self, pipeline: Pipeline, cfg: ServiceConfig, codec: Codec) -> None:
+        self.pipeline = pipeline
+        self.cfg = cfg
+        self.codec = codec
+        self.controller = _CONTROLLER_KINDS[cfg.controller]
+        accepted = {"SENSOR_DATA"}
+        self.receiver = Receiver(codec, accepted, cfg.runtime.max_counter_delta)
+        # the other messages of the contract (the node's status, fault injection, our own
+        # frames) are not for the service: ignored without counting
+        self._ignored_ids = frozenset(
+            m.frame_id for m in codec.database.messages if m.name not in accepted
+        )
+        self._tx_command = CounterTx()
+        self._tx_status = CounterTx()
+        self.state = ServiceState.INIT
+        self.comm_fault = CommFault.OK
+        self._period_index = 0  # service sample time = index * period
+        self._pending_periods = 0  # periods of frames rejected as WRONG_SEQUENCE
+        self._last_counter: int | None = None  # counter of the receiver's reference frame
+        self._echo_counter = 0  # counter of the last valid sensor frame (for HOLD commands)
+        self._started = False
+        self._last_valid_s: float | None = None
+        self._degraded_until_s = -math.inf
+        self._next_status_s: float | None = None
+        self._next_safe_s = math.inf
+        self.samples = 0
+        self.timeouts = 0
+        self.nan_commands = 0
+        self.last_result: StepResult | None = None
+
+    @property
+    def t_s(self) -> float:
+        """Service sample time of the last stepped frame [s]."""
+        return self._period_index * self.cfg.runtime.period_s
+
+    @property
+    def rejected(self) -> RejectCounts:
+        """Frames rejected so far (full counts)."""
+        return self.receiver.counts
+
+    def handle(
+        self,
+        t_wall_s: float,
+        arbitration_id: int,
+        data: bytes,
+        *,
+        is_extended: bool = False,
+        is_remote: bool = False,
+        is_error: bool = False,
+    ) -> list[Frame]:
+        """Process one received frame at wall time ``t_wall_s``; returns frames to send."""
+        if not (is_error or is_extended) and arbitration_id in self._ignored_ids:
+            return []
+        result = self.receiver.receive(
+            arbitration_id, data, is_extended=is_extended, is_remote=is_remote, is_error=is_error
+        )
+        if isinstance(result, Rejected):
+            log.debug("service rejected frame 0x%X: %s", arbitration_id, result.detail)
+            if (result.reason is RejectReason.COUNTER
+                    and self.receiver.status("SENSOR_DATA") is E2EStatus.WRONG_SEQUENCE):
+                # frames were lost; the receiver took this frame's counter as reference
+                counter = data[1] & 0x0F
+                if self._last_counter is not None:
+                    self._pending_periods += (counter - self._last_counter) & 0x0F
+                self._last_counter = counter
+                self._set_degraded(t_wall_s)
+                self._update_comm_fault(t_wall_s)
+            return []
+        if isinstance(result, SensorData):
+            return [self._on_sensor(t_wall_s, result)]
+        return []
+
+    def _on_sensor(self, t_wall_s: float, msg: SensorData) -> Frame:
+        status = self.receiver.status("SENSOR_DATA")
+        if not self._started:  # the very first frame: t = 0
+            periods = 1
+            self._started = True
+        elif status is E2EStatus.INITIAL or self._last_counter is None:
+            periods = 1  # first frame after a timeout: one period on, estimators restarted
+            self._period_index += 1 + self._pending_periods
+        else:
+            periods = self._pending_periods + ((msg.counter - self._last_counter) & 0x0F)
+            self._period_index += periods
+        self._pending_periods = 0
+        self._last_counter = msg.counter
+        self._echo_counter = msg.counter
+        self._last_valid_s = t_wall_s
+        if status is E2EStatus.OK_SOME_LOST:
+            self._set_degraded(t_wall_s)
+        if self.state is not ServiceState.RUNNING:
+            if self.state is ServiceState.SAFE_STATE:
+                log.warning("sensor frames back at service t=%.3f s: running again", self.t_s)
+            self.state = ServiceState.RUNNING
+            self._next_safe_s = math.inf
+        self._update_comm_fault(t_wall_s)
+        res = self.pipeline.step(
+            self.t_s, Measurement(msg.position_m, msg.p1_pa, msg.p2_pa), periods=periods
+        )
+        self.samples += 1
+        self.last_result = res
+        u, bad = safe_command(res.command)
+        if bad:
+            self.nan_commands += 1
+            log.error("non-finite command %r at service t=%.3f s: sent 0", res.command, self.t_s)
+        return self.codec.encode(
+            ValveCommand(self._tx_command.next(), msg.counter, ControlWord.ACTIVE, u)
+        )
+
+    def _set_degraded(self, t_wall_s: float) -> None:
+        if t_wall_s >= self._degraded_until_s:
+            log.info("sensor frames lost: communication degraded")
+        self._degraded_until_s = t_wall_s + self.cfg.runtime.degraded_hold_s
+
+    def _update_comm_fault(self, t_wall_s: float) -> None:
+        if self.state is ServiceState.SAFE_STATE:
+            self.comm_fault = CommFault.TIMEOUT
+        elif t_wall_s < self._degraded_until_s:
+            self.comm_fault = CommFault.DEGRADED
+        else:
+            self.comm_fault = CommFault.OK
+
+    def tick(self, t_wall_s: float) -> list[Frame]:
+        """Supervision at wall time ``t_wall_s``: timeout, safe-state commands, heartbeat."""
+        rt = self.cfg.runtime
+        frames: list[Frame] = []
+        if (self.state is ServiceState.RUNNING and self._last_valid_s is not None
+                and t_wall_s - self._last_valid_s > rt.sensor_timeout_s + _EPS_S):
+            self._enter_safe_state(t_wall_s)
+            frames.append(self.hold_frame())
+        elif self.state is ServiceState.SAFE_STATE and t_wall_s + _EPS_S >= self._next_safe_s:
+            frames.append(self.hold_frame())
+            self._next_safe_s += rt.safe_command_period_s
+            if self._next_safe_s <= t_wall_s:
+                self._next_safe_s = t_wall_s + rt.safe_command_period_s
+        self._update_comm_fault(t_wall_s)
+        if self._next_status_s is None or t_wall_s + _EPS_S >= self._next_status_s:
+            frames.append(self.status_frame())
+            nxt = (t_wall_s if self._next_status_s is None else self._next_status_s)
+            nxt += rt.status_period_s
+            self._next_status_s = nxt if nxt > t_wall_s else t_wall_s + rt.status_period_s
+        return frames
+
+    def _enter_safe_state(self, t_wall_s: float) -> None:
+        rt = self.cfg.runtime
+        self.state = ServiceState.SAFE_STATE
+        self.timeouts += 1
+        log.warning("no valid sensor frame for %.1f ms: safe state (HOLD), service t=%.3f s",
+                    rt.sensor_timeout_s * 1e3, self.t_s)
+        self.receiver.reset("SENSOR_DATA")
+        self.pipeline.reset()
+        self._last_counter = None
+        self._pending_periods = 0
+        self._next_safe_s = t_wall_s + rt.safe_command_period_s
+
+    def hold_frame(self) -> Frame:
+        """A HOLD command (spool to centre) answering the last sensor counter seen."""
+        return self.codec.encode(
+            ValveCommand(self._tx_command.next(), self._echo_counter, ControlWord.HOLD, 0.0)
+        )
+
+    def status_frame(self, state: ServiceState | None = None) -> Frame:
+        """SERVICE_STATUS with the current (or the given) state."""
+        return self.codec.encode(
+            ServiceStatus(
+                counter=self._tx_status.next(),
+                state=self.state if state is None else state,
+                comm_fault=self.comm_fault,
+                controller=self.controller,
+                rejected=self.receiver.counts,
+            )
+        )
+
+    def final_frames(self) -> list[Frame]:
+        """For shutdown: a HOLD command (setpoint 0) and a SERVICE_STATUS with STOPPING."""
+        frames = [self.hold_frame(), self.status_frame(ServiceState.STOPPING)]
+        self.state = ServiceState.STOPPING
+        return frames

@@ -1,0 +1,110 @@
+"""Thin I/O around :class:`ServiceNode`: a python-can bus and a clock.
+
+Two ways to drive it:
+
+- :meth:`ServiceRuntime.run` (the ``ehfdi service`` process, a bench thread): event
+  driven, blocks in ``bus.recv`` for at most ``tick_interval_s`` (1 ms) so that every
+  received frame is answered at once and :meth:`ServiceNode.tick` runs at least every
+  millisecond even when the bus is silent (the sensor timeout, safe-state commands and
+  the heartbeat depend on it);
+- :meth:`ServiceRuntime.serve_pending` (the single-threaded in-process demo): handle
+  every frame already waiting, without blocking, then tick once.
+
+The clock is injectable: the lockstep demo passes the simulator's time so that the
+service's timeouts are in simulated time there, exactly as the node's watchdog.
+"""
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+
+from service.node import Frame, ServiceNode
+
+log = logging.getLogger(__name__)
+
+Clock = Callable[[], float]
+
+
+@dataclass(slots=True)
+class ServiceRuntimeStats:
+    frames_received: int = 0
+    frames_sent: int = 0
+    send_errors: int = 0
+
+
+class ServiceRuntime:
+    """Runs one :class:`ServiceNode` on one python-can bus."""
+
+    def __init__(self, bus: can.BusABC, node: ServiceNode, clock: Clock = time.monotonic,
+                 tick_interval_s: float = 0.001) -> None:
+        self.bus = bus
+        self.node = node
+        self.clock = clock
+        self.tick_interval_s = tick_interval_s
+        self.stats = ServiceRuntimeStats()
+
+    def send(self, frame: Frame) -> bool:
+        """Send one frame; a python-can error is counted and logged, never raised."""
+        arbitration_id, data = frame
+        msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+        try:
+            self.bus.send(msg, timeout=0.01)
+        except can.CanError as exc:
+            self.stats.send_errors += 1
+            log.warning("send of 0x%X failed: %s", arbitration_id, exc)
+            return False
+        self.stats.frames_sent += 1
+        return True
+
+    def _dispatch(self, msg: can.Message) -> None:
+        self.stats.frames_received += 1
+        for reply in self.node.handle(
+            self.clock(),
+            msg.arbitration_id,
+            bytes(msg.data),
+            is_extended=msg.is_extended_id,
+            is_remote=msg.is_remote_frame,
+            is_error=msg.is_error_frame,
+        ):
+            self.send(reply)
+
+    def tick(self) -> None:
+        """Run the node's supervision now and send what it produces."""
+        for frame in self.node.tick(self.clock()):
+            self.send(frame)
+
+    def poll(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for one frame, handle it, then tick; True if one came."""
+        msg = self.bus.recv(timeout=max(timeout_s, 0.0))
+        if msg is not None:
+            self._dispatch(msg)
+        self.tick()
+        return msg is not None
+
+    def serve_pending(self) -> int:
+        """Handle every frame already received (no waiting), then tick; returns how many."""
+        n = 0
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            self._dispatch(msg)
+            n += 1
+        self.tick()
+        return n
+
+    def stop(self) -> None:
+        """Send the shutdown frames (HOLD command, SERVICE_STATUS STOPPING)."""
+        for frame in self.node.final_frames():
+            self.send(frame)
+
+    def run(self, stop: threading.Event, duration_s: float | None = None) -> ServiceRuntimeStats:
+        """Serve until ``stop`` is set (or ``duration_s`` of clock time); then :meth:`stop`."""
+        deadline = None if duration_s is None else self.clock() + duration_s
+        try:
+            while not stop.is_set() and (deadline is None or self.clock() < deadline):
+                self.poll(self.tick_interval_s)
+        finally:
+            self.stop()
+        return self.stats

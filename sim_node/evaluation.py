@@ -1,0 +1,177 @@
+"""Monte Carlo evaluation of the service's fault detection and isolation, in-process
+(no bus): the same pure pipeline the service runs, stepped against the simulator.
+
+Each run draws the simulator's true healthy parameters inside the service's uncertainty
+sets (REFERENCE_PLANT.md) from its seed, injects the scenario's faults and records, for
+both threshold variants, the first detection, the isolation and the identified size.
+"""
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from statistics import median
+
+import numpy as np
+
+from service.config import ServiceConfig, load_service_config
+from service.pipeline import Measurement, Pipeline
+from sim_node.faults import load_catalogue
+from sim_node.params import PlantOverrides, load_plant
+from sim_node.scenario import Scenario, load_scenario
+from sim_node.simulator import Simulator
+
+VARIANTS = ("adaptive", "fixed")
+
+
+def draw_plant(seed: int) -> PlantOverrides:
+    """Healthy truth for one Monte Carlo run, uniform inside the service's bounds."""
+    rng = np.random.default_rng(10_000 + seed)
+    return PlantOverrides(
+        mass_kg=float(rng.uniform(30.0, 60.0)),
+        bulk_modulus_pa=float(rng.uniform(1.4e8, 2.8e8)),
+        flow_gain_factor=float(rng.uniform(0.9, 1.1)),
+        internal_leakage_m3_per_s_pa=float(rng.uniform(0.0, 5e-13)),
+        viscous_damping_n_s_per_m=float(rng.uniform(20.0, 100.0)),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class VariantOutcome:
+    detected_s: float | None
+    isolated_as: str
+    isolation_s: float | None
+    size: float
+
+
+@dataclass(frozen=True, slots=True)
+class RunOutcome:
+    scenario: str
+    seed: int
+    onset_s: float | None
+    expected: str
+    true_size: float | None
+    duration_s: float
+    variants: dict[str, VariantOutcome]
+    tracking_rms_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class RunSpec:
+    scenario: str
+    seed: int
+    service_config: str | None = None
+    duration_s: float | None = None
+    magnitude: float | None = None
+
+
+def _expected(scenario: Scenario) -> tuple[str, float | None, float | None]:
+    """(expected isolation, true size, onset) of a scenario's first fault."""
+    if not scenario.faults:
+        return "NONE", None, None
+    f = scenario.faults[0]
+    spec = scenario.schedule()[0].spec
+    expected = "UNKNOWN"
+    if f.id is not None:
+        expected = load_catalogue()[f.id].expected.name
+    return expected, spec.magnitude, f.onset_s
+
+
+def run_one(spec: RunSpec) -> RunOutcome:
+    """One seeded Monte Carlo run (top level so that a process pool can call it)."""
+    base = load_scenario(spec.scenario)
+    faults = base.faults
+    if spec.magnitude is not None and faults:
+        faults = (dataclasses.replace(faults[0], magnitude=spec.magnitude), *faults[1:])
+    sc = dataclasses.replace(base, seed=spec.seed, plant=draw_plant(spec.seed), faults=faults,
+                             duration_s=spec.duration_s or base.duration_s)
+    cfg: ServiceConfig = load_service_config(spec.service_config)
+    cfg = dataclasses.replace(cfg, trajectory=sc.trajectory)
+    plant = load_plant().with_overrides(sc.plant)
+    sim = Simulator(plant, sc.seed, sc.schedule())
+    pipe = Pipeline(cfg)
+    assert pipe.monitor is not None, "evaluation needs fdi.enabled"
+    n = round(sc.duration_s / sim.period_s)
+    pending = 0.0
+    err2 = 0.0
+    counted = 0
+    for _ in range(n):
+        r = sim.measure()
+        t = sim.t_s
+        res = pipe.step(t, Measurement(r.position_m, r.p1_pa, r.p2_pa))
+        if t >= 2.0:
+            e = sim.state.position_m - res.reference_m
+            err2 += e * e
+            counted += 1
+        sim.step(pending)
+        pending = res.command
+    expected, true_size, onset = _expected(sc)
+    outcomes = {}
+    for v in VARIANTS:
+        s = pipe.monitor.status(v)
+        outcomes[v] = VariantOutcome(s.detection_time_s, s.isolated.name, s.isolation_time_s,
+                                     float(s.size))
+    return RunOutcome(sc.name, spec.seed, onset, expected, true_size, sc.duration_s, outcomes,
+                      math.sqrt(err2 / max(counted, 1)))
+
+
+def summarise(runs: list[RunOutcome]) -> dict[str, dict[str, dict[str, object]]]:
+    """Per scenario and variant: detection rate, delays, isolation accuracy, false alarms."""
+    out: dict[str, dict[str, dict[str, object]]] = {}
+    for name in dict.fromkeys(r.scenario for r in runs):
+        group = [r for r in runs if r.scenario == name]
+        out[name] = {}
+        for v in VARIANTS:
+            delays, iso_ok, false_alarms, detected, sizes = [], 0, 0, 0, []
+            for r in group:
+                o = r.variants[v]
+                if o.detected_s is not None and (r.onset_s is None or o.detected_s < r.onset_s):
+                    false_alarms += 1
+                    continue
+                if r.onset_s is None or o.detected_s is None:
+                    continue
+                detected += 1
+                delays.append(o.detected_s - r.onset_s)
+                if o.isolated_as == r.expected:
+                    iso_ok += 1
+                    if r.true_size:
+                        sizes.append(o.size / r.true_size)
+            faulty = group[0].onset_s is not None
+            hours = sum(r.duration_s if r.onset_s is None else r.onset_s for r in group) / 3600.0
+            out[name][v] = {
+                "runs": len(group),
+                "detection_rate": detected / len(group) if faulty else None,
+                "delay_median_s": median(delays) if delays else None,
+                "delay_max_s": max(delays) if delays else None,
+                "isolation_accuracy": iso_ok / len(group) if faulty else None,
+                "false_alarms": false_alarms,
+                "false_alarms_per_hour": false_alarms / hours if hours > 0 else None,
+                "monitored_hours": hours,
+                "size_ratio_median": median(sizes) if sizes else None,
+                "size_ratio_range": [min(sizes), max(sizes)] if sizes else None,
+                "expected": group[0].expected,
+                "isolated_as": sorted({r.variants[v].isolated_as for r in group}),
+            }
+    return out
+
+
+def markdown_table(summary: dict[str, dict[str, dict[str, object]]]) -> str:
+    def f(x: object, fmt: str = "{:.3f}") -> str:
+        return "-" if x is None else fmt.format(x)
+
+    lines = ["| scenario | variant | runs | detection rate | delay median [s] | delay max [s] | "
+             "isolation accuracy | size / truth (median) | false alarms | false alarms / h |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, per in summary.items():
+        for v, s in per.items():
+            lines.append(
+                f"| {name} | {v} | {s['runs']} | {f(s['detection_rate'], '{:.0%}')} | "
+                f"{f(s['delay_median_s'])} | {f(s['delay_max_s'])} | "
+                f"{f(s['isolation_accuracy'], '{:.0%}')} | {f(s['size_ratio_median'], '{:.2f}')} | "
+                f"{s['false_alarms']} | {f(s['false_alarms_per_hour'], '{:.2f}')} |")
+    return "\n".join(lines) + "\n"
+
+
+def scenario_label(name_or_path: str) -> str:
+    p = Path(name_or_path)
+    return p.stem if p.suffix in (".yaml", ".yml") else name_or_path

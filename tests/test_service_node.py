@@ -1,0 +1,401 @@
+"""The service's protocol logic (pure, injected wall times) and its runtime on the virtual bus."""
+
+import dataclasses
+import math
+import random
+import threading
+import time
+import uuid
+
+import can
+import pytest
+
+from dbc.codec import (
+    Codec,
+    CommFault,
+    ControllerKind,
+    ControlWord,
+    NodeState,
+    RejectCounts,
+    SensorData,
+    ServiceState,
+    ServiceStatus,
+    ValveCommand,
+)
+from dbc.e2e import DATA_IDS, crc8_autosar_profile2
+from service.cli.main import main as ehfdi
+from service.config import ServiceConfig, load_service_config
+from service.node import ServiceNode, safe_command
+from service.pipeline import Measurement, Pipeline, StepResult
+from service.runtime import ServiceRuntime
+from sim_node.node import NodeConfig, SimNode
+from sim_node.params import PlantConfig
+from sim_node.runtime import NodeRuntime, TimingConfig
+from sim_node.simulator import Simulator
+
+CODEC = Codec()
+SENSOR_ID = CODEC.frame_id("SENSOR_DATA")
+MS = 1e-3
+
+
+def _channel() -> str:
+    return f"test-{uuid.uuid4().hex[:8]}"
+
+
+@pytest.fixture(scope="module")
+def cfg() -> ServiceConfig:
+    return load_service_config()
+
+
+class SpyPipeline(Pipeline):
+    """The real pipeline, recording (t, periods) of every step."""
+
+    def __init__(self, cfg: ServiceConfig) -> None:
+        super().__init__(cfg)
+        self.calls: list[tuple[float, int]] = []
+        self.resets = 0
+
+    def step(self, t_s: float, m: Measurement, periods: int = 1) -> StepResult:
+        self.calls.append((t_s, periods))
+        return super().step(t_s, m, periods)
+
+    def reset(self) -> None:
+        self.resets += 1
+        super().reset()
+
+
+class ConstantPipeline(Pipeline):
+    """A broken controller: always the same command."""
+
+    def __init__(self, cfg: ServiceConfig, command: float) -> None:
+        super().__init__(cfg)
+        self.command = command
+
+    def step(self, t_s: float, m: Measurement, periods: int = 1) -> StepResult:
+        return StepResult(self.command, 0.0, 0.0)
+
+
+def _sensor(counter: int, position_m: float = 0.0, p1_pa: float = 2.0e6,
+            p2_pa: float = 3.3e6) -> tuple[int, bytes]:
+    return CODEC.encode(SensorData(counter % 16, NodeState.ACTIVE, position_m, p1_pa, p2_pa))
+
+
+def _decode(frame: tuple[int, bytes]) -> object:
+    return CODEC.decode(*frame)
+
+
+def _command(frames: list[tuple[int, bytes]]) -> ValveCommand:
+    (frame,) = frames
+    cmd = _decode(frame)
+    assert isinstance(cmd, ValveCommand)
+    return cmd
+
+
+def _status(frames: list[tuple[int, bytes]]) -> ServiceStatus:
+    statuses = [s for s in map(_decode, frames) if isinstance(s, ServiceStatus)]
+    assert len(statuses) == 1, frames
+    return statuses[0]
+
+
+def _node(cfg: ServiceConfig, pipeline: Pipeline | None = None) -> ServiceNode:
+    return ServiceNode(pipeline if pipeline is not None else Pipeline(cfg), cfg, CODEC)
+
+
+def test_one_reply_per_valid_sensor_frame_echoes_its_counter(cfg: ServiceConfig) -> None:
+    spy = SpyPipeline(cfg)
+    node = _node(cfg, spy)
+    assert node.state is ServiceState.INIT
+    for k in range(40):
+        cmd = _command(node.handle(k * MS, *_sensor(k)))
+        assert cmd.sensor_counter == k % 16 and cmd.counter == k % 16
+        assert cmd.control_word is ControlWord.ACTIVE and -1.0 <= cmd.spool_setpoint <= 1.0
+    assert node.state is ServiceState.RUNNING and node.comm_fault is CommFault.OK
+    assert node.samples == 40 and node.last_result is not None
+    assert spy.calls[0] == (0.0, 1) and spy.calls[-1] == pytest.approx((0.039, 1))
+    assert node.rejected == RejectCounts()
+
+
+def test_sample_time_follows_the_counters(cfg: ServiceConfig) -> None:
+    spy = SpyPipeline(cfg)
+    node = _node(cfg, spy)
+    for c in (0, 1, 3):  # frame 2 lost: accepted with periods = 2
+        node.handle(0.0, *_sensor(c))
+    assert spy.calls[-1] == pytest.approx((0.003, 2))
+    assert node.handle(0.0, *_sensor(9)) == []  # jump of 6 > max_counter_delta: rejected
+    node.handle(0.0, *_sensor(10))  # ... but its time counts: 3 -> 9 -> 10
+    assert spy.calls[-1] == pytest.approx((0.010, 7))
+    node.handle(0.0, *_sensor(11))
+    assert spy.calls[-1] == pytest.approx((0.011, 1))
+    assert node.rejected.counter == 1 and node.samples == 5
+    for c in range(12, 40):  # across the 15 -> 0 wrap
+        node.handle(0.0, *_sensor(c))
+    assert node.t_s == pytest.approx(0.039)
+
+
+def test_bad_frames_are_counted_and_reported(cfg: ServiceConfig) -> None:
+    node = _node(cfg)
+    fid, data = _sensor(0)
+    assert node.handle(0.0, fid, bytes([data[0] ^ 0xFF]) + data[1:]) == []  # CRC
+    assert node.handle(0.0, fid, data[:5]) == []  # length
+    assert node.handle(0.0, 0x123, b"\x00" * 8) == []  # unknown id
+    assert node.handle(0.0, 0x181, data, is_extended=True) == []  # 29-bit id
+    assert node.handle(0.0, fid, data, is_remote=True) == []
+    # position count 0x7FFFF um, beyond the DBC range of +-0.12 m, with a valid CRC
+    raw = bytearray(data)
+    raw[2], raw[3], raw[4] = 0xFF, 0xFF, (raw[4] & 0xF0) | 0x07
+    raw[0] = crc8_autosar_profile2(raw, DATA_IDS["SENSOR_DATA"][raw[1] & 0x0F])
+    assert node.handle(0.0, fid, bytes(raw)) == []  # range
+    assert len(node.handle(0.0, fid, data)) == 1
+    assert node.handle(0.0, fid, data) == []  # repeated counter
+    # known messages not for the service: ignored, not counted
+    for name in ("NODE_STATUS", "SERVICE_STATUS", "VALVE_CMD", "FAULT_INJECT", "FAULT_INJECT_ACK",
+                 "FAULT_STATUS", "FAULT_ESTIMATE"):
+        assert node.handle(0.0, CODEC.frame_id(name), b"\x00" * 8) == []
+    c = node.rejected
+    assert (c.crc, c.length, c.range, c.counter, c.other) == (1, 1, 1, 1, 3)
+    assert node.samples == 1
+    status = _status(node.tick(0.0))
+    assert status.rejected == c and status.controller is ControllerKind.ARC
+    assert status.state is ServiceState.RUNNING
+
+
+def test_status_heartbeat_period_and_controller_kind(cfg: ServiceConfig) -> None:
+    pid = dataclasses.replace(cfg, controller="pid")
+    node = _node(pid)
+    times = [k * MS for k in range(0, 201)]
+    sent = [t for t in times if node.tick(t)]
+    assert sent == pytest.approx([0.0, 0.05, 0.10, 0.15, 0.20])
+    status = _status(node.tick(0.25))
+    assert status.state is ServiceState.INIT and status.controller is ControllerKind.PID
+    assert status.comm_fault is CommFault.OK
+
+
+def test_timeout_safe_state_hold_commands_and_recovery(cfg: ServiceConfig) -> None:
+    spy = SpyPipeline(cfg)
+    node = _node(cfg, spy)
+    node.tick(0.0)  # heartbeat out of the way
+    frames = node.tick(0.5)  # no sensor frame yet: no timeout, only the heartbeat
+    assert [f[0] for f in frames] == [CODEC.frame_id("SERVICE_STATUS")]
+    assert node.state is ServiceState.INIT
+    t = 1.0
+    for k in range(10):
+        node.handle(t + k * MS, *_sensor(k))
+        assert not [f for f in node.tick(t + k * MS) if f[0] != CODEC.frame_id("SERVICE_STATUS")]
+    last = t + 9 * MS
+    assert [f for f in node.tick(last + 0.005) if f[0] == CODEC.frame_id("VALVE_CMD")] == []
+    frames = node.tick(last + 0.0051)  # 5 ms without a valid sensor frame
+    hold = _command([f for f in frames if f[0] == CODEC.frame_id("VALVE_CMD")])
+    assert hold.control_word is ControlWord.HOLD and hold.spool_setpoint == 0.0
+    assert hold.sensor_counter == 9
+    assert node.state is ServiceState.SAFE_STATE and node.comm_fault is CommFault.TIMEOUT
+    assert node.timeouts == 1 and spy.resets == 1
+    # HOLD repeated every safe_command_period_s, status says SAFE_STATE / TIMEOUT
+    period = cfg.runtime.safe_command_period_s
+    holds = []
+    statuses = []
+    for i in range(1, 101):
+        for f in node.tick(last + 0.0051 + i * MS):
+            msg = _decode(f)
+            if isinstance(msg, ValveCommand):
+                holds.append(msg)
+            elif isinstance(msg, ServiceStatus):
+                statuses.append(msg)
+    assert len(holds) == round(0.1 / period)
+    assert all(h.control_word is ControlWord.HOLD and h.spool_setpoint == 0.0 for h in holds)
+    assert statuses and all(s.state is ServiceState.SAFE_STATE for s in statuses)
+    assert all(s.comm_fault is CommFault.TIMEOUT for s in statuses)
+    assert node.timeouts == 1
+    # frames return with any counter (the counter check restarted): running again
+    t2 = last + 0.2
+    cmd = _command(node.handle(t2, *_sensor(3)))
+    assert cmd.control_word is ControlWord.ACTIVE and cmd.sensor_counter == 3
+    assert node.state is ServiceState.RUNNING and node.comm_fault is CommFault.OK
+    assert spy.calls[-1] == pytest.approx((0.010, 1))  # one period after the last sample
+    assert node.rejected == RejectCounts()
+    node.handle(t2 + MS, *_sensor(4))
+    assert spy.calls[-1] == pytest.approx((0.011, 1))
+    frames = node.tick(t2 + MS + 0.004)  # no timeout yet
+    assert CODEC.frame_id("VALVE_CMD") not in [f[0] for f in frames]
+    status = _status([node.status_frame()])
+    assert status.state is ServiceState.RUNNING and status.comm_fault is CommFault.OK
+
+
+def test_lost_frames_flag_degraded_for_the_hold_time(cfg: ServiceConfig) -> None:
+    node = _node(cfg)
+    hold = cfg.runtime.degraded_hold_s
+    node.handle(0.0, *_sensor(0))
+    node.handle(0.001, *_sensor(1))
+    assert node.comm_fault is CommFault.OK
+    node.handle(0.003, *_sensor(3))  # one frame lost
+    assert node.comm_fault is CommFault.DEGRADED
+    assert _status(node.tick(0.003)).comm_fault is CommFault.DEGRADED
+    k, t = 4, 0.004
+    while t < 0.003 + hold - 0.002:
+        node.handle(t, *_sensor(k))
+        node.tick(t)
+        k, t = k + 1, t + MS
+    assert node.comm_fault is CommFault.DEGRADED
+    while t < 0.003 + hold + 0.002:
+        node.handle(t, *_sensor(k))
+        node.tick(t)
+        k, t = k + 1, t + MS
+    assert node.comm_fault is CommFault.OK
+    assert _status([node.status_frame()]).comm_fault is CommFault.OK
+    # a jump beyond max_counter_delta (rejected) also means lost frames
+    assert node.handle(t, *_sensor(k + 8)) == []
+    assert node.comm_fault is CommFault.DEGRADED
+    assert len(node.handle(t + MS, *_sensor(k + 9))) == 1
+    assert node.comm_fault is CommFault.DEGRADED
+
+
+@pytest.mark.parametrize("controller", ["arc", "pid"])
+def test_command_always_finite_and_in_range(cfg: ServiceConfig, controller: str) -> None:
+    """Extreme but valid measurements (end stops, 0 and 10 MPa) never give |u| > 1."""
+    c = dataclasses.replace(cfg, controller=controller)
+    node = _node(c)
+    rng = random.Random(7)
+    extremes = (-0.12, -0.1, 0.0, 0.1, 0.12)
+    for k in range(3000):
+        if k % 3 == 0:
+            x = rng.choice(extremes)
+            p1, p2 = rng.choice((0.0, 1.0e7)), rng.choice((0.0, 1.0e7))
+        else:
+            x, p1, p2 = rng.uniform(-0.12, 0.12), rng.uniform(0, 1e7), rng.uniform(0, 1e7)
+        cmd = _command(node.handle(k * MS, *_sensor(k, x, p1, p2)))
+        assert math.isfinite(cmd.spool_setpoint) and -1.0 <= cmd.spool_setpoint <= 1.0
+        assert node.last_result is not None
+    assert node.nan_commands == 0
+
+
+@pytest.mark.parametrize(("raw", "sent", "counted"), [
+    (math.nan, 0.0, 1), (math.inf, 0.0, 1), (-math.inf, 0.0, 1), (7.5, 1.0, 0), (-3.0, -1.0, 0),
+    (0.25, 0.25, 0),
+])
+def test_bad_controller_output_is_made_safe(cfg: ServiceConfig, raw: float, sent: float,
+                                            counted: int) -> None:
+    node = _node(cfg, ConstantPipeline(cfg, raw))
+    cmd = _command(node.handle(0.0, *_sensor(0)))
+    assert cmd.spool_setpoint == sent and node.nan_commands == counted
+    assert safe_command(raw) == (sent, bool(counted))
+
+
+def test_final_frames(cfg: ServiceConfig) -> None:
+    node = _node(cfg)
+    node.handle(0.0, *_sensor(5))
+    hold_frame, status_frame = node.final_frames()
+    hold = _decode(hold_frame)
+    status = _decode(status_frame)
+    assert isinstance(hold, ValveCommand) and hold.control_word is ControlWord.HOLD
+    assert hold.spool_setpoint == 0.0 and hold.sensor_counter == 5
+    assert isinstance(status, ServiceStatus) and status.state is ServiceState.STOPPING
+
+
+# --- runtime on the virtual bus ------------------------------------------------------
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_runtime_serves_pending_frames_on_a_virtual_bus(cfg: ServiceConfig) -> None:
+    channel = _channel()
+    clock = FakeClock()
+    node = _node(cfg)
+    with can.Bus(interface="virtual", channel=channel) as sb, \
+            can.Bus(interface="virtual", channel=channel) as peer:
+        rt = ServiceRuntime(sb, node, clock)
+        assert rt.serve_pending() == 0  # tick only: the first heartbeat
+        for k in range(3):
+            fid, data = _sensor(k)
+            peer.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        assert rt.serve_pending() == 3
+        received = []
+        while (msg := peer.recv(timeout=0.1)) is not None:
+            received.append(_decode((msg.arbitration_id, bytes(msg.data))))
+        commands = [m for m in received if isinstance(m, ValveCommand)]
+        assert [c.sensor_counter for c in commands] == [0, 1, 2]
+        assert isinstance(received[0], ServiceStatus)
+        assert rt.stats.frames_received == 3 and rt.stats.send_errors == 0
+        clock.t = 0.010  # silence: the poll times out and the tick goes to the safe state
+        assert rt.poll(0.001) is False
+        assert node.state is ServiceState.SAFE_STATE
+        msg = peer.recv(timeout=0.1)
+        assert msg is not None
+        hold = _decode((msg.arbitration_id, bytes(msg.data)))
+        assert isinstance(hold, ValveCommand) and hold.control_word is ControlWord.HOLD
+        sb.shutdown()
+        assert rt.send(_sensor(0)) is False  # a closed bus: counted, never raised
+        assert rt.stats.send_errors == 1
+
+
+def test_runtime_closes_the_loop_with_a_lockstep_node(cfg: ServiceConfig,
+                                                      plant: PlantConfig) -> None:
+    channel = _channel()
+    sim = Simulator(plant, 1)
+    sim_node = SimNode(sim, NodeConfig(), CODEC, lockstep=True)
+    service = _node(cfg)
+    stop = threading.Event()
+    with can.Bus(interface="virtual", channel=channel) as nb, \
+            can.Bus(interface="virtual", channel=channel) as sb, \
+            can.Bus(interface="virtual", channel=channel) as listener:
+        srt = ServiceRuntime(sb, service)
+        th = threading.Thread(target=srt.run, args=(stop,), daemon=True)
+        th.start()
+        rt = NodeRuntime(nb, sim_node, TimingConfig("lockstep", 1.0))
+        rt.run(threading.Event(), max_periods=500)
+        stop.set()
+        th.join(5)
+        assert not th.is_alive()
+        rt.pump_until(time.monotonic() + 0.05)  # the node handles the final frames
+        frames = []
+        while (msg := listener.recv(timeout=0.0)) is not None:
+            frames.append((msg.arbitration_id, bytes(msg.data)))
+    assert rt.stats.lockstep_timeouts == 0 and sim_node.watchdog_trips == 0
+    assert sim_node.commands_ok >= 500 and service.samples == 500
+    assert service.t_s == pytest.approx(0.499)
+    assert sim_node.state is NodeState.HOLD  # the final HOLD command arrived
+    statuses = [m for m in map(_decode, frames) if isinstance(m, ServiceStatus)]
+    assert statuses[-1].state is ServiceState.STOPPING
+    assert service.rejected == RejectCounts()
+
+
+def test_ehfdi_service_cli_on_a_virtual_channel(plant: PlantConfig, capsys) -> None:
+    channel = _channel()
+    sim_node = SimNode(Simulator(plant, 1), NodeConfig(), CODEC, lockstep=True)
+    stop = threading.Event()
+    with can.Bus(interface="virtual", channel=channel) as nb, \
+            can.Bus(interface="virtual", channel=channel) as listener:
+        rt = NodeRuntime(nb, sim_node, TimingConfig("lockstep", 0.002))
+        th = threading.Thread(target=rt.run, args=(stop,), daemon=True)
+        th.start()
+        try:
+            code = ehfdi(["service", "--controller", "pid", "--duration", "0.5",
+                          "-i", "virtual", "-c", channel])
+        finally:
+            stop.set()
+            th.join(5)
+        frames = []
+        while (msg := listener.recv(timeout=0.0)) is not None:
+            frames.append((msg.arbitration_id, bytes(msg.data)))
+    assert code == 0
+    assert sim_node.commands_ok > 50
+    decoded = list(map(_decode, frames))
+    statuses = [m for m in decoded if isinstance(m, ServiceStatus)]
+    commands = [m for m in decoded if isinstance(m, ValveCommand)]
+    assert statuses[0].controller is ControllerKind.PID
+    assert statuses[-1].state is ServiceState.STOPPING
+    assert commands[-1].control_word is ControlWord.HOLD
+    err = capsys.readouterr().err
+    assert "service: stopped at" in err and "samples=" in err and "timeouts=" in err
+
+
+def test_ehfdi_service_bad_config_exits_2(tmp_path, capsys) -> None:
+    bad = tmp_path / "service.yaml"
+    bad.write_text("controller: arc\nnope: 1\n")
+    assert ehfdi(["service", "--config", str(bad), "-i", "virtual", "-c", _channel()]) == 2
+    assert ehfdi(["service", "--duration", "-1", "-i", "virtual", "-c", _channel()]) == 2
+    assert "config error" in capsys.readouterr().err
