@@ -79,6 +79,7 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
   jump_other_ratio: 0.3
   stuck_samples: 30
   drift_window_s: 1.0
-  drift_threshold_m_per_s: 0.0008
+  drift_threshold_m_per_s: 0.001
   drift_confirm_s: 0.5
+  drift_estimate_tau_s: 5.0          # averaging of the estimates the drift check uses
   isolation_timeout_s: 3.0

@@ -111,8 +111,9 @@ class FdiConfig:
     jump_other_ratio: float = bounded(0.3, gt=0.0, le=1.0)
     stuck_samples: int = bounded(30, ge=2)
     drift_window_s: float = bounded(1.0, gt=0.0)
-    drift_threshold_m_per_s: float = bounded(8e-4, gt=0.0)
+    drift_threshold_m_per_s: float = bounded(1e-3, gt=0.0)
     drift_confirm_s: float = bounded(0.5, ge=0.0)
+    drift_estimate_tau_s: float = bounded(5.0, gt=0.0)
     isolation_timeout_s: float = bounded(3.0, gt=0.0)
 
 

@@ -151,10 +151,17 @@ class FaultMonitor:
         self.window: WindowResult | None = None
         self._component_streak: tuple[IsolatedFault, int, float] = (IsolatedFault.NONE, 0, 0.0)
         self._leak_active = False
+        self._candidate = IsolatedFault.NONE
+        self._slow: tuple[float, float, float] | None = None
         self._leak_since: float | None = None
         self._leak_hist: dict[str, deque[float]] = {
             h: deque(maxlen=fdi.leak_stability_windows) for h in HYPOTHESES}
         self.samples = 0
+        beta_max = model.bulk_modulus_pa.max
+        dq = model.flow_uncertainty_fraction * self.kq_n * math.sqrt(model.rated_pressure_drop_pa)
+        ev = fdi.velocity_error_bound_m_per_s
+        self._bound_consts = (beta_max, beta_max * (dq + self.a1 * ev), beta_max * (dq + self.a2 * ev))
+        self._coef = {v: self._variant_coefficients(v) for v in ("adaptive", "fixed")}
 
     # --- parameter state -------------------------------------------------------------
     def _widths(self, variant: str) -> tuple[float, float, float, float, float]:
@@ -205,6 +212,14 @@ class FaultMonitor:
             e.damping_n_s_per_m = fo.theta[1] * mm.viscous_damping_n_s_per_m.nominal
             e.coulomb_n = fo.theta[2] * mm.coulomb_friction_n.nominal
             e.force_n = fo.theta[3] * 100.0
+        self._coef = {v: self._variant_coefficients(v) for v in ("adaptive", "fixed")}
+        if ch.updated and ch.lambda_min >= self.bls_pe["chambers"] and w.leak["I"].updated:
+            now = (ch.theta[0], ch.theta[1], w.leak["I"].theta[1])
+            if self._slow is None:
+                self._slow = now
+            else:
+                a = min(1.0, self.cfg.hop_s / self.cfg.drift_estimate_tau_s)
+                self._slow = tuple(s + a * (n - s) for s, n in zip(self._slow, now, strict=True))  # type: ignore[assignment]
         self._component_alarm(w.t_s)
 
     def _stable_hypothesis(self) -> str | None:
@@ -250,6 +265,7 @@ class FaultMonitor:
 
     def _component_alarm(self, t_s: float) -> None:
         fault, size = self._component_candidate()
+        self._candidate = fault
         prev, count, _ = self._component_streak
         count = count + 1 if (fault is prev and fault is not IsolatedFault.NONE) else (
             1 if fault is not IsolatedFault.NONE else 0)
@@ -278,14 +294,10 @@ class FaultMonitor:
         for d in self.decision.values():
             d.tick(t_s)
 
-    def _rates_and_bounds(self, variant: str, x: float, p1: float, p2: float, v: float,
-                          xv: float) -> tuple[tuple[float, float], tuple[float, float]]:
-        m, e, a1, a2 = self.m, self.est, self.a1, self.a2
-        v1 = m.volume_head_m3 + a1 * x
-        v2 = m.volume_rod_m3 - a2 * x
-        s1, s2 = G.flow_roots(xv, p1, p2, m.supply_pressure_pa, m.return_pressure_pa)
-        dp = p1 - p2
-        pr = m.return_pressure_pa
+    def _variant_coefficients(self, variant: str) -> tuple[float, ...]:
+        """(beta, k_q, C_tm, C_em1, C_em2, w_beta, w_q, w_ctm, w_cem1, w_cem2) for a variant:
+        recomputed when a batch-LS window is accepted, constant in between."""
+        m, e = self.m, self.est
         if variant == "adaptive" and e.accepted_windows:
             beta, kq = e.bulk_modulus_pa, self.kq_n * e.flow_gain_factor
             ctm = e.leak["I"] if e.best_leak == "I" else 0.0
@@ -294,32 +306,41 @@ class FaultMonitor:
         else:
             beta, kq = self.beta_n, self.kq_n
             ctm, cem1, cem2 = m.internal_leakage_m3_per_s_pa.nominal, 0.0, 0.0
+        return (beta, kq, ctm, cem1, cem2, *self._widths(variant))
+
+    def _rates_and_bounds(self, coef: tuple[float, ...], x: float, p1: float, p2: float,
+                          v: float, xv: float) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Model rates of P1, P2 (ARSR drive) and the bounds of their errors, Pa/s."""
+        beta, kq, ctm, cem1, cem2, wb, wq, wl, we1, we2 = coef
+        m, a1, a2 = self.m, self.a1, self.a2
+        v1 = m.volume_head_m3 + a1 * x
+        v2 = m.volume_rod_m3 - a2 * x
+        s1, s2 = G.flow_roots(xv, p1, p2, m.supply_pressure_pa, m.return_pressure_pa)
+        dp = p1 - p2
+        pr = m.return_pressure_pa
         q1 = kq * xv * s1
         q2 = kq * xv * s2
         r1 = beta / v1 * (-a1 * v + q1 - ctm * dp - cem1 * (p1 - pr))
         r2 = beta / v2 * (a2 * v - q2 + ctm * dp - cem2 * (p2 - pr))
-        wb, wq, wl, we1, we2 = self._widths(variant)
-        beta_max = m.bulk_modulus_pa.max
-        dq = m.flow_uncertainty_fraction * self.kq_n * math.sqrt(m.rated_pressure_drop_pa)
-        ev = self.cfg.velocity_error_bound_m_per_s
-        base1 = wb * beta * (a1 * abs(v) + abs(q1)) + wq * beta * abs(q1) + beta_max * (
-            wl * abs(dp) + we1 * abs(p1 - pr) + dq + a1 * ev)
-        base2 = wb * beta * (a2 * abs(v) + abs(q2)) + wq * beta * abs(q2) + beta_max * (
-            wl * abs(dp) + we2 * abs(p2 - pr) + dq + a2 * ev)
+        bm, const1, const2 = self._bound_consts
+        base1 = wb * beta * (a1 * abs(v) + abs(q1)) + wq * beta * abs(q1) + bm * (
+            wl * abs(dp) + we1 * abs(p1 - pr)) + const1
+        base2 = wb * beta * (a2 * abs(v) + abs(q2)) + wq * beta * abs(q2) + bm * (
+            wl * abs(dp) + we2 * abs(p2 - pr)) + const2
         return (r1, r2), (base1 / v1, base2 / v2)
 
     def _residuals(self, t_s: float, x: float, p1: float, p2: float, v: float, xv: float) -> None:
+        accel = self._accel(p1, p2, v)
+        accel_bound = self._accel_bound(p1, p2, v)
         for variant, arsr in self.arsr.items():
-            rates, bounds = self._rates_and_bounds(variant, x, p1, p2, v, xv)
+            rates, bounds = self._rates_and_bounds(self._coef[variant], x, p1, p2, v, xv)
             ch1, ch2 = arsr.step((p1, p2), rates, bounds)
             d = self.decision[variant]
             if ch1.alarm or ch2.alarm:
                 d.detect(t_s)
             if variant == "adaptive":
                 self._jump_check(t_s, ch1, ch2)
-            accel = self._accel(p1, p2, v)
-            self.varsr[variant].step(v, accel, self._accel_bound(variant, p1, p2, v))
-            if self.varsr[variant].ch.alarm:
+            if self.varsr[variant].step(v, accel, accel_bound).alarm:
                 d.detect(t_s)
 
     def _jump_check(self, t_s: float, ch1: ChannelState, ch2: ChannelState) -> None:
@@ -339,7 +360,7 @@ class FaultMonitor:
             m.coulomb_friction_n.nominal * math.tanh(v / m.coulomb_smoothing_m_per_s))
         return f / mass
 
-    def _accel_bound(self, variant: str, p1: float, p2: float, v: float) -> float:
+    def _accel_bound(self, p1: float, p2: float, v: float) -> float:
         m = self.m
         f = abs(self.a1 * p1 - self.a2 * p2)
         dm = max(m.mass_kg.max - m.mass_kg.nominal, m.mass_kg.nominal - m.mass_kg.min) / m.mass_kg.min
@@ -357,12 +378,10 @@ class FaultMonitor:
                 d.detect(t_s)
                 d.isolate(t_s, STUCK[stuck], (x, p1, p2)[stuck])
         e = self.est
-        if e.accepted_windows == 0 or not moving:
+        if e.accepted_windows == 0 or not moving or self._slow is None:
             return
-        th_b = e.bulk_modulus_pa / self.beta_n
-        th_q = th_b * e.flow_gain_factor
-        sl = G.LEAK_SCALE * self.beta_n
-        c_i = e.leak["I"] * th_b * self.beta_n / sl if e.best_leak == "I" else 0.0
+        # slow (5 s) averages of the estimates: a sudden drift is not absorbed by them
+        th_b, th_q, c_i = self._slow
         model1 = th_b * row[G.C_BB1] + th_q * row[G.C_QB1] + c_i * row[G.C_DB1]
         model2 = th_b * row[G.C_BB2] + th_q * row[G.C_QB2] + c_i * row[G.C_DB2]
         r1 = (row[G.C_ZB1] - model1) / (th_b * self.beta_n * self.a1)
@@ -376,7 +395,7 @@ class FaultMonitor:
         self.drift_mean = mean
         lim = self.cfg.drift_threshold_m_per_s
         consistent = min(abs(m1), abs(m2)) > lim and m1 * m2 > 0 and abs(m1 - m2) < 0.5 * abs(mean)
-        if not consistent or self._component_candidate()[0] is not IsolatedFault.NONE:
+        if not consistent or self._candidate is not IsolatedFault.NONE:
             self._drift_since = None
             return
         if self._drift_since is None:

@@ -32,24 +32,25 @@ SECOND = (R_F, R_X, R_SF, R_ONE)
 
 
 class SpoolModel:
-    """x_v'' = w^2 (u - x_v) - 2 zeta w x_v', integrated exactly enough (10 Euler sub-steps)."""
+    """x_v'' = w^2 (u - x_v) - 2 zeta w x_v' (valve datasheet), exact zero-order-hold
+    discretisation: [x, x']_k+1 = Phi [x, x']_k + Gamma u_k with Phi = expm(A T)."""
 
     def __init__(self, omega_rad_per_s: float, zeta: float, period_s: float) -> None:
-        self.w2 = omega_rad_per_s**2
-        self.c = 2.0 * zeta * omega_rad_per_s
-        self.h = period_s / 10.0
+        from scipy.linalg import expm
+
+        w = omega_rad_per_s
+        a = np.array([[0.0, 1.0, 0.0], [-w * w, -2.0 * zeta * w, w * w], [0.0, 0.0, 0.0]])
+        e = expm(a * period_s)
+        self.p11, self.p12, self.g1 = float(e[0, 0]), float(e[0, 1]), float(e[0, 2])
+        self.p21, self.p22, self.g2 = float(e[1, 0]), float(e[1, 1]), float(e[1, 2])
         self.x = 0.0
         self.xd = 0.0
 
     def step(self, u: float) -> float:
         """Spool position at the start of the period, then advance one period with u held."""
-        x0 = self.x
-        x, xd, h = self.x, self.xd, self.h
-        for _ in range(10):
-            xdd = self.w2 * (u - x) - self.c * xd
-            x += h * xd
-            xd += h * xdd
-        self.x, self.xd = x, xd
+        x0, xd = self.x, self.xd
+        self.x = self.p11 * x0 + self.p12 * xd + self.g1 * u
+        self.xd = self.p21 * x0 + self.p22 * xd + self.g2 * u
         return x0
 
 
@@ -107,58 +108,54 @@ class RegressorBuilder:
         self.sl = beta_n * LEAK_SCALE
         self.sb = beta_n
         self.sm, self.sbm, self.scm, self.sdm = mass_n, damping_n, coulomb_n, force_scale_n
-        self.raw = np.zeros(N_RAW)
-        self.row = np.zeros(N_COLS)
+        self._m = self._row_matrix()
+        self._stack = np.zeros(2 * N_RAW + len(SECOND))
+
+    def _row_matrix(self) -> np.ndarray:
+        """Row = M @ [raw, H raw, H^2 raw(SECOND)]: every stored term is linear in these."""
+        lam = self.lam
+        nr, ns = N_RAW, len(SECOND)
+        m = np.zeros((N_COLS, 2 * nr + ns))
+        raw, h1, h2 = 0, nr, 2 * nr
+        m[C_ZA, raw + R_W], m[C_ZA, h1 + R_W], m[C_ZA, h1 + R_VDP] = lam, -lam, -1.0
+        m[C_QA, h1 + R_QA] = self.sq
+        m[C_E1A, h1 + R_E1] = self.sl
+        m[C_E2A, h1 + R_E2] = self.sl
+        m[C_ZB1, raw + R_V1P1], m[C_ZB1, h1 + R_V1P1], m[C_ZB1, h1 + R_VP1] = lam, -lam, -1.0
+        m[C_BB1, h1 + R_B1] = self.sb
+        m[C_QB1, h1 + R_Q1] = self.sq
+        m[C_DB1, h1 + R_DP] = -self.sl
+        m[C_PB1, h1 + R_P1] = -self.sl
+        m[C_ZB2, raw + R_V2P2], m[C_ZB2, h1 + R_V2P2], m[C_ZB2, h1 + R_VP2] = lam, -lam, 1.0
+        m[C_BB2, h1 + R_B2] = self.sb
+        m[C_QB2, h1 + R_Q2] = self.sq
+        m[C_DB2, h1 + R_DP] = self.sl
+        m[C_PB2, h1 + R_P2] = -self.sl
+        m[C_ZM, h2 + 0] = 1.0
+        m[C_MM, raw + R_X] = lam * lam * self.sm
+        m[C_MM, h1 + R_X] = -2.0 * lam * lam * self.sm
+        m[C_MM, h2 + 1] = lam * lam * self.sm
+        m[C_BM, h1 + R_X], m[C_BM, h2 + 1] = lam * self.sbm, -lam * self.sbm
+        m[C_CM, h2 + 2] = self.scm
+        m[C_DM, h2 + 3] = -self.sdm
+        return m
 
     def update(self, x: float, p1: float, p2: float, v: float, xv: float) -> np.ndarray:
+        """Filtered equation terms of this sample (see the module doc); returns a new row."""
         a1, a2, pr = self.a1, self.a2, self.pr
         v1 = self.vh1 + a1 * x
         v2 = self.vh2 - a2 * x
         s1, s2 = flow_roots(xv, p1, p2, self.ps, pr)
         dp = p1 - p2
-        r = self.raw
-        r[R_W] = a2 * v1 * p1 + a1 * v2 * p2
-        r[R_VDP] = a1 * a2 * v * dp
-        r[R_QA] = xv * (a2 * s1 - a1 * s2)
-        r[R_E1] = -a2 * (p1 - pr)
-        r[R_E2] = -a1 * (p2 - pr)
-        r[R_V1P1] = v1 * p1
-        r[R_VP1] = a1 * v * p1
-        r[R_B1] = -a1 * v
-        r[R_Q1] = xv * s1
-        r[R_V2P2] = v2 * p2
-        r[R_VP2] = a2 * v * p2
-        r[R_B2] = a2 * v
-        r[R_Q2] = -xv * s2
-        r[R_DP] = dp
-        r[R_P1] = p1 - pr
-        r[R_P2] = p2 - pr
-        r[R_F] = a1 * p1 - a2 * p2
-        r[R_X] = x
-        r[R_SF] = math.tanh(v / self.vc)
-        r[R_ONE] = 1.0
+        raw = np.array((
+            a2 * v1 * p1 + a1 * v2 * p2, a1 * a2 * v * dp, xv * (a2 * s1 - a1 * s2),
+            -a2 * (p1 - pr), -a1 * (p2 - pr), v1 * p1, a1 * v * p1, -a1 * v, xv * s1,
+            v2 * p2, a2 * v * p2, a2 * v, -xv * s2, dp, p1 - pr, p2 - pr, a1 * p1 - a2 * p2,
+            x, math.tanh(v / self.vc), 1.0))
         b = self.bank
-        b.update(r)
-        h, hh, lam = b.h1, b.h2, self.lam
-        o = self.row
-        o[C_ZA] = lam * (r[R_W] - h[R_W]) - h[R_VDP]
-        o[C_QA] = h[R_QA] * self.sq
-        o[C_E1A] = h[R_E1] * self.sl
-        o[C_E2A] = h[R_E2] * self.sl
-        o[C_ZB1] = lam * (r[R_V1P1] - h[R_V1P1]) - h[R_VP1]
-        o[C_BB1] = h[R_B1] * self.sb
-        o[C_QB1] = h[R_Q1] * self.sq
-        o[C_DB1] = -h[R_DP] * self.sl
-        o[C_PB1] = -h[R_P1] * self.sl
-        o[C_ZB2] = lam * (r[R_V2P2] - h[R_V2P2]) + h[R_VP2]
-        o[C_BB2] = h[R_B2] * self.sb
-        o[C_QB2] = h[R_Q2] * self.sq
-        o[C_DB2] = h[R_DP] * self.sl
-        o[C_PB2] = -h[R_P2] * self.sl
-        # second stage: hh = H^2 of (F, x, S_f, 1)
-        o[C_ZM] = hh[0]
-        o[C_MM] = lam * lam * (x - 2.0 * h[R_X] + hh[1]) * self.sm
-        o[C_BM] = lam * (h[R_X] - hh[1]) * self.sbm
-        o[C_CM] = hh[2] * self.scm
-        o[C_DM] = -hh[3] * self.sdm
-        return o
+        b.update(raw)
+        self._stack[:N_RAW] = raw
+        self._stack[N_RAW:2 * N_RAW] = b.h1
+        self._stack[2 * N_RAW:] = b.h2
+        row: np.ndarray = self._m @ self._stack
+        return row
