@@ -77,6 +77,7 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
   persistence_samples: 5             # residual above threshold this many samples -> alarm
   jump_threshold_pa: 100000.0        # one-sample step in one pressure reading -> sensor bias
   jump_other_ratio: 0.3
+  jump_confirm_s: 0.02               # the other channel must stay quiet this long
   stuck_samples: 30
   drift_window_s: 1.0
   drift_threshold_m_per_s: 0.001

@@ -109,6 +109,7 @@ class FdiConfig:
     persistence_samples: int = bounded(5, ge=1)
     jump_threshold_pa: float = bounded(1.0e5, gt=0.0)
     jump_other_ratio: float = bounded(0.3, gt=0.0, le=1.0)
+    jump_confirm_s: float = bounded(0.02, ge=0.0)
     stuck_samples: int = bounded(30, ge=2)
     drift_window_s: float = bounded(1.0, gt=0.0)
     drift_threshold_m_per_s: float = bounded(1e-3, gt=0.0)

@@ -152,6 +152,7 @@ class FaultMonitor:
         self._component_streak: tuple[IsolatedFault, int, float] = (IsolatedFault.NONE, 0, 0.0)
         self._leak_active = False
         self._candidate = IsolatedFault.NONE
+        self._jump: tuple[int, IsolatedFault, float, float] | None = None
         self._slow: tuple[float, float, float] | None = None
         self._leak_since: float | None = None
         self._leak_hist: dict[str, deque[float]] = {
@@ -230,8 +231,11 @@ class FaultMonitor:
         if any(len(hist[h]) < hist[h].maxlen for h in HYPOTHESES):  # type: ignore[operator]
             return None
         def cv(h: str) -> float:
+            # scatter about a straight line (a ramping fault is steady in this sense too)
             a = np.array(hist[h])
-            return float(np.std(a) / max(abs(float(np.mean(a))), 1e-30))
+            k = np.arange(a.size, dtype=float)
+            slope, icpt = np.polyfit(k, a, 1)
+            return float(np.std(a - (slope * k + icpt)) / max(abs(float(np.mean(a))), 1e-30))
         return min(HYPOTHESES, key=cv)
 
     def _component_candidate(self) -> tuple[IsolatedFault, float]:
@@ -344,14 +348,30 @@ class FaultMonitor:
                 d.detect(t_s)
 
     def _jump_check(self, t_s: float, ch1: ChannelState, ch2: ChannelState) -> None:
-        """A step in one pressure reading only: that sensor's bias (size = the jump)."""
+        """A step in one pressure reading only: that sensor's bias (size = the jump).
+
+        Confirmed over ``jump_confirm_s``: the other channel's residual must stay inside
+        its threshold and the stepping channel must not keep stepping (a contamination
+        makes both channels' innovations grow, sample after sample)."""
         c = self.cfg
-        for me, other, fault in ((ch1, ch2, IsolatedFault.P1_SENSOR_BIAS),
-                                 (ch2, ch1, IsolatedFault.P2_SENSOR_BIAS)):
+        chans = (ch1, ch2)
+        if self._jump is not None:
+            idx, fault, size, since = self._jump
+            me, other = chans[idx], chans[1 - idx]
+            if abs(other.residual) > other.threshold or abs(me.jump) > c.jump_other_ratio * abs(size):
+                self._jump = None
+            elif t_s - since >= c.jump_confirm_s:
+                for d in self.decision.values():
+                    d.isolate(t_s, fault, size)
+                self._jump = None
+            return
+        for idx, fault in ((0, IsolatedFault.P1_SENSOR_BIAS), (1, IsolatedFault.P2_SENSOR_BIAS)):
+            me, other = chans[idx], chans[1 - idx]
             if abs(me.jump) > c.jump_threshold_pa and abs(other.jump) < c.jump_other_ratio * abs(me.jump):
                 for d in self.decision.values():
                     d.detect(t_s)
-                    d.isolate(t_s, fault, me.jump)
+                self._jump = (idx, fault, me.jump, t_s)
+                return
 
     def _accel(self, p1: float, p2: float, v: float) -> float:
         m = self.m

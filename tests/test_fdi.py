@@ -1,0 +1,126 @@
+"""Fault detection and isolation: the regressor equations against the simulator, the
+batch LS with PE monitoring, residual thresholds, sensor checks, end-to-end isolation."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from dbc.codec import IsolatedFault
+from service.config import ServiceConfig, load_service_config
+from service.fdi import regressors as G
+from service.fdi.bls import WindowedLeastSquares
+from service.fdi.monitor import FaultMonitor
+from service.fdi.sensors import DriftCheck, StuckCheck
+from sim_node.evaluation import RunSpec, run_one
+from sim_node.params import load_plant
+from sim_node.simulator import Simulator
+
+
+@pytest.fixture(scope="module")
+def cfg() -> ServiceConfig:
+    return load_service_config()
+
+
+def _truth_rows(cfg: ServiceConfig, ctm: float = 1e-13, seconds: float = 2.0) -> np.ndarray:
+    """Rows built from the simulator's TRUE states (velocity, spool, pressures)."""
+    plant = load_plant()
+    h = dataclasses.replace(plant.hydraulics, internal_leakage_m3_per_s_pa=ctm)
+    sim = Simulator(dataclasses.replace(plant, hydraulics=h), 1)
+    m = cfg.model
+    rb = G.RegressorBuilder(
+        a1=m.area_head_m2, a2=m.area_rod_m2, vh1=m.volume_head_m3, vh2=m.volume_rod_m3,
+        ps=m.supply_pressure_pa, pr=m.return_pressure_pa, beta_n=m.bulk_modulus_pa.nominal,
+        kq_n=m.flow_gain_m3_per_s_sqrt_pa.nominal, mass_n=40.0, damping_n=45.0, coulomb_n=52.0,
+        force_scale_n=100.0, vc=0.005, lam=50.0, period_s=1e-3)
+    rows = []
+    for k in range(round(seconds / 1e-3)):
+        s = sim.state
+        rows.append(rb.update(s.position_m, s.p1_pa, s.p2_pa, s.velocity_m_per_s, s.spool))
+        u = 0.3 * math.sin(2 * math.pi * 0.7 * k * 1e-3) - 20.0 * s.position_m
+        sim.step(u)
+    return np.array(rows)[300:]
+
+
+def test_equations_hold_on_the_simulators_truth(cfg: ServiceConfig) -> None:
+    """F1-F3 with the true parameters leave only filter-discretisation residue: a sign or
+    factor error in any regressor would show as O(1) relative residuals."""
+    ctm = 5e-12
+    rows = _truth_rows(cfg, ctm)
+    c = ctm / G.LEAK_SCALE  # beta = beta_n, so the scaled coefficient is C_tm / 1e-12
+    a1, a2 = cfg.model.area_head_m2, cfg.model.area_rod_m2
+    phi_i = (a1 - a2) * (-rows[:, G.C_E1A] / a2 + rows[:, G.C_E2A] / a1)
+    def rms(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(x**2)))
+
+    # measured with this set-up: F1 residue 3 % of its leakage term, chambers 0.5 % of
+    # the velocity term; a wrong sign or factor anywhere would be O(100 %)
+    r_a = rows[:, G.C_ZA] - (rows[:, G.C_QA] + c * phi_i)
+    assert rms(r_a) < 0.1 * rms(c * phi_i)
+    for z, b, q, d in ((G.C_ZB1, G.C_BB1, G.C_QB1, G.C_DB1), (G.C_ZB2, G.C_BB2, G.C_QB2, G.C_DB2)):
+        r = rows[:, z] - (rows[:, b] + rows[:, q] + c * rows[:, d])
+        assert rms(r) < 0.02 * rms(rows[:, b]) and rms(r) < 0.05 * rms(c * rows[:, d])
+
+
+def test_batch_ls_recovers_leakage_and_holds_without_excitation(cfg: ServiceConfig) -> None:
+    rows = _truth_rows(cfg, 5e-12, 3.0)
+    bls = WindowedLeastSquares(300, 300, 50, 1e-3, 2.0, (cfg.model.area_head_m2, cfg.model.area_rod_m2))
+    res = [r for r in (bls.push(row, k * 1e-3) for k, row in enumerate(rows)) if r is not None]
+    fit = res[-1].leak["I"]
+    assert fit.updated and fit.theta[1] == pytest.approx(5.0, rel=0.05)
+    assert res[-1].chambers.theta[0] == pytest.approx(1.0, rel=0.1)
+    # the axis at rest: no excitation, every window held with the reason
+    still = WindowedLeastSquares(300, 300, 50, 1e-3, 2.0, (cfg.model.area_head_m2, cfg.model.area_rod_m2))
+    row = rows[0].copy()
+    row[[G.C_QA, G.C_BB1, G.C_QB1, G.C_BB2, G.C_QB2]] = 0.0
+    out = [still.push(row, k * 1e-3) for k in range(400)]
+    last = [r for r in out if r is not None][-1]
+    assert not last.leak["I"].updated and "low excitation" in last.decisions["leak_I"]
+
+
+def test_stuck_and_drift_checks() -> None:
+    st = StuckCheck(30)
+    assert all(st.step((k * 1e-6, 1e6 + k * 1e3, 2e6 - k * 1e3), True) is None for k in range(100))
+    hits = [st.step((k * 1e-6, 1e6, 2e6 + k), True) for k in range(40)]
+    assert hits[-1] == 1 and hits[10] is None
+    # standing still, a constant reading is no fault
+    assert all(st.step((0.0, 1e6, 2e6), False) is None for _ in range(100))
+    dc = DriftCheck(10)
+    vals = [dc.step(0.002) for _ in range(10)]
+    assert vals[-1] == pytest.approx(0.002) and vals[0] is None
+
+
+def test_pressure_bias_jump_is_isolated_to_the_right_sensor(cfg: ServiceConfig) -> None:
+    mon = FaultMonitor(cfg.fdi, cfg.model, 1e-3)
+    sim = Simulator(load_plant(), 1)
+    for k in range(1500):
+        s = sim.measure()
+        p2 = s.p2_pa - (2e5 if k >= 1000 else 0.0)
+        u = 0.2 * math.sin(k * 3e-3)  # the command acting over this period
+        mon.step(k * 1e-3, s.position_m, s.p1_pa, p2, sim.state.velocity_m_per_s, u)
+        sim.step(u)
+    st = mon.status("adaptive")
+    assert st.isolated is IsolatedFault.P2_SENSOR_BIAS and st.detection_time_s == pytest.approx(1.0)
+    assert st.size == pytest.approx(-2e5, rel=0.1)
+
+
+@pytest.mark.parametrize(
+    ("scenario", "expected", "max_delay_s"),
+    [("L1", "INTERNAL_LEAKAGE", 0.5), ("C1", "CONTAMINATION_AIR", 0.5), ("E1", "EXTERNAL_LEAKAGE_1", 1.0),
+     ("S1", "P1_SENSOR_BIAS", 0.1), ("S3", "POSITION_SENSOR_DRIFT", 2.0), ("S4", "P1_SENSOR_STUCK", 0.2)],
+)
+def test_catalogue_faults_are_detected_and_isolated(scenario: str, expected: str, max_delay_s: float) -> None:
+    out = run_one(RunSpec(scenario, 3, duration_s=10.5))
+    a = out.variants["adaptive"]
+    assert a.detected_s is not None and 0.0 <= a.detected_s - 8.0 <= max_delay_s
+    assert a.isolated_as == expected
+
+
+def test_no_false_alarm_on_healthy_runs_and_adaptive_beats_fixed() -> None:
+    for seed in (11, 12):
+        h = run_one(RunSpec("healthy", seed))
+        assert all(v.detected_s is None for v in h.variants.values())
+    l1 = run_one(RunSpec("L1", 4, duration_s=10.0))
+    assert l1.variants["adaptive"].detected_s is not None
+    assert l1.variants["fixed"].detected_s is None  # worst-case thresholds miss it
