@@ -45,6 +45,7 @@ runtime:
   period_s: 0.001
   sensor_timeout_s: 0.005            # no valid sensor frame this long -> safe state
   status_period_s: 0.05              # SERVICE_STATUS heartbeat
+  fault_status_period_s: 0.1         # FAULT_STATUS + FAULT_ESTIMATE (and at once on change)
   max_counter_delta: 3
   degraded_hold_s: 1.0               # lost frames flag DEGRADED for this long
   safe_command_period_s: 0.01        # HOLD commands while in the safe state

@@ -123,6 +123,7 @@ class RuntimeConfig:
     period_s: float = bounded(0.001, gt=0.0, le=0.1)
     sensor_timeout_s: float = bounded(0.005, gt=0.0, le=10.0)
     status_period_s: float = bounded(0.05, gt=0.0, le=10.0)
+    fault_status_period_s: float = bounded(0.1, gt=0.0, le=10.0)
     max_counter_delta: int = bounded(3, ge=1, le=14)
     degraded_hold_s: float = bounded(1.0, ge=0.0)
     safe_command_period_s: float = bounded(0.01, gt=0.0)

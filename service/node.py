@@ -31,10 +31,13 @@ import logging
 import math
 
 from dbc.codec import (
+    AccommodationState,
     Codec,
     CommFault,
     ControllerKind,
     ControlWord,
+    FaultEstimate,
+    FaultStatus,
     Receiver,
     RejectCounts,
     Rejected,
@@ -46,6 +49,7 @@ from dbc.codec import (
 )
 from dbc.e2e import CounterTx, E2EStatus
 from service.config import ServiceConfig
+from service.fdi.monitor import FdiStatus
 from service.pipeline import Measurement, Pipeline, StepResult
 
 log = logging.getLogger(__name__)
@@ -81,6 +85,10 @@ class ServiceNode:
         )
         self._tx_command = CounterTx()
         self._tx_status = CounterTx()
+        self._tx_fault = CounterTx()
+        self._tx_estimate = CounterTx()
+        self._last_fault_key: tuple[object, ...] | None = None
+        self._next_fault_status_s = 0.0
         self.state = ServiceState.INIT
         self.comm_fault = CommFault.OK
         self._period_index = 0  # service sample time = index * period
@@ -136,8 +144,38 @@ class ServiceNode:
                 self._update_comm_fault(t_wall_s)
             return []
         if isinstance(result, SensorData):
-            return [self._on_sensor(t_wall_s, result)]
+            command = self._on_sensor(t_wall_s, result)
+            return [command, *self._fault_frames()]
         return []
+
+    def _fault_frames(self) -> list[Frame]:
+        """FAULT_STATUS (+ FAULT_ESTIMATE) every fault_status_period_s of service time and
+        at once when the fault status changes."""
+        res = self.last_result
+        fault = res.fault if res is not None else None
+        if fault is None:
+            return []
+        key = (fault.alarm, fault.detected_class, fault.isolated)
+        periodic = self.t_s + _EPS_S >= self._next_fault_status_s
+        if key == self._last_fault_key and not periodic:
+            return []
+        if key != self._last_fault_key and self._last_fault_key is not None:
+            log.warning("fault status: %s %s (size %.4g) at service t=%.3f s",
+                        fault.detected_class.name, fault.isolated.name, fault.size, self.t_s)
+        self._last_fault_key = key
+        self._next_fault_status_s = self.t_s + self.cfg.runtime.fault_status_period_s
+        return self.fault_frames_for(fault)
+
+    def fault_frames_for(self, fault: FdiStatus) -> list[Frame]:
+        """FAULT_STATUS and FAULT_ESTIMATE for ``fault`` (the recorder logs the same data)."""
+        det = fault.detection_time_s if fault.detection_time_s is not None else 0.0
+        size = fault.size if math.isfinite(fault.size) and abs(fault.size) < 3.4e38 else 0.0
+        return [
+            self.codec.encode(FaultStatus(
+                self._tx_fault.next(), fault.detected_class, fault.isolated,
+                AccommodationState.OFF, fault.alarm, min(max(det, 0.0), 4294967.295))),
+            self.codec.encode(FaultEstimate(self._tx_estimate.next(), fault.isolated, float(size))),
+        ]
 
     def _on_sensor(self, t_wall_s: float, msg: SensorData) -> Frame:
         status = self.receiver.status("SENSOR_DATA")

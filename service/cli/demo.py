@@ -88,6 +88,24 @@ class DemoSummary:
     service_timeouts: int
     service_rejected_frames: int
     nan_commands: int
+    faults: tuple[dict[str, object], ...] = ()
+
+
+def _faults(scenario: Scenario, svc: ServiceNode) -> tuple[dict[str, object], ...]:
+    """What the service detected, against the scenario's truth (one entry per detection)."""
+    res = svc.last_result
+    st = res.fault if res is not None else None
+    if st is None or st.detection_time_s is None:
+        return ()
+    first = scenario.faults[0] if scenario.faults else None
+    return ({
+        "id": (first.id or (first.kind.name if first.kind else None)) if first else None,
+        "onset_s": first.onset_s if first else None,
+        "detected_s": st.detection_time_s,
+        "isolated_as": st.isolated.name,
+        "isolated_s": st.isolation_time_s,
+        "size": float(st.size),
+    },)
 
 
 def _rms(x: np.ndarray) -> float:
@@ -174,6 +192,7 @@ def run_scenario(scenario: Scenario, *, realtime: bool = False, channel: str | N
         service_timeouts=svc.timeouts,
         service_rejected_frames=sum(asdict(svc.rejected).values()),
         nan_commands=svc.nan_commands,
+        faults=_faults(scenario, svc),
     )
 
 
@@ -198,6 +217,11 @@ def print_summary(s: DemoSummary) -> None:
         ("service: samples / timeouts / rejected frames",
          f"{s.service_samples} / {s.service_timeouts} / {s.service_rejected_frames}"),
     ]
+    for f in s.faults or ({"id": None, "detected_s": None, "isolated_as": "NONE"},):
+        det = f["detected_s"]
+        rows.append(("fault detected [s] / isolated as",
+                     f"{'-' if det is None else f'{det:.3f}'} / {f['isolated_as']}"
+                     + (f" (size {f['size']:.4g})" if det is not None else "")))
     width = max(len(r[0]) for r in rows)
     for name, value in rows:
         print(f"  {name:<{width}}  {value}")

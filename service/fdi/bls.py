@@ -15,6 +15,7 @@ by fixed reference magnitudes) must exceed ``pe_min``; otherwise the previous es
 is held and the window's decision says why.
 """
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,6 +28,7 @@ HYPOTHESES = ("I", "E1", "E2")
 #: information matrix is normalised by them, so lambda_min is a dimensionless excitation
 #: level comparable between windows and trajectories.
 REF = np.ones(G.N_COLS)
+REF[G.C_IA] = 0.1
 REF[[G.C_QA, G.C_E1A, G.C_E2A]] = (0.47, 0.15, 0.43)
 REF[[G.C_BB1, G.C_QB1, G.C_BB2, G.C_QB2]] = (1.09e4, 1.07e4, 6.4e3, 6.7e3)
 REF[[G.C_MM, G.C_BM, G.C_CM, G.C_DM]] = (13.3, 4.9, 50.0, 100.0)
@@ -55,23 +57,62 @@ class WindowResult:
     decisions: dict[str, str] = field(default_factory=dict)
 
 
-def solve(z: np.ndarray, phi: np.ndarray, scales: np.ndarray, pe_min: float,
-          inflation: float) -> tuple[np.ndarray, np.ndarray, float, float, str]:
-    """LS of z = phi theta with PE check. Returns theta, sigma, rss, lambda_min, reason ('' = ok)."""
-    n, p = phi.shape
-    phin = phi / scales
-    r = phin.T @ phin / n
+def solve(g: np.ndarray, cols: list[int], w: np.ndarray, n: int, scales: np.ndarray,
+          pe_min: float, inflation: float) -> tuple[np.ndarray, np.ndarray, float, float, str]:
+    """LS of z = phi theta from the window's Gram matrix G = rows^T rows: phi = the columns
+    ``cols``, z = rows @ w. Returns theta, sigma, rss, lambda_min, reason ('' = accepted)."""
+    p = len(cols)
+    d = scales
+    if p == 2:
+        return _solve2(g, cols, w, n, scales, pe_min, inflation)
+    r = g[np.ix_(cols, cols)] / np.outer(d, d) / n
     lam_min = float(np.linalg.eigvalsh(r)[0])
     if not np.isfinite(lam_min) or lam_min < pe_min:
         return np.zeros(p), np.full(p, np.inf), np.inf, lam_min, (
             f"held: low excitation (lambda_min {lam_min:.3g} < {pe_min:.3g})")
-    b = phin.T @ z / n
+    gw = g @ w
+    b = gw[cols] / d / n
     th_n = np.linalg.solve(r, b)
-    res = z - phin @ th_n
-    rss = float(res @ res)
+    rss = max(float(w @ gw) - n * float(th_n @ b), 0.0)
     s2 = rss / max(n - p, 1)
     cov = s2 * np.linalg.inv(r) / n * inflation
-    return th_n / scales, np.sqrt(np.diag(cov)) / scales, rss, lam_min, ""
+    return th_n / d, np.sqrt(np.abs(np.diag(cov))) / d, rss, lam_min, ""
+
+
+def _solve2(g: np.ndarray, cols: list[int], w: np.ndarray, n: int, scales: np.ndarray,
+            pe_min: float, inflation: float) -> tuple[np.ndarray, np.ndarray, float, float, str]:
+    """The 2-parameter case of :func:`solve` in closed form (no numpy linalg overhead)."""
+    i, j = cols
+    di, dj = float(scales[0]), float(scales[1])
+    gw = g @ w
+    return _closed2(float(g[i, i]) / (di * di * n), float(g[i, j]) / (di * dj * n),
+                    float(g[j, j]) / (dj * dj * n), float(gw[i]) / (di * n),
+                    float(gw[j]) / (dj * n), float(w @ gw), n, 2, di, dj, pe_min, inflation)
+
+
+def _closed2(a: float, b: float, c: float, b1: float, b2: float, zz: float, n: int, p: int,
+             di: float, dj: float, pe_min: float,
+             inflation: float) -> tuple[np.ndarray, np.ndarray, float, float, str]:
+    """Normal equations [[a, b], [b, c]] th = [b1, b2] (normalised), PE = smallest eigenvalue."""
+    half = 0.5 * (a + c)
+    lam_min = half - math.sqrt(0.25 * (a - c) ** 2 + b * b)
+    det = a * c - b * b
+    if not math.isfinite(lam_min) or lam_min < pe_min or det <= 0.0:
+        return np.zeros(2), np.full(2, np.inf), np.inf, lam_min, (
+            f"held: low excitation (lambda_min {lam_min:.3g} < {pe_min:.3g})")
+    t1 = (c * b1 - b * b2) / det
+    t2 = (a * b2 - b * b1) / det
+    rss = max(zz - n * (t1 * b1 + t2 * b2), 0.0)
+    s2 = rss / max(n - p, 1) / n * inflation
+    sd1 = math.sqrt(abs(s2 * c / det))
+    sd2 = math.sqrt(abs(s2 * a / det))
+    return np.array([t1 / di, t2 / dj]), np.array([sd1 / di, sd2 / dj]), rss, lam_min, ""
+
+
+def _unit(col: int) -> np.ndarray:
+    e = np.zeros(G.N_COLS)
+    e[col] = 1.0
+    return e
 
 
 class WindowedLeastSquares:
@@ -87,59 +128,79 @@ class WindowedLeastSquares:
         self.count = 0
         self.last: WindowResult | None = None
         self._held: dict[str, Fit] = {}
+        self._z_a = _unit(G.C_ZA)
+        self._z_m = _unit(G.C_ZM)
+        self._force_cols = [G.C_ZM, G.C_MM, G.C_BM, G.C_CM, G.C_DM]
 
     def push(self, row: np.ndarray, t_s: float) -> WindowResult | None:
         self.buf[self.count % self.force_window] = row
         self.count += 1
         if self.count < self.force_window or self.count % self.hop:
             return None
-        # oldest-first view of the ring buffer
         k = self.count % self.force_window
-        full = np.concatenate([self.buf[k:], self.buf[:k]]) if k else self.buf
-        res = self._solve(full[-self.window:], full, t_s)
+        idx = (np.arange(k - self.window, k)) % self.force_window
+        short = self.buf[idx]
+        bf = self.buf[:, self._force_cols]
+        gf = np.zeros((G.N_COLS, G.N_COLS))
+        gf[np.ix_(self._force_cols, self._force_cols)] = bf.T @ bf
+        res = self._solve(short.T @ short, self.window, gf, self.force_window, t_s)
         self.last = res
         return res
 
-    def _fit(self, name: str, z: np.ndarray, phi: np.ndarray, scales: np.ndarray) -> Fit:
-        th, sd, rss, lam, reason = solve(z, phi, scales, self.pe_min, self.inflation)
+    def _fit(self, name: str, g: np.ndarray, cols: list[int], w: np.ndarray, n: int,
+             scales: np.ndarray) -> Fit:
+        th, sd, rss, lam, reason = solve(g, cols, w, n, scales, self.pe_min, self.inflation)
         if reason:
             prev = self._held.get(name)
             if prev is None:
-                return Fit(tuple(th), tuple(sd), rss, lam, False, reason)
+                return Fit(tuple(float(x) for x in th), tuple(float(x) for x in sd), rss, lam,
+                           False, reason)
             return Fit(prev.theta, prev.sigma, prev.rss, lam, False, reason)
         fit = Fit(tuple(float(x) for x in th), tuple(float(x) for x in sd), rss, lam, True,
                   "updated")
         self._held[name] = fit
         return fit
 
-    def _solve(self, w: np.ndarray, wf: np.ndarray, t_s: float) -> WindowResult:
-        a1, a2 = self.geometry
-        z_a = w[:, G.C_ZA]
-        phi_i = (a1 - a2) * (-w[:, G.C_E1A] / a2 + w[:, G.C_E2A] / a1)
-        leak_cols = {"I": phi_i, "E1": w[:, G.C_E1A], "E2": w[:, G.C_E2A]}
+    def _solve(self, g: np.ndarray, n: int, gf: np.ndarray, nf: int, t_s: float) -> WindowResult:
+        leak_col = {"I": G.C_IA, "E1": G.C_E1A, "E2": G.C_E2A}
         leak = {
-            h: self._fit(f"leak_{h}", z_a, np.column_stack([w[:, G.C_QA], col]),
+            h: self._fit(f"leak_{h}", g, [G.C_QA, col], self._z_a, n,
                          np.array([REF[G.C_QA], REF_LEAK[h]]))
-            for h, col in leak_cols.items()
+            for h, col in leak_col.items()
         }
         best = min(HYPOTHESES, key=lambda h: leak[h].rss)
-        c_i = leak["I"].theta[1] if leak["I"].updated else 0.0
+        c_i = leak["I"].theta[1] if (leak["I"].updated and best == "I") else 0.0
         c_e1 = leak["E1"].theta[1] if best == "E1" else 0.0
         c_e2 = leak["E2"].theta[1] if best == "E2" else 0.0
-        if best != "I":
-            c_i = 0.0
-        z_b = np.concatenate([
-            w[:, G.C_ZB1] - c_i * w[:, G.C_DB1] - c_e1 * w[:, G.C_PB1],
-            w[:, G.C_ZB2] - c_i * w[:, G.C_DB2] - c_e2 * w[:, G.C_PB2],
-        ])
-        phi_b = np.column_stack([
-            np.concatenate([w[:, G.C_BB1], w[:, G.C_BB2]]),
-            np.concatenate([w[:, G.C_QB1], w[:, G.C_QB2]]),
-        ])
-        chambers = self._fit("chambers", z_b, phi_b, np.array([REF[G.C_BB1], REF[G.C_QB1]]))
+        # stacked chambers: phi = [BB, QB] of both, z = z_B - leakage of the chosen hypothesis
+        w1 = _unit(G.C_ZB1) - c_i * _unit(G.C_DB1) - c_e1 * _unit(G.C_PB1)
+        w2 = _unit(G.C_ZB2) - c_i * _unit(G.C_DB2) - c_e2 * _unit(G.C_PB2)
+        chambers = self._fit_stacked(g, n, w1, w2)
         force_cols = [G.C_MM, G.C_BM, G.C_CM, G.C_DM]
-        force = self._fit("force", wf[:, G.C_ZM], wf[:, force_cols], REF[force_cols])
+        force = self._fit("force", gf, force_cols, self._z_m, nf, REF[force_cols])
         decisions = {f"leak_{h}": leak[h].reason for h in HYPOTHESES}
         decisions["chambers"] = chambers.reason
         decisions["force"] = force.reason
         return WindowResult(t_s, leak, chambers, force, best, decisions)
+
+    def _fit_stacked(self, g: np.ndarray, n: int, w1: np.ndarray, w2: np.ndarray) -> Fit:
+        """Chambers 1 and 2 stacked: the Gram of the stacked problem is the sum of both."""
+        di, dj = float(REF[G.C_BB1]), float(REF[G.C_QB1])
+        m = 2 * n
+        gw1, gw2 = g @ w1, g @ w2
+        th, sd, rss, lam, reason = _closed2(
+            float(g[G.C_BB1, G.C_BB1] + g[G.C_BB2, G.C_BB2]) / (di * di * m),
+            float(g[G.C_BB1, G.C_QB1] + g[G.C_BB2, G.C_QB2]) / (di * dj * m),
+            float(g[G.C_QB1, G.C_QB1] + g[G.C_QB2, G.C_QB2]) / (dj * dj * m),
+            float(gw1[G.C_BB1] + gw2[G.C_BB2]) / (di * m),
+            float(gw1[G.C_QB1] + gw2[G.C_QB2]) / (dj * m),
+            float(w1 @ gw1 + w2 @ gw2), m, 2, di, dj, self.pe_min, self.inflation)
+        if reason:
+            prev = self._held.get("chambers")
+            if prev is None:
+                return Fit((1.0, 1.0), (math.inf, math.inf), math.inf, lam, False, reason)
+            return Fit(prev.theta, prev.sigma, prev.rss, lam, False, reason)
+        fit = Fit((float(th[0]), float(th[1])), (float(sd[0]), float(sd[1])), rss, lam, True,
+                  "updated")
+        self._held["chambers"] = fit
+        return fit

@@ -232,10 +232,14 @@ class FaultMonitor:
             return None
         def cv(h: str) -> float:
             # scatter about a straight line (a ramping fault is steady in this sense too)
-            a = np.array(hist[h])
-            k = np.arange(a.size, dtype=float)
-            slope, icpt = np.polyfit(k, a, 1)
-            return float(np.std(a - (slope * k + icpt)) / max(abs(float(np.mean(a))), 1e-30))
+            a = list(hist[h])
+            n = len(a)
+            km = 0.5 * (n - 1)
+            mean = sum(a) / n
+            skk = sum((k - km) ** 2 for k in range(n))
+            slope = sum((k - km) * (x - mean) for k, x in enumerate(a)) / skk
+            var = sum((x - mean - slope * (k - km)) ** 2 for k, x in enumerate(a)) / n
+            return math.sqrt(var) / max(abs(mean), 1e-30)
         return min(HYPOTHESES, key=cv)
 
     def _component_candidate(self) -> tuple[IsolatedFault, float]:

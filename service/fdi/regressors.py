@@ -89,8 +89,8 @@ class FilterBank:
 
 # stored row columns (one row per sample; see module doc)
 (C_ZA, C_QA, C_E1A, C_E2A, C_ZB1, C_BB1, C_QB1, C_DB1, C_PB1, C_ZB2, C_BB2, C_QB2, C_DB2, C_PB2,
- C_ZM, C_MM, C_BM, C_CM, C_DM) = range(19)
-N_COLS = 19
+ C_ZM, C_MM, C_BM, C_CM, C_DM, C_IA) = range(20)
+N_COLS = 20
 LEAK_SCALE = 1.0e-12  # leakage coefficients are estimated in units of 1e-12 m^3/(s Pa)
 
 
@@ -121,6 +121,8 @@ class RegressorBuilder:
         m[C_QA, h1 + R_QA] = self.sq
         m[C_E1A, h1 + R_E1] = self.sl
         m[C_E2A, h1 + R_E2] = self.sl
+        # internal-leakage regressor of F1: (A1 - A2)(P1 - P2), as a combination of the two
+        m[C_IA] = (self.a1 - self.a2) * (-m[C_E1A] / self.a2 + m[C_E2A] / self.a1)
         m[C_ZB1, raw + R_V1P1], m[C_ZB1, h1 + R_V1P1], m[C_ZB1, h1 + R_VP1] = lam, -lam, -1.0
         m[C_BB1, h1 + R_B1] = self.sb
         m[C_QB1, h1 + R_Q1] = self.sq
