@@ -47,6 +47,9 @@ class ArcController:
         self.theta_hat = model.theta.nominal.copy()
         self.lower = model.theta.lower
         self.upper = model.theta.upper
+        self._gamma = self.gamma.tolist()
+        self._lower = self.lower.tolist()
+        self._upper = self.upper.tolist()
 
     def reset_estimates(self) -> None:
         self.theta_hat = self.model.theta.nominal.copy()
@@ -75,7 +78,7 @@ class ArcController:
              periods: int = 1) -> ArcOutput:
         """Command for this sample and one adaptation step of ``periods`` sample times."""
         m = self.model
-        th = self.theta_hat
+        th = self.theta_hat.tolist()  # Python floats: much faster scalar arithmetic
         c = self.cfg
         z1, z2, x2eq_dot, alpha2, da_dx1, da_dx2 = self.alpha2_terms(ref, x1, x2, th)
         pl = m.load_pressure(p1_pa, p2_pa)
@@ -90,9 +93,12 @@ class ArcController:
         saturated = u != u_free
         if c.adapt:
             sf, _ = m.friction_shape(x2)
-            tau = np.array([x2eq_dot * z2, x2 * z2, sf * z2, -z2,
-                            c.w3 * fv * x2 * z3, -c.w3 * g * u * z3])
+            tau = (x2eq_dot * z2, x2 * z2, sf * z2, -z2, c.w3 * fv * x2 * z3, -c.w3 * g * u * z3)
             dt = self.period_s * periods
-            self.theta_hat = np.clip(th - dt * self.gamma * tau, self.lower, self.upper)
+            # discontinuous projection in discrete time: clip into [lower, upper]
+            self.theta_hat = np.array([
+                min(max(t - dt * gm * tv, lo), hi)
+                for t, gm, tv, lo, hi in zip(th, self._gamma, tau, self._lower, self._upper,
+                                             strict=True)])
         assert self.theta_hat.shape == (N_THETA,)
         return ArcOutput(u, z1, z2, z3, alpha2, alpha3, saturated)

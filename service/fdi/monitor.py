@@ -250,6 +250,11 @@ class FaultMonitor:
         limits = {"I": m.internal_leakage_m3_per_s_pa.max, "E1": m.external_leakage_1_m3_per_s_pa.max,
                   "E2": m.external_leakage_2_m3_per_s_pa.max}
         over = [h for h in HYPOTHESES if (e.leak[h] - k * e.leak_sd[h]) * (1.0 - marg) > limits[h]]
+        # abnormal only if at least two of the three one-path fits leave their healthy sets:
+        # a healthy C_tm at its 5e-13 maximum projects onto the E1 fit at about 2.2e-13,
+        # just above C_em1's 2e-13, and onto the others inside their sets (docs/fdi.md)
+        if len(over) < 2:
+            over = []
         if over and not self._leak_active:
             # a leakage appeared: judge the hypotheses on windows from now on only
             self._leak_active = True
