@@ -56,6 +56,7 @@ bus:
 fdi:                                 # fault detection and isolation (docs/fdi.md)
   enabled: true
   variant: adaptive                  # adaptive | fixed: which thresholds the bus reports
+  compare_variants: false            # run both variants side by side (ehfdi evaluate sets it)
   valve_omega_rad_per_s: 628.0       # valve datasheet: spool bandwidth and damping
   valve_damping: 0.7
   filter_rad_per_s: 50.0             # regressor filter H(s) = lam / (s + lam)

@@ -131,7 +131,7 @@ def handle_times(measurements: list[Measurement], service: ServiceConfig,
         t0 = clock()
         replies = node.handle(t_wall, fid, data)
         out[k] = clock() - t0
-        assert len(replies) == 1
+        assert len(replies) >= 1  # the command, then FAULT_STATUS/ESTIMATE when due
     assert node.samples == len(frames) and node.rejected.crc == 0
     return out
 

@@ -87,6 +87,7 @@ class FdiConfig:
 
     enabled: bool = True
     variant: Literal["adaptive", "fixed"] = "adaptive"
+    compare_variants: bool = False
     valve_omega_rad_per_s: float = bounded(628.0, gt=0.0)
     valve_damping: float = bounded(0.7, gt=0.0)
     filter_rad_per_s: float = bounded(50.0, gt=0.0)

@@ -86,7 +86,8 @@ def run_one(spec: RunSpec) -> RunOutcome:
     sc = dataclasses.replace(base, seed=spec.seed, plant=draw_plant(spec.seed), faults=faults,
                              duration_s=spec.duration_s or base.duration_s)
     cfg: ServiceConfig = load_service_config(spec.service_config)
-    cfg = dataclasses.replace(cfg, trajectory=sc.trajectory)
+    cfg = dataclasses.replace(cfg, trajectory=sc.trajectory,
+                              fdi=dataclasses.replace(cfg.fdi, compare_variants=True))
     plant = load_plant().with_overrides(sc.plant)
     sim = Simulator(plant, sc.seed, sc.schedule())
     pipe = Pipeline(cfg)

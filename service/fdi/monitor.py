@@ -132,14 +132,16 @@ class FaultMonitor:
                                         (self.a1, self.a2))
         self.bls_pe = {"leak": fdi.pe_min_leak, "chambers": fdi.pe_min_chambers,
                        "force": fdi.pe_min_force}
+        # the service runs the variant it reports; evaluation runs both side by side
+        self.variants = ("adaptive", "fixed") if fdi.compare_variants else (fdi.variant,)
         self.arsr = {v: PressureReconstruction(fdi.arsr_gain_per_s, period_s,
                                                fdi.pressure_noise_band_pa, fdi.persistence_samples)
-                     for v in ("adaptive", "fixed")}
+                     for v in self.variants}
         self.varsr = {v: VelocityReconstruction(fdi.velocity_arsr_gain_per_s, period_s,
                                                 fdi.velocity_noise_band_m_per_s,
                                                 fdi.persistence_samples)
-                      for v in ("adaptive", "fixed")}
-        self.decision = {v: Decision(fdi.isolation_timeout_s) for v in ("adaptive", "fixed")}
+                      for v in self.variants}
+        self.decision = {v: Decision(fdi.isolation_timeout_s) for v in self.variants}
         self.stuck = StuckCheck(fdi.stuck_samples)
         self.drift = (DriftCheck(_samples(fdi.drift_window_s, period_s)),
                       DriftCheck(_samples(fdi.drift_window_s, period_s)))
@@ -162,7 +164,7 @@ class FaultMonitor:
         dq = model.flow_uncertainty_fraction * self.kq_n * math.sqrt(model.rated_pressure_drop_pa)
         ev = fdi.velocity_error_bound_m_per_s
         self._bound_consts = (beta_max, beta_max * (dq + self.a1 * ev), beta_max * (dq + self.a2 * ev))
-        self._coef = {v: self._variant_coefficients(v) for v in ("adaptive", "fixed")}
+        self._coef = {v: self._variant_coefficients(v) for v in self.variants}
 
     # --- parameter state -------------------------------------------------------------
     def _widths(self, variant: str) -> tuple[float, float, float, float, float]:
@@ -193,7 +195,10 @@ class FaultMonitor:
                 e.flow_gain_factor = th_q / th_b
                 e.flow_gain_sd = max(ch.sigma[1], ch.sigma[0]) / th_b * 0.1 + 0.005
                 e.accepted_windows += 1
-        scale = G.LEAK_SCALE * self.beta_n / max(e.bulk_modulus_pa, 1.0)
+        # F1 identifies beta C: divide by the slowly averaged beta (a leakage biases the
+        # window's own beta fit low; a contamination is isolated on beta itself)
+        beta_ref = self._slow[0] * self.beta_n if self._slow is not None else e.bulk_modulus_pa
+        scale = G.LEAK_SCALE * self.beta_n / max(beta_ref, 1.0)
         for h in HYPOTHESES:
             f = w.leak[h]
             if f.updated and f.lambda_min >= self.bls_pe["leak"]:
@@ -213,7 +218,7 @@ class FaultMonitor:
             e.damping_n_s_per_m = fo.theta[1] * mm.viscous_damping_n_s_per_m.nominal
             e.coulomb_n = fo.theta[2] * mm.coulomb_friction_n.nominal
             e.force_n = fo.theta[3] * 100.0
-        self._coef = {v: self._variant_coefficients(v) for v in ("adaptive", "fixed")}
+        self._coef = {v: self._variant_coefficients(v) for v in self.variants}
         if ch.updated and ch.lambda_min >= self.bls_pe["chambers"] and w.leak["I"].updated:
             now = (ch.theta[0], ch.theta[1], w.leak["I"].theta[1])
             if self._slow is None:
@@ -284,11 +289,12 @@ class FaultMonitor:
             1 if fault is not IsolatedFault.NONE else 0)
         self._component_streak = (fault, count, size)
         if fault is LEAK_PENDING:
-            if count >= self.cfg.component_persistence:
+            if count >= self.cfg.component_persistence and "adaptive" in self.decision:
                 self.decision["adaptive"].detect(t_s)
             return
         if count >= self.cfg.component_persistence:
-            self.decision["adaptive"].detect(t_s)
+            if "adaptive" in self.decision:
+                self.decision["adaptive"].detect(t_s)
             for d in self.decision.values():
                 if d.status.detection_time_s is not None:
                     d.isolate(t_s, fault, size)
@@ -351,7 +357,7 @@ class FaultMonitor:
             d = self.decision[variant]
             if ch1.alarm or ch2.alarm:
                 d.detect(t_s)
-            if variant == "adaptive":
+            if variant == self.variants[0]:
                 self._jump_check(t_s, ch1, ch2)
             if self.varsr[variant].step(v, accel, accel_bound).alarm:
                 d.detect(t_s)
