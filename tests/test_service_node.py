@@ -22,7 +22,7 @@ from dbc.codec import (
     ServiceStatus,
     ValveCommand,
 )
-from dbc.e2e import DATA_IDS, crc8_autosar_profile2
+from dbc.e2e import DATA_IDS, CounterTx, crc8_autosar_profile2
 from service.cli.main import main as ehfdi
 from service.config import ServiceConfig, load_service_config
 from service.node import ServiceNode, safe_command
@@ -399,3 +399,40 @@ def test_ehfdi_service_bad_config_exits_2(tmp_path, capsys) -> None:
     assert ehfdi(["service", "--config", str(bad), "-i", "virtual", "-c", _channel()]) == 2
     assert ehfdi(["service", "--duration", "-1", "-i", "virtual", "-c", _channel()]) == 2
     assert "config error" in capsys.readouterr().err
+
+
+def test_fault_status_is_sent_periodically_and_on_change() -> None:
+    """A P1 bias appears at 0.6 s: FAULT_STATUS says so at once, and keeps saying it."""
+    from dbc.codec import FaultEstimate, FaultKind, FaultStatus, IsolatedFault
+    from sim_node.faults import FaultSpec, ScheduledFault
+    from sim_node.params import load_plant
+
+    codec = Codec()
+    cfg = load_service_config()
+    node = ServiceNode(Pipeline(cfg), cfg, codec)
+    sim = Simulator(load_plant(), 1, (ScheduledFault(FaultSpec(FaultKind.P1_BIAS, 2e5), 0.6),))
+    tx = CounterTx()
+    statuses: list[tuple[float, FaultStatus]] = []
+    estimates: list[FaultEstimate] = []
+    pending = 0.0
+    for k in range(1200):
+        r = sim.measure()
+        frame = codec.encode(SensorData(tx.next(), NodeState.ACTIVE, r.position_m, r.p1_pa, r.p2_pa))
+        for fid, data in node.handle(k * 1e-3, *frame):
+            msg = codec.decode(fid, data)
+            if isinstance(msg, ValveCommand):
+                pending = msg.spool_setpoint
+            elif isinstance(msg, FaultStatus):
+                statuses.append((sim.t_s, msg))
+            elif isinstance(msg, FaultEstimate):
+                estimates.append(msg)
+        sim.step(pending)
+    assert statuses[0][1].isolated_fault is IsolatedFault.NONE and not statuses[0][1].alarm
+    hit = [(t, s) for t, s in statuses if s.isolated_fault is IsolatedFault.P1_SENSOR_BIAS]
+    assert hit and 0.6 <= hit[0][0] <= 0.65 and hit[0][1].alarm
+    assert hit[0][1].detection_time_s == pytest.approx(0.6, abs=2e-3)
+    # periodic: about every 100 ms, before and after the change
+    times = [t for t, _ in statuses]
+    assert len(times) >= 11 and max(b - a for a, b in zip(times, times[1:], strict=False)) <= 0.101
+    assert estimates[-1].isolated_fault is IsolatedFault.P1_SENSOR_BIAS
+    assert estimates[-1].size_estimate == pytest.approx(2e5, rel=0.1)

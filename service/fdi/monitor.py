@@ -8,6 +8,7 @@ full uncertainty sets, and no estimate-based alarms (the seed's robust strawman)
 the same sensor checks; after a detection both isolate with the batch-LS signatures.
 """
 
+import logging
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -20,6 +21,8 @@ from service.fdi import regressors as G
 from service.fdi.arsr import ChannelState, PressureReconstruction, VelocityReconstruction
 from service.fdi.bls import HYPOTHESES, WindowedLeastSquares, WindowResult
 from service.fdi.sensors import DriftCheck, StuckCheck
+
+log = logging.getLogger(__name__)
 
 CLASS_OF: dict[IsolatedFault, DetectedClass] = {
     IsolatedFault.NONE: DetectedClass.NONE,
@@ -160,6 +163,7 @@ class FaultMonitor:
         self._leak_hist: dict[str, deque[float]] = {
             h: deque(maxlen=fdi.leak_stability_windows) for h in HYPOTHESES}
         self.samples = 0
+        self._last_decisions: dict[str, str] = {}
         beta_max = model.bulk_modulus_pa.max
         dq = model.flow_uncertainty_fraction * self.kq_n * math.sqrt(model.rated_pressure_drop_pa)
         ev = fdi.velocity_error_bound_m_per_s
@@ -306,6 +310,10 @@ class FaultMonitor:
         row = self.builder.update(x, p1, p2, v, xv)
         w = self.bls.push(row, t_s)
         if w is not None:
+            for name, reason in w.decisions.items():
+                if self._last_decisions.get(name, "")[:6] != reason[:6]:  # updated <-> held
+                    log.info("batch LS %s at t=%.3f s: %s", name, t_s, reason)
+            self._last_decisions = w.decisions
             self.window = w
             self._on_window(w)
         self._residuals(t_s, x, p1, p2, v, xv)
