@@ -1,6 +1,7 @@
 """The service's protocol logic (pure, injected wall times) and its runtime on the virtual bus."""
 
 import dataclasses
+import itertools
 import math
 import random
 import threading
@@ -433,6 +434,6 @@ def test_fault_status_is_sent_periodically_and_on_change() -> None:
     assert hit[0][1].detection_time_s == pytest.approx(0.6, abs=2e-3)
     # periodic: about every 100 ms, before and after the change
     times = [t for t, _ in statuses]
-    assert len(times) >= 11 and max(b - a for a, b in zip(times, times[1:], strict=False)) <= 0.101
+    assert len(times) >= 11 and max(b - a for a, b in itertools.pairwise(times)) <= 0.101
     assert estimates[-1].isolated_fault is IsolatedFault.P1_SENSOR_BIAS
     assert estimates[-1].size_estimate == pytest.approx(2e5, rel=0.1)
