@@ -85,8 +85,13 @@ def _decode(frame: tuple[int, bytes]) -> object:
     return CODEC.decode(*frame)
 
 
+def _cmds(frames: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
+    """The VALVE_CMD frames of a reply (FAULT_STATUS/FAULT_ESTIMATE may follow when due)."""
+    return [f for f in frames if f[0] == CODEC.frame_id("VALVE_CMD")]
+
+
 def _command(frames: list[tuple[int, bytes]]) -> ValveCommand:
-    (frame,) = frames
+    (frame,) = _cmds(frames)
     cmd = _decode(frame)
     assert isinstance(cmd, ValveCommand)
     return cmd
@@ -146,7 +151,7 @@ def test_bad_frames_are_counted_and_reported(cfg: ServiceConfig) -> None:
     raw[2], raw[3], raw[4] = 0xFF, 0xFF, (raw[4] & 0xF0) | 0x07
     raw[0] = crc8_autosar_profile2(raw, DATA_IDS["SENSOR_DATA"][raw[1] & 0x0F])
     assert node.handle(0.0, fid, bytes(raw)) == []  # range
-    assert len(node.handle(0.0, fid, data)) == 1
+    assert len(_cmds(node.handle(0.0, fid, data))) == 1
     assert node.handle(0.0, fid, data) == []  # repeated counter
     # known messages not for the service: ignored, not counted
     for name in ("NODE_STATUS", "SERVICE_STATUS", "VALVE_CMD", "FAULT_INJECT", "FAULT_INJECT_ACK",
@@ -245,7 +250,7 @@ def test_lost_frames_flag_degraded_for_the_hold_time(cfg: ServiceConfig) -> None
     # a jump beyond max_counter_delta (rejected) also means lost frames
     assert node.handle(t, *_sensor(k + 8)) == []
     assert node.comm_fault is CommFault.DEGRADED
-    assert len(node.handle(t + MS, *_sensor(k + 9))) == 1
+    assert len(_cmds(node.handle(t + MS, *_sensor(k + 9)))) == 1
     assert node.comm_fault is CommFault.DEGRADED
 
 
