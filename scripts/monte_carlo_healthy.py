@@ -19,27 +19,16 @@ import numpy as np
 
 from service.config import load_service_config
 from service.model import ScaledModel
+from sim_node.evaluation import draw_plant
 from sim_node.harness import run_closed_loop
-from sim_node.params import PlantOverrides
 from sim_node.scenario import load_scenario
-
-
-def draw(seed: int) -> PlantOverrides:
-    rng = np.random.default_rng(10_000 + seed)
-    return PlantOverrides(
-        mass_kg=float(rng.uniform(30.0, 60.0)),
-        bulk_modulus_pa=float(rng.uniform(1.4e8, 2.8e8)),
-        flow_gain_factor=float(rng.uniform(0.9, 1.1)),
-        internal_leakage_m3_per_s_pa=float(rng.uniform(0.0, 5e-13)),
-        viscous_damping_n_s_per_m=float(rng.uniform(20.0, 100.0)),
-    )
 
 
 def one(args: tuple[int, str, float]) -> dict[str, object]:
     seed, controller, duration = args
     cfg = load_service_config()
     cfg = dataclasses.replace(cfg, controller=controller)  # type: ignore[arg-type]
-    over = draw(seed)
+    over = draw_plant(seed)
     sc = dataclasses.replace(load_scenario("healthy"), seed=seed, plant=over, duration_s=duration)
     run = run_closed_loop(sc, cfg)
     model = ScaledModel(cfg.model, cfg.arc.pressure_scale_pa)

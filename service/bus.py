@@ -6,12 +6,15 @@ that :func:`can.cli.add_bus_arguments` defines (``-i``, ``-c``, ``-b``, ``--bus-
 """
 
 import argparse
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import can
 import can.cli
+
+log = logging.getLogger(__name__)
 
 
 class BusOpenError(RuntimeError):
@@ -64,3 +67,16 @@ def open_bus(cfg: BusConfig, args: argparse.Namespace | None = None) -> can.BusA
             f"cannot open bus interface={kw.get('interface')!r} "
             f"channel={kw.get('channel')!r}: {exc}"
         ) from exc
+
+
+def send_frame(bus: can.BusABC, arbitration_id: int, data: bytes,
+               timeout_s: float = 0.01) -> can.Message | None:
+    """Send one 11-bit data frame. A python-can error (buffer full, bus off) is logged and
+    reported as None, never raised: callers count it and carry on."""
+    msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+    try:
+        bus.send(msg, timeout=timeout_s)
+    except can.CanError as exc:
+        log.warning("send of 0x%X failed: %s", arbitration_id, exc)
+        return None
+    return msg

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import can
 
+from service.bus import send_frame
 from service.node import Frame, ServiceNode
 
 log = logging.getLogger(__name__)
@@ -49,13 +50,8 @@ class ServiceRuntime:
 
     def send(self, frame: Frame) -> bool:
         """Send one frame; a python-can error is counted and logged, never raised."""
-        arbitration_id, data = frame
-        msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
-        try:
-            self.bus.send(msg, timeout=0.01)
-        except can.CanError as exc:
+        if send_frame(self.bus, *frame) is None:
             self.stats.send_errors += 1
-            log.warning("send of 0x%X failed: %s", arbitration_id, exc)
             return False
         self.stats.frames_sent += 1
         return True

@@ -19,6 +19,7 @@ from typing import Literal
 
 import can
 
+from service.bus import send_frame
 from service.config_io import bounded
 from sim_node.node import Frame, SimNode
 
@@ -64,13 +65,9 @@ class NodeRuntime:
 
     def send(self, frame: Frame) -> bool:
         """Send one frame; a python-can error is counted and logged, never raised."""
-        arbitration_id, data = frame
-        msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
-        try:
-            self.bus.send(msg, timeout=0.01)
-        except can.CanError as exc:
+        msg = send_frame(self.bus, *frame)
+        if msg is None:
             self.stats.send_errors += 1
-            log.warning("send of 0x%X failed: %s", arbitration_id, exc)
             return False
         if self.on_sent is not None:
             self.on_sent(msg)
