@@ -124,3 +124,25 @@ def test_no_false_alarm_on_healthy_runs_and_adaptive_beats_fixed() -> None:
     l1 = run_one(RunSpec("L1", 4, duration_s=10.0))
     assert l1.variants["adaptive"].detected_s is not None
     assert l1.variants["fixed"].detected_s is None  # worst-case thresholds miss it
+
+
+def test_ehfdi_evaluate_writes_json_and_markdown(tmp_path, capsys) -> None:
+    from service.cli.main import main as ehfdi
+
+    out, md = tmp_path / "e.json", tmp_path / "e.md"
+    scenario = tmp_path / "s1_early.yaml"
+    scenario.write_text("name: s1_early\nduration_s: 3.0\nfaults: [{id: S1, onset_s: 2.0}]\n")
+    code = ehfdi(["evaluate", "--scenarios", f"healthy,{scenario}", "--runs", "2",
+                  "--duration", "3", "--jobs", "2", "--json", str(out), "--markdown", str(md)])
+    assert code == 0
+    import json
+
+    doc = json.loads(out.read_text())
+    s1 = doc["summary"]["s1_early"]["adaptive"]
+    for key in ("runs", "detection_rate", "delay_median_s", "delay_max_s", "isolation_accuracy",
+                "false_alarms"):
+        assert key in s1
+    assert s1["runs"] == 2 and s1["detection_rate"] == 1.0 and s1["isolation_accuracy"] == 1.0
+    assert doc["summary"]["healthy"]["fixed"]["false_alarms"] == 0
+    assert "| s1_early | adaptive | 2 | 100% |" in md.read_text()
+    assert ehfdi(["evaluate", "--scenarios", "nope", "--runs", "1"]) == 2
