@@ -86,3 +86,12 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
   drift_confirm_s: 0.5
   drift_estimate_tau_s: 5.0          # averaging of the estimates the drift check uses
   isolation_timeout_s: 3.0
+accommodation:                       # fault-compensating control (docs/accommodation.md)
+  enabled: true
+  ramp_s: 0.3                        # bumpless hand-over: compensation blended in over this
+  max_internal_leakage_m3_per_s_pa: 5.0e-11   # maximum tolerable leakage (projection bound)
+  max_contamination_fraction: 0.8    # theta_f in [0, this]: beta down to 20 % of its minimum
+  leakage_adaptation_rate: 2.0
+  identified_band: 0.25              # contamination: estimates kept within +-25 % of the identified value
+  position_drift: false              # correct a drifting position reading (off: the drift check
+                                     #   false-alarms at an extreme corner of the parameter set)

@@ -27,6 +27,18 @@ from service.model import N_THETA, TH_B, TH_BETA, TH_C, TH_D, TH_M, TH_Q, Scaled
 from service.trajectory import TrajectoryPoint
 
 
+@dataclass(slots=True)
+class Compensation:
+    """Fault-compensating part of the controller (seed section 4, docs/accommodation.md)."""
+
+    kind: str                    # "leakage", "air" or "water"
+    theta_f: float = 0.0         # leakage: beta C_tm / (beta_n 1e-12), adapted
+    theta_f_max: float = 0.0
+    blend: float = 0.0           # 0 -> 1 over the hand-over ramp (bumpless start)
+    blend_step: float = 1.0
+    targets: tuple[float, float, float, float] | None = None  # (start, target) beta, q
+
+
 @dataclass(frozen=True, slots=True)
 class ArcOutput:
     command: float
@@ -50,6 +62,53 @@ class ArcController:
         self._gamma = self.gamma.tolist()
         self._lower = self.lower.tolist()
         self._upper = self.upper.tolist()
+        self.compensation: Compensation | None = None
+        self.gamma_leak = 2.0
+        self.u_r = 0.0
+
+    # --- fault accommodation (seed Theorems 2 and 3, docs/accommodation.md) --------------
+    def start_leakage_compensation(self, theta_f0: float, theta_f_max: float, ramp_s: float) -> None:
+        """u_Ra = theta_4f Lambda / (theta_q G) with theta_4f adapted in [0, theta_f_max]."""
+        steps = max(1.0, ramp_s / self.period_s)
+        self.compensation = Compensation("leakage", min(max(theta_f0, 0.0), theta_f_max),
+                                         theta_f_max, 0.0, 1.0 / steps)
+
+    def start_contamination_compensation(self, air: bool, theta_beta0: float, kq_ratio: float,
+                                         max_fraction: float, ramp_s: float,
+                                         band: float = 0.25) -> None:
+        """Theorem 3: theta_3f = theta_min (1 - theta_f) (air) or theta_max (1 + theta_f)
+        (water), theta_f in [0, max_fraction]: the projection set of theta_beta and theta_q
+        moves outside the healthy one, and the estimates are carried there in ``ramp_s``."""
+        lo, hi = self.model.theta.lower, self.model.theta.upper
+        for i in (TH_BETA, TH_Q):
+            if air:
+                self._lower[i], self._upper[i] = lo[i] * (1.0 - max_fraction), lo[i]
+            else:
+                self._lower[i], self._upper[i] = hi[i], hi[i] * (1.0 + max_fraction)
+        tb = min(max(theta_beta0, self._lower[TH_BETA]), self._upper[TH_BETA])
+        tq = min(max(theta_beta0 * kq_ratio, self._lower[TH_Q]), self._upper[TH_Q])
+        # the identified size narrows the set further (+-band): the gradient law alone lets
+        # theta_q drift to the edge of the fault range under the unmodelled spool dynamics
+        for i, t in ((TH_BETA, tb), (TH_Q, tq)):
+            self._lower[i] = max(self._lower[i], t * (1.0 - band))
+            self._upper[i] = min(self._upper[i], t * (1.0 + band))
+        steps = max(1.0, ramp_s / self.period_s)
+        b0, q0 = float(self.theta_hat[TH_BETA]), float(self.theta_hat[TH_Q])  # start where we are
+        self.compensation = Compensation("air" if air else "water", 0.0, max_fraction, 0.0,
+                                         1.0 / steps, (b0, q0, tb, tq))
+
+    def stop_compensation(self) -> None:
+        """Withdraw the compensation: healthy projection sets again."""
+        self.compensation = None
+        self._lower = self.lower.tolist()
+        self._upper = self.upper.tolist()
+        self.theta_hat = np.clip(self.theta_hat, self.lower, self.upper)
+
+    def _leak_regressor(self, x1: float, p1_pa: float, p2_pa: float) -> float:
+        """Lambda: PLbar' per unit theta_4f, beta_n 1e-12 (1/V1 + Abar/V2)(P1 - P2) / S_c."""
+        v1, v2 = self.model.volumes(x1)
+        m = self.model
+        return m.beta_n * 1e-12 * (1.0 / v1 + m.abar / v2) * (p1_pa - p2_pa) / m.sc
 
     def reset_estimates(self) -> None:
         self.theta_hat = self.model.theta.nominal.copy()
@@ -78,6 +137,15 @@ class ArcController:
              periods: int = 1) -> ArcOutput:
         """Command for this sample and one adaptation step of ``periods`` sample times."""
         m = self.model
+        comp = self.compensation
+        if comp is not None and comp.blend < 1.0:
+            comp.blend = min(1.0, comp.blend + comp.blend_step)
+            if comp.targets is not None:  # carry the estimates to the identified values
+                th0 = self.theta_hat.copy()
+                b0, q0, tb, tq = comp.targets
+                th0[TH_BETA] = b0 + (tb - b0) * comp.blend
+                th0[TH_Q] = q0 + (tq - q0) * comp.blend
+                self.theta_hat = th0
         th = self.theta_hat.tolist()  # Python floats: much faster scalar arithmetic
         c = self.cfg
         z1, z2, x2eq_dot, alpha2, da_dx1, da_dx2 = self.alpha2_terms(ref, x1, x2, th)
@@ -87,7 +155,14 @@ class ArcController:
         alpha2_dot = da_dx1 * x2 + da_dx2 * x2dot_hat + self.alpha2_dt(ref, th)
         fv = m.f_v(x1)
         alpha3 = th[TH_BETA] * fv * x2 + alpha2_dot - z2 / c.w3 - c.k3s * z3
-        g = m.flow_gain(x1, p1_pa, p2_pa, alpha3 >= 0.0)
+        lam = 0.0
+        comp_term = 0.0
+        if comp is not None and comp.kind == "leakage":
+            lam = self._leak_regressor(x1, p1_pa, p2_pa)
+            comp_term = comp.blend * comp.theta_f * lam  # u_Ra numerator (seed eq. 21)
+        g = m.flow_gain(x1, p1_pa, p2_pa, alpha3 + comp_term >= 0.0)
+        self.u_r = comp_term / (th[TH_Q] * g)
+        alpha3 += comp_term
         u_free = alpha3 / (th[TH_Q] * g)
         u = min(max(u_free, -1.0), 1.0)
         saturated = u != u_free
@@ -96,9 +171,18 @@ class ArcController:
             tau = (x2eq_dot * z2, x2 * z2, sf * z2, -z2, c.w3 * fv * x2 * z3, -c.w3 * g * u * z3)
             dt = self.period_s * periods
             # discontinuous projection in discrete time: clip into [lower, upper]
+            lower, upper = self._lower, self._upper
+            if comp is not None and comp.targets is not None and comp.blend < 1.0:
+                # hand-over: the set moves with the carried estimates (no step at isolation)
+                lower, upper = list(lower), list(upper)
+                for i in (TH_BETA, TH_Q):
+                    lower[i], upper[i] = min(lower[i], th[i]), max(upper[i], th[i])
             self.theta_hat = np.array([
                 min(max(t - dt * gm * tv, lo), hi)
-                for t, gm, tv, lo, hi in zip(th, self._gamma, tau, self._lower, self._upper,
-                                             strict=True)])
+                for t, gm, tv, lo, hi in zip(th, self._gamma, tau, lower, upper, strict=True)])
+            if comp is not None and comp.kind == "leakage":
+                # seed eq. (22): theta_4f' = -gamma w3 z3 Lambda, projected into [0, max]
+                comp.theta_f = min(max(comp.theta_f - dt * self.gamma_leak * c.w3 * z3 * lam
+                                       * comp.blend, 0.0), comp.theta_f_max)
         assert self.theta_hat.shape == (N_THETA,)
         return ArcOutput(u, z1, z2, z3, alpha2, alpha3, saturated)

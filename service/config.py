@@ -120,6 +120,19 @@ class FdiConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class AccommodationConfig:
+    """Fault accommodation (docs/accommodation.md)."""
+
+    enabled: bool = True
+    ramp_s: float = bounded(0.3, gt=0.0)
+    max_internal_leakage_m3_per_s_pa: float = bounded(5e-11, gt=0.0)
+    max_contamination_fraction: float = bounded(0.8, gt=0.0, lt=1.0)
+    leakage_adaptation_rate: float = bounded(2.0, ge=0.0)
+    identified_band: float = bounded(0.25, gt=0.0, lt=1.0)
+    position_drift: bool = False
+
+
+@dataclass(frozen=True, slots=True)
 class RuntimeConfig:
     period_s: float = bounded(0.001, gt=0.0, le=0.1)
     sensor_timeout_s: float = bounded(0.005, gt=0.0, le=10.0)
@@ -139,6 +152,7 @@ class ServiceConfig:
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     fdi: FdiConfig = field(default_factory=FdiConfig)
+    accommodation: AccommodationConfig = field(default_factory=AccommodationConfig)
     bus: BusConfig = field(default_factory=BusConfig)
 
 

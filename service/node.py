@@ -155,7 +155,7 @@ class ServiceNode:
         fault = res.fault if res is not None else None
         if fault is None:
             return []
-        key = (fault.alarm, fault.detected_class, fault.isolated)
+        key = (fault.alarm, fault.detected_class, fault.isolated, self.pipeline.accommodating)
         periodic = self.t_s + _EPS_S >= self._next_fault_status_s
         if key == self._last_fault_key and not periodic:
             return []
@@ -166,6 +166,10 @@ class ServiceNode:
         self._next_fault_status_s = self.t_s + self.cfg.runtime.fault_status_period_s
         return self.fault_frames_for(fault)
 
+    def _accommodation_state(self) -> AccommodationState:
+        active = self.pipeline.accommodating is not None
+        return AccommodationState.ACTIVE if active else AccommodationState.OFF
+
     def fault_frames_for(self, fault: FdiStatus) -> list[Frame]:
         """FAULT_STATUS and FAULT_ESTIMATE for ``fault`` (the recorder logs the same data)."""
         det = fault.detection_time_s if fault.detection_time_s is not None else 0.0
@@ -173,7 +177,7 @@ class ServiceNode:
         return [
             self.codec.encode(FaultStatus(
                 self._tx_fault.next(), fault.detected_class, fault.isolated,
-                AccommodationState.OFF, fault.alarm, min(max(det, 0.0), 4294967.295))),
+                self._accommodation_state(), fault.alarm, min(max(det, 0.0), 4294967.295))),
             self.codec.encode(FaultEstimate(self._tx_estimate.next(), fault.isolated, float(size))),
         ]
 

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import numpy as np
 
+    from dbc.codec import IsolatedFault
     from service.config import ServiceConfig
     from service.fdi.monitor import FdiStatus
 
@@ -60,10 +61,69 @@ class Pipeline:
         self.monitor = FaultMonitor(cfg.fdi, cfg.model, period) if cfg.fdi.enabled else None
         self.samples = 0
         self._last_command = 0.0
+        self.accommodating: IsolatedFault | None = None
+        self._sensor_correction: tuple[str, float, float] | None = None
 
     @property
     def theta_hat(self) -> "np.ndarray":
         return self.arc.theta_hat if self.arc is not None else self.model.theta.nominal
+
+    def _corrected(self, t_s: float, m: Measurement) -> Measurement:
+        """Sensor-fault accommodation: replace the faulty reading by its estimate from
+        analytical redundancy (identified bias or drift removed), docs/accommodation.md."""
+        c = self._sensor_correction
+        if c is None:
+            return m
+        kind, size, t0 = c
+        if kind == "x" and self.monitor is not None and self.monitor.drift_mean is not None:
+            # keep refining the rate on the remaining velocity inconsistency (tau 2 s)
+            size += self.monitor.drift_mean * self.cfg.runtime.period_s / 2.0
+            self._sensor_correction = (kind, size, t0)
+        if kind == "p1":
+            return Measurement(m.position_m, m.p1_pa - size, m.p2_pa)
+        if kind == "p2":
+            return Measurement(m.position_m, m.p1_pa, m.p2_pa - size)
+        return Measurement(m.position_m - size * (t_s - t0), m.p1_pa, m.p2_pa)
+
+    def _accommodate(self, fault: "FdiStatus") -> None:
+        """Start the fault-compensating control once a component fault is isolated."""
+        from dbc.codec import IsolatedFault
+
+        acc = self.cfg.accommodation
+        if not acc.enabled or self.arc is None or self.accommodating is not None:
+            return
+        iso = fault.isolated
+        if iso in (IsolatedFault.P1_SENSOR_BIAS, IsolatedFault.P2_SENSOR_BIAS):
+            self._sensor_correction = ("p1" if iso is IsolatedFault.P1_SENSOR_BIAS else "p2",
+                                       fault.size, 0.0)
+            if self.monitor is not None:  # the detectors see the corrected reading too
+                self.monitor.reset_residuals()
+            self.accommodating = iso
+            return
+        if (iso is IsolatedFault.POSITION_SENSOR_DRIFT and fault.isolation_time_s is not None
+                and acc.position_drift):
+            fd = self.cfg.fdi
+            # the drift began about (confirm + window * threshold / rate) before isolation
+            lag = fd.drift_confirm_s + fd.drift_window_s * min(
+                1.0, fd.drift_threshold_m_per_s / max(abs(fault.size), 1e-9))
+            self._sensor_correction = ("x", fault.size, fault.isolation_time_s - lag)
+            self.accommodating = iso
+            return
+        if iso is IsolatedFault.INTERNAL_LEAKAGE and self.monitor is not None:
+            est = self.monitor.est
+            beta = est.bulk_modulus_pa
+            theta0 = beta * fault.size / (self.model.beta_n * 1e-12)
+            theta_max = beta * acc.max_internal_leakage_m3_per_s_pa / (self.model.beta_n * 1e-12)
+            self.arc.gamma_leak = acc.leakage_adaptation_rate
+            self.arc.start_leakage_compensation(theta0, theta_max, acc.ramp_s)
+        elif iso in (IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER):
+            kq = self.monitor.est.flow_gain_factor if self.monitor is not None else 1.0
+            self.arc.start_contamination_compensation(
+                iso is IsolatedFault.CONTAMINATION_AIR, fault.size / self.model.beta_n, kq,
+                acc.max_contamination_fraction, acc.ramp_s, acc.identified_band)
+        else:
+            return
+        self.accommodating = iso
 
     def reset(self) -> None:
         """After a communication outage: restart the estimators (parameters are kept)."""
@@ -75,6 +135,7 @@ class Pipeline:
     def step(self, t_s: float, m: Measurement, periods: int = 1) -> StepResult:
         """One sample at service time t_s; ``periods`` sample times since the last one."""
         self.samples += 1
+        m = self._corrected(t_s, m)
         ref = self.trajectory.sample(t_s)
         pl = self.model.load_pressure(m.p1_pa, m.p2_pa)
         accel = self.model.acceleration(self.theta_hat, pl, self.observer.velocity_m_per_s)
@@ -84,6 +145,7 @@ class Pipeline:
             # the command computed at the previous sample is the one acting from now on
             self.monitor.step(t_s, m.position_m, m.p1_pa, m.p2_pa, v, self._last_command)
             fault = self.monitor.status(self.cfg.fdi.variant)
+            self._accommodate(fault)
         if self.arc is not None:
             x1, x2, p1, p2, ref_c = m.position_m, v, m.p1_pa, m.p2_pa, ref
             if self.cfg.arc.predict_delay:

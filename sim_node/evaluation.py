@@ -54,6 +54,9 @@ class RunOutcome:
     duration_s: float
     variants: dict[str, VariantOutcome]
     tracking_rms_m: float
+    rms_post_m: float | None = None
+    rms_ratio_to_healthy: float | None = None
+    accommodated: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,6 +66,8 @@ class RunSpec:
     service_config: str | None = None
     duration_s: float | None = None
     magnitude: float | None = None
+    accommodation: bool = True
+    healthy_reference: bool = False
 
 
 def _expected(scenario: Scenario) -> tuple[str, float | None, float | None]:
@@ -77,6 +82,28 @@ def _expected(scenario: Scenario) -> tuple[str, float | None, float | None]:
     return expected, spec.magnitude, f.onset_s
 
 
+def _simulate(sc: Scenario, cfg: ServiceConfig) -> tuple[Pipeline, np.ndarray]:
+    """Closed loop without a bus; returns the pipeline and the true tracking error per sample."""
+    plant = load_plant().with_overrides(sc.plant)
+    sim = Simulator(plant, sc.seed, sc.schedule())
+    pipe = Pipeline(cfg)
+    n = round(sc.duration_s / sim.period_s)
+    err = np.empty(n)
+    pending = 0.0
+    for k in range(n):
+        r = sim.measure()
+        res = pipe.step(sim.t_s, Measurement(r.position_m, r.p1_pa, r.p2_pa))
+        err[k] = sim.state.position_m - res.reference_m
+        sim.step(pending)
+        pending = res.command
+    return pipe, err
+
+
+def _rms_from(err: np.ndarray, t0_s: float, period_s: float = 1e-3) -> float | None:
+    e = err[round(t0_s / period_s):]
+    return float(np.sqrt(np.mean(e * e))) if e.size else None
+
+
 def run_one(spec: RunSpec) -> RunOutcome:
     """One seeded Monte Carlo run (top level so that a process pool can call it)."""
     base = load_scenario(spec.scenario)
@@ -86,34 +113,30 @@ def run_one(spec: RunSpec) -> RunOutcome:
     sc = dataclasses.replace(base, seed=spec.seed, plant=draw_plant(spec.seed), faults=faults,
                              duration_s=spec.duration_s or base.duration_s)
     cfg: ServiceConfig = load_service_config(spec.service_config)
-    cfg = dataclasses.replace(cfg, trajectory=sc.trajectory,
-                              fdi=dataclasses.replace(cfg.fdi, compare_variants=True))
-    plant = load_plant().with_overrides(sc.plant)
-    sim = Simulator(plant, sc.seed, sc.schedule())
-    pipe = Pipeline(cfg)
+    cfg = dataclasses.replace(
+        cfg, trajectory=sc.trajectory,
+        fdi=dataclasses.replace(cfg.fdi, compare_variants=True),
+        accommodation=dataclasses.replace(cfg.accommodation,
+                                          enabled=cfg.accommodation.enabled and spec.accommodation))
+    pipe, err = _simulate(sc, cfg)
     assert pipe.monitor is not None, "evaluation needs fdi.enabled"
-    n = round(sc.duration_s / sim.period_s)
-    pending = 0.0
-    err2 = 0.0
-    counted = 0
-    for _ in range(n):
-        r = sim.measure()
-        t = sim.t_s
-        res = pipe.step(t, Measurement(r.position_m, r.p1_pa, r.p2_pa))
-        if t >= 2.0:
-            e = sim.state.position_m - res.reference_m
-            err2 += e * e
-            counted += 1
-        sim.step(pending)
-        pending = res.command
     expected, true_size, onset = _expected(sc)
+    det = pipe.monitor.status(cfg.fdi.variant).detection_time_s
+    rms_post = ratio = None
+    if onset is not None and det is not None and det >= onset:
+        rms_post = _rms_from(err, det + 1.0)
+        if spec.healthy_reference and rms_post is not None:
+            _, err_h = _simulate(dataclasses.replace(sc, faults=()), cfg)
+            ref = _rms_from(err_h, det + 1.0)
+            ratio = rms_post / ref if ref else None
     outcomes = {}
     for v in VARIANTS:
         s = pipe.monitor.status(v)
         outcomes[v] = VariantOutcome(s.detection_time_s, s.isolated.name, s.isolation_time_s,
                                      float(s.size))
+    acc = pipe.accommodating.name if pipe.accommodating is not None else None
     return RunOutcome(sc.name, spec.seed, onset, expected, true_size, sc.duration_s, outcomes,
-                      math.sqrt(err2 / max(counted, 1)))
+                      _rms_from(err, 2.0) or math.nan, rms_post, ratio, acc)
 
 
 def summarise(runs: list[RunOutcome]) -> dict[str, dict[str, dict[str, object]]]:
@@ -139,8 +162,15 @@ def summarise(runs: list[RunOutcome]) -> dict[str, dict[str, dict[str, object]]]
                         sizes.append(o.size / r.true_size)
             faulty = group[0].onset_s is not None
             hours = sum(r.duration_s if r.onset_s is None else r.onset_s for r in group) / 3600.0
+            posts = [r.rms_post_m for r in group if r.rms_post_m is not None]
+            ratios = [r.rms_ratio_to_healthy for r in group if r.rms_ratio_to_healthy is not None]
             out[name][v] = {
                 "runs": len(group),
+                "rms_post_m": median(posts) if posts else None,
+                "rms_post_max_m": max(posts) if posts else None,
+                "rms_ratio_to_healthy": median(ratios) if ratios else None,
+                "rms_ratio_to_healthy_max": max(ratios) if ratios else None,
+                "accommodated": sorted({r.accommodated or "NONE" for r in group}),
                 "detection_rate": detected / len(group) if faulty else None,
                 "delay_median_s": median(delays) if delays else None,
                 "delay_max_s": max(delays) if delays else None,

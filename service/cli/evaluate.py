@@ -36,6 +36,10 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--magnitude", type=float, help="override the fault size of every scenario")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
     p.add_argument("--config", help="service YAML (default config/service.yaml)")
+    p.add_argument("--no-accommodation", action="store_true",
+                   help="disable the fault-compensating control (for comparison)")
+    p.add_argument("--healthy-reference", action="store_true",
+                   help="also run each faulty seed healthy, for rms_ratio_to_healthy (2x time)")
     p.add_argument("--json", metavar="PATH", help="write the results as JSON")
     p.add_argument("--markdown", metavar="PATH", help="write the table as Markdown")
     p.set_defaults(func=run)
@@ -47,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("command line", "--scenarios/--runs/--jobs",
                           "need scenarios, runs >= 1, jobs >= 1")
     labels = [load_scenario(n).name for n in names]  # validates every scenario first
-    specs = [RunSpec(n, args.seed + i, args.config, args.duration, args.magnitude)
+    specs = [RunSpec(n, args.seed + i, args.config, args.duration, args.magnitude,
+                     not args.no_accommodation, args.healthy_reference)
              for n in names for i in range(args.runs)]
     t0 = time.perf_counter()
     outcomes = []

@@ -448,5 +448,12 @@ class FaultMonitor:
                 d.detect(t_s)
                 d.isolate(t_s, IsolatedFault.POSITION_SENSOR_DRIFT, mean)
 
+    def reset_residuals(self) -> None:
+        """Restart the state reconstructions (after a sensor reading was corrected)."""
+        for a in self.arsr.values():
+            a.reset()
+        for va in self.varsr.values():
+            va.reset()
+
     def status(self, variant: str = "adaptive") -> FdiStatus:
         return self.decision[variant].status

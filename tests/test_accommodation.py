@@ -1,0 +1,33 @@
+"""Fault accommodation: the compensating control restores tracking after L1 and C1 and
+hands over without a command jump."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from service.config import ServiceConfig, load_service_config
+from sim_node.harness import run_closed_loop
+from sim_node.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def cfg() -> ServiceConfig:
+    return load_service_config()
+
+
+@pytest.mark.parametrize("fault", ["L1", "C1"])
+def test_accommodation_restores_tracking(cfg: ServiceConfig, fault: str) -> None:
+    sc = dataclasses.replace(load_scenario(fault), duration_s=14.0)
+    on = run_closed_loop(sc, cfg)
+    off = run_closed_loop(sc, dataclasses.replace(
+        cfg, accommodation=dataclasses.replace(cfg.accommodation, enabled=False)))
+    healthy = run_closed_loop(dataclasses.replace(sc, faults=()), cfg)
+    assert on.rms(10.0) <= 1.5 * healthy.rms(10.0)
+    assert off.rms(10.0) >= 2.0 * on.rms(10.0)
+    assert not on.saturated[9000:].any()
+    # hand-over (isolation at about 8.15-8.25 s, 0.3 s ramp): the compensation adds no
+    # command step beyond what the faulty loop does without it in the same window
+    du_on = np.max(np.abs(np.diff(on.command[8100:8700])))
+    du_off = np.max(np.abs(np.diff(off.command[8100:8700])))
+    assert du_on <= 2.0 * du_off + 0.02
