@@ -155,7 +155,8 @@ class ServiceNode:
         fault = res.fault if res is not None else None
         if fault is None:
             return []
-        key = (fault.alarm, fault.detected_class, fault.isolated, self.pipeline.accommodating)
+        key = (fault.alarm, fault.detected_class, fault.isolated, self.pipeline.accommodating,
+               self.pipeline.safe_stop_position_m is not None)
         periodic = self.t_s + _EPS_S >= self._next_fault_status_s
         if key == self._last_fault_key and not periodic:
             return []
@@ -167,6 +168,8 @@ class ServiceNode:
         return self.fault_frames_for(fault)
 
     def _accommodation_state(self) -> AccommodationState:
+        if self.pipeline.safe_stop_position_m is not None:
+            return AccommodationState.SAFE_STOP
         active = self.pipeline.accommodating is not None
         return AccommodationState.ACTIVE if active else AccommodationState.OFF
 

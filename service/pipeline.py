@@ -5,6 +5,7 @@ frame with the sample time it derived from the frame counters; replay and evalua
 the same object without a bus. No clock, bus or file in here.
 """
 
+import logging
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -14,6 +15,9 @@ if TYPE_CHECKING:
     from dbc.codec import IsolatedFault
     from service.config import ServiceConfig
     from service.fdi.monitor import FdiStatus
+    from service.trajectory import TrajectoryPoint
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,10 +67,26 @@ class Pipeline:
         self._last_command = 0.0
         self.accommodating: IsolatedFault | None = None
         self._sensor_correction: tuple[str, float, float] | None = None
+        self.safe_stop_position_m: float | None = None
 
     @property
     def theta_hat(self) -> "np.ndarray":
         return self.arc.theta_hat if self.arc is not None else self.model.theta.nominal
+
+    def _reference(self, t_s: float) -> "TrajectoryPoint":
+        """The trajectory, or after a safe stop the position held at rest."""
+        if self.safe_stop_position_m is not None:
+            from service.trajectory import TrajectoryPoint
+
+            return TrajectoryPoint(self.safe_stop_position_m, 0.0, 0.0, 0.0)
+        return self.trajectory.sample(t_s)
+
+    def _safe_stop(self, t_s: float, why: str) -> None:
+        """Fault beyond the tolerable size: stop the trajectory and hold where it is."""
+        if self.safe_stop_position_m is None:
+            self.safe_stop_position_m = self.trajectory.sample(t_s).position_m
+            log.warning("safe stop at t=%.3f s: %s; holding x = %.4f m", t_s, why,
+                        self.safe_stop_position_m)
 
     def _corrected(self, t_s: float, m: Measurement) -> Measurement:
         """Sensor-fault accommodation: replace the faulty reading by its estimate from
@@ -85,12 +105,18 @@ class Pipeline:
             return Measurement(m.position_m, m.p1_pa, m.p2_pa - size)
         return Measurement(m.position_m - size * (t_s - t0), m.p1_pa, m.p2_pa)
 
-    def _accommodate(self, fault: "FdiStatus") -> None:
+    def _accommodate(self, fault: "FdiStatus", t_s: float) -> None:
         """Start the fault-compensating control once a component fault is isolated."""
         from dbc.codec import IsolatedFault
 
         acc = self.cfg.accommodation
-        if not acc.enabled or self.arc is None or self.accommodating is not None:
+        if not acc.enabled or self.arc is None:
+            return
+        comp = self.arc.compensation
+        if (comp is not None and comp.kind == "leakage" and comp.blend >= 1.0
+                and comp.theta_f >= comp.theta_f_max * 0.999):
+            self._safe_stop(t_s, "leakage estimate at the maximum tolerable size")
+        if self.accommodating is not None:
             return
         iso = fault.isolated
         if iso in (IsolatedFault.P1_SENSOR_BIAS, IsolatedFault.P2_SENSOR_BIAS):
@@ -110,6 +136,9 @@ class Pipeline:
             self.accommodating = iso
             return
         if iso is IsolatedFault.INTERNAL_LEAKAGE and self.monitor is not None:
+            if fault.size > acc.max_internal_leakage_m3_per_s_pa:
+                self._safe_stop(t_s, f"leakage {fault.size:.3g} beyond "
+                                f"{acc.max_internal_leakage_m3_per_s_pa:.3g} m^3/(s Pa)")
             est = self.monitor.est
             beta = est.bulk_modulus_pa
             theta0 = beta * fault.size / (self.model.beta_n * 1e-12)
@@ -117,6 +146,10 @@ class Pipeline:
             self.arc.gamma_leak = acc.leakage_adaptation_rate
             self.arc.start_leakage_compensation(theta0, theta_max, acc.ramp_s)
         elif iso in (IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER):
+            b = self.cfg.model.bulk_modulus_pa
+            f = acc.max_contamination_fraction
+            if not b.min * (1.0 - f) <= fault.size <= b.max * (1.0 + f):
+                self._safe_stop(t_s, f"bulk modulus {fault.size:.3g} Pa beyond the tolerable range")
             kq = self.monitor.est.flow_gain_factor if self.monitor is not None else 1.0
             self.arc.start_contamination_compensation(
                 iso is IsolatedFault.CONTAMINATION_AIR, fault.size / self.model.beta_n, kq,
@@ -136,7 +169,7 @@ class Pipeline:
         """One sample at service time t_s; ``periods`` sample times since the last one."""
         self.samples += 1
         m = self._corrected(t_s, m)
-        ref = self.trajectory.sample(t_s)
+        ref = self._reference(t_s)
         pl = self.model.load_pressure(m.p1_pa, m.p2_pa)
         accel = self.model.acceleration(self.theta_hat, pl, self.observer.velocity_m_per_s)
         v = self.observer.update(m.position_m, accel, periods)
@@ -145,7 +178,7 @@ class Pipeline:
             # the command computed at the previous sample is the one acting from now on
             self.monitor.step(t_s, m.position_m, m.p1_pa, m.p2_pa, v, self._last_command)
             fault = self.monitor.status(self.cfg.fdi.variant)
-            self._accommodate(fault)
+            self._accommodate(fault, t_s)
         if self.arc is not None:
             x1, x2, p1, p2, ref_c = m.position_m, v, m.p1_pa, m.p2_pa, ref
             if self.cfg.arc.predict_delay:

@@ -31,3 +31,28 @@ def test_accommodation_restores_tracking(cfg: ServiceConfig, fault: str) -> None
     du_on = np.max(np.abs(np.diff(on.command[8100:8700])))
     du_off = np.max(np.abs(np.diff(off.command[8100:8700])))
     assert du_on <= 2.0 * du_off + 0.02
+
+
+def test_leakage_beyond_the_tolerable_size_stops_and_holds(cfg: ServiceConfig) -> None:
+    from dbc.codec import FaultKind
+    from service.pipeline import Measurement, Pipeline
+    from sim_node.faults import FaultSpec, ScheduledFault
+    from sim_node.params import load_plant
+    from sim_node.simulator import Simulator
+
+    sim = Simulator(load_plant(), 2, (ScheduledFault(FaultSpec(FaultKind.INTERNAL_LEAKAGE, 1e-10), 3.0),))
+    pipe = Pipeline(cfg)
+    pending = 0.0
+    xs, us = [], []
+    for _ in range(6000):
+        r = sim.measure()
+        res = pipe.step(sim.t_s, Measurement(r.position_m, r.p1_pa, r.p2_pa))
+        sim.step(pending)
+        pending = res.command
+        xs.append(sim.state.position_m)
+        us.append(res.command)
+    # a leak of 1e-10 passes most of the valve's rated flow: the service must give up the
+    # trajectory (safe stop, reported) and stay bounded; holding exactly is not possible
+    assert pipe.safe_stop_position_m is not None
+    assert np.all(np.abs(np.array(xs)) < 0.101)  # within the stroke (end stops)
+    assert np.all(np.isfinite(us)) and max(abs(u) for u in us) <= 1.0

@@ -53,6 +53,8 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     )
     p.add_argument("--scenario", default="L1",
                    help="scenario name (config/scenarios/NAME.yaml) or YAML path (default L1)")
+    p.add_argument("--no-accommodation", action="store_true",
+                   help="disable the fault-compensating control (for comparison)")
     p.add_argument("--controller", choices=("arc", "pid"),
                    help="position controller of the service (default: the service config's)")
     p.add_argument("--config", metavar="YAML",
@@ -235,6 +237,9 @@ def run(args: argparse.Namespace) -> int:
             return 2
         scenario = dataclasses.replace(scenario, duration_s=args.duration)
     service = load_service_config(args.config)
+    if args.no_accommodation:
+        service = dataclasses.replace(service, accommodation=dataclasses.replace(
+            service.accommodation, enabled=False))
     summary = run_scenario(scenario, realtime=args.realtime, progress=sys.stderr.isatty(),
                            service=service, controller=args.controller)
     print_summary(summary)
