@@ -2,13 +2,11 @@
 
 import argparse
 import dataclasses
-import signal
 import sys
-import threading
-from types import FrameType
 
 from dbc.codec import Codec
 from service.bus import add_bus_arguments, open_bus
+from service.cli.signals import stop_on_signals
 from service.config import load_service_config
 from service.config_io import ConfigError
 from service.node import ServiceNode
@@ -42,21 +40,11 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise ConfigError("command line", "--duration", "must be positive")
     node = ServiceNode(Pipeline(cfg), cfg, Codec())
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        with open_bus(cfg.bus, args) as bus:
-            runtime = ServiceRuntime(bus, node)
-            print(f"service: {cfg.controller} on {bus.channel_info}, period "
-                  f"{cfg.runtime.period_s * 1e3:g} ms", file=sys.stderr, flush=True)
-            stats = runtime.run(stop, args.duration)
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+    with stop_on_signals() as stop, open_bus(cfg.bus, args) as bus:
+        runtime = ServiceRuntime(bus, node)
+        print(f"service: {cfg.controller} on {bus.channel_info}, period "
+              f"{cfg.runtime.period_s * 1e3:g} ms", file=sys.stderr, flush=True)
+        stats = runtime.run(stop, args.duration)
     print(f"service: stopped at t={node.t_s:.3f} s, samples={node.samples} "
           f"timeouts={node.timeouts} nan_commands={node.nan_commands} "
           f"send_errors={stats.send_errors}, rejected {node.rejected}", file=sys.stderr)

@@ -1,13 +1,11 @@
 """``ehfdi sim-node``: run the simulated valve node on a bus until SIGINT/SIGTERM."""
 
 import argparse
-import signal
 import sys
-import threading
-from types import FrameType
 
 from dbc.codec import Codec
 from service.bus import add_bus_arguments, open_bus
+from service.cli.signals import stop_on_signals
 from sim_node.config import load_sim_node_config
 from sim_node.faults import ScheduledFault
 from sim_node.node import SimNode
@@ -48,17 +46,10 @@ def run(args: argparse.Namespace) -> int:
     timing = TimingConfig("lockstep", cfg.timing.lockstep_timeout_s) if args.lockstep else cfg.timing
     sim = Simulator(plant, seed, schedule)
     node = SimNode(sim, cfg.node, Codec(), lockstep=timing.mode == "lockstep")
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
     max_periods = None
     if args.duration is not None:
         max_periods = round(args.duration / sim.period_s)
-    with open_bus(cfg.bus, args) as bus:
+    with stop_on_signals() as stop, open_bus(cfg.bus, args) as bus:
         runtime = NodeRuntime(bus, node, timing)
         print(f"sim-node: {timing.mode} on {bus.channel_info}, period "
               f"{sim.period_s * 1e3:g} ms", file=sys.stderr, flush=True)
