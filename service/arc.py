@@ -98,11 +98,29 @@ class ArcController:
                                          1.0 / steps, (b0, q0, tb, tq))
 
     def stop_compensation(self) -> None:
-        """Withdraw the compensation: healthy projection sets again."""
+        """Withdraw the compensation at once: healthy projection sets again."""
         self.compensation = None
         self._lower = self.lower.tolist()
         self._upper = self.upper.tolist()
         self.theta_hat = np.clip(self.theta_hat, self.lower, self.upper)
+
+    def withdraw_compensation(self, ramp_s: float) -> None:
+        """The fault has gone: blend the compensation out over ``ramp_s`` (leakage term to
+        zero; contamination estimates carried back into the healthy sets), then stop."""
+        comp = self.compensation
+        if comp is None:
+            return
+        steps = max(1.0, ramp_s / self.period_s)
+        if comp.kind == "leakage":
+            self.compensation = Compensation("withdraw-leakage", comp.theta_f, comp.theta_f_max,
+                                             1.0, -1.0 / steps)
+            return
+        b0, q0 = float(self.theta_hat[TH_BETA]), float(self.theta_hat[TH_Q])
+        tb = min(max(b0, float(self.lower[TH_BETA])), float(self.upper[TH_BETA]))
+        tq = min(max(q0, float(self.lower[TH_Q])), float(self.upper[TH_Q]))
+        for i, (v0, t) in ((TH_BETA, (b0, tb)), (TH_Q, (q0, tq))):
+            self._lower[i], self._upper[i] = min(v0, t, self.lower[i]), max(v0, t, self.upper[i])
+        self.compensation = Compensation("withdraw", 0.0, 0.0, 0.0, 1.0 / steps, (b0, q0, tb, tq))
 
     def _leak_regressor(self, x1: float, p1_pa: float, p2_pa: float) -> float:
         """Lambda: PLbar' per unit theta_4f, beta_n 1e-12 (1/V1 + Abar/V2)(P1 - P2) / S_c."""
@@ -138,7 +156,15 @@ class ArcController:
         """Command for this sample and one adaptation step of ``periods`` sample times."""
         m = self.model
         comp = self.compensation
-        if comp is not None and comp.blend < 1.0:
+        if comp is not None and comp.kind == "withdraw-leakage":
+            comp.blend = max(0.0, comp.blend + comp.blend_step)
+            if comp.blend <= 0.0:
+                self.stop_compensation()
+                comp = None
+        elif comp is not None and comp.kind == "withdraw" and comp.blend >= 1.0:
+            self.stop_compensation()
+            comp = None
+        if comp is not None and comp.kind != "withdraw-leakage" and comp.blend < 1.0:
             comp.blend = min(1.0, comp.blend + comp.blend_step)
             if comp.targets is not None:  # carry the estimates to the identified values
                 th0 = self.theta_hat.copy()
@@ -157,7 +183,7 @@ class ArcController:
         alpha3 = th[TH_BETA] * fv * x2 + alpha2_dot - z2 / c.w3 - c.k3s * z3
         lam = 0.0
         comp_term = 0.0
-        if comp is not None and comp.kind == "leakage":
+        if comp is not None and comp.kind in ("leakage", "withdraw-leakage"):
             lam = self._leak_regressor(x1, p1_pa, p2_pa)
             comp_term = comp.blend * comp.theta_f * lam  # u_Ra numerator (seed eq. 21)
         g = m.flow_gain(x1, p1_pa, p2_pa, alpha3 + comp_term >= 0.0)
@@ -180,7 +206,7 @@ class ArcController:
             self.theta_hat = np.array([
                 min(max(t - dt * gm * tv, lo), hi)
                 for t, gm, tv, lo, hi in zip(th, self._gamma, tau, lower, upper, strict=True)])
-            if comp is not None and comp.kind == "leakage":
+            if comp is not None and comp.kind == "leakage":  # (frozen while withdrawing)
                 # seed eq. (22): theta_4f' = -gamma w3 z3 Lambda, projected into [0, max]
                 comp.theta_f = min(max(comp.theta_f - dt * self.gamma_leak * c.w3 * z3 * lam
                                        * comp.blend, 0.0), comp.theta_f_max)

@@ -117,6 +117,8 @@ class FdiConfig:
     drift_confirm_s: float = bounded(0.5, ge=0.0)
     drift_estimate_tau_s: float = bounded(5.0, gt=0.0)
     isolation_timeout_s: float = bounded(3.0, gt=0.0)
+    clear_windows: int = bounded(10, ge=1)
+    restart_quiet_s: float = bounded(2.0, ge=0.0)
 
 
 @dataclass(frozen=True, slots=True)

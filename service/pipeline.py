@@ -20,6 +20,16 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
+def _component_faults() -> frozenset["IsolatedFault"]:
+    from dbc.codec import IsolatedFault
+
+    return frozenset({IsolatedFault.INTERNAL_LEAKAGE, IsolatedFault.CONTAMINATION_AIR,
+                      IsolatedFault.CONTAMINATION_WATER})
+
+
+_COMPONENT = _component_faults()
+
+
 @dataclass(frozen=True, slots=True)
 class Measurement:
     """One sensor sample as received (SI)."""
@@ -111,6 +121,14 @@ class Pipeline:
 
         acc = self.cfg.accommodation
         if not acc.enabled or self.arc is None:
+            return
+        if (self.accommodating is not None and self.monitor is not None
+                and self.accommodating in _COMPONENT and self.monitor.fault_cleared()):
+            log.warning("fault %s cleared at t=%.3f s: compensation withdrawn",
+                        self.accommodating.name, t_s)
+            self.arc.withdraw_compensation(acc.ramp_s)
+            self.monitor.restart(t_s)
+            self.accommodating = None
             return
         comp = self.arc.compensation
         if (comp is not None and comp.kind == "leakage" and comp.blend >= 1.0

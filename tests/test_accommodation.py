@@ -56,3 +56,29 @@ def test_leakage_beyond_the_tolerable_size_stops_and_holds(cfg: ServiceConfig) -
     assert pipe.safe_stop_position_m is not None
     assert np.all(np.abs(np.array(xs)) < 0.101)  # within the stroke (end stops)
     assert np.all(np.isfinite(us)) and max(abs(u) for u in us) <= 1.0
+
+
+def test_cleared_leakage_is_withdrawn_without_retrip(cfg: ServiceConfig) -> None:
+    from service.pipeline import Measurement, Pipeline
+    from sim_node.params import load_plant
+    from sim_node.simulator import Simulator
+
+    sc = load_scenario("L1")
+    sc = dataclasses.replace(sc, duration_s=18.0,
+                             faults=(dataclasses.replace(sc.faults[0], clear_s=12.0),))
+    sim = Simulator(load_plant(), sc.seed, sc.schedule())
+    pipe = Pipeline(dataclasses.replace(cfg, trajectory=sc.trajectory))
+    pending, err, accommodated = 0.0, [], False
+    for _ in range(18000):
+        st = sim.state
+        r = sim.measure()
+        res = pipe.step(sim.t_s, Measurement(r.position_m, r.p1_pa, r.p2_pa))
+        err.append(st.position_m - res.reference_m)
+        accommodated |= pipe.accommodating is not None
+        sim.step(pending)
+        pending = res.command
+    assert accommodated and pipe.accommodating is None and pipe.arc is not None
+    assert pipe.arc.compensation is None  # withdrawn
+    assert res.fault is not None and res.fault.detection_time_s is None  # no re-trip
+    e = np.array(err[15000:])
+    assert np.sqrt(np.mean(e * e)) < 0.05e-3

@@ -82,15 +82,20 @@ class Estimates:
 class Decision:
     """Single-fault decision of one variant: first detection, then isolation, latched."""
 
-    def __init__(self, timeout_s: float) -> None:
+    def __init__(self, timeout_s: float, quiet_until_s: float = -math.inf) -> None:
         self.timeout_s = timeout_s
+        self.quiet_until_s = quiet_until_s  # after a withdrawal: let the loop settle first
         self.status = FdiStatus()
 
     def detect(self, t_s: float) -> None:
+        if t_s < self.quiet_until_s:
+            return
         if self.status.detection_time_s is None:
             self.status = FdiStatus(True, DetectedClass.UNKNOWN, IsolatedFault.NONE, 0.0, t_s, None)
 
     def isolate(self, t_s: float, fault: IsolatedFault, size: float) -> None:
+        if t_s < self.quiet_until_s:
+            return
         s = self.status
         if s.isolated not in (IsolatedFault.NONE, IsolatedFault.UNKNOWN):
             if s.isolated is fault:
@@ -157,6 +162,7 @@ class FaultMonitor:
         self._component_streak: tuple[IsolatedFault, int, float] = (IsolatedFault.NONE, 0, 0.0)
         self._leak_active = False
         self._candidate = IsolatedFault.NONE
+        self._clear_streak = 0
         self._jump: tuple[int, IsolatedFault, float, float] | None = None
         self._slow: tuple[float, float, float] | None = None
         self._leak_since: float | None = None
@@ -288,6 +294,7 @@ class FaultMonitor:
     def _component_alarm(self, t_s: float) -> None:
         fault, size = self._component_candidate()
         self._candidate = fault
+        self._clear_streak = self._clear_streak + 1 if fault is IsolatedFault.NONE else 0
         prev, count, _ = self._component_streak
         count = count + 1 if (fault is prev and fault is not IsolatedFault.NONE) else (
             1 if fault is not IsolatedFault.NONE else 0)
@@ -447,6 +454,27 @@ class FaultMonitor:
             for d in self.decision.values():
                 d.detect(t_s)
                 d.isolate(t_s, IsolatedFault.POSITION_SENSOR_DRIFT, mean)
+
+    def fault_cleared(self) -> bool:
+        """The isolated component fault is no longer supported by the batch-LS estimates
+        (no component candidate for ``clear_windows`` consecutive windows)."""
+        return self._clear_streak >= self.cfg.clear_windows
+
+    def restart(self, t_s: float) -> None:
+        """After a fault was cleared: a fresh decision (single-fault hypothesis anew), quiet
+        for ``restart_quiet_s`` while the loop settles, and fresh reconstructions."""
+        quiet = t_s + self.cfg.restart_quiet_s
+        self.decision = {v: Decision(self.cfg.isolation_timeout_s, quiet) for v in self.variants}
+        for d in self.drift:
+            d.reset()
+        self._slow = None  # the slow averages saw the fault: start them afresh
+        self._component_streak = (IsolatedFault.NONE, 0, 0.0)
+        self._leak_active = False
+        self._leak_since = None
+        self._clear_streak = 0
+        for hist in self._leak_hist.values():
+            hist.clear()
+        self.reset_residuals()
 
     def reset_residuals(self) -> None:
         """Restart the state reconstructions (after a sensor reading was corrected)."""
