@@ -78,6 +78,7 @@ class Pipeline:
         self.accommodating: IsolatedFault | None = None
         self._sensor_correction: tuple[str, float, float] | None = None
         self.safe_stop_position_m: float | None = None
+        self.accommodation_started_s: float | None = None
 
     @property
     def theta_hat(self) -> "np.ndarray":
@@ -143,6 +144,7 @@ class Pipeline:
             if self.monitor is not None:  # the detectors see the corrected reading too
                 self.monitor.reset_residuals()
             self.accommodating = iso
+            self.accommodation_started_s = t_s
             return
         if (iso is IsolatedFault.POSITION_SENSOR_DRIFT and fault.isolation_time_s is not None
                 and acc.position_drift):
@@ -152,6 +154,7 @@ class Pipeline:
                 1.0, fd.drift_threshold_m_per_s / max(abs(fault.size), 1e-9))
             self._sensor_correction = ("x", fault.size, fault.isolation_time_s - lag)
             self.accommodating = iso
+            self.accommodation_started_s = t_s
             return
         if iso is IsolatedFault.INTERNAL_LEAKAGE and self.monitor is not None:
             if fault.size > acc.max_internal_leakage_m3_per_s_pa:
@@ -175,6 +178,7 @@ class Pipeline:
         else:
             return
         self.accommodating = iso
+        self.accommodation_started_s = t_s
 
     def reset(self) -> None:
         """After a communication outage: restart the estimators (parameters are kept)."""
@@ -205,6 +209,12 @@ class Pipeline:
                 t_ = self.cfg.arc.prediction_horizon_s
                 th = self.arc.theta_hat
                 dp1, dp2 = self.model.pressure_rates(th, x1, x2, p1, p2, self._last_command)
+                comp = self.arc.compensation
+                if comp is not None and comp.kind in ("leakage", "withdraw-leakage"):
+                    # the compensated leakage belongs in the prediction too
+                    v1, v2 = self.model.volumes(x1)
+                    q = comp.blend * comp.theta_f * self.model.beta_n * 1e-12 * (p1 - p2)
+                    dp1, dp2 = dp1 - q / v1, dp2 + q / v2
                 x1 = x1 + t_ * x2 + 0.5 * t_ * t_ * accel
                 x2 = x2 + t_ * accel
                 p1, p2 = p1 + t_ * dp1, p2 + t_ * dp2

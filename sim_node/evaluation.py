@@ -57,6 +57,7 @@ class RunOutcome:
     rms_post_m: float | None = None
     rms_ratio_to_healthy: float | None = None
     accommodated: str | None = None
+    saturation_after_accommodation_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,21 +83,33 @@ def _expected(scenario: Scenario) -> tuple[str, float | None, float | None]:
     return expected, spec.magnitude, f.onset_s
 
 
-def _simulate(sc: Scenario, cfg: ServiceConfig) -> tuple[Pipeline, np.ndarray]:
-    """Closed loop without a bus; returns the pipeline and the true tracking error per sample."""
+def _simulate(sc: Scenario, cfg: ServiceConfig) -> tuple[Pipeline, np.ndarray, np.ndarray]:
+    """Closed loop without a bus: the pipeline, the true tracking error and |u| per sample."""
     plant = load_plant().with_overrides(sc.plant)
     sim = Simulator(plant, sc.seed, sc.schedule())
     pipe = Pipeline(cfg)
     n = round(sc.duration_s / sim.period_s)
     err = np.empty(n)
+    mag = np.empty(n)
     pending = 0.0
     for k in range(n):
         r = sim.measure()
         res = pipe.step(sim.t_s, Measurement(r.position_m, r.p1_pa, r.p2_pa))
         err[k] = sim.state.position_m - res.reference_m
+        mag[k] = abs(res.command)
         sim.step(pending)
         pending = res.command
-    return pipe, err
+    return pipe, err, mag
+
+
+def longest_saturation_s(mag: np.ndarray, t0_s: float, period_s: float = 1e-3) -> float:
+    """Longest run of saturated commands (|u| >= 0.999) from t0_s on, in seconds."""
+    sat = mag[round(t0_s / period_s):] >= 0.999
+    best = cur = 0
+    for s in sat:
+        cur = cur + 1 if s else 0
+        best = max(best, cur)
+    return best * period_s
 
 
 def _rms_from(err: np.ndarray, t0_s: float, period_s: float = 1e-3) -> float | None:
@@ -118,7 +131,7 @@ def run_one(spec: RunSpec) -> RunOutcome:
         fdi=dataclasses.replace(cfg.fdi, compare_variants=True),
         accommodation=dataclasses.replace(cfg.accommodation,
                                           enabled=cfg.accommodation.enabled and spec.accommodation))
-    pipe, err = _simulate(sc, cfg)
+    pipe, err, mag = _simulate(sc, cfg)
     assert pipe.monitor is not None, "evaluation needs fdi.enabled"
     expected, true_size, onset = _expected(sc)
     det = pipe.monitor.status(cfg.fdi.variant).detection_time_s
@@ -126,7 +139,7 @@ def run_one(spec: RunSpec) -> RunOutcome:
     if onset is not None and det is not None and det >= onset:
         rms_post = _rms_from(err, det + 1.0)
         if spec.healthy_reference and rms_post is not None:
-            _, err_h = _simulate(dataclasses.replace(sc, faults=()), cfg)
+            _, err_h, _ = _simulate(dataclasses.replace(sc, faults=()), cfg)
             ref = _rms_from(err_h, det + 1.0)
             ratio = rms_post / ref if ref else None
     outcomes = {}
@@ -135,8 +148,10 @@ def run_one(spec: RunSpec) -> RunOutcome:
         outcomes[v] = VariantOutcome(s.detection_time_s, s.isolated.name, s.isolation_time_s,
                                      float(s.size))
     acc = pipe.accommodating.name if pipe.accommodating is not None else None
+    t_acc = pipe.accommodation_started_s
+    sat_s = longest_saturation_s(mag, t_acc) if t_acc is not None else None
     return RunOutcome(sc.name, spec.seed, onset, expected, true_size, sc.duration_s, outcomes,
-                      _rms_from(err, 2.0) or math.nan, rms_post, ratio, acc)
+                      _rms_from(err, 2.0) or math.nan, rms_post, ratio, acc, sat_s)
 
 
 def summarise(runs: list[RunOutcome]) -> dict[str, dict[str, dict[str, object]]]:
@@ -171,6 +186,9 @@ def summarise(runs: list[RunOutcome]) -> dict[str, dict[str, dict[str, object]]]
                 "rms_ratio_to_healthy": median(ratios) if ratios else None,
                 "rms_ratio_to_healthy_max": max(ratios) if ratios else None,
                 "accommodated": sorted({r.accommodated or "NONE" for r in group}),
+                "longest_saturation_after_accommodation_s": max(
+                    (r.saturation_after_accommodation_s for r in group
+                     if r.saturation_after_accommodation_s is not None), default=None),
                 "detection_rate": detected / len(group) if faulty else None,
                 "delay_median_s": median(delays) if delays else None,
                 "delay_max_s": max(delays) if delays else None,
