@@ -209,12 +209,6 @@ class Pipeline:
                 t_ = self.cfg.arc.prediction_horizon_s
                 th = self.arc.theta_hat
                 dp1, dp2 = self.model.pressure_rates(th, x1, x2, p1, p2, self._last_command)
-                comp = self.arc.compensation
-                if comp is not None and comp.kind in ("leakage", "withdraw-leakage"):
-                    # the compensated leakage belongs in the prediction too
-                    v1, v2 = self.model.volumes(x1)
-                    q = comp.blend * comp.theta_f * self.model.beta_n * 1e-12 * (p1 - p2)
-                    dp1, dp2 = dp1 - q / v1, dp2 + q / v2
                 x1 = x1 + t_ * x2 + 0.5 * t_ * t_ * accel
                 x2 = x2 + t_ * accel
                 p1, p2 = p1 + t_ * dp1, p2 + t_ * dp2
