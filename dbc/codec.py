@@ -1024,6 +1024,15 @@ class Receiver:
         }
         self._status: dict[int, E2EStatus] = {}
         self._counts = dict.fromkeys(RejectReason, 0)
+        self._foreign = frozenset(
+            m.frame_id for m in codec.database.messages if m.frame_id not in self._accept
+        )
+
+    def is_foreign(self, arbitration_id: int, *, is_extended: bool = False,
+                   is_error: bool = False) -> bool:
+        """True for a data frame of another message of the contract (another node's
+        traffic): a caller may skip it without counting it as a rejection."""
+        return not (is_error or is_extended) and arbitration_id in self._foreign
 
     @property
     def counts(self) -> RejectCounts:

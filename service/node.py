@@ -79,10 +79,7 @@ class ServiceNode:
         accepted = {"SENSOR_DATA"}
         self.receiver = Receiver(codec, accepted, cfg.runtime.max_counter_delta)
         # the other messages of the contract (the node's status, fault injection, our own
-        # frames) are not for the service: ignored without counting
-        self._ignored_ids = frozenset(
-            m.frame_id for m in codec.database.messages if m.name not in accepted
-        )
+        # frames) are not for the service: ignored without counting (Receiver.is_foreign)
         self._tx_command = CounterTx()
         self._tx_status = CounterTx()
         self._tx_fault = CounterTx()
@@ -126,7 +123,7 @@ class ServiceNode:
         is_error: bool = False,
     ) -> list[Frame]:
         """Process one received frame at wall time ``t_wall_s``; returns frames to send."""
-        if not (is_error or is_extended) and arbitration_id in self._ignored_ids:
+        if self.receiver.is_foreign(arbitration_id, is_extended=is_extended, is_error=is_error):
             return []
         result = self.receiver.receive(
             arbitration_id, data, is_extended=is_extended, is_remote=is_remote, is_error=is_error

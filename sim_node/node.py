@@ -64,10 +64,8 @@ class SimNode:
         self.fault_reaction = FaultReaction.NONE
         accepted = {"VALVE_CMD", "FAULT_INJECT"}
         self.receiver = Receiver(codec, accepted, cfg.max_counter_delta)
-        # other messages of the contract (the node's own, the service's status) are not for it
-        self._ignored_ids = frozenset(
-            m.frame_id for m in codec.database.messages if m.name not in accepted
-        )
+        # other messages of the contract (the node's own, the service's status) are not for
+        # it: ignored without counting (Receiver.is_foreign)
         self._tx_sensor = CounterTx()
         self._tx_status = CounterTx()
         self._setpoint = 0.0
@@ -120,7 +118,7 @@ class SimNode:
         is_error: bool = False,
     ) -> list[Frame]:
         """Process one received frame; returns frames to send in reply (acks)."""
-        if not (is_error or is_extended) and arbitration_id in self._ignored_ids:
+        if self.receiver.is_foreign(arbitration_id, is_extended=is_extended, is_error=is_error):
             return []
         result = self.receiver.receive(
             arbitration_id, data, is_extended=is_extended, is_remote=is_remote, is_error=is_error
