@@ -30,7 +30,7 @@ arc:
   k2s: 60.0
   k3s: 100.0
   w3: 0.01
-  adaptation_rates: [10.0, 10.0, 10.0, 500.0, 0.2, 0.2]   # theta1 (mass), b, F_c, d_n, beta, beta*k_q
+  adaptation_rates: [10.0, 10.0, 10.0, 500.0, 0.05, 0.05]   # theta1 (mass), b, F_c, d_n, beta, beta*k_q
   velocity_observer_rad_per_s: 1000.0
   adapt: true
   predict_delay: true               # control the state predicted one period ahead (transport delay)
@@ -81,7 +81,7 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
   jump_other_ratio: 0.3
   jump_confirm_s: 0.02               # the other channel must stay quiet this long
   stuck_samples: 30
-  drift_window_s: 1.0
+  drift_window_s: 2.0        # one period of the reference: its periodic model error averages out
   drift_threshold_m_per_s: 0.001
   drift_confirm_s: 0.5
   drift_estimate_tau_s: 5.0          # averaging of the estimates the drift check uses
@@ -94,6 +94,6 @@ accommodation:                       # fault-compensating control (docs/accommod
   max_internal_leakage_m3_per_s_pa: 5.0e-11   # maximum tolerable leakage (projection bound)
   max_contamination_fraction: 0.8    # theta_f in [0, this]: beta down to 20 % of its minimum
   leakage_adaptation_rate: 2.0
-  identified_band: 0.25              # contamination: estimates kept within +-25 % of the identified value
-  position_drift: false              # correct a drifting position reading (off: the drift check
-                                     #   false-alarms at an extreme corner of the parameter set)
+  identified_band: 0.0               # theta_beta, theta_q held at the batch-LS identification (+-band)
+  identified_tau_s: 1.0              # ... which they follow with this time constant after isolation
+  position_drift: true               # correct a drifting position reading (offset + rate)

@@ -26,6 +26,8 @@ All figures come from one run of this script (the last line printed is one JSON 
    the GIL anyway, and handing the GIL over between two virtual CPUs costs a cross-CPU
    wake-up each time (on the 2-vCPU CI machine unpinned runs had p99 latencies of 3-5 ms,
    pinned ones 0.6 ms).
+   1b: the same for the L2 scenario (leakage compensation active), over the samples from
+   the start of accommodation on.
 4. Lockstep speed: the in-process demo loop (``ehfdi demo``'s ``run_scenario``, healthy,
    ``--closed-loop-s``), simulated seconds per wall second.
 
@@ -85,6 +87,7 @@ class ClosedLoop:
     step_ns: np.ndarray
     measurements: list[Measurement]
     rms_m: float
+    accommodation_started_s: float | None = None
 
 
 def closed_loop(scenario: Scenario, service: ServiceConfig) -> ClosedLoop:
@@ -110,7 +113,8 @@ def closed_loop(scenario: Scenario, service: ServiceConfig) -> ClosedLoop:
         sim.step(pending)
         pending = res.command
     settled = err[round(2.0 / sim.period_s):]
-    return ClosedLoop(step_ns, measurements, float(np.sqrt(np.mean(settled * settled))))
+    return ClosedLoop(step_ns, measurements, float(np.sqrt(np.mean(settled * settled))),
+                      pipe.accommodation_started_s)
 
 
 def handle_times(measurements: list[Measurement], service: ServiceConfig,
@@ -267,6 +271,13 @@ def main(argv: list[str] | None = None) -> int:
           f"closed-loop RMS 2 s..end {cl.rms_m * 1e3:.3f} mm")
     print(f"Pipeline.step          median {step['median_us']:7.1f} us   p99 {step['p99_us']:7.1f} us"
           f"   max {step['max_us']:8.1f} us   (target median <= 100 us)")
+    # 1b. the same with a fault accommodated (L2: leakage compensation, the heaviest path)
+    faulty = closed_loop(dataclasses.replace(load_scenario("L2"), duration_s=20.0), service)
+    t_acc = faulty.accommodation_started_s
+    acc = stats_us(faulty.step_ns[round(t_acc / 1e-3):]) if t_acc is not None else None
+    if acc is not None:
+        print(f"Pipeline.step, L2 accommodated from {t_acc:.2f} s: median {acc['median_us']:7.1f} us"
+              f"   p99 {acc['p99_us']:7.1f} us   max {acc['max_us']:8.1f} us")
     handle = stats_us(handle_times(cl.measurements, service, scenario))
     print(f"ServiceNode.handle     median {handle['median_us']:7.1f} us   p99 {handle['p99_us']:7.1f} us"
           f"   max {handle['max_us']:8.1f} us")
@@ -297,6 +308,7 @@ def main(argv: list[str] | None = None) -> int:
         "python": platform.python_version(),
         "cpus": os.cpu_count(),
         "pipeline_step": step,
+        "pipeline_step_accommodating_l2": acc,
         "service_node_handle": handle,
         "realtime": rt,
         "realtime_cpu": cpu,

@@ -37,6 +37,8 @@ class Compensation:
     blend: float = 0.0           # 0 -> 1 over the hand-over ramp (bumpless start)
     blend_step: float = 1.0
     targets: tuple[float, float, float, float] | None = None  # (start, target) beta, q
+    base: tuple[float, float, float, float] | None = None  # beta, q sets before narrowing
+    band: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,13 +67,63 @@ class ArcController:
         self.compensation: Compensation | None = None
         self.gamma_leak = 2.0
         self.u_r = 0.0
+        self.frozen = False  # adaptation held (fault detected, not yet isolated)
 
     # --- fault accommodation (seed Theorems 2 and 3, docs/accommodation.md) --------------
-    def start_leakage_compensation(self, theta_f0: float, theta_f_max: float, ramp_s: float) -> None:
-        """u_Ra = theta_4f Lambda / (theta_q G) with theta_4f adapted in [0, theta_f_max]."""
+    def start_leakage_compensation(self, theta_f0: float, theta_f_max: float, ramp_s: float,
+                                   identified: tuple[float, float] | None = None,
+                                   band: float = 0.25) -> None:
+        """u_Ra = theta_4f Lambda / (theta_q G) with theta_4f adapted in [0, theta_f_max].
+        ``identified`` = (theta_beta, theta_q) from the batch LS: the two pressure estimates
+        are carried there and kept within +-band (see _narrow)."""
         steps = max(1.0, ramp_s / self.period_s)
+        base = self._sets()
+        targets = self._narrow(*identified, band) if identified is not None else None
         self.compensation = Compensation("leakage", min(max(theta_f0, 0.0), theta_f_max),
-                                         theta_f_max, 0.0, 1.0 / steps)
+                                         theta_f_max, 0.0, 1.0 / steps, targets, base, band)
+
+    def _sets(self) -> tuple[float, float, float, float]:
+        return (self._lower[TH_BETA], self._upper[TH_BETA], self._lower[TH_Q], self._upper[TH_Q])
+
+    def track_identified(self, theta_beta: float, theta_q: float, weight: float,
+                         gate: float = 0.2) -> None:
+        """Move the narrowed sets (and, once the hand-over is done, the estimates held in
+        them) a fraction ``weight`` towards newer batch-LS values: the identification keeps
+        improving after isolation (docs/accommodation.md, "Identified sets"). Values
+        outside the set or more than ``gate`` (relative) away from the current ones are
+        ignored."""
+        comp = self.compensation
+        if comp is None or comp.targets is None or comp.base is None or comp.blend < 1.0:
+            return
+        lo_b, hi_b, lo_q, hi_q = comp.base
+        b0, q0, tb, tq = comp.targets
+        if (not (lo_b <= theta_beta <= hi_b and lo_q <= theta_q <= hi_q)
+                or abs(theta_beta - tb) > gate * tb or abs(theta_q - tq) > gate * tq):
+            return  # an outlier window (a transient the PE test let through): ignore it
+        tb = min(max(tb + weight * (theta_beta - tb), lo_b), hi_b)
+        tq = min(max(tq + weight * (theta_q - tq), lo_q), hi_q)
+        comp.targets = (b0, q0, tb, tq)
+        for i, t, lo, hi in ((TH_BETA, tb, lo_b, hi_b), (TH_Q, tq, lo_q, hi_q)):
+            self._lower[i] = max(lo, t * (1.0 - comp.band))
+            self._upper[i] = min(hi, t * (1.0 + comp.band))
+        th = self.theta_hat.copy()
+        th[TH_BETA] = min(max(th[TH_BETA], self._lower[TH_BETA]), self._upper[TH_BETA])
+        th[TH_Q] = min(max(th[TH_Q], self._lower[TH_Q]), self._upper[TH_Q])
+        self.theta_hat = th
+
+    def _narrow(self, theta_beta: float, theta_q: float,
+                band: float) -> tuple[float, float, float, float]:
+        """Narrow the projection sets of theta_beta, theta_q to +-band around the identified
+        values (clipped into the current sets) and return the hand-over targets. The gradient
+        law alone lets this fast pair wander across its set under the unmodelled spool
+        dynamics and the fault (docs/accommodation.md, "Identified sets")."""
+        tb = min(max(theta_beta, self._lower[TH_BETA]), self._upper[TH_BETA])
+        tq = min(max(theta_q, self._lower[TH_Q]), self._upper[TH_Q])
+        for i, t in ((TH_BETA, tb), (TH_Q, tq)):
+            self._lower[i] = max(self._lower[i], t * (1.0 - band))
+            self._upper[i] = min(self._upper[i], t * (1.0 + band))
+        b0, q0 = float(self.theta_hat[TH_BETA]), float(self.theta_hat[TH_Q])  # start where we are
+        return b0, q0, tb, tq
 
     def start_contamination_compensation(self, air: bool, theta_beta0: float, kq_ratio: float,
                                          max_fraction: float, ramp_s: float,
@@ -85,17 +137,11 @@ class ArcController:
                 self._lower[i], self._upper[i] = lo[i] * (1.0 - max_fraction), lo[i]
             else:
                 self._lower[i], self._upper[i] = hi[i], hi[i] * (1.0 + max_fraction)
-        tb = min(max(theta_beta0, self._lower[TH_BETA]), self._upper[TH_BETA])
-        tq = min(max(theta_beta0 * kq_ratio, self._lower[TH_Q]), self._upper[TH_Q])
-        # the identified size narrows the set further (+-band): the gradient law alone lets
-        # theta_q drift to the edge of the fault range under the unmodelled spool dynamics
-        for i, t in ((TH_BETA, tb), (TH_Q, tq)):
-            self._lower[i] = max(self._lower[i], t * (1.0 - band))
-            self._upper[i] = min(self._upper[i], t * (1.0 + band))
+        base = self._sets()
+        targets = self._narrow(theta_beta0, theta_beta0 * kq_ratio, band)
         steps = max(1.0, ramp_s / self.period_s)
-        b0, q0 = float(self.theta_hat[TH_BETA]), float(self.theta_hat[TH_Q])  # start where we are
         self.compensation = Compensation("air" if air else "water", 0.0, max_fraction, 0.0,
-                                         1.0 / steps, (b0, q0, tb, tq))
+                                         1.0 / steps, targets, base, band)
 
     def stop_compensation(self) -> None:
         """Withdraw the compensation at once: healthy projection sets again."""
@@ -192,7 +238,7 @@ class ArcController:
         u_free = alpha3 / (th[TH_Q] * g)
         u = min(max(u_free, -1.0), 1.0)
         saturated = u != u_free
-        if c.adapt:
+        if c.adapt and not self.frozen and not saturated:
             sf, _ = m.friction_shape(x2)
             tau = (x2eq_dot * z2, x2 * z2, sf * z2, -z2, c.w3 * fv * x2 * z3, -c.w3 * g * u * z3)
             dt = self.period_s * periods

@@ -116,6 +116,9 @@ class FdiConfig:
     drift_threshold_m_per_s: float = bounded(1e-3, gt=0.0)
     drift_confirm_s: float = bounded(0.5, ge=0.0)
     drift_estimate_tau_s: float = bounded(5.0, gt=0.0)
+    drift_baseline_tau_s: float = bounded(20.0, gt=0.0)
+    drift_baseline_min_s: float = bounded(2.0, ge=0.0)
+    drift_rate_window_s: float = bounded(0.5, gt=0.0)
     isolation_timeout_s: float = bounded(3.0, gt=0.0)
     clear_windows: int = bounded(10, ge=1)
     restart_quiet_s: float = bounded(2.0, ge=0.0)
@@ -130,7 +133,8 @@ class AccommodationConfig:
     max_internal_leakage_m3_per_s_pa: float = bounded(5e-11, gt=0.0)
     max_contamination_fraction: float = bounded(0.8, gt=0.0, lt=1.0)
     leakage_adaptation_rate: float = bounded(2.0, ge=0.0)
-    identified_band: float = bounded(0.25, gt=0.0, lt=1.0)
+    identified_band: float = bounded(0.25, ge=0.0, lt=1.0)
+    identified_tau_s: float = bounded(1.0, gt=0.0)
     position_drift: bool = False
 
 

@@ -9,9 +9,9 @@ import logging
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    import numpy as np
+import numpy as np
 
+if TYPE_CHECKING:
     from dbc.codec import IsolatedFault
     from service.config import ServiceConfig
     from service.fdi.monitor import FdiStatus
@@ -76,9 +76,12 @@ class Pipeline:
         self.samples = 0
         self._last_command = 0.0
         self.accommodating: IsolatedFault | None = None
-        self._sensor_correction: tuple[str, float, float] | None = None
+        self._sensor_correction: tuple[str, float, float, float] | None = None
         self.safe_stop_position_m: float | None = None
         self.accommodation_started_s: float | None = None
+        self._theta_at_detection: np.ndarray | None = None
+        self._hold_until_s = -1.0  # ARC adaptation held until then (a corrected transient)
+        self._windows_seen = 0
 
     @property
     def theta_hat(self) -> "np.ndarray":
@@ -105,16 +108,71 @@ class Pipeline:
         c = self._sensor_correction
         if c is None:
             return m
-        kind, size, t0 = c
-        if kind == "x" and self.monitor is not None and self.monitor.drift_mean is not None:
-            # keep refining the rate on the remaining velocity inconsistency (tau 2 s)
-            size += self.monitor.drift_mean * self.cfg.runtime.period_s / 2.0
-            self._sensor_correction = (kind, size, t0)
+        kind, size, rate, t_last = c
         if kind == "p1":
             return Measurement(m.position_m, m.p1_pa - size, m.p2_pa)
         if kind == "p2":
             return Measurement(m.position_m, m.p1_pa, m.p2_pa - size)
-        return Measurement(m.position_m - size * (t_s - t0), m.p1_pa, m.p2_pa)
+        # position drift: the offset grows with the rate; both are refined on the velocity
+        # inconsistency the corrected reading still shows (rate: time constant 2 s)
+        dt = t_s - t_last
+        size += rate * dt
+        mon = self.monitor
+        dev = mon.drift[0].rate() if mon is not None else None
+        if mon is not None and dev is not None:
+            dev2 = mon.drift[1].rate()
+            dev = 0.5 * (dev + (dev2 if dev2 is not None else dev))
+            rate += dev * dt / 2.0
+            size += 0.5 * dev * dt
+        self._sensor_correction = (kind, size, rate, t_s)
+        return Measurement(m.position_m - size, m.p1_pa, m.p2_pa)
+
+    def _bias_cleared(self, t_s: float) -> bool:
+        """A corrected pressure bias that goes away shows as the opposite step on the same
+        channel: withdraw the correction (estimates rolled back to before the step)."""
+        from dbc.codec import IsolatedFault
+
+        mon, c, arc = self.monitor, self._sensor_correction, self.arc
+        if mon is None or c is None or c[0] not in ("p1", "p2") or arc is None:
+            return False
+        if mon.jump_pending:
+            if self._theta_at_detection is None:
+                self._theta_at_detection = arc.theta_hat.copy()
+            arc.frozen = True
+            return False
+        j = mon.last_jump
+        fault = IsolatedFault.P1_SENSOR_BIAS if c[0] == "p1" else IsolatedFault.P2_SENSOR_BIAS
+        assert self.accommodation_started_s is not None
+        cleared = (j is not None and j[0] is fault and j[2] > self.accommodation_started_s
+                   and abs(j[1] + c[1]) < 0.3 * abs(c[1]))
+        if self._theta_at_detection is not None:
+            if cleared:
+                arc.theta_hat = self._theta_at_detection
+            self._theta_at_detection = None
+        if not cleared:
+            return False
+        log.warning("%s bias cleared at t=%.3f s: correction withdrawn", c[0].upper(), t_s)
+        self._sensor_correction = None
+        self.accommodating = None
+        self._hold_until_s = t_s + self.cfg.accommodation.ramp_s
+        mon.restart(t_s)
+        mon.last_jump = None
+        return True
+
+    def _hold_adaptation(self, fault: "FdiStatus") -> None:
+        """What the adaptation learns between detection and isolation is the unknown fault.
+        A sensor fault, once isolated, rolls the estimates back to their values at detection
+        (a component fault keeps them: they absorbed part of it), docs/accommodation.md."""
+        from dbc.codec import IsolatedFault
+
+        assert self.arc is not None
+        if fault.alarm and fault.isolated is IsolatedFault.NONE:
+            if self._theta_at_detection is None:
+                self._theta_at_detection = self.arc.theta_hat.copy()
+            return
+        if fault.isolated not in _COMPONENT and self._theta_at_detection is not None:
+            self.arc.theta_hat = self._theta_at_detection
+        self._theta_at_detection = None
 
     def _accommodate(self, fault: "FdiStatus", t_s: float) -> None:
         """Start the fault-compensating control once a component fault is isolated."""
@@ -122,6 +180,12 @@ class Pipeline:
 
         acc = self.cfg.accommodation
         if not acc.enabled or self.arc is None:
+            return
+        # the transient of a corrected (or uncorrected) reading is not learnt from
+        self.arc.frozen = t_s < self._hold_until_s
+        if self.accommodating is None:
+            self._hold_adaptation(fault)
+        elif self.accommodating not in _COMPONENT and self._bias_cleared(t_s):
             return
         if (self.accommodating is not None and self.monitor is not None
                 and self.accommodating in _COMPONENT and self.monitor.fault_cleared()):
@@ -136,23 +200,38 @@ class Pipeline:
                 and comp.theta_f >= comp.theta_f_max * 0.999):
             self._safe_stop(t_s, "leakage estimate at the maximum tolerable size")
         if self.accommodating is not None:
+            if self.accommodating in _COMPONENT and self.monitor is not None:
+                e = self.monitor.est
+                if e.accepted_windows != self._windows_seen:  # a newer identification
+                    self._windows_seen = e.accepted_windows
+                    tb = e.bulk_modulus_pa / self.model.beta_n
+                    self.arc.track_identified(tb, tb * e.flow_gain_factor,
+                                              self.cfg.fdi.hop_s / acc.identified_tau_s)
             return
         iso = fault.isolated
         if iso in (IsolatedFault.P1_SENSOR_BIAS, IsolatedFault.P2_SENSOR_BIAS):
             self._sensor_correction = ("p1" if iso is IsolatedFault.P1_SENSOR_BIAS else "p2",
-                                       fault.size, 0.0)
+                                       fault.size, 0.0, t_s)
             if self.monitor is not None:  # the detectors see the corrected reading too
                 self.monitor.reset_residuals()
+            self._hold_until_s = t_s + acc.ramp_s
             self.accommodating = iso
             self.accommodation_started_s = t_s
             return
-        if (iso is IsolatedFault.POSITION_SENSOR_DRIFT and fault.isolation_time_s is not None
-                and acc.position_drift):
+        if (iso is IsolatedFault.POSITION_SENSOR_DRIFT and acc.position_drift
+                and self.monitor is not None):
+            drift = self.monitor.drift_estimate()
+            if drift is None:
+                return
+            rate, offset = drift
             fd = self.cfg.fdi
-            # the drift began about (confirm + window * threshold / rate) before isolation
+            # a drift that began before the check's window: add what it built up before
             lag = fd.drift_confirm_s + fd.drift_window_s * min(
-                1.0, fd.drift_threshold_m_per_s / max(abs(fault.size), 1e-9))
-            self._sensor_correction = ("x", fault.size, fault.isolation_time_s - lag)
+                1.0, fd.drift_threshold_m_per_s / max(abs(rate), 1e-9))
+            offset += rate * max(0.0, lag - fd.drift_window_s)
+            self._sensor_correction = ("x", offset, rate, t_s)
+            self.monitor.restart_drift_windows()
+            self._hold_until_s = t_s + acc.ramp_s
             self.accommodating = iso
             self.accommodation_started_s = t_s
             return
@@ -165,7 +244,10 @@ class Pipeline:
             theta0 = beta * fault.size / (self.model.beta_n * 1e-12)
             theta_max = beta * acc.max_internal_leakage_m3_per_s_pa / (self.model.beta_n * 1e-12)
             self.arc.gamma_leak = acc.leakage_adaptation_rate
-            self.arc.start_leakage_compensation(theta0, theta_max, acc.ramp_s)
+            tb = beta / self.model.beta_n
+            self.arc.start_leakage_compensation(theta0, theta_max, acc.ramp_s,
+                                                (tb, tb * est.flow_gain_factor),
+                                                acc.identified_band)
         elif iso in (IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER):
             b = self.cfg.model.bulk_modulus_pa
             f = acc.max_contamination_fraction
@@ -209,6 +291,12 @@ class Pipeline:
                 t_ = self.cfg.arc.prediction_horizon_s
                 th = self.arc.theta_hat
                 dp1, dp2 = self.model.pressure_rates(th, x1, x2, p1, p2, self._last_command)
+                comp = self.arc.compensation
+                if comp is not None and comp.kind in ("leakage", "withdraw-leakage"):
+                    # the compensated leakage belongs in the prediction too
+                    v1, v2 = self.model.volumes(x1)
+                    q = comp.blend * comp.theta_f * self.model.beta_n * 1e-12 * (p1 - p2)
+                    dp1, dp2 = dp1 - q / v1, dp2 + q / v2
                 x1 = x1 + t_ * x2 + 0.5 * t_ * t_ * accel
                 x2 = x2 + t_ * accel
                 p1, p2 = p1 + t_ * dp1, p2 + t_ * dp2

@@ -26,6 +26,7 @@ class ClosedLoopRun:
     p2_pa: np.ndarray
     theta_hat: np.ndarray
     saturated: np.ndarray
+    accommodation_started_s: float | None = None
 
     @property
     def error_m(self) -> np.ndarray:
@@ -62,4 +63,4 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
         sim.step(pending)
         pending = res.command
     return ClosedLoopRun(out["t"], out["x"], out["r"], out["u"], out["p1"], out["p2"], theta,
-                         out["sat"].astype(bool))
+                         out["sat"].astype(bool), pipe.accommodation_started_s)

@@ -63,15 +63,18 @@ def test_equations_hold_on_the_simulators_truth(cfg: ServiceConfig) -> None:
         assert rms(r) < 0.02 * rms(rows[:, b]) and rms(r) < 0.05 * rms(c * rows[:, d])
 
 
+PE = {"leak": 1e-3, "chambers": 1e-4, "force": 5e-3}
+
+
 def test_batch_ls_recovers_leakage_and_holds_without_excitation(cfg: ServiceConfig) -> None:
     rows = _truth_rows(cfg, 5e-12, 3.0)
-    bls = WindowedLeastSquares(300, 300, 50, 1e-3, 2.0, (cfg.model.area_head_m2, cfg.model.area_rod_m2))
+    bls = WindowedLeastSquares(300, 300, 50, PE, 2.0, (cfg.model.area_head_m2, cfg.model.area_rod_m2))
     res = [r for r in (bls.push(row, k * 1e-3) for k, row in enumerate(rows)) if r is not None]
     fit = res[-1].leak["I"]
     assert fit.updated and fit.theta[1] == pytest.approx(5.0, rel=0.05)
     assert res[-1].chambers.theta[0] == pytest.approx(1.0, rel=0.1)
     # the axis at rest: no excitation, every window held with the reason
-    still = WindowedLeastSquares(300, 300, 50, 1e-3, 2.0, (cfg.model.area_head_m2, cfg.model.area_rod_m2))
+    still = WindowedLeastSquares(300, 300, 50, PE, 2.0, (cfg.model.area_head_m2, cfg.model.area_rod_m2))
     row = rows[0].copy()
     row[[G.C_QA, G.C_BB1, G.C_QB1, G.C_BB2, G.C_QB2]] = 0.0
     out = [still.push(row, k * 1e-3) for k in range(400)]
@@ -86,9 +89,17 @@ def test_stuck_and_drift_checks() -> None:
     assert hits[-1] == 1 and hits[10] is None
     # standing still, a constant reading is no fault
     assert all(st.step((0.0, 1e6, 2e6), False) is None for _ in range(100))
-    dc = DriftCheck(10)
-    vals = [dc.step(0.002) for _ in range(10)]
-    assert vals[-1] == pytest.approx(0.002) and vals[0] is None
+    # drift check: window mean minus the learnt healthy baseline, armed after 20 samples of it
+    dc = DriftCheck(10, 100, 20, 5)
+    for k in range(60):  # a model-error offset of 0.5 mm/s, learnt while healthy
+        out = dc.step(0.0005)
+        dc.learn()
+        assert (out is None) == (k < 29)
+    assert dc.baseline == pytest.approx(0.0005)
+    vals = [dc.step(0.0025) for _ in range(10)]  # a 2 mm/s drift begins (not learnt)
+    assert vals[-1] == pytest.approx(0.002) and dc.rate() == pytest.approx(0.002)
+    assert dc.integral() == pytest.approx(0.002 * 10)  # m/s x samples built up in the window
+    assert vals[4] is not None and vals[4] < vals[-1]  # the window mean ramps up
 
 
 def test_pressure_bias_jump_is_isolated_to_the_right_sensor(cfg: ServiceConfig) -> None:

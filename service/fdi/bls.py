@@ -116,8 +116,9 @@ def _unit(col: int) -> np.ndarray:
 
 
 class WindowedLeastSquares:
-    def __init__(self, window: int, force_window: int, hop: int, pe_min: float,
+    def __init__(self, window: int, force_window: int, hop: int, pe_min: dict[str, float],
                  inflation: float, geometry: tuple[float, float]) -> None:
+        """``pe_min``: the excitation level per fit family ("leak", "chambers", "force")."""
         self.window = window
         self.force_window = max(force_window, window)
         self.hop = hop
@@ -149,7 +150,9 @@ class WindowedLeastSquares:
 
     def _fit(self, name: str, g: np.ndarray, cols: list[int], w: np.ndarray, n: int,
              scales: np.ndarray) -> Fit:
-        th, sd, rss, lam, reason = solve(g, cols, w, n, scales, self.pe_min, self.inflation)
+        family = "leak" if name.startswith("leak") else name
+        th, sd, rss, lam, reason = solve(g, cols, w, n, scales, self.pe_min[family],
+                                         self.inflation)
         if reason:
             prev = self._held.get(name)
             if prev is None:
@@ -194,7 +197,7 @@ class WindowedLeastSquares:
             float(g[G.C_QB1, G.C_QB1] + g[G.C_QB2, G.C_QB2]) / (dj * dj * m),
             float(gw1[G.C_BB1] + gw2[G.C_BB2]) / (di * m),
             float(gw1[G.C_QB1] + gw2[G.C_QB2]) / (dj * m),
-            float(w1 @ gw1 + w2 @ gw2), m, 2, di, dj, self.pe_min, self.inflation)
+            float(w1 @ gw1 + w2 @ gw2), m, 2, di, dj, self.pe_min["chambers"], self.inflation)
         if reason:
             prev = self._held.get("chambers")
             if prev is None:

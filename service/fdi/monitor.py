@@ -133,13 +133,13 @@ class FaultMonitor:
             damping_n=model.viscous_damping_n_s_per_m.nominal,
             coulomb_n=model.coulomb_friction_n.nominal, force_scale_n=100.0,
             vc=model.coulomb_smoothing_m_per_s, lam=fdi.filter_rad_per_s, period_s=period_s)
+        self.bls_pe = {"leak": fdi.pe_min_leak, "chambers": fdi.pe_min_chambers,
+                       "force": fdi.pe_min_force}
         self.bls = WindowedLeastSquares(_samples(fdi.window_s, period_s),
                                         _samples(fdi.force_window_s, period_s),
                                         _samples(fdi.hop_s, period_s),
-                                        fdi.pe_min_leak, fdi.covariance_inflation,
+                                        self.bls_pe, fdi.covariance_inflation,
                                         (self.a1, self.a2))
-        self.bls_pe = {"leak": fdi.pe_min_leak, "chambers": fdi.pe_min_chambers,
-                       "force": fdi.pe_min_force}
         # the service runs the variant it reports; evaluation runs both side by side
         self.variants = ("adaptive", "fixed") if fdi.compare_variants else (fdi.variant,)
         self.arsr = {v: PressureReconstruction(fdi.arsr_gain_per_s, period_s,
@@ -151,8 +151,11 @@ class FaultMonitor:
                       for v in self.variants}
         self.decision = {v: Decision(fdi.isolation_timeout_s) for v in self.variants}
         self.stuck = StuckCheck(fdi.stuck_samples)
-        self.drift = (DriftCheck(_samples(fdi.drift_window_s, period_s)),
-                      DriftCheck(_samples(fdi.drift_window_s, period_s)))
+        self.drift = tuple(DriftCheck(_samples(fdi.drift_window_s, period_s),
+                                      _samples(fdi.drift_baseline_tau_s, period_s),
+                                      _samples(fdi.drift_baseline_min_s, period_s),
+                                      _samples(fdi.drift_rate_window_s, period_s))
+                           for _ in range(2))
         self.drift_mean: float | None = None
         self._drift_since: float | None = None
         self.est = Estimates(self.beta_n, math.inf, 1.0, math.inf,
@@ -164,6 +167,8 @@ class FaultMonitor:
         self._candidate = IsolatedFault.NONE
         self._clear_streak = 0
         self._jump: tuple[int, IsolatedFault, float, float] | None = None
+        #: the last confirmed one-channel step (fault, size [Pa], time [s]), latched or not
+        self.last_jump: tuple[IsolatedFault, float, float] | None = None
         self._slow: tuple[float, float, float] | None = None
         self._leak_since: float | None = None
         self._leak_hist: dict[str, deque[float]] = {
@@ -229,7 +234,10 @@ class FaultMonitor:
             e.coulomb_n = fo.theta[2] * mm.coulomb_friction_n.nominal
             e.force_n = fo.theta[3] * 100.0
         self._coef = {v: self._variant_coefficients(v) for v in self.variants}
-        if ch.updated and ch.lambda_min >= self.bls_pe["chambers"] and w.leak["I"].updated:
+        suspected = self._drift_since is not None or any(
+            d.status.alarm for d in self.decision.values())
+        if (ch.updated and ch.lambda_min >= self.bls_pe["chambers"] and w.leak["I"].updated
+                and not suspected):  # the slow estimates must not absorb a fault
             now = (ch.theta[0], ch.theta[1], w.leak["I"].theta[1])
             if self._slow is None:
                 self._slow = now
@@ -393,6 +401,7 @@ class FaultMonitor:
             elif t_s - since >= c.jump_confirm_s:
                 for d in self.decision.values():
                     d.isolate(t_s, fault, size)
+                self.last_jump = (fault, size, t_s)
                 self._jump = None
             return
         for idx, fault in ((0, IsolatedFault.P1_SENSOR_BIAS), (1, IsolatedFault.P2_SENSOR_BIAS)):
@@ -439,14 +448,24 @@ class FaultMonitor:
         # a drifting position reading biases both chambers' velocity alike; a leakage
         # biases them with opposite signs (docs/fdi.md, signature table)
         m1, m2 = self.drift[0].step(r1), self.drift[1].step(r2)
+        quiet = self._candidate is IsolatedFault.NONE and not any(
+            d.status.alarm for d in self.decision.values())
+        lim = self.cfg.drift_threshold_m_per_s
+        if m1 is not None and m2 is not None and max(abs(m1), abs(m2)) > 0.5 * lim:
+            quiet = False  # a drift building up must not be learnt as baseline
         if m1 is None or m2 is None:
+            if quiet:
+                for dc in self.drift:
+                    dc.learn()
             return
         mean = 0.5 * (m1 + m2)
         self.drift_mean = mean
-        lim = self.cfg.drift_threshold_m_per_s
         consistent = min(abs(m1), abs(m2)) > lim and m1 * m2 > 0 and abs(m1 - m2) < 0.5 * abs(mean)
         if not consistent or self._candidate is not IsolatedFault.NONE:
             self._drift_since = None
+            if not consistent and quiet:
+                for dc in self.drift:
+                    dc.learn()
             return
         if self._drift_since is None:
             self._drift_since = t_s
@@ -454,6 +473,26 @@ class FaultMonitor:
             for d in self.decision.values():
                 d.detect(t_s)
                 d.isolate(t_s, IsolatedFault.POSITION_SENSOR_DRIFT, mean)
+
+    @property
+    def jump_pending(self) -> bool:
+        """A one-channel pressure step is being confirmed."""
+        return self._jump is not None
+
+    def drift_estimate(self) -> tuple[float, float] | None:
+        """(rate [m/s], offset built up over the drift window [m]) of a drifting position
+        reading, from both chambers' checks; None while they are not armed."""
+        rates = [d.rate() for d in self.drift]
+        sums = [d.integral() for d in self.drift]
+        if any(r is None for r in rates) or any(x is None for x in sums):
+            return None
+        return (0.5 * (rates[0] + rates[1]),  # type: ignore[operator]
+                0.5 * (sums[0] + sums[1]) * self.period_s)  # type: ignore[operator]
+
+    def restart_drift_windows(self) -> None:
+        """After the position reading was corrected: fresh windows, same baseline."""
+        for d in self.drift:
+            d.reset()
 
     def fault_cleared(self) -> bool:
         """The isolated component fault is no longer supported by the batch-LS estimates
@@ -467,7 +506,8 @@ class FaultMonitor:
         self.decision = {v: Decision(self.cfg.isolation_timeout_s, quiet) for v in self.variants}
         for d in self.drift:
             d.reset()
-        self._slow = None  # the slow averages saw the fault: start them afresh
+        # the slow averages (and the drift baselines built on them) were held while the
+        # fault was suspected: they are kept
         self._component_streak = (IsolatedFault.NONE, 0, 0.0)
         self._leak_active = False
         self._leak_since = None

@@ -29,22 +29,73 @@ class StuckCheck:
 
 
 class DriftCheck:
-    """Running mean of the velocity-consistency residual [m/s]."""
+    """Running mean of the velocity-consistency residual [m/s] over ``window`` samples,
+    tested against its own healthy baseline.
 
-    def __init__(self, window: int) -> None:
+    The model's flows are never exact: at the corners of the uncertainty set the residual
+    has a mean of up to about 2 mm/s with no drift at all (measured: m = 30 kg, beta_e =
+    2.8e8 Pa, k_q + 10 %, b = 20). That part is stationary; a drift starts at its onset. So
+    the check reports the window mean minus a slow baseline learnt while no fault is
+    suspected (cumulative mean, then exponential with ``baseline_samples``), and nothing
+    until ``min_baseline`` samples of baseline exist (docs/fdi.md section S).
+    """
+
+    def __init__(self, window: int, baseline_samples: int, min_baseline: int,
+                 rate_window: int) -> None:
         self.window = window
         self.values: deque[float] = deque(maxlen=window)
         self.total = 0.0
+        self.rate_window = min(rate_window, window)
+        self.recent = 0.0  # sum of the newest rate_window values
+        self.baseline_samples = baseline_samples
+        self.min_baseline = min_baseline
+        self.baseline = 0.0
+        self.learnt = 0
+        self.mean: float | None = None
 
     def step(self, residual_m_per_s: float) -> float | None:
-        if len(self.values) == self.window:
+        """The window mean's deviation from the baseline, or None while not armed."""
+        n = len(self.values)
+        if n == self.window:
             self.total -= self.values[0]
+        if n >= self.rate_window:
+            self.recent -= self.values[n - self.rate_window]
         self.values.append(residual_m_per_s)
         self.total += residual_m_per_s
+        self.recent += residual_m_per_s
         if len(self.values) < self.window:
+            self.mean = None
             return None
-        return self.total / self.window
+        self.mean = self.total / self.window
+        if self.learnt < self.min_baseline:
+            return None
+        return self.mean - self.baseline
+
+    def rate(self) -> float | None:
+        """Deviation of the newest ``rate_window`` samples' mean from the baseline: the drift
+        rate once its onset is at least that long ago [m/s]."""
+        if len(self.values) < self.rate_window or self.learnt < self.min_baseline:
+            return None
+        return self.recent / self.rate_window - self.baseline
+
+    def integral(self) -> float | None:
+        """Sum of the deviations over the window [m/s x samples]: times the period, the
+        offset a drift that began inside the window has built up."""
+        if self.mean is None or self.learnt < self.min_baseline:
+            return None
+        return (self.mean - self.baseline) * self.window
+
+    def learn(self) -> None:
+        """Fold the current window mean into the baseline (call when no fault is suspected)."""
+        if self.mean is None:
+            return
+        self.learnt += 1
+        a = max(1.0 / self.learnt, 1.0 / self.baseline_samples)
+        self.baseline += a * (self.mean - self.baseline)
 
     def reset(self) -> None:
+        """Restart the window (the baseline, learnt on the healthy axis, is kept)."""
         self.values.clear()
         self.total = 0.0
+        self.recent = 0.0
+        self.mean = None
