@@ -18,7 +18,7 @@ Discontinuous projection in discrete time: each estimate is clipped to its bound
 the update, so it can never leave them.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -39,6 +39,7 @@ class Compensation:
     targets: tuple[float, float, float, float] | None = None  # (start, target) beta, q
     base: tuple[float, float, float, float] | None = None  # beta, q sets before narrowing
     band: float = 0.0
+    recent: list[tuple[float, float]] = field(default_factory=list)  # accepted identifications
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,6 +68,7 @@ class ArcController:
         self.compensation: Compensation | None = None
         self.gamma_leak = 2.0
         self.u_r = 0.0
+        self.u_n = 0.0
         self.frozen = False  # adaptation held (fault detected, not yet isolated)
 
     # --- fault accommodation (seed Theorems 2 and 3, docs/accommodation.md) --------------
@@ -85,23 +87,25 @@ class ArcController:
     def _sets(self) -> tuple[float, float, float, float]:
         return (self._lower[TH_BETA], self._upper[TH_BETA], self._lower[TH_Q], self._upper[TH_Q])
 
-    def track_identified(self, theta_beta: float, theta_q: float, weight: float,
-                         gate: float = 0.2) -> None:
+    def track_identified(self, theta_beta: float, theta_q: float, weight: float) -> None:
         """Move the narrowed sets (and, once the hand-over is done, the estimates held in
         them) a fraction ``weight`` towards newer batch-LS values: the identification keeps
         improving after isolation (docs/accommodation.md, "Identified sets"). Values
-        outside the set or more than ``gate`` (relative) away from the current ones are
-        ignored."""
+        outside the set before narrowing are ignored (a window the PE test let through
+        with a collapsed fit); the median of the last five accepted ones is followed."""
         comp = self.compensation
         if comp is None or comp.targets is None or comp.base is None or comp.blend < 1.0:
             return
         lo_b, hi_b, lo_q, hi_q = comp.base
+        if not (lo_b <= theta_beta <= hi_b and lo_q <= theta_q <= hi_q):
+            return
+        comp.recent.append((theta_beta, theta_q))
+        del comp.recent[:-5]
+        mb = sorted(b for b, _ in comp.recent)[len(comp.recent) // 2]
+        mq = sorted(q for _, q in comp.recent)[len(comp.recent) // 2]
         b0, q0, tb, tq = comp.targets
-        if (not (lo_b <= theta_beta <= hi_b and lo_q <= theta_q <= hi_q)
-                or abs(theta_beta - tb) > gate * tb or abs(theta_q - tq) > gate * tq):
-            return  # an outlier window (a transient the PE test let through): ignore it
-        tb = min(max(tb + weight * (theta_beta - tb), lo_b), hi_b)
-        tq = min(max(tq + weight * (theta_q - tq), lo_q), hi_q)
+        tb += weight * (mb - tb)
+        tq += weight * (mq - tq)
         comp.targets = (b0, q0, tb, tq)
         for i, t, lo, hi in ((TH_BETA, tb, lo_b, hi_b), (TH_Q, tq, lo_q, hi_q)):
             self._lower[i] = max(lo, t * (1.0 - comp.band))
@@ -236,6 +240,7 @@ class ArcController:
         self.u_r = comp_term / (th[TH_Q] * g)
         alpha3 += comp_term
         u_free = alpha3 / (th[TH_Q] * g)
+        self.u_n = u_free - self.u_r  # nominal part of the (unsaturated) command
         u = min(max(u_free, -1.0), 1.0)
         saturated = u != u_free
         if c.adapt and not self.frozen and not saturated:

@@ -226,3 +226,17 @@ def load_file(cls: type[T], path: str | Path) -> T:
 def repo_config_dir() -> Path:
     """The shipped ``config/`` folder (next to the packages in a source checkout)."""
     return Path(__file__).resolve().parent.parent / "config"
+
+
+def to_mapping(obj: Any) -> Any:
+    """The inverse of :func:`from_mapping`: a config dataclass as plain YAML data (used to
+    store the effective config in a log, so that the log alone can be replayed)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_mapping(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, enum.Enum):
+        return obj.value if isinstance(obj, str) else obj.name
+    if isinstance(obj, tuple | list):
+        return [to_mapping(v) for v in obj]
+    if isinstance(obj, Mapping):
+        return {str(k): to_mapping(v) for k, v in obj.items()}
+    return obj

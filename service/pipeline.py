@@ -82,6 +82,8 @@ class Pipeline:
         self._theta_at_detection: np.ndarray | None = None
         self._hold_until_s = -1.0  # ARC adaptation held until then (a corrected transient)
         self._windows_seen = 0
+        self.last_measurement: Measurement | None = None
+        self.last_reference: TrajectoryPoint | None = None
 
     @property
     def theta_hat(self) -> "np.ndarray":
@@ -274,6 +276,7 @@ class Pipeline:
         self.samples += 1
         m = self._corrected(t_s, m)
         ref = self._reference(t_s)
+        self.last_measurement, self.last_reference = m, ref  # what the recorder logs
         pl = self.model.load_pressure(m.p1_pa, m.p2_pa)
         accel = self.model.acceleration(self.theta_hat, pl, self.observer.velocity_m_per_s)
         v = self.observer.update(m.position_m, accel, periods)

@@ -19,11 +19,15 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import can
 
 from service.bus import send_frame
 from service.node import Frame, ServiceNode
+
+if TYPE_CHECKING:
+    from service.recording.recorder import McapRecorder
 
 log = logging.getLogger(__name__)
 
@@ -41,15 +45,18 @@ class ServiceRuntime:
     """Runs one :class:`ServiceNode` on one python-can bus."""
 
     def __init__(self, bus: can.BusABC, node: ServiceNode, clock: Clock = time.monotonic,
-                 tick_interval_s: float = 0.001) -> None:
+                 tick_interval_s: float = 0.001, recorder: "McapRecorder | None" = None) -> None:
         self.bus = bus
         self.node = node
         self.clock = clock
         self.tick_interval_s = tick_interval_s
         self.stats = ServiceRuntimeStats()
+        self.recorder = recorder
 
-    def send(self, frame: Frame) -> bool:
+    def send(self, frame: Frame, t_s: float | None = None) -> bool:
         """Send one frame; a python-can error is counted and logged, never raised."""
+        if self.recorder is not None:
+            self.recorder.tx(self.clock() if t_s is None else t_s, *frame)
         if send_frame(self.bus, *frame) is None:
             self.stats.send_errors += 1
             return False
@@ -58,20 +65,26 @@ class ServiceRuntime:
 
     def _dispatch(self, msg: can.Message) -> None:
         self.stats.frames_received += 1
-        for reply in self.node.handle(
-            self.clock(),
-            msg.arbitration_id,
-            bytes(msg.data),
-            is_extended=msg.is_extended_id,
-            is_remote=msg.is_remote_frame,
-            is_error=msg.is_error_frame,
-        ):
-            self.send(reply)
+        t, data, rec = self.clock(), bytes(msg.data), self.recorder
+        if rec is not None:
+            rec.rx(t, msg.arbitration_id, data, msg.is_extended_id, msg.is_remote_frame,
+                   msg.is_error_frame)
+        samples = self.node.samples
+        replies = self.node.handle(t, msg.arbitration_id, data, is_extended=msg.is_extended_id,
+                                   is_remote=msg.is_remote_frame, is_error=msg.is_error_frame)
+        if rec is not None and self.node.samples != samples:
+            rec.sample(t, self.node)
+        for reply in replies:
+            self.send(reply, t)
 
     def tick(self) -> None:
         """Run the node's supervision now and send what it produces."""
-        for frame in self.node.tick(self.clock()):
-            self.send(frame)
+        t = self.clock()
+        frames = self.node.tick(t)
+        if self.recorder is not None:
+            self.recorder.tick(t, self.node)
+        for frame in frames:
+            self.send(frame, t)
 
     def poll(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` for one frame, handle it, then tick; True if one came."""

@@ -63,6 +63,11 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--realtime", action="store_true", help="real-time pacing instead of lockstep")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario duration")
     p.add_argument("--json", metavar="PATH", help="also write the summary as JSON")
+    p.add_argument("--out", metavar="DIR",
+                   help="where the MCAP log and its report go (default: a fresh folder "
+                   "runs/<time>-<scenario>)")
+    p.add_argument("--no-record", action="store_true",
+                   help="do not write the MCAP log and report")
     p.set_defaults(func=run)
 
 
@@ -91,6 +96,8 @@ class DemoSummary:
     service_rejected_frames: int
     nan_commands: int
     faults: tuple[dict[str, object], ...] = ()
+    mcap: str | None = None
+    recorder_dropped: int = 0
 
 
 def _faults(scenario: Scenario, svc: ServiceNode) -> tuple[dict[str, object], ...]:
@@ -116,11 +123,13 @@ def _rms(x: np.ndarray) -> float:
 
 def run_scenario(scenario: Scenario, *, realtime: bool = False, channel: str | None = None,
                  progress: bool = False, service: ServiceConfig | None = None,
-                 controller: Literal["arc", "pid"] | None = None) -> DemoSummary:
+                 controller: Literal["arc", "pid"] | None = None,
+                 record: Path | None = None) -> DemoSummary:
     """Run ``scenario`` in-process over a virtual bus; figures from the simulator's truth.
 
     ``service``: the service config (default ``config/service.yaml``), its trajectory
-    replaced by the scenario's; ``controller`` ("arc"/"pid") overrides its controller.
+    replaced by the scenario's; ``controller`` ("arc"/"pid") overrides its controller;
+    ``record``: write the service's MCAP log there.
     """
     node_cfg, plant_path = load_sim_node_config()
     plant = load_plant(plant_path).with_overrides(scenario.plant)
@@ -144,9 +153,17 @@ def run_scenario(scenario: Scenario, *, realtime: bool = False, channel: str | N
     p2 = np.empty(n)
     clock = time.monotonic
     t0 = clock()
+    recorder = None
+    if record is not None:
+        from service.recording.session import open_recorder
+
+        recorder = open_recorder(record, svc_cfg, codec, extra={
+            "scenario": scenario.name, "seed": scenario.seed, "mode": timing.mode,
+            "fault_onset_s": min((f.onset_s for f in scenario.schedule()), default="none")})
     with open_bus(bus_cfg) as node_bus, open_bus(bus_cfg) as svc_bus:
         rt = NodeRuntime(node_bus, node, timing, clock)
-        srt = ServiceRuntime(svc_bus, svc, clock if realtime else (lambda: sim.t_s))
+        srt = ServiceRuntime(svc_bus, svc, clock if realtime else (lambda: sim.t_s),
+                             recorder=recorder)
         for k in range(n):
             st = sim.state
             err[k] = st.position_m - trajectory.sample(sim.t_s).position_m
@@ -164,6 +181,7 @@ def run_scenario(scenario: Scenario, *, realtime: bool = False, channel: str | N
                 print(f"\r  t = {sim.t_s:6.2f} / {scenario.duration_s:g} s", end="",
                       file=sys.stderr, flush=True)
         srt.stop()
+    dropped = recorder.close().dropped if recorder is not None else 0
     if progress:
         print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
     wall = clock() - t0
@@ -195,6 +213,8 @@ def run_scenario(scenario: Scenario, *, realtime: bool = False, channel: str | N
         service_rejected_frames=sum(asdict(svc.rejected).values()),
         nan_commands=svc.nan_commands,
         faults=_faults(scenario, svc),
+        mcap=str(record) if record is not None else None,
+        recorder_dropped=dropped,
     )
 
 
@@ -240,9 +260,22 @@ def run(args: argparse.Namespace) -> int:
     if args.no_accommodation:
         service = dataclasses.replace(service, accommodation=dataclasses.replace(
             service.accommodation, enabled=False))
+    out: Path | None = None
+    if not args.no_record:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        out = Path(args.out) if args.out else Path("runs") / f"{stamp}-{scenario.name}"
+        out.mkdir(parents=True, exist_ok=True)
     summary = run_scenario(scenario, realtime=args.realtime, progress=sys.stderr.isatty(),
-                           service=service, controller=args.controller)
+                           service=service, controller=args.controller,
+                           record=out / f"{scenario.name}.mcap" if out is not None else None)
     print_summary(summary)
+    if out is not None and summary.mcap is not None:
+        print(f"MCAP log: {summary.mcap}" + (f" ({summary.recorder_dropped} records dropped)"
+                                             if summary.recorder_dropped else ""))
+        from service.recording.report import write_report
+
+        rep = write_report([Path(summary.mcap)], out)
+        print(f"report: {rep}")
     if args.json:
         Path(args.json).write_text(json.dumps(asdict(summary), indent=2) + "\n")
         print(f"summary written to {args.json}")

@@ -10,10 +10,10 @@ import sys
 from collections.abc import Sequence
 
 from service.bus import BusOpenError
-from service.cli import demo, evaluate, inject, service_cmd, sim_node_cmd
+from service.cli import demo, evaluate, export, inject, replay, report, service_cmd, sim_node_cmd
 from service.config_io import ConfigError
 
-COMMANDS = (demo, service_cmd, sim_node_cmd, inject, evaluate)
+COMMANDS = (demo, service_cmd, sim_node_cmd, inject, evaluate, replay, report, export)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -29,6 +29,10 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    help="position controller (default: the config's `controller`)")
     p.add_argument("--duration", type=float, metavar="S",
                    help="stop after this much wall time (default: run until stopped)")
+    p.add_argument("--record", metavar="MCAP",
+                   help="record every frame, the internals and the decisions to this MCAP file "
+                   "(finished on SIGINT/SIGTERM; after SIGKILL `ehfdi replay` recovers all but "
+                   "the last ~0.25 s)")
     add_bus_arguments(p)
     p.set_defaults(func=run)
 
@@ -39,12 +43,28 @@ def run(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(cfg, controller=args.controller)
     if args.duration is not None and not args.duration > 0:
         raise ConfigError("command line", "--duration", "must be positive")
-    node = ServiceNode(Pipeline(cfg), cfg, Codec())
-    with stop_on_signals() as stop, open_bus(cfg.bus, args) as bus:
-        runtime = ServiceRuntime(bus, node)
-        print(f"service: {cfg.controller} on {bus.channel_info}, period "
-              f"{cfg.runtime.period_s * 1e3:g} ms", file=sys.stderr, flush=True)
-        stats = runtime.run(stop, args.duration)
+    codec = Codec()
+    node = ServiceNode(Pipeline(cfg), cfg, codec)
+    recorder = None
+    if args.record:
+        from service.recording.session import open_recorder
+
+        # the writer thread shares the GIL with the loop: hand it over often
+        sys.setswitchinterval(0.0005)
+        recorder = open_recorder(args.record, cfg, codec, extra={"mode": "service"})
+    try:
+        with stop_on_signals() as stop, open_bus(cfg.bus, args) as bus:
+            runtime = ServiceRuntime(bus, node, recorder=recorder)
+            print(f"service: {cfg.controller} on {bus.channel_info}, period "
+                  f"{cfg.runtime.period_s * 1e3:g} ms"
+                  + (f", recording to {args.record}" if args.record else ""),
+                  file=sys.stderr, flush=True)
+            stats = runtime.run(stop, args.duration)
+    finally:
+        if recorder is not None:
+            rs = recorder.close()
+            print(f"service: log {args.record} finished: {rs.written} messages, "
+                  f"{rs.dropped} dropped", file=sys.stderr)
     print(f"service: stopped at t={node.t_s:.3f} s, samples={node.samples} "
           f"timeouts={node.timeouts} nan_commands={node.nan_commands} "
           f"send_errors={stats.send_errors}, rejected {node.rejected}", file=sys.stderr)

@@ -471,6 +471,9 @@ class FaultMonitor:
             self._drift_since = t_s
         if t_s - self._drift_since >= self.cfg.drift_confirm_s:
             for d in self.decision.values():
+                if d.status.isolated is IsolatedFault.POSITION_SENSOR_DRIFT:
+                    continue  # keep the size identified at isolation (the reading may be
+                    # corrected since: what is left is not the drift)
                 d.detect(t_s)
                 d.isolate(t_s, IsolatedFault.POSITION_SENSOR_DRIFT, mean)
 

@@ -1,0 +1,1 @@
+"""MCAP recording, reading and replay of the service (docs/recording.md)."""

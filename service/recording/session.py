@@ -1,0 +1,58 @@
+"""Open a recorder for a service run: metadata and attachments that make a log replayable."""
+
+import datetime
+import platform
+import subprocess
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from dbc.codec import DBC_PATH, Codec
+from service.config import ServiceConfig
+from service.config_io import to_mapping
+from service.recording.recorder import McapRecorder
+
+CONFIG_ATTACHMENT = "service_config.yaml"
+DBC_ATTACHMENT = "ehfdi.dbc"
+
+
+def software_version() -> str:
+    """Package version, plus the git commit when running from a checkout."""
+    try:
+        version = importlib_metadata.version("ehfdi")
+    except importlib_metadata.PackageNotFoundError:
+        version = "unknown"
+    root = Path(__file__).resolve().parents[2]
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+                                capture_output=True, text=True, timeout=5, check=False)
+        if commit.returncode == 0 and commit.stdout.strip():
+            version += f"+g{commit.stdout.strip()}"
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return version
+
+
+def config_yaml(cfg: ServiceConfig) -> str:
+    return yaml.safe_dump(to_mapping(cfg), sort_keys=False)
+
+
+def open_recorder(path: str | Path, cfg: ServiceConfig, codec: Codec,
+                  extra: dict[str, Any] | None = None, **kwargs: Any) -> McapRecorder:
+    """A recorder whose file carries the effective service config and the DBC."""
+    meta = {
+        "software_version": software_version(),
+        "python": platform.python_version(),
+        "created_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "controller": cfg.controller,
+        "period_s": repr(cfg.runtime.period_s),
+        "fdi_variant": cfg.fdi.variant,
+    }
+    meta.update({k: str(v) for k, v in (extra or {}).items()})
+    attachments = [
+        (CONFIG_ATTACHMENT, "application/yaml", config_yaml(cfg).encode()),
+        (DBC_ATTACHMENT, "text/plain", DBC_PATH.read_bytes()),
+    ]
+    return McapRecorder(path, codec.database, metadata=meta, attachments=attachments, **kwargs)

@@ -1,0 +1,171 @@
+"""What the recorder takes from the service per sample, and how it becomes JSON.
+
+:func:`take` runs on the 1 kHz hot path: it only copies references to immutable results
+and a handful of floats into a tuple (a few microseconds). :func:`sample_record` and
+:func:`bls_record` run on the writer thread and build the JSON objects of
+``schemas.SAMPLE`` / ``schemas.BLS``. :class:`EventTracker` (hot path, a few comparisons
+per sample) turns changes of the fault status, accommodation and communication state into
+events, which the recorder never drops.
+"""
+
+import math
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from service.fdi.bls import Fit, WindowResult
+    from service.fdi.monitor import Estimates
+    from service.node import ServiceNode
+
+THETA_NAMES = ("theta1_mass", "theta_b_damping", "theta_c_coulomb", "theta2_force",
+               "theta_beta", "theta_q")
+_NO_CHANNELS = (0.0, 0.0, False) * 3
+
+
+def num(x: float) -> float | None:
+    """A JSON number, or None for NaN/inf (JSON has no NaN)."""
+    return float(x) if math.isfinite(x) else None
+
+
+def fnum(x: float) -> float:
+    """A JSON number where one is required: NaN/inf become 0.0 (never in practice)."""
+    return float(x) if math.isfinite(x) else 0.0
+
+
+def take(node: "ServiceNode") -> tuple[Any, ...]:
+    """Hot path: the per-sample state of ``node`` after a sensor frame, as a tuple."""
+    p = node.pipeline
+    arc = p.arc
+    mon = p.monitor
+    if mon is not None:
+        v = node.cfg.fdi.variant
+        c1, c2 = mon.arsr[v].ch
+        cv = mon.varsr[v].ch
+        chans: tuple[Any, ...] = (c1.residual, c1.threshold, c1.alarm, c2.residual,
+                                  c2.threshold, c2.alarm, cv.residual, cv.threshold, cv.alarm)
+        drift = mon.drift_mean
+    else:
+        chans, drift = _NO_CHANNELS, None
+    if arc is not None:
+        comp = arc.compensation
+        ctl: tuple[Any, ...] = (arc.theta_hat.tolist(), arc.u_n, arc.u_r, arc.frozen,
+                                comp.kind if comp else "none", comp.blend if comp else 0.0,
+                                float(comp.theta_f) if comp else 0.0)
+    else:
+        ctl = (p.theta_hat.tolist(), 0.0, 0.0, False, "none", 0.0, 0.0)
+    acc = p.accommodating.name if p.accommodating is not None else "NONE"
+    return (node.t_s, node.last_result, p.last_reference, p.last_measurement, ctl, chans, drift,
+            acc, p.safe_stop_position_m is not None, node.comm_fault.name, node.state.name)
+
+
+def sample_record(snap: tuple[Any, ...]) -> dict[str, Any]:
+    """Writer thread: the JSON object of one sample (schemas.SAMPLE)."""
+    t_s, res, ref, meas, ctl, ch, drift, acc, safe_stop, comm, state = snap
+    theta, u_n, u_r, held, kind, blend, theta_f = ctl
+    f = res.fault
+    fault = {"alarm": False, "detected_class": "NONE", "isolated": "NONE", "size": 0.0,
+             "detection_time_s": None, "isolation_time_s": None}
+    if f is not None:
+        fault = {"alarm": bool(f.alarm), "detected_class": f.detected_class.name,
+                 "isolated": f.isolated.name, "size": fnum(float(f.size)),
+                 "detection_time_s": f.detection_time_s, "isolation_time_s": f.isolation_time_s}
+    return {
+        "t_s": fnum(t_s),
+        "reference": {"position_m": fnum(ref.position_m),
+                      "velocity_m_per_s": fnum(ref.velocity_m_per_s),
+                      "acceleration_m_per_s2": fnum(ref.acceleration_m_per_s2)},
+        "measurement": {"position_m": fnum(meas.position_m), "p1_pa": fnum(meas.p1_pa),
+                        "p2_pa": fnum(meas.p2_pa)},
+        "velocity_estimate_m_per_s": fnum(res.velocity_estimate_m_per_s),
+        "z1_m": fnum(res.z1_m), "z2_m_per_s": fnum(res.z2_m_per_s), "z3": fnum(res.z3),
+        "u": fnum(res.command), "u_n": fnum(u_n), "u_r": fnum(u_r),
+        "saturated": bool(res.saturated),
+        "theta": {n: fnum(x) for n, x in zip(THETA_NAMES, theta, strict=True)},
+        "adaptation_held": bool(held),
+        "compensation": {"kind": kind, "blend": fnum(blend), "theta_4f": fnum(theta_f)},
+        "residuals": {
+            "p1": {"residual": fnum(ch[0]), "threshold": fnum(ch[1]), "alarm": bool(ch[2])},
+            "p2": {"residual": fnum(ch[3]), "threshold": fnum(ch[4]), "alarm": bool(ch[5])},
+            "velocity": {"residual": fnum(ch[6]), "threshold": fnum(ch[7]),
+                         "alarm": bool(ch[8])},
+        },
+        "drift_deviation_m_per_s": None if drift is None else num(drift),
+        "fault": fault,
+        "accommodation": {"state": "SAFE_STOP" if safe_stop else ("ACTIVE" if acc != "NONE"
+                                                                  else "OFF"),
+                          "accommodating": acc},
+        "comm_fault": comm,
+        "service_state": state,
+    }
+
+
+def _fit(f: "Fit") -> dict[str, Any]:
+    return {"theta": [fnum(x) for x in f.theta], "sigma": [num(x) for x in f.sigma],
+            "lambda_min": fnum(f.lambda_min), "updated": bool(f.updated), "reason": f.reason}
+
+
+def bls_record(w: "WindowResult", est: "Estimates") -> dict[str, Any]:
+    """Writer thread: one batch-LS window with its PE/update state (schemas.BLS)."""
+    fits = {f"leak_{h}": _fit(f) for h, f in w.leak.items()}
+    fits["chambers"] = _fit(w.chambers)
+    fits["force"] = _fit(w.force)
+    leak = est.leak.get("I")
+    return {
+        "t_s": fnum(w.t_s), "best_leak": w.best_leak, "fits": fits,
+        "estimates": {"bulk_modulus_pa": fnum(est.bulk_modulus_pa),
+                      "flow_gain_factor": fnum(est.flow_gain_factor),
+                      "internal_leakage_m3_per_s_pa": None if leak is None else num(leak),
+                      "mass_kg": num(est.mass_kg), "accepted_windows": est.accepted_windows},
+    }
+
+
+class EventTracker:
+    """Hot path: events from state changes between consecutive samples."""
+
+    def __init__(self) -> None:
+        self._det: float | None = None
+        self._iso = "NONE"
+        self._acc = "NONE"
+        self._safe = False
+        self._comm = "OK"
+        self._state = "INIT"
+
+    def update(self, node: "ServiceNode") -> list[tuple[str, str, float | None]]:
+        """(kind, detail, value) of what changed since the last call."""
+        out: list[tuple[str, str, float | None]] = []
+        res = node.last_result
+        f = res.fault if res is not None else None
+        p = node.pipeline
+        if f is not None:
+            if f.detection_time_s != self._det:
+                if f.detection_time_s is not None:
+                    out.append(("detection", f.detected_class.name, f.detection_time_s))
+                elif self._det is not None:
+                    out.append(("cleared", self._iso, None))
+                self._det = f.detection_time_s
+            iso = f.isolated.name
+            if iso != self._iso:
+                if iso != "NONE":
+                    out.append(("isolation", iso, num(float(f.size))))
+                self._iso = iso
+        acc = p.accommodating.name if p.accommodating is not None else "NONE"
+        if acc != self._acc:
+            out.append(("accommodation_on" if acc != "NONE" else "accommodation_off",
+                        acc if acc != "NONE" else self._acc, None))
+            self._acc = acc
+        safe = p.safe_stop_position_m is not None
+        if safe != self._safe:
+            out.append(("safe_stop", "trajectory stopped, holding", p.safe_stop_position_m))
+            self._safe = safe
+        return out + self.update_comm(node)
+
+    def update_comm(self, node: "ServiceNode") -> list[tuple[str, str, float | None]]:
+        """Communication state (also checked on ticks: a timeout happens without frames)."""
+        out: list[tuple[str, str, float | None]] = []
+        comm, state = node.comm_fault.name, node.state.name
+        if comm != self._comm:
+            out.append(("comm_fault", comm, None))
+            self._comm = comm
+        if state != self._state:
+            out.append(("service_state", state, None))
+            self._state = state
+        return out

@@ -1,0 +1,179 @@
+"""MCAP recording: schemas, CRCs, replay, crash recovery, python-can interoperability."""
+
+import dataclasses
+import itertools
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+
+from service.cli.demo import run_scenario
+from service.config import load_service_config
+from service.recording import schemas as S
+from service.recording.reader import read_log
+from service.recording.replay import replay
+from sim_node.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def s1_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("rec") / "s1.mcap"
+    summary = run_scenario(dataclasses.replace(load_scenario("S1"), duration_s=10.0), record=path)
+    assert summary.mcap == str(path) and summary.recorder_dropped == 0
+    return path
+
+
+def _no_nan(text: str) -> object:
+    def bad(name: str) -> None:
+        raise ValueError(f"{name} in a JSON message")
+    return json.loads(text, parse_constant=bad)
+
+
+def test_every_message_validates_against_its_schema_with_crcs_checked(s1_log: Path) -> None:
+    counts: dict[str, int] = {}
+    validators: dict[int, jsonschema.protocols.Validator] = {}
+    with s1_log.open("rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        for schema, channel, message in reader.iter_messages():
+            assert schema is not None and schema.encoding == "jsonschema"
+            assert channel.message_encoding == "json"
+            if schema.id not in validators:
+                js = json.loads(schema.data)
+                jsonschema.Draft202012Validator.check_schema(js)
+                validators[schema.id] = jsonschema.Draft202012Validator(js)
+            validators[schema.id].validate(_no_nan(message.data.decode()))
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        names = {a.name for a in reader.iter_attachments()}
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert {"service_config.yaml", "ehfdi.dbc"} <= names
+    assert meta["ehfdi"]["scenario"] == "S1" and meta["ehfdi"]["software_version"]
+    for topic in (S.TOPIC_RX, S.TOPIC_TX, S.TOPIC_TICK, S.TOPIC_SAMPLE, S.TOPIC_BLS,
+                  S.TOPIC_EVENTS, S.TOPIC_RECORDER, S.DECODED_PREFIX + "SENSOR_DATA",
+                  S.DECODED_PREFIX + "VALVE_CMD", S.DECODED_PREFIX + "FAULT_STATUS"):
+        assert counts.get(topic, 0) > 0, topic
+    assert counts[S.TOPIC_SAMPLE] == 10_000  # one per 1 ms sample
+    log = read_log(s1_log, {S.TOPIC_EVENTS, S.TOPIC_SAMPLE})
+    kinds = [(m.data["kind"], m.data["detail"]) for m in log.messages(S.TOPIC_EVENTS)]
+    assert ("isolation", "P1_SENSOR_BIAS") in kinds and ("accommodation_on", "P1_SENSOR_BIAS") in kinds
+    # timestamps: integer nanoseconds of the injected (simulated) clock
+    samples = log.messages(S.TOPIC_SAMPLE)
+    steps = {b.log_time_ns - a.log_time_ns for a, b in itertools.pairwise(samples)}
+    assert all(isinstance(m.log_time_ns, int) for m in samples)
+    assert steps <= {999_999, 1_000_000, 1_000_001}  # 1 ms in ns (float clock rounding)
+
+
+def test_replay_with_the_same_config_matches_exactly(s1_log: Path) -> None:
+    r = replay(s1_log)
+    assert r.match and r.frames_match and r.decisions_match, r.first_difference
+    assert r.frames == 10_200 and r.outputs_differing == 0 and r.log_complete
+    assert [d["kind"] for d in r.replayed_decisions] == ["detection", "isolation", "accommodation_on"]
+
+
+def test_replay_with_other_thresholds_reports_the_differences(s1_log: Path, tmp_path: Path) -> None:
+    override = tmp_path / "override.yaml"
+    override.write_text("fdi:\n  jump_threshold_pa: 1.0e6\n")  # the 0.2 MPa step is not a jump now
+    out = tmp_path / "replayed.mcap"
+    r = replay(s1_log, override, out)
+    assert not r.match and not r.decisions_match and r.outputs_differing > 0
+    assert r.first_difference is not None and r.max_command_difference > 0.0
+    assert ("isolation", "P1_SENSOR_BIAS") not in [(d["kind"], d["detail"]) for d in r.replayed_decisions]
+    again = replay(out)  # the replayed run's own log replays exactly
+    assert again.match
+
+
+def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "service.cli.main", "demo", "--realtime",
+                             "--scenario", "healthy", "--duration", "60", "--out", str(out)],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=(tmp_path / "err.txt").open("w"))
+    log_path = out / "healthy.mcap"
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (log_path.exists()
+                                                   and log_path.stat().st_size > 200_000):
+            time.sleep(0.1)
+        time.sleep(1.5)
+        t_kill = time.monotonic()
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    log = read_log(log_path)
+    assert not log.recovery.complete and 0.0 < log.recovery.fraction <= 1.0
+    rx = log.messages(S.TOPIC_RX)
+    assert rx, log.recovery
+    # the service clock is time.monotonic() in real time: the same clock as ours
+    assert rx[-1].log_time_ns / 1e9 >= t_kill - 1.0, (rx[-1].log_time_ns / 1e9, t_kill)
+    r = replay(log_path)
+    assert not r.log_complete and r.frames > 1000 and 0.9 < r.recovered_fraction <= 1.0
+    assert r.frames_match  # everything recovered replays exactly
+
+
+def test_python_can_logger_and_reader_plugins_and_export(s1_log: Path, tmp_path: Path) -> None:
+    # can.Logger / can.LogReader find the .mcap plugins through the entry points
+    path = tmp_path / "bus.mcap"
+    with can.Logger(str(path)) as writer:
+        for k in range(50):
+            writer.on_message_received(can.Message(timestamp=1.0 + k * 1e-3, arbitration_id=0x181,
+                                                   data=bytes([k, 1, 2, 3]), is_extended_id=False))
+    back = list(can.LogReader(str(path)))
+    assert len(back) == 50 and back[7].data == bytes([7, 1, 2, 3])
+    assert math.isclose(back[-1].timestamp, 1.049, abs_tol=1e-9)
+    # our own logs play with can.LogReader too; export to Vector and can-utils formats
+    frames = list(can.LogReader(str(s1_log)))
+    rx = [f for f in frames if f.is_rx]
+    from service.recording.canio import export
+
+    for suffix in (".asc", ".blf", ".log"):
+        out = tmp_path / f"s1{suffix}"
+        n = export(s1_log, out, "rx")
+        again = list(can.LogReader(str(out)))
+        assert n == 10_200 == len(again) == len(rx)
+        assert [m.data for m in again[:500]] == [m.data for m in rx[:500]]
+
+
+def test_the_service_consumes_a_python_can_log_through_the_player(s1_log: Path,
+                                                                  tmp_path: Path) -> None:
+    """can.LogReader + can.MessageSync (what ``python -m can.player`` does) onto a bus
+    where a service runtime listens: it answers the logged sensor frames."""
+    from dbc.codec import Codec
+    from service.node import ServiceNode
+    from service.pipeline import Pipeline
+    from service.recording.canio import export
+    from service.runtime import ServiceRuntime
+
+    played = tmp_path / "sensor.log"
+    export(s1_log, played, "rx")
+    cfg = load_service_config()
+    node = ServiceNode(Pipeline(cfg), cfg, Codec())
+    channel = f"player-{os.getpid()}"
+    with can.Bus(interface="virtual", channel=channel) as sb, \
+            can.Bus(interface="virtual", channel=channel) as pb:
+        stop = threading.Event()
+        srt = ServiceRuntime(sb, node)
+        th = threading.Thread(target=srt.run, args=(stop,), daemon=True)
+        th.start()
+        for sent, msg in enumerate(can.MessageSync(can.LogReader(str(played)),
+                                                   timestamps=False, gap=0.0)):
+            if sent >= 2000:
+                break
+            pb.send(msg)
+            time.sleep(0.0005)
+        time.sleep(0.2)
+        stop.set()
+        th.join(timeout=5)
+    assert node.samples >= 1900, node.samples
