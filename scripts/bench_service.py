@@ -8,9 +8,11 @@ All figures come from one run of this script (the last line printed is one JSON 
    from the sample at t_k acts over [t_k+1, t_k+2]); only ``pipeline.step`` is timed, with
    ``time.perf_counter_ns``, one sample per 1 ms period: median, p99, max [us]. The
    measurements of that run are kept.
-2. ``ServiceNode.handle`` compute time: the same measurements encoded as SENSOR_DATA frames
-   (consecutive counters) are fed to a fresh service node; one call = Receiver decode and
-   counter check + pipeline step + VALVE_CMD encode, timed like 1.
+2. ``ServiceNode.handle`` compute time: the node in closed loop with the simulator (no bus:
+   each sample's SENSOR_DATA frame in, its VALVE_CMD drives the plant); one call = Receiver
+   decode and counter check + pipeline step + VALVE_CMD encode, timed like 1. (Feeding a
+   fresh node the measurements of section 1 open loop, as before, let its detectors see a
+   plant that did not follow its commands: false isolations in the timed run.)
 3. Real time over python-can's ``virtual`` bus: the sim node's :class:`NodeRuntime` in
    real-time mode in one thread, :meth:`ServiceRuntime.run` in another (two bus objects
    on one channel), for ``--seconds`` (default 60 s). The node's hooks record when sensor
@@ -28,6 +30,9 @@ All figures come from one run of this script (the last line printed is one JSON 
    pinned ones 0.6 ms).
    1b: the same for the L2 scenario (leakage compensation active), over the samples from
    the start of accommodation on.
+   2b: the recorder: its hot-path cost per sensor frame (rx + sample + tx + tick calls:
+   queue appends and the snapshot tuple) over the same frames, everything logged; and 3
+   is repeated with ``ehfdi service --record``'s recording (``--no-record-run`` skips it).
 4. Lockstep speed: the in-process demo loop (``ehfdi demo``'s ``run_scenario``, healthy,
    ``--closed-loop-s``), simulated seconds per wall second.
 
@@ -43,6 +48,7 @@ import os
 import platform
 import queue
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -63,6 +69,7 @@ from service.cli.demo import run_scenario
 from service.config import ServiceConfig, load_service_config
 from service.node import ServiceNode
 from service.pipeline import Measurement, Pipeline
+from service.recording.session import open_recorder
 from service.runtime import ServiceRuntime
 from sim_node.config import load_sim_node_config
 from sim_node.node import SimNode
@@ -117,27 +124,55 @@ def closed_loop(scenario: Scenario, service: ServiceConfig) -> ClosedLoop:
                       pipe.accommodation_started_s)
 
 
-def handle_times(measurements: list[Measurement], service: ServiceConfig,
-                 scenario: Scenario) -> np.ndarray:
-    """Section 2: ``ServiceNode.handle`` of each SENSOR_DATA frame [ns]."""
+def node_loop(service: ServiceConfig, scenario: Scenario,
+              record: Path | None = None) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+    """Sections 2 and 2b: the service node in closed loop with the simulator, no bus: each
+    sample's SENSOR_DATA frame goes through ``ServiceNode.handle`` and the VALVE_CMD it
+    returns drives the plant from the next period on. Returns the handle times [ns], the
+    recorder's hot-path time per frame [ns] (rx + sample + tx + tick calls; zeros without
+    ``record``) and the writer's figures."""
+    _, plant_path = load_sim_node_config()
+    sim = Simulator(load_plant(plant_path).with_overrides(scenario.plant), scenario.seed,
+                    scenario.schedule())
     codec = Codec()
     cfg = dataclasses.replace(service, trajectory=scenario.trajectory)
     node = ServiceNode(Pipeline(cfg), cfg, codec)
-    frames = [
-        codec.encode(SensorData(k % 16, NodeState.ACTIVE, m.position_m, m.p1_pa, m.p2_pa))
-        for k, m in enumerate(measurements)
-    ]
-    period = cfg.runtime.period_s
-    out = np.empty(len(frames), dtype=np.int64)
+    rec = open_recorder(record, cfg, codec, queue_size=10**7) if record is not None else None
+    n = round(scenario.duration_s / sim.period_s)
+    handle = np.empty(n, dtype=np.int64)
+    hot = np.zeros(n, dtype=np.int64)
     clock = time.perf_counter_ns
-    for k, (fid, data) in enumerate(frames):
-        t_wall = k * period
+    pending = 0.0
+    for k in range(n):
+        r = sim.measure()
+        fid, data = codec.encode(SensorData(k % 16, NodeState.ACTIVE, r.position_m, r.p1_pa,
+                                            r.p2_pa))
+        t = sim.t_s
         t0 = clock()
-        replies = node.handle(t_wall, fid, data)
-        out[k] = clock() - t0
-        assert len(replies) >= 1  # the command, then FAULT_STATUS/ESTIMATE when due
-    assert node.samples == len(frames) and node.rejected.crc == 0
-    return out
+        if rec is not None:
+            rec.rx(t, fid, data)
+        t1 = clock()
+        replies = node.handle(t, fid, data)
+        t2 = clock()
+        if rec is not None:
+            rec.sample(t, node)
+            for f in replies:
+                rec.tx(t, *f)
+            rec.tick(t, node)
+            hot[k] = (t1 - t0) + (clock() - t2)
+        handle[k] = t2 - t1
+        cmd = codec.decode(*replies[0])
+        assert isinstance(cmd, ValveCommand)
+        sim.step(pending)
+        pending = cmd.spool_setpoint
+    writer: dict[str, float] = {}
+    if rec is not None and record is not None:
+        w0 = time.perf_counter()
+        stats = rec.close()
+        writer = {"messages": stats.written, "dropped": stats.dropped,
+                  "file_mb": round(record.stat().st_size / 1e6, 2),
+                  "drain_after_loop_s": round(time.perf_counter() - w0, 3)}
+    return handle, hot, writer
 
 
 @contextlib.contextmanager
@@ -152,7 +187,8 @@ def pinned(cpu: int | None) -> Iterator[None]:
         os.sched_setaffinity(0, affinity)
 
 
-def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario) -> dict[str, float]:
+def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario,
+                 record: Path | None = None) -> dict[str, float]:
     node_cfg, plant_path = load_sim_node_config()
     sim = Simulator(load_plant(plant_path).with_overrides(scenario.plant), scenario.seed,
                     scenario.schedule())
@@ -190,7 +226,12 @@ def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario) -> 
             can.Bus(interface="virtual", channel=channel) as svc_bus:
         rt = NodeRuntime(node_bus, node, TimingConfig("realtime"),
                          on_sent=on_sent, on_received=on_received)
-        srt = ServiceRuntime(svc_bus, svc)
+        recorder = open_recorder(record, cfg, codec) if record is not None else None
+        if recorder is not None:  # the writer process runs on the other CPUs, as deployed
+            others = set(range(os.cpu_count() or 1)) - os.sched_getaffinity(0)
+            if others:
+                os.sched_setaffinity(recorder.writer_pid, others)
+        srt = ServiceRuntime(svc_bus, svc, recorder=recorder)
         svc_thread = threading.Thread(target=srt.run, args=(stop,), name="service")
         node_thread = threading.Thread(target=rt.run, args=(threading.Event(), n), name="node")
         svc_thread.start()
@@ -201,6 +242,7 @@ def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario) -> 
         wall = now() - wall0
         stop.set()
         svc_thread.join()
+        dropped = recorder.close().dropped if recorder is not None else 0
     latency = arrived - sent
     answered = ~np.isnan(latency)
     deadlines = sent[0] + (np.arange(n) + 1) * sim.period_s
@@ -219,6 +261,7 @@ def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario) -> 
         "watchdog_trips": node.watchdog_trips,
         "service_timeouts": svc.timeouts,
         "service_samples": svc.samples,
+        "recorder_dropped": dropped,
     }
 
 
@@ -256,6 +299,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="CPU to pin the real-time run to (default: the lowest allowed one)")
     parser.add_argument("--no-pin", action="store_true",
                         help="run the real-time section with the process's normal CPU affinity")
+    parser.add_argument("--no-record-run", action="store_true",
+                        help="skip the real-time run with MCAP recording")
     parser.add_argument("--controller", choices=("arc", "pid"), default=None,
                         help="controller (default: config/service.yaml)")
     args = parser.parse_args(argv)
@@ -278,10 +323,19 @@ def main(argv: list[str] | None = None) -> int:
     if acc is not None:
         print(f"Pipeline.step, L2 accommodated from {t_acc:.2f} s: median {acc['median_us']:7.1f} us"
               f"   p99 {acc['p99_us']:7.1f} us   max {acc['max_us']:8.1f} us")
-    handle = stats_us(handle_times(cl.measurements, service, scenario))
+    handle_ns, _, _ = node_loop(service, scenario)
+    handle = stats_us(handle_ns)
     print(f"ServiceNode.handle     median {handle['median_us']:7.1f} us   p99 {handle['p99_us']:7.1f} us"
           f"   max {handle['max_us']:8.1f} us")
-
+    with tempfile.TemporaryDirectory() as tmp:
+        handle_rec_ns, hot_ns, writer = node_loop(service, scenario, Path(tmp) / "bench.mcap")
+    h, hr = stats_us(hot_ns), stats_us(handle_rec_ns + hot_ns)
+    rec = {"hot_path": h, "handle_plus_recording": hr, "writer": writer}
+    print(f"recorder on the hot path (rx + sample + tx + tick per frame): median "
+          f"{h['median_us']:.1f} us   p99 {h['p99_us']:.1f} us; handle + recording median "
+          f"{hr['median_us']:.1f} us   p99 {hr['p99_us']:.1f} us; {writer['messages']:.0f} "
+          f"messages, {writer['file_mb']} MB for {args.closed_loop_s:g} s, "
+          f"{writer['dropped']:.0f} dropped")
     cpu = None if args.no_pin else (args.cpu if args.cpu is not None
                                     else min(os.sched_getaffinity(0)))
     where = "not pinned" if cpu is None else f"pinned to CPU {cpu}"
@@ -299,6 +353,18 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  missed 1 ms deadlines {rt['missed_deadlines']} (unanswered {rt['unanswered']}), "
           f"node overruns {rt['node_overruns']}, watchdog trips {rt['watchdog_trips']}, "
           f"service timeouts {rt['service_timeouts']}")
+    rt_rec: dict[str, float] | None = None
+    if not args.no_record_run:
+        sys.setswitchinterval(0.0005)  # as `ehfdi service --record` does
+        with pinned(cpu), tempfile.TemporaryDirectory() as tmp:
+            rt_rec = realtime_run(args.seconds, service,
+                                  dataclasses.replace(scenario, duration_s=args.seconds),
+                                  Path(tmp) / "rt.mcap")
+        sys.setswitchinterval(0.005)
+        print(f"  the same with everything recorded to MCAP: latency p50 "
+              f"{rt_rec['latency_p50_us']:.0f} us   p99 {rt_rec['latency_p99_us']:.0f} us   max "
+              f"{rt_rec['latency_max_us']:.0f} us, missed {rt_rec['missed_deadlines']}, "
+              f"recorder dropped {rt_rec['recorder_dropped']}")
 
     demo = run_scenario(scenario, service=service)
     print(f"lockstep demo loop (virtual bus, one thread): {demo.realtime_factor:.2f}x real time "
@@ -311,6 +377,8 @@ def main(argv: list[str] | None = None) -> int:
         "pipeline_step_accommodating_l2": acc,
         "service_node_handle": handle,
         "realtime": rt,
+        "recording": rec,
+        "realtime_recording": rt_rec,
         "realtime_cpu": cpu,
         "thread_pingpong": floor,
         "lockstep_realtime_factor": round(demo.realtime_factor, 2),

@@ -268,6 +268,9 @@ class Pipeline:
         """After a communication outage: restart the estimators (parameters are kept)."""
         self.observer.initialised = False
         self._last_command = 0.0
+        if self.monitor is not None:  # the residual windows straddle the gap: start afresh
+            self.monitor.reset_residuals()
+            self.monitor.restart_drift_windows()
         if self.pid is not None:
             self.pid.reset()
 

@@ -97,8 +97,11 @@ def test_replay_with_other_thresholds_reports_the_differences(s1_log: Path, tmp_
 
 def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
     out = tmp_path / "run"
+    # its own process group, so that the writer process dies with it (a power cut); killing
+    # only the service would let the writer finish the file properly
     proc = subprocess.Popen([sys.executable, "-m", "service.cli.main", "demo", "--realtime",
                              "--scenario", "healthy", "--duration", "60", "--out", str(out)],
+                            start_new_session=True,
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=(tmp_path / "err.txt").open("w"))
     log_path = out / "healthy.mcap"
     try:
@@ -108,7 +111,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
             time.sleep(0.1)
         time.sleep(1.5)
         t_kill = time.monotonic()
-        os.kill(proc.pid, signal.SIGKILL)
+        os.killpg(proc.pid, signal.SIGKILL)
     finally:
         proc.wait(timeout=30)
     assert proc.returncode == -signal.SIGKILL

@@ -91,6 +91,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"log {path}: truncated, recovered {r.recovered_fraction:.1%} of the file "
               f"({r.frames} received frames)")
+    if r.logged_version != r.replay_version:
+        print(f"  note: recorded with ehfdi {r.logged_version or '?'}, replayed with "
+              f"{r.replay_version}: other code may decide differently")
     if r.logged_dropped:
         print(f"  the recorder dropped {r.logged_dropped} records: an exact match is not expected")
     print(f"replay: {r.realtime_factor:.1f}x real time (loop), {wall:.2f} s wall in total")

@@ -46,6 +46,7 @@ class DriftCheck:
         self.values: deque[float] = deque(maxlen=window)
         self.total = 0.0
         self.rate_window = min(rate_window, window)
+        self.newest: deque[float] = deque(maxlen=self.rate_window)
         self.recent = 0.0  # sum of the newest rate_window values
         self.baseline_samples = baseline_samples
         self.min_baseline = min_baseline
@@ -55,12 +56,12 @@ class DriftCheck:
 
     def step(self, residual_m_per_s: float) -> float | None:
         """The window mean's deviation from the baseline, or None while not armed."""
-        n = len(self.values)
-        if n == self.window:
+        if len(self.values) == self.window:
             self.total -= self.values[0]
-        if n >= self.rate_window:
-            self.recent -= self.values[n - self.rate_window]
+        if len(self.newest) == self.rate_window:
+            self.recent -= self.newest[0]
         self.values.append(residual_m_per_s)
+        self.newest.append(residual_m_per_s)
         self.total += residual_m_per_s
         self.recent += residual_m_per_s
         if len(self.values) < self.window:
@@ -74,7 +75,7 @@ class DriftCheck:
     def rate(self) -> float | None:
         """Deviation of the newest ``rate_window`` samples' mean from the baseline: the drift
         rate once its onset is at least that long ago [m/s]."""
-        if len(self.values) < self.rate_window or self.learnt < self.min_baseline:
+        if len(self.newest) < self.rate_window or self.learnt < self.min_baseline:
             return None
         return self.recent / self.rate_window - self.baseline
 
@@ -96,6 +97,7 @@ class DriftCheck:
     def reset(self) -> None:
         """Restart the window (the baseline, learnt on the healthy axis, is kept)."""
         self.values.clear()
+        self.newest.clear()
         self.total = 0.0
         self.recent = 0.0
         self.mean = None

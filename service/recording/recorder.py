@@ -1,4 +1,4 @@
-"""The service's MCAP recorder: a bounded queue on the hot path, a writer thread off it.
+"""The service's MCAP recorder: a bounded queue on the hot path, a writer *process* off it.
 
 Hot path (:meth:`McapRecorder.rx`, ``tx``, ``tick``, ``sample``): append a small tuple to
 a ``collections.deque`` (atomic under the GIL, no lock, no I/O, no JSON). When the queue
@@ -6,12 +6,17 @@ holds ``queue_size`` records the record is dropped and counted instead of blocki
 control loop; events (detection, isolation, accommodation, communication) go to their own
 queue and are never dropped.
 
-Writer thread: turns the tuples into JSON (schemas.py), decodes the CAN frames with the
-DBC into ``/decoded/<MESSAGE>``, writes them with the ``mcap`` writer (chunked, LZ4) and
-calls ``Writer.flush()`` at least every ``flush_interval_s`` (default 0.25 s) so that a
-process killed with SIGKILL loses at most that much plus the queue's backlog; the reader
-(reader.py) recovers the rest. :meth:`close` drains the queues and finishes the file
-(summary, index, footer).
+A forwarder thread hands the queued tuples over in batches (one pickle of at most 64
+records every ~2 ms) through a pipe to a writer process (``service/recording/writer.py``),
+which turns them into JSON (schemas.py), decodes the CAN frames with the DBC into
+``/decoded/<MESSAGE>``, writes them with the ``mcap`` writer (chunked, LZ4) and calls
+``Writer.flush()`` at least every ``flush_interval_s`` (0.25 s). So the JSON, decoding and
+compression work does not compete with the control loop for the interpreter lock
+(measured: as a thread in the same process it pushed the loop's p99 latency to 2.8 ms). If
+the service process dies, the writer sees the pipe close and finishes the file; if both
+die (SIGKILL of the group, power loss), everything up to the last flush is on disk and
+reader.py recovers it. :meth:`close` sends what is left and waits for the writer to finish
+the file (summary, index, footer).
 
 Log time of every message: the runtime's injected clock in integer nanoseconds (the
 simulator's clock in the lockstep demo, ``time.monotonic`` in ``ehfdi service``).
@@ -19,26 +24,22 @@ simulator's clock in the lockstep demo, ``time.monotonic`` in ``ehfdi service``)
 
 import collections
 import dataclasses
-import json
 import logging
+import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, BinaryIO
+from typing import TYPE_CHECKING, Any
 
-from mcap.writer import CompressionType, Writer
-
-from service.recording import schemas as S
-from service.recording.snapshot import EventTracker, bls_record, sample_record, take
+from service.recording.snapshot import EventTracker, take
+from service.recording.writer import recv_frame, send_frame
 
 if TYPE_CHECKING:
-    from cantools.database import Database
-
     from service.node import ServiceNode
 
 log = logging.getLogger(__name__)
-_DUMPS = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
 
 
 @dataclass(slots=True)
@@ -51,14 +52,15 @@ class RecorderStats:
 class McapRecorder:
     """Writes one MCAP file; see the module docstring."""
 
-    def __init__(self, path: str | Path, db: "Database", *, metadata: dict[str, str],
+    def __init__(self, path: str | Path, *, dbc_text: str, metadata: dict[str, str],
                  attachments: list[tuple[str, str, bytes]] | None = None,
                  queue_size: int = 50_000, chunk_size: int = 256 * 1024,
-                 flush_interval_s: float = 0.25) -> None:
+                 flush_interval_s: float = 0.25, batch_interval_s: float = 0.002,
+                 batch_items: int = 64) -> None:
         self.path = Path(path)
-        self.db = db
         self.queue_size = queue_size
-        self.flush_interval_s = flush_interval_s
+        self.batch_interval_s = batch_interval_s
+        self.batch_items = batch_items
         self.stats = RecorderStats()
         self._q: collections.deque[tuple[Any, ...]] = collections.deque()
         self._events: collections.deque[tuple[Any, ...]] = collections.deque()
@@ -69,26 +71,24 @@ class McapRecorder:
         self._last_window: object = None
         self._closed = False
         self._stop = threading.Event()
-        self._file: BinaryIO = open(self.path, "wb")  # noqa: SIM115 (closed in close())
-        self._w = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.LZ4)
-        self._w.start(profile=S.PROFILE, library="ehfdi")
-        self._channels: dict[str, int] = {}
-        for topic, schema in S.FIXED_TOPICS.items():
-            self._channel(topic, schema)
-        self._names = {m.frame_id: m.name for m in db.messages}
-        self._w.add_metadata("ehfdi", metadata)
-        for name, media_type, data in attachments or []:
-            self._w.add_attachment(time.time_ns(), 0, name, media_type, data)
-        self._w.flush()  # type: ignore[no-untyped-call]
-        self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
+        # a fresh interpreter (not a fork of this threaded process), same process group:
+        # it ignores SIGINT (the service decides when to stop) but dies with the group
+        self._proc = subprocess.Popen([sys.executable, "-m", "service.recording.writer"],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        assert self._proc.stdin is not None and self._proc.stdout is not None
+        self._out, self._in = self._proc.stdin, self._proc.stdout
+        send_frame(self._out, (str(self.path), dbc_text, metadata, attachments or [],
+                               chunk_size, flush_interval_s))
+        ready = recv_frame(self._in)  # the file holds its header, metadata, attachments
+        if ready != "ready":
+            self._proc.wait()
+            raise OSError(f"MCAP writer could not start: {ready}")
+        self._thread = threading.Thread(target=self._forward, name="mcap-forwarder", daemon=True)
         self._thread.start()
 
-    def _channel(self, topic: str, schema: S.JsonSchema) -> int:
-        sid = self._w.register_schema(str(schema.get("title", topic)), "jsonschema",
-                                      json.dumps(schema).encode())
-        cid = self._w.register_channel(topic, "json", sid)
-        self._channels[topic] = cid
-        return cid
+    @property
+    def writer_pid(self) -> int:
+        return self._proc.pid
 
     # --- hot path ------------------------------------------------------------------------
     def _put(self, item: tuple[Any, ...]) -> None:
@@ -134,7 +134,7 @@ class McapRecorder:
         mon = node.pipeline.monitor
         if mon is not None and mon.window is not None and mon.window is not self._last_window:
             self._last_window = mon.window
-            e = mon.est  # mutable: a copy for the writer thread
+            e = mon.est  # mutable: a copy for the writer
             self._put(("bls", t_ns, mon.window,
                        dataclasses.replace(e, leak=dict(e.leak), leak_sd=dict(e.leak_sd))))
         for ev in self._tracker.update(node):
@@ -145,87 +145,44 @@ class McapRecorder:
         """An event from outside the node (start, stop) at clock ``t_s``."""
         self._events.append((int(t_s * 1e9), service_t_s, kind, detail, value))
 
-    # --- writer thread -------------------------------------------------------------------
-    def _write(self, topic: str, t_ns: int, obj: dict[str, Any], seq: int = 0) -> None:
-        self._w.add_message(self._channels[topic], log_time=t_ns, publish_time=t_ns,
-                            sequence=seq & 0xFFFFFFFF, data=_DUMPS(obj).encode())
-        self.stats.written += 1
+    # --- forwarder thread ----------------------------------------------------------------
+    def _send_batch(self) -> None:
+        q, ev = self._q, self._events
+        # small batches: one pickle holds the interpreter lock for its whole duration, and
+        # the loop must get it back within a fraction of its period
+        items = [q.popleft() for _ in range(min(len(q), self.batch_items))]
+        events = [ev.popleft() for _ in range(len(ev))]
+        if items or events:
+            s = self.stats
+            send_frame(self._out, (items, events, (s.queued, s.dropped, len(q))))
 
-    def _decoded(self, t_ns: int, arbitration_id: int, data: bytes, seq: int) -> None:
-        name = self._names.get(arbitration_id)
-        if name is None:
-            return
+    def _forward(self) -> None:
         try:
-            sig = self.db.decode_message(arbitration_id, data, decode_choices=False)
-        except Exception:  # a frame that does not decode: only its raw record is kept
-            return
-        topic = S.DECODED_PREFIX + name
-        if topic not in self._channels:
-            self._channel(topic, S.decoded_schema(self.db, name))
-        assert isinstance(sig, dict)
-        self._write(topic, t_ns, {k: float(v) for k, v in sig.items()}, seq)  # type: ignore[arg-type]
-
-    def _write_one(self, item: tuple[Any, ...]) -> None:
-        kind, t_ns = item[0], item[1]
-        if kind in ("rx", "tx"):
-            _, _, call, fid, data, ext, rem, err, clock_s = item
-            frame = {"timestamp_ns": t_ns, "clock_s": clock_s, "id": fid, "extended": ext,
-                     "remote": rem, "error": err, "dlc": len(data), "data": list(data),
-                     "call": call}
-            self._write(S.TOPIC_RX if kind == "rx" else S.TOPIC_TX, t_ns, frame, call)
-            if not (ext or rem or err):
-                self._decoded(t_ns, fid, data, call)
-        elif kind == "ticks":
-            calls = [c for c, _ in item[2]]
-            self._write(S.TOPIC_TICK, t_ns, {"calls": calls, "clock_s": [t for _, t in item[2]]},
-                        calls[0])
-        elif kind == "sample":
-            self._write(S.TOPIC_SAMPLE, t_ns, sample_record(item[2]))
-        elif kind == "bls":
-            self._write(S.TOPIC_BLS, t_ns, bls_record(item[2], item[3]))
-
-    def _drain_events(self) -> None:
-        while self._events:
-            t_ns, t_s, kind, detail, value = self._events.popleft()
-            self._write(S.TOPIC_EVENTS, t_ns, {"t_s": float(t_s), "kind": kind,
-                                               "detail": str(detail), "value": value})
-
-    def _run(self) -> None:
-        next_flush = time.monotonic() + self.flush_interval_s
-        last_t_ns = 0
-        while True:
-            stopping = self._stop.is_set()
-            n = 0
-            while self._q and n < 2000:
-                item = self._q.popleft()
-                last_t_ns = item[1]
-                self._write_one(item)
-                n += 1
-            self._drain_events()
-            now = time.monotonic()
-            if now >= next_flush:
-                self._write(S.TOPIC_RECORDER, last_t_ns, {
-                    "queued": self.stats.queued, "written": self.stats.written,
-                    "dropped": self.stats.dropped, "queue_depth": len(self._q)})
-                self._w.flush()  # type: ignore[no-untyped-call]
-                next_flush = now + self.flush_interval_s
-            if stopping and not self._q and not self._events:
-                return
-            if n == 0:
-                time.sleep(0.005)
+            while not self._stop.is_set():
+                self._send_batch()
+                time.sleep(self.batch_interval_s if len(self._q) < self.batch_items else 0.0)
+        except (OSError, EOFError) as exc:  # the writer is gone: nothing more to do
+            log.error("MCAP writer lost: %s", exc)
 
     def close(self) -> RecorderStats:
         """Write everything still queued and finish the file (idempotent)."""
         if self._closed:
             return self.stats
         self._closed = True
-        if self._ticks:
-            self._q.append(("ticks", self._tick_t_ns, self._ticks))
-            self._ticks = []
         self._stop.set()
         self._thread.join()
-        self._w.finish()  # type: ignore[no-untyped-call]
-        self._file.close()
+        try:
+            if self._ticks:
+                self._q.append(("ticks", self._tick_t_ns, self._ticks))
+                self._ticks = []
+            while self._q or self._events:
+                self._send_batch()
+            send_frame(self._out, None)  # end of stream
+            self._out.close()
+            self.stats.written = int(recv_frame(self._in))
+        except (OSError, EOFError, ValueError) as exc:
+            log.error("MCAP writer lost before the end: %s", exc)
+        self._proc.wait(timeout=60)
         if self.stats.dropped:
             log.warning("recorder dropped %d records (queue full)", self.stats.dropped)
         return self.stats

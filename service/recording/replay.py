@@ -30,7 +30,7 @@ from service.node import Frame, ServiceNode
 from service.pipeline import Pipeline
 from service.recording import schemas as S
 from service.recording.reader import Log, read_log
-from service.recording.session import CONFIG_ATTACHMENT, DBC_ATTACHMENT
+from service.recording.session import CONFIG_ATTACHMENT, DBC_ATTACHMENT, software_version
 from service.recording.snapshot import EventTracker
 
 DECISIONS = ("detection", "isolation", "cleared", "accommodation_on", "accommodation_off",
@@ -54,6 +54,8 @@ class ReplayResult:
     max_command_difference: float
     logged_decisions: list[dict[str, Any]] = field(default_factory=list)
     replayed_decisions: list[dict[str, Any]] = field(default_factory=list)
+    logged_version: str = ""
+    replay_version: str = ""
 
     def as_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -222,7 +224,9 @@ def replay(path: str | Path, config: str | Path | None = None,
         recovered_fraction=log.recovery.fraction, log_complete=log.recovery.complete,
         logged_dropped=dropped, outputs_compared=compared, outputs_differing=differing,
         first_difference=first, max_command_difference=max_du,
-        logged_decisions=logged_ev, replayed_decisions=replayed_ev)
+        logged_decisions=logged_ev, replayed_decisions=replayed_ev,
+        logged_version=log.metadata.get("ehfdi", {}).get("software_version", ""),
+        replay_version=software_version())
 
 
 def _clock(call: tuple[int, str, Any]) -> float:

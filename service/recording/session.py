@@ -55,4 +55,5 @@ def open_recorder(path: str | Path, cfg: ServiceConfig, codec: Codec,
         (CONFIG_ATTACHMENT, "application/yaml", config_yaml(cfg).encode()),
         (DBC_ATTACHMENT, "text/plain", DBC_PATH.read_bytes()),
     ]
-    return McapRecorder(path, codec.database, metadata=meta, attachments=attachments, **kwargs)
+    return McapRecorder(path, dbc_text=DBC_PATH.read_text(), metadata=meta,
+                        attachments=attachments, **kwargs)

@@ -53,7 +53,16 @@ def take(node: "ServiceNode") -> tuple[Any, ...]:
     else:
         ctl = (p.theta_hat.tolist(), 0.0, 0.0, False, "none", 0.0, 0.0)
     acc = p.accommodating.name if p.accommodating is not None else "NONE"
-    return (node.t_s, node.last_result, p.last_reference, p.last_measurement, ctl, chans, drift,
+    r, ref, m = node.last_result, p.last_reference, p.last_measurement
+    assert r is not None and ref is not None and m is not None
+    f = r.fault
+    fault = None if f is None else (f.alarm, f.detected_class.name, f.isolated.name,
+                                     float(f.size), f.detection_time_s, f.isolation_time_s)
+    # plain numbers and strings only: the tuple is pickled to the writer process
+    return (node.t_s, (r.command, r.velocity_estimate_m_per_s, r.z1_m, r.z2_m_per_s, r.z3,
+                       r.saturated, fault),
+            (ref.position_m, ref.velocity_m_per_s, ref.acceleration_m_per_s2),
+            (m.position_m, m.p1_pa, m.p2_pa), ctl, chans, drift,
             acc, p.safe_stop_position_m is not None, node.comm_fault.name, node.state.name)
 
 
@@ -61,24 +70,22 @@ def sample_record(snap: tuple[Any, ...]) -> dict[str, Any]:
     """Writer thread: the JSON object of one sample (schemas.SAMPLE)."""
     t_s, res, ref, meas, ctl, ch, drift, acc, safe_stop, comm, state = snap
     theta, u_n, u_r, held, kind, blend, theta_f = ctl
-    f = res.fault
+    u, v, z1, z2, z3, saturated, f = res
     fault = {"alarm": False, "detected_class": "NONE", "isolated": "NONE", "size": 0.0,
              "detection_time_s": None, "isolation_time_s": None}
     if f is not None:
-        fault = {"alarm": bool(f.alarm), "detected_class": f.detected_class.name,
-                 "isolated": f.isolated.name, "size": fnum(float(f.size)),
-                 "detection_time_s": f.detection_time_s, "isolation_time_s": f.isolation_time_s}
+        fault = {"alarm": bool(f[0]), "detected_class": f[1], "isolated": f[2],
+                 "size": fnum(f[3]), "detection_time_s": f[4], "isolation_time_s": f[5]}
     return {
         "t_s": fnum(t_s),
-        "reference": {"position_m": fnum(ref.position_m),
-                      "velocity_m_per_s": fnum(ref.velocity_m_per_s),
-                      "acceleration_m_per_s2": fnum(ref.acceleration_m_per_s2)},
-        "measurement": {"position_m": fnum(meas.position_m), "p1_pa": fnum(meas.p1_pa),
-                        "p2_pa": fnum(meas.p2_pa)},
-        "velocity_estimate_m_per_s": fnum(res.velocity_estimate_m_per_s),
-        "z1_m": fnum(res.z1_m), "z2_m_per_s": fnum(res.z2_m_per_s), "z3": fnum(res.z3),
-        "u": fnum(res.command), "u_n": fnum(u_n), "u_r": fnum(u_r),
-        "saturated": bool(res.saturated),
+        "reference": {"position_m": fnum(ref[0]), "velocity_m_per_s": fnum(ref[1]),
+                      "acceleration_m_per_s2": fnum(ref[2])},
+        "measurement": {"position_m": fnum(meas[0]), "p1_pa": fnum(meas[1]),
+                        "p2_pa": fnum(meas[2])},
+        "velocity_estimate_m_per_s": fnum(v),
+        "z1_m": fnum(z1), "z2_m_per_s": fnum(z2), "z3": fnum(z3),
+        "u": fnum(u), "u_n": fnum(u_n), "u_r": fnum(u_r),
+        "saturated": bool(saturated),
         "theta": {n: fnum(x) for n, x in zip(THETA_NAMES, theta, strict=True)},
         "adaptation_held": bool(held),
         "compensation": {"kind": kind, "blend": fnum(blend), "theta_4f": fnum(theta_f)},

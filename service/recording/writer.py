@@ -1,0 +1,171 @@
+"""The recorder's writer process: ``python -m service.recording.writer``.
+
+Reads length-prefixed pickles from stdin (the first one: path, DBC text, metadata,
+attachments, chunk size, flush interval; then batches of recorder tuples; ``None`` ends
+the stream) and writes the MCAP file (JSON + JSON Schema, LZ4 chunks), flushing at least
+every flush interval. On end of stream or when stdin closes (the service died) it
+finishes the file and reports the number of messages written on stdout. It ignores
+SIGINT: the service decides when to stop (and sends the end of stream).
+"""
+
+import contextlib
+import json
+import pickle
+import select
+import signal
+import struct
+import sys
+import time
+from typing import IO, Any
+
+from service.recording import schemas as S
+from service.recording.snapshot import bls_record, sample_record
+
+_LEN = struct.Struct("<I")
+
+
+def send_frame(out: IO[bytes], obj: object) -> None:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    out.write(_LEN.pack(len(data)) + data)
+    out.flush()
+
+
+def _read_exact(inp: IO[bytes], n: int) -> bytes:
+    buf = b""
+    while len(buf) < n:
+        chunk = inp.read(n - len(buf))
+        if not chunk:
+            raise EOFError("stream closed")
+        buf += chunk
+    return buf
+
+
+def recv_frame(inp: IO[bytes]) -> Any:
+    (n,) = _LEN.unpack(_read_exact(inp, _LEN.size))
+    return pickle.loads(_read_exact(inp, n))
+
+
+_DUMPS = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
+
+
+class _Writer:
+    def __init__(self, path: str, dbc_text: str, metadata: dict[str, str],
+                 attachments: list[tuple[str, str, bytes]], chunk_size: int) -> None:
+        import cantools
+        from mcap.writer import CompressionType, Writer
+
+        self.db = cantools.database.load_string(dbc_text, "dbc", strict=True)
+        self.names = {m.frame_id: m.name for m in self.db.messages}  # type: ignore[union-attr]
+        self.file = open(path, "wb")  # noqa: SIM115 (closed in finish())
+        self.w = Writer(self.file, chunk_size=chunk_size, compression=CompressionType.LZ4)
+        self.w.start(profile=S.PROFILE, library="ehfdi")
+        self.channels: dict[str, int] = {}
+        for topic, schema in S.FIXED_TOPICS.items():
+            self.channel(topic, schema)
+        self.w.add_metadata("ehfdi", metadata)
+        for name, media_type, data in attachments:
+            self.w.add_attachment(time.time_ns(), 0, name, media_type, data)
+        self.w.flush()  # type: ignore[no-untyped-call]
+        self.written = 0
+        self.last_t_ns = 0
+
+    def channel(self, topic: str, schema: S.JsonSchema) -> int:
+        sid = self.w.register_schema(str(schema.get("title", topic)), "jsonschema",
+                                     json.dumps(schema).encode())
+        cid = self.w.register_channel(topic, "json", sid)
+        self.channels[topic] = cid
+        return cid
+
+    def write(self, topic: str, t_ns: int, obj: dict[str, Any], seq: int = 0) -> None:
+        self.w.add_message(self.channels[topic], log_time=t_ns, publish_time=t_ns,
+                           sequence=seq & 0xFFFFFFFF, data=_DUMPS(obj).encode())
+        self.written += 1
+
+    def decoded(self, t_ns: int, arbitration_id: int, data: bytes, seq: int) -> None:
+        name = self.names.get(arbitration_id)
+        if name is None:
+            return
+        try:
+            sig = self.db.decode_message(arbitration_id, data, decode_choices=False)  # type: ignore[union-attr]
+        except Exception:  # a frame that does not decode: only its raw record is kept
+            return
+        topic = S.DECODED_PREFIX + name
+        if topic not in self.channels:
+            self.channel(topic, S.decoded_schema(self.db, name))  # type: ignore[arg-type]
+        assert isinstance(sig, dict)
+        self.write(topic, t_ns, {k: float(v) for k, v in sig.items()}, seq)  # type: ignore[arg-type]
+
+    def item(self, item: tuple[Any, ...]) -> None:
+        kind, t_ns = item[0], item[1]
+        self.last_t_ns = max(self.last_t_ns, t_ns)
+        if kind in ("rx", "tx"):
+            _, _, call, fid, data, ext, rem, err, clock_s = item
+            frame = {"timestamp_ns": t_ns, "clock_s": clock_s, "id": fid, "extended": ext,
+                     "remote": rem, "error": err, "dlc": len(data), "data": list(data),
+                     "call": call}
+            self.write(S.TOPIC_RX if kind == "rx" else S.TOPIC_TX, t_ns, frame, call)
+            if not (ext or rem or err):
+                self.decoded(t_ns, fid, data, call)
+        elif kind == "ticks":
+            calls = [c for c, _ in item[2]]
+            self.write(S.TOPIC_TICK, t_ns, {"calls": calls, "clock_s": [t for _, t in item[2]]},
+                       calls[0])
+        elif kind == "sample":
+            self.write(S.TOPIC_SAMPLE, t_ns, sample_record(item[2]))
+        elif kind == "bls":
+            self.write(S.TOPIC_BLS, t_ns, bls_record(item[2], item[3]))
+
+    def event(self, ev: tuple[Any, ...]) -> None:
+        t_ns, t_s, kind, detail, value = ev
+        self.write(S.TOPIC_EVENTS, t_ns, {"t_s": float(t_s), "kind": kind,
+                                          "detail": str(detail), "value": value})
+
+    def stats(self, queued: int, dropped: int, depth: int) -> None:
+        self.write(S.TOPIC_RECORDER, self.last_t_ns, {
+            "queued": queued, "written": self.written, "dropped": dropped, "queue_depth": depth})
+
+    def finish(self) -> None:
+        self.w.finish()  # type: ignore[no-untyped-call]
+        self.file.close()
+
+
+def main() -> int:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    inp, out = sys.stdin.buffer, sys.stdout.buffer
+    path, dbc_text, metadata, attachments, chunk_size, flush_interval_s = recv_frame(inp)
+    try:
+        w = _Writer(path, dbc_text, metadata, attachments, chunk_size)
+    except Exception as exc:
+        send_frame(out, f"{type(exc).__name__}: {exc}")
+        return 1
+    send_frame(out, "ready")
+    next_flush = time.monotonic() + flush_interval_s
+    stats = (0, 0, 0)
+    try:
+        while True:
+            ready, _, _ = select.select([inp], [], [], flush_interval_s)
+            if ready:
+                frame = recv_frame(inp)
+                if frame is None:
+                    break
+                items, events, stats = frame
+                for it in items:
+                    w.item(it)
+                for ev in events:
+                    w.event(ev)
+            now = time.monotonic()
+            if now >= next_flush:
+                w.stats(*stats)
+                w.w.flush()  # type: ignore[no-untyped-call]
+                next_flush = now + flush_interval_s
+    except (EOFError, OSError):
+        pass  # the service process is gone: finish what we have
+    w.stats(*stats)
+    w.finish()
+    with contextlib.suppress(OSError):
+        send_frame(out, w.written)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
