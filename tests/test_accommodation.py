@@ -2,13 +2,17 @@
 hands over without a command jump."""
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
 
 from service.config import ServiceConfig, load_service_config
 from sim_node.harness import run_closed_loop
-from sim_node.scenario import load_scenario
+from sim_node.scenario import Scenario, load_scenario
+
+if TYPE_CHECKING:
+    from service.pipeline import Pipeline, StepResult
 
 
 @pytest.fixture(scope="module")
@@ -67,18 +71,18 @@ def test_leakage_beyond_the_tolerable_size_stops_and_holds(cfg: ServiceConfig) -
     assert np.all(np.isfinite(us)) and max(abs(u) for u in us) <= 1.0
 
 
-def test_cleared_leakage_is_withdrawn_without_retrip(cfg: ServiceConfig) -> None:
+def _run(cfg: ServiceConfig, sc: Scenario) -> tuple["Pipeline", "StepResult", np.ndarray, bool]:
+    """Closed loop without a bus: the pipeline, its last result, the true tracking error per
+    sample and whether it ever accommodated."""
     from service.pipeline import Measurement, Pipeline
     from sim_node.params import load_plant
     from sim_node.simulator import Simulator
 
-    sc = load_scenario("L1")
-    sc = dataclasses.replace(sc, duration_s=18.0,
-                             faults=(dataclasses.replace(sc.faults[0], clear_s=12.0),))
-    sim = Simulator(load_plant(), sc.seed, sc.schedule())
+    sim = Simulator(load_plant().with_overrides(sc.plant), sc.seed, sc.schedule())
     pipe = Pipeline(dataclasses.replace(cfg, trajectory=sc.trajectory))
     pending, err, accommodated = 0.0, [], False
-    for _ in range(18000):
+    res = None
+    for _ in range(round(sc.duration_s / sim.period_s)):
         st = sim.state
         r = sim.measure()
         res = pipe.step(sim.t_s, Measurement(r.position_m, r.p1_pa, r.p2_pa))
@@ -86,10 +90,19 @@ def test_cleared_leakage_is_withdrawn_without_retrip(cfg: ServiceConfig) -> None
         accommodated |= pipe.accommodating is not None
         sim.step(pending)
         pending = res.command
+    assert res is not None
+    return pipe, res, np.array(err), accommodated
+
+
+def test_cleared_leakage_is_withdrawn_without_retrip(cfg: ServiceConfig) -> None:
+    sc = load_scenario("L1")
+    sc = dataclasses.replace(sc, duration_s=18.0,
+                             faults=(dataclasses.replace(sc.faults[0], clear_s=12.0),))
+    pipe, res, err, accommodated = _run(cfg, sc)
     assert accommodated and pipe.accommodating is None and pipe.arc is not None
     assert pipe.arc.compensation is None  # withdrawn
     assert res.fault is not None and res.fault.detection_time_s is None  # no re-trip
-    e = np.array(err[15000:])
+    e = err[15000:]
     assert np.sqrt(np.mean(e * e)) < 0.05e-3
 
 
@@ -97,26 +110,13 @@ def test_cleared_leakage_is_withdrawn_without_retrip(cfg: ServiceConfig) -> None
 def test_cleared_pressure_bias_is_withdrawn(cfg: ServiceConfig, seed: int) -> None:
     """S1 removed at 12 s: the opposite step on P1 withdraws the correction, no new alarm,
     and tracking is back to healthy (seed 20 is the draw whose estimates once burst)."""
-    from service.pipeline import Measurement, Pipeline
     from sim_node.evaluation import draw_plant
-    from sim_node.params import load_plant
-    from sim_node.simulator import Simulator
 
     sc = load_scenario("S1")
     sc = dataclasses.replace(sc, duration_s=16.0, seed=seed, plant=draw_plant(seed),
                              faults=(dataclasses.replace(sc.faults[0], clear_s=12.0),))
-    sim = Simulator(load_plant().with_overrides(sc.plant), sc.seed, sc.schedule())
-    pipe = Pipeline(dataclasses.replace(cfg, trajectory=sc.trajectory))
-    pending, err, corrected = 0.0, [], False
-    for _ in range(16000):
-        st = sim.state
-        r = sim.measure()
-        res = pipe.step(sim.t_s, Measurement(r.position_m, r.p1_pa, r.p2_pa))
-        err.append(st.position_m - res.reference_m)
-        corrected |= pipe.accommodating is not None
-        sim.step(pending)
-        pending = res.command
+    pipe, res, err, corrected = _run(cfg, sc)
     assert corrected and pipe.accommodating is None
     assert res.fault is not None and res.fault.detection_time_s is None  # no re-trip
-    e = np.array(err[13000:])
+    e = err[13000:]
     assert np.sqrt(np.mean(e * e)) < 0.04e-3
