@@ -180,3 +180,22 @@ def test_the_service_consumes_a_python_can_log_through_the_player(s1_log: Path,
         stop.set()
         th.join(timeout=5)
     assert node.samples >= 1900, node.samples
+
+
+def test_a_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> None:
+    from dbc.codec import Codec
+    from service.recording.session import open_recorder
+
+    cfg = load_service_config()
+    rec = open_recorder(tmp_path / "small.mcap", cfg, Codec(), queue_size=10)
+    for k in range(20_000):  # far faster than the writer: the queue overflows
+        rec.rx(k * 1e-3, 0x181, bytes(8))
+    rec.event(20.0, 20.0, "stop", "end of test")
+    stats = rec.close()
+    assert stats.dropped > 0 and stats.queued + stats.dropped == 20_000
+    log = read_log(tmp_path / "small.mcap")
+    assert log.recovery.complete
+    assert len(log.messages(S.TOPIC_RX)) == stats.queued
+    assert [m.data["kind"] for m in log.messages(S.TOPIC_EVENTS)] == ["stop"]  # never dropped
+    last = log.messages(S.TOPIC_RECORDER)[-1].data
+    assert last["dropped"] == stats.dropped

@@ -36,7 +36,7 @@ ip link set lo up
 ip link set lo multicast on
 ip route add 224.0.0.0/4 dev lo
 EHFDI="{sys.executable} -m service.cli.main"
-$EHFDI service -i udp_multicast -c {GROUP} 2>service.err &
+$EHFDI service --record service.mcap -i udp_multicast -c {GROUP} 2>service.err &
 SERVICE=$!
 for i in $(seq 600); do grep -q "^service: " service.err && break; sleep 0.1; done
 set +e
@@ -89,3 +89,13 @@ def test_service_closes_the_loop_across_processes(tmp_path: Path) -> None:
     service = re.search(r"service: stopped at .* samples=(\d+) timeouts=(\d+)", out)
     assert service is not None, out
     assert int(service[1]) >= 2900, out
+    # `--record`: SIGINT finished the log properly, and it replays exactly
+    from service.recording import schemas as S
+    from service.recording.reader import read_log
+    from service.recording.replay import replay
+
+    log = read_log(tmp_path / "service.mcap", {S.TOPIC_SAMPLE})
+    assert log.recovery.complete, log.recovery
+    assert len(log.messages(S.TOPIC_SAMPLE)) == int(service[1])
+    assert "0 dropped" in out, out
+    assert replay(tmp_path / "service.mcap").match
