@@ -43,6 +43,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BusOpenError as exc:
         print(f"ehfdi: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:  # e.g. a log file that cannot be written
+        print(f"ehfdi: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("ehfdi: interrupted", file=sys.stderr)
         return 130

@@ -182,7 +182,11 @@ class McapRecorder:
             self.stats.written = int(recv_frame(self._in))
         except (OSError, EOFError, ValueError) as exc:
             log.error("MCAP writer lost before the end: %s", exc)
-        self._proc.wait(timeout=60)
+        try:
+            self._proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            log.error("MCAP writer did not finish within 60 s: killed")
+            self._proc.kill()
         if self.stats.dropped:
             log.warning("recorder dropped %d records (queue full)", self.stats.dropped)
         return self.stats
