@@ -119,11 +119,8 @@ class Pipeline:
         # inconsistency the corrected reading still shows (rate: time constant 2 s)
         dt = t_s - t_last
         size += rate * dt
-        mon = self.monitor
-        dev = mon.drift[0].rate() if mon is not None else None
-        if mon is not None and dev is not None:
-            dev2 = mon.drift[1].rate()
-            dev = 0.5 * (dev + (dev2 if dev2 is not None else dev))
+        dev = self.monitor.drift_rate() if self.monitor is not None else None
+        if dev is not None:
             rate += dev * dt / 2.0
             size += 0.5 * dev * dt
         self._sensor_correction = (kind, size, rate, t_s)

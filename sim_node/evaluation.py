@@ -15,11 +15,11 @@ from statistics import median
 import numpy as np
 
 from service.config import ServiceConfig, load_service_config
-from service.pipeline import Measurement, Pipeline
+from service.pipeline import Pipeline
 from sim_node.faults import load_catalogue
-from sim_node.params import PlantOverrides, load_plant
+from sim_node.harness import run_closed_loop
+from sim_node.params import PlantOverrides
 from sim_node.scenario import Scenario, load_scenario
-from sim_node.simulator import Simulator
 
 VARIANTS = ("adaptive", "fixed")
 
@@ -85,21 +85,9 @@ def _expected(scenario: Scenario) -> tuple[str, float | None, float | None]:
 
 def _simulate(sc: Scenario, cfg: ServiceConfig) -> tuple[Pipeline, np.ndarray, np.ndarray]:
     """Closed loop without a bus: the pipeline, the true tracking error and |u| per sample."""
-    plant = load_plant().with_overrides(sc.plant)
-    sim = Simulator(plant, sc.seed, sc.schedule())
-    pipe = Pipeline(cfg)
-    n = round(sc.duration_s / sim.period_s)
-    err = np.empty(n)
-    mag = np.empty(n)
-    pending = 0.0
-    for k in range(n):
-        r = sim.measure()
-        res = pipe.step(sim.t_s, Measurement(r.position_m, r.p1_pa, r.p2_pa))
-        err[k] = sim.state.position_m - res.reference_m
-        mag[k] = abs(res.command)
-        sim.step(pending)
-        pending = res.command
-    return pipe, err, mag
+    run = run_closed_loop(sc, cfg)
+    assert run.pipeline is not None
+    return run.pipeline, run.error_m, np.abs(run.command)
 
 
 def longest_saturation_s(mag: np.ndarray, t0_s: float, period_s: float = 1e-3) -> float:

@@ -27,6 +27,7 @@ class ClosedLoopRun:
     theta_hat: np.ndarray
     saturated: np.ndarray
     accommodation_started_s: float | None = None
+    pipeline: Pipeline | None = None  # as it ended (estimates, monitor, accommodation)
 
     @property
     def error_m(self) -> np.ndarray:
@@ -63,4 +64,4 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
         sim.step(pending)
         pending = res.command
     return ClosedLoopRun(out["t"], out["x"], out["r"], out["u"], out["p1"], out["p2"], theta,
-                         out["sat"].astype(bool), pipe.accommodation_started_s)
+                         out["sat"].astype(bool), pipe.accommodation_started_s, pipe)

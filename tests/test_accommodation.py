@@ -12,7 +12,8 @@ from sim_node.harness import run_closed_loop
 from sim_node.scenario import Scenario, load_scenario
 
 if TYPE_CHECKING:
-    from service.pipeline import Pipeline, StepResult
+    from service.fdi.monitor import FdiStatus
+    from service.pipeline import Pipeline
 
 
 @pytest.fixture(scope="module")
@@ -71,37 +72,24 @@ def test_leakage_beyond_the_tolerable_size_stops_and_holds(cfg: ServiceConfig) -
     assert np.all(np.isfinite(us)) and max(abs(u) for u in us) <= 1.0
 
 
-def _run(cfg: ServiceConfig, sc: Scenario) -> tuple["Pipeline", "StepResult", np.ndarray, bool]:
-    """Closed loop without a bus: the pipeline, its last result, the true tracking error per
-    sample and whether it ever accommodated."""
-    from service.pipeline import Measurement, Pipeline
-    from sim_node.params import load_plant
-    from sim_node.simulator import Simulator
-
-    sim = Simulator(load_plant().with_overrides(sc.plant), sc.seed, sc.schedule())
-    pipe = Pipeline(dataclasses.replace(cfg, trajectory=sc.trajectory))
-    pending, err, accommodated = 0.0, [], False
-    res = None
-    for _ in range(round(sc.duration_s / sim.period_s)):
-        st = sim.state
-        r = sim.measure()
-        res = pipe.step(sim.t_s, Measurement(r.position_m, r.p1_pa, r.p2_pa))
-        err.append(st.position_m - res.reference_m)
-        accommodated |= pipe.accommodating is not None
-        sim.step(pending)
-        pending = res.command
-    assert res is not None
-    return pipe, res, np.array(err), accommodated
+def _run(cfg: ServiceConfig, sc: Scenario) -> tuple["Pipeline", "FdiStatus", np.ndarray, bool]:
+    """Closed loop without a bus: the pipeline as it ended, its last fault status, the true
+    tracking error per sample and whether it ever accommodated."""
+    run = run_closed_loop(sc, cfg)
+    pipe = run.pipeline
+    assert pipe is not None and pipe.monitor is not None
+    return (pipe, pipe.monitor.status(cfg.fdi.variant), run.error_m,
+            run.accommodation_started_s is not None)
 
 
 def test_cleared_leakage_is_withdrawn_without_retrip(cfg: ServiceConfig) -> None:
     sc = load_scenario("L1")
     sc = dataclasses.replace(sc, duration_s=18.0,
                              faults=(dataclasses.replace(sc.faults[0], clear_s=12.0),))
-    pipe, res, err, accommodated = _run(cfg, sc)
+    pipe, fault, err, accommodated = _run(cfg, sc)
     assert accommodated and pipe.accommodating is None and pipe.arc is not None
     assert pipe.arc.compensation is None  # withdrawn
-    assert res.fault is not None and res.fault.detection_time_s is None  # no re-trip
+    assert fault.detection_time_s is None  # no re-trip
     e = err[15000:]
     assert np.sqrt(np.mean(e * e)) < 0.05e-3
 
@@ -115,8 +103,8 @@ def test_cleared_pressure_bias_is_withdrawn(cfg: ServiceConfig, seed: int) -> No
     sc = load_scenario("S1")
     sc = dataclasses.replace(sc, duration_s=16.0, seed=seed, plant=draw_plant(seed),
                              faults=(dataclasses.replace(sc.faults[0], clear_s=12.0),))
-    pipe, res, err, corrected = _run(cfg, sc)
+    pipe, fault, err, corrected = _run(cfg, sc)
     assert corrected and pipe.accommodating is None
-    assert res.fault is not None and res.fault.detection_time_s is None  # no re-trip
+    assert fault.detection_time_s is None  # no re-trip
     e = err[13000:]
     assert np.sqrt(np.mean(e * e)) < 0.04e-3

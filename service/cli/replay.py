@@ -38,26 +38,21 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
 
 
 def _to_bus(args: argparse.Namespace) -> int:
-    from service.recording import schemas as S
-    from service.recording.reader import read_log
-
-    log = read_log(args.log, {S.TOPIC_RX})
-    frames = log.messages(S.TOPIC_RX)
     import can
 
+    from service.recording.canio import McapReader
+
+    reader = McapReader(args.log)
+    frames = [m for m in reader if m.is_rx]  # what the service received
     sent = 0
     with open_bus(BusConfig("virtual", "ehfdi", 1_000_000), args) as bus:
         t0 = time.monotonic()
-        first = frames[0].log_time_ns if frames else 0
-        for m in frames:
-            d = m.data
+        first = frames[0].timestamp if frames else 0.0
+        for msg in frames:
             if args.realtime:
-                delay = t0 + (m.log_time_ns - first) / 1e9 - time.monotonic()
+                delay = t0 + (msg.timestamp - first) - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
-            msg = can.Message(arbitration_id=d["id"], is_extended_id=d["extended"],
-                              is_remote_frame=d["remote"], is_error_frame=d["error"],
-                              dlc=d["dlc"], data=bytes(d["data"]))
             try:
                 bus.send(msg, timeout=0.1)
                 sent += 1
@@ -65,8 +60,8 @@ def _to_bus(args: argparse.Namespace) -> int:
                 print(f"ehfdi replay: send failed: {exc}", file=sys.stderr)
         wall = time.monotonic() - t0
     print(f"replay: {sent} of {len(frames)} frames sent onto {args.interface or 'the bus'} "
-          f"in {wall:.2f} s" + ("" if log.recovery.complete else
-                                f" (log recovered {log.recovery.fraction:.1%})"))
+          f"in {wall:.2f} s" + ("" if reader.recovery is None or reader.recovery.complete else
+                                f" (log recovered {reader.recovery.fraction:.1%})"))
     return 0
 
 

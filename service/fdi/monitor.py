@@ -234,8 +234,7 @@ class FaultMonitor:
             e.coulomb_n = fo.theta[2] * mm.coulomb_friction_n.nominal
             e.force_n = fo.theta[3] * 100.0
         self._coef = {v: self._variant_coefficients(v) for v in self.variants}
-        suspected = self._drift_since is not None or any(
-            d.status.alarm for d in self.decision.values())
+        suspected = self._drift_since is not None or self.alarmed
         if (ch.updated and ch.lambda_min >= self.bls_pe["chambers"] and w.leak["I"].updated
                 and not suspected):  # the slow estimates must not absorb a fault
             now = (ch.theta[0], ch.theta[1], w.leak["I"].theta[1])
@@ -448,8 +447,7 @@ class FaultMonitor:
         # a drifting position reading biases both chambers' velocity alike; a leakage
         # biases them with opposite signs (docs/fdi.md, signature table)
         m1, m2 = self.drift[0].step(r1), self.drift[1].step(r2)
-        quiet = self._candidate is IsolatedFault.NONE and not any(
-            d.status.alarm for d in self.decision.values())
+        quiet = self._candidate is IsolatedFault.NONE and not self.alarmed
         lim = self.cfg.drift_threshold_m_per_s
         if m1 is not None and m2 is not None and max(abs(m1), abs(m2)) > 0.5 * lim:
             quiet = False  # a drift building up must not be learnt as baseline
@@ -478,19 +476,29 @@ class FaultMonitor:
                 d.isolate(t_s, IsolatedFault.POSITION_SENSOR_DRIFT, mean)
 
     @property
+    def alarmed(self) -> bool:
+        """Some variant's decision has an alarm raised."""
+        return any(d.status.alarm for d in self.decision.values())
+
+    @property
     def jump_pending(self) -> bool:
         """A one-channel pressure step is being confirmed."""
         return self._jump is not None
 
+    def drift_rate(self) -> float | None:
+        """Rate [m/s] of a drifting position reading over the newest samples, from both
+        chambers' checks; None while they are not armed."""
+        r1, r2 = self.drift[0].rate(), self.drift[1].rate()
+        return None if r1 is None or r2 is None else 0.5 * (r1 + r2)
+
     def drift_estimate(self) -> tuple[float, float] | None:
         """(rate [m/s], offset built up over the drift window [m]) of a drifting position
         reading, from both chambers' checks; None while they are not armed."""
-        rates = [d.rate() for d in self.drift]
-        sums = [d.integral() for d in self.drift]
-        if any(r is None for r in rates) or any(x is None for x in sums):
+        rate = self.drift_rate()
+        s1, s2 = self.drift[0].integral(), self.drift[1].integral()
+        if rate is None or s1 is None or s2 is None:
             return None
-        return (0.5 * (rates[0] + rates[1]),  # type: ignore[operator]
-                0.5 * (sums[0] + sums[1]) * self.period_s)  # type: ignore[operator]
+        return rate, 0.5 * (s1 + s2) * self.period_s
 
     def restart_drift_windows(self) -> None:
         """After the position reading was corrected: fresh windows, same baseline."""

@@ -21,16 +21,10 @@ from can.io.generic import MessageReader, MessageWriter
 from mcap.writer import CompressionType, Writer
 
 from service.recording import schemas as S
-from service.recording.reader import read_log
+from service.recording.reader import Recovery, read_log
 
 TOPIC_FRAMES = "/can/frames"
 _TOPICS = {TOPIC_FRAMES: True, S.TOPIC_RX: True, S.TOPIC_TX: False}
-
-
-def _frame(msg: can.Message, t_ns: int) -> dict[str, Any]:
-    return {"timestamp_ns": t_ns, "clock_s": float(msg.timestamp), "id": msg.arbitration_id,
-            "extended": msg.is_extended_id, "remote": msg.is_remote_frame,
-            "error": msg.is_error_frame, "dlc": msg.dlc, "data": list(msg.data), "call": 0}
 
 
 class McapWriter(MessageWriter):
@@ -50,7 +44,10 @@ class McapWriter(MessageWriter):
         self._seq += 1
         self._w.add_message(self._cid, log_time=t_ns, publish_time=t_ns,
                             sequence=self._seq & 0xFFFFFFFF,
-                            data=json.dumps(_frame(msg, t_ns)).encode())
+                            data=json.dumps(S.can_frame(
+                                t_ns, float(msg.timestamp), msg.arbitration_id,
+                                msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame,
+                                bytes(msg.data), 0)).encode())
 
     def stop(self) -> None:
         self._w.finish()  # type: ignore[no-untyped-call]
@@ -62,9 +59,11 @@ class McapReader(MessageReader):
 
     def __init__(self, file: Any, **kwargs: Any) -> None:
         self._path = Path(file) if isinstance(file, str | Path) else Path(file.name)
+        self.recovery: Recovery | None = None  # how much of the file was read (after iterating)
 
     def __iter__(self) -> Generator[can.Message, None, None]:
         log = read_log(self._path, set(_TOPICS))
+        self.recovery = log.recovery
         items = [(m.log_time_ns, m.sequence, topic, m.data)
                  for topic in _TOPICS for m in log.messages(topic)]
         items.sort(key=lambda x: (x[0], x[1]))

@@ -23,7 +23,7 @@ from typing import Any
 import cantools
 import yaml
 
-from dbc.codec import Codec
+from dbc.codec import Codec, ValveCommand
 from service.config import ServiceConfig
 from service.config_io import ConfigError, from_mapping, load_yaml
 from service.node import Frame, ServiceNode
@@ -113,14 +113,9 @@ def _decisions(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def _command(codec: Codec, frame: Frame) -> float | None:
-    try:
-        msg = codec.database.get_message_by_frame_id(frame[0])
-        if msg.name != "VALVE_CMD":
-            return None
-        sig = codec.database.decode_message(frame[0], frame[1], decode_choices=False)
-        return float(sig["SpoolSetpoint"])  # type: ignore[call-overload, arg-type]
-    except (KeyError, ValueError):
-        return None
+    """The valve command of a VALVE_CMD frame, else None."""
+    msg = codec.decode(*frame)
+    return msg.spool_setpoint if isinstance(msg, ValveCommand) else None
 
 
 def replay(path: str | Path, config: str | Path | None = None,

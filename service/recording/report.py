@@ -25,8 +25,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from service.model import THETA_NAMES
 from service.recording.reader import Recovery, read_log
 from service.recording.schemas import PROFILE, TOPIC_BLS, TOPIC_EVENTS, TOPIC_SAMPLE
+from service.recording.session import CONFIG_ATTACHMENT
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -36,10 +38,7 @@ if TYPE_CHECKING:
 Array = npt.NDArray[np.float64]
 MAX_POINTS = 5000      # per plotted line
 SETTLE_S = 2.0         # RMS window start when nothing was detected
-THETA_NAMES = ("theta1_mass", "theta_b_damping", "theta_c_coulomb", "theta2_force",
-               "theta_beta", "theta_q")
 CHANNELS = ("p1", "p2", "velocity")
-CONFIG_ATTACHMENT = "service_config.yaml"
 #: unit of FAULT_ESTIMATE's size by isolated fault (dbc/ehfdi.dbc, SizeEstimate)
 SIZE_UNITS = {
     "INTERNAL_LEAKAGE": "m³/(s·Pa)", "EXTERNAL_LEAKAGE_1": "m³/(s·Pa)",

@@ -10,6 +10,8 @@ from typing import Any
 
 from cantools.database import Database
 
+from service.model import THETA_NAMES
+
 PROFILE = "ehfdi"
 TOPIC_RX = "/can/rx"
 TOPIC_TX = "/can/tx"
@@ -44,12 +46,19 @@ CAN_FRAME = _obj({
     "call": _INT,
 }, "ehfdi.CanFrame")
 
+def can_frame(t_ns: int, clock_s: float, arbitration_id: int, extended: bool, remote: bool,
+              error: bool, data: bytes, call: int) -> dict[str, Any]:
+    """One CAN_FRAME message."""
+    return {"timestamp_ns": t_ns, "clock_s": clock_s, "id": arbitration_id,
+            "extended": extended, "remote": remote, "error": error, "dlc": len(data),
+            "data": list(data), "call": call}
+
+
 TICK = _obj({"calls": {"type": "array", "items": _INT},
              "clock_s": {"type": "array", "items": _NUM}}, "ehfdi.Ticks")
 
 _CHANNEL = _obj({"residual": _NUM, "threshold": _NUM, "alarm": _BOOL})
-_THETA = _obj({n: _NUM for n in ("theta1_mass", "theta_b_damping", "theta_c_coulomb",
-                                 "theta2_force", "theta_beta", "theta_q")})
+_THETA = _obj({n: _NUM for n in THETA_NAMES})
 
 SAMPLE = _obj({
     "t_s": _NUM,

@@ -11,13 +11,13 @@ events, which the recorder never drops.
 import math
 from typing import TYPE_CHECKING, Any
 
+from service.model import THETA_NAMES
+
 if TYPE_CHECKING:
     from service.fdi.bls import Fit, WindowResult
     from service.fdi.monitor import Estimates
     from service.node import ServiceNode
 
-THETA_NAMES = ("theta1_mass", "theta_b_damping", "theta_c_coulomb", "theta2_force",
-               "theta_beta", "theta_q")
 _NO_CHANNELS = (0.0, 0.0, False) * 3
 
 

@@ -100,9 +100,7 @@ class _Writer:
         self.last_t_ns = max(self.last_t_ns, t_ns)
         if kind in ("rx", "tx"):
             _, _, call, fid, data, ext, rem, err, clock_s = item
-            frame = {"timestamp_ns": t_ns, "clock_s": clock_s, "id": fid, "extended": ext,
-                     "remote": rem, "error": err, "dlc": len(data), "data": list(data),
-                     "call": call}
+            frame = S.can_frame(t_ns, clock_s, fid, ext, rem, err, data, call)
             self.write(S.TOPIC_RX if kind == "rx" else S.TOPIC_TX, t_ns, frame, call)
             if not (ext or rem or err):
                 self.decoded(t_ns, fid, data, call)
