@@ -18,12 +18,15 @@ Discontinuous projection in discrete time: each estimate is clipped to its bound
 the update, so it can never leave them.
 """
 
+import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from service.config import ArcConfig
-from service.model import N_THETA, TH_B, TH_BETA, TH_C, TH_D, TH_M, TH_Q, ScaledModel
+from service.model import MIN_DROP_PA, N_THETA, TH_B, TH_BETA, TH_C, TH_D, TH_M, TH_Q, ScaledModel
 from service.trajectory import TrajectoryPoint
 
 
@@ -42,8 +45,7 @@ class Compensation:
     recent: list[tuple[float, float]] = field(default_factory=list)  # accepted identifications
 
 
-@dataclass(frozen=True, slots=True)
-class ArcOutput:
+class ArcOutput(NamedTuple):
     command: float
     z1: float
     z2: float
@@ -62,9 +64,14 @@ class ArcController:
         self.theta_hat = model.theta.nominal.copy()
         self.lower = model.theta.lower
         self.upper = model.theta.upper
-        self._gamma = self.gamma.tolist()
-        self._lower = self.lower.tolist()
-        self._upper = self.upper.tolist()
+        # the projection sets in force (narrowed or moved by an accommodation)
+        self._lower = self.lower.copy()
+        self._upper = self.upper.copy()
+        self._consts = np.array((
+            model.abar, model.sc, model.beta_n, model.kq_n, model.a1, model.a2, model.vh1,
+            model.vh2, model.cfg.position_limit_m, model.ps, model.pr, model.vc, cfg.k1_per_s,
+            cfg.k2s, cfg.k3s, cfg.w3))
+        self._out = np.zeros(N_OUT)
         self.compensation: Compensation | None = None
         self.gamma_leak = 2.0
         self.u_r = 0.0
@@ -150,8 +157,8 @@ class ArcController:
     def stop_compensation(self) -> None:
         """Withdraw the compensation at once: healthy projection sets again."""
         self.compensation = None
-        self._lower = self.lower.tolist()
-        self._upper = self.upper.tolist()
+        self._lower = self.lower.copy()
+        self._upper = self.upper.copy()
         self.theta_hat = np.clip(self.theta_hat, self.lower, self.upper)
 
     def withdraw_compensation(self, ramp_s: float) -> None:
@@ -171,12 +178,6 @@ class ArcController:
         for i, (v0, t) in ((TH_BETA, (b0, tb)), (TH_Q, (q0, tq))):
             self._lower[i], self._upper[i] = min(v0, t, self.lower[i]), max(v0, t, self.upper[i])
         self.compensation = Compensation("withdraw", 0.0, 0.0, 0.0, 1.0 / steps, (b0, q0, tb, tq))
-
-    def _leak_regressor(self, x1: float, p1_pa: float, p2_pa: float) -> float:
-        """Lambda: PLbar' per unit theta_4f, beta_n 1e-12 (1/V1 + Abar/V2)(P1 - P2) / S_c."""
-        v1, v2 = self.model.volumes(x1)
-        m = self.model
-        return m.beta_n * 1e-12 * (1.0 / v1 + m.abar / v2) * (p1_pa - p2_pa) / m.sc
 
     def reset_estimates(self) -> None:
         self.theta_hat = self.model.theta.nominal.copy()
@@ -204,7 +205,6 @@ class ArcController:
     def step(self, ref: TrajectoryPoint, x1: float, x2: float, p1_pa: float, p2_pa: float,
              periods: int = 1) -> ArcOutput:
         """Command for this sample and one adaptation step of ``periods`` sample times."""
-        m = self.model
         comp = self.compensation
         if comp is not None and comp.kind == "withdraw-leakage":
             comp.blend = max(0.0, comp.blend + comp.blend_step)
@@ -222,44 +222,100 @@ class ArcController:
                 th0[TH_BETA] = b0 + (tb - b0) * comp.blend
                 th0[TH_Q] = q0 + (tq - q0) * comp.blend
                 self.theta_hat = th0
-        th = self.theta_hat.tolist()  # Python floats: much faster scalar arithmetic
         c = self.cfg
-        z1, z2, x2eq_dot, alpha2, da_dx1, da_dx2 = self.alpha2_terms(ref, x1, x2, th)
-        pl = m.load_pressure(p1_pa, p2_pa)
-        z3 = pl - alpha2
-        x2dot_hat = m.acceleration(th, pl, x2)
-        alpha2_dot = da_dx1 * x2 + da_dx2 * x2dot_hat + self.alpha2_dt(ref, th)
-        fv = m.f_v(x1)
-        alpha3 = th[TH_BETA] * fv * x2 + alpha2_dot - z2 / c.w3 - c.k3s * z3
-        lam = 0.0
-        comp_term = 0.0
-        if comp is not None and comp.kind in ("leakage", "withdraw-leakage"):
-            lam = self._leak_regressor(x1, p1_pa, p2_pa)
-            comp_term = comp.blend * comp.theta_f * lam  # u_Ra numerator (seed eq. 21)
-        g = m.flow_gain(x1, p1_pa, p2_pa, alpha3 + comp_term >= 0.0)
-        self.u_r = comp_term / (th[TH_Q] * g)
-        alpha3 += comp_term
-        u_free = alpha3 / (th[TH_Q] * g)
-        self.u_n = u_free - self.u_r  # nominal part of the (unsaturated) command
-        u = min(max(u_free, -1.0), 1.0)
-        saturated = u != u_free
-        if c.adapt and not self.frozen and not saturated:
-            sf, _ = m.friction_shape(x2)
-            tau = (x2eq_dot * z2, x2 * z2, sf * z2, -z2, c.w3 * fv * x2 * z3, -c.w3 * g * u * z3)
-            dt = self.period_s * periods
-            # discontinuous projection in discrete time: clip into [lower, upper]
-            lower, upper = self._lower, self._upper
-            if comp is not None and comp.targets is not None and comp.blend < 1.0:
-                # hand-over: the set moves with the carried estimates (no step at isolation)
-                lower, upper = list(lower), list(upper)
-                for i in (TH_BETA, TH_Q):
-                    lower[i], upper[i] = min(lower[i], th[i]), max(upper[i], th[i])
-            self.theta_hat = np.array([
-                min(max(t - dt * gm * tv, lo), hi)
-                for t, gm, tv, lo, hi in zip(th, self._gamma, tau, lower, upper, strict=True)])
-            if comp is not None and comp.kind == "leakage":  # (frozen while withdrawing)
+        lower, upper = self._lower, self._upper
+        if comp is not None and comp.targets is not None and comp.blend < 1.0:
+            # hand-over: the set moves with the carried estimates (no step at isolation)
+            th = self.theta_hat
+            lower, upper = lower.copy(), upper.copy()
+            for i in (TH_BETA, TH_Q):
+                lower[i], upper[i] = min(lower[i], th[i]), max(upper[i], th[i])
+        leak = comp is not None and comp.kind in ("leakage", "withdraw-leakage")
+        adapt_leak = comp is not None and comp.kind == "leakage"  # (frozen while withdrawing)
+        theta_new = np.empty(N_THETA)
+        out = self._out
+        _step(self._consts, self.theta_hat, ref.position_m, ref.velocity_m_per_s,
+              ref.acceleration_m_per_s2, ref.jerk_m_per_s3, x1, x2, p1_pa, p2_pa,
+              comp.blend * comp.theta_f if comp is not None and leak else 0.0, leak,
+              c.adapt and not self.frozen, self.period_s * periods, self.gamma, lower, upper,
+              theta_new, out)
+        self.u_r, self.u_n = float(out[O_UR]), float(out[O_UN])
+        if out[O_ADAPTED]:
+            self.theta_hat = theta_new
+            if adapt_leak:
+                assert comp is not None
                 # seed eq. (22): theta_4f' = -gamma w3 z3 Lambda, projected into [0, max]
-                comp.theta_f = min(max(comp.theta_f - dt * self.gamma_leak * c.w3 * z3 * lam
-                                       * comp.blend, 0.0), comp.theta_f_max)
-        assert self.theta_hat.shape == (N_THETA,)
-        return ArcOutput(u, z1, z2, z3, alpha2, alpha3, saturated)
+                dt = self.period_s * periods
+                comp.theta_f = min(max(comp.theta_f - dt * self.gamma_leak * c.w3
+                                       * float(out[O_Z3]) * float(out[O_LAM]) * comp.blend,
+                                       0.0), comp.theta_f_max)
+        return ArcOutput(float(out[O_U]), float(out[O_Z1]), float(out[O_Z2]), float(out[O_Z3]),
+                         float(out[O_A2]), float(out[O_A3]), bool(out[O_SAT]))
+
+
+# outputs of _step
+O_U, O_Z1, O_Z2, O_Z3, O_A2, O_A3, O_UR, O_UN, O_SAT, O_LAM, O_ADAPTED = range(11)
+N_OUT = 11
+
+
+@njit(cache=True)
+def _step(k: np.ndarray, th: np.ndarray, xd: float, vd: float, ad: float, jd: float, x1: float,
+          x2: float, p1: float, p2: float, comp_theta: float, leak: bool, adapt: bool, dt: float,
+          gamma: np.ndarray, lower: np.ndarray, upper: np.ndarray, th_new: np.ndarray,
+          out: np.ndarray) -> None:
+    """Compiled body of :meth:`ArcController.step` (C1-C6 with service/model.py's model).
+
+    ``k`` = (Abar, S_c, beta_n, k_qn, A1, A2, V_h1, V_h2, position limit, Ps, Pr, v_c, k1,
+    k2s, k3s, w3); (xd, vd, ad, jd) the reference and its derivatives; ``comp_theta`` the
+    blended leakage estimate theta_4f when ``leak`` (u_Ra, seed eq. 21). The adapted
+    estimates go to ``th_new`` (projected: clipped into [lower, upper]) when ``adapt`` and
+    the command is not saturated; ``out`` gets the O_* values."""
+    abar, sc, beta_n, kq_n, a1, a2 = k[0], k[1], k[2], k[3], k[4], k[5]
+    vh1, vh2, lim, ps, pr, vc = k[6], k[7], k[8], k[9], k[10], k[11]
+    k1, k2s, k3s, w3 = k[12], k[13], k[14], k[15]
+    z1 = x1 - xd
+    z2 = x2 - vd + k1 * z1
+    x2eq_dot = ad - k1 * (x2 - vd)
+    sf = math.tanh(x2 / vc)
+    dsf = (1.0 - sf * sf) / vc
+    alpha2 = th[TH_M] * x2eq_dot + th[TH_B] * x2 + th[TH_C] * sf - th[TH_D] - k2s * z2
+    da_dx1 = -k2s * k1
+    da_dx2 = -th[TH_M] * k1 + th[TH_B] + th[TH_C] * dsf - k2s
+    pl = (p1 - abar * p2) / sc
+    z3 = pl - alpha2
+    x2dot_hat = (pl - th[TH_B] * x2 - th[TH_C] * sf + th[TH_D]) / th[TH_M]
+    alpha2_dt = th[TH_M] * (jd + k1 * ad) + k2s * (ad + k1 * vd)
+    alpha2_dot = da_dx1 * x2 + da_dx2 * x2dot_hat + alpha2_dt
+    xc = min(max(x1, -lim), lim)
+    v1 = vh1 + a1 * xc
+    v2 = vh2 - a2 * xc
+    fv = beta_n * (a1 / v1 + abar * a2 / v2) / sc
+    alpha3 = th[TH_BETA] * fv * x2 + alpha2_dot - z2 / w3 - k3s * z3
+    lam = 0.0
+    comp_term = 0.0
+    if leak:  # Lambda: PLbar' per unit theta_4f, beta_n 1e-12 (1/V1 + Abar/V2)(P1 - P2) / S_c
+        lam = beta_n * 1e-12 * (1.0 / v1 + abar / v2) * (p1 - p2) / sc
+        comp_term = comp_theta * lam
+    if alpha3 + comp_term >= 0.0:
+        d1, d2 = ps - p1, p2 - pr
+    else:
+        d1, d2 = p1 - pr, ps - p2
+    g = beta_n * kq_n * (math.sqrt(max(d1, MIN_DROP_PA)) / v1
+                         + abar * math.sqrt(max(d2, MIN_DROP_PA)) / v2) / sc
+    u_r = comp_term / (th[TH_Q] * g)
+    alpha3 += comp_term
+    u_free = alpha3 / (th[TH_Q] * g)
+    u = min(max(u_free, -1.0), 1.0)
+    saturated = u != u_free
+    adapted = adapt and not saturated
+    if adapted:
+        # discontinuous projection in discrete time: clip into [lower, upper]
+        tau0, tau1, tau2, tau3 = x2eq_dot * z2, x2 * z2, sf * z2, -z2
+        tau4, tau5 = w3 * fv * x2 * z3, -w3 * g * u * z3
+        for i, tv in ((0, tau0), (1, tau1), (2, tau2), (3, tau3), (4, tau4), (5, tau5)):
+            th_new[i] = min(max(th[i] - dt * gamma[i] * tv, lower[i]), upper[i])
+    out[O_U], out[O_Z1], out[O_Z2], out[O_Z3] = u, z1, z2, z3
+    out[O_A2], out[O_A3], out[O_UR], out[O_UN] = alpha2, alpha3, u_r, u_free - u_r
+    out[O_SAT] = 1.0 if saturated else 0.0
+    out[O_LAM] = lam
+    out[O_ADAPTED] = 1.0 if adapted else 0.0

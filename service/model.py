@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from service.config import ModelConfig
 
@@ -54,6 +55,8 @@ class ScaledModel:
         self.beta_n = cfg.bulk_modulus_pa.nominal
         self.kq_n = cfg.flow_gain_m3_per_s_sqrt_pa.nominal
         self.theta = self._theta_set()
+        self._consts = np.array((cfg.position_limit_m, self.vh1, self.vh2, self.a1, self.a2,
+                                 self.ps, self.pr, self.beta_n, self.kq_n))
 
     def _theta_set(self) -> ThetaSet:
         c = self.cfg
@@ -107,16 +110,34 @@ class ScaledModel:
         s2 = math.sqrt(max(d2, MIN_DROP_PA))
         return self.beta_n * self.kq_n * (s1 / v1 + self.abar * s2 / v2) / self.sc
 
-    def pressure_rates(self, theta: np.ndarray, x1_m: float, v: float, p1_pa: float,
-                       p2_pa: float, u: float) -> tuple[float, float]:
-        """(P1', P2') in Pa/s from seed eqs (2)-(5) with x_v = u, leakage neglected."""
-        v1, v2 = self.volumes(x1_m)
-        if u >= 0.0:
-            d1, d2 = self.ps - p1_pa, p2_pa - self.pr
-        else:
-            d1, d2 = p1_pa - self.pr, self.ps - p2_pa
-        q = theta[TH_Q] * self.kq_n * u
-        b = theta[TH_BETA]
-        dp1 = self.beta_n * (-b * self.a1 * v + q * math.sqrt(max(d1, 0.0))) / v1
-        dp2 = self.beta_n * (b * self.a2 * v - q * math.sqrt(max(d2, 0.0))) / v2
-        return dp1, dp2
+    def predict(self, theta: np.ndarray, x1_m: float, v: float, p1_pa: float, p2_pa: float,
+                u: float, accel: float, horizon_s: float,
+                leak: float = 0.0) -> tuple[float, float, float, float]:
+        """(x1, x2, P1, P2) ``horizon_s`` ahead (docs/controller.md, section D): constant
+        acceleration, and the pressure rates of seed eqs (2)-(5) with x_v = u and the
+        estimates theta (leakage neglected), plus an internal leakage term: ``leak`` =
+        beta_e C_tm [m^3/s] adds -leak (P1 - P2)/V1 to P1' and +leak (P1 - P2)/V2 to P2'."""
+        return _predict(self._consts, theta, x1_m, v, p1_pa, p2_pa, u, accel, horizon_s, leak)
+
+
+@njit(cache=True)
+def _predict(k: np.ndarray, th: np.ndarray, x1: float, v: float, p1: float, p2: float, u: float,
+             accel: float, t: float, leak: float) -> tuple[float, float, float, float]:
+    """Compiled body of :meth:`ScaledModel.predict`; k = (position limit, V_h1, V_h2, A1,
+    A2, Ps, Pr, beta_n, k_qn)."""
+    lim, vh1, vh2, a1, a2, ps, pr, beta_n, kq_n = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8]
+    xc = min(max(x1, -lim), lim)
+    v1 = vh1 + a1 * xc
+    v2 = vh2 - a2 * xc
+    if u >= 0.0:
+        d1, d2 = ps - p1, p2 - pr
+    else:
+        d1, d2 = p1 - pr, ps - p2
+    q = th[TH_Q] * kq_n * u
+    b = th[TH_BETA]
+    dp1 = beta_n * (-b * a1 * v + q * math.sqrt(max(d1, 0.0))) / v1
+    dp2 = beta_n * (b * a2 * v - q * math.sqrt(max(d2, 0.0))) / v2
+    ql = leak * (p1 - p2)
+    dp1 -= ql / v1
+    dp2 += ql / v2
+    return (x1 + t * v + 0.5 * t * t * accel, v + t * accel, p1 + t * dp1, p2 + t * dp2)

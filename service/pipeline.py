@@ -6,32 +6,32 @@ the same object without a bus. No clock, bus or file in here.
 """
 
 import logging
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import NamedTuple
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from dbc.codec import IsolatedFault
-    from service.config import ServiceConfig
-    from service.fdi.monitor import FdiStatus
-    from service.trajectory import TrajectoryPoint
+from dbc.codec import IsolatedFault
+from service.arc import ArcController
+from service.config import ServiceConfig
+from service.fdi.monitor import FaultMonitor, FdiStatus
+from service.model import ScaledModel
+from service.pid import PidController
+from service.trajectory import Trajectory, TrajectoryPoint
+from service.velocity import VelocityObserver
 
 log = logging.getLogger(__name__)
 
+_COMPONENT = frozenset({IsolatedFault.INTERNAL_LEAKAGE, IsolatedFault.CONTAMINATION_AIR,
+                        IsolatedFault.CONTAMINATION_WATER})
+# members bound once: a class attribute lookup on an Enum costs ~0.1 us, this is per sample
+_NONE = IsolatedFault.NONE
+_P_BIAS = (IsolatedFault.P1_SENSOR_BIAS, IsolatedFault.P2_SENSOR_BIAS)
+_DRIFT = IsolatedFault.POSITION_SENSOR_DRIFT
+_LEAK = IsolatedFault.INTERNAL_LEAKAGE
+_CONTAMINATION = (IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER)
 
-def _component_faults() -> frozenset["IsolatedFault"]:
-    from dbc.codec import IsolatedFault
 
-    return frozenset({IsolatedFault.INTERNAL_LEAKAGE, IsolatedFault.CONTAMINATION_AIR,
-                      IsolatedFault.CONTAMINATION_WATER})
-
-
-_COMPONENT = _component_faults()
-
-
-@dataclass(frozen=True, slots=True)
-class Measurement:
+class Measurement(NamedTuple):
     """One sensor sample as received (SI)."""
 
     position_m: float
@@ -39,8 +39,7 @@ class Measurement:
     p2_pa: float
 
 
-@dataclass(frozen=True, slots=True)
-class StepResult:
+class StepResult(NamedTuple):
     """What one pipeline step produced. ``command`` is the valve command in [-1, 1]."""
 
     command: float
@@ -50,19 +49,13 @@ class StepResult:
     z2_m_per_s: float = 0.0
     z3: float = 0.0
     saturated: bool = False
-    fault: "FdiStatus | None" = None
+    fault: FdiStatus | None = None
 
 
 class Pipeline:
     """Estimator + controller of the service, stepped once per sensor sample."""
 
-    def __init__(self, cfg: "ServiceConfig") -> None:
-        from service.arc import ArcController
-        from service.model import ScaledModel
-        from service.pid import PidController
-        from service.trajectory import Trajectory
-        from service.velocity import VelocityObserver
-
+    def __init__(self, cfg: ServiceConfig) -> None:
         self.cfg = cfg
         period = cfg.runtime.period_s
         self.model = ScaledModel(cfg.model, cfg.arc.pressure_scale_pa)
@@ -70,8 +63,6 @@ class Pipeline:
         self.observer = VelocityObserver(cfg.arc.velocity_observer_rad_per_s, period)
         self.arc = ArcController(self.model, cfg.arc, period) if cfg.controller == "arc" else None
         self.pid = PidController(cfg.pid, period) if cfg.controller == "pid" else None
-        from service.fdi.monitor import FaultMonitor
-
         self.monitor = FaultMonitor(cfg.fdi, cfg.model, period) if cfg.fdi.enabled else None
         self.samples = 0
         self._last_command = 0.0
@@ -86,14 +77,12 @@ class Pipeline:
         self.last_reference: TrajectoryPoint | None = None
 
     @property
-    def theta_hat(self) -> "np.ndarray":
+    def theta_hat(self) -> np.ndarray:
         return self.arc.theta_hat if self.arc is not None else self.model.theta.nominal
 
-    def _reference(self, t_s: float) -> "TrajectoryPoint":
+    def _reference(self, t_s: float) -> TrajectoryPoint:
         """The trajectory, or after a safe stop the position held at rest."""
         if self.safe_stop_position_m is not None:
-            from service.trajectory import TrajectoryPoint
-
             return TrajectoryPoint(self.safe_stop_position_m, 0.0, 0.0, 0.0)
         return self.trajectory.sample(t_s)
 
@@ -129,8 +118,6 @@ class Pipeline:
     def _bias_cleared(self, t_s: float) -> bool:
         """A corrected pressure bias that goes away shows as the opposite step on the same
         channel: withdraw the correction (estimates rolled back to before the step)."""
-        from dbc.codec import IsolatedFault
-
         mon, c, arc = self.monitor, self._sensor_correction, self.arc
         if mon is None or c is None or c[0] not in ("p1", "p2") or arc is None:
             return False
@@ -140,7 +127,7 @@ class Pipeline:
             arc.frozen = True
             return False
         j = mon.last_jump
-        fault = IsolatedFault.P1_SENSOR_BIAS if c[0] == "p1" else IsolatedFault.P2_SENSOR_BIAS
+        fault = _P_BIAS[0] if c[0] == "p1" else _P_BIAS[1]
         assert self.accommodation_started_s is not None
         cleared = (j is not None and j[0] is fault and j[2] > self.accommodation_started_s
                    and abs(j[1] + c[1]) < 0.3 * abs(c[1]))
@@ -158,14 +145,12 @@ class Pipeline:
         mon.last_jump = None
         return True
 
-    def _hold_adaptation(self, fault: "FdiStatus") -> None:
+    def _hold_adaptation(self, fault: FdiStatus) -> None:
         """What the adaptation learns between detection and isolation is the unknown fault.
         A sensor fault, once isolated, rolls the estimates back to their values at detection
         (a component fault keeps them: they absorbed part of it), docs/accommodation.md."""
-        from dbc.codec import IsolatedFault
-
         assert self.arc is not None
-        if fault.alarm and fault.isolated is IsolatedFault.NONE:
+        if fault.alarm and fault.isolated is _NONE:
             if self._theta_at_detection is None:
                 self._theta_at_detection = self.arc.theta_hat.copy()
             return
@@ -173,10 +158,8 @@ class Pipeline:
             self.arc.theta_hat = self._theta_at_detection
         self._theta_at_detection = None
 
-    def _accommodate(self, fault: "FdiStatus", t_s: float) -> None:
+    def _accommodate(self, fault: FdiStatus, t_s: float) -> None:
         """Start the fault-compensating control once a component fault is isolated."""
-        from dbc.codec import IsolatedFault
-
         acc = self.cfg.accommodation
         if not acc.enabled or self.arc is None:
             return
@@ -208,8 +191,10 @@ class Pipeline:
                                               self.cfg.fdi.hop_s / acc.identified_tau_s)
             return
         iso = fault.isolated
-        if iso in (IsolatedFault.P1_SENSOR_BIAS, IsolatedFault.P2_SENSOR_BIAS):
-            self._sensor_correction = ("p1" if iso is IsolatedFault.P1_SENSOR_BIAS else "p2",
+        if iso is _NONE:
+            return
+        if iso in _P_BIAS:
+            self._sensor_correction = ("p1" if iso is _P_BIAS[0] else "p2",
                                        fault.size, 0.0, t_s)
             if self.monitor is not None:  # the detectors see the corrected reading too
                 self.monitor.reset_residuals()
@@ -217,7 +202,7 @@ class Pipeline:
             self.accommodating = iso
             self.accommodation_started_s = t_s
             return
-        if (iso is IsolatedFault.POSITION_SENSOR_DRIFT and acc.position_drift
+        if (iso is _DRIFT and acc.position_drift
                 and self.monitor is not None):
             drift = self.monitor.drift_estimate()
             if drift is None:
@@ -234,7 +219,7 @@ class Pipeline:
             self.accommodating = iso
             self.accommodation_started_s = t_s
             return
-        if iso is IsolatedFault.INTERNAL_LEAKAGE and self.monitor is not None:
+        if iso is _LEAK and self.monitor is not None:
             if fault.size > acc.max_internal_leakage_m3_per_s_pa:
                 self._safe_stop(t_s, f"leakage {fault.size:.3g} beyond "
                                 f"{acc.max_internal_leakage_m3_per_s_pa:.3g} m^3/(s Pa)")
@@ -247,14 +232,14 @@ class Pipeline:
             self.arc.start_leakage_compensation(theta0, theta_max, acc.ramp_s,
                                                 (tb, tb * est.flow_gain_factor),
                                                 acc.identified_band)
-        elif iso in (IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER):
+        elif iso in _CONTAMINATION:
             b = self.cfg.model.bulk_modulus_pa
             f = acc.max_contamination_fraction
             if not b.min * (1.0 - f) <= fault.size <= b.max * (1.0 + f):
                 self._safe_stop(t_s, f"bulk modulus {fault.size:.3g} Pa beyond the tolerable range")
             kq = self.monitor.est.flow_gain_factor if self.monitor is not None else 1.0
             self.arc.start_contamination_compensation(
-                iso is IsolatedFault.CONTAMINATION_AIR, fault.size / self.model.beta_n, kq,
+                iso is _CONTAMINATION[0], fault.size / self.model.beta_n, kq,
                 acc.max_contamination_fraction, acc.ramp_s, acc.identified_band)
         else:
             return
@@ -292,17 +277,13 @@ class Pipeline:
                 # the command acts one period later (transport delay): control the predicted
                 # state at t + T (docs/controller.md, section D)
                 t_ = self.cfg.arc.prediction_horizon_s
-                th = self.arc.theta_hat
-                dp1, dp2 = self.model.pressure_rates(th, x1, x2, p1, p2, self._last_command)
                 comp = self.arc.compensation
+                leak = 0.0
                 if comp is not None and comp.kind in ("leakage", "withdraw-leakage"):
                     # the compensated leakage belongs in the prediction too
-                    v1, v2 = self.model.volumes(x1)
-                    q = comp.blend * comp.theta_f * self.model.beta_n * 1e-12 * (p1 - p2)
-                    dp1, dp2 = dp1 - q / v1, dp2 + q / v2
-                x1 = x1 + t_ * x2 + 0.5 * t_ * t_ * accel
-                x2 = x2 + t_ * accel
-                p1, p2 = p1 + t_ * dp1, p2 + t_ * dp2
+                    leak = comp.blend * comp.theta_f * self.model.beta_n * 1e-12
+                x1, x2, p1, p2 = self.model.predict(self.arc.theta_hat, x1, x2, p1, p2,
+                                                    self._last_command, accel, t_, leak)
                 ref_c = self.trajectory.sample(t_s + t_)
             out = self.arc.step(ref_c, x1, x2, p1, p2, periods)
             self._last_command = out.command

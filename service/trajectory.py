@@ -13,7 +13,7 @@ the ARC needs x_d and its first three derivatives (docs/controller.md).
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 from service.config_io import bounded
 
@@ -30,8 +30,7 @@ class TrajectoryConfig:
     dwell_s: float = bounded(1.0, ge=0.0)
 
 
-@dataclass(frozen=True, slots=True)
-class TrajectoryPoint:
+class TrajectoryPoint(NamedTuple):
     position_m: float
     velocity_m_per_s: float
     acceleration_m_per_s2: float

@@ -50,6 +50,25 @@ def test_model_matches_simulator_rhs(plant, model: ScaledModel, x1, x2, p1, p2, 
     assert pl_dot == pytest.approx(want, rel=3e-3, abs=1e-6 * (abs(want) + 1))
 
 
+@settings(max_examples=200, deadline=None)
+@given(x1=st.floats(-0.09, 0.09), x2=st.floats(-0.3, 0.3), p1=st.floats(0.5e6, 6.5e6),
+       p2=st.floats(0.5e6, 6.5e6), u=st.floats(-1.0, 1.0), leaky=st.booleans())
+def test_prediction_rates_match_simulator_rhs(plant, model: ScaledModel, x1, x2, p1, p2, u,
+                                              leaky) -> None:
+    """The delay prediction's pressure rates are the plant's (nominal, x_v = u), internal
+    leakage included when it is passed."""
+    ctm = 3e-12 if leaky else 0.0
+    h = dataclasses.replace(plant.hydraulics, internal_leakage_m3_per_s_pa=ctm)
+    p = to_array(dataclasses.replace(plant, hydraulics=h))
+    _, acc, dp1, dp2, _, _ = rhs(x1, x2, p1, p2, u, 0.0, u, 0.0, p)
+    th = model.theta.nominal
+    t = 1e-3
+    y1, y2, q1, q2 = model.predict(th, x1, x2, p1, p2, u, acc, t, model.beta_n * ctm)
+    assert y2 == pytest.approx(x2 + t * acc) and y1 == pytest.approx(x1 + t * x2 + 0.5 * t * t * acc)
+    for got, want in (((q1 - p1) / t, dp1), ((q2 - p2) / t, dp2)):
+        assert got == pytest.approx(want, rel=3e-3, abs=1e-6 * (abs(want) + 1))
+
+
 def _ref(t: float) -> TrajectoryPoint:
     return Trajectory(TrajectoryConfig(taper_s=0.0)).sample(t)
 
@@ -109,6 +128,51 @@ def test_command_sign_follows_alpha3_and_is_continuous(cfg: ServiceConfig, model
         us.append(out.command)
         assert math.copysign(1.0, out.command) == math.copysign(1.0, out.alpha3) or out.command == 0
     assert np.max(np.abs(np.diff(us))) < 2e-3  # smooth through the land switch
+
+
+@settings(max_examples=300, deadline=None)
+@given(x1=st.floats(-0.09, 0.09), x2=st.floats(-0.3, 0.3), p1=st.floats(0.2e6, 6.8e6),
+       p2=st.floats(0.2e6, 6.8e6), t=st.floats(0.0, 4.0), frac=st.lists(
+           st.floats(0.0, 1.0), min_size=6, max_size=6), leak=st.floats(0.0, 20.0))
+def test_compiled_step_is_the_checked_control_law(cfg, model, x1, x2, p1, p2, t, frac,
+                                                  leak) -> None:
+    """ArcController.step (compiled) against C1-C6 written with the Python terms whose
+    derivatives the tests above check: z's, alpha's, command, u_Ra and the projected
+    gradient update."""
+    arc = ArcController(model, cfg.arc, cfg.runtime.period_s)
+    lo, hi = model.theta.lower, model.theta.upper
+    th = lo + np.array(frac) * (hi - lo)
+    arc.theta_hat = th.copy()
+    if leak > 0.0:
+        arc.start_leakage_compensation(leak, 50.0, 0.0)
+        arc.compensation.blend = 1.0  # type: ignore[union-attr]
+        arc.compensation.blend_step = 0.0  # type: ignore[union-attr]
+    ref = Trajectory(cfg.trajectory).sample(t)
+    out = arc.step(ref, x1, x2, p1, p2, 1)
+    c = cfg.arc
+    z1, z2, x2eq_dot, alpha2, da1, da2 = arc.alpha2_terms(ref, x1, x2, th)
+    pl = model.load_pressure(p1, p2)
+    z3 = pl - alpha2
+    alpha2_dot = da1 * x2 + da2 * model.acceleration(th, pl, x2) + arc.alpha2_dt(ref, th)
+    fv = model.f_v(x1)
+    alpha3 = th[TH_BETA] * fv * x2 + alpha2_dot - z2 / c.w3 - c.k3s * z3
+    v1, v2 = model.volumes(x1)
+    lam = model.beta_n * 1e-12 * (1.0 / v1 + model.abar / v2) * (p1 - p2) / model.sc
+    alpha3 += leak * lam
+    g = model.flow_gain(x1, p1, p2, alpha3 >= 0.0)
+    u_free = alpha3 / (th[TH_Q] * g)
+    u = min(max(u_free, -1.0), 1.0)
+    for got, want in ((out.z1, z1), (out.z2, z2), (out.z3, z3), (out.alpha2, alpha2),
+                      (out.alpha3, alpha3), (out.command, u), (arc.u_r, leak * lam / (th[TH_Q] * g))):
+        assert got == pytest.approx(want, rel=1e-9, abs=1e-12)
+    if u == u_free:
+        sf, _ = model.friction_shape(x2)
+        tau = np.array((x2eq_dot * z2, x2 * z2, sf * z2, -z2, c.w3 * fv * x2 * z3,
+                        -c.w3 * g * u * z3))
+        want_th = np.clip(th - cfg.runtime.period_s * np.array(c.adaptation_rates) * tau, lo, hi)
+        np.testing.assert_allclose(arc.theta_hat, want_th, rtol=1e-12, atol=1e-15)
+    else:  # saturated: adaptation held
+        np.testing.assert_array_equal(arc.theta_hat, th)
 
 
 @settings(max_examples=300, deadline=None)

@@ -17,87 +17,104 @@ Persistence: an alarm needs |r| > threshold for ``persistence`` consecutive samp
 """
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+
+from service.model import MIN_DROP_PA
+
+# fields of one channel's state (a row of float64): the reconstruction x_hat, the residual
+# r = x_hat - y, the innovation y - x_hat and its change since the last sample (``jump``),
+# the bound rho, the threshold rho + noise band, the samples over it, and the alarm (0/1)
+EST, RES, INNOV, JUMP, RHO, THR, OVER, ALARM = range(8)
+N_FIELDS = 8
 
 
-@dataclass(slots=True)
-class ChannelState:
-    estimate: float = math.nan
-    residual: float = 0.0
-    innovation: float = 0.0
-    jump: float = 0.0
-    rho: float = 0.0
-    threshold: float = 0.0
-    over: int = 0
-    alarm: bool = False
+def fresh(*shape: int) -> np.ndarray:
+    """State of reconstructions not started yet (the first sample initialises them)."""
+    s = np.zeros((*shape, N_FIELDS))
+    s[..., EST] = math.nan
+    return s
 
 
-class PressureReconstruction:
-    """ARSR of P1 and P2 with residual thresholds (one variant: adaptive or fixed)."""
-
-    def __init__(self, gain_per_s: float, period_s: float, noise_band_pa: float,
-                 persistence: int) -> None:
-        self.k = gain_per_s
-        self.period_s = period_s
-        self.decay = math.exp(-gain_per_s * period_s)
-        self.noise_band = noise_band_pa
-        self.persistence = persistence
-        self.ch = (ChannelState(), ChannelState())
-
-    def reset(self) -> None:
-        self.ch = (ChannelState(), ChannelState())
-
-    def step(self, meas: tuple[float, float], rates: tuple[float, float],
-             bounds: tuple[float, float]) -> tuple[ChannelState, ChannelState]:
-        """One sample: measured (P1, P2) [Pa], model rates [Pa/s], rate-error bounds [Pa/s]."""
-        t, k = self.period_s, self.k
-        for c, y, rate, ebar in zip(self.ch, meas, rates, bounds, strict=True):
-            if math.isnan(c.estimate):
-                c.estimate = y
-                c.rho = 0.0
-            innovation = y - c.estimate
-            c.jump = innovation - c.innovation
-            c.innovation = innovation
-            c.residual = -innovation
-            c.threshold = c.rho + self.noise_band
-            c.over = c.over + 1 if abs(c.residual) > c.threshold else 0
-            c.alarm = c.over >= self.persistence
-            # propagate to the next sample: x_hat' = k (y - x_hat) + rate
-            c.estimate += t * (k * innovation + rate)
-            c.rho = self.decay * c.rho + (1.0 - self.decay) / k * ebar
-        return self.ch
+def gains(gain_per_s: float, period_s: float, noise_band: float, persistence: int) -> np.ndarray:
+    """The constants of one kind of channel: (T, k, exp(-k T), noise band, persistence)."""
+    return np.array((period_s, gain_per_s, math.exp(-gain_per_s * period_s), noise_band,
+                     float(persistence)))
 
 
-class VelocityReconstruction:
-    """ARSR of the velocity (seed eq. 16): v_hat' = k (v - v_hat) + a_model, with the
-    observer's velocity as the 'measured' x2 and a_model from the force equation."""
+@njit(cache=True)
+def channel_step(c: np.ndarray, y: float, rate: float, ebar: float, g: np.ndarray) -> bool:
+    """One sample of one channel: residual and threshold now, then x_hat' = k (y - x_hat) +
+    rate and rho' = -k rho + ebar propagated over one period (rho exactly, ebar held).
+    Returns the alarm (``persistence`` samples in a row over the threshold)."""
+    t, k, decay, noise, persistence = g[0], g[1], g[2], g[3], g[4]
+    if math.isnan(c[EST]):
+        c[EST] = y
+        c[RHO] = 0.0
+    innovation = y - c[EST]
+    c[JUMP] = innovation - c[INNOV]
+    c[INNOV] = innovation
+    c[RES] = -innovation
+    c[THR] = c[RHO] + noise
+    c[OVER] = c[OVER] + 1.0 if abs(c[RES]) > c[THR] else 0.0
+    alarm = c[OVER] >= persistence
+    c[ALARM] = 1.0 if alarm else 0.0
+    c[EST] += t * (k * innovation + rate)
+    c[RHO] = decay * c[RHO] + (1.0 - decay) / k * ebar
+    return bool(alarm)
 
-    def __init__(self, gain_per_s: float, period_s: float, noise_band: float,
-                 persistence: int) -> None:
-        self.k = gain_per_s
-        self.period_s = period_s
-        self.decay = math.exp(-gain_per_s * period_s)
-        self.noise_band = noise_band
-        self.persistence = persistence
-        self.ch = ChannelState()
 
-    def reset(self) -> None:
-        self.ch = ChannelState()
+# model constants of :func:`residuals_step`
+(M_A1, M_A2, M_VH1, M_VH2, M_PS, M_PR, M_BM, M_C1, M_C2, M_MASS, M_B, M_FC, M_VC, M_DM,
+ M_DB, M_DC, M_MMIN) = range(17)
+N_MODEL = 17
 
-    def step(self, v: float, accel: float, bound: float) -> ChannelState:
-        c = self.ch
-        if math.isnan(c.estimate):
-            c.estimate = v
-        innovation = v - c.estimate
-        c.residual = -innovation
-        c.threshold = c.rho + self.noise_band
-        c.over = c.over + 1 if abs(c.residual) > c.threshold else 0
-        c.alarm = c.over >= self.persistence
-        c.estimate += self.period_s * (self.k * innovation + accel)
-        c.rho = self.decay * c.rho + (1.0 - self.decay) / self.k * bound
-        return c
+
+@njit(cache=True)
+def residuals_step(x: float, p1: float, p2: float, v: float, xv: float, mc: np.ndarray,
+                   coef: np.ndarray, pstate: np.ndarray, vstate: np.ndarray, pg: np.ndarray,
+                   vg: np.ndarray) -> int:
+    """All variants' reconstructions for one sample (P1, P2 and the velocity).
+
+    ``coef[i]`` = (beta, k_q, C_tm, C_em1, C_em2, w_beta, w_q, w_ctm, w_cem1, w_cem2) of
+    variant i; ``pstate`` (variants, 2, N_FIELDS), ``vstate`` (variants, N_FIELDS).
+    Returns a bit mask: bit 2i the pressure alarm of variant i, bit 2i+1 its velocity alarm.
+    """
+    a1, a2, pr = mc[M_A1], mc[M_A2], mc[M_PR]
+    v1 = mc[M_VH1] + a1 * x
+    v2 = mc[M_VH2] - a2 * x
+    if xv >= 0.0:
+        d1, d2 = mc[M_PS] - p1, p2 - pr
+    else:
+        d1, d2 = p1 - pr, mc[M_PS] - p2
+    s1 = math.sqrt(max(d1, MIN_DROP_PA))
+    s2 = math.sqrt(max(d2, MIN_DROP_PA))
+    dp = p1 - p2
+    # the velocity channel: nominal force equation and the bound of its error
+    fp = a1 * p1 - a2 * p2
+    accel = (fp - mc[M_B] * v - mc[M_FC] * math.tanh(v / mc[M_VC])) / mc[M_MASS]
+    accel_bound = mc[M_DM] * abs(fp) / mc[M_MASS] + (mc[M_DB] * abs(v) + mc[M_DC]) / mc[M_MMIN]
+    bm = mc[M_BM]
+    flags = 0
+    for i in range(coef.shape[0]):
+        beta, kq, ctm, cem1, cem2 = coef[i, 0], coef[i, 1], coef[i, 2], coef[i, 3], coef[i, 4]
+        wb, wq, wl, we1, we2 = coef[i, 5], coef[i, 6], coef[i, 7], coef[i, 8], coef[i, 9]
+        q1 = kq * xv * s1
+        q2 = kq * xv * s2
+        r1 = beta / v1 * (-a1 * v + q1 - ctm * dp - cem1 * (p1 - pr))
+        r2 = beta / v2 * (a2 * v - q2 + ctm * dp - cem2 * (p2 - pr))
+        base1 = wb * beta * (a1 * abs(v) + abs(q1)) + wq * beta * abs(q1) + bm * (
+            wl * abs(dp) + we1 * abs(p1 - pr)) + mc[M_C1]
+        base2 = wb * beta * (a2 * abs(v) + abs(q2)) + wq * beta * abs(q2) + bm * (
+            wl * abs(dp) + we2 * abs(p2 - pr)) + mc[M_C2]
+        alarm1 = channel_step(pstate[i, 0], p1, r1, base1 / v1, pg)
+        alarm2 = channel_step(pstate[i, 1], p2, r2, base2 / v2, pg)
+        if alarm1 or alarm2:
+            flags |= 1 << (2 * i)
+        if channel_step(vstate[i], v, accel, accel_bound, vg):
+            flags |= 1 << (2 * i + 1)
+    return flags
 
 
 def widths(lower: np.ndarray, upper: np.ndarray, nominal: np.ndarray) -> np.ndarray:

@@ -131,20 +131,24 @@ class WindowedLeastSquares:
         self._held: dict[str, Fit] = {}
         self._z_a = _unit(G.C_ZA)
         self._z_m = _unit(G.C_ZM)
-        self._force_cols = [G.C_ZM, G.C_MM, G.C_BM, G.C_CM, G.C_DM]
+        self._force_idx = np.array([G.C_ZM, G.C_MM, G.C_BM, G.C_CM, G.C_DM])
 
     def push(self, row: np.ndarray, t_s: float) -> WindowResult | None:
         self.buf[self.count % self.force_window] = row
         self.count += 1
         if self.count < self.force_window or self.count % self.hop:
             return None
-        k = self.count % self.force_window
-        idx = (np.arange(k - self.window, k)) % self.force_window
-        short = self.buf[idx]
-        bf = self.buf[:, self._force_cols]
+        k = self.count % self.force_window  # the oldest row (the next to be overwritten)
+        if k >= self.window:  # the newest ``window`` rows, as one or two contiguous blocks
+            short = self.buf[k - self.window:k]
+            g = short.T @ short
+        else:
+            a, b = self.buf[:k], self.buf[k - self.window:]
+            g = a.T @ a + b.T @ b
+        bf = self.buf[:, self._force_idx]
         gf = np.zeros((G.N_COLS, G.N_COLS))
-        gf[np.ix_(self._force_cols, self._force_cols)] = bf.T @ bf
-        res = self._solve(short.T @ short, self.window, gf, self.force_window, t_s)
+        gf[np.ix_(self._force_idx, self._force_idx)] = bf.T @ bf
+        res = self._solve(g, self.window, gf, self.force_window, t_s)
         self.last = res
         return res
 
@@ -207,3 +211,4 @@ class WindowedLeastSquares:
                   "updated")
         self._held["chambers"] = fit
         return fit
+

@@ -17,8 +17,8 @@ import numpy as np
 
 from dbc.codec import DetectedClass, IsolatedFault
 from service.config import FdiConfig, ModelConfig
+from service.fdi import arsr as A
 from service.fdi import regressors as G
-from service.fdi.arsr import ChannelState, PressureReconstruction, VelocityReconstruction
 from service.fdi.bls import HYPOTHESES, WindowedLeastSquares, WindowResult
 from service.fdi.sensors import DriftCheck, StuckCheck
 
@@ -45,6 +45,8 @@ STUCK = (IsolatedFault.POSITION_SENSOR_STUCK, IsolatedFault.P1_SENSOR_STUCK,
          IsolatedFault.P2_SENSOR_STUCK)
 #: a leakage is significant but which one is not settled yet (detect, do not isolate)
 LEAK_PENDING = IsolatedFault.UNKNOWN
+_NONE = IsolatedFault.NONE
+_DRIFT = IsolatedFault.POSITION_SENSOR_DRIFT
 LEAK_FAULT = {"I": IsolatedFault.INTERNAL_LEAKAGE, "E1": IsolatedFault.EXTERNAL_LEAKAGE_1,
               "E2": IsolatedFault.EXTERNAL_LEAKAGE_2}
 
@@ -142,13 +144,13 @@ class FaultMonitor:
                                         (self.a1, self.a2))
         # the service runs the variant it reports; evaluation runs both side by side
         self.variants = ("adaptive", "fixed") if fdi.compare_variants else (fdi.variant,)
-        self.arsr = {v: PressureReconstruction(fdi.arsr_gain_per_s, period_s,
-                                               fdi.pressure_noise_band_pa, fdi.persistence_samples)
-                     for v in self.variants}
-        self.varsr = {v: VelocityReconstruction(fdi.velocity_arsr_gain_per_s, period_s,
-                                                fdi.velocity_noise_band_m_per_s,
-                                                fdi.persistence_samples)
-                      for v in self.variants}
+        # the reconstructions of all variants: P1, P2 and the velocity (service/fdi/arsr.py)
+        self.pstate = A.fresh(len(self.variants), 2)
+        self.vstate = A.fresh(len(self.variants))
+        self._pgains = A.gains(fdi.arsr_gain_per_s, period_s, fdi.pressure_noise_band_pa,
+                               fdi.persistence_samples)
+        self._vgains = A.gains(fdi.velocity_arsr_gain_per_s, period_s,
+                               fdi.velocity_noise_band_m_per_s, fdi.persistence_samples)
         self.decision = {v: Decision(fdi.isolation_timeout_s) for v in self.variants}
         self.stuck = StuckCheck(fdi.stuck_samples)
         self.drift = tuple(DriftCheck(_samples(fdi.drift_window_s, period_s),
@@ -178,8 +180,26 @@ class FaultMonitor:
         beta_max = model.bulk_modulus_pa.max
         dq = model.flow_uncertainty_fraction * self.kq_n * math.sqrt(model.rated_pressure_drop_pa)
         ev = fdi.velocity_error_bound_m_per_s
-        self._bound_consts = (beta_max, beta_max * (dq + self.a1 * ev), beta_max * (dq + self.a2 * ev))
-        self._coef = {v: self._variant_coefficients(v) for v in self.variants}
+        mm, bv = model.mass_kg, model.viscous_damping_n_s_per_m
+        mc = np.zeros(A.N_MODEL)
+        mc[[A.M_A1, A.M_A2, A.M_VH1, A.M_VH2, A.M_PS, A.M_PR]] = (
+            self.a1, self.a2, model.volume_head_m3, model.volume_rod_m3,
+            model.supply_pressure_pa, model.return_pressure_pa)
+        mc[[A.M_BM, A.M_C1, A.M_C2]] = (beta_max, beta_max * (dq + self.a1 * ev),
+                                        beta_max * (dq + self.a2 * ev))
+        # velocity channel: nominal force equation, and the bound of its error from the sets
+        mc[[A.M_MASS, A.M_B, A.M_FC, A.M_VC]] = (
+            mm.nominal, bv.nominal, model.coulomb_friction_n.nominal,
+            model.coulomb_smoothing_m_per_s)
+        mc[A.M_DM] = max(mm.max - mm.nominal, mm.nominal - mm.min) / mm.min
+        mc[A.M_DB] = bv.max - bv.min
+        mc[A.M_DC] = (model.coulomb_friction_n.max + max(abs(model.lumped_force_n.min),
+                                                         abs(model.lumped_force_n.max))
+                      + model.force_uncertainty_n)
+        mc[A.M_MMIN] = mm.min
+        self._model_consts = mc
+        self._coef = np.array([self._variant_coefficients(v) for v in self.variants])
+        self._row = np.zeros(G.N_COLS)
 
     # --- parameter state -------------------------------------------------------------
     def _widths(self, variant: str) -> tuple[float, float, float, float, float]:
@@ -233,7 +253,7 @@ class FaultMonitor:
             e.damping_n_s_per_m = fo.theta[1] * mm.viscous_damping_n_s_per_m.nominal
             e.coulomb_n = fo.theta[2] * mm.coulomb_friction_n.nominal
             e.force_n = fo.theta[3] * 100.0
-        self._coef = {v: self._variant_coefficients(v) for v in self.variants}
+        self._coef[:] = [self._variant_coefficients(v) for v in self.variants]
         suspected = self._drift_since is not None or self.alarmed
         if (ch.updated and ch.lambda_min >= self.bls_pe["chambers"] and w.leak["I"].updated
                 and not suspected):  # the slow estimates must not absorb a fault
@@ -321,7 +341,7 @@ class FaultMonitor:
     def step(self, t_s: float, x: float, p1: float, p2: float, v: float, u_applied: float) -> None:
         self.samples += 1
         xv = self.spool.step(u_applied)
-        row = self.builder.update(x, p1, p2, v, xv)
+        row = self.builder.update(x, p1, p2, v, xv, self._row)
         w = self.bls.push(row, t_s)
         if w is not None:
             for name, reason in w.decisions.items():
@@ -349,53 +369,38 @@ class FaultMonitor:
             ctm, cem1, cem2 = m.internal_leakage_m3_per_s_pa.nominal, 0.0, 0.0
         return (beta, kq, ctm, cem1, cem2, *self._widths(variant))
 
-    def _rates_and_bounds(self, coef: tuple[float, ...], x: float, p1: float, p2: float,
-                          v: float, xv: float) -> tuple[tuple[float, float], tuple[float, float]]:
-        """Model rates of P1, P2 (ARSR drive) and the bounds of their errors, Pa/s."""
-        beta, kq, ctm, cem1, cem2, wb, wq, wl, we1, we2 = coef
-        m, a1, a2 = self.m, self.a1, self.a2
-        v1 = m.volume_head_m3 + a1 * x
-        v2 = m.volume_rod_m3 - a2 * x
-        s1, s2 = G.flow_roots(xv, p1, p2, m.supply_pressure_pa, m.return_pressure_pa)
-        dp = p1 - p2
-        pr = m.return_pressure_pa
-        q1 = kq * xv * s1
-        q2 = kq * xv * s2
-        r1 = beta / v1 * (-a1 * v + q1 - ctm * dp - cem1 * (p1 - pr))
-        r2 = beta / v2 * (a2 * v - q2 + ctm * dp - cem2 * (p2 - pr))
-        bm, const1, const2 = self._bound_consts
-        base1 = wb * beta * (a1 * abs(v) + abs(q1)) + wq * beta * abs(q1) + bm * (
-            wl * abs(dp) + we1 * abs(p1 - pr)) + const1
-        base2 = wb * beta * (a2 * abs(v) + abs(q2)) + wq * beta * abs(q2) + bm * (
-            wl * abs(dp) + we2 * abs(p2 - pr)) + const2
-        return (r1, r2), (base1 / v1, base2 / v2)
-
     def _residuals(self, t_s: float, x: float, p1: float, p2: float, v: float, xv: float) -> None:
-        accel = self._accel(p1, p2, v)
-        accel_bound = self._accel_bound(p1, p2, v)
-        for variant, arsr in self.arsr.items():
-            rates, bounds = self._rates_and_bounds(self._coef[variant], x, p1, p2, v, xv)
-            ch1, ch2 = arsr.step((p1, p2), rates, bounds)
-            d = self.decision[variant]
-            if ch1.alarm or ch2.alarm:
-                d.detect(t_s)
-            if variant == self.variants[0]:
-                self._jump_check(t_s, ch1, ch2)
-            if self.varsr[variant].step(v, accel, accel_bound).alarm:
-                d.detect(t_s)
+        flags = A.residuals_step(x, p1, p2, v, xv, self._model_consts, self._coef, self.pstate,
+                                 self.vstate, self._pgains, self._vgains)
+        if flags:
+            for i, variant in enumerate(self.variants):
+                if (flags >> (2 * i)) & 3:
+                    self.decision[variant].detect(t_s)
+        self._jump_check(t_s)
 
-    def _jump_check(self, t_s: float, ch1: ChannelState, ch2: ChannelState) -> None:
-        """A step in one pressure reading only: that sensor's bias (size = the jump).
+    def channels(self, variant: str) -> tuple[float, float, bool, float, float, bool,
+                                                float, float, bool]:
+        """(residual, threshold, alarm) of P1, P2 and the velocity of one variant."""
+        i = self.variants.index(variant)
+        c1, c2, cv = self.pstate[i, 0], self.pstate[i, 1], self.vstate[i]
+        return (float(c1[A.RES]), float(c1[A.THR]), bool(c1[A.ALARM]), float(c2[A.RES]),
+                float(c2[A.THR]), bool(c2[A.ALARM]), float(cv[A.RES]), float(cv[A.THR]),
+                bool(cv[A.ALARM]))
+
+    def _jump_check(self, t_s: float) -> None:
+        """A step in one pressure reading only: that sensor's bias (size = the jump), seen
+        in the first variant's reconstructions.
 
         Confirmed over ``jump_confirm_s``: the other channel's residual must stay inside
         its threshold and the stepping channel must not keep stepping (a contamination
         makes both channels' innovations grow, sample after sample)."""
         c = self.cfg
-        chans = (ch1, ch2)
+        chans = self.pstate[0]
         if self._jump is not None:
             idx, fault, size, since = self._jump
             me, other = chans[idx], chans[1 - idx]
-            if abs(other.residual) > other.threshold or abs(me.jump) > c.jump_other_ratio * abs(size):
+            if (abs(other[A.RES]) > other[A.THR]
+                    or abs(me[A.JUMP]) > c.jump_other_ratio * abs(size)):
                 self._jump = None
             elif t_s - since >= c.jump_confirm_s:
                 for d in self.decision.values():
@@ -403,29 +408,14 @@ class FaultMonitor:
                 self.last_jump = (fault, size, t_s)
                 self._jump = None
             return
-        for idx, fault in ((0, IsolatedFault.P1_SENSOR_BIAS), (1, IsolatedFault.P2_SENSOR_BIAS)):
-            me, other = chans[idx], chans[1 - idx]
-            if abs(me.jump) > c.jump_threshold_pa and abs(other.jump) < c.jump_other_ratio * abs(me.jump):
+        j1, j2 = float(chans[0, A.JUMP]), float(chans[1, A.JUMP])
+        for idx, fault, mine, others in ((0, IsolatedFault.P1_SENSOR_BIAS, j1, j2),
+                                          (1, IsolatedFault.P2_SENSOR_BIAS, j2, j1)):
+            if abs(mine) > c.jump_threshold_pa and abs(others) < c.jump_other_ratio * abs(mine):
                 for d in self.decision.values():
                     d.detect(t_s)
-                self._jump = (idx, fault, me.jump, t_s)
+                self._jump = (idx, fault, mine, t_s)
                 return
-
-    def _accel(self, p1: float, p2: float, v: float) -> float:
-        m = self.m
-        mass = m.mass_kg.nominal
-        f = self.a1 * p1 - self.a2 * p2 - m.viscous_damping_n_s_per_m.nominal * v - (
-            m.coulomb_friction_n.nominal * math.tanh(v / m.coulomb_smoothing_m_per_s))
-        return f / mass
-
-    def _accel_bound(self, p1: float, p2: float, v: float) -> float:
-        m = self.m
-        f = abs(self.a1 * p1 - self.a2 * p2)
-        dm = max(m.mass_kg.max - m.mass_kg.nominal, m.mass_kg.nominal - m.mass_kg.min) / m.mass_kg.min
-        db = (m.viscous_damping_n_s_per_m.max - m.viscous_damping_n_s_per_m.min) * abs(v)
-        dc = m.coulomb_friction_n.max
-        dn = max(abs(m.lumped_force_n.min), abs(m.lumped_force_n.max))
-        return dm * f / m.mass_kg.nominal + (db + dc + dn + m.force_uncertainty_n) / m.mass_kg.min
 
     def _sensor_checks(self, t_s: float, x: float, p1: float, p2: float, v: float,
                        row: np.ndarray) -> None:
@@ -440,14 +430,15 @@ class FaultMonitor:
             return
         # slow (5 s) averages of the estimates: a sudden drift is not absorbed by them
         th_b, th_q, c_i = self._slow
-        model1 = th_b * row[G.C_BB1] + th_q * row[G.C_QB1] + c_i * row[G.C_DB1]
-        model2 = th_b * row[G.C_BB2] + th_q * row[G.C_QB2] + c_i * row[G.C_DB2]
-        r1 = (row[G.C_ZB1] - model1) / (th_b * self.beta_n * self.a1)
-        r2 = -(row[G.C_ZB2] - model2) / (th_b * self.beta_n * self.a2)
+        r = row.tolist()  # Python floats: scalar arithmetic on numpy scalars is slower
+        model1 = th_b * r[G.C_BB1] + th_q * r[G.C_QB1] + c_i * r[G.C_DB1]
+        model2 = th_b * r[G.C_BB2] + th_q * r[G.C_QB2] + c_i * r[G.C_DB2]
+        r1 = (r[G.C_ZB1] - model1) / (th_b * self.beta_n * self.a1)
+        r2 = -(r[G.C_ZB2] - model2) / (th_b * self.beta_n * self.a2)
         # a drifting position reading biases both chambers' velocity alike; a leakage
         # biases them with opposite signs (docs/fdi.md, signature table)
         m1, m2 = self.drift[0].step(r1), self.drift[1].step(r2)
-        quiet = self._candidate is IsolatedFault.NONE and not self.alarmed
+        quiet = self._candidate is _NONE and not self.alarmed
         lim = self.cfg.drift_threshold_m_per_s
         if m1 is not None and m2 is not None and max(abs(m1), abs(m2)) > 0.5 * lim:
             quiet = False  # a drift building up must not be learnt as baseline
@@ -459,7 +450,7 @@ class FaultMonitor:
         mean = 0.5 * (m1 + m2)
         self.drift_mean = mean
         consistent = min(abs(m1), abs(m2)) > lim and m1 * m2 > 0 and abs(m1 - m2) < 0.5 * abs(mean)
-        if not consistent or self._candidate is not IsolatedFault.NONE:
+        if not consistent or self._candidate is not _NONE:
             self._drift_since = None
             if not consistent and quiet:
                 for dc in self.drift:
@@ -469,11 +460,11 @@ class FaultMonitor:
             self._drift_since = t_s
         if t_s - self._drift_since >= self.cfg.drift_confirm_s:
             for d in self.decision.values():
-                if d.status.isolated is IsolatedFault.POSITION_SENSOR_DRIFT:
+                if d.status.isolated is _DRIFT:
                     continue  # keep the size identified at isolation (the reading may be
                     # corrected since: what is left is not the drift)
                 d.detect(t_s)
-                d.isolate(t_s, IsolatedFault.POSITION_SENSOR_DRIFT, mean)
+                d.isolate(t_s, _DRIFT, mean)
 
     @property
     def alarmed(self) -> bool:
@@ -529,10 +520,8 @@ class FaultMonitor:
 
     def reset_residuals(self) -> None:
         """Restart the state reconstructions (after a sensor reading was corrected)."""
-        for a in self.arsr.values():
-            a.reset()
-        for va in self.varsr.values():
-            va.reset()
+        self.pstate[:] = A.fresh(*self.pstate.shape[:-1])
+        self.vstate[:] = A.fresh(*self.vstate.shape[:-1])
 
     def status(self, variant: str = "adaptive") -> FdiStatus:
         return self.decision[variant].status

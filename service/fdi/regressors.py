@@ -20,6 +20,7 @@ commands the service sent).
 import math
 
 import numpy as np
+from numba import njit
 
 from service.model import MIN_DROP_PA
 
@@ -29,6 +30,7 @@ from service.model import MIN_DROP_PA
 N_RAW = 20
 # second filter stage (H^2) applies to these raw columns
 SECOND = (R_F, R_X, R_SF, R_ONE)
+N_SECOND = len(SECOND)
 
 
 class SpoolModel:
@@ -63,30 +65,6 @@ def flow_roots(xv: float, p1: float, p2: float, ps: float, pr: float) -> tuple[f
     return math.sqrt(max(d1, MIN_DROP_PA)), math.sqrt(max(d2, MIN_DROP_PA))
 
 
-class FilterBank:
-    """First-order filters over all raw columns and a second stage over SECOND."""
-
-    def __init__(self, lam_rad_per_s: float, period_s: float) -> None:
-        self.lam = lam_rad_per_s
-        self.a = math.exp(-lam_rad_per_s * period_s)
-        self.h1 = np.zeros(N_RAW)
-        self.h2 = np.zeros(len(SECOND))
-        self.started = False
-        self._second = np.array(SECOND)
-
-    def update(self, raw: np.ndarray) -> None:
-        if not self.started:
-            self.h1[:] = raw
-            self.h2[:] = raw[self._second]
-            self.started = True
-            return
-        a = self.a
-        self.h1 *= a
-        self.h1 += (1.0 - a) * raw
-        self.h2 *= a
-        self.h2 += (1.0 - a) * self.h1[self._second]
-
-
 # stored row columns (one row per sample; see module doc)
 (C_ZA, C_QA, C_E1A, C_E2A, C_ZB1, C_BB1, C_QB1, C_DB1, C_PB1, C_ZB2, C_BB2, C_QB2, C_DB2, C_PB2,
  C_ZM, C_MM, C_BM, C_CM, C_DM, C_IA) = range(20)
@@ -102,14 +80,18 @@ class RegressorBuilder:
                  force_scale_n: float, vc: float, lam: float, period_s: float) -> None:
         self.a1, self.a2, self.vh1, self.vh2, self.ps, self.pr = a1, a2, vh1, vh2, ps, pr
         self.vc = vc
-        self.bank = FilterBank(lam, period_s)
         self.lam = lam
+        # filter bank state: first stage over all raw columns, second over SECOND
+        self.h1 = np.zeros(N_RAW)
+        self.h2 = np.zeros(N_SECOND)
+        self._started = np.zeros(1)
+        self._consts = np.array((a1, a2, vh1, vh2, ps, pr, vc, math.exp(-lam * period_s)))
         self.sq = beta_n * kq_n
         self.sl = beta_n * LEAK_SCALE
         self.sb = beta_n
         self.sm, self.sbm, self.scm, self.sdm = mass_n, damping_n, coulomb_n, force_scale_n
         self._m = self._row_matrix()
-        self._stack = np.zeros(2 * N_RAW + len(SECOND))
+        self._stack = np.zeros(2 * N_RAW + N_SECOND)
 
     def _row_matrix(self) -> np.ndarray:
         """Row = M @ [raw, H raw, H^2 raw(SECOND)]: every stored term is linear in these."""
@@ -142,22 +124,75 @@ class RegressorBuilder:
         m[C_DM, h2 + 3] = -self.sdm
         return m
 
-    def update(self, x: float, p1: float, p2: float, v: float, xv: float) -> np.ndarray:
-        """Filtered equation terms of this sample (see the module doc); returns a new row."""
-        a1, a2, pr = self.a1, self.a2, self.pr
-        v1 = self.vh1 + a1 * x
-        v2 = self.vh2 - a2 * x
-        s1, s2 = flow_roots(xv, p1, p2, self.ps, pr)
-        dp = p1 - p2
-        raw = np.array((
-            a2 * v1 * p1 + a1 * v2 * p2, a1 * a2 * v * dp, xv * (a2 * s1 - a1 * s2),
-            -a2 * (p1 - pr), -a1 * (p2 - pr), v1 * p1, a1 * v * p1, -a1 * v, xv * s1,
-            v2 * p2, a2 * v * p2, a2 * v, -xv * s2, dp, p1 - pr, p2 - pr, a1 * p1 - a2 * p2,
-            x, math.tanh(v / self.vc), 1.0))
-        b = self.bank
-        b.update(raw)
-        self._stack[:N_RAW] = raw
-        self._stack[N_RAW:2 * N_RAW] = b.h1
-        self._stack[2 * N_RAW:] = b.h2
-        row: np.ndarray = self._m @ self._stack
+    def update(self, x: float, p1: float, p2: float, v: float, xv: float,
+               out: np.ndarray | None = None) -> np.ndarray:
+        """Filtered equation terms of this sample (see the module doc), written into ``out``
+        (a new row when None) and returned."""
+        row = np.empty(N_COLS) if out is None else out
+        _row(x, p1, p2, v, xv, self._consts, self.h1, self.h2, self._started, self._m,
+             self._stack, row)
         return row
+
+
+@njit(cache=True)
+def _row(x: float, p1: float, p2: float, v: float, xv: float, c: np.ndarray, h1: np.ndarray,
+         h2: np.ndarray, started: np.ndarray, mat: np.ndarray, stack: np.ndarray,
+         row: np.ndarray) -> None:
+    """Compiled body of :meth:`RegressorBuilder.update`: raw signals, the first-order filter
+    bank over all of them and its second stage over SECOND (h <- a h + (1 - a) input, the
+    discrete lam/(s + lam); the first sample initialises them), then
+    row = M @ [raw, H raw, H^2 raw].
+    ``c`` = (a1, a2, vh1, vh2, ps, pr, vc, a) with a = exp(-lam T)."""
+    a1, a2, vh1, vh2, ps, pr, vc, a = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
+    v1 = vh1 + a1 * x
+    v2 = vh2 - a2 * x
+    if xv >= 0.0:
+        d1, d2 = ps - p1, p2 - pr
+    else:
+        d1, d2 = p1 - pr, ps - p2
+    s1 = math.sqrt(max(d1, MIN_DROP_PA))
+    s2 = math.sqrt(max(d2, MIN_DROP_PA))
+    dp = p1 - p2
+    raw = stack[:N_RAW]
+    raw[R_W] = a2 * v1 * p1 + a1 * v2 * p2
+    raw[R_VDP] = a1 * a2 * v * dp
+    raw[R_QA] = xv * (a2 * s1 - a1 * s2)
+    raw[R_E1] = -a2 * (p1 - pr)
+    raw[R_E2] = -a1 * (p2 - pr)
+    raw[R_V1P1] = v1 * p1
+    raw[R_VP1] = a1 * v * p1
+    raw[R_B1] = -a1 * v
+    raw[R_Q1] = xv * s1
+    raw[R_V2P2] = v2 * p2
+    raw[R_VP2] = a2 * v * p2
+    raw[R_B2] = a2 * v
+    raw[R_Q2] = -xv * s2
+    raw[R_DP] = dp
+    raw[R_P1] = p1 - pr
+    raw[R_P2] = p2 - pr
+    raw[R_F] = a1 * p1 - a2 * p2
+    raw[R_X] = x
+    raw[R_SF] = math.tanh(v / vc)
+    raw[R_ONE] = 1.0
+    if started[0] == 0.0:
+        for i in range(N_RAW):
+            h1[i] = raw[i]
+        for j in range(N_SECOND):
+            h2[j] = raw[SECOND[j]]
+        started[0] = 1.0
+    else:
+        b = 1.0 - a
+        for i in range(N_RAW):
+            h1[i] = h1[i] * a + b * raw[i]
+        for j in range(N_SECOND):
+            h2[j] = h2[j] * a + b * h1[SECOND[j]]
+    for i in range(N_RAW):
+        stack[N_RAW + i] = h1[i]
+    for j in range(N_SECOND):
+        stack[2 * N_RAW + j] = h2[j]
+    n = stack.shape[0]
+    for r in range(N_COLS):
+        acc = 0.0
+        for k in range(n):
+            acc += mat[r, k] * stack[k]
+        row[r] = acc

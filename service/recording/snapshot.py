@@ -37,11 +37,7 @@ def take(node: "ServiceNode") -> tuple[Any, ...]:
     arc = p.arc
     mon = p.monitor
     if mon is not None:
-        v = node.cfg.fdi.variant
-        c1, c2 = mon.arsr[v].ch
-        cv = mon.varsr[v].ch
-        chans: tuple[Any, ...] = (c1.residual, c1.threshold, c1.alarm, c2.residual,
-                                  c2.threshold, c2.alarm, cv.residual, cv.threshold, cv.alarm)
+        chans: tuple[Any, ...] = mon.channels(node.cfg.fdi.variant)
         drift = mon.drift_mean
     else:
         chans, drift = _NO_CHANNELS, None
@@ -129,12 +125,14 @@ class EventTracker:
     """Hot path: events from state changes between consecutive samples."""
 
     def __init__(self) -> None:
+        # the enum members themselves are compared (their .name is a slow descriptor)
         self._det: float | None = None
-        self._iso = "NONE"
-        self._acc = "NONE"
+        self._iso: Any = None
+        self._iso_name = "NONE"
+        self._acc: Any = None
         self._safe = False
-        self._comm = "OK"
-        self._state = "INIT"
+        self._comm: Any = None
+        self._state: Any = None
 
     def update(self, node: "ServiceNode") -> list[tuple[str, str, float | None]]:
         """(kind, detail, value) of what changed since the last call."""
@@ -147,32 +145,39 @@ class EventTracker:
                 if f.detection_time_s is not None:
                     out.append(("detection", f.detected_class.name, f.detection_time_s))
                 elif self._det is not None:
-                    out.append(("cleared", self._iso, None))
+                    out.append(("cleared", self._iso_name, None))
                 self._det = f.detection_time_s
-            iso = f.isolated.name
-            if iso != self._iso:
-                if iso != "NONE":
+            if f.isolated is not self._iso:
+                iso = f.isolated.name
+                if iso != self._iso_name and iso != "NONE":
                     out.append(("isolation", iso, num(float(f.size))))
-                self._iso = iso
-        acc = p.accommodating.name if p.accommodating is not None else "NONE"
-        if acc != self._acc:
-            out.append(("accommodation_on" if acc != "NONE" else "accommodation_off",
-                        acc if acc != "NONE" else self._acc, None))
-            self._acc = acc
+                self._iso, self._iso_name = f.isolated, iso
+        if p.accommodating is not self._acc:
+            before = self._acc.name if self._acc is not None else "NONE"
+            acc = p.accommodating.name if p.accommodating is not None else "NONE"
+            if acc != before:
+                out.append(("accommodation_on" if acc != "NONE" else "accommodation_off",
+                            acc if acc != "NONE" else before, None))
+            self._acc = p.accommodating
         safe = p.safe_stop_position_m is not None
         if safe != self._safe:
             out.append(("safe_stop", "trajectory stopped, holding", p.safe_stop_position_m))
             self._safe = safe
-        return out + self.update_comm(node)
+        if node.comm_fault is not self._comm or node.state is not self._state:
+            out += self.update_comm(node)
+        return out
 
     def update_comm(self, node: "ServiceNode") -> list[tuple[str, str, float | None]]:
         """Communication state (also checked on ticks: a timeout happens without frames)."""
         out: list[tuple[str, str, float | None]] = []
+        if node.comm_fault is self._comm and node.state is self._state:
+            return out
         comm, state = node.comm_fault.name, node.state.name
-        if comm != self._comm:
+        old_comm = self._comm.name if self._comm is not None else "OK"
+        old_state = self._state.name if self._state is not None else "INIT"
+        if comm != old_comm:
             out.append(("comm_fault", comm, None))
-            self._comm = comm
-        if state != self._state:
+        if state != old_state:
             out.append(("service_state", state, None))
-            self._state = state
+        self._comm, self._state = node.comm_fault, node.state
         return out
