@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit  # explicit signatures: compiled (or loaded from cache) at import
 
 from service.config import ArcConfig
 from service.model import MIN_DROP_PA, N_THETA, TH_B, TH_BETA, TH_C, TH_D, TH_M, TH_Q, ScaledModel
@@ -71,7 +71,6 @@ class ArcController:
             model.abar, model.sc, model.beta_n, model.kq_n, model.a1, model.a2, model.vh1,
             model.vh2, model.cfg.position_limit_m, model.ps, model.pr, model.vc, cfg.k1_per_s,
             cfg.k2s, cfg.k3s, cfg.w3))
-        self._out = np.zeros(N_OUT)
         self.compensation: Compensation | None = None
         self.gamma_leak = 2.0
         self.u_r = 0.0
@@ -233,43 +232,39 @@ class ArcController:
         leak = comp is not None and comp.kind in ("leakage", "withdraw-leakage")
         adapt_leak = comp is not None and comp.kind == "leakage"  # (frozen while withdrawing)
         theta_new = np.empty(N_THETA)
-        out = self._out
-        _step(self._consts, self.theta_hat, ref.position_m, ref.velocity_m_per_s,
-              ref.acceleration_m_per_s2, ref.jerk_m_per_s3, x1, x2, p1_pa, p2_pa,
-              comp.blend * comp.theta_f if comp is not None and leak else 0.0, leak,
-              c.adapt and not self.frozen, self.period_s * periods, self.gamma, lower, upper,
-              theta_new, out)
-        self.u_r, self.u_n = float(out[O_UR]), float(out[O_UN])
-        if out[O_ADAPTED]:
+        u, z1, z2, z3, alpha2, alpha3, self.u_r, self.u_n, saturated, lam, adapted = _step(
+            self._consts, self.theta_hat, ref.position_m, ref.velocity_m_per_s,
+            ref.acceleration_m_per_s2, ref.jerk_m_per_s3, x1, x2, p1_pa, p2_pa,
+            comp.blend * comp.theta_f if comp is not None and leak else 0.0, leak,
+            c.adapt and not self.frozen, self.period_s * periods, self.gamma, lower, upper,
+            theta_new)
+        if adapted:
             self.theta_hat = theta_new
             if adapt_leak:
                 assert comp is not None
                 # seed eq. (22): theta_4f' = -gamma w3 z3 Lambda, projected into [0, max]
                 dt = self.period_s * periods
-                comp.theta_f = min(max(comp.theta_f - dt * self.gamma_leak * c.w3
-                                       * float(out[O_Z3]) * float(out[O_LAM]) * comp.blend,
-                                       0.0), comp.theta_f_max)
-        return ArcOutput(float(out[O_U]), float(out[O_Z1]), float(out[O_Z2]), float(out[O_Z3]),
-                         float(out[O_A2]), float(out[O_A3]), bool(out[O_SAT]))
+                comp.theta_f = min(max(comp.theta_f - dt * self.gamma_leak * c.w3 * z3 * lam
+                                       * comp.blend, 0.0), comp.theta_f_max)
+        return ArcOutput(u, z1, z2, z3, alpha2, alpha3, saturated > 0.0)
 
 
-# outputs of _step
-O_U, O_Z1, O_Z2, O_Z3, O_A2, O_A3, O_UR, O_UN, O_SAT, O_LAM, O_ADAPTED = range(11)
-N_OUT = 11
-
-
-@njit(cache=True)
+@njit(
+    "UniTuple(f8, 11)(f8[::1], f8[::1], f8, f8, f8, f8, f8, f8, f8, f8, f8, b1, b1, f8, "
+    "f8[::1], f8[::1], f8[::1], f8[::1])",
+    cache=True)
 def _step(k: np.ndarray, th: np.ndarray, xd: float, vd: float, ad: float, jd: float, x1: float,
           x2: float, p1: float, p2: float, comp_theta: float, leak: bool, adapt: bool, dt: float,
-          gamma: np.ndarray, lower: np.ndarray, upper: np.ndarray, th_new: np.ndarray,
-          out: np.ndarray) -> None:
+          gamma: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+          th_new: np.ndarray) -> tuple[float, ...]:
     """Compiled body of :meth:`ArcController.step` (C1-C6 with service/model.py's model).
 
     ``k`` = (Abar, S_c, beta_n, k_qn, A1, A2, V_h1, V_h2, position limit, Ps, Pr, v_c, k1,
     k2s, k3s, w3); (xd, vd, ad, jd) the reference and its derivatives; ``comp_theta`` the
     blended leakage estimate theta_4f when ``leak`` (u_Ra, seed eq. 21). The adapted
     estimates go to ``th_new`` (projected: clipped into [lower, upper]) when ``adapt`` and
-    the command is not saturated; ``out`` gets the O_* values."""
+    the command is not saturated. Returns (u, z1, z2, z3, alpha2, alpha3, u_Ra, u_N,
+    saturated, Lambda, adapted), the flags as 0.0/1.0."""
     abar, sc, beta_n, kq_n, a1, a2 = k[0], k[1], k[2], k[3], k[4], k[5]
     vh1, vh2, lim, ps, pr, vc = k[6], k[7], k[8], k[9], k[10], k[11]
     k1, k2s, k3s, w3 = k[12], k[13], k[14], k[15]
@@ -314,8 +309,5 @@ def _step(k: np.ndarray, th: np.ndarray, xd: float, vd: float, ad: float, jd: fl
         tau4, tau5 = w3 * fv * x2 * z3, -w3 * g * u * z3
         for i, tv in ((0, tau0), (1, tau1), (2, tau2), (3, tau3), (4, tau4), (5, tau5)):
             th_new[i] = min(max(th[i] - dt * gamma[i] * tv, lower[i]), upper[i])
-    out[O_U], out[O_Z1], out[O_Z2], out[O_Z3] = u, z1, z2, z3
-    out[O_A2], out[O_A3], out[O_UR], out[O_UN] = alpha2, alpha3, u_r, u_free - u_r
-    out[O_SAT] = 1.0 if saturated else 0.0
-    out[O_LAM] = lam
-    out[O_ADAPTED] = 1.0 if adapted else 0.0
+    return (u, z1, z2, z3, alpha2, alpha3, u_r, u_free - u_r, 1.0 if saturated else 0.0, lam,
+            1.0 if adapted else 0.0)

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit  # explicit signatures: compiled (or loaded from cache) at import
 
 from service.config import ModelConfig
 
@@ -92,8 +92,7 @@ class ScaledModel:
 
     def acceleration(self, theta: np.ndarray, pl_bar: float, v: float) -> float:
         """x2' of (M1) without the uncertainty, m/s^2."""
-        sf = math.tanh(v / self.vc)
-        return float((pl_bar - theta[TH_B] * v - theta[TH_C] * sf + theta[TH_D]) / theta[TH_M])
+        return _acceleration(theta, pl_bar, v, self.vc)
 
     def f_v(self, x1_m: float) -> float:
         v1, v2 = self.volumes(x1_m)
@@ -120,7 +119,12 @@ class ScaledModel:
         return _predict(self._consts, theta, x1_m, v, p1_pa, p2_pa, u, accel, horizon_s, leak)
 
 
-@njit(cache=True)
+@njit("f8(f8[::1], f8, f8, f8)", cache=True)
+def _acceleration(th: np.ndarray, pl: float, v: float, vc: float) -> float:
+    return float((pl - th[TH_B] * v - th[TH_C] * math.tanh(v / vc) + th[TH_D]) / th[TH_M])
+
+
+@njit("UniTuple(f8, 4)(f8[::1], f8[::1], f8, f8, f8, f8, f8, f8, f8, f8)", cache=True)
 def _predict(k: np.ndarray, th: np.ndarray, x1: float, v: float, p1: float, p2: float, u: float,
              accel: float, t: float, leak: float) -> tuple[float, float, float, float]:
     """Compiled body of :meth:`ScaledModel.predict`; k = (position limit, V_h1, V_h2, A1,

@@ -15,6 +15,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
+from numba import njit  # explicit signatures: compiled (or loaded from cache) at import
+
 from service.config_io import bounded
 
 
@@ -37,6 +39,7 @@ class TrajectoryPoint(NamedTuple):
     jerk_m_per_s3: float
 
 
+@njit("UniTuple(f8, 4)(f8)", cache=True)
 def _septic(r: float) -> tuple[float, float, float, float]:
     """s(r) = 35 r^4 - 84 r^5 + 70 r^6 - 20 r^7 and its first three derivatives, r in [0, 1].
 
@@ -53,49 +56,51 @@ def _septic(r: float) -> tuple[float, float, float, float]:
     )
 
 
+@njit("UniTuple(f8, 4)(f8, f8, f8, f8)", cache=True)
+def _sine(t: float, amplitude: float, frequency: float,
+          taper: float) -> tuple[float, float, float, float]:
+    w = 2.0 * math.pi * frequency
+    sn, cs = math.sin(w * t), math.cos(w * t)
+    g0, g1 = amplitude * sn, amplitude * w * cs
+    g2, g3 = -amplitude * w * w * sn, -amplitude * w**3 * cs
+    if taper <= 0.0 or t >= taper:
+        return (g0, g1, g2, g3)
+    if t <= 0.0:
+        return (0.0, 0.0, 0.0, 0.0)
+    s0, s1, s2, s3 = _septic(t / taper)
+    k = 1.0 / taper
+    s1, s2, s3 = s1 * k, s2 * k * k, s3 * k**3
+    # Leibniz rule for the derivatives of s(t) g(t)
+    return (s0 * g0, s1 * g0 + s0 * g1, s2 * g0 + 2.0 * s1 * g1 + s0 * g2,
+            s3 * g0 + 3.0 * s2 * g1 + 3.0 * s1 * g2 + s0 * g3)
+
+
+@njit("UniTuple(f8, 4)(f8, f8, f8, f8, f8)", cache=True)
+def _p2p(t: float, start: float, end: float, move: float,
+         dwell: float) -> tuple[float, float, float, float]:
+    if t <= 0.0:
+        return (start, 0.0, 0.0, 0.0)
+    cycle = move + dwell
+    n = int(t // cycle)
+    tau = t - n * cycle
+    a, b = (start, end) if n % 2 == 0 else (end, start)
+    if tau >= move:
+        return (b, 0.0, 0.0, 0.0)
+    s0, s1, s2, s3 = _septic(tau / move)
+    d = b - a
+    k = 1.0 / move
+    return (a + d * s0, d * s1 * k, d * s2 * k * k, d * s3 * k**3)
+
+
 class Trajectory:
-    """A configured trajectory; ``sample`` is pure in t."""
+    """A configured trajectory; ``sample`` is pure in t (compiled, numba)."""
 
     def __init__(self, cfg: TrajectoryConfig) -> None:
         self.cfg = cfg
+        self._is_sine = cfg.kind == "sine"
 
     def sample(self, t_s: float) -> TrajectoryPoint:
-        if self.cfg.kind == "sine":
-            return self._sine(t_s)
-        return self._p2p(t_s)
-
-    def _sine(self, t: float) -> TrajectoryPoint:
         c = self.cfg
-        w = 2.0 * math.pi * c.frequency_hz
-        sn, cs = math.sin(w * t), math.cos(w * t)
-        g = (c.amplitude_m * sn, c.amplitude_m * w * cs, -c.amplitude_m * w * w * sn,
-             -c.amplitude_m * w**3 * cs)
-        if c.taper_s <= 0.0 or t >= c.taper_s:
-            return TrajectoryPoint(*g)
-        if t <= 0.0:
-            return TrajectoryPoint(0.0, 0.0, 0.0, 0.0)
-        s0, s1, s2, s3 = _septic(t / c.taper_s)
-        k = 1.0 / c.taper_s
-        s = (s0, s1 * k, s2 * k * k, s3 * k**3)
-        # Leibniz rule for the derivatives of s(t) g(t)
-        return TrajectoryPoint(
-            s[0] * g[0],
-            s[1] * g[0] + s[0] * g[1],
-            s[2] * g[0] + 2.0 * s[1] * g[1] + s[0] * g[2],
-            s[3] * g[0] + 3.0 * s[2] * g[1] + 3.0 * s[1] * g[2] + s[0] * g[3],
-        )
-
-    def _p2p(self, t: float) -> TrajectoryPoint:
-        c = self.cfg
-        if t <= 0.0:
-            return TrajectoryPoint(c.start_m, 0.0, 0.0, 0.0)
-        cycle = c.move_s + c.dwell_s
-        n = int(t // cycle)
-        tau = t - n * cycle
-        a, b = (c.start_m, c.end_m) if n % 2 == 0 else (c.end_m, c.start_m)
-        if tau >= c.move_s:
-            return TrajectoryPoint(b, 0.0, 0.0, 0.0)
-        s0, s1, s2, s3 = _septic(tau / c.move_s)
-        d = b - a
-        k = 1.0 / c.move_s
-        return TrajectoryPoint(a + d * s0, d * s1 * k, d * s2 * k * k, d * s3 * k**3)
+        if self._is_sine:
+            return TrajectoryPoint._make(_sine(t_s, c.amplitude_m, c.frequency_hz, c.taper_s))
+        return TrajectoryPoint._make(_p2p(t_s, c.start_m, c.end_m, c.move_s, c.dwell_s))

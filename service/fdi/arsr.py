@@ -19,7 +19,7 @@ Persistence: an alarm needs |r| > threshold for ``persistence`` consecutive samp
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit  # explicit signatures: compiled (or loaded from cache) at import
 
 from service.model import MIN_DROP_PA
 
@@ -43,7 +43,7 @@ def gains(gain_per_s: float, period_s: float, noise_band: float, persistence: in
                      float(persistence)))
 
 
-@njit(cache=True)
+@njit("b1(f8[:], f8, f8, f8, f8[::1])", cache=True)
 def channel_step(c: np.ndarray, y: float, rate: float, ebar: float, g: np.ndarray) -> bool:
     """One sample of one channel: residual and threshold now, then x_hat' = k (y - x_hat) +
     rate and rho' = -k rho + ebar propagated over one period (rho exactly, ebar held).
@@ -65,21 +65,30 @@ def channel_step(c: np.ndarray, y: float, rate: float, ebar: float, g: np.ndarra
     return bool(alarm)
 
 
+# result bits of :func:`residuals_step` (bits 0..15: alarms of up to 8 variants)
+ALARMS = 0xFFFF
+JUMP_FLAG = 1 << 16
+
 # model constants of :func:`residuals_step`
 (M_A1, M_A2, M_VH1, M_VH2, M_PS, M_PR, M_BM, M_C1, M_C2, M_MASS, M_B, M_FC, M_VC, M_DM,
  M_DB, M_DC, M_MMIN) = range(17)
 N_MODEL = 17
 
 
-@njit(cache=True)
+@njit(
+    "i8(f8, f8, f8, f8, f8, f8[::1], f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[::1], f8[::1], "
+    "f8)",
+    cache=True)
 def residuals_step(x: float, p1: float, p2: float, v: float, xv: float, mc: np.ndarray,
                    coef: np.ndarray, pstate: np.ndarray, vstate: np.ndarray, pg: np.ndarray,
-                   vg: np.ndarray) -> int:
+                   vg: np.ndarray, jump_threshold: float) -> int:
     """All variants' reconstructions for one sample (P1, P2 and the velocity).
 
     ``coef[i]`` = (beta, k_q, C_tm, C_em1, C_em2, w_beta, w_q, w_ctm, w_cem1, w_cem2) of
     variant i; ``pstate`` (variants, 2, N_FIELDS), ``vstate`` (variants, N_FIELDS).
-    Returns a bit mask: bit 2i the pressure alarm of variant i, bit 2i+1 its velocity alarm.
+    Returns a bit mask: bit 2i the pressure alarm of variant i, bit 2i+1 its velocity alarm
+    (all in ALARMS), and JUMP_FLAG when an innovation of variant 0 changed by more than
+    ``jump_threshold`` since the last sample (a sensor-bias step to look at).
     """
     a1, a2, pr = mc[M_A1], mc[M_A2], mc[M_PR]
     v1 = mc[M_VH1] + a1 * x
@@ -114,6 +123,8 @@ def residuals_step(x: float, p1: float, p2: float, v: float, xv: float, mc: np.n
             flags |= 1 << (2 * i)
         if channel_step(vstate[i], v, accel, accel_bound, vg):
             flags |= 1 << (2 * i + 1)
+    if abs(pstate[0, 0, JUMP]) > jump_threshold or abs(pstate[0, 1, JUMP]) > jump_threshold:
+        flags |= JUMP_FLAG
     return flags
 
 

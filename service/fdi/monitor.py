@@ -20,7 +20,7 @@ from service.config import FdiConfig, ModelConfig
 from service.fdi import arsr as A
 from service.fdi import regressors as G
 from service.fdi.bls import HYPOTHESES, WindowedLeastSquares, WindowResult
-from service.fdi.sensors import DriftCheck, StuckCheck
+from service.fdi.sensors import DriftCheck, StuckCheck, drift_pair_step
 
 log = logging.getLogger(__name__)
 
@@ -200,6 +200,9 @@ class FaultMonitor:
         self._model_consts = mc
         self._coef = np.array([self._variant_coefficients(v) for v in self.variants])
         self._row = np.zeros(G.N_COLS)
+        self._drift_consts = np.array((G.C_ZB1, G.C_BB1, G.C_QB1, G.C_DB1, G.C_ZB2, G.C_BB2,
+                                       G.C_QB2, G.C_DB2, self.beta_n * self.a1,
+                                       self.beta_n * self.a2), dtype=np.float64)
 
     # --- parameter state -------------------------------------------------------------
     def _widths(self, variant: str) -> tuple[float, float, float, float, float]:
@@ -274,12 +277,12 @@ class FaultMonitor:
             return None
         def cv(h: str) -> float:
             # scatter about a straight line (a ramping fault is steady in this sense too)
-            a = list(hist[h])
+            a = hist[h]
             n = len(a)
             km = 0.5 * (n - 1)
             mean = sum(a) / n
-            skk = sum((k - km) ** 2 for k in range(n))
-            slope = sum((k - km) * (x - mean) for k, x in enumerate(a)) / skk
+            skk = n * (n * n - 1) / 12.0  # sum of (k - km)^2 over k = 0..n-1
+            slope = sum((k - km) * x for k, x in enumerate(a)) / skk
             var = sum((x - mean - slope * (k - km)) ** 2 for k, x in enumerate(a)) / n
             return math.sqrt(var) / max(abs(mean), 1e-30)
         return min(HYPOTHESES, key=cv)
@@ -371,12 +374,14 @@ class FaultMonitor:
 
     def _residuals(self, t_s: float, x: float, p1: float, p2: float, v: float, xv: float) -> None:
         flags = A.residuals_step(x, p1, p2, v, xv, self._model_consts, self._coef, self.pstate,
-                                 self.vstate, self._pgains, self._vgains)
-        if flags:
+                                 self.vstate, self._pgains, self._vgains,
+                                 self.cfg.jump_threshold_pa)
+        if flags & A.ALARMS:
             for i, variant in enumerate(self.variants):
                 if (flags >> (2 * i)) & 3:
                     self.decision[variant].detect(t_s)
-        self._jump_check(t_s)
+        if self._jump is not None or flags & A.JUMP_FLAG:
+            self._jump_check(t_s)
 
     def channels(self, variant: str) -> tuple[float, float, bool, float, float, bool,
                                                 float, float, bool]:
@@ -430,14 +435,13 @@ class FaultMonitor:
             return
         # slow (5 s) averages of the estimates: a sudden drift is not absorbed by them
         th_b, th_q, c_i = self._slow
-        r = row.tolist()  # Python floats: scalar arithmetic on numpy scalars is slower
-        model1 = th_b * r[G.C_BB1] + th_q * r[G.C_QB1] + c_i * r[G.C_DB1]
-        model2 = th_b * r[G.C_BB2] + th_q * r[G.C_QB2] + c_i * r[G.C_DB2]
-        r1 = (r[G.C_ZB1] - model1) / (th_b * self.beta_n * self.a1)
-        r2 = -(r[G.C_ZB2] - model2) / (th_b * self.beta_n * self.a2)
         # a drifting position reading biases both chambers' velocity alike; a leakage
         # biases them with opposite signs (docs/fdi.md, signature table)
-        m1, m2 = self.drift[0].step(r1), self.drift[1].step(r2)
+        d1, d2 = self.drift
+        n1, n2 = drift_pair_step(row, th_b, th_q, c_i, self._drift_consts, d1.state, d1.ring,
+                                 d2.state, d2.ring, d1.rate_window, d1.min_baseline)
+        m1 = None if math.isnan(n1) else n1
+        m2 = None if math.isnan(n2) else n2
         quiet = self._candidate is _NONE and not self.alarmed
         lim = self.cfg.drift_threshold_m_per_s
         if m1 is not None and m2 is not None and max(abs(m1), abs(m2)) > 0.5 * lim:
@@ -469,7 +473,10 @@ class FaultMonitor:
     @property
     def alarmed(self) -> bool:
         """Some variant's decision has an alarm raised."""
-        return any(d.status.alarm for d in self.decision.values())
+        for d in self.decision.values():  # noqa: SIM110 (per sample: any() of a generator is slower)
+            if d.status.alarm:
+                return True
+        return False
 
     @property
     def jump_pending(self) -> bool:

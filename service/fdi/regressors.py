@@ -20,7 +20,7 @@ commands the service sent).
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit  # explicit signatures: compiled (or loaded from cache) at import
 
 from service.model import MIN_DROP_PA
 
@@ -134,7 +134,10 @@ class RegressorBuilder:
         return row
 
 
-@njit(cache=True)
+@njit(
+    "void(f8, f8, f8, f8, f8, f8[::1], f8[::1], f8[::1], f8[::1], f8[:, ::1], f8[::1], "
+    "f8[::1])",
+    cache=True)
 def _row(x: float, p1: float, p2: float, v: float, xv: float, c: np.ndarray, h1: np.ndarray,
          h2: np.ndarray, started: np.ndarray, mat: np.ndarray, stack: np.ndarray,
          row: np.ndarray) -> None:
