@@ -1048,6 +1048,10 @@ class Receiver:
         """Counter status of the last CRC- and range-valid frame of ``name`` (None: none yet)."""
         return self._status.get(self._codec.frame_id(name))
 
+    def status_of(self, frame_id: int) -> E2EStatus | None:
+        """:meth:`status` by frame id (per frame: no name lookup)."""
+        return self._status.get(frame_id)
+
     def reset(self, name: str | None = None) -> None:
         """Resynchronise the counter check of ``name`` (all messages if None): after a timeout."""
         ids = list(self._rx) if name is None else [self._codec.frame_id(name)]

@@ -59,6 +59,11 @@ Frame = tuple[int, bytes]
 
 _CONTROLLER_KINDS = {"arc": ControllerKind.ARC, "pid": ControllerKind.PID}
 _EPS_S = 1e-9
+# members bound once (an Enum class attribute lookup costs ~0.1 us; these are per frame)
+_INITIAL, _SOME_LOST = E2EStatus.INITIAL, E2EStatus.OK_SOME_LOST
+_RUNNING, _SAFE_STATE = ServiceState.RUNNING, ServiceState.SAFE_STATE
+_OK, _DEGRADED, _TIMEOUT = CommFault.OK, CommFault.DEGRADED, CommFault.TIMEOUT
+_ACTIVE = ControlWord.ACTIVE
 
 
 def safe_command(u: float) -> tuple[float, bool]:
@@ -97,6 +102,8 @@ class ServiceNode:
         self._degraded_until_s = -math.inf
         self._next_status_s: float | None = None
         self._next_safe_s = math.inf
+        self._sensor_id = codec.frame_id("SENSOR_DATA")
+        self._period_s = cfg.runtime.period_s
         self.samples = 0
         self.timeouts = 0
         self.nan_commands = 0
@@ -105,7 +112,7 @@ class ServiceNode:
     @property
     def t_s(self) -> float:
         """Service sample time of the last stepped frame [s]."""
-        return self._period_index * self.cfg.runtime.period_s
+        return self._period_index * self._period_s
 
     @property
     def rejected(self) -> RejectCounts:
@@ -182,11 +189,11 @@ class ServiceNode:
         ]
 
     def _on_sensor(self, t_wall_s: float, msg: SensorData) -> Frame:
-        status = self.receiver.status("SENSOR_DATA")
+        status = self.receiver.status_of(self._sensor_id)
         if not self._started:  # the very first frame: t = 0
             periods = 1
             self._started = True
-        elif status is E2EStatus.INITIAL or self._last_counter is None:
+        elif status is _INITIAL or self._last_counter is None:
             periods = 1  # first frame after a timeout: one period on, estimators restarted
             self._period_index += 1 + self._pending_periods
         else:
@@ -196,26 +203,26 @@ class ServiceNode:
         self._last_counter = msg.counter
         self._echo_counter = msg.counter
         self._last_valid_s = t_wall_s
-        if status is E2EStatus.OK_SOME_LOST:
+        if status is _SOME_LOST:
             self._set_degraded(t_wall_s)
-        if self.state is not ServiceState.RUNNING:
-            if self.state is ServiceState.SAFE_STATE:
-                log.warning("sensor frames back at service t=%.3f s: running again", self.t_s)
-            self.state = ServiceState.RUNNING
+        t_s = self._period_index * self._period_s
+        if self.state is not _RUNNING:
+            if self.state is _SAFE_STATE:
+                log.warning("sensor frames back at service t=%.3f s: running again", t_s)
+            self.state = _RUNNING
             self._next_safe_s = math.inf
         self._update_comm_fault(t_wall_s)
-        res = self.pipeline.step(
-            self.t_s, Measurement(msg.position_m, msg.p1_pa, msg.p2_pa), periods=periods
-        )
+        res = self.pipeline.step(t_s, Measurement(msg.position_m, msg.p1_pa, msg.p2_pa),
+                                 periods=periods)
         self.samples += 1
         self.last_result = res
-        u, bad = safe_command(res.command)
-        if bad:
-            self.nan_commands += 1
-            log.error("non-finite command %r at service t=%.3f s: sent 0", res.command, self.t_s)
-        return self.codec.encode(
-            ValveCommand(self._tx_command.next(), msg.counter, ControlWord.ACTIVE, u)
-        )
+        u = res.command
+        if not -1.0 <= u <= 1.0:  # (NaN fails this too)
+            u, bad = safe_command(u)
+            if bad:
+                self.nan_commands += 1
+                log.error("non-finite command %r at service t=%.3f s: sent 0", res.command, t_s)
+        return self.codec.encode(ValveCommand(self._tx_command.next(), msg.counter, _ACTIVE, u))
 
     def _set_degraded(self, t_wall_s: float) -> None:
         if t_wall_s >= self._degraded_until_s:
@@ -223,12 +230,12 @@ class ServiceNode:
         self._degraded_until_s = t_wall_s + self.cfg.runtime.degraded_hold_s
 
     def _update_comm_fault(self, t_wall_s: float) -> None:
-        if self.state is ServiceState.SAFE_STATE:
-            self.comm_fault = CommFault.TIMEOUT
+        if self.state is _SAFE_STATE:
+            self.comm_fault = _TIMEOUT
         elif t_wall_s < self._degraded_until_s:
-            self.comm_fault = CommFault.DEGRADED
+            self.comm_fault = _DEGRADED
         else:
-            self.comm_fault = CommFault.OK
+            self.comm_fault = _OK
 
     def tick(self, t_wall_s: float) -> list[Frame]:
         """Supervision at wall time ``t_wall_s``: timeout, safe-state commands, heartbeat."""

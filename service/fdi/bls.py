@@ -134,7 +134,17 @@ class WindowedLeastSquares:
         self._force_idx = np.array([G.C_ZM, G.C_MM, G.C_BM, G.C_CM, G.C_DM])
 
     def push(self, row: np.ndarray, t_s: float) -> WindowResult | None:
+        """Add one row; a window result when one is due (every ``hop`` rows)."""
         self.buf[self.count % self.force_window] = row
+        return self.advance(t_s)
+
+    def slot(self) -> int:
+        """Where the next row goes in :attr:`buf` (a caller may write it there itself and
+        then call :meth:`advance`)."""
+        return self.count % self.force_window
+
+    def advance(self, t_s: float) -> WindowResult | None:
+        """The row at :meth:`slot` is written: count it; a window result when one is due."""
         self.count += 1
         if self.count < self.force_window or self.count % self.hop:
             return None

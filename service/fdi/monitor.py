@@ -18,9 +18,10 @@ import numpy as np
 from dbc.codec import DetectedClass, IsolatedFault
 from service.config import FdiConfig, ModelConfig
 from service.fdi import arsr as A
+from service.fdi import kernels as K
 from service.fdi import regressors as G
 from service.fdi.bls import HYPOTHESES, WindowedLeastSquares, WindowResult
-from service.fdi.sensors import DriftCheck, StuckCheck, drift_pair_step
+from service.fdi.sensors import DriftCheck, StuckCheck
 
 log = logging.getLogger(__name__)
 
@@ -199,7 +200,6 @@ class FaultMonitor:
         mc[A.M_MMIN] = mm.min
         self._model_consts = mc
         self._coef = np.array([self._variant_coefficients(v) for v in self.variants])
-        self._row = np.zeros(G.N_COLS)
         self._drift_consts = np.array((G.C_ZB1, G.C_BB1, G.C_QB1, G.C_DB1, G.C_ZB2, G.C_BB2,
                                        G.C_QB2, G.C_DB2, self.beta_n * self.a1,
                                        self.beta_n * self.a2), dtype=np.float64)
@@ -343,9 +343,11 @@ class FaultMonitor:
     # --- per sample ------------------------------------------------------------------
     def step(self, t_s: float, x: float, p1: float, p2: float, v: float, u_applied: float) -> None:
         self.samples += 1
-        xv = self.spool.step(u_applied)
-        row = self.builder.update(x, p1, p2, v, xv, self._row)
-        w = self.bls.push(row, t_s)
+        b, bls, sp = self.builder, self.bls, self.spool
+        slot = bls.slot()
+        xv = K.front(x, p1, p2, v, u_applied, sp.state, sp.k, b.consts, b.h1, b.h2,
+                     b.started, b.matrix, b.stack, bls.buf, slot)
+        w = bls.advance(t_s)
         if w is not None:
             for name, reason in w.decisions.items():
                 if self._last_decisions.get(name, "")[:6] != reason[:6]:  # updated <-> held
@@ -353,8 +355,29 @@ class FaultMonitor:
             self._last_decisions = w.decisions
             self.window = w
             self._on_window(w)
-        self._residuals(t_s, x, p1, p2, v, xv)
-        self._sensor_checks(t_s, x, p1, p2, v, row)
+        moving = abs(v) > 5e-3
+        slow = self._slow
+        drift_on = self.est.accepted_windows > 0 and moving and slow is not None
+        th_b, th_q, c_i = slow if slow is not None else (1.0, 1.0, 0.0)
+        st, (d1, d2) = self.stuck, self.drift
+        flags, stuck, n1, n2 = K.back(
+            x, p1, p2, v, xv, self._model_consts, self._coef, self.pstate, self.vstate,
+            self._pgains, self._vgains, self.cfg.jump_threshold_pa, st.last, st.count,
+            st.samples, moving, drift_on, bls.buf[slot], th_b, th_q, c_i, self._drift_consts,
+            d1.state, d1.ring, d2.state, d2.ring, d1.rate_window, d1.min_baseline)
+        if flags & A.ALARMS:
+            for i, variant in enumerate(self.variants):
+                if (flags >> (2 * i)) & 3:
+                    self.decision[variant].detect(t_s)
+        if self._jump is not None or flags & A.JUMP_FLAG:
+            self._jump_check(t_s)
+        if stuck >= 0:
+            for d in self.decision.values():
+                d.detect(t_s)
+                d.isolate(t_s, STUCK[stuck], (x, p1, p2)[stuck])
+        if drift_on:
+            self._drift_decision(t_s, None if math.isnan(n1) else n1,
+                                 None if math.isnan(n2) else n2)
         for d in self.decision.values():
             d.tick(t_s)
 
@@ -371,17 +394,6 @@ class FaultMonitor:
             beta, kq = self.beta_n, self.kq_n
             ctm, cem1, cem2 = m.internal_leakage_m3_per_s_pa.nominal, 0.0, 0.0
         return (beta, kq, ctm, cem1, cem2, *self._widths(variant))
-
-    def _residuals(self, t_s: float, x: float, p1: float, p2: float, v: float, xv: float) -> None:
-        flags = A.residuals_step(x, p1, p2, v, xv, self._model_consts, self._coef, self.pstate,
-                                 self.vstate, self._pgains, self._vgains,
-                                 self.cfg.jump_threshold_pa)
-        if flags & A.ALARMS:
-            for i, variant in enumerate(self.variants):
-                if (flags >> (2 * i)) & 3:
-                    self.decision[variant].detect(t_s)
-        if self._jump is not None or flags & A.JUMP_FLAG:
-            self._jump_check(t_s)
 
     def channels(self, variant: str) -> tuple[float, float, bool, float, float, bool,
                                                 float, float, bool]:
@@ -422,26 +434,10 @@ class FaultMonitor:
                 self._jump = (idx, fault, mine, t_s)
                 return
 
-    def _sensor_checks(self, t_s: float, x: float, p1: float, p2: float, v: float,
-                       row: np.ndarray) -> None:
-        moving = abs(v) > 5e-3
-        stuck = self.stuck.step((x, p1, p2), moving)
-        if stuck is not None:
-            for d in self.decision.values():
-                d.detect(t_s)
-                d.isolate(t_s, STUCK[stuck], (x, p1, p2)[stuck])
-        e = self.est
-        if e.accepted_windows == 0 or not moving or self._slow is None:
-            return
-        # slow (5 s) averages of the estimates: a sudden drift is not absorbed by them
-        th_b, th_q, c_i = self._slow
-        # a drifting position reading biases both chambers' velocity alike; a leakage
-        # biases them with opposite signs (docs/fdi.md, signature table)
-        d1, d2 = self.drift
-        n1, n2 = drift_pair_step(row, th_b, th_q, c_i, self._drift_consts, d1.state, d1.ring,
-                                 d2.state, d2.ring, d1.rate_window, d1.min_baseline)
-        m1 = None if math.isnan(n1) else n1
-        m2 = None if math.isnan(n2) else n2
+    def _drift_decision(self, t_s: float, m1: float | None, m2: float | None) -> None:
+        """Position-drift check on both chambers' velocity-consistency deviations (None:
+        not armed): a drifting position reading biases both chambers' velocity alike; a
+        leakage biases them with opposite signs (docs/fdi.md, signature table)."""
         quiet = self._candidate is _NONE and not self.alarmed
         lim = self.cfg.drift_threshold_m_per_s
         if m1 is not None and m2 is not None and max(abs(m1), abs(m2)) > 0.5 * lim:

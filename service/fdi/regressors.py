@@ -43,17 +43,21 @@ class SpoolModel:
         w = omega_rad_per_s
         a = np.array([[0.0, 1.0, 0.0], [-w * w, -2.0 * zeta * w, w * w], [0.0, 0.0, 0.0]])
         e = expm(a * period_s)
-        self.p11, self.p12, self.g1 = float(e[0, 0]), float(e[0, 1]), float(e[0, 2])
-        self.p21, self.p22, self.g2 = float(e[1, 0]), float(e[1, 1]), float(e[1, 2])
-        self.x = 0.0
-        self.xd = 0.0
+        #: (p11, p12, g1, p21, p22, g2) and the state [x_v, x_v']
+        self.k = np.array((e[0, 0], e[0, 1], e[0, 2], e[1, 0], e[1, 1], e[1, 2]))
+        self.state = np.zeros(2)
 
     def step(self, u: float) -> float:
         """Spool position at the start of the period, then advance one period with u held."""
-        x0, xd = self.x, self.xd
-        self.x = self.p11 * x0 + self.p12 * xd + self.g1 * u
-        self.xd = self.p21 * x0 + self.p22 * xd + self.g2 * u
-        return x0
+        return _spool_step(self.state, self.k, u)
+
+
+@njit("f8(f8[::1], f8[::1], f8)", cache=True)
+def _spool_step(s: np.ndarray, k: np.ndarray, u: float) -> float:
+    x0, xd = s[0], s[1]
+    s[0] = k[0] * x0 + k[1] * xd + k[2] * u
+    s[1] = k[3] * x0 + k[4] * xd + k[5] * u
+    return float(x0)
 
 
 def flow_roots(xv: float, p1: float, p2: float, ps: float, pr: float) -> tuple[float, float]:
@@ -84,14 +88,14 @@ class RegressorBuilder:
         # filter bank state: first stage over all raw columns, second over SECOND
         self.h1 = np.zeros(N_RAW)
         self.h2 = np.zeros(N_SECOND)
-        self._started = np.zeros(1)
-        self._consts = np.array((a1, a2, vh1, vh2, ps, pr, vc, math.exp(-lam * period_s)))
+        self.started = np.zeros(1)
+        self.consts = np.array((a1, a2, vh1, vh2, ps, pr, vc, math.exp(-lam * period_s)))
         self.sq = beta_n * kq_n
         self.sl = beta_n * LEAK_SCALE
         self.sb = beta_n
         self.sm, self.sbm, self.scm, self.sdm = mass_n, damping_n, coulomb_n, force_scale_n
-        self._m = self._row_matrix()
-        self._stack = np.zeros(2 * N_RAW + N_SECOND)
+        self.matrix = self._row_matrix()
+        self.stack = np.zeros(2 * N_RAW + N_SECOND)
 
     def _row_matrix(self) -> np.ndarray:
         """Row = M @ [raw, H raw, H^2 raw(SECOND)]: every stored term is linear in these."""
@@ -129,8 +133,8 @@ class RegressorBuilder:
         """Filtered equation terms of this sample (see the module doc), written into ``out``
         (a new row when None) and returned."""
         row = np.empty(N_COLS) if out is None else out
-        _row(x, p1, p2, v, xv, self._consts, self.h1, self.h2, self._started, self._m,
-             self._stack, row)
+        _row(x, p1, p2, v, xv, self.consts, self.h1, self.h2, self.started, self.matrix,
+             self.stack, row)
         return row
 
 
