@@ -87,7 +87,7 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
   drift_estimate_tau_s: 5.0          # averaging of the estimates the drift check uses
   isolation_timeout_s: 3.0
   clear_windows: 10                  # fault gone from the estimates this many windows -> cleared
-  restart_quiet_s: 2.0               # after a withdrawal: no new alarm while the loop settles
+  restart_quiet_s: 2.0               # after a withdrawal or an outage: no new alarm while the loop settles
 accommodation:                       # fault-compensating control (docs/accommodation.md)
   enabled: true
   ramp_s: 0.3                        # bumpless hand-over: compensation blended in over this

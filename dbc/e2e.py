@@ -159,14 +159,24 @@ class E2EStatus(Enum):
         return self is not E2EStatus.REPEATED and self is not E2EStatus.WRONG_SEQUENCE
 
 
+#: counter deltas (mod 16) from here on are taken as frames older than the reference
+BEHIND: Final = 8
+
+
 class CounterRx:
     """Receiver side alive-counter check of one message.
 
     ``delta = (counter - last) mod 16`` decides the status: 0 -> REPEATED, 1 -> OK,
     2..max_delta -> OK_SOME_LOST, above -> WRONG_SEQUENCE. The first frame after
-    construction or :meth:`reset` is INITIAL. A WRONG_SEQUENCE frame is rejected but its
-    counter becomes the reference, so the next consecutive frame is OK again (one frame
-    lost to the resynchronisation). REPEATED frames leave the reference unchanged.
+    construction or :meth:`reset` is INITIAL. A WRONG_SEQUENCE frame ahead of the reference
+    (delta max_delta+1..7) is rejected but its counter becomes the reference, so the next
+    consecutive frame is OK again (one frame lost to the resynchronisation). REPEATED
+    frames leave the reference unchanged.
+
+    A counter "behind" the reference (delta > max_delta and >= BEHIND = 8, i.e. up to 8
+    frames old: a delayed, reordered or replayed frame) is WRONG_SEQUENCE too but does NOT
+    become the reference. A genuine loss of 8..15 frames looks the same; the receivers here time out
+    long before that (5 ms sensor timeout, 10 ms watchdog) and reset.
 
     A receiver must call :meth:`reset` when its reception timeout for the message expires
     (after a long silence any counter value is plausible, and without the reset the first
@@ -207,9 +217,12 @@ class CounterRx:
         delta = (counter - last) & 0x0F
         if delta == 0:
             return E2EStatus.REPEATED
-        self._last = counter
-        if delta == 1:
-            return E2EStatus.OK
         if delta <= self._max_delta:
-            return E2EStatus.OK_SOME_LOST
+            self._last = counter
+            return E2EStatus.OK if delta == 1 else E2EStatus.OK_SOME_LOST
+        if delta < BEHIND:
+            self._last = counter  # resynchronise on it
+        # else older than the reference: a delayed, reordered or replayed frame. It must not
+        # become the reference (the next fresh frame would then look like a loss, and a
+        # receiver counting lost periods would jump ahead)
         return E2EStatus.WRONG_SEQUENCE

@@ -202,8 +202,9 @@ class ArcController:
                      + k2s * (ref.acceleration_m_per_s2 + k1 * ref.velocity_m_per_s))
 
     def step(self, ref: TrajectoryPoint, x1: float, x2: float, p1_pa: float, p2_pa: float,
-             periods: int = 1) -> ArcOutput:
-        """Command for this sample and one adaptation step of ``periods`` sample times."""
+             periods: int = 1, adapt: bool = True) -> ArcOutput:
+        """Command for this sample and one adaptation step of ``periods`` sample times
+        (none when ``adapt`` is False, :attr:`frozen` is set or the command saturates)."""
         comp = self.compensation
         if comp is not None and comp.kind == "withdraw-leakage":
             comp.blend = max(0.0, comp.blend + comp.blend_step)
@@ -236,7 +237,7 @@ class ArcController:
             self._consts, self.theta_hat, ref.position_m, ref.velocity_m_per_s,
             ref.acceleration_m_per_s2, ref.jerk_m_per_s3, x1, x2, p1_pa, p2_pa,
             comp.blend * comp.theta_f if comp is not None and leak else 0.0, leak,
-            c.adapt and not self.frozen, self.period_s * periods, self.gamma, lower, upper,
+            c.adapt and adapt and not self.frozen, self.period_s * periods, self.gamma, lower, upper,
             theta_new)
         if adapted:
             self.theta_hat = theta_new

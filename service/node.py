@@ -38,6 +38,8 @@ from dbc.codec import (
     ControlWord,
     FaultEstimate,
     FaultStatus,
+    NodeState,
+    NodeStatus,
     Receiver,
     RejectCounts,
     Rejected,
@@ -47,7 +49,7 @@ from dbc.codec import (
     ServiceStatus,
     ValveCommand,
 )
-from dbc.e2e import CounterTx, E2EStatus
+from dbc.e2e import BEHIND, CounterTx, E2EStatus
 from service.config import ServiceConfig
 from service.fdi.monitor import FdiStatus
 from service.pipeline import Measurement, Pipeline, StepResult
@@ -64,6 +66,7 @@ _INITIAL, _SOME_LOST = E2EStatus.INITIAL, E2EStatus.OK_SOME_LOST
 _RUNNING, _SAFE_STATE = ServiceState.RUNNING, ServiceState.SAFE_STATE
 _OK, _DEGRADED, _TIMEOUT = CommFault.OK, CommFault.DEGRADED, CommFault.TIMEOUT
 _ACTIVE = ControlWord.ACTIVE
+_NODE_ACTIVE = NodeState.ACTIVE
 
 
 def safe_command(u: float) -> tuple[float, bool]:
@@ -81,7 +84,8 @@ class ServiceNode:
         self.cfg = cfg
         self.codec = codec
         self.controller = _CONTROLLER_KINDS[cfg.controller]
-        accepted = {"SENSOR_DATA"}
+        # the node's heartbeat tells whether it runs in lockstep (see _gap_periods)
+        accepted = {"SENSOR_DATA", "NODE_STATUS"}
         self.receiver = Receiver(codec, accepted, cfg.runtime.max_counter_delta)
         # the other messages of the contract (the node's status, fault injection, our own
         # frames) are not for the service: ignored without counting (Receiver.is_foreign)
@@ -103,6 +107,7 @@ class ServiceNode:
         self._next_status_s: float | None = None
         self._next_safe_s = math.inf
         self._sensor_id = codec.frame_id("SENSOR_DATA")
+        self.node_status: NodeStatus | None = None  # the node's last heartbeat
         self._period_s = cfg.runtime.period_s
         self.samples = 0
         self.timeouts = 0
@@ -139,17 +144,21 @@ class ServiceNode:
             log.debug("service rejected frame 0x%X: %s", arbitration_id, result.detail)
             if (result.reason is RejectReason.COUNTER
                     and self.receiver.status("SENSOR_DATA") is E2EStatus.WRONG_SEQUENCE):
-                # frames were lost; the receiver took this frame's counter as reference
                 counter = data[1] & 0x0F
-                if self._last_counter is not None:
-                    self._pending_periods += (counter - self._last_counter) & 0x0F
-                self._last_counter = counter
+                delta = None if self._last_counter is None else (counter - self._last_counter) & 0x0F
+                if delta is None or delta < BEHIND:
+                    # frames were lost; the receiver took this frame's counter as reference
+                    self._pending_periods += delta or 0
+                    self._last_counter = counter
+                # else an old frame (delayed, reordered, replayed): ignored, reference kept
                 self._set_degraded(t_wall_s)
                 self._update_comm_fault(t_wall_s)
             return []
         if isinstance(result, SensorData):
             command = self._on_sensor(t_wall_s, result)
             return [command, *self._fault_frames()]
+        if isinstance(result, NodeStatus):
+            self.node_status = result
         return []
 
     def _fault_frames(self) -> list[Frame]:
@@ -194,8 +203,10 @@ class ServiceNode:
             periods = 1
             self._started = True
         elif status is _INITIAL or self._last_counter is None:
-            periods = 1  # first frame after a timeout: one period on, estimators restarted
-            self._period_index += 1 + self._pending_periods
+            # first frame after a timeout: the estimators restarted; the sample time moves on
+            # by the gap (periods = 1 for them)
+            periods = 1
+            self._period_index += self._gap_periods(t_wall_s, msg.counter)
         else:
             periods = self._pending_periods + ((msg.counter - self._last_counter) & 0x0F)
             self._period_index += periods
@@ -213,7 +224,7 @@ class ServiceNode:
             self._next_safe_s = math.inf
         self._update_comm_fault(t_wall_s)
         res = self.pipeline.step(t_s, Measurement(msg.position_m, msg.p1_pa, msg.p2_pa),
-                                 periods=periods)
+                                 periods=periods, node_active=msg.node_state is _NODE_ACTIVE)
         self.samples += 1
         self.last_result = res
         u = res.command
@@ -223,6 +234,20 @@ class ServiceNode:
                 self.nan_commands += 1
                 log.error("non-finite command %r at service t=%.3f s: sent 0", res.command, t_s)
         return self.codec.encode(ValveCommand(self._tx_command.next(), msg.counter, _ACTIVE, u))
+
+    def _gap_periods(self, t_wall_s: float, counter: int) -> int:
+        """Sample periods since the last valid frame before a timeout. The 4-bit counter
+        alone cannot count a gap of 16 periods or more: for a node in real time the clock
+        gives the gap and the counter its phase (the count n = delta (mod 16) nearest to
+        the clock's), so the service's time and trajectory stay aligned with the node's
+        after an outage. A node in lockstep (NODE_STATUS.Lockstep, or no heartbeat seen
+        yet) advances one period per frame whatever the clock says: the counter alone."""
+        st = self.node_status
+        if self._last_valid_s is None or st is None or st.lockstep:
+            return 1 + self._pending_periods
+        est = (t_wall_s - self._last_valid_s) / self._period_s
+        delta = (counter - self._echo_counter) & 0x0F  # from the last frame stepped
+        return max(1, delta + 16 * round((est - delta) / 16))
 
     def _set_degraded(self, t_wall_s: float) -> None:
         if t_wall_s >= self._degraded_until_s:

@@ -250,15 +250,22 @@ class Pipeline:
         """After a communication outage: restart the estimators (parameters are kept)."""
         self.observer.initialised = False
         self._last_command = 0.0
-        if self.monitor is not None:  # the residual windows straddle the gap: start afresh
-            self.monitor.reset_residuals()
-            self.monitor.restart_drift_windows()
+        if self.monitor is not None:  # the windows straddle the gap: start afresh
+            self.monitor.restart_after_gap()
         if self.pid is not None:
             self.pid.reset()
 
-    def step(self, t_s: float, m: Measurement, periods: int = 1) -> StepResult:
-        """One sample at service time t_s; ``periods`` sample times since the last one."""
+    def step(self, t_s: float, m: Measurement, periods: int = 1,
+             node_active: bool = True) -> StepResult:
+        """One sample at service time t_s; ``periods`` sample times since the last one.
+
+        ``node_active``: the valve node reports that it applies our commands (CiA 408
+        ACTIVE). When it does not (HOLD, a fault reaction with the spool at centre), the
+        models are driven with the command it does apply (0) and the ARC does not adapt:
+        its estimates must not learn an open loop."""
         self.samples += 1
+        if not node_active:
+            self._last_command = 0.0
         m = self._corrected(t_s, m)
         ref = self._reference(t_s)
         self.last_measurement, self.last_reference = m, ref  # what the recorder logs
@@ -268,7 +275,8 @@ class Pipeline:
         fault = None
         if self.monitor is not None:
             # the command computed at the previous sample is the one acting from now on
-            self.monitor.step(t_s, m.position_m, m.p1_pa, m.p2_pa, v, self._last_command)
+            self.monitor.step(t_s, m.position_m, m.p1_pa, m.p2_pa, v, self._last_command,
+                              periods)
             fault = self.monitor.status(self.cfg.fdi.variant)
             self._accommodate(fault, t_s)
         if self.arc is not None:
@@ -285,7 +293,7 @@ class Pipeline:
                 x1, x2, p1, p2 = self.model.predict(self.arc.theta_hat, x1, x2, p1, p2,
                                                     self._last_command, accel, t_, leak)
                 ref_c = self.trajectory.sample(t_s + t_)
-            out = self.arc.step(ref_c, x1, x2, p1, p2, periods)
+            out = self.arc.step(ref_c, x1, x2, p1, p2, periods, adapt=node_active)
             self._last_command = out.command
             return StepResult(out.command, ref.position_m, v, out.z1, out.z2, out.z3, out.saturated,
                               fault)

@@ -672,12 +672,16 @@ def test_receiver_counter_jump_then_resync() -> None:
     assert isinstance(rx.receive(0x181, sensor_frame(14)), SensorData)
     assert isinstance(rx.receive(0x181, sensor_frame(1)), SensorData)  # 14 -> 1: 2 lost
     assert rx.status("SENSOR_DATA") is E2EStatus.OK_SOME_LOST
-    jump = rx.receive(0x181, sensor_frame(9))
+    jump = rx.receive(0x181, sensor_frame(7))  # 1 -> 7: beyond max_delta, ahead
     assert isinstance(jump, Rejected)
     assert jump.reason is RejectReason.COUNTER
-    assert isinstance(rx.receive(0x181, sensor_frame(10)), SensorData)
+    assert isinstance(rx.receive(0x181, sensor_frame(8)), SensorData)
     assert rx.status("SENSOR_DATA") is E2EStatus.OK
-    assert rx.counts == RejectCounts(counter=1)
+    stale = rx.receive(0x181, sensor_frame(6))  # an old frame: rejected, reference kept
+    assert isinstance(stale, Rejected) and stale.reason is RejectReason.COUNTER
+    assert isinstance(rx.receive(0x181, sensor_frame(9)), SensorData)
+    assert rx.status("SENSOR_DATA") is E2EStatus.OK
+    assert rx.counts == RejectCounts(counter=2)
 
 
 def test_receiver_reset_after_timeout() -> None:

@@ -51,12 +51,13 @@ def test_model_matches_simulator_rhs(plant, model: ScaledModel, x1, x2, p1, p2, 
 
 
 @settings(max_examples=200, deadline=None)
-@given(x1=st.floats(-0.09, 0.09), x2=st.floats(-0.3, 0.3), p1=st.floats(0.5e6, 6.5e6),
-       p2=st.floats(0.5e6, 6.5e6), u=st.floats(-1.0, 1.0), leaky=st.booleans())
+@given(x1=st.floats(-0.09, 0.09), x2=st.floats(-0.3, 0.3), p1=st.floats(1.0e6, 6.0e6),
+       p2=st.floats(1.0e6, 6.0e6), u=st.floats(-1.0, 1.0), leaky=st.booleans())
 def test_prediction_rates_match_simulator_rhs(plant, model: ScaledModel, x1, x2, p1, p2, u,
                                               leaky) -> None:
     """The delay prediction's pressure rates are the plant's (nominal, x_v = u), internal
-    leakage included when it is passed."""
+    leakage included when it is passed (land drops >= 0.5 MPa: the simulator regularises
+    the square root near zero drop, see above)."""
     ctm = 3e-12 if leaky else 0.0
     h = dataclasses.replace(plant.hydraulics, internal_leakage_m3_per_s_pa=ctm)
     p = to_array(dataclasses.replace(plant, hydraulics=h))

@@ -131,13 +131,25 @@ def test_counter_rx_repeated_is_rejected_and_keeps_reference() -> None:
     assert rx.check(5) is E2EStatus.OK
 
 
-@pytest.mark.parametrize(("last", "counter"), [(3, 7), (3, 2), (15, 3), (0, 8)])
+@pytest.mark.parametrize(("last", "counter"), [(3, 7), (15, 3), (0, 7), (9, 0)])
 def test_counter_rx_wrong_sequence_then_resync(last: int, counter: int) -> None:
+    """A jump ahead beyond max_delta: rejected, and the reference for what follows."""
     rx = CounterRx(max_delta=3)
     rx.check(last)
     assert rx.check(counter) is E2EStatus.WRONG_SEQUENCE
     assert rx.last == counter
     assert rx.check((counter + 1) % 16) is E2EStatus.OK
+
+
+@pytest.mark.parametrize(("last", "counter"), [(3, 2), (0, 8), (5, 0), (1, 9)])
+def test_counter_rx_old_frame_is_rejected_and_keeps_reference(last: int, counter: int) -> None:
+    """A frame up to 8 behind (delayed, reordered, replayed) does not resynchronise: the
+    next fresh frame is OK (no loss seen)."""
+    rx = CounterRx(max_delta=3)
+    rx.check(last)
+    assert rx.check(counter) is E2EStatus.WRONG_SEQUENCE
+    assert rx.last == last
+    assert rx.check((last + 1) % 16) is E2EStatus.OK
 
 
 def test_counter_rx_max_delta() -> None:
@@ -197,5 +209,6 @@ def test_counter_rx_matches_reference_model(max_delta: int, counters: list[int])
                 else E2EStatus.WRONG_SEQUENCE
             )
         assert rx.check(c) is expected
-        if expected is not E2EStatus.REPEATED:
+        behind = last is not None and max_delta < (c - last) % 16 and (c - last) % 16 >= 8
+        if expected is not E2EStatus.REPEATED and not behind:
             last = c

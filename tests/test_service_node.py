@@ -16,7 +16,9 @@ from dbc.codec import (
     CommFault,
     ControllerKind,
     ControlWord,
+    FaultReaction,
     NodeState,
+    NodeStatus,
     RejectCounts,
     SensorData,
     ServiceState,
@@ -56,9 +58,10 @@ class SpyPipeline(Pipeline):
         self.calls: list[tuple[float, int]] = []
         self.resets = 0
 
-    def step(self, t_s: float, m: Measurement, periods: int = 1) -> StepResult:
+    def step(self, t_s: float, m: Measurement, periods: int = 1,
+             node_active: bool = True) -> StepResult:
         self.calls.append((t_s, periods))
-        return super().step(t_s, m, periods)
+        return super().step(t_s, m, periods, node_active)
 
     def reset(self) -> None:
         self.resets += 1
@@ -72,7 +75,8 @@ class ConstantPipeline(Pipeline):
         super().__init__(cfg)
         self.command = command
 
-    def step(self, t_s: float, m: Measurement, periods: int = 1) -> StepResult:
+    def step(self, t_s: float, m: Measurement, periods: int = 1,
+             node_active: bool = True) -> StepResult:
         return StepResult(self.command, 0.0, 0.0)
 
 
@@ -154,11 +158,14 @@ def test_bad_frames_are_counted_and_reported(cfg: ServiceConfig) -> None:
     assert len(_cmds(node.handle(0.0, fid, data))) == 1
     assert node.handle(0.0, fid, data) == []  # repeated counter
     # known messages not for the service: ignored, not counted
-    for name in ("NODE_STATUS", "SERVICE_STATUS", "VALVE_CMD", "FAULT_INJECT", "FAULT_INJECT_ACK",
+    for name in ("SERVICE_STATUS", "VALVE_CMD", "FAULT_INJECT", "FAULT_INJECT_ACK",
                  "FAULT_STATUS", "FAULT_ESTIMATE"):
         assert node.handle(0.0, CODEC.frame_id(name), b"\x00" * 8) == []
+    # the node's heartbeat is for the service (lockstep flag): a garbage one is a CRC error
+    assert node.handle(0.0, CODEC.frame_id("NODE_STATUS"), b"\x00" * 8) == []
+    assert node.node_status is None
     c = node.rejected
-    assert (c.crc, c.length, c.range, c.counter, c.other) == (1, 1, 1, 1, 3)
+    assert (c.crc, c.length, c.range, c.counter, c.other) == (2, 1, 1, 1, 3)
     assert node.samples == 1
     status = _status(node.tick(0.0))
     assert status.rejected == c and status.controller is ControllerKind.ARC
@@ -211,12 +218,13 @@ def test_timeout_safe_state_hold_commands_and_recovery(cfg: ServiceConfig) -> No
     assert statuses and all(s.state is ServiceState.SAFE_STATE for s in statuses)
     assert all(s.comm_fault is CommFault.TIMEOUT for s in statuses)
     assert node.timeouts == 1
-    # frames return with any counter (the counter check restarted): running again
+    # frames return with any counter (the counter check restarted): running again. No
+    # heartbeat seen (as from a lockstep node): one period after the last sample
     t2 = last + 0.2
     cmd = _command(node.handle(t2, *_sensor(3)))
     assert cmd.control_word is ControlWord.ACTIVE and cmd.sensor_counter == 3
     assert node.state is ServiceState.RUNNING and node.comm_fault is CommFault.OK
-    assert spy.calls[-1] == pytest.approx((0.010, 1))  # one period after the last sample
+    assert spy.calls[-1] == pytest.approx((0.010, 1))
     assert node.rejected == RejectCounts()
     node.handle(t2 + MS, *_sensor(4))
     assert spy.calls[-1] == pytest.approx((0.011, 1))
@@ -224,6 +232,28 @@ def test_timeout_safe_state_hold_commands_and_recovery(cfg: ServiceConfig) -> No
     assert CODEC.frame_id("VALVE_CMD") not in [f[0] for f in frames]
     status = _status([node.status_frame()])
     assert status.state is ServiceState.RUNNING and status.comm_fault is CommFault.OK
+
+
+@pytest.mark.parametrize(("lockstep", "counter", "expected_s"),
+                         [(False, 1, 0.209), (False, 3, 0.211), (True, 1, 0.010)])
+def test_time_after_an_outage_follows_a_realtime_node(cfg: ServiceConfig, lockstep: bool,
+                                                      counter: int, expected_s: float) -> None:
+    """A real-time node (NODE_STATUS.Lockstep = 0) ran on during a 200 ms outage: the
+    service's sample time moves on by the clock's gap in the counter's phase (counter 1
+    = (9 + 200) mod 16; counter 3 -> the nearest count = 3 - 9 (mod 16), 202), so the
+    trajectory stays aligned. A lockstep node advanced one period per frame."""
+    spy = SpyPipeline(cfg)
+    node = ServiceNode(spy, cfg, CODEC)
+    node.handle(0.999, *CODEC.encode(NodeStatus(0, NodeState.ACTIVE, FaultReaction.NONE,
+                                                True, lockstep, RejectCounts())))
+    for k in range(10):
+        node.handle(1.0 + k * MS, *_sensor(k))
+        node.tick(1.0 + k * MS)
+    node.tick(1.009 + 0.0051)
+    assert node.state is ServiceState.SAFE_STATE
+    node.handle(1.009 + 0.2, *_sensor(counter))
+    assert node.state is ServiceState.RUNNING
+    assert spy.calls[-1] == pytest.approx((expected_s, 1))
 
 
 def test_lost_frames_flag_degraded_for_the_hold_time(cfg: ServiceConfig) -> None:
@@ -248,9 +278,9 @@ def test_lost_frames_flag_degraded_for_the_hold_time(cfg: ServiceConfig) -> None
     assert node.comm_fault is CommFault.OK
     assert _status([node.status_frame()]).comm_fault is CommFault.OK
     # a jump beyond max_counter_delta (rejected) also means lost frames
-    assert node.handle(t, *_sensor(k + 8)) == []
+    assert node.handle(t, *_sensor(k + 6)) == []
     assert node.comm_fault is CommFault.DEGRADED
-    assert len(_cmds(node.handle(t + MS, *_sensor(k + 9)))) == 1
+    assert len(_cmds(node.handle(t + MS, *_sensor(k + 7)))) == 1
     assert node.comm_fault is CommFault.DEGRADED
 
 

@@ -138,6 +138,10 @@ class WindowedLeastSquares:
         self.buf[self.count % self.force_window] = row
         return self.advance(t_s)
 
+    def restart(self) -> None:
+        """Forget the buffered rows (held fits are kept): windows only from new rows."""
+        self.count = 0
+
     def slot(self) -> int:
         """Where the next row goes in :attr:`buf` (a caller may write it there itself and
         then call :meth:`advance`)."""

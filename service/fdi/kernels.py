@@ -22,17 +22,23 @@ from service.fdi.sensors import _stuck_step, drift_pair_step
 
 
 @njit(
-    "f8(f8, f8, f8, f8, f8, f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], f8[:, ::1], "
-    "f8[::1], f8[:, ::1], i8)",
+    "f8(f8, f8, f8, f8, f8, i8, f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], "
+    "f8[:, ::1], f8[::1], f8[:, ::1], i8)",
     cache=True)
-def front(x: float, p1: float, p2: float, v: float, u: float, spool: np.ndarray,
-          spool_k: np.ndarray, consts: np.ndarray, h1: np.ndarray, h2: np.ndarray,
-          started: np.ndarray, mat: np.ndarray, stack: np.ndarray, buf: np.ndarray,
-          slot: int) -> float:
+def front(x: float, p1: float, p2: float, v: float, u: float, periods: int,
+          spool: np.ndarray, spool_k: np.ndarray, consts: np.ndarray, h1: np.ndarray,
+          h2: np.ndarray, started: np.ndarray, mat: np.ndarray, stack: np.ndarray,
+          buf: np.ndarray, slot: int) -> float:
     """Spool position x_v of this sample (then advanced with the applied command u), and
-    the regressor row into ``buf[slot]``. Returns x_v."""
+    the regressor row into ``buf[slot]``. Returns x_v.
+
+    ``periods`` > 1: sensor frames were lost. The node held the command it had (u, the
+    last one sent) through the missing periods: the spool model is advanced through them
+    with it, and the filters decay over the whole gap (their input held)."""
+    for _ in range(periods - 1):
+        _spool_step(spool, spool_k, u)
     xv = _spool_step(spool, spool_k, u)
-    _row(x, p1, p2, v, xv, consts, h1, h2, started, mat, stack, buf[slot])
+    _row(x, p1, p2, v, xv, consts, h1, h2, started, mat, stack, buf[slot], periods)
     return xv
 
 

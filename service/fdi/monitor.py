@@ -177,6 +177,7 @@ class FaultMonitor:
         self._leak_hist: dict[str, deque[float]] = {
             h: deque(maxlen=fdi.leak_stability_windows) for h in HYPOTHESES}
         self.samples = 0
+        self._quiet_after_gap = False
         self._last_decisions: dict[str, str] = {}
         beta_max = model.bulk_modulus_pa.max
         dq = model.flow_uncertainty_fraction * self.kq_n * math.sqrt(model.rated_pressure_drop_pa)
@@ -341,12 +342,22 @@ class FaultMonitor:
                     d.isolate(t_s, fault, size)
 
     # --- per sample ------------------------------------------------------------------
-    def step(self, t_s: float, x: float, p1: float, p2: float, v: float, u_applied: float) -> None:
+    def step(self, t_s: float, x: float, p1: float, p2: float, v: float, u_applied: float,
+             periods: int = 1) -> None:
+        """One sample; ``u_applied`` is the valve command in force from now on (0 when the
+        node holds the spool at centre), ``periods`` the sample times since the last
+        sample (> 1 after lost frames: the reconstructions restart here)."""
         self.samples += 1
+        if self._quiet_after_gap:
+            self._quiet_after_gap = False
+            for d in self.decision.values():
+                d.quiet_until_s = max(d.quiet_until_s, t_s + self.cfg.restart_quiet_s)
         b, bls, sp = self.builder, self.bls, self.spool
         slot = bls.slot()
-        xv = K.front(x, p1, p2, v, u_applied, sp.state, sp.k, b.consts, b.h1, b.h2,
+        xv = K.front(x, p1, p2, v, u_applied, periods, sp.state, sp.k, b.consts, b.h1, b.h2,
                      b.started, b.matrix, b.stack, bls.buf, slot)
+        if periods > 1:  # the reconstructions cannot be propagated over the gap
+            self.reset_residuals()
         w = bls.advance(t_s)
         if w is not None:
             for name, reason in w.decisions.items():
@@ -520,6 +531,20 @@ class FaultMonitor:
         for hist in self._leak_hist.values():
             hist.clear()
         self.reset_residuals()
+
+    def restart_after_gap(self) -> None:
+        """After a communication outage (no samples for longer than the sensor timeout):
+        every per-sample estimator starts afresh, the batch-LS windows included (they must
+        not fit across the gap). Estimates, baselines and decisions are kept; the first
+        window comes ``force_window_s`` after the restart, and no new detection is raised
+        for ``restart_quiet_s`` from the first sample after the gap (the loop re-acquires
+        the trajectory: transients the model does not cover)."""
+        self.reset_residuals()
+        self.restart_drift_windows()
+        self._quiet_after_gap = True  # decisions quiet while the loop re-acquires
+        self.builder.started[0] = 0.0
+        self.spool.state[:] = 0.0  # the node held the spool at centre
+        self.bls.restart()
 
     def reset_residuals(self) -> None:
         """Restart the state reconstructions (after a sensor reading was corrected)."""

@@ -88,7 +88,7 @@ class RegressorBuilder:
         # filter bank state: first stage over all raw columns, second over SECOND
         self.h1 = np.zeros(N_RAW)
         self.h2 = np.zeros(N_SECOND)
-        self.started = np.zeros(1)
+        self.started = np.zeros(1)  # 0: the next sample initialises the filters
         self.consts = np.array((a1, a2, vh1, vh2, ps, pr, vc, math.exp(-lam * period_s)))
         self.sq = beta_n * kq_n
         self.sl = beta_n * LEAK_SCALE
@@ -134,22 +134,23 @@ class RegressorBuilder:
         (a new row when None) and returned."""
         row = np.empty(N_COLS) if out is None else out
         _row(x, p1, p2, v, xv, self.consts, self.h1, self.h2, self.started, self.matrix,
-             self.stack, row)
+             self.stack, row, 1)
         return row
 
 
 @njit(
     "void(f8, f8, f8, f8, f8, f8[::1], f8[::1], f8[::1], f8[::1], f8[:, ::1], f8[::1], "
-    "f8[::1])",
+    "f8[::1], i8)",
     cache=True)
 def _row(x: float, p1: float, p2: float, v: float, xv: float, c: np.ndarray, h1: np.ndarray,
          h2: np.ndarray, started: np.ndarray, mat: np.ndarray, stack: np.ndarray,
-         row: np.ndarray) -> None:
+         row: np.ndarray, periods: int) -> None:
     """Compiled body of :meth:`RegressorBuilder.update`: raw signals, the first-order filter
     bank over all of them and its second stage over SECOND (h <- a h + (1 - a) input, the
     discrete lam/(s + lam); the first sample initialises them), then
     row = M @ [raw, H raw, H^2 raw].
-    ``c`` = (a1, a2, vh1, vh2, ps, pr, vc, a) with a = exp(-lam T)."""
+    ``c`` = (a1, a2, vh1, vh2, ps, pr, vc, a) with a = exp(-lam T); over a gap of
+    ``periods`` sample times the filters decay with a^periods."""
     a1, a2, vh1, vh2, ps, pr, vc, a = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
     v1 = vh1 + a1 * x
     v2 = vh2 - a2 * x
@@ -188,6 +189,8 @@ def _row(x: float, p1: float, p2: float, v: float, xv: float, c: np.ndarray, h1:
             h2[j] = raw[SECOND[j]]
         started[0] = 1.0
     else:
+        if periods > 1:
+            a = a**periods
         b = 1.0 - a
         for i in range(N_RAW):
             h1[i] = h1[i] * a + b * raw[i]

@@ -1,0 +1,162 @@
+"""The sim node and the service as frame-level state machines in one loop, with a channel
+between them that can lose, delay, reorder, corrupt or cut frames: bus faults, exactly
+repeatable (no python-can, no threads; the clock is the simulator's time).
+
+Per 1 ms period, as over a real bus in real time:
+
+1. the node sends its period's frames (SENSOR_DATA, NODE_STATUS every 50 ms);
+2. the channel delivers what is due to the service (at the period's time), which answers
+   (VALVE_CMD) and ticks once (timeouts, safe state, status);
+3. the channel delivers what is due to the node, which then integrates the period with
+   the command in force (its watchdog decides).
+
+A frame delayed by ``d`` periods is delivered ``d`` periods later; delays that overtake
+each other reorder frames. Used by the bus-fault tests and ``scripts/fuzz_bus.py``.
+"""
+
+import dataclasses
+import random
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dbc.codec import Codec
+from service.config import ServiceConfig, load_service_config
+from service.node import Frame, ServiceNode
+from service.pipeline import Pipeline
+from service.trajectory import Trajectory
+from sim_node.config import load_sim_node_config
+from sim_node.node import SimNode
+from sim_node.params import load_plant
+from sim_node.scenario import Scenario
+from sim_node.simulator import Simulator
+
+#: decides the fate of one frame: None = lost, else the delay in periods (0 = this period)
+Fate = Callable[[int, Frame], int | None]
+
+
+def perfect(_k: int, _frame: Frame) -> int | None:
+    return 0
+
+
+@dataclass
+class Channel:
+    """One direction of the bus: ``fate(period, frame)`` per frame sent."""
+
+    fate: Fate = perfect
+    pending: list[tuple[int, int, Frame]] = field(default_factory=list)  # (due, seq, frame)
+    sent: int = 0
+    lost: int = 0
+    _seq: int = 0
+
+    def send(self, k: int, frames: list[Frame]) -> None:
+        for f in frames:
+            self.sent += 1
+            d = self.fate(k, f)
+            if d is None:
+                self.lost += 1
+                continue
+            self._seq += 1
+            self.pending.append((k + d, self._seq, f))
+
+    def due(self, k: int) -> list[Frame]:
+        """Frames to deliver in period ``k``, in arrival order (due period, then sent)."""
+        now = sorted(p for p in self.pending if p[0] <= k)
+        self.pending = [p for p in self.pending if p[0] > k]
+        return [f for _, _, f in now]
+
+
+@dataclass
+class LoopResult:
+    t_s: np.ndarray
+    error_m: np.ndarray          # true position - reference
+    command: np.ndarray          # spool command the node applied
+    node: SimNode
+    service: ServiceNode
+    to_service: Channel
+    to_node: Channel
+    comm_faults: list[str]       # the service's communication state per period
+    service_states: list[str]
+
+    def rms(self, t_from_s: float, t_to_s: float | None = None) -> float:
+        sel = (self.t_s >= t_from_s) & (self.t_s <= (t_to_s if t_to_s is not None else np.inf))
+        e = self.error_m[sel]
+        return float(np.sqrt(np.mean(e * e)))
+
+
+def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: Fate = perfect,
+                   service: ServiceConfig | None = None,
+                   inject: Callable[[int], list[Frame]] | None = None,
+                   service_alive: Callable[[int], bool] | None = None) -> LoopResult:
+    """Run ``scenario`` with the channels' fates; ``inject(k)``: extra frames put on the
+    bus towards both nodes in period k (fuzzing); ``service_alive(k)``: False while the
+    service is dead (it neither receives nor sends)."""
+    node_cfg, plant_path = load_sim_node_config()
+    plant = load_plant(plant_path).with_overrides(scenario.plant)
+    sim = Simulator(plant, scenario.seed, scenario.schedule())
+    codec = Codec()
+    node = SimNode(sim, node_cfg.node, codec, lockstep=False)
+    cfg = service if service is not None else load_service_config()
+    cfg = dataclasses.replace(cfg, trajectory=scenario.trajectory)
+    svc = ServiceNode(Pipeline(cfg), cfg, codec)
+    trajectory = Trajectory(scenario.trajectory)
+    up, down = Channel(to_service), Channel(to_node)
+    n = round(scenario.duration_s / sim.period_s)
+    t = np.empty(n)
+    err = np.empty(n)
+    u = np.empty(n)
+    comm: list[str] = []
+    states: list[str] = []
+    for k in range(n):
+        t_s = sim.t_s
+        t[k] = t_s
+        err[k] = sim.state.position_m - trajectory.sample(t_s).position_m
+        extra = inject(k) if inject is not None else []
+        up.send(k, node.begin_period() + extra)
+        alive = service_alive is None or service_alive(k)
+        if alive:
+            replies: list[Frame] = []
+            for arb, data in up.due(k):
+                replies += svc.handle(t_s, arb, data)
+            replies += svc.tick(t_s)
+            down.send(k, replies + extra)
+        else:
+            up.due(k)  # nobody listens
+            down.send(k, extra)
+        for arb, data in down.due(k):
+            node.handle(arb, data)
+        u[k] = node.end_period()
+        comm.append(svc.comm_fault.name)
+        states.append(svc.state.name)
+    return LoopResult(t, err, u, node, svc, up, down, comm, states)
+
+
+def random_loss(rate: float, seed: int, ids: set[int] | None = None) -> Fate:
+    """Lose each frame (of ``ids``, default all) independently with probability ``rate``."""
+    rng = random.Random(seed)
+
+    def fate(_k: int, frame: Frame) -> int | None:
+        if ids is not None and frame[0] not in ids:
+            return 0
+        return None if rng.random() < rate else 0
+    return fate
+
+
+def outage(start_k: int, periods: int) -> Fate:
+    """Nothing gets through for ``periods`` periods from ``start_k``."""
+    def fate(k: int, _frame: Frame) -> int | None:
+        return None if start_k <= k < start_k + periods else 0
+    return fate
+
+
+def random_delay(rate: float, max_periods: int, seed: int, ids: set[int] | None = None) -> Fate:
+    """Delay each frame (of ``ids``) with probability ``rate`` by 1..max_periods periods: the
+    later frames overtake it (reordering)."""
+    rng = random.Random(seed)
+
+    def fate(_k: int, frame: Frame) -> int | None:
+        if ids is not None and frame[0] not in ids:
+            return 0
+        return rng.randint(1, max_periods) if rng.random() < rate else 0
+    return fate
