@@ -7,6 +7,9 @@ that :func:`can.cli.add_bus_arguments` defines (``-i``, ``-c``, ``-b``, ``--bus-
 
 import argparse
 import logging
+import math
+import time
+import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -69,14 +72,55 @@ def open_bus(cfg: BusConfig, args: argparse.Namespace | None = None) -> can.BusA
         ) from exc
 
 
+class _SendFailureLog:
+    """Rate-limited reporting of send failures: the first one at once, then one summary
+    line per ``interval_s`` while they continue, and one line when sending works again."""
+
+    def __init__(self, interval_s: float = 1.0) -> None:
+        self.interval_s = interval_s
+        self.failing = False
+        self.since_report = 0
+        self.total = 0
+        self._last_report = -math.inf
+
+    def failed(self, arbitration_id: int, exc: Exception) -> None:
+        self.total += 1
+        self.since_report += 1
+        now = time.monotonic()
+        if not self.failing or now - self._last_report >= self.interval_s:
+            log.warning("send of 0x%X failed (%d failed sends since the last report): %s",
+                        arbitration_id, self.since_report, exc)
+            self._last_report, self.since_report = now, 0
+        self.failing = True
+
+    def sent(self) -> None:
+        if self.failing:
+            log.warning("sending works again (%d failed sends in all)", self.total)
+            self.failing = False
+
+
+_FAILURES: "weakref.WeakKeyDictionary[can.BusABC, _SendFailureLog]" = weakref.WeakKeyDictionary()
+
+
 def send_frame(bus: can.BusABC, arbitration_id: int, data: bytes,
-               timeout_s: float = 0.01) -> can.Message | None:
-    """Send one 11-bit data frame. A python-can error (buffer full, bus off) is logged and
-    reported as None, never raised: callers count it and carry on."""
+               timeout_s: float = 0.001) -> can.Message | None:
+    """Send one 11-bit data frame, waiting at most ``timeout_s`` (one period) for room in
+    the transmit queue.
+
+    Retry policy: none. A python-can error (transmit queue full, bus off, interface down:
+    CanError or OSError) is reported as None, never raised; callers count it and carry on
+    with the next period, whose frames replace this one: a VALVE_CMD is only valid for the
+    period it answers (the node's watchdog takes over if commands stay away), statuses are
+    periodic anyway. Failures are logged rate-limited (docs/bus_faults.md)."""
     msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+    fails = _FAILURES.get(bus)
     try:
         bus.send(msg, timeout=timeout_s)
-    except can.CanError as exc:
-        log.warning("send of 0x%X failed: %s", arbitration_id, exc)
+    except (can.CanError, OSError) as exc:
+        if fails is None:
+            fails = _FAILURES.setdefault(bus, _SendFailureLog())
+        fails.failed(arbitration_id, exc)
         return None
+    if fails is not None:
+        fails.sent()
     return msg

@@ -12,8 +12,11 @@ So the command answering sensor frame k acts on [t_k+1, t_k+2]: one period of tr
 delay, the same in real-time and lockstep mode.
 """
 
+import hmac
 import logging
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from dbc.codec import (
@@ -33,6 +36,7 @@ from dbc.codec import (
     ValveCommand,
 )
 from dbc.e2e import CounterTx
+from dbc.secoc import FreshnessCheck, load_key, mac24
 from service.config_io import bounded
 from sim_node.faults import FaultSpec, check_magnitude
 from sim_node.simulator import Simulator
@@ -49,14 +53,28 @@ class NodeConfig:
     watchdog_s: float = bounded(0.010, gt=0.0, le=10.0)
     status_period_s: float = bounded(0.050, gt=0.0, le=10.0)
     injection_enabled: bool = True
+    #: FAULT_INJECT is accepted from this arbitration id only (the tool's)
+    injection_id: int = bounded(0x6E1, ge=0, le=0x7FF)
+    #: hex key file for FAULT_INJECT authentication (dbc/secoc.py); relative paths from
+    #: the working directory; null: no authentication
+    injection_key_file: str | None = None
+    #: accepted distance of a request's freshness value from the node's clock
+    injection_freshness_window_s: float = bounded(1.0, gt=0.0, le=60.0)
     max_counter_delta: int = bounded(3, ge=1, le=14)
 
 
 class SimNode:
     """Protocol state machine around one :class:`Simulator`."""
 
-    def __init__(self, sim: Simulator, cfg: NodeConfig, codec: Codec, lockstep: bool) -> None:
+    def __init__(self, sim: Simulator, cfg: NodeConfig, codec: Codec, lockstep: bool,
+                 key: bytes | None = None, wall_clock: Callable[[], float] = time.time) -> None:
+        """``key``: the FAULT_INJECT key (default: from ``cfg.injection_key_file``);
+        ``wall_clock``: the clock the requests' freshness values are checked against."""
         self.sim = sim
+        self.key = key if key is not None else (
+            load_key(cfg.injection_key_file) if cfg.injection_key_file else None)
+        self.freshness = FreshnessCheck(cfg.injection_freshness_window_s, wall_clock)
+        self._inject_id = codec.frame_id("FAULT_INJECT")
         self.cfg = cfg
         self.codec = codec
         self.lockstep = lockstep
@@ -75,6 +93,7 @@ class SimNode:
         self.answered_counter = -1
         self.commands_ok = 0
         self.watchdog_trips = 0
+        self.injections_refused: dict[str, int] = {}  # by InjectResult name
 
     @property
     def t_s(self) -> float:
@@ -130,7 +149,7 @@ class SimNode:
             self._on_command(result)
             return []
         if isinstance(result, FaultInject):
-            return [self.codec.encode(self._on_inject(result))]
+            return [self.codec.encode(self._on_inject(result, arbitration_id, data))]
         return []
 
     def _on_command(self, cmd: ValveCommand) -> None:
@@ -150,13 +169,26 @@ class SimNode:
             elif self.fault_reaction is FaultReaction.NONE:
                 self.state = NodeState.HOLD if word is ControlWord.HOLD else NodeState.DISABLED
 
-    def _on_inject(self, req: FaultInject) -> FaultInjectAck:
+    def _on_inject(self, req: FaultInject, arbitration_id: int, data: bytes) -> FaultInjectAck:
         def ack(result: InjectResult) -> FaultInjectAck:
+            if result is not InjectResult.ACCEPTED:
+                self.injections_refused[result.name] = self.injections_refused.get(result.name, 0) + 1
+                log.warning("fault injection refused: %s", result.name)
             return FaultInjectAck(req.kind, req.action, result, req.freshness,
                                   self.sim.faults.active_mask())
 
         if not self.cfg.injection_enabled:
             return ack(InjectResult.INJECTION_DISABLED)
+        if arbitration_id != self.cfg.injection_id:
+            return ack(InjectResult.WRONG_SENDER)
+        if self.key is not None:  # SecOC: MAC over the payload and the full freshness value
+            fv = self.freshness.rebuild(req.freshness)
+            if not hmac.compare_digest(mac24(self.key, self._inject_id, data, fv).to_bytes(3, "big"),
+                                       req.mac.to_bytes(3, "big")):
+                return ack(InjectResult.BAD_MAC)
+            if not self.freshness.fresh(fv):
+                return ack(InjectResult.STALE_FRESHNESS)
+            self.freshness.accept(fv)
         if req.action is InjectAction.CLEAR_ALL:
             self.sim.clear(None)
         elif req.action is InjectAction.CLEAR:

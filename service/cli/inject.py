@@ -5,7 +5,7 @@ Exit codes: 0 accepted, 1 no acknowledgement within --timeout, 3 rejected by the
 """
 
 import argparse
-import secrets
+import dataclasses
 import sys
 import time
 
@@ -19,6 +19,7 @@ from dbc.codec import (
     InjectAction,
     InjectResult,
 )
+from dbc.secoc import KEY_ENV, freshness_value, load_key, mac24
 from service.bus import add_bus_arguments, open_bus
 from service.config_io import ConfigError
 from sim_node.config import load_sim_node_config
@@ -29,6 +30,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     kinds = ", ".join(k.name for k in FaultKind)
     p = sub.add_parser(
         "inject",
+        allow_abbrev=False,  # "--key HEX" must not pass as --key-file
         help="inject or clear a fault on the simulated node",
         description="Send FAULT_INJECT to the sim node over the bus and wait for "
         "FAULT_INJECT_ACK. FAULT is a catalogue id from config/faults.yaml (L1, C1, S3, ...: "
@@ -44,6 +46,10 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--timeout", type=float, default=1.0, metavar="S",
                    help="how long to wait for the acknowledgement (default 1 s)")
     p.add_argument("--config", help="sim node YAML whose bus section to use (default config/sim_node.yaml)")
+    p.add_argument("--key-file", metavar="PATH",
+                   help="hex key for authenticated injection (SecOC-style MAC and freshness; "
+                   f"default: ${KEY_ENV} if set, else unauthenticated). The key itself is never "
+                   "accepted on the command line")
     add_bus_arguments(p)
     p.set_defaults(func=run)
 
@@ -83,9 +89,14 @@ def build_request(args: argparse.Namespace, freshness: int) -> FaultInject:
 def run(args: argparse.Namespace) -> int:
     cfg, _ = load_sim_node_config(args.config)
     codec = Codec()
-    request = build_request(args, secrets.randbelow(256))
+    key = load_key(args.key_file)
+    fv = freshness_value()
+    request = build_request(args, fv & 0xFF)
     try:
         frame_id, payload = codec.encode(request)
+        if key is not None:  # the MAC covers bytes 0..4, the freshness byte among them
+            request = dataclasses.replace(request, mac=mac24(key, frame_id, payload, fv))
+            frame_id, payload = codec.encode(request)
     except ValueError as exc:
         raise ConfigError("command line", "--magnitude", f"not encodable: {exc}") from None
     ack_id = codec.frame_id("FAULT_INJECT_ACK")
