@@ -32,11 +32,13 @@ from sim_node.params import load_plant
 from sim_node.scenario import Scenario
 from sim_node.simulator import Simulator
 
+#: a frame on the bus: (id, data) or (id, data, extended, remote, error)
+BusFrame = Frame | tuple[int, bytes, bool, bool, bool]
 #: decides the fate of one frame: None = lost, else the delay in periods (0 = this period)
-Fate = Callable[[int, Frame], int | None]
+Fate = Callable[[int, BusFrame], int | None]
 
 
-def perfect(_k: int, _frame: Frame) -> int | None:
+def perfect(_k: int, _frame: BusFrame) -> int | None:
     return 0
 
 
@@ -45,12 +47,12 @@ class Channel:
     """One direction of the bus: ``fate(period, frame)`` per frame sent."""
 
     fate: Fate = perfect
-    pending: list[tuple[int, int, Frame]] = field(default_factory=list)  # (due, seq, frame)
+    pending: list[tuple[int, int, BusFrame]] = field(default_factory=list)  # (due, seq, frame)
     sent: int = 0
     lost: int = 0
     _seq: int = 0
 
-    def send(self, k: int, frames: list[Frame]) -> None:
+    def send(self, k: int, frames: "list[BusFrame]") -> None:
         for f in frames:
             self.sent += 1
             d = self.fate(k, f)
@@ -60,9 +62,9 @@ class Channel:
             self._seq += 1
             self.pending.append((k + d, self._seq, f))
 
-    def due(self, k: int) -> list[Frame]:
+    def due(self, k: int) -> list[BusFrame]:
         """Frames to deliver in period ``k``, in arrival order (due period, then sent)."""
-        now = sorted(p for p in self.pending if p[0] <= k)
+        now = sorted((p for p in self.pending if p[0] <= k), key=lambda p: (p[0], p[1]))
         self.pending = [p for p in self.pending if p[0] > k]
         return [f for _, _, f in now]
 
@@ -85,18 +87,28 @@ class LoopResult:
         return float(np.sqrt(np.mean(e * e)))
 
 
+def _deliver(handle: Callable[..., list[Frame]], frame: BusFrame, *args: float) -> list[Frame]:
+    if len(frame) == 2:
+        return handle(*args, frame[0], frame[1])
+    arb, data, ext, rtr, err = frame
+    return handle(*args, arb, data, is_extended=ext, is_remote=rtr, is_error=err)
+
+
 def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: Fate = perfect,
                    service: ServiceConfig | None = None,
-                   inject: Callable[[int], list[Frame]] | None = None,
-                   service_alive: Callable[[int], bool] | None = None) -> LoopResult:
+                   inject: "Callable[[int], list[BusFrame]] | None" = None,
+                   service_alive: Callable[[int], bool] | None = None,
+                   on_service_frame: Callable[[Frame], None] | None = None,
+                   node_key: bytes | None = None) -> LoopResult:
     """Run ``scenario`` with the channels' fates; ``inject(k)``: extra frames put on the
     bus towards both nodes in period k (fuzzing); ``service_alive(k)``: False while the
-    service is dead (it neither receives nor sends)."""
+    service is dead (it neither receives nor sends); ``on_service_frame``: sees every frame
+    the service sends; ``node_key``: the node's FAULT_INJECT key (dbc/secoc.py)."""
     node_cfg, plant_path = load_sim_node_config()
     plant = load_plant(plant_path).with_overrides(scenario.plant)
     sim = Simulator(plant, scenario.seed, scenario.schedule())
     codec = Codec()
-    node = SimNode(sim, node_cfg.node, codec, lockstep=False)
+    node = SimNode(sim, node_cfg.node, codec, lockstep=False, key=node_key)
     cfg = service if service is not None else load_service_config()
     cfg = dataclasses.replace(cfg, trajectory=scenario.trajectory)
     svc = ServiceNode(Pipeline(cfg), cfg, codec)
@@ -113,19 +125,22 @@ def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: F
         t[k] = t_s
         err[k] = sim.state.position_m - trajectory.sample(t_s).position_m
         extra = inject(k) if inject is not None else []
-        up.send(k, node.begin_period() + extra)
+        up.send(k, [*node.begin_period(), *extra])
         alive = service_alive is None or service_alive(k)
         if alive:
             replies: list[Frame] = []
-            for arb, data in up.due(k):
-                replies += svc.handle(t_s, arb, data)
+            for frame in up.due(k):
+                replies += _deliver(svc.handle, frame, t_s)
             replies += svc.tick(t_s)
-            down.send(k, replies + extra)
+            if on_service_frame is not None:
+                for f in replies:
+                    on_service_frame(f)
+            down.send(k, [*replies, *extra])
         else:
             up.due(k)  # nobody listens
             down.send(k, extra)
-        for arb, data in down.due(k):
-            node.handle(arb, data)
+        for frame in down.due(k):
+            _deliver(node.handle, frame)
         u[k] = node.end_period()
         comm.append(svc.comm_fault.name)
         states.append(svc.state.name)
@@ -136,7 +151,7 @@ def random_loss(rate: float, seed: int, ids: set[int] | None = None) -> Fate:
     """Lose each frame (of ``ids``, default all) independently with probability ``rate``."""
     rng = random.Random(seed)
 
-    def fate(_k: int, frame: Frame) -> int | None:
+    def fate(_k: int, frame: BusFrame) -> int | None:
         if ids is not None and frame[0] not in ids:
             return 0
         return None if rng.random() < rate else 0
@@ -145,7 +160,7 @@ def random_loss(rate: float, seed: int, ids: set[int] | None = None) -> Fate:
 
 def outage(start_k: int, periods: int) -> Fate:
     """Nothing gets through for ``periods`` periods from ``start_k``."""
-    def fate(k: int, _frame: Frame) -> int | None:
+    def fate(k: int, _frame: BusFrame) -> int | None:
         return None if start_k <= k < start_k + periods else 0
     return fate
 
@@ -155,7 +170,7 @@ def random_delay(rate: float, max_periods: int, seed: int, ids: set[int] | None 
     later frames overtake it (reordering)."""
     rng = random.Random(seed)
 
-    def fate(_k: int, frame: Frame) -> int | None:
+    def fate(_k: int, frame: BusFrame) -> int | None:
         if ids is not None and frame[0] not in ids:
             return 0
         return rng.randint(1, max_periods) if rng.random() < rate else 0
