@@ -47,6 +47,25 @@ cat node.err service.err
 """
 
 
+KILL_SCRIPT = f"""
+set -e
+ip link set lo up
+ip link set lo multicast on
+ip route add 224.0.0.0/4 dev lo
+EHFDI="{sys.executable} -m service.cli.main"
+$EHFDI service -i udp_multicast -c {GROUP} 2>service.err &
+SERVICE=$!
+for i in $(seq 600); do grep -q "^service: " service.err && break; sleep 0.1; done
+set +e
+$EHFDI sim-node --scenario healthy --duration 4 -i udp_multicast -c {GROUP} 2>node.err &
+NODE=$!
+sleep 2
+kill -KILL $SERVICE; wait $SERVICE; echo "service=$?"
+wait $NODE; echo "node=$?"
+cat node.err
+"""
+
+
 def _netns_available() -> bool:
     if shutil.which("unshare") is None or shutil.which("ip") is None:
         return False
@@ -99,3 +118,21 @@ def test_service_closes_the_loop_across_processes(tmp_path: Path) -> None:
     assert len(log.messages(S.TOPIC_SAMPLE)) == int(service[1])
     assert "0 dropped" in out, out
     assert replay(tmp_path / "service.mcap").match
+
+
+@pytest.mark.skipif(
+    not _netns_available(), reason="needs `unshare -n` (root or user namespaces) and iproute2"
+)
+def test_node_watchdog_when_the_service_is_killed(tmp_path: Path) -> None:
+    """SIGKILL of `ehfdi service` while a real-time node runs: the node's watchdog centres
+    the spool (the 10 ms timing itself: tests/test_bus_faults.py, in simulated time)."""
+    proc = subprocess.run(
+        ["unshare", "-n", "bash", "-c", KILL_SCRIPT],
+        capture_output=True, text=True, timeout=180, cwd=tmp_path,
+        env={"PATH": "/usr/sbin:/usr/bin:/sbin:/bin", "PYTHONPATH": str(REPO)},
+    )
+    out = proc.stdout
+    assert "service=137" in out and "node=0" in out, out + proc.stderr
+    assert "watchdog: no valid command for 10.0 ms, spool to centre" in out, out
+    node = re.search(r"commands_ok=(\d+) watchdog_trips=(\d+)", out)
+    assert node is not None and int(node[1]) > 500 and int(node[2]) >= 1, out
