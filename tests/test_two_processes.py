@@ -53,15 +53,19 @@ ip link set lo up
 ip link set lo multicast on
 ip route add 224.0.0.0/4 dev lo
 EHFDI="{sys.executable} -m service.cli.main"
-$EHFDI service -i udp_multicast -c {GROUP} 2>service.err &
+$EHFDI service --record service.mcap -i udp_multicast -c {GROUP} 2>service.err &
 SERVICE=$!
 for i in $(seq 600); do grep -q "^service: " service.err && break; sleep 0.1; done
 set +e
-$EHFDI sim-node --scenario healthy --duration 4 -i udp_multicast -c {GROUP} 2>node.err &
+$EHFDI sim-node --scenario healthy -i udp_multicast -c {GROUP} 2>node.err &
 NODE=$!
-sleep 2
+# the loop runs once the service's log grows (~0.75 MB per second of samples)
+for i in $(seq 1200); do
+  [ "$(stat -c %s service.mcap 2>/dev/null || echo 0)" -gt 400000 ] && break; sleep 0.1
+done
 kill -KILL $SERVICE; wait $SERVICE; echo "service=$?"
-wait $NODE; echo "node=$?"
+sleep 1
+kill -INT $NODE; wait $NODE; echo "node=$?"
 cat node.err
 """
 
