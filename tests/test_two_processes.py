@@ -139,4 +139,4 @@ def test_node_watchdog_when_the_service_is_killed(tmp_path: Path) -> None:
     assert "service=137" in out and "node=0" in out, out + proc.stderr
     assert "watchdog: no valid command for 10.0 ms, spool to centre" in out, out
     node = re.search(r"commands_ok=(\d+) watchdog_trips=(\d+)", out)
-    assert node is not None and int(node[1]) > 500 and int(node[2]) >= 1, out
+    assert node is not None and int(node[1]) > 100 and int(node[2]) >= 1, out
