@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit  # explicit signatures: compiled (or loaded from cache) at import
 
 from service.config import ArcConfig
-from service.model import MIN_DROP_PA, N_THETA, TH_B, TH_BETA, TH_C, TH_D, TH_M, TH_Q, ScaledModel
+from service.model import MIN_DROP_PA, N_THETA, TH_B, TH_BETA, TH_C, TH_D, TH_M, TH_Q, ScaledModel, land_drops
 from service.trajectory import TrajectoryPoint
 
 
@@ -292,10 +292,7 @@ def _step(k: np.ndarray, th: np.ndarray, xd: float, vd: float, ad: float, jd: fl
     if leak:  # Lambda: PLbar' per unit theta_4f, beta_n 1e-12 (1/V1 + Abar/V2)(P1 - P2) / S_c
         lam = beta_n * 1e-12 * (1.0 / v1 + abar / v2) * (p1 - p2) / sc
         comp_term = comp_theta * lam
-    if alpha3 + comp_term >= 0.0:
-        d1, d2 = ps - p1, p2 - pr
-    else:
-        d1, d2 = p1 - pr, ps - p2
+    d1, d2 = land_drops(alpha3 + comp_term >= 0.0, p1, p2, ps, pr)
     g = beta_n * kq_n * (math.sqrt(max(d1, MIN_DROP_PA)) / v1
                          + abar * math.sqrt(max(d2, MIN_DROP_PA)) / v2) / sc
     u_r = comp_term / (th[TH_Q] * g)

@@ -33,6 +33,16 @@ THETA_NAMES = ("theta1_mass", "theta_b_damping", "theta_c_coulomb", "theta2_forc
 MIN_DROP_PA = 1.0e5
 
 
+@njit("UniTuple(f8, 2)(b1, f8, f8, f8, f8)", cache=True)
+def land_drops(opening_positive: bool, p1: float, p2: float, ps: float,
+               pr: float) -> tuple[float, float]:
+    """Pressure drops across the two metering lands (seed eqs 4-5): (Ps - P1, P2 - Pr) for
+    a positive opening (P -> A), (P1 - Pr, Ps - P2) for a negative one."""
+    if opening_positive:
+        return ps - p1, p2 - pr
+    return p1 - pr, ps - p2
+
+
 @dataclass(frozen=True, slots=True)
 class ThetaSet:
     nominal: np.ndarray
@@ -101,10 +111,7 @@ class ScaledModel:
     def flow_gain(self, x1_m: float, p1_pa: float, p2_pa: float, opening_positive: bool) -> float:
         """G(x, sign u) of (M2): PLbar' per unit command at nominal beta and k_q, > 0."""
         v1, v2 = self.volumes(x1_m)
-        if opening_positive:
-            d1, d2 = self.ps - p1_pa, p2_pa - self.pr
-        else:
-            d1, d2 = p1_pa - self.pr, self.ps - p2_pa
+        d1, d2 = land_drops(opening_positive, p1_pa, p2_pa, self.ps, self.pr)
         s1 = math.sqrt(max(d1, MIN_DROP_PA))
         s2 = math.sqrt(max(d2, MIN_DROP_PA))
         return self.beta_n * self.kq_n * (s1 / v1 + self.abar * s2 / v2) / self.sc
@@ -133,10 +140,7 @@ def _predict(k: np.ndarray, th: np.ndarray, x1: float, v: float, p1: float, p2: 
     xc = min(max(x1, -lim), lim)
     v1 = vh1 + a1 * xc
     v2 = vh2 - a2 * xc
-    if u >= 0.0:
-        d1, d2 = ps - p1, p2 - pr
-    else:
-        d1, d2 = p1 - pr, ps - p2
+    d1, d2 = land_drops(u >= 0.0, p1, p2, ps, pr)
     q = th[TH_Q] * kq_n * u
     b = th[TH_BETA]
     dp1 = beta_n * (-b * a1 * v + q * math.sqrt(max(d1, 0.0))) / v1

@@ -1,10 +1,18 @@
-"""Shared fixtures: the shipped configs, addressed from this file (tests run from anywhere)."""
+"""Shared fixtures: the shipped configs, addressed from this file (tests run from anywhere);
+a sim node running on a virtual bus."""
 
+import contextlib
+import threading
+import uuid
+from collections.abc import Iterator
 from pathlib import Path
 
+import can
 import pytest
 
+from sim_node.node import SimNode
 from sim_node.params import PlantConfig, load_plant
+from sim_node.runtime import NodeRuntime, TimingConfig
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -12,3 +20,20 @@ REPO = Path(__file__).resolve().parent.parent
 @pytest.fixture(scope="session")
 def plant() -> PlantConfig:
     return load_plant(REPO / "config" / "plant.yaml")
+
+
+@contextlib.contextmanager
+def node_running(node: SimNode) -> Iterator[tuple[str, NodeRuntime]]:
+    """``node`` in lockstep (nobody answering) in a thread on a fresh virtual channel:
+    yields the channel's name and the runtime; stopped on exit."""
+    channel = f"test-{uuid.uuid4().hex}"
+    stop = threading.Event()
+    with can.Bus(interface="virtual", channel=channel) as bus:
+        rt = NodeRuntime(bus, node, TimingConfig("lockstep", 0.005))
+        th = threading.Thread(target=rt.run, args=(stop,), daemon=True)
+        th.start()
+        try:
+            yield channel, rt
+        finally:
+            stop.set()
+            th.join(5)

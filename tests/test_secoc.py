@@ -3,20 +3,17 @@ key configured only with a valid truncated MAC and a fresh freshness value (dbc/
 
 import dataclasses
 import os
-import threading
-import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
-import can
 import pytest
+from conftest import node_running
 
 from dbc.codec import Codec, FaultInject, FaultInjectAck, FaultKind, InjectAction, InjectResult
 from dbc.secoc import FRESHNESS_UNIT_S, InjectKeyError, freshness_value, load_key, mac24
 from service.cli.main import main as ehfdi
 from sim_node.node import NodeConfig, SimNode
 from sim_node.params import PlantConfig
-from sim_node.runtime import NodeRuntime, TimingConfig
 from sim_node.simulator import Simulator
 
 CODEC = Codec()
@@ -111,19 +108,10 @@ def test_keys_come_from_a_file_or_the_environment(tmp_path: Path) -> None:
 def keyed_node(plant: PlantConfig, tmp_path: Path) -> Iterator[tuple[str, SimNode, Path]]:
     key_file = tmp_path / "inject.key"
     key_file.write_text(KEY.hex())
-    channel = f"secoc-{uuid.uuid4().hex}"
     node = SimNode(Simulator(plant, 1), NodeConfig(injection_key_file=str(key_file)), CODEC,
                    lockstep=True)
-    stop = threading.Event()
-    with can.Bus(interface="virtual", channel=channel) as bus:
-        rt = NodeRuntime(bus, node, TimingConfig("lockstep", 0.005))
-        th = threading.Thread(target=rt.run, args=(stop,), daemon=True)
-        th.start()
-        try:
-            yield channel, node, key_file
-        finally:
-            stop.set()
-            th.join(5)
+    with node_running(node) as (channel, _):
+        yield channel, node, key_file
 
 
 def test_ehfdi_inject_authenticates_with_a_key_file_or_the_environment(

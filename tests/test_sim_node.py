@@ -6,6 +6,7 @@ from collections.abc import Iterator
 
 import can
 import pytest
+from conftest import node_running
 
 from dbc.codec import (
     Codec,
@@ -111,19 +112,9 @@ def test_bad_frames_are_counted_not_applied(node: SimNode) -> None:
 @pytest.fixture
 def running_node(plant: PlantConfig) -> Iterator[tuple[str, SimNode, NodeRuntime]]:
     """A lockstep node running in a thread on a fresh virtual channel, nobody answering."""
-    channel = _channel()
-    sim = Simulator(plant, 1)
-    node = SimNode(sim, NodeConfig(), CODEC, lockstep=True)
-    stop = threading.Event()
-    with can.Bus(interface="virtual", channel=channel) as bus:
-        rt = NodeRuntime(bus, node, TimingConfig("lockstep", 0.005))
-        th = threading.Thread(target=rt.run, args=(stop,), daemon=True)
-        th.start()
-        try:
-            yield channel, node, rt
-        finally:
-            stop.set()
-            th.join(5)
+    node = SimNode(Simulator(plant, 1), NodeConfig(), CODEC, lockstep=True)
+    with node_running(node) as (channel, rt):
+        yield channel, node, rt
 
 
 def test_ehfdi_inject_changes_leakage_and_is_acknowledged(running_node, capsys) -> None:

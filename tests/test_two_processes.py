@@ -12,13 +12,15 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 GROUP = "239.74.163.2"
-
-SCRIPT = f"""
-set -e
+# in a private network namespace: multicast on loopback only, then the CLI as $EHFDI
+NETNS = f"""set -e
 ip link set lo up
 ip link set lo multicast on
 ip route add 224.0.0.0/4 dev lo
 EHFDI="{sys.executable} -m service.cli.main"
+"""
+
+SCRIPT = NETNS + f"""
 $EHFDI sim-node --lockstep -i udp_multicast -c {GROUP} 2>node.err &
 NODE=$!
 sleep 3
@@ -30,12 +32,7 @@ cat node.err
 """
 
 
-LOOP_SCRIPT = f"""
-set -e
-ip link set lo up
-ip link set lo multicast on
-ip route add 224.0.0.0/4 dev lo
-EHFDI="{sys.executable} -m service.cli.main"
+LOOP_SCRIPT = NETNS + f"""
 $EHFDI service --record service.mcap -i udp_multicast -c {GROUP} 2>service.err &
 SERVICE=$!
 for i in $(seq 600); do grep -q "^service: " service.err && break; sleep 0.1; done
@@ -47,12 +44,7 @@ cat node.err service.err
 """
 
 
-KILL_SCRIPT = f"""
-set -e
-ip link set lo up
-ip link set lo multicast on
-ip route add 224.0.0.0/4 dev lo
-EHFDI="{sys.executable} -m service.cli.main"
+KILL_SCRIPT = NETNS + f"""
 $EHFDI service --record service.mcap -i udp_multicast -c {GROUP} 2>service.err &
 SERVICE=$!
 for i in $(seq 600); do grep -q "^service: " service.err && break; sleep 0.1; done
@@ -70,6 +62,12 @@ cat node.err
 """
 
 
+def _in_netns(script: str, cwd: Path, timeout_s: float) -> "subprocess.CompletedProcess[str]":
+    return subprocess.run(["unshare", "-n", "bash", "-c", script], capture_output=True,
+                          text=True, timeout=timeout_s, cwd=cwd,
+                          env={"PATH": "/usr/sbin:/usr/bin:/sbin:/bin", "PYTHONPATH": str(REPO)})
+
+
 def _netns_available() -> bool:
     if shutil.which("unshare") is None or shutil.which("ip") is None:
         return False
@@ -81,11 +79,7 @@ def _netns_available() -> bool:
     not _netns_available(), reason="needs `unshare -n` (root or user namespaces) and iproute2"
 )
 def test_inject_across_processes(tmp_path: Path) -> None:
-    proc = subprocess.run(
-        ["unshare", "-n", "bash", "-c", SCRIPT],
-        capture_output=True, text=True, timeout=120, cwd=tmp_path,
-        env={"PATH": "/usr/sbin:/usr/bin:/sbin:/bin", "PYTHONPATH": str(REPO)},
-    )
+    proc = _in_netns(SCRIPT, tmp_path, 120)
     out = proc.stdout
     assert "INJECT INTERNAL_LEAKAGE accepted; active faults: INTERNAL_LEAKAGE" in out, out + proc.stderr
     assert "inject=0" in out and "clear=0" in out
@@ -97,11 +91,7 @@ def test_inject_across_processes(tmp_path: Path) -> None:
 )
 def test_service_closes_the_loop_across_processes(tmp_path: Path) -> None:
     """`ehfdi service` answers a lockstep sim node in another process: 3000 periods."""
-    proc = subprocess.run(
-        ["unshare", "-n", "bash", "-c", LOOP_SCRIPT],
-        capture_output=True, text=True, timeout=180, cwd=tmp_path,
-        env={"PATH": "/usr/sbin:/usr/bin:/sbin:/bin", "PYTHONPATH": str(REPO)},
-    )
+    proc = _in_netns(LOOP_SCRIPT, tmp_path, 180)
     out = proc.stdout
     assert "node=0" in out and "service=0" in out, out + proc.stderr
     node = re.search(r"sim-node: stopped at t=(\S+) s, (\d+) periods.*"
@@ -130,11 +120,7 @@ def test_service_closes_the_loop_across_processes(tmp_path: Path) -> None:
 def test_node_watchdog_when_the_service_is_killed(tmp_path: Path) -> None:
     """SIGKILL of `ehfdi service` while a real-time node runs: the node's watchdog centres
     the spool (the 10 ms timing itself: tests/test_bus_faults.py, in simulated time)."""
-    proc = subprocess.run(
-        ["unshare", "-n", "bash", "-c", KILL_SCRIPT],
-        capture_output=True, text=True, timeout=180, cwd=tmp_path,
-        env={"PATH": "/usr/sbin:/usr/bin:/sbin:/bin", "PYTHONPATH": str(REPO)},
-    )
+    proc = _in_netns(KILL_SCRIPT, tmp_path, 180)
     out = proc.stdout
     assert "service=137" in out and "node=0" in out, out + proc.stderr
     assert "watchdog: no valid command for 10.0 ms, spool to centre" in out, out

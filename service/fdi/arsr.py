@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import njit  # explicit signatures: compiled (or loaded from cache) at import
 
-from service.model import MIN_DROP_PA
+from service.model import MIN_DROP_PA, land_drops
 
 # fields of one channel's state (a row of float64): the reconstruction x_hat, the residual
 # r = x_hat - y, the innovation y - x_hat and its change since the last sample (``jump``),
@@ -93,10 +93,7 @@ def residuals_step(x: float, p1: float, p2: float, v: float, xv: float, mc: np.n
     a1, a2, pr = mc[M_A1], mc[M_A2], mc[M_PR]
     v1 = mc[M_VH1] + a1 * x
     v2 = mc[M_VH2] - a2 * x
-    if xv >= 0.0:
-        d1, d2 = mc[M_PS] - p1, p2 - pr
-    else:
-        d1, d2 = p1 - pr, mc[M_PS] - p2
+    d1, d2 = land_drops(xv >= 0.0, p1, p2, mc[M_PS], pr)
     s1 = math.sqrt(max(d1, MIN_DROP_PA))
     s2 = math.sqrt(max(d2, MIN_DROP_PA))
     dp = p1 - p2

@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit  # explicit signatures: compiled (or loaded from cache) at import
 
-from service.model import MIN_DROP_PA
+from service.model import MIN_DROP_PA, land_drops
 
 # raw column indices (first-order filtered bank)
 (R_W, R_VDP, R_QA, R_E1, R_E2, R_V1P1, R_VP1, R_B1, R_Q1, R_V2P2, R_VP2, R_B2, R_Q2, R_DP,
@@ -58,15 +58,6 @@ def _spool_step(s: np.ndarray, k: np.ndarray, u: float) -> float:
     s[0] = k[0] * x0 + k[1] * xd + k[2] * u
     s[1] = k[3] * x0 + k[4] * xd + k[5] * u
     return float(x0)
-
-
-def flow_roots(xv: float, p1: float, p2: float, ps: float, pr: float) -> tuple[float, float]:
-    """sqrt of the land pressure drops for the sign of xv (seed eqs 4-5), floored."""
-    if xv >= 0.0:
-        d1, d2 = ps - p1, p2 - pr
-    else:
-        d1, d2 = p1 - pr, ps - p2
-    return math.sqrt(max(d1, MIN_DROP_PA)), math.sqrt(max(d2, MIN_DROP_PA))
 
 
 # stored row columns (one row per sample; see module doc)
@@ -154,10 +145,7 @@ def _row(x: float, p1: float, p2: float, v: float, xv: float, c: np.ndarray, h1:
     a1, a2, vh1, vh2, ps, pr, vc, a = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
     v1 = vh1 + a1 * x
     v2 = vh2 - a2 * x
-    if xv >= 0.0:
-        d1, d2 = ps - p1, p2 - pr
-    else:
-        d1, d2 = p1 - pr, ps - p2
+    d1, d2 = land_drops(xv >= 0.0, p1, p2, ps, pr)
     s1 = math.sqrt(max(d1, MIN_DROP_PA))
     s2 = math.sqrt(max(d2, MIN_DROP_PA))
     dp = p1 - p2

@@ -163,9 +163,7 @@ class EventTracker:
         if safe != self._safe:
             out.append(("safe_stop", "trajectory stopped, holding", p.safe_stop_position_m))
             self._safe = safe
-        if node.comm_fault is not self._comm or node.state is not self._state:
-            out += self.update_comm(node)
-        return out
+        return out + self.update_comm(node)
 
     def update_comm(self, node: "ServiceNode") -> list[tuple[str, str, float | None]]:
         """Communication state (also checked on ticks: a timeout happens without frames)."""
