@@ -95,6 +95,55 @@ def test_replay_with_other_thresholds_reports_the_differences(s1_log: Path, tmp_
     assert again.match
 
 
+def test_our_reader_reads_what_the_mcap_reader_reads(s1_log: Path) -> None:
+    """read_log walks the file itself (a compiled scan of each chunk): every topic's
+    messages, times, sequence numbers, data, metadata and attachments as mcap's reader
+    gives them."""
+    ours = read_log(s1_log)
+    assert ours.recovery.complete and ours.recovery.fraction == 1.0 and not ours.recovery.error
+    theirs: dict[str, list[tuple[int, int, object]]] = {}
+    with s1_log.open("rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        for _schema, channel, m in reader.iter_messages(log_time_order=False):
+            theirs.setdefault(channel.topic, []).append((m.log_time, m.sequence,
+                                                         json.loads(m.data)))
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        attachments = {a.name: a.data for a in reader.iter_attachments()}
+    assert {t: len(v) for t, v in ours.topics.items()} == {t: len(v) for t, v in theirs.items()}
+    for topic, msgs in theirs.items():
+        assert [(m.log_time_ns, m.sequence, m.data) for m in ours.messages(topic)] == msgs, topic
+    assert ours.metadata == meta and ours.attachments == attachments
+    assert set(ours.schemas) == set(theirs)
+    only = read_log(s1_log, {S.TOPIC_RX})
+    assert set(only.topics) == {S.TOPIC_RX} and len(only.messages(S.TOPIC_RX)) == len(theirs[S.TOPIC_RX])
+
+
+def test_a_cut_or_corrupt_log_yields_its_complete_chunks(s1_log: Path, tmp_path: Path) -> None:
+    full = read_log(s1_log, {S.TOPIC_RX})
+    rx = [m.sequence for m in full.messages(S.TOPIC_RX)]
+    data = s1_log.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    last = -1
+    for size in (0, 5, 8, 100, 5_000, len(data) // 3, len(data) // 2, len(data) - 100):
+        cut.write_bytes(data[:size])
+        log = read_log(cut, {S.TOPIC_RX})
+        got = [m.sequence for m in log.messages(S.TOPIC_RX)]
+        assert not log.recovery.complete and log.recovery.error, size
+        assert got == rx[:len(got)] and len(got) >= last  # a prefix, growing with the size
+        assert 0 <= log.recovery.bytes_read <= size
+        last = len(got)
+    assert last > 0.9 * len(rx)
+    # a flipped byte inside a chunk: reading stops at that chunk (CRC), keeping what came before
+    bad = bytearray(data)
+    bad[len(data) // 2] ^= 0xFF
+    cut.write_bytes(bytes(bad))
+    log = read_log(cut, {S.TOPIC_RX})
+    got = [m.sequence for m in log.messages(S.TOPIC_RX)]
+    assert not log.recovery.complete and got == rx[:len(got)] and 0 < len(got) < len(rx)
+    cut.write_bytes(b"not an mcap file at all")
+    assert "magic" in read_log(cut).recovery.error
+
+
 def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
     out = tmp_path / "run"
     # its own process group, so that the writer process dies with it (a power cut); killing

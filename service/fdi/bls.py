@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit  # explicit signature: compiled (or loaded from cache) at import
 
 from service.fdi import regressors as G
 
@@ -57,62 +58,159 @@ class WindowResult:
     decisions: dict[str, str] = field(default_factory=dict)
 
 
-def solve(g: np.ndarray, cols: list[int], w: np.ndarray, n: int, scales: np.ndarray,
-          pe_min: float, inflation: float) -> tuple[np.ndarray, np.ndarray, float, float, str]:
-    """LS of z = phi theta from the window's Gram matrix G = rows^T rows: phi = the columns
-    ``cols``, z = rows @ w. Returns theta, sigma, rss, lambda_min, reason ('' = accepted)."""
-    p = len(cols)
-    d = scales
-    if p == 2:
-        return _solve2(g, cols, w, n, scales, pe_min, inflation)
-    r = g[np.ix_(cols, cols)] / np.outer(d, d) / n
-    lam_min = float(np.linalg.eigvalsh(r)[0])
-    if not np.isfinite(lam_min) or lam_min < pe_min:
-        return np.zeros(p), np.full(p, np.inf), np.inf, lam_min, (
-            f"held: low excitation (lambda_min {lam_min:.3g} < {pe_min:.3g})")
-    gw = g @ w
-    b = gw[cols] / d / n
-    th_n = np.linalg.solve(r, b)
-    rss = max(float(w @ gw) - n * float(th_n @ b), 0.0)
-    s2 = rss / max(n - p, 1)
-    cov = s2 * np.linalg.inv(r) / n * inflation
-    return th_n / d, np.sqrt(np.abs(np.diag(cov))) / d, rss, lam_min, ""
+#: The fits of one window, in the order of :func:`_window`'s output rows.
+FITS = ("leak_I", "leak_E1", "leak_E2", "chambers", "force")
+_LEAK_COL = (G.C_IA, G.C_E1A, G.C_E2A)
+#: Output row of one fit: theta[0:4], sigma[4:8], rss, lambda_min, state (updated, held
+#: with a previous estimate, held without one).
+_RSS, _LAM, _STATE, _ROW = 8, 9, 10, 11
+UPDATED, HELD, HELD_NONE = 1.0, 0.0, -1.0
+_FORCE_COLS = (G.C_MM, G.C_BM, G.C_CM, G.C_DM)
+_FORCE_IDX = (G.C_ZM, *_FORCE_COLS)   # the columns of the force window's Gram, in order
 
 
-def _solve2(g: np.ndarray, cols: list[int], w: np.ndarray, n: int, scales: np.ndarray,
-            pe_min: float, inflation: float) -> tuple[np.ndarray, np.ndarray, float, float, str]:
-    """The 2-parameter case of :func:`solve` in closed form (no numpy linalg overhead)."""
-    i, j = cols
-    di, dj = float(scales[0]), float(scales[1])
-    gw = g @ w
-    return _closed2(float(g[i, i]) / (di * di * n), float(g[i, j]) / (di * dj * n),
-                    float(g[j, j]) / (dj * dj * n), float(gw[i]) / (di * n),
-                    float(gw[j]) / (dj * n), float(w @ gw), n, 2, di, dj, pe_min, inflation)
-
-
-def _closed2(a: float, b: float, c: float, b1: float, b2: float, zz: float, n: int, p: int,
-             di: float, dj: float, pe_min: float,
-             inflation: float) -> tuple[np.ndarray, np.ndarray, float, float, str]:
-    """Normal equations [[a, b], [b, c]] th = [b1, b2] (normalised), PE = smallest eigenvalue."""
+@njit(cache=True)
+def _closed2(a: float, b: float, c: float, b1: float, b2: float, zz: float, n: int,
+             di: float, dj: float, pe_min: float, inflation: float, res: np.ndarray) -> bool:
+    """Normal equations [[a, b], [b, c]] th = [b1, b2] (normalised by the column scales di,
+    dj and n), PE = their smallest eigenvalue. Writes lambda_min, and theta, sigma and rss
+    when accepted; returns whether it was."""
     half = 0.5 * (a + c)
-    lam_min = half - math.sqrt(0.25 * (a - c) ** 2 + b * b)
+    lam = half - math.sqrt(0.25 * (a - c) * (a - c) + b * b)
     det = a * c - b * b
-    if not math.isfinite(lam_min) or lam_min < pe_min or det <= 0.0:
-        return np.zeros(2), np.full(2, np.inf), np.inf, lam_min, (
-            f"held: low excitation (lambda_min {lam_min:.3g} < {pe_min:.3g})")
+    res[_LAM] = lam
+    if not math.isfinite(lam) or lam < pe_min or det <= 0.0:
+        return False
     t1 = (c * b1 - b * b2) / det
     t2 = (a * b2 - b * b1) / det
     rss = max(zz - n * (t1 * b1 + t2 * b2), 0.0)
-    s2 = rss / max(n - p, 1) / n * inflation
-    sd1 = math.sqrt(abs(s2 * c / det))
-    sd2 = math.sqrt(abs(s2 * a / det))
-    return np.array([t1 / di, t2 / dj]), np.array([sd1 / di, sd2 / dj]), rss, lam_min, ""
+    s2 = rss / max(n - 2, 1) / n * inflation
+    res[0], res[1] = t1 / di, t2 / dj
+    res[4], res[5] = math.sqrt(abs(s2 * c / det)) / di, math.sqrt(abs(s2 * a / det)) / dj
+    res[_RSS] = rss
+    return True
 
 
-def _unit(col: int) -> np.ndarray:
-    e = np.zeros(G.N_COLS)
-    e[col] = 1.0
-    return e
+@njit(cache=True)
+def _force(gf: np.ndarray, n: int, d: np.ndarray, pe_min: float, inflation: float,
+           res: np.ndarray) -> bool:
+    """z_M = phi_M theta from the force Gram ``gf`` (columns :data:`_FORCE_IDX`: z first),
+    columns scaled by ``d``: R = Gram / (d d^T) / n, accepted when its smallest eigenvalue
+    reaches ``pe_min``; theta = R^-1 b / d, cov = s^2 R^-1 / n (inflated)."""
+    p = d.size
+    r = np.empty((p, p))
+    b = np.empty(p)
+    for i in range(p):
+        for j in range(p):
+            r[i, j] = gf[1 + i, 1 + j] / (d[i] * d[j]) / n
+        b[i] = gf[1 + i, 0] / d[i] / n
+    lam = np.linalg.eigvalsh(r)[0]
+    res[_LAM] = lam
+    if not math.isfinite(lam) or lam < pe_min:
+        return False
+    th = np.linalg.solve(r, b)
+    rss = max(gf[0, 0] - n * np.dot(th, b), 0.0)
+    s2 = rss / max(n - p, 1)
+    cov = np.linalg.inv(r)
+    for i in range(p):
+        res[i] = th[i] / d[i]
+        res[4 + i] = math.sqrt(abs(s2 * cov[i, i] / n * inflation)) / d[i]
+    res[_RSS] = rss
+    return True
+
+
+@njit(cache=True)
+def _settle(k: int, accepted: bool, held: np.ndarray, out: np.ndarray, none_theta: float) -> None:
+    """An accepted fit becomes the held one; a rejected one shows the held estimate (or
+    ``none_theta``, infinite sigma and rss when there is none) with this window's PE."""
+    res = out[k]
+    if accepted:
+        res[_STATE] = UPDATED
+        held[k, :] = res
+    elif held[k, _STATE] == UPDATED:
+        res[:_RSS] = held[k, :_RSS]
+        res[_RSS] = held[k, _RSS]
+        res[_STATE] = HELD
+    else:
+        res[0:4] = none_theta
+        res[4:8] = np.inf
+        res[_RSS] = np.inf
+        res[_STATE] = HELD_NONE
+
+
+@njit("void(f8[:, ::1], i8, i8, f8[:, :, ::1], i8)", cache=True)
+def _block_gram(buf: np.ndarray, start: int, n: int, blocks: np.ndarray, b: int) -> None:
+    """``blocks[b]`` = rows^T rows of ``buf[start:start + n]``."""
+    out = blocks[b]
+    out[:, :] = 0.0
+    m = buf.shape[1]
+    for r in range(start, start + n):
+        row = buf[r]
+        for i in range(m):
+            ri = row[i]
+            for j in range(i, m):
+                out[i, j] += ri * row[j]
+    for i in range(m):
+        for j in range(i):
+            out[i, j] = out[j, i]
+
+
+@njit("i8(f8[:, :, ::1], i8, i8, i8, i8, f8[::1], f8[::1], f8[:, ::1], f8[:, ::1])",
+      cache=True)
+def _window(blocks: np.ndarray, newest: int, nw: int, n: int, nf: int, ref: np.ndarray,
+            k: np.ndarray, held: np.ndarray, out: np.ndarray) -> int:
+    """All fits of one window (rows of ``out`` in :data:`FITS` order). Gram of the last
+    ``n`` rows: the sum of the ``nw`` newest blocks (``newest`` the last one written); the
+    force equation's over all blocks (``nf`` rows). ``ref``: the column scales, ``k``:
+    (pe_min leak, chambers, force, inflation); ``held``: the last accepted fits (updated in
+    place). Returns the best leakage hypothesis (smallest rss)."""
+    nb, m = blocks.shape[0], blocks.shape[1]
+    g = np.zeros((m, m))
+    for i in range(nw):
+        g += blocks[(newest - i) % nb]
+    gf = np.zeros((5, 5))
+    for blk in range(nb):
+        for i in range(5):
+            for j in range(5):
+                gf[i, j] += blocks[blk, _FORCE_IDX[i], _FORCE_IDX[j]]
+    pe_leak, pe_ch, pe_force, infl = k[0], k[1], k[2], k[3]
+    out[:, :] = 0.0
+    za, qa = G.C_ZA, G.C_QA
+    di = ref[qa]
+    for h in range(3):
+        col = _LEAK_COL[h]
+        dj = ref[col]
+        ok = _closed2(g[qa, qa] / (di * di * n), g[qa, col] / (di * dj * n),
+                      g[col, col] / (dj * dj * n), g[qa, za] / (di * n), g[col, za] / (dj * n),
+                      g[za, za], n, di, dj, pe_leak, infl, out[h])
+        _settle(h, ok, held, out, 0.0)
+    best = 0
+    for h in range(1, 3):
+        if out[h, _RSS] < out[best, _RSS]:
+            best = h
+    c_i = out[0, 1] if (out[0, _STATE] == UPDATED and best == 0) else 0.0
+    c_e1 = out[1, 1] if best == 1 else 0.0
+    c_e2 = out[2, 1] if best == 2 else 0.0
+    # stacked chambers: phi = [BB, QB] of both, z = z_B - leakage of the chosen hypothesis;
+    # the Gram of the stacked problem is the sum of both chambers'
+    gw1 = g[:, G.C_ZB1] - c_i * g[:, G.C_DB1] - c_e1 * g[:, G.C_PB1]
+    gw2 = g[:, G.C_ZB2] - c_i * g[:, G.C_DB2] - c_e2 * g[:, G.C_PB2]
+    zz = (gw1[G.C_ZB1] - c_i * gw1[G.C_DB1] - c_e1 * gw1[G.C_PB1]
+          + gw2[G.C_ZB2] - c_i * gw2[G.C_DB2] - c_e2 * gw2[G.C_PB2])
+    bi, bq = ref[G.C_BB1], ref[G.C_QB1]
+    m = 2 * n
+    ok = _closed2((g[G.C_BB1, G.C_BB1] + g[G.C_BB2, G.C_BB2]) / (bi * bi * m),
+                  (g[G.C_BB1, G.C_QB1] + g[G.C_BB2, G.C_QB2]) / (bi * bq * m),
+                  (g[G.C_QB1, G.C_QB1] + g[G.C_QB2, G.C_QB2]) / (bq * bq * m),
+                  (gw1[G.C_BB1] + gw2[G.C_BB2]) / (bi * m), (gw1[G.C_QB1] + gw2[G.C_QB2]) / (bq * m),
+                  zz, m, bi, bq, pe_ch, infl, out[3])
+    _settle(3, ok, held, out, 1.0)
+    d = np.empty(4)
+    for i in range(4):
+        d[i] = ref[_FORCE_COLS[i]]
+    ok = _force(gf, nf, d, pe_force, infl, out[4])
+    _settle(4, ok, held, out, 0.0)
+    return best
 
 
 class WindowedLeastSquares:
@@ -128,10 +226,16 @@ class WindowedLeastSquares:
         self.buf = np.zeros((self.force_window, G.N_COLS))
         self.count = 0
         self.last: WindowResult | None = None
-        self._held: dict[str, Fit] = {}
-        self._z_a = _unit(G.C_ZA)
-        self._z_m = _unit(G.C_ZM)
-        self._force_idx = np.array([G.C_ZM, G.C_MM, G.C_BM, G.C_CM, G.C_DM])
+        self._held = np.zeros((len(FITS), _ROW))      # the last accepted fits
+        self._out = np.zeros((len(FITS), _ROW))
+        self._k = np.array([pe_min["leak"], pe_min["chambers"], pe_min["force"], inflation])
+        self._pe = (pe_min["leak"],) * 3 + (pe_min["chambers"], pe_min["force"])
+        if window % hop or self.force_window % hop:
+            raise ValueError(f"the windows ({window}, {self.force_window} samples) must be whole "
+                             f"multiples of the hop ({hop} samples)")
+        #: Gram matrices of the hop-long blocks of rows in :attr:`buf`, block i = rows
+        #: [i hop, (i + 1) hop): a window's Gram is the sum of its blocks'
+        self._blocks = np.zeros((self.force_window // hop, G.N_COLS, G.N_COLS))
 
     def push(self, row: np.ndarray, t_s: float) -> WindowResult | None:
         """Add one row; a window result when one is due (every ``hop`` rows)."""
@@ -150,79 +254,27 @@ class WindowedLeastSquares:
     def advance(self, t_s: float) -> WindowResult | None:
         """The row at :meth:`slot` is written: count it; a window result when one is due."""
         self.count += 1
-        if self.count < self.force_window or self.count % self.hop:
+        if self.count % self.hop:
             return None
-        k = self.count % self.force_window  # the oldest row (the next to be overwritten)
-        if k >= self.window:  # the newest ``window`` rows, as one or two contiguous blocks
-            short = self.buf[k - self.window:k]
-            g = short.T @ short
-        else:
-            a, b = self.buf[:k], self.buf[k - self.window:]
-            g = a.T @ a + b.T @ b
-        bf = self.buf[:, self._force_idx]
-        gf = np.zeros((G.N_COLS, G.N_COLS))
-        gf[np.ix_(self._force_idx, self._force_idx)] = bf.T @ bf
-        res = self._solve(g, self.window, gf, self.force_window, t_s)
+        # a block of ``hop`` rows is complete: its Gram matrix, once
+        newest = (self.count // self.hop - 1) % self._blocks.shape[0]
+        _block_gram(self.buf, newest * self.hop, self.hop, self._blocks, newest)
+        if self.count < self.force_window:
+            return None
+        best = _window(self._blocks, newest, self.window // self.hop, self.window,
+                       self.force_window, REF, self._k, self._held, self._out)
+        fits = [self._fit(i, 4 if name == "force" else 2) for i, name in enumerate(FITS)]
+        res = WindowResult(t_s, dict(zip(HYPOTHESES, fits[:3], strict=True)), fits[3], fits[4],
+                           HYPOTHESES[best],
+                           {name: f.reason for name, f in zip(FITS, fits, strict=True)})
         self.last = res
         return res
 
-    def _fit(self, name: str, g: np.ndarray, cols: list[int], w: np.ndarray, n: int,
-             scales: np.ndarray) -> Fit:
-        family = "leak" if name.startswith("leak") else name
-        th, sd, rss, lam, reason = solve(g, cols, w, n, scales, self.pe_min[family],
-                                         self.inflation)
-        if reason:
-            prev = self._held.get(name)
-            if prev is None:
-                return Fit(tuple(float(x) for x in th), tuple(float(x) for x in sd), rss, lam,
-                           False, reason)
-            return Fit(prev.theta, prev.sigma, prev.rss, lam, False, reason)
-        fit = Fit(tuple(float(x) for x in th), tuple(float(x) for x in sd), rss, lam, True,
-                  "updated")
-        self._held[name] = fit
-        return fit
-
-    def _solve(self, g: np.ndarray, n: int, gf: np.ndarray, nf: int, t_s: float) -> WindowResult:
-        leak_col = {"I": G.C_IA, "E1": G.C_E1A, "E2": G.C_E2A}
-        leak = {
-            h: self._fit(f"leak_{h}", g, [G.C_QA, col], self._z_a, n,
-                         np.array([REF[G.C_QA], REF_LEAK[h]]))
-            for h, col in leak_col.items()
-        }
-        best = min(HYPOTHESES, key=lambda h: leak[h].rss)
-        c_i = leak["I"].theta[1] if (leak["I"].updated and best == "I") else 0.0
-        c_e1 = leak["E1"].theta[1] if best == "E1" else 0.0
-        c_e2 = leak["E2"].theta[1] if best == "E2" else 0.0
-        # stacked chambers: phi = [BB, QB] of both, z = z_B - leakage of the chosen hypothesis
-        w1 = _unit(G.C_ZB1) - c_i * _unit(G.C_DB1) - c_e1 * _unit(G.C_PB1)
-        w2 = _unit(G.C_ZB2) - c_i * _unit(G.C_DB2) - c_e2 * _unit(G.C_PB2)
-        chambers = self._fit_stacked(g, n, w1, w2)
-        force_cols = [G.C_MM, G.C_BM, G.C_CM, G.C_DM]
-        force = self._fit("force", gf, force_cols, self._z_m, nf, REF[force_cols])
-        decisions = {f"leak_{h}": leak[h].reason for h in HYPOTHESES}
-        decisions["chambers"] = chambers.reason
-        decisions["force"] = force.reason
-        return WindowResult(t_s, leak, chambers, force, best, decisions)
-
-    def _fit_stacked(self, g: np.ndarray, n: int, w1: np.ndarray, w2: np.ndarray) -> Fit:
-        """Chambers 1 and 2 stacked: the Gram of the stacked problem is the sum of both."""
-        di, dj = float(REF[G.C_BB1]), float(REF[G.C_QB1])
-        m = 2 * n
-        gw1, gw2 = g @ w1, g @ w2
-        th, sd, rss, lam, reason = _closed2(
-            float(g[G.C_BB1, G.C_BB1] + g[G.C_BB2, G.C_BB2]) / (di * di * m),
-            float(g[G.C_BB1, G.C_QB1] + g[G.C_BB2, G.C_QB2]) / (di * dj * m),
-            float(g[G.C_QB1, G.C_QB1] + g[G.C_QB2, G.C_QB2]) / (dj * dj * m),
-            float(gw1[G.C_BB1] + gw2[G.C_BB2]) / (di * m),
-            float(gw1[G.C_QB1] + gw2[G.C_QB2]) / (dj * m),
-            float(w1 @ gw1 + w2 @ gw2), m, 2, di, dj, self.pe_min["chambers"], self.inflation)
-        if reason:
-            prev = self._held.get("chambers")
-            if prev is None:
-                return Fit((1.0, 1.0), (math.inf, math.inf), math.inf, lam, False, reason)
-            return Fit(prev.theta, prev.sigma, prev.rss, lam, False, reason)
-        fit = Fit((float(th[0]), float(th[1])), (float(sd[0]), float(sd[1])), rss, lam, True,
-                  "updated")
-        self._held["chambers"] = fit
-        return fit
-
+    def _fit(self, i: int, p: int) -> Fit:
+        o = self._out[i].tolist()
+        lam = o[_LAM]
+        if o[_STATE] == UPDATED:
+            reason = "updated"
+        else:
+            reason = f"held: low excitation (lambda_min {lam:.3g} < {self._pe[i]:.3g})"
+        return Fit(tuple(o[0:p]), tuple(o[4:4 + p]), o[_RSS], lam, o[_STATE] == UPDATED, reason)

@@ -1,32 +1,38 @@
 """Read an ehfdi MCAP log, also one cut short (SIGKILL, full disk, a copy in progress).
 
-The file is read sequentially with ``mcap``'s StreamReader (CRCs validated), so a log
-without its summary and footer still yields every complete chunk; reading stops at the
-first record that is cut off or fails its CRC, and :class:`Recovery` says how much of
-the file that was.
+The file is walked record by record from the start (the MCAP spec: magic, then records
+of opcode u8, length u64, body), so a log without its summary and footer still yields
+every complete chunk; reading stops at the first record that is cut off or fails its CRC,
+and :class:`Recovery` says how much of the file that was. CRCs are checked: each chunk's
+(uncompressed), each attachment's and the data section's.
 
-Chunks are taken whole from the StreamReader and opened here (decompressed, their CRC
-checked): the records inside are walked by their length prefixes and only the messages of
-the wanted topics are unpacked and JSON-decoded. ``mcap``'s own chunk reader parses every
-record into an object; most of a log is /service/sample and /decoded, which replay does
-not need, so this is several times faster (``scripts/bench_replay.py``).
+The walk is done here rather than with ``mcap``'s StreamReader: that parses every record
+into an object, the message indexes after each chunk included, and most of a log is
+/service/sample and /decoded, which replay does not need. Here a compiled scan finds the
+records of the wanted channels inside each decompressed chunk and only those are JSON
+decoded (orjson). The rare records (schema, channel, metadata, attachment, footer) are
+parsed with ``mcap``'s record classes. ``scripts/bench_replay.py`` times it.
 """
 
+import gc
 import io
-import json
+import mmap
 import struct
 import zlib
 from collections import defaultdict
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import orjson
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Attachment, Channel, Footer, Metadata, Schema
+from numba import njit  # explicit signature: compiled (or loaded from cache) at import
+
+MAGIC = b"\x89MCAP0\r\n"
 
 
 @dataclass(slots=True)
@@ -67,49 +73,71 @@ class Log:
         return (max(ends) - min(times)) / 1e9 if times else 0.0
 
 
-class _CountingFile:
-    """Wraps the file to know where the last complete record ended."""
-
-    def __init__(self, f: Any) -> None:
-        self.f = f
-        self.pos = 0
-
-    def read(self, n: int = -1) -> bytes:
-        b: bytes = self.f.read(n)
-        self.pos += len(b)
-        return b
-
-    def readinto(self, b: Any) -> int:
-        n: int = self.f.readinto(b)
-        self.pos += n
-        return n
+_RECORD = struct.Struct("<BQ")          # opcode, length
+_CHUNK = struct.Struct("<QQQII")        # start, end, uncompressed size and CRC, len(compression)
+_MESSAGE_HEADER = 22                    # channel id u16, sequence u32, log and publish time u64
+_SCHEMA, _CHANNEL, _MESSAGE = int(Opcode.SCHEMA), int(Opcode.CHANNEL), int(Opcode.MESSAGE)
+#: columns of :func:`_scan`'s output rows
+_OP, _BODY, _END, _CID, _SEQ, _TIME = range(6)
 
 
-def _records(f: _CountingFile) -> Iterator[Any]:
-    yield from StreamReader(f, validate_crcs=True, emit_chunks=True).records  # type: ignore[arg-type]
+@njit(cache=True)
+def _u(buf: np.ndarray, p: int, n: int) -> int:
+    v = 0
+    for i in range(n):
+        v |= int(buf[p + i]) << (8 * i)
+    return v
 
 
-def _chunk_data(chunk: Chunk) -> bytes:
-    if chunk.compression == "lz4":
+@njit("UniTuple(i8, 2)(Array(u1, 1, 'C', readonly=True), i8, b1[::1], i8[:, ::1])", cache=True)
+def _scan(buf: np.ndarray, off: int, wanted: np.ndarray, out: np.ndarray) -> tuple[int, int]:
+    """The records of one decompressed chunk from ``off`` on that matter: messages of
+    ``wanted`` channel ids, schemas and channels, as rows (opcode, body start, end, channel
+    id, sequence, log time) of ``out``. Returns (rows, where to go on): it stops after a
+    schema or channel (a new channel may be wanted), and with rows = -1 at a record that
+    runs past the end."""
+    end, n = buf.size, 0
+    while off < end:
+        if off + 9 > end:
+            return -1, off
+        op = int(buf[off])
+        body = off + 9
+        stop = body + _u(buf, off + 1, 8)
+        if stop > end or stop < body:
+            return -1, off
+        if op == _MESSAGE and stop - body >= _MESSAGE_HEADER:
+            cid = _u(buf, body, 2)
+            if wanted[cid]:
+                row = out[n]
+                row[0], row[1], row[2], row[3] = op, body, stop, cid
+                row[4], row[5] = _u(buf, body + 2, 4), _u(buf, body + 6, 8)
+                n += 1
+        elif op in (_SCHEMA, _CHANNEL):
+            row = out[n]
+            row[0], row[1], row[2] = op, body, stop
+            return n + 1, stop
+        off = stop
+    return n, off
+
+
+def _decompress(compression: str, data: bytes | memoryview, size: int) -> bytes:
+    if compression == "lz4":
         import lz4.frame
 
-        data: bytes = lz4.frame.decompress(chunk.data)
-    elif chunk.compression == "zstd":
+        out: bytes = lz4.frame.decompress(data)
+    elif compression == "zstd":
         import zstandard
 
-        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
-    elif chunk.compression == "":
-        data = chunk.data
+        out = zstandard.decompress(data, size)
+    elif compression == "":
+        out = bytes(data)
     else:
-        raise McapError(f"unsupported chunk compression {chunk.compression!r}")
-    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise McapError(f"chunk CRC mismatch at log time {chunk.message_start_time}")
-    return data
+        raise McapError(f"unsupported chunk compression {compression!r}")
+    return out
 
 
-_RECORD = struct.Struct("<BQ")         # opcode, length
-_MESSAGE = struct.Struct("<HIQ")       # channel id, sequence, log time (then publish time)
-_MESSAGE_HEADER = 22                   # ... + publish time (u64)
+def _parse(cls: Any, body: bytes | memoryview) -> Any:
+    return cls.read(ReadDataStream(io.BytesIO(body)))
 
 
 class _Reading:
@@ -119,68 +147,141 @@ class _Reading:
         self.log = log
         self.topics = topics
         self.schemas: dict[int, dict[str, Any]] = {}
-        self.channels: dict[int, Channel] = {}
-        self.wanted: dict[int, list[LogMessage]] = {}
+        self.wanted = np.zeros(1 << 16, dtype=np.bool_)
+        self.dest: dict[int, list[LogMessage]] = {}
+        self.rows = np.zeros((0, 6), dtype=np.int64)
 
-    def record(self, rec: Any) -> None:
-        log = self.log
-        if isinstance(rec, Schema):
-            self.schemas[rec.id] = json.loads(rec.data) if rec.data else {}
-        elif isinstance(rec, Channel):
-            self.channels[rec.id] = rec
-            log.schemas[rec.topic] = self.schemas.get(rec.schema_id, {})
-            if self.topics is None or rec.topic in self.topics:
-                self.wanted[rec.id] = log.topics[rec.topic]
-        elif isinstance(rec, Message):
-            dest = self.wanted.get(rec.channel_id)
+    def record(self, op: int, mv: memoryview, body: int, end: int) -> None:
+        """One top-level record (``mv[body:end]`` its body)."""
+        if op == Opcode.CHUNK:
+            self.chunk(mv, body, end)
+        elif op == Opcode.MESSAGE:
+            cid, seq, t = struct.unpack_from("<HIQ", mv, body)
+            dest = self.dest.get(cid)
             if dest is not None:
-                dest.append(LogMessage(rec.log_time, rec.sequence, json.loads(rec.data)))
-        elif isinstance(rec, Chunk):
-            self.chunk(_chunk_data(rec))
-        elif isinstance(rec, Metadata):
-            log.metadata[rec.name] = dict(rec.metadata)
-        elif isinstance(rec, Attachment):
-            log.attachments[rec.name] = rec.data
+                dest.append(LogMessage(t, seq, orjson.loads(mv[body + _MESSAGE_HEADER:end])))
+        elif op == Opcode.SCHEMA or op == Opcode.CHANNEL:
+            self.definition(op, mv[body:end])
+        elif op == Opcode.METADATA:
+            rec = _parse(Metadata, mv[body:end])
+            self.log.metadata[rec.name] = dict(rec.metadata)
+        elif op == Opcode.ATTACHMENT:
+            crc = struct.unpack_from("<I", mv, end - 4)[0]
+            if crc != 0 and zlib.crc32(mv[body:end - 4]) != crc:
+                raise McapError("attachment CRC mismatch")
+            rec = _parse(Attachment, mv[body:end])
+            self.log.attachments[rec.name] = rec.data
 
-    def chunk(self, data: bytes) -> None:
-        """Walk the records of one decompressed chunk (spec: opcode u8, length u64, body)."""
-        off, end = 0, len(data)
-        wanted, loads = self.wanted, json.loads
-        view = memoryview(data)
-        while off < end:
-            opcode, length = _RECORD.unpack_from(data, off)
-            body = off + 9
-            off = body + length
-            if off > end:
+    def definition(self, op: int, body: bytes | memoryview) -> None:
+        if op == Opcode.SCHEMA:
+            s = _parse(Schema, body)
+            self.schemas[s.id] = orjson.loads(s.data) if s.data else {}
+            return
+        c = _parse(Channel, body)
+        self.log.schemas[c.topic] = self.schemas.get(c.schema_id, {})
+        if self.topics is None or c.topic in self.topics:
+            self.dest[c.id] = self.log.topics[c.topic]
+            self.wanted[c.id] = True
+
+    def chunk(self, mv: memoryview, body: int, end: int) -> None:
+        t0, _t1, size, crc, clen = _CHUNK.unpack_from(mv, body)
+        p = body + _CHUNK.size
+        compression = bytes(mv[p:p + clen]).decode()
+        (rlen,) = struct.unpack_from("<Q", mv, p + clen)
+        p += clen + 8
+        if p + rlen > end:
+            raise McapError("chunk records run past the end of the chunk")
+        data = _decompress(compression, mv[p:p + rlen], size)
+        if crc != 0 and zlib.crc32(data) != crc:
+            raise McapError(f"chunk CRC mismatch at log time {t0}")
+        if self.rows.shape[0] < len(data) // 9 + 1:
+            self.rows = np.zeros((len(data) // 9 + 1, 6), dtype=np.int64)
+        buf = np.frombuffer(data, dtype=np.uint8)
+        view, dest, loads = memoryview(data), self.dest, orjson.loads
+        off = 0
+        while off < len(data):
+            n, off = _scan(buf, off, self.wanted, self.rows)
+            if n < 0:
                 raise McapError("record runs past the end of its chunk")
-            if opcode == Opcode.MESSAGE:
-                cid, seq, log_time = _MESSAGE.unpack_from(data, body)
-                dest = wanted.get(cid)
-                if dest is not None:
-                    dest.append(LogMessage(log_time, seq,
-                                           loads(view[body + _MESSAGE_HEADER:off].tobytes())))
-            elif opcode == Opcode.CHANNEL:
-                self.record(Channel.read(ReadDataStream(io.BytesIO(data[body:off]))))
-            elif opcode == Opcode.SCHEMA:
-                self.record(Schema.read(ReadDataStream(io.BytesIO(data[body:off]))))
+            for op, b, e, cid, seq, t in self.rows[:n].tolist():
+                if op == _MESSAGE:
+                    dest[cid].append(LogMessage(t, seq, loads(view[b + _MESSAGE_HEADER:e])))
+                else:  # a schema or channel, before the messages that use it
+                    self.definition(op, view[b:e])
 
 
 def read_log(path: str | Path, topics: set[str] | None = None) -> Log:
-    """All messages (JSON decoded) of ``topics`` (default: all), metadata and attachments."""
-    p = Path(path)
+    """All messages (JSON decoded) of ``topics`` (default: all), metadata and attachments.
+
+    The garbage collector is paused while reading: the decoded messages are acyclic, and
+    its full collections, each a scan of every message read so far, took about a third of
+    the reading time."""
+    paused = gc.isenabled()
+    gc.disable()
+    try:
+        return _read_log(Path(path), topics)
+    finally:
+        if paused:
+            gc.enable()
+
+
+def _read_log(p: Path, topics: set[str] | None) -> Log:
     total = p.stat().st_size
     log = Log(p, Recovery(False, total, 0))
     reading = _Reading(log, topics)
-    with p.open("rb") as raw:
-        f = _CountingFile(raw)
-        good = 0
+    good = 0
+    with p.open("rb") as f:
         try:
-            for rec in _records(f):
-                reading.record(rec)
-                if isinstance(rec, Footer):
-                    log.recovery.complete = True
-                good = f.pos
-        except Exception as exc:  # truncated or corrupt from here on
+            if total < len(MAGIC):
+                raise McapError("shorter than the MCAP magic")
+            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm, memoryview(mm) as mv:
+                try:
+                    good = _walk(mv, reading, log)
+                finally:
+                    reading.rows = np.zeros((0, 6), dtype=np.int64)
+        except _StoppedError as stop:
+            good = stop.good
+            exc = stop.cause
             log.recovery.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-        log.recovery.bytes_read = total if log.recovery.complete else good
+        except McapError as exc:
+            log.recovery.error = f"{type(exc).__name__}: {exc}"
+    log.recovery.bytes_read = total if log.recovery.complete else good
     return log
+
+
+class _StoppedError(Exception):
+    def __init__(self, good: int, cause: Exception) -> None:
+        super().__init__(str(cause))
+        self.good, self.cause = good, cause
+
+
+def _walk(mv: memoryview, reading: _Reading, log: Log) -> int:
+    """Records from the start until the footer; returns the end of the last complete one,
+    raising :class:`_StoppedError` (with it) where the file is cut off or corrupt."""
+    total = len(mv)
+    if bytes(mv[:len(MAGIC)]) != MAGIC:
+        raise McapError("not an MCAP file (bad magic)")
+    off = good = len(MAGIC)
+    crc = zlib.crc32(mv[:off])
+    try:
+        while True:
+            if off + 9 > total:
+                raise McapError(f"the file ends inside a record header at byte {off}")
+            op, length = _RECORD.unpack_from(mv, off)
+            body, end = off + 9, off + 9 + int(length)
+            if end > total:
+                raise McapError(f"record 0x{op:02X} at byte {off} is cut off "
+                                f"({total - body} of {length} bytes)")
+            if op == Opcode.DATA_END:
+                expected = struct.unpack_from("<I", mv, body)[0] if length >= 4 else 0
+                if expected != 0 and expected != crc:
+                    raise McapError("data section CRC mismatch")
+            reading.record(op, mv, body, end)
+            crc = zlib.crc32(mv[off:end], crc)
+            off = good = end
+            if op == Opcode.FOOTER:
+                _parse(Footer, mv[body:end])
+                log.recovery.complete = True
+                return good
+    except Exception as exc:  # truncated or corrupt from here on
+        raise _StoppedError(good, exc) from exc

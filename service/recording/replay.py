@@ -15,8 +15,11 @@ differences are the tuning information (:class:`ReplayResult`).
 """
 
 import dataclasses
+import gc
 import time
 from dataclasses import dataclass, field
+from itertools import repeat
+from operator import itemgetter
 from pathlib import Path
 from typing import Any
 
@@ -90,13 +93,16 @@ def log_codec(log: Log) -> Codec:
 
 
 def _calls(log: Log) -> list[tuple[int, str, Any]]:
-    """(call, "rx"|"tick", payload) in call order."""
+    """(call, "rx"|"tick", payload) in call order (call numbers are unique)."""
     calls: list[tuple[int, str, Any]] = [(m.data["call"], "rx", m.data)
                                          for m in log.messages(S.TOPIC_RX)]
     for m in log.messages(S.TOPIC_TICK):
-        calls.extend((c, "tick", t) for c, t in zip(m.data["calls"], m.data["clock_s"],
-                                                      strict=True))
-    calls.sort(key=lambda c: c[0])
+        numbers, clocks = m.data["calls"], m.data["clock_s"]
+        if len(numbers) != len(clocks):
+            raise ValueError(f"a {S.TOPIC_TICK} message has {len(numbers)} calls but "
+                             f"{len(clocks)} clock values")
+        calls.extend(zip(numbers, repeat("tick"), clocks))
+    calls.sort(key=itemgetter(0))
     return calls
 
 
@@ -124,6 +130,17 @@ def replay(path: str | Path, config: str | Path | None = None,
     record the replayed run to this MCAP file."""
     log = read_log(path, {S.TOPIC_RX, S.TOPIC_TX, S.TOPIC_TICK, S.TOPIC_EVENTS,
                           S.TOPIC_RECORDER})
+    # the log's messages live until the end and are never garbage: frozen, the collector's
+    # full scans leave them out (they took ~15 % of a replay)
+    gc.freeze()
+    try:
+        return _replay(log, path, config, out)
+    finally:
+        gc.unfreeze()
+
+
+def _replay(log: Log, path: str | Path, config: str | Path | None,
+            out: str | Path | None) -> ReplayResult:
     cfg = log_config(log, config)
     codec = log_codec(log)
     node = ServiceNode(Pipeline(cfg), cfg, codec)
