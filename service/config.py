@@ -123,6 +123,14 @@ class FdiConfig:
     clear_windows: int = bounded(10, ge=1)
     restart_quiet_s: float = bounded(2.0, ge=0.0)
 
+    def __post_init__(self) -> None:
+        # the batch-LS windows are sums of hop-long blocks (service/fdi/bls.py)
+        for name in ("window_s", "force_window_s"):
+            ratio = getattr(self, name) / self.hop_s
+            if abs(ratio - round(ratio)) > 1e-6:
+                raise ValueError(f"{name} ({getattr(self, name)} s) must be a whole multiple of "
+                                 f"hop_s ({self.hop_s} s)")
+
 
 @dataclass(frozen=True, slots=True)
 class AccommodationConfig:

@@ -56,6 +56,17 @@ def test_plant_cross_checks(tmp_path: Path) -> None:
         load_plant(f)
 
 
+def test_batch_ls_windows_must_be_whole_hops(tmp_path: Path) -> None:
+    from service.config import load_service_config
+
+    text = (REPO / "config" / "service.yaml").read_text().replace(
+        "window_s: 0.3 ", "window_s: 0.33")
+    f = tmp_path / "service.yaml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=r"fdi: window_s \(0.33 s\) must be a whole multiple of hop_s"):
+        load_service_config(f)
+
+
 def test_missing_key_and_missing_file(tmp_path: Path) -> None:
     f = tmp_path / "plant.yaml"
     f.write_text("mechanics: {mass_kg: 40}\n")
