@@ -43,6 +43,7 @@ Usage: ``python scripts/bench_service.py [--seconds S] [--closed-loop-s S] [--cp
 import argparse
 import contextlib
 import dataclasses
+import gc
 import json
 import os
 import platform
@@ -187,6 +188,35 @@ def pinned(cpu: int | None) -> Iterator[None]:
         os.sched_setaffinity(0, affinity)
 
 
+class GcPauses:
+    """The garbage collector's pauses while active (its callbacks): count and longest per
+    generation [us]."""
+
+    def __init__(self) -> None:
+        self.pauses: dict[int, list[float]] = {0: [], 1: [], 2: []}
+        self._t0 = 0
+
+    def _callback(self, phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            self._t0 = time.perf_counter_ns()
+        else:
+            self.pauses[info["generation"]].append((time.perf_counter_ns() - self._t0) / 1e3)
+
+    def __enter__(self) -> "GcPauses":
+        gc.callbacks.append(self._callback)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        gc.callbacks.remove(self._callback)
+
+    def summary(self) -> dict[str, float]:
+        out: dict[str, float] = {}
+        for g, p in self.pauses.items():
+            out[f"gc{g}_count"] = len(p)
+            out[f"gc{g}_max_us"] = round(max(p), 1) if p else 0.0
+        return out
+
+
 def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario,
                  record: Path | None = None) -> dict[str, float]:
     node_cfg, plant_path = load_sim_node_config()
@@ -234,12 +264,13 @@ def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario,
         srt = ServiceRuntime(svc_bus, svc, recorder=recorder)
         svc_thread = threading.Thread(target=srt.run, args=(stop,), name="service")
         node_thread = threading.Thread(target=rt.run, args=(threading.Event(), n), name="node")
-        svc_thread.start()
-        time.sleep(0.05)
-        wall0 = now()
-        node_thread.start()
-        node_thread.join()
-        wall = now() - wall0
+        with GcPauses() as pauses:
+            svc_thread.start()
+            time.sleep(0.05)
+            wall0 = now()
+            node_thread.start()
+            node_thread.join()
+            wall = now() - wall0
         stop.set()
         svc_thread.join()
         dropped = recorder.close().dropped if recorder is not None else 0
@@ -262,6 +293,7 @@ def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario,
         "service_timeouts": svc.timeouts,
         "service_samples": svc.samples,
         "recorder_dropped": dropped,
+        **pauses.summary(),
     }
 
 
@@ -286,6 +318,11 @@ def thread_wakeup_floor(n: int = 2000) -> dict[str, float]:
         time.sleep(0.0005)
     th.join()
     return {k: v for k, v in stats_us(trips).items() if k != "max_us"}
+
+
+def _gc_line(rt: dict[str, float]) -> str:
+    return "garbage collector pauses: " + ", ".join(
+        f"gen {g} {rt[f'gc{g}_count']:.0f}x max {rt[f'gc{g}_max_us']:.0f} us" for g in range(3))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -353,6 +390,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  missed 1 ms deadlines {rt['missed_deadlines']} (unanswered {rt['unanswered']}), "
           f"node overruns {rt['node_overruns']}, watchdog trips {rt['watchdog_trips']}, "
           f"service timeouts {rt['service_timeouts']}")
+    print(f"  {_gc_line(rt)}")
     rt_rec: dict[str, float] | None = None
     if not args.no_record_run:
         sys.setswitchinterval(0.0005)  # as `ehfdi service --record` does
@@ -364,7 +402,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  the same with everything recorded to MCAP: latency p50 "
               f"{rt_rec['latency_p50_us']:.0f} us   p99 {rt_rec['latency_p99_us']:.0f} us   max "
               f"{rt_rec['latency_max_us']:.0f} us, missed {rt_rec['missed_deadlines']}, "
-              f"recorder dropped {rt_rec['recorder_dropped']}")
+              f"recorder dropped {rt_rec['recorder_dropped']}, watchdog trips "
+              f"{rt_rec['watchdog_trips']}")
+        print(f"  {_gc_line(rt_rec)}")
 
     demo = run_scenario(scenario, service=service)
     print(f"lockstep demo loop (virtual bus, one thread): {demo.realtime_factor:.2f}x real time "

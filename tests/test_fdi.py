@@ -9,6 +9,7 @@ import pytest
 
 from dbc.codec import IsolatedFault
 from service.config import ServiceConfig, load_service_config
+from service.fdi import bls
 from service.fdi import regressors as G
 from service.fdi.bls import WindowedLeastSquares
 from service.fdi.monitor import FaultMonitor
@@ -80,6 +81,62 @@ def test_batch_ls_recovers_leakage_and_holds_without_excitation(cfg: ServiceConf
     out = [still.push(row, k * 1e-3) for k in range(400)]
     last = [r for r in out if r is not None][-1]
     assert not last.leak["I"].updated and "low excitation" in last.decisions["leak_I"]
+
+
+def _lstsq(phi: np.ndarray, z: np.ndarray, d: np.ndarray, inflation: float
+           ) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Least squares with numpy: theta, sigma, rss, lambda_min of the scaled R."""
+    n, p = phi.shape
+    theta, *_ = np.linalg.lstsq(phi, z, rcond=None)
+    rss = float(np.sum((z - phi @ theta) ** 2))
+    r = (phi / d).T @ (phi / d) / n
+    cov = rss / (n - p) * np.linalg.inv(r) / n * inflation
+    return theta, np.sqrt(np.diag(cov)) / d, rss, float(np.linalg.eigvalsh(r)[0])
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_windowed_fits_equal_numpy_least_squares(seed: int) -> None:
+    """The compiled window (block Grams summed, closed-form 2x2 fits, the 4x4 force fit)
+    against numpy's lstsq on the same rows, at a window that wraps the ring buffer."""
+    rng = np.random.default_rng(seed)
+    n_rows, window, force_window, hop = 1700, 300, 1000, 50
+    rows = rng.standard_normal((n_rows, G.N_COLS)) * bls.REF
+    true_leak = rng.uniform(0.5, 3.0)
+    rows[:, G.C_ZA] = rows[:, G.C_QA] * 0.9 + true_leak * rows[:, G.C_IA] + 0.01 * rng.standard_normal(n_rows)
+    rows[:, G.C_ZM] = rows[:, [G.C_MM, G.C_BM, G.C_CM, G.C_DM]] @ [1.1, 0.9, 1.2, -0.5]
+    rows[:, G.C_ZM] += 0.05 * rng.standard_normal(n_rows)
+    ls = WindowedLeastSquares(window, force_window, hop, PE, 2.0, (1.0, 1.0))
+    res = [r for r in (ls.push(row, k * 1e-3) for k, row in enumerate(rows)) if r is not None]
+    assert len(res) == (n_rows - force_window) // hop + 1
+    last = res[-1]
+    short, long = rows[-window:], rows[-force_window:]
+    for h, col in (("I", G.C_IA), ("E1", G.C_E1A), ("E2", G.C_E2A)):
+        fit = last.leak[h]
+        th, sd, rss, lam = _lstsq(short[:, [G.C_QA, col]], short[:, G.C_ZA],
+                                  bls.REF[[G.C_QA, col]], 2.0)
+        assert fit.updated and fit.reason == "updated"
+        np.testing.assert_allclose(fit.theta, th, rtol=1e-7, atol=1e-12)
+        np.testing.assert_allclose(fit.sigma, sd, rtol=1e-6)
+        assert fit.rss == pytest.approx(rss, rel=1e-6) and fit.lambda_min == pytest.approx(lam, rel=1e-9)
+    assert last.best_leak == min(("I", "E1", "E2"), key=lambda h: last.leak[h].rss) == "I"
+    assert last.leak["I"].theta[1] == pytest.approx(true_leak, abs=5 * last.leak["I"].sigma[1])
+    c_i = last.leak["I"].theta[1]
+    phi = np.vstack([short[:, [G.C_BB1, G.C_QB1]], short[:, [G.C_BB2, G.C_QB2]]])
+    z = np.concatenate([short[:, G.C_ZB1] - c_i * short[:, G.C_DB1],
+                        short[:, G.C_ZB2] - c_i * short[:, G.C_DB2]])
+    th, sd, rss, lam = _lstsq(phi, z, bls.REF[[G.C_BB1, G.C_QB1]], 2.0)
+    np.testing.assert_allclose(last.chambers.theta, th, rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(last.chambers.sigma, sd, rtol=1e-6)
+    assert last.chambers.lambda_min == pytest.approx(lam, rel=1e-9)
+    cols = [G.C_MM, G.C_BM, G.C_CM, G.C_DM]
+    th, sd, rss, lam = _lstsq(long[:, cols], long[:, G.C_ZM], bls.REF[cols], 2.0)
+    np.testing.assert_allclose(last.force.theta, th, rtol=1e-7)
+    np.testing.assert_allclose(last.force.sigma, sd, rtol=1e-6)
+    assert last.force.rss == pytest.approx(rss, rel=1e-6)
+    assert last.force.lambda_min == pytest.approx(lam, rel=1e-9)
+    np.testing.assert_allclose(last.force.theta, [1.1, 0.9, 1.2, -0.5], rtol=0.05)
+    with pytest.raises(ValueError, match="whole multiples of the hop"):
+        WindowedLeastSquares(320, 1000, 50, PE, 2.0, (1.0, 1.0))
 
 
 def test_stuck_and_drift_checks() -> None:
