@@ -25,6 +25,7 @@ _COMPONENT = frozenset({IsolatedFault.INTERNAL_LEAKAGE, IsolatedFault.CONTAMINAT
                         IsolatedFault.CONTAMINATION_WATER})
 # members bound once: a class attribute lookup on an Enum costs ~0.1 us, this is per sample
 _NONE = IsolatedFault.NONE
+_UNISOLATED = IsolatedFault.UNKNOWN
 _P_BIAS = (IsolatedFault.P1_SENSOR_BIAS, IsolatedFault.P2_SENSOR_BIAS)
 _DRIFT = IsolatedFault.POSITION_SENSOR_DRIFT
 _LEAK = IsolatedFault.INTERNAL_LEAKAGE
@@ -192,6 +193,10 @@ class Pipeline:
             return
         iso = fault.isolated
         if iso is _NONE:
+            return
+        if iso is _UNISOLATED:  # detected, still not isolated after the timeout
+            self._safe_stop(t_s, "fault detected but not isolated within "
+                            f"{self.cfg.fdi.isolation_timeout_s:g} s")
             return
         if iso in _P_BIAS:
             self._sensor_correction = ("p1" if iso is _P_BIAS[0] else "p2",

@@ -48,7 +48,7 @@ def test_accommodation_restores_tracking(cfg: ServiceConfig, fault: str, reducti
 
 
 def test_leakage_beyond_the_tolerable_size_stops_and_holds(cfg: ServiceConfig) -> None:
-    from dbc.codec import FaultKind
+    from dbc.codec import FaultKind, IsolatedFault
     from service.pipeline import Measurement, Pipeline
     from sim_node.faults import FaultSpec, ScheduledFault
     from sim_node.params import load_plant
@@ -58,7 +58,7 @@ def test_leakage_beyond_the_tolerable_size_stops_and_holds(cfg: ServiceConfig) -
     pipe = Pipeline(cfg)
     pending = 0.0
     xs, us = [], []
-    for _ in range(6000):
+    for _ in range(8000):
         r = sim.measure()
         res = pipe.step(sim.t_s, Measurement(r.position_m, r.p1_pa, r.p2_pa))
         sim.step(pending)
@@ -66,8 +66,13 @@ def test_leakage_beyond_the_tolerable_size_stops_and_holds(cfg: ServiceConfig) -
         xs.append(sim.state.position_m)
         us.append(res.command)
     # a leak of 1e-10 passes most of the valve's rated flow: the service must give up the
-    # trajectory (safe stop, reported) and stay bounded; holding exactly is not possible
+    # trajectory (safe stop, reported) and stay bounded; holding exactly is not possible.
+    # The axis hardly moves, so the windows lack excitation and the leakage path is never
+    # decided: the stop comes from the isolation timeout, never from an air isolation
     assert pipe.safe_stop_position_m is not None
+    status = pipe.monitor.status(cfg.fdi.variant) if pipe.monitor is not None else None
+    assert status is not None and status.detection_time_s is not None
+    assert status.isolated in (IsolatedFault.UNKNOWN, IsolatedFault.INTERNAL_LEAKAGE)
     assert np.all(np.abs(np.array(xs)) < 0.101)  # within the stroke (end stops)
     assert np.all(np.isfinite(us)) and max(abs(u) for u in us) <= 1.0
 

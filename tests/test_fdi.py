@@ -185,6 +185,32 @@ def test_catalogue_faults_are_detected_and_isolated(scenario: str, expected: str
     assert a.isolated_as == expected
 
 
+@pytest.mark.parametrize(
+    ("scenario", "onset_s", "expected"),
+    [("L1", 3.0, "INTERNAL_LEAKAGE"), ("L1", 2.75, "INTERNAL_LEAKAGE"),
+     ("L1", 5.0, "INTERNAL_LEAKAGE"), ("C1", 3.0, "CONTAMINATION_AIR")],
+)
+def test_a_window_straddling_the_onset_isolates_nothing(tmp_path, scenario: str, onset_s: float,
+                                                         expected: str) -> None:
+    """At these phases of the reference the chambers' fit of the windows that straddle a
+    leakage step gave a bulk modulus of 0.1-2 % of nominal, or a low flow gain: isolated as
+    air (and safe-stopped) or valve gain loss before the parameter-fault isolation waited
+    for fresh fits of windows wholly after the first abnormal one (scripts/onset_sweep.py)."""
+    import yaml
+
+    from sim_node.scenario import scenario_dir
+
+    sc = yaml.safe_load((scenario_dir() / f"{scenario}.yaml").read_text())
+    sc["faults"][0]["onset_s"] = onset_s
+    path = tmp_path / f"{scenario}.yaml"
+    path.write_text(yaml.safe_dump(sc))
+    out = run_one(RunSpec(str(path), 1, duration_s=onset_s + 2.5))
+    a = out.variants["adaptive"]
+    assert a.detected_s is not None and 0.0 <= a.detected_s - onset_s <= 0.6
+    assert a.isolated_as == expected
+    assert a.isolation_s is not None and a.isolation_s - onset_s <= 1.5
+
+
 def test_no_false_alarm_on_healthy_runs_and_adaptive_beats_fixed() -> None:
     for seed in (11, 12):
         h = run_one(RunSpec("healthy", seed))

@@ -133,13 +133,16 @@ def test_a_cut_or_corrupt_log_yields_its_complete_chunks(s1_log: Path, tmp_path:
         assert 0 <= log.recovery.bytes_read <= size
         last = len(got)
     assert last > 0.9 * len(rx)
-    # a flipped byte inside a chunk: reading stops at that chunk (CRC), keeping what came before
-    bad = bytearray(data)
-    bad[len(data) // 2] ^= 0xFF
-    cut.write_bytes(bytes(bad))
-    log = read_log(cut, {S.TOPIC_RX})
-    got = [m.sequence for m in log.messages(S.TOPIC_RX)]
-    assert not log.recovery.complete and got == rx[:len(got)] and 0 < len(got) < len(rx)
+    # a flipped byte inside a chunk (its compressed data or its header): reading stops at
+    # that chunk (CRC or decompression error), keeping what came before
+    for where in (0.3, 0.5, 0.7):
+        bad = bytearray(data)
+        bad[int(len(data) * where)] ^= 0xFF
+        cut.write_bytes(bytes(bad))
+        log = read_log(cut, {S.TOPIC_RX})
+        got = [m.sequence for m in log.messages(S.TOPIC_RX)]
+        assert not log.recovery.complete and log.recovery.error, where
+        assert got == rx[:len(got)] and 0 < len(got) < len(rx), where
     cut.write_bytes(b"not an mcap file at all")
     assert "magic" in read_log(cut).recovery.error
 

@@ -131,3 +131,21 @@ def test_ehfdi_inject_authenticates_with_a_key_file_or_the_environment(
     with pytest.raises(SystemExit):
         ehfdi(["inject", "L1", "--key", KEY.hex(), *bus])
     assert os.environ["EHFDI_INJECT_KEY"] == KEY.hex()
+
+
+def test_back_to_back_injections_in_one_freshness_unit_are_retried(
+        keyed_node: tuple[str, SimNode, Path], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two requests within the clock's 10 ms freshness unit: the node refuses the second
+    as STALE_FRESHNESS (each FV is accepted once); ``ehfdi inject`` then sends it again
+    with the next FV (this was a flaky test before: two injections in a row)."""
+    from service.cli import inject as inject_cli
+
+    channel, node, key_file = keyed_node
+    now = freshness_value()
+    values = iter([now, now, now + 1, now + 1])
+    monkeypatch.setattr(inject_cli, "freshness_value", lambda: next(values))
+    bus = ["-i", "virtual", "-c", channel, "--key-file", str(key_file)]
+    assert ehfdi(["inject", "L1", *bus]) == 0
+    assert ehfdi(["inject", "L1", "--clear", *bus]) == 0
+    assert not node.sim.faults.active
+    assert node.injections_refused.get("STALE_FRESHNESS", 0) == 1

@@ -19,7 +19,7 @@ from dbc.codec import (
     InjectAction,
     InjectResult,
 )
-from dbc.secoc import KEY_ENV, freshness_value, load_key, mac24
+from dbc.secoc import FRESHNESS_UNIT_S, KEY_ENV, freshness_value, load_key, mac24
 from service.bus import add_bus_arguments, open_bus
 from service.config_io import ConfigError
 from sim_node.config import load_sim_node_config
@@ -86,11 +86,8 @@ def build_request(args: argparse.Namespace, freshness: int) -> FaultInject:
     return FaultInject(kind, InjectAction.INJECT, ramp, magnitude, freshness, 0)
 
 
-def run(args: argparse.Namespace) -> int:
-    cfg, _ = load_sim_node_config(args.config)
-    codec = Codec()
-    key = load_key(args.key_file)
-    fv = freshness_value()
+def _signed(args: argparse.Namespace, codec: Codec, key: bytes | None,
+            fv: int) -> tuple[FaultInject, int, bytes]:
     request = build_request(args, fv & 0xFF)
     try:
         frame_id, payload = codec.encode(request)
@@ -99,25 +96,51 @@ def run(args: argparse.Namespace) -> int:
             frame_id, payload = codec.encode(request)
     except ValueError as exc:
         raise ConfigError("command line", "--magnitude", f"not encodable: {exc}") from None
+    return request, frame_id, payload
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg, _ = load_sim_node_config(args.config)
+    codec = Codec()
+    key = load_key(args.key_file)
     ack_id = codec.frame_id("FAULT_INJECT_ACK")
     with open_bus(cfg.bus, args) as bus:
-        bus.send(can.Message(arbitration_id=frame_id, data=payload, is_extended_id=False))
         deadline = time.monotonic() + args.timeout
-        while (remaining := deadline - time.monotonic()) > 0:
-            msg = bus.recv(timeout=remaining)
-            if msg is None or msg.arbitration_id != ack_id or msg.is_extended_id:
-                continue
-            ack = codec.decode(msg.arbitration_id, bytes(msg.data))
-            if not isinstance(ack, FaultInjectAck) or ack.freshness != request.freshness:
-                continue
+        fv = freshness_value()
+        for attempt in range(2):
+            request, frame_id, payload = _signed(args, codec, key, fv)
+            bus.send(can.Message(arbitration_id=frame_id, data=payload, is_extended_id=False))
+            ack = _wait_ack(bus, codec, ack_id, request, deadline)
+            if ack is None:
+                break
             active = [k.name for k in FaultKind if ack.active_faults & (1 << int(k))]
             if ack.result is InjectResult.ACCEPTED:
                 print(f"{request.action.name} {request.kind.name} accepted; active faults: "
                       f"{', '.join(active) or 'none'}")
                 return 0
+            if ack.result is InjectResult.STALE_FRESHNESS and attempt == 0:
+                # another request took this freshness value (the clock's 10 ms unit): the
+                # next one is fresh
+                used = fv
+                while (fv := freshness_value()) <= used:
+                    time.sleep(FRESHNESS_UNIT_S / 4)
+                continue
             print(f"{request.action.name} {request.kind.name} rejected by the node: "
                   f"{ack.result.name}", file=sys.stderr)
             return 3
     print(f"no acknowledgement within {args.timeout:g} s (is the sim node running on this bus?)",
           file=sys.stderr)
     return 1
+
+
+def _wait_ack(bus: can.BusABC, codec: Codec, ack_id: int, request: FaultInject,
+              deadline: float) -> FaultInjectAck | None:
+    """The node's acknowledgement of ``request`` (same freshness byte), None at the deadline."""
+    while (remaining := deadline - time.monotonic()) > 0:
+        msg = bus.recv(timeout=remaining)
+        if msg is None or msg.arbitration_id != ack_id or msg.is_extended_id:
+            continue
+        ack = codec.decode(msg.arbitration_id, bytes(msg.data))
+        if isinstance(ack, FaultInjectAck) and ack.freshness == request.freshness:
+            return ack
+    return None

@@ -46,6 +46,9 @@ STUCK = (IsolatedFault.POSITION_SENSOR_STUCK, IsolatedFault.P1_SENSOR_STUCK,
          IsolatedFault.P2_SENSOR_STUCK)
 #: a leakage is significant but which one is not settled yet (detect, do not isolate)
 LEAK_PENDING = IsolatedFault.UNKNOWN
+#: faults isolated on the chambers' fit (bulk modulus, flow gain)
+PARAMETER_FAULTS = frozenset((IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER,
+                              IsolatedFault.VALVE_GAIN_LOSS))
 _NONE = IsolatedFault.NONE
 _DRIFT = IsolatedFault.POSITION_SENSOR_DRIFT
 LEAK_FAULT = {"I": IsolatedFault.INTERNAL_LEAKAGE, "E1": IsolatedFault.EXTERNAL_LEAKAGE_1,
@@ -166,6 +169,12 @@ class FaultMonitor:
                              dict.fromkeys(HYPOTHESES, math.inf))
         self.window: WindowResult | None = None
         self._component_streak: tuple[IsolatedFault, int, float] = (IsolatedFault.NONE, 0, 0.0)
+        #: the first window of the current run of abnormal windows (any candidate)
+        self._abnormal_since: float | None = None
+        #: consecutive windows with the same parameter-fault candidate that count for its
+        #: isolation: wholly after the first abnormal window, chambers' fit accepted in it
+        self._parameter_streak: tuple[IsolatedFault, int] = (IsolatedFault.NONE, 0)
+        self._chambers_fresh = False
         self._leak_active = False
         self._candidate = IsolatedFault.NONE
         self._clear_streak = 0
@@ -226,9 +235,11 @@ class FaultMonitor:
     def _on_window(self, w: WindowResult) -> None:
         _c, e = self.cfg, self.est
         ch = w.chambers
+        self._chambers_fresh = False
         if ch.updated and ch.lambda_min >= self.bls_pe["chambers"]:
             th_b, th_q = ch.theta
             if th_b > 0:
+                self._chambers_fresh = True
                 e.bulk_modulus_pa = th_b * self.beta_n
                 e.bulk_modulus_sd = ch.sigma[0] * self.beta_n
                 e.flow_gain_factor = th_q / th_b
@@ -330,6 +341,15 @@ class FaultMonitor:
         count = count + 1 if (fault is prev and fault is not IsolatedFault.NONE) else (
             1 if fault is not IsolatedFault.NONE else 0)
         self._component_streak = (fault, count, size)
+        since = t_s if self._abnormal_since is None else self._abnormal_since
+        self._abnormal_since = None if fault is IsolatedFault.NONE else since
+        p_fault, clean = self._parameter_streak
+        if fault is not p_fault or fault not in PARAMETER_FAULTS:
+            clean = 0
+        if (fault in PARAMETER_FAULTS and self._chambers_fresh
+                and t_s - self.cfg.window_s >= since - 1e-9):
+            clean += 1
+        self._parameter_streak = (fault, clean)
         if fault is LEAK_PENDING:
             if count >= self.cfg.component_persistence and "adaptive" in self.decision:
                 self.decision["adaptive"].detect(t_s)
@@ -337,6 +357,13 @@ class FaultMonitor:
         if count >= self.cfg.component_persistence:
             if "adaptive" in self.decision:
                 self.decision["adaptive"].detect(t_s)
+            if fault in PARAMETER_FAULTS and clean < self.cfg.component_persistence:
+                # a window that straddles a change fits neither model: right after a
+                # leakage step the chambers' fit gives any bulk modulus (down to 0.1 % of
+                # nominal) or flow gain. Such a fault is isolated only on fresh fits of
+                # windows lying wholly after the first abnormal one (docs/fdi.md,
+                # "Windows straddling a change"); detected it is already
+                return
             for d in self.decision.values():
                 if d.status.detection_time_s is not None:
                     d.isolate(t_s, fault, size)
@@ -525,6 +552,8 @@ class FaultMonitor:
         # the slow averages (and the drift baselines built on them) were held while the
         # fault was suspected: they are kept
         self._component_streak = (IsolatedFault.NONE, 0, 0.0)
+        self._abnormal_since = None
+        self._parameter_streak = (IsolatedFault.NONE, 0)
         self._leak_active = False
         self._leak_since = None
         self._clear_streak = 0

@@ -151,7 +151,7 @@ class _Reading:
         self.dest: dict[int, list[LogMessage]] = {}
         self.rows = np.zeros((0, 6), dtype=np.int64)
 
-    def record(self, op: int, mv: memoryview, body: int, end: int) -> None:
+    def record(self, op: int, mv: mmap.mmap, body: int, end: int) -> None:
         """One top-level record (``mv[body:end]`` its body)."""
         if op == Opcode.CHUNK:
             self.chunk(mv, body, end)
@@ -183,7 +183,7 @@ class _Reading:
             self.dest[c.id] = self.log.topics[c.topic]
             self.wanted[c.id] = True
 
-    def chunk(self, mv: memoryview, body: int, end: int) -> None:
+    def chunk(self, mv: mmap.mmap, body: int, end: int) -> None:
         t0, _t1, size, crc, clen = _CHUNK.unpack_from(mv, body)
         p = body + _CHUNK.size
         compression = bytes(mv[p:p + clen]).decode()
@@ -234,9 +234,11 @@ def _read_log(p: Path, topics: set[str] | None) -> Log:
         try:
             if total < len(MAGIC):
                 raise McapError("shorter than the MCAP magic")
-            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm, memoryview(mm) as mv:
+            # slices of the map are copies (no view of it outlives an exception, which
+            # would keep the map from closing)
+            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
                 try:
-                    good = _walk(mv, reading, log)
+                    good = _walk(mm, reading, log)
                 finally:
                     reading.rows = np.zeros((0, 6), dtype=np.int64)
         except _StoppedError as stop:
@@ -255,7 +257,7 @@ class _StoppedError(Exception):
         self.good, self.cause = good, cause
 
 
-def _walk(mv: memoryview, reading: _Reading, log: Log) -> int:
+def _walk(mv: mmap.mmap, reading: _Reading, log: Log) -> int:
     """Records from the start until the footer; returns the end of the last complete one,
     raising :class:`_StoppedError` (with it) where the file is cut off or corrupt."""
     total = len(mv)
