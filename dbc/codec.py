@@ -40,7 +40,7 @@ from enum import IntEnum
 from functools import lru_cache
 from pathlib import Path
 from types import MappingProxyType
-from typing import Final, Self, TypeAlias, TypeVar
+from typing import Final, NamedTuple, Self, TypeAlias, TypeVar
 
 import cantools
 from cantools.database.can import Database, EncodeError
@@ -284,12 +284,13 @@ ENUM_SIGNALS: Final[Mapping[type[IntEnum], tuple[tuple[str, str], ...]]] = Mappi
 # --- messages ----------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
-class SensorData:
+class SensorData(NamedTuple):
     """SENSOR_DATA (0x181, node -> service, every 1 ms), E2E protected.
 
     ``position_m``: rod position x_L [m], 0 at mid-stroke, +-0.12, resolution 1 um.
     ``p1_pa``/``p2_pa``: head/rod chamber gauge pressure [Pa], 0..10 MPa, resolution 1 kPa.
+    (A NamedTuple like ValveCommand, the two per-sample messages: as immutable as a
+    frozen dataclass and built several times faster.)
     """
 
     counter: int
@@ -299,8 +300,7 @@ class SensorData:
     p2_pa: float
 
 
-@dataclass(frozen=True, slots=True)
-class ValveCommand:
+class ValveCommand(NamedTuple):
     """VALVE_CMD (0x201, service -> node, one per sensor frame), E2E protected.
 
     ``sensor_counter``: counter of the SENSOR_DATA frame answered (lockstep pairing).

@@ -54,6 +54,8 @@ def frames_of(codec: c.Codec, msg: c.Message) -> list[tuple[int, bytes]]:
     """16 frames of ``msg`` with consecutive counters (one frame if it has none)."""
     if not hasattr(msg, "counter"):
         return [codec.encode(msg)]
+    if isinstance(msg, c.SensorData | c.ValveCommand):  # NamedTuples
+        return [codec.encode(msg._replace(counter=k)) for k in range(16)]
     return [codec.encode(dataclasses.replace(msg, counter=k)) for k in range(16)]  # type: ignore[arg-type]
 
 

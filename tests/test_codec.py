@@ -221,18 +221,20 @@ def _resolution(msg: Message, field: str) -> float:
 def assert_round_trip(original: Message, decoded: Message) -> None:
     """Equal fields; floats within half a count (float32: half an ulp); counts mod 256."""
     assert type(decoded) is type(original)
-    for field in dataclasses.fields(original):
-        want, got = getattr(original, field.name), getattr(decoded, field.name)
+    names = (original._fields if isinstance(original, tuple)  # the per-sample NamedTuples
+             else tuple(f.name for f in dataclasses.fields(original)))
+    for name in names:
+        want, got = getattr(original, name), getattr(decoded, name)
         if isinstance(want, RejectCounts):
             assert got == RejectCounts(*(getattr(want, f.name) % 256 for f in dataclasses.fields(want)))
-        elif field.name == "size_estimate":
+        elif name == "size_estimate":
             assert abs(got - want) <= max(abs(want) * 2.0**-24, 2.0**-149)
         elif isinstance(want, float):
-            tolerance = _resolution(original, field.name) * (0.5 + 1e-9)
-            assert abs(got - want) <= tolerance, field.name
+            tolerance = _resolution(original, name) * (0.5 + 1e-9)
+            assert abs(got - want) <= tolerance, name
         else:
-            assert got == want, field.name
-            assert type(got) is type(want) or isinstance(want, int), field.name
+            assert got == want, name
+            assert type(got) is type(want) or isinstance(want, int), name
 
 
 @given(messages)
