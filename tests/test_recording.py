@@ -133,16 +133,22 @@ def test_a_cut_or_corrupt_log_yields_its_complete_chunks(s1_log: Path, tmp_path:
         assert 0 <= log.recovery.bytes_read <= size
         last = len(got)
     assert last > 0.9 * len(rx)
-    # a flipped byte inside a chunk (its compressed data or its header): reading stops at
-    # that chunk (CRC or decompression error), keeping what came before
-    for where in (0.3, 0.5, 0.7):
+    # a flipped byte in the middle of a chunk (its compressed records): reading stops at that
+    # chunk (CRC or decompression error), keeping what came before. (A flip elsewhere may
+    # hit a record the reader does not need, e.g. a message index: nothing to detect.)
+    with s1_log.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    for c in (chunks[len(chunks) // 4], chunks[len(chunks) // 2], chunks[3 * len(chunks) // 4]):
         bad = bytearray(data)
-        bad[int(len(data) * where)] ^= 0xFF
+        bad[c.chunk_start_offset + c.chunk_length // 2] ^= 0xFF
         cut.write_bytes(bytes(bad))
         log = read_log(cut, {S.TOPIC_RX})
         got = [m.sequence for m in log.messages(S.TOPIC_RX)]
-        assert not log.recovery.complete and log.recovery.error, where
-        assert got == rx[:len(got)] and 0 < len(got) < len(rx), where
+        assert not log.recovery.complete and log.recovery.error, c
+        assert got == rx[:len(got)] and 0 < len(got) < len(rx), c
+        assert log.recovery.bytes_read <= c.chunk_start_offset
     cut.write_bytes(b"not an mcap file at all")
     assert "magic" in read_log(cut).recovery.error
 
