@@ -3,11 +3,11 @@
 
 1. ``ehfdi demo``'s loop (lockstep, virtual bus, sim node + service) runs ``--scenario``
    (default L1, 20 s) with the MCAP recorder on.
-2. :func:`service.recording.replay.replay` feeds the log's received frames into a fresh
-   service: realtime factor of the replay loop (logged clock span / wall time of the calls)
-   and of the whole command (reading and JSON decoding of the log included), whether the
-   frames sent and the decisions match the live run, and the detection / isolation times
-   of both.
+2. :func:`service.recording.replay.replay` streams the log's received frames into a fresh
+   service: realtime factor of the replay (logged clock span / wall time of reading and
+   replaying the log, which are interleaved) and of the whole command (opening the log,
+   building the service from its config and DBC included), whether the frames sent and
+   the decisions match the live run, and the detection / isolation times of both.
 
 Usage: ``python scripts/bench_replay.py [--scenario L1] [--duration 20]``; the last line
 printed is JSON.
@@ -46,8 +46,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"live run {args.scenario} {args.duration:g} s with recording: {record_s:.1f} s wall "
           f"({live.realtime_factor:.2f}x real time), log {size_mb:.1f} MB, "
           f"{live.recorder_dropped} records dropped")
-    print(f"replay: {r.frames} frames, loop {r.realtime_factor:.1f}x real time, whole command "
-          f"{args.duration / total_s:.1f}x ({total_s:.2f} s incl. reading the log)")
+    print(f"replay: {r.frames} frames, {r.realtime_factor:.1f}x real time reading and replaying, "
+          f"whole command {args.duration / total_s:.1f}x ({total_s:.2f} s incl. set-up)")
     for kind in ("detection", "isolation"):
         a, b = det.get(kind), rep.get(kind)
         print(f"  {kind:<9} live {a['t_s'] if a else '-'} s {a['detail'] if a else ''}   "
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps({
         "scenario": args.scenario, "duration_s": args.duration, "match": r.match,
         "frames": r.frames, "realtime_factor": round(r.realtime_factor, 2),
-        "realtime_factor_with_reading": round(args.duration / total_s, 2),
+        "realtime_factor_whole_command": round(args.duration / total_s, 2),
         "recovered_fraction": r.recovered_fraction, "log_mb": round(size_mb, 2),
         "live_realtime_factor_with_recording": round(live.realtime_factor, 2),
         "decisions_live": r.logged_decisions, "decisions_replay": r.replayed_decisions,

@@ -83,6 +83,27 @@ def test_replay_with_the_same_config_matches_exactly(s1_log: Path) -> None:
     assert [d["kind"] for d in r.replayed_decisions] == ["detection", "isolation", "accommodation_on"]
 
 
+def test_replay_streams_keeping_a_few_hundred_calls(s1_log: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """Replay reads the log as it goes: what it holds at any time (calls waiting for their
+    number, frames waiting for comparison) stays bounded, not the length of the log."""
+    from service.recording import replay as R
+
+    held: list[int] = []
+    feed = R._Replayer.feed
+
+    def counting(self: R._Replayer, topic: str, data: dict[str, object]) -> None:
+        feed(self, topic, data)
+        held.append(len(self.pending) + len(self.logged) + len(self.produced))
+
+    monkeypatch.setattr(R._Replayer, "feed", counting)
+    progress: list[tuple[float, float]] = []
+    r = replay(s1_log, progress=lambda f, t: progress.append((f, t)))
+    assert r.match and r.calls > 10_000
+    assert max(held) < 1000, max(held)
+    assert all(0.0 <= f <= 1.0 for f, _ in progress)
+
+
 def test_replay_with_other_thresholds_reports_the_differences(s1_log: Path, tmp_path: Path) -> None:
     override = tmp_path / "override.yaml"
     override.write_text("fdi:\n  jump_threshold_pa: 1.0e6\n")  # the 0.2 MPa step is not a jump now
@@ -257,3 +278,8 @@ def test_a_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> No
     assert [m.data["kind"] for m in log.messages(S.TOPIC_EVENTS)] == ["stop"]  # never dropped
     last = log.messages(S.TOPIC_RECORDER)[-1].data
     assert last["dropped"] == stats.dropped
+    # replay streams the log in call order: the dropped calls are gaps it steps over, to
+    # the end (it must neither stall at the first gap nor hold the rest in memory)
+    r = replay(tmp_path / "small.mcap")
+    assert r.log_complete and r.frames == stats.queued and r.calls == stats.queued
+    assert r.logged_dropped == stats.dropped

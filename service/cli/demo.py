@@ -159,7 +159,8 @@ def run_scenario(scenario: Scenario, *, realtime: bool = False, channel: str | N
 
         recorder = open_recorder(record, svc_cfg, codec, extra={
             "scenario": scenario.name, "seed": scenario.seed, "mode": timing.mode,
-            "fault_onset_s": min((f.onset_s for f in scenario.schedule()), default="none")})
+            "fault_onset_s": min((f.onset_s for f in scenario.schedule()), default="none")},
+            lossless=not realtime)  # in lockstep the loop may wait for the writer
     with open_bus(bus_cfg) as node_bus, open_bus(bus_cfg) as svc_bus:
         rt = NodeRuntime(node_bus, node, timing, clock)
         srt = ServiceRuntime(svc_bus, svc, clock if realtime else (lambda: sim.t_s),

@@ -29,6 +29,9 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--out", metavar="NEW.mcap", help="record the replayed run to this file")
     p.add_argument("--json", metavar="PATH",
                    help="write match, realtime_factor, frames, recovered_fraction, ... as JSON")
+    p.add_argument("--progress", action="store_true",
+                   help="show progress on stderr also when it is not a terminal "
+                   "(it is shown on a terminal anyway)")
     p.add_argument("--to-bus", action="store_true",
                    help="re-send the logged received frames onto a bus (bus options below)")
     p.add_argument("--realtime", action="store_true",
@@ -74,12 +77,23 @@ def run(args: argparse.Namespace) -> int:
         return _to_bus(args)
     from service.recording.replay import replay
 
+    shown = [False]
+
+    def progress(fraction: float, t_s: float) -> None:  # on stderr, one line rewritten
+        shown[0] = True
+        print(f"\rreplaying: {fraction:5.1%} of the log, service t = {t_s:.1f} s",
+              end="", file=sys.stderr, flush=True)
+
     t0 = time.perf_counter()
     try:
-        r = replay(path, args.config, args.out)
+        r = replay(path, args.config, args.out,
+                   progress=progress if sys.stderr.isatty() or args.progress else None)
     except (OSError, ValueError) as exc:
         print(f"ehfdi replay: cannot read {path}: {exc}", file=sys.stderr)
         return 2
+    finally:
+        if shown[0]:
+            print(file=sys.stderr)
     wall = time.perf_counter() - t0
     if r.log_complete:
         print(f"log {path}: complete, {r.frames} received frames, {r.calls} calls")
@@ -91,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
               f"{r.replay_version}: other code may decide differently")
     if r.logged_dropped:
         print(f"  the recorder dropped {r.logged_dropped} records: an exact match is not expected")
-    print(f"replay: {r.realtime_factor:.1f}x real time (loop), {wall:.2f} s wall in total")
+    print(f"replay: {r.realtime_factor:.1f}x real time (reading and replaying the log), "
+          f"{wall:.2f} s wall in total")
     print(f"  frames sent: {r.outputs_compared - r.outputs_differing} of {r.outputs_compared} "
           f"identical" + (f"; first difference at call {r.first_difference['call']}: logged "
                           f"{r.first_difference['logged']}, replayed "

@@ -20,6 +20,7 @@ import mmap
 import struct
 import zlib
 from collections import defaultdict
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -74,6 +75,7 @@ class Log:
 
 
 _RECORD = struct.Struct("<BQ")          # opcode, length
+_RELEASE_BYTES = 8 << 20                # the file's pages are handed back in steps of this
 _CHUNK = struct.Struct("<QQQII")        # start, end, uncompressed size and CRC, len(compression)
 _MESSAGE_HEADER = 22                    # channel id u16, sequence u32, log and publish time u64
 _SCHEMA, _CHANNEL, _MESSAGE = int(Opcode.SCHEMA), int(Opcode.CHANNEL), int(Opcode.MESSAGE)
@@ -148,7 +150,8 @@ class _Reading:
         self.topics = topics
         self.schemas: dict[int, dict[str, Any]] = {}
         self.wanted = np.zeros(1 << 16, dtype=np.bool_)
-        self.dest: dict[int, list[LogMessage]] = {}
+        self.dest: dict[int, str] = {}      # channel id -> topic, of the wanted channels
+        self.out: list[tuple[str, LogMessage]] = []   # the messages of the current record
         self.rows = np.zeros((0, 6), dtype=np.int64)
 
     def record(self, op: int, mv: mmap.mmap, body: int, end: int) -> None:
@@ -157,9 +160,10 @@ class _Reading:
             self.chunk(mv, body, end)
         elif op == Opcode.MESSAGE:
             cid, seq, t = struct.unpack_from("<HIQ", mv, body)
-            dest = self.dest.get(cid)
-            if dest is not None:
-                dest.append(LogMessage(t, seq, orjson.loads(mv[body + _MESSAGE_HEADER:end])))
+            topic = self.dest.get(cid)
+            if topic is not None:
+                self.out.append((topic, LogMessage(t, seq,
+                                                   orjson.loads(mv[body + _MESSAGE_HEADER:end]))))
         elif op == Opcode.SCHEMA or op == Opcode.CHANNEL:
             self.definition(op, mv[body:end])
         elif op == Opcode.METADATA:
@@ -180,7 +184,7 @@ class _Reading:
         c = _parse(Channel, body)
         self.log.schemas[c.topic] = self.schemas.get(c.schema_id, {})
         if self.topics is None or c.topic in self.topics:
-            self.dest[c.id] = self.log.topics[c.topic]
+            self.dest[c.id] = c.topic
             self.wanted[c.id] = True
 
     def chunk(self, mv: mmap.mmap, body: int, end: int) -> None:
@@ -197,7 +201,7 @@ class _Reading:
         if self.rows.shape[0] < len(data) // 9 + 1:
             self.rows = np.zeros((len(data) // 9 + 1, 6), dtype=np.int64)
         buf = np.frombuffer(data, dtype=np.uint8)
-        view, dest, loads = memoryview(data), self.dest, orjson.loads
+        view, dest, loads, out = memoryview(data), self.dest, orjson.loads, self.out.append
         off = 0
         while off < len(data):
             n, off = _scan(buf, off, self.wanted, self.rows)
@@ -205,7 +209,7 @@ class _Reading:
                 raise McapError("record runs past the end of its chunk")
             for op, b, e, cid, seq, t in self.rows[:n].tolist():
                 if op == _MESSAGE:
-                    dest[cid].append(LogMessage(t, seq, loads(view[b + _MESSAGE_HEADER:e])))
+                    out((dest[cid], LogMessage(t, seq, loads(view[b + _MESSAGE_HEADER:e]))))
                 else:  # a schema or channel, before the messages that use it
                     self.definition(op, view[b:e])
 
@@ -219,36 +223,55 @@ def read_log(path: str | Path, topics: set[str] | None = None) -> Log:
     paused = gc.isenabled()
     gc.disable()
     try:
-        return _read_log(Path(path), topics)
+        stream = LogStream(path, topics)
+        topics_of = stream.log.topics
+        for topic, m in stream:
+            topics_of[topic].append(m)
+        return stream.log
     finally:
         if paused:
             gc.enable()
 
 
-def _read_log(p: Path, topics: set[str] | None) -> Log:
-    total = p.stat().st_size
-    log = Log(p, Recovery(False, total, 0))
-    reading = _Reading(log, topics)
-    good = 0
-    with p.open("rb") as f:
+class LogStream:
+    """The messages of ``topics`` (default: all) in file order, read as they are iterated:
+    memory for one chunk, however long the log. :attr:`log` holds the metadata,
+    attachments and schemas read so far (an ehfdi log has them before its first message)
+    and, once the iteration has ended, the :class:`Recovery`; its ``topics`` stay empty.
+    Iterate once."""
+
+    def __init__(self, path: str | Path, topics: set[str] | None = None) -> None:
+        p = Path(path)
+        self.total = p.stat().st_size
+        self.log = Log(p, Recovery(False, self.total, 0))
+        self._reading = _Reading(self.log, topics)
+        self.position = 0   # bytes read so far (the end of the last complete record)
+
+    def __iter__(self) -> Iterator[tuple[str, LogMessage]]:
+        log, reading = self.log, self._reading
+        good = 0
         try:
-            if total < len(MAGIC):
-                raise McapError("shorter than the MCAP magic")
-            # slices of the map are copies (no view of it outlives an exception, which
-            # would keep the map from closing)
-            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-                try:
-                    good = _walk(mm, reading, log)
-                finally:
-                    reading.rows = np.zeros((0, 6), dtype=np.int64)
+            with log.path.open("rb") as f:
+                if self.total < len(MAGIC):
+                    raise McapError("shorter than the MCAP magic")
+                # slices of the map are copies (no view of it outlives an exception,
+                # which would keep the map from closing)
+                with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+                    for good in _walk(mm, reading, log):
+                        self.position = good
+                        yield from reading.out
+                        reading.out.clear()
         except _StoppedError as stop:
             good = stop.good
             exc = stop.cause
             log.recovery.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
         except McapError as exc:
             log.recovery.error = f"{type(exc).__name__}: {exc}"
-    log.recovery.bytes_read = total if log.recovery.complete else good
-    return log
+        finally:
+            reading.out.clear()
+            reading.rows = np.zeros((0, 6), dtype=np.int64)
+        log.recovery.bytes_read = self.total if log.recovery.complete else good
+        self.position = log.recovery.bytes_read
 
 
 class _StoppedError(Exception):
@@ -257,16 +280,22 @@ class _StoppedError(Exception):
         self.good, self.cause = good, cause
 
 
-def _walk(mv: mmap.mmap, reading: _Reading, log: Log) -> int:
-    """Records from the start until the footer; returns the end of the last complete one,
-    raising :class:`_StoppedError` (with it) where the file is cut off or corrupt."""
+def _walk(mv: mmap.mmap, reading: _Reading, log: Log) -> Iterator[int]:
+    """Records from the start until the footer, yielding the end of each complete one (its
+    messages in ``reading.out``); raises :class:`_StoppedError` (with the end of the last
+    complete record) where the file is cut off or corrupt."""
     total = len(mv)
     if bytes(mv[:len(MAGIC)]) != MAGIC:
         raise McapError("not an MCAP file (bad magic)")
     off = good = len(MAGIC)
     crc = zlib.crc32(mv[:off])
+    released = 0  # the map's pages before this are handed back (they are not read again)
     try:
         while True:
+            if off - released >= _RELEASE_BYTES:
+                keep = off - off % mmap.PAGESIZE
+                mv.madvise(mmap.MADV_DONTNEED, released, keep - released)
+                released = keep
             if off + 9 > total:
                 raise McapError(f"the file ends inside a record header at byte {off}")
             op, length = _RECORD.unpack_from(mv, off)
@@ -284,6 +313,9 @@ def _walk(mv: mmap.mmap, reading: _Reading, log: Log) -> int:
             if op == Opcode.FOOTER:
                 _parse(Footer, mv[body:end])
                 log.recovery.complete = True
-                return good
+                yield good
+                return
+            yield good
     except Exception as exc:  # truncated or corrupt from here on
+        reading.out.clear()   # a record that failed gives nothing
         raise _StoppedError(good, exc) from exc

@@ -3,7 +3,8 @@
 Hot path (:meth:`McapRecorder.rx`, ``tx``, ``tick``, ``sample``): append a small tuple to
 a ``collections.deque`` (atomic under the GIL, no lock, no I/O, no JSON). When the queue
 holds ``queue_size`` records the record is dropped and counted instead of blocking the
-control loop; events (detection, isolation, accommodation, communication) go to their own
+control loop (runs in simulated time, which have no deadline, wait instead: ``lossless``);
+events (detection, isolation, accommodation, communication) go to their own
 queue and are never dropped.
 
 A forwarder thread hands the queued tuples over in batches (one pickle of at most 64
@@ -56,9 +57,14 @@ class McapRecorder:
                  attachments: list[tuple[str, str, bytes]] | None = None,
                  queue_size: int = 50_000, chunk_size: int = 256 * 1024,
                  flush_interval_s: float = 0.25, batch_interval_s: float = 0.002,
-                 batch_items: int = 64) -> None:
+                 batch_items: int = 64, lossless: bool = False) -> None:
+        """``lossless``: when the queue is full, wait for the writer instead of dropping:
+        for runs in simulated time (the lockstep demo, ``replay --out``), which have no
+        deadline and would otherwise outrun the writer and lose records. Never for the
+        real-time service."""
         self.path = Path(path)
         self.queue_size = queue_size
+        self.lossless = lossless
         self.batch_interval_s = batch_interval_s
         self.batch_items = batch_items
         self.stats = RecorderStats()
@@ -93,8 +99,11 @@ class McapRecorder:
     # --- hot path ------------------------------------------------------------------------
     def _put(self, item: tuple[Any, ...]) -> None:
         if len(self._q) >= self.queue_size:
-            self.stats.dropped += 1
-            return
+            while self.lossless and len(self._q) >= self.queue_size and self._thread.is_alive():
+                time.sleep(0.0005)  # the forwarder drains meanwhile
+            if len(self._q) >= self.queue_size:
+                self.stats.dropped += 1
+                return
         self._q.append(item)
         self.stats.queued += 1
 

@@ -17,9 +17,9 @@ differences are the tuning information (:class:`ReplayResult`).
 import dataclasses
 import gc
 import time
+from collections import deque
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from itertools import repeat
-from operator import itemgetter
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +32,7 @@ from service.config_io import ConfigError, from_mapping, load_yaml
 from service.node import Frame, ServiceNode
 from service.pipeline import Pipeline
 from service.recording import schemas as S
-from service.recording.reader import Log, read_log
+from service.recording.reader import Log, LogMessage, LogStream
 from service.recording.session import CONFIG_ATTACHMENT, DBC_ATTACHMENT, software_version
 from service.recording.snapshot import EventTracker
 
@@ -92,27 +92,6 @@ def log_codec(log: Log) -> Codec:
     return Codec(cantools.database.load_string(raw.decode(), "dbc", strict=True))  # type: ignore[arg-type]
 
 
-def _calls(log: Log) -> list[tuple[int, str, Any]]:
-    """(call, "rx"|"tick", payload) in call order (call numbers are unique)."""
-    calls: list[tuple[int, str, Any]] = [(m.data["call"], "rx", m.data)
-                                         for m in log.messages(S.TOPIC_RX)]
-    for m in log.messages(S.TOPIC_TICK):
-        numbers, clocks = m.data["calls"], m.data["clock_s"]
-        if len(numbers) != len(clocks):
-            raise ValueError(f"a {S.TOPIC_TICK} message has {len(numbers)} calls but "
-                             f"{len(clocks)} clock values")
-        calls.extend(zip(numbers, repeat("tick"), clocks))
-    calls.sort(key=itemgetter(0))
-    return calls
-
-
-def _logged_outputs(log: Log) -> dict[int, list[Frame]]:
-    out: dict[int, list[Frame]] = {}
-    for m in log.messages(S.TOPIC_TX):
-        out.setdefault(m.data["call"], []).append((m.data["id"], bytes(m.data["data"])))
-    return out
-
-
 def _decisions(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [{"kind": e["kind"], "detail": e["detail"], "t_s": round(e["t_s"], 6)}
             for e in events if e["kind"] in DECISIONS]
@@ -124,23 +103,187 @@ def _command(codec: Codec, frame: Frame) -> float | None:
     return msg.spool_setpoint if isinstance(msg, ValveCommand) else None
 
 
+#: the topics replay reads
+TOPICS = frozenset({S.TOPIC_RX, S.TOPIC_TX, S.TOPIC_TICK, S.TOPIC_EVENTS, S.TOPIC_RECORDER})
+#: calls waiting for a missing call number beyond this: that record was dropped
+_MAX_PENDING = 5000
+_COMPARE_EVERY = 256   # calls compared in batches of this many
+_RX, _TX = S.TOPIC_RX, S.TOPIC_TX
+
+
+class _Replayer:
+    """Makes the logged calls on ``node`` in call order while the log streams in, and
+    compares each call's frames with the logged ones as soon as all of them are read.
+
+    In the file, a call's received frame (/can/rx) and its frames sent (/can/tx) come in
+    call order (the recorder's queue is first in, first out); ticks come in batches of
+    100 after their calls. A call is made once its number is known to be a frame or a
+    tick; its frames are compared once a later call's frame has been read. So what is kept
+    is a few hundred calls, whatever the length of the log."""
+
+    def __init__(self, node: ServiceNode, codec: Codec, recorder: Any) -> None:
+        self.node, self.codec, self.recorder = node, codec, recorder
+        self.tracker = EventTracker()
+        self.pending: dict[int, tuple[str, Any]] = {}
+        self.logged: dict[int, list[Frame]] = {}
+        self.produced: dict[int, list[Frame]] = {}
+        self.next_call = 1
+        self.horizon = 0                       # the highest call with a frame read
+        self.max_rx = self.max_tick = self.max_tx = 0
+        self.compared_to = 0                   # calls up to here are compared
+        self.frames = self.calls = 0
+        self.first_clock: float | None = None
+        self.last_clock = 0.0
+        self.recent_t: deque[tuple[int, float]] = deque(maxlen=_MAX_PENDING)
+        self.events: list[dict[str, Any]] = []
+        self.logged_events: list[dict[str, Any]] = []
+        self.recorder_stats: dict[str, Any] | None = None
+        self.compared = self.differing = 0
+        self.first: dict[str, Any] | None = None
+        self.max_du = 0.0
+
+    def feed(self, topic: str, data: dict[str, Any]) -> None:
+        if topic == _RX:
+            call = data["call"]
+            self.pending[call] = ("rx", data)
+            if call > self.horizon:
+                self.horizon = call
+            self.max_rx = call if call > self.max_rx else self.max_rx
+            if call == self.next_call:
+                self.advance()
+        elif topic == _TX:
+            call = data["call"]
+            self.logged.setdefault(call, []).append((data["id"], bytes(data["data"])))
+            if call > self.horizon:
+                self.horizon = call
+            self.max_tx = call if call > self.max_tx else self.max_tx
+        elif topic == S.TOPIC_TICK:
+            numbers, clocks = data["calls"], data["clock_s"]
+            if len(numbers) != len(clocks):
+                raise ValueError(f"a {S.TOPIC_TICK} message has {len(numbers)} calls but "
+                                 f"{len(clocks)} clock values")
+            for c, t in zip(numbers, clocks, strict=True):
+                self.pending[c] = ("tick", t)
+            if numbers:
+                self.max_tick = max(self.max_tick, max(numbers))
+            self.advance()
+        elif topic == S.TOPIC_EVENTS:
+            self.logged_events.append(data)
+        elif topic == S.TOPIC_RECORDER:
+            self.recorder_stats = data
+
+    def advance(self, drain: bool = False, limit: int | None = None) -> None:
+        """Make every call whose number is known, in order; ``drain``: the log has ended,
+        make the rest (skipping numbers never logged), up to call ``limit`` if given."""
+        pending = self.pending
+        while pending and (limit is None or self.next_call <= limit):
+            item = pending.pop(self.next_call, None)
+            if item is None:
+                if not drain and len(pending) < _MAX_PENDING:
+                    break
+                self.next_call = min(pending)  # a dropped record: go on after it
+                continue
+            self._call(self.next_call, *item)
+            self.next_call += 1
+        upto = min(self.horizon, self.next_call) - 1
+        if upto - self.compared_to >= _COMPARE_EVERY and not drain:
+            self.compare(upto)
+
+    def _call(self, call: int, kind: str, payload: Any) -> None:
+        node, rec = self.node, self.recorder
+        if kind == "rx":
+            self.frames += 1
+            t = payload["clock_s"]
+            data = bytes(payload["data"])
+            if rec is not None:
+                rec.rx(t, payload["id"], data, payload["extended"], payload["remote"],
+                       payload["error"])
+            samples = node.samples
+            res = node.handle(t, payload["id"], data, is_extended=payload["extended"],
+                              is_remote=payload["remote"], is_error=payload["error"])
+            if node.samples != samples:
+                self.events += [{"t_s": node.t_s, "kind": k, "detail": d}
+                                for k, d, _ in self.tracker.update(node)]
+                if rec is not None:
+                    rec.sample(t, node)
+        else:
+            t = payload
+            res = node.tick(t)
+            self.tracker.update_comm(node)
+            if rec is not None:
+                rec.tick(t, node)
+        if res:
+            self.produced[call] = res
+            if rec is not None:
+                for f in res:
+                    rec.tx(t, *f)
+        self.calls += 1
+        if self.first_clock is None:
+            self.first_clock = t
+        self.last_clock = t
+        self.recent_t.append((call, node.t_s))
+
+    def compare(self, upto: int) -> None:
+        """Compare the frames of the calls up to ``upto`` and forget them."""
+        if upto <= self.compared_to:
+            return
+        logged, produced = self.logged, self.produced
+        keys = [c for c in set(logged) | set(produced) if c <= upto]
+        for call in sorted(keys):
+            self._compare(call, logged.pop(call, []), produced.pop(call, []))
+        self.compared_to = upto
+
+    def _compare(self, call: int, a: list[Frame], b: list[Frame]) -> None:
+        for i in range(max(len(a), len(b))):
+            fa = a[i] if i < len(a) else None
+            fb = b[i] if i < len(b) else None
+            self.compared += 1
+            if fa == fb:
+                continue
+            self.differing += 1
+            if self.first is None:
+                self.first = {"call": call, "logged": _hex(fa), "replayed": _hex(fb)}
+            if fa is not None and fb is not None:
+                ua, ub = _command(self.codec, fa), _command(self.codec, fb)
+                if ua is not None and ub is not None:
+                    self.max_du = max(self.max_du, abs(ua - ub))
+
+    def finish(self, complete: bool) -> float | None:
+        """The log has ended: make and compare what is left. Returns the service time up
+        to which decisions compare (None: all of them)."""
+        if complete:
+            self.advance(drain=True)
+            last = self.next_call - 1  # the runtime's shutdown frames go with the last call
+            if last in self.logged and len(self.logged[last]) > len(self.produced.get(last, [])):
+                self.produced[last] = self.produced.get(last, []) + self.node.final_frames()
+            self.compare(max([self.compared_to, *self.logged, *self.produced]))
+            return None
+        # cut short: every call up to the last one whose input, tick batch and output all
+        # survived is compared (ticks are logged in batches of 100)
+        cut = min(self.max_tick, self.max_rx, self.max_tx)
+        self.advance(drain=True, limit=cut)
+        for c in [c for c in self.logged if c > cut]:
+            del self.logged[c]
+        for c in [c for c in self.produced if c > cut]:
+            del self.produced[c]
+        self.compare(cut)
+        t_cut = self.node.t_s
+        for call, t_s in self.recent_t:
+            if call <= cut:
+                t_cut = t_s
+        return t_cut
+
+
 def replay(path: str | Path, config: str | Path | None = None,
-           out: str | Path | None = None) -> ReplayResult:
+           out: str | Path | None = None,
+           progress: Callable[[float, float], None] | None = None) -> ReplayResult:
     """Replay ``path``; ``config``: partial YAML applied onto the log's config; ``out``:
-    record the replayed run to this MCAP file."""
-    log = read_log(path, {S.TOPIC_RX, S.TOPIC_TX, S.TOPIC_TICK, S.TOPIC_EVENTS,
-                          S.TOPIC_RECORDER})
-    # the log's messages live until the end and are never garbage: frozen, the collector's
-    # full scans leave them out (they took ~15 % of a replay)
-    gc.freeze()
-    try:
-        return _replay(log, path, config, out)
-    finally:
-        gc.unfreeze()
-
-
-def _replay(log: Log, path: str | Path, config: str | Path | None,
-            out: str | Path | None) -> ReplayResult:
+    record the replayed run to this MCAP file; ``progress(fraction of the file read,
+    service time [s])`` is called about twice a second."""
+    stream = LogStream(path, set(TOPICS))
+    messages = iter(stream)
+    first = next(messages, None)  # an ehfdi log has its config and DBC before any message
+    log = stream.log
     cfg = log_config(log, config)
     codec = log_codec(log)
     node = ServiceNode(Pipeline(cfg), cfg, codec)
@@ -149,100 +292,52 @@ def _replay(log: Log, path: str | Path, config: str | Path | None,
         from service.recording.session import open_recorder
 
         recorder = open_recorder(out, cfg, codec, extra={
-            **log.metadata.get("ehfdi", {}), "replayed_from": str(path)})
-    tracker = EventTracker()
-    logged = _logged_outputs(log)
-    calls = _calls(log)
-    cut = None
-    if not log.recovery.complete and calls:
-        # a truncated log: every call up to the last one whose input, tick batch and output
-        # all survived is compared (ticks are logged in batches of 100)
-        ticks = [c for m in log.messages(S.TOPIC_TICK) for c in m.data["calls"]]
-        rx = [m.data["call"] for m in log.messages(S.TOPIC_RX)]
-        cut = min(max(ticks, default=0), max(rx, default=0), max(logged, default=0))
-        calls = [c for c in calls if c[0] <= cut]
-        logged = {c: f for c, f in logged.items() if c <= cut}
-    produced: dict[int, list[Frame]] = {}
-    events: list[dict[str, Any]] = []
-    frames = 0
+            **log.metadata.get("ehfdi", {}), "replayed_from": str(path)}, lossless=True)
+    r = _Replayer(node, codec, recorder)
+    # what exists now lives on (the node, the config, the caller's objects): frozen, the
+    # collector's scans during the replay leave it out
+    gc.freeze()
+    try:
+        return _run(r, stream, messages, first, recorder, progress)
+    finally:
+        gc.unfreeze()
+
+
+def _run(r: _Replayer, stream: LogStream, messages: Iterator[tuple[str, LogMessage]],
+         first: tuple[str, LogMessage] | None, recorder: Any,
+         progress: Callable[[float, float], None] | None) -> ReplayResult:
+    log, node = stream.log, r.node
     t0 = time.perf_counter()
-    for call, kind, payload in calls:
-        if kind == "rx":
-            frames += 1
-            t = payload["clock_s"]
-            data = bytes(payload["data"])
-            if recorder is not None:
-                recorder.rx(t, payload["id"], data, payload["extended"], payload["remote"],
-                            payload["error"])
-            samples = node.samples
-            res = node.handle(t, payload["id"], data, is_extended=payload["extended"],
-                              is_remote=payload["remote"], is_error=payload["error"])
-            if node.samples != samples:
-                events += [{"t_s": node.t_s, "kind": k, "detail": d}
-                           for k, d, _ in tracker.update(node)]
-                if recorder is not None:
-                    recorder.sample(t, node)
-        else:
-            t = payload
-            res = node.tick(t)
-            tracker.update_comm(node)
-            if recorder is not None:
-                recorder.tick(t, node)
-        if res:
-            produced[call] = res
-            if recorder is not None:
-                for f in res:
-                    recorder.tx(t, *f)
-    t_cut = node.t_s
-    if calls and cut is None:  # the runtime's shutdown frames go with the last call
-        last = calls[-1][0]
-        finals = node.final_frames()
-        if last in logged and len(logged[last]) > len(produced.get(last, [])):
-            produced[last] = produced.get(last, []) + finals
+    next_report = t0 + 0.5
+    if first is not None:
+        r.feed(first[0], first[1].data)
+    for n, (topic, m) in enumerate(messages):
+        r.feed(topic, m.data)
+        if progress is not None and not n % 2000 and time.perf_counter() >= next_report:
+            progress(stream.position / max(stream.total, 1), node.t_s)
+            next_report = time.perf_counter() + 0.5
+    t_cut = r.finish(log.recovery.complete)
     wall = time.perf_counter() - t0
     if recorder is not None:
         recorder.close()
-    compared = differing = 0
-    first: dict[str, Any] | None = None
-    max_du = 0.0
-    for call in sorted(set(logged) | set(produced)):
-        a, b = logged.get(call, []), produced.get(call, [])
-        for i in range(max(len(a), len(b))):
-            fa = a[i] if i < len(a) else None
-            fb = b[i] if i < len(b) else None
-            compared += 1
-            if fa == fb:
-                continue
-            differing += 1
-            if first is None:
-                first = {"call": call, "logged": _hex(fa), "replayed": _hex(fb)}
-            if fa is not None and fb is not None:
-                ua, ub = _command(codec, fa), _command(codec, fb)
-                if ua is not None and ub is not None:
-                    max_du = max(max_du, abs(ua - ub))
-    logged_ev = _decisions([m.data for m in log.messages(S.TOPIC_EVENTS)])
-    replayed_ev = _decisions(events)
-    if cut is not None:  # decisions up to the service time of the last compared call
+    logged_ev = _decisions(r.logged_events)
+    replayed_ev = _decisions(r.events)
+    if t_cut is not None:  # decisions up to the service time of the last compared call
         logged_ev = [e for e in logged_ev if e["t_s"] <= t_cut]
         replayed_ev = [e for e in replayed_ev if e["t_s"] <= t_cut]
-    stats = log.messages(S.TOPIC_RECORDER)
-    dropped = stats[-1].data["dropped"] if stats else 0
-    span = _clock(calls[-1]) - _clock(calls[0]) if calls else 0.0
+    dropped = r.recorder_stats["dropped"] if r.recorder_stats else 0
+    span = r.last_clock - r.first_clock if r.first_clock is not None else 0.0
     return ReplayResult(
-        match=differing == 0 and logged_ev == replayed_ev,
-        frames_match=differing == 0, decisions_match=logged_ev == replayed_ev,
-        frames=frames, calls=len(calls),
+        match=r.differing == 0 and logged_ev == replayed_ev,
+        frames_match=r.differing == 0, decisions_match=logged_ev == replayed_ev,
+        frames=r.frames, calls=r.calls,
         realtime_factor=span / wall if wall > 0 else 0.0,
         recovered_fraction=log.recovery.fraction, log_complete=log.recovery.complete,
-        logged_dropped=dropped, outputs_compared=compared, outputs_differing=differing,
-        first_difference=first, max_command_difference=max_du,
+        logged_dropped=dropped, outputs_compared=r.compared, outputs_differing=r.differing,
+        first_difference=r.first, max_command_difference=r.max_du,
         logged_decisions=logged_ev, replayed_decisions=replayed_ev,
         logged_version=log.metadata.get("ehfdi", {}).get("software_version", ""),
         replay_version=software_version())
-
-
-def _clock(call: tuple[int, str, Any]) -> float:
-    return float(call[2]["clock_s"] if call[1] == "rx" else call[2])
 
 
 def _hex(f: Frame | None) -> str | None:
