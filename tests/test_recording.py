@@ -261,6 +261,21 @@ def test_the_service_consumes_a_python_can_log_through_the_player(s1_log: Path,
     assert node.samples >= 1900, node.samples
 
 
+def test_a_lossless_recorder_waits_for_the_writer(tmp_path: Path) -> None:
+    """Runs in simulated time (lockstep demo, replay --out) have no deadline: their recorder
+    waits for room in the queue instead of dropping."""
+    from dbc.codec import Codec
+    from service.recording.session import open_recorder
+
+    rec = open_recorder(tmp_path / "all.mcap", load_service_config(), Codec(), queue_size=10,
+                        lossless=True)
+    for k in range(5_000):  # far faster than the writer
+        rec.rx(k * 1e-3, 0x181, bytes(8))
+    stats = rec.close()
+    assert stats.dropped == 0 and stats.queued == 5_000
+    assert len(read_log(tmp_path / "all.mcap", {S.TOPIC_RX}).messages(S.TOPIC_RX)) == 5_000
+
+
 def test_a_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> None:
     from dbc.codec import Codec
     from service.recording.session import open_recorder
