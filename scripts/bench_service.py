@@ -72,10 +72,10 @@ from service.node import ServiceNode
 from service.pipeline import Measurement, Pipeline
 from service.recording.session import open_recorder
 from service.runtime import ServiceRuntime
-from sim_node.config import load_sim_node_config
+from sim_node.config import TimingConfig, load_sim_node_config
 from sim_node.node import SimNode
 from sim_node.params import load_plant
-from sim_node.runtime import NodeRuntime, TimingConfig
+from sim_node.runtime import NodeRuntime
 from sim_node.scenario import Scenario, load_scenario
 from sim_node.simulator import Simulator
 

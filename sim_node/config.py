@@ -1,12 +1,38 @@
-"""``config/sim_node.yaml``: the simulated node's own configuration."""
+"""``config/sim_node.yaml``: the simulated node's own configuration.
+
+Only dataclasses: importing it does not import the simulator (``ehfdi inject`` reads the
+node's bus and injection settings from it).
+"""
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 from service.bus import BusConfig
 from service.config_io import bounded, from_mapping, load_yaml, repo_config_dir
-from sim_node.node import NodeConfig
-from sim_node.runtime import TimingConfig
+
+
+@dataclass(frozen=True, slots=True)
+class NodeConfig:
+    """Protocol settings of the node (``config/sim_node.yaml``, section ``node``)."""
+
+    watchdog_s: float = bounded(0.010, gt=0.0, le=10.0)
+    status_period_s: float = bounded(0.050, gt=0.0, le=10.0)
+    injection_enabled: bool = True
+    #: FAULT_INJECT is accepted from this arbitration id only (the tool's)
+    injection_id: int = bounded(0x6E1, ge=0, le=0x7FF)
+    #: hex key file for FAULT_INJECT authentication (dbc/secoc.py); relative paths from
+    #: the working directory; null: no authentication
+    injection_key_file: str | None = None
+    #: accepted distance of a request's freshness value from the node's clock
+    injection_freshness_window_s: float = bounded(1.0, gt=0.0, le=60.0)
+    max_counter_delta: int = bounded(3, ge=1, le=14)
+
+
+@dataclass(frozen=True, slots=True)
+class TimingConfig:
+    mode: Literal["realtime", "lockstep"] = "realtime"
+    lockstep_timeout_s: float = bounded(0.1, gt=0.0, le=60.0)
 
 
 @dataclass(frozen=True, slots=True)

@@ -17,7 +17,6 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from dbc.codec import (
     Codec,
@@ -37,30 +36,13 @@ from dbc.codec import (
 )
 from dbc.e2e import CounterTx
 from dbc.secoc import FreshnessCheck, load_key, mac24
-from service.config_io import bounded
+from sim_node.config import NodeConfig
 from sim_node.faults import FaultSpec, check_magnitude
 from sim_node.simulator import Simulator
 
 log = logging.getLogger(__name__)
 
 Frame = tuple[int, bytes]
-
-
-@dataclass(frozen=True, slots=True)
-class NodeConfig:
-    """Protocol settings of the node (``config/sim_node.yaml``, section ``node``)."""
-
-    watchdog_s: float = bounded(0.010, gt=0.0, le=10.0)
-    status_period_s: float = bounded(0.050, gt=0.0, le=10.0)
-    injection_enabled: bool = True
-    #: FAULT_INJECT is accepted from this arbitration id only (the tool's)
-    injection_id: int = bounded(0x6E1, ge=0, le=0x7FF)
-    #: hex key file for FAULT_INJECT authentication (dbc/secoc.py); relative paths from
-    #: the working directory; null: no authentication
-    injection_key_file: str | None = None
-    #: accepted distance of a request's freshness value from the node's clock
-    injection_freshness_window_s: float = bounded(1.0, gt=0.0, le=60.0)
-    max_counter_delta: int = bounded(3, ge=1, le=14)
 
 
 class SimNode:

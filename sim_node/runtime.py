@@ -15,12 +15,11 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
 
 import can
 
 from service.bus import send_frame
-from service.config_io import bounded
+from sim_node.config import TimingConfig
 from sim_node.node import Frame, SimNode
 
 log = logging.getLogger(__name__)
@@ -28,12 +27,6 @@ log = logging.getLogger(__name__)
 Clock = Callable[[], float]
 MessageHook = Callable[[can.Message], None]
 _LATE_DRAIN = 64  # at most this many waiting frames are handled by a late pump_until
-
-
-@dataclass(frozen=True, slots=True)
-class TimingConfig:
-    mode: Literal["realtime", "lockstep"] = "realtime"
-    lockstep_timeout_s: float = bounded(0.1, gt=0.0, le=60.0)
 
 
 @dataclass(slots=True)

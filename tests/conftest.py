@@ -10,9 +10,10 @@ from pathlib import Path
 import can
 import pytest
 
+from sim_node.config import TimingConfig
 from sim_node.node import SimNode
 from sim_node.params import PlantConfig, load_plant
-from sim_node.runtime import NodeRuntime, TimingConfig
+from sim_node.runtime import NodeRuntime
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -112,3 +112,24 @@ def test_every_subcommand_has_help(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit):
         ehfdi(["sim-node", "--help"])
     assert "--interface" in capsys.readouterr().out
+
+
+def test_the_top_level_help_lists_every_command_and_inject_loads_no_simulator(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from service.cli.main import COMMANDS
+
+    with pytest.raises(SystemExit):
+        ehfdi(["--help"])
+    out = capsys.readouterr().out
+    assert all(name in out for name in COMMANDS)
+    # only the named command's module is imported: `ehfdi inject` starts in a fraction of
+    # a second and compiles no kernels (minutes inside the CI's emulated VM)
+    code = ("import sys; from service.cli.main import build_parser; "
+            "build_parser(['-v', 'inject', 'L1']).parse_args(['-v', 'inject', 'L1']); "
+            "from service.cli import inject; from sim_node.config import load_sim_node_config; "
+            "load_sim_node_config(); "
+            "print(sorted(m for m in ('numba', 'service.pipeline', 'sim_node.simulator') "
+            "if m in sys.modules))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=REPO, check=True)
+    assert res.stdout.strip() == "[]", res.stdout + res.stderr

@@ -47,10 +47,11 @@ def test_model_matches_simulator_rhs(plant, model: ScaledModel, x1, x2, p1, p2, 
     g = model.flow_gain(x1, p1, p2, u >= 0.0)
     motion, valve = -th[TH_BETA] * model.f_v(x1) * x2, th[TH_Q] * g * u
     want = motion + valve
-    # the simulator regularises sqrt below 10 kPa: < 0.2 % at >= 0.5 MPa drops. The rate
-    # can be a small difference of the two terms: the tolerance scales with them (a wrong
-    # sign or factor would be of their size)
-    assert pl_dot == pytest.approx(want, rel=3e-3, abs=1e-5 * (abs(motion) + abs(valve)) + 1e-6)
+    # the simulator regularises the square root (10 kPa linear region): it moves the valve
+    # term by up to ~1e-4 of itself at a 0.5 MPa drop. The rate can be a small difference
+    # of the two terms, so the tolerance scales with them (a wrong sign or factor would be
+    # of their size)
+    assert pl_dot == pytest.approx(want, rel=3e-3, abs=5e-4 * (abs(motion) + abs(valve)) + 1e-6)
 
 
 @settings(max_examples=200, deadline=None)
@@ -69,12 +70,13 @@ def test_prediction_rates_match_simulator_rhs(plant, model: ScaledModel, x1, x2,
     t = 1e-3
     y1, y2, q1, q2 = model.predict(th, x1, x2, p1, p2, u, acc, t, model.beta_n * ctm)
     assert y2 == pytest.approx(x2 + t * acc) and y1 == pytest.approx(x1 + t * x2 + 0.5 * t * t * acc)
-    # a rate can be a small difference of the valve and piston terms (here 1e-3 of them):
-    # the tolerance scales with the terms, where a wrong sign or factor would show
+    # a rate can be a small difference of the valve and piston terms (1e-3 of them seen):
+    # the tolerance scales with the terms, where a wrong sign or factor would show, by the
+    # simulator's square-root regularisation (~2.5e-5 of the valve term at a 1 MPa drop)
     _, _, m1, m2, _, _ = rhs(x1, x2, p1, p2, 0.0, 0.0, 0.0, 0.0, p)  # without the valve
     for got, want, motion in (((q1 - p1) / t, dp1, m1), ((q2 - p2) / t, dp2, m2)):
         terms = abs(motion) + abs(want - motion)
-        assert got == pytest.approx(want, rel=3e-3, abs=1e-5 * terms + 1e-6)
+        assert got == pytest.approx(want, rel=3e-3, abs=5e-4 * terms + 1e-6)
 
 
 def _ref(t: float) -> TrajectoryPoint:

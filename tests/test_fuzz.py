@@ -14,7 +14,8 @@ from dbc.e2e import DATA_IDS, crc8_autosar_profile2
 from service.config import load_service_config
 from service.node import ServiceNode
 from service.pipeline import Pipeline
-from sim_node.node import NodeConfig, SimNode
+from sim_node.config import NodeConfig
+from sim_node.node import SimNode
 from sim_node.params import load_plant
 from sim_node.simulator import Simulator
 

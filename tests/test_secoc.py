@@ -12,7 +12,8 @@ from conftest import node_running
 from dbc.codec import Codec, FaultInject, FaultInjectAck, FaultKind, InjectAction, InjectResult
 from dbc.secoc import FRESHNESS_UNIT_S, InjectKeyError, freshness_value, load_key, mac24
 from service.cli.main import main as ehfdi
-from sim_node.node import NodeConfig, SimNode
+from sim_node.config import NodeConfig
+from sim_node.node import SimNode
 from sim_node.params import PlantConfig
 from sim_node.simulator import Simulator
 

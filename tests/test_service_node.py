@@ -31,9 +31,10 @@ from service.config import ServiceConfig, load_service_config
 from service.node import ServiceNode, safe_command
 from service.pipeline import Measurement, Pipeline, StepResult
 from service.runtime import ServiceRuntime
-from sim_node.node import NodeConfig, SimNode
+from sim_node.config import NodeConfig, TimingConfig
+from sim_node.node import SimNode
 from sim_node.params import PlantConfig
-from sim_node.runtime import NodeRuntime, TimingConfig
+from sim_node.runtime import NodeRuntime
 from sim_node.simulator import Simulator
 
 CODEC = Codec()

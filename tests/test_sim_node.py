@@ -21,9 +21,10 @@ from dbc.codec import (
 from dbc.e2e import CounterTx
 from service.cli.main import main as ehfdi
 from sim_node import params as P
-from sim_node.node import NodeConfig, SimNode
+from sim_node.config import NodeConfig, TimingConfig
+from sim_node.node import SimNode
 from sim_node.params import PlantConfig
-from sim_node.runtime import NodeRuntime, TimingConfig
+from sim_node.runtime import NodeRuntime
 from sim_node.simulator import Simulator
 
 CODEC = Codec()

@@ -33,10 +33,10 @@ from service.node import ServiceNode
 from service.pipeline import Pipeline
 from service.runtime import ServiceRuntime
 from service.trajectory import Trajectory
-from sim_node.config import load_sim_node_config
+from sim_node.config import TimingConfig, load_sim_node_config
 from sim_node.node import SimNode
 from sim_node.params import load_plant
-from sim_node.runtime import NodeRuntime, TimingConfig
+from sim_node.runtime import NodeRuntime
 from sim_node.scenario import Scenario, load_scenario
 from sim_node.simulator import Simulator
 

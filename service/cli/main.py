@@ -5,18 +5,32 @@ errors print one line (file, key, reason) and exit 2; bus errors exit 1.
 """
 
 import argparse
+import importlib
 import logging
 import sys
 from collections.abc import Sequence
 
 from service.bus import BusOpenError
-from service.cli import demo, evaluate, export, inject, replay, report, service_cmd, sim_node_cmd
 from service.config_io import ConfigError
 
-COMMANDS = (demo, service_cmd, sim_node_cmd, inject, evaluate, replay, report, export)
+#: subcommand -> its module in service.cli. Only the module of the command given is
+#: imported (``ehfdi inject`` need not load the simulator, the service and numba's
+#: kernels); ``--help`` or an unknown command imports them all, for the full list.
+COMMANDS = {"demo": "demo", "service": "service_cmd", "sim-node": "sim_node_cmd",
+            "inject": "inject", "evaluate": "evaluate", "replay": "replay",
+            "report": "report", "export": "export"}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The subcommand named in ``argv`` (the first word that is not an option)."""
+    for arg in argv:
+        if not arg.startswith("-"):
+            return arg if arg in COMMANDS else None
+    return None
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser, with every subcommand (``argv`` naming one: with that one only)."""
     parser = argparse.ArgumentParser(
         prog="ehfdi",
         description="CAN-bus fault detection, isolation and accommodation for "
@@ -25,13 +39,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output (-v info, -vv debug)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for module in COMMANDS:
-        module.add_parser(sub)
+    chosen = _command_in(argv) if argv is not None else None
+    for name, module in COMMANDS.items():
+        if chosen is None or name == chosen:
+            importlib.import_module(f"service.cli.{module}").add_parser(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
