@@ -47,11 +47,17 @@ def test_bad_values_name_file_and_key(tmp_path: Path, text: str, key: str, words
     assert "\n" not in msg
 
 
+def _shipped_with(tmp_path: Path, name: str, old: str, new: str) -> Path:
+    """A copy of the shipped ``config/NAME`` with ``old`` replaced by ``new``."""
+    text = (REPO / "config" / name).read_text()
+    assert old in text
+    f = tmp_path / name
+    f.write_text(text.replace(old, new))
+    return f
+
+
 def test_plant_cross_checks(tmp_path: Path) -> None:
-    text = (REPO / "config" / "plant.yaml").read_text().replace(
-        "relief_pressure_pa: 8.0e6", "relief_pressure_pa: 5.0e6")
-    f = tmp_path / "plant.yaml"
-    f.write_text(text)
+    f = _shipped_with(tmp_path, "plant.yaml", "relief_pressure_pa: 8.0e6", "relief_pressure_pa: 5.0e6")
     with pytest.raises(ConfigError, match=r"hydraulics: relief_pressure_pa must be at least"):
         load_plant(f)
 
@@ -59,10 +65,7 @@ def test_plant_cross_checks(tmp_path: Path) -> None:
 def test_batch_ls_windows_must_be_whole_hops(tmp_path: Path) -> None:
     from service.config import load_service_config
 
-    text = (REPO / "config" / "service.yaml").read_text().replace(
-        "window_s: 0.3 ", "window_s: 0.33")
-    f = tmp_path / "service.yaml"
-    f.write_text(text)
+    f = _shipped_with(tmp_path, "service.yaml", "window_s: 0.3 ", "window_s: 0.33")
     with pytest.raises(ConfigError, match=r"fdi: window_s \(0.33 s\) must be a whole multiple of hop_s"):
         load_service_config(f)
 

@@ -33,7 +33,6 @@ REF[G.C_IA] = 0.1
 REF[[G.C_QA, G.C_E1A, G.C_E2A]] = (0.47, 0.15, 0.43)
 REF[[G.C_BB1, G.C_QB1, G.C_BB2, G.C_QB2]] = (1.09e4, 1.07e4, 6.4e3, 6.7e3)
 REF[[G.C_MM, G.C_BM, G.C_CM, G.C_DM]] = (13.3, 4.9, 50.0, 100.0)
-REF_LEAK = {"I": 0.1, "E1": 0.15, "E2": 0.43}
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,8 +127,7 @@ def _settle(k: int, accepted: bool, held: np.ndarray, out: np.ndarray, none_thet
         res[_STATE] = UPDATED
         held[k, :] = res
     elif held[k, _STATE] == UPDATED:
-        res[:_RSS] = held[k, :_RSS]
-        res[_RSS] = held[k, _RSS]
+        res[:_LAM] = held[k, :_LAM]  # theta, sigma, rss
         res[_STATE] = HELD
     else:
         res[0:4] = none_theta
@@ -220,8 +218,6 @@ class WindowedLeastSquares:
         self.window = window
         self.force_window = max(force_window, window)
         self.hop = hop
-        self.pe_min = pe_min
-        self.inflation = inflation
         self.geometry = geometry
         self.buf = np.zeros((self.force_window, G.N_COLS))
         self.count = 0

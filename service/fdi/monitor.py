@@ -171,9 +171,10 @@ class FaultMonitor:
         self._component_streak: tuple[IsolatedFault, int, float] = (IsolatedFault.NONE, 0, 0.0)
         #: the first window of the current run of abnormal windows (any candidate)
         self._abnormal_since: float | None = None
-        #: consecutive windows with the same parameter-fault candidate that count for its
-        #: isolation: wholly after the first abnormal window, chambers' fit accepted in it
-        self._parameter_streak: tuple[IsolatedFault, int] = (IsolatedFault.NONE, 0)
+        #: of the current streak of one parameter-fault candidate, the windows that count
+        #: for its isolation: wholly after the first abnormal window, chambers' fit
+        #: accepted in it
+        self._fresh_windows = 0
         self._chambers_fresh = False
         self._leak_active = False
         self._candidate = IsolatedFault.NONE
@@ -343,13 +344,11 @@ class FaultMonitor:
         self._component_streak = (fault, count, size)
         since = t_s if self._abnormal_since is None else self._abnormal_since
         self._abnormal_since = None if fault is IsolatedFault.NONE else since
-        p_fault, clean = self._parameter_streak
-        if fault is not p_fault or fault not in PARAMETER_FAULTS:
-            clean = 0
+        clean = self._fresh_windows if fault is prev and fault in PARAMETER_FAULTS else 0
         if (fault in PARAMETER_FAULTS and self._chambers_fresh
                 and t_s - self.cfg.window_s >= since - 1e-9):
             clean += 1
-        self._parameter_streak = (fault, clean)
+        self._fresh_windows = clean
         if fault is LEAK_PENDING:
             if count >= self.cfg.component_persistence and "adaptive" in self.decision:
                 self.decision["adaptive"].detect(t_s)
@@ -553,7 +552,7 @@ class FaultMonitor:
         # fault was suspected: they are kept
         self._component_streak = (IsolatedFault.NONE, 0, 0.0)
         self._abnormal_since = None
-        self._parameter_streak = (IsolatedFault.NONE, 0)
+        self._fresh_windows = 0
         self._leak_active = False
         self._leak_since = None
         self._clear_streak = 0

@@ -249,7 +249,6 @@ class LogStream:
 
     def __iter__(self) -> Iterator[tuple[str, LogMessage]]:
         log, reading = self.log, self._reading
-        good = 0
         try:
             with log.path.open("rb") as f:
                 if self.total < len(MAGIC):
@@ -257,65 +256,50 @@ class LogStream:
                 # slices of the map are copies (no view of it outlives an exception,
                 # which would keep the map from closing)
                 with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-                    for good in _walk(mm, reading, log):
-                        self.position = good
+                    for self.position in _walk(mm, reading, log):
                         yield from reading.out
                         reading.out.clear()
-        except _StoppedError as stop:
-            good = stop.good
-            exc = stop.cause
+        except Exception as exc:  # truncated or corrupt from here on
             log.recovery.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-        except McapError as exc:
-            log.recovery.error = f"{type(exc).__name__}: {exc}"
         finally:
-            reading.out.clear()
+            reading.out.clear()  # a record that failed gives nothing
             reading.rows = np.zeros((0, 6), dtype=np.int64)
-        log.recovery.bytes_read = self.total if log.recovery.complete else good
-        self.position = log.recovery.bytes_read
-
-
-class _StoppedError(Exception):
-    def __init__(self, good: int, cause: Exception) -> None:
-        super().__init__(str(cause))
-        self.good, self.cause = good, cause
+        if log.recovery.complete:
+            self.position = self.total
+        log.recovery.bytes_read = self.position
 
 
 def _walk(mv: mmap.mmap, reading: _Reading, log: Log) -> Iterator[int]:
     """Records from the start until the footer, yielding the end of each complete one (its
-    messages in ``reading.out``); raises :class:`_StoppedError` (with the end of the last
-    complete record) where the file is cut off or corrupt."""
+    messages in ``reading.out``); raises where the file is cut off or corrupt."""
     total = len(mv)
     if bytes(mv[:len(MAGIC)]) != MAGIC:
         raise McapError("not an MCAP file (bad magic)")
-    off = good = len(MAGIC)
+    off = len(MAGIC)
     crc = zlib.crc32(mv[:off])
     released = 0  # the map's pages before this are handed back (they are not read again)
-    try:
-        while True:
-            if off - released >= _RELEASE_BYTES:
-                keep = off - off % mmap.PAGESIZE
-                mv.madvise(mmap.MADV_DONTNEED, released, keep - released)
-                released = keep
-            if off + 9 > total:
-                raise McapError(f"the file ends inside a record header at byte {off}")
-            op, length = _RECORD.unpack_from(mv, off)
-            body, end = off + 9, off + 9 + int(length)
-            if end > total:
-                raise McapError(f"record 0x{op:02X} at byte {off} is cut off "
-                                f"({total - body} of {length} bytes)")
-            if op == Opcode.DATA_END:
-                expected = struct.unpack_from("<I", mv, body)[0] if length >= 4 else 0
-                if expected != 0 and expected != crc:
-                    raise McapError("data section CRC mismatch")
-            reading.record(op, mv, body, end)
-            crc = zlib.crc32(mv[off:end], crc)
-            off = good = end
-            if op == Opcode.FOOTER:
-                _parse(Footer, mv[body:end])
-                log.recovery.complete = True
-                yield good
-                return
-            yield good
-    except Exception as exc:  # truncated or corrupt from here on
-        reading.out.clear()   # a record that failed gives nothing
-        raise _StoppedError(good, exc) from exc
+    while True:
+        if off - released >= _RELEASE_BYTES:
+            keep = off - off % mmap.PAGESIZE
+            mv.madvise(mmap.MADV_DONTNEED, released, keep - released)
+            released = keep
+        if off + 9 > total:
+            raise McapError(f"the file ends inside a record header at byte {off}")
+        op, length = _RECORD.unpack_from(mv, off)
+        body, end = off + 9, off + 9 + int(length)
+        if end > total:
+            raise McapError(f"record 0x{op:02X} at byte {off} is cut off "
+                            f"({total - body} of {length} bytes)")
+        if op == Opcode.DATA_END:
+            expected = struct.unpack_from("<I", mv, body)[0] if length >= 4 else 0
+            if expected != 0 and expected != crc:
+                raise McapError("data section CRC mismatch")
+        reading.record(op, mv, body, end)
+        crc = zlib.crc32(mv[off:end], crc)
+        off = end
+        if op == Opcode.FOOTER:
+            _parse(Footer, mv[body:end])
+            log.recovery.complete = True
+            yield off
+            return
+        yield off

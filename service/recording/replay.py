@@ -20,6 +20,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from itertools import chain
 from pathlib import Path
 from typing import Any
 
@@ -128,8 +129,7 @@ class _Replayer:
         self.logged: dict[int, list[Frame]] = {}
         self.produced: dict[int, list[Frame]] = {}
         self.next_call = 1
-        self.horizon = 0                       # the highest call with a frame read
-        self.max_rx = self.max_tick = self.max_tx = 0
+        self.max_rx = self.max_tick = self.max_tx = 0   # the highest calls read, by topic
         self.compared_to = 0                   # calls up to here are compared
         self.frames = self.calls = 0
         self.first_clock: float | None = None
@@ -146,17 +146,13 @@ class _Replayer:
         if topic == _RX:
             call = data["call"]
             self.pending[call] = ("rx", data)
-            if call > self.horizon:
-                self.horizon = call
-            self.max_rx = call if call > self.max_rx else self.max_rx
+            self.max_rx = max(self.max_rx, call)
             if call == self.next_call:
                 self.advance()
         elif topic == _TX:
             call = data["call"]
             self.logged.setdefault(call, []).append((data["id"], bytes(data["data"])))
-            if call > self.horizon:
-                self.horizon = call
-            self.max_tx = call if call > self.max_tx else self.max_tx
+            self.max_tx = max(self.max_tx, call)
         elif topic == S.TOPIC_TICK:
             numbers, clocks = data["calls"], data["clock_s"]
             if len(numbers) != len(clocks):
@@ -185,7 +181,8 @@ class _Replayer:
                 continue
             self._call(self.next_call, *item)
             self.next_call += 1
-        upto = min(self.horizon, self.next_call) - 1
+        # the frames of a call are all read once a later call's frame has been
+        upto = min(max(self.max_rx, self.max_tx), self.next_call) - 1
         if upto - self.compared_to >= _COMPARE_EVERY and not drain:
             self.compare(upto)
 
@@ -262,10 +259,8 @@ class _Replayer:
         # survived is compared (ticks are logged in batches of 100)
         cut = min(self.max_tick, self.max_rx, self.max_tx)
         self.advance(drain=True, limit=cut)
-        for c in [c for c in self.logged if c > cut]:
-            del self.logged[c]
-        for c in [c for c in self.produced if c > cut]:
-            del self.produced[c]
+        self.logged = {c: f for c, f in self.logged.items() if c <= cut}
+        self.produced = {c: f for c, f in self.produced.items() if c <= cut}
         self.compare(cut)
         t_cut = self.node.t_s
         for call, t_s in self.recent_t:
@@ -283,6 +278,8 @@ def replay(path: str | Path, config: str | Path | None = None,
     stream = LogStream(path, set(TOPICS))
     messages = iter(stream)
     first = next(messages, None)  # an ehfdi log has its config and DBC before any message
+    if first is not None:
+        messages = chain([first], messages)
     log = stream.log
     cfg = log_config(log, config)
     codec = log_codec(log)
@@ -298,19 +295,16 @@ def replay(path: str | Path, config: str | Path | None = None,
     # collector's scans during the replay leave it out
     gc.freeze()
     try:
-        return _run(r, stream, messages, first, recorder, progress)
+        return _run(r, stream, messages, recorder, progress)
     finally:
         gc.unfreeze()
 
 
 def _run(r: _Replayer, stream: LogStream, messages: Iterator[tuple[str, LogMessage]],
-         first: tuple[str, LogMessage] | None, recorder: Any,
-         progress: Callable[[float, float], None] | None) -> ReplayResult:
+         recorder: Any, progress: Callable[[float, float], None] | None) -> ReplayResult:
     log, node = stream.log, r.node
     t0 = time.perf_counter()
     next_report = t0 + 0.5
-    if first is not None:
-        r.feed(first[0], first[1].data)
     for n, (topic, m) in enumerate(messages):
         r.feed(topic, m.data)
         if progress is not None and not n % 2000 and time.perf_counter() >= next_report:
