@@ -1,4 +1,5 @@
-# Fault catalogue (REFERENCE_PLANT.md): single faults with their reference size.
+# Fault catalogue (docs/reference_plant.md, "Fault catalogue"): single faults with their
+# reference size and why it is that size.
 # kind: the simulator's fault kind (DBC FAULT_INJECT.FaultKind); magnitude in the kind's
 # unit (leakage m^3/(s Pa) target value, bulk modulus Pa target value, pressure bias Pa,
 # position drift m/s, valve gain factor); ramp_s: 0 = step.

@@ -2,7 +2,7 @@
 # A self-consistent single-rod axis of the class simulated in the seed paper
 # (load mass, bulk modulus, supply pressure and valve bandwidth as in a published
 # Yao-group single-rod setup; areas of a published 25 mm bore test rig).
-# See ../../shared/design/REFERENCE_PLANT.md and docs/plant_model.md. SI units.
+# See docs/reference_plant.md and docs/plant_model.md. SI units.
 mechanics:
   mass_kg: 40.0
   viscous_damping_n_s_per_m: 45.0

@@ -1,5 +1,5 @@
 # The supervisory service's own knowledge of the axis and its tuning.
-# Nominal values and uncertainty sets: REFERENCE_PLANT.md, "What the service may assume".
+# Nominal values and uncertainty sets: docs/reference_plant.md, "What the service may assume".
 # Never read by the simulator, and the service never reads config/plant.yaml.
 controller: arc              # arc | pid (baseline)
 trajectory: {kind: sine, amplitude_m: 0.05, frequency_hz: 0.5, taper_s: 1.0}

@@ -631,9 +631,17 @@ class Codec:
     messages go through cantools (roughly 10-40 us, see ``scripts/bench_codec.py``).
     """
 
-    def __init__(self, database: Database | None = None) -> None:
-        """Build the codec over ``database`` (default: the contract DBC, strict)."""
+    def __init__(self, database: Database | None = None, *, dbc_text: str | None = None) -> None:
+        """Build the codec over ``database`` (default: the contract DBC, strict).
+
+        ``dbc_text``: the DBC source of ``database``, which :attr:`dbc_text` returns (a log
+        records it); without it, the contract file's text for the default database and
+        cantools' rendering of any other.
+        """
         self._db = load_database() if database is None else database
+        if dbc_text is None:
+            dbc_text = DBC_PATH.read_text() if database is None else database.as_dbc_string()
+        self._dbc_text = dbc_text
         self._sigs = {
             (m.name, s.name): _Sig.of(m.name, s) for m in self._db.messages for s in m.signals
         }
@@ -642,12 +650,25 @@ class Codec:
         self._init_fast_paths()
         self._entries = self._build_entries()
 
+    @classmethod
+    def from_dbc_text(cls, dbc_text: str) -> "Codec":
+        """A codec over the DBC source ``dbc_text`` (cantools, strict)."""
+        db = cantools.database.load_string(dbc_text, "dbc", strict=True)
+        if not isinstance(db, Database):
+            raise TypeError("the text is not a CAN database")
+        return cls(db, dbc_text=dbc_text)
+
     # public helpers
 
     @property
     def database(self) -> Database:
         """The cantools database behind the codec."""
         return self._db
+
+    @property
+    def dbc_text(self) -> str:
+        """The DBC source the codec was built from."""
+        return self._dbc_text
 
     def frame_id(self, name: str) -> int:
         """Return the arbitration id of message ``name`` (KeyError if unknown)."""

@@ -28,11 +28,24 @@ fi
 _stamp="$EHFDI_VENV/.ehfdi-installed"
 _want="$(cd "$EHFDI_ROOT" && cat pyproject.toml | sha256sum | cut -c1-16)"
 if [ ! -f "$_stamp" ] || [ "$(cat "$_stamp")" != "$_want" ]; then
-  echo "bootstrap: installing ehfdi and its dependencies into $EHFDI_VENV" >&2
-  "$EHFDI_VENV/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip 2>&1 | grep -v "^WARNING: Location" >&2 || true
-  "$EHFDI_VENV/bin/python" -m pip install -q --disable-pip-version-check -e "$EHFDI_ROOT[dev]" 2>&1 | grep -v "^WARNING: Location" >&2 || true
-  "$EHFDI_VENV/bin/python" -c "import service, sim_node, dbc, can, cantools, numba, mcap" \
-    || { echo "bootstrap: install failed" >&2; exit 1; }
+  _log="$EHFDI_VENV/install.log"
+  _start=$SECONDS
+  echo "bootstrap: installing ehfdi and its dependencies into $EHFDI_VENV (about a minute; log: $_log)" >&2
+  _pip=("$EHFDI_VENV/bin/python" -m pip install --disable-pip-version-check --no-input)
+  if ! { "${_pip[@]}" --upgrade pip && "${_pip[@]}" -e "$EHFDI_ROOT[dev]"; } >"$_log" 2>&1 \
+     || ! "$EHFDI_VENV/bin/python" -c "import service, sim_node, dbc, can, cantools, numba, mcap" >>"$_log" 2>&1; then
+    echo "bootstrap: install failed; the last lines of $_log:" >&2
+    tail -n 25 "$_log" >&2
+    exit 1
+  fi
+  echo "bootstrap: compiling the numerical kernels (numba, cached for later runs)" >&2
+  if ! "$EHFDI_VENV/bin/python" -c "import service.pipeline, sim_node.simulator, service.recording.reader" \
+       >>"$_log" 2>&1; then
+    echo "bootstrap: compiling the kernels failed; the last lines of $_log:" >&2
+    tail -n 25 "$_log" >&2
+    exit 1
+  fi
   echo "$_want" > "$_stamp"
+  echo "bootstrap: ready after $((SECONDS - _start)) s" >&2
 fi
 export PATH="$EHFDI_VENV/bin:$PATH"

@@ -1,5 +1,5 @@
 """Monte Carlo over healthy runs: the simulator's true parameters drawn inside the
-service's uncertainty sets (REFERENCE_PLANT.md), seeded; the ARC in the loop in-process.
+service's uncertainty sets (docs/reference_plant.md), seeded; the ARC in the loop in-process.
 
 Draws per run (uniform): m in [30, 60] kg, beta_e in [1.4e8, 2.8e8] Pa, k_q x [0.9, 1.1],
 C_tm in [0, 5e-13], b in [20, 100] N s/m, and the disturbance/noise seed. Reports per run

@@ -1,6 +1,6 @@
 """``config/service.yaml``: everything the service knows (never the simulator's truth).
 
-The model section holds the nominal values and uncertainty sets of REFERENCE_PLANT.md
+The model section holds the nominal values and uncertainty sets of docs/reference_plant.md
 ("What the service may assume"); the controller sections hold gains. Parsed once into
 frozen dataclasses (service/config_io.py).
 """

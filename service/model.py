@@ -14,7 +14,7 @@ the model of seed eqs (1)-(5) (leakage left to the robust terms, seed Remark 1) 
     G    = beta_n k_qn (s1/V1 + Abar s2/V2) / S_c,  s1 = sqrt(Ps - P1) | sqrt(P1 - Pr),
                                                     s2 = sqrt(P2 - Pr) | sqrt(Ps - P2)  (u >= 0 | u < 0)
 
-All bounds come from the service's own config (REFERENCE_PLANT.md uncertainty sets).
+All bounds come from the service's own config (uncertainty sets: docs/reference_plant.md).
 """
 
 import math

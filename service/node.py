@@ -6,11 +6,25 @@ The runtime (``service/runtime.py``) passes every received frame to
 
 Sample time. The node sends one SENSOR_DATA frame per period, so the service derives its
 sample time from the 4-bit alive counters, not from the arrival time: the first frame is
-t = 0, each valid frame advances t by the counter delta (mod 16, 1 when none was lost)
-times ``runtime.period_s``, and the pipeline is stepped with ``periods = delta``. A frame
-rejected as WRONG_SEQUENCE (more than ``max_counter_delta`` counts) still advances t by
-its delta without stepping. After a sensor timeout the counter check restarts and the
-first frame after it counts as one period. Identical in real-time and lockstep mode.
+t = 0, each valid frame advances t by the counter delta (mod 16, 1 when none was lost,
+at most ``max_counter_delta``) times ``runtime.period_s``, and the pipeline is stepped
+with ``periods = delta``.
+
+A counter that jumps further ahead (``max_counter_delta`` < delta < 8: a WRONG_SEQUENCE
+frame, rejected; the receiver takes its counter as the new reference) is a
+resynchronisation: the counter no longer counts periods, so its raw delta is never added.
+The next accepted frame advances t by
+
+* for a real-time node (NODE_STATUS Lockstep = 0): the gap since the last stepped frame
+  measured by the runtime clock, in the counter's phase (the count congruent to the
+  counter difference mod 16 nearest to the clock's count), so the trajectory stays
+  aligned with the axis;
+* for a lockstep node (or before any NODE_STATUS): one period for every rejected frame
+  plus its own delta from the new reference (a lockstep node sends one frame per period,
+  so each frame is at least one period): at most ``max_counter_delta`` per frame.
+
+After a sensor timeout the counter check restarts and the first frame after it advances t
+by the same rule (one period for a lockstep node).
 
 Safety. Every VALVE_CMD carries a finite setpoint in [-1, 1]: the pipeline's command is
 clamped, and a non-finite one (NaN, +-inf) is replaced by 0 and counted
@@ -29,6 +43,8 @@ Communication supervision (wall time passed in by the runtime):
 
 import logging
 import math
+from collections import deque
+from typing import NamedTuple
 
 from dbc.codec import (
     AccommodationState,
@@ -36,8 +52,10 @@ from dbc.codec import (
     CommFault,
     ControllerKind,
     ControlWord,
+    DetectedClass,
     FaultEstimate,
     FaultStatus,
+    IsolatedFault,
     NodeState,
     NodeStatus,
     Receiver,
@@ -69,6 +87,52 @@ _ACTIVE = ControlWord.ACTIVE
 _NODE_ACTIVE = NodeState.ACTIVE
 
 
+class FaultChange(NamedTuple):
+    """One change of the service's fault status (what FAULT_STATUS reports), at service
+    time ``t_s``: ``events`` names what changed (detection, isolation, cleared,
+    accommodation_on/off, safe_stop, alarm_on/off); the other fields are the status after."""
+
+    t_s: float
+    events: tuple[str, ...]
+    alarm: bool
+    detected_class: str
+    isolated: str
+    accommodation: str
+    size: float
+    detection_time_s: float | None
+
+
+FAULT_HISTORY_LENGTH = 1000
+"""Fault status changes kept (the oldest are dropped; a service runs for months)."""
+
+_HEALTHY_KEY: tuple[object, ...] = (False, DetectedClass.NONE, IsolatedFault.NONE, None, False)
+
+
+def _change_events(old: tuple[object, ...], new: tuple[object, ...]) -> tuple[str, ...]:
+    """What changed between two fault-status keys (alarm, detected, isolated,
+    accommodating, safe stop)."""
+    events = []
+    if old[1] is DetectedClass.NONE and new[1] is not DetectedClass.NONE:
+        events.append("detection")
+    elif old[1] is not DetectedClass.NONE and new[1] is DetectedClass.NONE:
+        events.append("cleared")
+    elif old[1] is not new[1]:
+        events.append("reclassified")
+    if new[2] is not old[2] and new[2] is not IsolatedFault.NONE:
+        events.append("isolation")
+    if old[3] is None and new[3] is not None:
+        events.append("accommodation_on")
+    elif old[3] is not None and new[3] is None:
+        events.append("accommodation_off")
+    if new[4] and not old[4]:
+        events.append("safe_stop")
+    elif old[4] and not new[4]:
+        events.append("safe_stop_released")
+    if not events and old[0] != new[0]:
+        events.append("alarm_on" if new[0] else "alarm_off")
+    return tuple(events)
+
+
 def safe_command(u: float) -> tuple[float, bool]:
     """(u clamped to [-1, 1], False), or (0.0, True) when u is not finite."""
     if not math.isfinite(u):
@@ -94,11 +158,13 @@ class ServiceNode:
         self._tx_fault = CounterTx()
         self._tx_estimate = CounterTx()
         self._last_fault_key: tuple[object, ...] | None = None
+        self.fault_history: deque[FaultChange] = deque(maxlen=FAULT_HISTORY_LENGTH)
+        """Every change of the fault status, oldest first (FAULT_HISTORY_LENGTH kept)."""
         self._next_fault_status_s = 0.0
         self.state = ServiceState.INIT
         self.comm_fault = CommFault.OK
         self._period_index = 0  # service sample time = index * period
-        self._pending_periods = 0  # periods of frames rejected as WRONG_SEQUENCE
+        self._resync_frames = 0  # frames rejected as counter jumps since the last step
         self._last_counter: int | None = None  # counter of the receiver's reference frame
         self._echo_counter = 0  # counter of the last valid sensor frame (for HOLD commands)
         self._started = False
@@ -147,8 +213,9 @@ class ServiceNode:
                 counter = data[1] & 0x0F
                 delta = None if self._last_counter is None else (counter - self._last_counter) & 0x0F
                 if delta is None or delta < BEHIND:
-                    # frames were lost; the receiver took this frame's counter as reference
-                    self._pending_periods += delta or 0
+                    # a jump ahead: the receiver took this frame's counter as reference, and
+                    # the next accepted frame's time comes from a resynchronisation
+                    self._resync_frames += 1
                     self._last_counter = counter
                 # else an old frame (delayed, reordered, replayed): ignored, reference kept
                 self._set_degraded(t_wall_s)
@@ -173,9 +240,16 @@ class ServiceNode:
         periodic = self.t_s + _EPS_S >= self._next_fault_status_s
         if key == self._last_fault_key and not periodic:
             return []
-        if key != self._last_fault_key and self._last_fault_key is not None:
-            log.warning("fault status: %s %s (size %.4g) at service t=%.3f s",
-                        fault.detected_class.name, fault.isolated.name, fault.size, self.t_s)
+        if key != self._last_fault_key:
+            old = _HEALTHY_KEY if self._last_fault_key is None else self._last_fault_key
+            events = _change_events(old, key)
+            if events:
+                self.fault_history.append(FaultChange(
+                    self.t_s, events, fault.alarm, fault.detected_class.name, fault.isolated.name,
+                    self._accommodation_state().name, float(fault.size), fault.detection_time_s))
+                log.warning("fault status: %s: %s %s (size %.4g) at service t=%.3f s",
+                            ", ".join(events), fault.detected_class.name, fault.isolated.name,
+                            fault.size, self.t_s)
         self._last_fault_key = key
         self._next_fault_status_s = self.t_s + self.cfg.runtime.fault_status_period_s
         return self.fault_frames_for(fault)
@@ -206,11 +280,15 @@ class ServiceNode:
             # first frame after a timeout: the estimators restarted; the sample time moves on
             # by the gap (periods = 1 for them)
             periods = 1
-            self._period_index += self._gap_periods(t_wall_s, msg.counter)
-        else:
-            periods = self._pending_periods + ((msg.counter - self._last_counter) & 0x0F)
+            self._period_index += self._gap_periods(t_wall_s, msg.counter, 1)
+        elif self._resync_frames:
+            delta = (msg.counter - self._last_counter) & 0x0F
+            periods = self._gap_periods(t_wall_s, msg.counter, self._resync_frames + delta)
             self._period_index += periods
-        self._pending_periods = 0
+        else:
+            periods = (msg.counter - self._last_counter) & 0x0F
+            self._period_index += periods
+        self._resync_frames = 0
         self._last_counter = msg.counter
         self._echo_counter = msg.counter
         self._last_valid_s = t_wall_s
@@ -235,16 +313,16 @@ class ServiceNode:
                 log.error("non-finite command %r at service t=%.3f s: sent 0", res.command, t_s)
         return self.codec.encode(ValveCommand(self._tx_command.next(), msg.counter, _ACTIVE, u))
 
-    def _gap_periods(self, t_wall_s: float, counter: int) -> int:
-        """Sample periods since the last valid frame before a timeout. The 4-bit counter
-        alone cannot count a gap of 16 periods or more: for a node in real time the clock
-        gives the gap and the counter its phase (the count n = delta (mod 16) nearest to
-        the clock's), so the service's time and trajectory stay aligned with the node's
-        after an outage. A node in lockstep (NODE_STATUS.Lockstep, or no heartbeat seen
-        yet) advances one period per frame whatever the clock says: the counter alone."""
+    def _gap_periods(self, t_wall_s: float, counter: int, lockstep_periods: int) -> int:
+        """Sample periods since the last stepped frame when the counter cannot count them
+        (after a timeout or a counter jump): for a node in real time the clock gives the gap
+        and the counter its phase (the count n = delta (mod 16) nearest to the clock's), so
+        the service's time and trajectory stay aligned with the node's. A node in lockstep
+        (NODE_STATUS.Lockstep, or no heartbeat seen yet) has no clock to follow:
+        ``lockstep_periods`` (one per frame received)."""
         st = self.node_status
         if self._last_valid_s is None or st is None or st.lockstep:
-            return 1 + self._pending_periods
+            return lockstep_periods
         est = (t_wall_s - self._last_valid_s) / self._period_s
         delta = (counter - self._echo_counter) & 0x0F  # from the last frame stepped
         return max(1, delta + 16 * round((est - delta) / 16))
@@ -292,7 +370,7 @@ class ServiceNode:
         self.receiver.reset("SENSOR_DATA")
         self.pipeline.reset()
         self._last_counter = None
-        self._pending_periods = 0
+        self._resync_frames = 0
         self._next_safe_s = t_wall_s + rt.safe_command_period_s
 
     def hold_frame(self) -> Frame:

@@ -5,7 +5,7 @@ the ARC needs x_d and its first three derivatives (docs/controller.md).
 
 - ``sine``: x_d = A s(t) sin(2 pi f t) with the taper s(t) = 35 r^4 - 84 r^5 + 70 r^6 - 20 r^7,
   r = min(t / taper_s, 1): amplitude fades in over ``taper_s`` with continuous velocity,
-  acceleration and jerk (REFERENCE_PLANT.md: 50 mm, 0.5 Hz, 1 s taper).
+  acceleration and jerk (docs/reference_plant.md: 50 mm, 0.5 Hz, 1 s taper).
 - ``point_to_point``: rest-to-rest moves (the same 7th-order polynomial: a
   quintic-like profile whose jerk is continuous too) start -> end -> start ..., each lasting
   ``move_s`` and followed by ``dwell_s`` at rest.

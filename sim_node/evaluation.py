@@ -2,7 +2,7 @@
 (no bus): the same pure pipeline the service runs, stepped against the simulator.
 
 Each run draws the simulator's true healthy parameters inside the service's uncertainty
-sets (REFERENCE_PLANT.md) from its seed, injects the scenario's faults and records, for
+sets (docs/reference_plant.md) from its seed, injects the scenario's faults and records, for
 both threshold variants, the first detection, the isolation and the identified size.
 """
 
@@ -15,6 +15,7 @@ from statistics import median
 import numpy as np
 
 from service.config import ServiceConfig, load_service_config
+from service.fdi.monitor import DETECTORS
 from service.pipeline import Pipeline
 from sim_node.faults import load_catalogue
 from sim_node.harness import run_closed_loop
@@ -42,6 +43,11 @@ class VariantOutcome:
     isolated_as: str
     isolation_s: float | None
     size: float
+    detected_by: str | None = None
+    """The detector that raised the detection (service.fdi.monitor.DETECTORS)."""
+    residual_alarm_s: float | None = None
+    """The first alarm of the variant's ARSR residuals alone (their thresholds compared
+    like for like: the other detectors are the same in both variants)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,9 +138,10 @@ def run_one(spec: RunSpec) -> RunOutcome:
             ratio = rms_post / ref if ref else None
     outcomes = {}
     for v in VARIANTS:
-        s = pipe.monitor.status(v)
+        d = pipe.monitor.decision[v]
+        s = d.status
         outcomes[v] = VariantOutcome(s.detection_time_s, s.isolated.name, s.isolation_time_s,
-                                     float(s.size))
+                                     float(s.size), d.detected_by, d.first_alarm_s.get("residual"))
     acc = pipe.accommodating.name if pipe.accommodating is not None else None
     t_acc = pipe.accommodation_started_s
     sat_s = longest_saturation_s(mag, t_acc) if t_acc is not None else None
@@ -150,8 +157,14 @@ def summarise(runs: list[RunOutcome]) -> dict[str, dict[str, dict[str, object]]]
         out[name] = {}
         for v in VARIANTS:
             delays, iso_ok, false_alarms, detected, sizes = [], 0, 0, 0, []
+            res_delays, res_false, detectors = [], 0, dict.fromkeys(DETECTORS, 0)
             for r in group:
                 o = r.variants[v]
+                ra = o.residual_alarm_s
+                if ra is not None and (r.onset_s is None or ra < r.onset_s):
+                    res_false += 1
+                elif ra is not None and r.onset_s is not None:
+                    res_delays.append(ra - r.onset_s)
                 if o.detected_s is not None and (r.onset_s is None or o.detected_s < r.onset_s):
                     false_alarms += 1
                     continue
@@ -159,6 +172,8 @@ def summarise(runs: list[RunOutcome]) -> dict[str, dict[str, dict[str, object]]]
                     continue
                 detected += 1
                 delays.append(o.detected_s - r.onset_s)
+                if o.detected_by is not None:
+                    detectors[o.detected_by] += 1
                 if o.isolated_as == r.expected:
                     iso_ok += 1
                     if r.true_size:
@@ -182,6 +197,10 @@ def summarise(runs: list[RunOutcome]) -> dict[str, dict[str, dict[str, object]]]
                 "delay_max_s": max(delays) if delays else None,
                 "isolation_accuracy": iso_ok / len(group) if faulty else None,
                 "false_alarms": false_alarms,
+                "detected_by": {k: n for k, n in detectors.items() if n},
+                "residual_detection_rate": len(res_delays) / len(group) if faulty else None,
+                "residual_delay_median_s": median(res_delays) if res_delays else None,
+                "residual_false_alarms": res_false,
                 "false_alarms_per_hour": false_alarms / hours if hours > 0 else None,
                 "monitored_hours": hours,
                 "size_ratio_median": median(sizes) if sizes else None,
@@ -197,15 +216,22 @@ def markdown_table(summary: dict[str, dict[str, dict[str, object]]]) -> str:
         return "-" if x is None else fmt.format(x)
 
     lines = ["| scenario | variant | runs | detection rate | delay median [s] | delay max [s] | "
-             "isolation accuracy | size / truth (median) | false alarms | false alarms / h |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "first detector | isolation accuracy | size / truth (median) | false alarms | "
+             "false alarms / h | residuals alone: rate | residuals alone: delay median [s] | "
+             "residuals alone: false alarms |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, per in summary.items():
         for v, s in per.items():
+            by = s["detected_by"]
+            assert isinstance(by, dict)
+            first = ", ".join(f"{k} {n}" for k, n in by.items()) or "-"
             lines.append(
                 f"| {name} | {v} | {s['runs']} | {f(s['detection_rate'], '{:.0%}')} | "
-                f"{f(s['delay_median_s'])} | {f(s['delay_max_s'])} | "
+                f"{f(s['delay_median_s'])} | {f(s['delay_max_s'])} | {first} | "
                 f"{f(s['isolation_accuracy'], '{:.0%}')} | {f(s['size_ratio_median'], '{:.2f}')} | "
-                f"{s['false_alarms']} | {f(s['false_alarms_per_hour'], '{:.2f}')} |")
+                f"{s['false_alarms']} | {f(s['false_alarms_per_hour'], '{:.2f}')} | "
+                f"{f(s['residual_detection_rate'], '{:.0%}')} | {f(s['residual_delay_median_s'])} | "
+                f"{s['residual_false_alarms']} |")
     return "\n".join(lines) + "\n"
 
 

@@ -1,7 +1,10 @@
 """Shared fixtures: the shipped configs, addressed from this file (tests run from anywhere);
-a sim node running on a virtual bus."""
+a sim node running on a virtual bus. Hypothesis profiles: ``ci`` (derandomized) when the
+environment has ``CI`` set, else ``dev`` (random exploration); ``HYPOTHESIS_PROFILE``
+chooses one explicitly."""
 
 import contextlib
+import os
 import threading
 import uuid
 from collections.abc import Iterator
@@ -9,6 +12,7 @@ from pathlib import Path
 
 import can
 import pytest
+from hypothesis import settings
 
 from sim_node.config import TimingConfig
 from sim_node.node import SimNode
@@ -16,6 +20,14 @@ from sim_node.params import PlantConfig, load_plant
 from sim_node.runtime import NodeRuntime
 
 REPO = Path(__file__).resolve().parent.parent
+
+# CI: the same examples on every run (derived from each test's code), no example database
+# carried between runs, and a failure printed with its example and a reproduce_failure
+# blob, so a CI log is enough to replay it. Locally: new random examples every run (a
+# failure found so becomes an explicit @example or test case).
+settings.register_profile("ci", derandomize=True, database=None, print_blob=True)
+settings.register_profile("dev", print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.environ.get("CI") else "dev"))
 
 
 @pytest.fixture(scope="session")

@@ -54,3 +54,25 @@ def test_demo_realtime_mode_runs() -> None:
     # spool for a few ms each time: 3.4 mm with 6 of them in 2.5 s, measured while a VM
     # ran on the other core); an open loop is ~35 mm off
     assert s.tracking_rms_m < 10e-3 and s.service_samples == 2500
+
+
+def test_demo_json_lists_every_fault_status_change(tmp_path: Path, capsys) -> None:
+    """A fault detected, isolated and cleared again is in the summary: one episode with its
+    times, and every change of the fault status in order (the status at the end is healthy,
+    which alone said nothing)."""
+    out = tmp_path / "demo.json"
+    assert ehfdi(["demo", "--scenario", "L1_cleared", "--no-record", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "fault status changes" in text and "cleared" in text
+    data = json.loads(out.read_text())
+    (episode,) = data["faults"]
+    assert episode["id"] == "L1" and episode["onset_s"] == 8.0
+    assert 8.0 < episode["detected_s"] < episode["isolated_s"] < episode["cleared_s"] < 18.0
+    assert episode["isolated_as"] == "INTERNAL_LEAKAGE" and episode["cleared_s"] > 12.0
+    changes = data["fault_status_changes"]
+    events = [e for c in changes for e in c["events"]]
+    for kind in ("detection", "isolation", "accommodation_on", "accommodation_off", "cleared"):
+        assert kind in events, events
+    assert events.index("detection") < events.index("isolation") < events.index("cleared")
+    assert [c["t_s"] for c in changes] == sorted(c["t_s"] for c in changes)
+    assert changes[-1]["detected_class"] == "NONE" and not changes[-1]["alarm"]

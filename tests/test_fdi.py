@@ -212,12 +212,23 @@ def test_a_window_straddling_the_onset_isolates_nothing(tmp_path, scenario: str,
 
 
 def test_no_false_alarm_on_healthy_runs_and_adaptive_beats_fixed() -> None:
+    """Both variants run the same detectors; only the residuals' thresholds differ. Healthy:
+    neither alarms, the residuals included. L1: the batch-LS component test detects it in
+    both alike. A 1e-11 leak with the loop independent of the decisions (no accommodation):
+    the adaptive residuals alone see it within 0.9 s (measured 0.61 s), the worst-case ones
+    not at all (bisection: 7.8e-12 against 1.24e-11, scripts/bisect_leak.py)."""
     for seed in (11, 12):
         h = run_one(RunSpec("healthy", seed))
-        assert all(v.detected_s is None for v in h.variants.values())
+        assert all(v.detected_s is None and v.residual_alarm_s is None for v in h.variants.values())
     l1 = run_one(RunSpec("L1", 4, duration_s=10.0))
-    assert l1.variants["adaptive"].detected_s is not None
-    assert l1.variants["fixed"].detected_s is None  # worst-case thresholds miss it
+    a, f = l1.variants["adaptive"], l1.variants["fixed"]
+    assert a.detected_by == f.detected_by == "component"
+    assert a.detected_s == f.detected_s and a.detected_s is not None
+    assert a.isolated_as == f.isolated_as == "INTERNAL_LEAKAGE"
+    big = run_one(RunSpec("L1", 4, duration_s=10.0, magnitude=1e-11, accommodation=False))
+    a, f = big.variants["adaptive"], big.variants["fixed"]
+    assert a.residual_alarm_s is not None and 8.0 < a.residual_alarm_s < 8.6 + 0.3
+    assert f.residual_alarm_s is None
 
 
 def test_ehfdi_evaluate_writes_json_and_markdown(tmp_path, capsys) -> None:

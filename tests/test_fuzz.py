@@ -6,10 +6,19 @@ import math
 import sys
 from pathlib import Path
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from dbc.codec import Codec, ControlWord, NodeState, SensorData, ValveCommand
+from dbc.codec import (
+    Codec,
+    ControlWord,
+    FaultReaction,
+    NodeState,
+    NodeStatus,
+    RejectCounts,
+    SensorData,
+    ValveCommand,
+)
 from dbc.e2e import DATA_IDS, crc8_autosar_profile2
 from service.config import load_service_config
 from service.node import ServiceNode
@@ -60,16 +69,44 @@ def test_service_survives_any_frames_between_valid_ones(junk, values) -> None:
 
 @settings(max_examples=100, deadline=None)
 @given(counters=st.lists(st.integers(0, 15), min_size=1, max_size=60))
+@example(counters=[11, 2, 9, 0, 1])  # found by a CI run: three jumps of 7 advanced 21 periods
 def test_service_time_never_runs_backwards_or_jumps_on_bad_counters(counters) -> None:
-    """Any sequence of counters (repeats, jumps, old frames): the sample time only moves
-    forward, by at most max_counter_delta periods per accepted frame."""
+    """Any sequence of counters (repeats, jumps, old frames) from a lockstep node: the
+    sample time only moves forward, by at most max_counter_delta periods per frame."""
     node = ServiceNode(Pipeline(CFG), CFG, CODEC)
-    last = -1.0
+    step_s = CFG.runtime.max_counter_delta * CFG.runtime.period_s
+    last_t, frames_since_step = 0.0, 0
     for k, c in enumerate(counters):
         node.handle(k * 1e-3, *_valid_sensor(c, 0.0, 2e6, 3.3e6))
-        assert node.t_s >= last
-        last = node.t_s
-    assert node.t_s <= (len(counters) + 1) * CFG.runtime.max_counter_delta * 1e-3 + 1e-9
+        frames_since_step += 1
+        assert node.t_s >= last_t
+        if k and node.t_s > last_t:
+            assert node.t_s - last_t <= frames_since_step * step_s + 1e-9
+            last_t, frames_since_step = node.t_s, 0
+    assert node.t_s <= (len(counters) - 1) * step_s + 1e-9
+
+
+@settings(max_examples=100, deadline=None)
+@given(steps=st.lists(st.tuples(st.integers(0, 15), st.integers(1, 40)), min_size=1, max_size=60))
+def test_realtime_service_time_follows_the_clock_across_counter_jumps(steps) -> None:
+    """A real-time node, frames arriving after any gaps (1..40 ms) with any counters: the
+    sample time never runs backwards, and a step that the counter does not vouch for (a
+    resynchronisation) lies within half the counter's range (8 periods) of the clock's gap."""
+    node = ServiceNode(Pipeline(CFG), CFG, CODEC)
+    node.handle(0.0, *CODEC.encode(NodeStatus(0, NodeState.ACTIVE, FaultReaction.NONE, True,
+                                              False, RejectCounts())))
+    period = CFG.runtime.period_s
+    t_wall, last_t, last_wall, last_samples = 0.0, 0.0, 0.0, 0
+    for c, gap_ms in steps:
+        t_wall += gap_ms * 1e-3
+        node.tick(t_wall)
+        node.handle(t_wall, *_valid_sensor(c, 0.0, 2e6, 3.3e6))
+        assert node.t_s >= last_t
+        if node.samples > last_samples:
+            advance = round((node.t_s - last_t) / period)
+            if last_samples and advance > CFG.runtime.max_counter_delta:
+                assert abs(advance - (t_wall - last_wall) / period) <= 8 + 1e-6
+            last_t, last_wall, last_samples = node.t_s, t_wall, node.samples
 
 
 @settings(max_examples=150, deadline=None)

@@ -298,3 +298,21 @@ def test_a_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> No
     r = replay(tmp_path / "small.mcap")
     assert r.log_complete and r.frames == stats.queued and r.calls == stats.queued
     assert r.logged_dropped == stats.dropped
+
+
+def test_a_recorder_and_replay_out_keep_the_codec_s_own_dbc(tmp_path: Path) -> None:
+    """open_recorder attaches the DBC of the codec it is given, not the repository's: a log
+    made with another DBC, replayed with --out, records that DBC again."""
+    from dbc.codec import DBC_PATH, Codec, NodeState, SensorData
+    from service.recording.session import DBC_ATTACHMENT, open_recorder
+
+    other = DBC_PATH.read_text().replace('VERSION "ehfdi-1"', 'VERSION "ehfdi-1-site-b"', 1)
+    assert other != DBC_PATH.read_text()
+    codec = Codec.from_dbc_text(other)
+    rec = open_recorder(tmp_path / "b.mcap", load_service_config(), codec, lossless=True)
+    for k in range(200):
+        rec.rx(k * 1e-3, *codec.encode(SensorData(k % 16, NodeState.ACTIVE, 0.0, 2.0e6, 3.3e6)))
+    rec.close()
+    assert read_log(tmp_path / "b.mcap").attachments[DBC_ATTACHMENT].decode() == other
+    replay(tmp_path / "b.mcap", out=tmp_path / "b2.mcap")
+    assert read_log(tmp_path / "b2.mcap").attachments[DBC_ATTACHMENT].decode() == other

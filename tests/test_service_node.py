@@ -133,14 +133,54 @@ def test_sample_time_follows_the_counters(cfg: ServiceConfig) -> None:
         node.handle(0.0, *_sensor(c))
     assert spy.calls[-1] == pytest.approx((0.003, 2))
     assert node.handle(0.0, *_sensor(9)) == []  # jump of 6 > max_counter_delta: rejected
-    node.handle(0.0, *_sensor(10))  # ... but its time counts: 3 -> 9 -> 10
-    assert spy.calls[-1] == pytest.approx((0.010, 7))
+    # a resynchronisation, not 6 periods: no heartbeat seen (a lockstep node), so one
+    # period for the rejected frame and one for this one
+    node.handle(0.0, *_sensor(10))
+    assert spy.calls[-1] == pytest.approx((0.005, 2))
     node.handle(0.0, *_sensor(11))
-    assert spy.calls[-1] == pytest.approx((0.011, 1))
+    assert spy.calls[-1] == pytest.approx((0.006, 1))
     assert node.rejected.counter == 1 and node.samples == 5
     for c in range(12, 40):  # across the 15 -> 0 wrap
         node.handle(0.0, *_sensor(c))
-    assert node.t_s == pytest.approx(0.039)
+    assert node.t_s == pytest.approx(0.034)
+
+
+def _heartbeat(node: ServiceNode, t_wall_s: float, *, lockstep: bool) -> None:
+    node.handle(t_wall_s, *CODEC.encode(NodeStatus(0, NodeState.ACTIVE, FaultReaction.NONE,
+                                                   True, lockstep, RejectCounts())))
+
+
+@pytest.mark.parametrize(("arrival_s", "expected_s"),
+                         [(0.010, 0.010),   # 6 frames lost, then 9 and 10 on time: 7 periods
+                          (0.005, 0.010),   # the clock says 2 periods, the counter's phase 7
+                          (0.0165, 0.010)])  # arrivals 4.5 periods late: the phase still wins
+def test_counter_jump_resynchronises_on_the_clock_for_a_realtime_node(
+        cfg: ServiceConfig, arrival_s: float, expected_s: float) -> None:
+    """Real-time node: after a rejected jump, the next accepted frame's time is the clock's
+    gap since the last stepped frame, in the counter's phase (the count congruent to the
+    counter difference mod 16 nearest to the clock's count)."""
+    spy = SpyPipeline(cfg)
+    node = _node(cfg, spy)
+    _heartbeat(node, 0.0, lockstep=False)
+    for c in (0, 1, 2, 3):
+        node.handle(c * MS, *_sensor(c))
+    assert node.handle(arrival_s - MS, *_sensor(9)) == []  # jump of 6: rejected
+    node.handle(arrival_s, *_sensor(10))
+    assert spy.calls[-1] == pytest.approx((expected_s, 7))
+
+
+def test_counter_jumps_in_a_row_advance_one_period_per_frame_in_lockstep(
+        cfg: ServiceConfig) -> None:
+    """The failing example of the property test below (counters 11, 2, 9, 0, 1: three
+    jumps of 7): the old code advanced 7 periods per jump (22 in all); a lockstep node
+    sends one frame per period, so it is 4."""
+    spy = SpyPipeline(cfg)
+    node = _node(cfg, spy)
+    _heartbeat(node, 0.0, lockstep=True)
+    for k, c in enumerate((11, 2, 9, 0, 1)):
+        node.handle(k * MS, *_sensor(c))
+    assert node.rejected.counter == 3 and node.samples == 2
+    assert spy.calls[-1] == pytest.approx((0.004, 4))
 
 
 def test_bad_frames_are_counted_and_reported(cfg: ServiceConfig) -> None:

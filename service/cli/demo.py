@@ -96,25 +96,49 @@ class DemoSummary:
     service_rejected_frames: int
     nan_commands: int
     faults: tuple[dict[str, object], ...] = ()
+    fault_status_changes: tuple[dict[str, object], ...] = ()
     mcap: str | None = None
     recorder_dropped: int = 0
 
 
+def _fault_changes(svc: ServiceNode) -> tuple[dict[str, object], ...]:
+    """Every change of the service's fault status, oldest first."""
+    return tuple({"t_s": round(c.t_s, 6), "events": list(c.events), "alarm": c.alarm,
+                  "detected_class": c.detected_class, "isolated_as": c.isolated,
+                  "accommodation": c.accommodation, "size": c.size}
+                 for c in svc.fault_history)
+
+
 def _faults(scenario: Scenario, svc: ServiceNode) -> tuple[dict[str, object], ...]:
-    """What the service detected, against the scenario's truth (one entry per detection)."""
-    res = svc.last_result
-    st = res.fault if res is not None else None
-    if st is None or st.detection_time_s is None:
-        return ()
-    first = scenario.faults[0] if scenario.faults else None
-    return ({
-        "id": (first.id or (first.kind.name if first.kind else None)) if first else None,
-        "onset_s": first.onset_s if first else None,
-        "detected_s": st.detection_time_s,
-        "isolated_as": st.isolated.name,
-        "isolated_s": st.isolation_time_s,
-        "size": float(st.size),
-    },)
+    """One entry per detection episode (detection .. cleared, or the end of the run), against
+    the scenario's truth: the injected fault whose onset came last before the detection
+    (``id`` None: a false alarm)."""
+    episodes: list[dict[str, object]] = []
+    cur: dict[str, object] | None = None
+    for c in svc.fault_history:
+        if "detection" in c.events:
+            det = c.detection_time_s if c.detection_time_s is not None else c.t_s
+            before = [f for f in scenario.faults if f.onset_s <= det]
+            truth = max(before, key=lambda f: f.onset_s) if before else None
+            name = None if truth is None else truth.id or (truth.kind.name if truth.kind else None)
+            cur = {"id": name,
+                   "onset_s": truth.onset_s if truth is not None else None,
+                   "detected_s": det, "detected_class": c.detected_class,
+                   "isolated_as": "NONE", "isolated_s": None, "size": c.size,
+                   "safe_stop_s": None, "cleared_s": None}
+            episodes.append(cur)
+        if cur is None:
+            continue
+        if "isolation" in c.events:
+            cur["isolated_as"], cur["isolated_s"] = c.isolated, c.t_s
+        if "safe_stop" in c.events:
+            cur["safe_stop_s"] = c.t_s
+        if c.detected_class != "NONE":
+            cur["detected_class"], cur["size"] = c.detected_class, c.size
+        if "cleared" in c.events:
+            cur["cleared_s"] = c.t_s
+            cur = None
+    return tuple(episodes)
 
 
 def _rms(x: np.ndarray) -> float:
@@ -214,6 +238,7 @@ def run_scenario(scenario: Scenario, *, realtime: bool = False, channel: str | N
         service_rejected_frames=sum(asdict(svc.rejected).values()),
         nan_commands=svc.nan_commands,
         faults=_faults(scenario, svc),
+        fault_status_changes=_fault_changes(svc),
         mcap=str(record) if record is not None else None,
         recorder_dropped=dropped,
     )
@@ -240,14 +265,22 @@ def print_summary(s: DemoSummary) -> None:
         ("service: samples / timeouts / rejected frames",
          f"{s.service_samples} / {s.service_timeouts} / {s.service_rejected_frames}"),
     ]
-    for f in s.faults or ({"id": None, "detected_s": None, "isolated_as": "NONE"},):
-        det = f["detected_s"]
-        rows.append(("fault detected [s] / isolated as",
-                     f"{'-' if det is None else f'{det:.3f}'} / {f['isolated_as']}"
-                     + (f" (size {f['size']:.4g})" if det is not None else "")))
+    if not s.faults:
+        rows.append(("fault detected", "none"))
+    for f in s.faults:
+        truth = "false alarm" if f["id"] is None else f"injected {f['id']} at {f['onset_s']:g} s"
+        rows.append((f"fault detected at {f['detected_s']:.3f} s", f"{f['detected_class']}, "
+                     f"isolated as {f['isolated_as']} (size {f['size']:.4g}); {truth}"))
     width = max(len(r[0]) for r in rows)
     for name, value in rows:
         print(f"  {name:<{width}}  {value}")
+    if s.fault_status_changes:
+        print("  fault status changes (service time; events: detected / isolated / accommodation):")
+        events = [", ".join(c["events"]) for c in s.fault_status_changes]  # type: ignore[arg-type]
+        w = max(map(len, events))
+        for c, ev in zip(s.fault_status_changes, events, strict=True):
+            print(f"    {c['t_s']:9.3f} s  {ev:<{w}}  {c['detected_class']} / {c['isolated_as']} / "
+                  f"{c['accommodation']}")
 
 
 def run(args: argparse.Namespace) -> int:

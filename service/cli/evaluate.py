@@ -3,8 +3,12 @@
 Runs every scenario ``--runs`` times with seeded parameter draws inside the service's
 uncertainty sets, on all cores (``--jobs``), shows progress, writes JSON and a Markdown
 table: per scenario and threshold variant (adaptive, fixed worst-case) the detection
-rate, detection delay, isolation accuracy, identified size against the truth and false
-alarms.
+rate, detection delay, the detector that raised it, isolation accuracy, identified size
+against the truth and false alarms. Both variants run the same detectors; only the ARSR
+residuals' thresholds differ, so the "residuals alone" columns (the first alarm of the
+variant's residuals) compare the thresholds themselves. With --no-accommodation the loop
+does not depend on the decisions and those columns are what the residuals alone would
+detect; with accommodation on, a compensation started by another detector can move them.
 """
 
 import argparse

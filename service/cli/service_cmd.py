@@ -49,7 +49,8 @@ def run(args: argparse.Namespace) -> int:
     if args.record:
         from service.recording.session import open_recorder
 
-        # the writer thread shares the GIL with the loop: hand it over often
+        # the recorder's forwarder thread (it pickles batches for the writer process)
+        # shares the GIL with the loop: hand it over often
         sys.setswitchinterval(0.0005)
         recorder = open_recorder(args.record, cfg, codec, extra={"mode": "service"})
     try:

@@ -87,7 +87,7 @@ def residuals_step(x: float, p1: float, p2: float, v: float, xv: float, mc: np.n
     ``coef[i]`` = (beta, k_q, C_tm, C_em1, C_em2, w_beta, w_q, w_ctm, w_cem1, w_cem2) of
     variant i; ``pstate`` (variants, 2, N_FIELDS), ``vstate`` (variants, N_FIELDS).
     Returns a bit mask: bit 2i the pressure alarm of variant i, bit 2i+1 its velocity alarm
-    (all in ALARMS), and JUMP_FLAG when an innovation of variant 0 changed by more than
+    (all in ALARMS), and JUMP_FLAG when an innovation of some variant changed by more than
     ``jump_threshold`` since the last sample (a sensor-bias step to look at).
     """
     a1, a2, pr = mc[M_A1], mc[M_A2], mc[M_PR]
@@ -120,8 +120,8 @@ def residuals_step(x: float, p1: float, p2: float, v: float, xv: float, mc: np.n
             flags |= 1 << (2 * i)
         if channel_step(vstate[i], v, accel, accel_bound, vg):
             flags |= 1 << (2 * i + 1)
-    if abs(pstate[0, 0, JUMP]) > jump_threshold or abs(pstate[0, 1, JUMP]) > jump_threshold:
-        flags |= JUMP_FLAG
+        if abs(pstate[i, 0, JUMP]) > jump_threshold or abs(pstate[i, 1, JUMP]) > jump_threshold:
+            flags |= JUMP_FLAG
     return flags
 
 

@@ -1,11 +1,15 @@
 """Per-sample fault monitor: regressors -> batch LS -> ARSR residuals -> sensor checks ->
 single-fault decision, for both threshold variants at once (docs/fdi.md).
 
-``adaptive``: ARSR on the current estimates with thresholds narrowed by the batch-LS
-confidence, plus component alarms when an estimate leaves its healthy set.
-``fixed``: the same residuals on nominal parameters with worst-case thresholds from the
-full uncertainty sets, and no estimate-based alarms (the seed's robust strawman). Both use
-the same sensor checks; after a detection both isolate with the batch-LS signatures.
+Both variants run the same detectors: the ARSR residuals of P1, P2 and the velocity, the
+batch-LS component test (an estimate leaving its healthy set), the one-channel pressure
+step on the variant's own reconstructions, the stuck and the drift checks; after a
+detection both isolate with the batch-LS signatures. Only the residuals' thresholds differ:
+``adaptive``: reconstructions on the current estimates, thresholds narrowed by the
+batch-LS confidence; ``fixed``: reconstructions on the nominal parameters, worst-case
+thresholds from the full uncertainty sets (the seed's robust strawman). Each decision
+records which detector raised its first alarm and when each detector first did
+(:attr:`Decision.first_alarm_s`), so the thresholds can be compared on their own.
 """
 
 import logging
@@ -85,6 +89,10 @@ class Estimates:
     accepted_windows: int = 0
 
 
+#: the detectors (what :meth:`Decision.detect` is told raised an alarm)
+DETECTORS = ("residual", "component", "jump", "stuck", "drift")
+
+
 class Decision:
     """Single-fault decision of one variant: first detection, then isolation, latched."""
 
@@ -92,11 +100,18 @@ class Decision:
         self.timeout_s = timeout_s
         self.quiet_until_s = quiet_until_s  # after a withdrawal: let the loop settle first
         self.status = FdiStatus()
+        #: the detector that raised the detection (one of DETECTORS), None before
+        self.detected_by: str | None = None
+        #: per detector, the time of its first alarm (outside quiet periods)
+        self.first_alarm_s: dict[str, float] = {}
 
-    def detect(self, t_s: float) -> None:
+    def detect(self, t_s: float, by: str) -> None:
         if t_s < self.quiet_until_s:
             return
+        if by not in self.first_alarm_s:
+            self.first_alarm_s[by] = t_s
         if self.status.detection_time_s is None:
+            self.detected_by = by
             self.status = FdiStatus(True, DetectedClass.UNKNOWN, IsolatedFault.NONE, 0.0, t_s, None)
 
     def isolate(self, t_s: float, fault: IsolatedFault, size: float) -> None:
@@ -179,8 +194,13 @@ class FaultMonitor:
         self._leak_active = False
         self._candidate = IsolatedFault.NONE
         self._clear_streak = 0
-        self._jump: tuple[int, IsolatedFault, float, float] | None = None
-        #: the last confirmed one-channel step (fault, size [Pa], time [s]), latched or not
+        #: per variant, the one-channel step being confirmed (channel, fault, size, since)
+        self._jump: list[tuple[int, IsolatedFault, float, float] | None] = [None] * len(self.variants)
+        self._jumps_pending = False
+        #: the index of the reported variant (fdi.variant) in ``variants``
+        self._report = self.variants.index(fdi.variant)
+        #: the last confirmed one-channel step of the reported variant (fault, size [Pa],
+        #: time [s]), latched or not
         self.last_jump: tuple[IsolatedFault, float, float] | None = None
         self._slow: tuple[float, float, float] | None = None
         self._leak_since: float | None = None
@@ -350,12 +370,13 @@ class FaultMonitor:
             clean += 1
         self._fresh_windows = clean
         if fault is LEAK_PENDING:
-            if count >= self.cfg.component_persistence and "adaptive" in self.decision:
-                self.decision["adaptive"].detect(t_s)
+            if count >= self.cfg.component_persistence:
+                for d in self.decision.values():
+                    d.detect(t_s, "component")
             return
         if count >= self.cfg.component_persistence:
-            if "adaptive" in self.decision:
-                self.decision["adaptive"].detect(t_s)
+            for d in self.decision.values():
+                d.detect(t_s, "component")
             if fault in PARAMETER_FAULTS and clean < self.cfg.component_persistence:
                 # a window that straddles a change fits neither model: right after a
                 # leakage step the chambers' fit gives any bulk modulus (down to 0.1 % of
@@ -405,12 +426,12 @@ class FaultMonitor:
         if flags & A.ALARMS:
             for i, variant in enumerate(self.variants):
                 if (flags >> (2 * i)) & 3:
-                    self.decision[variant].detect(t_s)
-        if self._jump is not None or flags & A.JUMP_FLAG:
+                    self.decision[variant].detect(t_s, "residual")
+        if self._jumps_pending or flags & A.JUMP_FLAG:
             self._jump_check(t_s)
         if stuck >= 0:
             for d in self.decision.values():
-                d.detect(t_s)
+                d.detect(t_s, "stuck")
                 d.isolate(t_s, STUCK[stuck], (x, p1, p2)[stuck])
         if drift_on:
             self._drift_decision(t_s, None if math.isnan(n1) else n1,
@@ -423,10 +444,18 @@ class FaultMonitor:
         recomputed when a batch-LS window is accepted, constant in between."""
         m, e = self.m, self.est
         if variant == "adaptive" and e.accepted_windows:
-            beta, kq = e.bulk_modulus_pa, self.kq_n * e.flow_gain_factor
-            ctm = e.leak["I"] if e.best_leak == "I" else 0.0
-            cem1 = e.leak["E1"] if e.best_leak == "E1" else 0.0
-            cem2 = e.leak["E2"] if e.best_leak == "E2" else 0.0
+            # the estimates projected into the healthy sets (the seed's projection): a fault
+            # outside them cannot be absorbed into the model the residuals compare with
+            b, q = m.bulk_modulus_pa, m.flow_gain_m3_per_s_sqrt_pa
+            beta = min(max(e.bulk_modulus_pa, b.min), b.max)
+            kq = self.kq_n * min(max(e.flow_gain_factor, q.min / q.nominal), q.max / q.nominal)
+            ctm = cem1 = cem2 = 0.0
+            if e.best_leak == "I":
+                ctm = min(max(e.leak["I"], 0.0), m.internal_leakage_m3_per_s_pa.max)
+            elif e.best_leak == "E1":
+                cem1 = min(max(e.leak["E1"], 0.0), m.external_leakage_1_m3_per_s_pa.max)
+            elif e.best_leak == "E2":
+                cem2 = min(max(e.leak["E2"], 0.0), m.external_leakage_2_m3_per_s_pa.max)
         else:
             beta, kq = self.beta_n, self.kq_n
             ctm, cem1, cem2 = m.internal_leakage_m3_per_s_pa.nominal, 0.0, 0.0
@@ -443,33 +472,36 @@ class FaultMonitor:
 
     def _jump_check(self, t_s: float) -> None:
         """A step in one pressure reading only: that sensor's bias (size = the jump), seen
-        in the first variant's reconstructions.
+        by each variant in its own reconstructions.
 
         Confirmed over ``jump_confirm_s``: the other channel's residual must stay inside
         its threshold and the stepping channel must not keep stepping (a contamination
         makes both channels' innovations grow, sample after sample)."""
         c = self.cfg
-        chans = self.pstate[0]
-        if self._jump is not None:
-            idx, fault, size, since = self._jump
-            me, other = chans[idx], chans[1 - idx]
-            if (abs(other[A.RES]) > other[A.THR]
-                    or abs(me[A.JUMP]) > c.jump_other_ratio * abs(size)):
-                self._jump = None
-            elif t_s - since >= c.jump_confirm_s:
-                for d in self.decision.values():
-                    d.isolate(t_s, fault, size)
-                self.last_jump = (fault, size, t_s)
-                self._jump = None
-            return
-        j1, j2 = float(chans[0, A.JUMP]), float(chans[1, A.JUMP])
-        for idx, fault, mine, others in ((0, IsolatedFault.P1_SENSOR_BIAS, j1, j2),
-                                          (1, IsolatedFault.P2_SENSOR_BIAS, j2, j1)):
-            if abs(mine) > c.jump_threshold_pa and abs(others) < c.jump_other_ratio * abs(mine):
-                for d in self.decision.values():
-                    d.detect(t_s)
-                self._jump = (idx, fault, mine, t_s)
-                return
+        for i, variant in enumerate(self.variants):
+            chans = self.pstate[i]
+            pending = self._jump[i]
+            decision = self.decision[variant]
+            if pending is not None:
+                idx, fault, size, since = pending
+                me, other = chans[idx], chans[1 - idx]
+                if (abs(other[A.RES]) > other[A.THR]
+                        or abs(me[A.JUMP]) > c.jump_other_ratio * abs(size)):
+                    self._jump[i] = None
+                elif t_s - since >= c.jump_confirm_s:
+                    decision.isolate(t_s, fault, size)
+                    if i == self._report:
+                        self.last_jump = (fault, size, t_s)
+                    self._jump[i] = None
+                continue
+            j1, j2 = float(chans[0, A.JUMP]), float(chans[1, A.JUMP])
+            for idx, fault, mine, others in ((0, IsolatedFault.P1_SENSOR_BIAS, j1, j2),
+                                              (1, IsolatedFault.P2_SENSOR_BIAS, j2, j1)):
+                if abs(mine) > c.jump_threshold_pa and abs(others) < c.jump_other_ratio * abs(mine):
+                    decision.detect(t_s, "jump")
+                    self._jump[i] = (idx, fault, mine, t_s)
+                    break
+        self._jumps_pending = any(j is not None for j in self._jump)
 
     def _drift_decision(self, t_s: float, m1: float | None, m2: float | None) -> None:
         """Position-drift check on both chambers' velocity-consistency deviations (None:
@@ -500,7 +532,7 @@ class FaultMonitor:
                 if d.status.isolated is _DRIFT:
                     continue  # keep the size identified at isolation (the reading may be
                     # corrected since: what is left is not the drift)
-                d.detect(t_s)
+                d.detect(t_s, "drift")
                 d.isolate(t_s, _DRIFT, mean)
 
     @property
@@ -513,8 +545,8 @@ class FaultMonitor:
 
     @property
     def jump_pending(self) -> bool:
-        """A one-channel pressure step is being confirmed."""
-        return self._jump is not None
+        """A one-channel pressure step is being confirmed (in the reported variant)."""
+        return self._jump[self._report] is not None
 
     def drift_rate(self) -> float | None:
         """Rate [m/s] of a drifting position reading over the newest samples, from both

@@ -24,7 +24,6 @@ from itertools import chain
 from pathlib import Path
 from typing import Any
 
-import cantools
 import yaml
 
 from dbc.codec import Codec, ValveCommand
@@ -90,7 +89,7 @@ def log_codec(log: Log) -> Codec:
     raw = log.attachments.get(DBC_ATTACHMENT)
     if raw is None:
         return Codec()
-    return Codec(cantools.database.load_string(raw.decode(), "dbc", strict=True))  # type: ignore[arg-type]
+    return Codec.from_dbc_text(raw.decode())
 
 
 def _decisions(events: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -9,7 +9,7 @@ from typing import Any
 
 import yaml
 
-from dbc.codec import DBC_PATH, Codec
+from dbc.codec import Codec
 from service.config import ServiceConfig
 from service.config_io import to_mapping
 from service.recording.recorder import McapRecorder
@@ -41,7 +41,7 @@ def config_yaml(cfg: ServiceConfig) -> str:
 
 def open_recorder(path: str | Path, cfg: ServiceConfig, codec: Codec,
                   extra: dict[str, Any] | None = None, **kwargs: Any) -> McapRecorder:
-    """A recorder whose file carries the effective service config and the DBC."""
+    """A recorder whose file carries the effective service config and ``codec``'s DBC."""
     meta = {
         "software_version": software_version(),
         "python": platform.python_version(),
@@ -53,7 +53,7 @@ def open_recorder(path: str | Path, cfg: ServiceConfig, codec: Codec,
     meta.update({k: str(v) for k, v in (extra or {}).items()})
     attachments = [
         (CONFIG_ATTACHMENT, "application/yaml", config_yaml(cfg).encode()),
-        (DBC_ATTACHMENT, "text/plain", DBC_PATH.read_bytes()),
+        (DBC_ATTACHMENT, "text/plain", codec.dbc_text.encode()),
     ]
-    return McapRecorder(path, dbc_text=DBC_PATH.read_text(), metadata=meta,
+    return McapRecorder(path, dbc_text=codec.dbc_text, metadata=meta,
                         attachments=attachments, **kwargs)

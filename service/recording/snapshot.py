@@ -2,10 +2,10 @@
 
 :func:`take` runs on the 1 kHz hot path: it only copies references to immutable results
 and a handful of floats into a tuple (a few microseconds). :func:`sample_record` and
-:func:`bls_record` run on the writer thread and build the JSON objects of
-``schemas.SAMPLE`` / ``schemas.BLS``. :class:`EventTracker` (hot path, a few comparisons
-per sample) turns changes of the fault status, accommodation and communication state into
-events, which the recorder never drops.
+:func:`bls_record` run in the writer process (service/recording/writer.py) and build the
+JSON objects of ``schemas.SAMPLE`` / ``schemas.BLS``. :class:`EventTracker` (hot path, a
+few comparisons per sample) turns changes of the fault status, accommodation and
+communication state into events, which the recorder never drops.
 """
 
 import math
@@ -63,7 +63,7 @@ def take(node: "ServiceNode") -> tuple[Any, ...]:
 
 
 def sample_record(snap: tuple[Any, ...]) -> dict[str, Any]:
-    """Writer thread: the JSON object of one sample (schemas.SAMPLE)."""
+    """Writer process: the JSON object of one sample (schemas.SAMPLE)."""
     t_s, res, ref, meas, ctl, ch, drift, acc, safe_stop, comm, state = snap
     theta, u_n, u_r, held, kind, blend, theta_f = ctl
     u, v, z1, z2, z3, saturated, f = res
@@ -107,7 +107,7 @@ def _fit(f: "Fit") -> dict[str, Any]:
 
 
 def bls_record(w: "WindowResult", est: "Estimates") -> dict[str, Any]:
-    """Writer thread: one batch-LS window with its PE/update state (schemas.BLS)."""
+    """Writer process: one batch-LS window with its PE/update state (schemas.BLS)."""
     fits = {f"leak_{h}": _fit(f) for h, f in w.leak.items()}
     fits["chambers"] = _fit(w.chambers)
     fits["force"] = _fit(w.force)
