@@ -169,6 +169,14 @@ class ServiceConfig:
     accommodation: AccommodationConfig = field(default_factory=AccommodationConfig)
     bus: BusConfig = field(default_factory=BusConfig)
 
+    def __post_init__(self) -> None:
+        # the reconstructions and their bounds are stepped by forward Euler over one period
+        # (service/fdi/arsr.py): stable and a bound of the residual only for k T < 1
+        for name in ("arsr_gain_per_s", "velocity_arsr_gain_per_s"):
+            k_t = getattr(self.fdi, name) * self.runtime.period_s
+            if not k_t < 1.0:
+                raise ValueError(f"fdi.{name} x runtime.period_s = {k_t:g} must be below 1")
+
 
 def default_service_path() -> Path:
     return repo_config_dir() / "service.yaml"

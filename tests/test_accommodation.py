@@ -24,27 +24,36 @@ def cfg() -> ServiceConfig:
 # Reduction by accommodation on the nominal plant. C1: the nominal ARC alone already holds
 # C1 to about 2.2x the healthy RMS (its theta_beta/theta_q cannot leave the healthy set but
 # its robust terms cope), so the reduction there is bounded by ~2.2; the Monte Carlo
-# median is 2.0x (README), this seed gives 1.8x.
-@pytest.mark.parametrize(("fault", "reduction"), [("L1", 2.0), ("L2", 2.0), ("C1", 1.5)])
+# median is 2.0x (README), this seed gives 1.8x. Measured over seeds 1-5 (this test: seed
+# 1), RMS from 10 s: reduction off/on L1 2.16-2.64, L2 9.3-11.1, C1 1.76-3.06; ratio on /
+# healthy twin L1 1.05-1.14, L2 0.99-1.06, C1 1.08-1.14. Bounds: ratio <= 1.5 (the goal,
+# 1.3x above the largest); reductions L1 >= 2 and C1 >= 1.5 as before (tighter than the
+# smallest measured / 1.5: 1.44, 1.17); L2 >= 6 (9.3 / 1.5; the former 2 would have passed
+# a 4x regression).
+@pytest.mark.parametrize(("fault", "reduction"), [("L1", 2.0), ("L2", 6.0), ("C1", 1.5)])
 def test_accommodation_restores_tracking(cfg: ServiceConfig, fault: str, reduction: float) -> None:
     sc = dataclasses.replace(load_scenario(fault), duration_s=14.0)
     on = run_closed_loop(sc, cfg)
     off = run_closed_loop(sc, dataclasses.replace(
         cfg, accommodation=dataclasses.replace(cfg.accommodation, enabled=False)))
     healthy = run_closed_loop(dataclasses.replace(sc, faults=()), cfg)
-    assert on.rms(10.0) <= 1.5 * healthy.rms(10.0)
+    assert on.rms(10.0) <= 1.5 * healthy.rms(10.0), (on.rms(10.0), healthy.rms(10.0))
     assert off.rms(10.0) >= reduction * on.rms(10.0), (off.rms(10.0), on.rms(10.0))
     assert not on.saturated[9000:].any()
     # hand-over: during the ramp the compensation adds no command step beyond the sample-to-
     # sample motion of the compensated loop right after it (a softer fluid needs a larger
-    # command per unit alpha3, so that motion is itself larger than the healthy one)
+    # command per unit alpha3, so that motion is itself larger than the healthy one).
+    # Measured du_ramp - max(du_after, du_before), seeds 1-5: L1 -0.005..+0.0035, L2
+    # -0.006..+0.0026, C1 -0.056..-0.016; slack 0.006 (1.7x the largest excess; it was 0.02).
+    # Without the leakage ramp L2's excess is +0.030 (seed 1); L1's compensation at the
+    # hand-over is too small to show in this measure (-0.008..+0.005 with or without ramp)
     assert on.accommodation_started_s is not None
     k0 = round(on.accommodation_started_s / 1e-3)
     ramp = round(cfg.accommodation.ramp_s / 1e-3)
     du_ramp = np.max(np.abs(np.diff(on.command[k0 - 1:k0 + ramp])))
     du_after = np.max(np.abs(np.diff(on.command[k0 + ramp:k0 + 2 * ramp])))
     du_before = np.max(np.abs(np.diff(off.command[k0 - ramp:k0])))
-    assert du_ramp <= max(du_after, du_before) + 0.02, (du_ramp, du_after, du_before)
+    assert du_ramp <= max(du_after, du_before) + 0.006, (du_ramp, du_after, du_before)
 
 
 def test_leakage_beyond_the_tolerable_size_stops_and_holds(cfg: ServiceConfig) -> None:
@@ -58,23 +67,37 @@ def test_leakage_beyond_the_tolerable_size_stops_and_holds(cfg: ServiceConfig) -
     pipe = Pipeline(cfg)
     pending = 0.0
     xs, us = [], []
+    stop_s = None
     for _ in range(8000):
         r = sim.measure()
         res = pipe.step(sim.t_s, Measurement(r.position_m, r.p1_pa, r.p2_pa))
+        if stop_s is None and pipe.safe_stop_position_m is not None:
+            stop_s = sim.t_s
         sim.step(pending)
         pending = res.command
         xs.append(sim.state.position_m)
         us.append(res.command)
-    # a leak of 1e-10 passes most of the valve's rated flow: the service must give up the
-    # trajectory (safe stop, reported) and stay bounded; holding exactly is not possible.
-    # The axis hardly moves, so the windows lack excitation and the leakage path is never
-    # decided: the stop comes from the isolation timeout, never from an air isolation
-    assert pipe.safe_stop_position_m is not None
+    # a leak of 1e-10 passes more than the valve's full flow (P2 -> P1 at ~1.6 MPa: 1.6e-4
+    # m^3/s, the valve drains chamber 1 at 1.4e-4 fully open): the service must give up the
+    # trajectory (safe stop, reported); holding is not possible. The axis hardly moves, so
+    # the windows lack excitation and the leakage path is never decided: the stop comes from
+    # the isolation timeout, never from an air isolation. Measured (seeds 2-6 alike):
+    # detection 3.005 s, stop 6.006 s, the axis extends into the end stop at 5.8 s (x =
+    # 0.1000 m, 99 mm from the held 0.94 mm) with the command at -1 throughout. (That the
+    # position stayed within |x| < 0.101 m, checked before, was the end stops' doing.)
+    assert pipe.safe_stop_position_m is not None and stop_s is not None
     status = pipe.monitor.status(cfg.fdi.variant) if pipe.monitor is not None else None
     assert status is not None and status.detection_time_s is not None
-    assert status.isolated in (IsolatedFault.UNKNOWN, IsolatedFault.INTERNAL_LEAKAGE)
-    assert np.all(np.abs(np.array(xs)) < 0.101)  # within the stroke (end stops)
-    assert np.all(np.isfinite(us)) and max(abs(u) for u in us) <= 1.0
+    assert status.isolated is IsolatedFault.UNKNOWN
+    assert 3.0 <= status.detection_time_s <= 3.05
+    assert stop_s == pytest.approx(status.detection_time_s + cfg.fdi.isolation_timeout_s, abs=2e-3)
+    assert np.all(np.isfinite(us))
+    # after the stop it pushes towards the held position with all it has
+    k = round(stop_s / 1e-3)
+    off = np.array(xs[k:]) - pipe.safe_stop_position_m
+    u = np.array(us[k:])
+    far = np.abs(off) > 1e-3
+    assert far.any() and np.all(np.sign(u[far]) == -np.sign(off[far]))
 
 
 def _run(cfg: ServiceConfig, sc: Scenario) -> tuple["Pipeline", "FdiStatus", np.ndarray, bool]:
@@ -96,7 +119,9 @@ def test_cleared_leakage_is_withdrawn_without_retrip(cfg: ServiceConfig) -> None
     assert pipe.arc.compensation is None  # withdrawn
     assert fault.detection_time_s is None  # no re-trip
     e = err[15000:]
-    assert np.sqrt(np.mean(e * e)) < 0.05e-3
+    # measured RMS from 15 s, seeds 1-5: 0.0204-0.0267 mm (1.00-1.02x the healthy twin's);
+    # bound 1.5x the largest
+    assert np.sqrt(np.mean(e * e)) < 1.5 * 0.0267e-3
 
 
 @pytest.mark.parametrize("seed", [1, 20])
@@ -112,4 +137,6 @@ def test_cleared_pressure_bias_is_withdrawn(cfg: ServiceConfig, seed: int) -> No
     assert corrected and pipe.accommodating is None
     assert fault.detection_time_s is None  # no re-trip
     e = err[13000:]
+    # measured RMS from 13 s: seed 1 0.0326 mm, seed 20 0.0226 mm (seeds 1-5, 20: within
+    # 0.3 % of the healthy twin's); bound 0.04 mm = 1.23x the largest
     assert np.sqrt(np.mean(e * e)) < 0.04e-3

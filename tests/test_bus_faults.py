@@ -36,8 +36,12 @@ def _no_plant_fault(r: LoopResult) -> None:
 
 
 def _commands_safe(r: LoopResult) -> None:
-    assert np.all(np.isfinite(r.command)) and np.all(np.abs(r.command) <= 1.0)
+    # the applied commands are decoded frames: finite and in [-1, 1] by the DBC's signal
+    # range whatever the service computed (checking that could not fail). What can: the
+    # service never replaced a non-finite command, and the node rejected none of its
+    # command frames as out of range
     assert r.service.nan_commands == 0
+    assert r.node.receiver.counts.range == 0
 
 
 @pytest.mark.slow
@@ -47,6 +51,8 @@ def test_ten_percent_of_sensor_frames_lost(healthy: LoopResult) -> None:
     r = run_frame_loop(sc, to_service=random_loss(0.10, seed=1, ids={SENSOR}))
     sensor_frames = DURATION_S * 1000
     assert 0.08 * sensor_frames < r.to_service.lost < 0.12 * sensor_frames
+    # measured RMS from 1 s relative to the healthy run: 1.022 here, 1.020 lost both ways,
+    # 1.013 delayed/reordered, 0.86 from 0.5 s after the outage; bounds 1.5x
     assert r.rms(1.0) < 1.5 * healthy.rms(1.0)
     _no_plant_fault(r)
     _commands_safe(r)

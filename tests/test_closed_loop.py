@@ -1,5 +1,5 @@
 """Closed loop with the plant in-process (no bus): ARC tracks, beats the PID baseline,
-stays stable with estimates in bounds at the corners of the uncertainty set."""
+stays stable with its estimates inside their sets at the corners of the uncertainty set."""
 
 import dataclasses
 
@@ -24,21 +24,32 @@ def healthy_runs(cfg: ServiceConfig) -> dict[str, ClosedLoopRun]:
     return {c: run_closed_loop(sc, dataclasses.replace(cfg, controller=c)) for c in ("arc", "pid")}
 
 
+# Healthy sine, tracking error 2-20 s from the simulator's truth, measured: this run (nominal
+# plant, seed 1) RMS 0.0246 mm, max 0.105 mm; nominal plant seeds 1-10 RMS <= 0.0246 mm,
+# max <= 0.105 mm; seeded draws of the plant inside the service's sets (draw_plant 1-20)
+# RMS <= 0.0298 mm, max <= 0.119 mm. Bounds: 1.5x the largest (the requirement, ARC RMS
+# <= 0.5 mm, is 20x above what it does and would not see a regression).
+RMS_BOUND_M = 1.5 * 0.0298e-3
+MAX_BOUND_M = 1.5 * 0.119e-3
+
+
 def test_arc_tracks_the_reference_sinusoid(healthy_runs: dict[str, ClosedLoopRun]) -> None:
     arc = healthy_runs["arc"]
-    assert arc.rms(2.0) <= 0.5e-3
-    assert arc.max_abs(2.0) <= 1.0e-3
+    assert arc.rms(2.0) <= RMS_BOUND_M, arc.rms(2.0)
+    assert arc.max_abs(2.0) <= MAX_BOUND_M, arc.max_abs(2.0)
     assert not arc.saturated[2000:].any()
 
 
 def test_arc_beats_the_pid_baseline_3x(healthy_runs: dict[str, ClosedLoopRun]) -> None:
     arc, pid = healthy_runs["arc"], healthy_runs["pid"]
+    # the requirement (>= 3x); measured 3.46x here, 3.46-4.00x over seeds 1-10
     assert pid.rms(2.0) >= 3.0 * arc.rms(2.0), (arc.rms(2.0), pid.rms(2.0))
 
 
 def test_point_to_point_settles(cfg: ServiceConfig) -> None:
     run = run_closed_loop(dataclasses.replace(load_scenario("point_to_point"), duration_s=6.0), cfg)
-    # end of each dwell (t = 2, 4, 6 s): at rest on target
+    # end of each dwell (t = 2, 4, 6 s): at rest on target. Measured |e| (um) at 2 / 4 / 6 s:
+    # 13.8 / 2.1 / 1.0 with this seed (1), at most 16.8 / 7.5 / 6.6 over seeds 1-5
     for t_end in (1.999, 3.999, 5.999):
         k = round(t_end / 1e-3)
         assert abs(run.error_m[k]) < 20e-6
@@ -57,11 +68,24 @@ CORNERS = [
 
 
 @pytest.mark.parametrize("corner", range(len(CORNERS)))
-def test_stable_with_estimates_in_bounds_at_uncertainty_corners(cfg: ServiceConfig, corner: int) -> None:
+def test_stable_with_estimates_inside_their_sets_at_uncertainty_corners(cfg: ServiceConfig,
+                                                                       corner: int) -> None:
+    """At each corner of the uncertainty set the loop tracks and the adaptation stays inside
+    the parameter sets by itself, without the projection having to act. (Checking that
+    theta_hat is within its bounds would be vacuous: the projection clips into them.)
+    Measured, 4 corners x seeds corner+3, +13, +23, 10 s: RMS 2-10 s 0.021-0.037 mm; every
+    estimate at least 25 % of its set's width away from both bounds at all times (theta_2,
+    the lumped force, comes closest); the largest move of some estimate from nominal 11-25 %
+    of its width (the adaptation works: a frozen one would pass the first check). Bounds:
+    1.5x margin on each."""
     sc = dataclasses.replace(load_scenario("healthy"), duration_s=10.0, seed=corner + 3,
                              plant=CORNERS[corner])
     run = run_closed_loop(sc, cfg)
     model = ScaledModel(cfg.model, cfg.arc.pressure_scale_pa)
-    assert np.all(run.theta_hat >= model.theta.lower) and np.all(run.theta_hat <= model.theta.upper)
+    lo, hi = model.theta.lower, model.theta.upper
+    inside = np.minimum(run.theta_hat - lo, hi - run.theta_hat) / (hi - lo)
+    assert inside.min() >= 0.25 / 1.5, inside.min(axis=0)
+    moved = np.abs(run.theta_hat - model.theta.nominal).max(axis=0) / (hi - lo)
+    assert moved.max() >= 0.11 / 1.5, moved
     assert np.all(np.isfinite(run.position_m))
-    assert run.rms(2.0) <= 0.5e-3
+    assert run.rms(2.0) <= 1.5 * 0.0365e-3, run.rms(2.0)

@@ -70,6 +70,16 @@ def test_batch_ls_windows_must_be_whole_hops(tmp_path: Path) -> None:
         load_service_config(f)
 
 
+def test_arsr_gain_times_period_must_be_below_one(tmp_path: Path) -> None:
+    """The reconstructions and their bounds are forward-Euler steps: k T >= 1 would make
+    them unstable and the bound no bound (service/fdi/arsr.py)."""
+    from service.config import load_service_config
+
+    f = _shipped_with(tmp_path, "service.yaml", "arsr_gain_per_s: 200.0", "arsr_gain_per_s: 1000.0")
+    with pytest.raises(ConfigError, match=r"fdi.arsr_gain_per_s x runtime.period_s = 1 must be below 1"):
+        load_service_config(f)
+
+
 def test_missing_key_and_missing_file(tmp_path: Path) -> None:
     f = tmp_path / "plant.yaml"
     f.write_text("mechanics: {mass_kg: 40}\n")

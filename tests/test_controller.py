@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from service.arc import ArcController
+from service.arc import ArcController, _step
 from service.config import ServiceConfig, load_service_config
 from service.model import TH_BETA, TH_Q, ScaledModel
 from service.trajectory import Trajectory, TrajectoryConfig, TrajectoryPoint
@@ -129,15 +129,21 @@ def test_alpha2_total_derivative_along_a_motion(cfg: ServiceConfig, model: Scale
 
 
 def test_command_sign_follows_alpha3_and_is_continuous(cfg: ServiceConfig, model: ScaledModel) -> None:
-    """u = alpha3 / (thq G(sign alpha3)): no jump when alpha3 crosses zero."""
+    """u = alpha3 / (thq G(sign alpha3)): no jump when alpha3 crosses zero. The sweep of P1
+    (10 Pa steps) takes alpha3 through zero at P1 = 2.00224 MPa (it used to end just before,
+    at alpha3 = +0.078, so neither the sign nor the switch was exercised). Measured: the
+    command changes by 6.18e-7 per step below the switch and 7.93e-7 above it (the other
+    land's G), nothing more at the switch; bound 1.5x the larger."""
     arc = ArcController(model, dataclasses.replace(cfg.arc, adapt=False), cfg.runtime.period_s)
     ref = TrajectoryPoint(0.0, 0.0, 0.0, 0.0)
-    us = []
-    for p1 in np.linspace(2.0e6 - 2000, 2.0e6 + 2000, 401):
+    us, alpha3 = [], []
+    for p1 in np.linspace(1.998e6, 2.006e6, 801):
         out = arc.step(ref, 0.0, 0.0, p1, 3.39e6, 1)
         us.append(out.command)
+        alpha3.append(out.alpha3)
         assert math.copysign(1.0, out.command) == math.copysign(1.0, out.alpha3) or out.command == 0
-    assert np.max(np.abs(np.diff(us))) < 2e-3  # smooth through the land switch
+    assert min(alpha3) < -1.0 and max(alpha3) > 1.0  # both lands: the switch is crossed
+    assert np.max(np.abs(np.diff(us))) < 1.2e-6  # smooth through the land switch
 
 
 @settings(max_examples=300, deadline=None)
@@ -185,17 +191,77 @@ def test_compiled_step_is_the_checked_control_law(cfg, model, x1, x2, p1, p2, t,
         np.testing.assert_array_equal(arc.theta_hat, th)
 
 
+FAST = (1e3, 1e3, 1e3, 1e4, 1e3, 1e3)  # adaptation rates that leave the set in one step
+
+
+def _unprojected(arc: ArcController, ref: TrajectoryPoint, x1: float, x2: float, p1: float,
+                 p2: float, dt: float) -> np.ndarray:
+    """The gradient step of (C6) without the projection: the compiled law with unbounded
+    sets (its gradient is checked against the Python terms above)."""
+    free = np.empty(arc.theta_hat.size)
+    _step(arc._consts, arc.theta_hat.copy(), ref.position_m, ref.velocity_m_per_s,
+          ref.acceleration_m_per_s2, ref.jerk_m_per_s3, x1, x2, p1, p2, 0.0, False, True, dt,
+          arc.gamma, np.full(free.size, -np.inf), np.full(free.size, np.inf), free)
+    return free
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.tuples(st.floats(-0.2, 0.2), st.floats(-5.0, 5.0), st.floats(0.0, 1e7),
-                          st.floats(0.0, 1e7), st.floats(0.0, 5.0)), min_size=1, max_size=60))
-def test_projection_keeps_estimates_in_bounds_under_adversarial_input(cfg, model, samples) -> None:
-    fast = dataclasses.replace(cfg.arc, adaptation_rates=(1e3, 1e3, 1e3, 1e4, 1e3, 1e3))
-    arc = ArcController(model, fast, cfg.runtime.period_s)
+                          st.floats(0.0, 1e7), st.floats(0.0, 5.0)), min_size=1, max_size=60),
+       st.booleans(), st.lists(st.floats(0.0, 1.0), min_size=6, max_size=6))
+def test_projection_is_the_clip_of_the_gradient_step_under_adversarial_input(
+        cfg, model, samples, fast, truth) -> None:
+    """Discontinuous projection in discrete time: each adapted estimate is exactly the
+    unprojected gradient step clipped into its set (not merely "in bounds", which the clip
+    makes true whatever it clips), and it never ends farther from any parameter vector of
+    the set than the unprojected step (the discrete form of theta~^T (Gamma^-1 Proj(.) +
+    tau) <= 0: projection never increases V). Adversarial states, configured and very fast
+    rates; saturated samples do not adapt."""
+    c = dataclasses.replace(cfg.arc, adaptation_rates=FAST) if fast else cfg.arc
+    arc = ArcController(model, c, cfg.runtime.period_s)
     tr = Trajectory(cfg.trajectory)
+    lo, hi = model.theta.lower, model.theta.upper
+    theta = lo + np.array(truth) * (hi - lo)
     for x1, x2, p1, p2, t in samples:
-        out = arc.step(tr.sample(t), x1, x2, p1, p2, 3)
-        assert np.all(arc.theta_hat >= model.theta.lower) and np.all(arc.theta_hat <= model.theta.upper)
-        assert math.isfinite(out.command) and -1.0 <= out.command <= 1.0
+        ref, before = tr.sample(t), arc.theta_hat.copy()
+        free = _unprojected(arc, ref, x1, x2, p1, p2, 3 * cfg.runtime.period_s)
+        out = arc.step(ref, x1, x2, p1, p2, 3)
+        assert math.isfinite(out.command) and (not out.saturated or abs(out.command) == 1.0)
+        if out.saturated:
+            np.testing.assert_array_equal(arc.theta_hat, before)
+            continue
+        np.testing.assert_array_equal(arc.theta_hat, np.clip(free, lo, hi))
+        assert np.all(np.abs(arc.theta_hat - theta) <= np.abs(free - theta))
+
+
+def test_projection_engages_under_adversarial_input(cfg, model) -> None:
+    """The test above is not vacuous: with the fast rates the adapted steps of this seeded
+    sequence (states near the reference, load pressures within +-10 bar) leave the set
+    before the projection (measured: 324 of 324 adapted steps of 400 samples), so the clip
+    is what keeps the estimates in; each such estimate ends exactly on the bound it
+    crossed."""
+    lo, hi = model.theta.lower, model.theta.upper
+    rng = np.random.default_rng(2)
+    arc = ArcController(model, dataclasses.replace(cfg.arc, adaptation_rates=FAST),
+                        cfg.runtime.period_s)
+    tr = Trajectory(cfg.trajectory)
+    engaged = adapted = 0
+    for _ in range(400):
+        ref = tr.sample(rng.uniform(0.0, 5.0))
+        x1 = ref.position_m + rng.uniform(-2e-3, 2e-3)
+        x2 = ref.velocity_m_per_s + rng.uniform(-0.05, 0.05)
+        p2 = rng.uniform(1e6, 6e6)
+        p1 = model.abar * p2 + rng.uniform(-1e6, 1e6)
+        free = _unprojected(arc, ref, x1, x2, p1, p2, 3 * cfg.runtime.period_s)
+        if arc.step(ref, x1, x2, p1, p2, 3).saturated:
+            continue
+        adapted += 1
+        below, above = free < lo, free > hi
+        if (below | above).any():
+            engaged += 1
+            assert np.all(arc.theta_hat[below] == lo[below])
+            assert np.all(arc.theta_hat[above] == hi[above])
+    assert adapted > 300 and engaged > 0.9 * adapted, (adapted, engaged)
 
 
 def test_velocity_observer_poles_and_convergence() -> None:
@@ -210,4 +276,5 @@ def test_velocity_observer_poles_and_convergence() -> None:
     for k in range(1, 2000):
         t = k * 1e-3
         v = obs.update(0.05 * math.sin(math.pi * t), -0.05 * math.pi**2 * math.sin(math.pi * t))
-    assert v == pytest.approx(0.05 * math.pi * math.cos(math.pi * t), abs=1e-4)
+    # measured: -4.69e-6 m/s at the end (the largest |error| of the last 0.5 s); 1.5x
+    assert v == pytest.approx(0.05 * math.pi * math.cos(math.pi * t), abs=7e-6)

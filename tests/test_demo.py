@@ -18,16 +18,19 @@ def test_demo_json_summary(tmp_path: Path, capsys) -> None:
     assert data["scenario"] == "L1" and data["mode"] == "lockstep"
     assert data["controller"] == "arc"
     assert data["fault_onset_s"] == 8.0
-    # the ARC tracks to well under 0.5 mm before the fault; the leakage fault degrades it
-    assert 0 < data["tracking_rms_before_fault_m"] < 0.5e-3
+    # bounds: the measured value (this seed, this code) x 1.5. Before the fault 0.0228 mm
+    # RMS, 0.174 mm max |e| 2..10 s, 0.0306 mm RMS over 2..10 s; the leakage degrades it
+    assert 0 < data["tracking_rms_before_fault_m"] < 0.034e-3
     assert data["tracking_rms_after_fault_m"] > data["tracking_rms_before_fault_m"]
-    assert data["tracking_rms_before_fault_m"] <= data["tracking_max_m"] < 2e-3
+    assert data["tracking_rms_before_fault_m"] <= data["tracking_max_m"] < 0.26e-3
     assert 0 < data["tracking_rms_m"] <= data["tracking_max_m"]
+    assert data["tracking_rms_m"] < 0.046e-3
     assert data["lockstep_timeouts"] == 0 and data["watchdog_trips"] == 0
     assert data["rejected_frames"] == 0 and data["service_rejected_frames"] == 0
     assert data["service_samples"] == 10000 and data["service_timeouts"] == 0
     assert data["nan_commands"] == 0
-    assert 0.0 < data["p1_range_pa"][0] < data["p1_range_pa"][1] < 7.0e6
+    # P1 swings with the sine (1.0 .. 3.5 MPa measured), well away from 0 and from supply
+    assert 0.5e6 < data["p1_range_pa"][0] < 1.5e6 and 3.0e6 < data["p1_range_pa"][1] < 5.0e6
 
 
 def test_demo_pid_baseline_is_worse_than_arc() -> None:
@@ -35,8 +38,9 @@ def test_demo_pid_baseline_is_worse_than_arc() -> None:
     arc = run_scenario(sc, controller="arc")
     pid = run_scenario(sc, controller="pid")
     assert arc.controller == "arc" and pid.controller == "pid"
-    assert pid.tracking_rms_m < 5e-3  # the baseline still tracks within a few mm
-    assert arc.tracking_rms_m < 0.5 * pid.tracking_rms_m
+    # measured: PID 0.0863 mm, ARC / PID 0.228 (README: 0.085 / 0.025 mm over 20 s); x 1.5
+    assert pid.tracking_rms_m < 0.13e-3
+    assert arc.tracking_rms_m < 0.34 * pid.tracking_rms_m
 
 
 def test_demo_is_deterministic_in_lockstep() -> None:

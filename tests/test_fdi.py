@@ -55,8 +55,9 @@ def test_equations_hold_on_the_simulators_truth(cfg: ServiceConfig) -> None:
     def rms(x: np.ndarray) -> float:
         return float(np.sqrt(np.mean(x**2)))
 
-    # measured with this set-up: F1 residue 3 % of its leakage term, chambers 0.5 % of
-    # the velocity term; a wrong sign or factor anywhere would be O(100 %)
+    # measured with this set-up: F1 residue 3.4 % of its leakage term; chambers 0.33 % and
+    # 0.80 % of the velocity term, 0.72 % and 1.0 % of the leakage term; a wrong sign or
+    # factor anywhere would be O(100 %)
     r_a = rows[:, G.C_ZA] - (rows[:, G.C_QA] + c * phi_i)
     assert rms(r_a) < 0.1 * rms(c * phi_i)
     for z, b, q, d in ((G.C_ZB1, G.C_BB1, G.C_QB1, G.C_DB1), (G.C_ZB2, G.C_BB2, G.C_QB2, G.C_DB2)):
@@ -72,8 +73,9 @@ def test_batch_ls_recovers_leakage_and_holds_without_excitation(cfg: ServiceConf
     bls = WindowedLeastSquares(300, 300, 50, PE, 2.0, (cfg.model.area_head_m2, cfg.model.area_rod_m2))
     res = [r for r in (bls.push(row, k * 1e-3) for k, row in enumerate(rows)) if r is not None]
     fit = res[-1].leak["I"]
-    assert fit.updated and fit.theta[1] == pytest.approx(5.0, rel=0.05)
-    assert res[-1].chambers.theta[0] == pytest.approx(1.0, rel=0.1)
+    # measured: 4.852 (-3.0 %) and theta_beta 0.9716 (-2.8 %); 1.5x
+    assert fit.updated and fit.theta[1] == pytest.approx(5.0, rel=0.045)
+    assert res[-1].chambers.theta[0] == pytest.approx(1.0, rel=0.045)
     # the axis at rest: no excitation, every window held with the reason
     still = WindowedLeastSquares(300, 300, 50, PE, 2.0, (cfg.model.area_head_m2, cfg.model.area_rod_m2))
     row = rows[0].copy()
@@ -170,13 +172,20 @@ def test_pressure_bias_jump_is_isolated_to_the_right_sensor(cfg: ServiceConfig) 
         sim.step(u)
     st = mon.status("adaptive")
     assert st.isolated is IsolatedFault.P2_SENSOR_BIAS and st.detection_time_s == pytest.approx(1.0)
+    # measured -1.908e5 (-4.6 %): the one-sample jump carries two samples' 5 kPa noise
+    # (7 kPa sd, 3.5 % of the step) and the model's change over the sample
     assert st.size == pytest.approx(-2e5, rel=0.1)
 
 
+# Detection delays [s] measured with seeds 1-5 (this test: seed 3 = the first value): L1
+# 0.199 (0.149-0.199), C1 0.349 (0.249-0.599), E1 0.149 (all), S1 0.000 (all: the step is
+# seen in its own sample), S3 1.526 (1.522-1.539), S4 0.030 (0.029-0.030). Bounds 1.5x the
+# largest, except where the former bound was already tighter and above this seed's value
+# (C1 0.5, S3 2.0); S1 one sample.
 @pytest.mark.parametrize(
     ("scenario", "expected", "max_delay_s"),
-    [("L1", "INTERNAL_LEAKAGE", 0.5), ("C1", "CONTAMINATION_AIR", 0.5), ("E1", "EXTERNAL_LEAKAGE_1", 1.0),
-     ("S1", "P1_SENSOR_BIAS", 0.1), ("S3", "POSITION_SENSOR_DRIFT", 2.0), ("S4", "P1_SENSOR_STUCK", 0.2)],
+    [("L1", "INTERNAL_LEAKAGE", 0.3), ("C1", "CONTAMINATION_AIR", 0.5), ("E1", "EXTERNAL_LEAKAGE_1", 0.25),
+     ("S1", "P1_SENSOR_BIAS", 0.001), ("S3", "POSITION_SENSOR_DRIFT", 2.0), ("S4", "P1_SENSOR_STUCK", 0.045)],
 )
 def test_catalogue_faults_are_detected_and_isolated(scenario: str, expected: str, max_delay_s: float) -> None:
     out = run_one(RunSpec(scenario, 3, duration_s=10.5))
@@ -206,6 +215,8 @@ def test_a_window_straddling_the_onset_isolates_nothing(tmp_path, scenario: str,
     path.write_text(yaml.safe_dump(sc))
     out = run_one(RunSpec(str(path), 1, duration_s=onset_s + 2.5))
     a = out.variants["adaptive"]
+    # measured (seeds 1-3): detection 0.021-0.149 s after the onset for L1, 0.249-0.349 s for
+    # C1; isolation 1.049-1.149 s (L1), 0.549-0.649 s (C1). Bounds 0.6 / 1.5 s: 1.7x, 1.3x
     assert a.detected_s is not None and 0.0 <= a.detected_s - onset_s <= 0.6
     assert a.isolated_as == expected
     assert a.isolation_s is not None and a.isolation_s - onset_s <= 1.5

@@ -15,7 +15,9 @@ from dbc.codec import (
     FaultReaction,
     NodeState,
     NodeStatus,
+    Receiver,
     RejectCounts,
+    Rejected,
     SensorData,
     ValveCommand,
 )
@@ -44,9 +46,16 @@ def _valid_sensor(counter: int, x: float, p1: float, p2: float) -> tuple[int, by
 
 
 def _safe(frames_out: list[tuple[int, bytes]]) -> None:
+    """Every frame the service sends is a valid frame of the contract (a peer's receiver
+    accepts it: CRC, length, ranges), and a command is ACTIVE or HOLD (never a control
+    word the node would reject)."""
+    rx = Receiver(CODEC, {"VALVE_CMD", "SERVICE_STATUS", "FAULT_STATUS", "FAULT_ESTIMATE"},
+                  max_delta=15)
     for f in frames_out:
-        m = CODEC.decode(*f)
+        m = rx.receive(*f)
+        assert not isinstance(m, Rejected), m
         if isinstance(m, ValveCommand):
+            assert m.control_word in (ControlWord.ACTIVE, ControlWord.HOLD)
             assert math.isfinite(m.spool_setpoint) and -1.0 <= m.spool_setpoint <= 1.0
 
 

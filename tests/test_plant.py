@@ -170,8 +170,12 @@ def test_pressures_stay_physical_under_bang_bang_into_end_stops(plant) -> None:
         integrate_period(y, u, 0.0, p, 1e-3, 10)
         assert np.all(np.isfinite(y))
         lo, hi = min(lo, y[2], y[3]), max(hi, y[2], y[3])
-    assert lo > -1e3  # never meaningfully below zero gauge
-    assert hi < 1.05 * p[P.I_PRELIEF]
+    # measured: lowest pressure 787 Pa (the cavitation floor stops the decompression above
+    # 0; without it a chamber goes negative), highest 6.9993 MPa: the supply (7 MPa) is never
+    # exceeded, so the relief valve (8 MPa) never opens here ("< 1.05 x relief" could not
+    # fail); end-stop penetration 0.38 mm (bound 0.5 mm, 1.3x)
+    assert lo > 0.0
+    assert hi <= p[P.I_PS]
     assert -0.1005 < y[0] < 0.1005  # held by the end stops
 
 

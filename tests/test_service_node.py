@@ -119,7 +119,10 @@ def test_one_reply_per_valid_sensor_frame_echoes_its_counter(cfg: ServiceConfig)
     for k in range(40):
         cmd = _command(node.handle(k * MS, *_sensor(k)))
         assert cmd.sensor_counter == k % 16 and cmd.counter == k % 16
-        assert cmd.control_word is ControlWord.ACTIVE and -1.0 <= cmd.spool_setpoint <= 1.0
+        assert cmd.control_word is ControlWord.ACTIVE and node.last_result is not None
+        # the pipeline's own command, clamped, to the setpoint's resolution (1/16384)
+        assert cmd.spool_setpoint == pytest.approx(safe_command(node.last_result.command)[0],
+                                                   abs=0.5 / 16384 + 1e-12)
     assert node.state is ServiceState.RUNNING and node.comm_fault is CommFault.OK
     assert node.samples == 40 and node.last_result is not None
     assert spy.calls[0] == (0.0, 1) and spy.calls[-1] == pytest.approx((0.039, 1))
@@ -327,11 +330,14 @@ def test_lost_frames_flag_degraded_for_the_hold_time(cfg: ServiceConfig) -> None
 
 @pytest.mark.parametrize("controller", ["arc", "pid"])
 def test_command_always_finite_and_in_range(cfg: ServiceConfig, controller: str) -> None:
-    """Extreme but valid measurements (end stops, 0 and 10 MPa) never give |u| > 1."""
+    """Extreme but valid measurements (end stops, 0 and 10 MPa): the controller's own output
+    is finite and saturates inside [-1, 1] by itself (the service's clamp is the second
+    line, tested below), it does reach the limits, and it is what is sent."""
     c = dataclasses.replace(cfg, controller=controller)
     node = _node(c)
     rng = random.Random(7)
     extremes = (-0.12, -0.1, 0.0, 0.1, 0.12)
+    saturated = 0
     for k in range(3000):
         if k % 3 == 0:
             x = rng.choice(extremes)
@@ -339,9 +345,13 @@ def test_command_always_finite_and_in_range(cfg: ServiceConfig, controller: str)
         else:
             x, p1, p2 = rng.uniform(-0.12, 0.12), rng.uniform(0, 1e7), rng.uniform(0, 1e7)
         cmd = _command(node.handle(k * MS, *_sensor(k, x, p1, p2)))
-        assert math.isfinite(cmd.spool_setpoint) and -1.0 <= cmd.spool_setpoint <= 1.0
         assert node.last_result is not None
+        raw = node.last_result.command
+        assert math.isfinite(raw) and -1.0 <= raw <= 1.0
+        saturated += abs(raw) == 1.0
+        assert cmd.spool_setpoint == pytest.approx(raw, abs=0.5 / 16384 + 1e-12)
     assert node.nan_commands == 0
+    assert saturated > 0
 
 
 @pytest.mark.parametrize(("raw", "sent", "counted"), [

@@ -7,12 +7,17 @@ measured states and the current parameter estimates:
     P2_hat' = k (P2 - P2_hat) + beta_n/V2 [thb ( A2 v) - thq k_qn xv s2 + c_I C (P1 - P2) - c_2 C (P2 - Pr)]
 
 Residual r = P_hat - P. With |theta~_i| <= w_i and the uncertain-nonlinearity bound delta,
-|r'| dynamics r' = -k r + e, |e| <= sum_i w_i |phi_i| + delta =: e_bar, so |r| <= rho with
+r' = -k r + e, |e| <= sum_i w_i |phi_i| + delta =: e_bar. The reconstruction is stepped by
+forward Euler over each period T, x_hat+ = x_hat + T (k (y - x_hat) + rate), so the sampled
+residual obeys r+ = (1 - k T) r + T e (e: the model error over the period), and with
+0 < k T < 1 (checked when the config loads) |r| <= rho for the bound stepped the same way:
 
-    rho' = -k rho + e_bar      (discretised exactly for one period, e_bar held)
+    rho+ = (1 - k T) rho + T e_bar,    rho = 0 at the first sample
 
-plus the sensor-noise band. **Adaptive**: w_i from the batch-LS confidence (k_sigma sigma_i,
-floored) once a window has been accepted; **fixed**: w_i = the full uncertainty-set width.
+(an exact exponential step for rho would let a model error inside its bound push |r| to
+k T / (1 - exp(-k T)) rho, 10 % above it at k T = 0.2). Plus the sensor-noise band.
+**Adaptive**: w_i from the batch-LS confidence (k_sigma sigma_i, floored) once a window has
+been accepted; **fixed**: w_i = the full uncertainty-set width.
 Persistence: an alarm needs |r| > threshold for ``persistence`` consecutive samples.
 """
 
@@ -38,16 +43,20 @@ def fresh(*shape: int) -> np.ndarray:
 
 
 def gains(gain_per_s: float, period_s: float, noise_band: float, persistence: int) -> np.ndarray:
-    """The constants of one kind of channel: (T, k, exp(-k T), noise band, persistence)."""
-    return np.array((period_s, gain_per_s, math.exp(-gain_per_s * period_s), noise_band,
-                     float(persistence)))
+    """The constants of one kind of channel: (T, k, 1 - k T, noise band, persistence).
+    Raises ValueError unless 0 < k T < 1 (the forward-Euler step is then a contraction)."""
+    k_t = gain_per_s * period_s
+    if not 0.0 < k_t < 1.0:
+        raise ValueError(f"ARSR gain x period = {k_t:g} must be in (0, 1)")
+    return np.array((period_s, gain_per_s, 1.0 - k_t, noise_band, float(persistence)))
 
 
 @njit("b1(f8[:], f8, f8, f8, f8[::1])", cache=True)
 def channel_step(c: np.ndarray, y: float, rate: float, ebar: float, g: np.ndarray) -> bool:
     """One sample of one channel: residual and threshold now, then x_hat' = k (y - x_hat) +
-    rate and rho' = -k rho + ebar propagated over one period (rho exactly, ebar held).
-    Returns the alarm (``persistence`` samples in a row over the threshold)."""
+    rate and rho' = -k rho + ebar stepped over one period, both by forward Euler (the same
+    step, so rho bounds the sampled residual). Returns the alarm (``persistence`` samples
+    in a row over the threshold)."""
     t, k, decay, noise, persistence = g[0], g[1], g[2], g[3], g[4]
     if math.isnan(c[EST]):
         c[EST] = y
@@ -61,7 +70,7 @@ def channel_step(c: np.ndarray, y: float, rate: float, ebar: float, g: np.ndarra
     alarm = c[OVER] >= persistence
     c[ALARM] = 1.0 if alarm else 0.0
     c[EST] += t * (k * innovation + rate)
-    c[RHO] = decay * c[RHO] + (1.0 - decay) / k * ebar
+    c[RHO] = decay * c[RHO] + t * ebar
     return bool(alarm)
 
 
