@@ -21,9 +21,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from service.cli.demo import run_scenario
+from ehfdi.cli.demo import run_scenario
+from ehfdi.scenario import load_scenario
 from service.recording.replay import replay
-from sim_node.scenario import load_scenario
 
 
 def main(argv: list[str] | None = None) -> int:

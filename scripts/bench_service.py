@@ -4,7 +4,7 @@
 All figures come from one run of this script (the last line printed is one JSON object):
 
 1. ``Pipeline.step`` compute time. The healthy scenario (``--closed-loop-s``, default
-   20 s) is run in closed loop without a bus, like ``sim_node/harness.py`` (the command
+   20 s) is run in closed loop without a bus, like ``ehfdi/harness.py`` (the command
    from the sample at t_k acts over [t_k+1, t_k+2]); only ``pipeline.step`` is timed, with
    ``time.perf_counter_ns``, one sample per 1 ms period: median, p99, max [us]. The
    measurements of that run are kept.
@@ -66,7 +66,8 @@ except ModuleNotFoundError:  # a checkout without `pip install -e .`
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from dbc.codec import Codec, ControlWord, NodeState, SensorData, ValveCommand
 
-from service.cli.demo import run_scenario
+from ehfdi.cli.demo import run_scenario
+from ehfdi.scenario import Scenario, load_scenario
 from service.config import ServiceConfig, load_service_config
 from service.node import ServiceNode
 from service.pipeline import Measurement, Pipeline
@@ -76,7 +77,6 @@ from sim_node.config import TimingConfig, load_sim_node_config
 from sim_node.node import SimNode
 from sim_node.params import load_plant
 from sim_node.runtime import NodeRuntime
-from sim_node.scenario import Scenario, load_scenario
 from sim_node.simulator import Simulator
 
 

@@ -1,7 +1,7 @@
 """Smallest internal-leakage step each threshold variant detects within 2 s in every run.
 
 Bisection (log scale) over the C_tm step of scenario L1 (onset 8 s), with --runs seeded
-Monte Carlo draws per size (sim_node/evaluation.py), both cores. A size counts as detected
+Monte Carlo draws per size (ehfdi/evaluation.py), both cores. A size counts as detected
 when every run detects it after the onset and within --within seconds. Two detectors per
 variant: ``monitor`` (the whole monitor: residuals, batch-LS component test and sensor
 checks, identical in both variants but for the residuals' thresholds) and ``residuals``
@@ -15,7 +15,7 @@ import math
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-from sim_node.evaluation import RunSpec, run_one
+from ehfdi.evaluation import RunSpec, run_one
 
 ONSET_S = 8.0
 

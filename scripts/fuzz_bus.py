@@ -2,7 +2,7 @@
 """Fuzz both nodes with bad frames while the loop runs; report what was sent and rejected.
 
 The sim node and the service run the healthy scenario frame by frame
-(sim_node/frame_loop.py: real protocol state machines and pipeline, time from the
+(ehfdi/frame_loop.py: real protocol state machines and pipeline, time from the
 simulator) while, every period, extra frames reach BOTH nodes:
 
 - random ids (11-bit and 29-bit), random lengths 0..8, random payloads;
@@ -44,10 +44,10 @@ from dbc.codec import (
     SensorData,
     ValveCommand,
 )
+from ehfdi.scenario import load_scenario
 from service.node import Frame, ServiceNode
-from sim_node import frame_loop as F
+from ehfdi import frame_loop
 from sim_node.node import SimNode
-from sim_node.scenario import load_scenario
 
 CODEC = Codec()
 IDS = sorted(m.frame_id for m in CODEC.database.messages)
@@ -58,12 +58,12 @@ class Fuzzer:
         self.rng = random.Random(seed)
         self.per_period = per_period
         self.sent: collections.Counter[str] = collections.Counter()
-        self.history: collections.deque[F.BusFrame] = collections.deque(maxlen=64)
+        self.history: collections.deque[frame_loop.BusFrame] = collections.deque(maxlen=64)
 
     def _payload(self, n: int) -> bytes:
         return bytes(self.rng.getrandbits(8) for _ in range(n))
 
-    def _valid(self) -> F.BusFrame:
+    def _valid(self) -> frame_loop.BusFrame:
         r = self.rng
         kind = r.choice(("sensor", "command", "status"))
         if kind == "sensor":
@@ -80,7 +80,7 @@ class Fuzzer:
                                        r.choice(list(FaultReaction)), r.random() < 0.5,
                                        r.random() < 0.5, RejectCounts()))
 
-    def one(self) -> F.BusFrame:
+    def one(self) -> frame_loop.BusFrame:
         r = self.rng
         x = r.random()
         if x < 0.25:
@@ -102,7 +102,7 @@ class Fuzzer:
         self.sent["remote frame"] += 1
         return (r.choice(IDS), b"", False, True, False)
 
-    def frames(self, k: int) -> list[F.BusFrame]:
+    def frames(self, k: int) -> list[frame_loop.BusFrame]:
         r = self.rng
         n = self.per_period
         if k % 500 == 250:
@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     sent_before = sum(fz.sent.values())
     # the node has an injection key (as it should wherever the bus is shared): random
     # FAULT_INJECT payloads are refused instead of injecting faults into the plant
-    r = F.run_frame_loop(sc, inject=fz.frames, on_service_frame=check,
+    r = frame_loop.run_frame_loop(sc, inject=fz.frames, on_service_frame=check,
                          node_key=random.Random(args.seed).randbytes(16))
     wall = time.perf_counter() - t0
     bad_sent = sum(fz.sent.values()) - sent_before - fz.sent["bursts"]

@@ -17,11 +17,11 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from ehfdi.evaluation import draw_plant
+from ehfdi.harness import run_closed_loop
+from ehfdi.scenario import load_scenario
 from service.config import load_service_config
 from service.model import ScaledModel
-from sim_node.evaluation import draw_plant
-from sim_node.harness import run_closed_loop
-from sim_node.scenario import load_scenario
 
 
 def one(args: tuple[int, str, float]) -> dict[str, object]:

@@ -3,7 +3,7 @@
 matter? (docs/fdi.md, "Windows straddling a change")
 
 For each onset in ``--from``..``--to`` step ``--step`` [s] the scenario's first fault is
-moved there and one seeded run (``sim_node.evaluation.run_one``: the true plant drawn
+moved there and one seeded run (``ehfdi.evaluation.run_one``: the true plant drawn
 inside the service's bounds, the in-process pipeline) runs until ``--after`` seconds past
 it. Printed per run: detection delay, what the fault was isolated as and when; then the
 share isolated correctly. The last line printed is JSON.
@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from sim_node.evaluation import RunSpec, run_one
-from sim_node.scenario import scenario_dir
+from ehfdi.evaluation import RunSpec, run_one
+from ehfdi.scenario import scenario_dir
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,7 +1,7 @@
 """Tune the PID + velocity feed-forward baseline on the healthy reference run.
 
 Coordinate search (both cores) over kp, ki, kd, kff minimising the tracking RMS over
-2-20 s of the in-process closed loop (sim_node/harness.py), stable runs only (no
+2-20 s of the in-process closed loop (ehfdi/harness.py), stable runs only (no
 saturation episodes, |e| < 10 mm). Prints every improvement and, last line, JSON with the
 best gains: copy them into config/service.yaml's pid section.
 """
@@ -12,9 +12,9 @@ import json
 import math
 from concurrent.futures import ProcessPoolExecutor
 
+from ehfdi.harness import run_closed_loop
+from ehfdi.scenario import load_scenario
 from service.config import PidConfig, ServiceConfig, load_service_config
-from sim_node.harness import run_closed_loop
-from sim_node.scenario import load_scenario
 
 PARAMS = ("kp_per_m", "ki_per_m_s", "kd_s_per_m", "kff_s_per_m")
 

@@ -2,15 +2,15 @@
 
 The model section holds the nominal values and uncertainty sets of docs/reference_plant.md
 ("What the service may assume"); the controller sections hold gains. Parsed once into
-frozen dataclasses (service/config_io.py).
+frozen dataclasses (dbc/config_io.py).
 """
 
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from service.bus import BusConfig
-from service.config_io import bounded, from_mapping, load_yaml, repo_config_dir
+from dbc.bus import BusConfig
+from dbc.config_io import bounded, from_mapping, load_yaml, repo_config_dir
 from service.trajectory import TrajectoryConfig
 
 

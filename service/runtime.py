@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 
 import can
 
-from service.bus import send_frame
+from dbc.bus import send_frame
 from service.node import Frame, ServiceNode
 
 if TYPE_CHECKING:

@@ -17,7 +17,7 @@ from typing import Literal, NamedTuple
 
 from numba import njit  # explicit signatures: compiled (or loaded from cache) at import
 
-from service.config_io import bounded
+from dbc.config_io import bounded
 
 
 @dataclass(frozen=True, slots=True)

@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from service.bus import BusConfig
-from service.config_io import bounded, from_mapping, load_yaml, repo_config_dir
+from dbc.bus import BusConfig
+from dbc.config_io import bounded, from_mapping, load_yaml, repo_config_dir
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from service.config_io import bounded, from_mapping, load_yaml, repo_config_dir
+from dbc.config_io import bounded, from_mapping, load_yaml, repo_config_dir
 
 
 @dataclass(frozen=True, slots=True)

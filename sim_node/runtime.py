@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import can
 
-from service.bus import send_frame
+from dbc.bus import send_frame
 from sim_node.config import TimingConfig
 from sim_node.node import Frame, SimNode
 

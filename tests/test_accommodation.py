@@ -7,9 +7,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pytest
 
+from ehfdi.harness import run_closed_loop
+from ehfdi.scenario import Scenario, load_scenario
 from service.config import ServiceConfig, load_service_config
-from sim_node.harness import run_closed_loop
-from sim_node.scenario import Scenario, load_scenario
 
 if TYPE_CHECKING:
     from service.fdi.monitor import FdiStatus
@@ -128,7 +128,7 @@ def test_cleared_leakage_is_withdrawn_without_retrip(cfg: ServiceConfig) -> None
 def test_cleared_pressure_bias_is_withdrawn(cfg: ServiceConfig, seed: int) -> None:
     """S1 removed at 12 s: the opposite step on P1 withdraws the correction, no new alarm,
     and tracking is back to healthy (seed 20 is the draw whose estimates once burst)."""
-    from sim_node.evaluation import draw_plant
+    from ehfdi.evaluation import draw_plant
 
     sc = load_scenario("S1")
     sc = dataclasses.replace(sc, duration_s=16.0, seed=seed, plant=draw_plant(seed),

@@ -427,9 +427,9 @@ def test_adaptive_thresholds_stay_below_the_worst_case_ones_on_a_healthy_run(
     nominal), so with a poor confidence (k_sigma sd > 40 % of beta_n) and beta_hat >
     beta_n it could exceed the fixed one. Measured over seeds 1-6 x 10 s: never above,
     median ratio ~0.2 (min 0.15); the velocity channel is the same in both."""
+    from ehfdi.evaluation import draw_plant
+    from ehfdi.scenario import load_scenario
     from service.pipeline import Measurement, Pipeline
-    from sim_node.evaluation import draw_plant
-    from sim_node.scenario import load_scenario
 
     c = dataclasses.replace(cfg, fdi=dataclasses.replace(cfg.fdi, compare_variants=True),
                             trajectory=load_scenario("healthy").trajectory)

@@ -1,7 +1,7 @@
 """Faults of the bus between the valve node and the service: lost, delayed and reordered
 frames, an outage, send failures, a dead service (docs/bus_faults.md).
 
-The closed loop runs frame by frame (sim_node/frame_loop.py): both nodes' real protocol
+The closed loop runs frame by frame (ehfdi/frame_loop.py): both nodes' real protocol
 state machines, the service's real pipeline, time from the simulator, the channel deciding
 each frame's fate, so every run is exactly repeatable.
 """
@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from dbc.codec import Codec, CommFault, ControlWord, NodeState, SensorData, ServiceState, ValveCommand
+from ehfdi.frame_loop import LoopResult, outage, random_delay, random_loss, run_frame_loop
+from ehfdi.scenario import load_scenario
 from service.config import load_service_config
 from service.node import ServiceNode
 from service.pipeline import Pipeline
 from service.runtime import ServiceRuntime
-from sim_node.frame_loop import LoopResult, outage, random_delay, random_loss, run_frame_loop
-from sim_node.scenario import load_scenario
 
 SENSOR = 0x181
 DURATION_S = 8.0

@@ -6,11 +6,11 @@ import dataclasses
 import numpy as np
 import pytest
 
+from ehfdi.harness import ClosedLoopRun, run_closed_loop
+from ehfdi.scenario import load_scenario
 from service.config import ServiceConfig, load_service_config
 from service.model import ScaledModel
-from sim_node.harness import ClosedLoopRun, run_closed_loop
 from sim_node.params import PlantOverrides
-from sim_node.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")

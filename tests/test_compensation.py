@@ -136,7 +136,7 @@ def _closed_loop(cfg: ServiceConfig, over: PlantOverrides, seed: int, theta0: fl
     an isolation with band 0). Returns theta_4f_hat at 1, 2, ..., 6 s and, from 1 s on, the
     products z3 (P1 - P2) per sample."""
     c = dataclasses.replace(cfg, fdi=dataclasses.replace(cfg.fdi, enabled=False))
-    from sim_node.scenario import load_scenario
+    from ehfdi.scenario import load_scenario
     from sim_node.simulator import Simulator
 
     pipe = Pipeline(dataclasses.replace(c, trajectory=load_scenario("healthy").trajectory))
@@ -161,7 +161,7 @@ def _closed_loop(cfg: ServiceConfig, over: PlantOverrides, seed: int, theta0: fl
 
 
 # (plant, seed, start as a multiple of the true theta_4f). The nominal plant and one seeded
-# draw (sim_node/evaluation.py draw_plant(1): beta_e 2.28e8, so theta_4f = 22.8), each with
+# draw (ehfdi/evaluation.py draw_plant(1): beta_e 2.28e8, so theta_4f = 22.8), each with
 # a leakage of 2e-11 (L2). Measured over these and draws 2, 3: from 0.5x and 1.5x the gap to
 # the truth shrinks every second, never overshoots, and by 63-67 % in 5 s; started at the
 # truth the estimate stays within 0.75 % of it (19.85-20.00).
@@ -169,7 +169,7 @@ CASES = [("nominal", 0.5), ("nominal", 1.5), ("draw1", 0.5), ("draw1", 1.5)]
 
 
 def _plant(cfg: ServiceConfig, which: str) -> tuple[PlantOverrides, int, float, tuple[float, float]]:
-    from sim_node.evaluation import draw_plant
+    from ehfdi.evaluation import draw_plant
 
     over = PlantOverrides() if which == "nominal" else draw_plant(1)
     over = dataclasses.replace(over, internal_leakage_m3_per_s_pa=2e-11)

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from service.cli.main import main as ehfdi
-from service.config_io import ConfigError, load_file
+from dbc.config_io import ConfigError, load_file
+from ehfdi.cli.main import main as ehfdi
+from ehfdi.scenario import available_scenarios, load_scenario
 from sim_node.config import SimNodeConfig, load_sim_node_config
 from sim_node.params import load_plant
-from sim_node.scenario import available_scenarios, load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -107,7 +107,7 @@ def test_cli_bad_config_in_a_subprocess_prints_no_traceback(tmp_path: Path) -> N
     bad = tmp_path / "node.yaml"
     bad.write_text("node: {watchdog_s: 0}\n")
     proc = subprocess.run(
-        [sys.executable, "-m", "service.cli.main", "sim-node", "--config", str(bad)],
+        [sys.executable, "-m", "ehfdi.cli.main", "sim-node", "--config", str(bad)],
         capture_output=True, text=True, timeout=60, cwd=REPO,
     )
     assert proc.returncode == 2
@@ -129,7 +129,7 @@ def test_every_subcommand_has_help(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_the_top_level_help_lists_every_command_and_inject_loads_no_simulator(
         capsys: pytest.CaptureFixture[str]) -> None:
-    from service.cli.main import COMMANDS
+    from ehfdi.cli.main import COMMANDS
 
     with pytest.raises(SystemExit):
         ehfdi(["--help"])
@@ -137,9 +137,9 @@ def test_the_top_level_help_lists_every_command_and_inject_loads_no_simulator(
     assert all(name in out for name in COMMANDS)
     # only the named command's module is imported: `ehfdi inject` starts in a fraction of
     # a second and compiles no kernels (minutes inside the CI's emulated VM)
-    code = ("import sys; from service.cli.main import build_parser; "
+    code = ("import sys; from ehfdi.cli.main import build_parser; "
             "build_parser(['-v', 'inject', 'L1']).parse_args(['-v', 'inject', 'L1']); "
-            "from service.cli import inject; from sim_node.config import load_sim_node_config; "
+            "from ehfdi.cli import inject; from sim_node.config import load_sim_node_config; "
             "load_sim_node_config(); "
             "print(sorted(m for m in ('numba', 'service.pipeline', 'sim_node.simulator') "
             "if m in sys.modules))")

@@ -4,9 +4,9 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from service.cli.demo import run_scenario
-from service.cli.main import main as ehfdi
-from sim_node.scenario import load_scenario
+from ehfdi.cli.demo import run_scenario
+from ehfdi.cli.main import main as ehfdi
+from ehfdi.scenario import load_scenario
 
 
 def test_demo_json_summary(tmp_path: Path, capsys) -> None:

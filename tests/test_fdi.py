@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from dbc.codec import IsolatedFault
+from ehfdi.evaluation import RunSpec, run_one
 from service.config import ServiceConfig, load_service_config
 from service.fdi import bls
 from service.fdi import regressors as G
 from service.fdi.bls import WindowedLeastSquares
 from service.fdi.monitor import FaultMonitor
 from service.fdi.sensors import DriftCheck, StuckCheck
-from sim_node.evaluation import RunSpec, run_one
 from sim_node.params import load_plant
 from sim_node.simulator import Simulator
 
@@ -207,7 +207,7 @@ def test_a_window_straddling_the_onset_isolates_nothing(tmp_path, scenario: str,
     for fresh fits of windows wholly after the first abnormal one (scripts/onset_sweep.py)."""
     import yaml
 
-    from sim_node.scenario import scenario_dir
+    from ehfdi.scenario import scenario_dir
 
     sc = yaml.safe_load((scenario_dir() / f"{scenario}.yaml").read_text())
     sc["faults"][0]["onset_s"] = onset_s
@@ -243,7 +243,7 @@ def test_no_false_alarm_on_healthy_runs_and_adaptive_beats_fixed() -> None:
 
 
 def test_ehfdi_evaluate_writes_json_and_markdown(tmp_path, capsys) -> None:
-    from service.cli.main import main as ehfdi
+    from ehfdi.cli.main import main as ehfdi
 
     out, md = tmp_path / "e.json", tmp_path / "e.md"
     scenario = tmp_path / "s1_early.yaml"

@@ -17,12 +17,12 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
-from service.cli.demo import run_scenario
+from ehfdi.cli.demo import run_scenario
+from ehfdi.scenario import load_scenario
 from service.config import load_service_config
 from service.recording import schemas as S
 from service.recording.reader import read_log
 from service.recording.replay import replay
-from sim_node.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -178,7 +178,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
     out = tmp_path / "run"
     # its own process group, so that the writer process dies with it (a power cut); killing
     # only the service would let the writer finish the file properly
-    proc = subprocess.Popen([sys.executable, "-m", "service.cli.main", "demo", "--realtime",
+    proc = subprocess.Popen([sys.executable, "-m", "ehfdi.cli.main", "demo", "--realtime",
                              "--scenario", "healthy", "--duration", "60", "--out", str(out)],
                             start_new_session=True,
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=(tmp_path / "err.txt").open("w"))

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from service.cli import report as report_cli
-from service.cli.demo import run_scenario
+from ehfdi.cli import report as report_cli
+from ehfdi.cli.demo import run_scenario
+from ehfdi.scenario import load_scenario
 from service.config import load_service_config
 from service.recording.report import write_report
-from sim_node.scenario import load_scenario
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("residuals.png", "estimates.png", "tracking.png", "command.png")

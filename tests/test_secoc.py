@@ -11,7 +11,7 @@ from conftest import node_running
 
 from dbc.codec import Codec, FaultInject, FaultInjectAck, FaultKind, InjectAction, InjectResult
 from dbc.secoc import FRESHNESS_UNIT_S, InjectKeyError, freshness_value, load_key, mac24
-from service.cli.main import main as ehfdi
+from ehfdi.cli.main import main as ehfdi
 from sim_node.config import NodeConfig
 from sim_node.node import SimNode
 from sim_node.params import PlantConfig
@@ -139,7 +139,7 @@ def test_back_to_back_injections_in_one_freshness_unit_are_retried(
     """Two requests within the clock's 10 ms freshness unit: the node refuses the second
     as STALE_FRESHNESS (each FV is accepted once); ``ehfdi inject`` then sends it again
     with the next FV (this was a flaky test before: two injections in a row)."""
-    from service.cli import inject as inject_cli
+    from ehfdi.cli import inject as inject_cli
 
     channel, node, key_file = keyed_node
     now = freshness_value()

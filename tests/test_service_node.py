@@ -26,7 +26,7 @@ from dbc.codec import (
     ValveCommand,
 )
 from dbc.e2e import DATA_IDS, CounterTx, crc8_autosar_profile2
-from service.cli.main import main as ehfdi
+from ehfdi.cli.main import main as ehfdi
 from service.config import ServiceConfig, load_service_config
 from service.node import ServiceNode, safe_command
 from service.pipeline import Measurement, Pipeline, StepResult

@@ -19,7 +19,7 @@ from dbc.codec import (
     ValveCommand,
 )
 from dbc.e2e import CounterTx
-from service.cli.main import main as ehfdi
+from ehfdi.cli.main import main as ehfdi
 from sim_node import params as P
 from sim_node.config import NodeConfig, TimingConfig
 from sim_node.node import SimNode

@@ -17,7 +17,7 @@ NETNS = f"""set -e
 ip link set lo up
 ip link set lo multicast on
 ip route add 224.0.0.0/4 dev lo
-EHFDI="{sys.executable} -m service.cli.main"
+EHFDI="{sys.executable} -m ehfdi.cli.main"
 """
 
 SCRIPT = NETNS + f"""

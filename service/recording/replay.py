@@ -27,8 +27,8 @@ from typing import Any
 import yaml
 
 from dbc.codec import Codec, ValveCommand
+from dbc.config_io import ConfigError, from_mapping, load_yaml
 from service.config import ServiceConfig
-from service.config_io import ConfigError, from_mapping, load_yaml
 from service.node import Frame, ServiceNode
 from service.pipeline import Pipeline
 from service.recording import schemas as S

@@ -89,8 +89,8 @@ class _Run:
 def _load_config(log_attachments: dict[str, bytes], source: str) -> tuple["ServiceConfig", str]:
     import yaml
 
+    from dbc.config_io import ConfigError, from_mapping
     from service.config import ServiceConfig, load_service_config
-    from service.config_io import ConfigError, from_mapping
 
     text = log_attachments.get(CONFIG_ATTACHMENT)
     if text is not None:

@@ -10,8 +10,8 @@ from typing import Any
 import yaml
 
 from dbc.codec import Codec
+from dbc.config_io import to_mapping
 from service.config import ServiceConfig
-from service.config_io import to_mapping
 from service.recording.recorder import McapRecorder
 
 CONFIG_ATTACHMENT = "service_config.yaml"

@@ -40,7 +40,7 @@ import pytest
 import yaml
 
 REPO = Path(__file__).resolve().parents[2]
-CLI = [sys.executable, "-m", "service.cli.main"]
+CLI = [sys.executable, "-m", "ehfdi.cli.main"]
 
 SENSOR_DATA = 0x181
 VALVE_CMD = 0x201
@@ -221,7 +221,7 @@ def _write_configs(d: Path) -> tuple[Path, Path]:
 
 def _cansend_frame() -> str:
     """``<id>#<hex>`` of a FAULT_INJECT CLEAR_ALL request, encoded with our codec the way
-    service/cli/inject.py builds it (harmless: no fault is active then)."""
+    ehfdi/cli/inject.py builds it (harmless: no fault is active then)."""
     from dbc.codec import Codec, FaultInject, FaultKind, InjectAction
 
     frame_id, payload = Codec().encode(

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dbc.codec import Codec
+from ehfdi.scenario import Scenario
 from service.config import ServiceConfig, load_service_config
 from service.node import Frame, ServiceNode
 from service.pipeline import Pipeline
@@ -29,7 +30,6 @@ from service.trajectory import Trajectory
 from sim_node.config import load_sim_node_config
 from sim_node.node import SimNode
 from sim_node.params import load_plant
-from sim_node.scenario import Scenario
 from sim_node.simulator import Simulator
 
 #: a frame on the bus: (id, data) or (id, data, extended, remote, error)

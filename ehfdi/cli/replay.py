@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from service.bus import BusConfig, add_bus_arguments, open_bus
+from dbc.bus import BusConfig, add_bus_arguments, open_bus
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:

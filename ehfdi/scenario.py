@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dbc.codec import FaultKind
-from service.config_io import ConfigError, bounded, from_mapping, load_yaml, repo_config_dir
+from dbc.config_io import ConfigError, bounded, from_mapping, load_yaml, repo_config_dir
 from service.trajectory import TrajectoryConfig
 from sim_node.faults import CatalogueEntry, FaultSpec, ScheduledFault, load_catalogue
 from sim_node.params import PlantOverrides

@@ -11,6 +11,7 @@ import time
 
 import can
 
+from dbc.bus import add_bus_arguments, open_bus
 from dbc.codec import (
     Codec,
     FaultInject,
@@ -19,9 +20,8 @@ from dbc.codec import (
     InjectAction,
     InjectResult,
 )
+from dbc.config_io import ConfigError
 from dbc.secoc import FRESHNESS_UNIT_S, KEY_ENV, freshness_value, load_key, mac24
-from service.bus import add_bus_arguments, open_bus
-from service.config_io import ConfigError
 from sim_node.config import load_sim_node_config
 from sim_node.faults import STUCK_KINDS, UNITS, FaultSpec, load_catalogue
 

@@ -25,10 +25,11 @@ from typing import Literal
 
 import numpy as np
 
+from dbc.bus import BusConfig, open_bus
 from dbc.codec import Codec
-from service.bus import BusConfig, open_bus
+from dbc.config_io import ConfigError
+from ehfdi.scenario import Scenario, load_scenario
 from service.config import ServiceConfig, load_service_config
-from service.config_io import ConfigError
 from service.node import ServiceNode
 from service.pipeline import Pipeline
 from service.runtime import ServiceRuntime
@@ -37,7 +38,6 @@ from sim_node.config import TimingConfig, load_sim_node_config
 from sim_node.node import SimNode
 from sim_node.params import load_plant
 from sim_node.runtime import NodeRuntime
-from sim_node.scenario import Scenario, load_scenario
 from sim_node.simulator import Simulator
 
 SETTLE_S = 2.0

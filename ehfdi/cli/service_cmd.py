@@ -4,11 +4,11 @@ import argparse
 import dataclasses
 import sys
 
+from dbc.bus import add_bus_arguments, open_bus
 from dbc.codec import Codec
-from service.bus import add_bus_arguments, open_bus
-from service.cli.signals import stop_on_signals
+from dbc.config_io import ConfigError
+from ehfdi.cli.signals import stop_on_signals
 from service.config import load_service_config
-from service.config_io import ConfigError
 from service.node import ServiceNode
 from service.pipeline import Pipeline
 from service.runtime import ServiceRuntime

@@ -9,10 +9,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ehfdi.scenario import Scenario
 from service.config import ServiceConfig
 from service.pipeline import Measurement, Pipeline
 from sim_node.params import PlantConfig, load_plant
-from sim_node.scenario import Scenario
 from sim_node.simulator import Simulator
 
 

@@ -10,10 +10,10 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from service.bus import BusOpenError
-from service.config_io import ConfigError
+from dbc.bus import BusOpenError
+from dbc.config_io import ConfigError
 
-#: subcommand -> its module in service.cli. Only the module of the command given is
+#: subcommand -> its module in ehfdi.cli. Only the module of the command given is
 #: imported (``ehfdi inject`` need not load the simulator, the service and numba's
 #: kernels); ``--help`` or an unknown command imports them all, for the full list.
 COMMANDS = {"demo": "demo", "service": "service_cmd", "sim-node": "sim_node_cmd",
@@ -42,7 +42,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     chosen = _command_in(argv) if argv is not None else None
     for name, module in COMMANDS.items():
         if chosen is None or name == chosen:
-            importlib.import_module(f"service.cli.{module}").add_parser(sub)
+            importlib.import_module(f"ehfdi.cli.{module}").add_parser(sub)
     return parser
 
 

@@ -3,15 +3,15 @@
 import argparse
 import sys
 
+from dbc.bus import add_bus_arguments, open_bus
 from dbc.codec import Codec
-from service.bus import add_bus_arguments, open_bus
-from service.cli.signals import stop_on_signals
+from ehfdi.cli.signals import stop_on_signals
+from ehfdi.scenario import load_scenario
 from sim_node.config import TimingConfig, load_sim_node_config
 from sim_node.faults import ScheduledFault
 from sim_node.node import SimNode
 from sim_node.params import load_plant
 from sim_node.runtime import NodeRuntime
-from sim_node.scenario import load_scenario
 from sim_node.simulator import Simulator
 
 

@@ -14,13 +14,13 @@ from statistics import median
 
 import numpy as np
 
+from ehfdi.harness import run_closed_loop
+from ehfdi.scenario import Scenario, load_scenario
 from service.config import ServiceConfig, load_service_config
 from service.fdi.monitor import DETECTORS
 from service.pipeline import Pipeline
 from sim_node.faults import load_catalogue
-from sim_node.harness import run_closed_loop
 from sim_node.params import PlantOverrides
-from sim_node.scenario import Scenario, load_scenario
 
 VARIANTS = ("adaptive", "fixed")
 

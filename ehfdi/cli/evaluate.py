@@ -20,9 +20,9 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 
-from service.config_io import ConfigError
-from sim_node.evaluation import RunSpec, markdown_table, run_one, summarise
-from sim_node.scenario import load_scenario
+from dbc.config_io import ConfigError
+from ehfdi.evaluation import RunSpec, markdown_table, run_one, summarise
+from ehfdi.scenario import load_scenario
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
