@@ -1,20 +1,15 @@
-"""The ehfdi CAN contract: ``ehfdi.dbc``, its typed codec and AUTOSAR E2E profile 2.
+"""The contract layer: everything both nodes share, and nothing else.
 
-``from dbc.codec import Codec, Receiver, SensorData, ...``; ``from dbc.e2e import ...``.
+- ``ehfdi.dbc``: the CAN contract (messages, signals, value tables);
+- ``messages``: its messages and enumerations as typed records;
+- ``signals``: each signal's range and scaling, the fast paths' layouts;
+- ``codec``: :class:`~dbc.codec.Codec`, typed encode/decode of frames;
+- ``receiver``: :class:`~dbc.receiver.Receiver`, decode plus the E2E counter check and
+  reject counters;
+- ``e2e``: AUTOSAR E2E profile 2 (CRC, alive counter); ``secoc``: authenticated fault
+  injection;
+- the small base both nodes build on: ``config_io`` (YAML into frozen dataclasses with
+  checked units and ranges) and ``bus`` (python-can bus options and helpers).
+
+``sim_node`` and ``service`` import only this package, never each other.
 """
-
-from .codec import DBC_PATH, Codec, Receiver, Rejected, RejectReason, load_database
-from .e2e import DATA_IDS, CounterRx, CounterTx, E2EStatus
-
-__all__ = [
-    "DATA_IDS",
-    "DBC_PATH",
-    "Codec",
-    "CounterRx",
-    "CounterTx",
-    "E2EStatus",
-    "Receiver",
-    "RejectReason",
-    "Rejected",
-    "load_database",
-]

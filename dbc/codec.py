@@ -6,7 +6,8 @@
   protected messages the caller sets ``counter`` and the codec computes the profile-2 CRC
   with the data ID of that counter (:data:`dbc.e2e.DATA_IDS`).
 * :meth:`Codec.decode` is stateless and never raises; it returns a message or a
-  :class:`Rejected`. :class:`Receiver` adds the alive-counter check and reject counters.
+  :class:`Rejected`. :class:`dbc.receiver.Receiver` adds the alive-counter check and
+  reject counters.
 
 Scaling rules (identical to cantools for encoding):
 
@@ -31,59 +32,58 @@ Unused bits are ignored. ``Receiver`` adds COUNTER (and OTHER for known ids it d
 accept).
 """
 
-import math
-import operator
-import struct
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
-from enum import IntEnum
 from functools import lru_cache
 from pathlib import Path
-from types import MappingProxyType
-from typing import Final, NamedTuple, Self, TypeAlias, TypeVar
+from typing import Final, TypeAlias
 
 import cantools
 from cantools.database.can import Database, EncodeError
 from cantools.database.can import Message as DbcMessage
-from cantools.database.can import Signal as DbcSignal
 
-from .e2e import DATA_IDS, CounterRx, E2EStatus, crc8_autosar_profile2
+from .e2e import DATA_IDS, crc8_autosar_profile2
+from .messages import (
+    AccommodationState,
+    CommFault,
+    ControllerKind,
+    ControlWord,
+    Decoded,
+    DetectedClass,
+    FaultEstimate,
+    FaultInject,
+    FaultInjectAck,
+    FaultKind,
+    FaultReaction,
+    FaultStatus,
+    InjectAction,
+    InjectResult,
+    IsolatedFault,
+    Message,
+    NodeState,
+    NodeStatus,
+    Rejected,
+    RejectReason,
+    SensorData,
+    ServiceState,
+    ServiceStatus,
+    ValveCommand,
+)
+from .signals import (
+    FAST_LAYOUTS,
+    EncodeRangeError,
+    RawSignals,
+    RawValue,
+    SignalSpec,
+    check_fast_layout,
+    enum_table,
+    fast_count,
+    reject_count_values,
+    reject_counts_from_raw,
+    unsigned_field,
+)
 
-__all__ = [
-    "DBC_PATH",
-    "ENUM_SIGNALS",
-    "MESSAGE_NAMES",
-    "AccommodationState",
-    "Buffer",
-    "Codec",
-    "CommFault",
-    "ControlWord",
-    "ControllerKind",
-    "Decoded",
-    "DetectedClass",
-    "EncodeRangeError",
-    "FaultEstimate",
-    "FaultInject",
-    "FaultInjectAck",
-    "FaultKind",
-    "FaultReaction",
-    "FaultStatus",
-    "InjectAction",
-    "InjectResult",
-    "IsolatedFault",
-    "Message",
-    "NodeState",
-    "NodeStatus",
-    "Receiver",
-    "RejectCounts",
-    "RejectReason",
-    "Rejected",
-    "SensorData",
-    "ServiceState",
-    "ServiceStatus",
-    "ValveCommand",
-    "load_database",
-]
+__all__ = ["DBC_PATH", "Buffer", "Codec", "load_database"]
 
 DBC_PATH: Final = Path(__file__).with_name("ehfdi.dbc")
 """The contract's DBC file, next to this module."""
@@ -101,476 +101,6 @@ def load_database(path: str | Path | None = None) -> Database:
     return db
 
 
-class EncodeRangeError(ValueError):
-    """A value given to :meth:`Codec.encode` cannot be put on the wire.
-
-    Raised when a value is NaN or infinite, when its count ``round(value / scale)``
-    lies outside the DBC range of the signal, when an enumeration value is not in the
-    signal's VAL_ table, or when a counter is not 0..15. Also raised for a
-    ``FaultInject.magnitude`` that is None for a kind with a magnitude signal, or not
-    None for a kind without one.
-    """
-
-
-# --- enumerations (must equal the DBC's VAL_ tables, see ENUM_SIGNALS) -------------
-
-
-class NodeState(IntEnum):
-    """CiA 408-style device state of the valve node (SENSOR_DATA, NODE_STATUS)."""
-
-    NOT_READY = 0
-    INIT = 1
-    DISABLED = 2
-    HOLD = 3
-    ACTIVE = 4
-    FAULT_REACTION = 5
-    FAULT_HOLD = 6
-    FAULT_DISABLED = 7
-
-
-class ControlWord(IntEnum):
-    """State request of the service to the node (VALVE_CMD)."""
-
-    DISABLE = 0
-    HOLD = 1
-    ACTIVE = 2
-    RESET_FAULT = 3
-
-
-class FaultReaction(IntEnum):
-    """Fault reaction in force on the node (NODE_STATUS)."""
-
-    NONE = 0
-    COMMAND_TIMEOUT_CENTRE = 1
-    INVALID_COMMAND_CENTRE = 2
-
-
-class ServiceState(IntEnum):
-    """State of the supervisory service (SERVICE_STATUS)."""
-
-    INIT = 0
-    RUNNING = 1
-    SAFE_STATE = 2
-    STOPPING = 3
-
-
-class CommFault(IntEnum):
-    """Communication health seen by the service (SERVICE_STATUS)."""
-
-    OK = 0
-    DEGRADED = 1
-    TIMEOUT = 2
-
-
-class ControllerKind(IntEnum):
-    """Position controller in use by the service (SERVICE_STATUS.Controller)."""
-
-    ARC = 0
-    PID = 1
-    P = 2
-
-
-class DetectedClass(IntEnum):
-    """Class of the detected fault (FAULT_STATUS)."""
-
-    NONE = 0
-    LEAKAGE = 1
-    CONTAMINATION = 2
-    EXTERNAL_LEAKAGE = 3
-    SENSOR = 4
-    VALVE = 5
-    UNKNOWN = 6
-    COMMUNICATION = 7
-
-
-class IsolatedFault(IntEnum):
-    """Isolated fault (FAULT_STATUS, FAULT_ESTIMATE)."""
-
-    NONE = 0
-    INTERNAL_LEAKAGE = 1
-    CONTAMINATION_AIR = 2
-    CONTAMINATION_WATER = 3
-    EXTERNAL_LEAKAGE_1 = 4
-    EXTERNAL_LEAKAGE_2 = 5
-    P1_SENSOR_BIAS = 6
-    P2_SENSOR_BIAS = 7
-    POSITION_SENSOR_DRIFT = 8
-    P1_SENSOR_STUCK = 9
-    P2_SENSOR_STUCK = 10
-    POSITION_SENSOR_BIAS = 11
-    POSITION_SENSOR_STUCK = 12
-    VALVE_GAIN_LOSS = 13
-    UNKNOWN = 14
-
-
-class AccommodationState(IntEnum):
-    """Fault accommodation of the service (FAULT_STATUS.Accommodation)."""
-
-    OFF = 0
-    ACTIVE = 1
-    SAFE_STOP = 2
-
-
-class FaultKind(IntEnum):
-    """Injectable fault of the simulated node (FAULT_INJECT, FAULT_INJECT_ACK).
-
-    Bit ``k`` of ``FaultInjectAck.active_faults`` is kind ``k``.
-    """
-
-    INTERNAL_LEAKAGE = 1
-    BULK_MODULUS = 2
-    EXTERNAL_LEAKAGE_1 = 3
-    EXTERNAL_LEAKAGE_2 = 4
-    P1_BIAS = 5
-    P2_BIAS = 6
-    POSITION_DRIFT = 7
-    P1_STUCK = 8
-    P2_STUCK = 9
-    POSITION_BIAS = 10
-    POSITION_STUCK = 11
-    VALVE_GAIN = 12
-
-
-class InjectAction(IntEnum):
-    """What a FAULT_INJECT request asks for."""
-
-    INJECT = 0
-    CLEAR = 1
-    CLEAR_ALL = 2
-
-
-class InjectResult(IntEnum):
-    """Outcome of a fault injection request (FAULT_INJECT_ACK.Result)."""
-
-    ACCEPTED = 0
-    INJECTION_DISABLED = 1
-    UNKNOWN_KIND = 2
-    BAD_MAGNITUDE = 3
-    BAD_MAC = 4
-    STALE_FRESHNESS = 5
-    WRONG_SENDER = 6
-
-
-class RejectReason(IntEnum):
-    """Why a received frame was rejected (not a DBC table)."""
-
-    UNKNOWN_ID = 0
-    LENGTH = 1
-    CRC = 2
-    COUNTER = 3
-    RANGE = 4
-    OTHER = 5
-
-
-ENUM_SIGNALS: Final[Mapping[type[IntEnum], tuple[tuple[str, str], ...]]] = MappingProxyType(
-    {
-        NodeState: (("SENSOR_DATA", "NodeState"), ("NODE_STATUS", "State")),
-        ControlWord: (("VALVE_CMD", "ControlWord"),),
-        FaultReaction: (("NODE_STATUS", "FaultReaction"),),
-        ServiceState: (("SERVICE_STATUS", "State"),),
-        CommFault: (("SERVICE_STATUS", "CommFault"),),
-        ControllerKind: (("SERVICE_STATUS", "Controller"),),
-        DetectedClass: (("FAULT_STATUS", "DetectedClass"),),
-        IsolatedFault: (("FAULT_STATUS", "IsolatedFault"), ("FAULT_ESTIMATE", "IsolatedFault")),
-        AccommodationState: (("FAULT_STATUS", "Accommodation"),),
-        FaultKind: (("FAULT_INJECT", "FaultKind"), ("FAULT_INJECT_ACK", "FaultKind")),
-        InjectAction: (("FAULT_INJECT", "Action"), ("FAULT_INJECT_ACK", "Action")),
-        InjectResult: (("FAULT_INJECT_ACK", "Result"),),
-    }
-)
-"""Enumeration -> the (message, signal) pairs whose VAL_ table it mirrors."""
-
-
-# --- messages ----------------------------------------------------------------------
-
-
-class SensorData(NamedTuple):
-    """SENSOR_DATA (0x181, node -> service, every 1 ms), E2E protected.
-
-    ``position_m``: rod position x_L [m], 0 at mid-stroke, +-0.12, resolution 1 um.
-    ``p1_pa``/``p2_pa``: head/rod chamber gauge pressure [Pa], 0..10 MPa, resolution 1 kPa.
-    (A NamedTuple like ValveCommand, the two per-sample messages: as immutable as a
-    frozen dataclass and built several times faster.)
-    """
-
-    counter: int
-    node_state: NodeState
-    position_m: float
-    p1_pa: float
-    p2_pa: float
-
-
-class ValveCommand(NamedTuple):
-    """VALVE_CMD (0x201, service -> node, one per sensor frame), E2E protected.
-
-    ``sensor_counter``: counter of the SENSOR_DATA frame answered (lockstep pairing).
-    ``spool_setpoint``: normalised valve command u in [-1, 1] [1], resolution 2**-14;
-    positive opens P->A (chamber 1).
-    """
-
-    counter: int
-    sensor_counter: int
-    control_word: ControlWord
-    spool_setpoint: float
-
-
-@dataclass(frozen=True, slots=True)
-class RejectCounts:
-    """Rejected received frames by reason (full counts; on the wire modulo 256).
-
-    Mapping from :class:`RejectReason`: CRC -> crc, COUNTER -> counter, LENGTH ->
-    length, RANGE -> range, UNKNOWN_ID and OTHER -> other.
-    """
-
-    crc: int = 0
-    counter: int = 0
-    length: int = 0
-    range: int = 0
-    other: int = 0
-
-    @classmethod
-    def from_reasons(cls, counts: Mapping[RejectReason, int]) -> Self:
-        """Fold per-reason counts into the five wire counters (see class doc)."""
-        return cls(
-            crc=counts.get(RejectReason.CRC, 0),
-            counter=counts.get(RejectReason.COUNTER, 0),
-            length=counts.get(RejectReason.LENGTH, 0),
-            range=counts.get(RejectReason.RANGE, 0),
-            other=counts.get(RejectReason.UNKNOWN_ID, 0) + counts.get(RejectReason.OTHER, 0),
-        )
-
-
-@dataclass(frozen=True, slots=True)
-class NodeStatus:
-    """NODE_STATUS (0x701, node heartbeat, every 50 ms), E2E protected.
-
-    ``rejected``: the node's reject counters (decoded values are modulo 256).
-    """
-
-    counter: int
-    state: NodeState
-    fault_reaction: FaultReaction
-    injection_enabled: bool
-    lockstep: bool
-    rejected: RejectCounts
-
-
-@dataclass(frozen=True, slots=True)
-class ServiceStatus:
-    """SERVICE_STATUS (0x710, service heartbeat, every 50 ms), E2E protected."""
-
-    counter: int
-    state: ServiceState
-    comm_fault: CommFault
-    controller: ControllerKind
-    rejected: RejectCounts
-
-
-@dataclass(frozen=True, slots=True)
-class FaultStatus:
-    """FAULT_STATUS (0x090, service, every 100 ms and on change), E2E protected.
-
-    ``detection_time_s``: service time of the first alarm of the current fault [s],
-    0 when none; 0..4294967.295 s, resolution 1 ms.
-    """
-
-    counter: int
-    detected_class: DetectedClass
-    isolated_fault: IsolatedFault
-    accommodation: AccommodationState
-    alarm: bool
-    detection_time_s: float
-
-
-@dataclass(frozen=True, slots=True)
-class FaultEstimate:
-    """FAULT_ESTIMATE (0x290, service, every 100 ms), E2E protected.
-
-    ``size_estimate``: IEEE float32, in the unit of the isolated fault: m^3/(s*Pa) for
-    leakage coefficients, Pa for bulk modulus and pressure biases, m/s for position
-    drift, m for position bias, 1 for the valve gain factor.
-    """
-
-    counter: int
-    isolated_fault: IsolatedFault
-    size_estimate: float
-
-
-@dataclass(frozen=True, slots=True)
-class FaultInject:
-    """FAULT_INJECT (0x6E1, tool -> simulated node, event), SecOC-style, no E2E.
-
-    ``ramp_s``: 0 = step, else linear ramp time [s], 0..31.5, resolution 0.5 s.
-    ``magnitude``: value of the kind's multiplexed signal, in its unit (leakage
-    m^3/(s*Pa), bulk modulus Pa, pressure bias Pa, position drift m/s, position bias m,
-    valve gain 1); ``None`` exactly for kinds without one (P1_STUCK, P2_STUCK,
-    POSITION_STUCK). CLEAR requests still carry an in-range magnitude (the node ignores
-    it), see :meth:`Codec.magnitude_range`.
-    ``freshness``: 0..255; ``mac``: 24-bit truncated MAC over bytes 0..4.
-    """
-
-    kind: FaultKind
-    action: InjectAction
-    ramp_s: float
-    magnitude: float | None
-    freshness: int
-    mac: int
-
-
-@dataclass(frozen=True, slots=True)
-class FaultInjectAck:
-    """FAULT_INJECT_ACK (0x6E2, node -> tool, event), no E2E.
-
-    ``active_faults``: bit k set when fault kind k is active.
-    """
-
-    kind: FaultKind
-    action: InjectAction
-    result: InjectResult
-    freshness: int
-    active_faults: int
-
-
-Message: TypeAlias = (
-    SensorData
-    | ValveCommand
-    | NodeStatus
-    | ServiceStatus
-    | FaultStatus
-    | FaultEstimate
-    | FaultInject
-    | FaultInjectAck
-)
-"""Any message of the contract (what :meth:`Codec.encode` takes)."""
-
-Decoded: TypeAlias = Message
-"""A successfully decoded frame (what :meth:`Codec.decode` returns unless rejected)."""
-
-MESSAGE_NAMES: Final[Mapping[type[Message], str]] = MappingProxyType(
-    {
-        SensorData: "SENSOR_DATA",
-        ValveCommand: "VALVE_CMD",
-        NodeStatus: "NODE_STATUS",
-        ServiceStatus: "SERVICE_STATUS",
-        FaultStatus: "FAULT_STATUS",
-        FaultEstimate: "FAULT_ESTIMATE",
-        FaultInject: "FAULT_INJECT",
-        FaultInjectAck: "FAULT_INJECT_ACK",
-    }
-)
-"""Dataclass -> DBC message name."""
-
-
-@dataclass(frozen=True, slots=True)
-class Rejected:
-    """A received frame that was not accepted; ``detail`` is for logs only."""
-
-    reason: RejectReason
-    arbitration_id: int
-    detail: str
-
-
-# --- per-signal limits and scaling -------------------------------------------------
-
-_F32: Final = struct.Struct("<f")
-RawValue: TypeAlias = int | float
-RawSignals: TypeAlias = Mapping[str, RawValue]
-
-
-def _reciprocal(scale: float) -> float | None:
-    """Return 1/scale when it is an integer (decimal or binary fractional scales)."""
-    if scale >= 1:
-        return None
-    inverse = round(1 / scale)
-    return float(inverse) if inverse and abs(inverse * scale - 1) < 1e-12 else None
-
-
-def _count_limits(signal: DbcSignal) -> tuple[int, int]:
-    """Return the DBC range of an integer signal in counts, clipped to its bit width."""
-    bits_lo = -(1 << (signal.length - 1)) if signal.is_signed else 0
-    bits_hi = (1 << (signal.length - 1)) - 1 if signal.is_signed else (1 << signal.length) - 1
-    lo = bits_lo if signal.minimum is None else math.ceil(signal.minimum / signal.scale - 1e-6)
-    hi = bits_hi if signal.maximum is None else math.floor(signal.maximum / signal.scale + 1e-6)
-    return max(lo, bits_lo), min(hi, bits_hi)
-
-
-@dataclass(frozen=True, slots=True)
-class _Sig:
-    """Range and scaling of one DBC signal (offsets are 0 throughout the contract)."""
-
-    qualname: str
-    lo: RawValue
-    hi: RawValue
-    scale: float
-    reciprocal: float | None
-    is_float: bool
-    choices: frozenset[int] | None
-
-    @classmethod
-    def of(cls, message: str, signal: DbcSignal) -> Self:
-        """Build the limits of ``signal`` of ``message`` from the DBC."""
-        if signal.offset != 0:
-            raise ValueError(f"{message}.{signal.name}: offsets are not supported")
-        choices = frozenset(int(k) for k in signal.choices) if signal.choices else None
-        lo: RawValue
-        hi: RawValue
-        if signal.is_float:
-            lo = -math.inf if signal.minimum is None else signal.minimum
-            hi = math.inf if signal.maximum is None else signal.maximum
-        else:
-            lo, hi = _count_limits(signal)
-        return cls(
-            f"{message}.{signal.name}", lo, hi, signal.scale, _reciprocal(signal.scale),
-            signal.is_float, choices,
-        )
-
-    def error(self, value: object) -> EncodeRangeError:
-        """Return the EncodeRangeError for ``value`` of this signal."""
-        allowed = f" (VAL_ {sorted(self.choices)})" if self.choices else ""
-        lo, hi = self.physical(self.lo), self.physical(self.hi)
-        return EncodeRangeError(f"{self.qualname}={value!r} outside [{lo}, {hi}]{allowed}")
-
-    def to_raw(self, value: float) -> RawValue:
-        """Return the wire count of physical ``value`` or raise EncodeRangeError."""
-        if self.is_float:
-            return self._float_raw(value)
-        if self.scale == 1 and isinstance(value, int):
-            count = operator.index(value)
-        else:
-            quotient = value / self.scale
-            if not self.lo - 0.5 <= quotient <= self.hi + 0.5:
-                raise self.error(value)
-            count = round(quotient)
-        if not self.lo <= count <= self.hi or (
-            self.choices is not None and count not in self.choices
-        ):
-            raise self.error(value)
-        return count
-
-    def _float_raw(self, value: float) -> float:
-        """Check a float32 signal value (also after rounding to float32)."""
-        if not self.lo <= value <= self.hi:
-            raise self.error(value)
-        single: float = _F32.unpack(_F32.pack(value))[0]
-        if not self.lo <= single <= self.hi:
-            raise self.error(value)
-        return single
-
-    def check_raw(self, raw: RawValue) -> bool:
-        """True when a decoded wire value is inside the DBC range (and VAL_ table)."""
-        if not self.lo <= raw <= self.hi:
-            return False
-        return self.choices is None or raw in self.choices
-
-    def physical(self, raw: RawValue) -> float:
-        """Return the physical value of wire value ``raw`` (see module doc: no noise)."""
-        if self.reciprocal is not None:
-            return raw / self.reciprocal
-        return float(raw * self.scale)
-
-
-_E = TypeVar("_E", bound=IntEnum)
-
 # --- the codec ---------------------------------------------------------------------
 
 _Decoder: TypeAlias = Callable[[int, Buffer], Decoded | Rejected]
@@ -584,43 +114,6 @@ class _Entry:
     name: str
     length: int
     decode: _Decoder
-
-
-# Fast-path layouts: (signal, start bit, length, signed, scale); checked against the DBC.
-_FAST_LAYOUTS: Final = {
-    "SENSOR_DATA": (
-        ("Crc", 0, 8, False, 1), ("Counter", 8, 4, False, 1), ("NodeState", 12, 4, False, 1),
-        ("Position", 16, 20, True, 1e-06), ("P1", 36, 14, False, 1000),
-        ("P2", 50, 14, False, 1000),
-    ),
-    "VALVE_CMD": (
-        ("Crc", 0, 8, False, 1), ("Counter", 8, 4, False, 1), ("SensorCounter", 12, 4, False, 1),
-        ("ControlWord", 16, 4, False, 1), ("SpoolSetpoint", 24, 16, True, 2**-14),
-    ),
-}
-
-
-def _check_fast_layout(message: DbcMessage) -> None:
-    """Raise ValueError if the DBC layout differs from what the fast path assumes."""
-    layout = tuple(
-        (s.name, s.start, s.length, s.is_signed, s.scale)
-        for s in sorted(message.signals, key=lambda s: s.start)
-    )
-    expected = _FAST_LAYOUTS[message.name]
-    if layout != expected or any(s.byte_order != "little_endian" for s in message.signals):
-        raise ValueError(f"{message.name}: DBC layout {layout} != fast path {expected}")
-
-
-def _enum_table(enum: type[_E], sig: _Sig) -> tuple[_E | None, ...]:
-    """Return raw 0..15 -> enum member, None where the DBC rejects the raw value."""
-    return tuple(enum(raw) if sig.check_raw(raw) else None for raw in range(16))
-
-
-def _unsigned(name: str, value: int, bits: int) -> int:
-    """Return ``value`` if it fits in ``bits`` unsigned bits, else raise EncodeRangeError."""
-    if not 0 <= value < 1 << bits:
-        raise EncodeRangeError(f"{name}={value!r} outside [0, {(1 << bits) - 1}]")
-    return value
 
 
 class Codec:
@@ -643,7 +136,7 @@ class Codec:
             dbc_text = DBC_PATH.read_text() if database is None else database.as_dbc_string()
         self._dbc_text = dbc_text
         self._sigs = {
-            (m.name, s.name): _Sig.of(m.name, s) for m in self._db.messages for s in m.signals
+            (m.name, s.name): SignalSpec.of(m.name, s) for m in self._db.messages for s in m.signals
         }
         self._e2e = {m.name for m in self._db.messages if m.name in DATA_IDS}
         self._magnitude = self._magnitude_signals()
@@ -718,12 +211,12 @@ class Codec:
             return "NODE_STATUS", msg.counter, {
                 "State": msg.state, "FaultReaction": msg.fault_reaction,
                 "InjectionEnabled": int(msg.injection_enabled), "Lockstep": int(msg.lockstep),
-                **_rejected_values(msg.rejected),
+                **reject_count_values(msg.rejected),
             }
         if isinstance(msg, ServiceStatus):
             return "SERVICE_STATUS", msg.counter, {
                 "State": msg.state, "CommFault": msg.comm_fault,
-                "Controller": msg.controller, **_rejected_values(msg.rejected),
+                "Controller": msg.controller, **reject_count_values(msg.rejected),
             }
         if isinstance(msg, FaultStatus):
             return "FAULT_STATUS", msg.counter, {
@@ -861,13 +354,13 @@ class Codec:
     def _build_node_status(self, r: RawSignals) -> NodeStatus:
         return NodeStatus(
             int(r["Counter"]), NodeState(int(r["State"])), FaultReaction(int(r["FaultReaction"])),
-            bool(r["InjectionEnabled"]), bool(r["Lockstep"]), _rejected_counts(r),
+            bool(r["InjectionEnabled"]), bool(r["Lockstep"]), reject_counts_from_raw(r),
         )
 
     def _build_service_status(self, r: RawSignals) -> ServiceStatus:
         return ServiceStatus(
             int(r["Counter"]), ServiceState(int(r["State"])), CommFault(int(r["CommFault"])),
-            ControllerKind(int(r["Controller"])), _rejected_counts(r),
+            ControllerKind(int(r["Controller"])), reject_counts_from_raw(r),
         )
 
     def _build_fault_status(self, r: RawSignals) -> FaultStatus:
@@ -910,8 +403,8 @@ class Codec:
 
     def _init_fast_paths(self) -> None:
         """Check the two fast-path layouts against the DBC and cache their limits."""
-        for name in _FAST_LAYOUTS:
-            _check_fast_layout(self._db.get_message_by_name(name))
+        for name in FAST_LAYOUTS:
+            check_fast_layout(self._db.get_message_by_name(name))
         s = self._sigs
         self._sensor_id = self.frame_id("SENSOR_DATA")
         self._command_id = self.frame_id("VALVE_CMD")
@@ -921,8 +414,8 @@ class Codec:
         self._p1 = s["SENSOR_DATA", "P1"]
         self._p2 = s["SENSOR_DATA", "P2"]
         self._spool = s["VALVE_CMD", "SpoolSetpoint"]
-        self._states = _enum_table(NodeState, s["SENSOR_DATA", "NodeState"])
-        self._words = _enum_table(ControlWord, s["VALVE_CMD", "ControlWord"])
+        self._states = enum_table(NodeState, s["SENSOR_DATA", "NodeState"])
+        self._words = enum_table(ControlWord, s["VALVE_CMD", "ControlWord"])
         pos_div, spool_div = self._pos.reciprocal, self._spool.reciprocal
         if pos_div is None or spool_div is None or self._p1.lo != 0 or self._p2.lo != 0:
             raise ValueError("SENSOR_DATA/VALVE_CMD scaling or range unfit for the fast path")
@@ -935,13 +428,13 @@ class Codec:
 
     def _encode_sensor(self, m: SensorData) -> bytes:
         """SENSOR_DATA by bit arithmetic: byte-identical to cantools + profile-2 CRC."""
-        counter = _unsigned("SENSOR_DATA.Counter", m.counter, 4)
+        counter = unsigned_field("SENSOR_DATA.Counter", m.counter, 4)
         state = m.node_state
         if not 0 <= state < 16 or self._states[state] is None:
             raise self._sigs["SENSOR_DATA", "NodeState"].error(state)
-        pos = _fast_count(self._pos, m.position_m)
-        p1 = _fast_count(self._p1, m.p1_pa)
-        p2 = _fast_count(self._p2, m.p2_pa)
+        pos = fast_count(self._pos, m.position_m)
+        p1 = fast_count(self._p1, m.p1_pa)
+        p2 = fast_count(self._p2, m.p2_pa)
         v = counter << 8 | state << 12 | (pos & 0xFFFFF) << 16 | p1 << 36 | p2 << 50
         crc = crc8_autosar_profile2(v.to_bytes(8, "little"), self._ids_sensor[counter])
         return (v | crc).to_bytes(8, "little")
@@ -964,12 +457,12 @@ class Codec:
 
     def _encode_command(self, m: ValveCommand) -> bytes:
         """VALVE_CMD by bit arithmetic: byte-identical to cantools + profile-2 CRC."""
-        counter = _unsigned("VALVE_CMD.Counter", m.counter, 4)
-        sensor_counter = _unsigned("VALVE_CMD.SensorCounter", m.sensor_counter, 4)
+        counter = unsigned_field("VALVE_CMD.Counter", m.counter, 4)
+        sensor_counter = unsigned_field("VALVE_CMD.SensorCounter", m.sensor_counter, 4)
         word = m.control_word
         if not 0 <= word < 16 or self._words[word] is None:
             raise self._sigs["VALVE_CMD", "ControlWord"].error(word)
-        spool = _fast_count(self._spool, m.spool_setpoint)
+        spool = fast_count(self._spool, m.spool_setpoint)
         v = counter << 8 | sensor_counter << 12 | word << 16 | (spool & 0xFFFF) << 24
         crc = crc8_autosar_profile2(v.to_bytes(5, "little"), self._ids_command[counter])
         return (v | crc).to_bytes(5, "little")
@@ -986,139 +479,3 @@ class Codec:
             detail = f"VALVE_CMD: control_word={data[2] & 0x0F} spool={spool} counts"
             return Rejected(RejectReason.RANGE, arbitration_id, detail)
         return ValveCommand(counter, data[1] >> 4, word, spool / spool_div)
-
-
-def _fast_count(sig: _Sig, value: float) -> int:
-    """``round(value / scale)`` checked against the signal's count range."""
-    quotient = value / sig.scale
-    if not sig.lo - 0.5 <= quotient <= sig.hi + 0.5:
-        raise sig.error(value)
-    count = round(quotient)
-    if not sig.lo <= count <= sig.hi:
-        raise sig.error(value)
-    return count
-
-
-_REJECT_SIGNALS: Final = (
-    ("RejectedCrc", "crc"), ("RejectedCounter", "counter"), ("RejectedLength", "length"),
-    ("RejectedRange", "range"), ("RejectedOther", "other"),
-)
-
-
-def _rejected_values(counts: RejectCounts) -> dict[str, float]:
-    """Reject counters for the wire: modulo 256; negative counts raise EncodeRangeError."""
-    values: dict[str, float] = {}
-    for signal, field in _REJECT_SIGNALS:
-        count = operator.index(getattr(counts, field))
-        if count < 0:
-            raise EncodeRangeError(f"RejectCounts.{field}={count} is negative")
-        values[signal] = count % 256
-    return values
-
-
-def _rejected_counts(r: RawSignals) -> RejectCounts:
-    """RejectCounts from decoded raw values (each modulo 256)."""
-    return RejectCounts(**{field: int(r[signal]) for signal, field in _REJECT_SIGNALS})
-
-
-# --- receiver ----------------------------------------------------------------------
-
-
-class Receiver:
-    """Stateless decode plus a per-message alive-counter check and reject counters.
-
-    ``accept``: names of the messages this node consumes. Frames of other messages of
-    the DBC are rejected as OTHER ("not accepted"); ids not in the DBC as UNKNOWN_ID.
-    Accepted E2E frames whose counter check (:class:`dbc.e2e.CounterRx`) says REPEATED
-    or WRONG_SEQUENCE are rejected as COUNTER. :attr:`counts` folds the reasons into
-    the wire counters (UNKNOWN_ID and OTHER both into ``other``). Call :meth:`reset`
-    for a message when its reception timeout expires.
-    """
-
-    def __init__(self, codec: Codec, accept: Iterable[str], max_delta: int = 3) -> None:
-        """Receive the messages named in ``accept`` (KeyError for a name not in the DBC)."""
-        self._codec = codec
-        names = set(accept)
-        self._accept = frozenset(codec.frame_id(name) for name in names)
-        self._rx = {
-            codec.frame_id(name): CounterRx(max_delta) for name in names if codec.is_e2e(name)
-        }
-        self._status: dict[int, E2EStatus] = {}
-        self._counts = dict.fromkeys(RejectReason, 0)
-        self._foreign = frozenset(
-            m.frame_id for m in codec.database.messages if m.frame_id not in self._accept
-        )
-
-    def is_foreign(self, arbitration_id: int, *, is_extended: bool = False,
-                   is_error: bool = False) -> bool:
-        """True for a data frame of another message of the contract (another node's
-        traffic): a caller may skip it without counting it as a rejection."""
-        return not (is_error or is_extended) and arbitration_id in self._foreign
-
-    @property
-    def counts(self) -> RejectCounts:
-        """Rejections so far, folded into the wire counters (full counts)."""
-        return RejectCounts.from_reasons(self._counts)
-
-    @property
-    def reason_counts(self) -> Mapping[RejectReason, int]:
-        """Rejections so far by reason (a copy)."""
-        return dict(self._counts)
-
-    def status(self, name: str) -> E2EStatus | None:
-        """Counter status of the last CRC- and range-valid frame of ``name`` (None: none yet)."""
-        return self._status.get(self._codec.frame_id(name))
-
-    def status_of(self, frame_id: int) -> E2EStatus | None:
-        """:meth:`status` by frame id (per frame: no name lookup)."""
-        return self._status.get(frame_id)
-
-    def reset(self, name: str | None = None) -> None:
-        """Resynchronise the counter check of ``name`` (all messages if None): after a timeout."""
-        ids = list(self._rx) if name is None else [self._codec.frame_id(name)]
-        for frame_id in ids:
-            if frame_id in self._rx:
-                self._rx[frame_id].reset()
-                self._status.pop(frame_id, None)
-
-    def receive(
-        self,
-        arbitration_id: int,
-        data: Buffer,
-        *,
-        is_extended: bool = False,
-        is_remote: bool = False,
-        is_error: bool = False,
-    ) -> Decoded | Rejected:
-        """Decode, check the counter and count rejections; never raises."""
-        try:
-            result = self._receive(arbitration_id, data, is_extended, is_remote, is_error)
-        except Exception as exc:  # receive must never raise
-            result = Rejected(RejectReason.OTHER, arbitration_id, f"{type(exc).__name__}: {exc}")
-        if isinstance(result, Rejected):
-            self._counts[result.reason] += 1
-        return result
-
-    def _receive(
-        self, arbitration_id: int, data: Buffer, is_extended: bool, is_remote: bool,
-        is_error: bool,
-    ) -> Decoded | Rejected:
-        if arbitration_id not in self._accept and not (is_extended or is_error):
-            name = self._codec.message_name(arbitration_id)
-            if name is not None:
-                return Rejected(RejectReason.OTHER, arbitration_id, f"{name} not accepted")
-        result = self._codec.decode(
-            arbitration_id, data, is_extended=is_extended, is_remote=is_remote,
-            is_error=is_error,
-        )
-        rx = None if result.__class__ is Rejected else self._rx.get(arbitration_id)
-        if rx is None:
-            return result
-        last, counter = rx.last, data[1] & 0x0F
-        status = rx.check(counter)
-        self._status[arbitration_id] = status
-        if status.accepted:
-            return result
-        name = self._codec.message_name(arbitration_id)
-        detail = f"{name}: {status.name} counter {counter} after {last}"
-        return Rejected(RejectReason.COUNTER, arbitration_id, detail)

@@ -8,8 +8,8 @@ an explicit ``kind`` with ``magnitude`` and ``ramp_s``.
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from dbc.codec import FaultKind
 from dbc.config_io import ConfigError, bounded, from_mapping, load_yaml, repo_config_dir
+from dbc.messages import FaultKind
 from service.trajectory import TrajectoryConfig
 from sim_node.faults import CatalogueEntry, FaultSpec, ScheduledFault, load_catalogue
 from sim_node.params import PlantOverrides

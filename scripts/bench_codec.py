@@ -15,30 +15,51 @@ import statistics
 import sys
 import timeit
 from collections.abc import Callable
-from pathlib import Path
 
 from cantools.autosar.end_to_end import compute_profile2_crc
 
-try:
-    from dbc import codec as c
-    from dbc.e2e import crc8_autosar_profile2
-except ModuleNotFoundError:  # a checkout without `pip install -e .`
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from dbc import codec as c
-    from dbc.e2e import crc8_autosar_profile2
+from dbc.codec import Codec
+from dbc.e2e import crc8_autosar_profile2
+from dbc.messages import (
+    MESSAGE_NAMES,
+    AccommodationState,
+    CommFault,
+    ControllerKind,
+    ControlWord,
+    DetectedClass,
+    FaultEstimate,
+    FaultInject,
+    FaultInjectAck,
+    FaultKind,
+    FaultReaction,
+    FaultStatus,
+    InjectAction,
+    InjectResult,
+    IsolatedFault,
+    Message,
+    NodeState,
+    NodeStatus,
+    RejectCounts,
+    Rejected,
+    SensorData,
+    ServiceState,
+    ServiceStatus,
+    ValveCommand,
+)
+from dbc.receiver import Receiver
 
-SAMPLES: tuple[c.Message, ...] = (
-    c.SensorData(0, c.NodeState.ACTIVE, 0.012345, 3.5e6, 1.2e6),
-    c.ValveCommand(0, 0, c.ControlWord.ACTIVE, -0.25),
-    c.NodeStatus(0, c.NodeState.ACTIVE, c.FaultReaction.NONE, True, True, c.RejectCounts(1)),
-    c.ServiceStatus(0, c.ServiceState.RUNNING, c.CommFault.OK, c.ControllerKind.ARC,
-                    c.RejectCounts()),
-    c.FaultStatus(0, c.DetectedClass.LEAKAGE, c.IsolatedFault.INTERNAL_LEAKAGE,
-                  c.AccommodationState.ACTIVE, True, 12.345),
-    c.FaultEstimate(0, c.IsolatedFault.INTERNAL_LEAKAGE, 2.5e-13),
-    c.FaultInject(c.FaultKind.INTERNAL_LEAKAGE, c.InjectAction.INJECT, 2.0, 3e-13, 1, 0),
-    c.FaultInjectAck(c.FaultKind.INTERNAL_LEAKAGE, c.InjectAction.INJECT,
-                     c.InjectResult.ACCEPTED, 1, 2),
+SAMPLES: tuple[Message, ...] = (
+    SensorData(0, NodeState.ACTIVE, 0.012345, 3.5e6, 1.2e6),
+    ValveCommand(0, 0, ControlWord.ACTIVE, -0.25),
+    NodeStatus(0, NodeState.ACTIVE, FaultReaction.NONE, True, True, RejectCounts(1)),
+    ServiceStatus(0, ServiceState.RUNNING, CommFault.OK, ControllerKind.ARC,
+                    RejectCounts()),
+    FaultStatus(0, DetectedClass.LEAKAGE, IsolatedFault.INTERNAL_LEAKAGE,
+                  AccommodationState.ACTIVE, True, 12.345),
+    FaultEstimate(0, IsolatedFault.INTERNAL_LEAKAGE, 2.5e-13),
+    FaultInject(FaultKind.INTERNAL_LEAKAGE, InjectAction.INJECT, 2.0, 3e-13, 1, 0),
+    FaultInjectAck(FaultKind.INTERNAL_LEAKAGE, InjectAction.INJECT,
+                     InjectResult.ACCEPTED, 1, 2),
 )
 
 
@@ -50,21 +71,21 @@ def median_us(func: Callable[[], object], repeat: int) -> float:
     return statistics.median(runs) / number * 1e6
 
 
-def frames_of(codec: c.Codec, msg: c.Message) -> list[tuple[int, bytes]]:
+def frames_of(codec: Codec, msg: Message) -> list[tuple[int, bytes]]:
     """16 frames of ``msg`` with consecutive counters (one frame if it has none)."""
     if not hasattr(msg, "counter"):
         return [codec.encode(msg)]
-    if isinstance(msg, c.SensorData | c.ValveCommand):  # NamedTuples
+    if isinstance(msg, SensorData | ValveCommand):  # NamedTuples
         return [codec.encode(msg._replace(counter=k)) for k in range(16)]
     return [codec.encode(dataclasses.replace(msg, counter=k)) for k in range(16)]  # type: ignore[arg-type]
 
 
-def bench_message(codec: c.Codec, msg: c.Message, repeat: int) -> dict[str, float]:
+def bench_message(codec: Codec, msg: Message, repeat: int) -> dict[str, float]:
     """Encode/decode/receive medians [us] of one message."""
-    name = c.MESSAGE_NAMES[type(msg)]
+    name = MESSAGE_NAMES[type(msg)]
     arbitration_id, data = codec.encode(msg)
-    assert not isinstance(codec.decode(arbitration_id, data), c.Rejected)
-    receiver = c.Receiver(codec, {name})
+    assert not isinstance(codec.decode(arbitration_id, data), Rejected)
+    receiver = Receiver(codec, {name})
     frames = itertools.cycle(frames_of(codec, msg))
 
     def receive() -> object:
@@ -76,11 +97,11 @@ def bench_message(codec: c.Codec, msg: c.Message, repeat: int) -> dict[str, floa
         "decode": median_us(lambda: codec.decode(arbitration_id, data), repeat),
         "receive": median_us(receive, repeat),
     }
-    assert receiver.counts == c.RejectCounts(), receiver.counts
+    assert receiver.counts == RejectCounts(), receiver.counts
     return result
 
 
-def bench_reference(codec: c.Codec, repeat: int) -> dict[str, float]:
+def bench_reference(codec: Codec, repeat: int) -> dict[str, float]:
     """CRC (ours vs cantools) and cantools' own SENSOR_DATA encode/decode [us]."""
     _, data = codec.encode(SAMPLES[0])
     message = codec.database.get_message_by_name("SENSOR_DATA")
@@ -101,8 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="ehfdi codec micro-benchmark")
     parser.add_argument("--repeat", type=int, default=7, help="timeit repeats (median)")
     args = parser.parse_args(argv)
-    codec = c.Codec()
-    results = {c.MESSAGE_NAMES[type(m)]: bench_message(codec, m, args.repeat) for m in SAMPLES}
+    codec = Codec()
+    results = {MESSAGE_NAMES[type(m)]: bench_message(codec, m, args.repeat) for m in SAMPLES}
     reference = bench_reference(codec, args.repeat)
     print(f"{'message':18} {'encode us':>10} {'decode us':>10} {'receive us':>11}")
     for name, r in results.items():

@@ -60,12 +60,8 @@ from typing import Literal
 import can
 import numpy as np
 
-try:
-    from dbc.codec import Codec, ControlWord, NodeState, SensorData, ValveCommand
-except ModuleNotFoundError:  # a checkout without `pip install -e .`
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from dbc.codec import Codec, ControlWord, NodeState, SensorData, ValveCommand
-
+from dbc.codec import Codec
+from dbc.messages import ControlWord, NodeState, SensorData, ValveCommand
 from ehfdi.cli.demo import run_scenario
 from ehfdi.scenario import Scenario, load_scenario
 from service.config import ServiceConfig, load_service_config

@@ -19,11 +19,7 @@ from pathlib import Path
 
 from cantools.database.can import Database
 
-try:
-    from dbc.codec import DBC_PATH, load_database
-except ModuleNotFoundError:  # a checkout without `pip install -e .`
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from dbc.codec import DBC_PATH, load_database
+from dbc.codec import DBC_PATH, load_database
 
 
 @dataclass(frozen=True, slots=True)

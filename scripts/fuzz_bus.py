@@ -34,8 +34,8 @@ import random
 import sys
 import time
 
-from dbc.codec import (
-    Codec,
+from dbc.codec import Codec
+from dbc.messages import (
     ControlWord,
     FaultReaction,
     NodeState,
@@ -44,9 +44,9 @@ from dbc.codec import (
     SensorData,
     ValveCommand,
 )
+from ehfdi import frame_loop
 from ehfdi.scenario import load_scenario
 from service.node import Frame, ServiceNode
-from ehfdi import frame_loop
 from sim_node.node import SimNode
 
 CODEC = Codec()

@@ -46,9 +46,10 @@ import math
 from collections import deque
 from typing import NamedTuple
 
-from dbc.codec import (
+from dbc.codec import Codec
+from dbc.e2e import BEHIND, CounterTx, E2EStatus
+from dbc.messages import (
     AccommodationState,
-    Codec,
     CommFault,
     ControllerKind,
     ControlWord,
@@ -58,7 +59,6 @@ from dbc.codec import (
     IsolatedFault,
     NodeState,
     NodeStatus,
-    Receiver,
     RejectCounts,
     Rejected,
     RejectReason,
@@ -67,7 +67,7 @@ from dbc.codec import (
     ServiceStatus,
     ValveCommand,
 )
-from dbc.e2e import BEHIND, CounterTx, E2EStatus
+from dbc.receiver import Receiver
 from service.config import ServiceConfig
 from service.fdi.monitor import FdiStatus
 from service.pipeline import Measurement, Pipeline, StepResult

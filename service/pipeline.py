@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dbc.codec import IsolatedFault
+from dbc.messages import IsolatedFault
 from service.arc import ArcController
 from service.config import ServiceConfig
 from service.fdi.monitor import FaultMonitor, FdiStatus

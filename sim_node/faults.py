@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dbc.codec import FaultKind, IsolatedFault
 from dbc.config_io import ConfigError, bounded, from_mapping, load_yaml, repo_config_dir
+from dbc.messages import FaultKind, IsolatedFault
 from sim_node import params as P
 
 #: Kinds that replace a plant parameter, and the slot they replace.

@@ -18,8 +18,9 @@ import math
 import time
 from collections.abc import Callable
 
-from dbc.codec import (
-    Codec,
+from dbc.codec import Codec
+from dbc.e2e import CounterTx
+from dbc.messages import (
     ControlWord,
     FaultInject,
     FaultInjectAck,
@@ -29,12 +30,11 @@ from dbc.codec import (
     InjectResult,
     NodeState,
     NodeStatus,
-    Receiver,
     Rejected,
     SensorData,
     ValveCommand,
 )
-from dbc.e2e import CounterTx
+from dbc.receiver import Receiver
 from dbc.secoc import FreshnessCheck, load_key, mac24
 from sim_node.config import NodeConfig
 from sim_node.faults import FaultSpec, check_magnitude

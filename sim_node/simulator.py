@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dbc.codec import FaultKind
+from dbc.messages import FaultKind
 from sim_node import params as P
 from sim_node.faults import FaultSpec, FaultState, ScheduledFault, SensorEffects, pending_events
 from sim_node.params import PlantConfig

@@ -57,7 +57,7 @@ def test_accommodation_restores_tracking(cfg: ServiceConfig, fault: str, reducti
 
 
 def test_leakage_beyond_the_tolerable_size_stops_and_holds(cfg: ServiceConfig) -> None:
-    from dbc.codec import FaultKind, IsolatedFault
+    from dbc.messages import FaultKind, IsolatedFault
     from service.pipeline import Measurement, Pipeline
     from sim_node.faults import FaultSpec, ScheduledFault
     from sim_node.params import load_plant

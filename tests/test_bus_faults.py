@@ -12,7 +12,8 @@ import can
 import numpy as np
 import pytest
 
-from dbc.codec import Codec, CommFault, ControlWord, NodeState, SensorData, ServiceState, ValveCommand
+from dbc.codec import Codec
+from dbc.messages import CommFault, ControlWord, NodeState, SensorData, ServiceState, ValveCommand
 from ehfdi.frame_loop import LoopResult, outage, random_delay, random_loss, run_frame_loop
 from ehfdi.scenario import load_scenario
 from service.config import load_service_config

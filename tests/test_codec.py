@@ -11,17 +11,16 @@ from cantools.autosar.end_to_end import compute_profile2_crc
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from dbc.codec import (
-    DBC_PATH,
+from dbc.codec import DBC_PATH, Codec, load_database
+from dbc.e2e import DATA_IDS, E2E_FRAME_IDS, E2EStatus, crc8_autosar_profile2
+from dbc.messages import (
     ENUM_SIGNALS,
     MESSAGE_NAMES,
     AccommodationState,
-    Codec,
     CommFault,
     ControllerKind,
     ControlWord,
     DetectedClass,
-    EncodeRangeError,
     FaultEstimate,
     FaultInject,
     FaultInjectAck,
@@ -34,7 +33,6 @@ from dbc.codec import (
     Message,
     NodeState,
     NodeStatus,
-    Receiver,
     RejectCounts,
     Rejected,
     RejectReason,
@@ -42,9 +40,9 @@ from dbc.codec import (
     ServiceState,
     ServiceStatus,
     ValveCommand,
-    load_database,
 )
-from dbc.e2e import DATA_IDS, E2E_FRAME_IDS, E2EStatus, crc8_autosar_profile2
+from dbc.receiver import Receiver
+from dbc.signals import EncodeRangeError
 
 CODEC = Codec()
 DB = CODEC.database

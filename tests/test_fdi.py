@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from dbc.codec import IsolatedFault
+from dbc.messages import IsolatedFault
 from ehfdi.evaluation import RunSpec, run_one
 from service.config import ServiceConfig, load_service_config
 from service.fdi import bls

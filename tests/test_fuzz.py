@@ -9,19 +9,19 @@ from pathlib import Path
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from dbc.codec import (
-    Codec,
+from dbc.codec import Codec
+from dbc.e2e import DATA_IDS, crc8_autosar_profile2
+from dbc.messages import (
     ControlWord,
     FaultReaction,
     NodeState,
     NodeStatus,
-    Receiver,
     RejectCounts,
     Rejected,
     SensorData,
     ValveCommand,
 )
-from dbc.e2e import DATA_IDS, crc8_autosar_profile2
+from dbc.receiver import Receiver
 from service.config import load_service_config
 from service.node import ServiceNode
 from service.pipeline import Pipeline

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 from conftest import node_running
 
-from dbc.codec import Codec, FaultInject, FaultInjectAck, FaultKind, InjectAction, InjectResult
+from dbc.codec import Codec
+from dbc.messages import FaultInject, FaultInjectAck, FaultKind, InjectAction, InjectResult
 from dbc.secoc import FRESHNESS_UNIT_S, InjectKeyError, freshness_value, load_key, mac24
 from ehfdi.cli.main import main as ehfdi
 from sim_node.config import NodeConfig

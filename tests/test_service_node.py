@@ -11,8 +11,9 @@ import uuid
 import can
 import pytest
 
-from dbc.codec import (
-    Codec,
+from dbc.codec import Codec
+from dbc.e2e import DATA_IDS, CounterTx, crc8_autosar_profile2
+from dbc.messages import (
     CommFault,
     ControllerKind,
     ControlWord,
@@ -25,7 +26,6 @@ from dbc.codec import (
     ServiceStatus,
     ValveCommand,
 )
-from dbc.e2e import DATA_IDS, CounterTx, crc8_autosar_profile2
 from ehfdi.cli.main import main as ehfdi
 from service.config import ServiceConfig, load_service_config
 from service.node import ServiceNode, safe_command
@@ -490,7 +490,7 @@ def test_ehfdi_service_bad_config_exits_2(tmp_path, capsys) -> None:
 
 def test_fault_status_is_sent_periodically_and_on_change() -> None:
     """A P1 bias appears at 0.6 s: FAULT_STATUS says so at once, and keeps saying it."""
-    from dbc.codec import FaultEstimate, FaultKind, FaultStatus, IsolatedFault
+    from dbc.messages import FaultEstimate, FaultKind, FaultStatus, IsolatedFault
     from sim_node.faults import FaultSpec, ScheduledFault
     from sim_node.params import load_plant
 

@@ -8,8 +8,9 @@ import can
 import pytest
 from conftest import node_running
 
-from dbc.codec import (
-    Codec,
+from dbc.codec import Codec
+from dbc.e2e import CounterTx
+from dbc.messages import (
     ControlWord,
     FaultKind,
     FaultReaction,
@@ -18,7 +19,6 @@ from dbc.codec import (
     SensorData,
     ValveCommand,
 )
-from dbc.e2e import CounterTx
 from ehfdi.cli.main import main as ehfdi
 from sim_node import params as P
 from sim_node.config import NodeConfig, TimingConfig
@@ -142,7 +142,7 @@ def test_inject_without_node_fails_and_bad_input_exits_2(capsys) -> None:
 
 def test_injection_disabled_is_refused(plant: PlantConfig) -> None:
     node = SimNode(Simulator(plant, 1), NodeConfig(injection_enabled=False), CODEC, lockstep=True)
-    from dbc.codec import FaultInject, FaultInjectAck, InjectAction, InjectResult
+    from dbc.messages import FaultInject, FaultInjectAck, InjectAction, InjectResult
 
     (reply,) = node.handle(*CODEC.encode(
         FaultInject(FaultKind.INTERNAL_LEAKAGE, InjectAction.INJECT, 0.0, 5e-12, 9, 0)))

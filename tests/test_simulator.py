@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from dbc.codec import FaultKind
+from dbc.messages import FaultKind
 from sim_node import params as P
 from sim_node.faults import FaultSpec, ScheduledFault, load_catalogue
 from sim_node.params import PlantConfig

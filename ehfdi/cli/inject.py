@@ -12,15 +12,9 @@ import time
 import can
 
 from dbc.bus import add_bus_arguments, open_bus
-from dbc.codec import (
-    Codec,
-    FaultInject,
-    FaultInjectAck,
-    FaultKind,
-    InjectAction,
-    InjectResult,
-)
+from dbc.codec import Codec
 from dbc.config_io import ConfigError
+from dbc.messages import FaultInject, FaultInjectAck, FaultKind, InjectAction, InjectResult
 from dbc.secoc import FRESHNESS_UNIT_S, KEY_ENV, freshness_value, load_key, mac24
 from sim_node.config import load_sim_node_config
 from sim_node.faults import STUCK_KINDS, UNITS, FaultSpec, load_catalogue

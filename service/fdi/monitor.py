@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dbc.codec import DetectedClass, IsolatedFault
+from dbc.messages import DetectedClass, IsolatedFault
 from service.config import FdiConfig, ModelConfig
 from service.fdi import arsr as A
 from service.fdi import kernels as K

@@ -26,8 +26,9 @@ from typing import Any
 
 import yaml
 
-from dbc.codec import Codec, ValveCommand
+from dbc.codec import Codec
 from dbc.config_io import ConfigError, from_mapping, load_yaml
+from dbc.messages import ValveCommand
 from service.config import ServiceConfig
 from service.node import Frame, ServiceNode
 from service.pipeline import Pipeline

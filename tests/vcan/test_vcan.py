@@ -222,7 +222,8 @@ def _write_configs(d: Path) -> tuple[Path, Path]:
 def _cansend_frame() -> str:
     """``<id>#<hex>`` of a FAULT_INJECT CLEAR_ALL request, encoded with our codec the way
     ehfdi/cli/inject.py builds it (harmless: no fault is active then)."""
-    from dbc.codec import Codec, FaultInject, FaultKind, InjectAction
+    from dbc.codec import Codec
+    from dbc.messages import FaultInject, FaultKind, InjectAction
 
     frame_id, payload = Codec().encode(
         FaultInject(FaultKind.INTERNAL_LEAKAGE, InjectAction.CLEAR_ALL, 0.0, 0.0, CANSEND_FRESHNESS, 0))
@@ -231,7 +232,8 @@ def _cansend_frame() -> str:
 
 def _acks(capture: Capture) -> list[tuple[Frame, Any]]:
     """Every FAULT_INJECT_ACK captured, with its decoded content."""
-    from dbc.codec import Codec, FaultInjectAck
+    from dbc.codec import Codec
+    from dbc.messages import FaultInjectAck
 
     codec = Codec()
     out = []
@@ -397,7 +399,8 @@ def test_loop_closes_and_tracks(session: Session) -> None:
 def test_inject_from_a_third_process_is_detected(session: Session) -> None:
     """`ehfdi inject L1` (acknowledged) makes the service detect a fault within 1 s of
     simulated time, and not before the injection."""
-    from dbc.codec import Codec, DetectedClass, FaultStatus
+    from dbc.codec import Codec
+    from dbc.messages import DetectedClass, FaultStatus
     from service.recording import schemas as S
 
     s = session
@@ -454,7 +457,7 @@ def test_candump_capture_decodes_with_the_dbc(session: Session) -> None:
 def test_cansend_frame_reaches_the_node(session: Session) -> None:
     """A FAULT_INJECT frame sent with can-utils' cansend is applied by the node, which
     answers FAULT_INJECT_ACK (0x6E2) on the bus."""
-    from dbc.codec import InjectResult
+    from dbc.messages import InjectResult
 
     s = session
     assert s.cansend is not None and s.cansend.returncode == 0, s.cansend
