@@ -2,6 +2,7 @@
 check (AUTOSAR E2E profile 2, ``dbc/e2e.py``) and the reject counters a node reports."""
 
 from collections.abc import Iterable, Mapping
+from typing import NamedTuple
 
 from .codec import Buffer, Codec
 from .e2e import CounterRx, E2EStatus
@@ -11,6 +12,22 @@ from .messages import (
     Rejected,
     RejectReason,
 )
+
+
+class Reception(NamedTuple):
+    """One received frame: what it decoded to, with its alive-counter check, so that a
+    receiver's caller never recomputes the counter state."""
+
+    result: Decoded | Rejected
+    e2e_status: E2EStatus | None = None
+    """The counter check of this frame; None for a frame not E2E protected or rejected
+    before its counter was looked at (CRC, length, range, unknown id)."""
+    counter_delta: int | None = None
+    """(counter - the reference before this frame) mod 16; None without a reference
+    (the first frame, after a reset) or when the counter was not checked."""
+
+
+_UNCHECKED_OTHER = RejectReason.OTHER
 
 
 class Receiver:
@@ -80,34 +97,51 @@ class Receiver:
         is_error: bool = False,
     ) -> Decoded | Rejected:
         """Decode, check the counter and count rejections; never raises."""
+        return self.receive_checked(arbitration_id, data, is_extended=is_extended,
+                                    is_remote=is_remote, is_error=is_error).result
+
+    def receive_checked(
+        self,
+        arbitration_id: int,
+        data: Buffer,
+        *,
+        is_extended: bool = False,
+        is_remote: bool = False,
+        is_error: bool = False,
+    ) -> Reception:
+        """:meth:`receive`, with the frame's counter check and counter delta; never raises."""
         try:
-            result = self._receive(arbitration_id, data, is_extended, is_remote, is_error)
+            got = self._receive(arbitration_id, data, is_extended, is_remote, is_error)
         except Exception as exc:  # receive must never raise
-            result = Rejected(RejectReason.OTHER, arbitration_id, f"{type(exc).__name__}: {exc}")
-        if isinstance(result, Rejected):
+            got = Reception(Rejected(_UNCHECKED_OTHER, arbitration_id,
+                                     f"{type(exc).__name__}: {exc}"))
+        result = got.result
+        if result.__class__ is Rejected:
             self._counts[result.reason] += 1
-        return result
+        return got
 
     def _receive(
         self, arbitration_id: int, data: Buffer, is_extended: bool, is_remote: bool,
         is_error: bool,
-    ) -> Decoded | Rejected:
+    ) -> Reception:
         if arbitration_id not in self._accept and not (is_extended or is_error):
             name = self._codec.message_name(arbitration_id)
             if name is not None:
-                return Rejected(RejectReason.OTHER, arbitration_id, f"{name} not accepted")
+                return Reception(Rejected(RejectReason.OTHER, arbitration_id,
+                                          f"{name} not accepted"))
         result = self._codec.decode(
             arbitration_id, data, is_extended=is_extended, is_remote=is_remote,
             is_error=is_error,
         )
         rx = None if result.__class__ is Rejected else self._rx.get(arbitration_id)
         if rx is None:
-            return result
+            return Reception(result)
         last, counter = rx.last, data[1] & 0x0F
         status = rx.check(counter)
         self._status[arbitration_id] = status
+        delta = None if last is None else (counter - last) & 0x0F
         if status.accepted:
-            return result
+            return Reception(result, status, delta)
         name = self._codec.message_name(arbitration_id)
         detail = f"{name}: {status.name} counter {counter} after {last}"
-        return Rejected(RejectReason.COUNTER, arbitration_id, detail)
+        return Reception(Rejected(RejectReason.COUNTER, arbitration_id, detail), status, delta)

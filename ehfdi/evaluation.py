@@ -17,7 +17,7 @@ import numpy as np
 from ehfdi.harness import run_closed_loop
 from ehfdi.scenario import Scenario, load_scenario
 from service.config import ServiceConfig, load_service_config
-from service.fdi.monitor import DETECTORS
+from service.fdi.decision import DETECTORS, Detector
 from service.pipeline import Pipeline
 from sim_node.faults import load_catalogue
 from sim_node.params import PlantOverrides
@@ -43,8 +43,8 @@ class VariantOutcome:
     isolated_as: str
     isolation_s: float | None
     size: float
-    detected_by: str | None = None
-    """The detector that raised the detection (service.fdi.monitor.DETECTORS)."""
+    detected_by: Detector | None = None
+    """The detector that raised the detection."""
     residual_alarm_s: float | None = None
     """The first alarm of the variant's ARSR residuals alone (their thresholds compared
     like for like: the other detectors are the same in both variants)."""
@@ -141,7 +141,7 @@ def run_one(spec: RunSpec) -> RunOutcome:
         d = pipe.monitor.decision[v]
         s = d.status
         outcomes[v] = VariantOutcome(s.detection_time_s, s.isolated.name, s.isolation_time_s,
-                                     float(s.size), d.detected_by, d.first_alarm_s.get("residual"))
+                                     float(s.size), d.detected_by, d.first_alarm_s.get(Detector.RESIDUAL))
     acc = pipe.accommodating.name if pipe.accommodating is not None else None
     t_acc = pipe.accommodation_started_s
     sat_s = longest_saturation_s(mag, t_acc) if t_acc is not None else None

@@ -69,7 +69,7 @@ from dbc.messages import (
 )
 from dbc.receiver import Receiver
 from service.config import ServiceConfig
-from service.fdi.monitor import FdiStatus
+from service.fdi.decision import FdiStatus
 from service.pipeline import Measurement, Pipeline, StepResult
 
 log = logging.getLogger(__name__)

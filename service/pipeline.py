@@ -13,7 +13,8 @@ import numpy as np
 from dbc.messages import IsolatedFault
 from service.arc import ArcController
 from service.config import ServiceConfig
-from service.fdi.monitor import FaultMonitor, FdiStatus
+from service.fdi.decision import FdiStatus
+from service.fdi.monitor import FaultMonitor
 from service.model import ScaledModel
 from service.pid import PidController
 from service.trajectory import Trajectory, TrajectoryPoint
@@ -143,7 +144,7 @@ class Pipeline:
         self.accommodating = None
         self._hold_until_s = t_s + self.cfg.accommodation.ramp_s
         mon.restart(t_s)
-        mon.last_jump = None
+        mon.forget_last_jump()
         return True
 
     def _hold_adaptation(self, fault: FdiStatus) -> None:

@@ -12,7 +12,7 @@ from ehfdi.scenario import Scenario, load_scenario
 from service.config import ServiceConfig, load_service_config
 
 if TYPE_CHECKING:
-    from service.fdi.monitor import FdiStatus
+    from service.fdi.decision import FdiStatus
     from service.pipeline import Pipeline
 
 

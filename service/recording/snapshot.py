@@ -15,7 +15,7 @@ from service.model import THETA_NAMES
 
 if TYPE_CHECKING:
     from service.fdi.bls import Fit, WindowResult
-    from service.fdi.monitor import Estimates
+    from service.fdi.identification import Estimates
     from service.node import ServiceNode
 
 _NO_CHANNELS = (0.0, 0.0, False) * 3

@@ -1,0 +1,67 @@
+"""The service's port to the axis: measurements and the node's state come in, the valve
+command goes out, whatever the transport between them.
+
+A device profile implements :class:`DevicePort` with the transport's own checks behind
+it (codec, E2E counters, the profile's cycle source): today ``service/dbc_device.py``, the
+project's own DBC profile (one SENSOR_DATA frame per cycle, answered by one VALVE_CMD).
+The service node (``service/node.py``) sees only :class:`AxisSample` values and hands back
+a command; a profile that cycles on a SYNC, or that reports more (the spool position),
+fits the same port.
+"""
+
+from typing import NamedTuple, Protocol
+
+from dbc.messages import RejectCounts
+
+Frame = tuple[int, bytes]
+"""(arbitration id, payload) of an 11-bit data frame to send."""
+
+
+class AxisSample(NamedTuple):
+    """One cycle of the axis, as the device delivers it (SI units)."""
+
+    position_m: float
+    p1_pa: float
+    p2_pa: float
+    node_active: bool
+    """The valve applies the bus setpoint (its device state is ACTIVE)."""
+    periods: int
+    """Control periods since the previous sample (1 when none was lost; 0 for the very
+    first sample; the gap for the first sample after a restart)."""
+    restarted: bool
+    """The first sample after the cycle count restarted (the first ever, or after a
+    reception timeout): the estimators restart here, whatever ``periods`` says."""
+    spool_position: float | None = None
+    """The valve's own spool position [-1, 1], when the profile reports it."""
+
+
+class DeviceInput(NamedTuple):
+    """What one received frame meant to the service."""
+
+    sample: AxisSample | None
+    """A new cycle of the axis; None for a frame that carries none (the node's status, a
+    rejected frame)."""
+    frames_lost: bool = False
+    """The transport saw frames of the axis go missing (communication degraded)."""
+
+
+class DevicePort(Protocol):
+    """One axis behind one transport profile."""
+
+    @property
+    def rejected(self) -> RejectCounts:
+        """Frames the profile rejected so far (full counts)."""
+
+    def receive(self, t_wall_s: float, arbitration_id: int, data: bytes, is_extended: bool,
+                is_remote: bool, is_error: bool) -> DeviceInput | None:
+        """One frame from the bus at wall time ``t_wall_s``; None when it is not for the
+        service at all (another node's traffic)."""
+
+    def command(self, setpoint: float) -> Frame:
+        """The valve command in [-1, 1] answering the last sample."""
+
+    def hold(self) -> Frame:
+        """A command that centres the spool (holds the axis where it is)."""
+
+    def restart(self) -> None:
+        """Reception timed out: the next sample restarts the cycle count."""

@@ -1,0 +1,142 @@
+"""Physical estimates from the accepted batch-LS windows (docs/fdi.md, section B): the
+chambers' fit (bulk modulus, flow gain), the three one-path leakage fits and the steadiest
+of them, the force fit, and the slow averages the drift check and the leakage scale use."""
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+from service.config import FdiConfig, ModelConfig
+from service.fdi.bls import HYPOTHESES, WindowResult
+from service.fdi.regressors import LEAK_SCALE
+
+
+@dataclass(slots=True)
+class Estimates:
+    """Current physical estimates and their standard deviations (SI)."""
+
+    bulk_modulus_pa: float
+    bulk_modulus_sd: float
+    flow_gain_factor: float
+    flow_gain_sd: float
+    leak: dict[str, float] = field(default_factory=dict)      # m^3/(s Pa), per hypothesis
+    leak_sd: dict[str, float] = field(default_factory=dict)
+    best_leak: str = "I"
+    mass_kg: float = math.nan
+    damping_n_s_per_m: float = math.nan
+    coulomb_n: float = math.nan
+    force_n: float = math.nan
+    accepted_windows: int = 0
+
+
+class Identification:
+    """The estimates and what they are judged on, updated once per batch-LS window."""
+
+    def __init__(self, fdi: FdiConfig, model: ModelConfig) -> None:
+        self.cfg = fdi
+        self.model = model
+        self.beta_n = model.bulk_modulus_pa.nominal
+        self.pe_min = {"leak": fdi.pe_min_leak, "chambers": fdi.pe_min_chambers,
+                       "force": fdi.pe_min_force}
+        self.est = Estimates(self.beta_n, math.inf, 1.0, math.inf,
+                             dict.fromkeys(HYPOTHESES, model.internal_leakage_m3_per_s_pa.nominal),
+                             dict.fromkeys(HYPOTHESES, math.inf))
+        #: the chambers' fit of the last window was accepted (not held from an earlier one)
+        self.chambers_fresh = False
+        #: slow averages of (theta_beta, theta_q, raw C_tm), held while a fault is suspected
+        self.slow: tuple[float, float, float] | None = None
+        #: since when the leakage hypotheses are judged (the window a leakage appeared in)
+        self._leak_since: float | None = None
+        self._leak_hist: dict[str, deque[float]] = {
+            h: deque(maxlen=fdi.leak_stability_windows) for h in HYPOTHESES}
+
+    def on_window(self, w: WindowResult, suspected: bool) -> None:
+        """Take one window's fits; ``suspected``: a fault is suspected, so the slow averages
+        must not learn it."""
+        self._chambers(w)
+        self._leakage(w)
+        best = self.stable_hypothesis()
+        self.est.best_leak = best if best is not None else w.best_leak
+        self._force(w)
+        ch = w.chambers
+        if (ch.updated and ch.lambda_min >= self.pe_min["chambers"] and w.leak["I"].updated
+                and not suspected):  # the slow estimates must not absorb a fault
+            now = (ch.theta[0], ch.theta[1], w.leak["I"].theta[1])
+            if self.slow is None:
+                self.slow = now
+            else:
+                a = min(1.0, self.cfg.hop_s / self.cfg.drift_estimate_tau_s)
+                self.slow = tuple(s + a * (n - s) for s, n in zip(self.slow, now, strict=True))  # type: ignore[assignment]
+
+    def _chambers(self, w: WindowResult) -> None:
+        e, ch = self.est, w.chambers
+        self.chambers_fresh = False
+        if ch.updated and ch.lambda_min >= self.pe_min["chambers"]:
+            th_b, th_q = ch.theta
+            if th_b > 0:
+                self.chambers_fresh = True
+                e.bulk_modulus_pa = th_b * self.beta_n
+                e.bulk_modulus_sd = ch.sigma[0] * self.beta_n
+                e.flow_gain_factor = th_q / th_b
+                e.flow_gain_sd = max(ch.sigma[1], ch.sigma[0]) / th_b * 0.1 + 0.005
+                e.accepted_windows += 1
+
+    def _leakage(self, w: WindowResult) -> None:
+        e = self.est
+        # F1 identifies beta C: divide by the slowly averaged beta (a leakage biases the
+        # window's own beta fit low; a contamination is isolated on beta itself)
+        beta_ref = self.slow[0] * self.beta_n if self.slow is not None else e.bulk_modulus_pa
+        scale = LEAK_SCALE * self.beta_n / max(beta_ref, 1.0)
+        pe = self.pe_min["leak"]
+        for h in HYPOTHESES:
+            f = w.leak[h]
+            if f.updated and f.lambda_min >= pe:
+                e.leak[h] = f.theta[1] * scale
+                e.leak_sd[h] = f.sigma[1] * scale
+        fully_after = self._leak_since is None or w.t_s - self.cfg.window_s >= self._leak_since
+        for h in HYPOTHESES:
+            f = w.leak[h]
+            if f.updated and f.lambda_min >= pe and fully_after:
+                self._leak_hist[h].append(f.theta[1])  # raw: beta_hat jumps cancel out
+
+    def _force(self, w: WindowResult) -> None:
+        fo, e, m = w.force, self.est, self.model
+        if fo.updated and fo.lambda_min >= self.pe_min["force"]:
+            e.mass_kg = fo.theta[0] * m.mass_kg.nominal
+            e.damping_n_s_per_m = fo.theta[1] * m.viscous_damping_n_s_per_m.nominal
+            e.coulomb_n = fo.theta[2] * m.coulomb_friction_n.nominal
+            e.force_n = fo.theta[3] * 100.0
+
+    def stable_hypothesis(self) -> str | None:
+        """The leakage hypothesis whose estimate is steadiest over the last windows
+        (smallest std/|mean|): the true one fits every window with the same value, the
+        wrong ones drift as the pressures' relative excursions change (docs/fdi.md)."""
+        hist = self._leak_hist
+        if any(len(hist[h]) < hist[h].maxlen for h in HYPOTHESES):  # type: ignore[operator]
+            return None
+
+        def cv(h: str) -> float:
+            # scatter about a straight line (a ramping fault is steady in this sense too)
+            a = hist[h]
+            n = len(a)
+            km = 0.5 * (n - 1)
+            mean = sum(a) / n
+            skk = n * (n * n - 1) / 12.0  # sum of (k - km)^2 over k = 0..n-1
+            slope = sum((k - km) * x for k, x in enumerate(a)) / skk
+            var = sum((x - mean - slope * (k - km)) ** 2 for k, x in enumerate(a)) / n
+            return math.sqrt(var) / max(abs(mean), 1e-30)
+        return min(HYPOTHESES, key=cv)
+
+    def judge_leakage_from(self, t_s: float) -> None:
+        """A leakage appeared in the window of ``t_s``: judge the hypotheses on windows
+        from now on only."""
+        self._leak_since = t_s
+        for hist in self._leak_hist.values():
+            hist.clear()
+
+    def restart(self) -> None:
+        """After a fault was cleared: the hypotheses are judged afresh (the estimates and the
+        slow averages are kept)."""
+        self._leak_since = None
+        for hist in self._leak_hist.values():
+            hist.clear()

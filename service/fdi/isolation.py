@@ -1,0 +1,243 @@
+"""The isolation rules of the signature table (docs/fdi.md, sections B, S and I): which
+fault a pattern of estimates, steps and velocity inconsistencies points to, and when it is
+confirmed. Each rule tells the variants' decisions what it saw."""
+
+from collections.abc import Iterable
+from typing import NamedTuple
+
+import numpy as np
+
+from dbc.messages import IsolatedFault
+from service.config import FdiConfig, ModelConfig
+from service.fdi import arsr
+from service.fdi.bls import HYPOTHESES
+from service.fdi.decision import Decision, Detector
+from service.fdi.identification import Identification
+from service.fdi.sensors import DriftCheck
+
+#: a leakage is significant but which one is not settled yet (detect, do not isolate)
+LEAK_PENDING = IsolatedFault.UNKNOWN
+#: faults isolated on the chambers' fit (bulk modulus, flow gain)
+PARAMETER_FAULTS = frozenset((IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER,
+                              IsolatedFault.VALVE_GAIN_LOSS))
+#: the leakage hypotheses of the batch LS and the faults they stand for
+LEAK_FAULT = {"I": IsolatedFault.INTERNAL_LEAKAGE, "E1": IsolatedFault.EXTERNAL_LEAKAGE_1,
+              "E2": IsolatedFault.EXTERNAL_LEAKAGE_2}
+#: the stuck check's channels (position, P1, P2) and the faults they stand for
+STUCK = (IsolatedFault.POSITION_SENSOR_STUCK, IsolatedFault.P1_SENSOR_STUCK,
+         IsolatedFault.P2_SENSOR_STUCK)
+_NONE = IsolatedFault.NONE
+_DRIFT = IsolatedFault.POSITION_SENSOR_DRIFT
+_COMPONENT, _JUMP, _DRIFT_DETECTOR = Detector.COMPONENT, Detector.JUMP, Detector.DRIFT
+
+
+class ComponentIsolation:
+    """Component faults from the batch-LS estimates leaving their healthy sets with
+    confidence, for ``component_persistence`` windows in a row (docs/fdi.md, section B)."""
+
+    def __init__(self, fdi: FdiConfig, model: ModelConfig) -> None:
+        self.cfg = fdi
+        self.model = model
+        #: the candidate of the last window (NONE: every estimate inside its set)
+        self.candidate = _NONE
+        self._leak_active = False
+        self._streak = (_NONE, 0)  # (candidate, windows in a row)
+        #: the first window of the current run of abnormal windows (any candidate)
+        self._abnormal_since: float | None = None
+        #: of the current streak of one parameter-fault candidate, the windows that count
+        #: for its isolation: wholly after the first abnormal window, chambers' fit
+        #: accepted in it
+        self._fresh_windows = 0
+        self._clear_streak = 0
+
+    def candidate_of(self, ident: Identification, t_s: float) -> tuple[IsolatedFault, float]:
+        """(fault, size) the estimates point to after the window of ``t_s``."""
+        c, e, m = self.cfg, ident.est, self.model
+        if e.accepted_windows == 0:
+            return _NONE, 0.0
+        k, marg = c.k_sigma, c.relative_margin
+        limits = {"I": m.internal_leakage_m3_per_s_pa.max, "E1": m.external_leakage_1_m3_per_s_pa.max,
+                  "E2": m.external_leakage_2_m3_per_s_pa.max}
+        over = [h for h in HYPOTHESES if (e.leak[h] - k * e.leak_sd[h]) * (1.0 - marg) > limits[h]]
+        # abnormal only if at least two of the three one-path fits leave their healthy sets:
+        # a healthy C_tm at its 5e-13 maximum projects onto the E1 fit at about 2.2e-13,
+        # just above C_em1's 2e-13, and onto the others inside their sets (docs/fdi.md)
+        if len(over) < 2:
+            over = []
+        if over and not self._leak_active:
+            # a leakage appeared: judge the hypotheses on windows from now on only
+            self._leak_active = True
+            ident.judge_leakage_from(t_s)
+        if over:
+            h = ident.stable_hypothesis()
+            if h is None or h not in over:
+                return LEAK_PENDING, 0.0
+            return LEAK_FAULT[h], e.leak[h]
+        b = m.bulk_modulus_pa
+        if e.bulk_modulus_pa + k * e.bulk_modulus_sd < b.min * (1.0 - marg):
+            return IsolatedFault.CONTAMINATION_AIR, e.bulk_modulus_pa
+        if e.bulk_modulus_pa - k * e.bulk_modulus_sd > b.max * (1.0 + marg):
+            return IsolatedFault.CONTAMINATION_WATER, e.bulk_modulus_pa
+        q = m.flow_gain_m3_per_s_sqrt_pa
+        if e.flow_gain_factor + k * e.flow_gain_sd < q.min / q.nominal * (1.0 - marg):
+            return IsolatedFault.VALVE_GAIN_LOSS, e.flow_gain_factor
+        return _NONE, 0.0
+
+    def on_window(self, t_s: float, ident: Identification,
+                  decisions: Iterable[Decision]) -> None:
+        """The persistence rules after the window of ``t_s``; detects and isolates."""
+        fault, size = self.candidate_of(ident, t_s)
+        self.candidate = fault
+        self._clear_streak = self._clear_streak + 1 if fault is _NONE else 0
+        prev, count = self._streak
+        count = count + 1 if (fault is prev and fault is not _NONE) else (
+            1 if fault is not _NONE else 0)
+        self._streak = (fault, count)
+        since = t_s if self._abnormal_since is None else self._abnormal_since
+        self._abnormal_since = None if fault is _NONE else since
+        clean = self._fresh_windows if fault is prev and fault in PARAMETER_FAULTS else 0
+        if (fault in PARAMETER_FAULTS and ident.chambers_fresh
+                and t_s - self.cfg.window_s >= since - 1e-9):
+            clean += 1
+        self._fresh_windows = clean
+        persistence = self.cfg.component_persistence
+        if count < persistence:
+            return
+        decisions = list(decisions)
+        for d in decisions:
+            d.detect(t_s, _COMPONENT)
+        if fault is LEAK_PENDING:
+            return
+        if fault in PARAMETER_FAULTS and clean < persistence:
+            # a window that straddles a change fits neither model: right after a leakage
+            # step the chambers' fit gives any bulk modulus (down to 0.1 % of nominal) or
+            # flow gain. Such a fault is isolated only on fresh fits of windows lying wholly
+            # after the first abnormal one (docs/fdi.md, "Windows straddling a change");
+            # detected it is already
+            return
+        for d in decisions:
+            if d.status.detection_time_s is not None:
+                d.isolate(t_s, fault, size)
+
+    def fault_cleared(self) -> bool:
+        """No component candidate for ``clear_windows`` consecutive windows."""
+        return self._clear_streak >= self.cfg.clear_windows
+
+    def restart(self) -> None:
+        """After a fault was cleared: judge afresh."""
+        self._streak = (_NONE, 0)
+        self._abnormal_since = None
+        self._fresh_windows = 0
+        self._leak_active = False
+        self._clear_streak = 0
+
+
+class PressureStep(NamedTuple):
+    """A confirmed one-channel pressure step: that sensor's bias and its size."""
+
+    fault: IsolatedFault
+    size_pa: float
+    t_s: float
+
+
+class _PendingStep(NamedTuple):
+    channel: int  # 0: P1, 1: P2
+    fault: IsolatedFault
+    size_pa: float
+    since_s: float
+
+
+class PressureStepCheck:
+    """A step in one pressure reading only: that sensor's bias (size = the jump), seen by
+    each variant in its own reconstructions (docs/fdi.md, section S).
+
+    Confirmed over ``jump_confirm_s``: the other channel's residual must stay inside its
+    threshold and the stepping channel must not keep stepping (a contamination makes both
+    channels' innovations grow, sample after sample)."""
+
+    def __init__(self, fdi: FdiConfig, variants: int, reported: int) -> None:
+        self.cfg = fdi
+        self._pending: list[_PendingStep | None] = [None] * variants
+        self._reported = reported
+        #: a step is being confirmed in some variant
+        self.any_pending = False
+        #: the last confirmed step of the reported variant, latched or not
+        self.last: PressureStep | None = None
+
+    @property
+    def pending(self) -> bool:
+        """A step is being confirmed in the reported variant."""
+        return self._pending[self._reported] is not None
+
+    def check(self, t_s: float, pstate: np.ndarray, decisions: list[Decision]) -> None:
+        """One sample: ``pstate`` (variants, 2, fields) the pressure reconstructions,
+        ``decisions`` in the same variant order."""
+        c = self.cfg
+        for i, decision in enumerate(decisions):
+            chans = pstate[i]
+            pending = self._pending[i]
+            if pending is not None:
+                me, other = chans[pending.channel], chans[1 - pending.channel]
+                if (abs(other[arsr.RES]) > other[arsr.THR]
+                        or abs(me[arsr.JUMP]) > c.jump_other_ratio * abs(pending.size_pa)):
+                    self._pending[i] = None
+                elif t_s - pending.since_s >= c.jump_confirm_s:
+                    decision.isolate(t_s, pending.fault, pending.size_pa)
+                    if i == self._reported:
+                        self.last = PressureStep(pending.fault, pending.size_pa, t_s)
+                    self._pending[i] = None
+                continue
+            j1, j2 = float(chans[0, arsr.JUMP]), float(chans[1, arsr.JUMP])
+            for channel, fault, mine, others in ((0, IsolatedFault.P1_SENSOR_BIAS, j1, j2),
+                                                 (1, IsolatedFault.P2_SENSOR_BIAS, j2, j1)):
+                if abs(mine) > c.jump_threshold_pa and abs(others) < c.jump_other_ratio * abs(mine):
+                    decision.detect(t_s, _JUMP)
+                    self._pending[i] = _PendingStep(channel, fault, mine, t_s)
+                    break
+        self.any_pending = any(p is not None for p in self._pending)
+
+
+class DriftIsolation:
+    """Position drift on both chambers' velocity-consistency deviations: a drifting
+    position reading biases both chambers' velocity alike; a leakage biases them with
+    opposite signs (docs/fdi.md, signature table)."""
+
+    def __init__(self, fdi: FdiConfig, checks: tuple[DriftCheck, DriftCheck]) -> None:
+        self.cfg = fdi
+        self.checks = checks
+        #: the mean deviation of the last armed sample [m/s]
+        self.mean: float | None = None
+        #: since when the deviations have agreed (a drift being confirmed)
+        self.since_s: float | None = None
+
+    def decide(self, t_s: float, m1: float | None, m2: float | None, candidate: IsolatedFault,
+               alarmed: bool, decisions: Iterable[Decision]) -> None:
+        """One sample's deviations (None: not armed), the component candidate and whether
+        some decision has an alarm raised."""
+        quiet = candidate is _NONE and not alarmed
+        lim = self.cfg.drift_threshold_m_per_s
+        if m1 is not None and m2 is not None and max(abs(m1), abs(m2)) > 0.5 * lim:
+            quiet = False  # a drift building up must not be learnt as baseline
+        if m1 is None or m2 is None:
+            if quiet:
+                for dc in self.checks:
+                    dc.learn()
+            return
+        mean = 0.5 * (m1 + m2)
+        self.mean = mean
+        consistent = min(abs(m1), abs(m2)) > lim and m1 * m2 > 0 and abs(m1 - m2) < 0.5 * abs(mean)
+        if not consistent or candidate is not _NONE:
+            self.since_s = None
+            if not consistent and quiet:
+                for dc in self.checks:
+                    dc.learn()
+            return
+        if self.since_s is None:
+            self.since_s = t_s
+        if t_s - self.since_s >= self.cfg.drift_confirm_s:
+            for d in decisions:
+                if d.status.isolated is _DRIFT:
+                    continue  # keep the size identified at isolation (the reading may be
+                    # corrected since: what is left is not the drift)
+                d.detect(t_s, _DRIFT_DETECTOR)
+                d.isolate(t_s, _DRIFT, mean)
