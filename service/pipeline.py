@@ -10,9 +10,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dbc.messages import IsolatedFault
+from dbc.messages import AccommodationState, IsolatedFault
 from service.arc import ArcController
 from service.config import ServiceConfig
+from service.events import FaultEvents, ServiceEvent
 from service.fdi.decision import FdiStatus
 from service.fdi.monitor import FaultMonitor
 from service.model import ScaledModel
@@ -31,6 +32,7 @@ _P_BIAS = (IsolatedFault.P1_SENSOR_BIAS, IsolatedFault.P2_SENSOR_BIAS)
 _DRIFT = IsolatedFault.POSITION_SENSOR_DRIFT
 _LEAK = IsolatedFault.INTERNAL_LEAKAGE
 _CONTAMINATION = (IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER)
+_OFF, _ACTIVE, _SAFE_STOP = AccommodationState.OFF, AccommodationState.ACTIVE, AccommodationState.SAFE_STOP
 
 
 class Measurement(NamedTuple):
@@ -42,7 +44,10 @@ class Measurement(NamedTuple):
 
 
 class StepResult(NamedTuple):
-    """What one pipeline step produced. ``command`` is the valve command in [-1, 1]."""
+    """What one pipeline step produced. ``command`` is the valve command in [-1, 1];
+    ``fault`` the reported variant's status, ``accommodation`` the compensation state and
+    ``events`` the fault events of this sample (service/events.py): everything downstream
+    (the bus frames, the log, the summaries) reads the decisions from here."""
 
     command: float
     reference_m: float
@@ -52,6 +57,8 @@ class StepResult(NamedTuple):
     z3: float = 0.0
     saturated: bool = False
     fault: FdiStatus | None = None
+    accommodation: AccommodationState = AccommodationState.OFF
+    events: tuple[ServiceEvent, ...] = ()
 
 
 class Pipeline:
@@ -77,6 +84,7 @@ class Pipeline:
         self._windows_seen = 0
         self.last_measurement: Measurement | None = None
         self.last_reference: TrajectoryPoint | None = None
+        self._events = FaultEvents()
 
     @property
     def theta_hat(self) -> np.ndarray:
@@ -302,8 +310,18 @@ class Pipeline:
             out = self.arc.step(ref_c, x1, x2, p1, p2, periods, adapt=node_active)
             self._last_command = out.command
             return StepResult(out.command, ref.position_m, v, out.z1, out.z2, out.z3, out.saturated,
-                              fault)
+                              fault, *self._decisions(fault))
         assert self.pid is not None
         u, sat = self.pid.command(ref.position_m - m.position_m, ref.velocity_m_per_s, periods)
         self._last_command = u
-        return StepResult(u, ref.position_m, v, m.position_m - ref.position_m, 0.0, 0.0, sat, fault)
+        return StepResult(u, ref.position_m, v, m.position_m - ref.position_m, 0.0, 0.0, sat, fault,
+                          *self._decisions(fault))
+
+    def _decisions(self, fault: FdiStatus | None) -> tuple[AccommodationState,
+                                                           tuple[ServiceEvent, ...]]:
+        """The accommodation state and the fault events of this sample."""
+        if self.safe_stop_position_m is not None:
+            state = _SAFE_STOP
+        else:
+            state = _OFF if self.accommodating is None else _ACTIVE
+        return state, self._events.update(fault, self.accommodating, self.safe_stop_position_m)

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from service.recording.snapshot import EventTracker, take
+from service.recording.snapshot import take
 from service.recording.writer import recv_frame, send_frame
 
 if TYPE_CHECKING:
@@ -70,7 +70,6 @@ class McapRecorder:
         self.stats = RecorderStats()
         self._q: collections.deque[tuple[Any, ...]] = collections.deque()
         self._events: collections.deque[tuple[Any, ...]] = collections.deque()
-        self._tracker = EventTracker()
         self._call = 0
         self._ticks: list[tuple[int, float]] = []
         self._tick_t_ns = 0
@@ -131,8 +130,8 @@ class McapRecorder:
             self._ticks = []
         if len(self._ticks) == 1:
             self._tick_t_ns = t_ns
-        for ev in self._tracker.update_comm(node):
-            self._events.append((t_ns, node.t_s, *ev))
+        for ev in node.events:
+            self._events.append((t_ns, node.t_s, str(ev.kind), ev.detail, ev.value))
 
     def sample(self, t_s: float, node: "ServiceNode") -> None:
         """After a sensor frame was stepped: internals, batch-LS window, events."""
@@ -146,8 +145,8 @@ class McapRecorder:
             e = mon.est  # mutable: a copy for the writer
             self._put(("bls", t_ns, mon.window,
                        dataclasses.replace(e, leak=dict(e.leak), leak_sd=dict(e.leak_sd))))
-        for ev in self._tracker.update(node):
-            self._events.append((t_ns, node.t_s, *ev))
+        for ev in node.events:
+            self._events.append((t_ns, node.t_s, str(ev.kind), ev.detail, ev.value))
 
     def event(self, t_s: float, service_t_s: float, kind: str, detail: str = "",
               value: float | None = None) -> None:

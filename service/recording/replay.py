@@ -30,15 +30,12 @@ from dbc.codec import Codec
 from dbc.config_io import ConfigError, from_mapping, load_yaml
 from dbc.messages import ValveCommand
 from service.config import ServiceConfig
+from service.events import DECISIONS
 from service.node import Frame, ServiceNode
 from service.pipeline import Pipeline
 from service.recording import schemas as S
 from service.recording.reader import Log, LogMessage, LogStream
 from service.recording.session import CONFIG_ATTACHMENT, DBC_ATTACHMENT, software_version
-from service.recording.snapshot import EventTracker
-
-DECISIONS = ("detection", "isolation", "cleared", "accommodation_on", "accommodation_off",
-             "safe_stop")
 
 
 @dataclass
@@ -124,7 +121,6 @@ class _Replayer:
 
     def __init__(self, node: ServiceNode, codec: Codec, recorder: Any) -> None:
         self.node, self.codec, self.recorder = node, codec, recorder
-        self.tracker = EventTracker()
         self.pending: dict[int, tuple[str, Any]] = {}
         self.logged: dict[int, list[Frame]] = {}
         self.produced: dict[int, list[Frame]] = {}
@@ -199,14 +195,13 @@ class _Replayer:
             res = node.handle(t, payload["id"], data, is_extended=payload["extended"],
                               is_remote=payload["remote"], is_error=payload["error"])
             if node.samples != samples:
-                self.events += [{"t_s": node.t_s, "kind": k, "detail": d}
-                                for k, d, _ in self.tracker.update(node)]
+                self.events += [{"t_s": node.t_s, "kind": str(e.kind), "detail": e.detail}
+                                for e in node.events if e.kind in DECISIONS]
                 if rec is not None:
                     rec.sample(t, node)
         else:
             t = payload
             res = node.tick(t)
-            self.tracker.update_comm(node)
             if rec is not None:
                 rec.tick(t, node)
         if res:

@@ -3,9 +3,8 @@
 :func:`take` runs on the 1 kHz hot path: it only copies references to immutable results
 and a handful of floats into a tuple (a few microseconds). :func:`sample_record` and
 :func:`bls_record` run in the writer process (service/recording/writer.py) and build the
-JSON objects of ``schemas.SAMPLE`` / ``schemas.BLS``. :class:`EventTracker` (hot path, a
-few comparisons per sample) turns changes of the fault status, accommodation and
-communication state into events, which the recorder never drops.
+JSON objects of ``schemas.SAMPLE`` / ``schemas.BLS``. The events come from the service
+node (``ServiceNode.events``, derived once in the pipeline and the node).
 """
 
 import math
@@ -119,63 +118,3 @@ def bls_record(w: "WindowResult", est: "Estimates") -> dict[str, Any]:
                       "internal_leakage_m3_per_s_pa": None if leak is None else num(leak),
                       "mass_kg": num(est.mass_kg), "accepted_windows": est.accepted_windows},
     }
-
-
-class EventTracker:
-    """Hot path: events from state changes between consecutive samples."""
-
-    def __init__(self) -> None:
-        # the enum members themselves are compared (their .name is a slow descriptor)
-        self._det: float | None = None
-        self._iso: Any = None
-        self._iso_name = "NONE"
-        self._acc: Any = None
-        self._safe = False
-        self._comm: Any = None
-        self._state: Any = None
-
-    def update(self, node: "ServiceNode") -> list[tuple[str, str, float | None]]:
-        """(kind, detail, value) of what changed since the last call."""
-        out: list[tuple[str, str, float | None]] = []
-        res = node.last_result
-        f = res.fault if res is not None else None
-        p = node.pipeline
-        if f is not None:
-            if f.detection_time_s != self._det:
-                if f.detection_time_s is not None:
-                    out.append(("detection", f.detected_class.name, f.detection_time_s))
-                elif self._det is not None:
-                    out.append(("cleared", self._iso_name, None))
-                self._det = f.detection_time_s
-            if f.isolated is not self._iso:
-                iso = f.isolated.name
-                if iso != self._iso_name and iso != "NONE":
-                    out.append(("isolation", iso, num(float(f.size))))
-                self._iso, self._iso_name = f.isolated, iso
-        if p.accommodating is not self._acc:
-            before = self._acc.name if self._acc is not None else "NONE"
-            acc = p.accommodating.name if p.accommodating is not None else "NONE"
-            if acc != before:
-                out.append(("accommodation_on" if acc != "NONE" else "accommodation_off",
-                            acc if acc != "NONE" else before, None))
-            self._acc = p.accommodating
-        safe = p.safe_stop_position_m is not None
-        if safe != self._safe:
-            out.append(("safe_stop", "trajectory stopped, holding", p.safe_stop_position_m))
-            self._safe = safe
-        return out + self.update_comm(node)
-
-    def update_comm(self, node: "ServiceNode") -> list[tuple[str, str, float | None]]:
-        """Communication state (also checked on ticks: a timeout happens without frames)."""
-        out: list[tuple[str, str, float | None]] = []
-        if node.comm_fault is self._comm and node.state is self._state:
-            return out
-        comm, state = node.comm_fault.name, node.state.name
-        old_comm = self._comm.name if self._comm is not None else "OK"
-        old_state = self._state.name if self._state is not None else "INIT"
-        if comm != old_comm:
-            out.append(("comm_fault", comm, None))
-        if state != old_state:
-            out.append(("service_state", state, None))
-        self._comm, self._state = node.comm_fault, node.state
-        return out
