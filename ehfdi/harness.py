@@ -11,7 +11,8 @@ import numpy as np
 
 from ehfdi.scenario import Scenario
 from service.config import ServiceConfig
-from service.pipeline import Measurement, Pipeline
+from service.device import Measurement
+from service.pipeline import Pipeline
 from sim_node.params import PlantConfig, load_plant
 from sim_node.simulator import Simulator
 

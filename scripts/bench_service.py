@@ -65,8 +65,9 @@ from dbc.messages import ControlWord, NodeState, SensorData, ValveCommand
 from ehfdi.cli.demo import run_scenario
 from ehfdi.scenario import Scenario, load_scenario
 from service.config import ServiceConfig, load_service_config
+from service.device import Measurement
 from service.node import ServiceNode
-from service.pipeline import Measurement, Pipeline
+from service.pipeline import Pipeline
 from service.recording.session import open_recorder
 from service.runtime import ServiceRuntime
 from sim_node.config import TimingConfig, load_sim_node_config

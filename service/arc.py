@@ -78,12 +78,35 @@ class ArcController:
         self.frozen = False  # adaptation held (fault detected, not yet isolated)
 
     # --- fault accommodation (seed Theorems 2 and 3, docs/accommodation.md) --------------
+    def hold_adaptation(self, held: bool) -> None:
+        """Hold (or release) the gradient adaptation: a fault detected but not isolated,
+        the transient of a corrected reading."""
+        self.frozen = held
+
+    def estimates(self) -> np.ndarray:
+        """A copy of the current parameter estimates."""
+        return self.theta_hat.copy()
+
+    def restore_estimates(self, theta: np.ndarray) -> None:
+        """Go back to estimates taken earlier (:meth:`estimates`)."""
+        self.theta_hat = theta
+
+    def leakage_estimate_at_limit(self) -> bool:
+        """The leakage compensation is fully in and its estimate sits at the maximum
+        tolerable size (the fault is beyond what it can compensate)."""
+        comp = self.compensation
+        return (comp is not None and comp.kind == "leakage" and comp.blend >= 1.0
+                and comp.theta_f >= comp.theta_f_max * 0.999)
+
     def start_leakage_compensation(self, theta_f0: float, theta_f_max: float, ramp_s: float,
                                    identified: tuple[float, float] | None = None,
-                                   band: float = 0.25) -> None:
-        """u_Ra = theta_4f Lambda / (theta_q G) with theta_4f adapted in [0, theta_f_max].
-        ``identified`` = (theta_beta, theta_q) from the batch LS: the two pressure estimates
-        are carried there and kept within +-band (see _narrow)."""
+                                   band: float = 0.25, adaptation_rate: float | None = None) -> None:
+        """u_Ra = theta_4f Lambda / (theta_q G) with theta_4f adapted in [0, theta_f_max] at
+        ``adaptation_rate`` (gamma_4f; default: the one in force). ``identified`` =
+        (theta_beta, theta_q) from the batch LS: the two pressure estimates are carried
+        there and kept within +-band (see _narrow)."""
+        if adaptation_rate is not None:
+            self.gamma_leak = adaptation_rate
         steps = max(1.0, ramp_s / self.period_s)
         base = self._sets()
         targets = self._narrow(*identified, band) if identified is not None else None

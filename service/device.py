@@ -17,6 +17,14 @@ Frame = tuple[int, bytes]
 """(arbitration id, payload) of an 11-bit data frame to send."""
 
 
+class Measurement(NamedTuple):
+    """The three readings of one sample as the pipeline takes them (SI)."""
+
+    position_m: float
+    p1_pa: float
+    p2_pa: float
+
+
 class AxisSample(NamedTuple):
     """One cycle of the axis, as the device delivers it (SI units)."""
 

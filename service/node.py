@@ -52,10 +52,10 @@ from dbc.messages import (
 from dbc.receiver import Receiver
 from service.config import ServiceConfig
 from service.dbc_device import DbcDevice
-from service.device import AxisSample, DevicePort, Frame
+from service.device import AxisSample, DevicePort, Frame, Measurement
 from service.events import CommEvents, ServiceEvent
 from service.fdi.decision import FdiStatus
-from service.pipeline import Measurement, Pipeline, StepResult
+from service.pipeline import Pipeline, StepResult
 
 log = logging.getLogger(__name__)
 

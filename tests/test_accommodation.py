@@ -58,7 +58,8 @@ def test_accommodation_restores_tracking(cfg: ServiceConfig, fault: str, reducti
 
 def test_leakage_beyond_the_tolerable_size_stops_and_holds(cfg: ServiceConfig) -> None:
     from dbc.messages import FaultKind, IsolatedFault
-    from service.pipeline import Measurement, Pipeline
+    from service.device import Measurement
+    from service.pipeline import Pipeline
     from sim_node.faults import FaultSpec, ScheduledFault
     from sim_node.params import load_plant
     from sim_node.simulator import Simulator

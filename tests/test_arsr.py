@@ -429,7 +429,8 @@ def test_adaptive_thresholds_stay_below_the_worst_case_ones_on_a_healthy_run(
     median ratio ~0.2 (min 0.15); the velocity channel is the same in both."""
     from ehfdi.evaluation import draw_plant
     from ehfdi.scenario import load_scenario
-    from service.pipeline import Measurement, Pipeline
+    from service.device import Measurement
+    from service.pipeline import Pipeline
 
     c = dataclasses.replace(cfg, fdi=dataclasses.replace(cfg.fdi, compare_variants=True),
                             trajectory=load_scenario("healthy").trajectory)

@@ -17,8 +17,9 @@ from hypothesis import strategies as st
 
 from service.arc import ArcController
 from service.config import ServiceConfig, load_service_config
+from service.device import Measurement
 from service.model import ScaledModel
-from service.pipeline import Measurement, Pipeline
+from service.pipeline import Pipeline
 from service.trajectory import Trajectory
 from sim_node.params import PlantConfig, PlantOverrides, load_plant, to_array
 from sim_node.plant import rhs

@@ -28,8 +28,9 @@ from dbc.messages import (
 )
 from ehfdi.cli.main import main as ehfdi
 from service.config import ServiceConfig, load_service_config
+from service.device import Measurement
 from service.node import ServiceNode, safe_command
-from service.pipeline import Measurement, Pipeline, StepResult
+from service.pipeline import Pipeline, StepResult
 from service.runtime import ServiceRuntime
 from sim_node.config import NodeConfig, TimingConfig
 from sim_node.node import SimNode

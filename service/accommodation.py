@@ -1,0 +1,270 @@
+"""Fault accommodation (docs/accommodation.md is its specification): once a fault is
+isolated, the compensation for its class, on top of the nominal ARC.
+
+One method per fault class: :meth:`Accommodation._leakage` (seed Theorem 2),
+:meth:`Accommodation._contamination` (Theorem 3, both directions), the sensor faults by
+analytical redundancy (:meth:`Accommodation._pressure_bias`,
+:meth:`Accommodation._position_drift`), and a safe stop for a fault beyond the tolerable
+size or one never isolated. In between: the adaptation is held while a fault is detected
+but not isolated, a cleared fault withdraws its compensation. The controller and the
+monitor are driven through their methods only.
+"""
+
+import logging
+from typing import NamedTuple
+
+import numpy as np
+
+from dbc.messages import IsolatedFault
+from service.arc import ArcController
+from service.config import ServiceConfig
+from service.device import Measurement
+from service.fdi.decision import FdiStatus
+from service.fdi.monitor import FaultMonitor
+from service.model import ScaledModel
+from service.trajectory import Trajectory
+
+log = logging.getLogger(__name__)
+
+COMPONENT_FAULTS = frozenset({IsolatedFault.INTERNAL_LEAKAGE, IsolatedFault.CONTAMINATION_AIR,
+                              IsolatedFault.CONTAMINATION_WATER})
+# members bound once: a class attribute lookup on an Enum costs ~0.1 us, this is per sample
+_NONE = IsolatedFault.NONE
+_UNISOLATED = IsolatedFault.UNKNOWN
+_P1_BIAS, _P2_BIAS = IsolatedFault.P1_SENSOR_BIAS, IsolatedFault.P2_SENSOR_BIAS
+_DRIFT = IsolatedFault.POSITION_SENSOR_DRIFT
+_LEAK = IsolatedFault.INTERNAL_LEAKAGE
+_AIR, _WATER = IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER
+
+
+class SensorCorrection(NamedTuple):
+    """A faulty reading replaced by its estimate: for a pressure bias the identified bias
+    [Pa]; for a position drift the offset built up [m] and its rate [m/s], refined since
+    ``t_s``."""
+
+    fault: IsolatedFault
+    size: float
+    rate: float
+    t_s: float
+
+
+class Accommodation:
+    """The fault-compensating control of one pipeline."""
+
+    def __init__(self, cfg: ServiceConfig, model: ScaledModel, trajectory: Trajectory,
+                 arc: ArcController | None, monitor: FaultMonitor | None) -> None:
+        self.cfg = cfg
+        self.model = model
+        self.trajectory = trajectory
+        self.arc = arc
+        self.monitor = monitor
+        #: the isolated fault being compensated (None: none)
+        self.active: IsolatedFault | None = None
+        self.started_s: float | None = None
+        #: the held position after a safe stop (None: following the trajectory)
+        self.safe_stop_position_m: float | None = None
+        self.correction: SensorCorrection | None = None
+        self._theta_at_detection: np.ndarray | None = None
+        self._hold_until_s = -1.0  # ARC adaptation held until then (a corrected transient)
+        self._windows_seen = 0
+
+    # --- the measurement -------------------------------------------------------------------
+    def corrected(self, t_s: float, m: Measurement) -> Measurement:
+        """Sensor-fault accommodation: the faulty reading replaced by its estimate from
+        analytical redundancy (identified bias or drift removed)."""
+        c = self.correction
+        if c is None:
+            return m
+        if c.fault is _P1_BIAS:
+            return Measurement(m.position_m, m.p1_pa - c.size, m.p2_pa)
+        if c.fault is _P2_BIAS:
+            return Measurement(m.position_m, m.p1_pa, m.p2_pa - c.size)
+        # position drift: the offset grows with the rate; both are refined on the velocity
+        # inconsistency the corrected reading still shows (rate: time constant 2 s)
+        size, rate = c.size, c.rate
+        dt = t_s - c.t_s
+        size += rate * dt
+        dev = self.monitor.drift_rate() if self.monitor is not None else None
+        if dev is not None:
+            rate += dev * dt / 2.0
+            size += 0.5 * dev * dt
+        self.correction = SensorCorrection(c.fault, size, rate, t_s)
+        return Measurement(m.position_m - size, m.p1_pa, m.p2_pa)
+
+    def safe_stop(self, t_s: float, why: str) -> None:
+        """Stop the trajectory and hold where it is (once)."""
+        if self.safe_stop_position_m is None:
+            self.safe_stop_position_m = self.trajectory.sample(t_s).position_m
+            log.warning("safe stop at t=%.3f s: %s; holding x = %.4f m", t_s, why,
+                        self.safe_stop_position_m)
+
+    # --- per sample ------------------------------------------------------------------------
+    def step(self, t_s: float, fault: FdiStatus) -> None:
+        """The reported fault status of this sample: start, follow or withdraw."""
+        acc, arc = self.cfg.accommodation, self.arc
+        if not acc.enabled or arc is None:
+            return
+        # the transient of a corrected (or uncorrected) reading is not learnt from
+        arc.hold_adaptation(t_s < self._hold_until_s)
+        if self.active is None:
+            self._hold_adaptation(arc, fault)
+        elif self.active not in COMPONENT_FAULTS and self._bias_cleared(t_s, arc):
+            return
+        if self._component_cleared(t_s, arc):
+            return
+        if arc.leakage_estimate_at_limit():
+            self.safe_stop(t_s, "leakage estimate at the maximum tolerable size")
+        if self.active is not None:
+            self._follow_identification(arc)
+            return
+        self._start(t_s, fault, arc)
+
+    def _start(self, t_s: float, fault: FdiStatus, arc: ArcController) -> None:
+        iso = fault.isolated
+        if iso is _NONE:
+            return
+        if iso is _UNISOLATED:  # detected, still not isolated after the timeout
+            self.safe_stop(t_s, "fault detected but not isolated within "
+                           f"{self.cfg.fdi.isolation_timeout_s:g} s")
+            return
+        if iso is _P1_BIAS or iso is _P2_BIAS:
+            started = self._pressure_bias(t_s, fault)
+        elif iso is _DRIFT:
+            started = self._position_drift(t_s)
+        elif iso is _LEAK:
+            started = self._leakage(t_s, fault, arc)
+        elif iso is _AIR or iso is _WATER:
+            started = self._contamination(t_s, fault, arc)
+        else:
+            started = False
+        if started:
+            self.active = iso
+            self.started_s = t_s
+
+    # --- one method per fault class --------------------------------------------------------
+    def _pressure_bias(self, t_s: float, fault: FdiStatus) -> bool:
+        """The identified bias (the one-sample step) is subtracted from the reading for the
+        controller and the detectors; the reconstructions restart."""
+        self.correction = SensorCorrection(fault.isolated, fault.size, 0.0, t_s)
+        if self.monitor is not None:  # the detectors see the corrected reading too
+            self.monitor.reset_residuals()
+        self._hold_until_s = t_s + self.cfg.accommodation.ramp_s
+        return True
+
+    def _position_drift(self, t_s: float) -> bool:
+        """The reading corrected by an offset that grows with the identified rate."""
+        if not self.cfg.accommodation.position_drift or self.monitor is None:
+            return False
+        drift = self.monitor.drift_estimate()
+        if drift is None:
+            return False
+        rate, offset = drift
+        fd = self.cfg.fdi
+        # a drift that began before the check's window: add what it built up before
+        lag = fd.drift_confirm_s + fd.drift_window_s * min(
+            1.0, fd.drift_threshold_m_per_s / max(abs(rate), 1e-9))
+        offset += rate * max(0.0, lag - fd.drift_window_s)
+        self.correction = SensorCorrection(_DRIFT, offset, rate, t_s)
+        self.monitor.restart_drift_windows()
+        self._hold_until_s = t_s + self.cfg.accommodation.ramp_s
+        return True
+
+    def _leakage(self, t_s: float, fault: FdiStatus, arc: ArcController) -> bool:
+        """Seed Theorem 2: u_Ra with the leakage parameter adapted on line, the pressure
+        estimates held at the batch-LS identification."""
+        if self.monitor is None:
+            return False
+        acc = self.cfg.accommodation
+        if fault.size > acc.max_internal_leakage_m3_per_s_pa:
+            self.safe_stop(t_s, f"leakage {fault.size:.3g} beyond "
+                           f"{acc.max_internal_leakage_m3_per_s_pa:.3g} m^3/(s Pa)")
+        est = self.monitor.est
+        beta = est.bulk_modulus_pa
+        theta0 = beta * fault.size / (self.model.beta_n * 1e-12)
+        theta_max = beta * acc.max_internal_leakage_m3_per_s_pa / (self.model.beta_n * 1e-12)
+        tb = beta / self.model.beta_n
+        arc.start_leakage_compensation(theta0, theta_max, acc.ramp_s,
+                                       (tb, tb * est.flow_gain_factor), acc.identified_band,
+                                       acc.leakage_adaptation_rate)
+        return True
+
+    def _contamination(self, t_s: float, fault: FdiStatus, arc: ArcController) -> bool:
+        """Seed Theorem 3: the projection sets of theta_beta and theta_q moved outside the
+        healthy ones (air below, water above), held at the identification."""
+        acc = self.cfg.accommodation
+        b = self.cfg.model.bulk_modulus_pa
+        f = acc.max_contamination_fraction
+        if not b.min * (1.0 - f) <= fault.size <= b.max * (1.0 + f):
+            self.safe_stop(t_s, f"bulk modulus {fault.size:.3g} Pa beyond the tolerable range")
+        kq = self.monitor.est.flow_gain_factor if self.monitor is not None else 1.0
+        arc.start_contamination_compensation(
+            fault.isolated is _AIR, fault.size / self.model.beta_n, kq,
+            acc.max_contamination_fraction, acc.ramp_s, acc.identified_band)
+        return True
+
+    # --- between detection and isolation, and after a fault is gone ------------------------
+    def _hold_adaptation(self, arc: ArcController, fault: FdiStatus) -> None:
+        """What the adaptation learns between detection and isolation is the unknown fault.
+        A sensor fault, once isolated, rolls the estimates back to their values at detection
+        (a component fault keeps them: they absorbed part of it)."""
+        if fault.alarm and fault.isolated is _NONE:
+            if self._theta_at_detection is None:
+                self._theta_at_detection = arc.estimates()
+            return
+        if fault.isolated not in COMPONENT_FAULTS and self._theta_at_detection is not None:
+            arc.restore_estimates(self._theta_at_detection)
+        self._theta_at_detection = None
+
+    def _bias_cleared(self, t_s: float, arc: ArcController) -> bool:
+        """A corrected pressure bias that goes away shows as the opposite step on the same
+        channel: withdraw the correction (estimates rolled back to before the step)."""
+        mon, c = self.monitor, self.correction
+        if mon is None or c is None or c.fault not in (_P1_BIAS, _P2_BIAS):
+            return False
+        if mon.jump_pending:
+            if self._theta_at_detection is None:
+                self._theta_at_detection = arc.estimates()
+            arc.hold_adaptation(True)
+            return False
+        step = mon.last_jump
+        assert self.started_s is not None
+        cleared = (step is not None and step.fault is c.fault and step.t_s > self.started_s
+                   and abs(step.size_pa + c.size) < 0.3 * abs(c.size))
+        if self._theta_at_detection is not None:
+            if cleared:
+                arc.restore_estimates(self._theta_at_detection)
+            self._theta_at_detection = None
+        if not cleared:
+            return False
+        log.warning("%s bias cleared at t=%.3f s: correction withdrawn",
+                    "P1" if c.fault is _P1_BIAS else "P2", t_s)
+        self.correction = None
+        self.active = None
+        self._hold_until_s = t_s + self.cfg.accommodation.ramp_s
+        mon.restart(t_s)
+        mon.forget_last_jump()
+        return True
+
+    def _component_cleared(self, t_s: float, arc: ArcController) -> bool:
+        """A compensated component fault the batch LS no longer supports: withdrawn."""
+        mon = self.monitor
+        if self.active is None or mon is None or self.active not in COMPONENT_FAULTS:
+            return False
+        if not mon.fault_cleared():
+            return False
+        log.warning("fault %s cleared at t=%.3f s: compensation withdrawn", self.active.name, t_s)
+        arc.withdraw_compensation(self.cfg.accommodation.ramp_s)
+        mon.restart(t_s)
+        self.active = None
+        return True
+
+    def _follow_identification(self, arc: ArcController) -> None:
+        """A compensated component fault: the held estimates follow newer identifications."""
+        if self.active not in COMPONENT_FAULTS or self.monitor is None:
+            return
+        e = self.monitor.est
+        if e.accepted_windows != self._windows_seen:  # a newer identification
+            self._windows_seen = e.accepted_windows
+            tb = e.bulk_modulus_pa / self.model.beta_n
+            arc.track_identified(tb, tb * e.flow_gain_factor,
+                                 self.cfg.fdi.hop_s / self.cfg.accommodation.identified_tau_s)
