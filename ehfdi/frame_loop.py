@@ -14,23 +14,19 @@ A frame delayed by ``d`` periods is delivered ``d`` periods later; delays that o
 each other reorder frames. Used by the bus-fault tests and ``scripts/fuzz_bus.py``.
 """
 
-import dataclasses
 import random
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from dbc.codec import Codec
 from ehfdi.scenario import Scenario
-from service.config import ServiceConfig, load_service_config
-from service.node import Frame, ServiceNode
-from service.pipeline import Pipeline
-from service.trajectory import Trajectory
-from sim_node.config import load_sim_node_config
+from ehfdi.wiring import build_axis
+from service.config import ServiceConfig
+from service.device import Frame
+from service.driver import ServiceDriver
+from service.node import ServiceNode
 from sim_node.node import SimNode
-from sim_node.params import load_plant
-from sim_node.simulator import Simulator
 
 #: a frame on the bus: (id, data) or (id, data, extended, remote, error)
 BusFrame = Frame | tuple[int, bytes, bool, bool, bool]
@@ -87,11 +83,11 @@ class LoopResult:
         return float(np.sqrt(np.mean(e * e)))
 
 
-def _deliver(handle: Callable[..., list[Frame]], frame: BusFrame, *args: float) -> list[Frame]:
+def _deliver(receive: Callable[..., list[Frame]], frame: BusFrame, *args: float) -> list[Frame]:
     if len(frame) == 2:
-        return handle(*args, frame[0], frame[1])
+        return receive(*args, frame[0], frame[1])
     arb, data, ext, rtr, err = frame
-    return handle(*args, arb, data, is_extended=ext, is_remote=rtr, is_error=err)
+    return receive(*args, arb, data, is_extended=ext, is_remote=rtr, is_error=err)
 
 
 def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: Fate = perfect,
@@ -104,17 +100,20 @@ def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: F
     bus towards both nodes in period k (fuzzing); ``service_alive(k)``: False while the
     service is dead (it neither receives nor sends); ``on_service_frame``: sees every frame
     the service sends; ``node_key``: the node's FAULT_INJECT key (dbc/secoc.py)."""
-    node_cfg, plant_path = load_sim_node_config()
-    plant = load_plant(plant_path).with_overrides(scenario.plant)
-    sim = Simulator(plant, scenario.seed, scenario.schedule())
-    codec = Codec()
-    node = SimNode(sim, node_cfg.node, codec, lockstep=False, key=node_key)
-    cfg = service if service is not None else load_service_config()
-    cfg = dataclasses.replace(cfg, trajectory=scenario.trajectory)
-    svc = ServiceNode(Pipeline(cfg), cfg, codec)
-    trajectory = Trajectory(scenario.trajectory)
+    axis = build_axis(scenario, service=service)
+    sim, trajectory = axis.sim, axis.trajectory
+    node = axis.sim_node(lockstep=False, key=node_key)
+    svc = axis.service_node()
+    sent: list[Frame] = []
+
+    def send(frame: Frame) -> None:
+        sent.append(frame)
+        if on_service_frame is not None:
+            on_service_frame(frame)
+
+    driver = ServiceDriver(svc, send)
     up, down = Channel(to_service), Channel(to_node)
-    n = round(scenario.duration_s / sim.period_s)
+    n = axis.periods
     t = np.empty(n)
     err = np.empty(n)
     u = np.empty(n)
@@ -126,16 +125,12 @@ def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: F
         err[k] = sim.state.position_m - trajectory.sample(t_s).position_m
         extra = inject(k) if inject is not None else []
         up.send(k, [*node.begin_period(), *extra])
-        alive = service_alive is None or service_alive(k)
-        if alive:
-            replies: list[Frame] = []
+        if service_alive is None or service_alive(k):
             for frame in up.due(k):
-                replies += _deliver(svc.handle, frame, t_s)
-            replies += svc.tick(t_s)
-            if on_service_frame is not None:
-                for f in replies:
-                    on_service_frame(f)
-            down.send(k, [*replies, *extra])
+                _deliver(driver.receive, frame, t_s)
+            driver.tick(t_s)
+            down.send(k, [*sent, *extra])
+            sent.clear()
         else:
             up.due(k)  # nobody listens
             down.send(k, extra)

@@ -4,17 +4,17 @@ Same timing as over CAN (sim_node/node.py): the command computed from the sample
 acts over [t_k+1, t_k+2]. Used by tests, benchmarks and the Monte Carlo evaluation.
 """
 
-import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from ehfdi.scenario import Scenario
+from ehfdi.wiring import build_axis
 from service.config import ServiceConfig
 from service.device import Measurement
 from service.pipeline import Pipeline
-from sim_node.params import PlantConfig, load_plant
-from sim_node.simulator import Simulator
+from sim_node.params import PlantConfig
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,6 +29,8 @@ class ClosedLoopRun:
     saturated: np.ndarray
     accommodation_started_s: float | None = None
     pipeline: Pipeline | None = None  # as it ended (estimates, monitor, accommodation)
+    step_ns: np.ndarray | None = None  # per sample, with a step clock
+    measurements: list[Measurement] | None = None  # as stepped, with a step clock
 
     @property
     def error_m(self) -> np.ndarray:
@@ -45,19 +47,30 @@ class ClosedLoopRun:
 
 
 def run_closed_loop(scenario: Scenario, service: ServiceConfig,
-                    plant: PlantConfig | None = None) -> ClosedLoopRun:
-    """Run ``scenario`` with the service's pipeline in the loop; truth recorded per sample."""
-    base = plant if plant is not None else load_plant()
-    sim = Simulator(base.with_overrides(scenario.plant), scenario.seed, scenario.schedule())
-    pipe = Pipeline(dataclasses.replace(service, trajectory=scenario.trajectory))
-    n = round(scenario.duration_s / sim.period_s)
+                    plant: PlantConfig | None = None,
+                    step_clock: Callable[[], int] | None = None) -> ClosedLoopRun:
+    """Run ``scenario`` with the service's pipeline in the loop; truth recorded per sample.
+    ``step_clock`` (e.g. ``time.perf_counter_ns``): time each ``Pipeline.step`` with it
+    (``ClosedLoopRun.step_ns``) and keep the measurements (for benchmarks)."""
+    axis = build_axis(scenario, service=service, plant=plant)
+    sim, pipe = axis.sim, axis.pipeline()
+    n = axis.periods
     out = {k: np.empty(n) for k in ("t", "x", "r", "u", "p1", "p2", "sat")}
     theta = np.empty((n, pipe.theta_hat.size))
+    step_ns = np.zeros(n, dtype=np.int64)
+    measurements: list[Measurement] = []
     pending = 0.0
     for k in range(n):
         st = sim.state
         r = sim.measure()
-        res = pipe.step(sim.t_s, Measurement(r.position_m, r.p1_pa, r.p2_pa))
+        m = Measurement(r.position_m, r.p1_pa, r.p2_pa)
+        if step_clock is None:
+            res = pipe.step(sim.t_s, m)
+        else:
+            t0 = step_clock()
+            res = pipe.step(sim.t_s, m)
+            step_ns[k] = step_clock() - t0
+            measurements.append(m)
         out["t"][k], out["x"][k], out["r"][k] = sim.t_s, st.position_m, res.reference_m
         out["u"][k], out["p1"][k], out["p2"][k] = res.command, st.p1_pa, st.p2_pa
         out["sat"][k] = res.saturated
@@ -65,4 +78,5 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
         sim.step(pending)
         pending = res.command
     return ClosedLoopRun(out["t"], out["x"], out["r"], out["u"], out["p1"], out["p2"], theta,
-                         out["sat"].astype(bool), pipe.accommodation_started_s, pipe)
+                         out["sat"].astype(bool), pipe.accommodation_started_s, pipe, step_ns,
+                         measurements)

@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from ehfdi.cli.demo import run_scenario
+from ehfdi.demo import run_scenario
 from ehfdi.scenario import load_scenario
 from service.recording.replay import replay
 

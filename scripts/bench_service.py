@@ -60,21 +60,17 @@ from typing import Literal
 import can
 import numpy as np
 
-from dbc.codec import Codec
 from dbc.messages import ControlWord, NodeState, SensorData, ValveCommand
-from ehfdi.cli.demo import run_scenario
+from ehfdi.demo import run_scenario
+from ehfdi.harness import run_closed_loop
 from ehfdi.scenario import Scenario, load_scenario
+from ehfdi.wiring import build_axis
 from service.config import ServiceConfig, load_service_config
 from service.device import Measurement
-from service.node import ServiceNode
-from service.pipeline import Pipeline
 from service.recording.session import open_recorder
 from service.runtime import ServiceRuntime
-from sim_node.config import TimingConfig, load_sim_node_config
-from sim_node.node import SimNode
-from sim_node.params import load_plant
+from sim_node.config import TimingConfig
 from sim_node.runtime import NodeRuntime
-from sim_node.simulator import Simulator
 
 
 def stats_us(ns: np.ndarray) -> dict[str, float]:
@@ -96,30 +92,13 @@ class ClosedLoop:
 
 
 def closed_loop(scenario: Scenario, service: ServiceConfig) -> ClosedLoop:
-    """Section 1: harness-style closed loop, timing only ``pipeline.step``."""
-    _, plant_path = load_sim_node_config()
-    sim = Simulator(load_plant(plant_path).with_overrides(scenario.plant), scenario.seed,
-                    scenario.schedule())
-    pipe = Pipeline(dataclasses.replace(service, trajectory=scenario.trajectory))
-    n = round(scenario.duration_s / sim.period_s)
-    step_ns = np.empty(n, dtype=np.int64)
-    err = np.empty(n)
-    measurements = []
-    pending = 0.0
-    clock = time.perf_counter_ns
-    for k in range(n):
-        r = sim.measure()
-        m = Measurement(r.position_m, r.p1_pa, r.p2_pa)
-        t0 = clock()
-        res = pipe.step(sim.t_s, m)
-        step_ns[k] = clock() - t0
-        err[k] = sim.state.position_m - res.reference_m
-        measurements.append(m)
-        sim.step(pending)
-        pending = res.command
-    settled = err[round(2.0 / sim.period_s):]
-    return ClosedLoop(step_ns, measurements, float(np.sqrt(np.mean(settled * settled))),
-                      pipe.accommodation_started_s)
+    """Section 1: the in-process closed loop (ehfdi/harness.py), timing ``pipeline.step``."""
+    run = run_closed_loop(scenario, service, step_clock=time.perf_counter_ns)
+    assert run.step_ns is not None and run.measurements is not None
+    err = run.error_m
+    settled = err[round(2.0 / (run.t_s[1] - run.t_s[0])):]
+    return ClosedLoop(run.step_ns, run.measurements, float(np.sqrt(np.mean(settled * settled))),
+                      run.accommodation_started_s)
 
 
 def node_loop(service: ServiceConfig, scenario: Scenario,
@@ -129,14 +108,11 @@ def node_loop(service: ServiceConfig, scenario: Scenario,
     returns drives the plant from the next period on. Returns the handle times [ns], the
     recorder's hot-path time per frame [ns] (rx + sample + tx + tick calls; zeros without
     ``record``) and the writer's figures."""
-    _, plant_path = load_sim_node_config()
-    sim = Simulator(load_plant(plant_path).with_overrides(scenario.plant), scenario.seed,
-                    scenario.schedule())
-    codec = Codec()
-    cfg = dataclasses.replace(service, trajectory=scenario.trajectory)
-    node = ServiceNode(Pipeline(cfg), cfg, codec)
+    axis = build_axis(scenario, service=service)
+    sim, codec, cfg = axis.sim, axis.codec, axis.service_cfg
+    node = axis.service_node()
     rec = open_recorder(record, cfg, codec, queue_size=10**7) if record is not None else None
-    n = round(scenario.duration_s / sim.period_s)
+    n = axis.periods
     handle = np.empty(n, dtype=np.int64)
     hot = np.zeros(n, dtype=np.int64)
     clock = time.perf_counter_ns
@@ -216,13 +192,10 @@ class GcPauses:
 
 def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario,
                  record: Path | None = None) -> dict[str, float]:
-    node_cfg, plant_path = load_sim_node_config()
-    sim = Simulator(load_plant(plant_path).with_overrides(scenario.plant), scenario.seed,
-                    scenario.schedule())
-    codec = Codec()
-    node = SimNode(sim, node_cfg.node, codec, lockstep=False)
-    cfg = dataclasses.replace(service, trajectory=scenario.trajectory)
-    svc = ServiceNode(Pipeline(cfg), cfg, codec)
+    axis = build_axis(scenario, service=service)
+    sim, codec, cfg = axis.sim, axis.codec, axis.service_cfg
+    node = axis.sim_node(lockstep=False)
+    svc = axis.service_node()
     sensor_id, command_id = codec.frame_id("SENSOR_DATA"), codec.frame_id("VALVE_CMD")
     n = round(seconds / sim.period_s)
     sent = np.full(n, np.nan)

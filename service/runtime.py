@@ -1,4 +1,5 @@
-"""Thin I/O around :class:`ServiceNode`: a python-can bus and a clock.
+"""Thin I/O around :class:`ServiceNode`: a python-can bus and a clock, feeding the one
+driver loop (``service/driver.py``).
 
 Two ways to drive it:
 
@@ -24,7 +25,9 @@ from typing import TYPE_CHECKING
 import can
 
 from dbc.bus import send_frame
-from service.node import Frame, ServiceNode
+from service.device import Frame
+from service.driver import ServiceDriver
+from service.node import ServiceNode
 
 if TYPE_CHECKING:
     from service.recording.recorder import McapRecorder
@@ -42,7 +45,7 @@ class ServiceRuntimeStats:
 
 
 class ServiceRuntime:
-    """Runs one :class:`ServiceNode` on one python-can bus."""
+    """Runs one :class:`ServiceNode` on one python-can bus (through :class:`ServiceDriver`)."""
 
     def __init__(self, bus: can.BusABC, node: ServiceNode, clock: Clock = time.monotonic,
                  tick_interval_s: float = 0.001, recorder: "McapRecorder | None" = None) -> None:
@@ -52,11 +55,10 @@ class ServiceRuntime:
         self.tick_interval_s = tick_interval_s
         self.stats = ServiceRuntimeStats()
         self.recorder = recorder
+        self.driver = ServiceDriver(node, self.send, recorder)
 
-    def send(self, frame: Frame, t_s: float | None = None) -> bool:
+    def send(self, frame: Frame) -> bool:
         """Send one frame; a python-can error is counted and logged, never raised."""
-        if self.recorder is not None:
-            self.recorder.tx(self.clock() if t_s is None else t_s, *frame)
         if send_frame(self.bus, *frame) is None:
             self.stats.send_errors += 1
             return False
@@ -65,26 +67,12 @@ class ServiceRuntime:
 
     def _dispatch(self, msg: can.Message) -> None:
         self.stats.frames_received += 1
-        t, data, rec = self.clock(), bytes(msg.data), self.recorder
-        if rec is not None:
-            rec.rx(t, msg.arbitration_id, data, msg.is_extended_id, msg.is_remote_frame,
-                   msg.is_error_frame)
-        samples = self.node.samples
-        replies = self.node.handle(t, msg.arbitration_id, data, is_extended=msg.is_extended_id,
-                                   is_remote=msg.is_remote_frame, is_error=msg.is_error_frame)
-        if rec is not None and self.node.samples != samples:
-            rec.sample(t, self.node)
-        for reply in replies:
-            self.send(reply, t)
+        self.driver.receive(self.clock(), msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
+                            msg.is_remote_frame, msg.is_error_frame)
 
     def tick(self) -> None:
         """Run the node's supervision now and send what it produces."""
-        t = self.clock()
-        frames = self.node.tick(t)
-        if self.recorder is not None:
-            self.recorder.tick(t, self.node)
-        for frame in frames:
-            self.send(frame, t)
+        self.driver.tick(self.clock())
 
     def poll(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` for one frame, handle it, then tick; True if one came."""
@@ -105,8 +93,7 @@ class ServiceRuntime:
 
     def stop(self) -> None:
         """Send the shutdown frames (HOLD command, SERVICE_STATUS STOPPING)."""
-        for frame in self.node.final_frames():
-            self.send(frame)
+        self.driver.stop(self.clock())
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> ServiceRuntimeStats:
         """Serve until ``stop`` is set (or ``duration_s`` of clock time); then :meth:`stop`."""

@@ -4,8 +4,8 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from ehfdi.cli.demo import run_scenario
 from ehfdi.cli.main import main as ehfdi
+from ehfdi.demo import run_scenario
 from ehfdi.scenario import load_scenario
 
 

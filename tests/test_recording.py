@@ -17,7 +17,7 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
-from ehfdi.cli.demo import run_scenario
+from ehfdi.demo import run_scenario
 from ehfdi.scenario import load_scenario
 from service.config import load_service_config
 from service.recording import schemas as S

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from ehfdi.cli import report as report_cli
-from ehfdi.cli.demo import run_scenario
+from ehfdi.demo import run_scenario
 from ehfdi.scenario import load_scenario
 from service.config import load_service_config
 from service.recording.report import write_report

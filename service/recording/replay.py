@@ -30,8 +30,10 @@ from dbc.codec import Codec
 from dbc.config_io import ConfigError, from_mapping, load_yaml
 from dbc.messages import ValveCommand
 from service.config import ServiceConfig
+from service.device import Frame
+from service.driver import ServiceDriver
 from service.events import DECISIONS
-from service.node import Frame, ServiceNode
+from service.node import ServiceNode
 from service.pipeline import Pipeline
 from service.recording import schemas as S
 from service.recording.reader import Log, LogMessage, LogStream
@@ -95,6 +97,10 @@ def _decisions(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
             for e in events if e["kind"] in DECISIONS]
 
 
+def _discard(_frame: Frame) -> None:
+    """Replay sends nothing: what the node produces is compared with the log."""
+
+
 def _command(codec: Codec, frame: Frame) -> float | None:
     """The valve command of a VALVE_CMD frame, else None."""
     msg = codec.decode(*frame)
@@ -121,6 +127,8 @@ class _Replayer:
 
     def __init__(self, node: ServiceNode, codec: Codec, recorder: Any) -> None:
         self.node, self.codec, self.recorder = node, codec, recorder
+        # the frames a call produces are compared, not sent
+        self.driver = ServiceDriver(node, _discard, recorder)
         self.pending: dict[int, tuple[str, Any]] = {}
         self.logged: dict[int, list[Frame]] = {}
         self.produced: dict[int, list[Frame]] = {}
@@ -183,32 +191,21 @@ class _Replayer:
             self.compare(upto)
 
     def _call(self, call: int, kind: str, payload: Any) -> None:
-        node, rec = self.node, self.recorder
+        node = self.node
         if kind == "rx":
             self.frames += 1
             t = payload["clock_s"]
-            data = bytes(payload["data"])
-            if rec is not None:
-                rec.rx(t, payload["id"], data, payload["extended"], payload["remote"],
-                       payload["error"])
             samples = node.samples
-            res = node.handle(t, payload["id"], data, is_extended=payload["extended"],
-                              is_remote=payload["remote"], is_error=payload["error"])
+            res = self.driver.receive(t, payload["id"], bytes(payload["data"]),
+                                      payload["extended"], payload["remote"], payload["error"])
             if node.samples != samples:
                 self.events += [{"t_s": node.t_s, "kind": str(e.kind), "detail": e.detail}
                                 for e in node.events if e.kind in DECISIONS]
-                if rec is not None:
-                    rec.sample(t, node)
         else:
             t = payload
-            res = node.tick(t)
-            if rec is not None:
-                rec.tick(t, node)
+            res = self.driver.tick(t)
         if res:
             self.produced[call] = res
-            if rec is not None:
-                for f in res:
-                    rec.tx(t, *f)
         self.calls += 1
         if self.first_clock is None:
             self.first_clock = t
