@@ -21,14 +21,14 @@ import numpy as np
 
 from dbc.config_io import ConfigError, bounded, from_mapping, load_yaml, repo_config_dir
 from dbc.messages import FaultKind, IsolatedFault
-from sim_node import params as P
+from sim_node import params
 
 #: Kinds that replace a plant parameter, and the slot they replace.
 PARAMETER_SLOT: Mapping[FaultKind, int] = {
-    FaultKind.INTERNAL_LEAKAGE: P.I_CTM,
-    FaultKind.BULK_MODULUS: P.I_BETA,
-    FaultKind.EXTERNAL_LEAKAGE_1: P.I_CEM1,
-    FaultKind.EXTERNAL_LEAKAGE_2: P.I_CEM2,
+    FaultKind.INTERNAL_LEAKAGE: params.I_CTM,
+    FaultKind.BULK_MODULUS: params.I_BETA,
+    FaultKind.EXTERNAL_LEAKAGE_1: params.I_CEM1,
+    FaultKind.EXTERNAL_LEAKAGE_2: params.I_CEM2,
 }
 STUCK_KINDS = frozenset({FaultKind.P1_STUCK, FaultKind.P2_STUCK, FaultKind.POSITION_STUCK})
 #: Unit of the magnitude per kind (for messages and --help).
@@ -180,8 +180,8 @@ class FaultState:
                 changed = True
             elif kind is FaultKind.VALVE_GAIN:
                 factor = 1.0 + (float(fault.spec.magnitude) - 1.0) * r  # type: ignore[arg-type]
-                out[P.I_KQ1] = self._healthy[P.I_KQ1] * factor
-                out[P.I_KQ2] = self._healthy[P.I_KQ2] * factor
+                out[params.I_KQ1] = self._healthy[params.I_KQ1] * factor
+                out[params.I_KQ2] = self._healthy[params.I_KQ2] * factor
                 changed = True
         return changed
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dbc.messages import FaultKind
-from sim_node import params as P
+from sim_node import params
 from sim_node.faults import FaultSpec, FaultState, ScheduledFault, SensorEffects, pending_events
 from sim_node.params import PlantConfig
 from sim_node.plant import N_STATES, integrate_period
@@ -76,7 +76,7 @@ class Simulator:
         self.config = plant
         self.period_s = plant.timing.period_s
         self.substeps = plant.timing.substeps
-        self._healthy = P.to_array(plant)
+        self._healthy = params.to_array(plant)
         self._params = self._healthy.copy()
         self.faults = FaultState(self._healthy)
         self._events = pending_events(schedule)

@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from service.config import ServiceConfig, load_service_config
-from service.fdi import arsr as A
+from service.fdi import arsr
 from service.fdi.monitor import FaultMonitor
 from sim_node.params import PlantOverrides, load_plant
 from sim_node.simulator import Simulator
@@ -68,18 +68,18 @@ def _reference(ys: np.ndarray, rates: np.ndarray, ebars: np.ndarray, k: float, n
 def _run(ys: np.ndarray, rates: np.ndarray, ebars: np.ndarray, g: np.ndarray) -> dict[str, np.ndarray]:
     """The compiled channel over a sequence: its fields after each sample (RHO: the bound
     the threshold of that sample used, i.e. before its own propagation)."""
-    c = A.fresh()
+    c = arsr.fresh()
     out: dict[str, list[float]] = {f: [] for f in ("est", "res", "innov", "jump", "rho", "thr",
                                                     "over", "alarm")}
     alarms = []
     for y, r, e in zip(ys, rates, ebars, strict=True):
-        est_before = c[A.EST]
-        alarms.append(A.channel_step(c, float(y), float(r), float(e), g))
+        est_before = c[arsr.EST]
+        alarms.append(arsr.channel_step(c, float(y), float(r), float(e), g))
         out["est"].append(y if math.isnan(est_before) else est_before)
-        for f, i in (("res", A.RES), ("innov", A.INNOV), ("jump", A.JUMP), ("thr", A.THR),
-                     ("over", A.OVER), ("alarm", A.ALARM)):
+        for f, i in (("res", arsr.RES), ("innov", arsr.INNOV), ("jump", arsr.JUMP), ("thr", arsr.THR),
+                     ("over", arsr.OVER), ("alarm", arsr.ALARM)):
             out[f].append(float(c[i]))
-        out["rho"].append(float(c[A.THR]) - float(g[3]))
+        out["rho"].append(float(c[arsr.THR]) - float(g[3]))
     got = {f: np.array(v) for f, v in out.items()}
     assert np.array_equal(got["alarm"] == 1.0, np.array(alarms))  # return value = field
     return got
@@ -100,7 +100,7 @@ def test_channel_equals_the_reference_recursion_on_random_input(k: float, noise:
     rates = scale * rng.normal(0.0, 30.0, n)
     # blocks of no, small and large bound: the residual is over the threshold in some
     ebars = scale * np.repeat(rng.choice([0.0, 1.0, 5.0, 100.0], n // 20), 20)
-    g = A.gains(k, T, noise, 5)
+    g = arsr.gains(k, T, noise, 5)
     got, want = _run(ys, rates, ebars, g), _reference(ys, rates, ebars, k, noise, 5)
     for f in ("est", "res", "innov", "jump", "rho", "thr"):
         np.testing.assert_allclose(got[f], want[f], rtol=1e-9, atol=1e-12 * scale, err_msg=f)
@@ -114,12 +114,12 @@ def test_threshold_converges_to_bound_over_gain_for_a_constant_bound() -> None:
     """Constant e_bar from rho = 0: rho_n = e_bar / k (1 - (1 - kT)^n) at every sample,
     increasing, and e_bar / k to 1e-12 after 320 samples (0.8^320 ~ 1e-31)."""
     k, ebar = 200.0, 3.0e7
-    c = A.fresh()
-    g = A.gains(k, T, 0.0, 5)
+    c = arsr.fresh()
+    g = arsr.gains(k, T, 0.0, 5)
     rho = []
     for _ in range(320):  # 1/k = 5 ms = 5 samples: 64 time constants
-        A.channel_step(c, 1e6, 0.0, ebar, g)
-        rho.append(c[A.THR])
+        arsr.channel_step(c, 1e6, 0.0, ebar, g)
+        rho.append(c[arsr.THR])
     n = np.arange(len(rho))
     np.testing.assert_allclose(rho, ebar / k * (1.0 - (1.0 - k * T) ** n), rtol=1e-12, atol=1e-9)
     assert np.all(np.diff(rho[:100]) > 0) and np.all(np.diff(rho) >= 0)
@@ -136,14 +136,14 @@ def test_threshold_is_non_negative_linear_and_monotone_in_the_bound(a: list[floa
     error in either term of the rho update, or a bias in it, breaks one of these."""
     ea = np.array(a)
     ed = np.array(d[:ea.size])
-    g = A.gains(200.0, T, 0.0, 5)
+    g = arsr.gains(200.0, T, 0.0, 5)
 
     def rho(e: np.ndarray) -> np.ndarray:
-        c = A.fresh()
+        c = arsr.fresh()
         out = []
         for x in e:
-            A.channel_step(c, 1e6, 0.0, float(x), g)
-            out.append(c[A.THR])
+            arsr.channel_step(c, 1e6, 0.0, float(x), g)
+            out.append(c[arsr.THR])
         return np.array(out)
 
     ra, rd, rs = rho(ea), rho(ed), rho(ea + ed)
@@ -158,13 +158,13 @@ def test_persistence_fires_after_exactly_n_samples_over_and_resets_below() -> No
     sample at or below the threshold restarts the count. The residual is placed by setting
     the reconstruction just before each sample (rho = 0 here: threshold = the noise band)."""
     n, band = 5, 25e3
-    g = A.gains(200.0, T, band, n)
-    c = A.fresh()
-    A.channel_step(c, 1e6, 0.0, 0.0, g)  # initialised: x_hat = y, rho = 0
+    g = arsr.gains(200.0, T, band, n)
+    c = arsr.fresh()
+    arsr.channel_step(c, 1e6, 0.0, 0.0, g)  # initialised: x_hat = y, rho = 0
 
     def sample(r: float) -> bool:
-        c[A.EST] = 1e6 + r  # the residual of this sample is x_hat - y = r
-        return A.channel_step(c, 1e6, 0.0, 0.0, g)
+        c[arsr.EST] = 1e6 + r  # the residual of this sample is x_hat - y = r
+        return arsr.channel_step(c, 1e6, 0.0, 0.0, g)
 
     over, at, under = 1.01 * band, band, 0.5 * band
     for run in range(1, n):  # runs shorter than N: no alarm
@@ -172,9 +172,9 @@ def test_persistence_fires_after_exactly_n_samples_over_and_resets_below() -> No
         assert not sample(under)
     alarms = [sample(-over) for _ in range(n + 3)]
     assert alarms == [False] * (n - 1) + [True] * 4  # fires at the N-th, stays while over
-    assert c[A.OVER] == n + 3
+    assert c[arsr.OVER] == n + 3
     assert not sample(at)  # equal to the threshold is not over: the count restarts
-    assert c[A.OVER] == 0.0
+    assert c[arsr.OVER] == 0.0
     assert [sample(over) for _ in range(n)] == [False] * (n - 1) + [True]
 
 
@@ -195,7 +195,7 @@ def test_residual_of_a_bounded_model_error_stays_within_the_threshold(k: float) 
     exact = np.diff(y) / T  # the rate that reproduces the samples exactly
     ebar = np.repeat(rng.uniform(1e6, 2e7, n // 30), 30)
     c = 1.0
-    g = A.gains(k, T, 0.0, 5)
+    g = arsr.gains(k, T, 0.0, 5)
     err = ebar * rng.uniform(-1.0, 1.0, n)
     got = _run(y[:-1], exact + err, ebar, g)
     assert np.all(np.abs(got["res"]) <= c * got["rho"] * (1 + 1e-9) + 1e-6)
@@ -219,17 +219,17 @@ def _first_sample(cfg: ServiceConfig, mc: np.ndarray,
     """(model rate, e_bar) of P1, P2 and the velocity as residuals_step uses them, read back
     from one variant's channels after their first sample: then the innovation is 0, so
     x_hat = y + T rate, and rho = T e_bar."""
-    ps, vs = A.fresh(1, 2), A.fresh(1)
-    pg = A.gains(cfg.fdi.arsr_gain_per_s, T, 0.0, 5)
-    vg = A.gains(cfg.fdi.velocity_arsr_gain_per_s, T, 0.0, 5)
+    ps, vs = arsr.fresh(1, 2), arsr.fresh(1)
+    pg = arsr.gains(cfg.fdi.arsr_gain_per_s, T, 0.0, 5)
+    vg = arsr.gains(cfg.fdi.velocity_arsr_gain_per_s, T, 0.0, 5)
     x, p1, p2, v, xv = state
-    A.residuals_step(x, p1, p2, v, xv, mc, np.ascontiguousarray(row[None, :]), ps, vs, pg, vg,
+    arsr.residuals_step(x, p1, p2, v, xv, mc, np.ascontiguousarray(row[None, :]), ps, vs, pg, vg,
                      math.inf)
     chans = (ps[0, 0], ps[0, 1], vs[0])
     ys = (p1, p2, v)
     gs = (pg, pg, vg)
-    rate = np.array([(c[A.EST] - y) / T for c, y in zip(chans, ys, strict=True)])
-    ebar = np.array([c[A.RHO] * g[1] / (1.0 - g[2]) for c, g in zip(chans, gs, strict=True)])
+    rate = np.array([(c[arsr.EST] - y) / T for c, y in zip(chans, ys, strict=True)])
+    ebar = np.array([c[arsr.RHO] * g[1] / (1.0 - g[2]) for c, g in zip(chans, gs, strict=True)])
     return rate, ebar
 
 
@@ -364,17 +364,17 @@ def _drive(cfg: ServiceConfig, mc: np.ndarray, overrides: PlantOverrides, coef: 
                             external_leakage_2_m3_per_s_pa=external)
     sim = Simulator(dataclasses.replace(plant, hydraulics=h), 1)
     nv = coef.shape[0]
-    ps, vs = A.fresh(nv, 2), A.fresh(nv)
-    pg = A.gains(cfg.fdi.arsr_gain_per_s, T, 0.0, cfg.fdi.persistence_samples)
-    vg = A.gains(cfg.fdi.velocity_arsr_gain_per_s, T, 1.0, cfg.fdi.persistence_samples)
+    ps, vs = arsr.fresh(nv, 2), arsr.fresh(nv)
+    pg = arsr.gains(cfg.fdi.arsr_gain_per_s, T, 0.0, cfg.fdi.persistence_samples)
+    vg = arsr.gains(cfg.fdi.velocity_arsr_gain_per_s, T, 1.0, cfg.fdi.persistence_samples)
     worst = np.zeros((nv, 2))
     flags = 0
     for k in range(round(seconds / T)):
         s = sim.state
-        flags |= A.residuals_step(s.position_m, s.p1_pa, s.p2_pa, s.velocity_m_per_s, s.spool,
+        flags |= arsr.residuals_step(s.position_m, s.p1_pa, s.p2_pa, s.velocity_m_per_s, s.spool,
                                   mc, coef, ps, vs, pg, vg, math.inf)
         if k > 0:
-            worst = np.maximum(worst, np.abs(ps[:, :, A.RES]) / ps[:, :, A.THR])  # band 0: THR = rho
+            worst = np.maximum(worst, np.abs(ps[:, :, arsr.RES]) / ps[:, :, arsr.THR])  # band 0: THR = rho
         sim.step(0.3 * math.sin(2 * math.pi * 0.7 * k * T) - 20.0 * s.position_m)
     return worst, flags
 
@@ -410,7 +410,7 @@ def test_a_model_mismatch_beyond_the_bound_leaves_the_threshold(cfg: ServiceConf
     exact[5:] = 0.0
     coef = np.ascontiguousarray(np.array([fixed, exact]))
     healthy, flags = _drive(cfg, mc, PlantOverrides(), coef)
-    assert healthy.max() < 1.0 and not flags & A.ALARMS, healthy
+    assert healthy.max() < 1.0 and not flags & arsr.ALARMS, healthy
     l1, flags = _drive(cfg, mc, PlantOverrides(internal_leakage_m3_per_s_pa=5e-12), coef)
     assert l1[1].max() > 1.2 and flags & (1 << 2), l1  # exact model: out, alarm
     assert l1[0].max() < 1.0 and not flags & 1, l1  # inside the worst case
@@ -446,7 +446,7 @@ def test_adaptive_thresholds_stay_below_the_worst_case_ones_on_a_healthy_run(
         sim.step(pending)
         pending = out.command
         if mon.est.accepted_windows:
-            ratios.append(mon.pstate[ia, :, A.THR] / mon.pstate[jf, :, A.THR])
+            ratios.append(mon.pstate[ia, :, arsr.THR] / mon.pstate[jf, :, arsr.THR])
     q = np.array(ratios)
     assert q.shape[0] > 3000  # the first window is accepted within the first second
     assert np.all(q <= 1.0 + 1e-12)

@@ -10,10 +10,29 @@ import pytest
 from dbc.messages import IsolatedFault
 from ehfdi.evaluation import RunSpec, run_one
 from service.config import ServiceConfig, load_service_config
-from service.fdi import bls
-from service.fdi import regressors as G
+from service.fdi import bls, regressors
 from service.fdi.bls import WindowedLeastSquares
 from service.fdi.monitor import FaultMonitor
+from service.fdi.regressors import (
+    C_BB1,
+    C_BB2,
+    C_BM,
+    C_CM,
+    C_DB1,
+    C_DB2,
+    C_DM,
+    C_E1A,
+    C_E2A,
+    C_IA,
+    C_MM,
+    C_QA,
+    C_QB1,
+    C_QB2,
+    C_ZA,
+    C_ZB1,
+    C_ZB2,
+    C_ZM,
+)
 from service.fdi.sensors import DriftCheck, StuckCheck
 from sim_node.params import load_plant
 from sim_node.simulator import Simulator
@@ -30,7 +49,7 @@ def _truth_rows(cfg: ServiceConfig, ctm: float = 1e-13, seconds: float = 2.0) ->
     h = dataclasses.replace(plant.hydraulics, internal_leakage_m3_per_s_pa=ctm)
     sim = Simulator(dataclasses.replace(plant, hydraulics=h), 1)
     m = cfg.model
-    rb = G.RegressorBuilder(
+    rb = regressors.RegressorBuilder(
         a1=m.area_head_m2, a2=m.area_rod_m2, vh1=m.volume_head_m3, vh2=m.volume_rod_m3,
         ps=m.supply_pressure_pa, pr=m.return_pressure_pa, beta_n=m.bulk_modulus_pa.nominal,
         kq_n=m.flow_gain_m3_per_s_sqrt_pa.nominal, mass_n=40.0, damping_n=45.0, coulomb_n=52.0,
@@ -49,18 +68,18 @@ def test_equations_hold_on_the_simulators_truth(cfg: ServiceConfig) -> None:
     factor error in any regressor would show as O(1) relative residuals."""
     ctm = 5e-12
     rows = _truth_rows(cfg, ctm)
-    c = ctm / G.LEAK_SCALE  # beta = beta_n, so the scaled coefficient is C_tm / 1e-12
+    c = ctm / regressors.LEAK_SCALE  # beta = beta_n, so the scaled coefficient is C_tm / 1e-12
     a1, a2 = cfg.model.area_head_m2, cfg.model.area_rod_m2
-    phi_i = (a1 - a2) * (-rows[:, G.C_E1A] / a2 + rows[:, G.C_E2A] / a1)
+    phi_i = (a1 - a2) * (-rows[:, C_E1A] / a2 + rows[:, C_E2A] / a1)
     def rms(x: np.ndarray) -> float:
         return float(np.sqrt(np.mean(x**2)))
 
     # measured with this set-up: F1 residue 3.4 % of its leakage term; chambers 0.33 % and
     # 0.80 % of the velocity term, 0.72 % and 1.0 % of the leakage term; a wrong sign or
     # factor anywhere would be O(100 %)
-    r_a = rows[:, G.C_ZA] - (rows[:, G.C_QA] + c * phi_i)
+    r_a = rows[:, C_ZA] - (rows[:, C_QA] + c * phi_i)
     assert rms(r_a) < 0.1 * rms(c * phi_i)
-    for z, b, q, d in ((G.C_ZB1, G.C_BB1, G.C_QB1, G.C_DB1), (G.C_ZB2, G.C_BB2, G.C_QB2, G.C_DB2)):
+    for z, b, q, d in ((C_ZB1, C_BB1, C_QB1, C_DB1), (C_ZB2, C_BB2, C_QB2, C_DB2)):
         r = rows[:, z] - (rows[:, b] + rows[:, q] + c * rows[:, d])
         assert rms(r) < 0.02 * rms(rows[:, b]) and rms(r) < 0.05 * rms(c * rows[:, d])
 
@@ -79,7 +98,7 @@ def test_batch_ls_recovers_leakage_and_holds_without_excitation(cfg: ServiceConf
     # the axis at rest: no excitation, every window held with the reason
     still = WindowedLeastSquares(300, 300, 50, PE, 2.0, (cfg.model.area_head_m2, cfg.model.area_rod_m2))
     row = rows[0].copy()
-    row[[G.C_QA, G.C_BB1, G.C_QB1, G.C_BB2, G.C_QB2]] = 0.0
+    row[[C_QA, C_BB1, C_QB1, C_BB2, C_QB2]] = 0.0
     out = [still.push(row, k * 1e-3) for k in range(400)]
     last = [r for r in out if r is not None][-1]
     assert not last.leak["I"].updated and "low excitation" in last.decisions["leak_I"]
@@ -102,20 +121,20 @@ def test_windowed_fits_equal_numpy_least_squares(seed: int) -> None:
     against numpy's lstsq on the same rows, at a window that wraps the ring buffer."""
     rng = np.random.default_rng(seed)
     n_rows, window, force_window, hop = 1700, 300, 1000, 50
-    rows = rng.standard_normal((n_rows, G.N_COLS)) * bls.REF
+    rows = rng.standard_normal((n_rows, regressors.N_COLS)) * bls.REF
     true_leak = rng.uniform(0.5, 3.0)
-    rows[:, G.C_ZA] = rows[:, G.C_QA] * 0.9 + true_leak * rows[:, G.C_IA] + 0.01 * rng.standard_normal(n_rows)
-    rows[:, G.C_ZM] = rows[:, [G.C_MM, G.C_BM, G.C_CM, G.C_DM]] @ [1.1, 0.9, 1.2, -0.5]
-    rows[:, G.C_ZM] += 0.05 * rng.standard_normal(n_rows)
+    rows[:, C_ZA] = rows[:, C_QA] * 0.9 + true_leak * rows[:, C_IA] + 0.01 * rng.standard_normal(n_rows)
+    rows[:, C_ZM] = rows[:, [C_MM, C_BM, C_CM, C_DM]] @ [1.1, 0.9, 1.2, -0.5]
+    rows[:, C_ZM] += 0.05 * rng.standard_normal(n_rows)
     ls = WindowedLeastSquares(window, force_window, hop, PE, 2.0, (1.0, 1.0))
     res = [r for r in (ls.push(row, k * 1e-3) for k, row in enumerate(rows)) if r is not None]
     assert len(res) == (n_rows - force_window) // hop + 1
     last = res[-1]
     short, long = rows[-window:], rows[-force_window:]
-    for h, col in (("I", G.C_IA), ("E1", G.C_E1A), ("E2", G.C_E2A)):
+    for h, col in (("I", C_IA), ("E1", C_E1A), ("E2", C_E2A)):
         fit = last.leak[h]
-        th, sd, rss, lam = _lstsq(short[:, [G.C_QA, col]], short[:, G.C_ZA],
-                                  bls.REF[[G.C_QA, col]], 2.0)
+        th, sd, rss, lam = _lstsq(short[:, [C_QA, col]], short[:, C_ZA],
+                                  bls.REF[[C_QA, col]], 2.0)
         assert fit.updated and fit.reason == "updated"
         np.testing.assert_allclose(fit.theta, th, rtol=1e-7, atol=1e-12)
         np.testing.assert_allclose(fit.sigma, sd, rtol=1e-6)
@@ -123,15 +142,15 @@ def test_windowed_fits_equal_numpy_least_squares(seed: int) -> None:
     assert last.best_leak == min(("I", "E1", "E2"), key=lambda h: last.leak[h].rss) == "I"
     assert last.leak["I"].theta[1] == pytest.approx(true_leak, abs=5 * last.leak["I"].sigma[1])
     c_i = last.leak["I"].theta[1]
-    phi = np.vstack([short[:, [G.C_BB1, G.C_QB1]], short[:, [G.C_BB2, G.C_QB2]]])
-    z = np.concatenate([short[:, G.C_ZB1] - c_i * short[:, G.C_DB1],
-                        short[:, G.C_ZB2] - c_i * short[:, G.C_DB2]])
-    th, sd, rss, lam = _lstsq(phi, z, bls.REF[[G.C_BB1, G.C_QB1]], 2.0)
+    phi = np.vstack([short[:, [C_BB1, C_QB1]], short[:, [C_BB2, C_QB2]]])
+    z = np.concatenate([short[:, C_ZB1] - c_i * short[:, C_DB1],
+                        short[:, C_ZB2] - c_i * short[:, C_DB2]])
+    th, sd, rss, lam = _lstsq(phi, z, bls.REF[[C_BB1, C_QB1]], 2.0)
     np.testing.assert_allclose(last.chambers.theta, th, rtol=1e-7, atol=1e-12)
     np.testing.assert_allclose(last.chambers.sigma, sd, rtol=1e-6)
     assert last.chambers.lambda_min == pytest.approx(lam, rel=1e-9)
-    cols = [G.C_MM, G.C_BM, G.C_CM, G.C_DM]
-    th, sd, rss, lam = _lstsq(long[:, cols], long[:, G.C_ZM], bls.REF[cols], 2.0)
+    cols = [C_MM, C_BM, C_CM, C_DM]
+    th, sd, rss, lam = _lstsq(long[:, cols], long[:, C_ZM], bls.REF[cols], 2.0)
     np.testing.assert_allclose(last.force.theta, th, rtol=1e-7)
     np.testing.assert_allclose(last.force.sigma, sd, rtol=1e-6)
     assert last.force.rss == pytest.approx(rss, rel=1e-6)

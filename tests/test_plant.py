@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim_node import params as P
+from sim_node import params
 from sim_node.params import PlantConfig, to_array
 from sim_node.plant import integrate_period, rhs, rhs_vector, signed_sqrt
 
@@ -27,21 +27,21 @@ def _reference_rhs(y: np.ndarray, u: float, f: float, p: np.ndarray) -> np.ndarr
     """Seed eqs (1)-(5) written out independently (valid away from stops/relief/cavitation,
     |dP| >> flow_linear_region)."""
     x, v, p1, p2, xv, w = y
-    friction = p[P.I_DAMP] * v + p[P.I_FC] * math.tanh(v / p[P.I_VC])
-    force = p1 * p[P.I_A1] - p2 * p[P.I_A2] - friction + f
-    v1 = p[P.I_VH1] + p[P.I_A1] * x
-    v2 = p[P.I_VH2] - p[P.I_A2] * x
+    friction = p[params.I_DAMP] * v + p[params.I_FC] * math.tanh(v / p[params.I_VC])
+    force = p1 * p[params.I_A1] - p2 * p[params.I_A2] - friction + f
+    v1 = p[params.I_VH1] + p[params.I_A1] * x
+    v2 = p[params.I_VH2] - p[params.I_A2] * x
     if xv >= 0:
-        q1 = p[P.I_KQ1] * xv * math.sqrt(p[P.I_PS] - p1)
-        q2 = p[P.I_KQ2] * xv * math.sqrt(p2 - p[P.I_PR])
+        q1 = p[params.I_KQ1] * xv * math.sqrt(p[params.I_PS] - p1)
+        q2 = p[params.I_KQ2] * xv * math.sqrt(p2 - p[params.I_PR])
     else:
-        q1 = p[P.I_KQ1] * xv * math.sqrt(p1 - p[P.I_PR])
-        q2 = p[P.I_KQ2] * xv * math.sqrt(p[P.I_PS] - p2)
-    ql = p[P.I_CTM] * (p1 - p2)
-    dp1 = p[P.I_BETA] / v1 * (-p[P.I_A1] * v - ql - p[P.I_CEM1] * (p1 - p[P.I_PR]) + q1)
-    dp2 = p[P.I_BETA] / v2 * (p[P.I_A2] * v + ql - p[P.I_CEM2] * (p2 - p[P.I_PR]) - q2)
-    wv, zv = p[P.I_WV], p[P.I_ZV]
-    return np.array([v, force / p[P.I_MASS], dp1, dp2, w, wv * wv * (u - xv) - 2 * zv * wv * w])
+        q1 = p[params.I_KQ1] * xv * math.sqrt(p1 - p[params.I_PR])
+        q2 = p[params.I_KQ2] * xv * math.sqrt(p[params.I_PS] - p2)
+    ql = p[params.I_CTM] * (p1 - p2)
+    dp1 = p[params.I_BETA] / v1 * (-p[params.I_A1] * v - ql - p[params.I_CEM1] * (p1 - p[params.I_PR]) + q1)
+    dp2 = p[params.I_BETA] / v2 * (p[params.I_A2] * v + ql - p[params.I_CEM2] * (p2 - p[params.I_PR]) - q2)
+    wv, zv = p[params.I_WV], p[params.I_ZV]
+    return np.array([v, force / p[params.I_MASS], dp1, dp2, w, wv * wv * (u - xv) - 2 * zv * wv * w])
 
 
 @settings(max_examples=200, deadline=None)
@@ -110,9 +110,9 @@ def test_rk4_convergence_order_is_four(plant) -> None:
 
 def test_no_pressure_change_with_valve_closed_and_piston_balanced(plant) -> None:
     p = _closed_valve_lossless(plant)
-    p[P.I_FC] = 0.0
+    p[params.I_FC] = 0.0
     p2 = 3.0e6
-    p1 = p2 * p[P.I_A2] / p[P.I_A1]
+    p1 = p2 * p[params.I_A2] / p[params.I_A1]
     y = np.array([0.0, 0.0, p1, p2, 0.0, 0.0])
     for _ in range(1000):
         integrate_period(y, 0.0, 0.0, p, 1e-3, 10)
@@ -124,12 +124,12 @@ def test_no_pressure_change_with_valve_closed_and_piston_balanced(plant) -> None
 def _energy(y: np.ndarray, p: np.ndarray, c1: float, c2: float) -> float:
     """Kinetic + stored hydraulic energy for a closed lossless volume, P_i = c_i - beta ln V_i."""
     x, v = y[0], y[1]
-    beta = p[P.I_BETA]
-    v1 = p[P.I_VH1] + p[P.I_A1] * x
-    v2 = p[P.I_VH2] - p[P.I_A2] * x
+    beta = p[params.I_BETA]
+    v1 = p[params.I_VH1] + p[params.I_A1] * x
+    v2 = p[params.I_VH2] - p[params.I_A2] * x
     u1 = -(c1 * v1 - beta * (v1 * math.log(v1) - v1))
     u2 = -(c2 * v2 - beta * (v2 * math.log(v2) - v2))
-    return 0.5 * p[P.I_MASS] * v * v + u1 + u2
+    return 0.5 * p[params.I_MASS] * v * v + u1 + u2
 
 
 def test_closed_valve_conserves_fluid_and_dissipates_energy(plant) -> None:
@@ -137,11 +137,11 @@ def test_closed_valve_conserves_fluid_and_dissipates_energy(plant) -> None:
     kinetic + hydraulic energy decreases by exactly the friction work."""
     p = _closed_valve_lossless(plant)
     y = np.array([0.0, 0.05, 2.0e6, 3.39e6, 0.0, 0.0])
-    beta = p[P.I_BETA]
+    beta = p[params.I_BETA]
 
     def invariants(y: np.ndarray) -> tuple[float, float]:
-        v1 = p[P.I_VH1] + p[P.I_A1] * y[0]
-        v2 = p[P.I_VH2] - p[P.I_A2] * y[0]
+        v1 = p[params.I_VH1] + p[params.I_A1] * y[0]
+        v2 = p[params.I_VH2] - p[params.I_A2] * y[0]
         return y[2] + beta * math.log(v1), y[3] + beta * math.log(v2)
 
     c1, c2 = invariants(y)
@@ -152,7 +152,7 @@ def test_closed_valve_conserves_fluid_and_dissipates_energy(plant) -> None:
         v_before = y[1]
         integrate_period(y, 0.0, 0.0, p, h, 1)
         vm = 0.5 * (v_before + y[1])
-        work += h * (p[P.I_DAMP] * vm * vm + p[P.I_FC] * math.tanh(vm / p[P.I_VC]) * vm)
+        work += h * (p[params.I_DAMP] * vm * vm + p[params.I_FC] * math.tanh(vm / p[params.I_VC]) * vm)
         i1, i2 = invariants(y)
         assert i1 == pytest.approx(c1, rel=1e-9, abs=1.0)
         assert i2 == pytest.approx(c2, rel=1e-9, abs=1.0)
@@ -175,7 +175,7 @@ def test_pressures_stay_physical_under_bang_bang_into_end_stops(plant) -> None:
     # exceeded, so the relief valve (8 MPa) never opens here ("< 1.05 x relief" could not
     # fail); end-stop penetration 0.38 mm (bound 0.5 mm, 1.3x)
     assert lo > 0.0
-    assert hi <= p[P.I_PS]
+    assert hi <= p[params.I_PS]
     assert -0.1005 < y[0] < 0.1005  # held by the end stops
 
 

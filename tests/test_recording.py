@@ -20,7 +20,7 @@ from mcap.reader import make_reader
 from ehfdi.demo import run_scenario
 from ehfdi.scenario import load_scenario
 from service.config import load_service_config
-from service.recording import schemas as S
+from service.recording import schemas
 from service.recording.reader import read_log
 from service.recording.replay import replay
 
@@ -61,16 +61,17 @@ def test_every_message_validates_against_its_schema_with_crcs_checked(s1_log: Pa
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
     assert {"service_config.yaml", "ehfdi.dbc"} <= names
     assert meta["ehfdi"]["scenario"] == "S1" and meta["ehfdi"]["software_version"]
-    for topic in (S.TOPIC_RX, S.TOPIC_TX, S.TOPIC_TICK, S.TOPIC_SAMPLE, S.TOPIC_BLS,
-                  S.TOPIC_EVENTS, S.TOPIC_RECORDER, S.DECODED_PREFIX + "SENSOR_DATA",
-                  S.DECODED_PREFIX + "VALVE_CMD", S.DECODED_PREFIX + "FAULT_STATUS"):
+    for topic in (schemas.TOPIC_RX, schemas.TOPIC_TX, schemas.TOPIC_TICK, schemas.TOPIC_SAMPLE,
+                  schemas.TOPIC_BLS, schemas.TOPIC_EVENTS, schemas.TOPIC_RECORDER,
+                  schemas.DECODED_PREFIX + "SENSOR_DATA",
+                  schemas.DECODED_PREFIX + "VALVE_CMD", schemas.DECODED_PREFIX + "FAULT_STATUS"):
         assert counts.get(topic, 0) > 0, topic
-    assert counts[S.TOPIC_SAMPLE] == 10_000  # one per 1 ms sample
-    log = read_log(s1_log, {S.TOPIC_EVENTS, S.TOPIC_SAMPLE})
-    kinds = [(m.data["kind"], m.data["detail"]) for m in log.messages(S.TOPIC_EVENTS)]
+    assert counts[schemas.TOPIC_SAMPLE] == 10_000  # one per 1 ms sample
+    log = read_log(s1_log, {schemas.TOPIC_EVENTS, schemas.TOPIC_SAMPLE})
+    kinds = [(m.data["kind"], m.data["detail"]) for m in log.messages(schemas.TOPIC_EVENTS)]
     assert ("isolation", "P1_SENSOR_BIAS") in kinds and ("accommodation_on", "P1_SENSOR_BIAS") in kinds
     # timestamps: integer nanoseconds of the injected (simulated) clock
-    samples = log.messages(S.TOPIC_SAMPLE)
+    samples = log.messages(schemas.TOPIC_SAMPLE)
     steps = {b.log_time_ns - a.log_time_ns for a, b in itertools.pairwise(samples)}
     assert all(isinstance(m.log_time_ns, int) for m in samples)
     assert steps <= {999_999, 1_000_000, 1_000_001}  # 1 ms in ns (float clock rounding)
@@ -87,16 +88,16 @@ def test_replay_streams_keeping_a_few_hundred_calls(s1_log: Path,
                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     """Replay reads the log as it goes: what it holds at any time (calls waiting for their
     number, frames waiting for comparison) stays bounded, not the length of the log."""
-    from service.recording import replay as R
+    import service.recording.replay as replay_module
 
     held: list[int] = []
-    feed = R._Replayer.feed
+    feed = replay_module._Replayer.feed
 
-    def counting(self: R._Replayer, topic: str, data: dict[str, object]) -> None:
+    def counting(self: replay_module._Replayer, topic: str, data: dict[str, object]) -> None:
         feed(self, topic, data)
         held.append(len(self.pending) + len(self.logged) + len(self.produced))
 
-    monkeypatch.setattr(R._Replayer, "feed", counting)
+    monkeypatch.setattr(replay_module._Replayer, "feed", counting)
     progress: list[tuple[float, float]] = []
     r = replay(s1_log, progress=lambda f, t: progress.append((f, t)))
     assert r.match and r.calls > 10_000
@@ -135,20 +136,21 @@ def test_our_reader_reads_what_the_mcap_reader_reads(s1_log: Path) -> None:
         assert [(m.log_time_ns, m.sequence, m.data) for m in ours.messages(topic)] == msgs, topic
     assert ours.metadata == meta and ours.attachments == attachments
     assert set(ours.schemas) == set(theirs)
-    only = read_log(s1_log, {S.TOPIC_RX})
-    assert set(only.topics) == {S.TOPIC_RX} and len(only.messages(S.TOPIC_RX)) == len(theirs[S.TOPIC_RX])
+    only = read_log(s1_log, {schemas.TOPIC_RX})
+    assert set(only.topics) == {schemas.TOPIC_RX}
+    assert len(only.messages(schemas.TOPIC_RX)) == len(theirs[schemas.TOPIC_RX])
 
 
 def test_a_cut_or_corrupt_log_yields_its_complete_chunks(s1_log: Path, tmp_path: Path) -> None:
-    full = read_log(s1_log, {S.TOPIC_RX})
-    rx = [m.sequence for m in full.messages(S.TOPIC_RX)]
+    full = read_log(s1_log, {schemas.TOPIC_RX})
+    rx = [m.sequence for m in full.messages(schemas.TOPIC_RX)]
     data = s1_log.read_bytes()
     cut = tmp_path / "cut.mcap"
     last = -1
     for size in (0, 5, 8, 100, 5_000, len(data) // 3, len(data) // 2, len(data) - 100):
         cut.write_bytes(data[:size])
-        log = read_log(cut, {S.TOPIC_RX})
-        got = [m.sequence for m in log.messages(S.TOPIC_RX)]
+        log = read_log(cut, {schemas.TOPIC_RX})
+        got = [m.sequence for m in log.messages(schemas.TOPIC_RX)]
         assert not log.recovery.complete and log.recovery.error, size
         assert got == rx[:len(got)] and len(got) >= last  # a prefix, growing with the size
         assert 0 <= log.recovery.bytes_read <= size
@@ -165,8 +167,8 @@ def test_a_cut_or_corrupt_log_yields_its_complete_chunks(s1_log: Path, tmp_path:
         bad = bytearray(data)
         bad[c.chunk_start_offset + c.chunk_length // 2] ^= 0xFF
         cut.write_bytes(bytes(bad))
-        log = read_log(cut, {S.TOPIC_RX})
-        got = [m.sequence for m in log.messages(S.TOPIC_RX)]
+        log = read_log(cut, {schemas.TOPIC_RX})
+        got = [m.sequence for m in log.messages(schemas.TOPIC_RX)]
         assert not log.recovery.complete and log.recovery.error, c
         assert got == rx[:len(got)] and 0 < len(got) < len(rx), c
         assert log.recovery.bytes_read <= c.chunk_start_offset
@@ -196,7 +198,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
     assert proc.returncode == -signal.SIGKILL
     log = read_log(log_path)
     assert not log.recovery.complete and 0.0 < log.recovery.fraction <= 1.0
-    rx = log.messages(S.TOPIC_RX)
+    rx = log.messages(schemas.TOPIC_RX)
     assert rx, log.recovery
     # the service clock is time.monotonic() in real time: the same clock as ours
     assert rx[-1].log_time_ns / 1e9 >= t_kill - 1.0, (rx[-1].log_time_ns / 1e9, t_kill)
@@ -273,7 +275,7 @@ def test_a_lossless_recorder_waits_for_the_writer(tmp_path: Path) -> None:
         rec.rx(k * 1e-3, 0x181, bytes(8))
     stats = rec.close()
     assert stats.dropped == 0 and stats.queued == 5_000
-    assert len(read_log(tmp_path / "all.mcap", {S.TOPIC_RX}).messages(S.TOPIC_RX)) == 5_000
+    assert len(read_log(tmp_path / "all.mcap", {schemas.TOPIC_RX}).messages(schemas.TOPIC_RX)) == 5_000
 
 
 def test_a_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> None:
@@ -289,9 +291,9 @@ def test_a_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> No
     assert stats.dropped > 0 and stats.queued + stats.dropped == 20_000
     log = read_log(tmp_path / "small.mcap")
     assert log.recovery.complete
-    assert len(log.messages(S.TOPIC_RX)) == stats.queued
-    assert [m.data["kind"] for m in log.messages(S.TOPIC_EVENTS)] == ["stop"]  # never dropped
-    last = log.messages(S.TOPIC_RECORDER)[-1].data
+    assert len(log.messages(schemas.TOPIC_RX)) == stats.queued
+    assert [m.data["kind"] for m in log.messages(schemas.TOPIC_EVENTS)] == ["stop"]  # never dropped
+    last = log.messages(schemas.TOPIC_RECORDER)[-1].data
     assert last["dropped"] == stats.dropped
     # replay streams the log in call order: the dropped calls are gaps it steps over, to
     # the end (it must neither stall at the first gap nor hold the rest in memory)

@@ -20,7 +20,7 @@ from dbc.messages import (
     ValveCommand,
 )
 from ehfdi.cli.main import main as ehfdi
-from sim_node import params as P
+from sim_node import params
 from sim_node.config import NodeConfig, TimingConfig
 from sim_node.node import SimNode
 from sim_node.params import PlantConfig
@@ -123,7 +123,7 @@ def test_ehfdi_inject_changes_leakage_and_is_acknowledged(running_node, capsys) 
     assert ehfdi(["inject", "L1", "-i", "virtual", "-c", channel]) == 0
     assert "accepted" in capsys.readouterr().out
     assert FaultKind.INTERNAL_LEAKAGE in node.sim.faults.active
-    assert node.sim.params[P.I_CTM] == pytest.approx(5e-12)
+    assert node.sim.params[params.I_CTM] == pytest.approx(5e-12)
     assert ehfdi(["inject", "S1", "--magnitude", "1e5", "-i", "virtual", "-c", channel]) == 0
     assert node.sim.faults.active[FaultKind.P1_BIAS].spec.magnitude == 1e5
     assert ehfdi(["inject", "L1", "--clear", "-i", "virtual", "-c", channel]) == 0

@@ -4,23 +4,23 @@ import numpy as np
 import pytest
 
 from dbc.messages import FaultKind
-from sim_node import params as P
+from sim_node import params
 from sim_node.faults import FaultSpec, ScheduledFault, load_catalogue
 from sim_node.params import PlantConfig
 from sim_node.simulator import Simulator, quantise
 
 
 def _drive(sim: Simulator, periods: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    readings, states, params = [], [], []
+    readings, states, packed = [], [], []
     for k in range(periods):
         r = sim.measure()
         readings.append((r.position_m, r.p1_pa, r.p2_pa))
         s = sim.state
         states.append((s.position_m, s.velocity_m_per_s, s.p1_pa, s.p2_pa))
-        params.append(np.array(sim.params))
+        packed.append(np.array(sim.params))
         u = 0.3 * np.sin(2 * np.pi * 1.5 * k * 1e-3) - 30.0 * r.position_m
         sim.step(u)
-    return np.array(readings), np.array(states), np.array(params)
+    return np.array(readings), np.array(states), np.array(packed)
 
 
 def test_seeded_runs_are_bit_identical(plant: PlantConfig) -> None:
@@ -51,11 +51,11 @@ def test_measure_is_idempotent_within_a_period(plant: PlantConfig) -> None:
 
 
 SLOTS = {
-    FaultKind.INTERNAL_LEAKAGE: [P.I_CTM],
-    FaultKind.BULK_MODULUS: [P.I_BETA],
-    FaultKind.EXTERNAL_LEAKAGE_1: [P.I_CEM1],
-    FaultKind.EXTERNAL_LEAKAGE_2: [P.I_CEM2],
-    FaultKind.VALVE_GAIN: [P.I_KQ1, P.I_KQ2],
+    FaultKind.INTERNAL_LEAKAGE: [params.I_CTM],
+    FaultKind.BULK_MODULUS: [params.I_BETA],
+    FaultKind.EXTERNAL_LEAKAGE_1: [params.I_CEM1],
+    FaultKind.EXTERNAL_LEAKAGE_2: [params.I_CEM2],
+    FaultKind.VALVE_GAIN: [params.I_KQ1, params.I_KQ2],
 }
 
 
@@ -77,7 +77,7 @@ def test_each_catalogue_fault_changes_exactly_what_it_names(plant: PlantConfig, 
         assert changed == SLOTS[kind]
         after = pf[onset_k + (int(entry.ramp_s * 1000) if entry.ramp_s else 0), SLOTS[kind][0]]
         if kind is FaultKind.VALVE_GAIN:
-            assert after == pytest.approx(ph[0, P.I_KQ1] * entry.magnitude)
+            assert after == pytest.approx(ph[0, params.I_KQ1] * entry.magnitude)
         else:
             assert after == pytest.approx(entry.magnitude)
         assert not np.array_equal(sh, sf)  # the plant responds
@@ -114,12 +114,12 @@ def test_ramp_fault_and_clear(plant: PlantConfig) -> None:
     values = []
     for _ in range(1200):
         sim.step(0.0)
-        values.append(sim.params[P.I_CTM])
+        values.append(sim.params[params.I_CTM])
     assert values[499] == pytest.approx(healthy + (5e-12 - healthy) * 0.5, rel=1e-2)
     assert values[-1] == pytest.approx(5e-12)
     assert np.all(np.diff(values) >= 0)
     assert sim.clear(FaultKind.INTERNAL_LEAKAGE)
-    assert sim.params[P.I_CTM] == healthy
+    assert sim.params[params.I_CTM] == healthy
     assert not sim.clear(FaultKind.INTERNAL_LEAKAGE)
 
 

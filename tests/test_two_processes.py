@@ -103,13 +103,13 @@ def test_service_closes_the_loop_across_processes(tmp_path: Path) -> None:
     assert service is not None, out
     assert int(service[1]) >= 2900, out
     # `--record`: SIGINT finished the log properly, and it replays exactly
-    from service.recording import schemas as S
+    from service.recording import schemas
     from service.recording.reader import read_log
     from service.recording.replay import replay
 
-    log = read_log(tmp_path / "service.mcap", {S.TOPIC_SAMPLE})
+    log = read_log(tmp_path / "service.mcap", {schemas.TOPIC_SAMPLE})
     assert log.recovery.complete, log.recovery
-    assert len(log.messages(S.TOPIC_SAMPLE)) == int(service[1])
+    assert len(log.messages(schemas.TOPIC_SAMPLE)) == int(service[1])
     assert "0 dropped" in out, out
     assert replay(tmp_path / "service.mcap").match
 

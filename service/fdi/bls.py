@@ -21,18 +21,40 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit  # explicit signature: compiled (or loaded from cache) at import
 
-from service.fdi import regressors as G
+from service.fdi import regressors
+from service.fdi.regressors import (
+    C_BB1,
+    C_BB2,
+    C_BM,
+    C_CM,
+    C_DB1,
+    C_DB2,
+    C_DM,
+    C_E1A,
+    C_E2A,
+    C_IA,
+    C_MM,
+    C_PB1,
+    C_PB2,
+    C_QA,
+    C_QB1,
+    C_QB2,
+    C_ZA,
+    C_ZB1,
+    C_ZB2,
+    C_ZM,
+)
 
 HYPOTHESES = ("I", "E1", "E2")
 
 #: Reference magnitudes (RMS on the healthy reference run) of the regressor columns: the
 #: information matrix is normalised by them, so lambda_min is a dimensionless excitation
 #: level comparable between windows and trajectories.
-REF = np.ones(G.N_COLS)
-REF[G.C_IA] = 0.1
-REF[[G.C_QA, G.C_E1A, G.C_E2A]] = (0.47, 0.15, 0.43)
-REF[[G.C_BB1, G.C_QB1, G.C_BB2, G.C_QB2]] = (1.09e4, 1.07e4, 6.4e3, 6.7e3)
-REF[[G.C_MM, G.C_BM, G.C_CM, G.C_DM]] = (13.3, 4.9, 50.0, 100.0)
+REF = np.ones(regressors.N_COLS)
+REF[C_IA] = 0.1
+REF[[C_QA, C_E1A, C_E2A]] = (0.47, 0.15, 0.43)
+REF[[C_BB1, C_QB1, C_BB2, C_QB2]] = (1.09e4, 1.07e4, 6.4e3, 6.7e3)
+REF[[C_MM, C_BM, C_CM, C_DM]] = (13.3, 4.9, 50.0, 100.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,13 +81,13 @@ class WindowResult:
 
 #: The fits of one window, in the order of :func:`_window`'s output rows.
 FITS = ("leak_I", "leak_E1", "leak_E2", "chambers", "force")
-_LEAK_COL = (G.C_IA, G.C_E1A, G.C_E2A)
+_LEAK_COL = (C_IA, C_E1A, C_E2A)
 #: Output row of one fit: theta[0:4], sigma[4:8], rss, lambda_min, state (updated, held
 #: with a previous estimate, held without one).
 _RSS, _LAM, _STATE, _ROW = 8, 9, 10, 11
 UPDATED, HELD, HELD_NONE = 1.0, 0.0, -1.0
-_FORCE_COLS = (G.C_MM, G.C_BM, G.C_CM, G.C_DM)
-_FORCE_IDX = (G.C_ZM, *_FORCE_COLS)   # the columns of the force window's Gram, in order
+_FORCE_COLS = (C_MM, C_BM, C_CM, C_DM)
+_FORCE_IDX = (C_ZM, *_FORCE_COLS)   # the columns of the force window's Gram, in order
 
 
 @njit(cache=True)
@@ -173,7 +195,7 @@ def _window(blocks: np.ndarray, newest: int, nw: int, n: int, nf: int, ref: np.n
                 gf[i, j] += blocks[blk, _FORCE_IDX[i], _FORCE_IDX[j]]
     pe_leak, pe_ch, pe_force, infl = k[0], k[1], k[2], k[3]
     out[:, :] = 0.0
-    za, qa = G.C_ZA, G.C_QA
+    za, qa = C_ZA, C_QA
     di = ref[qa]
     for h in range(3):
         col = _LEAK_COL[h]
@@ -191,16 +213,16 @@ def _window(blocks: np.ndarray, newest: int, nw: int, n: int, nf: int, ref: np.n
     c_e2 = out[2, 1] if best == 2 else 0.0
     # stacked chambers: phi = [BB, QB] of both, z = z_B - leakage of the chosen hypothesis;
     # the Gram of the stacked problem is the sum of both chambers'
-    gw1 = g[:, G.C_ZB1] - c_i * g[:, G.C_DB1] - c_e1 * g[:, G.C_PB1]
-    gw2 = g[:, G.C_ZB2] - c_i * g[:, G.C_DB2] - c_e2 * g[:, G.C_PB2]
-    zz = (gw1[G.C_ZB1] - c_i * gw1[G.C_DB1] - c_e1 * gw1[G.C_PB1]
-          + gw2[G.C_ZB2] - c_i * gw2[G.C_DB2] - c_e2 * gw2[G.C_PB2])
-    bi, bq = ref[G.C_BB1], ref[G.C_QB1]
+    gw1 = g[:, C_ZB1] - c_i * g[:, C_DB1] - c_e1 * g[:, C_PB1]
+    gw2 = g[:, C_ZB2] - c_i * g[:, C_DB2] - c_e2 * g[:, C_PB2]
+    zz = (gw1[C_ZB1] - c_i * gw1[C_DB1] - c_e1 * gw1[C_PB1]
+          + gw2[C_ZB2] - c_i * gw2[C_DB2] - c_e2 * gw2[C_PB2])
+    bi, bq = ref[C_BB1], ref[C_QB1]
     m = 2 * n
-    ok = _closed2((g[G.C_BB1, G.C_BB1] + g[G.C_BB2, G.C_BB2]) / (bi * bi * m),
-                  (g[G.C_BB1, G.C_QB1] + g[G.C_BB2, G.C_QB2]) / (bi * bq * m),
-                  (g[G.C_QB1, G.C_QB1] + g[G.C_QB2, G.C_QB2]) / (bq * bq * m),
-                  (gw1[G.C_BB1] + gw2[G.C_BB2]) / (bi * m), (gw1[G.C_QB1] + gw2[G.C_QB2]) / (bq * m),
+    ok = _closed2((g[C_BB1, C_BB1] + g[C_BB2, C_BB2]) / (bi * bi * m),
+                  (g[C_BB1, C_QB1] + g[C_BB2, C_QB2]) / (bi * bq * m),
+                  (g[C_QB1, C_QB1] + g[C_QB2, C_QB2]) / (bq * bq * m),
+                  (gw1[C_BB1] + gw2[C_BB2]) / (bi * m), (gw1[C_QB1] + gw2[C_QB2]) / (bq * m),
                   zz, m, bi, bq, pe_ch, infl, out[3])
     _settle(3, ok, held, out, 1.0)
     d = np.empty(4)
@@ -219,7 +241,7 @@ class WindowedLeastSquares:
         self.force_window = max(force_window, window)
         self.hop = hop
         self.geometry = geometry
-        self.buf = np.zeros((self.force_window, G.N_COLS))
+        self.buf = np.zeros((self.force_window, regressors.N_COLS))
         self.count = 0
         self.last: WindowResult | None = None
         self._held = np.zeros((len(FITS), _ROW))      # the last accepted fits
@@ -231,7 +253,7 @@ class WindowedLeastSquares:
                              f"multiples of the hop ({hop} samples)")
         #: Gram matrices of the hop-long blocks of rows in :attr:`buf`, block i = rows
         #: [i hop, (i + 1) hop): a window's Gram is the sum of its blocks'
-        self._blocks = np.zeros((self.force_window // hop, G.N_COLS, G.N_COLS))
+        self._blocks = np.zeros((self.force_window // hop, regressors.N_COLS, regressors.N_COLS))
 
     def push(self, row: np.ndarray, t_s: float) -> WindowResult | None:
         """Add one row; a window result when one is due (every ``hop`` rows)."""

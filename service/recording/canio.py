@@ -20,11 +20,11 @@ import can
 from can.io.generic import MessageReader, MessageWriter
 from mcap.writer import CompressionType, Writer
 
-from service.recording import schemas as S
+from service.recording import schemas
 from service.recording.reader import Recovery, read_log
 
 TOPIC_FRAMES = "/can/frames"
-_TOPICS = {TOPIC_FRAMES: True, S.TOPIC_RX: True, S.TOPIC_TX: False}
+_TOPICS = {TOPIC_FRAMES: True, schemas.TOPIC_RX: True, schemas.TOPIC_TX: False}
 
 
 class McapWriter(MessageWriter):
@@ -33,9 +33,9 @@ class McapWriter(MessageWriter):
     def __init__(self, file: Any, **kwargs: Any) -> None:
         self._file = open(file, "wb") if isinstance(file, str | Path) else file  # noqa: SIM115
         self._w = Writer(self._file, chunk_size=64 * 1024, compression=CompressionType.LZ4)
-        self._w.start(profile=S.PROFILE, library="ehfdi python-can writer")
+        self._w.start(profile=schemas.PROFILE, library="ehfdi python-can writer")
         sid = self._w.register_schema("ehfdi.CanFrame", "jsonschema",
-                                      json.dumps(S.CAN_FRAME).encode())
+                                      json.dumps(schemas.CAN_FRAME).encode())
         self._cid = self._w.register_channel(TOPIC_FRAMES, "json", sid)
         self._seq = 0
 
@@ -44,7 +44,7 @@ class McapWriter(MessageWriter):
         self._seq += 1
         self._w.add_message(self._cid, log_time=t_ns, publish_time=t_ns,
                             sequence=self._seq & 0xFFFFFFFF,
-                            data=json.dumps(S.can_frame(
+                            data=json.dumps(schemas.can_frame(
                                 t_ns, float(msg.timestamp), msg.arbitration_id,
                                 msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame,
                                 bytes(msg.data), 0)).encode())

@@ -35,7 +35,7 @@ from service.driver import ServiceDriver
 from service.events import DECISIONS
 from service.node import ServiceNode
 from service.pipeline import Pipeline
-from service.recording import schemas as S
+from service.recording import schemas
 from service.recording.reader import Log, LogMessage, LogStream
 from service.recording.session import CONFIG_ATTACHMENT, DBC_ATTACHMENT, software_version
 
@@ -108,11 +108,12 @@ def _command(codec: Codec, frame: Frame) -> float | None:
 
 
 #: the topics replay reads
-TOPICS = frozenset({S.TOPIC_RX, S.TOPIC_TX, S.TOPIC_TICK, S.TOPIC_EVENTS, S.TOPIC_RECORDER})
+TOPICS = frozenset({schemas.TOPIC_RX, schemas.TOPIC_TX, schemas.TOPIC_TICK, schemas.TOPIC_EVENTS,
+                    schemas.TOPIC_RECORDER})
 #: calls waiting for a missing call number beyond this: that record was dropped
 _MAX_PENDING = 5000
 _COMPARE_EVERY = 256   # calls compared in batches of this many
-_RX, _TX = S.TOPIC_RX, S.TOPIC_TX
+_RX, _TX = schemas.TOPIC_RX, schemas.TOPIC_TX
 
 
 class _Replayer:
@@ -157,19 +158,19 @@ class _Replayer:
             call = data["call"]
             self.logged.setdefault(call, []).append((data["id"], bytes(data["data"])))
             self.max_tx = max(self.max_tx, call)
-        elif topic == S.TOPIC_TICK:
+        elif topic == schemas.TOPIC_TICK:
             numbers, clocks = data["calls"], data["clock_s"]
             if len(numbers) != len(clocks):
-                raise ValueError(f"a {S.TOPIC_TICK} message has {len(numbers)} calls but "
+                raise ValueError(f"a {schemas.TOPIC_TICK} message has {len(numbers)} calls but "
                                  f"{len(clocks)} clock values")
             for c, t in zip(numbers, clocks, strict=True):
                 self.pending[c] = ("tick", t)
             if numbers:
                 self.max_tick = max(self.max_tick, max(numbers))
             self.advance()
-        elif topic == S.TOPIC_EVENTS:
+        elif topic == schemas.TOPIC_EVENTS:
             self.logged_events.append(data)
-        elif topic == S.TOPIC_RECORDER:
+        elif topic == schemas.TOPIC_RECORDER:
             self.recorder_stats = data
 
     def advance(self, drain: bool = False, limit: int | None = None) -> None:

@@ -18,7 +18,7 @@ import sys
 import time
 from typing import IO, Any
 
-from service.recording import schemas as S
+from service.recording import schemas
 from service.recording.snapshot import bls_record, sample_record
 
 _LEN = struct.Struct("<I")
@@ -58,9 +58,9 @@ class _Writer:
         self.names = {m.frame_id: m.name for m in self.db.messages}  # type: ignore[union-attr]
         self.file = open(path, "wb")  # noqa: SIM115 (closed in finish())
         self.w = Writer(self.file, chunk_size=chunk_size, compression=CompressionType.LZ4)
-        self.w.start(profile=S.PROFILE, library="ehfdi")
+        self.w.start(profile=schemas.PROFILE, library="ehfdi")
         self.channels: dict[str, int] = {}
-        for topic, schema in S.FIXED_TOPICS.items():
+        for topic, schema in schemas.FIXED_TOPICS.items():
             self.channel(topic, schema)
         self.w.add_metadata("ehfdi", metadata)
         for name, media_type, data in attachments:
@@ -69,7 +69,7 @@ class _Writer:
         self.written = 0
         self.last_t_ns = 0
 
-    def channel(self, topic: str, schema: S.JsonSchema) -> int:
+    def channel(self, topic: str, schema: schemas.JsonSchema) -> int:
         sid = self.w.register_schema(str(schema.get("title", topic)), "jsonschema",
                                      json.dumps(schema).encode())
         cid = self.w.register_channel(topic, "json", sid)
@@ -89,9 +89,9 @@ class _Writer:
             sig = self.db.decode_message(arbitration_id, data, decode_choices=False)  # type: ignore[union-attr]
         except Exception:  # a frame that does not decode: only its raw record is kept
             return
-        topic = S.DECODED_PREFIX + name
+        topic = schemas.DECODED_PREFIX + name
         if topic not in self.channels:
-            self.channel(topic, S.decoded_schema(self.db, name))  # type: ignore[arg-type]
+            self.channel(topic, schemas.decoded_schema(self.db, name))  # type: ignore[arg-type]
         assert isinstance(sig, dict)
         self.write(topic, t_ns, {k: float(v) for k, v in sig.items()}, seq)  # type: ignore[arg-type]
 
@@ -100,26 +100,26 @@ class _Writer:
         self.last_t_ns = max(self.last_t_ns, t_ns)
         if kind in ("rx", "tx"):
             _, _, call, fid, data, ext, rem, err, clock_s = item
-            frame = S.can_frame(t_ns, clock_s, fid, ext, rem, err, data, call)
-            self.write(S.TOPIC_RX if kind == "rx" else S.TOPIC_TX, t_ns, frame, call)
+            frame = schemas.can_frame(t_ns, clock_s, fid, ext, rem, err, data, call)
+            self.write(schemas.TOPIC_RX if kind == "rx" else schemas.TOPIC_TX, t_ns, frame, call)
             if not (ext or rem or err):
                 self.decoded(t_ns, fid, data, call)
         elif kind == "ticks":
             calls = [c for c, _ in item[2]]
-            self.write(S.TOPIC_TICK, t_ns, {"calls": calls, "clock_s": [t for _, t in item[2]]},
+            self.write(schemas.TOPIC_TICK, t_ns, {"calls": calls, "clock_s": [t for _, t in item[2]]},
                        calls[0])
         elif kind == "sample":
-            self.write(S.TOPIC_SAMPLE, t_ns, sample_record(item[2]))
+            self.write(schemas.TOPIC_SAMPLE, t_ns, sample_record(item[2]))
         elif kind == "bls":
-            self.write(S.TOPIC_BLS, t_ns, bls_record(item[2], item[3]))
+            self.write(schemas.TOPIC_BLS, t_ns, bls_record(item[2], item[3]))
 
     def event(self, ev: tuple[Any, ...]) -> None:
         t_ns, t_s, kind, detail, value = ev
-        self.write(S.TOPIC_EVENTS, t_ns, {"t_s": float(t_s), "kind": kind,
+        self.write(schemas.TOPIC_EVENTS, t_ns, {"t_s": float(t_s), "kind": kind,
                                           "detail": str(detail), "value": value})
 
     def stats(self, queued: int, dropped: int, depth: int) -> None:
-        self.write(S.TOPIC_RECORDER, self.last_t_ns, {
+        self.write(schemas.TOPIC_RECORDER, self.last_t_ns, {
             "queued": queued, "written": self.written, "dropped": dropped, "queue_depth": depth})
 
     def finish(self) -> None:

@@ -135,10 +135,10 @@ class Session:
     def log(self) -> Any:
         """The service's MCAP log (samples and events), read once."""
         if self._log is None:
-            from service.recording import schemas as S
+            from service.recording import schemas
             from service.recording.reader import read_log
 
-            self._log = read_log(self.dir / "svc.mcap", {S.TOPIC_SAMPLE, S.TOPIC_EVENTS})
+            self._log = read_log(self.dir / "svc.mcap", {schemas.TOPIC_SAMPLE, schemas.TOPIC_EVENTS})
         return self._log
 
     def report(self) -> str:
@@ -365,7 +365,7 @@ def _inject_time(s: Session, action: str, kind: str) -> float:
 def test_loop_closes_and_tracks(session: Session) -> None:
     """Node and service as two OS processes on vcan0: lockstep periods all answered,
     tracking within 1 mm RMS from t = 1 s until the injection, |u| <= 1, clean stops."""
-    from service.recording import schemas as S
+    from service.recording import schemas
 
     s = session
     assert s.rc["sim-node"] == 0 and s.rc["service"] == 0, s.report()
@@ -381,7 +381,7 @@ def test_loop_closes_and_tracks(session: Session) -> None:
 
     log = s.log()
     assert log.recovery.complete, log.recovery
-    recs = [m.data for m in log.messages(S.TOPIC_SAMPLE)]
+    recs = [m.data for m in log.messages(schemas.TOPIC_SAMPLE)]
     assert len(recs) == samples
     t_inject = _inject_time(s, "INJECT", "INTERNAL_LEAKAGE")
     errors = [r["reference"]["position_m"] - r["measurement"]["position_m"]
@@ -401,7 +401,7 @@ def test_inject_from_a_third_process_is_detected(session: Session) -> None:
     simulated time, and not before the injection."""
     from dbc.codec import Codec
     from dbc.messages import DetectedClass, FaultStatus
-    from service.recording import schemas as S
+    from service.recording import schemas
 
     s = session
     out = s.procs["inject"].stdout()
@@ -410,7 +410,7 @@ def test_inject_from_a_third_process_is_detected(session: Session) -> None:
     t_inject = _inject_time(s, "INJECT", "INTERNAL_LEAKAGE")
     assert t_inject >= INJECT_AT_PERIODS * 1e-3 - 0.1, t_inject
 
-    events = [m.data for m in s.log().messages(S.TOPIC_EVENTS)]
+    events = [m.data for m in s.log().messages(schemas.TOPIC_EVENTS)]
     found = [e for e in events if e["kind"] in ("detection", "isolation")]
     assert found, events
     assert all(e["t_s"] >= t_inject for e in found), (t_inject, found)   # no false alarm
