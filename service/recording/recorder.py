@@ -32,8 +32,16 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from service.recording.records import (
+    EventRecord,
+    FrameRecord,
+    Record,
+    SampleRecord,
+    TickBatch,
+    WindowRecord,
+)
 from service.recording.snapshot import take
 from service.recording.writer import recv_frame, send_frame
 
@@ -68,8 +76,8 @@ class McapRecorder:
         self.batch_interval_s = batch_interval_s
         self.batch_items = batch_items
         self.stats = RecorderStats()
-        self._q: collections.deque[tuple[Any, ...]] = collections.deque()
-        self._events: collections.deque[tuple[Any, ...]] = collections.deque()
+        self._q: collections.deque[Record] = collections.deque()
+        self._events: collections.deque[EventRecord] = collections.deque()
         self._call = 0
         self._ticks: list[tuple[int, float]] = []
         self._tick_t_ns = 0
@@ -96,7 +104,7 @@ class McapRecorder:
         return self._proc.pid
 
     # --- hot path ------------------------------------------------------------------------
-    def _put(self, item: tuple[Any, ...]) -> None:
+    def _put(self, item: Record) -> None:
         if len(self._q) >= self.queue_size:
             while self.lossless and len(self._q) >= self.queue_size and self._thread.is_alive():
                 time.sleep(0.0005)  # the forwarder drains meanwhile
@@ -113,12 +121,12 @@ class McapRecorder:
     def rx(self, t_s: float, arbitration_id: int, data: bytes, extended: bool = False,
            remote: bool = False, error: bool = False) -> None:
         """A frame received and handed to the node (one ``handle`` call at clock ``t_s``)."""
-        self._put(("rx", int(t_s * 1e9), self._next_call(), arbitration_id, data, extended,
+        self._put(FrameRecord(False, int(t_s * 1e9), self._next_call(), arbitration_id, data, extended,
                    remote, error, t_s))
 
     def tx(self, t_s: float, arbitration_id: int, data: bytes) -> None:
         """A frame the node produced (sent, or attempted: send errors are the runtime's)."""
-        self._put(("tx", int(t_s * 1e9), self._call, arbitration_id, data, False, False, False,
+        self._put(FrameRecord(True, int(t_s * 1e9), self._call, arbitration_id, data, False, False, False,
                    t_s))
 
     def tick(self, t_s: float, node: "ServiceNode") -> None:
@@ -126,32 +134,32 @@ class McapRecorder:
         t_ns = int(t_s * 1e9)
         self._ticks.append((self._next_call(), t_s))
         if len(self._ticks) >= 100:
-            self._put(("ticks", self._tick_t_ns, self._ticks))
+            self._put(TickBatch(self._tick_t_ns, self._ticks))
             self._ticks = []
         if len(self._ticks) == 1:
             self._tick_t_ns = t_ns
         for ev in node.events:
-            self._events.append((t_ns, node.t_s, str(ev.kind), ev.detail, ev.value))
+            self._events.append(EventRecord(t_ns, node.t_s, str(ev.kind), ev.detail, ev.value))
 
     def sample(self, t_s: float, node: "ServiceNode") -> None:
         """After a sensor frame was stepped: internals, batch-LS window, events."""
         t_ns = int(t_s * 1e9)
         if node.last_result is None or node.pipeline.last_reference is None:
             return
-        self._put(("sample", t_ns, take(node)))
+        self._put(SampleRecord(t_ns, take(node)))
         mon = node.pipeline.monitor
         if mon is not None and mon.window is not None and mon.window is not self._last_window:
             self._last_window = mon.window
             e = mon.est  # mutable: a copy for the writer
-            self._put(("bls", t_ns, mon.window,
+            self._put(WindowRecord(t_ns, mon.window,
                        dataclasses.replace(e, leak=dict(e.leak), leak_sd=dict(e.leak_sd))))
         for ev in node.events:
-            self._events.append((t_ns, node.t_s, str(ev.kind), ev.detail, ev.value))
+            self._events.append(EventRecord(t_ns, node.t_s, str(ev.kind), ev.detail, ev.value))
 
     def event(self, t_s: float, service_t_s: float, kind: str, detail: str = "",
               value: float | None = None) -> None:
         """An event from outside the node (start, stop) at clock ``t_s``."""
-        self._events.append((int(t_s * 1e9), service_t_s, kind, detail, value))
+        self._events.append(EventRecord(int(t_s * 1e9), service_t_s, kind, detail, value))
 
     # --- forwarder thread ----------------------------------------------------------------
     def _send_batch(self) -> None:
@@ -181,7 +189,7 @@ class McapRecorder:
         self._thread.join()
         try:
             if self._ticks:
-                self._q.append(("ticks", self._tick_t_ns, self._ticks))
+                self._q.append(TickBatch(self._tick_t_ns, self._ticks))
                 self._ticks = []
             while self._q or self._events:
                 self._send_batch()

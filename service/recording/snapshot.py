@@ -11,6 +11,7 @@ import math
 from typing import TYPE_CHECKING, Any
 
 from service.model import THETA_NAMES
+from service.recording.records import ControlSnapshot, FaultSnapshot, ResultSnapshot, Snapshot
 
 if TYPE_CHECKING:
     from service.fdi.bls import Fit, WindowResult
@@ -30,8 +31,8 @@ def fnum(x: float) -> float:
     return float(x) if math.isfinite(x) else 0.0
 
 
-def take(node: "ServiceNode") -> tuple[Any, ...]:
-    """Hot path: the per-sample state of ``node`` after a sensor frame, as a tuple."""
+def take(node: "ServiceNode") -> Snapshot:
+    """Hot path: the per-sample state of ``node`` after a sensor frame."""
     p = node.pipeline
     arc = p.arc
     mon = p.monitor
@@ -42,61 +43,66 @@ def take(node: "ServiceNode") -> tuple[Any, ...]:
         chans, drift = _NO_CHANNELS, None
     if arc is not None:
         comp = arc.compensation
-        ctl: tuple[Any, ...] = (arc.theta_hat.tolist(), arc.u_n, arc.u_r, arc.frozen,
-                                comp.kind if comp else "none", comp.blend if comp else 0.0,
-                                float(comp.theta_f) if comp else 0.0)
+        ctl = ControlSnapshot(arc.theta_hat.tolist(), arc.u_n, arc.u_r, arc.frozen,
+                              comp.kind if comp else "none", comp.blend if comp else 0.0,
+                              float(comp.theta_f) if comp else 0.0)
     else:
-        ctl = (p.theta_hat.tolist(), 0.0, 0.0, False, "none", 0.0, 0.0)
+        ctl = ControlSnapshot(p.theta_hat.tolist(), 0.0, 0.0, False, "none", 0.0, 0.0)
     acc = p.accommodating.name if p.accommodating is not None else "NONE"
     r, ref, m = node.last_result, p.last_reference, p.last_measurement
     assert r is not None and ref is not None and m is not None
     f = r.fault
-    fault = None if f is None else (f.alarm, f.detected_class.name, f.isolated.name,
-                                     float(f.size), f.detection_time_s, f.isolation_time_s)
-    # plain numbers and strings only: the tuple is pickled to the writer process
-    return (node.t_s, (r.command, r.velocity_estimate_m_per_s, r.z1_m, r.z2_m_per_s, r.z3,
-                       r.saturated, fault),
-            (ref.position_m, ref.velocity_m_per_s, ref.acceleration_m_per_s2),
-            (m.position_m, m.p1_pa, m.p2_pa), ctl, chans, drift,
-            acc, p.safe_stop_position_m is not None, node.comm_fault.name, node.state.name)
+    fault = None if f is None else FaultSnapshot(
+        f.alarm, f.detected_class.name, f.isolated.name, float(f.size), f.detection_time_s,
+        f.isolation_time_s)
+    # plain numbers and strings only: the record is pickled to the writer process
+    return Snapshot(node.t_s, ResultSnapshot(r.command, r.velocity_estimate_m_per_s, r.z1_m,
+                                             r.z2_m_per_s, r.z3, r.saturated, fault),
+                    (ref.position_m, ref.velocity_m_per_s, ref.acceleration_m_per_s2),
+                    (m.position_m, m.p1_pa, m.p2_pa), ctl, chans, drift,
+                    acc, p.safe_stop_position_m is not None, node.comm_fault.name,
+                    node.state.name)
 
 
-def sample_record(snap: tuple[Any, ...]) -> dict[str, Any]:
+def sample_record(snap: Snapshot) -> dict[str, Any]:
     """Writer process: the JSON object of one sample (schemas.SAMPLE)."""
-    t_s, res, ref, meas, ctl, ch, drift, acc, safe_stop, comm, state = snap
-    theta, u_n, u_r, held, kind, blend, theta_f = ctl
-    u, v, z1, z2, z3, saturated, f = res
+    ctl, res, ref, meas, ch = snap.control, snap.result, snap.reference, snap.measurement, snap.channels
     fault = {"alarm": False, "detected_class": "NONE", "isolated": "NONE", "size": 0.0,
              "detection_time_s": None, "isolation_time_s": None}
+    f = res.fault
     if f is not None:
-        fault = {"alarm": bool(f[0]), "detected_class": f[1], "isolated": f[2],
-                 "size": fnum(f[3]), "detection_time_s": f[4], "isolation_time_s": f[5]}
+        fault = {"alarm": bool(f.alarm), "detected_class": f.detected_class,
+                 "isolated": f.isolated, "size": fnum(f.size),
+                 "detection_time_s": f.detection_time_s, "isolation_time_s": f.isolation_time_s}
+    acc = snap.accommodating
     return {
-        "t_s": fnum(t_s),
+        "t_s": fnum(snap.t_s),
         "reference": {"position_m": fnum(ref[0]), "velocity_m_per_s": fnum(ref[1]),
                       "acceleration_m_per_s2": fnum(ref[2])},
         "measurement": {"position_m": fnum(meas[0]), "p1_pa": fnum(meas[1]),
                         "p2_pa": fnum(meas[2])},
-        "velocity_estimate_m_per_s": fnum(v),
-        "z1_m": fnum(z1), "z2_m_per_s": fnum(z2), "z3": fnum(z3),
-        "u": fnum(u), "u_n": fnum(u_n), "u_r": fnum(u_r),
-        "saturated": bool(saturated),
-        "theta": {n: fnum(x) for n, x in zip(THETA_NAMES, theta, strict=True)},
-        "adaptation_held": bool(held),
-        "compensation": {"kind": kind, "blend": fnum(blend), "theta_4f": fnum(theta_f)},
+        "velocity_estimate_m_per_s": fnum(res.velocity_estimate_m_per_s),
+        "z1_m": fnum(res.z1_m), "z2_m_per_s": fnum(res.z2_m_per_s), "z3": fnum(res.z3),
+        "u": fnum(res.command), "u_n": fnum(ctl.u_n), "u_r": fnum(ctl.u_r),
+        "saturated": bool(res.saturated),
+        "theta": {n: fnum(x) for n, x in zip(THETA_NAMES, ctl.theta, strict=True)},
+        "adaptation_held": bool(ctl.adaptation_held),
+        "compensation": {"kind": ctl.compensation_kind, "blend": fnum(ctl.compensation_blend),
+                         "theta_4f": fnum(ctl.theta_4f)},
         "residuals": {
             "p1": {"residual": fnum(ch[0]), "threshold": fnum(ch[1]), "alarm": bool(ch[2])},
             "p2": {"residual": fnum(ch[3]), "threshold": fnum(ch[4]), "alarm": bool(ch[5])},
             "velocity": {"residual": fnum(ch[6]), "threshold": fnum(ch[7]),
                          "alarm": bool(ch[8])},
         },
-        "drift_deviation_m_per_s": None if drift is None else num(drift),
+        "drift_deviation_m_per_s": (None if snap.drift_deviation_m_per_s is None
+                                    else num(snap.drift_deviation_m_per_s)),
         "fault": fault,
-        "accommodation": {"state": "SAFE_STOP" if safe_stop else ("ACTIVE" if acc != "NONE"
-                                                                  else "OFF"),
+        "accommodation": {"state": "SAFE_STOP" if snap.safe_stop else ("ACTIVE" if acc != "NONE"
+                                                                       else "OFF"),
                           "accommodating": acc},
-        "comm_fault": comm,
-        "service_state": state,
+        "comm_fault": snap.comm_fault,
+        "service_state": snap.service_state,
     }
 
 

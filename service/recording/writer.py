@@ -19,6 +19,14 @@ import time
 from typing import IO, Any
 
 from service.recording import schemas
+from service.recording.records import (
+    EventRecord,
+    FrameRecord,
+    Record,
+    SampleRecord,
+    TickBatch,
+    WindowRecord,
+)
 from service.recording.snapshot import bls_record, sample_record
 
 _LEN = struct.Struct("<I")
@@ -95,28 +103,31 @@ class _Writer:
         assert isinstance(sig, dict)
         self.write(topic, t_ns, {k: float(v) for k, v in sig.items()}, seq)  # type: ignore[arg-type]
 
-    def item(self, item: tuple[Any, ...]) -> None:
-        kind, t_ns = item[0], item[1]
+    def item(self, item: Record) -> None:
+        t_ns = item.t_ns
         self.last_t_ns = max(self.last_t_ns, t_ns)
-        if kind in ("rx", "tx"):
-            _, _, call, fid, data, ext, rem, err, clock_s = item
-            frame = schemas.can_frame(t_ns, clock_s, fid, ext, rem, err, data, call)
-            self.write(schemas.TOPIC_RX if kind == "rx" else schemas.TOPIC_TX, t_ns, frame, call)
-            if not (ext or rem or err):
-                self.decoded(t_ns, fid, data, call)
-        elif kind == "ticks":
-            calls = [c for c, _ in item[2]]
-            self.write(schemas.TOPIC_TICK, t_ns, {"calls": calls, "clock_s": [t for _, t in item[2]]},
+        cls = item.__class__
+        if cls is FrameRecord:
+            f: FrameRecord = item  # type: ignore[assignment]
+            frame = schemas.can_frame(t_ns, f.clock_s, f.arbitration_id, f.extended, f.remote,
+                                      f.error, f.data, f.call)
+            self.write(schemas.TOPIC_TX if f.sent else schemas.TOPIC_RX, t_ns, frame, f.call)
+            if not (f.extended or f.remote or f.error):
+                self.decoded(t_ns, f.arbitration_id, f.data, f.call)
+        elif cls is TickBatch:
+            ticks: list[tuple[int, float]] = item.ticks  # type: ignore[union-attr]
+            calls = [c for c, _ in ticks]
+            self.write(schemas.TOPIC_TICK, t_ns, {"calls": calls, "clock_s": [t for _, t in ticks]},
                        calls[0])
-        elif kind == "sample":
-            self.write(schemas.TOPIC_SAMPLE, t_ns, sample_record(item[2]))
-        elif kind == "bls":
-            self.write(schemas.TOPIC_BLS, t_ns, bls_record(item[2], item[3]))
+        elif cls is SampleRecord:
+            self.write(schemas.TOPIC_SAMPLE, t_ns, sample_record(item.snapshot))  # type: ignore[union-attr]
+        elif cls is WindowRecord:
+            w: WindowRecord = item  # type: ignore[assignment]
+            self.write(schemas.TOPIC_BLS, t_ns, bls_record(w.window, w.estimates))
 
-    def event(self, ev: tuple[Any, ...]) -> None:
-        t_ns, t_s, kind, detail, value = ev
-        self.write(schemas.TOPIC_EVENTS, t_ns, {"t_s": float(t_s), "kind": kind,
-                                          "detail": str(detail), "value": value})
+    def event(self, ev: EventRecord) -> None:
+        self.write(schemas.TOPIC_EVENTS, ev.t_ns, {"t_s": float(ev.t_s), "kind": ev.kind,
+                                                   "detail": str(ev.detail), "value": ev.value})
 
     def stats(self, queued: int, dropped: int, depth: int) -> None:
         self.write(schemas.TOPIC_RECORDER, self.last_t_ns, {
