@@ -97,42 +97,15 @@ def _convert(tp: Any, value: Any, source: str, path: str) -> Any:
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for arg in args:
-            if arg is type(None):
-                continue
-            try:
-                return _convert(arg, value, source, path)
-            except ConfigError as exc:
-                errors.append(exc.message)
-        raise ConfigError(source, path, "; ".join(errors))
+        return _convert_union(args, value, source, path)
     if origin is typing.Literal:
         if value not in args:
             raise ConfigError(source, path, f"must be one of {list(args)}, got {value!r}")
         return value
     if origin is tuple:
-        if not isinstance(value, list | tuple):
-            raise ConfigError(source, path, f"must be a list, got {type(value).__name__}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(args[0], v, source, _join(path, i)) for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise ConfigError(source, path, f"must have {len(args)} items, got {len(value)}")
-        pairs = enumerate(zip(args, value, strict=True))
-        return tuple(_convert(a, v, source, _join(path, i)) for i, (a, v) in pairs)
+        return _convert_tuple(args, value, source, path)
     if origin in (dict, Mapping) or tp is dict:
-        if not isinstance(value, Mapping):
-            raise ConfigError(source, path, f"must be a mapping, got {type(value).__name__}")
-        key_tp, val_tp = args if args else (str, Any)
-        return dict(
-            {
-                _convert(key_tp, k, source, _join(path, str(k))): _convert(
-                    val_tp, v, source, _join(path, str(k))
-                )
-                for k, v in value.items()
-            }
-        )
+        return _convert_mapping(args, value, source, path)
     if tp is Any:
         return value
     if dataclasses.is_dataclass(tp) and isinstance(tp, type):
@@ -143,6 +116,45 @@ def _convert(tp: Any, value: Any, source: str, path: str) -> Any:
             return tp[value] if not issubclass(tp, str) else tp(value)
         except (KeyError, ValueError, TypeError):
             raise ConfigError(source, path, f"must be one of {names}, got {value!r}") from None
+    if tp in (bool, int, float, str):
+        return _convert_scalar(tp, value, source, path)
+    raise ConfigError(source, path, f"unsupported field type {_type_name(tp)}")
+
+
+def _convert_union(args: tuple[Any, ...], value: Any, source: str, path: str) -> Any:
+    if value is None and type(None) in args:
+        return None
+    errors = []
+    for arg in args:
+        if arg is type(None):
+            continue
+        try:
+            return _convert(arg, value, source, path)
+        except ConfigError as exc:
+            errors.append(exc.message)
+    raise ConfigError(source, path, "; ".join(errors))
+
+
+def _convert_tuple(args: tuple[Any, ...], value: Any, source: str, path: str) -> tuple[Any, ...]:
+    if not isinstance(value, list | tuple):
+        raise ConfigError(source, path, f"must be a list, got {type(value).__name__}")
+    if len(args) == 2 and args[1] is Ellipsis:
+        return tuple(_convert(args[0], v, source, _join(path, i)) for i, v in enumerate(value))
+    if len(value) != len(args):
+        raise ConfigError(source, path, f"must have {len(args)} items, got {len(value)}")
+    pairs = enumerate(zip(args, value, strict=True))
+    return tuple(_convert(a, v, source, _join(path, i)) for i, (a, v) in pairs)
+
+
+def _convert_mapping(args: tuple[Any, ...], value: Any, source: str, path: str) -> dict[Any, Any]:
+    if not isinstance(value, Mapping):
+        raise ConfigError(source, path, f"must be a mapping, got {type(value).__name__}")
+    key_tp, val_tp = args if args else (str, Any)
+    return {_convert(key_tp, k, source, _join(path, str(k))):
+            _convert(val_tp, v, source, _join(path, str(k))) for k, v in value.items()}
+
+
+def _convert_scalar(tp: type, value: Any, source: str, path: str) -> Any:
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(source, path, f"must be true or false, got {value!r}")
@@ -157,11 +169,9 @@ def _convert(tp: Any, value: Any, source: str, path: str) -> Any:
         if not math.isfinite(value):
             raise ConfigError(source, path, f"must be finite, got {value!r}")
         return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(source, path, f"must be a string, got {value!r}")
-        return value
-    raise ConfigError(source, path, f"unsupported field type {_type_name(tp)}")
+    if not isinstance(value, str):
+        raise ConfigError(source, path, f"must be a string, got {value!r}")
+    return value
 
 
 def from_mapping(cls: type[T], data: Any, *, source: str, path: str = "") -> T:

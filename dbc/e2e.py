@@ -9,7 +9,7 @@ Frame layout of every protected message (see ``dbc/ehfdi.dbc``):
 As in true profile 2 the data ID is not constant: every protected message has a
 DataIDList of 16 bytes, and the data ID of a frame is ``DATA_IDS[name][counter]``.
 
-Data-ID derivation (deterministic, documented, checked by ``tests/test_e2e.py``)::
+Data-ID derivation (deterministic, documented, checked by ``tests/dbc/test_e2e.py``)::
 
     v = frame_id * 16 + k                       # k = counter, 0..15
     DATA_IDS[name][k] = crc8_autosar(v.to_bytes(2, "little"))

@@ -43,29 +43,33 @@ from typing import Any
 
 import numba
 import numpy as np
-import numpy.typing as npt
 import scipy
+from bench_plant_report import (
+    ERROR_SCALES,
+    FULL_SCALE,
+    SEED,
+    STATE_NAMES,
+    Figures,
+    IvpComparison,
+    IvpTrial,
+    Mat,
+    Rk4Accuracy,
+    Vec,
+    print_table,
+    result_json,
+    table_rows,
+)
 from scipy.integrate import solve_ivp
 
 from sim_node.params import load_plant
 from sim_node.plant import N_STATES, integrate_period, rhs_vector
 from sim_node.simulator import Simulator
 
-Vec = npt.NDArray[np.float64]
-Mat = npt.NDArray[np.float64]
-
-SEED = 1
 AMPLITUDE_M = 0.05
 OMEGA_RAD_PER_S = math.pi
 KP_PER_M = 40.0
 KV_S_PER_M = 2.9
-TARGET_REALTIME_FACTOR = 10.0
 
-STATE_NAMES = ("x_m", "v_m_per_s", "p1_pa", "p2_pa", "spool", "spool_rate_per_s")
-# Error scales: what counts as "one unit" of error in each state.
-ERROR_SCALES: Vec = np.array([1e-6, 1e-5, 1e3, 1e3, 1e-5, 1e-2])
-# Typical full-scale magnitudes: atol_i = rtol * FULL_SCALE_i for solve_ivp.
-FULL_SCALE: Vec = np.array([0.1, 0.2, 7e6, 7e6, 1.0, 100.0])
 DEFAULT_METHODS = ("RK45", "DOP853", "LSODA")
 RTOL_START_EXP = -3
 RTOL_END_EXP = -13  # scipy floors rtol at 100 * eps ~ 2.2e-14
@@ -81,17 +85,6 @@ class Recording:
     u: Vec
     f: Vec
     states: Mat  # Simulator's true state (first 5 components) after each period
-
-
-@dataclass(frozen=True, slots=True)
-class IvpTrial:
-    method: str
-    rtol: float
-    error: float
-    final_error: float
-    wall_s: float
-    nfev_per_period: float
-    ok: bool
 
 
 def desired(t: float) -> tuple[float, float]:
@@ -221,10 +214,6 @@ def rhs_call_cost_us(rec: Recording, n: int = 20000) -> float:
     return (time.perf_counter() - t0) / n * 1e6
 
 
-def fmt_rtf(x: float | None) -> str:
-    return "n/a" if x is None else f"{x:.2f}x"
-
-
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         description=(
@@ -254,6 +243,89 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     return args
 
 
+def print_environment(period_s: float, substeps: int) -> None:
+    """The plant's step and the versions of everything timed."""
+    print(f"plant: period {period_s * 1e3:g} ms, RK4 {substeps} substeps "
+          f"(h = {period_s / substeps * 1e3:g} ms); python {platform.python_version()}, "
+          f"numpy {np.__version__}, scipy {scipy.__version__}, numba {numba.__version__}, "
+          f"{os.cpu_count()} CPUs", flush=True)
+
+
+def time_simulator_runs(n_sim: int, sim_seconds: float, repeats: int) -> list[float]:
+    """Section 1: the realtime factor of each timed Simulator run."""
+    print(f"\n[1] Simulator, {sim_seconds:g} simulated s x {repeats} runs", flush=True)
+    runs: list[float] = []
+    for i in range(repeats):
+        wall = run_simulator(n_sim)
+        runs.append(sim_seconds / wall)
+        print(f"  run {i + 1}: wall {wall:.3f} s, realtime factor {runs[-1]:.2f}x", flush=True)
+    return runs
+
+
+def measure_rk4_accuracy(rec: Recording, substeps: int, ref_substeps: int, n_ivp: int,
+                         ivp_seconds: float) -> Rk4Accuracy:
+    """Section 2a: the reference trajectory and the error of the plant's RK4 against it."""
+    print(f"\n[2] accuracy on the recorded sequence ({ivp_seconds:g} simulated s, "
+          f"{n_ivp} periods, ZOH u and f)", flush=True)
+    rk4_traj, rk4_wall = replay_rk4(rec, substeps)
+    replay_exact = bool(np.array_equal(rk4_traj[:, :5], rec.states))
+    ref, _ = replay_rk4(rec, ref_substeps)
+    ref2, _ = replay_rk4(rec, 2 * ref_substeps)
+    ref_self_err, _, _ = scaled_errors(ref, ref2)
+    rk4_err, rk4_final_err, rk4_per_state = scaled_errors(rk4_traj, ref)
+    rk4_replay_rtf = ivp_seconds / rk4_wall
+    print("  error scales: " + ", ".join(
+        f"{n}={s:g}" for n, s in zip(STATE_NAMES, ERROR_SCALES, strict=True)))
+    print(f"  replayed RK4({substeps}) equals the Simulator's states bit for bit: "
+          f"{replay_exact}")
+    print(f"  reference RK4({ref_substeps}) vs RK4({2 * ref_substeps}): "
+          f"{ref_self_err:.3e}")
+    print(f"  RK4({substeps}) error vs reference: {rk4_err:.3e} (final state "
+          f"{rk4_final_err:.3e}); per state: " + ", ".join(
+              f"{n}={e:.2e}" for n, e in zip(STATE_NAMES, rk4_per_state, strict=True)))
+    return Rk4Accuracy(ref, replay_exact, ref_self_err, rk4_err, rk4_final_err, rk4_per_state,
+                       rk4_replay_rtf)
+
+
+def search_methods(rec: Recording, ref: Mat, methods: Sequence[str],
+                   target: float) -> dict[str, list[IvpTrial]]:
+    """Section 2b: the tolerance search of every solve_ivp method."""
+    print(f"  rhs for solve_ivp: Python function calling sim_node.plant.rhs_vector "
+          f"(numba rhs), {rhs_call_cost_us(rec):.2f} us per call; "
+          f"atol_i = rtol * full scale ({', '.join(f'{s:g}' for s in FULL_SCALE)})",
+          flush=True)
+    searches: dict[str, list[IvpTrial]] = {}
+    for method in methods:
+        searches[method] = search_tolerance(rec, ref, method, target)
+    return searches
+
+
+def time_matched_methods(rec: Recording, matched: dict[str, IvpTrial], ivp_repeats: int,
+                         ivp_seconds: float) -> dict[str, float]:
+    """Section 2c: the realtime factor of every matching method at its tolerance."""
+    timed: dict[str, float] = {}
+    for method, trial in matched.items():
+        walls = [replay_ivp(rec, method, trial.rtol)[1] for _ in range(ivp_repeats)]
+        timed[method] = ivp_seconds / statistics.median(walls)
+        print(f"  timed {method} at rtol={trial.rtol:.0e}: median wall "
+              f"{statistics.median(walls):.3f} s over {ivp_repeats} runs -> "
+              f"{timed[method]:.3f}x realtime", flush=True)
+    return timed
+
+
+def compare_solve_ivp(rec: Recording, rk4: Rk4Accuracy, methods: Sequence[str], ivp_repeats: int,
+                      ivp_seconds: float) -> IvpComparison:
+    """Sections 2b and 2c: match each method's accuracy to the RK4's, time it, pick the fastest."""
+    searches = search_methods(rec, rk4.ref, methods, rk4.error)
+    matched = {m: t[-1] for m, t in searches.items()
+               if t and t[-1].ok and t[-1].error <= rk4.error}
+    timed = time_matched_methods(rec, matched, ivp_repeats, ivp_seconds)
+    best = max(timed, key=lambda m: timed[m]) if timed else None
+    best_trial = matched[best] if best is not None else None
+    ivp_rtf = timed[best] if best is not None else None
+    return IvpComparison(searches, matched, timed, best, best_trial, ivp_rtf)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     t_script = time.perf_counter()
@@ -264,154 +336,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     n_ivp = periods_for(args.ivp_seconds, dt)
     sim_seconds = n_sim * dt
     ivp_seconds = n_ivp * dt
-    print(f"plant: period {dt * 1e3:g} ms, RK4 {substeps} substeps "
-          f"(h = {dt / substeps * 1e3:g} ms); python {platform.python_version()}, "
-          f"numpy {np.__version__}, scipy {scipy.__version__}, numba {numba.__version__}, "
-          f"{os.cpu_count()} CPUs", flush=True)
+    print_environment(dt, substeps)
 
     # --- warm-up (numba compile / cache load) and recording, untimed
     rec = record(n_ivp)
     run_simulator(min(n_sim, 200))
 
     # --- 1. Simulator (plant + sensors) realtime factor
-    print(f"\n[1] Simulator, {sim_seconds:g} simulated s x {args.repeats} runs", flush=True)
-    runs: list[float] = []
-    for i in range(args.repeats):
-        wall = run_simulator(n_sim)
-        runs.append(sim_seconds / wall)
-        print(f"  run {i + 1}: wall {wall:.3f} s, realtime factor {runs[-1]:.2f}x", flush=True)
+    runs = time_simulator_runs(n_sim, sim_seconds, args.repeats)
     rtf_median = statistics.median(runs)
 
-    # --- 2a. reference and RK4 error on the recorded sequence
-    print(f"\n[2] accuracy on the recorded sequence ({ivp_seconds:g} simulated s, "
-          f"{n_ivp} periods, ZOH u and f)", flush=True)
-    rk4_traj, rk4_wall = replay_rk4(rec, substeps)
-    replay_exact = bool(np.array_equal(rk4_traj[:, :5], rec.states))
-    ref, _ = replay_rk4(rec, args.ref_substeps)
-    ref2, _ = replay_rk4(rec, 2 * args.ref_substeps)
-    ref_self_err, _, _ = scaled_errors(ref, ref2)
-    rk4_err, rk4_final_err, rk4_per_state = scaled_errors(rk4_traj, ref)
-    rk4_replay_rtf = ivp_seconds / rk4_wall
-    print("  error scales: " + ", ".join(
-        f"{n}={s:g}" for n, s in zip(STATE_NAMES, ERROR_SCALES, strict=True)))
-    print(f"  replayed RK4({substeps}) equals the Simulator's states bit for bit: "
-          f"{replay_exact}")
-    print(f"  reference RK4({args.ref_substeps}) vs RK4({2 * args.ref_substeps}): "
-          f"{ref_self_err:.3e}")
-    print(f"  RK4({substeps}) error vs reference: {rk4_err:.3e} (final state "
-          f"{rk4_final_err:.3e}); per state: " + ", ".join(
-              f"{n}={e:.2e}" for n, e in zip(STATE_NAMES, rk4_per_state, strict=True)))
-
-    # --- 2b. tolerance search per solve_ivp method
-    print(f"  rhs for solve_ivp: Python function calling sim_node.plant.rhs_vector "
-          f"(numba rhs), {rhs_call_cost_us(rec):.2f} us per call; "
-          f"atol_i = rtol * full scale ({', '.join(f'{s:g}' for s in FULL_SCALE)})",
-          flush=True)
-    searches: dict[str, list[IvpTrial]] = {}
-    for method in args.methods:
-        searches[method] = search_tolerance(rec, ref, method, rk4_err)
-    matched = {m: t[-1] for m, t in searches.items() if t and t[-1].ok and t[-1].error <= rk4_err}
-
-    # --- 2c. time every matching method at its tolerance; pick the fastest
-    timed: dict[str, float] = {}
-    for method, trial in matched.items():
-        walls = [replay_ivp(rec, method, trial.rtol)[1] for _ in range(args.ivp_repeats)]
-        timed[method] = ivp_seconds / statistics.median(walls)
-        print(f"  timed {method} at rtol={trial.rtol:.0e}: median wall "
-              f"{statistics.median(walls):.3f} s over {args.ivp_repeats} runs -> "
-              f"{timed[method]:.3f}x realtime", flush=True)
-    best = max(timed, key=lambda m: timed[m]) if timed else None
-    best_trial = matched[best] if best is not None else None
-    ivp_rtf = timed[best] if best is not None else None
+    # --- 2. RK4 error on the recorded sequence, then solve_ivp at matched accuracy
+    rk4 = measure_rk4_accuracy(rec, substeps, args.ref_substeps, n_ivp, ivp_seconds)
+    ivp = compare_solve_ivp(rec, rk4, args.methods, args.ivp_repeats, ivp_seconds)
+    ivp_rtf = ivp.realtime_factor
     ratio = rtf_median / ivp_rtf if ivp_rtf else None
-    ratio_replay = rk4_replay_rtf / ivp_rtf if ivp_rtf else None
+    ratio_replay = rk4.replay_realtime_factor / ivp_rtf if ivp_rtf else None
 
     # --- 3. table and JSON
     total_wall = time.perf_counter() - t_script
-    print("\n" + "=" * 78)
-    print(f"{'figure':52s} {'value':>24s}")
-    print("-" * 78)
-    rows: list[tuple[str, str]] = [
-        (f"Simulator realtime factor, median of {args.repeats}",
-         f"{rtf_median:.2f}x"),
-        (f"  target >= {TARGET_REALTIME_FACTOR:g}x met",
-         str(rtf_median >= TARGET_REALTIME_FACTOR)),
-        ("  runs", " ".join(f"{r:.1f}" for r in runs)),
-        (f"RK4({substeps}) error vs RK4({args.ref_substeps}) [scaled]", f"{rk4_err:.3e}"),
-        ("reference self-error estimate [scaled]", f"{ref_self_err:.3e}"),
-        (f"RK4({substeps}) bare replay realtime factor", f"{rk4_replay_rtf:.2f}x"),
-    ]
-    for method, trials in searches.items():
-        last = trials[-1]
-        status = "matched" if method in matched else "NOT matched"
-        rows.append((f"{method}: {status} at rtol, error",
-                     f"{last.rtol:.0e}, {last.error:.3e}"))
-        if method in timed:
-            rows.append((f"  {method} realtime factor", f"{timed[method]:.3f}x"))
-    rows += [
-        ("fastest matched solve_ivp method", str(best)),
-        ("solve_ivp realtime factor", fmt_rtf(ivp_rtf)),
-        ("speed ratio Simulator RK4 / solve_ivp",
-         "n/a" if ratio is None else f"{ratio:.1f}"),
-        ("speed ratio bare RK4 replay / solve_ivp",
-         "n/a" if ratio_replay is None else f"{ratio_replay:.1f}"),
-        ("script wall time", f"{total_wall:.1f} s"),
-    ]
-    for name, value in rows:
-        print(f"{name:52s} {value:>24s}")
-    print("=" * 78)
-
-    result: dict[str, Any] = {
-        "plant_realtime_factor_median": rtf_median,
-        "plant_realtime_factor_runs": runs,
-        "plant_realtime_factor_target_met": rtf_median >= TARGET_REALTIME_FACTOR,
-        "rk4_substeps": substeps,
-        "rk4_step_s": dt / substeps,
-        "rk4_error": rk4_err,
-        "rk4_final_state_error": rk4_final_err,
-        "rk4_error_per_state": dict(zip(STATE_NAMES, rk4_per_state.tolist(), strict=True)),
-        "rk4_replay_matches_simulator": replay_exact,
-        "rk4_replay_realtime_factor": rk4_replay_rtf,
-        "reference_substeps": args.ref_substeps,
-        "reference_self_error": ref_self_err,
-        "error_metric": "max over period boundaries and states of |y - y_ref| / scale",
-        "error_scales": dict(zip(STATE_NAMES, ERROR_SCALES.tolist(), strict=True)),
-        "solve_ivp_atol_rule": "atol_i = rtol * full_scale_i",
-        "solve_ivp_full_scale": dict(zip(STATE_NAMES, FULL_SCALE.tolist(), strict=True)),
-        "solve_ivp_rhs": "python function calling sim_node.plant.rhs_vector (numba rhs)",
-        "solve_ivp_method": best,
-        "solve_ivp_rtol": best_trial.rtol if best_trial else None,
-        "solve_ivp_error": best_trial.error if best_trial else None,
-        "solve_ivp_final_state_error": best_trial.final_error if best_trial else None,
-        "solve_ivp_nfev_per_period": best_trial.nfev_per_period if best_trial else None,
-        "solve_ivp_realtime_factor": ivp_rtf,
-        "speed_ratio_rk4_over_solve_ivp": ratio,
-        "speed_ratio_rk4_replay_over_solve_ivp": ratio_replay,
-        "solve_ivp_candidates": {
-            m: {
-                "matched": m in matched,
-                "rtol": t[-1].rtol,
-                "error": t[-1].error,
-                "realtime_factor": timed.get(m),
-                "search": [
-                    {"rtol": x.rtol, "error": x.error, "nfev_per_period": x.nfev_per_period,
-                     "wall_s": x.wall_s, "success": x.ok}
-                    for x in t
-                ],
-            }
-            for m, t in searches.items()
-        },
-        "sim_seconds": sim_seconds,
-        "ivp_seconds": ivp_seconds,
-        "repeats": args.repeats,
-        "ivp_repeats": args.ivp_repeats,
-        "seed": SEED,
-        "script_wall_s": total_wall,
-        "cpu_count": os.cpu_count(),
-        "versions": {"python": platform.python_version(), "numpy": np.__version__,
-                     "scipy": scipy.__version__, "numba": numba.__version__},
-    }
-    print(json.dumps(result))
+    fig = Figures(dt, substeps, sim_seconds, ivp_seconds, runs, rtf_median, rk4, ivp, ratio,
+                  ratio_replay, total_wall)
+    print_table(table_rows(args, fig))
+    print(json.dumps(result_json(args, fig)))
     return 0
 
 

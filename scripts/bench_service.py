@@ -41,46 +41,37 @@ Usage: ``python scripts/bench_service.py [--seconds S] [--closed-loop-s S] [--cp
 """
 
 import argparse
-import contextlib
 import dataclasses
-import gc
 import json
 import os
 import platform
-import queue
 import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import can
 import numpy as np
+from bench_timing import GcPauses, pinned, stats_us, thread_wakeup_floor
 
+from dbc.codec import Codec
 from dbc.messages import ControlWord, NodeState, SensorData, ValveCommand
-from ehfdi.demo import run_scenario
+from ehfdi.demo import DemoSummary, run_scenario
 from ehfdi.harness import run_closed_loop
 from ehfdi.scenario import Scenario, load_scenario
-from ehfdi.wiring import build_axis
+from ehfdi.wiring import Axis, build_axis
 from service.config import ServiceConfig, load_service_config
 from service.device import Measurement
+from service.node import ServiceNode
+from service.recording.recorder import McapRecorder
 from service.recording.session import open_recorder
 from service.runtime import ServiceRuntime
 from sim_node.config import TimingConfig
-from sim_node.runtime import NodeRuntime
-
-
-def stats_us(ns: np.ndarray) -> dict[str, float]:
-    """Median, p99 and max of durations given in ns, in us."""
-    us = ns / 1e3
-    return {
-        "median_us": round(float(np.median(us)), 2),
-        "p99_us": round(float(np.percentile(us, 99)), 2),
-        "max_us": round(float(np.max(us)), 2),
-    }
+from sim_node.node import SimNode
+from sim_node.runtime import MessageHook, NodeRuntime
 
 
 @dataclass(frozen=True, slots=True)
@@ -149,57 +140,12 @@ def node_loop(service: ServiceConfig, scenario: Scenario,
     return handle, hot, writer
 
 
-@contextlib.contextmanager
-def pinned(cpu: int | None) -> Iterator[None]:
-    """Pin the process to ``cpu`` inside the block (None: leave the affinity alone)."""
-    affinity = os.sched_getaffinity(0)
-    if cpu is not None:
-        os.sched_setaffinity(0, {cpu})
-    try:
-        yield
-    finally:
-        os.sched_setaffinity(0, affinity)
-
-
-class GcPauses:
-    """The garbage collector's pauses while active (its callbacks): count and longest per
-    generation [us]."""
-
-    def __init__(self) -> None:
-        self.pauses: dict[int, list[float]] = {0: [], 1: [], 2: []}
-        self._t0 = 0
-
-    def _callback(self, phase: str, info: dict[str, int]) -> None:
-        if phase == "start":
-            self._t0 = time.perf_counter_ns()
-        else:
-            self.pauses[info["generation"]].append((time.perf_counter_ns() - self._t0) / 1e3)
-
-    def __enter__(self) -> "GcPauses":
-        gc.callbacks.append(self._callback)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        gc.callbacks.remove(self._callback)
-
-    def summary(self) -> dict[str, float]:
-        out: dict[str, float] = {}
-        for g, p in self.pauses.items():
-            out[f"gc{g}_count"] = len(p)
-            out[f"gc{g}_max_us"] = round(max(p), 1) if p else 0.0
-        return out
-
-
-def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario,
-                 record: Path | None = None) -> dict[str, float]:
-    axis = build_axis(scenario, service=service)
-    sim, codec, cfg = axis.sim, axis.codec, axis.service_cfg
-    node = axis.sim_node(lockstep=False)
-    svc = axis.service_node()
+def latency_hooks(codec: Codec, n: int, sent: np.ndarray,
+                  arrived: np.ndarray) -> tuple[MessageHook, MessageHook]:
+    """The node's hooks: ``on_sent`` stamps when sensor frame k (of the first ``n``) was sent
+    into ``sent[k]``, ``on_received`` when the first ACTIVE command echoing it arrived into
+    ``arrived[k]`` (``time.perf_counter``)."""
     sensor_id, command_id = codec.frame_id("SENSOR_DATA"), codec.frame_id("VALVE_CMD")
-    n = round(seconds / sim.period_s)
-    sent = np.full(n, np.nan)
-    arrived = np.full(n, np.nan)
     count = [0]
     now = time.perf_counter
 
@@ -220,17 +166,46 @@ def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario,
         if k >= 0 and np.isnan(arrived[k]):
             arrived[k] = t
 
+    return on_sent, on_received
+
+
+def open_recorder_off_cpu(record: Path | None, cfg: ServiceConfig,
+                          codec: Codec) -> McapRecorder | None:
+    """The recorder writing ``record`` (None without), its writer process moved to the CPUs
+    this process is not pinned to."""
+    recorder = open_recorder(record, cfg, codec) if record is not None else None
+    if recorder is not None:  # the writer process runs on the other CPUs, as deployed
+        others = set(range(os.cpu_count() or 1)) - os.sched_getaffinity(0)
+        if others:
+            os.sched_setaffinity(recorder.writer_pid, others)
+    return recorder
+
+
+@dataclass(frozen=True, slots=True)
+class ThreadedRun:
+    """What :func:`run_node_and_service_threads` measured."""
+
+    node_runtime: NodeRuntime
+    wall_s: float
+    gc_pauses: GcPauses
+    recorder_dropped: int
+
+
+def run_node_and_service_threads(axis: Axis, node: SimNode, svc: ServiceNode, n: int,
+                                 hooks: tuple[MessageHook, MessageHook],
+                                 record: Path | None) -> ThreadedRun:
+    """The node's real-time runtime for ``n`` periods and the service's runtime, each in its
+    own thread, on two bus objects of one ``virtual`` channel (``record``: the service's
+    MCAP recording, None for none)."""
+    on_sent, on_received = hooks
+    now = time.perf_counter
     channel = f"ehfdi-bench-{os.getpid()}"
     stop = threading.Event()
     with can.Bus(interface="virtual", channel=channel) as node_bus, \
             can.Bus(interface="virtual", channel=channel) as svc_bus:
         rt = NodeRuntime(node_bus, node, TimingConfig("realtime"),
                          on_sent=on_sent, on_received=on_received)
-        recorder = open_recorder(record, cfg, codec) if record is not None else None
-        if recorder is not None:  # the writer process runs on the other CPUs, as deployed
-            others = set(range(os.cpu_count() or 1)) - os.sched_getaffinity(0)
-            if others:
-                os.sched_setaffinity(recorder.writer_pid, others)
+        recorder = open_recorder_off_cpu(record, axis.service_cfg, axis.codec)
         srt = ServiceRuntime(svc_bus, svc, recorder=recorder)
         svc_thread = threading.Thread(target=srt.run, args=(stop,), name="service")
         node_thread = threading.Thread(target=rt.run, args=(threading.Event(), n), name="node")
@@ -244,50 +219,51 @@ def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario,
         stop.set()
         svc_thread.join()
         dropped = recorder.close().dropped if recorder is not None else 0
+    return ThreadedRun(rt, wall, pauses, dropped)
+
+
+def latency_summary(sent: np.ndarray, arrived: np.ndarray, n: int,
+                    period_s: float) -> dict[str, float]:
+    """Sensor -> command latency p50/p99/max [us], unanswered frames and missed deadlines
+    (command not arrived by the start of the next period, t0 = when frame 0 was sent)."""
     latency = arrived - sent
     answered = ~np.isnan(latency)
-    deadlines = sent[0] + (np.arange(n) + 1) * sim.period_s
+    deadlines = sent[0] + (np.arange(n) + 1) * period_s
     missed = int(np.sum(~answered | (arrived > deadlines)))
     lat_us = latency[answered] * 1e6
     return {
-        "seconds": seconds,
-        "periods": rt.stats.periods,
-        "wall_s": round(wall, 3),
         "latency_p50_us": round(float(np.percentile(lat_us, 50)), 1),
         "latency_p99_us": round(float(np.percentile(lat_us, 99)), 1),
         "latency_max_us": round(float(np.max(lat_us)), 1),
         "unanswered": int(np.sum(~answered)),
         "missed_deadlines": missed,
-        "node_overruns": rt.stats.overruns,
-        "watchdog_trips": node.watchdog_trips,
-        "service_timeouts": svc.timeouts,
-        "service_samples": svc.samples,
-        "recorder_dropped": dropped,
-        **pauses.summary(),
     }
 
 
-def thread_wakeup_floor(n: int = 2000) -> dict[str, float]:
-    """Round trip of one object between two threads over ``queue.Queue`` [us], with a
-    0.5 ms pause between trips: what any two-thread exchange costs on this machine."""
-    ping: queue.Queue[int] = queue.Queue()
-    pong: queue.Queue[int] = queue.Queue()
-
-    def echo() -> None:
-        for _ in range(n):
-            pong.put(ping.get(timeout=5.0))
-
-    th = threading.Thread(target=echo)
-    th.start()
-    trips = np.empty(n)
-    for i in range(n):
-        t0 = time.perf_counter_ns()
-        ping.put(i)
-        pong.get(timeout=5.0)
-        trips[i] = time.perf_counter_ns() - t0
-        time.sleep(0.0005)
-    th.join()
-    return {k: v for k, v in stats_us(trips).items() if k != "max_us"}
+def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario,
+                 record: Path | None = None) -> dict[str, float]:
+    """Section 3: node and service in real time over the virtual bus for ``seconds``."""
+    axis = build_axis(scenario, service=service)
+    sim = axis.sim
+    node = axis.sim_node(lockstep=False)
+    svc = axis.service_node()
+    n = round(seconds / sim.period_s)
+    sent = np.full(n, np.nan)
+    arrived = np.full(n, np.nan)
+    hooks = latency_hooks(axis.codec, n, sent, arrived)
+    run = run_node_and_service_threads(axis, node, svc, n, hooks, record)
+    return {
+        "seconds": seconds,
+        "periods": run.node_runtime.stats.periods,
+        "wall_s": round(run.wall_s, 3),
+        **latency_summary(sent, arrived, n, sim.period_s),
+        "node_overruns": run.node_runtime.stats.overruns,
+        "watchdog_trips": node.watchdog_trips,
+        "service_timeouts": svc.timeouts,
+        "service_samples": svc.samples,
+        "recorder_dropped": run.recorder_dropped,
+        **run.gc_pauses.summary(),
+    }
 
 
 def _gc_line(rt: dict[str, float]) -> str:
@@ -295,8 +271,7 @@ def _gc_line(rt: dict[str, float]) -> str:
         f"gen {g} {rt[f'gc{g}_count']:.0f}x max {rt[f'gc{g}_max_us']:.0f} us" for g in range(3))
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the benchmark and print the figures; the last line is JSON."""
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description="ehfdi service benchmark")
     parser.add_argument("--seconds", type=float, default=60.0,
                         help="duration of the real-time run over the virtual bus (default 60 s)")
@@ -310,30 +285,55 @@ def main(argv: list[str] | None = None) -> int:
                         help="skip the real-time run with MCAP recording")
     parser.add_argument("--controller", choices=("arc", "pid"), default=None,
                         help="controller (default: config/service.yaml)")
-    args = parser.parse_args(argv)
+    return parser.parse_args(argv)
+
+
+def load_configs(args: argparse.Namespace) -> tuple[ServiceConfig, Scenario]:
+    """The service config (with ``--controller``) and the healthy scenario (``--closed-loop-s``)."""
     controller: Literal["arc", "pid"] | None = args.controller
     service = load_service_config()
     if controller is not None:
         service = dataclasses.replace(service, controller=controller)
     scenario = dataclasses.replace(load_scenario("healthy"), duration_s=args.closed_loop_s)
+    return service, scenario
 
+
+def bench_pipeline_step(scenario: Scenario, service: ServiceConfig,
+                        closed_loop_s: float) -> tuple[ClosedLoop, dict[str, float]]:
+    """Section 1: ``Pipeline.step`` on the healthy scenario."""
     cl = closed_loop(scenario, service)
     step = stats_us(cl.step_ns)
-    print(f"controller {service.controller}, healthy scenario, {args.closed_loop_s:g} s, "
+    print(f"controller {service.controller}, healthy scenario, {closed_loop_s:g} s, "
           f"closed-loop RMS 2 s..end {cl.rms_m * 1e3:.3f} mm")
     print(f"Pipeline.step          median {step['median_us']:7.1f} us   p99 {step['p99_us']:7.1f} us"
           f"   max {step['max_us']:8.1f} us   (target median <= 100 us)")
-    # 1b. the same with a fault accommodated (L2: leakage compensation, the heaviest path)
+    return cl, step
+
+
+def bench_pipeline_step_accommodating(service: ServiceConfig) -> dict[str, float] | None:
+    """Section 1b: the same with a fault accommodated (L2: leakage compensation, the heaviest
+    path), from the start of accommodation on (None: never accommodated)."""
     faulty = closed_loop(dataclasses.replace(load_scenario("L2"), duration_s=20.0), service)
     t_acc = faulty.accommodation_started_s
     acc = stats_us(faulty.step_ns[round(t_acc / 1e-3):]) if t_acc is not None else None
     if acc is not None:
         print(f"Pipeline.step, L2 accommodated from {t_acc:.2f} s: median {acc['median_us']:7.1f} us"
               f"   p99 {acc['p99_us']:7.1f} us   max {acc['max_us']:8.1f} us")
+    return acc
+
+
+def bench_node_handle(service: ServiceConfig, scenario: Scenario) -> dict[str, float]:
+    """Section 2: ``ServiceNode.handle`` in closed loop with the simulator."""
     handle_ns, _, _ = node_loop(service, scenario)
     handle = stats_us(handle_ns)
     print(f"ServiceNode.handle     median {handle['median_us']:7.1f} us   p99 {handle['p99_us']:7.1f} us"
           f"   max {handle['max_us']:8.1f} us")
+    return handle
+
+
+def bench_recorder(service: ServiceConfig, scenario: Scenario,
+                   closed_loop_s: float) -> dict[str, dict[str, float]]:
+    """Section 2b: the recorder's hot-path cost per frame and its writer's figures."""
     with tempfile.TemporaryDirectory() as tmp:
         handle_rec_ns, hot_ns, writer = node_loop(service, scenario, Path(tmp) / "bench.mcap")
     h, hr = stats_us(hot_ns), stats_us(handle_rec_ns + hot_ns)
@@ -341,18 +341,29 @@ def main(argv: list[str] | None = None) -> int:
     print(f"recorder on the hot path (rx + sample + tx + tick per frame): median "
           f"{h['median_us']:.1f} us   p99 {h['p99_us']:.1f} us; handle + recording median "
           f"{hr['median_us']:.1f} us   p99 {hr['p99_us']:.1f} us; {writer['messages']:.0f} "
-          f"messages, {writer['file_mb']} MB for {args.closed_loop_s:g} s, "
+          f"messages, {writer['file_mb']} MB for {closed_loop_s:g} s, "
           f"{writer['dropped']:.0f} dropped")
-    cpu = None if args.no_pin else (args.cpu if args.cpu is not None
-                                    else min(os.sched_getaffinity(0)))
+    return rec
+
+
+def realtime_cpu(args: argparse.Namespace) -> int | None:
+    """The CPU the real-time runs are pinned to (None: ``--no-pin``)."""
+    cpu: int | None = None if args.no_pin else (args.cpu if args.cpu is not None
+                                                else min(os.sched_getaffinity(0)))
+    return cpu
+
+
+def bench_realtime(seconds: float, service: ServiceConfig, scenario: Scenario,
+                   cpu: int | None) -> tuple[dict[str, float], dict[str, float]]:
+    """Section 3: the thread wake-up floor and the real-time run, pinned to ``cpu``."""
     where = "not pinned" if cpu is None else f"pinned to CPU {cpu}"
     with pinned(cpu):
         floor = thread_wakeup_floor()
         print(f"thread wake-up floor ({where}): queue ping-pong round trip median "
               f"{floor['median_us']:.0f} us   p99 {floor['p99_us']:.0f} us")
-        rt = realtime_run(args.seconds, service,
-                          dataclasses.replace(scenario, duration_s=args.seconds))
-    print(f"real time, virtual bus, two threads ({where}), {args.seconds:g} s "
+        rt = realtime_run(seconds, service,
+                          dataclasses.replace(scenario, duration_s=seconds))
+    print(f"real time, virtual bus, two threads ({where}), {seconds:g} s "
           f"({rt['periods']} periods, {rt['wall_s']:.1f} s wall):")
     print(f"  sensor -> command latency  p50 {rt['latency_p50_us']:.0f} us   "
           f"p99 {rt['latency_p99_us']:.0f} us   max {rt['latency_max_us']:.0f} us   "
@@ -361,24 +372,51 @@ def main(argv: list[str] | None = None) -> int:
           f"node overruns {rt['node_overruns']}, watchdog trips {rt['watchdog_trips']}, "
           f"service timeouts {rt['service_timeouts']}")
     print(f"  {_gc_line(rt)}")
-    rt_rec: dict[str, float] | None = None
-    if not args.no_record_run:
-        sys.setswitchinterval(0.0005)  # as `ehfdi service --record` does
-        with pinned(cpu), tempfile.TemporaryDirectory() as tmp:
-            rt_rec = realtime_run(args.seconds, service,
-                                  dataclasses.replace(scenario, duration_s=args.seconds),
-                                  Path(tmp) / "rt.mcap")
-        sys.setswitchinterval(0.005)
-        print(f"  the same with everything recorded to MCAP: latency p50 "
-              f"{rt_rec['latency_p50_us']:.0f} us   p99 {rt_rec['latency_p99_us']:.0f} us   max "
-              f"{rt_rec['latency_max_us']:.0f} us, missed {rt_rec['missed_deadlines']}, "
-              f"recorder dropped {rt_rec['recorder_dropped']}, watchdog trips "
-              f"{rt_rec['watchdog_trips']}")
-        print(f"  {_gc_line(rt_rec)}")
+    return floor, rt
 
+
+def bench_realtime_recording(seconds: float, service: ServiceConfig, scenario: Scenario,
+                             cpu: int | None) -> dict[str, float]:
+    """Section 3 again with ``ehfdi service --record``'s recording."""
+    sys.setswitchinterval(0.0005)  # as `ehfdi service --record` does
+    with pinned(cpu), tempfile.TemporaryDirectory() as tmp:
+        rt_rec = realtime_run(seconds, service,
+                              dataclasses.replace(scenario, duration_s=seconds),
+                              Path(tmp) / "rt.mcap")
+    sys.setswitchinterval(0.005)
+    print(f"  the same with everything recorded to MCAP: latency p50 "
+          f"{rt_rec['latency_p50_us']:.0f} us   p99 {rt_rec['latency_p99_us']:.0f} us   max "
+          f"{rt_rec['latency_max_us']:.0f} us, missed {rt_rec['missed_deadlines']}, "
+          f"recorder dropped {rt_rec['recorder_dropped']}, watchdog trips "
+          f"{rt_rec['watchdog_trips']}")
+    print(f"  {_gc_line(rt_rec)}")
+    return rt_rec
+
+
+def bench_lockstep(scenario: Scenario, service: ServiceConfig) -> DemoSummary:
+    """Section 4: the in-process demo loop's speed."""
     demo = run_scenario(scenario, service=service)
     print(f"lockstep demo loop (virtual bus, one thread): {demo.realtime_factor:.2f}x real time "
           f"(target >= 3x), RMS 2 s..end {demo.tracking_rms_m * 1e3:.3f} mm")
+    return demo
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print the figures; the last line is JSON."""
+    args = parse_args(argv)
+    service, scenario = load_configs(args)
+
+    cl, step = bench_pipeline_step(scenario, service, args.closed_loop_s)
+    acc = bench_pipeline_step_accommodating(service)
+    handle = bench_node_handle(service, scenario)
+    rec = bench_recorder(service, scenario, args.closed_loop_s)
+    cpu = realtime_cpu(args)
+    floor, rt = bench_realtime(args.seconds, service, scenario, cpu)
+    rt_rec: dict[str, float] | None = None
+    if not args.no_record_run:
+        rt_rec = bench_realtime_recording(args.seconds, service, scenario, cpu)
+
+    demo = bench_lockstep(scenario, service)
     result = {
         "controller": service.controller,
         "python": platform.python_version(),

@@ -33,6 +33,8 @@ import math
 import random
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 from dbc.codec import Codec
 from dbc.messages import (
@@ -116,33 +118,39 @@ class Fuzzer:
         return out
 
 
-def main(argv: list[str] | None = None) -> int:
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description="fuzz both nodes on a running loop")
     ap.add_argument("--frames", type=int, default=100_000, help="bad frames to send (default 100000)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--per-period", type=int, default=14, help="bad frames per 1 ms period")
-    args = ap.parse_args(argv)
-    fz = Fuzzer(args.seed, args.per_period)
-    periods = math.ceil(args.frames / args.per_period)
-    crashes: collections.Counter[str] = collections.Counter()
-    unsafe: list[float] = []
+    return ap.parse_args(argv)
 
-    # every handle call guarded: a crash is counted, not fatal, so the whole run reports
-    def guard(cls: type, name: str) -> None:
-        orig = getattr(cls, name)
 
-        def wrapped(self: object, *a: object, **kw: object) -> list[Frame]:
-            try:
-                out: list[Frame] = orig(self, *a, **kw)
-                return out
-            except Exception as exc:  # counted and reported
-                crashes[f"{cls.__name__}.{name}: {type(exc).__name__}: {exc}"] += 1
-                return []
-        setattr(cls, name, wrapped)
+def guard(cls: type, name: str, crashes: collections.Counter[str]) -> None:
+    """Replace ``cls.<name>`` by a wrapper that counts an exception in ``crashes`` (and
+    returns no frames) instead of letting it escape."""
+    orig = getattr(cls, name)
 
-    guard(ServiceNode, "handle")
-    guard(ServiceNode, "tick")
-    guard(SimNode, "handle")
+    def wrapped(self: object, *a: object, **kw: object) -> list[Frame]:
+        try:
+            out: list[Frame] = orig(self, *a, **kw)
+            return out
+        except Exception as exc:  # counted and reported
+            crashes[f"{cls.__name__}.{name}: {type(exc).__name__}: {exc}"] += 1
+            return []
+    setattr(cls, name, wrapped)
+
+
+def guard_node_calls(crashes: collections.Counter[str]) -> None:
+    """Every handle call guarded: a crash is counted, not fatal, so the whole run reports."""
+    guard(ServiceNode, "handle", crashes)
+    guard(ServiceNode, "tick", crashes)
+    guard(SimNode, "handle", crashes)
+
+
+def command_checker(fz: Fuzzer, unsafe: list[float]) -> Callable[[Frame], None]:
+    """The hook on every frame the service sends: kept for replay by ``fz``, and the
+    setpoint of a VALVE_CMD that is not finite and in [-1, 1] appended to ``unsafe``."""
     cmd_id = CODEC.frame_id("VALVE_CMD")
 
     def check(frame: Frame) -> None:
@@ -153,43 +161,87 @@ def main(argv: list[str] | None = None) -> int:
                     math.isfinite(m.spool_setpoint) and abs(m.spool_setpoint) <= 1.0):
                 unsafe.append(m.spool_setpoint)
 
+    return check
+
+
+@dataclass(frozen=True, slots=True)
+class FuzzRun:
+    """One fuzzed run of the loop and the figures reported from it."""
+
+    result: frame_loop.LoopResult
+    periods: int
+    wall_s: float
+    bad_sent: int
+    applied_bad: list[float]  # commands the node applied that are not finite and in [-1, 1]
+    svc_reasons: dict[str, int]
+    node_reasons: dict[str, int]
+
+
+def run_fuzzed_loop(fz: Fuzzer, periods: int, seed: int, check: Callable[[Frame], None]) -> FuzzRun:
+    """The healthy scenario for ``periods`` with ``fz``'s frames injected every period."""
     sc = dataclasses.replace(load_scenario("healthy"), duration_s=periods * 1e-3)
     t0 = time.perf_counter()
     sent_before = sum(fz.sent.values())
     # the node has an injection key (as it should wherever the bus is shared): random
     # FAULT_INJECT payloads are refused instead of injecting faults into the plant
     r = frame_loop.run_frame_loop(sc, inject=fz.frames, on_service_frame=check,
-                         node_key=random.Random(args.seed).randbytes(16))
+                                  node_key=random.Random(seed).randbytes(16))
     wall = time.perf_counter() - t0
     bad_sent = sum(fz.sent.values()) - sent_before - fz.sent["bursts"]
     applied_bad = [u for u in r.command if not (math.isfinite(u) and abs(u) <= 1.0)]
     svc_reasons = {k.name: v for k, v in r.service.receiver.reason_counts.items()}
     node_reasons = {k.name: v for k, v in r.node.receiver.reason_counts.items()}
+    return FuzzRun(r, periods, wall, bad_sent, applied_bad, svc_reasons, node_reasons)
+
+
+def print_report(run: FuzzRun, fz: Fuzzer, seed: int, crashes: collections.Counter[str],
+                 unsafe: list[float]) -> None:
+    """Frames sent by kind, rejections by reason on both nodes, the nodes' summaries."""
+    r, periods = run.result, run.periods
     fault = r.service.last_result.fault if r.service.last_result is not None else None
-    print(f"fuzz: {bad_sent} bad frames to both nodes over {periods} periods "
-          f"({periods / 1000:.1f} s simulated, {wall:.1f} s wall), seed {args.seed}")
+    print(f"fuzz: {run.bad_sent} bad frames to both nodes over {periods} periods "
+          f"({periods / 1000:.1f} s simulated, {run.wall_s:.1f} s wall), seed {seed}")
     for kind, n in sorted(fz.sent.items()):
         print(f"  sent {kind:<32} {n}")
-    print("  service rejected by reason: " + ", ".join(f"{k} {v}" for k, v in svc_reasons.items()))
-    print("  node rejected by reason:    " + ", ".join(f"{k} {v}" for k, v in node_reasons.items()))
+    print("  service rejected by reason: " + ", ".join(f"{k} {v}" for k, v in run.svc_reasons.items()))
+    print("  node rejected by reason:    " + ", ".join(f"{k} {v}" for k, v in run.node_reasons.items()))
     print(f"  service: samples {r.service.samples}, timeouts {r.service.timeouts}, "
           f"states seen {sorted(set(r.service_states))}, comm {sorted(set(r.comm_faults))}, "
           f"fault {fault.isolated.name if fault else None} (alarm {fault.alarm if fault else None})")
     print(f"  node: watchdog trips {r.node.watchdog_trips}, injections refused "
           f"{r.node.injections_refused}, faults active {sorted(k.name for k in r.node.sim.faults.active)}")
     print(f"  crashes {sum(crashes.values())}, unsafe commands sent {len(unsafe)}, "
-          f"unsafe commands applied {len(applied_bad)}")
+          f"unsafe commands applied {len(run.applied_bad)}")
     for what, n in crashes.most_common(5):
         print(f"    crash x{n}: {what}")
-    ok = not crashes and not unsafe and not applied_bad
-    print(json.dumps({
-        "bad_frames": bad_sent, "periods": periods, "sent_by_kind": dict(fz.sent),
-        "service_rejected": svc_reasons, "node_rejected": node_reasons,
+
+
+def result_json(run: FuzzRun, fz: Fuzzer, crashes: collections.Counter[str], unsafe: list[float],
+                ok: bool) -> dict[str, object]:
+    """The JSON object printed last."""
+    r = run.result
+    return {
+        "bad_frames": run.bad_sent, "periods": run.periods, "sent_by_kind": dict(fz.sent),
+        "service_rejected": run.svc_reasons, "node_rejected": run.node_reasons,
         "crashes": sum(crashes.values()), "unsafe_commands_sent": len(unsafe),
-        "unsafe_commands_applied": len(applied_bad), "service_samples": r.service.samples,
+        "unsafe_commands_applied": len(run.applied_bad), "service_samples": r.service.samples,
         "service_timeouts": r.service.timeouts, "watchdog_trips": r.node.watchdog_trips,
-        "injections_refused": r.node.injections_refused, "wall_s": round(wall, 1), "ok": ok,
-    }))
+        "injections_refused": r.node.injections_refused, "wall_s": round(run.wall_s, 1), "ok": ok,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    fz = Fuzzer(args.seed, args.per_period)
+    periods = math.ceil(args.frames / args.per_period)
+    crashes: collections.Counter[str] = collections.Counter()
+    unsafe: list[float] = []
+    guard_node_calls(crashes)
+    check = command_checker(fz, unsafe)
+    run = run_fuzzed_loop(fz, periods, args.seed, check)
+    print_report(run, fz, args.seed, crashes, unsafe)
+    ok = not crashes and not unsafe and not run.applied_bad
+    print(json.dumps(result_json(run, fz, crashes, unsafe, ok)))
     return 0 if ok else 1
 
 

@@ -1,25 +1,18 @@
-"""Shared fixtures: the shipped configs, addressed from this file (tests run from anywhere);
-a sim node running on a virtual bus. Hypothesis profiles: ``ci`` (derandomized) when the
-environment has ``CI`` set, else ``dev`` (random exploration); ``HYPOTHESIS_PROFILE``
-chooses one explicitly."""
+"""Shared fixtures: the shipped configs (addressed from the repository, so tests run from
+anywhere). Hypothesis profiles: ``ci`` (derandomized) when the environment has ``CI`` set,
+else ``dev`` (random exploration); ``HYPOTHESIS_PROFILE`` chooses one explicitly.
 
-import contextlib
+Layout: one folder per package (``dbc``, ``sim_node``, ``service``, ``ehfdi``; ``vcan`` for
+the SocketCAN suite), helpers in ``support``. ``pytest -m "not slow"`` is the quick loop."""
+
 import os
-import threading
-import uuid
-from collections.abc import Iterator
-from pathlib import Path
 
-import can
 import pytest
 from hypothesis import settings
+from support import REPO
 
-from sim_node.config import TimingConfig
-from sim_node.node import SimNode
+from service.config import ServiceConfig, load_service_config
 from sim_node.params import PlantConfig, load_plant
-from sim_node.runtime import NodeRuntime
-
-REPO = Path(__file__).resolve().parent.parent
 
 # CI: the same examples on every run (derived from each test's code), no example database
 # carried between runs, and a failure printed with its example and a reproduce_failure
@@ -32,21 +25,11 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.enviro
 
 @pytest.fixture(scope="session")
 def plant() -> PlantConfig:
+    """The simulator's truth, ``config/plant.yaml``."""
     return load_plant(REPO / "config" / "plant.yaml")
 
 
-@contextlib.contextmanager
-def node_running(node: SimNode) -> Iterator[tuple[str, NodeRuntime]]:
-    """``node`` in lockstep (nobody answering) in a thread on a fresh virtual channel:
-    yields the channel's name and the runtime; stopped on exit."""
-    channel = f"test-{uuid.uuid4().hex}"
-    stop = threading.Event()
-    with can.Bus(interface="virtual", channel=channel) as bus:
-        rt = NodeRuntime(bus, node, TimingConfig("lockstep", 0.005))
-        th = threading.Thread(target=rt.run, args=(stop,), daemon=True)
-        th.start()
-        try:
-            yield channel, rt
-        finally:
-            stop.set()
-            th.join(5)
+@pytest.fixture(scope="session")
+def cfg() -> ServiceConfig:
+    """The service's shipped config, ``config/service.yaml``."""
+    return load_service_config()

@@ -2,7 +2,7 @@
 
 Every message is a JSON object whose numbers are JSON numbers (never NaN: a quantity that
 does not exist yet is ``null``), so that Foxglove's plot panels can show any field. The
-schemas are registered in the file; ``tests/test_recording.py`` validates every message
+schemas are registered in the file; ``tests/service/test_recording.py`` validates every message
 of a log against them.
 """
 

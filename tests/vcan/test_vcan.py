@@ -25,166 +25,40 @@ the configs the session writes (``runtime.sensor_timeout_s``,
 ``timing.lockstep_timeout_s``) and no timing assertions.
 """
 
-import os
 import re
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 import yaml
 
-REPO = Path(__file__).resolve().parents[2]
-CLI = [sys.executable, "-m", "ehfdi.cli.main"]
-
-SENSOR_DATA = 0x181
-VALVE_CMD = 0x201
-FAULT_STATUS = 0x090
-FAULT_INJECT = 0x6E1
-FAULT_INJECT_ACK = 0x6E2
-
-CANSEND_AT_PERIODS = 300        # cansend after 0.3 s of simulated time
-INJECT_AT_PERIODS = 1500        # ehfdi inject after 1.5 s
-RUN_ON_PERIODS = 1000           # stop 1 s after the node acknowledged the injection
-CANSEND_FRESHNESS = 0xA5
-
-STARTUP_S = 1800.0              # a process's start (imports, numba) in the emulated VM
-STEP_S = 1200.0                 # any other wait
-DECODE_LINES = 400              # candump lines fed to `cantools decode` (it is slow in the VM)
-
-_LINE = re.compile(r"^\((\d+\.\d+)\) (\S+) ([0-9A-Fa-f]{3}|[0-9A-Fa-f]{8})#([0-9A-Fa-f]*)$")
-_NODE_STOPPED = re.compile(
-    r"sim-node: stopped at t=(\S+) s, (\d+) periods, (\d+) overruns, (\d+) lockstep timeouts, "
-    r"commands_ok=(\d+) watchdog_trips=(\d+)")
-_SERVICE_STOPPED = re.compile(r"service: stopped at t=(\S+) s, samples=(\d+) timeouts=(\d+)")
-
-
-@dataclass
-class Frame:
-    can_id: int
-    data: bytes
-    line: str
-    periods: int                # SENSOR_DATA frames captured before this one
-
-
-class Capture:
-    """``candump -L`` output, read incrementally while it is written."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.frames: list[Frame] = []
-        self.periods = 0
-        self._pos = 0
-
-    def poll(self) -> None:
-        if not self.path.exists():
-            return
-        with self.path.open("rb") as f:
-            f.seek(self._pos)
-            chunk = f.read()
-        end = chunk.rfind(b"\n") + 1
-        self._pos += end
-        for line in chunk[:end].decode("ascii", "replace").splitlines():
-            m = _LINE.match(line.strip())
-            if m is None:
-                continue
-            can_id = int(m[3], 16)
-            self.frames.append(Frame(can_id, bytes.fromhex(m[4]), line.strip(), self.periods))
-            if can_id == SENSOR_DATA:
-                self.periods += 1
-
-    def of(self, can_id: int) -> list[Frame]:
-        return [f for f in self.frames if f.can_id == can_id]
-
-
-@dataclass
-class Proc:
-    name: str
-    popen: "subprocess.Popen[bytes]"
-    out: Path
-    err: Path
-
-    def stdout(self) -> str:
-        return self.out.read_text(errors="replace")
-
-    def stderr(self) -> str:
-        return self.err.read_text(errors="replace")
-
-    def describe(self, tail: int = 3000) -> str:
-        """Exit code and the end of what it printed (the capture is candump's stdout)."""
-        return (f"--- {self.name} (exit {self.popen.poll()}) stdout:\n{self.stdout()[-tail:]}\n"
-                f"--- {self.name} stderr:\n{self.stderr()[-tail:]}")
-
-
-@dataclass
-class Session:
-    dir: Path
-    capture: Capture
-    procs: dict[str, Proc] = field(default_factory=dict)
-    rc: dict[str, int] = field(default_factory=dict)
-    cansend: "subprocess.CompletedProcess[str] | None" = None
-    cansend_periods: int = 0
-    inject_periods: int = 0
-    _log: Any = None
-
-    def log(self) -> Any:
-        """The service's MCAP log (samples and events), read once."""
-        if self._log is None:
-            from service.recording import schemas
-            from service.recording.reader import read_log
-
-            self._log = read_log(self.dir / "svc.mcap", {schemas.TOPIC_SAMPLE, schemas.TOPIC_EVENTS})
-        return self._log
-
-    def report(self) -> str:
-        """Everything the processes printed, for assertion messages."""
-        return "\n".join(p.describe() for p in self.procs.values())
-
-    def start(self, name: str, cmd: Sequence[str], out: Path | None = None,
-              stdin: int = subprocess.DEVNULL) -> Proc:
-        out = out or self.dir / f"{name}.out"
-        err = self.dir / f"{name}.err"
-        with out.open("wb") as o, err.open("wb") as e:
-            popen = subprocess.Popen(list(cmd), cwd=REPO, stdin=stdin, stdout=o, stderr=e,
-                                     env=_env())
-        proc = Proc(name, popen, out, err)
-        self.procs[name] = proc
-        return proc
-
-    def wait_for(self, what: str, done: Callable[[], bool], running: Sequence[Proc],
-                 timeout_s: float = STEP_S) -> None:
-        """Poll ``done`` (after reading the capture) until true; fail early when one of
-        ``running`` has exited, or after ``timeout_s``."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            self.capture.poll()
-            if done():
-                return
-            for p in running:
-                if p.popen.poll() is not None:
-                    pytest.fail(f"{p.name} exited ({p.popen.returncode}) while waiting for "
-                                f"{what}\n{self.report()}")
-            if time.monotonic() > deadline:
-                pytest.fail(f"no {what} within {timeout_s:g} s\n{self.report()}")
-            time.sleep(0.2)
-
-    def stop(self, proc: Proc, timeout_s: float = STEP_S) -> int:
-        """SIGINT, then its exit code (SIGKILL and fail if it does not exit)."""
-        if proc.popen.poll() is None:
-            proc.popen.send_signal(signal.SIGINT)
-        try:
-            rc = proc.popen.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.popen.kill()
-            proc.popen.wait()
-            pytest.fail(f"{proc.name} did not stop on SIGINT within {timeout_s:g} s\n{self.report()}")
-        self.rc[proc.name] = rc
-        return rc
+from vcan.session import (
+    CANSEND_AT_PERIODS,
+    CANSEND_FRESHNESS,
+    CLI,
+    DECODE_LINES,
+    FAULT_INJECT,
+    FAULT_INJECT_ACK,
+    FAULT_STATUS,
+    INJECT_AT_PERIODS,
+    NODE_STOPPED,
+    REPO,
+    RUN_ON_PERIODS,
+    SENSOR_DATA,
+    SERVICE_STOPPED,
+    STARTUP_S,
+    STEP_S,
+    VALVE_CMD,
+    Capture,
+    Frame,
+    Proc,
+    Session,
+)
 
 
 def _progress(config: pytest.Config, msg: str) -> None:
@@ -196,12 +70,6 @@ def _progress(config: pytest.Config, msg: str) -> None:
         return
     with capman.global_and_fixture_disabled():
         reporter.write_line(f"vcan session: {msg}")
-
-
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault("MPLBACKEND", "Agg")
-    return env
 
 
 def _write_configs(d: Path) -> tuple[Path, Path]:
@@ -248,6 +116,102 @@ def _ack_for(capture: Capture, action: str) -> tuple[Frame, Any] | None:
     return next(((f, a) for f, a in _acks(capture) if a.action.name == action), None)
 
 
+def _start_capture_and_service(s: Session, channel: str, service_cfg: Path,
+                               bus: list[str]) -> tuple[Proc, Proc]:
+    """Steps 1-3: candump, the warm-up demo and the service; returns (candump, service) once
+    the service listens and the warm-up demo has exited cleanly."""
+    # line-buffered, so that the capture can be followed while it is written
+    candump = s.start("candump", ["stdbuf", "-oL", "candump", "-L", channel], s.capture.path)
+    warmup = s.start("warm-up", [*CLI, "demo", "--scenario", "healthy", "--duration", "0.05",
+                                 "--no-record"])
+    service = s.start("service", [*CLI, "service", "--config", str(service_cfg),
+                                  "--record", str(s.dir / "svc.mcap"), *bus])
+    s.wait_for("service start", lambda: "service: " in service.stderr(), [service, candump],
+               STARTUP_S)
+    try:
+        s.rc["warm-up"] = warmup.popen.wait(timeout=STARTUP_S)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"the warm-up demo did not finish within {STARTUP_S:g} s\n{s.report()}")
+    assert s.rc["warm-up"] == 0, s.report()
+    return candump, service
+
+
+def _start_node_and_cansend(s: Session, channel: str, node_cfg: Path, bus: list[str],
+                            service: Proc, candump: Proc,
+                            step: Callable[[str], None]) -> tuple[Proc, Proc, list[Proc]]:
+    """Steps 4-5: the node and `cantools decode`, then cansend after CANSEND_AT_PERIODS;
+    returns (node, decoder, the processes that must keep running)."""
+    node = s.start("sim-node", [*CLI, "-v", "sim-node", "--lockstep", "--scenario", "healthy",
+                                "--config", str(node_cfg), *bus])
+    running = [node, service, candump]
+    # started now, fed with captured lines later: its start (imports) overlaps the node's
+    decoder = s.start("cantools-decode", [sys.executable, "-m", "cantools", "decode",
+                                          "--single-line", str(REPO / "dbc" / "ehfdi.dbc")],
+                      stdin=subprocess.PIPE)
+    s.wait_for(f"{CANSEND_AT_PERIODS} periods", lambda: s.capture.periods >= CANSEND_AT_PERIODS,
+               running, STARTUP_S)
+    s.cansend_periods = s.capture.periods
+    step(f"sim node running: {s.capture.periods} periods; cansend")
+    s.cansend = subprocess.run(["cansend", channel, _cansend_frame()], capture_output=True,
+                               text=True, timeout=60)
+    return node, decoder, running
+
+
+def _inject_and_run_on(s: Session, bus: list[str], running: list[Proc], decoder: Proc,
+                       step: Callable[[str], None]) -> None:
+    """Step 6: `ehfdi inject L1` after INJECT_AT_PERIODS, the node's acknowledgement, the
+    decoder fed, then RUN_ON_PERIODS more periods."""
+    s.wait_for(f"{INJECT_AT_PERIODS} periods", lambda: s.capture.periods >= INJECT_AT_PERIODS,
+               running)
+    s.inject_periods = s.capture.periods
+    step(f"{s.capture.periods} periods: ehfdi inject L1")
+    inject = s.start("inject", [*CLI, "inject", "L1", "--timeout", str(STEP_S), *bus])
+    try:
+        s.rc["inject"] = inject.popen.wait(timeout=STARTUP_S + STEP_S)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"ehfdi inject did not finish\n{s.report()}")
+    s.wait_for("the node's acknowledgement of the injection",
+               lambda: _ack_for(s.capture, "INJECT") is not None, running)
+    acked = _ack_for(s.capture, "INJECT")
+    assert acked is not None
+    step(f"ehfdi inject exited {s.rc['inject']}; acknowledged after {acked[0].periods} periods")
+    _feed(decoder, s.capture)
+    s.wait_for(f"{RUN_ON_PERIODS} periods after the injection",
+               lambda: s.capture.periods >= acked[0].periods + RUN_ON_PERIODS, running)
+
+
+def _stop_all(s: Session, node: Proc, service: Proc, candump: Proc, decoder: Proc) -> None:
+    """Step 7: SIGINT to the node, then the service, then candump; the decoder's exit."""
+    # node first (the service would see its silence as a sensor timeout after
+    # 10 s, so it is stopped as soon as the node has reported)
+    node.popen.send_signal(signal.SIGINT)
+    s.wait_for("the node's summary", lambda: "sim-node: stopped at" in node.stderr(),
+               [service, candump])
+    s.stop(service)
+    s.stop(node)
+    s.stop(candump, 60.0)
+    s.capture.poll()
+    try:
+        s.rc[decoder.name] = decoder.popen.wait(timeout=STARTUP_S)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"cantools decode did not finish\n{s.report()}")
+
+
+def _report_summaries(s: Session, pytestconfig: pytest.Config) -> None:
+    """The node's and the service's final summary lines, on the terminal."""
+    for name, pattern in (("sim-node", NODE_STOPPED), ("service", SERVICE_STOPPED)):
+        m = pattern.search(s.procs[name].stderr())
+        _progress(pytestconfig, m[0] if m else f"no summary from {name}")
+
+
+def _kill_leftovers(s: Session) -> None:
+    """Kill every process of the session still running."""
+    for p in s.procs.values():
+        if p.popen.poll() is None:
+            p.popen.kill()
+            p.popen.wait()
+
+
 @pytest.fixture(scope="module")
 def session(channel: str, tmp_path_factory: pytest.TempPathFactory,
             pytestconfig: pytest.Config) -> Iterator[Session]:
@@ -261,75 +225,17 @@ def session(channel: str, tmp_path_factory: pytest.TempPathFactory,
         _progress(pytestconfig, f"{time.monotonic() - t0:6.1f} s  {msg}")
 
     try:
-        # line-buffered, so that the capture can be followed while it is written
-        candump = s.start("candump", ["stdbuf", "-oL", "candump", "-L", channel], s.capture.path)
-        warmup = s.start("warm-up", [*CLI, "demo", "--scenario", "healthy", "--duration", "0.05",
-                                     "--no-record"])
-        service = s.start("service", [*CLI, "service", "--config", str(service_cfg),
-                                      "--record", str(d / "svc.mcap"), *bus])
-        s.wait_for("service start", lambda: "service: " in service.stderr(), [service, candump],
-                   STARTUP_S)
-        try:
-            s.rc["warm-up"] = warmup.popen.wait(timeout=STARTUP_S)
-        except subprocess.TimeoutExpired:
-            pytest.fail(f"the warm-up demo did not finish within {STARTUP_S:g} s\n{s.report()}")
-        assert s.rc["warm-up"] == 0, s.report()
+        candump, service = _start_capture_and_service(s, channel, service_cfg, bus)
         step("service listening, numba cache warm")
-
-        node = s.start("sim-node", [*CLI, "-v", "sim-node", "--lockstep", "--scenario", "healthy",
-                                    "--config", str(node_cfg), *bus])
-        running = [node, service, candump]
-        # started now, fed with captured lines later: its start (imports) overlaps the node's
-        decoder = s.start("cantools-decode", [sys.executable, "-m", "cantools", "decode",
-                                              "--single-line", str(REPO / "dbc" / "ehfdi.dbc")],
-                          stdin=subprocess.PIPE)
-        s.wait_for(f"{CANSEND_AT_PERIODS} periods", lambda: s.capture.periods >= CANSEND_AT_PERIODS,
-                   running, STARTUP_S)
-        s.cansend_periods = s.capture.periods
-        step(f"sim node running: {s.capture.periods} periods; cansend")
-        s.cansend = subprocess.run(["cansend", channel, _cansend_frame()], capture_output=True,
-                                   text=True, timeout=60)
-        s.wait_for(f"{INJECT_AT_PERIODS} periods", lambda: s.capture.periods >= INJECT_AT_PERIODS,
-                   running)
-        s.inject_periods = s.capture.periods
-        step(f"{s.capture.periods} periods: ehfdi inject L1")
-        inject = s.start("inject", [*CLI, "inject", "L1", "--timeout", str(STEP_S), *bus])
-        try:
-            s.rc["inject"] = inject.popen.wait(timeout=STARTUP_S + STEP_S)
-        except subprocess.TimeoutExpired:
-            pytest.fail(f"ehfdi inject did not finish\n{s.report()}")
-        s.wait_for("the node's acknowledgement of the injection",
-                   lambda: _ack_for(s.capture, "INJECT") is not None, running)
-        acked = _ack_for(s.capture, "INJECT")
-        assert acked is not None
-        step(f"ehfdi inject exited {s.rc['inject']}; acknowledged after {acked[0].periods} periods")
-        _feed(decoder, s.capture)
-        s.wait_for(f"{RUN_ON_PERIODS} periods after the injection",
-                   lambda: s.capture.periods >= acked[0].periods + RUN_ON_PERIODS, running)
-
-        # node first (the service would see its silence as a sensor timeout after
-        # 10 s, so it is stopped as soon as the node has reported)
-        node.popen.send_signal(signal.SIGINT)
-        s.wait_for("the node's summary", lambda: "sim-node: stopped at" in node.stderr(),
-                   [service, candump])
-        s.stop(service)
-        s.stop(node)
-        s.stop(candump, 60.0)
-        s.capture.poll()
-        try:
-            s.rc[decoder.name] = decoder.popen.wait(timeout=STARTUP_S)
-        except subprocess.TimeoutExpired:
-            pytest.fail(f"cantools decode did not finish\n{s.report()}")
+        node, decoder, running = _start_node_and_cansend(s, channel, node_cfg, bus, service, candump,
+                                                         step)
+        _inject_and_run_on(s, bus, running, decoder, step)
+        _stop_all(s, node, service, candump, decoder)
         step(f"stopped; {len(s.capture.frames)} frames captured")
-        for name, pattern in (("sim-node", _NODE_STOPPED), ("service", _SERVICE_STOPPED)):
-            m = pattern.search(s.procs[name].stderr())
-            _progress(pytestconfig, m[0] if m else f"no summary from {name}")
+        _report_summaries(s, pytestconfig)
         yield s
     finally:
-        for p in s.procs.values():
-            if p.popen.poll() is None:
-                p.popen.kill()
-                p.popen.wait()
+        _kill_leftovers(s)
 
 
 def _decode_input(capture: Capture) -> list[str]:
@@ -369,12 +275,12 @@ def test_loop_closes_and_tracks(session: Session) -> None:
 
     s = session
     assert s.rc["sim-node"] == 0 and s.rc["service"] == 0, s.report()
-    node = _summary(_NODE_STOPPED, s.procs["sim-node"].stderr(), s.report())
+    node = _summary(NODE_STOPPED, s.procs["sim-node"].stderr(), s.report())
     periods, lockstep_timeouts, commands_ok, trips = (int(node[i]) for i in (2, 4, 5, 6))
     assert periods >= INJECT_AT_PERIODS + RUN_ON_PERIODS, s.report()
     assert lockstep_timeouts == 0 and trips == 0, s.report()
     assert commands_ok >= periods - 2, s.report()
-    service = _summary(_SERVICE_STOPPED, s.procs["service"].stderr(), s.report())
+    service = _summary(SERVICE_STOPPED, s.procs["service"].stderr(), s.report())
     samples, timeouts = int(service[2]), int(service[3])
     assert samples >= periods - 2 and timeouts == 0, s.report()
     assert "0 dropped" in s.procs["service"].stderr(), s.report()

@@ -4,11 +4,14 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+import pytest
+
 from ehfdi.cli.main import main as ehfdi
 from ehfdi.demo import run_scenario
 from ehfdi.scenario import load_scenario
 
 
+@pytest.mark.slow
 def test_demo_json_summary(tmp_path: Path, capsys) -> None:
     out = tmp_path / "demo.json"
     assert ehfdi(["demo", "--scenario", "L1", "--duration", "10", "--json", str(out)]) == 0
@@ -33,6 +36,7 @@ def test_demo_json_summary(tmp_path: Path, capsys) -> None:
     assert 0.5e6 < data["p1_range_pa"][0] < 1.5e6 and 3.0e6 < data["p1_range_pa"][1] < 5.0e6
 
 
+@pytest.mark.slow
 def test_demo_pid_baseline_is_worse_than_arc() -> None:
     sc = replace(load_scenario("healthy"), duration_s=4.0)
     arc = run_scenario(sc, controller="arc")
@@ -43,12 +47,14 @@ def test_demo_pid_baseline_is_worse_than_arc() -> None:
     assert arc.tracking_rms_m < 0.34 * pid.tracking_rms_m
 
 
+@pytest.mark.slow
 def test_demo_is_deterministic_in_lockstep() -> None:
     sc = replace(load_scenario("healthy"), duration_s=3.0)
     a, b = run_scenario(sc), run_scenario(sc)
     assert a.tracking_rms_m == b.tracking_rms_m and a.p1_range_pa == b.p1_range_pa
 
 
+@pytest.mark.slow
 def test_demo_realtime_mode_runs() -> None:
     sc = replace(load_scenario("healthy"), duration_s=2.5)
     s = run_scenario(sc, realtime=True)
@@ -60,6 +66,7 @@ def test_demo_realtime_mode_runs() -> None:
     assert s.tracking_rms_m < 10e-3 and s.service_samples == 2500
 
 
+@pytest.mark.slow
 def test_demo_json_lists_every_fault_status_change(tmp_path: Path, capsys) -> None:
     """A fault detected, isolated and cleared again is in the summary: one episode with its
     times, and every change of the fault status in order (the status at the end is healthy,

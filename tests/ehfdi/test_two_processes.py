@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from support import REPO
 
-REPO = Path(__file__).resolve().parent.parent
 GROUP = "239.74.163.2"
 # in a private network namespace: multicast on loopback only, then the CLI as $EHFDI
 NETNS = f"""set -e
@@ -75,6 +75,7 @@ def _netns_available() -> bool:
     return probe.returncode == 0
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(
     not _netns_available(), reason="needs `unshare -n` (root or user namespaces) and iproute2"
 )
@@ -86,6 +87,7 @@ def test_inject_across_processes(tmp_path: Path) -> None:
     assert "node=0" in out and "sim-node: stopped at" in out, out
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(
     not _netns_available(), reason="needs `unshare -n` (root or user namespaces) and iproute2"
 )
@@ -114,12 +116,13 @@ def test_service_closes_the_loop_across_processes(tmp_path: Path) -> None:
     assert replay(tmp_path / "service.mcap").match
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(
     not _netns_available(), reason="needs `unshare -n` (root or user namespaces) and iproute2"
 )
 def test_node_watchdog_when_the_service_is_killed(tmp_path: Path) -> None:
     """SIGKILL of `ehfdi service` while a real-time node runs: the node's watchdog centres
-    the spool (the 10 ms timing itself: tests/test_bus_faults.py, in simulated time)."""
+    the spool (the 10 ms timing itself: tests/ehfdi/test_bus_faults.py, in simulated time)."""
     proc = _in_netns(KILL_SCRIPT, tmp_path, 180)
     out = proc.stdout
     assert "service=137" in out and "node=0" in out, out + proc.stderr

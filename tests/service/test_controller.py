@@ -10,17 +10,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from service.arc import ArcController, _step
-from service.config import ServiceConfig, load_service_config
+from service.config import ServiceConfig
 from service.model import TH_BETA, TH_Q, ScaledModel
 from service.trajectory import Trajectory, TrajectoryConfig, TrajectoryPoint
 from service.velocity import VelocityObserver
 from sim_node.params import PlantConfig, to_array
 from sim_node.plant import rhs
-
-
-@pytest.fixture(scope="module")
-def cfg() -> ServiceConfig:
-    return load_service_config()
 
 
 @pytest.fixture(scope="module")
@@ -205,6 +200,7 @@ def _unprojected(arc: ArcController, ref: TrajectoryPoint, x1: float, x2: float,
     return free
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.tuples(st.floats(-0.2, 0.2), st.floats(-5.0, 5.0), st.floats(0.0, 1e7),
                           st.floats(0.0, 1e7), st.floats(0.0, 5.0)), min_size=1, max_size=60),

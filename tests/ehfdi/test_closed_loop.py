@@ -8,14 +8,9 @@ import pytest
 
 from ehfdi.harness import ClosedLoopRun, run_closed_loop
 from ehfdi.scenario import load_scenario
-from service.config import ServiceConfig, load_service_config
+from service.config import ServiceConfig
 from service.model import ScaledModel
 from sim_node.params import PlantOverrides
-
-
-@pytest.fixture(scope="module")
-def cfg() -> ServiceConfig:
-    return load_service_config()
 
 
 @pytest.fixture(scope="module")
@@ -33,6 +28,7 @@ RMS_BOUND_M = 1.5 * 0.0298e-3
 MAX_BOUND_M = 1.5 * 0.119e-3
 
 
+@pytest.mark.slow
 def test_arc_tracks_the_reference_sinusoid(healthy_runs: dict[str, ClosedLoopRun]) -> None:
     arc = healthy_runs["arc"]
     assert arc.rms(2.0) <= RMS_BOUND_M, arc.rms(2.0)
@@ -67,6 +63,7 @@ CORNERS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("corner", range(len(CORNERS)))
 def test_stable_with_estimates_inside_their_sets_at_uncertainty_corners(cfg: ServiceConfig,
                                                                        corner: int) -> None:

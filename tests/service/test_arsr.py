@@ -13,18 +13,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from service.config import ServiceConfig, load_service_config
+from service.config import ServiceConfig
 from service.fdi import arsr
 from service.fdi.monitor import FaultMonitor
 from sim_node.params import PlantOverrides, load_plant
 from sim_node.simulator import Simulator
 
 T = 1e-3
-
-
-@pytest.fixture(scope="module")
-def cfg() -> ServiceConfig:
-    return load_service_config()
 
 
 @pytest.fixture(scope="module")
@@ -382,6 +377,7 @@ def _drive(cfg: ServiceConfig, mc: np.ndarray, overrides: PlantOverrides, coef: 
 CORNERS = list(itertools.product((1.4e8, 2.8e8), (0.9, 1.1), (0.0, 5e-13), (0.0, 2e-13)))
 
 
+@pytest.mark.slow
 def test_worst_case_threshold_holds_at_every_corner_of_the_uncertainty_set(
         cfg: ServiceConfig, consts) -> None:
     """The fixed variant's bound is built for every plant inside the service's sets: at all

@@ -5,14 +5,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from support import REPO
 
 from dbc.config_io import ConfigError, load_file
 from ehfdi.cli.main import main as ehfdi
 from ehfdi.scenario import available_scenarios, load_scenario
 from sim_node.config import SimNodeConfig, load_sim_node_config
 from sim_node.params import load_plant
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 def test_shipped_configs_load() -> None:
@@ -103,6 +102,7 @@ def test_cli_exit_code_2_and_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
     assert "no such scenario" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_cli_bad_config_in_a_subprocess_prints_no_traceback(tmp_path: Path) -> None:
     bad = tmp_path / "node.yaml"
     bad.write_text("node: {watchdog_s: 0}\n")

@@ -7,7 +7,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from conftest import node_running
+from support import node_running
 
 from dbc.codec import Codec
 from dbc.messages import FaultInject, FaultInjectAck, FaultKind, InjectAction, InjectResult

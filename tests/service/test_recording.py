@@ -16,6 +16,7 @@ import can
 import jsonschema
 import pytest
 from mcap.reader import make_reader
+from support import REPO
 
 from ehfdi.demo import run_scenario
 from ehfdi.scenario import load_scenario
@@ -23,8 +24,6 @@ from service.config import load_service_config
 from service.recording import schemas
 from service.recording.reader import read_log
 from service.recording.replay import replay
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +40,7 @@ def _no_nan(text: str) -> object:
     return json.loads(text, parse_constant=bad)
 
 
+@pytest.mark.slow
 def test_every_message_validates_against_its_schema_with_crcs_checked(s1_log: Path) -> None:
     counts: dict[str, int] = {}
     validators: dict[int, jsonschema.protocols.Validator] = {}
@@ -77,6 +77,7 @@ def test_every_message_validates_against_its_schema_with_crcs_checked(s1_log: Pa
     assert steps <= {999_999, 1_000_000, 1_000_001}  # 1 ms in ns (float clock rounding)
 
 
+@pytest.mark.slow
 def test_replay_with_the_same_config_matches_exactly(s1_log: Path) -> None:
     r = replay(s1_log)
     assert r.match and r.frames_match and r.decisions_match, r.first_difference
@@ -84,6 +85,7 @@ def test_replay_with_the_same_config_matches_exactly(s1_log: Path) -> None:
     assert [d["kind"] for d in r.replayed_decisions] == ["detection", "isolation", "accommodation_on"]
 
 
+@pytest.mark.slow
 def test_replay_streams_keeping_a_few_hundred_calls(s1_log: Path,
                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     """Replay reads the log as it goes: what it holds at any time (calls waiting for their
@@ -105,6 +107,7 @@ def test_replay_streams_keeping_a_few_hundred_calls(s1_log: Path,
     assert all(0.0 <= f <= 1.0 for f, _ in progress)
 
 
+@pytest.mark.slow
 def test_replay_with_other_thresholds_reports_the_differences(s1_log: Path, tmp_path: Path) -> None:
     override = tmp_path / "override.yaml"
     override.write_text("fdi:\n  jump_threshold_pa: 1.0e6\n")  # the 0.2 MPa step is not a jump now
@@ -117,6 +120,7 @@ def test_replay_with_other_thresholds_reports_the_differences(s1_log: Path, tmp_
     assert again.match
 
 
+@pytest.mark.slow
 def test_our_reader_reads_what_the_mcap_reader_reads(s1_log: Path) -> None:
     """read_log walks the file itself (a compiled scan of each chunk): every topic's
     messages, times, sequence numbers, data, metadata and attachments as mcap's reader
@@ -176,6 +180,7 @@ def test_a_cut_or_corrupt_log_yields_its_complete_chunks(s1_log: Path, tmp_path:
     assert "magic" in read_log(cut).recovery.error
 
 
+@pytest.mark.slow
 def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
     out = tmp_path / "run"
     # its own process group, so that the writer process dies with it (a power cut); killing
@@ -183,7 +188,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
     proc = subprocess.Popen([sys.executable, "-m", "ehfdi.cli.main", "demo", "--realtime",
                              "--scenario", "healthy", "--duration", "60", "--out", str(out)],
                             start_new_session=True,
-                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=(tmp_path / "err.txt").open("w"))
+                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=(tmp_path / "err.txt").open("w"))
     log_path = out / "healthy.mcap"
     try:
         deadline = time.monotonic() + 60
@@ -207,6 +212,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
     assert r.frames_match  # everything recovered replays exactly
 
 
+@pytest.mark.slow
 def test_python_can_logger_and_reader_plugins_and_export(s1_log: Path, tmp_path: Path) -> None:
     # can.Logger / can.LogReader find the .mcap plugins through the entry points
     path = tmp_path / "bus.mcap"
@@ -230,6 +236,7 @@ def test_python_can_logger_and_reader_plugins_and_export(s1_log: Path, tmp_path:
         assert [m.data for m in again[:500]] == [m.data for m in rx[:500]]
 
 
+@pytest.mark.slow
 def test_the_service_consumes_a_python_can_log_through_the_player(s1_log: Path,
                                                                   tmp_path: Path) -> None:
     """can.LogReader + can.MessageSync (what ``python -m can.player`` does) onto a bus
@@ -263,6 +270,7 @@ def test_the_service_consumes_a_python_can_log_through_the_player(s1_log: Path,
     assert node.samples >= 1900, node.samples
 
 
+@pytest.mark.slow
 def test_a_lossless_recorder_waits_for_the_writer(tmp_path: Path) -> None:
     """Runs in simulated time (lockstep demo, replay --out) have no deadline: their recorder
     waits for room in the queue instead of dropping."""
@@ -278,6 +286,7 @@ def test_a_lossless_recorder_waits_for_the_writer(tmp_path: Path) -> None:
     assert len(read_log(tmp_path / "all.mcap", {schemas.TOPIC_RX}).messages(schemas.TOPIC_RX)) == 5_000
 
 
+@pytest.mark.slow
 def test_a_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> None:
     from dbc.codec import Codec
     from service.recording.session import open_recorder
@@ -302,6 +311,7 @@ def test_a_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> No
     assert r.logged_dropped == stats.dropped
 
 
+@pytest.mark.slow
 def test_a_recorder_and_replay_out_keep_the_codec_s_own_dbc(tmp_path: Path) -> None:
     """open_recorder attaches the DBC of the codec it is given, not the repository's: a log
     made with another DBC, replayed with --out, records that DBC again."""

@@ -59,6 +59,7 @@ SLOTS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fault_id", list(load_catalogue()))
 def test_each_catalogue_fault_changes_exactly_what_it_names(plant: PlantConfig, fault_id: str) -> None:
     entry = load_catalogue()[fault_id]

@@ -9,16 +9,11 @@ import pytest
 
 from ehfdi.harness import run_closed_loop
 from ehfdi.scenario import Scenario, load_scenario
-from service.config import ServiceConfig, load_service_config
+from service.config import ServiceConfig
 
 if TYPE_CHECKING:
     from service.fdi.decision import FdiStatus
     from service.pipeline import Pipeline
-
-
-@pytest.fixture(scope="module")
-def cfg() -> ServiceConfig:
-    return load_service_config()
 
 
 # Reduction by accommodation on the nominal plant. C1: the nominal ARC alone already holds
@@ -30,6 +25,7 @@ def cfg() -> ServiceConfig:
 # 1.3x above the largest); reductions L1 >= 2 and C1 >= 1.5 as before (tighter than the
 # smallest measured / 1.5: 1.44, 1.17); L2 >= 6 (9.3 / 1.5; the former 2 would have passed
 # a 4x regression).
+@pytest.mark.slow
 @pytest.mark.parametrize(("fault", "reduction"), [("L1", 2.0), ("L2", 6.0), ("C1", 1.5)])
 def test_accommodation_restores_tracking(cfg: ServiceConfig, fault: str, reduction: float) -> None:
     sc = dataclasses.replace(load_scenario(fault), duration_s=14.0)
@@ -111,6 +107,7 @@ def _run(cfg: ServiceConfig, sc: Scenario) -> tuple["Pipeline", "FdiStatus", np.
             run.accommodation_started_s is not None)
 
 
+@pytest.mark.slow
 def test_cleared_leakage_is_withdrawn_without_retrip(cfg: ServiceConfig) -> None:
     sc = load_scenario("L1")
     sc = dataclasses.replace(sc, duration_s=18.0,
@@ -125,6 +122,7 @@ def test_cleared_leakage_is_withdrawn_without_retrip(cfg: ServiceConfig) -> None
     assert np.sqrt(np.mean(e * e)) < 1.5 * 0.0267e-3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 20])
 def test_cleared_pressure_bias_is_withdrawn(cfg: ServiceConfig, seed: int) -> None:
     """S1 removed at 12 s: the opposite step on P1 withdraws the correction, no new alarm,

@@ -4,10 +4,11 @@ scripted fuzz run of scripts/fuzz_bus.py on a small budget)."""
 import importlib.util
 import math
 import sys
-from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
+from support import REPO
 
 from dbc.codec import Codec
 from dbc.e2e import DATA_IDS, crc8_autosar_profile2
@@ -33,7 +34,6 @@ from sim_node.simulator import Simulator
 CODEC = Codec()
 IDS = sorted(m.frame_id for m in CODEC.database.messages)
 CFG = load_service_config()
-REPO = Path(__file__).resolve().parent.parent
 
 frames = st.lists(st.tuples(
     st.one_of(st.sampled_from(IDS), st.integers(0, 0x7FF), st.integers(0, 0x1FFFFFFF)),
@@ -59,6 +59,7 @@ def _safe(frames_out: list[tuple[int, bytes]]) -> None:
             assert math.isfinite(m.spool_setpoint) and -1.0 <= m.spool_setpoint <= 1.0
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(junk=frames, values=st.lists(st.tuples(st.floats(-0.12, 0.12), st.floats(0, 1e7),
                                               st.floats(0, 1e7)), min_size=5, max_size=30))
@@ -118,6 +119,7 @@ def test_realtime_service_time_follows_the_clock_across_counter_jumps(steps) -> 
             last_t, last_wall, last_samples = node.t_s, t_wall, node.samples
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(junk=frames)
 def test_sim_node_survives_any_frames(junk) -> None:

@@ -9,7 +9,7 @@ import pytest
 
 from dbc.messages import IsolatedFault
 from ehfdi.evaluation import RunSpec, run_one
-from service.config import ServiceConfig, load_service_config
+from service.config import ServiceConfig
 from service.fdi import bls, regressors
 from service.fdi.bls import WindowedLeastSquares
 from service.fdi.monitor import FaultMonitor
@@ -36,11 +36,6 @@ from service.fdi.regressors import (
 from service.fdi.sensors import DriftCheck, StuckCheck
 from sim_node.params import load_plant
 from sim_node.simulator import Simulator
-
-
-@pytest.fixture(scope="module")
-def cfg() -> ServiceConfig:
-    return load_service_config()
 
 
 def _truth_rows(cfg: ServiceConfig, ctm: float = 1e-13, seconds: float = 2.0) -> np.ndarray:
@@ -201,6 +196,7 @@ def test_pressure_bias_jump_is_isolated_to_the_right_sensor(cfg: ServiceConfig) 
 # seen in its own sample), S3 1.526 (1.522-1.539), S4 0.030 (0.029-0.030). Bounds 1.5x the
 # largest, except where the former bound was already tighter and above this seed's value
 # (C1 0.5, S3 2.0); S1 one sample.
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("scenario", "expected", "max_delay_s"),
     [("L1", "INTERNAL_LEAKAGE", 0.3), ("C1", "CONTAMINATION_AIR", 0.5), ("E1", "EXTERNAL_LEAKAGE_1", 0.25),
@@ -213,6 +209,7 @@ def test_catalogue_faults_are_detected_and_isolated(scenario: str, expected: str
     assert a.isolated_as == expected
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("scenario", "onset_s", "expected"),
     [("L1", 3.0, "INTERNAL_LEAKAGE"), ("L1", 2.75, "INTERNAL_LEAKAGE"),
@@ -241,6 +238,7 @@ def test_a_window_straddling_the_onset_isolates_nothing(tmp_path, scenario: str,
     assert a.isolation_s is not None and a.isolation_s - onset_s <= 1.5
 
 
+@pytest.mark.slow
 def test_no_false_alarm_on_healthy_runs_and_adaptive_beats_fixed() -> None:
     """Both variants run the same detectors; only the residuals' thresholds differ. Healthy:
     neither alarms, the residuals included. L1: the batch-LS component test detects it in
@@ -261,6 +259,7 @@ def test_no_false_alarm_on_healthy_runs_and_adaptive_beats_fixed() -> None:
     assert f.residual_alarm_s is None
 
 
+@pytest.mark.slow
 def test_ehfdi_evaluate_writes_json_and_markdown(tmp_path, capsys) -> None:
     from ehfdi.cli.main import main as ehfdi
 

@@ -1,4 +1,4 @@
-"""Tests of dbc.codec: DBC contract, enums, round trips, rejections, fast paths."""
+"""dbc.codec: the DBC contract, enums, round trips, range errors, fast paths equal to cantools."""
 
 import dataclasses
 import math
@@ -10,9 +10,23 @@ import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
+from support.codec_cases import (
+    ALL_NAMES,
+    CODEC,
+    DB,
+    counters,
+    dbc_signal,
+    floats,
+    messages,
+    raw_frame,
+    reference_decode,
+    sensor_data,
+    valve_commands,
+    with_crc,
+)
 
-from dbc.codec import DBC_PATH, Codec, load_database
-from dbc.e2e import DATA_IDS, E2E_FRAME_IDS, E2EStatus, crc8_autosar_profile2
+from dbc.codec import DBC_PATH, load_database
+from dbc.e2e import DATA_IDS, E2E_FRAME_IDS
 from dbc.messages import (
     ENUM_SIGNALS,
     MESSAGE_NAMES,
@@ -28,7 +42,6 @@ from dbc.messages import (
     FaultReaction,
     FaultStatus,
     InjectAction,
-    InjectResult,
     IsolatedFault,
     Message,
     NodeState,
@@ -37,105 +50,10 @@ from dbc.messages import (
     Rejected,
     RejectReason,
     SensorData,
-    ServiceState,
     ServiceStatus,
     ValveCommand,
 )
-from dbc.receiver import Receiver
 from dbc.signals import EncodeRangeError
-
-CODEC = Codec()
-DB = CODEC.database
-MESSAGE_TYPES = (*MESSAGE_NAMES,)
-ALL_NAMES = [m.name for m in DB.messages]
-
-
-def dbc_signal(message: str, signal: str) -> Any:
-    """The cantools signal ``signal`` of ``message``."""
-    return DB.get_message_by_name(message).get_signal_by_name(signal)
-
-
-def reference_decode(name: str, data: bytes) -> dict[str, Any]:
-    """cantools' scaled decode (no choices) of ``data`` as message ``name``."""
-    decoded = DB.get_message_by_name(name).decode(data, decode_choices=False)
-    assert isinstance(decoded, dict)
-    return decoded
-
-
-def with_crc(name: str, data: bytes) -> bytes:
-    """Put the correct profile-2 CRC into byte 0 of ``data`` (for message ``name``)."""
-    crc = crc8_autosar_profile2(data, DATA_IDS[name][data[1] & 0x0F])
-    return bytes([crc]) + data[1:]
-
-
-def raw_frame(name: str, **raw: float) -> bytes:
-    """Encode raw counts with cantools (no range check) and a correct CRC if E2E."""
-    message = DB.get_message_by_name(name)
-    signals: dict[str, float] = {s.name: 0 for s in message.signals}
-    signals.update(raw)
-    kind = int(signals.get("FaultKind", 1))
-    if name == "FAULT_INJECT" and kind not in FaultKind.__members__.values():
-        signals["FaultKind"] = FaultKind.P1_STUCK  # cantools cannot encode an undefined mux
-        data = bytes([kind]) + bytes(message.encode(signals, scaling=False, strict=False))[1:]
-        return data
-    data = bytes(message.encode(signals, scaling=False, strict=False))
-    return with_crc(name, data) if name in DATA_IDS else data
-
-
-# --- strategies --------------------------------------------------------------------
-
-counters = st.integers(0, 15)
-
-
-def floats(lo: float, hi: float) -> st.SearchStrategy[float]:
-    """Finite floats in [lo, hi] (both ends included)."""
-    return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
-
-
-reject_counts = st.builds(RejectCounts, *[st.integers(0, 10**6)] * 5)
-sensor_data = st.builds(
-    SensorData, counters, st.sampled_from(NodeState), floats(-0.12, 0.12),
-    floats(0, 1e7), floats(0, 1e7),
-)
-valve_commands = st.builds(
-    ValveCommand, counters, counters, st.sampled_from(ControlWord), floats(-1, 1)
-)
-node_status = st.builds(
-    NodeStatus, counters, st.sampled_from(NodeState), st.sampled_from(FaultReaction),
-    st.booleans(), st.booleans(), reject_counts,
-)
-service_status = st.builds(
-    ServiceStatus, counters, st.sampled_from(ServiceState), st.sampled_from(CommFault),
-    st.sampled_from(ControllerKind), reject_counts,
-)
-fault_status = st.builds(
-    FaultStatus, counters, st.sampled_from(DetectedClass), st.sampled_from(IsolatedFault),
-    st.sampled_from(AccommodationState), st.booleans(), floats(0, 4294967.295),
-)
-fault_estimate = st.builds(
-    FaultEstimate, counters, st.sampled_from(IsolatedFault), floats(-3.4e38, 3.4e38)
-)
-
-
-def _magnitudes(kind: FaultKind) -> st.SearchStrategy[float | None]:
-    limits = CODEC.magnitude_range(kind)
-    return st.none() if limits is None else floats(*limits)
-
-
-fault_inject = st.sampled_from(FaultKind).flatmap(
-    lambda kind: st.builds(
-        FaultInject, st.just(kind), st.sampled_from(InjectAction), floats(0, 31.5),
-        _magnitudes(kind), st.integers(0, 255), st.integers(0, 2**24 - 1),
-    )
-)
-fault_inject_ack = st.builds(
-    FaultInjectAck, st.sampled_from(FaultKind), st.sampled_from(InjectAction),
-    st.sampled_from(InjectResult), st.integers(0, 255), st.integers(0, 65535),
-)
-messages: st.SearchStrategy[Message] = st.one_of(
-    sensor_data, valve_commands, node_status, service_status, fault_status, fault_estimate,
-    fault_inject, fault_inject_ack,
-)
 
 # --- the DBC -----------------------------------------------------------------------
 
@@ -297,6 +215,7 @@ def cantools_encode(msg: Message) -> bytes:
     return bytes([crc]) + data[1:]
 
 
+@pytest.mark.slow
 @settings(max_examples=300)
 @given(messages)
 def test_encoding_equals_cantools_for_every_message(msg: Message) -> None:
@@ -503,242 +422,3 @@ def test_command_fast_decode_equals_cantools(
     assert (ours.counter, ours.sensor_counter, ours.control_word) == (
         ref["Counter"], ref["SensorCounter"], ref["ControlWord"])
     assert ours.spool_setpoint == ref["SpoolSetpoint"]
-
-
-# --- decode never raises -----------------------------------------------------------
-
-known_ids = st.sampled_from([m.frame_id for m in DB.messages])
-any_ids = st.one_of(known_ids, st.integers(0, 0x7FF), st.integers(0, 0x1FFFFFFF), st.integers())
-DECODED_TYPES = (*MESSAGE_TYPES, Rejected)
-
-
-@settings(max_examples=500)
-@given(
-    arbitration_id=any_ids, data=st.binary(max_size=64), is_extended=st.booleans(),
-    is_remote=st.booleans(), is_error=st.booleans(),
-)
-def test_decode_never_raises(
-    arbitration_id: int, data: bytes, is_extended: bool, is_remote: bool, is_error: bool
-) -> None:
-    result = CODEC.decode(arbitration_id, data, is_extended=is_extended, is_remote=is_remote,
-                          is_error=is_error)
-    assert isinstance(result, DECODED_TYPES)
-
-
-def _right_length_frames() -> st.SearchStrategy[tuple[int, bytes]]:
-    def frames(name: str) -> st.SearchStrategy[tuple[int, bytes]]:
-        message = DB.get_message_by_name(name)
-        payloads = st.binary(min_size=message.length, max_size=message.length)
-        if name in DATA_IDS:
-            payloads = payloads.map(lambda d: with_crc(name, d))
-        return payloads.map(lambda d: (message.frame_id, d))
-
-    return st.sampled_from(ALL_NAMES).flatmap(frames)
-
-
-@settings(max_examples=1000)
-@given(_right_length_frames())
-def test_random_frames_with_valid_crc_decode_or_are_out_of_range(frame: tuple[int, bytes]) -> None:
-    arbitration_id, data = frame
-    for buffer in (data, bytearray(data), memoryview(data)):
-        result = CODEC.decode(arbitration_id, buffer)
-        if isinstance(result, Rejected):
-            assert result.reason is RejectReason.RANGE, result
-        else:
-            again_id, again = CODEC.encode(result)
-            assert again_id == arbitration_id
-            assert CODEC.decode(again_id, again) == result
-
-
-@given(
-    frames=st.lists(
-        st.tuples(any_ids, st.binary(max_size=64), st.booleans(), st.booleans(), st.booleans())
-        | _right_length_frames().map(lambda f: (*f, False, False, False)),
-        max_size=30,
-    ),
-    accept=st.sets(st.sampled_from(ALL_NAMES)),
-)
-def test_receive_never_raises_and_counts_every_rejection(
-    frames: list[tuple[int, bytes, bool, bool, bool]], accept: set[str]
-) -> None:
-    receiver = Receiver(CODEC, accept)
-    rejected = 0
-    for arbitration_id, data, ext, rtr, err in frames:
-        result = receiver.receive(arbitration_id, data, is_extended=ext, is_remote=rtr,
-                                  is_error=err)
-        assert isinstance(result, DECODED_TYPES)
-        rejected += isinstance(result, Rejected)
-    assert sum(receiver.reason_counts.values()) == rejected
-    counts = receiver.counts
-    assert sum(getattr(counts, f.name) for f in dataclasses.fields(counts)) == rejected
-
-
-# --- each rejection reason from a crafted frame ------------------------------------
-
-GOOD_SENSOR = CODEC.encode(SensorData(5, NodeState.ACTIVE, 0.01, 2e6, 1e6))[1]
-
-
-def reason(arbitration_id: int, data: bytes, **flags: bool) -> RejectReason | None:
-    result = CODEC.decode(arbitration_id, data, **flags)
-    return result.reason if isinstance(result, Rejected) else None
-
-
-def test_good_frame_is_accepted() -> None:
-    assert reason(0x181, GOOD_SENSOR) is None
-
-
-def test_bad_crc() -> None:
-    assert reason(0x181, bytes([GOOD_SENSOR[0] ^ 1]) + GOOD_SENSOR[1:]) is RejectReason.CRC
-    flipped = bytearray(GOOD_SENSOR)
-    flipped[5] ^= 0x10
-    assert reason(0x181, bytes(flipped)) is RejectReason.CRC
-    _, status = CODEC.encode(ServiceStatus(1, ServiceState.RUNNING, CommFault.OK,
-                                           ControllerKind.ARC, RejectCounts()))
-    assert reason(0x710, bytes([status[0] ^ 0x80]) + status[1:]) is RejectReason.CRC
-
-
-def test_frame_of_one_message_under_another_id_fails_crc() -> None:
-    _, node = CODEC.encode(NodeStatus(2, NodeState.ACTIVE, FaultReaction.NONE, False, True,
-                                      RejectCounts()))
-    assert reason(0x710, node) is RejectReason.CRC
-
-
-@pytest.mark.parametrize(("arbitration_id", "data"), [
-    (0x181, GOOD_SENSOR[:7]), (0x181, GOOD_SENSOR + b"\x00"), (0x181, b""),
-    (0x201, GOOD_SENSOR), (0x6E2, b"\x01\x00\x00\x00"), (0x090, bytes(64)),
-])
-def test_wrong_length(arbitration_id: int, data: bytes) -> None:
-    assert reason(arbitration_id, data) is RejectReason.LENGTH
-
-
-def test_pressure_above_10_mpa_with_correct_crc_is_range() -> None:
-    assert reason(0x181, raw_frame("SENSOR_DATA", P1=10001)) is RejectReason.RANGE
-    assert reason(0x181, raw_frame("SENSOR_DATA", P1=10000)) is None
-    assert reason(0x181, raw_frame("SENSOR_DATA", P2=16383)) is RejectReason.RANGE
-
-
-@pytest.mark.parametrize(("name", "raw"), [
-    ("SENSOR_DATA", {"Position": 120001}),
-    ("SENSOR_DATA", {"Position": -120001}),
-    ("SENSOR_DATA", {"NodeState": 8}),
-    ("VALVE_CMD", {"SpoolSetpoint": 16385}),
-    ("VALVE_CMD", {"ControlWord": 4}),
-    ("FAULT_STATUS", {"IsolatedFault": 15}),
-    ("FAULT_STATUS", {"Accommodation": 3}),
-    ("FAULT_ESTIMATE", {"SizeEstimate": math.nan}),
-    ("FAULT_ESTIMATE", {"SizeEstimate": math.inf}),
-    ("NODE_STATUS", {"FaultReaction": 3}),
-    ("SERVICE_STATUS", {"Controller": 3}),
-    ("FAULT_INJECT", {"FaultKind": 0}),
-    ("FAULT_INJECT", {"FaultKind": 13}),
-    ("FAULT_INJECT", {"FaultKind": 2, "BulkModulus": 0}),
-    ("FAULT_INJECT", {"FaultKind": 1, "Action": 3}),
-    ("FAULT_INJECT_ACK", {"FaultKind": 1, "Result": 7}),
-])
-def test_undefined_or_out_of_range_values_are_range(name: str, raw: dict[str, float]) -> None:
-    defaults = {"FaultKind": 1} if name.startswith("FAULT_INJECT") else {}
-    assert reason(CODEC.frame_id(name), raw_frame(name, **{**defaults, **raw})) is (
-        RejectReason.RANGE
-    )
-
-
-def test_unknown_extended_remote_and_error_frames() -> None:
-    assert reason(0x7FF, GOOD_SENSOR) is RejectReason.UNKNOWN_ID
-    assert reason(0x181, GOOD_SENSOR, is_extended=True) is RejectReason.UNKNOWN_ID
-    assert reason(0x181, b"", is_remote=True) is RejectReason.OTHER
-    assert reason(0x181, GOOD_SENSOR, is_error=True) is RejectReason.OTHER
-
-
-# --- receiver ----------------------------------------------------------------------
-
-
-def sensor_frame(counter: int) -> bytes:
-    return CODEC.encode(SensorData(counter, NodeState.ACTIVE, 0.0, 1e6, 1e6))[1]
-
-
-def test_receiver_rejects_repeated_counter() -> None:
-    rx = Receiver(CODEC, {"SENSOR_DATA"})
-    assert isinstance(rx.receive(0x181, sensor_frame(3)), SensorData)
-    assert rx.status("SENSOR_DATA") is E2EStatus.INITIAL
-    result = rx.receive(0x181, sensor_frame(3))
-    assert isinstance(result, Rejected)
-    assert result.reason is RejectReason.COUNTER
-    assert rx.status("SENSOR_DATA") is E2EStatus.REPEATED
-    assert rx.counts == RejectCounts(counter=1)
-
-
-def test_receiver_counter_jump_then_resync() -> None:
-    rx = Receiver(CODEC, {"SENSOR_DATA"}, max_delta=3)
-    assert isinstance(rx.receive(0x181, sensor_frame(14)), SensorData)
-    assert isinstance(rx.receive(0x181, sensor_frame(1)), SensorData)  # 14 -> 1: 2 lost
-    assert rx.status("SENSOR_DATA") is E2EStatus.OK_SOME_LOST
-    jump = rx.receive(0x181, sensor_frame(7))  # 1 -> 7: beyond max_delta, ahead
-    assert isinstance(jump, Rejected)
-    assert jump.reason is RejectReason.COUNTER
-    assert isinstance(rx.receive(0x181, sensor_frame(8)), SensorData)
-    assert rx.status("SENSOR_DATA") is E2EStatus.OK
-    stale = rx.receive(0x181, sensor_frame(6))  # an old frame: rejected, reference kept
-    assert isinstance(stale, Rejected) and stale.reason is RejectReason.COUNTER
-    assert isinstance(rx.receive(0x181, sensor_frame(9)), SensorData)
-    assert rx.status("SENSOR_DATA") is E2EStatus.OK
-    assert rx.counts == RejectCounts(counter=2)
-
-
-def test_receiver_reset_after_timeout() -> None:
-    rx = Receiver(CODEC, {"SENSOR_DATA", "VALVE_CMD"})
-    rx.receive(0x181, sensor_frame(3))
-    rx.reset("SENSOR_DATA")
-    assert rx.status("SENSOR_DATA") is None
-    assert isinstance(rx.receive(0x181, sensor_frame(3)), SensorData)
-    assert rx.status("SENSOR_DATA") is E2EStatus.INITIAL
-    rx.reset()
-    assert isinstance(rx.receive(0x181, sensor_frame(3)), SensorData)
-
-
-def test_receiver_bad_frames_do_not_move_the_counter() -> None:
-    rx = Receiver(CODEC, {"SENSOR_DATA"})
-    rx.receive(0x181, sensor_frame(3))
-    bad = sensor_frame(4)
-    rx.receive(0x181, bytes([bad[0] ^ 1]) + bad[1:])
-    assert isinstance(rx.receive(0x181, sensor_frame(4)), SensorData)
-    assert rx.status("SENSOR_DATA") is E2EStatus.OK
-
-
-def test_receiver_counts_every_reason() -> None:
-    rx = Receiver(CODEC, {"SENSOR_DATA", "FAULT_INJECT"})
-    rx.receive(0x181, sensor_frame(0))
-    rx.receive(0x181, sensor_frame(0))                          # COUNTER
-    rx.receive(0x181, sensor_frame(1)[:5])                      # LENGTH
-    rx.receive(0x181, bytes([sensor_frame(1)[0] ^ 1]) + sensor_frame(1)[1:])  # CRC
-    rx.receive(0x181, raw_frame("SENSOR_DATA", Counter=1, P1=12000))  # RANGE
-    rx.receive(0x6E1, raw_frame("FAULT_INJECT", FaultKind=0))   # RANGE
-    rx.receive(0x201, b"\x00" * 5)                              # OTHER: not accepted
-    rx.receive(0x123, b"")                                      # UNKNOWN_ID -> other
-    rx.receive(0x181, sensor_frame(1), is_error=True)           # OTHER
-    assert rx.reason_counts == {
-        RejectReason.UNKNOWN_ID: 1, RejectReason.LENGTH: 1, RejectReason.CRC: 1,
-        RejectReason.COUNTER: 1, RejectReason.RANGE: 2, RejectReason.OTHER: 2,
-    }
-    assert rx.counts == RejectCounts(crc=1, counter=1, length=1, range=2, other=3)
-
-
-def test_receiver_non_e2e_messages_have_no_counter_check() -> None:
-    rx = Receiver(CODEC, {"FAULT_INJECT_ACK"})
-    frame = CODEC.encode(FaultInjectAck(FaultKind.P1_STUCK, InjectAction.INJECT,
-                                        InjectResult.ACCEPTED, 3, 1 << 8))
-    assert isinstance(rx.receive(*frame), FaultInjectAck)
-    assert isinstance(rx.receive(*frame), FaultInjectAck)
-    assert rx.counts == RejectCounts()
-
-
-def test_receiver_unknown_name() -> None:
-    with pytest.raises(KeyError):
-        Receiver(CODEC, {"NO_SUCH_MESSAGE"})
-
-
-def test_reject_counts_from_reasons() -> None:
-    counts = RejectCounts.from_reasons({
-        RejectReason.UNKNOWN_ID: 2, RejectReason.OTHER: 3, RejectReason.CRC: 4,
-        RejectReason.LENGTH: 5, RejectReason.RANGE: 6, RejectReason.COUNTER: 7,
-    })
-    assert counts == RejectCounts(crc=4, counter=7, length=5, range=6, other=5)

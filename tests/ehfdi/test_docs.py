@@ -6,8 +6,8 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from support import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
 THIS = Path(__file__).resolve()
 
 #: Names of design documents that live outside the repository, and paths leading out of it.
@@ -31,10 +31,10 @@ def repository_files() -> list[Path]:
     """Tracked files plus new ones not ignored (so that uncommitted additions count too)."""
     try:
         out = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
-                             cwd=ROOT, capture_output=True, check=True).stdout
+                             cwd=REPO, capture_output=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError) as e:
         pytest.skip(f"not a git work tree ({e})")
-    paths = [ROOT / p for p in out.decode().split("\0") if p]
+    paths = [REPO / p for p in out.decode().split("\0") if p]
     return sorted({p for p in paths if p.is_file() and p.resolve() != THIS})
 
 
@@ -72,18 +72,18 @@ def test_no_file_cites_a_document_outside_the_repository() -> None:
         text = text_of(path)
         if text is None:
             continue
-        bad += [f"{path.relative_to(ROOT)}:{i}: {hit}" for i, hit in outside_mentions(text)]
+        bad += [f"{path.relative_to(REPO)}:{i}: {hit}" for i, hit in outside_mentions(text)]
     assert not bad, "citations of documents outside the repository:\n" + "\n".join(bad)
 
 
 def test_paths_cited_in_readme_and_docs_exist() -> None:
-    docs = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    docs = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
     missing, seen = [], 0
     for doc in docs:
         for i, p in cited_paths(doc.read_text(encoding="utf-8")):
             seen += 1
-            if not (ROOT / p).exists():
-                missing.append(f"{doc.relative_to(ROOT)}:{i}: {p}")
+            if not (REPO / p).exists():
+                missing.append(f"{doc.relative_to(REPO)}:{i}: {p}")
     assert seen > 50, seen  # the scanner finds the citations at all
     assert not missing, "cited paths that do not exist:\n" + "\n".join(missing)
 

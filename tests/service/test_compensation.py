@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from service.arc import ArcController
-from service.config import ServiceConfig, load_service_config
+from service.config import ServiceConfig
 from service.device import Measurement
 from service.model import ScaledModel
 from service.pipeline import Pipeline
@@ -25,11 +25,6 @@ from sim_node.params import PlantConfig, PlantOverrides, load_plant, to_array
 from sim_node.plant import rhs
 
 THETA_MAX = 50.0  # theta_4f of the maximum tolerable leakage 5e-11 at beta_n
-
-
-@pytest.fixture(scope="module")
-def cfg() -> ServiceConfig:
-    return load_service_config()
 
 
 @pytest.fixture(scope="module")
@@ -180,6 +175,7 @@ def _plant(cfg: ServiceConfig, which: str) -> tuple[PlantOverrides, int, float, 
     return over, 1, truth, (tb, tb * (over.flow_gain_factor or 1.0))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("which", "start"), CASES)
 def test_adapted_leakage_moves_towards_the_true_leakage(cfg: ServiceConfig, which: str,
                                                         start: float) -> None:

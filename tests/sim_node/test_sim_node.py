@@ -6,7 +6,7 @@ from collections.abc import Iterator
 
 import can
 import pytest
-from conftest import node_running
+from support import node_running
 
 from dbc.codec import Codec
 from dbc.e2e import CounterTx
@@ -202,6 +202,7 @@ def test_realtime_mode_keeps_pace(plant: PlantConfig) -> None:
     assert node.sim.t_s == pytest.approx(0.2)
 
 
+@pytest.mark.slow
 def test_sim_node_cli_runs_and_sends_final_status(capsys) -> None:
     channel = _channel()
     with can.Bus(interface="virtual", channel=channel) as listener:

@@ -27,6 +27,7 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return tmp / "a.mcap", tmp / "b.mcap"
 
 
+@pytest.mark.slow
 def test_report_of_two_logs(logs: tuple[Path, Path], tmp_path: Path) -> None:
     out = tmp_path / "report"
     md_path = write_report(list(logs), out)
@@ -45,6 +46,7 @@ def test_report_of_two_logs(logs: tuple[Path, Path], tmp_path: Path) -> None:
     assert "tracking RMS" in md
 
 
+@pytest.mark.slow
 def test_cli(logs: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     missing = tmp_path / "missing.mcap"
     args = argparse.Namespace(logs=[str(logs[0]), str(missing)], out=str(tmp_path))
