@@ -54,3 +54,35 @@ disturbance:
 timing:
   period_s: 0.001                       # control / bus period
   substeps: 10                          # RK4 steps per period (0.1 ms)
+# What a real axis shows beyond the reference model (docs/reference_plant.md section 5;
+# equations in docs/plant_model.md, "Realism"). The section and each key are optional; the
+# values below are the defaults, every effect "off", and with all of them off the simulator
+# is bit-identical to the reference model. Per run they are overridden by a scenario's
+# `plant:` section (sim_node/params.py PlantOverrides, same key names; the spool, F_c,
+# leakage, supply set point and noise are overridden there too).
+realism:
+  # R2: first-order lag of the pressure transducers (P1, P2 and the supply reading) [s];
+  # 0 = none, in use 0 ... 1e-3, at most 0.01
+  pressure_sensor_lag_s: 0.0
+  # R3: P_s = P_s0 + ripple - droop x (flow drawn from the supply port) [Pa per m^3/s];
+  # 0.3 MPa at the rated flow 1.667e-4 m^3/s is 1.8e9; 0 = stiff supply, at most 1e10
+  supply_droop_pa_per_m3_per_s: 0.0
+  supply_ripple_pa: 0.0                 # pump ripple amplitude [Pa] (about 5e4); 0 = none
+  supply_ripple_hz: 0.0                 # its frequency [Hz] (9 pistons x 25 Hz = 225); <= 1000
+  # R4: Stribeck friction (F_c + (F_s - F_c) exp(-(v / v_s)^2)) tanh(v / v_c): static level
+  # F_s [N] >= mechanics.coulomb_friction_n (e.g. 80); null = F_c, the smoothed Coulomb law
+  static_friction_n: null
+  stribeck_velocity_m_per_s: 0.005      # v_s [m/s]; inert while F_s = F_c
+  # R5: null underlap: each chamber open to supply and to tank through k_u lambda(x_v) s(dP),
+  # lambda = 1 at x_v = 0 falling linearly to 0 at |x_v| = underlap_width.
+  # k_u [m^3/(s sqrt(Pa))] per opening, e.g. 1.8e-9 (2 % of k_q); 0 = none, at most 1e-8
+  underlap_flow_gain_m3_per_s_sqrt_pa: 0.0
+  underlap_width: 0.02                  # [1], normalised spool travel, 0 < width <= 0.5
+  # R6: entrained air, volume fraction at atmospheric pressure [1], isothermal, in series
+  # with bulk_modulus_pa (normal oil about 0.005); 0 = beta_e constant; at most 0.1
+  air_fraction: 0.0
+  # R7: external load force on the rod, constant + amplitude sin(2 pi t / period), held over
+  # each period and added to the disturbance [N, N, s]
+  load_force_n: 0.0
+  load_force_amplitude_n: 0.0
+  load_force_period_s: 10.0

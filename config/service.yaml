@@ -26,14 +26,16 @@ model:
   rated_pressure_drop_pa: 3.5e6      # rated flow = k_q sqrt(this) at u = 1
 arc:
   pressure_scale_pa: 1.0e5           # S_c3: pressures in bar inside the controller
-  k1_per_s: 120.0
-  k2s: 60.0
+  k1_per_s: 60.0                     # k1, k2s, T_p: stable over the realism sets (docs/controller.md, Margins)
+  k2s: 30.0
   k3s: 100.0
   w3: 0.01
   adaptation_rates: [10.0, 10.0, 10.0, 500.0, 0.05, 0.05]   # theta1 (mass), b, F_c, d_n, beta, beta*k_q
   velocity_observer_rad_per_s: 1000.0
   adapt: true
-  predict_delay: true               # control the state predicted one period ahead (transport delay)
+  predict_delay: true               # control the state predicted ahead (transport delay, spool and sensor lags)
+  prediction_horizon_s: 0.004       # 1 ms transport + the spool and sensor lags the margins are designed for
+  alpha2_with_adaptation: true      # alpha2' includes d alpha2/d theta_hat . theta_hat'
 pid:
   kp_per_m: 28.34
   ki_per_m_s: 3578.0
@@ -97,3 +99,24 @@ accommodation:                       # fault-compensating control (docs/accommod
   identified_band: 0.0               # theta_beta, theta_q held at the batch-LS identification (+-band)
   identified_tau_s: 1.0              # ... which they follow with this time constant after isolation
   position_drift: true               # correct a drifting position reading (offset + rate)
+realism:
+  # What a real axis of this class shows around the datasheet (docs/reference_plant.md,
+  # section 5): the sets the campaign draws the simulator's truth from, and the margins the
+  # controller and the detectors are designed for (docs/controller.md, docs/fdi.md).
+  valve_natural_frequency_rad_per_s: {nominal: 628.0, min: 400.0, max: 800.0}
+  valve_damping_ratio: {nominal: 0.7, min: 0.5, max: 0.9}
+  pressure_sensor_lag_s: {nominal: 0.0, min: 0.0, max: 0.001}
+  supply_pressure_pa: {nominal: 7.0e6, min: 6.65e6, max: 7.35e6}     # +-5 % set point
+  supply_droop_at_rated_flow_pa: {nominal: 0.0, min: 0.0, max: 3.0e5}
+  supply_ripple_pa: {nominal: 0.0, min: 0.0, max: 5.0e4}
+  supply_ripple_hz: {nominal: 150.0, min: 50.0, max: 300.0}         # pump frequency
+  static_friction_excess_n: {nominal: 0.0, min: 0.0, max: 30.0}     # static above Coulomb
+  stribeck_velocity_m_per_s: {nominal: 0.005, min: 0.002, max: 0.01}
+  underlap_flow_fraction: {nominal: 0.0, min: 0.0, max: 0.01}       # null leakage / rated flow
+  underlap_width: {nominal: 0.02, min: 0.01, max: 0.03}
+  air_fraction: {nominal: 0.0, min: 0.0, max: 0.005}               # at atmospheric pressure
+  load_variation_n: {nominal: 0.0, min: 0.0, max: 30.0}
+  load_variation_period_s: {nominal: 10.0, min: 5.0, max: 30.0}
+  noise_scale: {nominal: 1.0, min: 0.5, max: 2.0}
+  position_noise_std_m: 1.0e-6
+  pressure_noise_std_pa: 5.0e3

@@ -25,6 +25,7 @@ from ehfdi.wiring import build_axis
 from service.config import ServiceConfig
 from service.device import Frame
 from service.driver import ServiceDriver
+from service.events import ServiceEvent
 from service.node import ServiceNode
 from sim_node.node import SimNode
 
@@ -76,6 +77,8 @@ class LoopResult:
     to_node: Channel
     comm_faults: list[str]       # the service's communication state per period
     service_states: list[str]
+    events: list[tuple[float, ServiceEvent]] = field(default_factory=list)
+    """(service time, event) of every event the service raised."""
 
     def rms(self, t_from_s: float, t_to_s: float | None = None) -> float:
         sel = (self.t_s >= t_from_s) & (self.t_s <= (t_to_s if t_to_s is not None else np.inf))
@@ -119,6 +122,7 @@ def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: F
     u = np.empty(n)
     comm: list[str] = []
     states: list[str] = []
+    events: list[tuple[float, ServiceEvent]] = []
     for k in range(n):
         t_s = sim.t_s
         t[k] = t_s
@@ -128,7 +132,11 @@ def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: F
         if service_alive is None or service_alive(k):
             for frame in up.due(k):
                 _deliver(driver.receive, frame, t_s)
+                if svc.events:
+                    events += [(svc.t_s, e) for e in svc.events]
             driver.tick(t_s)
+            if svc.events:
+                events += [(svc.t_s, e) for e in svc.events]
             down.send(k, [*sent, *extra])
             sent.clear()
         else:
@@ -139,7 +147,7 @@ def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: F
         u[k] = node.end_period()
         comm.append(svc.comm_fault.name)
         states.append(svc.state.name)
-    return LoopResult(t, err, u, node, svc, up, down, comm, states)
+    return LoopResult(t, err, u, node, svc, up, down, comm, states, events)
 
 
 def random_loss(rate: float, seed: int, ids: set[int] | None = None) -> Fate:

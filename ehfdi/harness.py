@@ -13,6 +13,7 @@ from ehfdi.scenario import Scenario
 from ehfdi.wiring import build_axis
 from service.config import ServiceConfig
 from service.device import Measurement
+from service.events import ServiceEvent
 from service.pipeline import Pipeline
 from sim_node.params import PlantConfig
 
@@ -31,6 +32,7 @@ class ClosedLoopRun:
     pipeline: Pipeline | None = None  # as it ended (estimates, monitor, accommodation)
     step_ns: np.ndarray | None = None  # per sample, with a step clock
     measurements: list[Measurement] | None = None  # as stepped, with a step clock
+    events: tuple[tuple[float, ServiceEvent], ...] = ()  # (service time, event) of the run
 
     @property
     def error_m(self) -> np.ndarray:
@@ -59,6 +61,7 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
     theta = np.empty((n, pipe.theta_hat.size))
     step_ns = np.zeros(n, dtype=np.int64)
     measurements: list[Measurement] = []
+    events: list[tuple[float, ServiceEvent]] = []
     pending = 0.0
     for k in range(n):
         st = sim.state
@@ -74,9 +77,11 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
         out["t"][k], out["x"][k], out["r"][k] = sim.t_s, st.position_m, res.reference_m
         out["u"][k], out["p1"][k], out["p2"][k] = res.command, st.p1_pa, st.p2_pa
         out["sat"][k] = res.saturated
+        if res.events:
+            events += [(sim.t_s, e) for e in res.events]
         theta[k] = pipe.theta_hat
         sim.step(pending)
         pending = res.command
     return ClosedLoopRun(out["t"], out["x"], out["r"], out["u"], out["p1"], out["p2"], theta,
                          out["sat"].astype(bool), pipe.accommodation_started_s, pipe, step_ns,
-                         measurements)
+                         measurements, tuple(events))

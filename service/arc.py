@@ -70,7 +70,7 @@ class ArcController:
         self._consts = np.array((
             model.abar, model.sc, model.beta_n, model.kq_n, model.a1, model.a2, model.vh1,
             model.vh2, model.cfg.position_limit_m, model.ps, model.pr, model.vc, cfg.k1_per_s,
-            cfg.k2s, cfg.k3s, cfg.w3))
+            cfg.k2s, cfg.k3s, cfg.w3, 1.0 if cfg.alpha2_with_adaptation else 0.0))
         self.compensation: Compensation | None = None
         self.gamma_leak = 2.0
         self.u_r = 0.0
@@ -305,6 +305,10 @@ def _step(k: np.ndarray, th: np.ndarray, xd: float, vd: float, ad: float, jd: fl
     x2dot_hat = (pl - th[TH_B] * x2 - th[TH_C] * sf + th[TH_D]) / th[TH_M]
     alpha2_dt = th[TH_M] * (jd + k1 * ad) + k2s * (ad + k1 * vd)
     alpha2_dot = da_dx1 * x2 + da_dx2 * x2dot_hat + alpha2_dt
+    if k[16] > 0.0 and adapt:
+        # d alpha2/d theta_hat . theta_hat' (the estimates' own motion; unprojected)
+        alpha2_dot -= (gamma[0] * x2eq_dot * x2eq_dot + gamma[1] * x2 * x2 + gamma[2] * sf * sf
+                       + gamma[3]) * z2
     xc = min(max(x1, -lim), lim)
     v1 = vh1 + a1 * xc
     v2 = vh2 - a2 * xc

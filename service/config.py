@@ -27,6 +27,44 @@ class Bounds:
             raise ValueError(f"need min <= nominal <= max, got {self.min}, {self.nominal}, {self.max}")
 
 
+def _fixed(value: float) -> Bounds:
+    return Bounds(value, value, value)
+
+
+@dataclass(frozen=True, slots=True)
+class RealismConfig:
+    """What a real axis may show around its datasheet values (docs/reference_plant.md,
+    section 5): the service's sets for the effects its model does not have. The campaign
+    (``ehfdi campaign``) draws the simulator's truth from these sets; the defaults are the
+    ideal axis (every set a single point)."""
+
+    valve_natural_frequency_rad_per_s: Bounds = field(default_factory=lambda: _fixed(628.0))
+    valve_damping_ratio: Bounds = field(default_factory=lambda: _fixed(0.7))
+    pressure_sensor_lag_s: Bounds = field(default_factory=lambda: _fixed(0.0))
+    supply_pressure_pa: Bounds = field(default_factory=lambda: _fixed(7.0e6))
+    #: supply pressure drop at the valve's rated flow [Pa] (linear in the flow drawn)
+    supply_droop_at_rated_flow_pa: Bounds = field(default_factory=lambda: _fixed(0.0))
+    supply_ripple_pa: Bounds = field(default_factory=lambda: _fixed(0.0))
+    supply_ripple_hz: Bounds = field(default_factory=lambda: _fixed(150.0))
+    #: static friction above Coulomb [N] (Stribeck)
+    static_friction_excess_n: Bounds = field(default_factory=lambda: _fixed(0.0))
+    stribeck_velocity_m_per_s: Bounds = field(default_factory=lambda: _fixed(0.005))
+    #: cross-port flow at null as a fraction of the rated flow (underlap)
+    underlap_flow_fraction: Bounds = field(default_factory=lambda: _fixed(0.0))
+    #: underlap width as a fraction of the spool stroke
+    underlap_width: Bounds = field(default_factory=lambda: _fixed(0.02))
+    #: entrained air, volume fraction at atmospheric pressure
+    air_fraction: Bounds = field(default_factory=lambda: _fixed(0.0))
+    #: a slowly varying external load's amplitude [N] (its mean is in model.lumped_force_n)
+    load_variation_n: Bounds = field(default_factory=lambda: _fixed(0.0))
+    load_variation_period_s: Bounds = field(default_factory=lambda: _fixed(10.0))
+    #: sensor noise as a multiple of the datasheet's (fdi noise bands are sized on it)
+    noise_scale: Bounds = field(default_factory=lambda: _fixed(1.0))
+    #: position and pressure sensor noise of the datasheet (standard deviations)
+    position_noise_std_m: float = bounded(1.0e-6, ge=0.0)
+    pressure_noise_std_pa: float = bounded(5.0e3, ge=0.0)
+
+
 @dataclass(frozen=True, slots=True)
 class ModelConfig:
     """Geometry (known) and uncertain parameters of the axis, SI units."""
@@ -67,6 +105,8 @@ class ArcConfig:
     adapt: bool = True
     predict_delay: bool = True
     prediction_horizon_s: float = bounded(0.001, ge=0.0, le=0.02)
+    #: alpha2' includes d alpha2/d theta_hat . theta_hat' (docs/controller.md, section C)
+    alpha2_with_adaptation: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,6 +208,7 @@ class ServiceConfig:
     fdi: FdiConfig = field(default_factory=FdiConfig)
     accommodation: AccommodationConfig = field(default_factory=AccommodationConfig)
     bus: BusConfig = field(default_factory=BusConfig)
+    realism: RealismConfig = field(default_factory=RealismConfig)
 
     def __post_init__(self) -> None:
         # the reconstructions and their bounds are stepped by forward Euler over one period

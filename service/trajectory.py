@@ -9,6 +9,8 @@ the ARC needs x_d and its first three derivatives (docs/controller.md).
 - ``point_to_point``: rest-to-rest moves (the same 7th-order polynomial: a
   quintic-like profile whose jerk is continuous too) start -> end -> start ..., each lasting
   ``move_s`` and followed by ``dwell_s`` at rest.
+- ``multisine``: the sum of sines ``multisine_amplitudes_m[i] sin(2 pi multisine_frequencies_hz[i] t)``
+  under the same taper (no single period for a detector to lean on).
 """
 
 import math
@@ -22,7 +24,7 @@ from dbc.config_io import bounded
 
 @dataclass(frozen=True, slots=True)
 class TrajectoryConfig:
-    kind: Literal["sine", "point_to_point"] = "sine"
+    kind: Literal["sine", "point_to_point", "multisine"] = "sine"
     amplitude_m: float = bounded(0.05, ge=0.0, le=0.1)
     frequency_hz: float = bounded(0.5, gt=0.0, le=50.0)
     taper_s: float = bounded(1.0, ge=0.0)
@@ -30,6 +32,18 @@ class TrajectoryConfig:
     end_m: float = bounded(0.05, ge=-0.1, le=0.1)
     move_s: float = bounded(1.0, gt=0.0)
     dwell_s: float = bounded(1.0, ge=0.0)
+    multisine_amplitudes_m: tuple[float, ...] = ()
+    multisine_frequencies_hz: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if len(self.multisine_amplitudes_m) != len(self.multisine_frequencies_hz):
+            raise ValueError("multisine_amplitudes_m and multisine_frequencies_hz need the same length")
+        if self.kind == "multisine" and not self.multisine_amplitudes_m:
+            raise ValueError("a multisine needs at least one component")
+        if any(f <= 0.0 for f in self.multisine_frequencies_hz):
+            raise ValueError("multisine_frequencies_hz must be positive")
+        if sum(abs(a) for a in self.multisine_amplitudes_m) > 0.1:
+            raise ValueError("the multisine's amplitudes add up to more than the 0.1 m half stroke")
 
 
 class TrajectoryPoint(NamedTuple):
@@ -98,9 +112,17 @@ class Trajectory:
     def __init__(self, cfg: TrajectoryConfig) -> None:
         self.cfg = cfg
         self._is_sine = cfg.kind == "sine"
+        self._components = (tuple(zip(cfg.multisine_amplitudes_m, cfg.multisine_frequencies_hz,
+                                      strict=True)) if cfg.kind == "multisine" else ())
 
     def sample(self, t_s: float) -> TrajectoryPoint:
         c = self.cfg
         if self._is_sine:
             return TrajectoryPoint._make(_sine(t_s, c.amplitude_m, c.frequency_hz, c.taper_s))
+        if self._components:
+            x = v = a = j = 0.0
+            for amplitude, frequency in self._components:
+                x1, v1, a1, j1 = _sine(t_s, amplitude, frequency, c.taper_s)
+                x, v, a, j = x + x1, v + v1, a + a1, j + j1
+            return TrajectoryPoint(x, v, a, j)
         return TrajectoryPoint._make(_p2p(t_s, c.start_m, c.end_m, c.move_s, c.dwell_s))

@@ -4,7 +4,13 @@ Pure: no bus, clock or file. Time is the period index k; ``t_s = k * period_s``.
 Per period the caller takes :meth:`Simulator.measure` (the sensor reading at t_k, the
 same on repeated calls) and then :meth:`Simulator.step` with the valve command held over
 [t_k, t_k+1]. Every random draw comes from generators seeded by the scenario seed, so
-a run is repeatable bit for bit.
+a run is repeatable bit for bit. :meth:`Simulator.supply_reading_pa` is the supply
+pressure as a transducer at the valve's P port reports it (its own random stream).
+
+The plant's ``realism:`` section (docs/plant_model.md, "Realism") adds the
+pressure-sensor lag (the readings come from the lagged pressures), the external load force
+(added to the disturbance) and, inside the compiled model, the rest; with all of it off
+every number is the one computed before the section existed.
 """
 
 import math
@@ -16,7 +22,7 @@ from dbc.messages import FaultKind
 from sim_node import params
 from sim_node.faults import FaultSpec, FaultState, ScheduledFault, SensorEffects, pending_events
 from sim_node.params import PlantConfig
-from sim_node.plant import N_STATES, integrate_period
+from sim_node.plant import N_STATES, integrate_period, integrate_period_lagged, supply_pressure
 
 NOISE_BLOCK = 4096
 
@@ -67,6 +73,23 @@ class _NormalStream:
         return row
 
 
+class _IndexedNormals:
+    """The k-th standard normal of one stream, drawn lazily in the blocks of
+    :class:`_NormalStream` (k never decreases): the value for period k does not depend on
+    which earlier periods asked for theirs, and a stream nobody reads costs nothing."""
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self._rng = rng
+        self._start = -NOISE_BLOCK  # index of self._block[0]
+        self._block = np.empty(0)
+
+    def at(self, k: int) -> float:
+        while k >= self._start + NOISE_BLOCK:
+            self._block = self._rng.standard_normal(NOISE_BLOCK)
+            self._start += NOISE_BLOCK
+        return float(self._block[k - self._start])
+
+
 class Simulator:
     """One simulated servovalve/cylinder axis."""
 
@@ -88,9 +111,21 @@ class Simulator:
             dtype=np.float64,
         )
         assert self._y.shape == (N_STATES,)
-        seeds = np.random.SeedSequence(seed).spawn(2)
+        # children 0 and 1 are the streams of the reference model (spawn(3)[i] == spawn(2)[i]);
+        # child 2, new, is the supply transducer's, so adding it changed no existing draw
+        seeds = np.random.SeedSequence(seed).spawn(3)
         self._sensor_noise = _NormalStream(np.random.default_rng(seeds[0]), 3)
         self._dist_noise = _NormalStream(np.random.default_rng(seeds[1]), 1)
+        self._supply_noise = _IndexedNormals(np.random.default_rng(seeds[2]))
+        r = plant.realism
+        self._lagged = r.pressure_sensor_lag_s > 0.0
+        self._load = r.load_force_n != 0.0 or r.load_force_amplitude_n != 0.0
+        # what the pressure transducers sense [P1, P2, P_s]: settled at the initial state
+        self._sensed = np.array(
+            [self._y[2], self._y[3], supply_pressure(self._y[4], self._y[2], self._y[3], self._healthy, 0.0)],
+            dtype=np.float64,
+        )
+        self._supply_reading: float | None = None
         d = plant.disturbance
         self._dist_a = math.exp(-2.0 * math.pi * d.noise_bandwidth_hz * self.period_s)
         self._dist_b = d.noise_std_n * math.sqrt(1.0 - self._dist_a**2)
@@ -139,6 +174,43 @@ class Simulator:
         sine = d.sine_amplitude_n * math.sin(2.0 * math.pi * d.sine_frequency_hz * self.t_s)
         return sine + self._dist_state
 
+    def load_force_n(self) -> float:
+        """External load force over the current period (realism): constant plus a slow sine
+        [N], held over the period like the disturbance and added to it."""
+        r = self.config.realism
+        return r.load_force_n + r.load_force_amplitude_n * math.sin(
+            2.0 * math.pi * self.t_s / r.load_force_period_s
+        )
+
+    @property
+    def supply_pressure_pa(self) -> float:
+        """True supply pressure at the valve at t_s [Pa] (set point, ripple, droop)."""
+        y = self._y
+        return float(supply_pressure(y[4], y[2], y[3], self._params, self.t_s))
+
+    @property
+    def sensed_pressures_pa(self) -> tuple[float, float, float]:
+        """What the pressure transducers sense at t_s before noise and quantisation
+        [P1, P2, P_s]: the true values, or the lagged ones with a sensor lag."""
+        if self._lagged:
+            z = self._sensed
+            return float(z[0]), float(z[1]), float(z[2])
+        y = self._y
+        return float(y[2]), float(y[3]), self.supply_pressure_pa
+
+    def supply_reading_pa(self) -> float:
+        """The supply pressure at t_s as a transducer reports it [Pa]: like the chamber
+        sensors (lag, noise sigma, resolution, range of ``sensors:``), with its own random
+        stream; the same on repeated calls within a period."""
+        if self._supply_reading is None:
+            s = self.config.sensors
+            ps = float(self._sensed[2]) if self._lagged else self.supply_pressure_pa
+            self._supply_reading = quantise(
+                ps + s.pressure_noise_std_pa * self._supply_noise.at(self.k),
+                s.pressure_resolution_pa, *s.pressure_range_pa,
+            )
+        return self._supply_reading
+
     def measure(self) -> SensorReading:
         """Sensor reading at t_s (noise, resolution, range, sensor faults)."""
         if self._reading is not None:
@@ -147,16 +219,20 @@ class Simulator:
         n = self._sensor_noise.next_row()
         fx = self.faults.sensor_effects(self.t_s)
         y = self._y
+        if self._lagged:  # (R2) the transducers report the lagged pressures
+            z1, z2 = self._sensed[0], self._sensed[1]
+        else:
+            z1, z2 = y[2], y[3]
         pos = quantise(
             y[0] + s.position_noise_std_m * n[0] + fx.position_bias_m,
             s.position_resolution_m, *s.position_range_m,
         )
         p1 = quantise(
-            y[2] + s.pressure_noise_std_pa * n[1] + fx.p1_bias_pa,
+            z1 + s.pressure_noise_std_pa * n[1] + fx.p1_bias_pa,
             s.pressure_resolution_pa, *s.pressure_range_pa,
         )
         p2 = quantise(
-            y[3] + s.pressure_noise_std_pa * n[2] + fx.p2_bias_pa,
+            z2 + s.pressure_noise_std_pa * n[2] + fx.p2_bias_pa,
             s.pressure_resolution_pa, *s.pressure_range_pa,
         )
         reading = self._apply_stuck(SensorReading(pos, p1, p2), fx)
@@ -183,13 +259,21 @@ class Simulator:
         u = min(max(u, v.command_min), v.command_max) if math.isfinite(u) else 0.0
         self.measure()  # a period always has its reading, so noise streams stay aligned
         self.last_command = u
-        integrate_period(self._y, u, self.disturbance_n(), self._params, self.period_s,
-                         self.substeps)
+        force = self.disturbance_n()
+        if self._load:
+            force += self.load_force_n()
+        if self._lagged:
+            integrate_period_lagged(self._y, self._sensed, u, force, self._params, self.period_s,
+                                    self.substeps, self.t_s)
+        else:
+            integrate_period(self._y, u, force, self._params, self.period_s, self.substeps,
+                             self.t_s)
         self._dist_state = self._dist_a * self._dist_state + self._dist_b * float(
             self._dist_noise.next_row()[0]
         )
         self.k += 1
         self._reading = None
+        self._supply_reading = None
         self._apply_events()
         if self.faults.active:
             self._refresh_params()

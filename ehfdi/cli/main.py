@@ -17,7 +17,7 @@ from dbc.config_io import ConfigError
 #: imported (``ehfdi inject`` need not load the simulator, the service and numba's
 #: kernels); ``--help`` or an unknown command imports them all, for the full list.
 COMMANDS = {"demo": "demo", "service": "service_cmd", "sim-node": "sim_node_cmd",
-            "inject": "inject", "evaluate": "evaluate", "replay": "replay",
+            "inject": "inject", "evaluate": "evaluate", "campaign": "campaign", "replay": "replay",
             "report": "report", "export": "export"}
 
 

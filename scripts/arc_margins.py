@@ -1,0 +1,107 @@
+#!/usr/bin/env python
+"""The ARC's stability over the corners of the service's sets (docs/controller.md, "Margins").
+
+Runs the healthy closed loop (ehfdi/harness.py, 20 s, the service's shipped config unless
+``--set`` overrides entries) at every corner of: the spool's natural frequency and damping,
+the pressure-sensor lag (``config/service.yaml`` ``realism:``), and the mechanical and
+hydraulic corners of mass, bulk modulus and flow gain (``model:``); on the reference sine
+and on a fast one (1.5 Hz, its amplitude capped to the valve's speed). Prints per corner the
+command's oscillation above 10 Hz (the limit-cycle measure of the campaign,
+ehfdi/campaign/run.py) and the tracking RMS, then a summary and JSON.
+
+Usage: ``python scripts/arc_margins.py [--set arc.k1_per_s=60 ...] [--jobs N]``.
+"""
+
+import argparse
+import dataclasses
+import itertools
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+from ehfdi.campaign.run import OSCILLATION_RMS, oscillation_rms
+from ehfdi.harness import run_closed_loop
+from ehfdi.scenario import Scenario, load_scenario
+from service.config import ServiceConfig, load_service_config
+from service.trajectory import TrajectoryConfig
+from sim_node.params import PlantOverrides
+
+FAST = TrajectoryConfig(kind="sine", amplitude_m=0.025, frequency_hz=1.5)
+
+
+def configured(overrides: dict[str, float]) -> ServiceConfig:
+    cfg = load_service_config()
+    for key, value in overrides.items():
+        section, name = key.split(".")
+        cfg = dataclasses.replace(cfg, **{section: dataclasses.replace(getattr(cfg, section),
+                                                                        **{name: value})})
+    return cfg
+
+
+def corners(cfg: ServiceConfig) -> list[tuple[str, PlantOverrides, TrajectoryConfig]]:
+    m, r = cfg.model, cfg.realism
+    kq = m.flow_gain_m3_per_s_sqrt_pa
+    out = []
+    for wv, zv, lag, (mass, beta, q), traj in itertools.product(
+            (r.valve_natural_frequency_rad_per_s.min, r.valve_natural_frequency_rad_per_s.max),
+            (r.valve_damping_ratio.min, r.valve_damping_ratio.max),
+            (r.pressure_sensor_lag_s.min, r.pressure_sensor_lag_s.max),
+            ((m.mass_kg.min, m.bulk_modulus_pa.max, kq.max),
+             (m.mass_kg.max, m.bulk_modulus_pa.min, kq.min),
+             (m.mass_kg.min, m.bulk_modulus_pa.min, kq.min),
+             (m.mass_kg.max, m.bulk_modulus_pa.max, kq.max)),
+            (cfg.trajectory, FAST)):
+        name = (f"spool {wv:.0f}/{zv:.1f} lag {lag * 1e3:.1f} ms m {mass:.0f} beta {beta:.2g} "
+                f"kq {q / kq.nominal:.2f} {'fast' if traj is FAST else 'ref'}")
+        out.append((name, PlantOverrides(mass_kg=mass, bulk_modulus_pa=beta, flow_gain_factor=q / kq.nominal,
+                                         valve_natural_frequency_rad_per_s=wv, valve_damping_ratio=zv,
+                                         pressure_sensor_lag_s=lag), traj))
+    return out
+
+
+def one(args: tuple[dict[str, float], str, PlantOverrides, TrajectoryConfig]) -> dict[str, Any]:
+    overrides, name, plant, trajectory = args
+    cfg = configured(overrides)
+    sc = dataclasses.replace(load_scenario("healthy"), duration_s=20.0, plant=plant,
+                             trajectory=trajectory)
+    no_fdi = dataclasses.replace(cfg, fdi=dataclasses.replace(cfg.fdi, enabled=False))
+    run = run_closed_loop(sc, no_fdi)
+    return {"corner": name, "oscillation": oscillation_rms(run.command[2000:]),
+            "rms_mm": run.rms(2.0) * 1e3}
+
+
+def nominal(overrides: dict[str, float]) -> float:
+    sc: Scenario = dataclasses.replace(load_scenario("healthy"), duration_s=20.0)
+    cfg = configured(overrides)
+    no_fdi = dataclasses.replace(cfg, fdi=dataclasses.replace(cfg.fdi, enabled=False))
+    return run_closed_loop(sc, no_fdi).rms(2.0) * 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--set", nargs="*", default=[], metavar="SECTION.KEY=VALUE",
+                    help="service config entries to override (floats)")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    a = ap.parse_args()
+    overrides = {k: float(v) for k, v in (s.split("=", 1) for s in a.set)}
+    t0 = time.perf_counter()
+    cfg = configured(overrides)
+    with ProcessPoolExecutor(a.jobs) as pool:
+        results = list(pool.map(one, [(overrides, *c) for c in corners(cfg)]))
+    worst = max(results, key=lambda r: r["oscillation"])
+    unstable = [r for r in results if r["oscillation"] > OSCILLATION_RMS]
+    for r in results:
+        flag = "  LIMIT CYCLE" if r["oscillation"] > OSCILLATION_RMS else ""
+        print(f"{r['corner']:62s} oscillation {r['oscillation']:.3f}  rms {r['rms_mm']:.3f} mm{flag}")
+    rms_nominal = nominal(overrides)
+    print(f"{len(unstable)} of {len(results)} corners with a limit cycle; worst oscillation "
+          f"{worst['oscillation']:.3f} ({worst['corner']}); nominal plant, reference sine: "
+          f"rms {rms_nominal:.4f} mm; {time.perf_counter() - t0:.0f} s")
+    print(json.dumps({"overrides": overrides, "corners": len(results), "limit_cycles": len(unstable),
+                      "worst": worst, "nominal_rms_mm": rms_nominal, "results": results}))
+
+
+if __name__ == "__main__":
+    main()
