@@ -36,6 +36,7 @@ arc:
   predict_delay: true               # control the state predicted ahead (transport delay, spool and sensor lags)
   prediction_horizon_s: 0.004       # 1 ms transport + the spool and sensor lags the margins are designed for
   alpha2_with_adaptation: true      # alpha2' includes d alpha2/d theta_hat . theta_hat'
+  adapt_min_speed_m_per_s: 0.005    # no adaptation while the reference is slower (at rest)
 pid:
   kp_per_m: 28.34
   ki_per_m_s: 3578.0

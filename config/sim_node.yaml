@@ -11,6 +11,7 @@ node:
   status_period_s: 0.050     # NODE_STATUS heartbeat
   injection_enabled: true    # accept FAULT_INJECT frames
   max_counter_delta: 3       # E2E: largest accepted counter jump (lost frames)
+  supply_period_s: 0.010     # SUPPLY_DATA every 10 ms; 0 = no supply transducer
 timing:
   mode: realtime             # realtime | lockstep (--lockstep)
   lockstep_timeout_s: 0.1    # wall time to wait for the command answering a sensor frame

@@ -67,6 +67,7 @@ from .messages import (
     SensorData,
     ServiceState,
     ServiceStatus,
+    SupplyData,
     ValveCommand,
 )
 from .signals import (
@@ -167,6 +168,10 @@ class Codec:
         """Return the arbitration id of message ``name`` (KeyError if unknown)."""
         return int(self._db.get_message_by_name(name).frame_id)
 
+    def has_message(self, name: str) -> bool:
+        """True when the DBC defines message ``name`` (a log's older DBC may not)."""
+        return any(m.name == name for m in self._db.messages)
+
     def message_name(self, arbitration_id: int) -> str | None:
         """Return the message name of a standard arbitration id, None if unknown."""
         entry = self._entries.get(arbitration_id)
@@ -213,6 +218,8 @@ class Codec:
                 "InjectionEnabled": int(msg.injection_enabled), "Lockstep": int(msg.lockstep),
                 **reject_count_values(msg.rejected),
             }
+        if isinstance(msg, SupplyData):
+            return "SUPPLY_DATA", msg.counter, {"SupplyPressure": msg.supply_pressure_pa}
         if isinstance(msg, ServiceStatus):
             return "SERVICE_STATUS", msg.counter, {
                 "State": msg.state, "CommFault": msg.comm_fault,
@@ -300,6 +307,7 @@ class Codec:
         """Return arbitration id -> decode entry for every message of the DBC."""
         builders: dict[str, _Builder] = {
             "NODE_STATUS": self._build_node_status,
+            "SUPPLY_DATA": self._build_supply,
             "SERVICE_STATUS": self._build_service_status,
             "FAULT_STATUS": self._build_fault_status,
             "FAULT_ESTIMATE": self._build_fault_estimate,
@@ -356,6 +364,9 @@ class Codec:
             int(r["Counter"]), NodeState(int(r["State"])), FaultReaction(int(r["FaultReaction"])),
             bool(r["InjectionEnabled"]), bool(r["Lockstep"]), reject_counts_from_raw(r),
         )
+
+    def _build_supply(self, r: RawSignals) -> SupplyData:
+        return SupplyData(int(r["Counter"]), self._phys("SUPPLY_DATA", "SupplyPressure", r))
 
     def _build_service_status(self, r: RawSignals) -> ServiceStatus:
         return ServiceStatus(

@@ -91,6 +91,7 @@ E2E_FRAME_IDS: Final = MappingProxyType(
         "FAULT_STATUS": 0x090,
         "SENSOR_DATA": 0x181,
         "VALVE_CMD": 0x201,
+        "SUPPLY_DATA": 0x281,
         "FAULT_ESTIMATE": 0x290,
         "NODE_STATUS": 0x701,
         "SERVICE_STATUS": 0x710,

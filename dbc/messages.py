@@ -215,6 +215,19 @@ class ValveCommand(NamedTuple):
 
 
 @dataclass(frozen=True, slots=True)
+class SupplyData:
+    """SUPPLY_DATA (0x281, node -> service, every 10 ms, optional), E2E protected.
+
+    ``supply_pressure_pa``: supply pressure at the valve's P port (gauge) [Pa],
+    0..40 MPa, resolution 1 kPa. A node without a supply transducer does not send it; the
+    service then bounds the supply by its configured set (docs/fdi.md, "Supply pressure").
+    """
+
+    counter: int
+    supply_pressure_pa: float
+
+
+@dataclass(frozen=True, slots=True)
 class RejectCounts:
     """Rejected received frames by reason (full counts; on the wire modulo 256).
 
@@ -334,6 +347,7 @@ class FaultInjectAck:
 Message: TypeAlias = (
     SensorData
     | ValveCommand
+    | SupplyData
     | NodeStatus
     | ServiceStatus
     | FaultStatus
@@ -350,6 +364,7 @@ MESSAGE_NAMES: Final[Mapping[type[Message], str]] = MappingProxyType(
     {
         SensorData: "SENSOR_DATA",
         ValveCommand: "VALVE_CMD",
+        SupplyData: "SUPPLY_DATA",
         NodeStatus: "NODE_STATUS",
         ServiceStatus: "SERVICE_STATUS",
         FaultStatus: "FAULT_STATUS",

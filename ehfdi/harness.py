@@ -63,6 +63,9 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
     measurements: list[Measurement] = []
     events: list[tuple[float, ServiceEvent]] = []
     pending = 0.0
+    supply_s = axis.node_cfg.supply_period_s
+    supply_every = round(supply_s / service.runtime.period_s) if supply_s else 0
+    supply_sum, readings = 0.0, 0
     for k in range(n):
         st = sim.state
         r = sim.measure()
@@ -80,6 +83,12 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
         if res.events:
             events += [(sim.t_s, e) for e in res.events]
         theta[k] = pipe.theta_hat
+        if supply_every:  # as the node sends SUPPLY_DATA, after the sensor frame
+            supply_sum += sim.supply_reading_pa()
+            readings += 1
+            if k % supply_every == 0:
+                pipe.set_supply_pressure(sim.t_s, supply_sum / readings)
+                supply_sum, readings = 0.0, 0
         sim.step(pending)
         pending = res.command
     return ClosedLoopRun(out["t"], out["x"], out["r"], out["u"], out["p1"], out["p2"], theta,

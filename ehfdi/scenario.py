@@ -40,6 +40,9 @@ class Scenario:
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     faults: tuple[ScenarioFault, ...] = ()
     plant: PlantOverrides = field(default_factory=PlantOverrides)
+    #: the node has a supply transducer (sends SUPPLY_DATA as config/sim_node.yaml says);
+    #: False: it sends none, the service bounds the supply by its set
+    supply_sensor: bool = True
 
     def schedule(self, catalogue: dict[str, CatalogueEntry] | None = None) -> tuple[ScheduledFault, ...]:
         """The faults as a simulator schedule. Raises ConfigError for an unknown fault id."""

@@ -70,5 +70,7 @@ def build_axis(scenario: Scenario, *, service: ServiceConfig | None = None,
     if not math.isclose(cfg.runtime.period_s, sim.period_s):
         raise ConfigError("service config", "runtime.period_s",
                           f"{cfg.runtime.period_s} s differs from the node's {sim.period_s} s")
-    return Axis(scenario, sim, cfg, node_cfg.node, node_cfg.timing, Codec(),
+    node = node_cfg.node if scenario.supply_sensor else dataclasses.replace(node_cfg.node,
+                                                                             supply_period_s=0.0)
+    return Axis(scenario, sim, cfg, node, node_cfg.timing, Codec(),
                 Trajectory(scenario.trajectory))

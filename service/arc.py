@@ -77,6 +77,10 @@ class ArcController:
         self.u_n = 0.0
         self.frozen = False  # adaptation held (fault detected, not yet isolated)
 
+    def set_supply_pressure(self, supply_pa: float) -> None:
+        """The supply pressure of the flow functions from now on (service/supply.py)."""
+        self._consts[9] = supply_pa
+
     # --- fault accommodation (seed Theorems 2 and 3, docs/accommodation.md) --------------
     def hold_adaptation(self, held: bool) -> None:
         """Hold (or release) the gradient adaptation: a fault detected but not isolated,
@@ -260,7 +264,9 @@ class ArcController:
             self._consts, self.theta_hat, ref.position_m, ref.velocity_m_per_s,
             ref.acceleration_m_per_s2, ref.jerk_m_per_s3, x1, x2, p1_pa, p2_pa,
             comp.blend * comp.theta_f if comp is not None and leak else 0.0, leak,
-            c.adapt and adapt and not self.frozen, self.period_s * periods, self.gamma, lower, upper,
+            c.adapt and adapt and not self.frozen
+            and abs(ref.velocity_m_per_s) >= c.adapt_min_speed_m_per_s,
+            self.period_s * periods, self.gamma, lower, upper,
             theta_new)
         if adapted:
             self.theta_hat = theta_new

@@ -107,6 +107,9 @@ class ArcConfig:
     prediction_horizon_s: float = bounded(0.001, ge=0.0, le=0.02)
     #: alpha2' includes d alpha2/d theta_hat . theta_hat' (docs/controller.md, section C)
     alpha2_with_adaptation: bool = False
+    #: no adaptation while the reference is slower than this (at rest nothing excites the
+    #: estimates and static friction would wind theta_2 up; docs/controller.md, "Margins")
+    adapt_min_speed_m_per_s: float = bounded(0.0, ge=0.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -195,6 +198,8 @@ class RuntimeConfig:
     max_counter_delta: int = bounded(3, ge=1, le=14)
     degraded_hold_s: float = bounded(1.0, ge=0.0)
     safe_command_period_s: float = bounded(0.01, gt=0.0)
+    #: no supply reading (SUPPLY_DATA) this long: the supply is bounded by its set again
+    supply_timeout_s: float = bounded(0.05, gt=0.0, le=10.0)
 
 
 @dataclass(frozen=True, slots=True)

@@ -28,7 +28,16 @@ import logging
 
 from dbc.codec import Codec
 from dbc.e2e import BEHIND, CounterTx, E2EStatus
-from dbc.messages import ControlWord, NodeState, NodeStatus, RejectCounts, Rejected, SensorData, ValveCommand
+from dbc.messages import (
+    ControlWord,
+    NodeState,
+    NodeStatus,
+    RejectCounts,
+    Rejected,
+    SensorData,
+    SupplyData,
+    ValveCommand,
+)
 from dbc.receiver import Receiver
 from service.config import RuntimeConfig
 from service.device import AxisSample, DeviceInput, Frame
@@ -51,7 +60,11 @@ class DbcDevice:
         self.period_s = runtime.period_s
         # the other messages of the contract (fault injection, our own frames) are not for
         # the service: skipped without counting (Receiver.is_foreign)
-        self.receiver = Receiver(codec, {"SENSOR_DATA", "NODE_STATUS"}, runtime.max_counter_delta)
+        # SUPPLY_DATA is optional (a log recorded before it existed has a DBC without it)
+        wanted = {"SENSOR_DATA", "NODE_STATUS"} | (
+            {"SUPPLY_DATA"} if codec.has_message("SUPPLY_DATA") else set())
+        self.receiver = Receiver(codec, wanted, runtime.max_counter_delta)
+        self._sensor_id = codec.frame_id("SENSOR_DATA")
         self.node_status: NodeStatus | None = None
         """The node's last heartbeat (it tells whether the node runs in lockstep)."""
         self._tx_command = CounterTx()
@@ -74,9 +87,11 @@ class DbcDevice:
         msg = got.result
         if msg.__class__ is SensorData:
             return self._sample(t_wall_s, msg, got.e2e_status, got.counter_delta)
+        if msg.__class__ is SupplyData:
+            return DeviceInput(None, False, msg.supply_pressure_pa)
         if msg.__class__ is Rejected:
             log.debug("service rejected frame 0x%X: %s", arbitration_id, msg.detail)
-            if got.e2e_status is not _WRONG:
+            if got.e2e_status is not _WRONG or arbitration_id != self._sensor_id:
                 return _NOTHING
             if got.counter_delta is None or got.counter_delta < BEHIND:
                 # a jump ahead: the receiver took this frame's counter as its reference,

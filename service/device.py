@@ -51,6 +51,8 @@ class DeviceInput(NamedTuple):
     rejected frame)."""
     frames_lost: bool = False
     """The transport saw frames of the axis go missing (communication degraded)."""
+    supply_pa: float | None = None
+    """A reading of the supply pressure at the valve [Pa], when the frame carried one."""
 
 
 class DevicePort(Protocol):

@@ -43,6 +43,16 @@ def land_drops(opening_positive: bool, p1: float, p2: float, ps: float,
     return p1 - pr, ps - p2
 
 
+@njit("f8(f8, f8, f8, f8, f8)", cache=True)
+def supply_land_error(p: float, s: float, ps_lo: float, ps_hi: float, droop: float) -> float:
+    """Largest |sqrt(Ps' - p) - s| over the supply pressures Ps' the service allows:
+    [ps_lo - droop, ps_hi], ``s`` = sqrt(Ps - p) at the supply pressure the model uses
+    (docs/fdi.md, "Supply pressure")."""
+    lo = math.sqrt(max(ps_lo - droop - p, MIN_DROP_PA))
+    hi = math.sqrt(max(ps_hi - p, MIN_DROP_PA))
+    return max(abs(hi - s), abs(s - lo))
+
+
 @dataclass(frozen=True, slots=True)
 class ThetaSet:
     nominal: np.ndarray
@@ -67,6 +77,11 @@ class ScaledModel:
         self.theta = self._theta_set()
         self._consts = np.array((cfg.position_limit_m, self.vh1, self.vh2, self.a1, self.a2,
                                  self.ps, self.pr, self.beta_n, self.kq_n))
+
+    def set_supply_pressure(self, supply_pa: float) -> None:
+        """The supply pressure the model uses from now on (service/supply.py)."""
+        self.ps = supply_pa
+        self._consts[5] = supply_pa
 
     def _theta_set(self) -> ThetaSet:
         c = self.cfg

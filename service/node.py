@@ -167,6 +167,8 @@ class ServiceNode:
             return []
         if got.frames_lost:
             self._set_degraded(t_wall_s)
+        if got.supply_pa is not None:
+            self.pipeline.set_supply_pressure(self.t_s, got.supply_pa)
         sample = got.sample
         if sample is None:
             if got.frames_lost:

@@ -20,6 +20,7 @@ from service.fdi.decision import FdiStatus
 from service.fdi.monitor import FaultMonitor
 from service.model import ScaledModel
 from service.pid import PidController
+from service.supply import SupplyInForce, SupplySet
 from service.trajectory import Trajectory, TrajectoryPoint
 from service.velocity import VelocityObserver
 
@@ -65,6 +66,35 @@ class Pipeline:
         self.last_measurement: Measurement | None = None
         self.last_reference: TrajectoryPoint | None = None
         self._events = FaultEvents()
+        self.supply = SupplySet.of(cfg)
+        self._supply_read_s: float | None = None  # service time of the last supply reading
+        self._implausible_supply = False
+        self.supply_in_force = self.supply.unmeasured()
+        self._apply_supply(self.supply_in_force)
+
+    def set_supply_pressure(self, t_s: float, supply_pa: float) -> None:
+        """A reading of the supply pressure (SUPPLY_DATA) at service time ``t_s``: the models
+        use it until a newer one, or until none came for ``runtime.supply_timeout_s``
+        (service/supply.py). A reading the supply set does not allow is not used."""
+        if not self.supply.plausible(supply_pa):
+            if not self._implausible_supply:
+                log.warning("supply reading %.4g Pa outside the supply set at t=%.3f s: not "
+                            "used", supply_pa, t_s)
+                self._implausible_supply = True
+            return
+        self._implausible_supply = False
+        if self._supply_read_s is None:
+            log.info("supply pressure measured from t=%.3f s", t_s)
+        self._supply_read_s = t_s
+        self._apply_supply(self.supply.measured(supply_pa))
+
+    def _apply_supply(self, supply: SupplyInForce) -> None:
+        self.supply_in_force = supply
+        self.model.set_supply_pressure(supply.pressure_pa)
+        if self.arc is not None:
+            self.arc.set_supply_pressure(supply.pressure_pa)
+        if self.monitor is not None:
+            self.monitor.set_supply(supply)
 
     @property
     def theta_hat(self) -> np.ndarray:
@@ -109,6 +139,12 @@ class Pipeline:
         models are driven with the command it does apply (0) and the ARC does not adapt:
         its estimates must not learn an open loop."""
         self.samples += 1
+        if (self._supply_read_s is not None
+                and t_s - self._supply_read_s > self.cfg.runtime.supply_timeout_s + 1e-9):
+            log.warning("no supply reading since t=%.3f s: the supply set is bounded instead",
+                        self._supply_read_s)
+            self._supply_read_s = None
+            self._apply_supply(self.supply.unmeasured())
         if not node_active:
             self._last_command = 0.0
         m = self.accommodation.corrected(t_s, m)

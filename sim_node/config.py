@@ -27,6 +27,9 @@ class NodeConfig:
     #: accepted distance of a request's freshness value from the node's clock
     injection_freshness_window_s: float = bounded(1.0, gt=0.0, le=60.0)
     max_counter_delta: int = bounded(3, ge=1, le=14)
+    #: SUPPLY_DATA (the supply transducer's reading) every this long; 0: the node has no
+    #: supply transducer and sends none
+    supply_period_s: float = bounded(0.010, ge=0.0, le=10.0)
 
 
 @dataclass(frozen=True, slots=True)

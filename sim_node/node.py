@@ -3,7 +3,9 @@
 The node is stepped by its runtime with explicit simulated time. One period k:
 
 1. :meth:`SimNode.begin_period` returns the frames to send at t_k: the sensor frame
-   (reading at t_k) and, when due, the status heartbeat;
+   (reading at t_k) and, when due, the supply reading (SUPPLY_DATA: the mean of the
+   transducer's readings since the last one, which averages the pump ripple out; none when
+   the node has no supply transducer, ``supply_period_s`` 0) and the status heartbeat;
 2. :meth:`SimNode.handle` is called for every frame received during the period;
 3. :meth:`SimNode.end_period` applies the latest valid command (zero-order hold) with the
    watchdog, and integrates the plant over [t_k, t_k+1].
@@ -32,6 +34,7 @@ from dbc.messages import (
     NodeStatus,
     Rejected,
     SensorData,
+    SupplyData,
     ValveCommand,
 )
 from dbc.receiver import Receiver
@@ -68,6 +71,9 @@ class SimNode:
         # it: ignored without counting (Receiver.is_foreign)
         self._tx_sensor = CounterTx()
         self._tx_status = CounterTx()
+        self._tx_supply = CounterTx()
+        self._next_supply_s = 0.0
+        self._supply_sum_pa, self._supply_readings = 0.0, 0
         self._setpoint = 0.0
         self._last_valid_s = -math.inf
         self._next_status_s = 0.0
@@ -92,6 +98,14 @@ class SimNode:
                 SensorData(counter, self.state, reading.position_m, reading.p1_pa, reading.p2_pa)
             )
         ]
+        if self.cfg.supply_period_s > 0.0:
+            self._supply_sum_pa += self.sim.supply_reading_pa()
+            self._supply_readings += 1
+            if self.t_s + 1e-9 >= self._next_supply_s:
+                frames.append(self.codec.encode(SupplyData(
+                    self._tx_supply.next(), self._supply_sum_pa / self._supply_readings)))
+                self._supply_sum_pa, self._supply_readings = 0.0, 0
+                self._next_supply_s = self.t_s + self.cfg.supply_period_s
         if self.t_s + 1e-9 >= self._next_status_s:
             frames.append(self.status_frame())
             self._next_status_s = self.t_s + self.cfg.status_period_s

@@ -26,7 +26,7 @@ import math
 import numpy as np
 from numba import njit  # explicit signatures: compiled (or loaded from cache) at import
 
-from service.model import MIN_DROP_PA, land_drops
+from service.model import MIN_DROP_PA, land_drops, supply_land_error
 
 # fields of one channel's state (a row of float64): the reconstruction x_hat, the residual
 # r = x_hat - y, the innovation y - x_hat and its change since the last sample (``jump``),
@@ -80,8 +80,8 @@ JUMP_FLAG = 1 << 16
 
 # model constants of :func:`residuals_step`
 (M_A1, M_A2, M_VH1, M_VH2, M_PS, M_PR, M_BM, M_C1, M_C2, M_MASS, M_B, M_FC, M_VC, M_DM,
- M_DB, M_DC, M_MMIN) = range(17)
-N_MODEL = 17
+ M_DB, M_DC, M_MMIN, M_PS_LO, M_PS_HI, M_DROOP) = range(20)
+N_MODEL = 20
 
 
 @njit(
@@ -106,6 +106,13 @@ def residuals_step(x: float, p1: float, p2: float, v: float, xv: float, mc: np.n
     s1 = math.sqrt(max(d1, MIN_DROP_PA))
     s2 = math.sqrt(max(d2, MIN_DROP_PA))
     dp = p1 - p2
+    # the supply land's flow function over the supply set (measured: its reading's error)
+    opening = xv >= 0.0
+    ds1 = supply_land_error(p1, s1, mc[M_PS_LO], mc[M_PS_HI], 0.0) if opening else 0.0
+    ds2 = 0.0 if opening else supply_land_error(p2, s2, mc[M_PS_LO], mc[M_PS_HI], 0.0)
+    # the supply's droop under the flow drawn from it (when it is not measured): at most
+    # droop x the flow through the supply land at the upper flow gain
+    droop = mc[M_DROOP]
     # the velocity channel: nominal force equation and the bound of its error
     fp = a1 * p1 - a2 * p2
     accel = (fp - mc[M_B] * v - mc[M_FC] * math.tanh(v / mc[M_VC])) / mc[M_MASS]
@@ -117,12 +124,22 @@ def residuals_step(x: float, p1: float, p2: float, v: float, xv: float, mc: np.n
         wb, wq, wl, we1, we2 = coef[i, 5], coef[i, 6], coef[i, 7], coef[i, 8], coef[i, 9]
         q1 = kq * xv * s1
         q2 = kq * xv * s2
+        kq_hi = kq * (1.0 + wq)
+        e1, e2 = ds1, ds2
+        if droop > 0.0:
+            q_supply = kq_hi * abs(xv) * (s1 + ds1 if opening else s2 + ds2)
+            if opening:
+                e1 = supply_land_error(p1, s1, mc[M_PS_LO], mc[M_PS_HI], droop * q_supply)
+            else:
+                e2 = supply_land_error(p2, s2, mc[M_PS_LO], mc[M_PS_HI], droop * q_supply)
+        sup1 = bm * kq_hi * abs(xv) * e1
+        sup2 = bm * kq_hi * abs(xv) * e2
         r1 = beta / v1 * (-a1 * v + q1 - ctm * dp - cem1 * (p1 - pr))
         r2 = beta / v2 * (a2 * v - q2 + ctm * dp - cem2 * (p2 - pr))
         base1 = wb * beta * (a1 * abs(v) + abs(q1)) + wq * beta * abs(q1) + bm * (
-            wl * abs(dp) + we1 * abs(p1 - pr)) + mc[M_C1]
+            wl * abs(dp) + we1 * abs(p1 - pr)) + mc[M_C1] + sup1
         base2 = wb * beta * (a2 * abs(v) + abs(q2)) + wq * beta * abs(q2) + bm * (
-            wl * abs(dp) + we2 * abs(p2 - pr)) + mc[M_C2]
+            wl * abs(dp) + we2 * abs(p2 - pr)) + mc[M_C2] + sup2
         alarm1 = channel_step(pstate[i, 0], p1, r1, base1 / v1, pg)
         alarm2 = channel_step(pstate[i, 1], p2, r2, base2 / v2, pg)
         if alarm1 or alarm2:

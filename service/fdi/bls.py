@@ -13,6 +13,13 @@ R = sum phi phi^T over the window; the estimate is R^-1 sum phi z (eq. 19) and i
 **updated only when R / N is well conditioned**: its smallest eigenvalue (columns scaled
 by fixed reference magnitudes) must exceed ``pe_min``; otherwise the previous estimate
 is held and the window's decision says why.
+
+Bias bound. An error e in the equation (z = Phi theta + e) moves the estimate by
+R^-1 Phi^T e. The supply pressure's error is e = dPs S + D (Q S) with the rows' supply
+sensitivity columns S and Q S (service/fdi/regressors.py), an offset |dPs| <= dPs_max and a
+droop 0 <= D <= D_max: so each estimate of the flow equations is off by at most
+|(R^-1 Phi^T S)_i| dPs_max + |(R^-1 Phi^T Q S)_i| D_max, which every fit reports beside its
+standard deviation (:attr:`Fit.bias`; docs/fdi.md, "Supply pressure").
 """
 
 import math
@@ -27,6 +34,9 @@ from service.fdi.regressors import (
     C_BB2,
     C_BM,
     C_CM,
+    C_D1,
+    C_D2,
+    C_DA,
     C_DB1,
     C_DB2,
     C_DM,
@@ -39,6 +49,9 @@ from service.fdi.regressors import (
     C_QA,
     C_QB1,
     C_QB2,
+    C_S1,
+    C_S2,
+    C_SA,
     C_ZA,
     C_ZB1,
     C_ZB2,
@@ -63,6 +76,8 @@ class Fit:
 
     theta: tuple[float, ...]
     sigma: tuple[float, ...]
+    bias: tuple[float, ...]
+    """Largest bias of each estimate from the supply pressure's error (module doc)."""
     rss: float
     lambda_min: float
     updated: bool
@@ -83,8 +98,8 @@ class WindowResult:
 FITS = ("leak_I", "leak_E1", "leak_E2", "chambers", "force")
 _LEAK_COL = (C_IA, C_E1A, C_E2A)
 #: Output row of one fit: theta[0:4], sigma[4:8], rss, lambda_min, state (updated, held
-#: with a previous estimate, held without one).
-_RSS, _LAM, _STATE, _ROW = 8, 9, 10, 11
+#: with a previous estimate, held without one), bias[11:15].
+_RSS, _LAM, _STATE, _BIAS, _ROW = 8, 9, 10, 11, 15
 UPDATED, HELD, HELD_NONE = 1.0, 0.0, -1.0
 _FORCE_COLS = (C_MM, C_BM, C_CM, C_DM)
 _FORCE_IDX = (C_ZM, *_FORCE_COLS)   # the columns of the force window's Gram, in order
@@ -92,10 +107,13 @@ _FORCE_IDX = (C_ZM, *_FORCE_COLS)   # the columns of the force window's Gram, in
 
 @njit(cache=True)
 def _closed2(a: float, b: float, c: float, b1: float, b2: float, zz: float, n: int,
-             di: float, dj: float, pe_min: float, inflation: float, res: np.ndarray) -> bool:
+             di: float, dj: float, pe_min: float, inflation: float, sens: np.ndarray,
+             res: np.ndarray) -> bool:
     """Normal equations [[a, b], [b, c]] th = [b1, b2] (normalised by the column scales di,
-    dj and n), PE = their smallest eigenvalue. Writes lambda_min, and theta, sigma and rss
-    when accepted; returns whether it was."""
+    dj and n), PE = their smallest eigenvalue. Writes lambda_min, and theta, sigma, rss and
+    the bias bounds when accepted; returns whether it was. ``sens`` = (offset sensitivity
+    of both normal equations, droop's, normalised like b1, b2; the offset's and the droop's
+    largest size)."""
     half = 0.5 * (a + c)
     lam = half - math.sqrt(0.25 * (a - c) * (a - c) + b * b)
     det = a * c - b * b
@@ -109,6 +127,9 @@ def _closed2(a: float, b: float, c: float, b1: float, b2: float, zz: float, n: i
     res[0], res[1] = t1 / di, t2 / dj
     res[4], res[5] = math.sqrt(abs(s2 * c / det)) / di, math.sqrt(abs(s2 * a / det)) / dj
     res[_RSS] = rss
+    so1, so2, sd1, sd2, off, droop = sens[0], sens[1], sens[2], sens[3], sens[4], sens[5]
+    res[_BIAS] = (abs(c * so1 - b * so2) * off + abs(c * sd1 - b * sd2) * droop) / det / di
+    res[_BIAS + 1] = (abs(a * so2 - b * so1) * off + abs(a * sd2 - b * sd1) * droop) / det / dj
     return True
 
 
@@ -150,11 +171,13 @@ def _settle(k: int, accepted: bool, held: np.ndarray, out: np.ndarray, none_thet
         held[k, :] = res
     elif held[k, _STATE] == UPDATED:
         res[:_LAM] = held[k, :_LAM]  # theta, sigma, rss
+        res[_BIAS:] = held[k, _BIAS:]
         res[_STATE] = HELD
     else:
         res[0:4] = none_theta
         res[4:8] = np.inf
         res[_RSS] = np.inf
+        res[_BIAS:] = np.inf
         res[_STATE] = HELD_NONE
 
 
@@ -197,12 +220,16 @@ def _window(blocks: np.ndarray, newest: int, nw: int, n: int, nf: int, ref: np.n
     out[:, :] = 0.0
     za, qa = C_ZA, C_QA
     di = ref[qa]
+    sens = np.empty(6)
+    sens[4], sens[5] = k[4], k[5]
     for h in range(3):
         col = _LEAK_COL[h]
         dj = ref[col]
+        sens[0], sens[1] = g[qa, C_SA] / (di * n), g[col, C_SA] / (dj * n)
+        sens[2], sens[3] = g[qa, C_DA] / (di * n), g[col, C_DA] / (dj * n)
         ok = _closed2(g[qa, qa] / (di * di * n), g[qa, col] / (di * dj * n),
                       g[col, col] / (dj * dj * n), g[qa, za] / (di * n), g[col, za] / (dj * n),
-                      g[za, za], n, di, dj, pe_leak, infl, out[h])
+                      g[za, za], n, di, dj, pe_leak, infl, sens, out[h])
         _settle(h, ok, held, out, 0.0)
     best = 0
     for h in range(1, 3):
@@ -219,11 +246,15 @@ def _window(blocks: np.ndarray, newest: int, nw: int, n: int, nf: int, ref: np.n
           + gw2[C_ZB2] - c_i * gw2[C_DB2] - c_e2 * gw2[C_PB2])
     bi, bq = ref[C_BB1], ref[C_QB1]
     m = 2 * n
+    sens[0] = (g[C_BB1, C_S1] + g[C_BB2, C_S2]) / (bi * m)
+    sens[1] = (g[C_QB1, C_S1] + g[C_QB2, C_S2]) / (bq * m)
+    sens[2] = (g[C_BB1, C_D1] + g[C_BB2, C_D2]) / (bi * m)
+    sens[3] = (g[C_QB1, C_D1] + g[C_QB2, C_D2]) / (bq * m)
     ok = _closed2((g[C_BB1, C_BB1] + g[C_BB2, C_BB2]) / (bi * bi * m),
                   (g[C_BB1, C_QB1] + g[C_BB2, C_QB2]) / (bi * bq * m),
                   (g[C_QB1, C_QB1] + g[C_QB2, C_QB2]) / (bq * bq * m),
                   (gw1[C_BB1] + gw2[C_BB2]) / (bi * m), (gw1[C_QB1] + gw2[C_QB2]) / (bq * m),
-                  zz, m, bi, bq, pe_ch, infl, out[3])
+                  zz, m, bi, bq, pe_ch, infl, sens, out[3])
     _settle(3, ok, held, out, 1.0)
     d = np.empty(4)
     for i in range(4):
@@ -246,7 +277,9 @@ class WindowedLeastSquares:
         self.last: WindowResult | None = None
         self._held = np.zeros((len(FITS), _ROW))      # the last accepted fits
         self._out = np.zeros((len(FITS), _ROW))
-        self._k = np.array([pe_min["leak"], pe_min["chambers"], pe_min["force"], inflation])
+        #: (PE levels, inflation, the supply offset's and droop's largest sizes)
+        self._k = np.array([pe_min["leak"], pe_min["chambers"], pe_min["force"], inflation,
+                            0.0, 0.0])
         self._pe = (pe_min["leak"],) * 3 + (pe_min["chambers"], pe_min["force"])
         if window % hop or self.force_window % hop:
             raise ValueError(f"the windows ({window}, {self.force_window} samples) must be whole "
@@ -254,6 +287,10 @@ class WindowedLeastSquares:
         #: Gram matrices of the hop-long blocks of rows in :attr:`buf`, block i = rows
         #: [i hop, (i + 1) hop): a window's Gram is the sum of its blocks'
         self._blocks = np.zeros((self.force_window // hop, regressors.N_COLS, regressors.N_COLS))
+
+    def set_supply_error(self, offset_pa: float, droop_pa_per_m3_per_s: float) -> None:
+        """The largest supply offset and droop the estimates' bias bounds cover."""
+        self._k[4], self._k[5] = offset_pa, droop_pa_per_m3_per_s
 
     def push(self, row: np.ndarray, t_s: float) -> WindowResult | None:
         """Add one row; a window result when one is due (every ``hop`` rows)."""
@@ -295,4 +332,5 @@ class WindowedLeastSquares:
             reason = "updated"
         else:
             reason = f"held: low excitation (lambda_min {lam:.3g} < {self._pe[i]:.3g})"
-        return Fit(tuple(o[0:p]), tuple(o[4:4 + p]), o[_RSS], lam, o[_STATE] == UPDATED, reason)
+        return Fit(tuple(o[0:p]), tuple(o[4:4 + p]), tuple(o[_BIAS:_BIAS + p]), o[_RSS], lam,
+                   o[_STATE] == UPDATED, reason)

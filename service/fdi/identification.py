@@ -21,6 +21,10 @@ class Estimates:
     flow_gain_sd: float
     leak: dict[str, float] = field(default_factory=dict)      # m^3/(s Pa), per hypothesis
     leak_sd: dict[str, float] = field(default_factory=dict)
+    #: worst-case biases from the supply pressure's error (service/fdi/bls.py)
+    leak_bias: dict[str, float] = field(default_factory=dict)
+    bulk_modulus_bias: float = 0.0
+    flow_gain_bias: float = 0.0
     best_leak: str = "I"
     mass_kg: float = math.nan
     damping_n_s_per_m: float = math.nan
@@ -40,7 +44,8 @@ class Identification:
                        "force": fdi.pe_min_force}
         self.est = Estimates(self.beta_n, math.inf, 1.0, math.inf,
                              dict.fromkeys(HYPOTHESES, model.internal_leakage_m3_per_s_pa.nominal),
-                             dict.fromkeys(HYPOTHESES, math.inf))
+                             dict.fromkeys(HYPOTHESES, math.inf),
+                             dict.fromkeys(HYPOTHESES, 0.0))
         #: the chambers' fit of the last window was accepted (not held from an earlier one)
         self.chambers_fresh = False
         #: slow averages of (theta_beta, theta_q, raw C_tm), held while a fault is suspected
@@ -79,6 +84,8 @@ class Identification:
                 e.bulk_modulus_sd = ch.sigma[0] * self.beta_n
                 e.flow_gain_factor = th_q / th_b
                 e.flow_gain_sd = max(ch.sigma[1], ch.sigma[0]) / th_b * 0.1 + 0.005
+                e.bulk_modulus_bias = ch.bias[0] * self.beta_n
+                e.flow_gain_bias = (ch.bias[1] + abs(th_q / th_b) * ch.bias[0]) / th_b
                 e.accepted_windows += 1
 
     def _leakage(self, w: WindowResult) -> None:
@@ -93,6 +100,7 @@ class Identification:
             if f.updated and f.lambda_min >= pe:
                 e.leak[h] = f.theta[1] * scale
                 e.leak_sd[h] = f.sigma[1] * scale
+                e.leak_bias[h] = f.bias[1] * scale
         fully_after = self._leak_since is None or w.t_s - self.cfg.window_s >= self._leak_since
         for h in HYPOTHESES:
             f = w.leak[h]

@@ -38,6 +38,8 @@ class ComponentIsolation:
     def __init__(self, fdi: FdiConfig, model: ModelConfig) -> None:
         self.cfg = fdi
         self.model = model
+        #: the supply pressure is measured (else its set widens the flow sets)
+        self.supply_measured = True
         #: the candidate of the last window (NONE: every estimate inside its set)
         self.candidate = _NONE
         self._leak_active = False
@@ -58,7 +60,8 @@ class ComponentIsolation:
         k, marg = c.k_sigma, c.relative_margin
         limits = {"I": m.internal_leakage_m3_per_s_pa.max, "E1": m.external_leakage_1_m3_per_s_pa.max,
                   "E2": m.external_leakage_2_m3_per_s_pa.max}
-        over = [h for h in HYPOTHESES if (e.leak[h] - k * e.leak_sd[h]) * (1.0 - marg) > limits[h]]
+        over = [h for h in HYPOTHESES
+                if (e.leak[h] - k * e.leak_sd[h] - e.leak_bias[h]) * (1.0 - marg) > limits[h]]
         # abnormal only if at least two of the three one-path fits leave their healthy sets:
         # a healthy C_tm at its 5e-13 maximum projects onto the E1 fit at about 2.2e-13,
         # just above C_em1's 2e-13, and onto the others inside their sets (docs/fdi.md)
@@ -74,12 +77,14 @@ class ComponentIsolation:
                 return LEAK_PENDING, 0.0
             return LEAK_FAULT[h], e.leak[h]
         b = m.bulk_modulus_pa
-        if e.bulk_modulus_pa + k * e.bulk_modulus_sd < b.min * (1.0 - marg):
+        wide = k * e.bulk_modulus_sd + e.bulk_modulus_bias
+        if e.bulk_modulus_pa + wide < b.min * (1.0 - marg):
             return IsolatedFault.CONTAMINATION_AIR, e.bulk_modulus_pa
-        if e.bulk_modulus_pa - k * e.bulk_modulus_sd > b.max * (1.0 + marg):
+        if e.bulk_modulus_pa - wide > b.max * (1.0 + marg):
             return IsolatedFault.CONTAMINATION_WATER, e.bulk_modulus_pa
         q = m.flow_gain_m3_per_s_sqrt_pa
-        if e.flow_gain_factor + k * e.flow_gain_sd < q.min / q.nominal * (1.0 - marg):
+        if (e.flow_gain_factor + k * e.flow_gain_sd + e.flow_gain_bias
+                < q.min / q.nominal * (1.0 - marg)):
             return IsolatedFault.VALVE_GAIN_LOSS, e.flow_gain_factor
         return _NONE, 0.0
 

@@ -34,6 +34,7 @@ from service.fdi.isolation import (
     PressureStepCheck,
 )
 from service.fdi.sensors import DriftCheck, StuckCheck
+from service.supply import SupplyInForce
 
 log = logging.getLogger(__name__)
 
@@ -68,6 +69,9 @@ def residual_model_constants(fdi: FdiConfig, model: ModelConfig) -> np.ndarray:
                                                         abs(model.lumped_force_n.max))
                      + model.force_uncertainty_n)
     mc[arsr.M_MMIN] = mm.min
+    # the supply exactly as configured until the pipeline says otherwise (set_supply)
+    mc[[arsr.M_PS_LO, arsr.M_PS_HI, arsr.M_DROOP]] = (model.supply_pressure_pa,
+                                                      model.supply_pressure_pa, 0.0)
     return mc
 
 
@@ -85,7 +89,8 @@ class FaultMonitor:
             beta_n=self.beta_n, kq_n=self.kq_n, mass_n=model.mass_kg.nominal,
             damping_n=model.viscous_damping_n_s_per_m.nominal,
             coulomb_n=model.coulomb_friction_n.nominal, force_scale_n=100.0,
-            vc=model.coulomb_smoothing_m_per_s, lam=fdi.filter_rad_per_s, period_s=period_s)
+            vc=model.coulomb_smoothing_m_per_s, lam=fdi.filter_rad_per_s, period_s=period_s,
+            beta_max=model.bulk_modulus_pa.max, kq_max=model.flow_gain_m3_per_s_sqrt_pa.max)
         self.ident = Identification(fdi, model)
         self.bls = WindowedLeastSquares(_samples(fdi.window_s, period_s),
                                         _samples(fdi.force_window_s, period_s),
@@ -100,6 +105,7 @@ class FaultMonitor:
         self.stuck = StuckCheck(fdi.stuck_samples)
         self.drift = DriftIsolation(fdi, (self._drift_check(), self._drift_check()))
         self._residuals(fdi, model, period_s)
+        self.supply_measured = False
         self.window: WindowResult | None = None
         self.samples = 0
         self._quiet_after_gap = False
@@ -125,6 +131,17 @@ class FaultMonitor:
             (regressors.C_ZB1, regressors.C_BB1, regressors.C_QB1, regressors.C_DB1,
              regressors.C_ZB2, regressors.C_BB2, regressors.C_QB2, regressors.C_DB2,
              self.beta_n * a1, self.beta_n * a2), dtype=np.float64)
+
+    def set_supply(self, supply: SupplyInForce) -> None:
+        """The supply pressure the models use and the interval the thresholds bound
+        (service/supply.py); the component test widens the flow sets when it is not
+        measured (docs/fdi.md, "Supply pressure")."""
+        self.builder.set_supply(*supply[:4])
+        self.bls.set_supply_error(supply.offset_pa, supply.droop_pa_per_m3_per_s)
+        mc = self._model_consts
+        mc[arsr.M_PS], mc[arsr.M_PS_LO], mc[arsr.M_PS_HI], mc[arsr.M_DROOP] = supply[:4]
+        self.supply_measured = supply.measured
+        self.components.supply_measured = supply.measured
 
     @property
     def est(self) -> Estimates:
@@ -158,9 +175,10 @@ class FaultMonitor:
         if variant == "fixed" or e.accepted_windows == 0:
             return wb_full, max(wq_full, 0.0), wl[0], wl[1], wl[2]
         k = self.cfg.k_sigma
-        wb = min(wb_full, max(k * e.bulk_modulus_sd / self.beta_n, 0.03))
-        wq = min(wq_full, max(k * e.flow_gain_sd, 0.03))
-        wlk = [min(w, max(k * e.leak_sd[h], 0.1 * w)) for w, h in zip(wl, HYPOTHESES, strict=True)]
+        wb = min(wb_full, max((k * e.bulk_modulus_sd + e.bulk_modulus_bias) / self.beta_n, 0.03))
+        wq = min(wq_full, max(k * e.flow_gain_sd + e.flow_gain_bias, 0.03))
+        wlk = [min(w, max(k * e.leak_sd[h] + e.leak_bias[h], 0.1 * w))
+               for w, h in zip(wl, HYPOTHESES, strict=True)]
         return wb, wq, wlk[0], wlk[1], wlk[2]
 
     def _variant_coefficients(self, variant: str) -> tuple[float, ...]:
@@ -215,7 +233,11 @@ class FaultMonitor:
             self._on_window(w)
         moving = abs(v) > 5e-3
         slow = self.ident.slow
-        drift_on = self.est.accepted_windows > 0 and moving and slow is not None
+        # the drift check compares velocities from the flow equations: without a measured
+        # supply their error is as large as the drifts it looks for (docs/fdi.md, "Supply
+        # pressure"), so it is off then
+        drift_on = (self.est.accepted_windows > 0 and moving and slow is not None
+                    and self.supply_measured)
         th_b, th_q, c_i = slow if slow is not None else (1.0, 1.0, 0.0)
         st, (d1, d2) = self.stuck, self.drift.checks
         flags, stuck, n1, n2 = kernels.back(

@@ -15,6 +15,13 @@ commands the service sent).
 (F2) chamber 1: d/dt(V1 P1) - A1 v P1 = -beta A1 v + beta k_q xv s1 - beta C_tm dP - beta C_em1 P1
 (F3) chamber 2: d/dt(V2 P2) + A2 v P2 =  beta A2 v - beta k_q xv s2 + beta C_tm dP - beta C_em2 P2
 (F4) force:     A1 P1 - A2 P2 = m x'' + b x' + F_c S_f(v) - d_n
+
+Beside the equation terms, each row carries the flow terms' sensitivity to the supply
+pressure (docs/fdi.md, "Supply pressure"): with the supply land's sqrt(Ps - P) replaced
+by its secant slope over the supply set (service/supply.py), an offset dPs of the supply
+adds dPs x S to the equation and a droop D (Pa per m^3/s of flow Q drawn) adds D x (Q S);
+S_A, D_A for F1, S_1, D_1 for F2, S_2, D_2 for F3. The batch LS turns them into a bound of
+each estimate's bias (service/fdi/bls.py).
 """
 
 import math
@@ -26,8 +33,8 @@ from service.model import MIN_DROP_PA, land_drops
 
 # raw column indices (first-order filtered bank)
 (R_W, R_VDP, R_QA, R_E1, R_E2, R_V1P1, R_VP1, R_B1, R_Q1, R_V2P2, R_VP2, R_B2, R_Q2, R_DP,
- R_P1, R_P2, R_F, R_X, R_SF, R_ONE) = range(20)
-N_RAW = 20
+ R_P1, R_P2, R_F, R_X, R_SF, R_ONE, R_SA, R_DA, R_S1, R_D1, R_S2, R_D2) = range(26)
+N_RAW = 26
 # second filter stage (H^2) applies to these raw columns
 SECOND = (R_F, R_X, R_SF, R_ONE)
 N_SECOND = len(SECOND)
@@ -62,8 +69,10 @@ def _spool_step(s: np.ndarray, k: np.ndarray, u: float) -> float:
 
 # stored row columns (one row per sample; see module doc)
 (C_ZA, C_QA, C_E1A, C_E2A, C_ZB1, C_BB1, C_QB1, C_DB1, C_PB1, C_ZB2, C_BB2, C_QB2, C_DB2, C_PB2,
- C_ZM, C_MM, C_BM, C_CM, C_DM, C_IA) = range(20)
-N_COLS = 20
+ C_ZM, C_MM, C_BM, C_CM, C_DM, C_IA, C_SA, C_DA, C_S1, C_D1, C_S2, C_D2) = range(26)
+N_COLS = 26
+#: the supply sensitivity columns: (offset, droop) of F1, F2 and F3
+SUPPLY_COLS = ((C_SA, C_DA), (C_S1, C_D1), (C_S2, C_D2))
 LEAK_SCALE = 1.0e-12  # leakage coefficients are estimated in units of 1e-12 m^3/(s Pa)
 
 
@@ -72,7 +81,11 @@ class RegressorBuilder:
 
     def __init__(self, *, a1: float, a2: float, vh1: float, vh2: float, ps: float, pr: float,
                  beta_n: float, kq_n: float, mass_n: float, damping_n: float, coulomb_n: float,
-                 force_scale_n: float, vc: float, lam: float, period_s: float) -> None:
+                 force_scale_n: float, vc: float, lam: float, period_s: float,
+                 beta_max: float | None = None, kq_max: float | None = None) -> None:
+        """``beta_max``, ``kq_max``: the upper ends of the bulk modulus and flow gain sets
+        (the flow error bound's scale; default the nominal values). The supply the rows
+        use is ``ps`` exactly until :meth:`set_supply`."""
         self.a1, self.a2, self.vh1, self.vh2, self.ps, self.pr = a1, a2, vh1, vh2, ps, pr
         self.vc = vc
         self.lam = lam
@@ -80,8 +93,12 @@ class RegressorBuilder:
         self.h1 = np.zeros(N_RAW)
         self.h2 = np.zeros(N_SECOND)
         self.started = np.zeros(1)  # 0: the next sample initialises the filters
-        self.consts = np.array((a1, a2, vh1, vh2, ps, pr, vc, math.exp(-lam * period_s)))
+        kq_hi = kq_n if kq_max is None else kq_max
+        # (..., ps_lo, ps_hi, droop [Pa per m^3/s], k_q,max): see set_supply
+        self.consts = np.array((a1, a2, vh1, vh2, ps, pr, vc, math.exp(-lam * period_s),
+                                ps, ps, 0.0, kq_hi))
         self.sq = beta_n * kq_n
+        self.sq_hi = (beta_n if beta_max is None else beta_max) * kq_hi
         self.sl = beta_n * LEAK_SCALE
         self.sb = beta_n
         self.sm, self.sbm, self.scm, self.sdm = mass_n, damping_n, coulomb_n, force_scale_n
@@ -117,7 +134,15 @@ class RegressorBuilder:
         m[C_BM, h1 + R_X], m[C_BM, h2 + 1] = lam * self.sbm, -lam * self.sbm
         m[C_CM, h2 + 2] = self.scm
         m[C_DM, h2 + 3] = -self.sdm
+        for col, raw_col in ((C_SA, R_SA), (C_DA, R_DA), (C_S1, R_S1), (C_D1, R_D1),
+                             (C_S2, R_S2), (C_D2, R_D2)):
+            m[col, h1 + raw_col] = self.sq_hi
         return m
+
+    def set_supply(self, ps: float, ps_lo: float, ps_hi: float, droop: float) -> None:
+        """The supply pressure the rows use, the interval the true one lies in apart from
+        droop, and the droop per unit of flow drawn (service/supply.py)."""
+        self.consts[4], self.consts[8], self.consts[9], self.consts[10] = ps, ps_lo, ps_hi, droop
 
     def update(self, x: float, p1: float, p2: float, v: float, xv: float,
                out: np.ndarray | None = None) -> np.ndarray:
@@ -140,8 +165,9 @@ def _row(x: float, p1: float, p2: float, v: float, xv: float, c: np.ndarray, h1:
     bank over all of them and its second stage over SECOND (h <- a h + (1 - a) input, the
     discrete lam/(s + lam); the first sample initialises them), then
     row = M @ [raw, H raw, H^2 raw].
-    ``c`` = (a1, a2, vh1, vh2, ps, pr, vc, a) with a = exp(-lam T); over a gap of
-    ``periods`` sample times the filters decay with a^periods."""
+    ``c`` = (a1, a2, vh1, vh2, ps, pr, vc, a, ps_lo, ps_hi, droop, kq_max) with
+    a = exp(-lam T); over a gap of ``periods`` sample times the filters decay with
+    a^periods."""
     a1, a2, vh1, vh2, ps, pr, vc, a = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
     v1 = vh1 + a1 * x
     v2 = vh2 - a2 * x
@@ -170,6 +196,24 @@ def _row(x: float, p1: float, p2: float, v: float, xv: float, c: np.ndarray, h1:
     raw[R_X] = x
     raw[R_SF] = math.tanh(v / vc)
     raw[R_ONE] = 1.0
+    # the supply land's sensitivity to the supply pressure: the secant slope of
+    # sqrt(Ps - P) down to the lowest supply allowed, droop included (docs/fdi.md,
+    # "Supply pressure"); the flow drawn at the upper flow gain
+    opening = xv >= 0.0
+    p_supplied, s_supplied = (p1, s1) if opening else (p2, s2)
+    flow = c[11] * abs(xv) * s_supplied
+    drop = ps - c[8] + c[10] * flow
+    slope = 0.5 / s_supplied
+    if drop > 0.0:
+        slope = max(slope, (s_supplied - math.sqrt(max(ps - drop - p_supplied, MIN_DROP_PA)))
+                    / drop)
+    sens = xv * slope
+    raw[R_SA] = a2 * sens if opening else -a1 * sens
+    raw[R_DA] = flow * raw[R_SA]
+    raw[R_S1] = sens if opening else 0.0
+    raw[R_D1] = flow * raw[R_S1]
+    raw[R_S2] = 0.0 if opening else -sens
+    raw[R_D2] = flow * raw[R_S2]
     if started[0] == 0.0:
         for i in range(N_RAW):
             h1[i] = raw[i]

@@ -51,6 +51,7 @@ from dbc.messages import (
     RejectReason,
     SensorData,
     ServiceStatus,
+    SupplyData,
     ValveCommand,
 )
 from dbc.signals import EncodeRangeError
@@ -124,7 +125,7 @@ def _resolution(msg: Message, field: str) -> float:
     signals = {
         "position_m": "Position", "p1_pa": "P1", "p2_pa": "P2",
         "spool_setpoint": "SpoolSetpoint", "detection_time_s": "DetectionTime",
-        "ramp_s": "RampTime",
+        "ramp_s": "RampTime", "supply_pressure_pa": "SupplyPressure",
     }
     if field == "magnitude":
         assert isinstance(msg, FaultInject)
@@ -189,6 +190,8 @@ def cantools_signals(msg: Message) -> dict[str, float]:
                   "DetectionTime": msg.detection_time_s}
     elif isinstance(msg, FaultEstimate):
         values = {"IsolatedFault": msg.isolated_fault, "SizeEstimate": msg.size_estimate}
+    elif isinstance(msg, SupplyData):
+        values = {"SupplyPressure": msg.supply_pressure_pa}
     elif isinstance(msg, FaultInject):
         values = {"FaultKind": msg.kind, "Action": msg.action, "RampTime": msg.ramp_s,
                   "Freshness": msg.freshness, "Mac": msg.mac}

@@ -58,8 +58,8 @@ def test_profile2_crc_detects_single_bit_errors() -> None:
 
 def test_data_id_lists_have_sixteen_distinct_bytes() -> None:
     assert set(DATA_IDS) == {
-        "SENSOR_DATA", "VALVE_CMD", "NODE_STATUS", "SERVICE_STATUS", "FAULT_STATUS",
-        "FAULT_ESTIMATE",
+        "SENSOR_DATA", "VALVE_CMD", "SUPPLY_DATA", "NODE_STATUS", "SERVICE_STATUS",
+        "FAULT_STATUS", "FAULT_ESTIMATE",
     }
     for ids in DATA_IDS.values():
         assert len(ids) == 16

@@ -439,6 +439,7 @@ def test_adaptive_thresholds_stay_below_the_worst_case_ones_on_a_healthy_run(
     for _ in range(4000):
         r = sim.measure()
         out = pipe.step(sim.t_s, Measurement(r.position_m, r.p1_pa, r.p2_pa))
+        pipe.set_supply_pressure(sim.t_s, sim.supply_reading_pa())  # the node's transducer
         sim.step(pending)
         pending = out.command
         if mon.est.accepted_windows:

@@ -28,6 +28,13 @@ THETA_MAX = 50.0  # theta_4f of the maximum tolerable leakage 5e-11 at beta_n
 
 
 @pytest.fixture(scope="module")
+def cfg(cfg: ServiceConfig) -> ServiceConfig:
+    """The shared config with adaptation at every reference speed: these tests check the
+    law itself; the rest gate (arc.adapt_min_speed_m_per_s) has a test of its own."""
+    return dataclasses.replace(cfg, arc=dataclasses.replace(cfg.arc, adapt_min_speed_m_per_s=0.0))
+
+
+@pytest.fixture(scope="module")
 def model(cfg: ServiceConfig) -> ScaledModel:
     return ScaledModel(cfg.model, cfg.arc.pressure_scale_pa)
 

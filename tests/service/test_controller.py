@@ -10,12 +10,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from service.arc import ArcController, _step
-from service.config import ServiceConfig
+from service.config import ServiceConfig, load_service_config
 from service.model import TH_BETA, TH_Q, ScaledModel
 from service.trajectory import Trajectory, TrajectoryConfig, TrajectoryPoint
 from service.velocity import VelocityObserver
 from sim_node.params import PlantConfig, to_array
 from sim_node.plant import rhs
+
+
+@pytest.fixture(scope="module")
+def cfg(cfg: ServiceConfig) -> ServiceConfig:
+    """The shared config with adaptation at every reference speed: these tests check the
+    law itself; the rest gate (arc.adapt_min_speed_m_per_s) has a test of its own."""
+    return dataclasses.replace(cfg, arc=dataclasses.replace(cfg.arc, adapt_min_speed_m_per_s=0.0))
 
 
 @pytest.fixture(scope="module")
@@ -125,10 +132,11 @@ def test_alpha2_total_derivative_along_a_motion(cfg: ServiceConfig, model: Scale
 
 def test_command_sign_follows_alpha3_and_is_continuous(cfg: ServiceConfig, model: ScaledModel) -> None:
     """u = alpha3 / (thq G(sign alpha3)): no jump when alpha3 crosses zero. The sweep of P1
-    (10 Pa steps) takes alpha3 through zero at P1 = 2.00224 MPa (it used to end just before,
-    at alpha3 = +0.078, so neither the sign nor the switch was exercised). Measured: the
-    command changes by 6.18e-7 per step below the switch and 7.93e-7 above it (the other
-    land's G), nothing more at the switch; bound 1.5x the larger."""
+    (10 Pa steps) takes alpha3 through zero at P1 = 2.00225 MPa (it used to end just before,
+    at alpha3 = +0.078, so neither the sign nor the switch was exercised). Measured with
+    the gains of config/service.yaml (k1 60, k2s 30): the command changes by 1.57e-6 per
+    step on one side of the switch and 1.22e-6 on the other (the other land's G), nothing
+    more at the switch; bound 1.5x the larger."""
     arc = ArcController(model, dataclasses.replace(cfg.arc, adapt=False), cfg.runtime.period_s)
     ref = TrajectoryPoint(0.0, 0.0, 0.0, 0.0)
     us, alpha3 = [], []
@@ -138,7 +146,7 @@ def test_command_sign_follows_alpha3_and_is_continuous(cfg: ServiceConfig, model
         alpha3.append(out.alpha3)
         assert math.copysign(1.0, out.command) == math.copysign(1.0, out.alpha3) or out.command == 0
     assert min(alpha3) < -1.0 and max(alpha3) > 1.0  # both lands: the switch is crossed
-    assert np.max(np.abs(np.diff(us))) < 1.2e-6  # smooth through the land switch
+    assert np.max(np.abs(np.diff(us))) < 2.4e-6  # smooth through the land switch
 
 
 @settings(max_examples=300, deadline=None)
@@ -165,6 +173,12 @@ def test_compiled_step_is_the_checked_control_law(cfg, model, x1, x2, p1, p2, t,
     pl = model.load_pressure(p1, p2)
     z3 = pl - alpha2
     alpha2_dot = da1 * x2 + da2 * model.acceleration(th, pl, x2) + arc.alpha2_dt(ref, th)
+    sf, _ = model.friction_shape(x2)
+    if c.alpha2_with_adaptation and c.adapt:
+        # d alpha2/d theta = phi2 = (x2eq', x2, S_f, -1, 0, 0) and theta_hat' = -Gamma tau
+        # unprojected, tau = phi2 z2 + w3 phi3 z3 with phi2 . phi3 = 0 componentwise
+        phi2 = np.array((x2eq_dot, x2, sf, -1.0, 0.0, 0.0))
+        alpha2_dot -= float(phi2 @ (np.array(c.adaptation_rates) * phi2)) * z2
     fv = model.f_v(x1)
     alpha3 = th[TH_BETA] * fv * x2 + alpha2_dot - z2 / c.w3 - c.k3s * z3
     v1, v2 = model.volumes(x1)
@@ -177,7 +191,6 @@ def test_compiled_step_is_the_checked_control_law(cfg, model, x1, x2, p1, p2, t,
                       (out.alpha3, alpha3), (out.command, u), (arc.u_r, leak * lam / (th[TH_Q] * g))):
         assert got == pytest.approx(want, rel=1e-9, abs=1e-12)
     if u == u_free:
-        sf, _ = model.friction_shape(x2)
         tau = np.array((x2eq_dot * z2, x2 * z2, sf * z2, -z2, c.w3 * fv * x2 * z3,
                         -c.w3 * g * u * z3))
         want_th = np.clip(th - cfg.runtime.period_s * np.array(c.adaptation_rates) * tau, lo, hi)
@@ -274,3 +287,19 @@ def test_velocity_observer_poles_and_convergence() -> None:
         v = obs.update(0.05 * math.sin(math.pi * t), -0.05 * math.pi**2 * math.sin(math.pi * t))
     # measured: -4.69e-6 m/s at the end (the largest |error| of the last 0.5 s); 1.5x
     assert v == pytest.approx(0.05 * math.pi * math.cos(math.pi * t), abs=7e-6)
+
+
+def test_adaptation_rests_while_the_reference_is_at_rest(model: ScaledModel) -> None:
+    """arc.adapt_min_speed_m_per_s (config/service.yaml): with the reference slower than the
+    gate the estimates do not move however large the errors (a standing error at rest is
+    stiction and leakage the model does not hold, not information on theta); above it the
+    same state adapts."""
+    gated = dataclasses.replace(load_service_config().arc, adapt_min_speed_m_per_s=0.005)
+    arc = ArcController(model, gated, 1e-3)
+    before = arc.theta_hat.copy()
+    for _ in range(200):
+        arc.step(TrajectoryPoint(0.0, 0.004, 0.0, 0.0), 2e-4, 0.0, 2.0e6, 3.4e6, 1)
+    assert np.array_equal(arc.theta_hat, before)
+    for _ in range(200):
+        arc.step(TrajectoryPoint(0.0, 0.006, 0.0, 0.0), 2e-4, 0.0, 2.0e6, 3.4e6, 1)
+    assert not np.array_equal(arc.theta_hat, before)

@@ -81,7 +81,8 @@ def test_every_message_validates_against_its_schema_with_crcs_checked(s1_log: Pa
 def test_replay_with_the_same_config_matches_exactly(s1_log: Path) -> None:
     r = replay(s1_log)
     assert r.match and r.frames_match and r.decisions_match, r.first_difference
-    assert r.frames == 10_200 and r.outputs_differing == 0 and r.log_complete
+    # 10 s: 10 000 SENSOR_DATA, 1 000 SUPPLY_DATA, 200 NODE_STATUS
+    assert r.frames == 11_200 and r.outputs_differing == 0 and r.log_complete
     assert [d["kind"] for d in r.replayed_decisions] == ["detection", "isolation", "accommodation_on"]
 
 
@@ -232,7 +233,7 @@ def test_python_can_logger_and_reader_plugins_and_export(s1_log: Path, tmp_path:
         out = tmp_path / f"s1{suffix}"
         n = export(s1_log, out, "rx")
         again = list(can.LogReader(str(out)))
-        assert n == 10_200 == len(again) == len(rx)
+        assert n == 11_200 == len(again) == len(rx)
         assert [m.data for m in again[:500]] == [m.data for m in rx[:500]]
 
 
@@ -258,16 +259,19 @@ def test_the_service_consumes_a_python_can_log_through_the_player(s1_log: Path,
         srt = ServiceRuntime(sb, node)
         th = threading.Thread(target=srt.run, args=(stop,), daemon=True)
         th.start()
+        sensor_frames = 0
         for sent, msg in enumerate(can.MessageSync(can.LogReader(str(played)),
                                                    timestamps=False, gap=0.0)):
             if sent >= 2000:
                 break
             pb.send(msg)
+            sensor_frames += msg.arbitration_id == 0x181
             time.sleep(0.0005)
         time.sleep(0.2)
         stop.set()
         th.join(timeout=5)
-    assert node.samples >= 1900, node.samples
+    assert sensor_frames > 1500 and node.samples >= 0.95 * sensor_frames, (node.samples,
+                                                                         sensor_frames)
 
 
 @pytest.mark.slow

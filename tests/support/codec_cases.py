@@ -30,6 +30,7 @@ from dbc.messages import (
     SensorData,
     ServiceState,
     ServiceStatus,
+    SupplyData,
     ValveCommand,
 )
 
@@ -86,6 +87,7 @@ sensor_data = st.builds(
     SensorData, counters, st.sampled_from(NodeState), floats(-0.12, 0.12),
     floats(0, 1e7), floats(0, 1e7),
 )
+supply_data = st.builds(SupplyData, counters, floats(0, 4e7))
 valve_commands = st.builds(
     ValveCommand, counters, counters, st.sampled_from(ControlWord), floats(-1, 1)
 )
@@ -122,6 +124,6 @@ fault_inject_ack = st.builds(
     st.sampled_from(InjectResult), st.integers(0, 255), st.integers(0, 65535),
 )
 messages: st.SearchStrategy[Message] = st.one_of(
-    sensor_data, valve_commands, node_status, service_status, fault_status, fault_estimate,
+    sensor_data, valve_commands, supply_data, node_status, service_status, fault_status, fault_estimate,
     fault_inject, fault_inject_ack,
 )
