@@ -37,6 +37,12 @@ arc:
   prediction_horizon_s: 0.004       # 1 ms transport + the spool and sensor lags the margins are designed for
   alpha2_with_adaptation: true      # alpha2' includes d alpha2/d theta_hat . theta_hat'
   adapt_min_speed_m_per_s: 0.005    # no adaptation while the reference is slower (at rest)
+oscillation:                         # a limit cycle at run time (docs/controller.md)
+  enabled: true
+  cutoff_hz: 10.0                    # the command's content above this ...
+  tau_s: 0.25                        # ... in mean square over this ...
+  threshold: 0.2                     # ... above this RMS (of the full command 1) is an oscillation
+  gain_factor: 0.5                   # reaction: k1, k2s, k3s halved, adaptation held
 pid:
   kp_per_m: 28.34
   ki_per_m_s: 3578.0
@@ -100,6 +106,16 @@ accommodation:                       # fault-compensating control (docs/accommod
   identified_band: 0.0               # theta_beta, theta_q held at the batch-LS identification (+-band)
   identified_tau_s: 1.0              # ... which they follow with this time constant after isolation
   position_drift: true               # correct a drifting position reading (offset + rate)
+  max_position_correction_m: 0.005   # ... by at most this without an absolute reference
+  # the accommodation check (docs/accommodation.md, "The check"): after check_settle_s, the
+  # tracking over check_window_s must stay within check_ratio x the pre-detection tracking
+  # (mean square averaged over check_baseline_tau_s) or below check_floor_m, else the
+  # hypothesis is withdrawn, the fault reported UNKNOWN and the axis held
+  check_settle_s: 1.0
+  check_window_s: 5.0
+  check_ratio: 2.0
+  check_floor_m: 1.0e-4
+  check_baseline_tau_s: 5.0
 realism:
   # What a real axis of this class shows around the datasheet (docs/reference_plant.md,
   # section 5): the sets the campaign draws the simulator's truth from, and the margins the

@@ -67,6 +67,15 @@ class Accommodation:
         self._theta_at_detection: np.ndarray | None = None
         self._hold_until_s = -1.0  # ARC adaptation held until then (a corrected transient)
         self._windows_seen = 0
+        #: a second fault reported while the first is compensated (None: none)
+        self.second: IsolatedFault | None = None
+        #: the valve is held at centre: no closed-loop position control (a position
+        #: correction reached its cap without an absolute reference)
+        self.valve_centred = False
+        self._baseline_ms: float | None = None  # healthy tracking, mean square [m^2]
+        self._check_sum = 0.0
+        self._check_n = 0
+        self._checked = False
 
     # --- the measurement -------------------------------------------------------------------
     def corrected(self, t_s: float, m: Measurement) -> Measurement:
@@ -88,6 +97,15 @@ class Accommodation:
         if dev is not None:
             rate += dev * dt / 2.0
             size += 0.5 * dev * dt
+        cap = self.cfg.accommodation.max_position_correction_m
+        if abs(size) > cap:
+            # without an absolute reference the service cannot tell the correction from a
+            # wrong one: the axis is not moved further on it (docs/accommodation.md)
+            size = cap if size > 0 else -cap
+            if not self.valve_centred:
+                self.valve_centred = True
+                self.safe_stop(t_s, f"position correction at its {cap * 1e3:g} mm cap without "
+                               "an absolute reference; valve centred")
         self.correction = SensorCorrection(c.fault, size, rate, t_s)
         return Measurement(m.position_m - size, m.p1_pa, m.p2_pa)
 
@@ -99,13 +117,16 @@ class Accommodation:
                         self.safe_stop_position_m)
 
     # --- per sample ------------------------------------------------------------------------
-    def step(self, t_s: float, fault: FdiStatus) -> None:
-        """The reported fault status of this sample: start, follow or withdraw."""
+    def step(self, t_s: float, fault: FdiStatus, tracking_error_m: float = 0.0) -> None:
+        """The reported fault status of this sample and the tracking error the service sees
+        (reading minus reference): start, follow, check or withdraw."""
         acc, arc = self.cfg.accommodation, self.arc
         if not acc.enabled or arc is None:
             return
         # the transient of a corrected (or uncorrected) reading is not learnt from
         arc.hold_adaptation(t_s < self._hold_until_s)
+        if not fault.alarm:
+            self._learn_baseline(tracking_error_m)
         if self.active is None:
             self._hold_adaptation(arc, fault)
         elif self.active not in COMPONENT_FAULTS and self._bias_cleared(t_s, arc):
@@ -115,9 +136,109 @@ class Accommodation:
         if arc.leakage_estimate_at_limit():
             self.safe_stop(t_s, "leakage estimate at the maximum tolerable size")
         if self.active is not None:
+            if self._second_fault(t_s, fault, arc):
+                return
             self._follow_identification(arc)
+            self._check(t_s, tracking_error_m)
             return
         self._start(t_s, fault, arc)
+
+    # --- the accommodation check, a second fault -------------------------------------------
+    def _learn_baseline(self, error_m: float) -> None:
+        """The healthy tracking (no alarm raised): mean square, first-order average."""
+        acc = self.cfg.accommodation
+        e2 = error_m * error_m
+        if self._baseline_ms is None:
+            self._baseline_ms = e2
+        else:
+            self._baseline_ms += (e2 - self._baseline_ms) * (self.cfg.runtime.period_s
+                                                             / acc.check_baseline_tau_s)
+
+    def _check(self, t_s: float, error_m: float) -> None:
+        """Does the hypothesis explain the data? After the hand-over and ``check_settle_s``,
+        the tracking over ``check_window_s`` is compared with the healthy tracking before
+        the detection; worse than ``check_ratio`` times it (and above ``check_floor_m``):
+        withdrawn, reported unexplained, held. (The residual side of the check is the
+        monitor's watch: an alarm the compensated fault does not explain and no second
+        fault accounts for ends as UNKNOWN, see :meth:`_second_fault`.)"""
+        if self._checked or self.started_s is None or self.safe_stop_position_m is not None:
+            return  # (held: no hypothesis is being used to control)
+        acc = self.cfg.accommodation
+        since = t_s - self.started_s - acc.ramp_s - acc.check_settle_s
+        if since < 0.0:
+            return
+        if since < acc.check_window_s:
+            self._check_sum += error_m * error_m
+            self._check_n += 1
+            return
+        self._checked = True
+        if self._check_n == 0:
+            return
+        rms = (self._check_sum / self._check_n) ** 0.5
+        base = (self._baseline_ms or 0.0) ** 0.5
+        limit = max(acc.check_ratio * base, acc.check_floor_m)
+        if rms > limit:
+            name = self.active.name if self.active is not None else "?"
+            self._unexplained(t_s, f"tracking {rms * 1e3:.3g} mm RMS with {name} compensated, "
+                              f"above {limit * 1e3:.3g} mm ({acc.check_ratio:g}x the "
+                              f"{base * 1e3:.3g} mm before the detection)")
+        else:
+            log.info("accommodation check at t=%.3f s: tracking %.3g mm RMS within %.3g mm",
+                     t_s, rms * 1e3, limit * 1e3)
+
+    def _unexplained(self, t_s: float, why: str) -> None:
+        """The hypothesis does not explain the data: its compensation withdrawn, the fault
+        reported UNKNOWN, the adaptation held and the axis held where it is."""
+        arc = self.arc
+        assert arc is not None
+        log.warning("accommodation withdrawn at t=%.3f s: %s", t_s, why)
+        if arc.compensation is not None:
+            arc.withdraw_compensation(self.cfg.accommodation.ramp_s)
+        self.correction = None
+        if self.monitor is not None:
+            self.monitor.unexplained(t_s)
+            self.monitor.reset_residuals()
+        self.active = None
+        self._hold_until_s = float("inf")
+        self.safe_stop(t_s, why)
+
+    def _second_fault(self, t_s: float, fault: FdiStatus, arc: ArcController) -> bool:
+        """While a fault is compensated the monitor keeps watching (service/fdi/decision.py):
+        a second fault's detection holds the adaptation; its isolation starts its
+        compensation where the first one leaves room (a sensor correction beside a
+        component compensation, or the reverse), else it is reported only; an alarm nothing
+        explains (UNKNOWN) withdraws the compensation (:meth:`_unexplained`). True: the
+        compensation is gone."""
+        iso = fault.isolated
+        if iso is self.active or self.second is not None:
+            return False
+        if iso is _NONE:
+            if fault.alarm:  # a second detection, not isolated yet: nothing is learnt
+                arc.hold_adaptation(True)
+            return False
+        self.second = iso
+        if iso is _UNISOLATED:
+            self._unexplained(t_s, "an alarm the compensated fault does not explain")
+            return True
+        started = False
+        if (iso is _P1_BIAS or iso is _P2_BIAS) and self.correction is None:
+            started = self._pressure_bias(t_s, fault)
+        elif iso is _DRIFT and self.correction is None:
+            started = self._position_drift(t_s)
+        elif iso is _LEAK and arc.compensation is None:
+            started = self._leakage(t_s, fault, arc)
+        elif (iso is _AIR or iso is _WATER) and arc.compensation is None:
+            started = self._contamination(t_s, fault, arc)
+        first = self.active.name if self.active is not None else "?"
+        if started:
+            log.warning("second fault %s at t=%.3f s: compensated alongside %s", iso.name, t_s,
+                        first)
+        else:
+            # two compensations of one kind are beyond the single-fault design; the first
+            # stays in force and the robust control carries the second (reported)
+            log.warning("second fault %s at t=%.3f s beside %s: reported, not compensated",
+                        iso.name, t_s, first)
+        return False
 
     def _start(self, t_s: float, fault: FdiStatus, arc: ArcController) -> None:
         iso = fault.isolated
@@ -148,6 +269,7 @@ class Accommodation:
         self.correction = SensorCorrection(fault.isolated, fault.size, 0.0, t_s)
         if self.monitor is not None:  # the detectors see the corrected reading too
             self.monitor.reset_residuals()
+            self.monitor.watch_second(t_s)
         self._hold_until_s = t_s + self.cfg.accommodation.ramp_s
         return True
 
@@ -166,6 +288,7 @@ class Accommodation:
         offset += rate * max(0.0, lag - fd.drift_window_s)
         self.correction = SensorCorrection(_DRIFT, offset, rate, t_s)
         self.monitor.restart_drift_windows()
+        self.monitor.watch_second(t_s)
         self._hold_until_s = t_s + self.cfg.accommodation.ramp_s
         return True
 

@@ -76,6 +76,13 @@ class ArcController:
         self.u_r = 0.0
         self.u_n = 0.0
         self.frozen = False  # adaptation held (fault detected, not yet isolated)
+        self.detuned = False  # gains reduced and adaptation held after an oscillation
+
+    def detune(self, factor: float) -> None:
+        """After an oscillation of the loop: k1, k2s and k3s multiplied by ``factor`` and the
+        adaptation held for good (docs/controller.md, "Oscillation at run time")."""
+        self._consts[12:15] *= factor
+        self.detuned = True
 
     def set_supply_pressure(self, supply_pa: float) -> None:
         """The supply pressure of the flow functions from now on (service/supply.py)."""
@@ -264,7 +271,7 @@ class ArcController:
             self._consts, self.theta_hat, ref.position_m, ref.velocity_m_per_s,
             ref.acceleration_m_per_s2, ref.jerk_m_per_s3, x1, x2, p1_pa, p2_pa,
             comp.blend * comp.theta_f if comp is not None and leak else 0.0, leak,
-            c.adapt and adapt and not self.frozen
+            c.adapt and adapt and not self.frozen and not self.detuned
             and abs(ref.velocity_m_per_s) >= c.adapt_min_speed_m_per_s,
             self.period_s * periods, self.gamma, lower, upper,
             theta_new)

@@ -187,6 +187,30 @@ class AccommodationConfig:
     identified_band: float = bounded(0.25, ge=0.0, lt=1.0)
     identified_tau_s: float = bounded(1.0, gt=0.0)
     position_drift: bool = False
+    #: the most a position correction may move the axis without an absolute reference
+    max_position_correction_m: float = bounded(0.005, gt=0.0)
+    #: the accommodation check (docs/accommodation.md, "The check"): tracking over
+    #: ``check_window_s`` after ``check_settle_s`` must stay within ``check_ratio`` of the
+    #: healthy tracking before the detection (its mean square averaged over
+    #: ``check_baseline_tau_s``), or below ``check_floor_m``
+    check_settle_s: float = bounded(1.0, ge=0.0)
+    check_window_s: float = bounded(5.0, gt=0.0)
+    check_ratio: float = bounded(2.0, gt=1.0)
+    check_floor_m: float = bounded(1e-4, ge=0.0)
+    check_baseline_tau_s: float = bounded(5.0, gt=0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class OscillationConfig:
+    """Run-time oscillation detection and reaction (docs/controller.md, "Oscillation at
+    run time")."""
+
+    enabled: bool = True
+    cutoff_hz: float = bounded(10.0, gt=0.0)
+    tau_s: float = bounded(0.25, gt=0.0)
+    threshold: float = bounded(0.2, gt=0.0, le=1.0)
+    #: the gains k1, k2s, k3s are multiplied by this after a detection
+    gain_factor: float = bounded(0.5, gt=0.0, le=1.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -214,6 +238,7 @@ class ServiceConfig:
     accommodation: AccommodationConfig = field(default_factory=AccommodationConfig)
     bus: BusConfig = field(default_factory=BusConfig)
     realism: RealismConfig = field(default_factory=RealismConfig)
+    oscillation: OscillationConfig = field(default_factory=OscillationConfig)
 
     def __post_init__(self) -> None:
         # the reconstructions and their bounds are stepped by forward Euler over one period

@@ -23,6 +23,7 @@ class EventKind(StrEnum):
     ACCOMMODATION_ON = "accommodation_on"
     ACCOMMODATION_OFF = "accommodation_off"
     SAFE_STOP = "safe_stop"
+    OSCILLATION = "oscillation"
     COMM_FAULT = "comm_fault"
     SERVICE_STATE = "service_state"
 
@@ -30,7 +31,7 @@ class EventKind(StrEnum):
 #: the fault decisions (replay compares these; the others are communication state)
 DECISIONS = frozenset({EventKind.DETECTION, EventKind.ISOLATION, EventKind.CLEARED,
                        EventKind.ACCOMMODATION_ON, EventKind.ACCOMMODATION_OFF,
-                       EventKind.SAFE_STOP})
+                       EventKind.SAFE_STOP, EventKind.OSCILLATION})
 
 
 class ServiceEvent(NamedTuple):

@@ -15,10 +15,11 @@ from service.accommodation import Accommodation
 from service.arc import ArcController
 from service.config import ServiceConfig
 from service.device import Measurement
-from service.events import FaultEvents, ServiceEvent
+from service.events import EventKind, FaultEvents, ServiceEvent
 from service.fdi.decision import FdiStatus
 from service.fdi.monitor import FaultMonitor
 from service.model import ScaledModel
+from service.oscillation import OscillationWatch
 from service.pid import PidController
 from service.supply import SupplyInForce, SupplySet
 from service.trajectory import Trajectory, TrajectoryPoint
@@ -66,6 +67,11 @@ class Pipeline:
         self.last_measurement: Measurement | None = None
         self.last_reference: TrajectoryPoint | None = None
         self._events = FaultEvents()
+        self.oscillation = OscillationWatch(cfg.oscillation, period)
+        self._oscillation_event: ServiceEvent | None = None
+        nominal = self.theta_hat.copy()
+        self._theta_snapshots = (nominal, nominal)  # (older, newer) ARC estimates
+        self._snapshot_due_s = 1.0
         self.supply = SupplySet.of(cfg)
         self._supply_read_s: float | None = None  # service time of the last supply reading
         self._implausible_supply = False
@@ -159,7 +165,7 @@ class Pipeline:
             self.monitor.step(t_s, m.position_m, m.p1_pa, m.p2_pa, v, self._last_command,
                               periods)
             fault = self.monitor.status(self.cfg.fdi.variant)
-            self.accommodation.step(t_s, fault)
+            self.accommodation.step(t_s, fault, m.position_m - ref.position_m)
         if self.arc is not None:
             x1, x2, p1, p2, ref_c = m.position_m, v, m.p1_pa, m.p2_pa, ref
             if self.cfg.arc.predict_delay:
@@ -174,15 +180,43 @@ class Pipeline:
                 x1, x2, p1, p2 = self.model.predict(self.arc.theta_hat, x1, x2, p1, p2,
                                                     self._last_command, accel, t_, leak)
                 ref_c = self.trajectory.sample(t_s + t_)
-            out = self.arc.step(ref_c, x1, x2, p1, p2, periods, adapt=node_active)
-            self._last_command = out.command
-            return StepResult(out.command, ref.position_m, v, out.z1, out.z2, out.z3, out.saturated,
+            centred = self.accommodation.valve_centred
+            out = self.arc.step(ref_c, x1, x2, p1, p2, periods, adapt=node_active and not centred)
+            command = 0.0 if centred else out.command
+            self._last_command = command
+            if self.cfg.oscillation.enabled:
+                if self.oscillation.update(t_s, command, periods):
+                    self._on_oscillation(t_s)
+                elif t_s >= self._snapshot_due_s and self.oscillation.detected_s is None:
+                    # the estimates one and two seconds back, kept for the reaction above
+                    self._theta_snapshots = (self._theta_snapshots[1], self.arc.estimates())
+                    self._snapshot_due_s = t_s + 1.0
+            return StepResult(command, ref.position_m, v, out.z1, out.z2, out.z3, out.saturated,
                               fault, *self._decisions(fault))
         assert self.pid is not None
         u, sat = self.pid.command(ref.position_m - m.position_m, ref.velocity_m_per_s, periods)
         self._last_command = u
         return StepResult(u, ref.position_m, v, m.position_m - ref.position_m, 0.0, 0.0, sat, fault,
                           *self._decisions(fault))
+
+    def _on_oscillation(self, t_s: float) -> None:
+        """A sustained oscillation of the loop (service/oscillation.py): the gains reduced
+        and the adaptation held, the detectors told that what they saw lately was the loop,
+        not the plant (docs/controller.md, "Oscillation at run time")."""
+        assert self.arc is not None
+        factor = self.cfg.oscillation.gain_factor
+        log.warning("oscillation of the loop at t=%.3f s (command above %g Hz: %.3g RMS): "
+                    "gains x%g, adaptation held", t_s, self.cfg.oscillation.cutoff_hz,
+                    self.oscillation.rms, factor)
+        self.arc.detune(factor)
+        # what the adaptation learnt while the oscillation built up is the oscillation: the
+        # estimates go back to the snapshot at least a second old (nominal before)
+        self.arc.restore_estimates(self._theta_snapshots[0].copy())
+        if self.monitor is not None and self.accommodation.active is None:
+            self.monitor.after_oscillation(t_s)
+        self._oscillation_event = ServiceEvent(EventKind.OSCILLATION,
+                                               f"gains x{factor:g}, adaptation held",
+                                               self.oscillation.rms)
 
     def _decisions(self, fault: FdiStatus | None) -> tuple[AccommodationState,
                                                            tuple[ServiceEvent, ...]]:
@@ -191,4 +225,8 @@ class Pipeline:
             state = _SAFE_STOP
         else:
             state = _OFF if self.accommodating is None else _ACTIVE
-        return state, self._events.update(fault, self.accommodating, self.safe_stop_position_m)
+        events = self._events.update(fault, self.accommodating, self.safe_stop_position_m)
+        if self._oscillation_event is not None:
+            events = (self._oscillation_event, *events)
+            self._oscillation_event = None
+        return state, events

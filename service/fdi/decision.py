@@ -1,5 +1,6 @@
-"""The single-fault decision of one threshold variant: first detection, then isolation,
-latched (docs/fdi.md, section I)."""
+"""The fault decision of one threshold variant: first detection, then isolation; once a
+fault is isolated and the service has it in its model, a watch for a fault of another
+class (docs/fdi.md, section I, "After the first fault")."""
 
 import math
 from dataclasses import dataclass
@@ -53,8 +54,22 @@ class FdiStatus:
     isolation_time_s: float | None = None
 
 
+_UNKNOWN_FAULT = IsolatedFault.UNKNOWN
+_NO_FAULT = IsolatedFault.NONE
+
+
+def _family(fault: IsolatedFault) -> DetectedClass:
+    """The class a fault counts in for "another class": the leakages are one family (the
+    batch LS may name a second path of the same leak while its hypothesis settles)."""
+    c = CLASS_OF[fault]
+    return DetectedClass.LEAKAGE if c is DetectedClass.EXTERNAL_LEAKAGE else c
+
+
 class Decision:
-    """Single-fault decision of one variant: first detection, then isolation, latched."""
+    """The decision of one variant: first detection, then isolation. The first isolation
+    is kept (a later one of the same fault refreshes its size); after :meth:`watch` a
+    detection or isolation of another class is a second fault, reported from then on
+    (:attr:`status`), the first kept in :attr:`earlier`."""
 
     def __init__(self, timeout_s: float, quiet_until_s: float = -math.inf) -> None:
         self.timeout_s = timeout_s
@@ -64,13 +79,51 @@ class Decision:
         self.detected_by: Detector | None = None
         #: per detector, the time of its first alarm (outside quiet periods)
         self.first_alarm_s: dict[Detector, float] = {}
+        #: the faults reported before the current one (a second fault's predecessor)
+        self.earlier: list[FdiStatus] = []
+        self._watch_from_s: float | None = None  # watching for a second fault from then
+        self._masked: set[DetectedClass] = set()
 
-    def detect(self, t_s: float, by: Detector) -> None:
-        if t_s < self.quiet_until_s:
+    @property
+    def watching(self) -> bool:
+        return self._watch_from_s is not None
+
+    def watch(self, t_s: float, settle_s: float) -> None:
+        """The isolated fault is in the model now (compensated, corrected, or held in the
+        reconstructions): from ``t_s + settle_s`` an alarm it does not explain is a second
+        fault. Faults of its class are not (they are the same fault seen again)."""
+        iso = self.status.isolated
+        if iso in (_NO_FAULT, _UNKNOWN_FAULT) or self._watch_from_s is not None:
+            return
+        self._masked.add(_family(iso))
+        self._watch_from_s = t_s + settle_s
+
+    def masks(self, fault: IsolatedFault) -> bool:
+        """A fault of a class already reported (not a second one)."""
+        if fault is _UNKNOWN_FAULT:  # a leakage whose path is not settled yet
+            return DetectedClass.LEAKAGE in self._masked
+        return _family(fault) in self._masked
+
+    def _second(self, t_s: float) -> bool:
+        """A new alarm at ``t_s`` opens a second fault's decision (watching, settled, and
+        the current one isolated)."""
+        w = self._watch_from_s
+        if w is None or t_s < w:
+            return False
+        iso = self.status.isolated
+        if iso in (_NO_FAULT, _UNKNOWN_FAULT):
+            return False
+        self.earlier.append(self.status)
+        self._watch_from_s = None  # one second fault; a third is not watched for
+        return True
+
+    def detect(self, t_s: float, by: Detector, fault: IsolatedFault | None = None) -> None:
+        """An alarm of ``by`` (pointing to ``fault`` when it names one)."""
+        if t_s < self.quiet_until_s or (fault is not None and self.masks(fault)):
             return
         if by not in self.first_alarm_s:
             self.first_alarm_s[by] = t_s
-        if self.status.detection_time_s is None:
+        if self.status.detection_time_s is None or self._second(t_s):
             self.detected_by = by
             self.status = FdiStatus(True, DetectedClass.UNKNOWN, IsolatedFault.NONE, 0.0, t_s, None)
 
@@ -82,9 +135,25 @@ class Decision:
             if s.isolated is fault:
                 self.status = FdiStatus(True, s.detected_class, fault, size, s.detection_time_s,
                                         s.isolation_time_s)
+                return
+            if self.masks(fault) or not self._second(t_s):
+                return
+            self.status = FdiStatus(True, CLASS_OF[fault], fault, size, t_s, t_s)
             return
+        if self.earlier and self.masks(fault):
+            return  # a second fault's decision is not the first seen again
         det = s.detection_time_s if s.detection_time_s is not None else t_s
         self.status = FdiStatus(True, CLASS_OF[fault], fault, size, det, t_s)
+
+    def unexplained(self, t_s: float) -> None:
+        """The fault hypothesis in force does not explain the data (the accommodation
+        check): reported as an unknown fault from now on."""
+        s = self.status
+        det = s.detection_time_s if s.detection_time_s is not None else t_s
+        if s.isolated is not IsolatedFault.UNKNOWN:
+            self.earlier.append(s)
+        self.status = FdiStatus(True, DetectedClass.UNKNOWN, IsolatedFault.UNKNOWN, 0.0, det, t_s)
+        self._watch_from_s = None
 
     def tick(self, t_s: float) -> None:
         s = self.status

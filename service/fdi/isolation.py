@@ -12,7 +12,7 @@ from service.config import FdiConfig, ModelConfig
 from service.fdi import arsr
 from service.fdi.bls import HYPOTHESES
 from service.fdi.decision import Decision, Detector
-from service.fdi.identification import Identification
+from service.fdi.identification import Estimates, Identification
 from service.fdi.sensors import DriftCheck
 
 #: a leakage is significant but which one is not settled yet (detect, do not isolate)
@@ -40,6 +40,9 @@ class ComponentIsolation:
         self.model = model
         #: the supply pressure is measured (else its set widens the flow sets)
         self.supply_measured = True
+        #: an isolated leakage is held in the model: no chambers' parameter is a candidate
+        #: beside it (see candidate_of)
+        self.known_leak = False
         #: the candidate of the last window (NONE: every estimate inside its set)
         self.candidate = _NONE
         self._leak_active = False
@@ -73,9 +76,22 @@ class ComponentIsolation:
             ident.judge_leakage_from(t_s)
         if over:
             h = ident.stable_hypothesis()
-            if h is None or h not in over:
-                return LEAK_PENDING, 0.0
-            return LEAK_FAULT[h], e.leak[h]
+            leak = (LEAK_PENDING, 0.0) if h is None or h not in over else (LEAK_FAULT[h],
+                                                                           e.leak[h])
+            # (with a leakage in the chambers the fits of their bulk modulus and flow gain
+            # are confounded with it: a leakage of 5e-12 alone moves the bulk modulus
+            # estimate to 74 MPa, far below its set. A known leakage therefore stays the
+            # candidate, its size refreshed; a second fault of the fluid or the valve is
+            # not isolated beside it, docs/fdi.md, "After the first fault")
+            return leak
+        if self.known_leak:  # (and while a known leakage goes away: its fits settle first)
+            return _NONE, 0.0
+        return self._parameter_candidate(e)
+
+    def _parameter_candidate(self, e: Estimates) -> tuple[IsolatedFault, float]:
+        """(fault, size) of a chambers' parameter (bulk modulus, flow gain) leaving its set
+        with confidence; (NONE, 0) if none does."""
+        k, marg, m = self.cfg.k_sigma, self.cfg.relative_margin, self.model
         b = m.bulk_modulus_pa
         wide = k * e.bulk_modulus_sd + e.bulk_modulus_bias
         if e.bulk_modulus_pa + wide < b.min * (1.0 - marg):
@@ -109,8 +125,10 @@ class ComponentIsolation:
         if count < persistence:
             return
         decisions = list(decisions)
+        settled = fault not in PARAMETER_FAULTS or clean >= persistence
         for d in decisions:
-            d.detect(t_s, _COMPONENT)
+            if settled or not d.watching:  # a second fault: on settled fits only
+                d.detect(t_s, _COMPONENT, fault)
         if fault is LEAK_PENDING:
             return
         if fault in PARAMETER_FAULTS and clean < persistence:
@@ -196,7 +214,7 @@ class PressureStepCheck:
             for channel, fault, mine, others in ((0, IsolatedFault.P1_SENSOR_BIAS, j1, j2),
                                                  (1, IsolatedFault.P2_SENSOR_BIAS, j2, j1)):
                 if abs(mine) > c.jump_threshold_pa and abs(others) < c.jump_other_ratio * abs(mine):
-                    decision.detect(t_s, _JUMP)
+                    decision.detect(t_s, _JUMP, fault)
                     self._pending[i] = _PendingStep(channel, fault, mine, t_s)
                     break
         self.any_pending = any(p is not None for p in self._pending)
@@ -244,5 +262,5 @@ class DriftIsolation:
                 if d.status.isolated is _DRIFT:
                     continue  # keep the size identified at isolation (the reading may be
                     # corrected since: what is left is not the drift)
-                d.detect(t_s, _DRIFT_DETECTOR)
+                d.detect(t_s, _DRIFT_DETECTOR, _DRIFT)
                 d.isolate(t_s, _DRIFT, mean)

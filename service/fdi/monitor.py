@@ -21,12 +21,15 @@ import math
 
 import numpy as np
 
+from dbc.messages import IsolatedFault
 from service.config import FdiConfig, ModelConfig
 from service.fdi import arsr, kernels, regressors
 from service.fdi.bls import HYPOTHESES, WindowedLeastSquares, WindowResult
 from service.fdi.decision import Decision, Detector, FdiStatus
 from service.fdi.identification import Estimates, Identification
 from service.fdi.isolation import (
+    LEAK_FAULT,
+    PARAMETER_FAULTS,
     STUCK,
     ComponentIsolation,
     DriftIsolation,
@@ -39,6 +42,9 @@ from service.supply import SupplyInForce
 log = logging.getLogger(__name__)
 
 _RESIDUAL, _STUCK = Detector.RESIDUAL, Detector.STUCK
+LEAK_FAULTS = frozenset(LEAK_FAULT.values())
+#: faults the reconstructions hold once isolated (their estimates leave the healthy sets)
+MODEL_FAULTS = LEAK_FAULTS | PARAMETER_FAULTS
 
 
 def _samples(duration_s: float, period_s: float) -> int:
@@ -106,6 +112,8 @@ class FaultMonitor:
         self.drift = DriftIsolation(fdi, (self._drift_check(), self._drift_check()))
         self._residuals(fdi, model, period_s)
         self.supply_measured = False
+        #: the isolated fault held in the model (None: the healthy model)
+        self.known: IsolatedFault | None = None
         self.window: WindowResult | None = None
         self.samples = 0
         self._quiet_after_gap = False
@@ -191,13 +199,21 @@ class FaultMonitor:
             b, q = m.bulk_modulus_pa, m.flow_gain_m3_per_s_sqrt_pa
             beta = min(max(e.bulk_modulus_pa, b.min), b.max)
             kq = self.kq_n * min(max(e.flow_gain_factor, q.min / q.nominal), q.max / q.nominal)
+            known = self.known
+            if known in (IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER):
+                beta = max(e.bulk_modulus_pa, 0.05 * b.min)  # the isolated fault's estimate
+            elif known is IsolatedFault.VALVE_GAIN_LOSS:
+                kq = self.kq_n * min(max(e.flow_gain_factor, 0.05), q.max / q.nominal)
+            leak_max = math.inf if known in LEAK_FAULTS else 1.0
             ctm = cem1 = cem2 = 0.0
             if e.best_leak == "I":
-                ctm = min(max(e.leak["I"], 0.0), m.internal_leakage_m3_per_s_pa.max)
+                ctm = min(max(e.leak["I"], 0.0), leak_max * m.internal_leakage_m3_per_s_pa.max)
             elif e.best_leak == "E1":
-                cem1 = min(max(e.leak["E1"], 0.0), m.external_leakage_1_m3_per_s_pa.max)
+                cem1 = min(max(e.leak["E1"], 0.0),
+                           leak_max * m.external_leakage_1_m3_per_s_pa.max)
             elif e.best_leak == "E2":
-                cem2 = min(max(e.leak["E2"], 0.0), m.external_leakage_2_m3_per_s_pa.max)
+                cem2 = min(max(e.leak["E2"], 0.0),
+                           leak_max * m.external_leakage_2_m3_per_s_pa.max)
         else:
             beta, kq = self.beta_n, self.kq_n
             ctm, cem1, cem2 = m.internal_leakage_m3_per_s_pa.nominal, 0.0, 0.0
@@ -265,13 +281,39 @@ class FaultMonitor:
             self.steps.check(t_s, self.pstate, list(decisions.values()))
         if stuck >= 0:
             for d in decisions.values():
-                d.detect(t_s, _STUCK)
+                d.detect(t_s, _STUCK, STUCK[stuck])
                 d.isolate(t_s, STUCK[stuck], (x, p1, p2)[stuck])
         if drift_on:
             self.drift.decide(t_s, None if math.isnan(n1) else n1, None if math.isnan(n2) else n2,
                               self.components.candidate, self.alarmed, decisions.values())
         for d in decisions.values():
             d.tick(t_s)
+        if self.known is None:
+            self._watch(t_s)
+
+    def _watch(self, t_s: float) -> None:
+        """Once the reported decision has isolated a fault, that fault goes into the model
+        the residuals compare with (its estimate no longer projected into the healthy set)
+        and the decision watches for a fault of another class (docs/fdi.md, "After the
+        first fault"), from ``restart_quiet_s`` on: the loop and the reconstructions settle
+        on the new model first."""
+        d = self.decision[self.cfg.variant]
+        iso = d.status.isolated
+        if iso not in MODEL_FAULTS:
+            return  # a sensor fault is in the model once corrected (the accommodation says)
+        self.watch_second(t_s)
+
+    def watch_second(self, t_s: float) -> None:
+        """The reported decision's isolated fault is in the model now (its estimate in the
+        reconstructions, or its reading corrected): watch for a fault of another class."""
+        d = self.decision[self.cfg.variant]
+        iso = d.status.isolated
+        if iso is IsolatedFault.NONE or iso is IsolatedFault.UNKNOWN or self.known is not None:
+            return
+        self.known = iso
+        d.watch(t_s, self.cfg.restart_quiet_s)
+        self.components.known_leak = iso in LEAK_FAULTS
+        self._coef[:] = [self._variant_coefficients(v) for v in self.variants]
 
     def channels(self, variant: str) -> tuple[float, float, bool, float, float, bool,
                                                 float, float, bool]:
@@ -328,6 +370,9 @@ class FaultMonitor:
         for ``restart_quiet_s`` while the loop settles, and fresh reconstructions."""
         quiet = t_s + self.cfg.restart_quiet_s
         self.decision = {v: Decision(self.cfg.isolation_timeout_s, quiet) for v in self.variants}
+        self.known = None
+        self.components.known_leak = False
+        self._coef[:] = [self._variant_coefficients(v) for v in self.variants]
         self.restart_drift_windows()
         # the slow averages (and the drift baselines built on them) were held while the
         # fault was suspected: they are kept
@@ -353,6 +398,26 @@ class FaultMonitor:
         """Restart the state reconstructions (after a sensor reading was corrected)."""
         self.pstate[:] = arsr.fresh(*self.pstate.shape[:-1])
         self.vstate[:] = arsr.fresh(*self.vstate.shape[:-1])
+
+    def after_oscillation(self, t_s: float) -> None:
+        """The loop oscillated (service/oscillation.py): what the detectors saw while it
+        built up is not a plant fault. A detection not yet acted on is withdrawn, and no
+        new one is raised for ``restart_quiet_s`` while the detuned loop settles; the
+        reconstructions restart. (An isolation already compensated is the accommodation's
+        to judge.)"""
+        quiet = t_s + self.cfg.restart_quiet_s
+        self.decision = {v: Decision(self.cfg.isolation_timeout_s, quiet) for v in self.variants}
+        self.known = None
+        self.components.known_leak = False
+        self.components.restart()
+        self.steps.last = None
+        self.reset_residuals()
+        self.restart_drift_windows()
+
+    def unexplained(self, t_s: float) -> None:
+        """The accommodation check found that the fault hypothesis does not explain the
+        data: the reported decision says UNKNOWN from now on."""
+        self.decision[self.cfg.variant].unexplained(t_s)
 
     def status(self, variant: str = "adaptive") -> FdiStatus:
         return self.decision[variant].status

@@ -1,0 +1,120 @@
+"""What the service does beyond the first fault (docs/accommodation.md, docs/controller.md):
+a second fault of another class is reported, a limit cycle of the loop is detected and
+ended without a fault alarm, a position correction never moves the axis further than its
+cap, and a hypothesis that does not explain the data is withdrawn."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from dbc.messages import IsolatedFault
+from ehfdi.campaign.run import OSCILLATION_RMS, oscillation_rms
+from ehfdi.harness import ClosedLoopRun, run_closed_loop
+from ehfdi.scenario import ScenarioFault, load_scenario
+from service.config import ServiceConfig
+from service.events import EventKind
+from service.fdi.decision import FdiStatus
+from service.pipeline import Pipeline
+from sim_node.params import PlantOverrides
+
+
+def _kinds(run: ClosedLoopRun) -> list[tuple[str, str]]:
+    return [(str(e.kind), e.detail) for _, e in run.events]
+
+
+def _two_faults(cfg: ServiceConfig, first: str, second: str) -> ClosedLoopRun:
+    sc = dataclasses.replace(load_scenario("healthy"), duration_s=18.0,
+                             faults=(ScenarioFault(id=first, onset_s=5.0),
+                                     ScenarioFault(id=second, onset_s=12.0)))
+    return run_closed_loop(sc, cfg)
+
+
+# Measured (seed 1): L1 then S1, second isolated 21 ms after its onset, tracking from 12 s
+# 0.066 mm; C1 then L1, isolated 0.8 s after, 0.11 mm (the leakage reported, not
+# compensated beside the contamination's compensation). Bounds 2x.
+@pytest.mark.slow
+@pytest.mark.parametrize(("first", "second", "expected", "rms_bound_m"), [
+    ("L1", "S1", IsolatedFault.P1_SENSOR_BIAS, 1.3e-4),
+    ("C1", "L1", IsolatedFault.INTERNAL_LEAKAGE, 2.2e-4),
+])
+def test_a_second_fault_of_another_class_is_reported(cfg: ServiceConfig, first: str, second: str,
+                                                     expected: IsolatedFault,
+                                                     rms_bound_m: float) -> None:
+    run = _two_faults(cfg, first, second)
+    isolations = [(t, e.detail) for t, e in run.events if e.kind is EventKind.ISOLATION]
+    assert len(isolations) == 2, run.events
+    t2, name = isolations[1]
+    assert name == expected.name and 12.0 <= t2 < 13.5
+    assert ("safe_stop", "trajectory stopped, holding") not in _kinds(run)
+    assert run.rms(12.0) < rms_bound_m
+
+
+# The forced limit cycle: gains twice the shipped ones (k1 120, k2s 60) at the slow-spool,
+# low-damping, lagging-sensor corner of the realism set (400 rad/s, 0.5, 1 ms). Without the
+# watch the command oscillates at 0.67-0.69 RMS above 10 Hz in every 2 s window; with it,
+# detected at 0.22 s, 0.058 after, no fault alarm.
+@pytest.mark.slow
+@pytest.mark.parametrize("watch", [True, False])
+def test_a_limit_cycle_is_detected_and_ended_without_a_fault_alarm(cfg: ServiceConfig,
+                                                                    watch: bool) -> None:
+    hot = dataclasses.replace(
+        cfg, arc=dataclasses.replace(cfg.arc, k1_per_s=120.0, k2s=60.0),
+        oscillation=dataclasses.replace(cfg.oscillation, enabled=watch))
+    sc = dataclasses.replace(load_scenario("healthy"), duration_s=8.0, seed=5, plant=PlantOverrides(
+        valve_natural_frequency_rad_per_s=400.0, valve_damping_ratio=0.5,
+        pressure_sensor_lag_s=0.001))
+    run = run_closed_loop(sc, hot)
+    late = oscillation_rms(run.command[4000:])
+    if not watch:  # the case is a real limit cycle
+        assert late > OSCILLATION_RMS
+        return
+    kinds = [e.kind for _, e in run.events]
+    assert kinds.count(EventKind.OSCILLATION) == 1 and EventKind.DETECTION not in kinds
+    assert late < 0.5 * OSCILLATION_RMS and run.rms(4.0) < 1e-3
+
+
+@pytest.mark.slow
+def test_a_position_correction_stops_at_its_cap(cfg: ServiceConfig) -> None:
+    """S3 (2 mm/s) with a 2 mm cap: the offset built up by isolation is past it, so the
+    valve is centred at once; the correction never exceeds the cap and no command moves
+    the axis after (it then moves only as its leakage and load let it: 1.9 mm in 10 s)."""
+    cap = 0.002
+    c = dataclasses.replace(cfg, accommodation=dataclasses.replace(
+        cfg.accommodation, max_position_correction_m=cap))
+    sc = dataclasses.replace(load_scenario("healthy"), duration_s=12.0,
+                             faults=(ScenarioFault(id="S3", onset_s=5.0),))
+    run = run_closed_loop(sc, c)
+    stop = next(t for t, e in run.events if e.kind is EventKind.SAFE_STOP)
+    k = round(stop / 1e-3)
+    assert np.all(run.command[k + 2:] == 0.0)
+    assert run.pipeline is not None
+    corr = run.pipeline.accommodation.correction
+    assert corr is not None and abs(corr.size) <= cap
+
+
+def test_a_hypothesis_that_makes_tracking_worse_is_withdrawn(cfg: ServiceConfig) -> None:
+    """The accommodation check on a pipeline fed by hand: healthy tracking of 0.04 mm
+    before the detection, then a leakage compensation under which the tracking is 0.5 mm:
+    withdrawn at the end of the check window, reported UNKNOWN, the axis held."""
+    pipe = Pipeline(cfg)
+    acc, a = pipe.accommodation, cfg.accommodation
+    t, dt = 0.0, cfg.runtime.period_s
+    for k in range(5000):
+        acc.step(t, FdiStatus(), 4e-5 * math.sin(k * 0.003) * math.sqrt(2.0))
+        t += dt
+    leak = FdiStatus(True, isolated=IsolatedFault.INTERNAL_LEAKAGE, size=5e-12,
+                     detection_time_s=t, isolation_time_s=t)
+    assert pipe.monitor is not None
+    pipe.monitor.decision[cfg.fdi.variant].status = leak
+    acc.step(t, leak, 4e-5)
+    assert acc.active is IsolatedFault.INTERNAL_LEAKAGE
+    started = t
+    end = started + a.ramp_s + a.check_settle_s + a.check_window_s + 0.01
+    while t < end and acc.active is not None:
+        t += dt
+        acc.step(t, pipe.monitor.status(cfg.fdi.variant), 5e-4)
+    assert acc.active is None and acc.safe_stop_position_m is not None
+    assert t == pytest.approx(end - 0.01, abs=2 * dt)
+    assert pipe.monitor.status(cfg.fdi.variant).isolated is IsolatedFault.UNKNOWN
