@@ -20,6 +20,12 @@ sensitivity columns S and Q S (service/fdi/regressors.py), an offset |dPs| <= dP
 droop 0 <= D <= D_max: so each estimate of the flow equations is off by at most
 |(R^-1 Phi^T S)_i| dPs_max + |(R^-1 Phi^T Q S)_i| D_max, which every fit reports beside its
 standard deviation (:attr:`Fit.bias`; docs/fdi.md, "Supply pressure").
+
+Healthy leakages of the other paths. By the same linearity a leakage c_j of path j (in
+z_A as c_j phi_j) moves the one-path fit of hypothesis h by M_hj c_j, M_hj the h
+coefficient of the fit of phi_j itself: each leakage fit reports its M_hj
+(:attr:`Fit.cross`), from which the isolation bounds what healthy leakages of all three
+paths at once can make the fit read (docs/fdi.md, "Healthy leakages together").
 """
 
 import math
@@ -78,6 +84,9 @@ class Fit:
     sigma: tuple[float, ...]
     bias: tuple[float, ...]
     """Largest bias of each estimate from the supply pressure's error (module doc)."""
+    cross: tuple[float, ...]
+    """A leakage fit's coefficient per unit leakage of each other path (the other two
+    hypotheses in HYPOTHESES order; empty for the other fits; module doc)."""
     rss: float
     lambda_min: float
     updated: bool
@@ -100,6 +109,8 @@ _LEAK_COL = (C_IA, C_E1A, C_E2A)
 #: Output row of one fit: theta[0:4], sigma[4:8], rss, lambda_min, state (updated, held
 #: with a previous estimate, held without one), bias[11:15].
 _RSS, _LAM, _STATE, _BIAS, _ROW = 8, 9, 10, 11, 15
+#: a leakage fit's responses to the other two paths' leakages, in the bias row's free slots
+_CROSS = _BIAS + 2
 UPDATED, HELD, HELD_NONE = 1.0, 0.0, -1.0
 _FORCE_COLS = (C_MM, C_BM, C_CM, C_DM)
 _FORCE_IDX = (C_ZM, *_FORCE_COLS)   # the columns of the force window's Gram, in order
@@ -227,9 +238,20 @@ def _window(blocks: np.ndarray, newest: int, nw: int, n: int, nf: int, ref: np.n
         dj = ref[col]
         sens[0], sens[1] = g[qa, C_SA] / (di * n), g[col, C_SA] / (dj * n)
         sens[2], sens[3] = g[qa, C_DA] / (di * n), g[col, C_DA] / (dj * n)
-        ok = _closed2(g[qa, qa] / (di * di * n), g[qa, col] / (di * dj * n),
-                      g[col, col] / (dj * dj * n), g[qa, za] / (di * n), g[col, za] / (dj * n),
+        a, b, c = (g[qa, qa] / (di * di * n), g[qa, col] / (di * dj * n),
+                   g[col, col] / (dj * dj * n))
+        ok = _closed2(a, b, c, g[qa, za] / (di * n), g[col, za] / (dj * n),
                       g[za, za], n, di, dj, pe_leak, infl, sens, out[h])
+        if ok:
+            # the fit's response to the other two paths' leakages (module doc): a leakage
+            # c_j phi_j in z_A moves this fit's coefficient by M_hj c_j
+            det = a * c - b * b
+            slot = _CROSS
+            for j in range(3):
+                if j != h:
+                    colj = _LEAK_COL[j]
+                    out[h, slot] = (a * g[col, colj] / (dj * n) - b * g[qa, colj] / (di * n)) / det / dj
+                    slot += 1
         _settle(h, ok, held, out, 0.0)
     best = 0
     for h in range(1, 3):
@@ -332,5 +354,6 @@ class WindowedLeastSquares:
             reason = "updated"
         else:
             reason = f"held: low excitation (lambda_min {lam:.3g} < {self._pe[i]:.3g})"
-        return Fit(tuple(o[0:p]), tuple(o[4:4 + p]), tuple(o[_BIAS:_BIAS + p]), o[_RSS], lam,
-                   o[_STATE] == UPDATED, reason)
+        cross = tuple(o[_CROSS:_CROSS + 2]) if i < len(HYPOTHESES) else ()
+        return Fit(tuple(o[0:p]), tuple(o[4:4 + p]), tuple(o[_BIAS:_BIAS + p]), cross,
+                   o[_RSS], lam, o[_STATE] == UPDATED, reason)

@@ -23,6 +23,8 @@ class Estimates:
     leak_sd: dict[str, float] = field(default_factory=dict)
     #: worst-case biases from the supply pressure's error (service/fdi/bls.py)
     leak_bias: dict[str, float] = field(default_factory=dict)
+    #: per hypothesis, the fit's response to each other path's leakage (service/fdi/bls.py)
+    leak_cross: dict[str, dict[str, float]] = field(default_factory=dict)
     bulk_modulus_bias: float = 0.0
     flow_gain_bias: float = 0.0
     best_leak: str = "I"
@@ -46,6 +48,9 @@ class Identification:
                              dict.fromkeys(HYPOTHESES, model.internal_leakage_m3_per_s_pa.nominal),
                              dict.fromkeys(HYPOTHESES, math.inf),
                              dict.fromkeys(HYPOTHESES, 0.0))
+        #: an isolated contamination is held in the model: the leakage fits are scaled by
+        #: the current bulk modulus estimate (the slow average is the healthy one)
+        self.beta_known = False
         #: the chambers' fit of the last window was accepted (not held from an earlier one)
         self.chambers_fresh = False
         #: slow averages of (theta_beta, theta_q, raw C_tm), held while a fault is suspected
@@ -92,7 +97,8 @@ class Identification:
         e = self.est
         # F1 identifies beta C: divide by the slowly averaged beta (a leakage biases the
         # window's own beta fit low; a contamination is isolated on beta itself)
-        beta_ref = self.slow[0] * self.beta_n if self.slow is not None else e.bulk_modulus_pa
+        beta_ref = (self.slow[0] * self.beta_n if self.slow is not None and not self.beta_known
+                    else e.bulk_modulus_pa)
         scale = LEAK_SCALE * self.beta_n / max(beta_ref, 1.0)
         pe = self.pe_min["leak"]
         for h in HYPOTHESES:
@@ -101,6 +107,8 @@ class Identification:
                 e.leak[h] = f.theta[1] * scale
                 e.leak_sd[h] = f.sigma[1] * scale
                 e.leak_bias[h] = f.bias[1] * scale
+                e.leak_cross[h] = dict(zip((o for o in HYPOTHESES if o != h), f.cross,
+                                           strict=True))
         fully_after = self._leak_since is None or w.t_s - self.cfg.window_s >= self._leak_since
         for h in HYPOTHESES:
             f = w.leak[h]

@@ -64,7 +64,8 @@ class ComponentIsolation:
         limits = {"I": m.internal_leakage_m3_per_s_pa.max, "E1": m.external_leakage_1_m3_per_s_pa.max,
                   "E2": m.external_leakage_2_m3_per_s_pa.max}
         over = [h for h in HYPOTHESES
-                if (e.leak[h] - k * e.leak_sd[h] - e.leak_bias[h]) * (1.0 - marg) > limits[h]]
+                if (e.leak[h] - k * e.leak_sd[h] - e.leak_bias[h]) * (1.0 - marg)
+                > self.healthy_fit_max(e, h, limits)]
         # abnormal only if at least two of the three one-path fits leave their healthy sets:
         # a healthy C_tm at its 5e-13 maximum projects onto the E1 fit at about 2.2e-13,
         # just above C_em1's 2e-13, and onto the others inside their sets (docs/fdi.md)
@@ -87,6 +88,14 @@ class ComponentIsolation:
         if self.known_leak:  # (and while a known leakage goes away: its fits settle first)
             return _NONE, 0.0
         return self._parameter_candidate(e)
+
+    @staticmethod
+    def healthy_fit_max(e: Estimates, h: str, limits: dict[str, float]) -> float:
+        """The largest value the one-path fit of ``h`` reads with every path's leakage
+        inside its healthy set at once: its own maximum plus the other paths' maxima
+        through the fit's responses to them (docs/fdi.md, "Healthy leakages together")."""
+        cross = e.leak_cross.get(h, {})
+        return limits[h] + sum(max(0.0, m) * limits[j] for j, m in cross.items())
 
     def _parameter_candidate(self, e: Estimates) -> tuple[IsolatedFault, float]:
         """(fault, size) of a chambers' parameter (bulk modulus, flow gain) leaving its set
@@ -125,18 +134,17 @@ class ComponentIsolation:
         if count < persistence:
             return
         decisions = list(decisions)
-        settled = fault not in PARAMETER_FAULTS or clean >= persistence
-        for d in decisions:
-            if settled or not d.watching:  # a second fault: on settled fits only
-                d.detect(t_s, _COMPONENT, fault)
-        if fault is LEAK_PENDING:
-            return
         if fault in PARAMETER_FAULTS and clean < persistence:
             # a window that straddles a change fits neither model: right after a leakage
             # step the chambers' fit gives any bulk modulus (down to 0.1 % of nominal) or
-            # flow gain. Such a fault is isolated only on fresh fits of windows lying wholly
-            # after the first abnormal one (docs/fdi.md, "Windows straddling a change");
-            # detected it is already
+            # flow gain. Such a fault is raised only on fresh fits of windows lying wholly
+            # after the first abnormal one (docs/fdi.md, "Windows straddling a change"):
+            # on the evidence that isolates it, since a detection never isolated ends in a
+            # safe stop
+            return
+        for d in decisions:
+            d.detect(t_s, _COMPONENT, fault)
+        if fault is LEAK_PENDING:
             return
         for d in decisions:
             if d.status.detection_time_s is not None:
@@ -233,12 +241,21 @@ class DriftIsolation:
         #: since when the deviations have agreed (a drift being confirmed)
         self.since_s: float | None = None
 
+    @property
+    def threshold(self) -> float:
+        """The drift threshold in force [m/s]: ``drift_threshold_m_per_s``, or ``k_sigma``
+        times the healthy scatter the checks learnt if that is larger (an axis whose flow
+        equations scatter more than the datasheet model's: docs/fdi.md, section S)."""
+        c = self.cfg
+        return max(c.drift_threshold_m_per_s,
+                   c.k_sigma * max(self.checks[0].spread, self.checks[1].spread))
+
     def decide(self, t_s: float, m1: float | None, m2: float | None, candidate: IsolatedFault,
                alarmed: bool, decisions: Iterable[Decision]) -> None:
         """One sample's deviations (None: not armed), the component candidate and whether
         some decision has an alarm raised."""
         quiet = candidate is _NONE and not alarmed
-        lim = self.cfg.drift_threshold_m_per_s
+        lim = self.threshold
         if m1 is not None and m2 is not None and max(abs(m1), abs(m2)) > 0.5 * lim:
             quiet = False  # a drift building up must not be learnt as baseline
         if m1 is None or m2 is None:

@@ -313,6 +313,8 @@ class FaultMonitor:
         self.known = iso
         d.watch(t_s, self.cfg.restart_quiet_s)
         self.components.known_leak = iso in LEAK_FAULTS
+        self.ident.beta_known = iso in (IsolatedFault.CONTAMINATION_AIR,
+                                        IsolatedFault.CONTAMINATION_WATER)
         self._coef[:] = [self._variant_coefficients(v) for v in self.variants]
 
     def channels(self, variant: str) -> tuple[float, float, bool, float, float, bool,
@@ -372,6 +374,7 @@ class FaultMonitor:
         self.decision = {v: Decision(self.cfg.isolation_timeout_s, quiet) for v in self.variants}
         self.known = None
         self.components.known_leak = False
+        self.ident.beta_known = False
         self._coef[:] = [self._variant_coefficients(v) for v in self.variants]
         self.restart_drift_windows()
         # the slow averages (and the drift baselines built on them) were held while the
@@ -409,6 +412,7 @@ class FaultMonitor:
         self.decision = {v: Decision(self.cfg.isolation_timeout_s, quiet) for v in self.variants}
         self.known = None
         self.components.known_leak = False
+        self.ident.beta_known = False
         self.components.restart()
         self.steps.last = None
         self.reset_residuals()

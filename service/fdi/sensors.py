@@ -41,7 +41,7 @@ def _stuck_step(last: np.ndarray, count: np.ndarray, x: float, p1: float, p2: fl
 
 
 # DriftCheck state fields
-_TOTAL, _RECENT, _COUNT, _POS, _BASE, _LEARNT, _MEAN = range(7)
+_TOTAL, _RECENT, _COUNT, _POS, _BASE, _LEARNT, _MEAN, _VAR = range(8)
 
 
 class DriftCheck:
@@ -62,7 +62,7 @@ class DriftCheck:
                  rate_window: int) -> None:
         self.window = window
         self.ring = np.zeros(window)
-        self.state = np.zeros(7)
+        self.state = np.zeros(8)
         self.state[_MEAN] = math.nan
         self.rate_window = min(rate_window, window)
         self.baseline_samples = baseline_samples
@@ -75,6 +75,12 @@ class DriftCheck:
     @property
     def learnt(self) -> int:
         return int(self.state[_LEARNT])
+
+    @property
+    def spread(self) -> float:
+        """The healthy scatter (RMS) of the window mean about the baseline [m/s], learnt
+        with it."""
+        return math.sqrt(max(float(self.state[_VAR]), 0.0))
 
     @property
     def mean(self) -> float | None:
@@ -144,7 +150,10 @@ def _drift_learn(s: np.ndarray, baseline_samples: int) -> None:
         return
     s[_LEARNT] += 1.0
     a = max(1.0 / s[_LEARNT], 1.0 / baseline_samples)
-    s[_BASE] += a * (s[_MEAN] - s[_BASE])
+    d = s[_MEAN] - s[_BASE]
+    if s[_LEARNT] > 1.0:  # the healthy scatter of the window mean about the baseline
+        s[_VAR] += a * (d * d - s[_VAR])
+    s[_BASE] += a * d
 
 
 @njit("UniTuple(f8, 2)(f8[::1], f8, f8, f8, f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], i8, i8)", cache=True)

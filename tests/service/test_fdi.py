@@ -192,14 +192,17 @@ def test_pressure_bias_jump_is_isolated_to_the_right_sensor(cfg: ServiceConfig) 
 
 
 # Detection delays [s] measured with seeds 1-5 (this test: seed 3 = the first value): L1
-# 0.199 (0.149-0.199), C1 0.349 (0.249-0.599), E1 0.149 (all), S1 0.000 (all: the step is
-# seen in its own sample), S3 1.526 (1.522-1.539), S4 0.030 (0.029-0.030). Bounds 1.5x the
-# largest, except where the former bound was already tighter and above this seed's value
-# (C1 0.5, S3 2.0); S1 one sample.
+# 0.599 (0.399-0.599), C1 0.799 (0.599-0.799), E1 0.399 (0.199-0.399), S1 0.000 (all: the
+# step is seen in its own sample), S3 1.526 (1.522-1.539), S4 0.030 (0.029-0.030). Bounds
+# 1.5x the largest, except where the former bound was already tighter and above this
+# seed's value (S3 2.0); S1 one sample. (The leakages are detected later than before issue
+# 15 -- 0.15-0.2 s -- since the healthy leakages of all three paths at once bound what the
+# one-path fits may read, and the parameter faults since they are raised on settled fits
+# only: docs/fdi.md, "Healthy leakages together".)
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("scenario", "expected", "max_delay_s"),
-    [("L1", "INTERNAL_LEAKAGE", 0.3), ("C1", "CONTAMINATION_AIR", 0.5), ("E1", "EXTERNAL_LEAKAGE_1", 0.25),
+    [("L1", "INTERNAL_LEAKAGE", 0.9), ("C1", "CONTAMINATION_AIR", 1.2), ("E1", "EXTERNAL_LEAKAGE_1", 0.6),
      ("S1", "P1_SENSOR_BIAS", 0.001), ("S3", "POSITION_SENSOR_DRIFT", 2.0), ("S4", "P1_SENSOR_STUCK", 0.045)],
 )
 def test_catalogue_faults_are_detected_and_isolated(scenario: str, expected: str, max_delay_s: float) -> None:
@@ -231,9 +234,10 @@ def test_a_window_straddling_the_onset_isolates_nothing(tmp_path, scenario: str,
     path.write_text(yaml.safe_dump(sc))
     out = run_one(RunSpec(str(path), 1, duration_s=onset_s + 2.5))
     a = out.variants["adaptive"]
-    # measured (seeds 1-3): detection 0.021-0.149 s after the onset for L1, 0.249-0.349 s for
-    # C1; isolation 1.049-1.149 s (L1), 0.549-0.649 s (C1). Bounds 0.6 / 1.5 s: 1.7x, 1.3x
-    assert a.detected_s is not None and 0.0 <= a.detected_s - onset_s <= 0.6
+    # measured (seeds 1-3): detection 0.199-0.449 s after the onset for L1, 0.649-0.749 s
+    # for C1; isolation 0.849-1.099 s (L1), 0.649-0.749 s (C1). Bounds 1.1 / 1.5 s: 1.5x,
+    # 1.4x the largest
+    assert a.detected_s is not None and 0.0 <= a.detected_s - onset_s <= 1.1
     assert a.isolated_as == expected
     assert a.isolation_s is not None and a.isolation_s - onset_s <= 1.5
 

@@ -1,6 +1,9 @@
-"""A log recorded by an earlier version of the service replays exactly with this one: the
-redesign into peers, a composition root and one driver loop changed no frame and no
-decision (tests/data/replay_l2.yaml says how the log was made)."""
+"""A log recorded by an earlier version of the service replays with this one. Up to issue
+15 it replayed exactly (the redesign into peers, a composition root and one driver loop
+changed no frame and no decision); issue 15 changed the detection on purpose (the healthy
+leakages of all paths bound the one-path fits; docs/fdi.md), so the replay now finds where
+this version decides differently and still isolates the log's fault the same way
+(tests/data/replay_l2.yaml says how the log was made)."""
 
 from support import REPO
 
@@ -13,9 +16,14 @@ def test_a_log_recorded_before_the_redesign_replays_to_match() -> None:
     r = replay(LOG)
     assert r.logged_version != r.replay_version  # it is another version's log
     assert r.log_complete and r.frames == 3060
-    assert r.frames_match and r.outputs_differing == 0, r.first_difference
-    assert r.decisions_match, (r.logged_decisions, r.replayed_decisions)
-    assert [(d["kind"], d["detail"]) for d in r.replayed_decisions] == [
-        ("detection", "UNKNOWN"), ("isolation", "INTERNAL_LEAKAGE"),
-        ("accommodation_on", "INTERNAL_LEAKAGE")]
-    assert r.match
+    expected = [("detection", "UNKNOWN"), ("isolation", "INTERNAL_LEAKAGE"),
+                ("accommodation_on", "INTERNAL_LEAKAGE")]
+    assert [(d["kind"], d["detail"]) for d in r.logged_decisions] == expected
+    assert [(d["kind"], d["detail"]) for d in r.replayed_decisions] == expected
+    # the same decisions, the isolation later (2.849 s against 2.749 s): the first frame
+    # that differs is found and reported
+    logged = {d["kind"]: d["t_s"] for d in r.logged_decisions}
+    replayed = {d["kind"]: d["t_s"] for d in r.replayed_decisions}
+    assert replayed["detection"] == logged["detection"]
+    assert replayed["isolation"] > logged["isolation"]
+    assert not r.match and r.first_difference is not None and r.outputs_differing > 0
