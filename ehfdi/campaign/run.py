@@ -84,7 +84,7 @@ def oscillation_rms(command: np.ndarray, period_s: float = 1e-3) -> float:
 Simulated = tuple[np.ndarray, np.ndarray, list[tuple[float, ServiceEvent]]]
 
 
-def _simulate(run: CampaignRun, cfg: ServiceConfig) -> Simulated:
+def simulate(run: CampaignRun, cfg: ServiceConfig) -> Simulated:
     """(true tracking error, applied command, events) of one run."""
     if run.bus is None:
         r = run_closed_loop(run.scenario, cfg)
@@ -148,7 +148,7 @@ def judge(run: CampaignRun, cfg: ServiceConfig, error_m: np.ndarray, command: np
         k0 = round(acc[0] / 1e-3)
         rms_acc = float(np.sqrt(np.mean(error_m[k0:] ** 2)))
         off = dataclasses.replace(cfg, accommodation=dataclasses.replace(cfg.accommodation, enabled=False))
-        e_off, _, _ = _simulate(run, off)
+        e_off, _, _ = simulate(run, off)
         rms_unacc = float(np.sqrt(np.mean(e_off[k0:] ** 2)))
         harm = rms_acc > HARM_RATIO * rms_unacc
     osc = oscillation_rms(command[round(2.0 / 1e-3):])
@@ -161,9 +161,13 @@ def judge(run: CampaignRun, cfg: ServiceConfig, error_m: np.ndarray, command: np
         rms_acc, rms_unacc, tuple((round(t, 4), str(e.kind), e.detail) for t, e in decisions))
 
 
-def run_one(seed: int, config_path: str | None = None) -> RunOutcome:
-    """The campaign run of ``seed`` (top level: a process pool calls it)."""
+def run_one(seed: int, config_path: str | None = None, supply_sensor: bool = True) -> RunOutcome:
+    """The campaign run of ``seed`` (top level: a process pool calls it); ``supply_sensor``
+    False: the node has no supply transducer."""
     cfg = load_service_config(config_path)
     run = draw_run(seed, cfg)
-    error_m, command, events = _simulate(run, cfg)
+    if not supply_sensor:
+        run = dataclasses.replace(run, scenario=dataclasses.replace(run.scenario,
+                                                                    supply_sensor=False))
+    error_m, command, events = simulate(run, cfg)
     return judge(run, cfg, error_m, command, events)

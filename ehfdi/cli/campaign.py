@@ -11,6 +11,7 @@ accommodation harm, detectability floor).
 
 import argparse
 import json
+import logging
 import os
 import sys
 import time
@@ -34,7 +35,19 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--config", help="service YAML (default config/service.yaml)")
     p.add_argument("--json", metavar="PATH", help="write every run and the summary as JSON")
     p.add_argument("--markdown", metavar="PATH", help="write the tables as Markdown")
+    p.add_argument("--no-supply-sensor", action="store_true",
+                   help="every run without a supply pressure transducer (no SUPPLY_DATA: the "
+                   "service bounds the supply by its set)")
+    p.add_argument("--verbose", action="store_true",
+                   help="show the service's warnings from every run (default: errors only)")
     p.set_defaults(func=run)
+
+
+def _quiet_worker(verbose: bool) -> None:
+    """Worker start: the service's per-run warnings (every detection, every safe stop) are
+    what the report summarises; shown only with --verbose."""
+    if not verbose:
+        logging.getLogger().setLevel(logging.ERROR)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -43,24 +56,36 @@ def run(args: argparse.Namespace) -> int:
     seeds = range(args.seed, args.seed + args.runs)
     t0 = time.perf_counter()
     outcomes: list[RunOutcome] = []
-    with ProcessPoolExecutor(args.jobs) as pool:
-        for k, o in enumerate(pool.map(partial(run_one, config_path=args.config), seeds,
-                                       chunksize=1), 1):
+    job = partial(run_one, config_path=args.config, supply_sensor=not args.no_supply_sensor)
+    pool = ProcessPoolExecutor(args.jobs, initializer=_quiet_worker, initargs=(args.verbose,))
+    interrupted = False
+    try:
+        for k, o in enumerate(pool.map(job, seeds, chunksize=1), 1):
             outcomes.append(o)
             print(f"\r[{k}/{args.runs}] seed {o.seed} {time.perf_counter() - t0:7.1f} s",
                   end="", file=sys.stderr, flush=True)
+    except KeyboardInterrupt:
+        interrupted = True
+        print(f"\ninterrupted: summarising the {len(outcomes)} runs that finished",
+              file=sys.stderr)
+    finally:
+        pool.shutdown(wait=not interrupted, cancel_futures=True)
     wall = time.perf_counter() - t0
     print(file=sys.stderr)
+    if not outcomes:
+        print("no run finished", file=sys.stderr)
+        return 130 if interrupted else 1
     summary = summarise(outcomes)
     table = markdown(summary)
     print(table, end="")
-    print(f"{args.runs} runs in {wall:.1f} s on {args.jobs} workers")
+    print(f"{len(outcomes)} runs in {wall:.1f} s on {args.jobs} workers")
     if args.json:
         doc = {"seeds": [args.seed, args.seed + args.runs - 1], "wall_s": wall, "jobs": args.jobs,
+               "supply_sensor": not args.no_supply_sensor, "interrupted": interrupted,
                "summary": summary, "runs": [asdict(o) for o in outcomes]}
         Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
         print(f"JSON written to {args.json}")
     if args.markdown:
         Path(args.markdown).write_text(table)
         print(f"Markdown written to {args.markdown}")
-    return 0
+    return 130 if interrupted else 0
