@@ -69,7 +69,7 @@ class Channel:
 @dataclass
 class LoopResult:
     t_s: np.ndarray
-    error_m: np.ndarray          # true position - reference
+    error_m: np.ndarray          # true position - reference (the held one after a safe stop)
     command: np.ndarray          # spool command the node applied
     node: SimNode
     service: ServiceNode
@@ -126,7 +126,9 @@ def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: F
     for k in range(n):
         t_s = sim.t_s
         t[k] = t_s
-        err[k] = sim.state.position_m - trajectory.sample(t_s).position_m
+        held = svc.pipeline.safe_stop_position_m  # after a safe stop, the held position
+        err[k] = sim.state.position_m - (held if held is not None
+                                          else trajectory.sample(t_s).position_m)
         extra = inject(k) if inject is not None else []
         up.send(k, [*node.begin_period(), *extra])
         if service_alive is None or service_alive(k):

@@ -69,9 +69,10 @@ class Accommodation:
         self._windows_seen = 0
         #: a second fault reported while the first is compensated (None: none)
         self.second: IsolatedFault | None = None
-        #: the valve is held at centre: no closed-loop position control (a position
-        #: correction reached its cap without an absolute reference)
-        self.valve_centred = False
+        #: a position correction reached its cap without an absolute reference: frozen
+        self.correction_capped = False
+        #: the hypothesis was withdrawn as unexplained: nothing is compensated any more
+        self.withdrawn = False
         self._baseline_ms: float | None = None  # healthy tracking, mean square [m^2]
         self._check_sum = 0.0
         self._check_n = 0
@@ -98,14 +99,14 @@ class Accommodation:
             rate += dev * dt / 2.0
             size += 0.5 * dev * dt
         cap = self.cfg.accommodation.max_position_correction_m
-        if abs(size) > cap:
+        if self.correction_capped or abs(size) > cap:
             # without an absolute reference the service cannot tell the correction from a
-            # wrong one: the axis is not moved further on it (docs/accommodation.md)
-            size = cap if size > 0 else -cap
-            if not self.valve_centred:
-                self.valve_centred = True
+            # wrong one: it is frozen at the cap and the axis held (docs/accommodation.md)
+            size, rate = (cap if size > 0 else -cap), 0.0
+            if not self.correction_capped:
+                self.correction_capped = True
                 self.safe_stop(t_s, f"position correction at its {cap * 1e3:g} mm cap without "
-                               "an absolute reference; valve centred")
+                               "an absolute reference; correction frozen")
         self.correction = SensorCorrection(c.fault, size, rate, t_s)
         return Measurement(m.position_m - size, m.p1_pa, m.p2_pa)
 
@@ -125,6 +126,8 @@ class Accommodation:
             return
         # the transient of a corrected (or uncorrected) reading is not learnt from
         arc.hold_adaptation(t_s < self._hold_until_s)
+        if self.withdrawn:  # held for good (see _unexplained)
+            return
         if not fault.alarm:
             self._learn_baseline(tracking_error_m)
         if self.active is None:
@@ -199,7 +202,9 @@ class Accommodation:
             self.monitor.unexplained(t_s)
             self.monitor.reset_residuals()
         self.active = None
+        self.withdrawn = True
         self._hold_until_s = float("inf")
+        arc.hold_adaptation(True)
         self.safe_stop(t_s, why)
 
     def _second_fault(self, t_s: float, fault: FdiStatus, arc: ArcController) -> bool:
@@ -286,6 +291,13 @@ class Accommodation:
         lag = fd.drift_confirm_s + fd.drift_window_s * min(
             1.0, fd.drift_threshold_m_per_s / max(abs(rate), 1e-9))
         offset += rate * max(0.0, lag - fd.drift_window_s)
+        cap = self.cfg.accommodation.max_position_correction_m
+        if abs(offset) > cap:
+            # applying it would move the axis by more than the cap at once, on a reading
+            # the service cannot check: held on the reading as it is instead
+            self.safe_stop(t_s, f"position drift offset {offset * 1e3:.3g} mm at isolation "
+                           f"beyond the {cap * 1e3:g} mm correction cap")
+            return False
         self.correction = SensorCorrection(_DRIFT, offset, rate, t_s)
         self.monitor.restart_drift_windows()
         self.monitor.watch_second(t_s)

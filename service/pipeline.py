@@ -179,10 +179,9 @@ class Pipeline:
                     leak = comp.blend * comp.theta_f * self.model.beta_n * 1e-12
                 x1, x2, p1, p2 = self.model.predict(self.arc.theta_hat, x1, x2, p1, p2,
                                                     self._last_command, accel, t_, leak)
-                ref_c = self.trajectory.sample(t_s + t_)
-            centred = self.accommodation.valve_centred
-            out = self.arc.step(ref_c, x1, x2, p1, p2, periods, adapt=node_active and not centred)
-            command = 0.0 if centred else out.command
+                ref_c = self._reference(t_s + t_)  # (held after a safe stop)
+            out = self.arc.step(ref_c, x1, x2, p1, p2, periods, adapt=node_active)
+            command = out.command
             self._last_command = command
             if self.cfg.oscillation.enabled:
                 if self.oscillation.update(t_s, command, periods):

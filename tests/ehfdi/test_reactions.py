@@ -77,21 +77,46 @@ def test_a_limit_cycle_is_detected_and_ended_without_a_fault_alarm(cfg: ServiceC
 
 @pytest.mark.slow
 def test_a_position_correction_stops_at_its_cap(cfg: ServiceConfig) -> None:
-    """S3 (2 mm/s) with a 2 mm cap: the offset built up by isolation is past it, so the
-    valve is centred at once; the correction never exceeds the cap and no command moves
-    the axis after (it then moves only as its leakage and load let it: 1.9 mm in 10 s)."""
-    cap = 0.002
+    """S3 (2 mm/s from 5 s) with a 4 mm cap: isolated with about 3 mm built up, corrected,
+    and when the correction reaches the cap it is frozen there and the axis held: the
+    correction never moves the axis more than the cap (what moves it after is the drifting
+    reading itself, which no correction causes)."""
+    cap = 0.004
     c = dataclasses.replace(cfg, accommodation=dataclasses.replace(
         cfg.accommodation, max_position_correction_m=cap))
     sc = dataclasses.replace(load_scenario("healthy"), duration_s=12.0,
                              faults=(ScenarioFault(id="S3", onset_s=5.0),))
     run = run_closed_loop(sc, c)
+    kinds = _kinds(run)
+    assert ("accommodation_on", "POSITION_SENSOR_DRIFT") in kinds
     stop = next(t for t, e in run.events if e.kind is EventKind.SAFE_STOP)
-    k = round(stop / 1e-3)
-    assert np.all(run.command[k + 2:] == 0.0)
     assert run.pipeline is not None
-    corr = run.pipeline.accommodation.correction
-    assert corr is not None and abs(corr.size) <= cap
+    acc = run.pipeline.accommodation
+    assert acc.correction_capped and acc.correction is not None
+    assert abs(acc.correction.size) == cap and acc.correction.rate == 0.0
+    held = acc.safe_stop_position_m
+    assert held is not None
+    # the reading the controller holds is the raw one minus the frozen cap: the true axis
+    # is held + cap - (the reading's whole drift, 2 mm/s since 5 s)
+    k = round(stop / 1e-3)
+    drift = 2e-3 * (run.t_s[-1] - 5.0)
+    assert abs(run.position_m[-1] - held - cap + drift) < 1e-3
+    assert np.all(np.abs(run.command[k:]) < 1.0)
+
+
+def test_a_drift_isolated_beyond_the_cap_is_held_uncorrected(cfg: ServiceConfig) -> None:
+    """An offset already beyond the cap when the drift is isolated is never applied (it
+    would move the axis by all of it at once): held on the reading as it is."""
+    c = dataclasses.replace(cfg, accommodation=dataclasses.replace(
+        cfg.accommodation, max_position_correction_m=0.001))
+    sc = dataclasses.replace(load_scenario("healthy"), duration_s=11.0,
+                             faults=(ScenarioFault(id="S3", onset_s=5.0),))
+    run = run_closed_loop(sc, c)
+    kinds = _kinds(run)
+    assert ("isolation", "POSITION_SENSOR_DRIFT") in kinds
+    assert not any(k == "accommodation_on" for k, _ in kinds)
+    assert ("safe_stop", "trajectory stopped, holding") in kinds
+    assert run.pipeline is not None and run.pipeline.accommodation.correction is None
 
 
 def test_a_hypothesis_that_makes_tracking_worse_is_withdrawn(cfg: ServiceConfig) -> None:
