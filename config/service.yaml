@@ -58,6 +58,8 @@ runtime:
   max_counter_delta: 3
   degraded_hold_s: 1.0               # lost frames flag DEGRADED for this long
   safe_command_period_s: 0.01        # HOLD commands while in the safe state
+  supply_timeout_s: 0.05             # no SUPPLY_DATA this long -> the supply set is bounded instead
+  late_threshold_s: 0.0005           # a real-time node's frame this much behind its phase is late
 bus:
   interface: virtual
   channel: ehfdi
@@ -97,6 +99,7 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
   isolation_timeout_s: 3.0
   clear_windows: 10                  # fault gone from the estimates this many windows -> cleared
   restart_quiet_s: 2.0               # after a withdrawal or an outage: no new alarm while the loop settles
+  late_quiet_s: 0.1                  # after a late sample: no new alarm, no drift-window sample
 accommodation:                       # fault-compensating control (docs/accommodation.md)
   enabled: true
   ramp_s: 0.3                        # bumpless hand-over: compensation blended in over this

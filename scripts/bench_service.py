@@ -252,6 +252,9 @@ def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario,
     arrived = np.full(n, np.nan)
     hooks = latency_hooks(axis.codec, n, sent, arrived)
     run = run_node_and_service_threads(axis, node, svc, n, hooks, record)
+    for c in list(svc.fault_history)[:5]:
+        print(f"  fault decision on the healthy axis: {c.t_s:.3f} s {'+'.join(c.events)} "
+              f"{c.isolated}")
     return {
         "seconds": seconds,
         "periods": run.node_runtime.stats.periods,
@@ -261,6 +264,9 @@ def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario,
         "watchdog_trips": node.watchdog_trips,
         "service_timeouts": svc.timeouts,
         "service_samples": svc.samples,
+        "late_samples": svc.late_samples,
+        # a healthy axis: any fault decision here is timing taken for a fault
+        "fault_decisions": len(svc.fault_history),
         "recorder_dropped": run.recorder_dropped,
         **run.gc_pauses.summary(),
     }
@@ -371,6 +377,8 @@ def bench_realtime(seconds: float, service: ServiceConfig, scenario: Scenario,
     print(f"  missed 1 ms deadlines {rt['missed_deadlines']} (unanswered {rt['unanswered']}), "
           f"node overruns {rt['node_overruns']}, watchdog trips {rt['watchdog_trips']}, "
           f"service timeouts {rt['service_timeouts']}")
+    print(f"  late samples (communication state) {rt['late_samples']}, fault decisions on "
+          f"this healthy axis {rt['fault_decisions']}")
     print(f"  {_gc_line(rt)}")
     return floor, rt
 

@@ -165,6 +165,9 @@ class FdiConfig:
     isolation_timeout_s: float = bounded(3.0, gt=0.0)
     clear_windows: int = bounded(10, ge=1)
     restart_quiet_s: float = bounded(2.0, ge=0.0)
+    #: after a late sample (its command reached the node a period late): no new alarm and
+    #: no drift-window sample for this long (docs/bus_faults.md, "Late samples")
+    late_quiet_s: float = bounded(0.1, ge=0.0)
 
     def __post_init__(self) -> None:
         # the batch-LS windows are sums of hop-long blocks (service/fdi/bls.py)
@@ -224,6 +227,9 @@ class RuntimeConfig:
     safe_command_period_s: float = bounded(0.01, gt=0.0)
     #: no supply reading (SUPPLY_DATA) this long: the supply is bounded by its set again
     supply_timeout_s: float = bounded(0.05, gt=0.0, le=10.0)
+    #: a sensor frame of a real-time node arriving this much later than the earliest phase
+    #: seen is late: its command misses the node's next period (0: not checked)
+    late_threshold_s: float = bounded(0.0005, ge=0.0, le=1.0)
 
 
 @dataclass(frozen=True, slots=True)

@@ -126,6 +126,9 @@ class ServiceNode:
         self.samples = 0
         self.timeouts = 0
         self.nan_commands = 0
+        #: samples of a real-time node that arrived late (see _late)
+        self.late_samples = 0
+        self._phase_s: float | None = None  # the earliest clock lag of a sample seen
         self.last_result: StepResult | None = None
 
     @property
@@ -186,6 +189,10 @@ class ServiceNode:
                 log.warning("sensor frames back at service t=%.3f s: running again", t_s)
             self.state = _RUNNING
             self._next_safe_s = math.inf
+        if self._late(t_wall_s):
+            self.late_samples += 1
+            self._set_degraded(t_wall_s)
+            self.pipeline.late_sample(t_s)
         self._update_comm_fault(t_wall_s)
         # the first sample after a restart: the estimators restarted, one period for them
         res = self.pipeline.step(t_s, Measurement(s.position_m, s.p1_pa, s.p2_pa),
@@ -202,6 +209,24 @@ class ServiceNode:
                 self.nan_commands += 1
                 log.error("non-finite command %r at service t=%.3f s: sent 0", res.command, t_s)
         return self.device.command(u)
+
+    def _late(self, t_wall_s: float) -> bool:
+        """Did this sample of a real-time node arrive late? Its clock lag (arrival minus
+        sample time) is compared with the earliest lag seen, which follows a clock up to
+        0.1 % slower than the node's: more than ``runtime.late_threshold_s`` behind, and the
+        command answering it reaches the node after its next period began
+        (docs/bus_faults.md, "Late samples"). A lockstep node waits for the command: never."""
+        limit = self.cfg.runtime.late_threshold_s
+        ns = self.node_status
+        if limit <= 0.0 or ns is None or ns.lockstep:
+            return False
+        lag = t_wall_s - self._period_index * self._period_s
+        phase = self._phase_s
+        if phase is None or lag < phase:
+            self._phase_s = lag
+            return False
+        self._phase_s = phase + 1e-3 * self._period_s
+        return lag - phase > limit
 
     def _fault_frames(self) -> list[Frame]:
         """FAULT_STATUS (+ FAULT_ESTIMATE) every fault_status_period_s of service time and
@@ -278,6 +303,7 @@ class ServiceNode:
                     rt.sensor_timeout_s * 1e3, self.t_s)
         self.device.restart()
         self.pipeline.reset()
+        self._phase_s = None  # the node's phase is found afresh
         self._next_safe_s = t_wall_s + rt.safe_command_period_s
 
     def hold_frame(self) -> Frame:

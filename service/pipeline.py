@@ -127,6 +127,12 @@ class Pipeline:
             return TrajectoryPoint(held, 0.0, 0.0, 0.0)
         return self.trajectory.sample(t_s)
 
+    def late_sample(self, t_s: float) -> None:
+        """The sample about to be stepped at ``t_s`` came late: its command will act a period
+        later than the models assume (the detectors are told; service/fdi/monitor.py)."""
+        if self.monitor is not None:
+            self.monitor.late_sample(t_s)
+
     def reset(self) -> None:
         """After a communication outage: restart the estimators (parameters are kept)."""
         self.observer.initialised = False

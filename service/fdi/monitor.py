@@ -117,6 +117,7 @@ class FaultMonitor:
         self.window: WindowResult | None = None
         self.samples = 0
         self._quiet_after_gap = False
+        self._late_until_s = -math.inf
         self._last_decisions: dict[str, str] = {}
 
     def _drift_check(self) -> DriftCheck:
@@ -253,7 +254,7 @@ class FaultMonitor:
         # supply their error is as large as the drifts it looks for (docs/fdi.md, "Supply
         # pressure"), so it is off then
         drift_on = (self.est.accepted_windows > 0 and moving and slow is not None
-                    and self.supply_measured)
+                    and self.supply_measured and t_s >= self._late_until_s)
         th_b, th_q, c_i = slow if slow is not None else (1.0, 1.0, 0.0)
         st, (d1, d2) = self.stuck, self.drift.checks
         flags, stuck, n1, n2 = kernels.back(
@@ -401,6 +402,16 @@ class FaultMonitor:
         """Restart the state reconstructions (after a sensor reading was corrected)."""
         self.pstate[:] = arsr.fresh(*self.pstate.shape[:-1])
         self.vstate[:] = arsr.fresh(*self.vstate.shape[:-1])
+
+    def late_sample(self, t_s: float) -> None:
+        """The sample of ``t_s`` came late (service/node.py): the command the models take as
+        in force reached the node a period later. That is timing, not the plant: the
+        reconstructions restart, and for ``late_quiet_s`` no new alarm is raised and the
+        drift windows take no sample (docs/bus_faults.md, "Late samples")."""
+        self._late_until_s = t_s + self.cfg.late_quiet_s
+        for d in self.decision.values():
+            d.quiet_until_s = max(d.quiet_until_s, self._late_until_s)
+        self.reset_residuals()
 
     def after_oscillation(self, t_s: float) -> None:
         """The loop oscillated (service/oscillation.py): what the detectors saw while it

@@ -298,3 +298,27 @@ def test_final_frames(cfg: ServiceConfig) -> None:
     assert isinstance(hold, ValveCommand) and hold.control_word is ControlWord.HOLD
     assert hold.spool_setpoint == 0.0 and hold.sensor_counter == 5
     assert isinstance(status, ServiceStatus) and status.state is ServiceState.STOPPING
+
+
+@pytest.mark.parametrize("lockstep", [False, True])
+def test_a_late_sample_of_a_realtime_node_is_timing_not_a_fault(cfg: ServiceConfig,
+                                                                 lockstep: bool) -> None:
+    """A frame arriving 0.7 ms behind the node's phase (its command misses the node's next
+    period): DEGRADED communication and the detectors quiet for fdi.late_quiet_s, no
+    alarm; jitter below runtime.late_threshold_s is not late; a lockstep node waits for
+    the command, so nothing is late there."""
+    node = service_node(cfg)
+    _heartbeat(node, 0.0, lockstep=lockstep)
+    for c in range(1, 9):
+        node.handle(c * MS + (0.0002 if c % 3 else 0.0), *sensor_frame(c % 16))
+    assert node.late_samples == 0 and node.comm_fault is CommFault.OK
+    node.handle(9 * MS + 0.0007, *sensor_frame(9))
+    monitor = node.pipeline.monitor
+    assert monitor is not None
+    if lockstep:
+        assert node.late_samples == 0 and node.comm_fault is CommFault.OK
+        return
+    assert node.late_samples == 1 and node.comm_fault is CommFault.DEGRADED
+    quiet = min(d.quiet_until_s for d in monitor.decision.values())
+    assert quiet == pytest.approx(node.t_s + cfg.fdi.late_quiet_s)
+    assert not node.pipeline.monitor.alarmed
