@@ -40,7 +40,7 @@ arc:
 oscillation:                         # a limit cycle at run time (docs/controller.md)
   enabled: true
   cutoff_hz: 10.0                    # the command's content above this ...
-  tau_s: 0.25                        # ... in mean square over this ...
+  tau_s: 0.5                         # ... in mean square over this (longer than a hand-over) ...
   threshold: 0.2                     # ... above this RMS (of the full command 1) is an oscillation
   gain_factor: 0.5                   # reaction: k1, k2s, k3s halved, adaptation held
 pid:
@@ -98,7 +98,7 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
   drift_estimate_tau_s: 5.0          # averaging of the estimates the drift check uses
   isolation_timeout_s: 3.0
   clear_windows: 10                  # fault gone from the estimates this many windows -> cleared
-  restart_quiet_s: 2.0               # after a withdrawal or an outage: no new alarm while the loop settles
+  restart_quiet_s: 2.0               # after the start, a withdrawal or an outage: no new alarm while the loop settles
   late_quiet_s: 0.1                  # after a late sample: no new alarm, no drift-window sample
 accommodation:                       # fault-compensating control (docs/accommodation.md)
   enabled: true

@@ -16,7 +16,7 @@ import numpy as np
 
 from ehfdi.harness import run_closed_loop
 from ehfdi.scenario import Scenario, load_scenario
-from service.config import ServiceConfig, load_service_config
+from service.config import Bounds, ModelConfig, ServiceConfig, load_service_config
 from service.fdi.decision import DETECTORS, Detector
 from service.pipeline import Pipeline
 from sim_node.faults import load_catalogue
@@ -25,15 +25,22 @@ from sim_node.params import PlantOverrides
 VARIANTS = ("adaptive", "fixed")
 
 
-def draw_plant(seed: int) -> PlantOverrides:
-    """Healthy truth for one Monte Carlo run, uniform inside the service's bounds."""
+def draw_plant(seed: int, model: ModelConfig | None = None) -> PlantOverrides:
+    """Healthy truth for one Monte Carlo run: m, beta_e, k_q (as a factor), C_tm and b
+    uniform inside the service's sets (``model``: config/service.yaml's by default; the
+    randomized campaign, ``ehfdi campaign``, draws every set and the realism as well)."""
+    m = model if model is not None else load_service_config().model
     rng = np.random.default_rng(10_000 + seed)
+    kq = m.flow_gain_m3_per_s_sqrt_pa
+
+    def uniform(b: Bounds) -> float:
+        return float(rng.uniform(b.min, b.max))
     return PlantOverrides(
-        mass_kg=float(rng.uniform(30.0, 60.0)),
-        bulk_modulus_pa=float(rng.uniform(1.4e8, 2.8e8)),
-        flow_gain_factor=float(rng.uniform(0.9, 1.1)),
-        internal_leakage_m3_per_s_pa=float(rng.uniform(0.0, 5e-13)),
-        viscous_damping_n_s_per_m=float(rng.uniform(20.0, 100.0)),
+        mass_kg=uniform(m.mass_kg),
+        bulk_modulus_pa=uniform(m.bulk_modulus_pa),
+        flow_gain_factor=float(rng.uniform(kq.min / kq.nominal, kq.max / kq.nominal)),
+        internal_leakage_m3_per_s_pa=uniform(m.internal_leakage_m3_per_s_pa),
+        viscous_damping_n_s_per_m=uniform(m.viscous_damping_n_s_per_m),
     )
 
 
@@ -117,9 +124,9 @@ def run_one(spec: RunSpec) -> RunOutcome:
     faults = base.faults
     if spec.magnitude is not None and faults:
         faults = (dataclasses.replace(faults[0], magnitude=spec.magnitude), *faults[1:])
-    sc = dataclasses.replace(base, seed=spec.seed, plant=draw_plant(spec.seed), faults=faults,
-                             duration_s=spec.duration_s or base.duration_s)
     cfg: ServiceConfig = load_service_config(spec.service_config)
+    sc = dataclasses.replace(base, seed=spec.seed, plant=draw_plant(spec.seed, cfg.model),
+                             faults=faults, duration_s=spec.duration_s or base.duration_s)
     cfg = dataclasses.replace(
         cfg, trajectory=sc.trajectory,
         fdi=dataclasses.replace(cfg.fdi, compare_variants=True),

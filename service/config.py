@@ -210,7 +210,7 @@ class OscillationConfig:
 
     enabled: bool = True
     cutoff_hz: float = bounded(10.0, gt=0.0)
-    tau_s: float = bounded(0.25, gt=0.0)
+    tau_s: float = bounded(0.5, gt=0.0)
     threshold: float = bounded(0.2, gt=0.0, le=1.0)
     #: the gains k1, k2s, k3s are multiplied by this after a detection
     gain_factor: float = bounded(0.5, gt=0.0, le=1.0)

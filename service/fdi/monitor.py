@@ -105,7 +105,10 @@ class FaultMonitor:
                                         (model.area_head_m2, model.area_rod_m2))
         # the service runs the variant it reports; evaluation runs both side by side
         self.variants = ("adaptive", "fixed") if fdi.compare_variants else (fdi.variant,)
-        self.decision = {v: Decision(fdi.isolation_timeout_s) for v in self.variants}
+        # a start is like a restart: no new alarm for restart_quiet_s while the loop comes
+        # from rest onto the trajectory and the estimators leave their initial values
+        self.decision = {v: Decision(fdi.isolation_timeout_s, fdi.restart_quiet_s)
+                         for v in self.variants}
         self.components = ComponentIsolation(fdi, model)
         self.steps = PressureStepCheck(fdi, len(self.variants), self.variants.index(fdi.variant))
         self.stuck = StuckCheck(fdi.stuck_samples)

@@ -54,7 +54,7 @@ def test_a_second_fault_of_another_class_is_reported(cfg: ServiceConfig, first: 
 # The forced limit cycle: gains twice the shipped ones (k1 120, k2s 60) at the slow-spool,
 # low-damping, lagging-sensor corner of the realism set (400 rad/s, 0.5, 1 ms). Without the
 # watch the command oscillates at 0.67-0.69 RMS above 10 Hz in every 2 s window; with it,
-# detected at 0.22 s, 0.058 after, no fault alarm.
+# detected at 0.23 s, 0.058 after, no fault alarm.
 @pytest.mark.slow
 @pytest.mark.parametrize("watch", [True, False])
 def test_a_limit_cycle_is_detected_and_ended_without_a_fault_alarm(cfg: ServiceConfig,

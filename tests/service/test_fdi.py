@@ -178,14 +178,14 @@ def test_stuck_and_drift_checks() -> None:
 def test_pressure_bias_jump_is_isolated_to_the_right_sensor(cfg: ServiceConfig) -> None:
     mon = FaultMonitor(cfg.fdi, cfg.model, 1e-3)
     sim = Simulator(load_plant(), 1)
-    for k in range(1500):
+    for k in range(3000):  # the step at 2.5 s, after the start's quiet 2 s
         s = sim.measure()
-        p2 = s.p2_pa - (2e5 if k >= 1000 else 0.0)
+        p2 = s.p2_pa - (2e5 if k >= 2500 else 0.0)
         u = 0.2 * math.sin(k * 3e-3)  # the command acting over this period
         mon.step(k * 1e-3, s.position_m, s.p1_pa, p2, sim.state.velocity_m_per_s, u)
         sim.step(u)
     st = mon.status("adaptive")
-    assert st.isolated is IsolatedFault.P2_SENSOR_BIAS and st.detection_time_s == pytest.approx(1.0)
+    assert st.isolated is IsolatedFault.P2_SENSOR_BIAS and st.detection_time_s == pytest.approx(2.5)
     # measured -1.908e5 (-4.6 %): the one-sample jump carries two samples' 5 kPa noise
     # (7 kPa sd, 3.5 % of the step) and the model's change over the sample
     assert st.size == pytest.approx(-2e5, rel=0.1)

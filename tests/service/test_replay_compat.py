@@ -20,10 +20,10 @@ def test_a_log_recorded_before_the_redesign_replays_to_match() -> None:
                 ("accommodation_on", "INTERNAL_LEAKAGE")]
     assert [(d["kind"], d["detail"]) for d in r.logged_decisions] == expected
     assert [(d["kind"], d["detail"]) for d in r.replayed_decisions] == expected
-    # the same decisions, the isolation later (2.849 s against 2.749 s): the first frame
-    # that differs is found and reported
+    # the same decisions, later (no alarm in the first 2 s of a run now: detection at
+    # 2.049 s against 1.506 s): the first frame that differs is found and reported
     logged = {d["kind"]: d["t_s"] for d in r.logged_decisions}
     replayed = {d["kind"]: d["t_s"] for d in r.replayed_decisions}
-    assert replayed["detection"] == logged["detection"]
-    assert replayed["isolation"] > logged["isolation"]
+    assert replayed["detection"] > max(logged["detection"], 2.0)
+    assert replayed["isolation"] >= logged["isolation"]
     assert not r.match and r.first_difference is not None and r.outputs_differing > 0

@@ -319,6 +319,7 @@ def test_a_late_sample_of_a_realtime_node_is_timing_not_a_fault(cfg: ServiceConf
         assert node.late_samples == 0 and node.comm_fault is CommFault.OK
         return
     assert node.late_samples == 1 and node.comm_fault is CommFault.DEGRADED
+    assert monitor._late_until_s == pytest.approx(node.t_s + cfg.fdi.late_quiet_s)
     quiet = min(d.quiet_until_s for d in monitor.decision.values())
-    assert quiet == pytest.approx(node.t_s + cfg.fdi.late_quiet_s)
+    assert quiet >= node.t_s + cfg.fdi.late_quiet_s - 1e-9  # (here inside the start's quiet)
     assert not node.pipeline.monitor.alarmed

@@ -150,7 +150,8 @@ def test_ehfdi_service_bad_config_exits_2(tmp_path, capsys) -> None:
 
 
 def test_fault_status_is_sent_periodically_and_on_change() -> None:
-    """A P1 bias appears at 0.6 s: FAULT_STATUS says so at once, and keeps saying it."""
+    """A P1 bias appears at 2.6 s (after the start's quiet 2 s): FAULT_STATUS says so at
+    once, and keeps saying it."""
     from dbc.messages import FaultEstimate, FaultKind, FaultStatus, IsolatedFault
     from sim_node.faults import FaultSpec, ScheduledFault
     from sim_node.params import load_plant
@@ -158,12 +159,12 @@ def test_fault_status_is_sent_periodically_and_on_change() -> None:
     codec = Codec()
     cfg = load_service_config()
     node = ServiceNode(Pipeline(cfg), cfg, codec)
-    sim = Simulator(load_plant(), 1, (ScheduledFault(FaultSpec(FaultKind.P1_BIAS, 2e5), 0.6),))
+    sim = Simulator(load_plant(), 1, (ScheduledFault(FaultSpec(FaultKind.P1_BIAS, 2e5), 2.6),))
     tx = CounterTx()
     statuses: list[tuple[float, FaultStatus]] = []
     estimates: list[FaultEstimate] = []
     pending = 0.0
-    for k in range(1200):
+    for k in range(3200):
         r = sim.measure()
         frame = codec.encode(SensorData(tx.next(), NodeState.ACTIVE, r.position_m, r.p1_pa, r.p2_pa))
         for fid, data in node.handle(k * 1e-3, *frame):
@@ -177,10 +178,10 @@ def test_fault_status_is_sent_periodically_and_on_change() -> None:
         sim.step(pending)
     assert statuses[0][1].isolated_fault is IsolatedFault.NONE and not statuses[0][1].alarm
     hit = [(t, s) for t, s in statuses if s.isolated_fault is IsolatedFault.P1_SENSOR_BIAS]
-    assert hit and 0.6 <= hit[0][0] <= 0.65 and hit[0][1].alarm
-    assert hit[0][1].detection_time_s == pytest.approx(0.6, abs=2e-3)
+    assert hit and 2.6 <= hit[0][0] <= 2.65 and hit[0][1].alarm
+    assert hit[0][1].detection_time_s == pytest.approx(2.6, abs=2e-3)
     # periodic: about every 100 ms, before and after the change
     times = [t for t, _ in statuses]
-    assert len(times) >= 11 and max(b - a for a, b in itertools.pairwise(times)) <= 0.101
+    assert len(times) >= 31 and max(b - a for a, b in itertools.pairwise(times)) <= 0.101
     assert estimates[-1].isolated_fault is IsolatedFault.P1_SENSOR_BIAS
     assert estimates[-1].size_estimate == pytest.approx(2e5, rel=0.1)
