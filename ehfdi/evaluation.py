@@ -146,7 +146,7 @@ def run_one(spec: RunSpec) -> RunOutcome:
     outcomes = {}
     for v in VARIANTS:
         d = pipe.monitor.decision[v]
-        s = d.status
+        s = d.earlier[0] if d.earlier else d.status  # the first fault's decision
         outcomes[v] = VariantOutcome(s.detection_time_s, s.isolated.name, s.isolation_time_s,
                                      float(s.size), d.detected_by, d.first_alarm_s.get(Detector.RESIDUAL))
     acc = pipe.accommodating.name if pipe.accommodating is not None else None

@@ -118,12 +118,16 @@ class Decision:
         return True
 
     def detect(self, t_s: float, by: Detector, fault: IsolatedFault | None = None) -> None:
-        """An alarm of ``by`` (pointing to ``fault`` when it names one)."""
+        """An alarm of ``by`` (pointing to ``fault`` when it names one). A residual alarm
+        alone does not open a second fault: after a first fault the residuals carry its
+        model error (an estimate that lags, a loop it degrades), so a second fault needs
+        a detector with a signature (docs/fdi.md, "After the first fault")."""
         if t_s < self.quiet_until_s or (fault is not None and self.masks(fault)):
             return
         if by not in self.first_alarm_s:
             self.first_alarm_s[by] = t_s
-        if self.status.detection_time_s is None or self._second(t_s):
+        if self.status.detection_time_s is None or (by is not Detector.RESIDUAL
+                                                    and self._second(t_s)):
             self.detected_by = by
             self.status = FdiStatus(True, DetectedClass.UNKNOWN, IsolatedFault.NONE, 0.0, t_s, None)
 

@@ -40,10 +40,12 @@ def test_a_second_fault_of_another_class_is_reported_after_the_settling() -> Non
     assert [s.isolated for s in d.earlier] == [LEAK]
 
 
-def test_a_residual_alarm_nothing_isolates_ends_as_unknown() -> None:
+def test_residuals_alone_open_no_second_fault_and_an_unisolated_one_ends_as_unknown() -> None:
     d = _isolated(AIR)
     d.watch(2.0, settle_s=0.0)
-    d.detect(4.0, Detector.RESIDUAL)
+    d.detect(3.0, Detector.RESIDUAL)  # the first fault's model error: not a second fault
+    assert d.status.isolated is AIR and d.earlier == []
+    d.detect(4.0, Detector.COMPONENT, IsolatedFault.UNKNOWN)  # a leakage, path not settled
     d.isolate(4.5, IsolatedFault.CONTAMINATION_WATER, 4e8)  # the same (fluid) family
     d.tick(6.9)  # within the isolation timeout (3 s): still being isolated
     assert d.status.isolated is IsolatedFault.NONE
