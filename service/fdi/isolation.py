@@ -43,6 +43,8 @@ class ComponentIsolation:
         #: an isolated leakage is held in the model: no chambers' parameter is a candidate
         #: beside it (see candidate_of)
         self.known_leak = False
+        #: the leakage fits are above their own sets (see candidate_of): no drift decided
+        self.leak_suspected = False
         #: the candidate of the last window (NONE: every estimate inside its set)
         self.candidate = _NONE
         self._leak_active = False
@@ -63,9 +65,14 @@ class ComponentIsolation:
         k, marg = c.k_sigma, c.relative_margin
         limits = {"I": m.internal_leakage_m3_per_s_pa.max, "E1": m.external_leakage_1_m3_per_s_pa.max,
                   "E2": m.external_leakage_2_m3_per_s_pa.max}
-        over = [h for h in HYPOTHESES
-                if (e.leak[h] - k * e.leak_sd[h] - e.leak_bias[h]) * (1.0 - marg)
-                > self.healthy_fit_max(e, h, limits)]
+        low = [(e.leak[h] - k * e.leak_sd[h] - e.leak_bias[h]) * (1.0 - marg) for h in HYPOTHESES]
+        over = [h for h, lo in zip(HYPOTHESES, low, strict=True)
+                if lo > self.healthy_fit_max(e, h, limits)]
+        # (two fits above their own sets: a leakage may be building up, or healthy leakages
+        # of several paths add up; not a candidate, but the drift check waits: a growing
+        # leakage moves the chambers' velocity consistency before it leaves these bounds)
+        self.leak_suspected = sum(lo > limits[h] for h, lo in zip(HYPOTHESES, low,
+                                                                  strict=True)) >= 2
         # abnormal only if at least two of the three one-path fits leave their healthy sets:
         # a healthy C_tm at its 5e-13 maximum projects onto the E1 fit at about 2.2e-13,
         # just above C_em1's 2e-13, and onto the others inside their sets (docs/fdi.md)

@@ -29,6 +29,7 @@ from service.fdi.decision import Decision, Detector, FdiStatus
 from service.fdi.identification import Estimates, Identification
 from service.fdi.isolation import (
     LEAK_FAULT,
+    LEAK_PENDING,
     PARAMETER_FAULTS,
     STUCK,
     ComponentIsolation,
@@ -288,8 +289,12 @@ class FaultMonitor:
                 d.detect(t_s, _STUCK, STUCK[stuck])
                 d.isolate(t_s, STUCK[stuck], (x, p1, p2)[stuck])
         if drift_on:
+            comp = self.components
+            candidate = comp.candidate
+            if candidate is IsolatedFault.NONE and comp.leak_suspected:
+                candidate = LEAK_PENDING  # (a leakage may be growing: isolation.py)
             self.drift.decide(t_s, None if math.isnan(n1) else n1, None if math.isnan(n2) else n2,
-                              self.components.candidate, self.alarmed, decisions.values())
+                              candidate, self.alarmed, decisions.values())
         for d in decisions.values():
             d.tick(t_s)
         if self.known is None:

@@ -32,8 +32,8 @@ def _two_faults(cfg: ServiceConfig, first: str, second: str) -> ClosedLoopRun:
 
 
 # Measured (seed 1): L1 then S1, second isolated 21 ms after its onset, tracking from 12 s
-# 0.066 mm; C1 then L1, isolated 0.8 s after, 0.11 mm (the leakage reported, not
-# compensated beside the contamination's compensation). Bounds 2x.
+# 0.086 mm (bound 1.5x); C1 then L1, isolated 0.8 s after, 0.109 mm (the leakage reported,
+# not compensated beside the contamination's compensation; bound 2x).
 @pytest.mark.slow
 @pytest.mark.parametrize(("first", "second", "expected", "rms_bound_m"), [
     ("L1", "S1", IsolatedFault.P1_SENSOR_BIAS, 1.3e-4),
