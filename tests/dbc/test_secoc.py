@@ -120,7 +120,9 @@ def test_ehfdi_inject_authenticates_with_a_key_file_or_the_environment(
         keyed_node: tuple[str, SimNode, Path], capsys: pytest.CaptureFixture[str],
         monkeypatch: pytest.MonkeyPatch) -> None:
     channel, node, key_file = keyed_node
-    bus = ["-i", "virtual", "-c", channel]
+    # (a generous ack timeout: the test is about authentication; under CPU load the node's
+    # thread answered after the default 1 s, exit 1 instead of 3)
+    bus = ["--timeout", "10", "-i", "virtual", "-c", channel]
     monkeypatch.delenv("EHFDI_INJECT_KEY", raising=False)
     assert ehfdi(["inject", "L1", *bus]) == 3  # unauthenticated: refused
     assert "BAD_MAC" in capsys.readouterr().err
@@ -146,7 +148,7 @@ def test_back_to_back_injections_in_one_freshness_unit_are_retried(
     now = freshness_value()
     values = iter([now, now, now + 1, now + 1])
     monkeypatch.setattr(inject_cli, "freshness_value", lambda: next(values))
-    bus = ["-i", "virtual", "-c", channel, "--key-file", str(key_file)]
+    bus = ["--timeout", "10", "-i", "virtual", "-c", channel, "--key-file", str(key_file)]
     assert ehfdi(["inject", "L1", *bus]) == 0
     assert ehfdi(["inject", "L1", "--clear", *bus]) == 0
     assert not node.sim.faults.active

@@ -120,7 +120,7 @@ def running_node(plant: PlantConfig) -> Iterator[tuple[str, SimNode, NodeRuntime
 
 def test_ehfdi_inject_changes_leakage_and_is_acknowledged(running_node, capsys) -> None:
     channel, node, _ = running_node
-    assert ehfdi(["inject", "L1", "-i", "virtual", "-c", channel]) == 0
+    assert ehfdi(["inject", "L1", "--timeout", "10", "-i", "virtual", "-c", channel]) == 0
     assert "accepted" in capsys.readouterr().out
     assert FaultKind.INTERNAL_LEAKAGE in node.sim.faults.active
     assert node.sim.params[params.I_CTM] == pytest.approx(5e-12)
