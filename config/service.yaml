@@ -110,6 +110,10 @@ accommodation:                       # fault-compensating control (docs/accommod
   identified_tau_s: 1.0              # ... which they follow with this time constant after isolation
   position_drift: true               # correct a drifting position reading (offset + rate)
   max_position_correction_m: 0.005   # ... by at most this without an absolute reference
+  # water (beta above its set) is reported, not compensated: with the margin-designed gains
+  # the nominal ARC holds C2 at 0.056 mm median, its Theorem-3 compensation made it 0.118 mm
+  # (docs/accommodation.md, "Contamination")
+  compensate_water: false
   # the accommodation check (docs/accommodation.md, "The check"): after check_settle_s, the
   # tracking over check_window_s must stay within check_ratio x the pre-detection tracking
   # (mean square averaged over check_baseline_tau_s) or below check_floor_m, else the

@@ -327,6 +327,8 @@ class Accommodation:
         """Seed Theorem 3: the projection sets of theta_beta and theta_q moved outside the
         healthy ones (air below, water above), held at the identification."""
         acc = self.cfg.accommodation
+        if fault.isolated is _WATER and not acc.compensate_water:
+            return False  # reported only (config/service.yaml says why)
         b = self.cfg.model.bulk_modulus_pa
         f = acc.max_contamination_fraction
         if not b.min * (1.0 - f) <= fault.size <= b.max * (1.0 + f):

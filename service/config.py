@@ -190,6 +190,8 @@ class AccommodationConfig:
     identified_band: float = bounded(0.25, ge=0.0, lt=1.0)
     identified_tau_s: float = bounded(1.0, gt=0.0)
     position_drift: bool = False
+    #: compensate a water contamination (Theorem 3 upwards); off: reported only
+    compensate_water: bool = True
     #: the most a position correction may move the axis without an absolute reference
     max_position_correction_m: float = bounded(0.005, gt=0.0)
     #: the accommodation check (docs/accommodation.md, "The check"): tracking over
