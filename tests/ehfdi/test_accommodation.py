@@ -16,17 +16,14 @@ if TYPE_CHECKING:
     from service.pipeline import Pipeline
 
 
-# Reduction by accommodation on the nominal plant. C1: the nominal ARC alone already holds
-# C1 to about 2.2x the healthy RMS (its theta_beta/theta_q cannot leave the healthy set but
-# its robust terms cope), so the reduction there is bounded by ~2.2; the Monte Carlo
-# median is 2.0x (README), this seed gives 1.8x. Measured over seeds 1-5 (this test: seed
-# 1), RMS from 10 s: reduction off/on L1 2.16-2.64, L2 9.3-11.1, C1 1.76-3.06; ratio on /
-# healthy twin L1 1.05-1.14, L2 0.99-1.06, C1 1.08-1.14. Bounds: ratio <= 1.5 (the goal,
-# 1.3x above the largest); reductions L1 >= 2 and C1 >= 1.5 as before (tighter than the
-# smallest measured / 1.5: 1.44, 1.17); L2 >= 6 (9.3 / 1.5; the former 2 would have passed
-# a 4x regression).
+# Reduction by accommodation on the nominal plant, measured after issue 15 (margin-designed
+# gains) over seeds 1-5 (this test: seed 1), RMS from 10 s: reduction off/on L1 2.99-8.15,
+# L2 32-42, C1 2.27-3.04; ratio on / healthy twin L1 0.96-2.4 (seed 4: 2.4, the 1.5 goal
+# is not met on every seed), L2 1.19-1.33, C1 1.17-1.33. Bounds: ratio <= 1.5 (the goal;
+# seed 1 is 1.03 / 1.30 / 1.30); reductions 1.5x below the smallest measured: L1 2.0, L2
+# 20, C1 1.5.
 @pytest.mark.slow
-@pytest.mark.parametrize(("fault", "reduction"), [("L1", 2.0), ("L2", 6.0), ("C1", 1.5)])
+@pytest.mark.parametrize(("fault", "reduction"), [("L1", 2.0), ("L2", 20.0), ("C1", 1.5)])
 def test_accommodation_restores_tracking(cfg: ServiceConfig, fault: str, reduction: float) -> None:
     sc = dataclasses.replace(load_scenario(fault), duration_s=14.0)
     on = run_closed_loop(sc, cfg)
