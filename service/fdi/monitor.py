@@ -46,6 +46,7 @@ _RESIDUAL, _STUCK = Detector.RESIDUAL, Detector.STUCK
 LEAK_FAULTS = frozenset(LEAK_FAULT.values())
 #: faults the reconstructions hold once isolated (their estimates leave the healthy sets)
 MODEL_FAULTS = LEAK_FAULTS | PARAMETER_FAULTS
+CONTAMINATIONS = frozenset((IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER))
 
 
 def _samples(duration_s: float, period_s: float) -> int:
@@ -205,7 +206,7 @@ class FaultMonitor:
             beta = min(max(e.bulk_modulus_pa, b.min), b.max)
             kq = self.kq_n * min(max(e.flow_gain_factor, q.min / q.nominal), q.max / q.nominal)
             known = self.known
-            if known in (IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER):
+            if known in CONTAMINATIONS:
                 beta = max(e.bulk_modulus_pa, 0.05 * b.min)  # the isolated fault's estimate
             elif known is IsolatedFault.VALVE_GAIN_LOSS:
                 kq = self.kq_n * min(max(e.flow_gain_factor, 0.05), q.max / q.nominal)
@@ -319,12 +320,26 @@ class FaultMonitor:
         iso = d.status.isolated
         if iso is IsolatedFault.NONE or iso is IsolatedFault.UNKNOWN or self.known is not None:
             return
-        self.known = iso
         d.watch(t_s, self.cfg.restart_quiet_s)
-        self.components.known_leak = iso in LEAK_FAULTS
-        self.ident.beta_known = iso in (IsolatedFault.CONTAMINATION_AIR,
-                                        IsolatedFault.CONTAMINATION_WATER)
+        self._hold_in_model(iso)
+
+    def _hold_in_model(self, fault: IsolatedFault | None) -> None:
+        """The isolated fault the models hold (None: the healthy model), and what follows
+        from it for the leakage candidates, the leakage scaling and the reconstructions."""
+        self.known = fault
+        self.components.known_leak = fault in LEAK_FAULTS
+        self.ident.beta_known = fault in CONTAMINATIONS
         self._coef[:] = [self._variant_coefficients(v) for v in self.variants]
+
+    def _fresh_decisions(self, t_s: float) -> None:
+        """Fresh decisions, quiet for ``restart_quiet_s``, on the healthy model; fresh
+        component streaks, drift windows (same baseline) and reconstructions."""
+        quiet = t_s + self.cfg.restart_quiet_s
+        self.decision = {v: Decision(self.cfg.isolation_timeout_s, quiet) for v in self.variants}
+        self._hold_in_model(None)
+        self.restart_drift_windows()
+        self.components.restart()
+        self.reset_residuals()
 
     def channels(self, variant: str) -> tuple[float, float, bool, float, float, bool,
                                                 float, float, bool]:
@@ -379,18 +394,10 @@ class FaultMonitor:
     def restart(self, t_s: float) -> None:
         """After a fault was cleared: a fresh decision (single-fault hypothesis anew), quiet
         for ``restart_quiet_s`` while the loop settles, and fresh reconstructions."""
-        quiet = t_s + self.cfg.restart_quiet_s
-        self.decision = {v: Decision(self.cfg.isolation_timeout_s, quiet) for v in self.variants}
-        self.known = None
-        self.components.known_leak = False
-        self.ident.beta_known = False
-        self._coef[:] = [self._variant_coefficients(v) for v in self.variants]
-        self.restart_drift_windows()
         # the slow averages (and the drift baselines built on them) were held while the
         # fault was suspected: they are kept
-        self.components.restart()
+        self._fresh_decisions(t_s)
         self.ident.restart()
-        self.reset_residuals()
 
     def restart_after_gap(self) -> None:
         """After a communication outage (no samples for longer than the sensor timeout):
@@ -427,15 +434,8 @@ class FaultMonitor:
         new one is raised for ``restart_quiet_s`` while the detuned loop settles; the
         reconstructions restart. (An isolation already compensated is the accommodation's
         to judge.)"""
-        quiet = t_s + self.cfg.restart_quiet_s
-        self.decision = {v: Decision(self.cfg.isolation_timeout_s, quiet) for v in self.variants}
-        self.known = None
-        self.components.known_leak = False
-        self.ident.beta_known = False
-        self.components.restart()
+        self._fresh_decisions(t_s)
         self.steps.last = None
-        self.reset_residuals()
-        self.restart_drift_windows()
 
     def unexplained(self, t_s: float) -> None:
         """The accommodation check found that the fault hypothesis does not explain the
