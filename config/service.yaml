@@ -92,9 +92,10 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
   jump_other_ratio: 0.3
   jump_confirm_s: 0.02               # the other channel must stay quiet this long
   stuck_samples: 30
-  drift_window_s: 2.0        # one period of the reference: its periodic model error averages out
-  drift_threshold_m_per_s: 0.001
-  drift_confirm_s: 0.5
+  observer_tau_s: 1.0                # the sensor observer bank's exponential window (docs/fdi.md, S)
+  drift_threshold_m_per_s: 3.0e-4    # floors of its thresholds (k_sigma x learnt scatter if larger)
+  bias_threshold_pa: 3.0e4
+  drift_confirm_s: 0.5               # the best significant hypothesis this long -> isolated
   drift_estimate_tau_s: 5.0          # averaging of the estimates the drift check uses
   isolation_timeout_s: 3.0
   clear_windows: 10                  # fault gone from the estimates this many windows -> cleared

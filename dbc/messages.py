@@ -109,6 +109,9 @@ class AccommodationState(IntEnum):
     OFF = 0
     ACTIVE = 1
     SAFE_STOP = 2
+    #: held because the position reading's correction is beyond its limit without an
+    #: absolute reference: the axis must be homed (docs/accommodation.md)
+    HOMING_REQUIRED = 3
 
 
 class FaultKind(IntEnum):

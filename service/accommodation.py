@@ -85,9 +85,16 @@ class Accommodation:
         c = self.correction
         if c is None:
             return m
-        if c.fault is _P1_BIAS:
-            return Measurement(m.position_m, m.p1_pa - c.size, m.p2_pa)
-        if c.fault is _P2_BIAS:
+        if c.fault is _P1_BIAS or c.fault is _P2_BIAS:
+            channel = 0 if c.fault is _P1_BIAS else 1
+            # refined on what the observer bank still sees of the bias in the corrected
+            # reading (a ramp keeps growing after its isolation), time constant 1 s
+            left = self.monitor.bias_deviation(channel) if self.monitor is not None else None
+            if left is not None:
+                c = SensorCorrection(c.fault, c.size + left * (t_s - c.t_s), 0.0, t_s)
+                self.correction = c
+            if channel == 0:
+                return Measurement(m.position_m, m.p1_pa - c.size, m.p2_pa)
             return Measurement(m.position_m, m.p1_pa, m.p2_pa - c.size)
         # position drift: the offset grows with the rate; both are refined on the velocity
         # inconsistency the corrected reading still shows (rate: time constant 2 s)
@@ -99,14 +106,14 @@ class Accommodation:
             rate += dev * dt / 2.0
             size += 0.5 * dev * dt
         cap = self.cfg.accommodation.max_position_correction_m
-        if self.correction_capped or abs(size) > cap:
-            # without an absolute reference the service cannot tell the correction from a
-            # wrong one: it is frozen at the cap and the axis held (docs/accommodation.md)
-            size, rate = (cap if size > 0 else -cap), 0.0
-            if not self.correction_capped:
-                self.correction_capped = True
-                self.safe_stop(t_s, f"position correction at its {cap * 1e3:g} mm cap without "
-                               "an absolute reference; correction frozen")
+        if abs(size) > cap and not self.correction_capped:
+            # without an absolute reference the service cannot check its correction: the
+            # position is known to within the correction applied. Beyond the limit the axis
+            # is held and homing requested; the rate is still compensated, so the axis does
+            # not walk on with the drift (docs/accommodation.md)
+            self.correction_capped = True
+            self.safe_stop(t_s, f"position correction beyond its {cap * 1e3:g} mm limit "
+                           "without an absolute reference; homing required")
         self.correction = SensorCorrection(c.fault, size, rate, t_s)
         return Measurement(m.position_m - size, m.p1_pa, m.p2_pa)
 
@@ -274,6 +281,7 @@ class Accommodation:
         self.correction = SensorCorrection(fault.isolated, fault.size, 0.0, t_s)
         if self.monitor is not None:  # the detectors see the corrected reading too
             self.monitor.reset_residuals()
+            self.monitor.restart_drift_windows()
             self.monitor.watch_second(t_s)
         self._hold_until_s = t_s + self.cfg.accommodation.ramp_s
         return True
@@ -285,12 +293,7 @@ class Accommodation:
         drift = self.monitor.drift_estimate()
         if drift is None:
             return False
-        rate, offset = drift
-        fd = self.cfg.fdi
-        # a drift that began before the check's window: add what it built up before
-        lag = fd.drift_confirm_s + fd.drift_window_s * min(
-            1.0, fd.drift_threshold_m_per_s / max(abs(rate), 1e-9))
-        offset += rate * max(0.0, lag - fd.drift_window_s)
+        rate, offset = drift  # offset: built up since the drift began (observer bank)
         cap = self.cfg.accommodation.max_position_correction_m
         if abs(offset) > cap:
             # applying it would move the axis by more than the cap at once, on a reading

@@ -28,6 +28,7 @@ from service.velocity import VelocityObserver
 log = logging.getLogger(__name__)
 
 _OFF, _ACTIVE, _SAFE_STOP = AccommodationState.OFF, AccommodationState.ACTIVE, AccommodationState.SAFE_STOP
+_HOMING = AccommodationState.HOMING_REQUIRED
 
 
 class StepResult(NamedTuple):
@@ -227,7 +228,7 @@ class Pipeline:
                                                            tuple[ServiceEvent, ...]]:
         """The accommodation state and the fault events of this sample."""
         if self.safe_stop_position_m is not None:
-            state = _SAFE_STOP
+            state = _HOMING if self.accommodation.correction_capped else _SAFE_STOP
         else:
             state = _OFF if self.accommodating is None else _ACTIVE
         events = self._events.update(fault, self.accommodating, self.safe_stop_position_m)

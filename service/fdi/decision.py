@@ -16,7 +16,7 @@ class Detector(StrEnum):
     COMPONENT = "component"
     JUMP = "jump"
     STUCK = "stuck"
-    DRIFT = "drift"
+    OBSERVER = "observer"
 
 
 #: every detector, in the order the evaluation lists them

@@ -2,6 +2,7 @@
 fault a pattern of estimates, steps and velocity inconsistencies points to, and when it is
 confirmed. Each rule tells the variants' decisions what it saw."""
 
+import math
 from collections.abc import Iterable
 from typing import NamedTuple
 
@@ -13,7 +14,7 @@ from service.fdi import arsr
 from service.fdi.bls import HYPOTHESES
 from service.fdi.decision import Decision, Detector
 from service.fdi.identification import Estimates, Identification
-from service.fdi.sensors import DriftCheck
+from service.fdi.observers import HYPOTHESIS_COLS, OUT_RSS, SENSOR_HYPOTHESES, ObserverBank
 
 #: a leakage is significant but which one is not settled yet (detect, do not isolate)
 LEAK_PENDING = IsolatedFault.UNKNOWN
@@ -28,7 +29,11 @@ STUCK = (IsolatedFault.POSITION_SENSOR_STUCK, IsolatedFault.P1_SENSOR_STUCK,
          IsolatedFault.P2_SENSOR_STUCK)
 _NONE = IsolatedFault.NONE
 _DRIFT = IsolatedFault.POSITION_SENSOR_DRIFT
-_COMPONENT, _JUMP, _DRIFT_DETECTOR = Detector.COMPONENT, Detector.JUMP, Detector.DRIFT
+_COMPONENT, _JUMP, _OBSERVER = Detector.COMPONENT, Detector.JUMP, Detector.OBSERVER
+#: a restarted observer bank takes no sample for this long (SensorIsolation.restart)
+SETTLE_S = 0.2
+#: the faults of the bank's sensor hypotheses (drift, P1 bias, P2 bias)
+SENSOR_FAULTS = (_DRIFT, IsolatedFault.P1_SENSOR_BIAS, IsolatedFault.P2_SENSOR_BIAS)
 
 
 class ComponentIsolation:
@@ -235,56 +240,152 @@ class PressureStepCheck:
         self.any_pending = any(p is not None for p in self._pending)
 
 
-class DriftIsolation:
-    """Position drift on both chambers' velocity-consistency deviations: a drifting
-    position reading biases both chambers' velocity alike; a leakage biases them with
-    opposite signs (docs/fdi.md, signature table)."""
+class SensorIsolation:
+    """The observer bank's decision (docs/fdi.md, section S, "The observer bank"): each
+    sensor hypothesis' estimate (drift rate, P1 bias, P2 bias) is compared with its own
+    healthy baseline; a deviation beyond the hypothesis' threshold is a candidate, and the
+    hypothesis that fits the data best (least residual sum of squares, the leakage
+    hypotheses included) is the one isolated, once it has been the best significant one for
+    ``drift_confirm_s``."""
 
-    def __init__(self, fdi: FdiConfig, checks: tuple[DriftCheck, DriftCheck]) -> None:
+    def __init__(self, fdi: FdiConfig, bank: ObserverBank) -> None:
         self.cfg = fdi
-        self.checks = checks
-        #: the mean deviation of the last armed sample [m/s]
-        self.mean: float | None = None
-        #: since when the deviations have agreed (a drift being confirmed)
+        self.bank = bank
+        n = len(SENSOR_HYPOTHESES)
+        self.base = np.zeros(n)
+        self.var = np.zeros(n)
+        self.learnt = 0
+        self.floor = np.array((fdi.drift_threshold_m_per_s, fdi.bias_threshold_pa,
+                               fdi.bias_threshold_pa))
+        self._min_learnt = max(1, round(fdi.drift_baseline_min_s / bank.period_s))
+        self._baseline_samples = max(1, round(fdi.drift_baseline_tau_s / bank.period_s))
+        self._armed_samples = max(1, round(bank.tau_s / bank.period_s))
+        #: the deviations of the last armed sample (None: not armed)
+        self.deviation: np.ndarray | None = None
+        #: the hypothesis being confirmed and since when
+        self.best: int | None = None
         self.since_s: float | None = None
+        #: the drift deviation integrated while it is building up [m]
+        self._drift_integral_m = 0.0
+        self._skip = 0
 
     @property
-    def threshold(self) -> float:
-        """The drift threshold in force [m/s]: ``drift_threshold_m_per_s``, or ``k_sigma``
-        times the healthy scatter the checks learnt if that is larger (an axis whose flow
-        equations scatter more than the datasheet model's: docs/fdi.md, section S)."""
-        c = self.cfg
-        return max(c.drift_threshold_m_per_s,
-                   c.k_sigma * max(self.checks[0].spread, self.checks[1].spread))
+    def threshold(self) -> np.ndarray:
+        """Thresholds in force (m/s, Pa, Pa): the floors, or ``k_sigma`` times the healthy
+        scatter each estimate showed about its baseline, if larger."""
+        out: np.ndarray = np.maximum(self.floor, self.cfg.k_sigma * np.sqrt(self.var))
+        return out
 
-    def decide(self, t_s: float, m1: float | None, m2: float | None, candidate: IsolatedFault,
-               alarmed: bool, decisions: Iterable[Decision]) -> None:
-        """One sample's deviations (None: not armed), the component candidate and whether
+    @property
+    def suspected(self) -> bool:
+        """Some estimate is beyond half its threshold: the slow estimates must not learn."""
+        d = self.deviation
+        return d is not None and bool(np.any(np.abs(d) > 0.5 * self.threshold))
+
+    @property
+    def armed(self) -> bool:
+        return (self.learnt >= self._min_learnt and self.bank.samples >= self._armed_samples
+                and self.bank.estimates() is not None)
+
+    def drift_rate(self) -> float | None:
+        """The drift deviation [m/s] (None: not armed)."""
+        return float(self.deviation[0]) if self.deviation is not None and self.armed else None
+
+    def bias(self, channel: int) -> float | None:
+        """The P1 (channel 0) or P2 (1) bias deviation [Pa] (None: not armed)."""
+        d = self.deviation
+        return float(d[1 + channel]) if d is not None and self.armed else None
+
+    def drift_estimate(self) -> tuple[float, float] | None:
+        """(rate [m/s], offset built up [m]) of a drift that began as a step of the rate
+        some time s ago (None: not armed). The exponential window's estimate of such a rate
+        d is dev = d (1 - exp(-s/tau)), whose integral is I = d s - tau dev: so the offset
+        is O = I + tau dev = d s, and (1 - exp(-s/tau)) / s = dev / O gives s (decreasing
+        in s: bisection), hence d = O / s. While dev is still near d (s >> tau) this is dev."""
+        dev = self.drift_rate()
+        if dev is None:
+            return None
+        tau = self.bank.tau_s
+        offset = self._drift_integral_m + tau * dev
+        if offset * dev <= 0.0 or dev / offset >= 1.0 / tau:
+            return dev, offset
+        target = dev / offset
+        lo, hi = 1e-3 * tau, 1e3 * tau
+        for _ in range(60):
+            mid = math.sqrt(lo * hi)
+            if (1.0 - math.exp(-mid / tau)) / mid > target:
+                lo = mid
+            else:
+                hi = mid
+        return offset / math.sqrt(lo * hi), offset
+
+    def restart(self) -> None:
+        """A fresh window (baselines kept), from ``SETTLE_S`` on: a corrected reading steps,
+        and the step's transient through the velocity observer and the regressor filter
+        (time constant 20 ms) would stay in the window for several ``tau``."""
+        self.bank.restart()
+        self._skip = max(1, round(SETTLE_S / self.bank.period_s))
+        self.deviation = None
+        self.best = None
+        self.since_s = None
+        self._drift_integral_m = 0.0
+
+    def take(self) -> bool:
+        """Whether the bank takes this sample (False while a restart settles)."""
+        if self._skip == 0:
+            return True
+        self._skip -= 1
+        if self._skip == 0:
+            self.bank.restart()
+        return False
+
+    def _learn(self, est: np.ndarray) -> None:
+        self.learnt += 1
+        a = max(1.0 / self.learnt, 1.0 / self._baseline_samples)
+        d = est - self.base
+        if self.learnt > 1:
+            self.var += a * (d * d - self.var)
+        self.base += a * d
+
+    def decide(self, t_s: float, candidate: IsolatedFault, alarmed: bool,
+               decisions: Iterable[Decision]) -> None:
+        """One sample of the bank's fits; ``candidate``: the component test's, ``alarmed``:
         some decision has an alarm raised."""
-        quiet = candidate is _NONE and not alarmed
-        lim = self.threshold
-        if m1 is not None and m2 is not None and max(abs(m1), abs(m2)) > 0.5 * lim:
-            quiet = False  # a drift building up must not be learnt as baseline
-        if m1 is None or m2 is None:
-            if quiet:
-                for dc in self.checks:
-                    dc.learn()
+        est3 = self.bank.estimates()
+        if est3 is None:
             return
-        mean = 0.5 * (m1 + m2)
-        self.mean = mean
-        consistent = min(abs(m1), abs(m2)) > lim and m1 * m2 > 0 and abs(m1 - m2) < 0.5 * abs(mean)
-        if not consistent or candidate is not _NONE:
-            self.since_s = None
-            if not consistent and quiet:
-                for dc in self.checks:
-                    dc.learn()
+        est = np.array(est3)
+        if self.learnt < self._min_learnt or self.bank.samples < self._armed_samples:
+            if candidate is _NONE and not alarmed and self.bank.samples >= self._armed_samples:
+                self._learn(est)
             return
-        if self.since_s is None:
-            self.since_s = t_s
-        if t_s - self.since_s >= self.cfg.drift_confirm_s:
-            for d in decisions:
-                if d.status.isolated is _DRIFT:
-                    continue  # keep the size identified at isolation (the reading may be
-                    # corrected since: what is left is not the drift)
-                d.detect(t_s, _DRIFT_DETECTOR, _DRIFT)
-                d.isolate(t_s, _DRIFT, mean)
+        dev = est - self.base
+        self.deviation = dev
+        thr = self.threshold
+        building = abs(dev[0]) > 0.5 * thr[0]
+        self._drift_integral_m = self._drift_integral_m + dev[0] * self.bank.period_s if building else 0.0
+        if candidate is _NONE and not alarmed and not np.any(np.abs(dev) > 0.5 * thr):
+            self._learn(est)
+        significant = np.abs(dev) > thr
+        rss = self.bank.out[OUT_RSS + 1:OUT_RSS + 1 + len(HYPOTHESIS_COLS)]
+        best, best_rss = None, np.inf
+        for h in range(len(HYPOTHESIS_COLS)):
+            if h < len(SENSOR_HYPOTHESES) and not significant[h]:
+                continue
+            if rss[h] < best_rss:
+                best, best_rss = h, float(rss[h])
+        if best is None or best >= len(SENSOR_HYPOTHESES) or candidate is not _NONE:
+            self.best = self.since_s = None
+            return
+        if best != self.best:
+            self.best, self.since_s = best, t_s
+        assert self.since_s is not None
+        if t_s - self.since_s < self.cfg.drift_confirm_s:
+            return
+        fault = SENSOR_FAULTS[best]
+        for d in decisions:
+            if d.status.isolated is fault:
+                continue  # keep the size identified at isolation (the reading may be
+                # corrected since: what is left is not the fault)
+            d.detect(t_s, _OBSERVER, fault)
+            d.isolate(t_s, fault, float(dev[best]))

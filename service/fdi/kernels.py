@@ -7,7 +7,7 @@
 2. the batch-LS window when one is due, in Python (service/fdi/bls.py), which may update
    the residuals' coefficients and the slow estimates;
 3. :func:`back`: all variants' reconstructions (service/fdi/arsr.py), the stuck check and
-   the two drift windows (service/fdi/sensors.py).
+   (service/fdi/sensors.py); the observer bank follows (service/fdi/observers.py).
 
 Each stage is the same function the unit tests exercise one by one; fusing them only
 saves the Python calls in between (docs/recording.md, "Speed").
@@ -18,7 +18,7 @@ from numba import njit  # explicit signatures: compiled (or loaded from cache) a
 
 from service.fdi.arsr import residuals_step
 from service.fdi.regressors import _row, _spool_step
-from service.fdi.sensors import _stuck_step, drift_pair_step
+from service.fdi.sensors import _stuck_step
 
 
 @njit(
@@ -43,23 +43,14 @@ def front(x: float, p1: float, p2: float, v: float, u: float, periods: int,
 
 
 @njit(
-    "Tuple((i8, i8, f8, f8))(f8, f8, f8, f8, f8, f8[::1], f8[:, ::1], f8[:, :, ::1], "
-    "f8[:, ::1], f8[::1], f8[::1], f8, f8[::1], f8[::1], i8, b1, b1, f8[::1], f8, f8, f8, "
-    "f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], i8, i8)",
+    "UniTuple(i8, 2)(f8, f8, f8, f8, f8, f8[::1], f8[:, ::1], f8[:, :, ::1], "
+    "f8[:, ::1], f8[::1], f8[::1], f8, f8[::1], f8[::1], i8, b1)",
     cache=True)
 def back(x: float, p1: float, p2: float, v: float, xv: float, mc: np.ndarray,
          coef: np.ndarray, pstate: np.ndarray, vstate: np.ndarray, pg: np.ndarray,
          vg: np.ndarray, jump_threshold: float, stuck_last: np.ndarray,
-         stuck_count: np.ndarray, stuck_samples: int, moving: bool, drift_on: bool,
-         row: np.ndarray, th_b: float, th_q: float, c_i: float, dk: np.ndarray,
-         s1: np.ndarray, ring1: np.ndarray, s2: np.ndarray, ring2: np.ndarray,
-         rate_window: int, min_baseline: int) -> tuple[int, int, float, float]:
-    """(residual flags of :func:`residuals_step`, stuck channel or -1, drift deviations of
-    both chambers or NaN). The drift windows take this sample only when ``drift_on``."""
+         stuck_count: np.ndarray, stuck_samples: int, moving: bool) -> tuple[int, int]:
+    """(residual flags of :func:`residuals_step`, stuck channel or -1)."""
     flags = residuals_step(x, p1, p2, v, xv, mc, coef, pstate, vstate, pg, vg, jump_threshold)
     stuck = _stuck_step(stuck_last, stuck_count, x, p1, p2, moving, stuck_samples)
-    m1 = m2 = np.nan
-    if drift_on:
-        m1, m2 = drift_pair_step(row, th_b, th_q, c_i, dk, s1, ring1, s2, ring2, rate_window,
-                                 min_baseline)
-    return flags, stuck, m1, m2
+    return flags, stuck

@@ -33,11 +33,12 @@ from service.fdi.isolation import (
     PARAMETER_FAULTS,
     STUCK,
     ComponentIsolation,
-    DriftIsolation,
     PressureStep,
     PressureStepCheck,
+    SensorIsolation,
 )
-from service.fdi.sensors import DriftCheck, StuckCheck
+from service.fdi.observers import ObserverBank, bank_step
+from service.fdi.sensors import StuckCheck
 from service.supply import SupplyInForce
 
 log = logging.getLogger(__name__)
@@ -114,8 +115,11 @@ class FaultMonitor:
         self.components = ComponentIsolation(fdi, model)
         self.steps = PressureStepCheck(fdi, len(self.variants), self.variants.index(fdi.variant))
         self.stuck = StuckCheck(fdi.stuck_samples)
-        self.drift = DriftIsolation(fdi, (self._drift_check(), self._drift_check()))
         self._residuals(fdi, model, period_s)
+        self.sensors = SensorIsolation(fdi, ObserverBank(
+            fdi.observer_tau_s, period_s, fdi.filter_rad_per_s, model.area_head_m2,
+            model.area_rod_m2, self.beta_n, self.kq_n, model.supply_pressure_pa,
+            model.return_pressure_pa))
         self.supply_measured = False
         #: the isolated fault held in the model (None: the healthy model)
         self.known: IsolatedFault | None = None
@@ -124,11 +128,6 @@ class FaultMonitor:
         self._quiet_after_gap = False
         self._late_until_s = -math.inf
         self._last_decisions: dict[str, str] = {}
-
-    def _drift_check(self) -> DriftCheck:
-        fdi, t = self.cfg, self.period_s
-        return DriftCheck(_samples(fdi.drift_window_s, t), _samples(fdi.drift_baseline_tau_s, t),
-                          _samples(fdi.drift_baseline_min_s, t), _samples(fdi.drift_rate_window_s, t))
 
     def _residuals(self, fdi: FdiConfig, model: ModelConfig, period_s: float) -> None:
         """The reconstructions of all variants (P1, P2 and the velocity) and their constants."""
@@ -140,17 +139,13 @@ class FaultMonitor:
                                   fdi.velocity_noise_band_m_per_s, fdi.persistence_samples)
         self._model_consts = residual_model_constants(fdi, model)
         self._coef = np.array([self._variant_coefficients(v) for v in self.variants])
-        a1, a2 = model.area_head_m2, model.area_rod_m2
-        self._drift_consts = np.array(
-            (regressors.C_ZB1, regressors.C_BB1, regressors.C_QB1, regressors.C_DB1,
-             regressors.C_ZB2, regressors.C_BB2, regressors.C_QB2, regressors.C_DB2,
-             self.beta_n * a1, self.beta_n * a2), dtype=np.float64)
 
     def set_supply(self, supply: SupplyInForce) -> None:
         """The supply pressure the models use and the interval the thresholds bound
         (service/supply.py); the component test widens the flow sets when it is not
         measured (docs/fdi.md, "Supply pressure")."""
         self.builder.set_supply(*supply[:4])
+        self.sensors.bank.set_supply(supply[0])
         self.bls.set_supply_error(supply.offset_pa, supply.droop_pa_per_m3_per_s)
         mc = self._model_consts
         mc[arsr.M_PS], mc[arsr.M_PS_LO], mc[arsr.M_PS_HI], mc[arsr.M_DROOP] = supply[:4]
@@ -164,8 +159,8 @@ class FaultMonitor:
 
     @property
     def drift_mean(self) -> float | None:
-        """The drift check's last mean deviation [m/s] (None before it was armed)."""
-        return self.drift.mean
+        """The observer bank's drift deviation [m/s] (None before it was armed)."""
+        return self.sensors.drift_rate()
 
     @property
     def last_jump(self) -> PressureStep | None:
@@ -226,7 +221,7 @@ class FaultMonitor:
         return (beta, kq, ctm, cem1, cem2, *self._widths(variant))
 
     def _on_window(self, w: WindowResult) -> None:
-        suspected = self.drift.since_s is not None or self.alarmed
+        suspected = self.sensors.suspected or self.sensors.since_s is not None or self.alarmed
         self.ident.on_window(w, suspected)
         self._coef[:] = [self._variant_coefficients(v) for v in self.variants]
         self.components.on_window(w.t_s, self.ident, self.decision.values())
@@ -255,19 +250,22 @@ class FaultMonitor:
             self._on_window(w)
         moving = abs(v) > 5e-3
         slow = self.ident.slow
-        # the drift check compares velocities from the flow equations: without a measured
-        # supply their error is as large as the drifts it looks for (docs/fdi.md, "Supply
+        # the bank compares velocities from the flow equations: without a measured supply
+        # their error is as large as the faults it looks for (docs/fdi.md, "Supply
         # pressure"), so it is off then
-        drift_on = (self.est.accepted_windows > 0 and moving and slow is not None
-                    and self.supply_measured and t_s >= self._late_until_s)
-        th_b, th_q, c_i = slow if slow is not None else (1.0, 1.0, 0.0)
-        st, (d1, d2) = self.stuck, self.drift.checks
-        flags, stuck, n1, n2 = kernels.back(
+        bank_on = (self.est.accepted_windows > 0 and slow is not None and self.supply_measured
+                   and t_s >= self._late_until_s and self.sensors.take())
+        st = self.stuck
+        flags, stuck = kernels.back(
             x, p1, p2, v, xv, self._model_consts, self._coef, self.pstate, self.vstate,
             self._pgains, self._vgains, self.cfg.jump_threshold_pa, st.last, st.count,
-            st.samples, moving, drift_on, bls.buf[slot], th_b, th_q, c_i, self._drift_consts,
-            d1.state, d1.ring, d2.state, d2.ring, d1.rate_window, d1.min_baseline)
-        self._decide(t_s, x, p1, p2, flags, stuck, drift_on, n1, n2)
+            st.samples, moving)
+        if bank_on:
+            assert slow is not None
+            bank = self.sensors.bank
+            bank_step(bls.buf[slot], x, p1, p2, xv, slow[0], slow[1], slow[2], bank.consts,
+                      bank.gram, bank.filt, bank.out)
+        self._decide(t_s, x, p1, p2, flags, stuck, bank_on)
 
     def _log_window(self, t_s: float, w: WindowResult) -> None:
         for name, reason in w.decisions.items():
@@ -276,7 +274,7 @@ class FaultMonitor:
         self._last_decisions = w.decisions
 
     def _decide(self, t_s: float, x: float, p1: float, p2: float, flags: int, stuck: int,
-                drift_on: bool, n1: float, n2: float) -> None:
+                bank_on: bool) -> None:
         """What this sample's residuals and checks tell the decisions."""
         decisions = self.decision
         if flags & arsr.ALARMS:
@@ -289,13 +287,12 @@ class FaultMonitor:
             for d in decisions.values():
                 d.detect(t_s, _STUCK, STUCK[stuck])
                 d.isolate(t_s, STUCK[stuck], (x, p1, p2)[stuck])
-        if drift_on:
+        if bank_on:
             comp = self.components
             candidate = comp.candidate
             if candidate is IsolatedFault.NONE and comp.leak_suspected:
                 candidate = LEAK_PENDING  # (a leakage may be growing: isolation.py)
-            self.drift.decide(t_s, None if math.isnan(n1) else n1, None if math.isnan(n2) else n2,
-                              candidate, self.alarmed, decisions.values())
+            self.sensors.decide(t_s, candidate, self.alarmed, decisions.values())
         for d in decisions.values():
             d.tick(t_s)
         if self.known is None:
@@ -365,26 +362,23 @@ class FaultMonitor:
         return self.steps.pending
 
     def drift_rate(self) -> float | None:
-        """Rate [m/s] of a drifting position reading over the newest samples, from both
-        chambers' checks; None while they are not armed."""
-        d1, d2 = self.drift.checks
-        r1, r2 = d1.rate(), d2.rate()
-        return None if r1 is None or r2 is None else 0.5 * (r1 + r2)
+        """Rate [m/s] of a drifting position reading (the observer bank's drift deviation);
+        None while the bank is not armed."""
+        return None if self.known in MODEL_FAULTS else self.sensors.drift_rate()
 
     def drift_estimate(self) -> tuple[float, float] | None:
-        """(rate [m/s], offset built up over the drift window [m]) of a drifting position
-        reading, from both chambers' checks; None while they are not armed."""
-        rate = self.drift_rate()
-        d1, d2 = self.drift.checks
-        s1, s2 = d1.integral(), d2.integral()
-        if rate is None or s1 is None or s2 is None:
-            return None
-        return rate, 0.5 * (s1 + s2) * self.period_s
+        """(rate [m/s], offset built up [m]) of a drifting position reading; None while the
+        bank is not armed."""
+        return None if self.known in MODEL_FAULTS else self.sensors.drift_estimate()
+
+    def bias_deviation(self, channel: int) -> float | None:
+        """What the bank still sees of a P1 (0) or P2 (1) bias [Pa]; None while not armed,
+        and while a component fault is in the model (the bank's flows do not hold it)."""
+        return None if self.known in MODEL_FAULTS else self.sensors.bias(channel)
 
     def restart_drift_windows(self) -> None:
-        """After the position reading was corrected: fresh windows, same baseline."""
-        for d in self.drift.checks:
-            d.reset()
+        """After a sensor reading was corrected: a fresh bank window, same baselines."""
+        self.sensors.restart()
 
     def fault_cleared(self) -> bool:
         """The isolated component fault is no longer supported by the batch-LS estimates

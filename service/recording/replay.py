@@ -74,12 +74,22 @@ def deep_merge(base: Any, override: Any) -> Any:
     return override
 
 
+#: config keys of earlier versions that no longer mean anything, per section: a log that
+#: has them replays without them (the 2 s drift window gave way to the observer bank)
+RETIRED_KEYS = {"fdi": ("drift_window_s", "drift_rate_window_s")}
+
+
 def log_config(log: Log, override: str | Path | None = None) -> ServiceConfig:
-    """The service config stored in the log, with ``override`` (partial YAML) applied."""
+    """The service config stored in the log (keys retired since dropped), with
+    ``override`` (partial YAML) applied."""
     raw = log.attachments.get(CONFIG_ATTACHMENT)
     if raw is None:
         raise ConfigError(str(log.path), CONFIG_ATTACHMENT, "the log has no service config")
     data = yaml.safe_load(raw)
+    for section, keys in RETIRED_KEYS.items():
+        if isinstance(data, dict) and isinstance(data.get(section), dict):
+            for key in keys:
+                data[section].pop(key, None)
     if override is not None:
         data = deep_merge(data, load_yaml(override))
     return from_mapping(ServiceConfig, data, source=str(override or log.path))

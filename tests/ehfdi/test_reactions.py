@@ -9,11 +9,12 @@ import math
 import numpy as np
 import pytest
 
-from dbc.messages import IsolatedFault
+from dbc.messages import AccommodationState, IsolatedFault
 from ehfdi.campaign.run import OSCILLATION_RMS, oscillation_rms
 from ehfdi.harness import ClosedLoopRun, run_closed_loop
 from ehfdi.scenario import ScenarioFault, load_scenario
 from service.config import ServiceConfig
+from service.device import Measurement
 from service.events import EventKind
 from service.fdi.decision import FdiStatus
 from service.pipeline import Pipeline
@@ -77,10 +78,10 @@ def test_a_limit_cycle_is_detected_and_ended_without_a_fault_alarm(cfg: ServiceC
 
 @pytest.mark.slow
 def test_a_position_correction_stops_at_its_cap(cfg: ServiceConfig) -> None:
-    """S3 (2 mm/s from 5 s) with a 4 mm cap: isolated with about 3 mm built up, corrected,
-    and when the correction reaches the cap it is frozen there and the axis held: the
-    correction never moves the axis more than the cap (what moves it after is the drifting
-    reading itself, which no correction causes)."""
+    """S3 (2 mm/s from 5 s) with a 4 mm limit: isolated, corrected, and when the correction
+    passes the limit the axis is held and homing requested (FAULT_STATUS Accommodation
+    HOMING_REQUIRED); the rate is still compensated, so the true axis does not walk on
+    with the drifting reading."""
     cap = 0.004
     c = dataclasses.replace(cfg, accommodation=dataclasses.replace(
         cfg.accommodation, max_position_correction_m=cap))
@@ -93,14 +94,15 @@ def test_a_position_correction_stops_at_its_cap(cfg: ServiceConfig) -> None:
     assert run.pipeline is not None
     acc = run.pipeline.accommodation
     assert acc.correction_capped and acc.correction is not None
-    assert abs(acc.correction.size) == cap and acc.correction.rate == 0.0
-    held = acc.safe_stop_position_m
-    assert held is not None
-    # the reading the controller holds is the raw one minus the frozen cap: the true axis
-    # is held + cap - (the reading's whole drift, 2 mm/s since 5 s)
+    assert abs(acc.correction.rate) > 1e-3  # still compensating the rate
+    last = Measurement(float(run.position_m[-1]), float(run.p1_pa[-1]), float(run.p2_pa[-1]))
+    step = run.pipeline.step(float(run.t_s[-1]) + 1e-3, last)
+    assert step.accommodation is AccommodationState.HOMING_REQUIRED
     k = round(stop / 1e-3)
-    drift = 2e-3 * (run.t_s[-1] - 5.0)
-    assert abs(run.position_m[-1] - held - cap + drift) < 1e-3
+    # held: the true axis moves by the rate's error only (2 mm/s uncorrected would be
+    # 2 mm/s x the time since the stop)
+    walked = abs(run.position_m[-1] - run.position_m[k + 300])
+    assert walked < 0.25 * 2e-3 * (run.t_s[-1] - run.t_s[k + 300])
     assert np.all(np.abs(run.command[k:]) < 1.0)
 
 

@@ -33,7 +33,7 @@ from service.fdi.regressors import (
     C_ZB2,
     C_ZM,
 )
-from service.fdi.sensors import DriftCheck, StuckCheck
+from service.fdi.sensors import StuckCheck
 from sim_node.params import load_plant
 from sim_node.simulator import Simulator
 
@@ -155,24 +155,13 @@ def test_windowed_fits_equal_numpy_least_squares(seed: int) -> None:
         WindowedLeastSquares(320, 1000, 50, PE, 2.0, (1.0, 1.0))
 
 
-def test_stuck_and_drift_checks() -> None:
+def test_stuck_check() -> None:
     st = StuckCheck(30)
     assert all(st.step((k * 1e-6, 1e6 + k * 1e3, 2e6 - k * 1e3), True) is None for k in range(100))
     hits = [st.step((k * 1e-6, 1e6, 2e6 + k), True) for k in range(40)]
     assert hits[-1] == 1 and hits[10] is None
     # standing still, a constant reading is no fault
     assert all(st.step((0.0, 1e6, 2e6), False) is None for _ in range(100))
-    # drift check: window mean minus the learnt healthy baseline, armed after 20 samples of it
-    dc = DriftCheck(10, 100, 20, 5)
-    for k in range(60):  # a model-error offset of 0.5 mm/s, learnt while healthy
-        out = dc.step(0.0005)
-        dc.learn()
-        assert (out is None) == (k < 29)
-    assert dc.baseline == pytest.approx(0.0005)
-    vals = [dc.step(0.0025) for _ in range(10)]  # a 2 mm/s drift begins (not learnt)
-    assert vals[-1] == pytest.approx(0.002) and dc.rate() == pytest.approx(0.002)
-    assert dc.integral() == pytest.approx(0.002 * 10)  # m/s x samples built up in the window
-    assert vals[4] is not None and vals[4] < vals[-1]  # the window mean ramps up
 
 
 def test_pressure_bias_jump_is_isolated_to_the_right_sensor(cfg: ServiceConfig) -> None:

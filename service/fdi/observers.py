@@ -1,0 +1,167 @@
+"""The sensor-fault observer bank (docs/fdi.md, section S): single-fault hypotheses fitted
+to the two chambers' flow residuals over an exponential window.
+
+Each chamber's flow equation, solved for the velocity, gives a residual in m/s: the
+velocity the position sensor shows (through the observer) minus the velocity chamber i's
+pressures and flows imply,
+
+    r1 = (z1 - model1) / (theta_b beta_n A1)        (position + P1)
+    r2 = -(z2 - model2) / (theta_b beta_n A2)       (position + P2)
+
+with the filtered terms of the regressor row (service/fdi/regressors.py, F2 and F3) and the
+slow estimates theta_b, theta_q, c_I. Each fault adds a known regressor times one unknown
+to these residuals (derived in docs/fdi.md, "The observer bank"):
+
+    position drift d [m/s]:       r1 += d,                      r2 += d
+    P1 bias b1 [Pa]:              r1 += (g1 + l1) b1,  r2 += l2 b1
+    P2 bias b2 [Pa]:              r1 -= l1 b2,         r2 -= (g2 + l2) b2
+        g_i = th_q k_qn H[|xv| / (2 s_i)] / (th_b A_i),  l_i = c_I 1e-12 / (th_b A_i)
+    internal leakage C:           r1 -= C H[dP] / A1,           r2 -= C H[dP] / A2
+    external leakage 1 / 2:       r1 -= C1 H[P1 - Pr] / A1  /  r2 += C2 H[P2 - Pr] / A2
+    flow gain error eps (nuisance): r_i += eps v_q,i (the flow-predicted velocity)
+
+A pressure bias changes the flow the model predicts through the land's sqrt(dP) (its
+regressor is never zero while the valve is open, of one sign whatever the direction), a
+drifting position changes the velocity of both chambers alike (at rest too), a leakage
+adds a flow proportional to a pressure. The bank keeps the exponentially weighted Gram
+matrix of both chambers' rows over all these columns (time constant ``tau``), and fits each
+hypothesis (its column and the nuisance) every sample: its estimate and its residual sum
+of squares. The decision (service/fdi/isolation.py) compares each estimate with its own
+healthy baseline and isolates the hypothesis that explains the change best.
+"""
+
+import math
+
+import numpy as np
+from numba import njit  # explicit signatures: compiled (or loaded from cache) at import
+
+from service.fdi import regressors as rg
+from service.model import MIN_DROP_PA, land_drops
+
+# columns of the bank: drift, P1 bias, P2 bias, flow-gain error (nuisance), internal and
+# external leakages; the last row/column of the Gram matrix is the residual y
+COL_DRIFT, COL_B1, COL_B2, COL_Q, COL_I, COL_E1, COL_E2 = range(7)
+N_BANK = 7
+#: the hypotheses' columns fitted beside the nuisance; rss index 0 is the nuisance alone
+HYPOTHESIS_COLS = (COL_DRIFT, COL_B1, COL_B2, COL_I, COL_E1, COL_E2)
+SENSOR_HYPOTHESES = ("drift", "p1_bias", "p2_bias")
+#: biases are fitted in bar (the columns are scaled by this) for a well-conditioned Gram
+BIAS_SCALE_PA = 1.0e5
+# output fields: the three sensor estimates (m/s, Pa, Pa), then the rss of the nuisance
+# alone and of each hypothesis of HYPOTHESIS_COLS, then the information of the sensor
+# hypotheses' columns (the diagonal of their 2x2 fit's inverse: estimate variance / sigma^2)
+OUT_EST = 0
+OUT_RSS = 3
+OUT_VAR = OUT_RSS + 1 + len(HYPOTHESIS_COLS)
+N_OUT = OUT_VAR + 3
+# fields of the filter state: H[|xv|/(2 s1)], H[|xv|/(2 s2)], started, samples
+F_G1, F_G2, F_STARTED, F_SAMPLES = range(4)
+
+
+class ObserverBank:
+    """The bank's state; :func:`bank_step` does the numerics (one compiled call)."""
+
+    def __init__(self, tau_s: float, period_s: float, lam_rad_per_s: float, a1: float,
+                 a2: float, beta_n: float, kq_n: float, ps: float, pr: float) -> None:
+        self.gram = np.zeros((N_BANK + 1, N_BANK + 1))
+        self.filt = np.zeros(4)
+        self.out = np.full(N_OUT, math.nan)
+        # (forgetting per sample, filter pole exp(-lam T), A1, A2, beta_n, k_qn, Ps, Pr)
+        self.consts = np.array((math.exp(-period_s / tau_s), math.exp(-lam_rad_per_s * period_s),
+                                a1, a2, beta_n, kq_n, ps, pr))
+        self.tau_s = tau_s
+        self.period_s = period_s
+
+    @property
+    def samples(self) -> int:
+        return int(self.filt[F_SAMPLES])
+
+    def set_supply(self, ps: float) -> None:
+        self.consts[6] = ps
+
+    def restart(self) -> None:
+        """A fresh window (after an outage or a corrected reading)."""
+        self.gram[:] = 0.0
+        self.filt[:] = 0.0
+        self.out[:] = math.nan
+
+    def estimates(self) -> tuple[float, float, float] | None:
+        """(drift [m/s], P1 bias [Pa], P2 bias [Pa]) of the last sample; None before any."""
+        o = self.out
+        if math.isnan(o[OUT_EST]):
+            return None
+        return float(o[OUT_EST]), float(o[OUT_EST + 1]), float(o[OUT_EST + 2])
+
+
+@njit("void(f8[::1], f8, f8, f8, f8, f8, f8, f8, f8[::1], f8[:, ::1], f8[::1], f8[::1])",
+      cache=True)
+def bank_step(row: np.ndarray, x: float, p1: float, p2: float, xv: float, th_b: float,
+              th_q: float, c_i: float, k: np.ndarray, g: np.ndarray, f: np.ndarray,
+              out: np.ndarray) -> None:
+    """One sample into the bank (``row``: this sample's regressor row; ``k``: the bank's
+    constants) and every hypothesis fitted; results in ``out`` (see the module's fields)."""
+    forget, a, a1, a2, beta_n, kq_n, ps, pr = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7]
+    d1, d2 = land_drops(xv >= 0.0, p1, p2, ps, pr)
+    s1 = math.sqrt(max(d1, MIN_DROP_PA))
+    s2 = math.sqrt(max(d2, MIN_DROP_PA))
+    raw1 = abs(xv) / (2.0 * s1)
+    raw2 = abs(xv) / (2.0 * s2)
+    if f[F_STARTED] == 0.0:
+        f[F_G1], f[F_G2], f[F_STARTED] = raw1, raw2, 1.0
+    else:
+        f[F_G1] = a * f[F_G1] + (1.0 - a) * raw1
+        f[F_G2] = a * f[F_G2] + (1.0 - a) * raw2
+    f[F_SAMPLES] += 1.0
+    model1 = th_b * row[rg.C_BB1] + th_q * row[rg.C_QB1] + c_i * row[rg.C_DB1]
+    model2 = th_b * row[rg.C_BB2] + th_q * row[rg.C_QB2] + c_i * row[rg.C_DB2]
+    sc1 = 1.0 / (th_b * beta_n * a1)
+    sc2 = 1.0 / (th_b * beta_n * a2)
+    x1 = np.zeros(N_BANK + 1)
+    x2 = np.zeros(N_BANK + 1)
+    x1[COL_DRIFT] = 1.0
+    x2[COL_DRIFT] = 1.0
+    # a bias also moves the known internal leakage's flow c_I 1e-12 (P1 - P2)
+    l1 = c_i * rg.LEAK_SCALE / (th_b * a1) * BIAS_SCALE_PA
+    l2 = c_i * rg.LEAK_SCALE / (th_b * a2) * BIAS_SCALE_PA
+    x1[COL_B1] = th_q * kq_n * f[F_G1] / (th_b * a1) * BIAS_SCALE_PA + l1
+    x2[COL_B1] = l2
+    x1[COL_B2] = -l1
+    x2[COL_B2] = -th_q * kq_n * f[F_G2] / (th_b * a2) * BIAS_SCALE_PA - l2
+    x1[COL_Q] = th_q * row[rg.C_QB1] * sc1
+    x2[COL_Q] = -th_q * row[rg.C_QB2] * sc2
+    # leakages in 1e-12 m^3/(s Pa): row C_DB1 = -beta_n 1e-12 H[dP], C_PB1 = -beta_n 1e-12 H[P1]
+    x1[COL_I] = row[rg.C_DB1] / (beta_n * a1)
+    x2[COL_I] = row[rg.C_DB1] / (beta_n * a2)
+    x1[COL_E1] = row[rg.C_PB1] / (beta_n * a1)
+    x2[COL_E2] = -row[rg.C_PB2] / (beta_n * a2)
+    x1[N_BANK] = (row[rg.C_ZB1] - model1) * sc1
+    x2[N_BANK] = -(row[rg.C_ZB2] - model2) * sc2
+    n = N_BANK + 1
+    for i in range(n):
+        for j in range(i, n):
+            v = forget * g[i, j] + x1[i] * x1[j] + x2[i] * x2[j]
+            g[i, j] = v
+            g[j, i] = v
+    yy = g[N_BANK, N_BANK]
+    rq = g[COL_Q, COL_Q]
+    bq = g[COL_Q, N_BANK]
+    out[OUT_RSS] = yy - bq * bq / rq if rq > 0.0 else yy
+    for m in range(len(HYPOTHESIS_COLS)):
+        c = HYPOTHESIS_COLS[m]
+        # 2x2 fit of [column c, nuisance]
+        r11, r12, r22 = g[c, c], g[c, COL_Q], rq
+        b1, b2 = g[c, N_BANK], bq
+        det = r11 * r22 - r12 * r12
+        if det <= 1e-12 * (r11 * r22 + 1e-300):
+            out[OUT_RSS + 1 + m] = math.nan
+            if m < 3:
+                out[OUT_EST + m] = math.nan
+                out[OUT_VAR + m] = math.nan
+            continue
+        t1 = (r22 * b1 - r12 * b2) / det
+        t2 = (r11 * b2 - r12 * b1) / det
+        out[OUT_RSS + 1 + m] = yy - t1 * b1 - t2 * b2
+        if m < 3:
+            scale = 1.0 if m == 0 else BIAS_SCALE_PA
+            out[OUT_EST + m] = t1 * scale
+            out[OUT_VAR + m] = r22 / det * scale * scale
