@@ -95,6 +95,7 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
   observer_tau_s: 1.0                # the sensor observer bank's exponential window (docs/fdi.md, S)
   drift_threshold_m_per_s: 3.0e-4    # floors of its thresholds (k_sigma x learnt scatter if larger)
   bias_threshold_pa: 3.0e4
+  observer_null_opening: 0.03        # no bank sample below this spool opening: the widest underlap of realism
   drift_confirm_s: 0.5               # the best significant hypothesis this long -> isolated
   drift_estimate_tau_s: 5.0          # averaging of the estimates the drift check uses
   isolation_timeout_s: 3.0

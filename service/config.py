@@ -162,6 +162,7 @@ class FdiConfig:
     drift_baseline_min_s: float = bounded(2.0, ge=0.0)
     observer_tau_s: float = bounded(1.0, gt=0.0)
     bias_threshold_pa: float = bounded(3e4, gt=0.0)
+    observer_null_opening: float = bounded(0.03, ge=0.0, lt=1.0)
     isolation_timeout_s: float = bounded(3.0, gt=0.0)
     clear_windows: int = bounded(10, ge=1)
     restart_quiet_s: float = bounded(2.0, ge=0.0)

@@ -119,7 +119,7 @@ class FaultMonitor:
         self.sensors = SensorIsolation(fdi, ObserverBank(
             fdi.observer_tau_s, period_s, fdi.filter_rad_per_s, model.area_head_m2,
             model.area_rod_m2, self.beta_n, self.kq_n, model.supply_pressure_pa,
-            model.return_pressure_pa))
+            model.return_pressure_pa, fdi.observer_null_opening))
         self.supply_measured = False
         #: the isolated fault held in the model (None: the healthy model)
         self.known: IsolatedFault | None = None

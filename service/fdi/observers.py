@@ -28,6 +28,11 @@ matrix of both chambers' rows over all these columns (time constant ``tau``), an
 hypothesis (its column and the nuisance) every sample: its estimate and its residual sum
 of squares. The decision (service/fdi/isolation.py) compares each estimate with its own
 healthy baseline and isolates the hypothesis that explains the change best.
+
+Samples with the modelled spool opening below ``null_opening`` are not taken (the window
+holds still): near null a real valve's underlap flows are what the lapped model lacks, up
+to 1 % of the rated flow (3.4 mm/s of the head side's velocity), more than the drifts
+looked for; the estimates then would follow the holding command, not the sensors.
 """
 
 import math
@@ -62,13 +67,15 @@ class ObserverBank:
     """The bank's state; :func:`bank_step` does the numerics (one compiled call)."""
 
     def __init__(self, tau_s: float, period_s: float, lam_rad_per_s: float, a1: float,
-                 a2: float, beta_n: float, kq_n: float, ps: float, pr: float) -> None:
+                 a2: float, beta_n: float, kq_n: float, ps: float, pr: float,
+                 null_opening: float = 0.0) -> None:
         self.gram = np.zeros((N_BANK + 1, N_BANK + 1))
         self.filt = np.zeros(4)
         self.out = np.full(N_OUT, math.nan)
-        # (forgetting per sample, filter pole exp(-lam T), A1, A2, beta_n, k_qn, Ps, Pr)
+        # (forgetting per sample, filter pole exp(-lam T), A1, A2, beta_n, k_qn, Ps, Pr,
+        # null opening)
         self.consts = np.array((math.exp(-period_s / tau_s), math.exp(-lam_rad_per_s * period_s),
-                                a1, a2, beta_n, kq_n, ps, pr))
+                                a1, a2, beta_n, kq_n, ps, pr, null_opening))
         self.tau_s = tau_s
         self.period_s = period_s
 
@@ -111,6 +118,8 @@ def bank_step(row: np.ndarray, x: float, p1: float, p2: float, xv: float, th_b: 
     else:
         f[F_G1] = a * f[F_G1] + (1.0 - a) * raw1
         f[F_G2] = a * f[F_G2] + (1.0 - a) * raw2
+    if abs(xv) < k[8]:
+        return  # inside the null region the lapped flow model does not hold (module doc)
     f[F_SAMPLES] += 1.0
     model1 = th_b * row[rg.C_BB1] + th_q * row[rg.C_QB1] + c_i * row[rg.C_DB1]
     model2 = th_b * row[rg.C_BB2] + th_q * row[rg.C_QB2] + c_i * row[rg.C_DB2]
