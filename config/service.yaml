@@ -97,6 +97,7 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
   bias_threshold_pa: 3.0e4
   observer_null_opening: 0.03        # no bank sample below this spool opening: the widest underlap of realism
   drift_confirm_s: 0.5               # the best significant hypothesis this long -> isolated
+  drift_baseline_min_s: 1.0          # bank armed after this much healthy baseline (its samples: moving)
   drift_estimate_tau_s: 5.0          # averaging of the estimates the drift check uses
   isolation_timeout_s: 3.0
   clear_windows: 10                  # fault gone from the estimates this many windows -> cleared
@@ -111,7 +112,8 @@ accommodation:                       # fault-compensating control (docs/accommod
   identified_band: 0.0               # theta_beta, theta_q held at the batch-LS identification (+-band)
   identified_tau_s: 1.0              # ... which they follow with this time constant after isolation
   position_drift: true               # correct a drifting position reading (offset + rate)
-  max_position_correction_m: 0.005   # ... by at most this without an absolute reference
+  max_position_correction_m: 0.005   # ... by at most this since the last absolute reference
+  reference_mark_m: null             # the axis' reference (index) mark [m], if it has one
   # water (beta above its set) is reported, not compensated: with the margin-designed gains
   # the nominal ARC holds C2 at 0.056 mm median, its Theorem-3 compensation made it 0.118 mm
   # (docs/accommodation.md, "Contamination")

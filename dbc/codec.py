@@ -441,12 +441,13 @@ class Codec:
         """SENSOR_DATA by bit arithmetic: byte-identical to cantools + profile-2 CRC."""
         counter = unsigned_field("SENSOR_DATA.Counter", m.counter, 4)
         state = m.node_state
-        if not 0 <= state < 16 or self._states[state] is None:
+        if not 0 <= state < 8 or self._states[state] is None:
             raise self._sigs["SENSOR_DATA", "NodeState"].error(state)
         pos = fast_count(self._pos, m.position_m)
         p1 = fast_count(self._p1, m.p1_pa)
         p2 = fast_count(self._p2, m.p2_pa)
-        v = counter << 8 | state << 12 | (pos & 0xFFFFF) << 16 | p1 << 36 | p2 << 50
+        v = (counter << 8 | state << 12 | int(bool(m.reference_mark)) << 15
+             | (pos & 0xFFFFF) << 16 | p1 << 36 | p2 << 50)
         crc = crc8_autosar_profile2(v.to_bytes(8, "little"), self._ids_sensor[counter])
         return (v | crc).to_bytes(8, "little")
 
@@ -456,15 +457,16 @@ class Codec:
         if data[0] != crc8_autosar_profile2(data, self._ids_sensor[counter]):
             return Rejected(RejectReason.CRC, arbitration_id, "SENSOR_DATA: bad CRC")
         v = int.from_bytes(data, "little")
-        state = self._states[(v >> 12) & 0x0F]
+        state = self._states[(v >> 12) & 0x07]
         pos = (((v >> 16) & 0xFFFFF) ^ 0x80000) - 0x80000  # sign-extend 20 bits
         p1 = (v >> 36) & 0x3FFF
         p2 = v >> 50
         pos_lo, pos_hi, p1_hi, p2_hi, pos_div, p_scale = self._sensor_k
         if state is None or not (pos_lo <= pos <= pos_hi and p1 <= p1_hi and p2 <= p2_hi):
-            detail = f"SENSOR_DATA: state={(v >> 12) & 0x0F} pos={pos} p1={p1} p2={p2} counts"
+            detail = f"SENSOR_DATA: state={(v >> 12) & 0x07} pos={pos} p1={p1} p2={p2} counts"
             return Rejected(RejectReason.RANGE, arbitration_id, detail)
-        return SensorData(counter, state, pos / pos_div, p1 * p_scale, p2 * p_scale)
+        return SensorData(counter, state, pos / pos_div, p1 * p_scale, p2 * p_scale,
+                          bool(v >> 15 & 1))
 
     def _encode_command(self, m: ValveCommand) -> bytes:
         """VALVE_CMD by bit arithmetic: byte-identical to cantools + profile-2 CRC."""

@@ -201,6 +201,9 @@ class SensorData(NamedTuple):
     position_m: float
     p1_pa: float
     p2_pa: float
+    reference_mark: bool = False
+    """The rod passed the axis' reference (index) mark during the period before this
+    sample (an axis without a mark never sets it)."""
 
 
 class ValveCommand(NamedTuple):

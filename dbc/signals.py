@@ -134,7 +134,8 @@ EnumT = TypeVar("EnumT", bound=IntEnum)
 # Fast-path layouts: (signal, start bit, length, signed, scale); checked against the DBC.
 FAST_LAYOUTS: Final = {
     "SENSOR_DATA": (
-        ("Crc", 0, 8, False, 1), ("Counter", 8, 4, False, 1), ("NodeState", 12, 4, False, 1),
+        ("Crc", 0, 8, False, 1), ("Counter", 8, 4, False, 1), ("NodeState", 12, 3, False, 1),
+        ("ReferenceMark", 15, 1, False, 1),
         ("Position", 16, 20, True, 1e-06), ("P1", 36, 14, False, 1000),
         ("P2", 50, 14, False, 1000),
     ),
@@ -145,6 +146,18 @@ FAST_LAYOUTS: Final = {
 }
 
 
+#: layouts of earlier contract versions the fast path reads the same: SENSOR_DATA before
+#: issue 16 had NodeState over bits 12-15 (its values 0-7 leave bit 15, now
+#: ReferenceMark, at 0), so logs recorded with that DBC decode unchanged
+EARLIER_LAYOUTS: Final = {
+    "SENSOR_DATA": ((
+        ("Crc", 0, 8, False, 1), ("Counter", 8, 4, False, 1), ("NodeState", 12, 4, False, 1),
+        ("Position", 16, 20, True, 1e-06), ("P1", 36, 14, False, 1000),
+        ("P2", 50, 14, False, 1000),
+    ),),
+}
+
+
 def check_fast_layout(message: DbcMessage) -> None:
     """Raise ValueError if the DBC layout differs from what the fast path assumes."""
     layout = tuple(
@@ -152,7 +165,8 @@ def check_fast_layout(message: DbcMessage) -> None:
         for s in sorted(message.signals, key=lambda s: s.start)
     )
     expected = FAST_LAYOUTS[message.name]
-    if layout != expected or any(s.byte_order != "little_endian" for s in message.signals):
+    if (layout != expected and layout not in EARLIER_LAYOUTS.get(message.name, ())) or any(
+            s.byte_order != "little_endian" for s in message.signals):
         raise ValueError(f"{message.name}: DBC layout {layout} != fast path {expected}")
 
 

@@ -15,6 +15,7 @@ from service.config import ServiceConfig
 from service.device import Measurement
 from service.events import ServiceEvent
 from service.pipeline import Pipeline
+from sim_node.node import MarkSwitch
 from sim_node.params import PlantConfig
 
 
@@ -66,10 +67,13 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
     supply_s = axis.node_cfg.supply_period_s
     supply_every = round(supply_s / service.runtime.period_s) if supply_s else 0
     supply_sum, readings = 0.0, 0
+    mark_m = axis.node_cfg.reference_mark_m
+    mark = MarkSwitch(mark_m) if mark_m is not None else None
     for k in range(n):
         st = sim.state
         r = sim.measure()
-        m = Measurement(r.position_m, r.p1_pa, r.p2_pa)
+        m = Measurement(r.position_m, r.p1_pa, r.p2_pa,
+                        mark is not None and mark.passed(st.position_m))
         if step_clock is None:
             res = pipe.step(sim.t_s, m)
         else:

@@ -43,6 +43,8 @@ class Scenario:
     #: the node has a supply transducer (sends SUPPLY_DATA as config/sim_node.yaml says);
     #: False: it sends none, the service bounds the supply by its set
     supply_sensor: bool = True
+    #: the axis has a reference (index) mark at this rod position [m] (None: none)
+    reference_mark_m: float | None = None
 
     def schedule(self, catalogue: dict[str, CatalogueEntry] | None = None) -> tuple[ScheduledFault, ...]:
         """The faults as a simulator schedule. Raises ConfigError for an unknown fault id."""

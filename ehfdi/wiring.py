@@ -72,5 +72,11 @@ def build_axis(scenario: Scenario, *, service: ServiceConfig | None = None,
                           f"{cfg.runtime.period_s} s differs from the node's {sim.period_s} s")
     node = node_cfg.node if scenario.supply_sensor else dataclasses.replace(node_cfg.node,
                                                                              supply_period_s=0.0)
+    if scenario.reference_mark_m is not None:
+        # the axis has a mark: the node reports it, and the service is configured with its
+        # position as a user would enter it (accommodation.reference_mark_m)
+        node = dataclasses.replace(node, reference_mark_m=scenario.reference_mark_m)
+        cfg = dataclasses.replace(cfg, accommodation=dataclasses.replace(
+            cfg.accommodation, reference_mark_m=scenario.reference_mark_m))
     return Axis(scenario, sim, cfg, node, node_cfg.timing, Codec(),
                 Trajectory(scenario.trajectory))

@@ -73,6 +73,10 @@ class Accommodation:
         self.correction_capped = False
         #: the hypothesis was withdrawn as unexplained: nothing is compensated any more
         self.withdrawn = False
+        #: the last reference mark under a drift correction: when, and the offset then [m]
+        self._anchor_s: float | None = None
+        self._anchor_m = 0.0
+        self.marks_seen = 0
         self._baseline_ms: float | None = None  # healthy tracking, mean square [m^2]
         self._check_sum = 0.0
         self._check_n = 0
@@ -94,8 +98,8 @@ class Accommodation:
                 c = SensorCorrection(c.fault, c.size + left * (t_s - c.t_s), 0.0, t_s)
                 self.correction = c
             if channel == 0:
-                return Measurement(m.position_m, m.p1_pa - c.size, m.p2_pa)
-            return Measurement(m.position_m, m.p1_pa, m.p2_pa - c.size)
+                return Measurement(m.position_m, m.p1_pa - c.size, m.p2_pa, m.reference_mark)
+            return Measurement(m.position_m, m.p1_pa, m.p2_pa - c.size, m.reference_mark)
         # position drift: the offset grows with the rate; both are refined on the velocity
         # inconsistency the corrected reading still shows (rate: time constant 2 s)
         size, rate = c.size, c.rate
@@ -105,8 +109,19 @@ class Accommodation:
         if dev is not None:
             rate += dev * dt / 2.0
             size += 0.5 * dev * dt
+        mark = self.cfg.accommodation.reference_mark_m
+        if m.reference_mark and mark is not None:
+            # the rod is at the mark (to within its speed x one period): the reading's offset
+            # is known absolutely. The rate is corrected by what the offset moved away from
+            # the prediction since the last mark (docs/accommodation.md, "Reference mark")
+            offset = m.position_m - mark
+            if self._anchor_s is not None and t_s - self._anchor_s > 0.5:
+                rate += (offset - size) / (t_s - self._anchor_s)
+            size = offset
+            self._anchor_s, self._anchor_m = t_s, offset
+            self.marks_seen += 1
         cap = self.cfg.accommodation.max_position_correction_m
-        if abs(size) > cap and not self.correction_capped:
+        if abs(size - self._anchor_m) > cap and not self.correction_capped:
             # without an absolute reference the service cannot check its correction: the
             # position is known to within the correction applied. Beyond the limit the axis
             # is held and homing requested; the rate is still compensated, so the axis does
@@ -115,7 +130,7 @@ class Accommodation:
             self.safe_stop(t_s, f"position correction beyond its {cap * 1e3:g} mm limit "
                            "without an absolute reference; homing required")
         self.correction = SensorCorrection(c.fault, size, rate, t_s)
-        return Measurement(m.position_m - size, m.p1_pa, m.p2_pa)
+        return Measurement(m.position_m - size, m.p1_pa, m.p2_pa, m.reference_mark)
 
     def safe_stop(self, t_s: float, why: str) -> None:
         """Stop the trajectory and hold where it is (once)."""

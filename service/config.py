@@ -195,6 +195,9 @@ class AccommodationConfig:
     compensate_water: bool = True
     #: the most a position correction may move the axis without an absolute reference
     max_position_correction_m: float = bounded(0.005, gt=0.0)
+    #: the rod position of the axis' reference (index) mark [m], which the node reports
+    #: passing (SENSOR_DATA.ReferenceMark); None: the axis has none
+    reference_mark_m: float | None = None
     #: the accommodation check (docs/accommodation.md, "The check"): tracking over
     #: ``check_window_s`` after ``check_settle_s`` must stay within ``check_ratio`` of the
     #: healthy tracking before the detection (its mean square averaged over

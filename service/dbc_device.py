@@ -119,7 +119,7 @@ class DbcDevice:
         self._echo_counter = msg.counter
         self._last_sample_s = t_wall_s
         sample = AxisSample(msg.position_m, msg.p1_pa, msg.p2_pa, msg.node_state is _NODE_ACTIVE,
-                            periods, restarted)
+                            periods, restarted, None, msg.reference_mark)
         return DeviceInput(sample, status is _SOME_LOST)
 
     def _gap_periods(self, t_wall_s: float, counter: int, lockstep_periods: int) -> int:

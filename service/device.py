@@ -23,6 +23,8 @@ class Measurement(NamedTuple):
     position_m: float
     p1_pa: float
     p2_pa: float
+    reference_mark: bool = False
+    """The rod passed the axis' reference mark during the period before this sample."""
 
 
 class AxisSample(NamedTuple):
@@ -41,6 +43,8 @@ class AxisSample(NamedTuple):
     reception timeout): the estimators restart here, whatever ``periods`` says."""
     spool_position: float | None = None
     """The valve's own spool position [-1, 1], when the profile reports it."""
+    reference_mark: bool = False
+    """The rod passed the reference mark during the period before this sample."""
 
 
 class DeviceInput(NamedTuple):

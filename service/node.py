@@ -195,7 +195,7 @@ class ServiceNode:
             self.pipeline.late_sample(t_s)
         self._update_comm_fault(t_wall_s)
         # the first sample after a restart: the estimators restarted, one period for them
-        res = self.pipeline.step(t_s, Measurement(s.position_m, s.p1_pa, s.p2_pa),
+        res = self.pipeline.step(t_s, Measurement(s.position_m, s.p1_pa, s.p2_pa, s.reference_mark),
                                  periods=1 if s.restarted else s.periods,
                                  node_active=s.node_active)
         self.samples += 1

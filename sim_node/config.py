@@ -30,6 +30,9 @@ class NodeConfig:
     #: SUPPLY_DATA (the supply transducer's reading) every this long; 0: the node has no
     #: supply transducer and sends none
     supply_period_s: float = bounded(0.010, ge=0.0, le=10.0)
+    #: the rod position of the axis' reference (index) mark [m]: SENSOR_DATA.ReferenceMark
+    #: is set in the sample after the rod passed it; null: the axis has none
+    reference_mark_m: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -48,6 +48,21 @@ log = logging.getLogger(__name__)
 Frame = tuple[int, bytes]
 
 
+class MarkSwitch:
+    """The axis' reference (index) mark: a switch at a fixed rod position that the true rod
+    trips when it passes (whatever the position reading says)."""
+
+    def __init__(self, mark_m: float) -> None:
+        self.mark_m = mark_m
+        self._last_m: float | None = None
+
+    def passed(self, x_true_m: float) -> bool:
+        """Whether the rod passed the mark since the last call."""
+        last, self._last_m = self._last_m, x_true_m
+        return last is not None and last != x_true_m and (
+            (last - self.mark_m) * (x_true_m - self.mark_m) <= 0.0)
+
+
 class SimNode:
     """Protocol state machine around one :class:`Simulator`."""
 
@@ -82,6 +97,7 @@ class SimNode:
         self.commands_ok = 0
         self.watchdog_trips = 0
         self.injections_refused: dict[str, int] = {}  # by InjectResult name
+        self.mark = MarkSwitch(cfg.reference_mark_m) if cfg.reference_mark_m is not None else None
 
     @property
     def t_s(self) -> float:
@@ -95,7 +111,8 @@ class SimNode:
         self.answered_counter = -1
         frames = [
             self.codec.encode(
-                SensorData(counter, self.state, reading.position_m, reading.p1_pa, reading.p2_pa)
+                SensorData(counter, self.state, reading.position_m, reading.p1_pa, reading.p2_pa,
+                           self.mark is not None and self.mark.passed(self.sim.state.position_m))
             )
         ]
         if self.cfg.supply_period_s > 0.0:

@@ -259,7 +259,7 @@ class SensorIsolation:
                                fdi.bias_threshold_pa))
         self._min_learnt = max(1, round(fdi.drift_baseline_min_s / bank.period_s))
         self._baseline_samples = max(1, round(fdi.drift_baseline_tau_s / bank.period_s))
-        self._armed_samples = max(1, round(bank.tau_s / bank.period_s))
+        self._armed_samples = max(1, round(0.5 * bank.tau_s / bank.period_s))  # half a window
         #: the deviations of the last armed sample (None: not armed)
         self.deviation: np.ndarray | None = None
         #: the hypothesis being confirmed and since when
@@ -268,6 +268,10 @@ class SensorIsolation:
         #: the drift deviation integrated while it is building up [m]
         self._drift_integral_m = 0.0
         self._skip = 0
+        #: the bank took this sample (outside the null region)
+        self.fresh = False
+        self._best_samples = 0
+        self._taken = 0
 
     @property
     def threshold(self) -> np.ndarray:
@@ -288,13 +292,16 @@ class SensorIsolation:
                 and self.bank.estimates() is not None)
 
     def drift_rate(self) -> float | None:
-        """The drift deviation [m/s] (None: not armed)."""
-        return float(self.deviation[0]) if self.deviation is not None and self.armed else None
+        """The drift deviation [m/s] (None: not armed, or the bank took no sample this
+        time: at rest it holds still, and what it holds is no new evidence)."""
+        d = self.deviation
+        return float(d[0]) if d is not None and self.armed and self.fresh else None
 
     def bias(self, channel: int) -> float | None:
-        """The P1 (channel 0) or P2 (1) bias deviation [Pa] (None: not armed)."""
+        """The P1 (channel 0) or P2 (1) bias deviation [Pa] (None: not armed, or no sample
+        taken this time)."""
         d = self.deviation
-        return float(d[1 + channel]) if d is not None and self.armed else None
+        return float(d[1 + channel]) if d is not None and self.armed and self.fresh else None
 
     def drift_estimate(self) -> tuple[float, float] | None:
         """(rate [m/s], offset built up [m]) of a drift that began as a step of the rate
@@ -351,6 +358,14 @@ class SensorIsolation:
                decisions: Iterable[Decision]) -> None:
         """One sample of the bank's fits; ``candidate``: the component test's, ``alarmed``:
         some decision has an alarm raised."""
+        taken = self.bank.samples
+        self.fresh = taken != self._taken
+        self._taken = taken
+        if not self.fresh:
+            # at rest the window holds still: no new evidence, but a drift goes on building
+            if self.deviation is not None and self._drift_integral_m != 0.0:
+                self._drift_integral_m += float(self.deviation[0]) * self.bank.period_s
+            return
         est3 = self.bank.estimates()
         if est3 is None:
             return
@@ -364,7 +379,7 @@ class SensorIsolation:
         thr = self.threshold
         building = abs(dev[0]) > 0.5 * thr[0]
         self._drift_integral_m = self._drift_integral_m + dev[0] * self.bank.period_s if building else 0.0
-        if candidate is _NONE and not alarmed and not np.any(np.abs(dev) > 0.5 * thr):
+        if candidate is _NONE and not alarmed and not np.any(np.abs(dev) > thr):
             self._learn(est)
         significant = np.abs(dev) > thr
         rss = self.bank.out[OUT_RSS + 1:OUT_RSS + 1 + len(HYPOTHESIS_COLS)]
@@ -378,10 +393,10 @@ class SensorIsolation:
             self.best = self.since_s = None
             return
         if best != self.best:
-            self.best, self.since_s = best, t_s
-        assert self.since_s is not None
-        if t_s - self.since_s < self.cfg.drift_confirm_s:
-            return
+            self.best, self.since_s, self._best_samples = best, t_s, 0
+        self._best_samples += 1
+        if self._best_samples * self.bank.period_s < self.cfg.drift_confirm_s:
+            return  # (samples the bank took: a dwell does not confirm)
         fault = SENSOR_FAULTS[best]
         for d in decisions:
             if d.status.isolated is fault:

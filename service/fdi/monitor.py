@@ -292,7 +292,10 @@ class FaultMonitor:
             candidate = comp.candidate
             if candidate is IsolatedFault.NONE and comp.leak_suspected:
                 candidate = LEAK_PENDING  # (a leakage may be growing: isolation.py)
-            self.sensors.decide(t_s, candidate, self.alarmed, decisions.values())
+            # nor while the decisions are quiet (the start, a restart, an outage): the loop
+            # and the estimators settle, and that transient is no healthy baseline
+            settling = any(t_s < d.quiet_until_s for d in decisions.values())
+            self.sensors.decide(t_s, candidate, self.alarmed or settling, decisions.values())
         for d in decisions.values():
             d.tick(t_s)
         if self.known is None:

@@ -45,8 +45,12 @@ from service.model import MIN_DROP_PA, land_drops
 
 # columns of the bank: drift, P1 bias, P2 bias, flow-gain error (nuisance), internal and
 # external leakages; the last row/column of the Gram matrix is the residual y
-COL_DRIFT, COL_B1, COL_B2, COL_Q, COL_I, COL_E1, COL_E2 = range(7)
-N_BANK = 7
+COL_DRIFT, COL_B1, COL_B2, COL_Q, COL_I, COL_E1, COL_E2, COL_S1, COL_S2 = range(9)
+N_BANK = 9
+#: the nuisance columns fitted in every hypothesis: the flow gain's error, and each
+#: chamber's direction-dependent flow offset (the lands' mismatch: a real valve's two
+#: metering edges of one chamber are not equal, and the lapped model has them equal)
+NUISANCE_COLS = (COL_Q, COL_S1, COL_S2)
 #: the hypotheses' columns fitted beside the nuisance; rss index 0 is the nuisance alone
 HYPOTHESIS_COLS = (COL_DRIFT, COL_B1, COL_B2, COL_I, COL_E1, COL_E2)
 SENSOR_HYPOTHESES = ("drift", "p1_bias", "p2_bias")
@@ -100,6 +104,62 @@ class ObserverBank:
         return float(o[OUT_EST]), float(o[OUT_EST + 1]), float(o[OUT_EST + 2])
 
 
+@njit("UniTuple(f8, 3)(f8[:, ::1], i8[::1], f8[:, :], f8[::1], f8)", cache=True)
+def _fit(g: np.ndarray, cols: np.ndarray, a: np.ndarray, b: np.ndarray,
+         yy: float) -> tuple[float, float, float]:
+    """Least squares on the Gram's columns ``cols`` (Cholesky, in place on ``a``): (residual
+    sum of squares, the first column's coefficient, the first diagonal entry of the
+    inverse); NaNs when the columns are not excited enough to separate."""
+    n = cols.shape[0]
+    for i in range(n):
+        b[i] = g[cols[i], g.shape[0] - 1]
+        for j in range(n):
+            a[i, j] = g[cols[i], cols[j]]
+    # Cholesky a = L L^T (lower, in place)
+    for j in range(n):
+        d = a[j, j]
+        for k in range(j):
+            d -= a[j, k] * a[j, k]
+        if d <= 1e-12 * (g[cols[j], cols[j]] + 1e-300):
+            return math.nan, math.nan, math.nan
+        d = math.sqrt(d)
+        a[j, j] = d
+        for i in range(j + 1, n):
+            e = a[i, j]
+            for k in range(j):
+                e -= a[i, k] * a[j, k]
+            a[i, j] = e / d
+    # forward: L w = b; rss = yy - |w|^2
+    w = np.empty(n)
+    for i in range(n):
+        e = b[i]
+        for k in range(i):
+            e -= a[i, k] * w[k]
+        w[i] = e / a[i, i]
+    rss = yy
+    for i in range(n):
+        rss -= w[i] * w[i]
+    # back: L^T t = w (the coefficients); the first one is t[0]
+    t = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        e = w[i]
+        for k in range(i + 1, n):
+            e -= a[k, i] * t[k]
+        t[i] = e / a[i, i]
+    # (A^-1)_00 = |L^-T e0|^2 = |row 0 of L^-1|^2 ... solve L z = e0
+    z = np.zeros(n)
+    for i in range(n):
+        e = 1.0 if i == 0 else 0.0
+        for k in range(i):
+            e -= a[i, k] * z[k]
+        z[i] = e / a[i, i]
+    # (A^-1)_00 = sum over rows of (L^-1)[:, 0]^2 = |z|^2 with z = L^-1 e0
+    var = 0.0
+    for i in range(n):
+        var += z[i] * z[i]
+    return rss, t[0], var
+
+
 @njit("void(f8[::1], f8, f8, f8, f8, f8, f8, f8, f8[::1], f8[:, ::1], f8[::1], f8[::1])",
       cache=True)
 def bank_step(row: np.ndarray, x: float, p1: float, p2: float, xv: float, th_b: float,
@@ -143,6 +203,10 @@ def bank_step(row: np.ndarray, x: float, p1: float, p2: float, xv: float, th_b: 
     x2[COL_I] = row[rg.C_DB1] / (beta_n * a2)
     x1[COL_E1] = row[rg.C_PB1] / (beta_n * a1)
     x2[COL_E2] = -row[rg.C_PB2] / (beta_n * a2)
+    # the lands' mismatch: a flow offset of each chamber that follows the opening's sign
+    sign = 1.0 if xv >= 0.0 else -1.0
+    x1[COL_S1] = sign
+    x2[COL_S2] = sign
     x1[N_BANK] = (row[rg.C_ZB1] - model1) * sc1
     x2[N_BANK] = -(row[rg.C_ZB2] - model2) * sc2
     n = N_BANK + 1
@@ -152,25 +216,20 @@ def bank_step(row: np.ndarray, x: float, p1: float, p2: float, xv: float, th_b: 
             g[i, j] = v
             g[j, i] = v
     yy = g[N_BANK, N_BANK]
-    rq = g[COL_Q, COL_Q]
-    bq = g[COL_Q, N_BANK]
-    out[OUT_RSS] = yy - bq * bq / rq if rq > 0.0 else yy
+    nn = len(NUISANCE_COLS)
+    sub = np.empty((nn + 1, nn + 1))
+    rhs = np.empty(nn + 1)
+    cols = np.empty(nn + 1, dtype=np.int64)
+    for q in range(nn):
+        cols[q + 1] = NUISANCE_COLS[q]
+    # the nuisance alone
+    rss0, _, _ = _fit(g, cols[1:], sub[1:, 1:], rhs[1:], yy)
+    out[OUT_RSS] = rss0
     for m in range(len(HYPOTHESIS_COLS)):
-        c = HYPOTHESIS_COLS[m]
-        # 2x2 fit of [column c, nuisance]
-        r11, r12, r22 = g[c, c], g[c, COL_Q], rq
-        b1, b2 = g[c, N_BANK], bq
-        det = r11 * r22 - r12 * r12
-        if det <= 1e-12 * (r11 * r22 + 1e-300):
-            out[OUT_RSS + 1 + m] = math.nan
-            if m < 3:
-                out[OUT_EST + m] = math.nan
-                out[OUT_VAR + m] = math.nan
-            continue
-        t1 = (r22 * b1 - r12 * b2) / det
-        t2 = (r11 * b2 - r12 * b1) / det
-        out[OUT_RSS + 1 + m] = yy - t1 * b1 - t2 * b2
+        cols[0] = HYPOTHESIS_COLS[m]
+        rss, est, var = _fit(g, cols, sub, rhs, yy)
+        out[OUT_RSS + 1 + m] = rss
         if m < 3:
             scale = 1.0 if m == 0 else BIAS_SCALE_PA
-            out[OUT_EST + m] = t1 * scale
-            out[OUT_VAR + m] = r22 / det * scale * scale
+            out[OUT_EST + m] = est * scale
+            out[OUT_VAR + m] = var * scale * scale

@@ -169,8 +169,8 @@ def cantools_signals(msg: Message) -> dict[str, float]:
     """Physical DBC signal values of ``msg``, written independently of the codec."""
     values: dict[str, float] = {}
     if isinstance(msg, SensorData):
-        values = {"NodeState": msg.node_state, "Position": msg.position_m, "P1": msg.p1_pa,
-                  "P2": msg.p2_pa}
+        values = {"NodeState": msg.node_state, "ReferenceMark": int(msg.reference_mark),
+                  "Position": msg.position_m, "P1": msg.p1_pa, "P2": msg.p2_pa}
     elif isinstance(msg, ValveCommand):
         values = {"SensorCounter": msg.sensor_counter, "ControlWord": msg.control_word,
                   "SpoolSetpoint": msg.spool_setpoint}
@@ -230,6 +230,7 @@ def test_encoding_equals_cantools_for_every_message(msg: Message) -> None:
     [
         SensorData(0, NodeState.ACTIVE, 0.12, 1e7, 0.0),
         SensorData(15, NodeState.FAULT_DISABLED, -0.12, 0.0, 1e7),
+        SensorData(7, NodeState.ACTIVE, 0.05, 3e6, 2e6, True),
         ValveCommand(0, 15, ControlWord.RESET_FAULT, 1.0),
         ValveCommand(15, 0, ControlWord.DISABLE, -1.0),
         FaultStatus(0, DetectedClass.NONE, IsolatedFault.NONE, AccommodationState.OFF, False, 0),
@@ -367,7 +368,8 @@ def _cantools_e2e_encode(name: str, signals: dict[str, float]) -> bytes:
 @example(SensorData(1, NodeState.ACTIVE, 5e-7, 500.0, 1500.0))
 def test_sensor_fast_encode_equals_cantools(msg: SensorData) -> None:
     expected = _cantools_e2e_encode("SENSOR_DATA", {
-        "Counter": msg.counter, "NodeState": int(msg.node_state), "Position": msg.position_m,
+        "Counter": msg.counter, "NodeState": int(msg.node_state),
+        "ReferenceMark": int(msg.reference_mark), "Position": msg.position_m,
         "P1": msg.p1_pa, "P2": msg.p2_pa,
     })
     assert CODEC.encode(msg) == (0x181, expected)

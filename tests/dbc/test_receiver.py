@@ -153,7 +153,6 @@ def test_pressure_above_10_mpa_with_correct_crc_is_range() -> None:
 @pytest.mark.parametrize(("name", "raw"), [
     ("SENSOR_DATA", {"Position": 120001}),
     ("SENSOR_DATA", {"Position": -120001}),
-    ("SENSOR_DATA", {"NodeState": 8}),
     ("VALVE_CMD", {"SpoolSetpoint": 16385}),
     ("VALVE_CMD", {"ControlWord": 4}),
     ("FAULT_STATUS", {"IsolatedFault": 15}),

@@ -85,7 +85,7 @@ def floats(lo: float, hi: float) -> st.SearchStrategy[float]:
 reject_counts = st.builds(RejectCounts, *[st.integers(0, 10**6)] * 5)
 sensor_data = st.builds(
     SensorData, counters, st.sampled_from(NodeState), floats(-0.12, 0.12),
-    floats(0, 1e7), floats(0, 1e7),
+    floats(0, 1e7), floats(0, 1e7), st.booleans(),
 )
 supply_data = st.builds(SupplyData, counters, floats(0, 4e7))
 valve_commands = st.builds(
