@@ -77,6 +77,9 @@ class Accommodation:
         self._anchor_s: float | None = None
         self._anchor_m = 0.0
         self.marks_seen = 0
+        #: the last pass of the reference mark: (time, the reading's offset then [m])
+        self.last_mark: tuple[float, float] | None = None
+        self._last_raw_m: float | None = None
         self._baseline_ms: float | None = None  # healthy tracking, mean square [m^2]
         self._check_sum = 0.0
         self._check_n = 0
@@ -86,6 +89,16 @@ class Accommodation:
     def corrected(self, t_s: float, m: Measurement) -> Measurement:
         """Sensor-fault accommodation: the faulty reading replaced by its estimate from
         analytical redundancy (identified bias or drift removed)."""
+        mark = self.cfg.accommodation.reference_mark_m
+        mark_offset = None
+        if mark is not None:
+            if m.reference_mark and self._last_raw_m is not None:
+                # the rod passed the mark during the last period, on average half a period
+                # before this sample: the rod is now at the mark plus half the period's travel
+                travel = m.position_m - self._last_raw_m
+                mark_offset = m.position_m - (mark + 0.5 * travel)
+                self.last_mark = (t_s, mark_offset)
+            self._last_raw_m = m.position_m
         c = self.correction
         if c is None:
             return m
@@ -109,12 +122,11 @@ class Accommodation:
         if dev is not None:
             rate += dev * dt / 2.0
             size += 0.5 * dev * dt
-        mark = self.cfg.accommodation.reference_mark_m
-        if m.reference_mark and mark is not None:
-            # the rod is at the mark (to within its speed x one period): the reading's offset
-            # is known absolutely. The rate is corrected by what the offset moved away from
-            # the prediction since the last mark (docs/accommodation.md, "Reference mark")
-            offset = m.position_m - mark
+        if mark_offset is not None:
+            # the reading's offset is known absolutely. The rate is corrected by what the
+            # offset moved away from the prediction since the last mark (docs/accommodation.md,
+            # "Reference mark")
+            offset = mark_offset
             if self._anchor_s is not None and t_s - self._anchor_s > 0.5:
                 rate += (offset - size) / (t_s - self._anchor_s)
             size = offset
@@ -199,6 +211,13 @@ class Accommodation:
         self._checked = True
         if self._check_n == 0:
             return
+        if self.active is _DRIFT and self.marks_seen > 0:
+            # the reference mark checks a drift correction absolutely at every pass (the
+            # offset it measures against the one predicted): the tracking, which includes
+            # the transient before the first mark, is not the test then
+            log.info("accommodation check at t=%.3f s: drift correction verified by %d "
+                     "reference mark passes", t_s, self.marks_seen)
+            return
         rms = (self._check_sum / self._check_n) ** 0.5
         base = (self._baseline_ms or 0.0) ** 0.5
         limit = max(acc.check_ratio * base, acc.check_floor_m)
@@ -219,7 +238,11 @@ class Accommodation:
         log.warning("accommodation withdrawn at t=%.3f s: %s", t_s, why)
         if arc.compensation is not None:
             arc.withdraw_compensation(self.cfg.accommodation.ramp_s)
-        self.correction = None
+        c = self.correction
+        # a position correction is frozen, not dropped: dropping it would step the held axis
+        # by all of it at once (the reading is still the faulty one)
+        self.correction = (SensorCorrection(c.fault, c.size, 0.0, t_s)
+                           if c is not None and c.fault is _DRIFT else None)
         if self.monitor is not None:
             self.monitor.unexplained(t_s)
             self.monitor.reset_residuals()
@@ -309,13 +332,25 @@ class Accommodation:
         if drift is None:
             return False
         rate, offset = drift  # offset: built up since the drift began (observer bank)
+        if self.last_mark is not None:
+            # the limit counts from the last absolute fix: the mark passed before isolation;
+            # if the drift was already building then, the mark's offset is the better start
+            # (absolute), the rate carrying it on to now
+            t_mark, offset_mark = self.last_mark
+            since = self.monitor.sensors.building_since_s
+            if since is not None and since <= t_mark:
+                offset = offset_mark + rate * (t_s - t_mark)
+            self._anchor_s, self._anchor_m = self.last_mark
         cap = self.cfg.accommodation.max_position_correction_m
-        if abs(offset) > cap:
-            # applying it would move the axis by more than the cap at once, on a reading
-            # the service cannot check: held on the reading as it is instead
+        if abs(offset - self._anchor_m) > cap:
+            # applying the offset would move the axis by more than the limit at once, on a
+            # reading the service cannot check: held where it is, homing requested, and only
+            # the rate compensated (from here on the axis does not walk with the reading)
+            self.correction_capped = True
             self.safe_stop(t_s, f"position drift offset {offset * 1e3:.3g} mm at isolation "
-                           f"beyond the {cap * 1e3:g} mm correction cap")
-            return False
+                           f"beyond the {cap * 1e3:g} mm correction limit; homing required")
+            offset = 0.0
+            self._anchor_m = 0.0
         self.correction = SensorCorrection(_DRIFT, offset, rate, t_s)
         self.monitor.restart_drift_windows()
         self.monitor.watch_second(t_s)

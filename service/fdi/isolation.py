@@ -265,8 +265,9 @@ class SensorIsolation:
         #: the hypothesis being confirmed and since when
         self.best: int | None = None
         self.since_s: float | None = None
-        #: the drift deviation integrated while it is building up [m]
+        #: the drift deviation integrated while it is building up [m], and since when
         self._drift_integral_m = 0.0
+        self.building_since_s: float | None = None
         self._skip = 0
         #: the bank took this sample (outside the null region)
         self.fresh = False
@@ -378,6 +379,10 @@ class SensorIsolation:
         self.deviation = dev
         thr = self.threshold
         building = abs(dev[0]) > 0.5 * thr[0]
+        if building and self.building_since_s is None:
+            self.building_since_s = t_s
+        elif not building:
+            self.building_since_s = None
         self._drift_integral_m = self._drift_integral_m + dev[0] * self.bank.period_s if building else 0.0
         if candidate is _NONE and not alarmed and not np.any(np.abs(dev) > thr):
             self._learn(est)

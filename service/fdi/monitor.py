@@ -29,7 +29,6 @@ from service.fdi.decision import Decision, Detector, FdiStatus
 from service.fdi.identification import Estimates, Identification
 from service.fdi.isolation import (
     LEAK_FAULT,
-    LEAK_PENDING,
     PARAMETER_FAULTS,
     STUCK,
     ComponentIsolation,
@@ -288,10 +287,10 @@ class FaultMonitor:
                 d.detect(t_s, _STUCK, STUCK[stuck])
                 d.isolate(t_s, STUCK[stuck], (x, p1, p2)[stuck])
         if bank_on:
-            comp = self.components
-            candidate = comp.candidate
-            if candidate is IsolatedFault.NONE and comp.leak_suspected:
-                candidate = LEAK_PENDING  # (a leakage may be growing: isolation.py)
+            # a leakage only suspected (two one-path fits above their own sets: healthy
+            # leakages can keep it so for good) does not stop the bank: its own leakage
+            # hypotheses compete with the sensor ones (docs/fdi.md, "The observer bank")
+            candidate = self.components.candidate
             # nor while the decisions are quiet (the start, a restart, an outage): the loop
             # and the estimators settle, and that transient is no healthy baseline
             settling = any(t_s < d.quiet_until_s for d in decisions.values())

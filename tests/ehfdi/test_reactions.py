@@ -106,19 +106,27 @@ def test_a_position_correction_stops_at_its_cap(cfg: ServiceConfig) -> None:
     assert np.all(np.abs(run.command[k:]) < 1.0)
 
 
-def test_a_drift_isolated_beyond_the_cap_is_held_uncorrected(cfg: ServiceConfig) -> None:
-    """An offset already beyond the cap when the drift is isolated is never applied (it
-    would move the axis by all of it at once): held on the reading as it is."""
+def test_a_drift_isolated_beyond_the_cap_is_held_with_its_rate_compensated(
+        cfg: ServiceConfig) -> None:
+    """An offset already beyond the limit when the drift is isolated is never applied (it
+    would move the axis by all of it at once): the axis is held where it is, homing
+    requested, and only the rate compensated, so the true axis stays put while the reading
+    drifts on (before issue 16 it walked with the reading: 2 mm/s)."""
     c = dataclasses.replace(cfg, accommodation=dataclasses.replace(
         cfg.accommodation, max_position_correction_m=0.001))
-    sc = dataclasses.replace(load_scenario("healthy"), duration_s=11.0,
+    sc = dataclasses.replace(load_scenario("healthy"), duration_s=12.0,
                              faults=(ScenarioFault(id="S3", onset_s=5.0),))
     run = run_closed_loop(sc, c)
     kinds = _kinds(run)
     assert ("isolation", "POSITION_SENSOR_DRIFT") in kinds
-    assert not any(k == "accommodation_on" for k, _ in kinds)
     assert ("safe_stop", "trajectory stopped, holding") in kinds
-    assert run.pipeline is not None and run.pipeline.accommodation.correction is None
+    assert run.pipeline is not None
+    acc = run.pipeline.accommodation
+    assert acc.correction_capped and acc.correction is not None
+    stop = next(t for t, e in run.events if e.kind is EventKind.SAFE_STOP)
+    k = round(stop / 1e-3) + 300
+    walked = abs(run.position_m[-1] - run.position_m[k])
+    assert walked < 0.25 * 2e-3 * (run.t_s[-1] - run.t_s[k])
 
 
 def test_a_hypothesis_that_makes_tracking_worse_is_withdrawn(cfg: ServiceConfig) -> None:
