@@ -90,6 +90,36 @@ def summarise(runs: list[RunOutcome]) -> dict[str, Any]:
         "second_fault_detection_rate": (sum(f.detected_s is not None for f in second) / len(second)
                                         if second else None),
         "classes": {name: class_summary(name, fs) for name, fs in by_class.items()},
+        "sensor_goals": sensor_goals(by_class),
+    }
+
+
+#: issue 16's sensor-goal sizes: pressure biases from this size [Pa], drifts from this
+#: rate [m/s], drift detection within this long [s], leakage ramps of these lengths [s]
+BIAS_GOAL_PA = 5e4
+DRIFT_GOAL_M_PER_S = 5e-4
+DRIFT_WITHIN_S = 3.0
+LEAK_RAMP_S = (0.5, 4.0)
+
+
+def sensor_goals(by_class: dict[str, list[FaultOutcome]]) -> dict[str, Any]:
+    """The sensor figures of issue 16, on the first faults of their classes."""
+    biases = [o for c in ("p1_bias", "p2_bias") for o in by_class[c]
+              if not o.second and abs(o.size) >= BIAS_GOAL_PA]
+    drifts = [o for o in by_class["position_drift"]
+              if not o.second and abs(o.size) >= DRIFT_GOAL_M_PER_S]
+    ramps = [o for o in by_class["internal_leakage"]
+             if not o.second and LEAK_RAMP_S[0] <= o.ramp_s <= LEAK_RAMP_S[1]]
+    return {
+        "bias_runs": len(biases),
+        "bias_isolated_right": (sum(o.correct for o in biases) / len(biases)) if biases else None,
+        "bias_isolated_as_drift": sum(o.isolated_as == "POSITION_SENSOR_DRIFT" for o in biases),
+        "drift_runs": len(drifts),
+        "drift_detected_in_time": (sum(o.detected_s is not None
+                                       and o.detected_s - o.onset_s <= DRIFT_WITHIN_S
+                                       for o in drifts) / len(drifts)) if drifts else None,
+        "leak_ramp_runs": len(ramps),
+        "leak_ramp_isolated_right": (sum(o.correct for o in ramps) / len(ramps)) if ramps else None,
     }
 
 
@@ -121,6 +151,26 @@ def goals(summary: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
          summary["harm"] == 0),
         ("detectability floor, internal leakage", "<= 1e-12 m^3/(s Pa)", fmt(floor),
          floor is not None and floor <= 1e-12),
+        *sensor_goal_rows(summary["sensor_goals"], fmt),
+    ]
+
+
+def sensor_goal_rows(g: dict[str, Any], fmt: Any) -> list[tuple[str, str, str, bool | None]]:
+    """Issue 16's rows: pressure biases, drifts, leakage ramps (the rows that need a
+    reference mark or the truth of the offset at a hold are measured by the tests, not
+    here: the campaign's axes have no mark)."""
+    bias, drift, ramp = g["bias_isolated_right"], g["drift_detected_in_time"], g["leak_ramp_isolated_right"]
+    return [
+        (f"pressure bias >= {BIAS_GOAL_PA / 1e3:g} kPa isolated as that sensor's bias",
+         ">= 95 %, never as drift",
+         f"{fmt(bias, '{:.0%}')} of {g['bias_runs']}, {g['bias_isolated_as_drift']} as drift",
+         bias is not None and bias >= 0.95 and g["bias_isolated_as_drift"] == 0),
+        (f"position drift >= {DRIFT_GOAL_M_PER_S * 1e3:g} mm/s detected within "
+         f"{DRIFT_WITHIN_S:g} s", ">= 95 %", f"{fmt(drift, '{:.0%}')} of {g['drift_runs']}",
+         drift is not None and drift >= 0.95),
+        (f"leakage ramps ({LEAK_RAMP_S[0]:g}-{LEAK_RAMP_S[1]:g} s) isolated as internal leakage",
+         ">= 95 %", f"{fmt(ramp, '{:.0%}')} of {g['leak_ramp_runs']}",
+         ramp is not None and ramp >= 0.95),
     ]
 
 

@@ -1,0 +1,62 @@
+"""Sensor faults of each shape on several trajectories (seeded, the datasheet plant): the
+observer bank isolates a pressure bias as that sensor's bias and a drift as a drift, never
+one as the other (docs/fdi.md, "The observer bank").
+
+Measured (seed 2, onset 8 s; isolation delay after the onset): on the 0.5 Hz sine P1 +80
+kPa 1.31 s, P1 -100 kPa over 2 s 2.30 s, P2 -60 kPa 1.39 s, P2 +100 kPa over 3 s 2.40 s,
+drift +1 mm/s 1.05 s; on the 0.25 Hz sine 1.89, 2.12, (P2 step: not isolated), 2.21,
+1.61 s; on the multi-sine 0.57, 2.57, 0.64, 3.25, 2.00 s. On point-to-point moves (1 s
+move, 1 s dwell) none of them is isolated: a known limit (the bank's estimates wander by
++-0.5 mm/s from move to move on a healthy axis, docs/fdi.md)."""
+
+import pytest
+
+from dbc.messages import FaultKind, IsolatedFault
+from ehfdi.harness import run_closed_loop
+from ehfdi.scenario import Scenario, ScenarioFault
+from service.config import ServiceConfig
+from service.events import EventKind
+from service.trajectory import TrajectoryConfig
+
+TRAJECTORIES = {
+    "sine": TrajectoryConfig(kind="sine", amplitude_m=0.05, frequency_hz=0.5, taper_s=1.0),
+    "slow sine": TrajectoryConfig(kind="sine", amplitude_m=0.04, frequency_hz=0.25, taper_s=1.0),
+    "multisine": TrajectoryConfig(kind="multisine", multisine_amplitudes_m=(0.015, 0.01, 0.006),
+                                  multisine_frequencies_hz=(0.3, 0.7, 1.3)),
+    "moves": TrajectoryConfig(kind="point_to_point", start_m=-0.02, end_m=0.03, move_s=1.0,
+                              dwell_s=1.0),
+}
+SHAPES = {
+    "P1 step +80 kPa": (FaultKind.P1_BIAS, 8e4, 0.0, IsolatedFault.P1_SENSOR_BIAS),
+    "P1 ramp -100 kPa / 2 s": (FaultKind.P1_BIAS, -1e5, 2.0, IsolatedFault.P1_SENSOR_BIAS),
+    "P2 step -60 kPa": (FaultKind.P2_BIAS, -6e4, 0.0, IsolatedFault.P2_SENSOR_BIAS),
+    "P2 ramp +100 kPa / 3 s": (FaultKind.P2_BIAS, 1e5, 3.0, IsolatedFault.P2_SENSOR_BIAS),
+    "drift +1 mm/s": (FaultKind.POSITION_DRIFT, 1e-3, 0.0, IsolatedFault.POSITION_SENSOR_DRIFT),
+}
+SENSOR_FAULTS = {IsolatedFault.P1_SENSOR_BIAS, IsolatedFault.P2_SENSOR_BIAS,
+                 IsolatedFault.POSITION_SENSOR_DRIFT}
+#: measured misses: not isolated at all (never isolated wrongly)
+MISSES = {("slow sine", "P2 step -60 kPa")} | {("moves", s) for s in SHAPES}
+ONSET_S = 8.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("trajectory", list(TRAJECTORIES))
+@pytest.mark.parametrize("shape", list(SHAPES))
+def test_each_sensor_fault_shape_is_isolated_as_itself(cfg: ServiceConfig, trajectory: str,
+                                                       shape: str) -> None:
+    kind, magnitude, ramp_s, expected = SHAPES[shape]
+    sc = Scenario("sensor", duration_s=14.0, seed=2, trajectory=TRAJECTORIES[trajectory],
+                  faults=(ScenarioFault(kind=kind, magnitude=magnitude, ramp_s=ramp_s,
+                                        onset_s=ONSET_S),))
+    run = run_closed_loop(sc, cfg)
+    isolated = [(t, IsolatedFault[e.detail]) for t, e in run.events
+                if e.kind is EventKind.ISOLATION]
+    # never another sensor fault: a bias is never a drift, a drift never a bias
+    assert all(f is expected for _, f in isolated if f in SENSOR_FAULTS), isolated
+    first = next(((t, f) for t, f in isolated if f is expected), None)
+    if (trajectory, shape) in MISSES:
+        assert first is None, f"{trajectory}, {shape}: isolated now, update MISSES"
+        return
+    assert first is not None, isolated
+    assert ONSET_S < first[0] < ONSET_S + 3.5 + ramp_s / 2
