@@ -232,9 +232,10 @@ class Codec:
                 "DetectionTime": msg.detection_time_s,
             }
         if isinstance(msg, FaultEstimate):
-            return "FAULT_ESTIMATE", msg.counter, {
-                "IsolatedFault": msg.isolated_fault, "SizeEstimate": msg.size_estimate,
-            }
+            values = {"IsolatedFault": msg.isolated_fault, "SizeEstimate": msg.size_estimate}
+            if ("FAULT_ESTIMATE", "PositionUncertainty") in self._sigs:  # (issue 16 on)
+                values["PositionUncertainty"] = msg.position_uncertainty_m
+            return "FAULT_ESTIMATE", msg.counter, values
         if isinstance(msg, FaultInject):
             return "FAULT_INJECT", None, self._inject_values(msg)
         if isinstance(msg, FaultInjectAck):
@@ -384,6 +385,9 @@ class Codec:
     def _build_fault_estimate(self, r: RawSignals) -> FaultEstimate:
         return FaultEstimate(
             int(r["Counter"]), IsolatedFault(int(r["IsolatedFault"])), float(r["SizeEstimate"]),
+            # (absent from the DBC of logs recorded before issue 16)
+            self._phys("FAULT_ESTIMATE", "PositionUncertainty", r)
+            if "PositionUncertainty" in r else 0.0,
         )
 
     def _build_fault_inject(self, r: RawSignals) -> FaultInject:

@@ -313,6 +313,9 @@ class FaultEstimate:
     counter: int
     isolated_fault: IsolatedFault
     size_estimate: float
+    #: how far the corrected position may be off [m]: the position correction applied
+    #: since the last absolute reference (0 without one); saturates at 25.5 mm on the bus
+    position_uncertainty_m: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

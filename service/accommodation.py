@@ -144,6 +144,15 @@ class Accommodation:
         self.correction = SensorCorrection(c.fault, size, rate, t_s)
         return Measurement(m.position_m - size, m.p1_pa, m.p2_pa, m.reference_mark)
 
+    @property
+    def position_uncertainty_m(self) -> float:
+        """How far the corrected position may be off [m]: the position correction applied
+        since the last absolute reference (a mark pass), 0 without a correction."""
+        c = self.correction
+        if c is None or c.fault is not _DRIFT:
+            return 0.0
+        return abs(c.size - self._anchor_m)
+
     def safe_stop(self, t_s: float, why: str) -> None:
         """Stop the trajectory and hold where it is (once)."""
         if self.safe_stop_position_m is None:

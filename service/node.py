@@ -257,7 +257,9 @@ class ServiceNode:
             self.codec.encode(FaultStatus(
                 self._tx_fault.next(), fault.detected_class, fault.isolated,
                 res.accommodation, fault.alarm, min(max(det, 0.0), 4294967.295))),
-            self.codec.encode(FaultEstimate(self._tx_estimate.next(), fault.isolated, float(size))),
+            self.codec.encode(FaultEstimate(
+                self._tx_estimate.next(), fault.isolated, float(size),
+                min(self.pipeline.accommodation.position_uncertainty_m, 0.0255))),
         ]
 
     def _set_degraded(self, t_wall_s: float) -> None:

@@ -126,6 +126,7 @@ def _resolution(msg: Message, field: str) -> float:
         "position_m": "Position", "p1_pa": "P1", "p2_pa": "P2",
         "spool_setpoint": "SpoolSetpoint", "detection_time_s": "DetectionTime",
         "ramp_s": "RampTime", "supply_pressure_pa": "SupplyPressure",
+        "position_uncertainty_m": "PositionUncertainty",
     }
     if field == "magnitude":
         assert isinstance(msg, FaultInject)
@@ -189,7 +190,8 @@ def cantools_signals(msg: Message) -> dict[str, float]:
                   "Accommodation": msg.accommodation, "Alarm": msg.alarm,
                   "DetectionTime": msg.detection_time_s}
     elif isinstance(msg, FaultEstimate):
-        values = {"IsolatedFault": msg.isolated_fault, "SizeEstimate": msg.size_estimate}
+        values = {"IsolatedFault": msg.isolated_fault, "SizeEstimate": msg.size_estimate,
+                  "PositionUncertainty": msg.position_uncertainty_m}
     elif isinstance(msg, SupplyData):
         values = {"SupplyPressure": msg.supply_pressure_pa}
     elif isinstance(msg, FaultInject):
@@ -235,6 +237,7 @@ def test_encoding_equals_cantools_for_every_message(msg: Message) -> None:
         ValveCommand(15, 0, ControlWord.DISABLE, -1.0),
         FaultStatus(0, DetectedClass.NONE, IsolatedFault.NONE, AccommodationState.OFF, False, 0),
         FaultEstimate(3, IsolatedFault.UNKNOWN, 3.4e38),
+        FaultEstimate(4, IsolatedFault.POSITION_SENSOR_DRIFT, 1e-3, 0.0255),
         FaultInject(FaultKind.BULK_MODULUS, InjectAction.CLEAR, 31.5, 6553500000.0, 255, 2**24 - 1),
         FaultInject(FaultKind.P1_BIAS, InjectAction.INJECT, 0.0, -32768000.0, 0, 0),
         FaultInject(FaultKind.POSITION_STUCK, InjectAction.CLEAR_ALL, 0.0, None, 1, 2),

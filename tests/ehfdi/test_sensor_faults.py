@@ -60,3 +60,26 @@ def test_each_sensor_fault_shape_is_isolated_as_itself(cfg: ServiceConfig, traje
         return
     assert first is not None, isolated
     assert ONSET_S < first[0] < ONSET_S + 3.5 + ramp_s / 2
+
+
+@pytest.mark.slow
+def test_a_reference_mark_bounds_a_drift_correction(cfg: ServiceConfig) -> None:
+    """S3 (2 mm/s) on the 0.5 Hz sine with a reference mark at mid-stroke (passed every
+    second): the correction re-anchors at every pass and corrects the rate between them, so
+    the axis keeps tracking, never reaching the correction limit. Measured (seed 1): 11
+    passes, tracking from 11 s 2.04x the healthy twin's (0.152 mm from 9 s, max 0.72 mm);
+    the mark's own error is the rod's travel in half a period (up to 0.08 mm at mid-stroke).
+    Without the mark the correction passes its 5 mm limit 1.2 s after isolation and the
+    axis is held, homing requested."""
+    faults = (ScenarioFault(id="S3", onset_s=8.0),)
+    healthy = run_closed_loop(Scenario("h", duration_s=20.0, seed=1, reference_mark_m=0.0), cfg)
+    marked = run_closed_loop(Scenario("m", duration_s=20.0, seed=1, reference_mark_m=0.0,
+                                      faults=faults), cfg)
+    assert marked.pipeline is not None
+    acc = marked.pipeline.accommodation
+    assert acc.active is IsolatedFault.POSITION_SENSOR_DRIFT and acc.marks_seen >= 8
+    assert not acc.correction_capped and acc.safe_stop_position_m is None
+    assert marked.rms(11.0) < 2.5 * healthy.rms(11.0)
+    assert marked.max_abs(9.0) < 1e-3
+    unmarked = run_closed_loop(Scenario("u", duration_s=12.0, seed=1, faults=faults), cfg)
+    assert unmarked.pipeline is not None and unmarked.pipeline.accommodation.correction_capped

@@ -234,3 +234,27 @@ def test_late_pump_still_handles_waiting_frames_and_hooks_see_them(plant: PlantC
     assert node.commands_ok == 1 and node.state is NodeState.ACTIVE
     assert received == [fid]
     assert sent[0] == CODEC.frame_id("SENSOR_DATA")
+
+
+def test_the_reference_mark_is_reported_in_the_sample_after_the_rod_passes_it(
+        plant: PlantConfig) -> None:
+    """SENSOR_DATA.ReferenceMark: set in the one sample after the true rod crossed the mark,
+    in either direction, whatever the reading says; never on an axis without a mark."""
+    from sim_node.node import MarkSwitch
+    switch = MarkSwitch(0.01)
+    path = [0.0, 0.005, 0.0099, 0.0101, 0.012, 0.012, 0.0095, 0.009]
+    assert [switch.passed(x) for x in path] == [False, False, False, True, False, False,
+                                                True, False]
+    tx = CounterTx()
+    for mark_m, expect in ((0.0005, True), (None, False)):
+        node = SimNode(Simulator(plant, 1), NodeConfig(reference_mark_m=mark_m), CODEC,
+                       lockstep=True)
+        marks = []
+        for _ in range(300):  # the rod driven outwards through 0.5 mm
+            sensor = CODEC.decode(*node.begin_period()[0])
+            assert isinstance(sensor, SensorData)
+            marks.append(sensor.reference_mark)
+            node.handle(*_cmd(tx, sensor.counter, 0.05))
+            node.end_period()
+        assert node.sim.state.position_m > 0.0005
+        assert sum(marks) == (1 if expect else 0)

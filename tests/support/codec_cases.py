@@ -104,7 +104,8 @@ fault_status = st.builds(
     st.sampled_from(AccommodationState), st.booleans(), floats(0, 4294967.295),
 )
 fault_estimate = st.builds(
-    FaultEstimate, counters, st.sampled_from(IsolatedFault), floats(-3.4e38, 3.4e38)
+    FaultEstimate, counters, st.sampled_from(IsolatedFault), floats(-3.4e38, 3.4e38),
+    floats(0.0, 0.0255)
 )
 
 
