@@ -32,6 +32,8 @@ _DRIFT = IsolatedFault.POSITION_SENSOR_DRIFT
 _COMPONENT, _JUMP, _OBSERVER = Detector.COMPONENT, Detector.JUMP, Detector.OBSERVER
 #: a restarted observer bank takes no sample for this long (SensorIsolation.restart)
 SETTLE_S = 0.2
+#: a leakage path is the bank's clear choice when its rss is below this share of the next
+LEAK_MARGIN = 0.9
 #: the faults of the bank's sensor hypotheses (drift, P1 bias, P2 bias)
 SENSOR_FAULTS = (_DRIFT, IsolatedFault.P1_SENSOR_BIAS, IsolatedFault.P2_SENSOR_BIAS)
 
@@ -52,6 +54,9 @@ class ComponentIsolation:
         self.leak_suspected = False
         #: the candidate of the last window (NONE: every estimate inside its set)
         self.candidate = _NONE
+        #: the observer bank's best-fitting leakage path ("I", "E1", "E2"; None: no clear
+        #: one), set by the monitor before each window (SensorIsolation.best_leak)
+        self.bank_leak: str | None = None
         self._leak_active = False
         self._streak = (_NONE, 0)  # (candidate, windows in a row)
         #: the first window of the current run of abnormal windows (any candidate)
@@ -89,6 +94,11 @@ class ComponentIsolation:
             ident.judge_leakage_from(t_s)
         if over:
             h = ident.stable_hypothesis()
+            if h is not None and self.bank_leak is not None and self.bank_leak in over:
+                # the chambers' flow residuals separate the paths, which F1 cannot (its
+                # three leakage regressors are dependent): the observer bank's best-fitting
+                # leakage hypothesis decides among the fits that left their sets
+                h = self.bank_leak
             leak = (LEAK_PENDING, 0.0) if h is None or h not in over else (LEAK_FAULT[h],
                                                                            e.leak[h])
             # (with a leakage in the chambers the fits of their bulk modulus and flow gain
@@ -338,6 +348,18 @@ class SensorIsolation:
         self.since_s = None
         self._drift_integral_m = 0.0
 
+    def best_leak(self) -> str | None:
+        """The leakage path whose hypothesis fits the bank's window best, when it fits
+        clearly better (residual sum of squares below ``LEAK_MARGIN`` of the next)."""
+        rss = self.bank.out[OUT_RSS + 1 + len(SENSOR_HYPOTHESES):
+                            OUT_RSS + 1 + len(HYPOTHESIS_COLS)]
+        if self.bank.samples < self._armed_samples or np.any(np.isnan(rss)):
+            return None
+        order = np.argsort(rss)
+        if rss[order[0]] > LEAK_MARGIN * rss[order[1]]:
+            return None
+        return ("I", "E1", "E2")[int(order[0])]
+
     def take(self) -> bool:
         """Whether the bank takes this sample (False while a restart settles)."""
         if self._skip == 0:
@@ -356,9 +378,11 @@ class SensorIsolation:
         self.base += a * d
 
     def decide(self, t_s: float, candidate: IsolatedFault, alarmed: bool,
-               decisions: Iterable[Decision]) -> None:
+               decisions: Iterable[Decision], leak_suspected: bool = False) -> None:
         """One sample of the bank's fits; ``candidate``: the component test's, ``alarmed``:
-        some decision has an alarm raised."""
+        some decision has an alarm raised, ``leak_suspected``: two leakage fits are above
+        their own sets (no drift is decided then: an internal leakage that builds up fits
+        the drift hypothesis first, docs/fdi.md)."""
         taken = self.bank.samples
         self.fresh = taken != self._taken
         self._taken = taken
@@ -394,7 +418,8 @@ class SensorIsolation:
                 continue
             if rss[h] < best_rss:
                 best, best_rss = h, float(rss[h])
-        if best is None or best >= len(SENSOR_HYPOTHESES) or candidate is not _NONE:
+        if (best is None or best >= len(SENSOR_HYPOTHESES) or candidate is not _NONE
+                or (best == 0 and leak_suspected)):
             self.best = self.since_s = None
             return
         if best != self.best:

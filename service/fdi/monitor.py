@@ -223,6 +223,7 @@ class FaultMonitor:
         suspected = self.sensors.suspected or self.sensors.since_s is not None or self.alarmed
         self.ident.on_window(w, suspected)
         self._coef[:] = [self._variant_coefficients(v) for v in self.variants]
+        self.components.bank_leak = self.sensors.best_leak()
         self.components.on_window(w.t_s, self.ident, self.decision.values())
 
     # --- per sample ------------------------------------------------------------------
@@ -294,7 +295,8 @@ class FaultMonitor:
             # nor while the decisions are quiet (the start, a restart, an outage): the loop
             # and the estimators settle, and that transient is no healthy baseline
             settling = any(t_s < d.quiet_until_s for d in decisions.values())
-            self.sensors.decide(t_s, candidate, self.alarmed or settling, decisions.values())
+            self.sensors.decide(t_s, candidate, self.alarmed or settling, decisions.values(),
+                                self.components.leak_suspected)
         for d in decisions.values():
             d.tick(t_s)
         if self.known is None:
