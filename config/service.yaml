@@ -98,7 +98,7 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
   observer_null_opening: 0.03        # no bank sample below this spool opening: the widest underlap of realism
   drift_confirm_s: 0.5               # the best significant hypothesis this long -> isolated
   drift_baseline_min_s: 1.0          # bank armed after this much healthy baseline (its samples: moving)
-  drift_estimate_tau_s: 5.0          # averaging of the estimates the drift check uses
+  drift_estimate_tau_s: 5.0          # averaging of the estimates the observer bank uses
   isolation_timeout_s: 3.0
   clear_windows: 10                  # fault gone from the estimates this many windows -> cleared
   restart_quiet_s: 2.0               # after the start, a withdrawal or an outage: no new alarm while the loop settles

@@ -1,6 +1,6 @@
 """Physical estimates from the accepted batch-LS windows (docs/fdi.md, section B): the
 chambers' fit (bulk modulus, flow gain), the three one-path leakage fits and the steadiest
-of them, the force fit, and the slow averages the drift check and the leakage scale use."""
+of them, the force fit, and the slow averages the observer bank and the leakage scale use."""
 
 import math
 from collections import deque

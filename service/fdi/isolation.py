@@ -14,7 +14,13 @@ from service.fdi import arsr
 from service.fdi.bls import HYPOTHESES
 from service.fdi.decision import Decision, Detector
 from service.fdi.identification import Estimates, Identification
-from service.fdi.observers import HYPOTHESIS_COLS, OUT_RSS, SENSOR_HYPOTHESES, ObserverBank
+from service.fdi.observers import (
+    HYPOTHESIS_COLS,
+    OUT_EST,
+    OUT_RSS,
+    SENSOR_HYPOTHESES,
+    ObserverBank,
+)
 
 #: a leakage is significant but which one is not settled yet (detect, do not isolate)
 LEAK_PENDING = IsolatedFault.UNKNOWN
@@ -79,8 +85,8 @@ class ComponentIsolation:
         over = [h for h, lo in zip(HYPOTHESES, low, strict=True)
                 if lo > self.healthy_fit_max(e, h, limits)]
         # (two fits above their own sets: a leakage may be building up, or healthy leakages
-        # of several paths add up; not a candidate, but the drift check waits: a growing
-        # leakage moves the chambers' velocity consistency before it leaves these bounds)
+        # of several paths add up; not a candidate, but the observer bank decides no drift:
+        # a growing leakage moves the chambers' flow residuals before it leaves these bounds)
         self.leak_suspected = sum(lo > limits[h] for h, lo in zip(HYPOTHESES, low,
                                                                   strict=True)) >= 2
         # abnormal only if at least two of the three one-path fits leave their healthy sets:
@@ -267,14 +273,16 @@ class SensorIsolation:
         self.learnt = 0
         self.floor = np.array((fdi.drift_threshold_m_per_s, fdi.bias_threshold_pa,
                                fdi.bias_threshold_pa))
+        #: thresholds in force (m/s, Pa, Pa): the floors, or ``k_sigma`` times the healthy
+        #: scatter each estimate showed about its baseline, if larger (updated as it learns)
+        self.threshold = self.floor.copy()
         self._min_learnt = max(1, round(fdi.drift_baseline_min_s / bank.period_s))
         self._baseline_samples = max(1, round(fdi.drift_baseline_tau_s / bank.period_s))
         self._armed_samples = max(1, round(0.5 * bank.tau_s / bank.period_s))  # half a window
         #: the deviations of the last armed sample (None: not armed)
         self.deviation: np.ndarray | None = None
-        #: the hypothesis being confirmed and since when
+        #: the hypothesis being confirmed (None: none)
         self.best: int | None = None
-        self.since_s: float | None = None
         #: the drift deviation integrated while it is building up [m], and since when
         self._drift_integral_m = 0.0
         self.building_since_s: float | None = None
@@ -285,22 +293,20 @@ class SensorIsolation:
         self._taken = 0
 
     @property
-    def threshold(self) -> np.ndarray:
-        """Thresholds in force (m/s, Pa, Pa): the floors, or ``k_sigma`` times the healthy
-        scatter each estimate showed about its baseline, if larger."""
-        out: np.ndarray = np.maximum(self.floor, self.cfg.k_sigma * np.sqrt(self.var))
-        return out
-
-    @property
     def suspected(self) -> bool:
         """Some estimate is beyond half its threshold: the slow estimates must not learn."""
         d = self.deviation
         return d is not None and bool(np.any(np.abs(d) > 0.5 * self.threshold))
 
     @property
+    def _window_ready(self) -> bool:
+        """The bank's window holds half a window of samples and some estimate."""
+        return (self.bank.samples >= self._armed_samples
+                and not math.isnan(self.bank.out[OUT_EST]))
+
+    @property
     def armed(self) -> bool:
-        return (self.learnt >= self._min_learnt and self.bank.samples >= self._armed_samples
-                and self.bank.estimates() is not None)
+        return self.learnt >= self._min_learnt and self._window_ready
 
     def drift_rate(self) -> float | None:
         """The drift deviation [m/s] (None: not armed, or the bank took no sample this
@@ -345,7 +351,6 @@ class SensorIsolation:
         self._skip = max(1, round(SETTLE_S / self.bank.period_s))
         self.deviation = None
         self.best = None
-        self.since_s = None
         self._drift_integral_m = 0.0
 
     def best_leak(self) -> str | None:
@@ -353,7 +358,7 @@ class SensorIsolation:
         clearly better (residual sum of squares below ``LEAK_MARGIN`` of the next)."""
         rss = self.bank.out[OUT_RSS + 1 + len(SENSOR_HYPOTHESES):
                             OUT_RSS + 1 + len(HYPOTHESIS_COLS)]
-        if self.bank.samples < self._armed_samples or np.any(np.isnan(rss)):
+        if not self._window_ready or np.any(np.isnan(rss)):
             return None
         order = np.argsort(rss)
         if rss[order[0]] > LEAK_MARGIN * rss[order[1]]:
@@ -375,6 +380,7 @@ class SensorIsolation:
         d = est - self.base
         if self.learnt > 1:
             self.var += a * (d * d - self.var)
+            self.threshold = np.maximum(self.floor, self.cfg.k_sigma * np.sqrt(self.var))
         self.base += a * d
 
     def decide(self, t_s: float, candidate: IsolatedFault, alarmed: bool,
@@ -391,12 +397,11 @@ class SensorIsolation:
             if self.deviation is not None and self._drift_integral_m != 0.0:
                 self._drift_integral_m += float(self.deviation[0]) * self.bank.period_s
             return
-        est3 = self.bank.estimates()
-        if est3 is None:
+        if not self._window_ready:
             return
-        est = np.array(est3)
-        if self.learnt < self._min_learnt or self.bank.samples < self._armed_samples:
-            if candidate is _NONE and not alarmed and self.bank.samples >= self._armed_samples:
+        est = self.bank.out[OUT_EST:OUT_EST + len(SENSOR_HYPOTHESES)].copy()
+        if self.learnt < self._min_learnt:
+            if candidate is _NONE and not alarmed:
                 self._learn(est)
             return
         dev = est - self.base
@@ -420,10 +425,10 @@ class SensorIsolation:
                 best, best_rss = h, float(rss[h])
         if (best is None or best >= len(SENSOR_HYPOTHESES) or candidate is not _NONE
                 or (best == 0 and leak_suspected)):
-            self.best = self.since_s = None
+            self.best = None
             return
         if best != self.best:
-            self.best, self.since_s, self._best_samples = best, t_s, 0
+            self.best, self._best_samples = best, 0
         self._best_samples += 1
         if self._best_samples * self.bank.period_s < self.cfg.drift_confirm_s:
             return  # (samples the bank took: a dwell does not confirm)

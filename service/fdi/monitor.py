@@ -3,7 +3,7 @@ single-fault decision, for both threshold variants at once (docs/fdi.md).
 
 Both variants run the same detectors: the ARSR residuals of P1, P2 and the velocity, the
 batch-LS component test (an estimate leaving its healthy set), the one-channel pressure
-step on the variant's own reconstructions, the stuck and the drift checks; after a
+step on the variant's own reconstructions, the stuck check and the observer bank; after a
 detection both isolate with the batch-LS signatures. Only the residuals' thresholds differ:
 ``adaptive``: reconstructions on the current estimates, thresholds narrowed by the
 batch-LS confidence; ``fixed``: reconstructions on the nominal parameters, worst-case
@@ -220,7 +220,7 @@ class FaultMonitor:
         return (beta, kq, ctm, cem1, cem2, *self._widths(variant))
 
     def _on_window(self, w: WindowResult) -> None:
-        suspected = self.sensors.suspected or self.sensors.since_s is not None or self.alarmed
+        suspected = self.sensors.suspected or self.sensors.best is not None or self.alarmed
         self.ident.on_window(w, suspected)
         self._coef[:] = [self._variant_coefficients(v) for v in self.variants]
         self.components.bank_leak = self.sensors.best_leak()
@@ -263,8 +263,8 @@ class FaultMonitor:
         if bank_on:
             assert slow is not None
             bank = self.sensors.bank
-            bank_step(bls.buf[slot], x, p1, p2, xv, slow[0], slow[1], slow[2], bank.consts,
-                      bank.gram, bank.filt, bank.out)
+            bank_step(bls.buf[slot], p1, p2, xv, slow[0], slow[1], slow[2], bank.consts,
+                      bank.gram, bank.filt, bank.out, bank.rows, bank.scratch, bank.cols)
         self._decide(t_s, x, p1, p2, flags, stuck, bank_on)
 
     def _log_window(self, t_s: float, w: WindowResult) -> None:
@@ -289,14 +289,13 @@ class FaultMonitor:
                 d.isolate(t_s, STUCK[stuck], (x, p1, p2)[stuck])
         if bank_on:
             # a leakage only suspected (two one-path fits above their own sets: healthy
-            # leakages can keep it so for good) does not stop the bank: its own leakage
-            # hypotheses compete with the sensor ones (docs/fdi.md, "The observer bank")
-            candidate = self.components.candidate
-            # nor while the decisions are quiet (the start, a restart, an outage): the loop
-            # and the estimators settle, and that transient is no healthy baseline
-            settling = any(t_s < d.quiet_until_s for d in decisions.values())
-            self.sensors.decide(t_s, candidate, self.alarmed or settling, decisions.values(),
-                                self.components.leak_suspected)
+            # leakages can keep it so for good) stops only the drift hypothesis; the bank's
+            # own leakage hypotheses compete with the bias ones (docs/fdi.md, "The observer
+            # bank"). Nothing is learnt while the decisions are quiet (the start, a restart,
+            # an outage): the loop and the estimators settle, and that is no healthy baseline
+            comp = self.components
+            self.sensors.decide(t_s, comp.candidate, self.alarmed or self._settling(t_s),
+                                decisions.values(), comp.leak_suspected)
         for d in decisions.values():
             d.tick(t_s)
         if self.known is None:
@@ -351,6 +350,13 @@ class FaultMonitor:
         return (float(c1[res]), float(c1[thr]), bool(c1[alarm]), float(c2[res]),
                 float(c2[thr]), bool(c2[alarm]), float(cv[res]), float(cv[thr]),
                 bool(cv[alarm]))
+
+    def _settling(self, t_s: float) -> bool:
+        """Some variant's decision is still quiet (after the start, a restart, an outage)."""
+        for d in self.decision.values():  # noqa: SIM110 (per sample, as `alarmed`)
+            if t_s < d.quiet_until_s:
+                return True
+        return False
 
     @property
     def alarmed(self) -> bool:

@@ -25,7 +25,7 @@ regressor is never zero while the valve is open, of one sign whatever the direct
 drifting position changes the velocity of both chambers alike (at rest too), a leakage
 adds a flow proportional to a pressure. The bank keeps the exponentially weighted Gram
 matrix of both chambers' rows over all these columns (time constant ``tau``), and fits each
-hypothesis (its column and the nuisance) every sample: its estimate and its residual sum
+hypothesis (its column and the nuisances) every sample: its estimate and its residual sum
 of squares. The decision (service/fdi/isolation.py) compares each estimate with its own
 healthy baseline and isolates the hypothesis that explains the change best.
 
@@ -57,12 +57,11 @@ SENSOR_HYPOTHESES = ("drift", "p1_bias", "p2_bias")
 #: biases are fitted in bar (the columns are scaled by this) for a well-conditioned Gram
 BIAS_SCALE_PA = 1.0e5
 # output fields: the three sensor estimates (m/s, Pa, Pa), then the rss of the nuisance
-# alone and of each hypothesis of HYPOTHESIS_COLS, then the information of the sensor
-# hypotheses' columns (the diagonal of their 2x2 fit's inverse: estimate variance / sigma^2)
+# alone and of each hypothesis of HYPOTHESIS_COLS
 OUT_EST = 0
 OUT_RSS = 3
-OUT_VAR = OUT_RSS + 1 + len(HYPOTHESIS_COLS)
-N_OUT = OUT_VAR + 3
+N_OUT = OUT_RSS + 1 + len(HYPOTHESIS_COLS)
+N_FIT = len(NUISANCE_COLS) + 1  # columns of one hypothesis' fit
 # fields of the filter state: H[|xv|/(2 s1)], H[|xv|/(2 s2)], started, samples
 F_G1, F_G2, F_STARTED, F_SAMPLES = range(4)
 
@@ -76,6 +75,12 @@ class ObserverBank:
         self.gram = np.zeros((N_BANK + 1, N_BANK + 1))
         self.filt = np.zeros(4)
         self.out = np.full(N_OUT, math.nan)
+        # workspace of bank_step (allocated once, not per sample): the two chambers' rows,
+        # one fit's matrix, right-hand side and two solution vectors, and its columns
+        # (the hypothesis' first, then the nuisances)
+        self.rows = np.zeros((2, N_BANK + 1))
+        self.scratch = np.zeros((N_FIT + 3, N_FIT))
+        self.cols = np.array((0, *NUISANCE_COLS), dtype=np.int64)
         # (forgetting per sample, filter pole exp(-lam T), A1, A2, beta_n, k_qn, Ps, Pr,
         # null opening)
         self.consts = np.array((math.exp(-period_s / tau_s), math.exp(-lam_rad_per_s * period_s),
@@ -104,12 +109,12 @@ class ObserverBank:
         return float(o[OUT_EST]), float(o[OUT_EST + 1]), float(o[OUT_EST + 2])
 
 
-@njit("UniTuple(f8, 3)(f8[:, ::1], i8[::1], f8[:, :], f8[::1], f8)", cache=True)
-def _fit(g: np.ndarray, cols: np.ndarray, a: np.ndarray, b: np.ndarray,
-         yy: float) -> tuple[float, float, float]:
-    """Least squares on the Gram's columns ``cols`` (Cholesky, in place on ``a``): (residual
-    sum of squares, the first column's coefficient, the first diagonal entry of the
-    inverse); NaNs when the columns are not excited enough to separate."""
+@njit("UniTuple(f8, 2)(f8[:, ::1], i8[::1], f8[:, :], f8[:], f8[:], f8[:], f8)", cache=True)
+def _fit(g: np.ndarray, cols: np.ndarray, a: np.ndarray, b: np.ndarray, w: np.ndarray,
+         t: np.ndarray, yy: float) -> tuple[float, float]:
+    """Least squares on the Gram's columns ``cols`` (Cholesky, in place on ``a``; ``b``, ``w``,
+    ``t`` workspace of the same length): (residual sum of squares, the first column's
+    coefficient); NaNs when the columns are not excited enough to separate."""
     n = cols.shape[0]
     for i in range(n):
         b[i] = g[cols[i], g.shape[0] - 1]
@@ -121,7 +126,7 @@ def _fit(g: np.ndarray, cols: np.ndarray, a: np.ndarray, b: np.ndarray,
         for k in range(j):
             d -= a[j, k] * a[j, k]
         if d <= 1e-12 * (g[cols[j], cols[j]] + 1e-300):
-            return math.nan, math.nan, math.nan
+            return math.nan, math.nan
         d = math.sqrt(d)
         a[j, j] = d
         for i in range(j + 1, n):
@@ -130,7 +135,6 @@ def _fit(g: np.ndarray, cols: np.ndarray, a: np.ndarray, b: np.ndarray,
                 e -= a[i, k] * a[j, k]
             a[i, j] = e / d
     # forward: L w = b; rss = yy - |w|^2
-    w = np.empty(n)
     for i in range(n):
         e = b[i]
         for k in range(i):
@@ -140,34 +144,23 @@ def _fit(g: np.ndarray, cols: np.ndarray, a: np.ndarray, b: np.ndarray,
     for i in range(n):
         rss -= w[i] * w[i]
     # back: L^T t = w (the coefficients); the first one is t[0]
-    t = np.empty(n)
     for i in range(n - 1, -1, -1):
         e = w[i]
         for k in range(i + 1, n):
             e -= a[k, i] * t[k]
         t[i] = e / a[i, i]
-    # (A^-1)_00 = |L^-T e0|^2 = |row 0 of L^-1|^2 ... solve L z = e0
-    z = np.zeros(n)
-    for i in range(n):
-        e = 1.0 if i == 0 else 0.0
-        for k in range(i):
-            e -= a[i, k] * z[k]
-        z[i] = e / a[i, i]
-    # (A^-1)_00 = sum over rows of (L^-1)[:, 0]^2 = |z|^2 with z = L^-1 e0
-    var = 0.0
-    for i in range(n):
-        var += z[i] * z[i]
-    return rss, t[0], var
+    return rss, t[0]
 
 
-@njit("void(f8[::1], f8, f8, f8, f8, f8, f8, f8, f8[::1], f8[:, ::1], f8[::1], f8[::1])",
-      cache=True)
-def bank_step(row: np.ndarray, x: float, p1: float, p2: float, xv: float, th_b: float,
-              th_q: float, c_i: float, k: np.ndarray, g: np.ndarray, f: np.ndarray,
-              out: np.ndarray) -> None:
+@njit("void(f8[::1], f8, f8, f8, f8, f8, f8, f8[::1], f8[:, ::1], f8[::1], f8[::1], "
+      "f8[:, ::1], f8[:, ::1], i8[::1])", cache=True)
+def bank_step(row: np.ndarray, p1: float, p2: float, xv: float, th_b: float, th_q: float,
+              c_i: float, k: np.ndarray, g: np.ndarray, f: np.ndarray, out: np.ndarray,
+              rows: np.ndarray, scratch: np.ndarray, cols: np.ndarray) -> None:
     """One sample into the bank (``row``: this sample's regressor row; ``k``: the bank's
-    constants) and every hypothesis fitted; results in ``out`` (see the module's fields)."""
-    forget, a, a1, a2, beta_n, kq_n, ps, pr = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7]
+    constants; ``rows``, ``scratch``, ``cols``: its workspace) and every hypothesis fitted;
+    results in ``out`` (see the module's fields)."""
+    forget, pole, a1, a2, beta_n, kq_n, ps, pr = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7]
     d1, d2 = land_drops(xv >= 0.0, p1, p2, ps, pr)
     s1 = math.sqrt(max(d1, MIN_DROP_PA))
     s2 = math.sqrt(max(d2, MIN_DROP_PA))
@@ -176,8 +169,8 @@ def bank_step(row: np.ndarray, x: float, p1: float, p2: float, xv: float, th_b: 
     if f[F_STARTED] == 0.0:
         f[F_G1], f[F_G2], f[F_STARTED] = raw1, raw2, 1.0
     else:
-        f[F_G1] = a * f[F_G1] + (1.0 - a) * raw1
-        f[F_G2] = a * f[F_G2] + (1.0 - a) * raw2
+        f[F_G1] = pole * f[F_G1] + (1.0 - pole) * raw1
+        f[F_G2] = pole * f[F_G2] + (1.0 - pole) * raw2
     if abs(xv) < k[8]:
         return  # inside the null region the lapped flow model does not hold (module doc)
     f[F_SAMPLES] += 1.0
@@ -185,8 +178,8 @@ def bank_step(row: np.ndarray, x: float, p1: float, p2: float, xv: float, th_b: 
     model2 = th_b * row[rg.C_BB2] + th_q * row[rg.C_QB2] + c_i * row[rg.C_DB2]
     sc1 = 1.0 / (th_b * beta_n * a1)
     sc2 = 1.0 / (th_b * beta_n * a2)
-    x1 = np.zeros(N_BANK + 1)
-    x2 = np.zeros(N_BANK + 1)
+    rows[:] = 0.0
+    x1, x2 = rows[0], rows[1]
     x1[COL_DRIFT] = 1.0
     x2[COL_DRIFT] = 1.0
     # a bias also moves the known internal leakage's flow c_I 1e-12 (P1 - P2)
@@ -216,20 +209,13 @@ def bank_step(row: np.ndarray, x: float, p1: float, p2: float, xv: float, th_b: 
             g[i, j] = v
             g[j, i] = v
     yy = g[N_BANK, N_BANK]
-    nn = len(NUISANCE_COLS)
-    sub = np.empty((nn + 1, nn + 1))
-    rhs = np.empty(nn + 1)
-    cols = np.empty(nn + 1, dtype=np.int64)
-    for q in range(nn):
-        cols[q + 1] = NUISANCE_COLS[q]
-    # the nuisance alone
-    rss0, _, _ = _fit(g, cols[1:], sub[1:, 1:], rhs[1:], yy)
-    out[OUT_RSS] = rss0
+    mat, rhs = scratch[:N_FIT], scratch[N_FIT]
+    w, t = scratch[N_FIT + 1], scratch[N_FIT + 2]
+    # the nuisances alone
+    out[OUT_RSS] = _fit(g, cols[1:], mat[1:, 1:], rhs[1:], w[1:], t[1:], yy)[0]
     for m in range(len(HYPOTHESIS_COLS)):
         cols[0] = HYPOTHESIS_COLS[m]
-        rss, est, var = _fit(g, cols, sub, rhs, yy)
+        rss, est = _fit(g, cols, mat, rhs, w, t, yy)
         out[OUT_RSS + 1 + m] = rss
-        if m < 3:
-            scale = 1.0 if m == 0 else BIAS_SCALE_PA
-            out[OUT_EST + m] = est * scale
-            out[OUT_VAR + m] = var * scale * scale
+        if m < len(SENSOR_HYPOTHESES):
+            out[OUT_EST + m] = est * (1.0 if m == 0 else BIAS_SCALE_PA)

@@ -34,9 +34,9 @@ def _signals(k: int) -> tuple[float, float, float, float, float]:
 
 def bank_step(row: np.ndarray, bank: ob.ObserverBank, th: tuple[float, float, float],
               sig: tuple[float, float, float, float, float] = (0.0, 3.5e6, 2e6, 0.0, 0.0)) -> None:
-    x, p1, p2, _v, xv = sig
-    ob.bank_step(row, x, p1, p2, xv, th[0], th[1], th[2], bank.consts, bank.gram, bank.filt,
-                 bank.out)
+    _x, p1, p2, _v, xv = sig
+    ob.bank_step(row, p1, p2, xv, th[0], th[1], th[2], bank.consts, bank.gram, bank.filt,
+                 bank.out, bank.rows, bank.scratch, bank.cols)
 
 
 def _builder(cfg: ServiceConfig) -> rg.RegressorBuilder:
