@@ -337,7 +337,7 @@ class Accommodation:
         """The reading corrected by an offset that grows with the identified rate."""
         if not self.cfg.accommodation.position_drift or self.monitor is None:
             return False
-        drift = self.monitor.drift_estimate()
+        drift = self.monitor.drift_estimate(t_s)
         if drift is None:
             return False
         rate, offset = drift  # offset: built up since the drift began (observer bank)

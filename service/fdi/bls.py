@@ -91,6 +91,9 @@ class Fit:
     lambda_min: float
     updated: bool
     reason: str
+    covariance: float = math.nan
+    """The covariance of a two-parameter fit's two estimates, with sigma's inflation (NaN
+    for the force fit)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,6 +112,8 @@ _LEAK_COL = (C_IA, C_E1A, C_E2A)
 #: Output row of one fit: theta[0:4], sigma[4:8], rss, lambda_min, state (updated, held
 #: with a previous estimate, held without one), bias[11:15].
 _RSS, _LAM, _STATE, _BIAS, _ROW = 8, 9, 10, 11, 15
+#: a two-parameter fit's covariance of its two estimates, in the sigma row's free slot
+_COV = 6
 #: a leakage fit's responses to the other two paths' leakages, in the bias row's free slots
 _CROSS = _BIAS + 2
 UPDATED, HELD, HELD_NONE = 1.0, 0.0, -1.0
@@ -137,6 +142,7 @@ def _closed2(a: float, b: float, c: float, b1: float, b2: float, zz: float, n: i
     s2 = rss / max(n - 2, 1) / n * inflation
     res[0], res[1] = t1 / di, t2 / dj
     res[4], res[5] = math.sqrt(abs(s2 * c / det)) / di, math.sqrt(abs(s2 * a / det)) / dj
+    res[_COV] = -s2 * b / det / (di * dj)
     res[_RSS] = rss
     so1, so2, sd1, sd2, off, droop = sens[0], sens[1], sens[2], sens[3], sens[4], sens[5]
     res[_BIAS] = (abs(c * so1 - b * so2) * off + abs(c * sd1 - b * sd2) * droop) / det / di
@@ -356,4 +362,5 @@ class WindowedLeastSquares:
             reason = f"held: low excitation (lambda_min {lam:.3g} < {self._pe[i]:.3g})"
         cross = tuple(o[_CROSS:_CROSS + 2]) if i < len(HYPOTHESES) else ()
         return Fit(tuple(o[0:p]), tuple(o[4:4 + p]), tuple(o[_BIAS:_BIAS + p]), cross,
-                   o[_RSS], lam, o[_STATE] == UPDATED, reason)
+                   o[_RSS], lam, o[_STATE] == UPDATED, reason,
+                   o[_COV] if p == 2 else math.nan)

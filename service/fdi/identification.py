@@ -35,6 +35,15 @@ class Estimates:
     accepted_windows: int = 0
 
 
+def ratio_variance(theta: tuple[float, ...], sigma: tuple[float, ...], covariance: float) -> float:
+    """Variance of theta[1] / theta[0] from the two estimates' standard deviations and
+    covariance, to first order: d(q)/d(theta_1) = 1/theta_0, d(q)/d(theta_0) = -q/theta_0."""
+    t0, t1 = theta[0], theta[1]
+    s0, s1 = sigma[0], sigma[1]
+    q = t1 / t0
+    return max(s1 * s1 - 2.0 * q * covariance + q * q * s0 * s0, 0.0) / (t0 * t0)
+
+
 class Identification:
     """The estimates and what they are judged on, updated once per batch-LS window."""
 
@@ -55,6 +64,11 @@ class Identification:
         self.chambers_fresh = False
         #: slow averages of (theta_beta, theta_q, raw C_tm), held while a fault is suspected
         self.slow: tuple[float, float, float] | None = None
+        #: learnt window-to-window variances of (theta_beta, k_q / k_qn) about their slow
+        #: averages, and how many windows taught them (docs/fdi.md, "Component alarms")
+        self.scatter_var = (0.0, 0.0)
+        self._scatter_n = 0
+        self._leak_scale = LEAK_SCALE
         #: since when the leakage hypotheses are judged (the window a leakage appeared in)
         self._leak_since: float | None = None
         self._leak_hist: dict[str, deque[float]] = {
@@ -76,7 +90,21 @@ class Identification:
                 self.slow = now
             else:
                 a = min(1.0, self.cfg.hop_s / self.cfg.drift_estimate_tau_s)
+                self._learn_scatter(now, a)
                 self.slow = tuple(s + a * (n - s) for s, n in zip(self.slow, now, strict=True))  # type: ignore[assignment]
+
+    def _learn_scatter(self, now: tuple[float, float, float], a: float) -> None:
+        """The healthy windows' scatter of the chambers' estimates about their slow averages:
+        a cumulative mean of the squared deviations at first, exponentially weighted (the
+        slow averages' ``a``) once it has more than 1/a windows."""
+        assert self.slow is not None
+        sb, sq = self.slow[0], self.slow[1]
+        if now[0] <= 0.0 or sb <= 0.0:
+            return
+        dev = (now[0] - sb, now[1] / now[0] - sq / sb)
+        self._scatter_n += 1
+        k = max(a, 1.0 / self._scatter_n)
+        self.scatter_var = tuple(v + k * (d * d - v) for v, d in zip(self.scatter_var, dev, strict=True))  # type: ignore[assignment]
 
     def _chambers(self, w: WindowResult) -> None:
         e, ch = self.est, w.chambers
@@ -85,10 +113,15 @@ class Identification:
             th_b, th_q = ch.theta
             if th_b > 0:
                 self.chambers_fresh = True
+                q = th_q / th_b
                 e.bulk_modulus_pa = th_b * self.beta_n
                 e.bulk_modulus_sd = ch.sigma[0] * self.beta_n
-                e.flow_gain_factor = th_q / th_b
-                e.flow_gain_sd = max(ch.sigma[1], ch.sigma[0]) / th_b * 0.1 + 0.005
+                e.flow_gain_factor = q
+                # at least the scatter the healthy windows showed: the fit's own covariance
+                # is too small on correlated noise and unmodelled flows (docs/fdi.md,
+                # "The valve gain's standard deviation")
+                e.flow_gain_sd = math.sqrt(max(ratio_variance(ch.theta, ch.sigma, ch.covariance),
+                                               self.scatter_var[1]))
                 e.bulk_modulus_bias = ch.bias[0] * self.beta_n
                 e.flow_gain_bias = (ch.bias[1] + abs(th_q / th_b) * ch.bias[0]) / th_b
                 e.accepted_windows += 1
@@ -100,6 +133,7 @@ class Identification:
         beta_ref = (self.slow[0] * self.beta_n if self.slow is not None and not self.beta_known
                     else e.bulk_modulus_pa)
         scale = LEAK_SCALE * self.beta_n / max(beta_ref, 1.0)
+        self._leak_scale = scale
         pe = self.pe_min["leak"]
         for h in HYPOTHESES:
             f = w.leak[h]
@@ -114,6 +148,13 @@ class Identification:
             f = w.leak[h]
             if f.updated and f.lambda_min >= pe and fully_after:
                 self._leak_hist[h].append(f.theta[1])  # raw: beta_hat jumps cancel out
+
+    def internal_leak_rise(self) -> float:
+        """How far the internal-leakage fit [m^3/(s Pa)] is above its slow average (the
+        healthy value, held while a fault is suspected); 0 before there is one."""
+        if self.slow is None:
+            return 0.0
+        return self.est.leak["I"] - self.slow[2] * self._leak_scale
 
     def _force(self, w: WindowResult) -> None:
         fo, e, m = w.force, self.est, self.model

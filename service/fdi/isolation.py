@@ -18,6 +18,7 @@ from service.fdi.observers import (
     HYPOTHESIS_COLS,
     OUT_EST,
     OUT_RSS,
+    OUT_UNIT_VAR,
     SENSOR_HYPOTHESES,
     ObserverBank,
 )
@@ -84,11 +85,15 @@ class ComponentIsolation:
         low = [(e.leak[h] - k * e.leak_sd[h] - e.leak_bias[h]) * (1.0 - marg) for h in HYPOTHESES]
         over = [h for h, lo in zip(HYPOTHESES, low, strict=True)
                 if lo > self.healthy_fit_max(e, h, limits)]
-        # (two fits above their own sets: a leakage may be building up, or healthy leakages
-        # of several paths add up; not a candidate, but the observer bank decides no drift:
-        # a growing leakage moves the chambers' flow residuals before it leaves these bounds)
-        self.leak_suspected = sum(lo > limits[h] for h, lo in zip(HYPOTHESES, low,
-                                                                  strict=True)) >= 2
+        # (two fits above their own sets and the internal-leakage fit risen by more than
+        # C_tm's whole healthy set above its slow average: a leakage is building up; not a
+        # candidate, but the observer bank decides no drift: a growing leakage moves the
+        # chambers' flow residuals before it leaves these bounds. Two fits above their own
+        # sets alone is the standing state of many healthy axes, whose leakages of several
+        # paths add up; docs/fdi.md)
+        self.leak_suspected = (sum(lo > limits[h] for h, lo in zip(HYPOTHESES, low,
+                                                                   strict=True)) >= 2
+                               and ident.internal_leak_rise() > limits["I"])
         # abnormal only if at least two of the three one-path fits leave their healthy sets:
         # a healthy C_tm at its 5e-13 maximum projects onto the E1 fit at about 2.2e-13,
         # just above C_em1's 2e-13, and onto the others inside their sets (docs/fdi.md)
@@ -256,6 +261,20 @@ class PressureStepCheck:
         self.any_pending = any(p is not None for p in self._pending)
 
 
+def drift_from_crossing(integral_m: float, deviation: float, level: float, since_s: float,
+                        tau_s: float) -> tuple[float, float]:
+    """(rate [m/s], offset [m]) of a rate step d seen through an exponential window of
+    ``tau_s``, from its deviation now, the level it passed ``since_s`` ago and its integral
+    since then. With dev = d (1 - exp(-s/tau)) the integral from the onset to s is
+    d s - tau dev; counted only from the crossing of ``level`` at s = delta it is
+    I = d (s - delta) - tau (dev - level). So the offset built up since the onset is
+    O = d s = I + tau dev + (d delta - tau level), and d = (I + tau (dev - level)) / since_s
+    exactly, whatever delta is."""
+    rate = (integral_m + tau_s * (deviation - level)) / since_s
+    delta = -tau_s * math.log(1.0 - level / rate) if level * rate > 0 and abs(rate) > abs(level) else 0.0
+    return rate, rate * (since_s + delta)
+
+
 class SensorIsolation:
     """The observer bank's decision (docs/fdi.md, section S, "The observer bank"): each
     sensor hypothesis' estimate (drift rate, P1 bias, P2 bias) is compared with its own
@@ -286,6 +305,8 @@ class SensorIsolation:
         #: the drift deviation integrated while it is building up [m], and since when
         self._drift_integral_m = 0.0
         self.building_since_s: float | None = None
+        #: the level the deviation passed then (half its threshold, with its sign) [m/s]
+        self._building_level = 0.0
         self._skip = 0
         #: the bank took this sample (outside the null region)
         self.fresh = False
@@ -320,28 +341,18 @@ class SensorIsolation:
         d = self.deviation
         return float(d[1 + channel]) if d is not None and self.armed and self.fresh else None
 
-    def drift_estimate(self) -> tuple[float, float] | None:
+    def drift_estimate(self, t_s: float) -> tuple[float, float] | None:
         """(rate [m/s], offset built up [m]) of a drift that began as a step of the rate
-        some time s ago (None: not armed). The exponential window's estimate of such a rate
-        d is dev = d (1 - exp(-s/tau)), whose integral is I = d s - tau dev: so the offset
-        is O = I + tau dev = d s, and (1 - exp(-s/tau)) / s = dev / O gives s (decreasing
-        in s: bisection), hence d = O / s. While dev is still near d (s >> tau) this is dev."""
+        (None: not armed; docs/fdi.md, "Identification of a drift")."""
         dev = self.drift_rate()
         if dev is None:
             return None
-        tau = self.bank.tau_s
-        offset = self._drift_integral_m + tau * dev
-        if offset * dev <= 0.0 or dev / offset >= 1.0 / tau:
+        since = self.building_since_s
+        offset = self._drift_integral_m + self.bank.tau_s * dev
+        if since is None or t_s <= since:
             return dev, offset
-        target = dev / offset
-        lo, hi = 1e-3 * tau, 1e3 * tau
-        for _ in range(60):
-            mid = math.sqrt(lo * hi)
-            if (1.0 - math.exp(-mid / tau)) / mid > target:
-                lo = mid
-            else:
-                hi = mid
-        return offset / math.sqrt(lo * hi), offset
+        return drift_from_crossing(self._drift_integral_m, dev, self._building_level,
+                                   t_s - since, self.bank.tau_s)
 
     def restart(self) -> None:
         """A fresh window (baselines kept), from ``SETTLE_S`` on: a corrected reading steps,
@@ -410,6 +421,7 @@ class SensorIsolation:
         building = abs(dev[0]) > 0.5 * thr[0]
         if building and self.building_since_s is None:
             self.building_since_s = t_s
+            self._building_level = math.copysign(0.5 * float(thr[0]), float(dev[0]))
         elif not building:
             self.building_since_s = None
         self._drift_integral_m = self._drift_integral_m + dev[0] * self.bank.period_s if building else 0.0
@@ -418,13 +430,28 @@ class SensorIsolation:
         significant = np.abs(dev) > thr
         rss = self.bank.out[OUT_RSS + 1:OUT_RSS + 1 + len(HYPOTHESIS_COLS)]
         best, best_rss = None, np.inf
-        for h in range(len(HYPOTHESIS_COLS)):
-            if h < len(SENSOR_HYPOTHESES) and not significant[h]:
-                continue
-            if rss[h] < best_rss:
-                best, best_rss = h, float(rss[h])
-        if (best is None or best >= len(SENSOR_HYPOTHESES) or candidate is not _NONE
-                or (best == 0 and leak_suspected)):
+        n_sensor = len(SENSOR_HYPOTHESES)
+        # which deviation explains the most: a deviation dev of hypothesis h from its
+        # baseline explains dev^2 / u_h of the residual sum of squares (u_h: the unit
+        # variance, the inverse Gram's diagonal at h's column), so the hypotheses are
+        # compared on their departures from the healthy axis, not on how well their columns
+        # fit its model error; significant or not (a bias still building up must not lose
+        # to a weaker hypothesis past its threshold). While a leakage builds up the
+        # leakage hypotheses compete with the biases on the fit and the drift does not
+        # (docs/fdi.md, "The observer bank")
+        if leak_suspected:
+            for h in range(1, len(HYPOTHESIS_COLS)):
+                if rss[h] < best_rss:
+                    best, best_rss = h, float(rss[h])
+        else:
+            unit = self.bank.out[OUT_UNIT_VAR:OUT_UNIT_VAR + n_sensor]
+            explained = dev * dev / unit
+            if not np.any(np.isnan(explained)):
+                best = int(np.argmax(explained))
+                if best != int(np.argmin(rss[:n_sensor])):
+                    best = None  # the deviations and the fits disagree: no candidate
+        if (best is None or best >= n_sensor or not significant[best]
+                or candidate is not _NONE):
             self.best = None
             return
         if best != self.best:

@@ -376,10 +376,10 @@ class FaultMonitor:
         None while the bank is not armed."""
         return None if self.known in MODEL_FAULTS else self.sensors.drift_rate()
 
-    def drift_estimate(self) -> tuple[float, float] | None:
-        """(rate [m/s], offset built up [m]) of a drifting position reading; None while the
-        bank is not armed."""
-        return None if self.known in MODEL_FAULTS else self.sensors.drift_estimate()
+    def drift_estimate(self, t_s: float) -> tuple[float, float] | None:
+        """(rate [m/s], offset built up [m]) at ``t_s`` of a drifting position reading; None
+        while the bank is not armed."""
+        return None if self.known in MODEL_FAULTS else self.sensors.drift_estimate(t_s)
 
     def bias_deviation(self, channel: int) -> float | None:
         """What the bank still sees of a P1 (0) or P2 (1) bias [Pa]; None while not armed,

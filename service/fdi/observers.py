@@ -57,10 +57,13 @@ SENSOR_HYPOTHESES = ("drift", "p1_bias", "p2_bias")
 #: biases are fitted in bar (the columns are scaled by this) for a well-conditioned Gram
 BIAS_SCALE_PA = 1.0e5
 # output fields: the three sensor estimates (m/s, Pa, Pa), then the rss of the nuisance
-# alone and of each hypothesis of HYPOTHESIS_COLS
+# alone and of each hypothesis of HYPOTHESIS_COLS, then the sensor estimates' unit
+# variances (the diagonal of the inverse Gram at their column, in (m/s)^2 and Pa^2 per unit
+# of rss: a deviation dev explains dev^2 / unit variance of the rss)
 OUT_EST = 0
 OUT_RSS = 3
-N_OUT = OUT_RSS + 1 + len(HYPOTHESIS_COLS)
+OUT_UNIT_VAR = OUT_RSS + 1 + len(HYPOTHESIS_COLS)
+N_OUT = OUT_UNIT_VAR + len(SENSOR_HYPOTHESES)
 N_FIT = len(NUISANCE_COLS) + 1  # columns of one hypothesis' fit
 # fields of the filter state: H[|xv|/(2 s1)], H[|xv|/(2 s2)], started, samples
 F_G1, F_G2, F_STARTED, F_SAMPLES = range(4)
@@ -109,12 +112,13 @@ class ObserverBank:
         return float(o[OUT_EST]), float(o[OUT_EST + 1]), float(o[OUT_EST + 2])
 
 
-@njit("UniTuple(f8, 2)(f8[:, ::1], i8[::1], f8[:, :], f8[:], f8[:], f8[:], f8)", cache=True)
+@njit("UniTuple(f8, 3)(f8[:, ::1], i8[::1], f8[:, :], f8[:], f8[:], f8[:], f8)", cache=True)
 def _fit(g: np.ndarray, cols: np.ndarray, a: np.ndarray, b: np.ndarray, w: np.ndarray,
-         t: np.ndarray, yy: float) -> tuple[float, float]:
+         t: np.ndarray, yy: float) -> tuple[float, float, float]:
     """Least squares on the Gram's columns ``cols`` (Cholesky, in place on ``a``; ``b``, ``w``,
     ``t`` workspace of the same length): (residual sum of squares, the first column's
-    coefficient); NaNs when the columns are not excited enough to separate."""
+    coefficient, the first diagonal element of the inverse of the columns' Gram); NaNs when
+    the columns are not excited enough to separate."""
     n = cols.shape[0]
     for i in range(n):
         b[i] = g[cols[i], g.shape[0] - 1]
@@ -126,7 +130,7 @@ def _fit(g: np.ndarray, cols: np.ndarray, a: np.ndarray, b: np.ndarray, w: np.nd
         for k in range(j):
             d -= a[j, k] * a[j, k]
         if d <= 1e-12 * (g[cols[j], cols[j]] + 1e-300):
-            return math.nan, math.nan
+            return math.nan, math.nan, math.nan
         d = math.sqrt(d)
         a[j, j] = d
         for i in range(j + 1, n):
@@ -149,7 +153,15 @@ def _fit(g: np.ndarray, cols: np.ndarray, a: np.ndarray, b: np.ndarray, w: np.nd
         for k in range(i + 1, n):
             e -= a[k, i] * t[k]
         t[i] = e / a[i, i]
-    return rss, t[0]
+    # (A^-1)_00 = |L^-1 e_0|^2: forward substitution of the first unit vector (into w)
+    inv00 = 0.0
+    for i in range(n):
+        e = 1.0 if i == 0 else 0.0
+        for k in range(i):
+            e -= a[i, k] * w[k]
+        w[i] = e / a[i, i]
+        inv00 += w[i] * w[i]
+    return rss, t[0], inv00
 
 
 @njit("void(f8[::1], f8, f8, f8, f8, f8, f8, f8[::1], f8[:, ::1], f8[::1], f8[::1], "
@@ -215,7 +227,9 @@ def bank_step(row: np.ndarray, p1: float, p2: float, xv: float, th_b: float, th_
     out[OUT_RSS] = _fit(g, cols[1:], mat[1:, 1:], rhs[1:], w[1:], t[1:], yy)[0]
     for m in range(len(HYPOTHESIS_COLS)):
         cols[0] = HYPOTHESIS_COLS[m]
-        rss, est = _fit(g, cols, mat, rhs, w, t, yy)
+        rss, est, inv00 = _fit(g, cols, mat, rhs, w, t, yy)
         out[OUT_RSS + 1 + m] = rss
         if m < len(SENSOR_HYPOTHESES):
-            out[OUT_EST + m] = est * (1.0 if m == 0 else BIAS_SCALE_PA)
+            unit = 1.0 if m == 0 else BIAS_SCALE_PA
+            out[OUT_EST + m] = est * unit
+            out[OUT_UNIT_VAR + m] = inv00 * unit * unit

@@ -100,14 +100,16 @@ def test_batch_ls_recovers_leakage_and_holds_without_excitation(cfg: ServiceConf
 
 
 def _lstsq(phi: np.ndarray, z: np.ndarray, d: np.ndarray, inflation: float
-           ) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """Least squares with numpy: theta, sigma, rss, lambda_min of the scaled R."""
+           ) -> tuple[np.ndarray, np.ndarray, float, float, np.ndarray]:
+    """Least squares with numpy: theta, sigma, rss, lambda_min of the scaled R, and the
+    covariance of theta."""
     n, p = phi.shape
     theta, *_ = np.linalg.lstsq(phi, z, rcond=None)
     rss = float(np.sum((z - phi @ theta) ** 2))
     r = (phi / d).T @ (phi / d) / n
     cov = rss / (n - p) * np.linalg.inv(r) / n * inflation
-    return theta, np.sqrt(np.diag(cov)) / d, rss, float(np.linalg.eigvalsh(r)[0])
+    return (theta, np.sqrt(np.diag(cov)) / d, rss, float(np.linalg.eigvalsh(r)[0]),
+            cov / np.outer(d, d))
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
@@ -128,11 +130,12 @@ def test_windowed_fits_equal_numpy_least_squares(seed: int) -> None:
     short, long = rows[-window:], rows[-force_window:]
     for h, col in (("I", C_IA), ("E1", C_E1A), ("E2", C_E2A)):
         fit = last.leak[h]
-        th, sd, rss, lam = _lstsq(short[:, [C_QA, col]], short[:, C_ZA],
-                                  bls.REF[[C_QA, col]], 2.0)
+        th, sd, rss, lam, cov = _lstsq(short[:, [C_QA, col]], short[:, C_ZA],
+                                       bls.REF[[C_QA, col]], 2.0)
         assert fit.updated and fit.reason == "updated"
         np.testing.assert_allclose(fit.theta, th, rtol=1e-7, atol=1e-12)
         np.testing.assert_allclose(fit.sigma, sd, rtol=1e-6)
+        assert fit.covariance == pytest.approx(cov[0, 1], rel=1e-6)
         assert fit.rss == pytest.approx(rss, rel=1e-6) and fit.lambda_min == pytest.approx(lam, rel=1e-9)
     assert last.best_leak == min(("I", "E1", "E2"), key=lambda h: last.leak[h].rss) == "I"
     assert last.leak["I"].theta[1] == pytest.approx(true_leak, abs=5 * last.leak["I"].sigma[1])
@@ -140,12 +143,14 @@ def test_windowed_fits_equal_numpy_least_squares(seed: int) -> None:
     phi = np.vstack([short[:, [C_BB1, C_QB1]], short[:, [C_BB2, C_QB2]]])
     z = np.concatenate([short[:, C_ZB1] - c_i * short[:, C_DB1],
                         short[:, C_ZB2] - c_i * short[:, C_DB2]])
-    th, sd, rss, lam = _lstsq(phi, z, bls.REF[[C_BB1, C_QB1]], 2.0)
+    th, sd, rss, lam, cov = _lstsq(phi, z, bls.REF[[C_BB1, C_QB1]], 2.0)
     np.testing.assert_allclose(last.chambers.theta, th, rtol=1e-7, atol=1e-12)
     np.testing.assert_allclose(last.chambers.sigma, sd, rtol=1e-6)
+    # the covariance behind the valve gain's standard deviation (docs/fdi.md)
+    assert last.chambers.covariance == pytest.approx(cov[0, 1], rel=1e-6)
     assert last.chambers.lambda_min == pytest.approx(lam, rel=1e-9)
     cols = [C_MM, C_BM, C_CM, C_DM]
-    th, sd, rss, lam = _lstsq(long[:, cols], long[:, C_ZM], bls.REF[cols], 2.0)
+    th, sd, rss, lam, _ = _lstsq(long[:, cols], long[:, C_ZM], bls.REF[cols], 2.0)
     np.testing.assert_allclose(last.force.theta, th, rtol=1e-7)
     np.testing.assert_allclose(last.force.sigma, sd, rtol=1e-6)
     assert last.force.rss == pytest.approx(rss, rel=1e-6)

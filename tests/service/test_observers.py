@@ -130,3 +130,14 @@ def test_fits_recover_each_hypothesis(cfg: ServiceConfig) -> None:
         rss = bank.out[ob.OUT_RSS + 1:ob.OUT_RSS + 1 + len(ob.HYPOTHESIS_COLS)]
         assert int(np.nanargmin(rss)) == hyp
         assert rss[hyp] < 1e-9 * bank.out[ob.OUT_RSS]
+        # the unit variances: the inverse Gram's diagonal at each sensor column, against
+        # numpy on the same Gram (columns: the hypothesis and the nuisances)
+        for m_ in range(len(ob.SENSOR_HYPOTHESES)):
+            cols = [ob.HYPOTHESIS_COLS[m_], *ob.NUISANCE_COLS]
+            unit = 1.0 if m_ == 0 else ob.BIAS_SCALE_PA
+            inv = np.linalg.inv(bank.gram[np.ix_(cols, cols)])[0, 0] * unit * unit
+            assert bank.out[ob.OUT_UNIT_VAR + m_] == pytest.approx(inv, rel=1e-6)
+        # and what it means: a deviation dev of the estimate explains dev^2 / unit
+        # variance of the rss (here the whole fault: rss(nuisance) - rss(hypothesis))
+        u = bank.out[ob.OUT_UNIT_VAR + hyp]
+        assert size * size / u == pytest.approx(bank.out[ob.OUT_RSS] - rss[hyp], rel=1e-6)
