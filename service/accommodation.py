@@ -11,6 +11,7 @@ monitor are driven through their methods only.
 """
 
 import logging
+from collections import deque
 from typing import NamedTuple
 
 import numpy as np
@@ -35,6 +36,15 @@ _P1_BIAS, _P2_BIAS = IsolatedFault.P1_SENSOR_BIAS, IsolatedFault.P2_SENSOR_BIAS
 _DRIFT = IsolatedFault.POSITION_SENSOR_DRIFT
 _LEAK = IsolatedFault.INTERNAL_LEAKAGE
 _AIR, _WATER = IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER
+
+
+#: the reference-mark fixes a drift correction is fitted to (a weighted straight line:
+#: offset and rate), the last ones: the fitted offset's variance falls as (4N - 2)/(N(N+1))
+#: of one fix's, 0.52 at 6 (0.35 at 10), and a drift rate that changes biases a longer fit
+MARK_FIT_PASSES = 6
+#: one fix's error floor [m]: a position transducer's resolution (the pass's own error is
+#: the rod's travel within the sample it fell in, uniform: variance travel^2 / 12)
+MARK_FLOOR_M = 1e-6
 
 
 class SensorCorrection(NamedTuple):
@@ -77,6 +87,9 @@ class Accommodation:
         self._anchor_s: float | None = None
         self._anchor_m = 0.0
         self.marks_seen = 0
+        #: the mark fixes of the drift correction: (time, the reading's offset, its variance)
+        self._mark_fixes: deque[tuple[float, float, float]] = deque(maxlen=MARK_FIT_PASSES)
+        self._mark_var = 0.0
         #: the last pass of the reference mark: (time, the reading's offset then [m])
         self.last_mark: tuple[float, float] | None = None
         self._last_raw_m: float | None = None
@@ -97,6 +110,7 @@ class Accommodation:
                 # before this sample: the rod is now at the mark plus half the period's travel
                 travel = m.position_m - self._last_raw_m
                 mark_offset = m.position_m - (mark + 0.5 * travel)
+                self._mark_var = travel * travel / 12.0 + MARK_FLOOR_M * MARK_FLOOR_M
                 self.last_mark = (t_s, mark_offset)
             self._last_raw_m = m.position_m
         c = self.correction
@@ -126,11 +140,17 @@ class Accommodation:
             # the reading's offset is known absolutely. The rate is corrected by what the
             # offset moved away from the prediction since the last mark (docs/accommodation.md,
             # "Reference mark")
-            offset = mark_offset
-            if self._anchor_s is not None and t_s - self._anchor_s > 0.5:
-                rate += (offset - size) / (t_s - self._anchor_s)
-            size = offset
-            self._anchor_s, self._anchor_m = t_s, offset
+            # the fixes since the correction began, fitted by a weighted straight line
+            # (each pass's error is independent; docs/accommodation.md, "Reference mark")
+            self._mark_fixes.append((t_s, mark_offset, self._mark_var))
+            fit = line_fit(self._mark_fixes, t_s)
+            if fit is not None:
+                size, rate = fit
+            else:
+                if self._anchor_s is not None and t_s - self._anchor_s > 0.5:
+                    rate += (mark_offset - size) / (t_s - self._anchor_s)
+                size = mark_offset
+            self._anchor_s, self._anchor_m = t_s, size
             self.marks_seen += 1
         cap = self.cfg.accommodation.max_position_correction_m
         if abs(size - self._anchor_m) > cap and not self.correction_capped:
@@ -361,6 +381,7 @@ class Accommodation:
             offset = 0.0
             self._anchor_m = 0.0
         self.correction = SensorCorrection(_DRIFT, offset, rate, t_s)
+        self._mark_fixes.clear()
         self.monitor.restart_drift_windows()
         self.monitor.watch_second(t_s)
         self._hold_until_s = t_s + self.cfg.accommodation.ramp_s
@@ -467,3 +488,24 @@ class Accommodation:
             tb = e.bulk_modulus_pa / self.model.beta_n
             arc.track_identified(tb, tb * e.flow_gain_factor,
                                  self.cfg.fdi.hop_s / self.cfg.accommodation.identified_tau_s)
+
+
+def line_fit(fixes: "deque[tuple[float, float, float]]", t_s: float) -> tuple[float, float] | None:
+    """(value at ``t_s``, slope) of the straight line through ``fixes`` (time, value,
+    variance), weighted by the inverse variances; None with fewer than two distinct times."""
+    if len(fixes) < 2:
+        return None
+    sw = sx = sy = sxx = sxy = 0.0
+    for t, y, var in fixes:
+        w = 1.0 / var
+        x = t - t_s
+        sw += w
+        sx += w * x
+        sy += w * y
+        sxx += w * x * x
+        sxy += w * x * y
+    det = sw * sxx - sx * sx
+    if det <= 1e-12 * sw * sxx:
+        return None
+    slope = (sw * sxy - sx * sy) / det
+    return (sy - slope * sx) / sw, slope

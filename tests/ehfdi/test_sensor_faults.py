@@ -3,9 +3,9 @@ observer bank isolates a pressure bias as that sensor's bias and a drift as a dr
 one as the other (docs/fdi.md, "The observer bank").
 
 Measured (seed 2, onset 8 s; isolation delay after the onset): on the 0.5 Hz sine P1 +80
-kPa 1.31 s, P1 -100 kPa over 2 s 2.30 s, P2 -60 kPa 1.39 s, P2 +100 kPa over 3 s 2.40 s,
-drift +1 mm/s 1.05 s; on the 0.25 Hz sine 1.89, 2.12, (P2 step: not isolated), 2.21,
-1.61 s; on the multi-sine 0.57, 2.57, 0.64, 3.25, 2.00 s. On point-to-point moves (1 s
+kPa 1.31 s, P1 -100 kPa over 2 s 1.76 s, P2 -60 kPa 1.39 s, P2 +100 kPa over 3 s 2.40 s,
+drift +1 mm/s 1.05 s; on the 0.25 Hz sine 1.89, 2.19, (P2 step: not isolated), 2.21,
+1.61 s; on the multi-sine 0.57, 2.44, 0.64, 3.25, 0.94 s. On point-to-point moves (1 s
 move, 1 s dwell) none of them is isolated: a known limit (the bank's estimates wander by
 +-0.5 mm/s from move to move on a healthy axis, docs/fdi.md)."""
 
@@ -67,8 +67,9 @@ def test_a_reference_mark_bounds_a_drift_correction(cfg: ServiceConfig) -> None:
     """S3 (2 mm/s) on the 0.5 Hz sine with a reference mark at mid-stroke (passed every
     second): the correction re-anchors at every pass and corrects the rate between them, so
     the axis keeps tracking, never reaching the correction limit. Measured (seed 1): 11
-    passes, tracking from 11 s 2.04x the healthy twin's (0.152 mm from 9 s, max 0.72 mm);
-    the mark's own error is the rod's travel in half a period (up to 0.08 mm at mid-stroke).
+    passes, tracking from 11 s 1.34x the healthy twin's (max 0.29 mm from 9 s; 2.04x when
+    every pass re-anchored the correction instead of the weighted line through the last
+    passes: each pass's own error is up to half the rod's travel in a period, 0.08 mm).
     Without the mark the correction passes its 5 mm limit 1.2 s after isolation and the
     axis is held, homing requested."""
     faults = (ScenarioFault(id="S3", onset_s=8.0),)
@@ -79,7 +80,7 @@ def test_a_reference_mark_bounds_a_drift_correction(cfg: ServiceConfig) -> None:
     acc = marked.pipeline.accommodation
     assert acc.active is IsolatedFault.POSITION_SENSOR_DRIFT and acc.marks_seen >= 8
     assert not acc.correction_capped and acc.safe_stop_position_m is None
-    assert marked.rms(11.0) < 2.5 * healthy.rms(11.0)
+    assert marked.rms(11.0) < 1.5 * healthy.rms(11.0)  # the issue's goal
     assert marked.max_abs(9.0) < 1e-3
     unmarked = run_closed_loop(Scenario("u", duration_s=12.0, seed=1, faults=faults), cfg)
     assert unmarked.pipeline is not None and unmarked.pipeline.accommodation.correction_capped

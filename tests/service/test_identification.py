@@ -4,10 +4,12 @@ theta_q / theta_beta, checked by Monte Carlo, and the healthy windows' scatter l
 its lower limit."""
 
 import math
+from collections import deque
 
 import numpy as np
 import pytest
 
+from service.accommodation import MARK_FIT_PASSES, line_fit
 from service.config import ServiceConfig
 from service.fdi.bls import HYPOTHESES, Fit, WindowResult
 from service.fdi.identification import Identification, ratio_variance
@@ -90,3 +92,18 @@ def test_drift_rate_from_the_crossing_is_exact_on_a_first_order_response(
                                                level, float(t[-1] - t[k]), tau)
     assert got_rate == pytest.approx(rate, rel=5e-3)
     assert got_offset == pytest.approx(rate * t[-1], rel=5e-3)
+
+
+def test_mark_fixes_line_fit_weights_by_variance() -> None:
+    """The reference-mark fixes' straight line (service/accommodation.py): exact on a line,
+    a fix with a large variance barely moves it, fewer than two fixes give none."""
+    fixes: deque[tuple[float, float, float]] = deque(maxlen=MARK_FIT_PASSES)
+    assert line_fit(fixes, 0.0) is None
+    for k in range(5):
+        fixes.append((float(k), 1e-3 + 2e-3 * k, 1e-10))
+    value, slope = line_fit(fixes, 5.0)  # type: ignore[misc]
+    assert value == pytest.approx(1e-3 + 2e-3 * 5.0) and slope == pytest.approx(2e-3)
+    fixes.append((5.0, 0.5, 1e-2))  # an outlier with a huge variance
+    value, slope = line_fit(fixes, 5.0)  # type: ignore[misc]
+    assert value == pytest.approx(1.1e-2, rel=1e-3) and slope == pytest.approx(2e-3, rel=1e-3)
+    assert len(fixes) == MARK_FIT_PASSES
