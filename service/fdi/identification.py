@@ -64,9 +64,9 @@ class Identification:
         self.chambers_fresh = False
         #: slow averages of (theta_beta, theta_q, raw C_tm), held while a fault is suspected
         self.slow: tuple[float, float, float] | None = None
-        #: learnt window-to-window variances of (theta_beta, k_q / k_qn) about their slow
-        #: averages, and how many windows taught them (docs/fdi.md, "Component alarms")
-        self.scatter_var = (0.0, 0.0)
+        #: the learnt window-to-window variance of k_q / k_qn about its slow average, and how
+        #: many windows taught it (docs/fdi.md, "The valve gain's standard deviation")
+        self.flow_gain_scatter_var = 0.0
         self._scatter_n = 0
         self._leak_scale = LEAK_SCALE
         #: since when the leakage hypotheses are judged (the window a leakage appeared in)
@@ -94,17 +94,16 @@ class Identification:
                 self.slow = tuple(s + a * (n - s) for s, n in zip(self.slow, now, strict=True))  # type: ignore[assignment]
 
     def _learn_scatter(self, now: tuple[float, float, float], a: float) -> None:
-        """The healthy windows' scatter of the chambers' estimates about their slow averages:
-        a cumulative mean of the squared deviations at first, exponentially weighted (the
+        """The healthy windows' scatter of the valve gain about its slow average: a
+        cumulative mean of the squared deviations at first, exponentially weighted (the
         slow averages' ``a``) once it has more than 1/a windows."""
         assert self.slow is not None
-        sb, sq = self.slow[0], self.slow[1]
-        if now[0] <= 0.0 or sb <= 0.0:
+        if now[0] <= 0.0 or self.slow[0] <= 0.0:
             return
-        dev = (now[0] - sb, now[1] / now[0] - sq / sb)
+        dev = now[1] / now[0] - self.slow[1] / self.slow[0]
         self._scatter_n += 1
         k = max(a, 1.0 / self._scatter_n)
-        self.scatter_var = tuple(v + k * (d * d - v) for v, d in zip(self.scatter_var, dev, strict=True))  # type: ignore[assignment]
+        self.flow_gain_scatter_var += k * (dev * dev - self.flow_gain_scatter_var)
 
     def _chambers(self, w: WindowResult) -> None:
         e, ch = self.est, w.chambers
@@ -121,7 +120,7 @@ class Identification:
                 # is too small on correlated noise and unmodelled flows (docs/fdi.md,
                 # "The valve gain's standard deviation")
                 e.flow_gain_sd = math.sqrt(max(ratio_variance(ch.theta, ch.sigma, ch.covariance),
-                                               self.scatter_var[1]))
+                                               self.flow_gain_scatter_var))
                 e.bulk_modulus_bias = ch.bias[0] * self.beta_n
                 e.flow_gain_bias = (ch.bias[1] + abs(th_q / th_b) * ch.bias[0]) / th_b
                 e.accepted_windows += 1

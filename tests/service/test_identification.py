@@ -61,10 +61,10 @@ def test_flow_gain_sd_is_at_least_the_learnt_healthy_scatter(cfg: ServiceConfig)
     assert covariance_sd < 1e-4
     assert ident.est.flow_gain_sd == pytest.approx(scatter, rel=0.25)
     # nothing is learnt while a fault is suspected: a jump of the estimate does not widen it
-    before = ident.scatter_var
+    before = ident.flow_gain_scatter_var
     for k in range(400, 440):
         ident.on_window(_window(k * cfg.fdi.hop_s, 1.0, 0.7), suspected=True)
-    assert ident.scatter_var == before
+    assert ident.flow_gain_scatter_var == before
     assert ident.est.flow_gain_factor == pytest.approx(0.7)
 
 
