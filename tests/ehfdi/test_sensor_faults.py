@@ -12,6 +12,7 @@ move, 1 s dwell) none of them is isolated: a known limit (the bank's estimates w
 import pytest
 
 from dbc.messages import FaultKind, IsolatedFault
+from ehfdi.campaign.run import run_one
 from ehfdi.harness import run_closed_loop
 from ehfdi.scenario import Scenario, ScenarioFault
 from service.config import ServiceConfig
@@ -84,3 +85,19 @@ def test_a_reference_mark_bounds_a_drift_correction(cfg: ServiceConfig) -> None:
     assert marked.max_abs(9.0) < 1e-3
     unmarked = run_closed_loop(Scenario("u", duration_s=12.0, seed=1, faults=faults), cfg)
     assert unmarked.pipeline is not None and unmarked.pipeline.accommodation.correction_capped
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("seed", "expected"), [
+    # a 2.1 mm/s drift on a drawn axis whose healthy leakages keep two one-path fits above
+    # their own sets all run long: never isolated while that alone stopped the drift
+    (161, "POSITION_SENSOR_DRIFT"),
+    # a -77 kPa P1 bias on an axis whose drift column fits the healthy model error best:
+    # isolated as a drift when the fits alone decided (now not isolated: the deviations
+    # and the fits disagree)
+    (52, None),
+])
+def test_campaign_cases_of_the_bank_decision(seed: int, expected: str | None) -> None:
+    """Explicit cases from the randomized campaign (docs/fdi.md, "The decision")."""
+    (fault,) = run_one(seed).faults
+    assert fault.isolated_as == expected
