@@ -89,7 +89,6 @@ class Accommodation:
         self.marks_seen = 0
         #: the mark fixes of the drift correction: (time, the reading's offset, its variance)
         self._mark_fixes: deque[tuple[float, float, float]] = deque(maxlen=MARK_FIT_PASSES)
-        self._mark_var = 0.0
         #: the last pass of the reference mark: (time, the reading's offset then [m])
         self.last_mark: tuple[float, float] | None = None
         self._last_raw_m: float | None = None
@@ -104,13 +103,14 @@ class Accommodation:
         analytical redundancy (identified bias or drift removed)."""
         mark = self.cfg.accommodation.reference_mark_m
         mark_offset = None
+        mark_var = 0.0
         if mark is not None:
             if m.reference_mark and self._last_raw_m is not None:
                 # the rod passed the mark during the last period, on average half a period
                 # before this sample: the rod is now at the mark plus half the period's travel
                 travel = m.position_m - self._last_raw_m
                 mark_offset = m.position_m - (mark + 0.5 * travel)
-                self._mark_var = travel * travel / 12.0 + MARK_FLOOR_M * MARK_FLOOR_M
+                mark_var = travel * travel / 12.0 + MARK_FLOOR_M * MARK_FLOOR_M
                 self.last_mark = (t_s, mark_offset)
             self._last_raw_m = m.position_m
         c = self.correction
@@ -142,7 +142,7 @@ class Accommodation:
             # "Reference mark")
             # the fixes since the correction began, fitted by a weighted straight line
             # (each pass's error is independent; docs/accommodation.md, "Reference mark")
-            self._mark_fixes.append((t_s, mark_offset, self._mark_var))
+            self._mark_fixes.append((t_s, mark_offset, mark_var))
             fit = line_fit(self._mark_fixes, t_s)
             if fit is not None:
                 size, rate = fit
@@ -492,20 +492,9 @@ class Accommodation:
 
 def line_fit(fixes: "deque[tuple[float, float, float]]", t_s: float) -> tuple[float, float] | None:
     """(value at ``t_s``, slope) of the straight line through ``fixes`` (time, value,
-    variance), weighted by the inverse variances; None with fewer than two distinct times."""
+    variance), weighted by the inverse variances; None with fewer than two."""
     if len(fixes) < 2:
         return None
-    sw = sx = sy = sxx = sxy = 0.0
-    for t, y, var in fixes:
-        w = 1.0 / var
-        x = t - t_s
-        sw += w
-        sx += w * x
-        sy += w * y
-        sxx += w * x * x
-        sxy += w * x * y
-    det = sw * sxx - sx * sx
-    if det <= 1e-12 * sw * sxx:
-        return None
-    slope = (sw * sxy - sx * sy) / det
-    return (sy - slope * sx) / sw, slope
+    t, y, var = np.array(fixes).T
+    slope, value = np.polyfit(t - t_s, y, 1, w=1.0 / np.sqrt(var))
+    return float(value), float(slope)

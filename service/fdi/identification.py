@@ -122,7 +122,7 @@ class Identification:
                 e.flow_gain_sd = math.sqrt(max(ratio_variance(ch.theta, ch.sigma, ch.covariance),
                                                self.flow_gain_scatter_var))
                 e.bulk_modulus_bias = ch.bias[0] * self.beta_n
-                e.flow_gain_bias = (ch.bias[1] + abs(th_q / th_b) * ch.bias[0]) / th_b
+                e.flow_gain_bias = (ch.bias[1] + abs(q) * ch.bias[0]) / th_b
                 e.accepted_windows += 1
 
     def _leakage(self, w: WindowResult) -> None:

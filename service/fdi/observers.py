@@ -79,11 +79,11 @@ class ObserverBank:
         self.filt = np.zeros(4)
         self.out = np.full(N_OUT, math.nan)
         # workspace of bank_step (allocated once, not per sample): the two chambers' rows,
-        # one fit's matrix, right-hand side and two solution vectors, and its columns
-        # (the hypothesis' first, then the nuisances)
+        # one fit's matrix, right-hand side and solution vector, and its columns (the
+        # nuisances, then the hypothesis')
         self.rows = np.zeros((2, N_BANK + 1))
-        self.scratch = np.zeros((N_FIT + 3, N_FIT))
-        self.cols = np.array((0, *NUISANCE_COLS), dtype=np.int64)
+        self.scratch = np.zeros((N_FIT + 2, N_FIT))
+        self.cols = np.array((*NUISANCE_COLS, 0), dtype=np.int64)
         # (forgetting per sample, filter pole exp(-lam T), A1, A2, beta_n, k_qn, Ps, Pr,
         # null opening)
         self.consts = np.array((math.exp(-period_s / tau_s), math.exp(-lam_rad_per_s * period_s),
@@ -112,13 +112,14 @@ class ObserverBank:
         return float(o[OUT_EST]), float(o[OUT_EST + 1]), float(o[OUT_EST + 2])
 
 
-@njit("UniTuple(f8, 3)(f8[:, ::1], i8[::1], f8[:, :], f8[:], f8[:], f8[:], f8)", cache=True)
+@njit("UniTuple(f8, 3)(f8[:, ::1], i8[::1], f8[:, :], f8[:], f8[:], f8)", cache=True)
 def _fit(g: np.ndarray, cols: np.ndarray, a: np.ndarray, b: np.ndarray, w: np.ndarray,
-         t: np.ndarray, yy: float) -> tuple[float, float, float]:
-    """Least squares on the Gram's columns ``cols`` (Cholesky, in place on ``a``; ``b``, ``w``,
-    ``t`` workspace of the same length): (residual sum of squares, the first column's
-    coefficient, the first diagonal element of the inverse of the columns' Gram); NaNs when
-    the columns are not excited enough to separate."""
+         yy: float) -> tuple[float, float, float]:
+    """Least squares on the Gram's columns ``cols`` (Cholesky, in place on ``a``; ``b``, ``w``
+    workspace of the same length): (residual sum of squares, the last column's coefficient,
+    the last diagonal element of the inverse of the columns' Gram); NaNs when the columns
+    are not excited enough to separate. With A = L L^T and L w = b, the last coefficient is
+    w[-1] / L[-1, -1] and (A^-1)[-1, -1] = 1 / L[-1, -1]^2: no back substitution."""
     n = cols.shape[0]
     for i in range(n):
         b[i] = g[cols[i], g.shape[0] - 1]
@@ -147,21 +148,8 @@ def _fit(g: np.ndarray, cols: np.ndarray, a: np.ndarray, b: np.ndarray, w: np.nd
     rss = yy
     for i in range(n):
         rss -= w[i] * w[i]
-    # back: L^T t = w (the coefficients); the first one is t[0]
-    for i in range(n - 1, -1, -1):
-        e = w[i]
-        for k in range(i + 1, n):
-            e -= a[k, i] * t[k]
-        t[i] = e / a[i, i]
-    # (A^-1)_00 = |L^-1 e_0|^2: forward substitution of the first unit vector (into w)
-    inv00 = 0.0
-    for i in range(n):
-        e = 1.0 if i == 0 else 0.0
-        for k in range(i):
-            e -= a[i, k] * w[k]
-        w[i] = e / a[i, i]
-        inv00 += w[i] * w[i]
-    return rss, t[0], inv00
+    last = a[n - 1, n - 1]
+    return rss, w[n - 1] / last, 1.0 / (last * last)
 
 
 @njit("void(f8[::1], f8, f8, f8, f8, f8, f8, f8[::1], f8[:, ::1], f8[::1], f8[::1], "
@@ -221,15 +209,15 @@ def bank_step(row: np.ndarray, p1: float, p2: float, xv: float, th_b: float, th_
             g[i, j] = v
             g[j, i] = v
     yy = g[N_BANK, N_BANK]
-    mat, rhs = scratch[:N_FIT], scratch[N_FIT]
-    w, t = scratch[N_FIT + 1], scratch[N_FIT + 2]
+    mat, rhs, w = scratch[:N_FIT], scratch[N_FIT], scratch[N_FIT + 1]
+    h = N_FIT - 1  # the hypothesis' slot in cols
     # the nuisances alone
-    out[OUT_RSS] = _fit(g, cols[1:], mat[1:, 1:], rhs[1:], w[1:], t[1:], yy)[0]
+    out[OUT_RSS] = _fit(g, cols[:h], mat[:h, :h], rhs[:h], w[:h], yy)[0]
     for m in range(len(HYPOTHESIS_COLS)):
-        cols[0] = HYPOTHESIS_COLS[m]
-        rss, est, inv00 = _fit(g, cols, mat, rhs, w, t, yy)
+        cols[h] = HYPOTHESIS_COLS[m]
+        rss, est, unit_var = _fit(g, cols, mat, rhs, w, yy)
         out[OUT_RSS + 1 + m] = rss
         if m < len(SENSOR_HYPOTHESES):
             unit = 1.0 if m == 0 else BIAS_SCALE_PA
             out[OUT_EST + m] = est * unit
-            out[OUT_UNIT_VAR + m] = inv00 * unit * unit
+            out[OUT_UNIT_VAR + m] = unit_var * unit * unit
