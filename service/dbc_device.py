@@ -147,3 +147,6 @@ class DbcDevice:
     def restart(self) -> None:
         self.receiver.reset("SENSOR_DATA")
         self._resync_frames = 0
+
+    def tick(self, t_wall_s: float) -> list[Frame]:
+        return []

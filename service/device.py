@@ -79,3 +79,7 @@ class DevicePort(Protocol):
 
     def restart(self) -> None:
         """Reception timed out: the next sample restarts the cycle count."""
+
+    def tick(self, t_wall_s: float) -> list[Frame]:
+        """The profile's own periodic frames due at wall time ``t_wall_s`` (a SYNC, the
+        master's heartbeat; none in the DBC profile, whose node drives the cycle)."""

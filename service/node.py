@@ -278,7 +278,7 @@ class ServiceNode:
     def tick(self, t_wall_s: float) -> list[Frame]:
         """Supervision at wall time ``t_wall_s``: timeout, safe-state commands, heartbeat."""
         rt = self.cfg.runtime
-        frames: list[Frame] = []
+        frames: list[Frame] = self.device.tick(t_wall_s)
         if (self.state is _RUNNING and self._last_valid_s is not None
                 and t_wall_s - self._last_valid_s > rt.sensor_timeout_s + _EPS_S):
             self._enter_safe_state(t_wall_s)

@@ -1,0 +1,145 @@
+"""The service's CiA 408 profile: the boot sequence (canopen's master against the simulated
+valve, checked frame by frame), its refusals, and the device port's cycle and state walk."""
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from dbc import cia408 as co
+from service.cia408_boot import BootError, BootSettings, LinkedNetwork, boot_valve
+from service.cia408_device import CiA408Device
+from sim_node.cia408_valve import CiA408Valve
+from sim_node.params import PlantConfig
+from sim_node.simulator import Simulator
+
+NID = 2
+
+
+def _valve(plant: PlantConfig, eds: Path | None = None) -> CiA408Valve:
+    v = CiA408Valve(Simulator(plant, 1), NID, eds_path=str(eds) if eds else None)
+    v.boot()
+    return v
+
+
+def _boot(v: CiA408Valve, **kw: object) -> tuple[CiA408Device, LinkedNetwork]:
+    net = LinkedNetwork(lambda cid, data: v.handle(v.t_s, cid, data))
+    link = boot_valve(net, BootSettings(NID, **kw))  # type: ignore[arg-type]
+    return CiA408Device(link), net
+
+
+def test_the_boot_sequence_frame_by_frame(plant: PlantConfig) -> None:
+    v = _valve(plant)
+    _, net = _boot(v)
+    log = net.log
+    # NMT reset node 2, answered by its boot-up message
+    assert log[0] == ("master", (co.NMT_COB_ID, bytes([co.NMT_RESET_NODE, NID])))
+    assert log[1] == ("peer", (co.HEARTBEAT_BASE + NID, b"\x00"))
+    sdo = [(who, f) for who, f in log[2:-1]]
+    # every SDO request is answered by exactly one response on the valve's channel
+    assert all(who == "master" and f[0] == co.SDO_RX_BASE + NID for who, f in sdo[0::2])
+    assert all(who == "peer" and f[0] == co.SDO_TX_BASE + NID for who, f in sdo[1::2])
+    assert not any(f[1][0] == 0x80 for _, f in sdo[1::2])  # no abort
+    # the first upload is 0x1000 (identity), answered with 408
+    assert sdo[0][1][1][1:4] == bytes([0x00, 0x10, 0x00])
+    assert int.from_bytes(sdo[1][1][1][4:8], "little") == 0x198
+    # downloads are each read back: the valve holds the configuration
+    assert v.node.sdo[co.DEVICE_MODE].raw == co.DEVICE_MODE_BUS
+    assert v.node.sdo[co.PRODUCER_HEARTBEAT].raw == 50
+    assert v.node.sdo[co.SYNC_COUNTER_OVERFLOW].raw == 16
+    assert v.node.sdo[co.CONSUMER_HEARTBEAT][1].raw == (0x7F << 16) | 200
+    # and last, NMT start
+    assert log[-1] == ("master", (co.NMT_COB_ID, bytes([co.NMT_START, NID])))
+    assert v.nmt_state == "OPERATIONAL"
+
+
+def test_a_valve_of_another_product_is_refused(plant: PlantConfig, tmp_path: Path) -> None:
+    eds = tmp_path / "other.eds"
+    shutil.copy(co.EDS_PATH, eds)
+    text = eds.read_text().replace("[1018sub2]\nParameterName=Product code\nObjectType=0x7\n"
+                                   "DataType=0x0007\nAccessType=ro\nDefaultValue=0x00000408",
+                                   "[1018sub2]\nParameterName=Product code\nObjectType=0x7\n"
+                                   "DataType=0x0007\nAccessType=ro\nDefaultValue=0x00000636")
+    eds.write_text(text)
+    v = _valve(plant, eds)
+    with pytest.raises(BootError, match="product code 0x00000636 differs"):
+        _boot(v)
+    assert v.nmt_state == "PRE-OPERATIONAL"  # never started
+
+
+def test_no_valve_at_the_node_id_is_a_boot_error(plant: PlantConfig) -> None:
+    v = _valve(plant)
+    net = LinkedNetwork(lambda cid, data: v.handle(v.t_s, cid, data))
+    with pytest.raises(BootError, match="no boot-up message"):
+        boot_valve(net, BootSettings(NID + 1, boot_timeout_s=0.05))
+
+
+def _cycle(v: CiA408Valve, dev: CiA408Device, k: int, setpoint: float) -> tuple[object, int]:
+    """One cycle: SYNC from the device port, the valve's TPDOs back, the command out."""
+    t = k * 1e-3
+    sample = None
+    for f in dev.tick(t):
+        for tid, data in v.handle(t, *f):
+            got = dev.receive(t, tid, data, False, False, False)
+            if got is not None and got.sample is not None:
+                sample = got.sample
+    cid, data = dev.command(setpoint)
+    v.handle(t, cid, data)
+    v.end_period()
+    return sample, int.from_bytes(data[:2], "little")
+
+
+def test_the_control_word_walks_disabled_hold_active_one_checked_step_per_cycle(
+        plant: PlantConfig) -> None:
+    v = _valve(plant)
+    dev, _ = _boot(v)
+    states, words = [], []
+    for k in range(5):
+        sample, cw = _cycle(v, dev, k, 0.1)
+        states.append(dev.state)
+        words.append(co.requested(cw))
+    S, R = co.DeviceState, co.Request
+    assert states == [S.DISABLED, S.HOLD, S.ACTIVE, S.ACTIVE, S.ACTIVE]
+    assert words == [R.HOLD, R.ACTIVE, R.ACTIVE, R.ACTIVE, R.ACTIVE]
+    assert sample is not None and sample.node_active and sample.periods == 1  # type: ignore[attr-defined]
+
+
+def test_a_faulted_valve_gets_hold_until_the_operator_resets(plant: PlantConfig) -> None:
+    v = _valve(plant)
+    dev, _ = _boot(v)
+    for k in range(3):
+        _cycle(v, dev, k, 0.1)
+    v.faults.device_fault = True
+    for k in range(3, 6):
+        _, cw = _cycle(v, dev, k, 0.1)
+    assert dev.state is co.DeviceState.FAULT_HOLD and co.requested(cw) is co.Request.HOLD
+    assert [e.code for e in dev.emergencies] == [co.EMCY_DEVICE_HARDWARE]
+    v.faults.device_fault = False
+    for k in range(6, 9):  # the cause is gone, but nobody asked for a reset
+        _, cw = _cycle(v, dev, k, 0.1)
+    assert dev.state is co.DeviceState.FAULT_HOLD and not cw & co.BIT_R
+    dev.request_fault_reset()
+    seen = []
+    for k in range(9, 14):
+        _, cw = _cycle(v, dev, k, 0.1)
+        seen.append((dev.state, bool(cw & co.BIT_R)))
+    assert seen[0] == (co.DeviceState.FAULT_HOLD, True)
+    assert seen[-1] == (co.DeviceState.ACTIVE, False)
+    assert dev.emergencies[-1].code == co.EMCY_NO_ERROR
+
+
+def test_missing_and_stale_tpdos_are_no_sample(plant: PlantConfig) -> None:
+    v = _valve(plant)
+    dev, _ = _boot(v)
+    for k in range(3):
+        _cycle(v, dev, k, 0.0)
+    v.faults.tpdo_drop = True
+    assert _cycle(v, dev, 3, 0.0)[0] is None
+    v.faults.tpdo_drop = False
+    sample, _ = _cycle(v, dev, 4, 0.0)
+    assert sample is not None and sample.periods == 2  # type: ignore[attr-defined]
+    v.faults.tpdo_stale = True
+    got = [_cycle(v, dev, k, 0.0)[0] for k in range(5, 9)]
+    assert got[0] is not None and got[1] is not None  # a repeat is possible once
+    assert got[2] is None and got[3] is None
+    assert dev.counts.stale == 2 and dev.counts.missed_cycles == 1

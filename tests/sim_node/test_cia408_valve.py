@@ -1,0 +1,175 @@
+"""The simulated CiA 408 valve: NMT, SDO (canopen's client against it), the device state
+machine, the synchronous PDOs and their one cycle of latency, EMCY and fault reset."""
+
+import canopen
+import pytest
+
+from dbc import cia408 as co
+from service.cia408_boot import LinkedNetwork
+from sim_node.cia408_valve import CiA408Valve
+from sim_node.params import PlantConfig
+from sim_node.simulator import Simulator
+
+NID = 3
+
+
+@pytest.fixture
+def valve(plant: PlantConfig) -> CiA408Valve:
+    v = CiA408Valve(Simulator(plant, 1), NID)
+    v.boot()
+    return v
+
+
+def _sdo(valve: CiA408Valve) -> canopen.RemoteNode:
+    net = LinkedNetwork(lambda cid, data: valve.handle(valve.t_s, cid, data))
+    node = canopen.RemoteNode(NID, co.load_dictionary(NID))
+    net.add_node(node)
+    return node
+
+
+def _rpdo(cw: int, spool: float) -> tuple[int, bytes]:
+    return co.RPDO1_BASE + NID, co.pdo_layout(co.load_dictionary(NID), co.RPDO1_MAP).pack(
+        cw, co.spool_raw(spool))
+
+
+def _operational(valve: CiA408Valve) -> None:
+    valve.handle(0.0, co.NMT_COB_ID, bytes([co.NMT_START, NID]))
+    assert valve.nmt_state == "OPERATIONAL"
+
+
+def _cycle(valve: CiA408Valve, t_s: float) -> list[tuple[int, bytes]]:
+    return valve.handle(t_s, co.SYNC_COB_ID, b"")
+
+
+def _status(frames: list[tuple[int, bytes]]) -> co.DeviceState | None:
+    tp1 = [d for i, d in frames if i == co.TPDO1_BASE + NID]
+    return co.state_of(int.from_bytes(tp1[0][:2], "little")) if tp1 else None
+
+
+def test_boot_up_then_heartbeat_from_its_producer_time(plant: PlantConfig) -> None:
+    v = CiA408Valve(Simulator(plant, 1), NID)
+    assert v.boot() == [(co.HEARTBEAT_BASE + NID, b"\x00")]
+    assert v.nmt_state == "PRE-OPERATIONAL"
+    assert v.tick(0.0) == []  # 0x1017 = 0 in the EDS: no heartbeat
+    _sdo(v).sdo[co.PRODUCER_HEARTBEAT].raw = 20
+    sent = [t for t in (0.0, 0.01, 0.02, 0.03, 0.04) if v.tick(t)]
+    assert sent == [0.0, 0.02, 0.04]
+    assert v.tick(0.06) == [(co.HEARTBEAT_BASE + NID, bytes([co.HB_PRE_OPERATIONAL]))]
+
+
+def test_sdo_serves_the_dictionary_through_canopens_client(valve: CiA408Valve) -> None:
+    node = _sdo(valve)
+    assert node.sdo[co.DEVICE_TYPE].raw == 0x198
+    assert node.sdo[co.SPOOL_REFERENCE].raw == 16384
+    node.sdo[co.SPOOL_MONITORING_DELAY_MS].raw = 50
+    assert node.sdo[co.SPOOL_MONITORING_DELAY_MS].raw == 50
+    with pytest.raises(canopen.SdoAbortedError):
+        node.sdo[co.DEVICE_TYPE].raw = 1  # read-only
+
+
+def test_no_pdo_outside_operational(valve: CiA408Valve) -> None:
+    assert _cycle(valve, 0.0) == []  # PRE-OPERATIONAL
+    _operational(valve)
+    assert _status(_cycle(valve, 0.001)) is co.DeviceState.DISABLED
+    valve.handle(0.002, co.NMT_COB_ID, bytes([co.NMT_STOP, 0]))  # broadcast stop
+    assert valve.nmt_state == "STOPPED" and _cycle(valve, 0.003) == []
+
+
+def test_the_setpoint_acts_only_in_active_one_cycle_after_its_rpdo(valve: CiA408Valve) -> None:
+    _operational(valve)
+    _cycle(valve, 0.0)
+    hold, active = co.control_word(co.Request.HOLD), co.control_word(co.Request.ACTIVE)
+    valve.handle(0.0, *_rpdo(hold, 0.4))
+    assert valve.spool_demand() == 0.0  # not before the next SYNC
+    assert _status(_cycle(valve, 0.001)) is co.DeviceState.HOLD
+    assert valve.spool_demand() == 0.0  # HOLD: the hold setpoint, not the bus's 0.4
+    valve.handle(0.001, *_rpdo(active, 0.4))
+    assert valve.spool_demand() == 0.0
+    assert _status(_cycle(valve, 0.002)) is co.DeviceState.ACTIVE
+    assert valve.spool_demand() == pytest.approx(0.4, abs=1e-4)
+    # device mode local (not bus): the bus setpoint no longer acts
+    _sdo(valve).sdo[co.DEVICE_MODE].raw = 2
+    assert valve.spool_demand() == 0.0
+
+
+def test_the_enable_input_keeps_the_valve_disabled(plant: PlantConfig) -> None:
+    enabled = [False]
+    v = CiA408Valve(Simulator(plant, 1), NID, enable_input=lambda: enabled[0])
+    v.boot()
+    _operational(v)
+    _cycle(v, 0.0)
+    v.handle(0.0, *_rpdo(co.control_word(co.Request.ACTIVE), 0.2))
+    assert _status(_cycle(v, 0.001)) is co.DeviceState.DISABLED
+    enabled[0] = True
+    assert _status(_cycle(v, 0.002)) is co.DeviceState.ACTIVE
+
+
+def _emcy(frames: list[tuple[int, bytes]]) -> list[int]:
+    return [int.from_bytes(d[:2], "little") for i, d in frames if i == co.EMCY_BASE + NID]
+
+
+def test_a_device_fault_emcy_fault_hold_and_reset_on_the_rising_edge_only(
+        valve: CiA408Valve) -> None:
+    _operational(valve)
+    active = co.control_word(co.Request.ACTIVE)
+    valve.handle(0.0, *_rpdo(active, 0.3))
+    _cycle(valve, 0.0)
+    valve.faults.device_fault = True
+    frames = _cycle(valve, 0.001)
+    assert _emcy(frames) == [co.EMCY_DEVICE_HARDWARE]
+    assert _status(frames) is co.DeviceState.FAULT_REACTION
+    assert _status(_cycle(valve, 0.002)) is co.DeviceState.FAULT_HOLD
+    assert valve.spool_demand() == 0.0  # the hold setpoint
+    reset = co.control_word(co.Request.DISABLED, reset=True)
+    valve.handle(0.002, *_rpdo(reset, 0.0))
+    assert _status(_cycle(valve, 0.003)) is co.DeviceState.FAULT_DISABLED  # cause still there
+    valve.faults.device_fault = False
+    valve.handle(0.003, *_rpdo(reset, 0.0))  # R held high: no new edge
+    assert _status(_cycle(valve, 0.004)) is co.DeviceState.FAULT_DISABLED
+    valve.handle(0.004, *_rpdo(co.control_word(co.Request.DISABLED), 0.0))
+    _cycle(valve, 0.005)
+    valve.handle(0.005, *_rpdo(reset, 0.0))
+    frames = _cycle(valve, 0.006)
+    assert _status(frames) is co.DeviceState.DISABLED
+    assert _emcy(frames) == [co.EMCY_NO_ERROR]
+
+
+def test_a_jammed_spool_trips_the_control_deviation_monitor_after_its_delay(
+        valve: CiA408Valve) -> None:
+    _operational(valve)
+    valve.handle(0.0, *_rpdo(co.control_word(co.Request.ACTIVE), 0.5))
+    valve.faults.spool_jammed = 0.0
+    trips = []
+    for k in range(40):
+        frames = _cycle(valve, k * 1e-3)
+        if _emcy(frames):
+            trips.append((k, _emcy(frames)))
+        valve.end_period()
+    # deviation 0.5 x 16384 > 512 from cycle 0 on (ACTIVE at cycle 0); delay 30 ms
+    assert trips == [(30, [co.EMCY_SPOOL_CONTROL_DEVIATION])]
+    # now FAULT_HOLD: the demand is the hold setpoint (0), where the spool sticks
+    assert valve.state is co.DeviceState.FAULT_HOLD
+    assert int(_sdo(valve).sdo[co.SPOOL_DEVIATION].raw) == 0
+
+
+def test_stale_and_dropped_tpdos(valve: CiA408Valve) -> None:
+    _operational(valve)
+    first = _cycle(valve, 0.0)
+    valve.end_period()
+    valve.faults.tpdo_stale = True
+    stale = [_cycle(valve, k * 1e-3) for k in (1, 2)]
+    valve.end_period()
+    assert stale[0] == stale[1]
+    valve.faults.tpdo_stale, valve.faults.tpdo_drop = False, True
+    assert [i for i, _ in _cycle(valve, 0.003)] == []
+    assert [i for i, _ in first] == [co.TPDO1_BASE + NID, co.TPDO2_BASE + NID,
+                                     co.TPDO3_BASE + NID]
+
+
+def test_nmt_reset_reboots_with_the_dictionarys_defaults(valve: CiA408Valve) -> None:
+    node = _sdo(valve)
+    node.sdo[co.SPOOL_MONITORING_DELAY_MS].raw = 99
+    frames = valve.handle(0.0, co.NMT_COB_ID, bytes([co.NMT_RESET_NODE, NID]))
+    assert (co.HEARTBEAT_BASE + NID, b"\x00") in frames
+    assert node.sdo[co.SPOOL_MONITORING_DELAY_MS].raw == 30
+    assert valve.nmt_state == "PRE-OPERATIONAL" and valve.state is co.DeviceState.DISABLED
