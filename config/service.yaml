@@ -60,6 +60,18 @@ runtime:
   safe_command_period_s: 0.01        # HOLD commands while in the safe state
   supply_timeout_s: 0.05             # no SUPPLY_DATA this long -> the supply set is bounded instead
   late_threshold_s: 0.0005           # a real-time node's frame this much behind its phase is late
+device:                              # the axis' device profile (docs/cia408.md)
+  profile: dbc                       # dbc (our DBC node) | cia408 (a CANopen CiA 408 valve)
+  dictionary: null                   # cia408: the valve's EDS/DCF (null: dbc/ehfdi_valve.eds)
+  node_id: 1                         # cia408: the valve's node id (not 16: our own frames)
+  master_node_id: 127                # cia408: the service's heartbeat 0x77F, watched by the valve
+  cycle_s: 0.001                     # cia408: SYNC period, a whole number of runtime periods
+  valve_heartbeat_ms: 50
+  master_heartbeat_ms: 100
+  heartbeat_timeout_s: 0.25          # no valve heartbeat this long -> no samples (comm loss)
+  sync_counter_overflow: 16          # 0x1019: SYNC counter 1..16 (0: none)
+  supply_every_cycles: 10            # supply pressure TPDO3 every 10th SYNC (0: no transducer)
+  boot_timeout_s: 2.0
 bus:
   interface: virtual
   channel: ehfdi

@@ -14,6 +14,7 @@ Per plant period k, as on a bus in real time:
 through it (``valve.faults``), or drop frames.
 """
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -21,13 +22,14 @@ import numpy as np
 
 from ehfdi.scenario import Scenario
 from ehfdi.wiring import build_axis
-from service.cia408_boot import BootSettings, LinkedNetwork, boot_valve
+from service.cia408_boot import LinkedNetwork, boot_valve
 from service.cia408_device import CiA408Device
 from service.config import ServiceConfig
 from service.device import Frame
 from service.driver import ServiceDriver
 from service.events import ServiceEvent
 from service.node import ServiceNode
+from service.pipeline import Pipeline
 from sim_node.cia408_valve import CiA408Valve
 
 Drop = Callable[[int, Frame], bool]
@@ -65,14 +67,17 @@ def run_cia408_loop(scenario: Scenario, *, service: ServiceConfig | None = None,
                     drop: Drop = _never) -> Cia408Result:
     axis = build_axis(scenario, service=service)
     sim, trajectory = axis.sim, axis.trajectory
+    base = axis.service_cfg
+    cfg = dataclasses.replace(base, device=dataclasses.replace(
+        base.device, profile="cia408", node_id=node_id,
+        cycle_s=cycle_periods * base.runtime.period_s))
     valve = CiA408Valve(sim, node_id, reference_mark_m=axis.node_cfg.reference_mark_m)
     power_on = [("peer", f) for f in valve.boot()]
     net = LinkedNetwork(lambda cid, data: valve.handle(0.0, cid, data))
-    link = boot_valve(net, BootSettings(node_id))
+    link = boot_valve(net, cfg.device)
     boot_log = power_on + net.log
-    device = CiA408Device(link, period_s=sim.period_s, cycle_periods=cycle_periods)
-    cfg = axis.service_cfg
-    svc = ServiceNode(axis.pipeline(), cfg, axis.codec, device=device)
+    device = CiA408Device.from_config(link, cfg, sync_produced_here=True)
+    svc = ServiceNode(Pipeline(cfg), cfg, axis.codec, device=device)
     out: list[Frame] = []
     driver = ServiceDriver(svc, out.append)
     n = axis.periods

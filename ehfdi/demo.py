@@ -11,6 +11,7 @@ time, like the node's watchdog), so a run is deterministic whatever the machine'
 real-time mode both use the wall clock.
 """
 
+import dataclasses
 import math
 import os
 import sys
@@ -35,6 +36,8 @@ from sim_node.simulator import Simulator
 
 if TYPE_CHECKING:
     from service.recording.recorder import McapRecorder
+    from sim_node.cia408_runtime import ValveRuntime
+    from sim_node.cia408_valve import CiA408Valve
 
 SETTLE_S = 2.0
 
@@ -67,6 +70,7 @@ class DemoSummary:
     fault_status_changes: tuple[dict[str, object], ...] = ()
     mcap: str | None = None
     recorder_dropped: int = 0
+    profile: str = "dbc"
 
 
 def _fault_changes(svc: ServiceNode) -> tuple[dict[str, object], ...]:
@@ -158,6 +162,83 @@ def run_scenario(scenario: Scenario, *, realtime: bool = False, channel: str | N
     return _summary(axis, truth, rt, node, svc, clock() - t0, record, dropped, timing.mode)
 
 
+def run_scenario_cia408(scenario: Scenario, *, channel: str | None = None,
+                        progress: bool = False, service: ServiceConfig | None = None,
+                        controller: Literal["arc", "pid"] | None = None,
+                        node_id: int = 1) -> DemoSummary:
+    """``scenario`` on the CiA 408 profile, in lockstep over a virtual bus: the simulated
+    valve (its runtime) and the service (booting it by SDO, then producing the SYNC in
+    simulated time) as two bus handles of one channel. The boot needs the valve to answer
+    while canopen's SDO client waits: its runtime serves the bus from a thread until the
+    valve is OPERATIONAL; then the loop runs in one thread, one SYNC cycle per step."""
+    import threading
+
+    from service.cia408_boot import boot_on_bus
+    from service.cia408_device import CiA408Device
+    from service.pipeline import Pipeline
+    from sim_node.cia408_runtime import ValveRuntime
+    from sim_node.cia408_valve import CiA408Valve
+
+    axis = build_axis(scenario, service=service, controller=controller)
+    sim = axis.sim
+    cfg = dataclasses.replace(axis.service_cfg, device=dataclasses.replace(
+        axis.service_cfg.device, profile="cia408", node_id=node_id))
+    cycle = cfg.cycle_periods
+    valve = CiA408Valve(sim, node_id, reference_mark_m=axis.node_cfg.reference_mark_m,
+                        injector=axis.sim_node(lockstep=True))
+    bus_cfg = BusConfig("virtual", channel or f"ehfdi-demo-{os.getpid()}-{id(sim)}", 0)
+    truth = _Truth(axis.periods)
+    clock = time.monotonic
+    t0 = clock()
+    with open_bus(bus_cfg) as valve_bus, open_bus(bus_cfg) as svc_bus:
+        vrt = ValveRuntime(valve_bus, valve, lockstep=True, cycle_periods=cycle)
+        vrt.boot()
+        booted = threading.Event()
+
+        def serve_boot() -> None:
+            while not booted.is_set():
+                msg = valve_bus.recv(timeout=0.01)
+                if msg is not None:
+                    vrt.handle_message(msg)
+
+        server = threading.Thread(target=serve_boot, name="valve-boot", daemon=True)
+        server.start()
+        try:
+            link = boot_on_bus(svc_bus, cfg.device)
+        finally:
+            booted.set()
+            server.join()
+        device = CiA408Device.from_config(link, cfg, sync_produced_here=True)
+        svc = ServiceNode(Pipeline(cfg), cfg, axis.codec, device=device)
+        srt = ServiceRuntime(svc_bus, svc, lambda: sim.t_s)
+        k = 0
+        while k < axis.periods:
+            srt.tick()  # the SYNC of this cycle
+            vrt.pump_pending()  # the valve answers with its TPDOs
+            srt.serve_pending()  # the service answers with the RPDO
+            vrt.pump_pending()  # kept for the next SYNC
+            for _ in range(min(cycle, axis.periods - k)):
+                truth.take(k, sim, axis.trajectory)
+                vrt.step_period()
+                k += 1
+            if progress and k % 2000 < cycle:
+                print(f"\r  t = {sim.t_s:6.2f} / {scenario.duration_s:g} s", end="",
+                      file=sys.stderr, flush=True)
+        srt.stop()
+        srt.send(device.disable())
+    if progress:
+        print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
+    return _summary_cia408(axis, truth, vrt, valve, svc, clock() - t0)
+
+
+def _summary_cia408(axis: Axis, truth: "_Truth", vrt: "ValveRuntime", valve: "CiA408Valve",
+                    svc: ServiceNode, wall: float) -> DemoSummary:
+    base = _summary(axis, truth, None, None, svc, wall, None, 0, "lockstep")
+    return dataclasses.replace(base, overruns=vrt.stats.overruns, profile="cia408",
+                               lockstep_timeouts=vrt.stats.idle_timeouts,
+                               watchdog_trips=valve.stats.emcys)
+
+
 def _recorder(record: Path | None, axis: Axis, timing: TimingConfig,
               realtime: bool) -> "McapRecorder | None":
     if record is None:
@@ -185,8 +266,9 @@ class _Truth:
         self.p1_pa[k], self.p2_pa[k] = st.p1_pa, st.p2_pa
 
 
-def _summary(axis: Axis, truth: _Truth, rt: NodeRuntime, node: SimNode, svc: ServiceNode,
-             wall: float, record: Path | None, dropped: int, mode: str) -> DemoSummary:
+def _summary(axis: Axis, truth: _Truth, rt: NodeRuntime | None, node: SimNode | None,
+             svc: ServiceNode, wall: float, record: Path | None, dropped: int,
+             mode: str) -> DemoSummary:
     scenario, sim = axis.scenario, axis.sim
     err, n = truth.error_m, axis.periods
     final_err = sim.state.position_m - axis.trajectory.sample(sim.t_s).position_m
@@ -208,10 +290,10 @@ def _summary(axis: Axis, truth: _Truth, rt: NodeRuntime, node: SimNode, svc: Ser
         p2_range_pa=(float(truth.p2_pa.min()), float(truth.p2_pa.max())),
         wall_s=wall,
         realtime_factor=scenario.duration_s / wall,
-        lockstep_timeouts=rt.stats.lockstep_timeouts,
-        overruns=rt.stats.overruns,
-        watchdog_trips=node.watchdog_trips,
-        rejected_frames=sum(asdict(node.receiver.counts).values()),
+        lockstep_timeouts=rt.stats.lockstep_timeouts if rt is not None else 0,
+        overruns=rt.stats.overruns if rt is not None else 0,
+        watchdog_trips=node.watchdog_trips if node is not None else 0,
+        rejected_frames=sum(asdict(node.receiver.counts).values()) if node is not None else 0,
         service_samples=svc.samples,
         service_timeouts=svc.timeouts,
         service_rejected_frames=sum(asdict(svc.rejected).values()),

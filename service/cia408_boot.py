@@ -22,14 +22,15 @@ Any step that fails raises :class:`BootError` with a one-line reason.
 import logging
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
+import can
 import canopen
 from canopen.sdo.exceptions import SdoError
 
 from dbc import cia408 as co
 from service.cia408_device import ValveLink
+from service.config import DeviceConfig
 
 log = logging.getLogger(__name__)
 
@@ -38,23 +39,6 @@ Frame = tuple[int, bytes]
 
 class BootError(RuntimeError):
     """The valve could not be brought up as configured (one-line reason)."""
-
-
-@dataclass(frozen=True, slots=True)
-class BootSettings:
-    node_id: int
-    dictionary: str = str(co.EDS_PATH)
-    """The EDS/DCF of the valve the service is configured for."""
-    master_node_id: int = 0x7F
-    valve_heartbeat_ms: int = 50
-    master_heartbeat_ms: int = 100
-    """The master's heartbeat period; the valve's consumer time is twice it (0: none)."""
-    sync_counter_overflow: int = 16
-    supply_every_cycles: int = 10
-    """TPDO3 (the supply pressure) every this many SYNCs; 0: not used (no transducer)."""
-    control_mode: int = co.CONTROL_MODE_SPOOL_CLOSED_LOOP
-    boot_timeout_s: float = 2.0
-    sdo_timeout_s: float = 0.5
 
 
 class LinkedNetwork(canopen.Network):
@@ -75,6 +59,40 @@ class LinkedNetwork(canopen.Network):
             self.notify(answer[0], bytearray(answer[1]), 0.0)
 
 
+def boot_on_bus(bus: "can.BusABC", settings: DeviceConfig) -> ValveLink:
+    """The boot sequence on a live bus: canopen's network with its own notifier thread for
+    the sequence only; the bus is the caller's again when this returns."""
+    network = canopen.Network(bus)
+    notifier = can.Notifier(bus, network.listeners, 0.05)
+    network.notifier = notifier
+    try:
+        return boot_valve(network, settings)
+    finally:
+        notifier.stop()
+        network.notifier = None
+
+
+def sync_messages(overflow: int) -> list[can.Message]:
+    """The SYNC frames a periodic task cycles through: the counter 1..overflow (CiA 301,
+    0x1019), or one frame without a counter."""
+    if not overflow:
+        return [can.Message(arbitration_id=co.SYNC_COB_ID, data=b"", is_extended_id=False)]
+    return [can.Message(arbitration_id=co.SYNC_COB_ID, data=bytes([c]), is_extended_id=False)
+            for c in range(1, overflow + 1)]
+
+
+def start_sync(bus: "can.BusABC", settings: DeviceConfig) -> "can.broadcastmanager.CyclicSendTaskABC":
+    """The SYNC producer: python-can's ``send_periodic`` on ``bus`` (on SocketCAN the
+    kernel's broadcast manager sends it, off the interpreter; elsewhere a python-can
+    thread). ``bus`` is a handle of its own, so the service's receiving handle sees the
+    SYNCs as any node does and starts its cycles on them."""
+    return bus.send_periodic(sync_messages(settings.sync_counter_overflow), settings.cycle_s)
+
+
+def nmt_stop(node_id: int) -> tuple[int, bytes]:
+    return co.NMT_COB_ID, bytes([co.NMT_STOP, node_id])
+
+
 def _write_checked(node: canopen.RemoteNode, index: int, sub: int | None, value: int) -> None:
     obj: Any = node.sdo[index]
     var = obj if sub is None else obj[sub]
@@ -85,17 +103,22 @@ def _write_checked(node: canopen.RemoteNode, index: int, sub: int | None, value:
                         f"wrote {value}")
 
 
-def boot_valve(network: canopen.Network, settings: BootSettings) -> ValveLink:
+SDO_TIMEOUT_S = 0.5
+"""An SDO request unanswered this long is retried, then the boot fails (canopen's client)."""
+
+
+def boot_valve(network: canopen.Network, settings: DeviceConfig) -> ValveLink:
     """Bring the valve at ``settings.node_id`` up (steps in the module doc); returns what
     the cycle needs. Raises BootError."""
     nid = settings.node_id
+    dictionary = settings.dictionary or str(co.EDS_PATH)
     try:
-        od = co.load_dictionary(nid, settings.dictionary)
+        od = co.load_dictionary(nid, dictionary)
     except (OSError, ValueError) as exc:
-        raise BootError(f"dictionary {settings.dictionary}: {exc}") from exc
+        raise BootError(f"dictionary {dictionary}: {exc}") from exc
     node = canopen.RemoteNode(nid, od)
     network.add_node(node)
-    node.sdo.RESPONSE_TIMEOUT = settings.sdo_timeout_s
+    node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
     booted = threading.Event()
     node.nmt.add_heartbeat_callback(lambda state: booted.set() if state == co.HB_BOOTUP else None)
     try:
@@ -111,9 +134,9 @@ def boot_valve(network: canopen.Network, settings: BootSettings) -> ValveLink:
             want, got = co.od_default(od, co.IDENTITY, sub), co.sdo_value(node.sdo, co.IDENTITY, sub)
             if got != want:
                 raise BootError(f"node {nid}: identity {name} 0x{got:08X} differs from the "
-                                f"dictionary's 0x{want:08X} ({settings.dictionary})")
+                                f"dictionary's 0x{want:08X} ({dictionary})")
         _write_checked(node, co.DEVICE_MODE, None, co.DEVICE_MODE_BUS)
-        _write_checked(node, co.CONTROL_MODE, None, settings.control_mode)
+        _write_checked(node, co.CONTROL_MODE, None, co.CONTROL_MODE_SPOOL_CLOSED_LOOP)
         _write_checked(node, co.PRODUCER_HEARTBEAT, None, settings.valve_heartbeat_ms)
         consumer = ((settings.master_node_id << 16) | 2 * settings.master_heartbeat_ms
                     if settings.master_heartbeat_ms else 0)

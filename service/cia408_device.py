@@ -22,10 +22,14 @@ transducers never do) is taken for no sample as well.
 import logging
 import struct
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from dbc import cia408 as co
 from dbc.messages import RejectCounts
 from service.device import AxisSample, DeviceInput, Frame
+
+if TYPE_CHECKING:
+    from service.config import ServiceConfig
 
 log = logging.getLogger(__name__)
 
@@ -91,8 +95,14 @@ class CiA408Device:
 
     def __init__(self, link: ValveLink, *, period_s: float = 0.001, cycle_periods: int = 1,
                  heartbeat_timeout_s: float = 0.25, stale_cycles: int = 3,
-                 master_node_id: int = 0x7F, master_heartbeat_s: float = 0.1) -> None:
+                 master_node_id: int = 0x7F, master_heartbeat_s: float = 0.1,
+                 sync_produced_here: bool = True) -> None:
+        """``sync_produced_here``: :meth:`tick` sends the SYNC (lockstep, tests); False:
+        another producer sends it (the runtime's ``send_periodic`` task, the kernel's
+        broadcast manager on SocketCAN, or the machine's PLC) and the cycles start at the
+        SYNC frames received."""
         self.link = link
+        self.sync_produced_here = sync_produced_here
         self.cycle_periods = cycle_periods
         self.cycle_s = cycle_periods * period_s
         self._next_sync_s: float | None = None
@@ -130,6 +140,16 @@ class CiA408Device:
         self._reset_requested = False
         self._reset_sent = False
 
+    @classmethod
+    def from_config(cls, link: ValveLink, cfg: "ServiceConfig", *,
+                    sync_produced_here: bool) -> "CiA408Device":
+        dev = cfg.device
+        return cls(link, period_s=cfg.runtime.period_s, cycle_periods=cfg.cycle_periods,
+                   heartbeat_timeout_s=dev.heartbeat_timeout_s,
+                   master_node_id=dev.master_node_id,
+                   master_heartbeat_s=dev.master_heartbeat_ms / 1e3,
+                   sync_produced_here=sync_produced_here)
+
     # --- port ---------------------------------------------------------------------
     @property
     def rejected(self) -> RejectCounts:
@@ -138,7 +158,8 @@ class CiA408Device:
     def tick(self, t_wall_s: float) -> list[Frame]:
         """The SYNC when a cycle is due, and the master's heartbeat when due."""
         frames: list[Frame] = []
-        if self._next_sync_s is None or t_wall_s + 1e-9 >= self._next_sync_s:
+        if self.sync_produced_here and (
+                self._next_sync_s is None or t_wall_s + 1e-9 >= self._next_sync_s):
             frames.append(self.sync_frame())
             nxt = (t_wall_s if self._next_sync_s is None else self._next_sync_s) + self.cycle_s
             self._next_sync_s = nxt if nxt > t_wall_s else t_wall_s + self.cycle_s
@@ -150,19 +171,35 @@ class CiA408Device:
 
     def sync_frame(self) -> Frame:
         """The SYNC starting the next cycle (with its counter when 0x1019 asks for one)."""
+        overflow = self.link.sync_counter_overflow
+        counter = self._sync_counter % overflow + 1 if overflow else None
+        self._start_cycle(counter)
+        return co.SYNC_COB_ID, b"" if counter is None else bytes([counter])
+
+    def _start_cycle(self, counter: int | None) -> None:
+        """A SYNC: the cycle it starts is ``counter - last counter`` (mod the overflow)
+        SYNCs after the last one, so a SYNC this side missed still counts its period;
+        without a counter, one."""
         if self._cycle is not None and (self._cycle.tpdo1 is None or self._cycle.tpdo2 is None):
             self.counts.missed_cycles += 1
-        self._syncs += 1
-        self._cycle = _Cycle(self._syncs)
         overflow = self.link.sync_counter_overflow
-        if overflow:
-            self._sync_counter = self._sync_counter % overflow + 1
-            return co.SYNC_COB_ID, bytes([self._sync_counter])
-        return co.SYNC_COB_ID, b""
+        step = 1
+        if counter is not None and overflow and self._cycle is not None:
+            step = (counter - self._sync_counter) % overflow or overflow
+        if counter is not None:
+            self._sync_counter = counter
+        self._syncs += step
+        self._cycle = _Cycle(self._syncs)
 
     def receive(self, t_wall_s: float, arbitration_id: int, data: bytes, is_extended: bool,
                 is_remote: bool, is_error: bool) -> DeviceInput | None:
-        if is_extended or is_error or is_remote or arbitration_id not in self._ids:
+        if is_extended or is_error or is_remote:
+            return None
+        if arbitration_id == co.SYNC_COB_ID:
+            if not self.sync_produced_here:
+                self._start_cycle(data[0] if len(data) == 1 else None)
+            return None
+        if arbitration_id not in self._ids:
             return None
         if arbitration_id == self._heartbeat_id:
             return self._on_heartbeat(t_wall_s, data)

@@ -239,6 +239,41 @@ class RuntimeConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class DeviceConfig:
+    """The device profile of the axis (docs/cia408.md): ``dbc``, the project's own DBC
+    node; ``cia408``, a CANopen valve with the CiA 408 profile."""
+
+    profile: Literal["dbc", "cia408"] = "dbc"
+    #: the EDS/DCF of the CiA 408 valve (relative paths from the working directory); null:
+    #: the simulated valve's (dbc/ehfdi_valve.eds)
+    dictionary: str | None = None
+    node_id: int = bounded(1, ge=1, le=127)
+    #: the service's own CANopen node id (its heartbeat 0x700 + id, which the valve consumes)
+    master_node_id: int = bounded(127, ge=1, le=127)
+    #: the SYNC period: a whole number of runtime periods (1, 2 or 5 ms on a 1 ms runtime)
+    cycle_s: float = bounded(0.001, gt=0.0, le=0.1)
+    valve_heartbeat_ms: int = bounded(50, ge=0, le=65535)
+    #: the master's heartbeat period; the valve watches it with twice this (0: not watched)
+    master_heartbeat_ms: int = bounded(100, ge=0, le=32767)
+    #: no valve heartbeat for this long: its samples are not taken (communication loss)
+    heartbeat_timeout_s: float = bounded(0.25, gt=0.0, le=60.0)
+    #: 0x1019: the SYNC carries a counter 1..overflow (0: no counter)
+    sync_counter_overflow: int = bounded(16, ge=0, le=240)
+    #: the supply pressure TPDO every this many SYNCs (0: the valve has no supply transducer)
+    supply_every_cycles: int = bounded(10, ge=0, le=240)
+    boot_timeout_s: float = bounded(2.0, gt=0.0, le=60.0)
+
+    def __post_init__(self) -> None:
+        if self.node_id == self.master_node_id:
+            raise ValueError(f"node_id and master_node_id are both {self.node_id}")
+        if self.node_id == 0x10:
+            # SERVICE_STATUS 0x710, FAULT_STATUS 0x090 and FAULT_ESTIMATE 0x290 sit on node
+            # 16's heartbeat, EMCY and TPDO2 identifiers
+            raise ValueError("node_id 16 collides with the service's own frames "
+                             "(0x090, 0x290, 0x710)")
+
+
+@dataclass(frozen=True, slots=True)
 class ServiceConfig:
     model: ModelConfig
     arc: ArcConfig
@@ -251,8 +286,24 @@ class ServiceConfig:
     bus: BusConfig = field(default_factory=BusConfig)
     realism: RealismConfig = field(default_factory=RealismConfig)
     oscillation: OscillationConfig = field(default_factory=OscillationConfig)
+    device: DeviceConfig = field(default_factory=DeviceConfig)
+
+    @property
+    def cycle_periods(self) -> int:
+        """Runtime periods per device cycle (1 for the DBC profile)."""
+        if self.device.profile == "dbc":
+            return 1
+        return round(self.device.cycle_s / self.runtime.period_s)
 
     def __post_init__(self) -> None:
+        if self.device.profile == "cia408":
+            n = self.device.cycle_s / self.runtime.period_s
+            if abs(n - round(n)) > 1e-6 or round(n) < 1:
+                raise ValueError(f"device.cycle_s {self.device.cycle_s} s is not a whole number "
+                                 f"of runtime.period_s {self.runtime.period_s} s")
+            if self.runtime.sensor_timeout_s <= 2.0 * self.device.cycle_s:
+                raise ValueError(f"runtime.sensor_timeout_s {self.runtime.sensor_timeout_s} s "
+                                 f"must exceed two SYNC cycles ({2 * self.device.cycle_s} s)")
         # the reconstructions and their bounds are stepped by forward Euler over one period
         # (service/fdi/arsr.py): stable and a bound of the residual only for k T < 1
         for name in ("arsr_gain_per_s", "velocity_arsr_gain_per_s"):

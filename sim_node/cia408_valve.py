@@ -40,7 +40,7 @@ from typing import Any
 import canopen
 
 from dbc import cia408 as co
-from sim_node.node import MarkSwitch
+from sim_node.node import MarkSwitch, SimNode
 from sim_node.simulator import Simulator
 
 log = logging.getLogger(__name__)
@@ -130,9 +130,14 @@ class CiA408Valve:
     """The valve's CANopen node and device state machine around one :class:`Simulator`."""
 
     def __init__(self, sim: Simulator, node_id: int, *, reference_mark_m: float | None = None,
-                 eds_path: str | None = None, enable_input: Callable[[], bool] | None = None
-                 ) -> None:
+                 eds_path: str | None = None, enable_input: Callable[[], bool] | None = None,
+                 injector: SimNode | None = None) -> None:
+        """``injector``: a DBC node around the same simulator that takes the project's
+        FAULT_INJECT frames (``ehfdi inject``, authenticated as configured) and acks them:
+        the plant's catalogue is injectable on this profile as on the DBC one."""
         self.sim = sim
+        self.injector = injector
+        self._inject_id = injector.codec.frame_id("FAULT_INJECT") if injector else -1
         self.node_id = node_id
         self.od = co.load_dictionary(node_id, eds_path or co.EDS_PATH)
         self.network = FrameNetwork()
@@ -141,6 +146,7 @@ class CiA408Valve:
         self.network.subscribe(co.NMT_COB_ID, self._after_nmt)
         self.node.add_write_callback(self._on_sdo_write)  # type: ignore[no-untyped-call]
         self._enable = enable_input or (lambda: True)
+        self._params: dict[tuple[int, int], int] = {}
         self.faults = DeviceFaults()
         self.stats = ValveStats()
         self._rpdo_id = co.RPDO1_BASE + node_id
@@ -187,6 +193,7 @@ class CiA408Valve:
                 co.NMT_RESET_NODE, co.NMT_RESET_COMMUNICATION):
             if data[0] == co.NMT_RESET_NODE:
                 self.node.data_store.clear()  # application values back to the EDS defaults
+                self._params.clear()
             self.node.nmt.stop_heartbeat()  # type: ignore[no-untyped-call]
             self._reset_application()
             self.stats.resets += 1
@@ -197,7 +204,17 @@ class CiA408Valve:
     def nmt_state(self) -> str:
         return self.node.nmt.state
 
+    def _param(self, index: int, sub: int | None = None) -> int:
+        """An integer object's value, cached until an SDO write or a reset changes it (the
+        cycle reads a dozen parameters: through canopen's accessors each costs ~10 us)."""
+        key = (index, sub or 0)
+        value = self._params.get(key)
+        if value is None:
+            value = self._params[key] = co.sdo_value(self.node.sdo, index, sub)
+        return value
+
     def _on_sdo_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        self._params.pop((index, subindex), None)
         if index == co.CONTROL_WORD:
             self._pending = (int.from_bytes(data, "little"), self.setpoint_raw)
 
@@ -207,6 +224,8 @@ class CiA408Valve:
         self.t_s = t_s
         if can_id == co.SYNC_COB_ID:
             return self._on_sync(t_s)
+        if can_id == self._inject_id and self.injector is not None:
+            return self.injector.handle(can_id, data)
         if can_id == self._rpdo_id:
             if self.nmt_state == "OPERATIONAL" and len(data) == self._rpdo.struct.size:
                 self._pending = self._rpdo.unpack(data)  # type: ignore[assignment]
@@ -229,11 +248,11 @@ class CiA408Valve:
         return frames + self.network.take()
 
     def _consumed_id(self) -> int:
-        word = co.sdo_value(self.node.sdo, co.CONSUMER_HEARTBEAT, 1)
+        word = self._param(co.CONSUMER_HEARTBEAT, 1)
         return (word >> 16) & 0x7F if word else -1
 
     def _consumer_time_s(self) -> float | None:
-        word = co.sdo_value(self.node.sdo, co.CONSUMER_HEARTBEAT, 1)
+        word = self._param(co.CONSUMER_HEARTBEAT, 1)
         return (word & 0xFFFF) / 1e3 if word & 0xFFFF else None
 
     # --- the SYNC cycle ------------------------------------------------------------
@@ -267,7 +286,7 @@ class CiA408Valve:
         """TPDO3 every n-th SYNC (its transmission type n, CiA 301's "synchronous, every
         n-th SYNC"): the supply transducer's mean reading since the last one, which
         averages the pump ripple out (as the DBC node's SUPPLY_DATA does)."""
-        every = co.sdo_value(self.node.sdo, co.TPDO3_COMM, 2)
+        every = self._param(co.TPDO3_COMM, 2)
         if not 1 <= every <= 240:
             return None
         self._supply_sum_pa += self.sim.supply_reading_pa()
@@ -348,22 +367,21 @@ class CiA408Valve:
     def _monitor_deviation(self, t_s: float) -> None:
         """0x6350-0x6355: the spool's control deviation outside its band for longer than
         the delay time raises the control-deviation fault (status bit 11 while outside)."""
-        sdo = self.node.sdo
         dev = co.spool_raw(self.spool_demand()) - co.spool_raw(self.spool_actual())
         self.node.data_store.setdefault(co.SPOOL_DEVIATION, {})[0] = int(
             max(-32768, min(32767, dev))).to_bytes(2, "little", signed=True)
-        if not co.sdo_value(sdo, co.SPOOL_MONITORING_TYPE):
+        if not self._param(co.SPOOL_MONITORING_TYPE):
             self.deviation = False
             return
-        low = co.sdo_value(sdo, co.SPOOL_MONITORING_LOWER)
-        outside = not low <= dev <= co.sdo_value(sdo, co.SPOOL_MONITORING_UPPER)
+        low = self._param(co.SPOOL_MONITORING_LOWER)
+        outside = not low <= dev <= self._param(co.SPOOL_MONITORING_UPPER)
         if not outside:
             self._deviation_since_s = None
             self.deviation = False
             return
         if self._deviation_since_s is None:
             self._deviation_since_s = t_s
-        delay_s = co.sdo_value(sdo, co.SPOOL_MONITORING_DELAY_MS) / 1e3
+        delay_s = self._param(co.SPOOL_MONITORING_DELAY_MS) / 1e3
         if t_s - self._deviation_since_s + 1e-9 >= delay_s:
             self.deviation = True
             if self._fault_code is None:
@@ -373,10 +391,10 @@ class CiA408Valve:
     def spool_demand(self) -> float:
         """The spool opening the valve's electronics demand now [-1, 1]."""
         st = self.state
-        if st is co.DeviceState.ACTIVE and co.sdo_value(self.node.sdo, co.DEVICE_MODE) == co.DEVICE_MODE_BUS:
+        if st is co.DeviceState.ACTIVE and self._param(co.DEVICE_MODE) == co.DEVICE_MODE_BUS:
             return co.spool_fraction(self.setpoint_raw)
         if st in (co.DeviceState.HOLD, co.DeviceState.FAULT_HOLD, co.DeviceState.ACTIVE):
-            return co.spool_fraction(co.sdo_value(self.node.sdo, co.SPOOL_HOLD_SETPOINT, 1))
+            return co.spool_fraction(self._param(co.SPOOL_HOLD_SETPOINT, 1))
         return 0.0  # DISABLED, FAULT_DISABLED, FAULT_REACTION, INIT: spool to its centre
 
     def spool_actual(self) -> float:

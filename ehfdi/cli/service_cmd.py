@@ -3,12 +3,13 @@
 import argparse
 import dataclasses
 import sys
+import time
 
 from dbc.bus import add_bus_arguments, open_bus
 from dbc.codec import Codec
 from dbc.config_io import ConfigError
 from ehfdi.cli.signals import stop_on_signals
-from service.config import load_service_config
+from service.config import ServiceConfig, load_service_config
 from service.node import ServiceNode
 from service.pipeline import Pipeline
 from service.runtime import ServiceRuntime
@@ -25,6 +26,12 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
         "SERVICE_STATUS STOPPING.",
     )
     p.add_argument("--config", help="service YAML (default config/service.yaml)")
+    p.add_argument("--profile", choices=("dbc", "cia408"),
+                   help="device profile (default: the config's device.profile): dbc, our DBC "
+                   "node; cia408, a CANopen CiA 408 valve booted and cycled by the service "
+                   "(device.node_id, device.cycle_s, device.dictionary)")
+    p.add_argument("--node-id", type=int, metavar="N",
+                   help="cia408: the valve's node id (default: the config's device.node_id)")
     p.add_argument("--controller", choices=("arc", "pid"),
                    help="position controller (default: the config's `controller`)")
     p.add_argument("--duration", type=float, metavar="S",
@@ -43,6 +50,18 @@ def run(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(cfg, controller=args.controller)
     if args.duration is not None and not args.duration > 0:
         raise ConfigError("command line", "--duration", "must be positive")
+    if args.profile is not None or args.node_id is not None:
+        try:
+            cfg = dataclasses.replace(cfg, device=dataclasses.replace(
+                cfg.device, profile=args.profile or cfg.device.profile,
+                node_id=args.node_id if args.node_id is not None else cfg.device.node_id))
+        except ValueError as exc:
+            raise ConfigError("command line", "--profile/--node-id", str(exc)) from None
+    if cfg.device.profile == "cia408":
+        if args.record:
+            raise ConfigError("command line", "--record", "not yet with the cia408 profile "
+                              "(the recorder decodes the DBC profile's frames only)")
+        return _run_cia408(args, cfg)
     codec = Codec()
     node = ServiceNode(Pipeline(cfg), cfg, codec)
     recorder = None
@@ -69,4 +88,45 @@ def run(args: argparse.Namespace) -> int:
     print(f"service: stopped at t={node.t_s:.3f} s, samples={node.samples} "
           f"timeouts={node.timeouts} nan_commands={node.nan_commands} "
           f"send_errors={stats.send_errors}, rejected {node.rejected}", file=sys.stderr)
+    return 0
+
+
+def _run_cia408(args: argparse.Namespace, cfg: ServiceConfig) -> int:
+    """Boot the valve, start the SYNC, run the loop; on the way out HOLD, DISABLED (each
+    applied at a SYNC), then the SYNC stops and the valve gets NMT stop."""
+    from service.cia408_boot import BootError, boot_on_bus, nmt_stop, start_sync
+    from service.cia408_device import CiA408Device
+
+    dev = cfg.device
+    with stop_on_signals() as stop, open_bus(cfg.bus, args) as bus, \
+            open_bus(cfg.bus, args) as sync_bus:
+        print(f"service: booting CiA 408 valve {dev.node_id} on {bus.channel_info}",
+              file=sys.stderr, flush=True)
+        try:
+            link = boot_on_bus(bus, dev)
+        except BootError as exc:
+            print(f"ehfdi: {exc}", file=sys.stderr)
+            return 1
+        device = CiA408Device.from_config(link, cfg, sync_produced_here=False)
+        node = ServiceNode(Pipeline(cfg), cfg, Codec(), device=device)
+        runtime = ServiceRuntime(bus, node)
+        sync = start_sync(sync_bus, dev)
+        print(f"service: {cfg.controller} on CiA 408 node {dev.node_id}, SYNC every "
+              f"{dev.cycle_s * 1e3:g} ms", file=sys.stderr, flush=True)
+        try:
+            stats = runtime.run(stop, args.duration)  # ends with a HOLD
+            end = time.monotonic() + 3 * dev.cycle_s
+            while time.monotonic() < end:  # the HOLD is applied at the next SYNC
+                runtime.poll(dev.cycle_s)
+            runtime.send(device.disable())
+            time.sleep(3 * dev.cycle_s)
+        finally:
+            sync.stop()
+            runtime.send(nmt_stop(dev.node_id))
+    emcy = ", ".join(f"0x{e.code:04X}" for e in device.emergencies) or "none"
+    print(f"service: stopped at t={node.t_s:.3f} s, samples={node.samples} "
+          f"timeouts={node.timeouts} nan_commands={node.nan_commands} "
+          f"send_errors={stats.send_errors}, valve state "
+          f"{device.state.name if device.state else 'unknown'}, EMCY {emcy}, "
+          f"missed cycles {device.counts.missed_cycles}", file=sys.stderr)
     return 0

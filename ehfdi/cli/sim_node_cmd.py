@@ -5,6 +5,7 @@ import sys
 
 from dbc.bus import add_bus_arguments, open_bus
 from dbc.codec import Codec
+from dbc.config_io import ConfigError
 from ehfdi.cli.signals import stop_on_signals
 from ehfdi.scenario import load_scenario
 from sim_node.config import TimingConfig, load_sim_node_config
@@ -14,23 +15,53 @@ from sim_node.params import load_plant
 from sim_node.runtime import NodeRuntime
 from sim_node.simulator import Simulator
 
+DEVICE_FAULTS = ("emcy", "heartbeat-stop", "tpdo-drop", "tpdo-stale", "spool-jam")
+
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     p = sub.add_parser(
         "sim-node",
-        help="run the simulated servovalve/cylinder node",
-        description="Run the simulated valve node: publishes SENSOR_DATA every period, applies "
-        "VALVE_CMD (zero-order hold, watchdog to spool centre), accepts FAULT_INJECT. "
-        "Stops on SIGINT/SIGTERM after a final NODE_STATUS.",
+        help="run the simulated servovalve/cylinder node (DBC or CiA 408 profile)",
+        description="Run the simulated valve node. Profile dbc: publishes SENSOR_DATA every "
+        "period, applies VALVE_CMD (zero-order hold, watchdog to spool centre). Profile "
+        "cia408: a CANopen CiA 408 valve (dbc/ehfdi_valve.eds) with NMT, SDO server, the "
+        "device state machine, synchronous PDOs on the master's SYNC, heartbeat and EMCY. "
+        "Both accept FAULT_INJECT (ehfdi inject). Stops on SIGINT/SIGTERM.",
     )
     p.add_argument("--config", help="sim node YAML (default config/sim_node.yaml)")
     p.add_argument("--scenario", help="scenario name or YAML: scheduled faults, seed, plant overrides")
+    p.add_argument("--profile", choices=("dbc", "cia408"), default="dbc",
+                   help="device profile (default dbc)")
+    p.add_argument("--node-id", type=int, default=1, metavar="N",
+                   help="cia408: the CANopen node id (default 1)")
+    p.add_argument("--cycle-ms", type=int, default=1, metavar="MS",
+                   help="cia408 lockstep: plant periods integrated per SYNC (default 1)")
+    p.add_argument("--device-fault", action="append", default=[], metavar="KIND@T",
+                   help="cia408: the valve's own fault from simulated time T s on; KIND one of "
+                   f"{', '.join(DEVICE_FAULTS)} (spool-jam sticks the spool where it is); "
+                   "repeatable")
     p.add_argument("--lockstep", action="store_true",
-                   help="advance a period only when the previous sensor frame was answered")
+                   help="advance only when the peer answered (dbc: the sensor frame; cia408: "
+                   "the next SYNC)")
     p.add_argument("--duration", type=float, metavar="S",
                    help="stop after this much simulated time (default: run until stopped)")
     add_bus_arguments(p)
     p.set_defaults(func=run)
+
+
+def _device_faults(specs: list[str]) -> list[tuple[float, str]]:
+    out = []
+    for spec in specs:
+        kind, _, at = spec.partition("@")
+        if kind not in DEVICE_FAULTS:
+            raise ConfigError("command line", "--device-fault",
+                              f"{kind!r} is not one of {', '.join(DEVICE_FAULTS)}")
+        try:
+            t = float(at) if at else 0.0
+        except ValueError:
+            raise ConfigError("command line", "--device-fault", f"{at!r} is not a time in s") from None
+        out.append((t, kind))
+    return sorted(out)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -49,6 +80,11 @@ def run(args: argparse.Namespace) -> int:
     max_periods = None
     if args.duration is not None:
         max_periods = round(args.duration / sim.period_s)
+    if args.profile == "cia408":
+        return _run_cia408(args, cfg.node.reference_mark_m, sim, node, timing, max_periods,
+                           cfg.bus)
+    if args.device_fault:
+        raise ConfigError("command line", "--device-fault", "only with --profile cia408")
     with stop_on_signals() as stop, open_bus(cfg.bus, args) as bus:
         runtime = NodeRuntime(bus, node, timing)
         print(f"sim-node: {timing.mode} on {bus.channel_info}, period "
@@ -59,4 +95,32 @@ def run(args: argparse.Namespace) -> int:
           f"commands_ok={node.commands_ok} watchdog_trips={node.watchdog_trips}, "
           f"rejected {node.receiver.counts}",
           file=sys.stderr)
+    return 0
+
+
+def _run_cia408(args: argparse.Namespace, mark_m: float | None, sim: Simulator, node: SimNode,
+                timing: TimingConfig, max_periods: int | None, bus_cfg: object) -> int:
+    from sim_node.cia408_runtime import ValveRuntime
+    from sim_node.cia408_valve import CiA408Valve
+
+    if not 1 <= args.node_id <= 127:
+        raise ConfigError("command line", "--node-id", f"{args.node_id} is outside 1..127")
+    if args.cycle_ms < 1:
+        raise ConfigError("command line", "--cycle-ms", "must be at least 1")
+    faults = _device_faults(args.device_fault)
+    valve = CiA408Valve(sim, args.node_id, reference_mark_m=mark_m, injector=node)
+    lockstep = timing.mode == "lockstep"
+    with stop_on_signals() as stop, open_bus(bus_cfg, args) as bus:  # type: ignore[arg-type]
+        runtime = ValveRuntime(bus, valve, lockstep=lockstep,
+                               cycle_periods=args.cycle_ms if lockstep else 1,
+                               lockstep_timeout_s=timing.lockstep_timeout_s)
+        print(f"sim-node: CiA 408 valve, node {args.node_id}, {timing.mode} on "
+              f"{bus.channel_info}, plant period {sim.period_s * 1e3:g} ms", file=sys.stderr,
+              flush=True)
+        runtime.boot()
+        stats = runtime.serve(stop, max_periods, faults)
+    v = valve.stats
+    print(f"sim-node: stopped at t={sim.t_s:.3f} s, NMT {valve.nmt_state}, device "
+          f"{valve.state.name}, {v.syncs} SYNCs, {v.tpdos_sent} TPDOs, {v.rpdos} RPDOs, "
+          f"{v.emcys} EMCYs, {stats.overruns} overruns", file=sys.stderr)
     return 0

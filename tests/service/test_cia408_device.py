@@ -7,8 +7,9 @@ from pathlib import Path
 import pytest
 
 from dbc import cia408 as co
-from service.cia408_boot import BootError, BootSettings, LinkedNetwork, boot_valve
+from service.cia408_boot import BootError, LinkedNetwork, boot_valve
 from service.cia408_device import CiA408Device
+from service.config import DeviceConfig
 from sim_node.cia408_valve import CiA408Valve
 from sim_node.params import PlantConfig
 from sim_node.simulator import Simulator
@@ -24,7 +25,7 @@ def _valve(plant: PlantConfig, eds: Path | None = None) -> CiA408Valve:
 
 def _boot(v: CiA408Valve, **kw: object) -> tuple[CiA408Device, LinkedNetwork]:
     net = LinkedNetwork(lambda cid, data: v.handle(v.t_s, cid, data))
-    link = boot_valve(net, BootSettings(NID, **kw))  # type: ignore[arg-type]
+    link = boot_valve(net, DeviceConfig(profile="cia408", node_id=NID, **kw))  # type: ignore[arg-type]
     return CiA408Device(link), net
 
 
@@ -71,7 +72,7 @@ def test_no_valve_at_the_node_id_is_a_boot_error(plant: PlantConfig) -> None:
     v = _valve(plant)
     net = LinkedNetwork(lambda cid, data: v.handle(v.t_s, cid, data))
     with pytest.raises(BootError, match="no boot-up message"):
-        boot_valve(net, BootSettings(NID + 1, boot_timeout_s=0.05))
+        boot_valve(net, DeviceConfig(profile="cia408", node_id=NID + 1, boot_timeout_s=0.05))
 
 
 def _cycle(v: CiA408Valve, dev: CiA408Device, k: int, setpoint: float) -> tuple[object, int]:

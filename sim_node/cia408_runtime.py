@@ -1,0 +1,143 @@
+"""Thin I/O around :class:`CiA408Valve`: a python-can bus and a clock.
+
+Two timing modes, as for the DBC node (``sim_node/runtime.py``):
+
+- ``realtime``: the plant runs on the valve's own clock, one plant period per wall period
+  (drift-free deadlines); every frame is handled when it arrives, so a SYNC is answered
+  with the TPDOs sampled at that moment, as a real valve's electronics do;
+- ``lockstep``: the valve waits for the master's SYNC; each SYNC is answered, then the
+  plant integrates the cycle (``cycle_periods`` plant periods) with the spool demand in
+  force, so a run is deterministic and as fast as the master allows.
+"""
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+
+from dbc import cia408 as co
+from dbc.bus import send_frame
+from sim_node.cia408_valve import CiA408Valve, Frame
+
+log = logging.getLogger(__name__)
+
+Clock = Callable[[], float]
+
+
+@dataclass(slots=True)
+class ValveRuntimeStats:
+    periods: int = 0
+    overruns: int = 0
+    send_errors: int = 0
+    frames_received: int = 0
+    idle_timeouts: int = 0
+
+
+class ValveRuntime:
+    """Runs one :class:`CiA408Valve` on one python-can bus."""
+
+    def __init__(self, bus: can.BusABC, valve: CiA408Valve, *, lockstep: bool,
+                 cycle_periods: int = 1, clock: Clock = time.monotonic,
+                 lockstep_timeout_s: float = 1.0) -> None:
+        self.bus = bus
+        self.valve = valve
+        self.lockstep = lockstep
+        self.cycle_periods = cycle_periods
+        self.clock = clock
+        self.lockstep_timeout_s = lockstep_timeout_s
+        self.stats = ValveRuntimeStats()
+        self._synced = False  # lockstep: a SYNC was handled since the last integration
+
+    def send(self, frame: Frame) -> None:
+        if send_frame(self.bus, *frame) is None:
+            self.stats.send_errors += 1
+
+    def boot(self) -> None:
+        """Power on: the boot-up message."""
+        for f in self.valve.boot():
+            self.send(f)
+
+    def handle_message(self, msg: can.Message) -> None:
+        self.stats.frames_received += 1
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            return
+        for f in self.valve.handle(self.valve.sim.t_s, msg.arbitration_id, bytes(msg.data)):
+            self.send(f)
+        if msg.arbitration_id == co.SYNC_COB_ID:
+            self._synced = True
+
+    def pump_pending(self) -> int:
+        """Handle every frame already received; returns how many."""
+        n = 0
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            self.handle_message(msg)
+            n += 1
+        return n
+
+    def step_period(self) -> None:
+        for f in self.valve.tick(self.valve.sim.t_s):
+            self.send(f)
+        self.valve.end_period()
+        self.stats.periods += 1
+
+    def integrate_cycle(self) -> None:
+        """Lockstep: the plant periods of one SYNC cycle."""
+        for _ in range(self.cycle_periods):
+            self.step_period()
+        self._synced = False
+
+    def _apply_faults(self, faults: list[tuple[float, str]]) -> None:
+        f = self.valve.faults
+        while faults and faults[0][0] <= self.valve.sim.t_s + 1e-9:
+            _, kind = faults.pop(0)
+            log.warning("device fault %s at t=%.3f s", kind, self.valve.sim.t_s)
+            if kind == "emcy":
+                f.device_fault = True
+            elif kind == "heartbeat-stop":
+                f.heartbeat_stopped = True
+            elif kind == "tpdo-drop":
+                f.tpdo_drop = True
+            elif kind == "tpdo-stale":
+                f.tpdo_stale = True
+            elif kind == "spool-jam":
+                f.spool_jammed = self.valve.spool_actual()
+
+    def serve(self, stop: threading.Event, max_periods: int | None = None,
+              device_faults: list[tuple[float, str]] | None = None) -> ValveRuntimeStats:
+        """Run until ``stop`` is set (or ``max_periods`` plant periods); ``device_faults``:
+        (simulated time, kind) of the valve's own faults (``ehfdi sim-node --device-fault``)."""
+        period = self.valve.sim.period_s
+        faults = list(device_faults or [])
+        t0 = self.clock()
+        k = 0
+        while not stop.is_set() and (max_periods is None or k < max_periods):
+            self._apply_faults(faults)
+            if self.lockstep:
+                deadline = self.clock() + self.lockstep_timeout_s
+                while not self._synced and not stop.is_set():
+                    remaining = deadline - self.clock()
+                    if remaining <= 0.0:
+                        self.stats.idle_timeouts += 1
+                        # no SYNC (the master is not cycling, NMT stopped): time goes on
+                        break
+                    msg = self.bus.recv(timeout=min(remaining, 0.05))
+                    if msg is not None:
+                        self.handle_message(msg)
+                self.pump_pending()
+                self.integrate_cycle()
+                k += self.cycle_periods
+                continue
+            self.step_period()
+            k += 1
+            deadline = t0 + k * period
+            if self.clock() > deadline:
+                self.stats.overruns += 1
+            while (remaining := deadline - self.clock()) > 0.0:
+                msg = self.bus.recv(timeout=remaining)
+                if msg is not None:
+                    self.handle_message(msg)
+            self.pump_pending()
+        return self.stats
