@@ -7,10 +7,10 @@ parsed by the ``canopen`` package; the PDO layouts are read from its mapping obj
 (0x1600, 0x1A00, 0x1A01), not written out a second time here.
 """
 
-import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import IntEnum
 from pathlib import Path
+from struct import Struct
 from typing import Any, Final
 
 import canopen
@@ -189,10 +189,15 @@ _SIGNED_TYPES = {canopen.objectdictionary.INTEGER8, canopen.objectdictionary.INT
 
 @dataclass(frozen=True, slots=True)
 class PdoLayout:
-    """One PDO's mapped objects in order ((index, subindex) each) and its struct."""
+    """One PDO's mapped objects in order ((index, subindex) each) and its struct (equal
+    layouts: equal entries and format)."""
 
     entries: tuple[tuple[int, int], ...]
-    struct: struct.Struct
+    struct: Struct = field(compare=False)
+    format: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "format", self.struct.format)
 
     def pack(self, *values: int) -> bytes:
         return self.struct.pack(*values)
@@ -226,7 +231,7 @@ def pdo_layout(od: ObjectDictionary, mapping_index: int,
             raise ValueError(f"PDO entry 0x{word:08X}: {bits}-bit mapping not supported")
         entries.append((index, sub))
         fmt += code
-    layout = PdoLayout(tuple(entries), struct.Struct(fmt))
+    layout = PdoLayout(tuple(entries), Struct(fmt))
     if layout.struct.size > 8:
         raise ValueError(f"PDO mapping 0x{mapping_index:04X} needs {layout.struct.size} bytes (max 8)")
     return layout

@@ -165,7 +165,7 @@ def run_scenario(scenario: Scenario, *, realtime: bool = False, channel: str | N
 def run_scenario_cia408(scenario: Scenario, *, channel: str | None = None,
                         progress: bool = False, service: ServiceConfig | None = None,
                         controller: Literal["arc", "pid"] | None = None,
-                        node_id: int = 1) -> DemoSummary:
+                        node_id: int = 1, record: Path | None = None) -> DemoSummary:
     """``scenario`` on the CiA 408 profile, in lockstep over a virtual bus: the simulated
     valve (its runtime) and the service (booting it by SDO, then producing the SYNC in
     simulated time) as two bus handles of one channel. The boot needs the valve to answer
@@ -210,7 +210,15 @@ def run_scenario_cia408(scenario: Scenario, *, channel: str | None = None,
             server.join()
         device = CiA408Device.from_config(link, cfg, sync_produced_here=True)
         svc = ServiceNode(Pipeline(cfg), cfg, axis.codec, device=device)
-        srt = ServiceRuntime(svc_bus, svc, lambda: sim.t_s)
+        recorder = None
+        if record is not None:
+            from service.recording.session import open_recorder
+
+            recorder = open_recorder(record, cfg, axis.codec, extra={
+                "scenario": scenario.name, "seed": scenario.seed, "mode": "lockstep",
+                "fault_onset_s": min((f.onset_s for f in scenario.schedule()), default="none")},
+                link=link, sync_produced_here=True, lossless=True)
+        srt = ServiceRuntime(svc_bus, svc, lambda: sim.t_s, recorder=recorder)
         k = 0
         while k < axis.periods:
             srt.tick()  # the SYNC of this cycle
@@ -226,14 +234,16 @@ def run_scenario_cia408(scenario: Scenario, *, channel: str | None = None,
                       file=sys.stderr, flush=True)
         srt.stop()
         srt.send(device.disable())
+    dropped = recorder.close().dropped if recorder is not None else 0
     if progress:
         print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
-    return _summary_cia408(axis, truth, vrt, valve, svc, clock() - t0)
+    return _summary_cia408(axis, truth, vrt, valve, svc, clock() - t0, record, dropped)
 
 
 def _summary_cia408(axis: Axis, truth: "_Truth", vrt: "ValveRuntime", valve: "CiA408Valve",
-                    svc: ServiceNode, wall: float) -> DemoSummary:
-    base = _summary(axis, truth, None, None, svc, wall, None, 0, "lockstep")
+                    svc: ServiceNode, wall: float, record: Path | None,
+                    dropped: int) -> DemoSummary:
+    base = _summary(axis, truth, None, None, svc, wall, record, dropped, "lockstep")
     return dataclasses.replace(base, overruns=vrt.stats.overruns, profile="cia408",
                                lockstep_timeouts=vrt.stats.idle_timeouts,
                                watchdog_trips=valve.stats.emcys)

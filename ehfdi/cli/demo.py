@@ -36,8 +36,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--realtime", action="store_true", help="real-time pacing instead of lockstep")
     p.add_argument("--profile", choices=("dbc", "cia408"), default="dbc",
                    help="device profile: dbc (our DBC node, default) or cia408 (the simulated "
-                   "CiA 408 valve, booted by the service and cycled by its SYNC; lockstep, "
-                   "not recorded yet)")
+                   "CiA 408 valve, booted by the service and cycled by its SYNC; lockstep)")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario duration")
     p.add_argument("--json", metavar="PATH", help="also write the summary as JSON")
     p.add_argument("--out", metavar="DIR",
@@ -98,31 +97,25 @@ def run(args: argparse.Namespace) -> int:
     if args.no_accommodation:
         service = dataclasses.replace(service, accommodation=dataclasses.replace(
             service.accommodation, enabled=False))
-    if args.profile == "cia408":
-        if args.realtime:
-            print("ehfdi demo: --realtime is not available with --profile cia408 (run "
-                  "`ehfdi sim-node --profile cia408` and `ehfdi service --profile cia408`)",
-                  file=sys.stderr)
-            return 2
-        from ehfdi.demo import run_scenario_cia408
-
-        print("demo: the cia408 profile is not recorded yet (no MCAP log, no report)",
+    if args.profile == "cia408" and args.realtime:
+        print("ehfdi demo: --realtime is not available with --profile cia408 (run "
+              "`ehfdi sim-node --profile cia408` and `ehfdi service --profile cia408`)",
               file=sys.stderr)
-        summary = run_scenario_cia408(scenario, progress=sys.stderr.isatty(), service=service,
-                                      controller=args.controller)
-        print_summary(summary)
-        if args.json:
-            Path(args.json).write_text(json.dumps(asdict(summary), indent=2) + "\n")
-            print(f"summary written to {args.json}")
-        return 0
+        return 2
     out: Path | None = None
     if not args.no_record:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         out = Path(args.out) if args.out else Path("runs") / f"{stamp}-{scenario.name}"
         out.mkdir(parents=True, exist_ok=True)
-    summary = run_scenario(scenario, realtime=args.realtime, progress=sys.stderr.isatty(),
-                           service=service, controller=args.controller,
-                           record=out / f"{scenario.name}.mcap" if out is not None else None)
+    record = out / f"{scenario.name}.mcap" if out is not None else None
+    if args.profile == "cia408":
+        from ehfdi.demo import run_scenario_cia408
+
+        summary = run_scenario_cia408(scenario, progress=sys.stderr.isatty(), service=service,
+                                      controller=args.controller, record=record)
+    else:
+        summary = run_scenario(scenario, realtime=args.realtime, progress=sys.stderr.isatty(),
+                               service=service, controller=args.controller, record=record)
     print_summary(summary)
     if out is not None and summary.mcap is not None:
         print(f"MCAP log: {summary.mcap}" + (f" ({summary.recorder_dropped} records dropped)"

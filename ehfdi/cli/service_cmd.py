@@ -58,9 +58,6 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise ConfigError("command line", "--profile/--node-id", str(exc)) from None
     if cfg.device.profile == "cia408":
-        if args.record:
-            raise ConfigError("command line", "--record", "not yet with the cia408 profile "
-                              "(the recorder decodes the DBC profile's frames only)")
         return _run_cia408(args, cfg)
     codec = Codec()
     node = ServiceNode(Pipeline(cfg), cfg, codec)
@@ -108,8 +105,16 @@ def _run_cia408(args: argparse.Namespace, cfg: ServiceConfig) -> int:
             print(f"ehfdi: {exc}", file=sys.stderr)
             return 1
         device = CiA408Device.from_config(link, cfg, sync_produced_here=False)
-        node = ServiceNode(Pipeline(cfg), cfg, Codec(), device=device)
-        runtime = ServiceRuntime(bus, node)
+        codec = Codec()
+        node = ServiceNode(Pipeline(cfg), cfg, codec, device=device)
+        recorder = None
+        if args.record:
+            from service.recording.session import open_recorder
+
+            sys.setswitchinterval(0.0005)
+            recorder = open_recorder(args.record, cfg, codec, extra={"mode": "service"},
+                                     link=link, sync_produced_here=False)
+        runtime = ServiceRuntime(bus, node, recorder=recorder)
         sync = start_sync(sync_bus, dev)
         print(f"service: {cfg.controller} on CiA 408 node {dev.node_id}, SYNC every "
               f"{dev.cycle_s * 1e3:g} ms", file=sys.stderr, flush=True)
@@ -123,6 +128,10 @@ def _run_cia408(args: argparse.Namespace, cfg: ServiceConfig) -> int:
         finally:
             sync.stop()
             runtime.send(nmt_stop(dev.node_id))
+            if recorder is not None:
+                rs = recorder.close()
+                print(f"service: log {args.record} finished: {rs.written} messages, "
+                      f"{rs.dropped} dropped", file=sys.stderr)
     emcy = ", ".join(f"0x{e.code:04X}" for e in device.emergencies) or "none"
     print(f"service: stopped at t={node.t_s:.3f} s, samples={node.samples} "
           f"timeouts={node.timeouts} nan_commands={node.nan_commands} "

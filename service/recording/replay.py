@@ -286,13 +286,27 @@ def replay(path: str | Path, config: str | Path | None = None,
     log = stream.log
     cfg = log_config(log, config)
     codec = log_codec(log)
-    node = ServiceNode(Pipeline(cfg), cfg, codec)
+    link, sync_here = None, False
+    if cfg.device.profile == "cia408":
+        from service.cia408_device import CiA408Device
+        from service.recording.cia408_log import LINK_ATTACHMENT, link_from_json
+
+        raw = log.attachments.get(LINK_ATTACHMENT)
+        if raw is None:
+            raise ConfigError(str(log.path), LINK_ATTACHMENT,
+                              "a cia408 log without the link its boot established")
+        link, sync_here = link_from_json(raw.decode())
+        node = ServiceNode(Pipeline(cfg), cfg, codec, device=CiA408Device.from_config(
+            link, cfg, sync_produced_here=sync_here))
+    else:
+        node = ServiceNode(Pipeline(cfg), cfg, codec)
     recorder = None
     if out is not None:
         from service.recording.session import open_recorder
 
         recorder = open_recorder(out, cfg, codec, extra={
-            **log.metadata.get("ehfdi", {}), "replayed_from": str(path)}, lossless=True)
+            **log.metadata.get("ehfdi", {}), "replayed_from": str(path)}, lossless=True,
+            link=link, sync_produced_here=sync_here)
     r = _Replayer(node, codec, recorder)
     # what exists now lives on (the node, the config, the caller's objects): frozen, the
     # collector's scans during the replay leave it out

@@ -5,7 +5,7 @@ import platform
 import subprocess
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
@@ -13,6 +13,9 @@ from dbc.codec import Codec
 from dbc.config_io import to_mapping
 from service.config import ServiceConfig
 from service.recording.recorder import McapRecorder
+
+if TYPE_CHECKING:
+    from service.cia408_device import ValveLink
 
 CONFIG_ATTACHMENT = "service_config.yaml"
 DBC_ATTACHMENT = "ehfdi.dbc"
@@ -40,8 +43,11 @@ def config_yaml(cfg: ServiceConfig) -> str:
 
 
 def open_recorder(path: str | Path, cfg: ServiceConfig, codec: Codec,
-                  extra: dict[str, Any] | None = None, **kwargs: Any) -> McapRecorder:
-    """A recorder whose file carries the effective service config and ``codec``'s DBC."""
+                  extra: dict[str, Any] | None = None, *, link: "ValveLink | None" = None,
+                  sync_produced_here: bool = False, **kwargs: Any) -> McapRecorder:
+    """A recorder whose file carries the effective service config and ``codec``'s DBC;
+    with ``link`` (the CiA 408 profile) also the link, the valve's dictionary, and the
+    CANopen frames decoded into topics of their own (service/recording/cia408_log.py)."""
     meta = {
         "software_version": software_version(),
         "python": platform.python_version(),
@@ -55,5 +61,21 @@ def open_recorder(path: str | Path, cfg: ServiceConfig, codec: Codec,
         (CONFIG_ATTACHMENT, "application/yaml", config_yaml(cfg).encode()),
         (DBC_ATTACHMENT, "text/plain", codec.dbc_text.encode()),
     ]
-    return McapRecorder(path, dbc_text=codec.dbc_text, metadata=meta,
+    decode_with = codec.dbc_text
+    if link is not None:
+        from dbc.cia408 import EDS_PATH
+        from service.recording.cia408_log import (
+            EDS_ATTACHMENT,
+            LINK_ATTACHMENT,
+            decoding_dbc_text,
+            link_json,
+        )
+
+        meta["device_profile"] = "cia408"
+        attachments += [
+            (LINK_ATTACHMENT, "application/json", link_json(link, sync_produced_here).encode()),
+            (EDS_ATTACHMENT, "text/plain", Path(cfg.device.dictionary or EDS_PATH).read_bytes()),
+        ]
+        decode_with = decoding_dbc_text(codec.dbc_text, link)
+    return McapRecorder(path, dbc_text=decode_with, metadata=meta,
                         attachments=attachments, **kwargs)

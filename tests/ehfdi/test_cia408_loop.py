@@ -79,3 +79,28 @@ def test_longer_sync_cycles_track(cycle_periods: int) -> None:
     assert r.valve.stats.syncs == pytest.approx(6000 / cycle_periods, abs=1)
     # tracking degrades with the cycle (the controller is tuned for 1 ms) but stays bounded
     assert r.rms(2.0) < 10 * one.rms(2.0)
+
+
+def test_a_cia408_demo_log_has_its_canopen_topics_and_replays_to_match(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from mcap.reader import make_reader
+
+    from ehfdi.demo import run_scenario_cia408
+    from service.recording.replay import replay
+
+    sc = dataclasses.replace(load_scenario("L1"), duration_s=10.0)
+    log = tmp_path / "l1.mcap"
+    summary = run_scenario_cia408(sc, record=log)
+    assert summary.profile == "cia408" and summary.recorder_dropped == 0
+    assert [f["isolated_as"] for f in summary.faults] == ["INTERNAL_LEAKAGE"]
+    with log.open("rb") as fh:
+        reader = make_reader(fh)
+        summ = reader.get_summary()
+        assert summ is not None
+        topics = {c.topic for c in summ.channels.values()}
+        attachments = {a.name for a in reader.iter_attachments()}
+    assert {"/decoded/CO_SYNC", "/decoded/CO_TPDO1", "/decoded/CO_TPDO2",
+            "/decoded/CO_RPDO1", "/decoded/CO_HEARTBEAT", "/decoded/SERVICE_STATUS"} <= topics
+    assert "/decoded/SENSOR_DATA" not in topics  # 0x181 is the valve's TPDO1 here
+    assert {"cia408_link.json", "valve_dictionary.eds"} <= attachments
+    result = replay(log)
+    assert result.match, result

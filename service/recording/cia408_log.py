@@ -1,0 +1,142 @@
+"""What a CiA 408 log carries besides the DBC profile's: the link the boot established
+(PDO maps, scaling, SYNC counter) as an attachment, the valve's dictionary (EDS/DCF) as
+another, and a DBC that describes this valve's CANopen frames, so the writer decodes them
+into topics of their own (``/decoded/CO_TPDO1`` ...) as it decodes the DBC profile's.
+
+The CANopen DBC is generated from the link (never written by hand for a node id): SYNC,
+NMT, the RPDO and TPDOs with their mapped objects in SI units, EMCY and the heartbeat. The
+DBC profile's messages whose identifiers this node's COB-IDs take (SENSOR_DATA 0x181,
+VALVE_CMD 0x201, SUPPLY_DATA 0x281, NODE_STATUS 0x701 on node 1) are not sent on a CiA 408
+bus and are left out of the decoding; the service's own messages stay.
+"""
+
+import json
+import struct
+from typing import Any
+
+import cantools
+from cantools.database.can import Database
+
+from dbc import cia408 as co
+from service.cia408_device import ValveLink
+
+LINK_ATTACHMENT = "cia408_link.json"
+EDS_ATTACHMENT = "valve_dictionary.eds"
+
+_NAMES = {(co.STATUS_WORD, 0): ("StatusWord", 1.0, ""),
+          (co.CONTROL_WORD, 0): ("ControlWord", 1.0, ""),
+          (co.SPOOL_ACTUAL, 1): ("SpoolActual", None, "1"),
+          (co.SPOOL_SETPOINT, 1): ("SpoolSetpoint", None, "1"),
+          (co.POSITION_ACTUAL, 1): ("Position", "position", "m"),
+          (co.P1_ACTUAL, 1): ("P1", "p1", "Pa"),
+          (co.P2_ACTUAL, 1): ("P2", "p2", "Pa"),
+          (co.SUPPLY_ACTUAL, 1): ("SupplyPressure", "supply", "Pa")}
+
+
+def _layout_json(layout: co.PdoLayout) -> dict[str, Any]:
+    return {"entries": [list(e) for e in layout.entries], "format": layout.struct.format}
+
+
+def _layout(data: dict[str, Any]) -> co.PdoLayout:
+    return co.PdoLayout(tuple((int(i), int(s)) for i, s in data["entries"]),
+                        struct.Struct(data["format"]))
+
+
+def link_json(link: ValveLink, sync_produced_here: bool) -> str:
+    """The link as JSON (and how the SYNC was produced, which replay must repeat)."""
+    def scaling(s: co.Scaling | None) -> list[int] | None:
+        return None if s is None else [s.unit, s.prefix]
+
+    return json.dumps({
+        "node_id": link.node_id, "tpdo1": _layout_json(link.tpdo1),
+        "tpdo2": _layout_json(link.tpdo2), "rpdo": _layout_json(link.rpdo),
+        "position": scaling(link.position), "p1": scaling(link.p1), "p2": scaling(link.p2),
+        "supply": scaling(link.supply), "spool_full_scale": link.spool_full_scale,
+        "sync_counter_overflow": link.sync_counter_overflow,
+        "sync_produced_here": sync_produced_here}, indent=1)
+
+
+def link_from_json(text: str) -> tuple[ValveLink, bool]:
+    d = json.loads(text)
+
+    def scaling(v: list[int] | None) -> co.Scaling | None:
+        return None if v is None else co.Scaling(int(v[0]), int(v[1]))
+
+    position, p1, p2 = scaling(d["position"]), scaling(d["p1"]), scaling(d["p2"])
+    assert position is not None and p1 is not None and p2 is not None
+    link = ValveLink(node_id=int(d["node_id"]), tpdo1=_layout(d["tpdo1"]),
+                     tpdo2=_layout(d["tpdo2"]), rpdo=_layout(d["rpdo"]), position=position,
+                     p1=p1, p2=p2, supply=scaling(d["supply"]),
+                     spool_full_scale=int(d["spool_full_scale"]),
+                     sync_counter_overflow=int(d["sync_counter_overflow"]))
+    return link, bool(d["sync_produced_here"])
+
+
+def _signals(layout: co.PdoLayout, link: ValveLink) -> list[str]:
+    lines = []
+    start = 0
+    scalings = {"position": link.position, "p1": link.p1, "p2": link.p2, "supply": link.supply}
+    for entry, code in zip(layout.entries, layout.struct.format.lstrip("<"), strict=True):
+        bits = {"b": 8, "B": 8, "h": 16, "H": 16, "i": 32, "I": 32}[code]
+        signed = code.islower()
+        name, how, unit = _NAMES.get(entry, (f"Object{entry[0]:04X}_{entry[1]}", 1.0, ""))
+        if how is None:
+            scale = 1.0 / link.spool_full_scale
+        elif isinstance(how, str):
+            s = scalings[how]
+            scale = s.factor if s is not None else 1.0
+        else:
+            scale = how
+        lo, hi = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if signed else (0, (1 << bits) - 1)
+        lines.append(f' SG_ {name} : {start}|{bits}@1{"-" if signed else "+"} ({scale:.10g},0) '
+                     f'[{lo * scale:.10g}|{hi * scale:.10g}] "{unit}" SERVICE')
+        start += bits
+    return lines
+
+
+def canopen_dbc_text(link: ValveLink) -> str:
+    """A DBC of this valve's CANopen frames."""
+    nid = link.node_id
+    sync_len = 1 if link.sync_counter_overflow else 0
+    msgs = [
+        (co.NMT_COB_ID, "CO_NMT", 2, "SERVICE",
+         [' SG_ Command : 0|8@1+ (1,0) [0|255] "" VALVE_NODE',
+          ' SG_ NodeId : 8|8@1+ (1,0) [0|127] "" VALVE_NODE']),
+        (co.SYNC_COB_ID, "CO_SYNC", sync_len, "SERVICE",
+         [' SG_ Counter : 0|8@1+ (1,0) [0|240] "" VALVE_NODE'] if sync_len else []),
+        (co.EMCY_BASE + nid, "CO_EMCY", 8, "VALVE_NODE",
+         [' SG_ ErrorCode : 0|16@1+ (1,0) [0|65535] "" SERVICE',
+          ' SG_ ErrorRegister : 16|8@1+ (1,0) [0|255] "" SERVICE']),
+        (co.TPDO1_BASE + nid, "CO_TPDO1", link.tpdo1.struct.size, "VALVE_NODE",
+         _signals(link.tpdo1, link)),
+        (co.TPDO2_BASE + nid, "CO_TPDO2", link.tpdo2.struct.size, "VALVE_NODE",
+         _signals(link.tpdo2, link)),
+        (co.RPDO1_BASE + nid, "CO_RPDO1", link.rpdo.struct.size, "SERVICE",
+         _signals(link.rpdo, link)),
+        (co.HEARTBEAT_BASE + nid, "CO_HEARTBEAT", 1, "VALVE_NODE",
+         [' SG_ NmtState : 0|7@1+ (1,0) [0|127] "" SERVICE']),
+    ]
+    if link.supply is not None:
+        msgs.append((co.TPDO3_BASE + nid, "CO_TPDO3", 4, "VALVE_NODE",
+                     _signals(co.PdoLayout(((co.SUPPLY_ACTUAL, 1),), struct.Struct("<i")),
+                              link)))
+    text = ['VERSION ""', "", "NS_ :", "", "BS_:", "", "BU_: VALVE_NODE SERVICE", ""]
+    for cid, name, size, sender, sigs in msgs:
+        text.append(f"BO_ {cid} {name}: {size} {sender}")
+        text += sigs
+        text.append("")
+    return "\n".join(text) + "\n"
+
+
+def decoding_dbc_text(profile_dbc_text: str, link: ValveLink) -> str:
+    """The DBC the writer decodes with: the service's messages and this valve's CANopen
+    frames (the DBC profile's node messages on the same identifiers left out)."""
+    base = cantools.database.load_string(profile_dbc_text, "dbc", strict=True)
+    extra = cantools.database.load_string(canopen_dbc_text(link), "dbc", strict=True)
+    assert isinstance(base, Database) and isinstance(extra, Database)
+    taken = {m.frame_id for m in extra.messages}
+    kept = [m for m in base.messages if m.frame_id not in taken]
+    db = Database(messages=kept + list(extra.messages), nodes=base.nodes,
+                  version=base.version, dbc_specifics=base.dbc)
+    db.refresh()
+    return db.as_dbc_string()
