@@ -71,7 +71,8 @@ device:                              # the axis' device profile (docs/cia408.md)
   heartbeat_timeout_s: 0.25          # no valve heartbeat this long -> no samples (comm loss)
   sync_counter_overflow: 16          # 0x1019: SYNC counter 1..16 (0: none)
   supply_every_cycles: 10            # supply pressure TPDO3 every 10th SYNC (0: no transducer)
-  boot_timeout_s: 2.0
+  boot_timeout_s: 2.0                # cia408: NMT reset -> boot-up message at most this long
+  sdo_timeout_s: 0.5                 # cia408: an SDO request of the boot answered within this
 bus:
   interface: virtual
   channel: ehfdi

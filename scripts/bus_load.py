@@ -6,8 +6,15 @@ worst ``floor((34 + 8 * DLC - 1) / 4)`` stuff bits on top. A message's load is b
 frame times frames per second over the bit rate. Event messages (no cycle time) count as
 0: they are rare and sporadic. CyclicAndOnChange messages count their cycle only.
 
-Usage: ``python scripts/bus_load.py [--dbc PATH] [--bitrate BIT_PER_S]``. Prints a table
-and, as the last line, one JSON object
+With ``--profile cia408 [--cycle-ms N]``: the CANopen frames of one CiA 408 valve as the
+service configures it (docs/cia408.md): per SYNC cycle the SYNC (with its counter), RPDO1
+and TPDO1/TPDO2 (their sizes from the shipped EDS's mapping), TPDO3 (the supply pressure)
+every 10th SYNC, the two heartbeats, plus the service's own messages from the DBC
+(SERVICE_STATUS, FAULT_STATUS, FAULT_ESTIMATE; the DBC profile's node messages are not
+sent on a CANopen bus).
+
+Usage: ``python scripts/bus_load.py [--dbc PATH] [--bitrate BIT_PER_S] [--profile
+dbc|cia408] [--cycle-ms N]``. Prints a table and, as the last line, one JSON object
 ``{"total_worst_percent": ..., "total_nominal_percent": ..., "messages": {...}}``.
 """
 
@@ -58,6 +65,46 @@ def message_loads(db: Database, bitrate: float) -> dict[str, MessageLoad]:
     return loads
 
 
+#: the DBC messages a CiA 408 bus carries: the service's own
+SERVICE_MESSAGES = ("SERVICE_STATUS", "FAULT_STATUS", "FAULT_ESTIMATE")
+
+
+def _load(frame_id: int, dlc: int, cycle_ms: float, bitrate: float) -> MessageLoad:
+    nominal, worst = frame_bits(dlc)
+    rate_hz = 1000.0 / cycle_ms
+    return MessageLoad(frame_id=f"0x{frame_id:03X}", dlc=dlc, send_type="Cyclic",
+                       cycle_ms=cycle_ms, bits_nominal=nominal, bits_worst=worst,
+                       nominal_percent=round(100.0 * nominal * rate_hz / bitrate, 4),
+                       worst_percent=round(100.0 * worst * rate_hz / bitrate, 4))
+
+
+def cia408_loads(db: Database, bitrate: float, cycle_ms: float,
+                 node_id: int = 1) -> dict[str, MessageLoad]:
+    """The CiA 408 profile's frames (module doc) with the service config's defaults."""
+    from dbc import cia408 as co
+    from service.config import DeviceConfig
+
+    dev = DeviceConfig(profile="cia408", node_id=node_id, cycle_s=cycle_ms / 1e3)
+    od = co.load_dictionary(node_id)
+    size = {m: co.pdo_layout(od, m).struct.size
+            for m in (co.RPDO1_MAP, co.TPDO1_MAP, co.TPDO2_MAP, co.TPDO3_MAP)}
+    loads = {
+        "SYNC": _load(co.SYNC_COB_ID, 1 if dev.sync_counter_overflow else 0, cycle_ms, bitrate),
+        "RPDO1": _load(co.RPDO1_BASE + node_id, size[co.RPDO1_MAP], cycle_ms, bitrate),
+        "TPDO1": _load(co.TPDO1_BASE + node_id, size[co.TPDO1_MAP], cycle_ms, bitrate),
+        "TPDO2": _load(co.TPDO2_BASE + node_id, size[co.TPDO2_MAP], cycle_ms, bitrate),
+        "TPDO3": _load(co.TPDO3_BASE + node_id, size[co.TPDO3_MAP],
+                       cycle_ms * dev.supply_every_cycles, bitrate),
+        "HEARTBEAT_VALVE": _load(co.HEARTBEAT_BASE + node_id, 1, dev.valve_heartbeat_ms,
+                                 bitrate),
+        "HEARTBEAT_SERVICE": _load(co.HEARTBEAT_BASE + dev.master_node_id, 1,
+                                   dev.master_heartbeat_ms, bitrate),
+    }
+    dbc_loads = message_loads(db, bitrate)
+    loads.update({name: dbc_loads[name] for name in SERVICE_MESSAGES if name in dbc_loads})
+    return loads
+
+
 def default_bitrate(db: Database) -> float:
     """The DBC's Baudrate attribute [bit/s], 1 Mbit/s when absent."""
     attribute = db.dbc.attributes.get("Baudrate") if db.dbc is not None else None
@@ -83,10 +130,19 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dbc", type=Path, default=DBC_PATH, help="DBC file")
     parser.add_argument("--bitrate", type=float, default=None, help="bit/s (default: DBC)")
+    parser.add_argument("--profile", choices=("dbc", "cia408"), default="dbc",
+                        help="device profile (default dbc)")
+    parser.add_argument("--cycle-ms", type=float, default=1.0,
+                        help="cia408: the SYNC period [ms] (default 1)")
     args = parser.parse_args(argv)
     db = load_database(args.dbc)
     bitrate = args.bitrate or default_bitrate(db)
-    loads = message_loads(db, bitrate)
+    if args.profile == "cia408":
+        if args.cycle_ms <= 0:
+            parser.error("--cycle-ms must be positive")
+        loads = cia408_loads(db, bitrate, args.cycle_ms)
+    else:
+        loads = message_loads(db, bitrate)
     print_table(loads, bitrate)
     summary = {
         "bitrate_bit_per_s": bitrate,

@@ -103,10 +103,6 @@ def _write_checked(node: canopen.RemoteNode, index: int, sub: int | None, value:
                         f"wrote {value}")
 
 
-SDO_TIMEOUT_S = 0.5
-"""An SDO request unanswered this long is retried, then the boot fails (canopen's client)."""
-
-
 def boot_valve(network: canopen.Network, settings: DeviceConfig) -> ValveLink:
     """Bring the valve at ``settings.node_id`` up (steps in the module doc); returns what
     the cycle needs. Raises BootError."""
@@ -118,7 +114,7 @@ def boot_valve(network: canopen.Network, settings: DeviceConfig) -> ValveLink:
         raise BootError(f"dictionary {dictionary}: {exc}") from exc
     node = canopen.RemoteNode(nid, od)
     network.add_node(node)
-    node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
+    node.sdo.RESPONSE_TIMEOUT = settings.sdo_timeout_s
     booted = threading.Event()
     node.nmt.add_heartbeat_callback(lambda state: booted.set() if state == co.HB_BOOTUP else None)
     try:

@@ -261,7 +261,9 @@ class DeviceConfig:
     sync_counter_overflow: int = bounded(16, ge=0, le=240)
     #: the supply pressure TPDO every this many SYNCs (0: the valve has no supply transducer)
     supply_every_cycles: int = bounded(10, ge=0, le=240)
-    boot_timeout_s: float = bounded(2.0, gt=0.0, le=60.0)
+    boot_timeout_s: float = bounded(2.0, gt=0.0, le=600.0)
+    #: an SDO request of the boot unanswered this long fails it (canopen's client)
+    sdo_timeout_s: float = bounded(0.5, gt=0.0, le=60.0)
 
     def __post_init__(self) -> None:
         if self.node_id == self.master_node_id:
