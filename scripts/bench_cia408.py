@@ -33,6 +33,7 @@ import platform
 import sys
 import threading
 import time
+from itertools import pairwise
 
 import can
 import numpy as np
@@ -63,13 +64,13 @@ def _drain(bus: can.BusABC) -> list[tuple[int, float]]:
 
 
 def cycle_figures(frames: list[tuple[int, float]], start_id: int, answer_id: int,
-                  data_ids: tuple[int, ...], cycle_s: float) -> dict[str, float]:
+                  data_ids: tuple[int, ...], cycle_s: float) -> dict[str, object]:
     """Per cycle (from one ``start_id`` frame to the next): its interval, the first
     ``answer_id`` frame's delay after it, whether every ``data_ids`` frame came."""
     starts = [i for i, (cid, _) in enumerate(frames) if cid == start_id]
     intervals, latency = [], []
     no_data = no_answer = 0
-    for a, b in zip(starts, starts[1:], strict=False):
+    for a, b in pairwise(starts):
         t0 = frames[a][1]
         intervals.append(frames[b][1] - t0)
         inside = frames[a + 1:b]
@@ -96,10 +97,10 @@ def cycle_figures(frames: list[tuple[int, float]], start_id: int, answer_id: int
         "latency_max_us": round(float(lat.max()), 1) if lat.size else None,
         "cycles_missing_data": no_data,
         "cycles_unanswered": no_answer,
-    }  # type: ignore[dict-item]
+    }
 
 
-def run_dbc(seconds: float) -> dict[str, float]:
+def run_dbc(seconds: float) -> dict[str, object]:
     axis = build_axis(dataclasses.replace(load_scenario("healthy"), duration_s=seconds + 1))
     node = axis.sim_node(lockstep=False)
     svc = axis.service_node()
@@ -127,7 +128,7 @@ def run_dbc(seconds: float) -> dict[str, float]:
     return figs
 
 
-def run_cia408(seconds: float) -> dict[str, float]:
+def run_cia408(seconds: float) -> dict[str, object]:
     axis = build_axis(dataclasses.replace(load_scenario("healthy"), duration_s=seconds + 5))
     cfg = dataclasses.replace(axis.service_cfg, device=dataclasses.replace(
         axis.service_cfg.device, profile="cia408", node_id=NODE_ID))
@@ -162,7 +163,7 @@ def run_cia408(seconds: float) -> dict[str, float]:
                          (co.TPDO1_BASE + nid, co.TPDO2_BASE + nid), cfg.device.cycle_s)
     figs.update(valve_overruns=vrt.stats.overruns, service_timeouts=svc.timeouts,
                 service_missed_cycles=device.counts.missed_cycles,
-                emcys=valve.stats.emcys, valve_state=valve.state.name)  # type: ignore[dict-item]
+                emcys=valve.stats.emcys, valve_state=valve.state.name)
     return figs
 
 

@@ -26,6 +26,7 @@ import statistics
 import subprocess
 import time
 from collections.abc import Iterator
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -123,11 +124,11 @@ def test_candump_shows_the_sync_at_the_cycle_time_with_its_counter(session: Sess
     syncs = session.capture.of(SYNC)
     assert len(syncs) >= RUN_SYNCS
     stamps = [float(f.line[1:f.line.index(")")]) for f in syncs[100:RUN_SYNCS]]
-    period = statistics.median(b - a for a, b in zip(stamps, stamps[1:], strict=False))
+    period = statistics.median(b - a for a, b in pairwise(stamps))
     assert period == pytest.approx(CYCLE_S, rel=0.2), period
     counters = [f.data[0] for f in syncs[:RUN_SYNCS]]
     assert set(counters) == set(range(1, 17))
-    assert all(b == a % 16 + 1 for a, b in zip(counters, counters[1:], strict=False))
+    assert all(b == a % 16 + 1 for a, b in pairwise(counters))
 
 
 def test_the_valve_answers_the_syncs_and_the_service_commands_it(session: Session) -> None:
