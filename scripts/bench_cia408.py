@@ -163,7 +163,8 @@ def run_cia408(seconds: float) -> dict[str, object]:
                          (co.TPDO1_BASE + nid, co.TPDO2_BASE + nid), cfg.device.cycle_s)
     figs.update(valve_overruns=vrt.stats.overruns, service_timeouts=svc.timeouts,
                 service_missed_cycles=device.counts.missed_cycles,
-                emcys=valve.stats.emcys, valve_state=valve.state.name)
+                emcys=[f"0x{c:04X} at {t:.3f} s" for t, c in valve.stats.emcy_log],
+                valve_state=valve.state.name)
     return figs
 
 

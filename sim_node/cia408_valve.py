@@ -123,7 +123,8 @@ class ValveStats:
     emcys: int = 0
     resets: int = 0
     boot_ups: int = 0
-    errors: dict[str, int] = field(default_factory=dict)
+    emcy_log: list[tuple[float, int]] = field(default_factory=list)
+    """(valve time, code) of every EMCY sent."""
 
 
 class CiA408Valve:
@@ -362,6 +363,7 @@ class CiA408Valve:
                 [co.ERROR_REGISTER_GENERIC])
             self.node.emcy.send(code, co.ERROR_REGISTER_GENERIC)
             self.stats.emcys += 1
+            self.stats.emcy_log.append((self.t_s, code))
         log.warning("valve %d: fault 0x%04X at t=%.3f s", self.node_id, code, self.t_s)
 
     def _monitor_deviation(self, t_s: float) -> None:
