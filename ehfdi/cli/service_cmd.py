@@ -120,9 +120,9 @@ def _run_cia408(args: argparse.Namespace, cfg: ServiceConfig) -> int:
               f"{dev.cycle_s * 1e3:g} ms", file=sys.stderr, flush=True)
         try:
             stats = runtime.run(stop, args.duration)  # ends with a HOLD
-            end = time.monotonic() + 3 * dev.cycle_s
-            while time.monotonic() < end:  # the HOLD is applied at the next SYNC
-                runtime.poll(dev.cycle_s)
+            # the SYNC still runs: the valve applies the HOLD, then the DISABLED, at the
+            # next SYNCs (what arrives meanwhile is not handled: the log ends at the stop)
+            time.sleep(3 * dev.cycle_s)
             runtime.send(device.disable())
             time.sleep(3 * dev.cycle_s)
         finally:

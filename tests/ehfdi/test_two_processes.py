@@ -62,6 +62,21 @@ cat node.err
 """
 
 
+CIA408_SCRIPT = NETNS + f"""
+$EHFDI -v sim-node --profile cia408 --node-id 5 --lockstep --scenario healthy \
+    -i udp_multicast -c {GROUP} 2>valve.err &
+VALVE=$!
+for i in $(seq 600); do grep -q "CiA 408 valve" valve.err && break; sleep 0.1; done
+set +e
+$EHFDI service --profile cia408 --node-id 5 --duration 4 --record service.mcap \
+    -i udp_multicast -c {GROUP} 2>service.err; echo "service=$?"
+kill -INT $VALVE; wait $VALVE; echo "valve=$?"
+$EHFDI service --profile cia408 --node-id 6 -i udp_multicast -c {GROUP} 2>absent.err
+echo "absent=$?"
+cat valve.err service.err absent.err
+"""
+
+
 def _in_netns(script: str, cwd: Path, timeout_s: float) -> "subprocess.CompletedProcess[str]":
     return subprocess.run(["unshare", "-n", "bash", "-c", script], capture_output=True,
                           text=True, timeout=timeout_s, cwd=cwd,
@@ -129,3 +144,25 @@ def test_node_watchdog_when_the_service_is_killed(tmp_path: Path) -> None:
     assert "watchdog: no valid command for 10.0 ms, spool to centre" in out, out
     node = re.search(r"commands_ok=(\d+) watchdog_trips=(\d+)", out)
     assert node is not None and int(node[1]) > 100 and int(node[2]) >= 1, out
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    not _netns_available(), reason="needs `unshare -n` (root or user namespaces) and iproute2"
+)
+def test_cia408_service_boots_and_cycles_a_valve_in_another_process(tmp_path: Path) -> None:
+    """`ehfdi service --profile cia408` boots the simulated valve of another process by SDO,
+    cycles it by SYNC for 4 s of wall time, records, shuts it down (NMT stop); its log
+    replays to MATCH. A node id nobody answers is refused in one line, exit 1."""
+    proc = _in_netns(CIA408_SCRIPT, tmp_path, 240)
+    out = proc.stdout
+    assert "service=0" in out and "valve=0" in out, out + proc.stderr
+    assert "absent=1" in out and "no boot-up message" in out, out
+    service = re.search(r"service: stopped at .* samples=(\d+) timeouts=(\d+)", out)
+    assert service is not None and int(service[1]) > 1000, out
+    # the shutdown reached the valve: NMT stop after DISABLED (FAULT_DISABLED when a
+    # fault of its own, e.g. the spool monitor on a loaded machine, latched meanwhile)
+    assert re.search(r"sim-node: stopped at .* NMT STOPPED, device (FAULT_)?DISABLED", out), out
+    from service.recording.replay import replay
+
+    assert replay(tmp_path / "service.mcap").match
