@@ -101,6 +101,9 @@ class IsolatedFault(IntEnum):
     POSITION_SENSOR_STUCK = 12
     VALVE_GAIN_LOSS = 13
     UNKNOWN = 14
+    VALVE_SPOOL_FAULT = 15
+    """The spool does not follow its setpoint (seen on a valve that reports its spool
+    position: the CiA 408 profile, service/fdi/spool.py)."""
 
 
 class AccommodationState(IntEnum):

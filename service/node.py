@@ -197,7 +197,7 @@ class ServiceNode:
         # the first sample after a restart: the estimators restarted, one period for them
         res = self.pipeline.step(t_s, Measurement(s.position_m, s.p1_pa, s.p2_pa, s.reference_mark),
                                  periods=1 if s.restarted else s.periods,
-                                 node_active=s.node_active)
+                                 node_active=s.node_active, spool=s.spool_position)
         self.samples += 1
         self.last_result = res
         comm = self._comm_events.update(self.comm_fault, self.state)

@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dbc.messages import AccommodationState, IsolatedFault
+from dbc.messages import AccommodationState, DetectedClass, IsolatedFault
 from service.accommodation import Accommodation
 from service.arc import ArcController
 from service.config import ServiceConfig
@@ -18,6 +18,7 @@ from service.device import Measurement
 from service.events import EventKind, FaultEvents, ServiceEvent
 from service.fdi.decision import FdiStatus
 from service.fdi.monitor import FaultMonitor
+from service.fdi.spool import SpoolWatch
 from service.model import ScaledModel
 from service.oscillation import OscillationWatch
 from service.pid import PidController
@@ -69,6 +70,8 @@ class Pipeline:
         self.last_reference: TrajectoryPoint | None = None
         self._events = FaultEvents()
         self.oscillation = OscillationWatch(cfg.oscillation, period)
+        self.spool_watch = SpoolWatch(cfg.realism, period) if cfg.fdi.enabled else None
+        self._spool_fault: FdiStatus | None = None
         self._oscillation_event: ServiceEvent | None = None
         nominal = self.theta_hat.copy()
         self._theta_snapshots = (nominal, nominal)  # (older, newer) ARC estimates
@@ -142,15 +145,18 @@ class Pipeline:
             self.monitor.restart_after_gap()
         if self.pid is not None:
             self.pid.reset()
+        if self.spool_watch is not None:
+            self.spool_watch.reset()
 
     def step(self, t_s: float, m: Measurement, periods: int = 1,
-             node_active: bool = True) -> StepResult:
+             node_active: bool = True, spool: float | None = None) -> StepResult:
         """One sample at service time t_s; ``periods`` sample times since the last one.
 
         ``node_active``: the valve node reports that it applies our commands (CiA 408
         ACTIVE). When it does not (HOLD, a fault reaction with the spool at centre), the
         models are driven with the command it does apply (0) and the ARC does not adapt:
-        its estimates must not learn an open loop."""
+        its estimates must not learn an open loop. ``spool``: the valve's spool position
+        [-1, 1] when the profile reports it (the spool-follow check, service/fdi/spool.py)."""
         self.samples += 1
         if (self._supply_read_s is not None
                 and t_s - self._supply_read_s > self.cfg.runtime.supply_timeout_s + 1e-9):
@@ -172,6 +178,8 @@ class Pipeline:
             self.monitor.step(t_s, m.position_m, m.p1_pa, m.p2_pa, v, self._last_command,
                               periods)
             fault = self.monitor.status(self.cfg.fdi.variant)
+            if spool is not None:
+                fault = self._spool_check(t_s, spool, periods, node_active, fault)
             self.accommodation.step(t_s, fault, m.position_m - ref.position_m)
         if self.arc is not None:
             x1, x2, p1, p2, ref_c = m.position_m, v, m.p1_pa, m.p2_pa, ref
@@ -190,6 +198,8 @@ class Pipeline:
             out = self.arc.step(ref_c, x1, x2, p1, p2, periods, adapt=node_active)
             command = out.command
             self._last_command = command
+            if spool is not None and self.spool_watch is not None:
+                self.spool_watch.sent(command)
             if self.cfg.oscillation.enabled:
                 if self.oscillation.update(t_s, command, periods):
                     self._on_oscillation(t_s)
@@ -202,8 +212,30 @@ class Pipeline:
         assert self.pid is not None
         u, sat = self.pid.command(ref.position_m - m.position_m, ref.velocity_m_per_s, periods)
         self._last_command = u
+        if spool is not None and self.spool_watch is not None:
+            self.spool_watch.sent(u)
         return StepResult(u, ref.position_m, v, m.position_m - ref.position_m, 0.0, 0.0, sat, fault,
                           *self._decisions(fault))
+
+    def _spool_check(self, t_s: float, spool: float, periods: int, node_active: bool,
+                     fault: FdiStatus) -> FdiStatus:
+        """The spool-follow check (service/fdi/spool.py). A spool that does not follow is
+        a valve fault no compensation can carry: reported (VALVE_SPOOL_FAULT, its distance
+        from the envelope as the size) and the axis held (safe stop). It stays reported."""
+        watch = self.spool_watch
+        assert watch is not None
+        if self._spool_fault is None:
+            if not node_active:
+                watch.reset(spool)
+            elif watch.update(t_s, spool, periods):
+                log.warning("spool at %.4f does not follow its setpoint (%.3g outside the "
+                            "envelope for %d samples) at t=%.3f s", spool, watch.residual,
+                            watch.persistence, t_s)
+                self._spool_fault = FdiStatus(True, DetectedClass.VALVE,
+                                              IsolatedFault.VALVE_SPOOL_FAULT, watch.residual,
+                                              t_s, t_s)
+                self.accommodation.safe_stop(t_s, "the spool does not follow its setpoint")
+        return self._spool_fault if self._spool_fault is not None else fault
 
     def _on_oscillation(self, t_s: float) -> None:
         """A sustained oscillation of the loop (service/oscillation.py): the gains reduced

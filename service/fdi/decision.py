@@ -38,6 +38,7 @@ CLASS_OF: dict[IsolatedFault, DetectedClass] = {
     IsolatedFault.POSITION_SENSOR_STUCK: DetectedClass.SENSOR,
     IsolatedFault.VALVE_GAIN_LOSS: DetectedClass.VALVE,
     IsolatedFault.UNKNOWN: DetectedClass.UNKNOWN,
+    IsolatedFault.VALVE_SPOOL_FAULT: DetectedClass.VALVE,
 }
 """The class FAULT_STATUS reports for an isolated fault."""
 

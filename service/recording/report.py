@@ -45,6 +45,7 @@ SIZE_UNITS = {
     "EXTERNAL_LEAKAGE_2": "m³/(s·Pa)", "CONTAMINATION_AIR": "Pa", "CONTAMINATION_WATER": "Pa",
     "P1_SENSOR_BIAS": "Pa", "P2_SENSOR_BIAS": "Pa", "POSITION_SENSOR_DRIFT": "m/s",
     "VALVE_GAIN_LOSS": "",
+    "VALVE_SPOOL_FAULT": "",
 }
 _FIELDS: dict[str, tuple[str, ...]] = {
     "t": ("t_s",), "x": ("measurement", "position_m"), "r": ("reference", "position_m"),

@@ -155,7 +155,7 @@ def test_pressure_above_10_mpa_with_correct_crc_is_range() -> None:
     ("SENSOR_DATA", {"Position": -120001}),
     ("VALVE_CMD", {"SpoolSetpoint": 16385}),
     ("VALVE_CMD", {"ControlWord": 4}),
-    ("FAULT_STATUS", {"IsolatedFault": 15}),
+    ("FAULT_STATUS", {"IsolatedFault": 16}),
     ("FAULT_STATUS", {"Accommodation": 4}),
     ("FAULT_ESTIMATE", {"SizeEstimate": math.nan}),
     ("FAULT_ESTIMATE", {"SizeEstimate": math.inf}),

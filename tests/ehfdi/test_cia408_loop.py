@@ -104,3 +104,34 @@ def test_a_cia408_demo_log_has_its_canopen_topics_and_replays_to_match(tmp_path)
     assert {"cia408_link.json", "valve_dictionary.eds"} <= attachments
     result = replay(log)
     assert result.match, result
+
+
+def test_a_jammed_spool_is_isolated_from_the_spool_reading_and_the_axis_held() -> None:
+    """The spool actual value (TPDO1) is a measurement of its own: a spool that sticks is a
+    valve fault the service sees before the valve's own 30 ms monitor raises its EMCY."""
+    sc = dataclasses.replace(load_scenario("healthy"), duration_s=10.0)
+
+    def hook(k: int, valve: object) -> None:
+        if k == 8000:
+            valve.faults.spool_jammed = valve.spool_actual()  # type: ignore[attr-defined]
+
+    r = run_cia408_loop(sc, valve_hook=hook)
+    got = _fault_events(r.events)
+    assert [k for _, k in got] == ["detection", "isolation"]
+    t_iso = got[1][0]
+    assert 8.0 < t_iso < 8.5
+    last = r.service.fault_history[-1]
+    assert last.isolated == "VALVE_SPOOL_FAULT" and last.detected_class == "VALVE"
+    assert "safe_stop" in r.service.fault_history[0].events
+    # the valve's own monitor follows (EMCY 0x8301), after the service's isolation
+    assert [c for _, c in r.valve.stats.emcy_log] == [co.EMCY_SPOOL_CONTROL_DEVIATION]
+    assert r.valve.stats.emcy_log[0][0] > t_iso
+
+
+@pytest.mark.parametrize("w,z", [(400.0, 0.9), (800.0, 0.5)])
+def test_no_spool_fault_on_valves_at_the_corners_of_the_realism_box(w: float, z: float) -> None:
+    sc = load_scenario("point_to_point")
+    sc = dataclasses.replace(sc, duration_s=8.0, plant=dataclasses.replace(
+        sc.plant, valve_natural_frequency_rad_per_s=w, valve_damping_ratio=z))
+    r = run_cia408_loop(sc)
+    assert _fault_events(r.events) == []

@@ -62,7 +62,7 @@ cat node.err
 """
 
 
-CIA408_SCRIPT = NETNS + f"""
+VALVE_408_SCRIPT = NETNS + f"""
 $EHFDI -v sim-node --profile cia408 --node-id 5 --lockstep --scenario healthy \
     -i udp_multicast -c {GROUP} 2>valve.err &
 VALVE=$!
@@ -154,7 +154,7 @@ def test_cia408_service_boots_and_cycles_a_valve_in_another_process(tmp_path: Pa
     """`ehfdi service --profile cia408` boots the simulated valve of another process by SDO,
     cycles it by SYNC for 4 s of wall time, records, shuts it down (NMT stop); its log
     replays to MATCH. A node id nobody answers is refused in one line, exit 1."""
-    proc = _in_netns(CIA408_SCRIPT, tmp_path, 240)
+    proc = _in_netns(VALVE_408_SCRIPT, tmp_path, 240)
     out = proc.stdout
     assert "service=0" in out and "valve=0" in out, out + proc.stderr
     assert "absent=1" in out and "no boot-up message" in out, out

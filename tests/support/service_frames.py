@@ -33,9 +33,9 @@ class SpyPipeline(Pipeline):
         self.resets = 0
 
     def step(self, t_s: float, m: Measurement, periods: int = 1,
-             node_active: bool = True) -> StepResult:
+             node_active: bool = True, spool: float | None = None) -> StepResult:
         self.calls.append((t_s, periods))
-        return super().step(t_s, m, periods, node_active)
+        return super().step(t_s, m, periods, node_active, spool)
 
     def reset(self) -> None:
         self.resets += 1
@@ -50,7 +50,7 @@ class ConstantPipeline(Pipeline):
         self.command = command
 
     def step(self, t_s: float, m: Measurement, periods: int = 1,
-             node_active: bool = True) -> StepResult:
+             node_active: bool = True, spool: float | None = None) -> StepResult:
         return StepResult(self.command, 0.0, 0.0)
 
 
