@@ -173,3 +173,39 @@ def test_nmt_reset_reboots_with_the_dictionarys_defaults(valve: CiA408Valve) -> 
     assert (co.HEARTBEAT_BASE + NID, b"\x00") in frames
     assert node.sdo[co.SPOOL_MONITORING_DELAY_MS].raw == 30
     assert valve.nmt_state == "PRE-OPERATIONAL" and valve.state is co.DeviceState.DISABLED
+
+
+def test_the_masters_heartbeat_lost_is_a_fault_of_the_valve(valve: CiA408Valve) -> None:
+    node = _sdo(valve)
+    node.sdo[co.CONSUMER_HEARTBEAT][1].raw = (0x7F << 16) | 200  # master 127, 200 ms
+    _operational(valve)
+    valve.handle(0.0, *_rpdo(co.control_word(co.Request.ACTIVE), 0.0))  # (spool at rest)
+    master = (co.HEARTBEAT_BASE + 0x7F, bytes([co.HB_OPERATIONAL]))
+    trips = []
+    for k in range(400):
+        t = k * 1e-3
+        if k < 100 and k % 50 == 0:  # the master's heartbeat, then silence from 0.05 s on
+            valve.handle(t, *master)
+        frames = valve.tick(t) + _cycle(valve, t)
+        trips += [(k, c) for c in _emcy(frames)]
+    assert trips == [(251, co.EMCY_HEARTBEAT_CONSUMER)]  # 0.05 s + 0.2 s, then the check
+    assert valve.state is co.DeviceState.FAULT_HOLD
+
+
+def test_fault_inject_reaches_the_plant_through_the_dbc_nodes_handler(plant: PlantConfig) -> None:
+    from dbc.codec import Codec
+    from dbc.messages import FaultInject, FaultInjectAck, FaultKind, InjectAction, InjectResult
+    from sim_node.config import NodeConfig
+    from sim_node.node import SimNode
+
+    sim = Simulator(plant, 1)
+    codec = Codec()
+    v = CiA408Valve(sim, NID, injector=SimNode(sim, NodeConfig(), codec, lockstep=True))
+    v.boot()
+    frame = codec.encode(FaultInject(FaultKind.INTERNAL_LEAKAGE, InjectAction.INJECT, 0.0,
+                                     5e-12, 1, 0))
+    replies = v.handle(0.0, *frame)
+    assert len(replies) == 1
+    ack = codec.decode(*replies[0])
+    assert isinstance(ack, FaultInjectAck) and ack.result is InjectResult.ACCEPTED
+    assert sim.faults.active
