@@ -10,7 +10,7 @@ One session (the module fixture):
 3. ``ehfdi service --profile cia408 --node-id 3 --record``: the boot sequence by SDO, then
    the SYNC from python-can's ``send_periodic``, which on SocketCAN is the kernel's
    broadcast manager;
-4. once the capture holds ``RUN_SYNCS`` SYNCs: ``cansend <channel> 000#0203`` (NMT stop to
+4. once the capture holds ``RUN_SYNCS`` SYNCs (15 s): ``cansend <channel> 000#0203`` (NMT stop to
    node 3): the valve stops its PDOs, the service must take its communication-loss
    reaction (safe state, HOLD);
 5. SIGINT to the service (its shutdown: HOLD, DISABLED, SYNC off, NMT stop), the valve,
@@ -38,8 +38,15 @@ NODE = 3
 SYNC, NMT = 0x080, 0x000
 TPDO1, TPDO2, RPDO1 = 0x180 + NODE, 0x280 + NODE, 0x200 + NODE
 SDO_RX, SDO_TX, HEARTBEAT = 0x600 + NODE, 0x580 + NODE, 0x700 + NODE
-RUN_SYNCS = 1500
-CYCLE_S = 0.001
+RUN_SYNCS = 300
+CYCLE_S = 0.05
+"""The SYNC period of this session. The emulated VM runs Python ~30x slower than the host:
+at 1 ms neither process keeps up with the kernel's SYNC (measured: the valve answered
+SYNCs seconds late, the service got 19 samples), so the session runs a 50 ms cycle, at
+which both answer within the cycle. Its axis is not controlled at that cycle in any
+useful sense; the tracking of the profile is tested on the virtual bus
+(tests/ehfdi/test_cia408_loop.py). What is tested here is the protocol on the kernel's
+stack: the boot, the broadcast manager's SYNC, the cycle, NMT stop and its reaction."""
 
 
 def _write_config(d: Path) -> Path:
@@ -123,7 +130,7 @@ def test_the_boot_sequence_on_the_bus(session: Session) -> None:
 def test_candump_shows_the_sync_at_the_cycle_time_with_its_counter(session: Session) -> None:
     syncs = session.capture.of(SYNC)
     assert len(syncs) >= RUN_SYNCS
-    stamps = [float(f.line[1:f.line.index(")")]) for f in syncs[100:RUN_SYNCS]]
+    stamps = [float(f.line[1:f.line.index(")")]) for f in syncs[20:RUN_SYNCS]]
     period = statistics.median(b - a for a, b in pairwise(stamps))
     assert period == pytest.approx(CYCLE_S, rel=0.2), period
     counters = [f.data[0] for f in syncs[:RUN_SYNCS]]
@@ -133,9 +140,9 @@ def test_candump_shows_the_sync_at_the_cycle_time_with_its_counter(session: Sess
 
 def test_the_valve_answers_the_syncs_and_the_service_commands_it(session: Session) -> None:
     s = session
-    assert len(s.capture.of(TPDO1)) > 100 and len(s.capture.of(TPDO2)) > 100
+    assert len(s.capture.of(TPDO1)) > RUN_SYNCS // 2 and len(s.capture.of(TPDO2)) > RUN_SYNCS // 2
     rpdos = s.capture.of(RPDO1)
-    assert len(rpdos) > 100
+    assert len(rpdos) > RUN_SYNCS // 2
     # the walk DISABLED -> HOLD -> ACTIVE in the control words (bits M H D)
     words = [int.from_bytes(f.data[:2], "little") & 0x7 for f in rpdos]
     assert words[0] == 0b011 and 0b111 in words
