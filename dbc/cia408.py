@@ -227,7 +227,7 @@ def pdo_layout(od: ObjectDictionary, mapping_index: int,
         obj: Any = od[index]
         var = obj if isinstance(obj, canopen.objectdictionary.ODVariable) else obj[sub]
         code = _STRUCT_CODES.get((bits, var.data_type in _SIGNED_TYPES))
-        if code is None or var.data_type in (canopen.objectdictionary.VISIBLE_STRING,):
+        if code is None:  # (strings, floats, 64-bit integers, bit fields)
             raise ValueError(f"PDO entry 0x{word:08X}: {bits}-bit mapping not supported")
         entries.append((index, sub))
         fmt += code

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ehfdi.frame_loop import tracking_rms
 from ehfdi.scenario import Scenario
 from ehfdi.wiring import build_axis
 from service.cia408_boot import LinkedNetwork, boot_valve
@@ -56,9 +57,7 @@ class Cia408Result:
     events: list[tuple[float, ServiceEvent]] = field(default_factory=list)
 
     def rms(self, t_from_s: float, t_to_s: float | None = None) -> float:
-        sel = (self.t_s >= t_from_s) & (self.t_s <= (t_to_s if t_to_s is not None else np.inf))
-        e = self.error_m[sel]
-        return float(np.sqrt(np.mean(e * e)))
+        return tracking_rms(self.t_s, self.error_m, t_from_s, t_to_s)
 
 
 def run_cia408_loop(scenario: Scenario, *, service: ServiceConfig | None = None,

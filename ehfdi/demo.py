@@ -244,9 +244,12 @@ def _summary_cia408(axis: Axis, truth: "_Truth", vrt: "ValveRuntime", valve: "Ci
                     svc: ServiceNode, wall: float, record: Path | None,
                     dropped: int) -> DemoSummary:
     base = _summary(axis, truth, None, None, svc, wall, record, dropped, "lockstep")
+    # the valve's watchdog is its heartbeat consumer: the master's heartbeat lost
+    from dbc.cia408 import EMCY_HEARTBEAT_CONSUMER
+
+    trips = sum(code == EMCY_HEARTBEAT_CONSUMER for _, code in valve.stats.emcy_log)
     return dataclasses.replace(base, overruns=vrt.stats.overruns, profile="cia408",
-                               lockstep_timeouts=vrt.stats.idle_timeouts,
-                               watchdog_trips=valve.stats.emcys)
+                               lockstep_timeouts=vrt.stats.idle_timeouts, watchdog_trips=trips)
 
 
 def _recorder(record: Path | None, axis: Axis, timing: TimingConfig,

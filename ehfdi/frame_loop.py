@@ -81,9 +81,15 @@ class LoopResult:
     """(service time, event) of every event the service raised."""
 
     def rms(self, t_from_s: float, t_to_s: float | None = None) -> float:
-        sel = (self.t_s >= t_from_s) & (self.t_s <= (t_to_s if t_to_s is not None else np.inf))
-        e = self.error_m[sel]
-        return float(np.sqrt(np.mean(e * e)))
+        return tracking_rms(self.t_s, self.error_m, t_from_s, t_to_s)
+
+
+def tracking_rms(t_s: np.ndarray, error_m: np.ndarray, t_from_s: float,
+                 t_to_s: float | None = None) -> float:
+    """RMS of ``error_m`` over the samples with t_from_s <= t <= t_to_s (None: the end)."""
+    sel = (t_s >= t_from_s) & (t_s <= (t_to_s if t_to_s is not None else np.inf))
+    e = error_m[sel]
+    return float(np.sqrt(np.mean(e * e)))
 
 
 def _deliver(receive: Callable[..., list[Frame]], frame: BusFrame, *args: float) -> list[Frame]:

@@ -189,7 +189,11 @@ class CiA408Device:
         if counter is not None:
             self._sync_counter = counter
         self._syncs += step
-        self._cycle = _Cycle(self._syncs)
+        cycle = self._cycle
+        if cycle is None:
+            self._cycle = _Cycle(self._syncs)
+        else:  # one record for every cycle: no allocation per SYNC
+            cycle.sync, cycle.tpdo1, cycle.tpdo2 = self._syncs, None, None
 
     def receive(self, t_wall_s: float, arbitration_id: int, data: bytes, is_extended: bool,
                 is_remote: bool, is_error: bool) -> DeviceInput | None:

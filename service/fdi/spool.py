@@ -43,21 +43,22 @@ class SpoolWatch:
         w, z = realism.valve_natural_frequency_rad_per_s, realism.valve_damping_ratio
         corners = [(w.nominal, z.nominal)] + [(wi, zi) for wi in (w.min, w.max)
                                               for zi in (z.min, z.max)]
-        ad, bd = [], []
+        # per model (x, x') -> A (x, x') + B u: its coefficients, and its state; five
+        # 2x2 models stepped as Python floats cost less than one numpy call per sample
+        self._coef: list[tuple[float, float, float, float, float, float]] = []
         for wi, zi in corners:
             a = np.array([[0.0, 1.0, 0.0], [-wi * wi, -2.0 * zi * wi, wi * wi],
                           [0.0, 0.0, 0.0]])
             phi = expm(a * period_s)  # [x, x', u] with u held over the period
-            ad.append(phi[:2, :2])
-            bd.append(phi[:2, 2])
-        self._ad = np.array(ad)
-        self._bd = np.array(bd)
-        self._x = np.zeros((len(corners), 2))
+            self._coef.append((float(phi[0, 0]), float(phi[0, 1]), float(phi[1, 0]),
+                               float(phi[1, 1]), float(phi[0, 2]), float(phi[1, 2])))
+        self._pos = [0.0] * len(corners)
+        self._vel = [0.0] * len(corners)
         self.margin = margin
         self.persistence = persistence
         # the setpoints sent after the last two samples: the older one acted over the
         # period before this sample, the newer one acts from this sample's SYNC
-        self._sent = [0.0, 0.0]
+        self._sent_before = self._sent_last = 0.0
         self._outside = 0
         self.residual = 0.0
         """The distance of the last reading outside the envelope (0 inside)."""
@@ -66,22 +67,27 @@ class SpoolWatch:
     def reset(self, spool: float = 0.0) -> None:
         """Restart with every model at ``spool`` at rest and no setpoint sent (after a gap,
         or while the valve is not ACTIVE: it then applies its hold setpoint)."""
-        self._x[:, 0] = spool
-        self._x[:, 1] = 0.0
-        self._sent = [spool, spool]
+        n = len(self._coef)
+        self._pos = [spool] * n
+        self._vel = [0.0] * n
+        self._sent_before = self._sent_last = spool
         self._outside = 0
 
     def sent(self, setpoint: float) -> None:
         """The setpoint sent answering this sample (the valve applies it at the next SYNC)."""
-        self._sent = [self._sent[1], min(max(setpoint, -1.0), 1.0)]
+        self._sent_before, self._sent_last = self._sent_last, min(max(setpoint, -1.0), 1.0)
 
     def update(self, t_s: float, spool: float, periods: int = 1) -> bool:
         """The reading ``spool`` at ``t_s``. True once, when the spool has been outside the
         envelope for ``persistence`` samples running."""
-        applied = self._sent[0]
+        u = self._sent_before
+        pos, vel = self._pos, self._vel
         for _ in range(max(periods, 1)):
-            self._x = np.einsum("kij,kj->ki", self._ad, self._x) + self._bd * applied
-        lo, hi = float(self._x[:, 0].min()), float(self._x[:, 0].max())
+            for i, (a00, a01, a10, a11, b0, b1) in enumerate(self._coef):
+                x, v = pos[i], vel[i]
+                pos[i] = a00 * x + a01 * v + b0 * u
+                vel[i] = a10 * x + a11 * v + b1 * u
+        lo, hi = min(pos), max(pos)
         self.residual = max(lo - self.margin - spool, spool - hi - self.margin, 0.0)
         if self.residual > 0.0:
             self._outside += 1

@@ -77,7 +77,7 @@ def _signals(layout: co.PdoLayout, link: ValveLink) -> list[str]:
     start = 0
     scalings = {"position": link.position, "p1": link.p1, "p2": link.p2, "supply": link.supply}
     for entry, code in zip(layout.entries, layout.struct.format.lstrip("<"), strict=True):
-        bits = {"b": 8, "B": 8, "h": 16, "H": 16, "i": 32, "I": 32}[code]
+        bits = 8 * struct.calcsize(code)
         signed = code.islower()
         name, how, unit = _NAMES.get(entry, (f"Object{entry[0]:04X}_{entry[1]}", 1.0, ""))
         if how is None:
