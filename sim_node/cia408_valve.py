@@ -265,7 +265,6 @@ class CiA408Valve:
             self.control_word, self.setpoint_raw = self._pending
             self._pending = None
         self._step_state_machine()
-        self._monitor_deviation(t_s)
         frames = self.network.take()
         if self.faults.tpdo_drop:
             return frames
@@ -413,4 +412,8 @@ class CiA408Valve:
         if not math.isfinite(u):
             u = 0.0
         self.sim.step(u)
+        if self.nmt_state == "OPERATIONAL":
+            # the electronics monitor at their own rate, not at SYNC: sampled only just
+            # after a new setpoint, the deviation would be the setpoint's step every time
+            self._monitor_deviation(self.sim.t_s)
         return u

@@ -145,8 +145,10 @@ def test_a_jammed_spool_trips_the_control_deviation_monitor_after_its_delay(
         if _emcy(frames):
             trips.append((k, _emcy(frames)))
         valve.end_period()
-    # deviation 0.5 x 16384 > 512 from cycle 0 on (ACTIVE at cycle 0); delay 30 ms
-    assert trips == [(30, [co.EMCY_SPOOL_CONTROL_DEVIATION])]
+    # deviation 0.5 x 16384 > 512 from the first period in ACTIVE on; delay 30 ms: the
+    # monitor (after each plant period) raises the fault 30 ms later, the next SYNC's
+    # frames carry its EMCY
+    assert trips == [(31, [co.EMCY_SPOOL_CONTROL_DEVIATION])]
     # now FAULT_HOLD: the demand is the hold setpoint (0), where the spool sticks
     assert valve.state is co.DeviceState.FAULT_HOLD
     assert int(_sdo(valve).sdo[co.SPOOL_DEVIATION].raw) == 0
@@ -209,3 +211,21 @@ def test_fault_inject_reaches_the_plant_through_the_dbc_nodes_handler(plant: Pla
     ack = codec.decode(*replies[0])
     assert isinstance(ack, FaultInjectAck) and ack.result is InjectResult.ACCEPTED
     assert sim.faults.active
+
+
+def test_the_deviation_monitor_runs_between_syncs_not_only_on_them(valve: CiA408Valve) -> None:
+    """A 5 ms SYNC cycle whose setpoint steps by more than the band every cycle: the spool
+    follows each step within the cycle, so the deviation is outside the band only for the
+    first period after each SYNC. A monitor sampled only at SYNC would see nothing but those
+    moments and trip; the valve's electronics monitor continuously, so it must not."""
+    _operational(valve)
+    step = 2.0 * 512 / 16384  # twice the band of the dictionary's defaults
+    for k in range(200):
+        if k % 5 == 0:
+            u = (k // 5) * step % 0.8
+            valve.handle(k * 1e-3, *_rpdo(co.control_word(co.Request.ACTIVE), u))
+            frames = _cycle(valve, k * 1e-3)
+            assert _emcy(frames) == []
+        valve.end_period()
+    assert valve.state is co.DeviceState.ACTIVE
+    assert valve.stats.emcys == 0
