@@ -25,7 +25,7 @@ from ehfdi.scenario import Scenario
 from ehfdi.wiring import build_axis
 from service.cia408_boot import LinkedNetwork, boot_valve
 from service.cia408_device import CiA408Device
-from service.config import ServiceConfig
+from service.config import ServiceConfig, at_cycle
 from service.device import Frame
 from service.driver import ServiceDriver
 from service.events import ServiceEvent
@@ -67,9 +67,8 @@ def run_cia408_loop(scenario: Scenario, *, service: ServiceConfig | None = None,
     axis = build_axis(scenario, service=service)
     sim, trajectory = axis.sim, axis.trajectory
     base = axis.service_cfg
-    cfg = dataclasses.replace(base, device=dataclasses.replace(
-        base.device, profile="cia408", node_id=node_id,
-        cycle_s=cycle_periods * base.runtime.period_s))
+    cfg = at_cycle(dataclasses.replace(base, device=dataclasses.replace(
+        base.device, node_id=node_id)), cycle_periods * base.runtime.period_s)
     valve = CiA408Valve(sim, node_id, reference_mark_m=axis.node_cfg.reference_mark_m)
     power_on = [("peer", f) for f in valve.boot()]
     net = LinkedNetwork(lambda cid, data: valve.handle(0.0, cid, data))

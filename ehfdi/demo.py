@@ -23,9 +23,10 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from dbc.bus import BusConfig, open_bus
+from dbc.config_io import ConfigError
 from ehfdi.scenario import Scenario
 from ehfdi.wiring import Axis, build_axis
-from service.config import ServiceConfig
+from service.config import ServiceConfig, at_cycle
 from service.node import ServiceNode
 from service.runtime import ServiceRuntime
 from service.trajectory import Trajectory
@@ -165,7 +166,8 @@ def run_scenario(scenario: Scenario, *, realtime: bool = False, channel: str | N
 def run_scenario_cia408(scenario: Scenario, *, channel: str | None = None,
                         progress: bool = False, service: ServiceConfig | None = None,
                         controller: Literal["arc", "pid"] | None = None,
-                        node_id: int = 1, record: Path | None = None) -> DemoSummary:
+                        node_id: int = 1, record: Path | None = None,
+                        cycle_s: float | None = None) -> DemoSummary:
     """``scenario`` on the CiA 408 profile, in lockstep over a virtual bus: the simulated
     valve (its runtime) and the service (booting it by SDO, then producing the SYNC in
     simulated time) as two bus handles of one channel. The boot needs the valve to answer
@@ -181,9 +183,13 @@ def run_scenario_cia408(scenario: Scenario, *, channel: str | None = None,
 
     axis = build_axis(scenario, service=service, controller=controller)
     sim = axis.sim
-    cfg = dataclasses.replace(axis.service_cfg, device=dataclasses.replace(
-        axis.service_cfg.device, profile="cia408", node_id=node_id))
-    cycle = cfg.cycle_periods
+    base = axis.service_cfg
+    cfg = at_cycle(dataclasses.replace(base, device=dataclasses.replace(
+        base.device, node_id=node_id)), cycle_s if cycle_s is not None else base.device.cycle_s)
+    cycle = round(cfg.device.cycle_s / sim.period_s)  # plant periods per SYNC cycle
+    if cycle < 1 or not math.isclose(cycle * sim.period_s, cfg.device.cycle_s):
+        raise ConfigError("command line", "cycle", f"{cfg.device.cycle_s} s is not a whole "
+                          f"number of the node's {sim.period_s} s periods")
     valve = CiA408Valve(sim, node_id, reference_mark_m=axis.node_cfg.reference_mark_m,
                         injector=axis.sim_node(lockstep=True))
     bus_cfg = BusConfig("virtual", channel or f"ehfdi-demo-{os.getpid()}-{id(sim)}", 0)

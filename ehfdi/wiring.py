@@ -67,7 +67,13 @@ def build_axis(scenario: Scenario, *, service: ServiceConfig | None = None,
     cfg = dataclasses.replace(cfg, trajectory=scenario.trajectory)
     if controller is not None:
         cfg = dataclasses.replace(cfg, controller=controller)
-    if not math.isclose(cfg.runtime.period_s, sim.period_s):
+    if cfg.device.profile == "cia408":  # sampled once per SYNC cycle of the valve
+        n = cfg.runtime.period_s / sim.period_s
+        if not (round(n) >= 1 and math.isclose(n, round(n))):
+            raise ConfigError("service config", "runtime.period_s",
+                              f"{cfg.runtime.period_s} s is not a whole number of the node's "
+                              f"{sim.period_s} s periods")
+    elif not math.isclose(cfg.runtime.period_s, sim.period_s):
         raise ConfigError("service config", "runtime.period_s",
                           f"{cfg.runtime.period_s} s differs from the node's {sim.period_s} s")
     node = node_cfg.node if scenario.supply_sensor else dataclasses.replace(node_cfg.node,

@@ -9,7 +9,10 @@ and on a fast one (1.5 Hz, its amplitude capped to the valve's speed). Prints pe
 command's oscillation above 10 Hz (the limit-cycle measure of the campaign,
 ehfdi/campaign/run.py) and the tracking RMS, then a summary and JSON.
 
-Usage: ``python scripts/arc_margins.py [--set arc.k1_per_s=60 ...] [--jobs N]``.
+``--cycle-ms N`` runs the corners on the CiA 408 profile at an N ms SYNC cycle instead
+(ehfdi/cia408_loop.py: the service sampling once per cycle, docs/cia408.md "Cycle times").
+
+Usage: ``python scripts/arc_margins.py [--set arc.k1_per_s=60 ...] [--jobs N] [--cycle-ms N]``.
 """
 
 import argparse
@@ -22,6 +25,7 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 from ehfdi.campaign.run import OSCILLATION_RMS, oscillation_rms
+from ehfdi.cia408_loop import run_cia408_loop
 from ehfdi.harness import run_closed_loop
 from ehfdi.scenario import Scenario, load_scenario
 from service.config import ServiceConfig, load_service_config
@@ -61,22 +65,27 @@ def corners(cfg: ServiceConfig) -> list[tuple[str, PlantOverrides, TrajectoryCon
     return out
 
 
-def one(args: tuple[dict[str, float], str, PlantOverrides, TrajectoryConfig]) -> dict[str, Any]:
-    overrides, name, plant, trajectory = args
-    cfg = configured(overrides)
+def _run(sc: Scenario, cfg: ServiceConfig, cycle_ms: int) -> tuple[Any, float]:
+    """(command per plant period, tracking RMS from 2 s) of the healthy loop without FDI."""
+    no_fdi = dataclasses.replace(cfg, fdi=dataclasses.replace(cfg.fdi, enabled=False))
+    if cycle_ms:
+        r408 = run_cia408_loop(sc, service=no_fdi, cycle_periods=cycle_ms)
+        return r408.command, r408.rms(2.0)
+    run = run_closed_loop(sc, no_fdi)
+    return run.command, run.rms(2.0)
+
+
+def one(args: tuple[dict[str, float], int, str, PlantOverrides, TrajectoryConfig]) -> dict[str, Any]:
+    overrides, cycle_ms, name, plant, trajectory = args
     sc = dataclasses.replace(load_scenario("healthy"), duration_s=20.0, plant=plant,
                              trajectory=trajectory)
-    no_fdi = dataclasses.replace(cfg, fdi=dataclasses.replace(cfg.fdi, enabled=False))
-    run = run_closed_loop(sc, no_fdi)
-    return {"corner": name, "oscillation": oscillation_rms(run.command[2000:]),
-            "rms_mm": run.rms(2.0) * 1e3}
+    command, rms = _run(sc, configured(overrides), cycle_ms)
+    return {"corner": name, "oscillation": oscillation_rms(command[2000:]), "rms_mm": rms * 1e3}
 
 
-def nominal(overrides: dict[str, float]) -> float:
+def nominal(overrides: dict[str, float], cycle_ms: int) -> float:
     sc: Scenario = dataclasses.replace(load_scenario("healthy"), duration_s=20.0)
-    cfg = configured(overrides)
-    no_fdi = dataclasses.replace(cfg, fdi=dataclasses.replace(cfg.fdi, enabled=False))
-    return run_closed_loop(sc, no_fdi).rms(2.0) * 1e3
+    return _run(sc, configured(overrides), cycle_ms)[1] * 1e3
 
 
 def main() -> None:
@@ -84,23 +93,29 @@ def main() -> None:
     ap.add_argument("--set", nargs="*", default=[], metavar="SECTION.KEY=VALUE",
                     help="service config entries to override (floats)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--cycle-ms", type=int, default=0, metavar="N",
+                    help="run on the CiA 408 profile at this SYNC cycle (default: the DBC "
+                    "profile's in-process closed loop)")
     a = ap.parse_args()
+    if a.cycle_ms < 0:
+        ap.error("--cycle-ms must be positive")
     overrides = {k: float(v) for k, v in (s.split("=", 1) for s in a.set)}
     t0 = time.perf_counter()
     cfg = configured(overrides)
     with ProcessPoolExecutor(a.jobs) as pool:
-        results = list(pool.map(one, [(overrides, *c) for c in corners(cfg)]))
+        results = list(pool.map(one, [(overrides, a.cycle_ms, *c) for c in corners(cfg)]))
     worst = max(results, key=lambda r: r["oscillation"])
     unstable = [r for r in results if r["oscillation"] > OSCILLATION_RMS]
     for r in results:
         flag = "  LIMIT CYCLE" if r["oscillation"] > OSCILLATION_RMS else ""
         print(f"{r['corner']:62s} oscillation {r['oscillation']:.3f}  rms {r['rms_mm']:.3f} mm{flag}")
-    rms_nominal = nominal(overrides)
+    rms_nominal = nominal(overrides, a.cycle_ms)
     print(f"{len(unstable)} of {len(results)} corners with a limit cycle; worst oscillation "
           f"{worst['oscillation']:.3f} ({worst['corner']}); nominal plant, reference sine: "
           f"rms {rms_nominal:.4f} mm; {time.perf_counter() - t0:.0f} s")
-    print(json.dumps({"overrides": overrides, "corners": len(results), "limit_cycles": len(unstable),
-                      "worst": worst, "nominal_rms_mm": rms_nominal, "results": results}))
+    print(json.dumps({"overrides": overrides, "cycle_ms": a.cycle_ms, "corners": len(results),
+                      "limit_cycles": len(unstable), "worst": worst,
+                      "nominal_rms_mm": rms_nominal, "results": results}))
 
 
 if __name__ == "__main__":

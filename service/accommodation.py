@@ -396,14 +396,12 @@ class Accommodation:
         if fault.size > acc.max_internal_leakage_m3_per_s_pa:
             self.safe_stop(t_s, f"leakage {fault.size:.3g} beyond "
                            f"{acc.max_internal_leakage_m3_per_s_pa:.3g} m^3/(s Pa)")
-        est = self.monitor.est
-        beta = est.bulk_modulus_pa
+        tb, tq = self.monitor.ident.healthy_pressure_parameters()
+        beta = tb * self.model.beta_n
         theta0 = beta * fault.size / (self.model.beta_n * 1e-12)
         theta_max = beta * acc.max_internal_leakage_m3_per_s_pa / (self.model.beta_n * 1e-12)
-        tb = beta / self.model.beta_n
-        arc.start_leakage_compensation(theta0, theta_max, acc.ramp_s,
-                                       (tb, tb * est.flow_gain_factor), acc.identified_band,
-                                       acc.leakage_adaptation_rate)
+        arc.start_leakage_compensation(theta0, theta_max, acc.ramp_s, (tb, tq),
+                                       acc.identified_band, acc.leakage_adaptation_rate)
         return True
 
     def _contamination(self, t_s: float, fault: FdiStatus, arc: ArcController) -> bool:

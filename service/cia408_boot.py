@@ -7,7 +7,10 @@ The sequence (docs/cia408.md):
 1. NMT reset node, then wait for the boot-up message (heartbeat state 0);
 2. identity: 0x1000's low 16 bits must be 408, and 0x1018 vendor id / product code must
    equal the dictionary's (the DCF names the valve the service was configured for);
-3. configuration download by SDO, each value read back: device mode 1 (bus), control mode
+3. configuration download by SDO, each value read back: first every ParameterValue of a
+   DCF given as the dictionary (integer objects the dictionary marks writable, in index
+   order: the commissioning values a CANopen tool or ``valve_configuration.dcf`` of an
+   earlier log holds), then what the service itself sets: device mode 1 (bus), control mode
    (spool closed loop), the valve's heartbeat producer time, its consumer time for the
    master's heartbeat, the SYNC counter overflow; the TPDOs' and the RPDO's transmission
    type 1 (synchronous);
@@ -93,7 +96,8 @@ def nmt_stop(node_id: int) -> tuple[int, bytes]:
     return co.NMT_COB_ID, bytes([co.NMT_STOP, node_id])
 
 
-def _write_checked(node: canopen.RemoteNode, index: int, sub: int | None, value: int) -> None:
+def _write_checked(node: canopen.RemoteNode, index: int, sub: int | None, value: int,
+                   written: list[tuple[int, int, int]]) -> None:
     obj: Any = node.sdo[index]
     var = obj if sub is None else obj[sub]
     var.raw = value
@@ -101,6 +105,21 @@ def _write_checked(node: canopen.RemoteNode, index: int, sub: int | None, value:
     if back != value:
         raise BootError(f"0x{index:04X}{'' if sub is None else f'.{sub}'} read back {back}, "
                         f"wrote {value}")
+    written.append((index, sub or 0, value))
+
+
+def parameter_values(od: canopen.ObjectDictionary) -> list[tuple[int, int | None, int]]:
+    """(index, subindex or None, value) of each writable integer object that carries a
+    ParameterValue (a DCF's configured values; an EDS has none), in index order."""
+    out: list[tuple[int, int | None, int]] = []
+    for index in od:
+        obj: Any = od[index]
+        nested = isinstance(obj, canopen.objectdictionary.ODRecord | canopen.objectdictionary.ODArray)
+        for var in (obj[sub] for sub in obj) if nested else (obj,):
+            value = getattr(var, "value", None)
+            if isinstance(value, int) and not isinstance(value, bool) and var.writable:
+                out.append((index, var.subindex if nested else None, value))
+    return out
 
 
 def boot_valve(network: canopen.Network, settings: DeviceConfig) -> ValveLink:
@@ -116,6 +135,7 @@ def boot_valve(network: canopen.Network, settings: DeviceConfig) -> ValveLink:
     network.add_node(node)
     node.sdo.RESPONSE_TIMEOUT = settings.sdo_timeout_s
     booted = threading.Event()
+    written: list[tuple[int, int, int]] = []
     node.nmt.add_heartbeat_callback(lambda state: booted.set() if state == co.HB_BOOTUP else None)
     try:
         node.nmt.send_command(co.NMT_RESET_NODE)
@@ -131,25 +151,28 @@ def boot_valve(network: canopen.Network, settings: DeviceConfig) -> ValveLink:
             if got != want:
                 raise BootError(f"node {nid}: identity {name} 0x{got:08X} differs from the "
                                 f"dictionary's 0x{want:08X} ({dictionary})")
-        _write_checked(node, co.DEVICE_MODE, None, co.DEVICE_MODE_BUS)
-        _write_checked(node, co.CONTROL_MODE, None, co.CONTROL_MODE_SPOOL_CLOSED_LOOP)
-        _write_checked(node, co.PRODUCER_HEARTBEAT, None, settings.valve_heartbeat_ms)
+        for index, subindex, value in parameter_values(od):
+            _write_checked(node, index, subindex, value, written)
+        _write_checked(node, co.DEVICE_MODE, None, co.DEVICE_MODE_BUS, written)
+        _write_checked(node, co.CONTROL_MODE, None, co.CONTROL_MODE_SPOOL_CLOSED_LOOP, written)
+        _write_checked(node, co.PRODUCER_HEARTBEAT, None, settings.valve_heartbeat_ms, written)
         consumer = ((settings.master_node_id << 16) | 2 * settings.master_heartbeat_ms
                     if settings.master_heartbeat_ms else 0)
-        _write_checked(node, co.CONSUMER_HEARTBEAT, 1, consumer)
-        _write_checked(node, co.SYNC_COUNTER_OVERFLOW, None, settings.sync_counter_overflow)
+        _write_checked(node, co.CONSUMER_HEARTBEAT, 1, consumer, written)
+        _write_checked(node, co.SYNC_COUNTER_OVERFLOW, None, settings.sync_counter_overflow,
+                       written)
         for comm in (co.RPDO1_COMM, co.TPDO1_COMM, co.TPDO2_COMM):
-            _write_checked(node, comm, 2, 1)
+            _write_checked(node, comm, 2, 1, written)
         supply: co.Scaling | None = None
         if settings.supply_every_cycles:
-            _write_checked(node, co.TPDO3_COMM, 2, settings.supply_every_cycles)
+            _write_checked(node, co.TPDO3_COMM, 2, settings.supply_every_cycles, written)
             supply = co.Scaling(co.sdo_value(node.sdo, co.SUPPLY_ACTUAL, 2),
                                 co.sdo_value(node.sdo, co.SUPPLY_ACTUAL, 3))
             if supply.unit != co.UNIT_PASCAL:
                 raise BootError(f"node {nid}: the supply transducer reports unit "
                                 f"0x{supply.unit:02X}, expected 0x{co.UNIT_PASCAL:02X}")
         else:
-            _write_checked(node, co.TPDO3_COMM, 2, 0xFF)  # event-driven: never sent here
+            _write_checked(node, co.TPDO3_COMM, 2, 0xFF, written)  # event-driven: never sent
         layouts = []
         for mapping in (co.TPDO1_MAP, co.TPDO2_MAP, co.RPDO1_MAP):
             count = co.sdo_value(node.sdo, mapping, 0)
@@ -174,7 +197,8 @@ def boot_valve(network: canopen.Network, settings: DeviceConfig) -> ValveLink:
         link = ValveLink(node_id=nid, tpdo1=layouts[0], tpdo2=layouts[1], rpdo=layouts[2],
                          position=scalings[0], p1=scalings[1], p2=scalings[2], supply=supply,
                          spool_full_scale=full_scale,
-                         sync_counter_overflow=settings.sync_counter_overflow)
+                         sync_counter_overflow=settings.sync_counter_overflow,
+                         written=tuple(written))
         needed: tuple[tuple[co.PdoLayout, set[tuple[int, int]]], ...] = (
             (link.tpdo1, {(co.STATUS_WORD, 0), (co.SPOOL_ACTUAL, 1), (co.POSITION_ACTUAL, 1)}),
             (link.tpdo2, {(co.P1_ACTUAL, 1), (co.P2_ACTUAL, 1)}),

@@ -54,6 +54,9 @@ class ValveLink:
     spool_full_scale: int = co.SPOOL_FULL_SCALE
     sync_counter_overflow: int = 0
     """0x1019: 0, the SYNC carries no counter; else it counts 1..overflow."""
+    written: tuple[tuple[int, int, int], ...] = ()
+    """(index, subindex, value) the boot downloaded and read back, in order: with the
+    dictionary, the valve's configuration (a DCF: service/recording/cia408_log.py)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,7 +96,7 @@ class _Heartbeat:
 class CiA408Device:
     """The CiA 408 valve as the service's device port."""
 
-    def __init__(self, link: ValveLink, *, period_s: float = 0.001, cycle_periods: int = 1,
+    def __init__(self, link: ValveLink, *, cycle_s: float = 0.001,
                  heartbeat_timeout_s: float = 0.25, stale_cycles: int = 3,
                  master_node_id: int = 0x7F, master_heartbeat_s: float = 0.1,
                  sync_produced_here: bool = True) -> None:
@@ -103,8 +106,7 @@ class CiA408Device:
         SYNC frames received."""
         self.link = link
         self.sync_produced_here = sync_produced_here
-        self.cycle_periods = cycle_periods
-        self.cycle_s = cycle_periods * period_s
+        self.cycle_s = cycle_s  # the service's sample period (config: runtime.period_s)
         self._next_sync_s: float | None = None
         self._master_heartbeat = (co.HEARTBEAT_BASE + master_node_id, bytes([co.HB_OPERATIONAL]))
         self.master_heartbeat_s = master_heartbeat_s
@@ -144,7 +146,7 @@ class CiA408Device:
     def from_config(cls, link: ValveLink, cfg: "ServiceConfig", *,
                     sync_produced_here: bool) -> "CiA408Device":
         dev = cfg.device
-        return cls(link, period_s=cfg.runtime.period_s, cycle_periods=cfg.cycle_periods,
+        return cls(link, cycle_s=cfg.device.cycle_s,
                    heartbeat_timeout_s=dev.heartbeat_timeout_s,
                    master_node_id=dev.master_node_id,
                    master_heartbeat_s=dev.master_heartbeat_ms / 1e3,
@@ -255,7 +257,7 @@ class CiA408Device:
         self.state = co.state_of(status)
         restarted = self._restart
         last = self._last_sample_sync
-        periods = 0 if last is None else (cycle.sync - last) * self.cycle_periods
+        periods = 0 if last is None else cycle.sync - last
         lost = last is not None and cycle.sync - last > 1
         self._last_sample_sync = cycle.sync
         self._restart = False

@@ -5,6 +5,8 @@ The model section holds the nominal values and uncertainty sets of docs/referenc
 frozen dataclasses (dbc/config_io.py).
 """
 
+import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -290,19 +292,15 @@ class ServiceConfig:
     oscillation: OscillationConfig = field(default_factory=OscillationConfig)
     device: DeviceConfig = field(default_factory=DeviceConfig)
 
-    @property
-    def cycle_periods(self) -> int:
-        """Runtime periods per device cycle (1 for the DBC profile)."""
-        if self.device.profile == "dbc":
-            return 1
-        return round(self.device.cycle_s / self.runtime.period_s)
-
     def __post_init__(self) -> None:
         if self.device.profile == "cia408":
-            n = self.device.cycle_s / self.runtime.period_s
-            if abs(n - round(n)) > 1e-6 or round(n) < 1:
-                raise ValueError(f"device.cycle_s {self.device.cycle_s} s is not a whole number "
-                                 f"of runtime.period_s {self.runtime.period_s} s")
+            # one sample per SYNC: every discretisation of the pipeline (reconstructions,
+            # filters, the controller's step, persistence counts) is in that period
+            # (docs/cia408.md, "Cycle times"); ``at_cycle`` sets both
+            if not math.isclose(self.device.cycle_s, self.runtime.period_s):
+                raise ValueError(f"device.cycle_s {self.device.cycle_s} s differs from "
+                                 f"runtime.period_s {self.runtime.period_s} s: the service "
+                                 "samples once per SYNC cycle, so the two must be equal")
             if self.runtime.sensor_timeout_s <= 2.0 * self.device.cycle_s:
                 raise ValueError(f"runtime.sensor_timeout_s {self.runtime.sensor_timeout_s} s "
                                  f"must exceed two SYNC cycles ({2 * self.device.cycle_s} s)")
@@ -312,6 +310,29 @@ class ServiceConfig:
             k_t = getattr(self.fdi, name) * self.runtime.period_s
             if not k_t < 1.0:
                 raise ValueError(f"fdi.{name} x runtime.period_s = {k_t:g} must be below 1")
+
+
+#: the largest k T of a reconstruction gain ``at_cycle`` keeps: forward Euler's residual
+#: bound is within 10 % of the continuous one up to k T = 0.2 (service/fdi/arsr.py), the
+#: shipped 1 ms tuning's pressure reconstruction (200 /s)
+ARSR_MAX_GAIN_TIMES_PERIOD = 0.2
+
+
+def at_cycle(cfg: ServiceConfig, cycle_s: float) -> ServiceConfig:
+    """``cfg`` for a CiA 408 valve cycled every ``cycle_s``: the service samples once per
+    SYNC, so the sample period becomes the cycle; the sensor timeout keeps its number of
+    samples; a reconstruction gain whose k T would pass ARSR_MAX_GAIN_TIMES_PERIOD is
+    lowered to it (docs/cia408.md, "Cycle times"). Everything else is kept."""
+    scale = cycle_s / cfg.runtime.period_s
+    fdi = cfg.fdi
+    cap = ARSR_MAX_GAIN_TIMES_PERIOD / cycle_s
+    return dataclasses.replace(
+        cfg, device=dataclasses.replace(cfg.device, profile="cia408", cycle_s=cycle_s),
+        runtime=dataclasses.replace(cfg.runtime, period_s=cycle_s,
+                                    sensor_timeout_s=cfg.runtime.sensor_timeout_s * scale),
+        fdi=dataclasses.replace(
+            fdi, arsr_gain_per_s=min(fdi.arsr_gain_per_s, cap),
+            velocity_arsr_gain_per_s=min(fdi.velocity_arsr_gain_per_s, cap)))
 
 
 def default_service_path() -> Path:

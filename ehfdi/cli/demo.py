@@ -37,6 +37,10 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--profile", choices=("dbc", "cia408"), default="dbc",
                    help="device profile: dbc (our DBC node, default) or cia408 (the simulated "
                    "CiA 408 valve, booted by the service and cycled by its SYNC; lockstep)")
+    p.add_argument("--cycle-ms", type=int, metavar="MS",
+                   help="with --profile cia408: the SYNC cycle (1, 2, 5 ms...; default the "
+                   "config's device.cycle_s); the service samples once per cycle "
+                   "(docs/cia408.md, \"Cycle times\")")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario duration")
     p.add_argument("--json", metavar="PATH", help="also write the summary as JSON")
     p.add_argument("--out", metavar="DIR",
@@ -102,6 +106,10 @@ def run(args: argparse.Namespace) -> int:
               "`ehfdi sim-node --profile cia408` and `ehfdi service --profile cia408`)",
               file=sys.stderr)
         return 2
+    if args.cycle_ms is not None and (args.profile != "cia408" or args.cycle_ms < 1):
+        print("ehfdi demo: --cycle-ms needs --profile cia408 and at least 1 ms",
+              file=sys.stderr)
+        return 2
     out: Path | None = None
     if not args.no_record:
         stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -112,7 +120,9 @@ def run(args: argparse.Namespace) -> int:
         from ehfdi.demo import run_scenario_cia408
 
         summary = run_scenario_cia408(scenario, progress=sys.stderr.isatty(), service=service,
-                                      controller=args.controller, record=record)
+                                      controller=args.controller, record=record,
+                                      cycle_s=(args.cycle_ms / 1e3 if args.cycle_ms is not None
+                                               else None))
     else:
         summary = run_scenario(scenario, realtime=args.realtime, progress=sys.stderr.isatty(),
                                service=service, controller=args.controller, record=record)

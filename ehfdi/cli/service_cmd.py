@@ -9,7 +9,7 @@ from dbc.bus import add_bus_arguments, open_bus
 from dbc.codec import Codec
 from dbc.config_io import ConfigError
 from ehfdi.cli.signals import stop_on_signals
-from service.config import ServiceConfig, load_service_config
+from service.config import ServiceConfig, at_cycle, load_service_config
 from service.node import ServiceNode
 from service.pipeline import Pipeline
 from service.runtime import ServiceRuntime
@@ -32,6 +32,10 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    "(device.node_id, device.cycle_s, device.dictionary)")
     p.add_argument("--node-id", type=int, metavar="N",
                    help="cia408: the valve's node id (default: the config's device.node_id)")
+    p.add_argument("--cycle-ms", type=int, metavar="MS",
+                   help="cia408: the SYNC cycle (default: the config's device.cycle_s); the "
+                   "service samples once per cycle, its sample period becomes the cycle "
+                   "(docs/cia408.md, \"Cycle times\")")
     p.add_argument("--controller", choices=("arc", "pid"),
                    help="position controller (default: the config's `controller`)")
     p.add_argument("--duration", type=float, metavar="S",
@@ -57,6 +61,11 @@ def run(args: argparse.Namespace) -> int:
                 node_id=args.node_id if args.node_id is not None else cfg.device.node_id))
         except ValueError as exc:
             raise ConfigError("command line", "--profile/--node-id", str(exc)) from None
+    if args.cycle_ms is not None:
+        if cfg.device.profile != "cia408" or args.cycle_ms < 1:
+            raise ConfigError("command line", "--cycle-ms",
+                              "needs the cia408 profile and at least 1 ms")
+        cfg = at_cycle(cfg, args.cycle_ms / 1e3)
     if cfg.device.profile == "cia408":
         return _run_cia408(args, cfg)
     codec = Codec()

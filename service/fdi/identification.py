@@ -74,6 +74,18 @@ class Identification:
         self._leak_hist: dict[str, deque[float]] = {
             h: deque(maxlen=fdi.leak_stability_windows) for h in HYPOTHESES}
 
+    def healthy_pressure_parameters(self) -> tuple[float, float]:
+        """(theta_beta, theta_q) of the healthy axis: the slow averages (held while a fault
+        is suspected), the last window's where there are none yet. A leakage biases the
+        window's own bulk-modulus fit low in the windows that straddle its onset (measured:
+        57x low in one window at a 2 ms cycle), so what compensates a leakage must not take
+        it from the window of its isolation."""
+        if self.slow is not None and not self.beta_known:
+            return self.slow[0], self.slow[1]
+        e = self.est
+        tb = e.bulk_modulus_pa / self.beta_n
+        return tb, tb * e.flow_gain_factor
+
     def on_window(self, w: WindowResult, suspected: bool) -> None:
         """Take one window's fits; ``suspected``: a fault is suspected, so the slow averages
         must not learn it."""

@@ -1,7 +1,10 @@
 """What a CiA 408 log carries besides the DBC profile's: the link the boot established
-(PDO maps, scaling, SYNC counter) as an attachment, the valve's dictionary (EDS/DCF) as
-another, and a DBC that describes this valve's CANopen frames, so the writer decodes them
-into topics of their own (``/decoded/CO_TPDO1`` ...) as it decodes the DBC profile's.
+(PDO maps, scaling, SYNC counter, what the boot downloaded) as an attachment, the valve's
+dictionary (EDS/DCF) as another, the valve's configuration as a DCF (the dictionary with
+the boot's downloads as ParameterValue and the node id, written by canopen's exporter, so
+CANopen tools open it) as a third, and a DBC that describes this valve's CANopen frames,
+so the writer decodes them into topics of their own (``/decoded/CO_TPDO1`` ...) as it
+decodes the DBC profile's.
 
 The CANopen DBC is generated from the link (never written by hand for a node id): SYNC,
 NMT, the RPDO and TPDOs with their mapped objects in SI units, EMCY and the heartbeat. The
@@ -10,10 +13,13 @@ VALVE_CMD 0x201, SUPPLY_DATA 0x281, NODE_STATUS 0x701 on node 1) are not sent on
 bus and are left out of the decoding; the service's own messages stay.
 """
 
+import io
 import json
 import struct
+from pathlib import Path
 from typing import Any
 
+import canopen
 import cantools
 from cantools.database.can import Database
 
@@ -22,6 +28,22 @@ from service.cia408_device import ValveLink
 
 LINK_ATTACHMENT = "cia408_link.json"
 EDS_ATTACHMENT = "valve_dictionary.eds"
+DCF_ATTACHMENT = "valve_configuration.dcf"
+
+
+def dcf_text(link: ValveLink, dictionary: Path | str = co.EDS_PATH) -> str:
+    """The valve's configuration as a DCF: ``dictionary`` for the link's node id, with each
+    object the boot downloaded (``link.written``) as its ParameterValue."""
+    od = co.load_dictionary(link.node_id, dictionary)
+    od.node_id = link.node_id
+    for index, subindex, value in link.written:
+        obj: Any = od[index]
+        nested = isinstance(obj, canopen.objectdictionary.ODRecord | canopen.objectdictionary.ODArray)
+        var = obj[subindex] if nested else obj
+        var.value = value
+    out = io.StringIO()
+    canopen.objectdictionary.eds.export_dcf(od, out)  # type: ignore[no-untyped-call]
+    return out.getvalue()
 
 _NAMES = {(co.STATUS_WORD, 0): ("StatusWord", 1.0, ""),
           (co.CONTROL_WORD, 0): ("ControlWord", 1.0, ""),
@@ -53,6 +75,7 @@ def link_json(link: ValveLink, sync_produced_here: bool) -> str:
         "position": scaling(link.position), "p1": scaling(link.p1), "p2": scaling(link.p2),
         "supply": scaling(link.supply), "spool_full_scale": link.spool_full_scale,
         "sync_counter_overflow": link.sync_counter_overflow,
+        "written": [list(w) for w in link.written],
         "sync_produced_here": sync_produced_here}, indent=1)
 
 
@@ -68,7 +91,9 @@ def link_from_json(text: str) -> tuple[ValveLink, bool]:
                      tpdo2=_layout(d["tpdo2"]), rpdo=_layout(d["rpdo"]), position=position,
                      p1=p1, p2=p2, supply=scaling(d["supply"]),
                      spool_full_scale=int(d["spool_full_scale"]),
-                     sync_counter_overflow=int(d["sync_counter_overflow"]))
+                     sync_counter_overflow=int(d["sync_counter_overflow"]),
+                     # logs before the DCF attachment carry no downloads
+                     written=tuple((int(i), int(s), int(v)) for i, s, v in d.get("written", ())))
     return link, bool(d["sync_produced_here"])
 
 

@@ -65,8 +65,10 @@ def open_recorder(path: str | Path, cfg: ServiceConfig, codec: Codec,
     if link is not None:
         from dbc.cia408 import EDS_PATH
         from service.recording.cia408_log import (
+            DCF_ATTACHMENT,
             EDS_ATTACHMENT,
             LINK_ATTACHMENT,
+            dcf_text,
             decoding_dbc_text,
             link_json,
         )
@@ -75,6 +77,8 @@ def open_recorder(path: str | Path, cfg: ServiceConfig, codec: Codec,
         attachments += [
             (LINK_ATTACHMENT, "application/json", link_json(link, sync_produced_here).encode()),
             (EDS_ATTACHMENT, "text/plain", Path(cfg.device.dictionary or EDS_PATH).read_bytes()),
+            (DCF_ATTACHMENT, "text/plain",
+             dcf_text(link, cfg.device.dictionary or EDS_PATH).encode()),
         ]
         decode_with = decoding_dbc_text(codec.dbc_text, link)
     return McapRecorder(path, dbc_text=decode_with, metadata=meta,

@@ -5,6 +5,7 @@ runs must agree: the profile adds scaling and a transport, not different decisio
 
 import dataclasses
 
+import canopen
 import pytest
 
 from dbc import cia408 as co
@@ -70,15 +71,47 @@ def test_the_valves_heartbeat_stopping_is_a_communication_loss() -> None:
     assert 1500 < first <= 1500 + (r.device.heartbeat_timeout_s + 0.05) / 1e-3 + 10
 
 
-@pytest.mark.parametrize("cycle_periods", [2])
+#: healthy tracking RMS at a longer SYNC cycle over the 1 ms one's, bounds for the measured
+#: 1.17x (2 ms) and 2.50x (5 ms) on the reference run (docs/cia408.md, "Cycle times"): the
+#: controller keeps its 1 ms gains, so a longer cycle costs tracking but not stability
+TRACKING_FACTOR = {2: 1.3, 5: 3.0}
+#: a longer cycle quantises the decisions' times and stretches their persistence counts
+#: (samples) by the cycle: measured within 0.2 s of the 1 ms cycle's on the catalogue
+DECISION_SLACK_S = 0.3
+
+
+@pytest.mark.parametrize("cycle_periods", [2, 5])
 def test_longer_sync_cycles_track(cycle_periods: int) -> None:
     sc = dataclasses.replace(load_scenario("healthy"), duration_s=6.0)
     r = run_cia408_loop(sc, cycle_periods=cycle_periods)
     one = run_cia408_loop(sc)
-    assert set(r.service_states) == {"RUNNING"}
+    assert set(r.service_states) == {"RUNNING"} and r.valve.stats.emcys == 0
     assert r.valve.stats.syncs == pytest.approx(6000 / cycle_periods, abs=1)
-    # tracking degrades with the cycle (the controller is tuned for 1 ms) but stays bounded
-    assert r.rms(2.0) < 10 * one.rms(2.0)
+    # one sample per SYNC: the service's sample period is the cycle
+    assert r.service.samples == pytest.approx(6000 / cycle_periods, abs=2)
+    assert r.rms(2.0) < TRACKING_FACTOR[cycle_periods] * one.rms(2.0)
+
+
+def _decisions(events: "list[tuple[float, object]]") -> list[tuple[float, str, str]]:
+    keep = {EventKind.DETECTION, EventKind.ISOLATION, EventKind.ACCOMMODATION_ON,
+            EventKind.SAFE_STOP}
+    return [(t, e.kind.value, e.detail) for t, e in events  # type: ignore[attr-defined]
+            if e.kind in keep]  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("name", ["L1", "V1", "C1", "S1"])
+def test_a_5_ms_cycle_detects_and_isolates_as_the_1_ms_cycle(name: str) -> None:
+    sc = load_scenario(name)
+    five, one = run_cia408_loop(sc, cycle_periods=5), run_cia408_loop(sc)
+    got, want = _decisions(five.events), _decisions(one.events)
+    assert [(k, d) for _, k, d in got] == [(k, d) for _, k, d in want]
+    slack = [abs(a - b) for (a, _, _), (b, _, _) in zip(got, want, strict=True)]
+    if name == "S1":
+        # the step's fast path does not confirm at 5 ms: the observer bank isolates the
+        # same bias, 1.4 s later (measured; docs/cia408.md, "Cycle times")
+        assert slack[0] <= DECISION_SLACK_S and max(slack) <= 2.0
+    else:
+        assert max(slack) <= DECISION_SLACK_S
 
 
 def test_a_cia408_demo_log_has_its_canopen_topics_and_replays_to_match(tmp_path) -> None:  # type: ignore[no-untyped-def]
@@ -97,11 +130,19 @@ def test_a_cia408_demo_log_has_its_canopen_topics_and_replays_to_match(tmp_path)
         summ = reader.get_summary()
         assert summ is not None
         topics = {c.topic for c in summ.channels.values()}
-        attachments = {a.name for a in reader.iter_attachments()}
+        attachments = {a.name: a.data for a in reader.iter_attachments()}
     assert {"/decoded/CO_SYNC", "/decoded/CO_TPDO1", "/decoded/CO_TPDO2",
             "/decoded/CO_RPDO1", "/decoded/CO_HEARTBEAT", "/decoded/SERVICE_STATUS"} <= topics
     assert "/decoded/SENSOR_DATA" not in topics  # 0x181 is the valve's TPDO1 here
-    assert {"cia408_link.json", "valve_dictionary.eds"} <= attachments
+    assert {"cia408_link.json", "valve_dictionary.eds", "valve_configuration.dcf"} <= set(
+        attachments)
+    # the configuration as a DCF canopen reads back: node id and the boot's downloads
+    dcf = tmp_path / "valve.dcf"
+    dcf.write_bytes(attachments["valve_configuration.dcf"])
+    od = canopen.import_od(str(dcf))
+    assert od.node_id == 1
+    assert od[co.PRODUCER_HEARTBEAT].value == 50 and od[co.DEVICE_MODE].value == 1
+    assert od[co.SYNC_COUNTER_OVERFLOW].value == 16 and od[co.TPDO1_COMM][2].value == 1
     result = replay(log)
     assert result.match, result
 

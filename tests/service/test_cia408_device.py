@@ -68,6 +68,25 @@ def test_a_valve_of_another_product_is_refused(plant: PlantConfig, tmp_path: Pat
     assert v.nmt_state == "PRE-OPERATIONAL"  # never started
 
 
+def test_a_dcf_as_the_dictionary_is_downloaded_before_the_services_own_settings(
+        plant: PlantConfig, tmp_path: Path) -> None:
+    """A DCF's ParameterValues are the commissioning values: the boot downloads each (read
+    back), then its own settings, which win where both set an object."""
+    dcf = tmp_path / "valve.dcf"
+    text = co.EDS_PATH.read_text()
+    for section, value in (("[6352]", 99), ("[1017]", 500)):  # monitor delay, heartbeat
+        assert section in text
+        text = text.replace(section, f"{section}\nParameterValue={value}", 1)
+    dcf.write_text(text)
+    v = _valve(plant)
+    dev, _ = _boot(v, dictionary=str(dcf))
+    assert v.node.sdo[co.SPOOL_MONITORING_DELAY_MS].raw == 99
+    assert v.node.sdo[co.PRODUCER_HEARTBEAT].raw == 50  # the service's valve_heartbeat_ms
+    written = dev.link.written
+    assert written[:2] == ((co.PRODUCER_HEARTBEAT, 0, 500), (co.SPOOL_MONITORING_DELAY_MS, 0, 99))
+    assert (co.PRODUCER_HEARTBEAT, 0, 50) in written[2:]
+
+
 def test_no_valve_at_the_node_id_is_a_boot_error(plant: PlantConfig) -> None:
     v = _valve(plant)
     net = LinkedNetwork(lambda cid, data: v.handle(v.t_s, cid, data))

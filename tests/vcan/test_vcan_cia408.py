@@ -32,6 +32,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from service.config import ARSR_MAX_GAIN_TIMES_PERIOD
 from vcan.session import CLI, REPO, STARTUP_S, STEP_S, Capture, Proc, Session
 
 NODE = 3
@@ -52,6 +53,11 @@ stack: the boot, the broadcast manager's SYNC, the cycle, NMT stop and its react
 def _write_config(d: Path) -> Path:
     cfg = yaml.safe_load((REPO / "config" / "service.yaml").read_text())
     cfg["runtime"]["sensor_timeout_s"] = 10.0
+    # one sample per SYNC: the sample period is the cycle, the reconstructions' gains at
+    # the k T of service.config.at_cycle
+    cfg["runtime"]["period_s"] = CYCLE_S
+    for gain in ("arsr_gain_per_s", "velocity_arsr_gain_per_s"):
+        cfg["fdi"][gain] = ARSR_MAX_GAIN_TIMES_PERIOD / CYCLE_S
     dev = cfg["device"]
     dev.update({"profile": "cia408", "node_id": NODE, "cycle_s": CYCLE_S,
                 "heartbeat_timeout_s": 30.0, "master_heartbeat_ms": 10000,
