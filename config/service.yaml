@@ -65,7 +65,7 @@ device:                              # the axis' device profile (docs/cia408.md)
   dictionary: null                   # cia408: the valve's EDS/DCF (null: dbc/ehfdi_valve.eds)
   node_id: 1                         # cia408: the valve's node id (not 16: our own frames)
   master_node_id: 127                # cia408: the service's heartbeat 0x77F, watched by the valve
-  cycle_s: 0.001                     # cia408: SYNC period, a whole number of runtime periods
+  cycle_s: 0.001                     # cia408: SYNC period = runtime.period_s (one sample per SYNC)
   valve_heartbeat_ms: 50
   master_heartbeat_ms: 100
   heartbeat_timeout_s: 0.25          # no valve heartbeat this long -> no samples (comm loss)

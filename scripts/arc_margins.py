@@ -32,6 +32,12 @@ from service.config import ServiceConfig, load_service_config
 from service.trajectory import TrajectoryConfig
 from sim_node.params import PlantOverrides
 
+#: a corner whose tracking RMS passes this does not track at all: 3x the worst corner of
+#: the shipped 1 ms design (0.297 mm, docs/controller.md "Margins"); the failures it
+#: catches are an axis stopped or run off (6-54 mm measured at a 5 ms cycle), which the
+#: oscillation measure does not see (the command is then quiet)
+LOST_RMS_MM = 1.0
+
 FAST = TrajectoryConfig(kind="sine", amplitude_m=0.025, frequency_hz=1.5)
 
 
@@ -106,15 +112,18 @@ def main() -> None:
         results = list(pool.map(one, [(overrides, a.cycle_ms, *c) for c in corners(cfg)]))
     worst = max(results, key=lambda r: r["oscillation"])
     unstable = [r for r in results if r["oscillation"] > OSCILLATION_RMS]
+    lost = [r for r in results if r["rms_mm"] > LOST_RMS_MM]
     for r in results:
-        flag = "  LIMIT CYCLE" if r["oscillation"] > OSCILLATION_RMS else ""
+        flag = ("  LIMIT CYCLE" if r["oscillation"] > OSCILLATION_RMS else "") + (
+            "  NOT TRACKING" if r["rms_mm"] > LOST_RMS_MM else "")
         print(f"{r['corner']:62s} oscillation {r['oscillation']:.3f}  rms {r['rms_mm']:.3f} mm{flag}")
     rms_nominal = nominal(overrides, a.cycle_ms)
-    print(f"{len(unstable)} of {len(results)} corners with a limit cycle; worst oscillation "
+    print(f"{len(unstable)} of {len(results)} corners with a limit cycle, {len(lost)} not "
+          f"tracking (RMS > {LOST_RMS_MM} mm); worst oscillation "
           f"{worst['oscillation']:.3f} ({worst['corner']}); nominal plant, reference sine: "
           f"rms {rms_nominal:.4f} mm; {time.perf_counter() - t0:.0f} s")
     print(json.dumps({"overrides": overrides, "cycle_ms": a.cycle_ms, "corners": len(results),
-                      "limit_cycles": len(unstable), "worst": worst,
+                      "limit_cycles": len(unstable), "not_tracking": len(lost), "worst": worst,
                       "nominal_rms_mm": rms_nominal, "results": results}))
 
 

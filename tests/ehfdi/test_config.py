@@ -79,6 +79,26 @@ def test_arsr_gain_times_period_must_be_below_one(tmp_path: Path) -> None:
         load_service_config(f)
 
 
+def test_a_cia408_axis_samples_once_per_sync(tmp_path: Path) -> None:
+    """CiA 408: the sample period is the SYNC cycle (docs/cia408.md, "Cycle times"); a
+    config with the two unequal is refused, ``at_cycle`` derives a consistent one."""
+    from service.config import ARSR_MAX_GAIN_TIMES_PERIOD, at_cycle, load_service_config
+
+    f = _shipped_with(tmp_path, "service.yaml", "profile: dbc", "profile: cia408")
+    f.write_text(f.read_text().replace("cycle_s: 0.001", "cycle_s: 0.005"))
+    with pytest.raises(ConfigError, match=r"device.cycle_s 0.005 s differs from runtime.period_s"):
+        load_service_config(f)
+    base = load_service_config()
+    five = at_cycle(base, 0.005)
+    assert five.device.profile == "cia408" and five.runtime.period_s == five.device.cycle_s == 0.005
+    assert five.runtime.sensor_timeout_s == pytest.approx(5 * base.runtime.sensor_timeout_s)
+    assert five.fdi.arsr_gain_per_s * 0.005 == pytest.approx(ARSR_MAX_GAIN_TIMES_PERIOD)
+    assert five.fdi.velocity_arsr_gain_per_s * 0.005 == pytest.approx(ARSR_MAX_GAIN_TIMES_PERIOD)
+    assert at_cycle(base, 0.004).fdi.velocity_arsr_gain_per_s == base.fdi.velocity_arsr_gain_per_s
+    assert at_cycle(base, 0.001).fdi == base.fdi
+    assert ehfdi(["service", "--cycle-ms", "5", "--duration", "0.01"]) == 2  # DBC profile
+
+
 def test_missing_key_and_missing_file(tmp_path: Path) -> None:
     f = tmp_path / "plant.yaml"
     f.write_text("mechanics: {mass_kg: 40}\n")
