@@ -57,6 +57,27 @@ def test_nmt_stop_gives_the_communication_loss_reaction() -> None:
     assert r.device.heartbeat.history[-1] == co.HB_STOPPED
 
 
+def test_a_valve_that_resets_mid_run_is_a_communication_loss_and_stays_down() -> None:
+    """A valve reset (power dip, another master's NMT reset) comes back PRE-OPERATIONAL
+    with its dictionary's defaults: no PDOs, so the sensor timeout's reaction. The service
+    does not boot it again on its own (docs/cia408.md, "Fault reactions"): the operator
+    restarts the service, which runs the whole boot with its checks."""
+    sc = dataclasses.replace(load_scenario("healthy"), duration_s=3.0)
+
+    def hook(k: int, valve: object) -> None:
+        if k == 2000:
+            valve.handle(2.0, co.NMT_COB_ID, bytes([co.NMT_RESET_NODE, 1]))  # type: ignore[attr-defined]
+
+    r = run_cia408_loop(sc, valve_hook=hook)
+    assert r.service_states[1999] == "RUNNING"
+    first = r.service_states.index("SAFE_STATE")
+    timeout_s = r.service.cfg.runtime.sensor_timeout_s
+    assert 2000 + timeout_s / 1e-3 <= first <= 2000 + timeout_s / 1e-3 + 2
+    assert set(r.service_states[first:]) == {"SAFE_STATE"}
+    # the boot's reset and this one
+    assert r.valve.nmt_state == "PRE-OPERATIONAL" and r.valve.stats.resets == 2
+
+
 def test_the_valves_heartbeat_stopping_is_a_communication_loss() -> None:
     sc = dataclasses.replace(load_scenario("healthy"), duration_s=3.0)
 
