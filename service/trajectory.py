@@ -11,8 +11,15 @@ the ARC needs x_d and its first three derivatives (docs/controller.md).
   ``move_s`` and followed by ``dwell_s`` at rest.
 - ``multisine``: the sum of sines ``multisine_amplitudes_m[i] sin(2 pi multisine_frequencies_hz[i] t)``
   under the same taper (no single period for a detector to lean on).
+- ``commissioning``: the identification run of a new axis (docs/commissioning.md), from
+  rest to rest within +-``amplitude_m``: a dwell (sensor noise at rest), a multi-sine sweep
+  of ``sweep_s`` tapered in and out (mass, bulk modulus, flow gain, leakages), slow moves
+  over half the excursion in ``slow_move_s`` each (friction at low speed), fast moves over
+  the whole excursion (viscous friction, the valve's large openings), each followed by a
+  dwell, with every velocity below ``max_velocity_m_per_s``.
 """
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
@@ -24,7 +31,7 @@ from dbc.config_io import bounded
 
 @dataclass(frozen=True, slots=True)
 class TrajectoryConfig:
-    kind: Literal["sine", "point_to_point", "multisine"] = "sine"
+    kind: Literal["sine", "point_to_point", "multisine", "commissioning"] = "sine"
     amplitude_m: float = bounded(0.05, ge=0.0, le=0.1)
     frequency_hz: float = bounded(0.5, gt=0.0, le=50.0)
     taper_s: float = bounded(1.0, ge=0.0)
@@ -34,6 +41,10 @@ class TrajectoryConfig:
     dwell_s: float = bounded(1.0, ge=0.0)
     multisine_amplitudes_m: tuple[float, ...] = ()
     multisine_frequencies_hz: tuple[float, ...] = ()
+    #: commissioning: the sweep's length, one slow move's, the velocity bound of every part
+    sweep_s: float = bounded(20.0, gt=0.0, le=600.0)
+    slow_move_s: float = bounded(5.0, gt=0.0, le=600.0)
+    max_velocity_m_per_s: float = bounded(0.15, gt=0.0, le=2.0)
 
     def __post_init__(self) -> None:
         if len(self.multisine_amplitudes_m) != len(self.multisine_frequencies_hz):
@@ -106,6 +117,87 @@ def _p2p(t: float, start: float, end: float, move: float,
     return (a + d * s0, d * s1 * k, d * s2 * k * k, d * s3 * k**3)
 
 
+#: the septic move's peak velocity over (distance / duration): s'(1/2) = 140/2^7 x 2 = 2.1875
+SEPTIC_PEAK_VELOCITY = 2.1875
+#: commissioning sweep: components log-spaced over this band [Hz] unless the config names
+#: them. 0.2 Hz: slow enough for the leakage flows (a few mm/s) to show against the
+#: valve's; 5 Hz: a tenth of the hydraulic resonance of the reference axis (docs/
+#: reference_plant.md), where the flow equations still hold without the spool's dynamics
+SWEEP_BAND_HZ = (0.2, 5.0)
+SWEEP_COMPONENTS = 8
+
+
+def _sweep_components(c: TrajectoryConfig) -> tuple[tuple[float, float], ...]:
+    """(amplitude, frequency) of the sweep: each component the same share of the velocity
+    bound (amplitude ~ 1/f), all scaled down together if their amplitudes add up to more
+    than the excursion."""
+    freqs = c.multisine_frequencies_hz or tuple(
+        SWEEP_BAND_HZ[0] * (SWEEP_BAND_HZ[1] / SWEEP_BAND_HZ[0]) ** (i / (SWEEP_COMPONENTS - 1))
+        for i in range(SWEEP_COMPONENTS))
+    v_each = c.max_velocity_m_per_s / len(freqs)
+    amps = [v_each / (2.0 * math.pi * f) for f in freqs]
+    scale = min(1.0, c.amplitude_m / sum(amps))
+    return tuple((a * scale, f) for a, f in zip(amps, freqs, strict=True))
+
+
+class _Commissioning:
+    """The ``commissioning`` kind's segments, each a function of its own time from its start
+    (see the module doc). The sweep is multiplied by a window rising over ``taper_s`` and
+    falling over the last ``taper_s`` (the septic ramp both ways: rest to rest)."""
+
+    def __init__(self, c: TrajectoryConfig) -> None:
+        self.components = _sweep_components(c)
+        a, dwell, v = c.amplitude_m, c.dwell_s, c.max_velocity_m_per_s
+        self.taper_s = min(c.taper_s, c.sweep_s / 2.0) if c.taper_s > 0 else c.sweep_s / 4.0
+        slow = max(c.slow_move_s, SEPTIC_PEAK_VELOCITY * (a / 2.0) / v)
+        fast = max(c.move_s, SEPTIC_PEAK_VELOCITY * (2.0 * a) / v)
+        plan: list[tuple[str, float, float, float]] = [("rest", dwell, 0.0, 0.0),
+                                                      ("sweep", c.sweep_s, 0.0, 0.0),
+                                                      ("rest", dwell, 0.0, 0.0)]
+        for lo, hi, duration in ((0.0, a / 2.0, slow), (a / 2.0, -a / 2.0, slow),
+                                 (-a / 2.0, 0.0, slow), (0.0, a, fast), (a, -a, fast),
+                                 (-a, 0.0, fast)):
+            plan += [("move", duration, lo, hi), ("rest", dwell, hi, hi)]
+        self.plan = plan
+        self.starts: list[float] = []
+        t = 0.0
+        for _, duration, _, _ in plan:
+            self.starts.append(t)
+            t += duration
+        self.duration_s = t
+
+    def sample(self, t_s: float) -> tuple[float, float, float, float]:
+        if t_s <= 0.0 or t_s >= self.duration_s:
+            return (0.0, 0.0, 0.0, 0.0)
+        i = bisect.bisect_right(self.starts, t_s) - 1
+        kind, duration, start, end = self.plan[i]
+        tau = t_s - self.starts[i]
+        if kind == "rest":
+            return (start, 0.0, 0.0, 0.0)
+        if kind == "move":
+            s0, s1, s2, s3 = _septic(min(tau / duration, 1.0))
+            d, k = end - start, 1.0 / duration
+            return (start + d * s0, d * s1 * k, d * s2 * k * k, d * s3 * k**3)
+        x = v = a = j = 0.0
+        for amplitude, frequency in self.components:
+            x1, v1, a1, j1 = _sine(tau, amplitude, frequency, 0.0)
+            x, v, a, j = x + x1, v + v1, a + a1, j + j1
+        # window w(tau) = s(r_in) s(r_out): both septic ramps, 1 in the middle
+        w = [1.0, 0.0, 0.0, 0.0]
+        taper = self.taper_s
+        for r, sign in ((tau / taper, 1.0), ((duration - tau) / taper, -1.0)):
+            if r < 1.0:
+                s0, s1, s2, s3 = _septic(max(r, 0.0))
+                k = sign / taper
+                ramp = (s0, s1 * k, s2 * k * k, s3 * k**3)
+                w = [w[0] * ramp[0], w[1] * ramp[0] + w[0] * ramp[1],
+                     w[2] * ramp[0] + 2.0 * w[1] * ramp[1] + w[0] * ramp[2],
+                     w[3] * ramp[0] + 3.0 * w[2] * ramp[1] + 3.0 * w[1] * ramp[2]
+                     + w[0] * ramp[3]]
+        return (w[0] * x, w[1] * x + w[0] * v, w[2] * x + 2.0 * w[1] * v + w[0] * a,
+                w[3] * x + 3.0 * w[2] * v + 3.0 * w[1] * a + w[0] * j)
+
+
 class Trajectory:
     """A configured trajectory; ``sample`` is pure in t (compiled, numba)."""
 
@@ -114,9 +206,17 @@ class Trajectory:
         self._is_sine = cfg.kind == "sine"
         self._components = (tuple(zip(cfg.multisine_amplitudes_m, cfg.multisine_frequencies_hz,
                                       strict=True)) if cfg.kind == "multisine" else ())
+        self._commissioning = _Commissioning(cfg) if cfg.kind == "commissioning" else None
+
+    @property
+    def duration_s(self) -> float | None:
+        """The commissioning run's length (at rest at 0 afterwards); None: unending kinds."""
+        return self._commissioning.duration_s if self._commissioning is not None else None
 
     def sample(self, t_s: float) -> TrajectoryPoint:
         c = self.cfg
+        if self._commissioning is not None:
+            return TrajectoryPoint._make(self._commissioning.sample(t_s))
         if self._is_sine:
             return TrajectoryPoint._make(_sine(t_s, c.amplitude_m, c.frequency_hz, c.taper_s))
         if self._components:

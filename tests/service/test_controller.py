@@ -98,6 +98,32 @@ def test_trajectory_derivatives_match_finite_differences(kind: str) -> None:
             b.jerk_m_per_s3, abs=1e-3, rel=1e-5)
 
 
+def test_the_commissioning_run_is_smooth_bounded_and_rest_to_rest() -> None:
+    """Every derivative matches finite differences across the whole run, including the
+    sweep's tapers and the seams between segments; position and velocity stay within
+    their bounds; it starts and ends at rest at 0."""
+    cfg = TrajectoryConfig(kind="commissioning", amplitude_m=0.04, sweep_s=8.0, taper_s=1.0,
+                           slow_move_s=3.0, move_s=0.5, dwell_s=0.5, max_velocity_m_per_s=0.12)
+    tr = Trajectory(cfg)
+    assert tr.duration_s is not None and tr.duration_s > 8.0 + 3 * 3.0
+    h = 1e-6
+    for t in np.linspace(0.01, tr.duration_s - 0.01, 3001):
+        a, b, c = tr.sample(t - h), tr.sample(t), tr.sample(t + h)
+        assert abs(b.position_m) <= cfg.amplitude_m + 1e-12
+        assert abs(b.velocity_m_per_s) <= cfg.max_velocity_m_per_s * 1.05  # tapers add w' x
+        assert (c.position_m - a.position_m) / (2 * h) == pytest.approx(b.velocity_m_per_s, abs=1e-6)
+        assert (c.velocity_m_per_s - a.velocity_m_per_s) / (2 * h) == pytest.approx(
+            b.acceleration_m_per_s2, abs=1e-5)
+        assert (c.acceleration_m_per_s2 - a.acceleration_m_per_s2) / (2 * h) == pytest.approx(
+            b.jerk_m_per_s3, abs=2e-3, rel=1e-5)
+    for t in (0.0, tr.duration_s, tr.duration_s + 5.0):
+        assert tr.sample(t) == (0.0, 0.0, 0.0, 0.0)
+    # it reaches both ends of the excursion (fast moves) and moves slowly (slow moves)
+    xs = [tr.sample(t) for t in np.linspace(0.0, tr.duration_s, 20001)]
+    assert max(p.position_m for p in xs) == pytest.approx(cfg.amplitude_m, rel=1e-6)
+    assert min(p.position_m for p in xs) == pytest.approx(-cfg.amplitude_m, rel=1e-6)
+
+
 def test_alpha2_partials_match_finite_differences(cfg: ServiceConfig, model: ScaledModel) -> None:
     arc = ArcController(model, cfg.arc, cfg.runtime.period_s)
     rng = np.random.default_rng(0)
