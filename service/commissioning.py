@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.config import ServiceConfig
-from service.fdi import bls, kernels, regressors
+from service.fdi import arsr, bls, kernels, regressors
 from service.fdi.identification import ratio_variance
 from service.fdi.monitor import FaultMonitor
 
@@ -193,4 +193,52 @@ def _noise(t_s: np.ndarray, x: np.ndarray, p1: np.ndarray, p2: np.ndarray,
     return (float(np.std(np.concatenate(pos))), float(np.std(np.concatenate(pre))), rest)
 
 
-__all__ = ["Identified", "Parameter", "identify"]
+@dataclass(frozen=True, slots=True)
+class Validation:
+    """The detectors on a second healthy log with a config: what they decided, and how
+    close the pressure reconstructions' residuals came to their thresholds."""
+
+    duration_s: float
+    #: (time, detected class, isolated fault) of each new detection
+    alarms: list[tuple[float, str, str]]
+    #: per channel (P1, P2): the largest |residual| / threshold after the warm-up
+    peak_ratio: tuple[float, float]
+
+
+def validate(cfg: ServiceConfig, t_s: np.ndarray, position_m: np.ndarray, p1_pa: np.ndarray,
+             p2_pa: np.ndarray, velocity_m_per_s: np.ndarray, command: np.ndarray,
+             reference_velocity_m_per_s: np.ndarray) -> Validation:
+    """The service's detectors (cfg.fdi.variant) run on a log's samples with the commands
+    that were sent (open loop: the axis' response is the log's, whatever this config would
+    have commanded). The supply is taken as unmeasured (its set bounds it): the observer
+    bank, which needs a measured supply, stays off."""
+    del reference_velocity_m_per_s  # the same samples as identify; the detectors need none
+    mon = FaultMonitor(cfg.fdi, cfg.model, cfg.runtime.period_s)
+    variant = cfg.fdi.variant
+    vi = mon.variants.index(variant)
+    alarms: list[tuple[float, str, str]] = []
+    peak = [0.0, 0.0]
+    seen: tuple[str, str] | None = None
+    u_prev, last_t = 0.0, None
+    start = t_s[0] + WARMUP_S
+    for k in range(len(t_s)):
+        t = float(t_s[k])
+        periods = 1 if last_t is None else max(1, round((t - last_t) / cfg.runtime.period_s))
+        last_t = t
+        mon.step(t, float(position_m[k]), float(p1_pa[k]), float(p2_pa[k]),
+                 float(velocity_m_per_s[k]), u_prev, periods)
+        u_prev = float(command[k])
+        st = mon.status(variant)
+        now = (st.detected_class.name, st.isolated.name) if st.alarm else None
+        if now is not None and now != seen:
+            alarms.append((t, *now))
+        seen = now
+        if t >= start:
+            for ch in (0, 1):
+                c = mon.pstate[vi, ch]
+                if c[arsr.THR] > 0:
+                    peak[ch] = max(peak[ch], abs(float(c[arsr.RES])) / float(c[arsr.THR]))
+    return Validation(float(t_s[-1] - t_s[0]), alarms, (peak[0], peak[1]))
+
+
+__all__ = ["Identified", "Parameter", "Validation", "identify", "validate"]

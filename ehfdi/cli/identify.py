@@ -8,8 +8,12 @@ entries it identified with nominal values and sets (``--out``) and the noise lev
 measured at rest. Refuses (exit 2, one line) a log that is too short or does not excite a
 parameter, naming the parameter and the excitation level.
 
+``--validate OTHER.mcap`` then runs the detectors with the identified config (OTHER's
+stored config with the written entries merged in) on a second healthy log and reports
+every alarm (exit 1 if there is one) and the residuals' peak against their thresholds.
+
 Not yet: several logs at once, the valve's bandwidth from a CiA 408 log's spool readings,
-external leakages, the report with residual plots and ``--validate``.
+external leakages, the report with residual plots.
 """
 
 import argparse
@@ -31,6 +35,10 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("log", metavar="LOG.mcap", help="a healthy service log")
     p.add_argument("--out", metavar="YAML", required=True,
                    help="the partial service config to write (model: entries, noise levels)")
+    p.add_argument("--validate", metavar="OTHER.mcap",
+                   help="then run the detectors with the identified config on this second "
+                   "healthy log (open loop, the commands it recorded): its alarms (expected: "
+                   "none; exit 1 if any) and the residuals' peak against their thresholds")
     p.set_defaults(func=run)
 
 
@@ -96,4 +104,27 @@ def run(args: argparse.Namespace) -> int:
         print(f"{key:32s} {p.value:12.4g}  sd {p.sd:10.3g}  excitation {p.lambda_min:.3g} "
               f"(needs {p.pe_min:.3g}){note}")
     print(f"written: {args.out}")
+    if args.validate:
+        return _validate(Path(args.validate), Path(args.out))
     return 0
+
+
+def _validate(path: Path, identified: Path) -> int:
+    from service.commissioning import validate
+    from service.recording.reader import read_log
+    from service.recording.replay import log_config
+    from service.recording.schemas import TOPIC_SAMPLE
+
+    if not path.is_file():
+        return _error(f"cannot read {path}: no such file")
+    log = read_log(path, {TOPIC_SAMPLE})
+    data = [m.data for m in log.messages(TOPIC_SAMPLE)]
+    if not data:
+        return _error(f"{path} holds no service samples ({TOPIC_SAMPLE})")
+    v = validate(log_config(log, identified), **_samples(data))
+    print(f"validation on {path.name} ({v.duration_s:.1f} s) with {identified}: residual peak / "
+          f"threshold P1 {v.peak_ratio[0]:.2f}, P2 {v.peak_ratio[1]:.2f}; "
+          + (f"{len(v.alarms)} alarm(s): " + ", ".join(f"{c} / {f} at {t:.3f} s"
+                                                        for t, c, f in v.alarms)
+             if v.alarms else "no alarm"))
+    return 1 if v.alarms else 0

@@ -21,12 +21,34 @@ KQ_REFERENCE = 8.91e-8  # config/plant.yaml's flow gain, times the factor above
 
 
 @pytest.fixture(scope="module")
-def identified(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, float]]:
+def commissioning_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("identify")
     sc = dataclasses.replace(load_scenario("commissioning"), plant=TRUTH)
     run_scenario(sc, record=d / "run.mcap")
-    assert ehfdi(["identify", str(d / "run.mcap"), "--out", str(d / "id.yaml")]) == 0
-    return yaml.safe_load((d / "id.yaml").read_text())["model"]  # type: ignore[no-any-return]
+    return d / "run.mcap"
+
+
+@pytest.fixture(scope="module")
+def identified(commissioning_log: Path) -> dict[str, dict[str, float]]:
+    out = commissioning_log.parent / "id.yaml"
+    assert ehfdi(["identify", str(commissioning_log), "--out", str(out)]) == 0
+    return yaml.safe_load(out.read_text())["model"]  # type: ignore[no-any-return]
+
+
+@pytest.mark.parametrize(("scenario", "code", "words"), [
+    ("healthy", 0, "no alarm"),
+    ("L1", 1, "LEAKAGE / INTERNAL_LEAKAGE"),  # the control: validation can fail
+])
+def test_validation_on_a_second_log_of_the_same_axis(
+        commissioning_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        scenario: str, code: int, words: str) -> None:
+    other = tmp_path / "other.mcap"
+    run_scenario(dataclasses.replace(load_scenario(scenario), plant=TRUTH, seed=2), record=other)
+    capsys.readouterr()
+    assert ehfdi(["identify", str(commissioning_log), "--out", str(tmp_path / "id.yaml"),
+                  "--validate", str(other)]) == code
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    assert line.startswith("validation on other.mcap") and words in line
 
 
 def test_the_flow_parameters_within_the_goals_and_the_truth_inside_the_sets(
