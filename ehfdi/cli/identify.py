@@ -19,10 +19,13 @@ external leakages, the report with residual plots.
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
+
+if TYPE_CHECKING:
+    from service.config import ServiceConfig
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -60,22 +63,31 @@ def _samples(data: list[dict[str, Any]]) -> dict[str, np.ndarray]:
             "reference_velocity_m_per_s": col(lambda d: d["reference"]["velocity_m_per_s"])}
 
 
-def run(args: argparse.Namespace) -> int:
-    from service.commissioning import identify
+def _read(path: Path, override: Path | None = None) -> "tuple[ServiceConfig, dict[str, np.ndarray]] | str":
+    """(the log's service config with ``override`` merged in, its samples), or why not."""
     from service.recording.reader import read_log
     from service.recording.replay import log_config
     from service.recording.schemas import TOPIC_SAMPLE
 
-    path = Path(args.log)
     if not path.is_file():
-        return _error(f"cannot read {path}: no such file")
+        return f"cannot read {path}: no such file"
     log = read_log(path, {TOPIC_SAMPLE})
-    cfg = log_config(log)
     data = [m.data for m in log.messages(TOPIC_SAMPLE)]
     if not data:
-        return _error(f"{path} holds no service samples ({TOPIC_SAMPLE})")
+        return f"{path} holds no service samples ({TOPIC_SAMPLE})"
+    return log_config(log, override), _samples(data)
+
+
+def run(args: argparse.Namespace) -> int:
+    from service.commissioning import identify
+
+    path = Path(args.log)
+    read = _read(path)
+    if isinstance(read, str):
+        return _error(read)
+    cfg, samples = read
     try:
-        result = identify(cfg, **_samples(data))
+        result = identify(cfg, **samples)
     except ValueError as exc:
         return _error(f"{path}: {exc}")
     refused = result.refusals()
@@ -111,17 +123,12 @@ def run(args: argparse.Namespace) -> int:
 
 def _validate(path: Path, identified: Path) -> int:
     from service.commissioning import validate
-    from service.recording.reader import read_log
-    from service.recording.replay import log_config
-    from service.recording.schemas import TOPIC_SAMPLE
 
-    if not path.is_file():
-        return _error(f"cannot read {path}: no such file")
-    log = read_log(path, {TOPIC_SAMPLE})
-    data = [m.data for m in log.messages(TOPIC_SAMPLE)]
-    if not data:
-        return _error(f"{path} holds no service samples ({TOPIC_SAMPLE})")
-    v = validate(log_config(log, identified), **_samples(data))
+    read = _read(path, identified)
+    if isinstance(read, str):
+        return _error(read)
+    cfg, samples = read
+    v = validate(cfg, **samples)
     print(f"validation on {path.name} ({v.duration_s:.1f} s) with {identified}: residual peak / "
           f"threshold P1 {v.peak_ratio[0]:.2f}, P2 {v.peak_ratio[1]:.2f}; "
           + (f"{len(v.alarms)} alarm(s): " + ", ".join(f"{c} / {f} at {t:.3f} s"

@@ -1,0 +1,142 @@
+#!/usr/bin/env python
+"""The identification's goal figures over drawn plants (issue 18; docs/commissioning.md).
+
+For each of ``--plants`` axes drawn as the randomized campaign draws them
+(ehfdi/campaign/draw.py ``draw_plant``: every set of the service's config and its realism
+sets, so including what the service does not model: unequal lands, Stribeck friction, air,
+supply droop and ripple, sensor lag, underlap), runs the commissioning scenario in
+lockstep with recording (accommodation off: a commissioning run does not react to
+alarms), identifies the axis from its log (service/commissioning.py, as
+``ehfdi identify`` does) and compares with the drawn truth. Prints per parameter the share
+within the goal, the median and 95th-percentile error, the share of plants whose truth lies
+in the written set, the identification's time per log, then JSON.
+
+Truth for the flow gain: the mean of the two lands' (the service models one). For the bulk
+modulus: the drawn liquid's (air, where drawn, lowers the effective one at low pressure:
+counted as the service's model error, as the campaign counts it).
+
+Usage: ``PYTHONPATH=. python scripts/bench_identify.py [--plants 50] [--seed 1] [--jobs 2]
+[--json PATH]``.
+"""
+
+import argparse
+import dataclasses
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: the goals of issue 18: relative for these, absolute for the internal leakage
+GOAL_RELATIVE = {"mass_kg": 0.05, "bulk_modulus_pa": 0.05, "flow_gain_m3_per_s_sqrt_pa": 0.05}
+GOAL_LEAK_ABS = 1e-13
+
+
+def one(args: tuple[int, int, str]) -> dict[str, Any]:
+    seed, index, tmp = args
+    from ehfdi.campaign.draw import draw_plant
+    from ehfdi.cli.identify import _samples
+    from ehfdi.demo import run_scenario
+    from ehfdi.scenario import load_scenario
+    from service.commissioning import identify
+    from service.config import load_service_config
+    from service.recording.reader import read_log
+    from service.recording.replay import log_config
+    from service.recording.schemas import TOPIC_SAMPLE
+    from sim_node.params import load_plant
+
+    cfg = load_service_config()
+    rng = np.random.default_rng([seed, index])
+    ov = draw_plant(rng, cfg)
+    sc = dataclasses.replace(load_scenario("commissioning"), plant=ov, seed=1000 * seed + index)
+    log_path = Path(tmp) / f"plant{index}.mcap"
+    # a commissioning run does not react to alarms (docs/commissioning.md): the sets are
+    # what it is for, so a detection on them must not stop the run
+    monitor_only = dataclasses.replace(cfg, accommodation=dataclasses.replace(
+        cfg.accommodation, enabled=False))
+    run_scenario(sc, record=log_path, service=monitor_only)
+    t0 = time.perf_counter()
+    log = read_log(log_path, {TOPIC_SAMPLE})
+    res = identify(log_config(log), **_samples([m.data for m in log.messages(TOPIC_SAMPLE)]))
+    seconds = time.perf_counter() - t0
+    log_path.unlink()
+    h = load_plant().with_overrides(ov).valve
+    truth = {"mass_kg": ov.mass_kg, "bulk_modulus_pa": ov.bulk_modulus_pa,
+             "flow_gain_m3_per_s_sqrt_pa": 0.5 * (h.flow_gain_1_m3_per_s_sqrt_pa
+                                                 + h.flow_gain_2_m3_per_s_sqrt_pa),
+             "internal_leakage_m3_per_s_pa": ov.internal_leakage_m3_per_s_pa,
+             "coulomb_friction_n": ov.coulomb_friction_n,
+             "viscous_damping_n_s_per_m": ov.viscous_damping_n_s_per_m}
+    out: dict[str, Any] = {"index": index, "seconds": seconds, "refused": res.refusals(),
+                           "air_fraction": float(ov.air_fraction or 0.0), "params": {}}
+    for key, truth_value in truth.items():
+        assert truth_value is not None  # draw_plant draws every one of them
+        value = float(truth_value)
+        p = res.parameters[key]
+        lo, hi = p.bounds()
+        out["params"][key] = {"truth": float(value), "estimate": float(p.value),
+                              "physical": bool(p.physical),
+                              "in_set": bool(lo <= value <= hi)}
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--plants", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--json", metavar="PATH")
+    a = ap.parse_args()
+    if a.plants < 1 or a.jobs < 1:
+        ap.error("--plants and --jobs must be at least 1")
+    t0 = time.perf_counter()
+    results = []
+    with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(a.jobs) as pool:
+        for k, r in enumerate(pool.map(one, [(a.seed, i, tmp) for i in range(a.plants)]), 1):
+            results.append(r)
+            print(f"\r  {k} / {a.plants} plants", end="", file=sys.stderr, flush=True)
+    print(file=sys.stderr)
+    summary: dict[str, Any] = {"plants": a.plants, "seed": a.seed,
+                               "refused": sum(1 for r in results if r["refused"]),
+                               "identify_s_median": statistics.median(r["seconds"] for r in results),
+                               "identify_s_max": max(r["seconds"] for r in results),
+                               "wall_s": time.perf_counter() - t0, "params": {}}
+    print(f"{'parameter':32s} {'within goal':>12s} {'median err':>11s} {'p95 err':>9s} "
+          f"{'truth in set':>13s} {'not physical':>13s}")
+    for key in results[0]["params"]:
+        rows = [r["params"][key] for r in results]
+        if key == "internal_leakage_m3_per_s_pa":
+            err = [abs(x["estimate"] - x["truth"]) for x in rows]
+            goal = sum(e <= GOAL_LEAK_ABS for e in err) / len(err)
+            fmt = "{:.2e}"
+        else:
+            err = [abs(x["estimate"] / x["truth"] - 1.0) if x["truth"] else float("inf")
+                   for x in rows]
+            g = GOAL_RELATIVE.get(key)
+            goal = sum(e <= g for e in err) / len(err) if g is not None else float("nan")
+            fmt = "{:.1%}"
+        in_set = sum(x["in_set"] or not x["physical"] for x in rows) / len(rows)
+        unphysical = sum(not x["physical"] for x in rows)
+        med, p95 = float(np.median(err)), float(np.percentile(err, 95))
+        summary["params"][key] = {"within_goal": goal, "median_error": med, "p95_error": p95,
+                                  "truth_in_set": in_set, "not_physical": unphysical}
+        goal_s = "-" if goal != goal else f"{goal:.0%}"
+        print(f"{key:32s} {goal_s:>12s} {fmt.format(med):>11s} {fmt.format(p95):>9s} "
+              f"{in_set:>13.0%} {unphysical:>13d}")
+    print(f"refused: {summary['refused']} of {a.plants}; identification per log median "
+          f"{summary['identify_s_median']:.2f} s, max {summary['identify_s_max']:.2f} s; "
+          f"{summary['wall_s']:.0f} s wall")
+    text = json.dumps({"summary": summary, "results": results})
+    print(text)
+    if a.json:
+        Path(a.json).write_text(text)
+
+
+if __name__ == "__main__":
+    main()
