@@ -111,10 +111,7 @@ def identify(cfg: ServiceConfig, t_s: np.ndarray, position_m: np.ndarray, p1_pa:
     b, sp = mon.builder, mon.spool
     rows = np.zeros((n, regressors.N_COLS))
     u_prev = 0.0
-    last_t = None
-    for k in range(n):
-        periods = 1 if last_t is None else max(1, round((t_s[k] - last_t) / period))
-        last_t = t_s[k]
+    for k, periods in enumerate(_periods(t_s, period)):
         kernels.front(float(position_m[k]), float(p1_pa[k]), float(p2_pa[k]),
                       float(velocity_m_per_s[k]), u_prev, periods, sp.state, sp.k, b.consts,
                       b.h1, b.h2, b.started, b.matrix, b.stack, rows, k)
@@ -126,6 +123,13 @@ def identify(cfg: ServiceConfig, t_s: np.ndarray, position_m: np.ndarray, p1_pa:
     params = _fits(cfg, blocks[0], used, mon.ident.pe_min)
     pos_sd, p_sd, rest = _noise(t_s, position_m, p1_pa, p2_pa, reference_velocity_m_per_s)
     return Identified(duration, used, params, pos_sd, p_sd, rest)
+
+
+def _periods(t_s: np.ndarray, period_s: float) -> list[int]:
+    """Sample times since the previous sample (1 for the first): > 1 where frames were
+    lost, as the live service counts them."""
+    gaps = np.rint(np.diff(t_s, prepend=t_s[0] - period_s) / period_s)
+    return [max(1, int(g)) for g in gaps]
 
 
 def _fits(cfg: ServiceConfig, gram: np.ndarray, n: int,
@@ -219,12 +223,10 @@ def validate(cfg: ServiceConfig, t_s: np.ndarray, position_m: np.ndarray, p1_pa:
     alarms: list[tuple[float, str, str]] = []
     peak = [0.0, 0.0]
     seen: tuple[str, str] | None = None
-    u_prev, last_t = 0.0, None
+    u_prev = 0.0
     start = t_s[0] + WARMUP_S
-    for k in range(len(t_s)):
+    for k, periods in enumerate(_periods(t_s, cfg.runtime.period_s)):
         t = float(t_s[k])
-        periods = 1 if last_t is None else max(1, round((t - last_t) / cfg.runtime.period_s))
-        last_t = t
         mon.step(t, float(position_m[k]), float(p1_pa[k]), float(p2_pa[k]),
                  float(velocity_m_per_s[k]), u_prev, periods)
         u_prev = float(command[k])

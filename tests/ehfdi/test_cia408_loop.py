@@ -4,6 +4,7 @@ in-process closed loop (the same plant, seed and one period of command delay, no
 runs must agree: the profile adds scaling and a transport, not different decisions."""
 
 import dataclasses
+from collections.abc import Callable
 
 import canopen
 import pytest
@@ -14,6 +15,7 @@ from ehfdi.harness import run_closed_loop
 from ehfdi.scenario import load_scenario
 from ehfdi.wiring import build_axis
 from service.events import EventKind
+from sim_node.cia408_valve import CiA408Valve
 
 #: the profile's pressures are whole pascals, the closed loop's the simulator's readings:
 #: a tracking ratio to it this close to 1 is "the same run"
@@ -40,15 +42,21 @@ def test_detection_isolation_and_accommodation_as_in_the_closed_loop(name: str) 
         assert any(k == "accommodation_on" for _, k in got)
 
 
+def _nmt_at(k_at: int, command: int) -> "Callable[[int, CiA408Valve], None]":
+    """A valve hook: the NMT ``command`` to node 1 at period ``k_at`` (as another master or
+    `cansend 000#<cc>01` would send it)."""
+    def hook(k: int, valve: CiA408Valve) -> None:
+        if k == k_at:
+            valve.handle(k * 1e-3, co.NMT_COB_ID, bytes([command, 1]))
+
+    return hook
+
+
 def test_nmt_stop_gives_the_communication_loss_reaction() -> None:
     """As `cansend 000#0201` does on vcan0: the valve stops its PDOs; the service holds."""
     sc = dataclasses.replace(load_scenario("healthy"), duration_s=3.0)
 
-    def hook(k: int, valve: object) -> None:
-        if k == 2000:
-            valve.handle(2.0, co.NMT_COB_ID, bytes([co.NMT_STOP, 1]))  # type: ignore[attr-defined]
-
-    r = run_cia408_loop(sc, valve_hook=hook)
+    r = run_cia408_loop(sc, valve_hook=_nmt_at(2000, co.NMT_STOP))
     assert r.service_states[1999] == "RUNNING"
     assert r.service_states[-1] == "SAFE_STATE" and r.comm_faults[-1] == "TIMEOUT"
     first = r.service_states.index("SAFE_STATE")
@@ -64,11 +72,7 @@ def test_a_valve_that_resets_mid_run_is_a_communication_loss_and_stays_down() ->
     restarts the service, which runs the whole boot with its checks."""
     sc = dataclasses.replace(load_scenario("healthy"), duration_s=3.0)
 
-    def hook(k: int, valve: object) -> None:
-        if k == 2000:
-            valve.handle(2.0, co.NMT_COB_ID, bytes([co.NMT_RESET_NODE, 1]))  # type: ignore[attr-defined]
-
-    r = run_cia408_loop(sc, valve_hook=hook)
+    r = run_cia408_loop(sc, valve_hook=_nmt_at(2000, co.NMT_RESET_NODE))
     assert r.service_states[1999] == "RUNNING"
     first = r.service_states.index("SAFE_STATE")
     timeout_s = r.service.cfg.runtime.sensor_timeout_s
