@@ -9,7 +9,11 @@ lockstep with recording (accommodation off: a commissioning run does not react t
 alarms), identifies the axis from its log (service/commissioning.py, as
 ``ehfdi identify`` does) and compares with the drawn truth. Prints per parameter the share
 within the goal, the median and 95th-percentile error, the share of plants whose truth lies
-in the written set, the identification's time per log, then JSON.
+in the written set, the identification's time per log; then, with the identified config
+against the handwritten one on the same plant (both monitor-only): the false alarms in
+``HEALTHY_RUNS`` healthy runs of drawn trajectories (the campaign's draw, 24 s each), and
+the internal-leakage detectability floor, the smallest of ``LEAK_LADDER`` that the
+detectors detect on the first of those trajectories; then JSON.
 
 Truth for the flow gain: the mean of the two lands' (the service models one). For the bulk
 modulus: the drawn liquid's (air, where drawn, lowers the effective one at low pressure:
@@ -32,16 +36,57 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 #: the goals of issue 18: relative for these, absolute for the internal leakage
 GOAL_RELATIVE = {"mass_kg": 0.05, "bulk_modulus_pa": 0.05, "flow_gain_m3_per_s_sqrt_pa": 0.05}
 GOAL_LEAK_ABS = 1e-13
+#: healthy runs per plant and config for the false-alarm comparison
+HEALTHY_RUNS = 2
+#: internal-leakage step sizes [m^3/(s Pa)] for the detectability floor: from the
+#: campaign's smallest (5e-13, the healthy set's edge) up, log-spaced by about 3x
+LEAK_LADDER = (5e-13, 1.5e-12, 5e-12)
+#: the step's onset in the floor runs: after the campaign's earliest onset (3 s) plus the
+#: detectors' restart quiet time, well before the run's end
+LEAK_ONSET_S = 6.0
+
+
+def compare(plant: Any, rng: np.random.Generator, seed: int, configs: dict[str, Any]
+            ) -> dict[str, Any]:
+    """False alarms and leakage floor per config on one plant (module doc)."""
+    from dbc.messages import FaultKind
+    from ehfdi.campaign.draw import RUN_S, draw_trajectory
+    from ehfdi.harness import run_closed_loop
+    from ehfdi.scenario import Scenario, ScenarioFault
+    from service.events import EventKind
+
+    trajectories = [draw_trajectory(rng)[0] for _ in range(HEALTHY_RUNS)]
+    out: dict[str, Any] = {}
+    for name, cfg in configs.items():
+        alarms = 0
+        for j, tr in enumerate(trajectories):
+            sc = Scenario(f"healthy-{j}", duration_s=RUN_S, seed=seed + j, trajectory=tr,
+                          plant=plant)
+            alarms += sum(1 for _, e in run_closed_loop(sc, cfg).events
+                          if e.kind is EventKind.DETECTION)
+        floor = None
+        for size in LEAK_LADDER:
+            sc = Scenario("leak", duration_s=RUN_S, seed=seed, trajectory=trajectories[0],
+                          plant=plant, faults=(ScenarioFault(kind=FaultKind.INTERNAL_LEAKAGE,
+                                                             magnitude=size,
+                                                             onset_s=LEAK_ONSET_S),))
+            if any(t >= LEAK_ONSET_S and e.kind in (EventKind.DETECTION, EventKind.ISOLATION)
+                   for t, e in run_closed_loop(sc, cfg).events):
+                floor = size
+                break
+        out[name] = {"false_alarms": alarms, "leak_floor": floor}
+    return out
 
 
 def one(args: tuple[int, int, str]) -> dict[str, Any]:
     seed, index, tmp = args
     from ehfdi.campaign.draw import draw_plant
-    from ehfdi.cli.identify import _samples
+    from ehfdi.cli.identify import _samples, _written
     from ehfdi.demo import run_scenario
     from ehfdi.scenario import load_scenario
     from service.commissioning import identify
@@ -63,9 +108,14 @@ def one(args: tuple[int, int, str]) -> dict[str, Any]:
     run_scenario(sc, record=log_path, service=monitor_only)
     t0 = time.perf_counter()
     log = read_log(log_path, {TOPIC_SAMPLE})
-    res = identify(log_config(log), **_samples([m.data for m in log.messages(TOPIC_SAMPLE)]))
+    res = identify(log_config(log), [_samples([m.data for m in log.messages(TOPIC_SAMPLE)])])
     seconds = time.perf_counter() - t0
+    kept = res.kept()
+    written = Path(tmp) / f"plant{index}.yaml"
+    written.write_text(yaml.safe_dump(_written(res, None, kept)))
+    identified = log_config(log, written)
     log_path.unlink()
+    written.unlink()
     h = load_plant().with_overrides(ov).valve
     truth = {"mass_kg": ov.mass_kg, "bulk_modulus_pa": ov.bulk_modulus_pa,
              "flow_gain_m3_per_s_sqrt_pa": 0.5 * (h.flow_gain_1_m3_per_s_sqrt_pa
@@ -79,11 +129,22 @@ def one(args: tuple[int, int, str]) -> dict[str, Any]:
         assert truth_value is not None  # draw_plant draws every one of them
         value = float(truth_value)
         p = res.parameters[key]
-        lo, hi = p.bounds()
+        # a parameter the log does not pin keeps the config's set (service/commissioning.py)
+        lo, hi = ((getattr(cfg.model, key).min, getattr(cfg.model, key).max) if key in kept
+                  else p.bounds())
         out["params"][key] = {"truth": float(value), "estimate": float(p.value),
-                              "physical": bool(p.physical),
-                              "in_set": bool(lo <= value <= hi)}
+                              "kept": key in kept, "in_set": bool(lo <= value <= hi)}
+    out["compare"] = compare(ov, rng, 1000 * seed + index,
+                             {"handwritten": monitor_only, "identified": identified})
     return out
+
+
+def _floor_key(floor: float | None) -> float:
+    return float("inf") if floor is None else floor
+
+
+def _median_floor(floors: list[float | None]) -> float:
+    return float(np.median([_floor_key(f) for f in floors]))
 
 
 def main() -> None:
@@ -108,7 +169,7 @@ def main() -> None:
                                "identify_s_max": max(r["seconds"] for r in results),
                                "wall_s": time.perf_counter() - t0, "params": {}}
     print(f"{'parameter':32s} {'within goal':>12s} {'median err':>11s} {'p95 err':>9s} "
-          f"{'truth in set':>13s} {'not physical':>13s}")
+          f"{'truth in set':>13s} {'config kept':>12s}")
     for key in results[0]["params"]:
         rows = [r["params"][key] for r in results]
         if key == "internal_leakage_m3_per_s_pa":
@@ -121,14 +182,30 @@ def main() -> None:
             g = GOAL_RELATIVE.get(key)
             goal = sum(e <= g for e in err) / len(err) if g is not None else float("nan")
             fmt = "{:.1%}"
-        in_set = sum(x["in_set"] or not x["physical"] for x in rows) / len(rows)
-        unphysical = sum(not x["physical"] for x in rows)
+        in_set = sum(x["in_set"] for x in rows) / len(rows)
+        kept_n = sum(x["kept"] for x in rows)
         med, p95 = float(np.median(err)), float(np.percentile(err, 95))
         summary["params"][key] = {"within_goal": goal, "median_error": med, "p95_error": p95,
-                                  "truth_in_set": in_set, "not_physical": unphysical}
+                                  "truth_in_set": in_set, "config_kept": kept_n}
         goal_s = "-" if goal != goal else f"{goal:.0%}"
         print(f"{key:32s} {goal_s:>12s} {fmt.format(med):>11s} {fmt.format(p95):>9s} "
-              f"{in_set:>13.0%} {unphysical:>13d}")
+              f"{in_set:>13.0%} {kept_n:>12d}")
+    for name in ("handwritten", "identified"):
+        fa = [r["compare"][name]["false_alarms"] for r in results]
+        floors = [r["compare"][name]["leak_floor"] for r in results]
+        summary[name] = {"plants_with_false_alarm": sum(1 for f in fa if f),
+                         "false_alarms": sum(fa),
+                         "leak_floor_median": _median_floor(floors),
+                         "leak_not_detected": sum(1 for f in floors if f is None)}
+        s = summary[name]
+        print(f"{name:12s} config: false alarms {s['false_alarms']} in {HEALTHY_RUNS * a.plants}"
+              f" healthy runs ({s['plants_with_false_alarm']} plants); internal-leakage floor "
+              f"median {s['leak_floor_median']:.2g}, not detected up to {LEAK_LADDER[-1]:.0e} "
+              f"on {s['leak_not_detected']} plants")
+    no_worse = sum(1 for r in results if _floor_key(r["compare"]["identified"]["leak_floor"])
+                   <= _floor_key(r["compare"]["handwritten"]["leak_floor"]))
+    summary["floor_no_worse_share"] = no_worse / len(results)
+    print(f"identified floor no worse than handwritten on {no_worse} of {len(results)} plants")
     print(f"refused: {summary['refused']} of {a.plants}; identification per log median "
           f"{summary['identify_s_median']:.2f} s, max {summary['identify_s_max']:.2f} s; "
           f"{summary['wall_s']:.0f} s wall")

@@ -11,14 +11,15 @@ Pure: samples in, estimates out. Reading the log and writing the YAML are the CL
 (ehfdi/cli/identify.py).
 """
 
+import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from service.config import ServiceConfig
+from service.config import Bounds, ServiceConfig
 from service.fdi import arsr, bls, kernels, regressors
-from service.fdi.identification import ratio_variance
 from service.fdi.monitor import FaultMonitor
 
 #: samples skipped at the start: the regressor filters (lam = 50 /s: 5 time constants
@@ -58,6 +59,20 @@ class Parameter:
     sd: float
     lambda_min: float
     pe_min: float
+    #: False: reported only (the two lands' gains; the service models their mean)
+    written: bool = True
+    #: added to the set's half-width: half the lands' difference for the one flow gain
+    spread: float = 0.0
+    #: how far its fit's unexplained residual could move it at most (:func:`bias_bounds`)
+    bias_bound: float = 0.0
+    #: the width (max - min) of the config's set for it
+    config_width: float = math.inf
+
+    @property
+    def informative(self) -> bool:
+        """What the log leaves unexplained could not move it across the config's whole set
+        (else the log does not pin it: the config's set stands)."""
+        return self.bias_bound < self.config_width
 
     @property
     def identifiable(self) -> bool:
@@ -69,10 +84,13 @@ class Parameter:
         or leakage when the log leaves its term below the equation's residual)."""
         return self.key not in NON_NEGATIVE or self.value >= 0.0
 
+    def half_width(self) -> float:
+        return max(SET_SIGMAS * self.sd, SET_MIN_FRACTION * abs(self.value)) + self.spread
+
     def bounds(self) -> tuple[float, float]:
         """The set written for it: the estimate +- max(SET_SIGMAS sd, SET_MIN_FRACTION of
         it), not below 0 where the physics forbids it."""
-        half = max(SET_SIGMAS * self.sd, SET_MIN_FRACTION * abs(self.value))
+        half = self.half_width()
         lo = self.value - half
         if self.key in NON_NEGATIVE:
             lo = max(lo, 0.0)
@@ -80,13 +98,36 @@ class Parameter:
 
 
 @dataclass(frozen=True, slots=True)
+class Solved:
+    """One stacked least-squares problem solved over the whole log."""
+
+    theta: np.ndarray
+    covariance: np.ndarray
+    rss: float
+    #: the share of the equations' left side (sum of squares) the fit explains
+    explained: float
+    rows: int
+    #: smallest eigenvalue of the Gram normalised to unit diagonal: 1 for orthogonal
+    #: regressors, 0 for regressors one of which is a combination of the others
+    separation: float
+
+
+#: one log's sample columns, as ``identify`` and ``validate`` take them
+Samples = dict[str, np.ndarray]
+
+
+@dataclass(frozen=True, slots=True)
 class Identified:
     duration_s: float
     samples: int
     parameters: dict[str, Parameter]
+    #: per equation, its fit over all logs (fit quality in the report)
+    fits: dict[str, Solved]
     position_noise_std_m: float | None
     pressure_noise_std_pa: float | None
     rest_s: float
+    #: per log, (sample times, regressor rows) after the warm-up: the report's residuals
+    rows: list[tuple[np.ndarray, np.ndarray]]
 
     def refusals(self) -> list[str]:
         """Why parameters are not identifiable, one line each (empty: all are)."""
@@ -94,35 +135,83 @@ class Identified:
                 "needs (the log does not move what it multiplies enough)"
                 for p in self.parameters.values() if not p.identifiable]
 
+    def kept(self) -> dict[str, str]:
+        """Written parameters whose config set stands, and why."""
+        why: dict[str, str] = {}
+        for p in self.parameters.values():
+            if not p.written:
+                continue
+            if not p.identifiable:
+                why[p.key] = (f"excitation {p.lambda_min:.3g} below {p.pe_min:.3g}")
+            elif not p.physical:
+                why[p.key] = f"estimate {p.value:.3g} not physical"
+            elif not p.informative:
+                why[p.key] = (f"the fit's unexplained residual could move it by "
+                              f"{p.bias_bound:.3g}, more than the config's whole set")
+        return why
 
-def identify(cfg: ServiceConfig, t_s: np.ndarray, position_m: np.ndarray, p1_pa: np.ndarray,
-             p2_pa: np.ndarray, velocity_m_per_s: np.ndarray, command: np.ndarray,
-             reference_velocity_m_per_s: np.ndarray) -> Identified:
-    """Estimates from one healthy run's samples (the service's own: measured position and
+    def residuals(self, equation: str) -> tuple[np.ndarray, np.ndarray]:
+        """(time, residual) of one equation of :attr:`fits` over the logs, one after the
+        other (chamber 1's and chamber 2's rows side by side for F2+F3: columns 0, 1)."""
+        eqs = EQUATIONS[equation]
+        theta = self.fits[equation].theta
+        ts, rs = [], []
+        for t, rows in self.rows:
+            cols = []
+            for z, idx in eqs:
+                r = rows[:, z].copy()
+                for th, c in zip(theta, idx, strict=True):
+                    if c >= 0:
+                        r -= th * rows[:, c]
+                cols.append(r)
+            ts.append(t)
+            rs.append(np.column_stack(cols))
+        return np.concatenate(ts), np.concatenate(rs)
+
+
+def identify(cfg: ServiceConfig, logs: list[Samples]) -> Identified:
+    """Estimates from healthy runs' samples (each the service's own: measured position and
     pressures, its velocity estimate, the command it sent at each sample, which acts from
-    the next one). Raises ValueError when the log is too short."""
-    n = len(t_s)
+    the next one; see :func:`ehfdi.cli.identify`): every log's rows, after its own warm-up,
+    go into one Gram matrix. Raises ValueError when the logs are too short."""
     period = cfg.runtime.period_s
-    duration = float(t_s[-1] - t_s[0]) if n else 0.0
-    if duration < MIN_LOG_S:
+    gram = np.zeros((regressors.N_COLS, regressors.N_COLS))
+    used_rows: list[tuple[np.ndarray, np.ndarray]] = []
+    duration, used, mon = 0.0, 0, None
+    for log in logs:
+        t_s = log["t_s"]
+        if len(t_s) == 0 or t_s[-1] - t_s[0] <= WARMUP_S:
+            continue
+        duration += float(t_s[-1] - t_s[0])
+        mon = FaultMonitor(cfg.fdi, cfg.model, period)
+        rows = _rows(mon, log, period)
+        first = int(np.searchsorted(t_s, t_s[0] + WARMUP_S))
+        blocks = np.zeros((1, regressors.N_COLS, regressors.N_COLS))
+        bls._block_gram(rows, first, len(t_s) - first, blocks, 0)  # compiled: rows^T rows
+        gram += blocks[0]
+        used += len(t_s) - first
+        used_rows.append((t_s[first:], rows[first:]))
+    if duration < MIN_LOG_S or mon is None:
         raise ValueError(f"the log holds {duration:.1f} s of samples; identification needs at "
                          f"least {MIN_LOG_S:g} s of a commissioning run")
-    mon = FaultMonitor(cfg.fdi, cfg.model, period)
+    params, fits = _fits(cfg, gram, used, mon.ident.pe_min, mon.builder.sdm, used_rows)
+    pos_sd, p_sd, rest = _noise(logs)
+    return Identified(duration, used, params, fits, pos_sd, p_sd, rest, used_rows)
+
+
+def _rows(mon: FaultMonitor, log: Samples, period_s: float) -> np.ndarray:
+    """The detector's regressor row of every sample (kernels.front, as the live service)."""
     b, sp = mon.builder, mon.spool
-    rows = np.zeros((n, regressors.N_COLS))
+    x, p1, p2, v, u = (log["position_m"], log["p1_pa"], log["p2_pa"], log["velocity_m_per_s"],
+                       log["command"])
+    rows = np.zeros((len(x), regressors.N_COLS))
     u_prev = 0.0
-    for k, periods in enumerate(_periods(t_s, period)):
-        kernels.front(float(position_m[k]), float(p1_pa[k]), float(p2_pa[k]),
-                      float(velocity_m_per_s[k]), u_prev, periods, sp.state, sp.k, b.consts,
-                      b.h1, b.h2, b.started, b.matrix, b.stack, rows, k)
-        u_prev = float(command[k])
-    first = int(np.searchsorted(t_s, t_s[0] + WARMUP_S))
-    used = n - first
-    blocks = np.zeros((1, regressors.N_COLS, regressors.N_COLS))
-    bls._block_gram(rows, first, used, blocks, 0)  # compiled: rows^T rows
-    params = _fits(cfg, blocks[0], used, mon.ident.pe_min)
-    pos_sd, p_sd, rest = _noise(t_s, position_m, p1_pa, p2_pa, reference_velocity_m_per_s)
-    return Identified(duration, used, params, pos_sd, p_sd, rest)
+    for k, periods in enumerate(_periods(log["t_s"], period_s)):
+        kernels.front(float(x[k]), float(p1[k]), float(p2[k]), float(v[k]), u_prev, periods,
+                      sp.state, sp.k, b.consts, b.h1, b.h2, b.started, b.matrix, b.stack,
+                      rows, k)
+        u_prev = float(u[k])
+    return rows
 
 
 def _periods(t_s: np.ndarray, period_s: float) -> list[int]:
@@ -132,48 +221,172 @@ def _periods(t_s: np.ndarray, period_s: float) -> list[int]:
     return [max(1, int(g)) for g in gaps]
 
 
-def _fits(cfg: ServiceConfig, gram: np.ndarray, n: int,
-          pe_min: dict[str, float]) -> dict[str, Parameter]:
+#: an equation: its z column and the column each parameter multiplies (-1: not in it)
+Equation = tuple[int, tuple[int, ...]]
+
+
+def solve(gram: np.ndarray, equations: Sequence[Equation], n: int,
+          inflation: float) -> Solved:
+    """theta minimising sum over the equations of |z - phi theta|^2, every equation one row
+    per sample: ``equations`` = (z column, the column each parameter multiplies, -1 where it
+    does not appear in that equation). ``gram``: rows^T rows of the samples (n of them)."""
+    p = len(equations[0][1])
+    g = np.zeros((p, p))
+    b = np.zeros(p)
+    zz = 0.0
+    for z, cols in equations:
+        for i, ci in enumerate(cols):
+            if ci < 0:
+                continue
+            b[i] += gram[ci, z]
+            for j, cj in enumerate(cols):
+                if cj >= 0:
+                    g[i, j] += gram[ci, cj]
+        zz += gram[z, z]
+    d = np.sqrt(np.maximum(np.diag(g), 1e-300))
+    gn = g / np.outer(d, d)
+    separation = float(np.linalg.eigvalsh(gn)[0])
+    theta = np.linalg.solve(gn, b / d) / d
+    rss = max(zz - float(theta @ b), 0.0)
+    rows = n * len(equations)
+    s2 = rss / max(rows - p, 1) * inflation
+    cov = s2 * np.linalg.inv(gn) / np.outer(d, d)
+    return Solved(theta, cov, rss, 1.0 - rss / zz if zz > 0 else 0.0, rows, separation)
+
+
+#: the chamber fit (F2 and F3 stacked, docs/commissioning.md): bulk modulus, each land's
+#: flow gain and, as nuisance terms, the leakage columns of both chambers (the column each
+#: parameter multiplies in chamber 1's and chamber 2's equation; -1: not in it)
+CHAMBER_EQUATIONS: list[Equation] = [
+    (regressors.C_ZB1, (regressors.C_BB1, regressors.C_QB1, -1, regressors.C_DB1,
+                        regressors.C_PB1, -1)),
+    (regressors.C_ZB2, (regressors.C_BB2, -1, regressors.C_QB2, regressors.C_DB2, -1,
+                        regressors.C_PB2)),
+]
+#: the force fit (F4): mass, viscous, Coulomb, lumped force, each relative to its column's
+#: nominal scale (service/fdi/regressors.py)
+FORCE_EQUATION: Equation = (regressors.C_ZM, (regressors.C_MM, regressors.C_BM, regressors.C_CM,
+                                    regressors.C_DM))
+#: the flow balance (F1) with the detector's internal-leakage hypothesis: its fit quality
+#: is reported (F1 is A2 F2 + A1 F3, so it adds no parameter)
+FLOW_EQUATION: Equation = (regressors.C_ZA, (regressors.C_QA, regressors.C_IA))
+#: the equations of :attr:`Identified.fits`, by name
+EQUATIONS: dict[str, list[Equation]] = {"F1 flow balance": [FLOW_EQUATION],
+                                        "F2+F3 chambers": CHAMBER_EQUATIONS,
+                                        "F4 force": [FORCE_EQUATION]}
+
+
+def bias_bounds(fit: Solved, equations: Sequence[Equation],
+                rows: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """The most the fit's estimates could be moved by an unmodelled term of the size of its
+    residual: theta = G^-1 Phi^T (z + e), so |d theta_i| <= max|e| sum_k |(Phi G^-1)_ki|;
+    with max|e| taken as the residual's RMS (docs/commissioning.md, "Bias bounds"). A worst
+    case, every row's error aligned against the estimate: far wider than the estimate's sd,
+    and meant to be. It decides whether a log pins a parameter at all."""
+    p = len(equations[0][1])
+    g = np.zeros((p, p))
+    phis = []
+    for _, r in rows:
+        for _, cols in equations:
+            phi = np.zeros((len(r), p))
+            for i, c in enumerate(cols):
+                if c >= 0:
+                    phi[:, i] = r[:, c]
+            g += phi.T @ phi
+            phis.append(phi)
+    g_inv = np.linalg.inv(g)
+    total = sum(np.abs(phi @ g_inv).sum(axis=0) for phi in phis)
+    bound: np.ndarray = math.sqrt(fit.rss / max(fit.rows, 1)) * np.asarray(total)
+    return bound
+
+
+def _ratio(num: float, den: float, var_n: float, var_d: float, cov: float) -> tuple[float, float]:
+    """num / den and its standard deviation (first order)."""
+    r = num / den
+    var = (var_n - 2.0 * r * cov + r * r * var_d) / (den * den)
+    return r, math.sqrt(max(var, 0.0))
+
+
+def _fits(cfg: ServiceConfig, gram: np.ndarray, n: int, pe_min: dict[str, float],
+          force_scale_n: float, rows: list[tuple[np.ndarray, np.ndarray]]
+          ) -> tuple[dict[str, Parameter], dict[str, Solved]]:
     m = cfg.model
     held = np.zeros((len(bls.FITS), bls._ROW))
     out = np.zeros((len(bls.FITS), bls._ROW))
     k = np.array([pe_min["leak"], pe_min["chambers"], pe_min["force"],
                   cfg.fdi.covariance_inflation, 0.0, 0.0])
+    # the detector's own fits, for their excitation levels (the refusal rule)
     bls._window(gram[None, :, :].copy(), 0, 1, n, n, bls.REF, k, held, out)
-    leak, ch, fo = out[bls.FITS.index("leak_I")], out[bls.FITS.index("chambers")], \
-        out[bls.FITS.index("force")]
+    lam = {name: float(out[i, bls._LAM]) for i, name in enumerate(bls.FITS)}
+    infl = cfg.fdi.covariance_inflation
+    fl = solve(gram, [FLOW_EQUATION], n, infl)
+    fo = solve(gram, [FORCE_EQUATION], n, infl)
+    # the leakage columns are free in the chamber fit: what they take up (the leakages,
+    # and whatever else is proportional to the pressures) does not move beta and k_q
+    ch = solve(gram, CHAMBER_EQUATIONS, n, infl)
+    c_i = float(fl.theta[1])  # F1: beta C_tm / (beta_n 1e-12) (column C_IA)
+    th, cv = ch.theta, ch.covariance
+    fits = {"F1 flow balance": fl, "F2+F3 chambers": ch, "F4 force": fo}
+    assert fits.keys() == EQUATIONS.keys()
+    bb = {name: bias_bounds(f, EQUATIONS[name], rows) for name, f in fits.items()}
     beta_n, kq_n = m.bulk_modulus_pa.nominal, m.flow_gain_m3_per_s_sqrt_pa.nominal
-    th_b, th_q = ch[0], ch[1]
-    q = th_q / th_b if th_b > 0 else math.nan
-    fitted = th_b > 0 and math.isfinite(ch[4]) and math.isfinite(ch[5])
-    q_sd = (math.sqrt(ratio_variance((th_b, th_q), (ch[4], ch[5]), ch[bls._COV])) if fitted
-            else math.inf)
-    beta = th_b * beta_n
-    leak_scale = regressors.LEAK_SCALE * beta_n / max(beta, 1.0)
-    lam_ch, lam_leak, lam_f = ch[bls._LAM], leak[bls._LAM], fo[bls._LAM]
+    tb = th[0]
     pc, pl, pf = pe_min["chambers"], pe_min["leak"], pe_min["force"]
-    out_params = [
-        Parameter("bulk_modulus_pa", beta, ch[4] * beta_n, lam_ch, pc),
-        Parameter("flow_gain_m3_per_s_sqrt_pa", q * kq_n, q_sd * kq_n, lam_ch, pc),
-        Parameter("internal_leakage_m3_per_s_pa", leak[1] * leak_scale, leak[5] * leak_scale,
-                  lam_leak, pl),
-        Parameter("mass_kg", fo[0] * m.mass_kg.nominal, fo[4] * m.mass_kg.nominal, lam_f, pf),
-        Parameter("viscous_damping_n_s_per_m", fo[1] * m.viscous_damping_n_s_per_m.nominal,
-                  fo[5] * m.viscous_damping_n_s_per_m.nominal, lam_f, pf),
-        Parameter("coulomb_friction_n", fo[2] * m.coulomb_friction_n.nominal,
-                  fo[6] * m.coulomb_friction_n.nominal, lam_f, pf),
-        Parameter("lumped_force_n", fo[3] * 100.0, fo[7] * 100.0, lam_f, pf),
-    ]
-    return {p.key: p for p in out_params}
+    params = [Parameter("bulk_modulus_pa", tb * beta_n, math.sqrt(cv[0, 0]) * beta_n,
+                        lam["chambers"], pc, bias_bound=bb["F2+F3 chambers"][0] * beta_n)]
+    lands = []
+    for j in (1, 2):
+        q, q_sd = _ratio(th[j], tb, cv[j, j], cv[0, 0], cv[0, j]) if tb > 0 else (math.nan,
+                                                                                  math.inf)
+        # |d(a / b)| <= (|da| + |a / b| |db|) / b
+        q_bb = (bb["F2+F3 chambers"][j] + abs(q) * bb["F2+F3 chambers"][0]) / tb
+        lands.append(Parameter(f"flow_gain_land_{j}", q * kq_n, q_sd * kq_n, lam["chambers"],
+                               pc, written=False, bias_bound=q_bb * kq_n))
+    params += lands
+    q1, q2 = lands[0].value, lands[1].value
+    # the service models one gain for both lands: their mean, its set covering both
+    params.append(Parameter("flow_gain_m3_per_s_sqrt_pa", 0.5 * (q1 + q2),
+                            0.5 * math.hypot(lands[0].sd, lands[1].sd), lam["chambers"], pc,
+                            spread=0.5 * abs(q1 - q2),
+                            bias_bound=0.5 * (lands[0].bias_bound + lands[1].bias_bound)))
+    # C_tm = c_i 1e-12 beta_n / beta, beta from the chambers
+    c, c_sd = _ratio(c_i, tb, fl.covariance[1, 1], cv[0, 0], 0.0) if tb > 0 else (math.nan,
+                                                                                 math.inf)
+    params.append(Parameter("internal_leakage_m3_per_s_pa", c * regressors.LEAK_SCALE,
+                            c_sd * regressors.LEAK_SCALE, lam["leak_I"], pl,
+                            bias_bound=bb["F1 flow balance"][1] / tb * regressors.LEAK_SCALE))
+    scales = (m.mass_kg.nominal, m.viscous_damping_n_s_per_m.nominal,
+              m.coulomb_friction_n.nominal, force_scale_n)
+    for j, key in enumerate(("mass_kg", "viscous_damping_n_s_per_m", "coulomb_friction_n",
+                             "lumped_force_n")):
+        params.append(Parameter(key, fo.theta[j] * scales[j],
+                                math.sqrt(fo.covariance[j, j]) * scales[j], lam["force"], pf,
+                                bias_bound=bb["F4 force"][j] * scales[j]))
+    widths = {key: b.max - b.min for key in (p.key for p in params)
+              if isinstance(b := getattr(m, key, None), Bounds)}
+    params = [dataclasses.replace(p, config_width=widths[p.key]) if p.key in widths else p
+              for p in params]
+    return {p.key: p for p in params}, fits
 
 
-def _noise(t_s: np.ndarray, x: np.ndarray, p1: np.ndarray, p2: np.ndarray,
-           ref_v: np.ndarray) -> tuple[float | None, float | None, float]:
+def _noise(logs: list[Samples]) -> tuple[float | None, float | None, float]:
     """Sensor noise at rest: over each dwell (the reference still for REST_MIN_S), its
-    second half, the readings' deviations from that half's own straight line; pooled."""
-    still = np.abs(ref_v) == 0.0
+    second half, the readings' differences from one sample to the next over sqrt 2 (white
+    noise of sd s has differences of sd s sqrt 2; the axis' own slow creep under the loop
+    adds next to nothing to a one-sample difference); pooled over the dwells of all logs."""
     pos: list[np.ndarray] = []
     pre: list[np.ndarray] = []
+    rest = 0.0
+    for log in logs:
+        rest += _dwells(log, pos, pre)
+    if not pos:
+        return None, None, 0.0
+    return (float(np.std(np.concatenate(pos))), float(np.std(np.concatenate(pre))), rest)
+
+
+def _dwells(log: Samples, pos: list[np.ndarray], pre: list[np.ndarray]) -> float:
+    t_s, x, p1, p2 = log["t_s"], log["position_m"], log["p1_pa"], log["p2_pa"]
+    still = np.abs(log["reference_velocity_m_per_s"]) == 0.0
     rest = 0.0
     k, n = 0, len(t_s)
     while k < n:
@@ -188,13 +401,92 @@ def _noise(t_s: np.ndarray, x: np.ndarray, p1: np.ndarray, p2: np.ndarray,
             tt = t_s[half:j]
             rest += float(tt[-1] - tt[0])
             for sig, acc in ((x, pos), (p1, pre), (p2, pre)):
-                y = sig[half:j]
-                line = np.polyval(np.polyfit(tt - tt[0], y, 1), tt - tt[0])
-                acc.append(y - line)
+                acc.append(np.diff(sig[half:j]) / math.sqrt(2.0))
         k = j
-    if not pos:
-        return None, None, 0.0
-    return (float(np.std(np.concatenate(pos))), float(np.std(np.concatenate(pre))), rest)
+    return rest
+
+
+#: the spool's delay behind its setpoint searched, in cycles: CiA 408 applies an RPDO at the
+#: next SYNC (1); up to 3 admits a device that takes one or two cycles more
+MAX_SPOOL_DELAY_CYCLES = 3
+#: the least setpoint excitation for the valve fit: the setpoint's standard deviation, as a
+#: fraction of the spool stroke; 1e-3 is 16 steps of the profile's spool scaling (16384
+#: for 100 %), so quantisation stays a small part of the signal
+SPOOL_MIN_STD = 1.0e-3
+
+
+@dataclass(frozen=True, slots=True)
+class Valve:
+    """The spool's second-order dynamics, identified from its setpoint and its reading."""
+
+    natural_frequency_rad_per_s: Parameter
+    damping_ratio: Parameter
+    delay_cycles: int
+    #: the fit's steady-state gain spool / setpoint (1 for a valve that follows)
+    static_gain: float
+    residual_rms: float
+
+
+def identify_valve(period_s: float, runs: list[tuple[np.ndarray, np.ndarray]]) -> Valve | str:
+    """x_v'' = w^2 (u - x_v) - 2 zeta w x_v' sampled with the setpoint held over each cycle
+    is, exactly, y[k+1] = a1 y[k] + a2 y[k-1] + b1 u[k-d] + b2 u[k-d-1] (docs/commissioning.md,
+    "The valve"). Fitted over ``runs`` ((setpoint, reading) per cycle, per log) for every
+    delay d up to MAX_SPOOL_DELAY_CYCLES, the one of least residual kept; the discrete poles
+    give w and zeta (s = ln z / T), their sd by the first-order propagation of the fit's
+    covariance. A string says why not."""
+    setpoints = np.concatenate([u for u, _ in runs]) if runs else np.zeros(0)
+    if setpoints.size < 100 or float(np.std(setpoints)) < SPOOL_MIN_STD:
+        return (f"the spool setpoint varies by {float(np.std(setpoints)) if setpoints.size else 0:.2g}"
+                f" of the stroke (needs {SPOOL_MIN_STD:g})")
+    best: tuple[float, int, np.ndarray, np.ndarray] | None = None
+    for d in range(MAX_SPOOL_DELAY_CYCLES + 1):
+        phis, targets = [], []
+        for u, y in runs:
+            k = np.arange(2 + d, len(y) - 1)
+            if k.size == 0:
+                continue
+            phis.append(np.column_stack([y[k], y[k - 1], u[k - d], u[k - d - 1]]))
+            targets.append(y[k + 1])
+        phi, z = np.concatenate(phis), np.concatenate(targets)
+        gram = phi.T @ phi
+        theta = np.linalg.solve(gram, phi.T @ z)
+        rss = float(np.sum((z - phi @ theta) ** 2))
+        cov = rss / max(len(z) - 4, 1) * np.linalg.inv(gram)
+        if best is None or rss < best[0]:
+            best = (rss, d, theta, cov)
+    assert best is not None
+    rss, d, theta, cov = best
+    w_z = _omega_zeta(theta[0], theta[1], period_s)
+    if w_z is None:
+        return "the fitted spool dynamics have no stable second-order poles"
+    jac = np.zeros((2, 2))
+    for j in range(2):  # d(w, zeta) / d(a1, a2)
+        h = 1e-6 * max(abs(theta[j]), 1e-3)
+        th = theta[:2].copy()
+        th[j] += h
+        moved = _omega_zeta(th[0], th[1], period_s)
+        if moved is None:
+            return "the spool dynamics fit is at the edge of stability"
+        jac[:, j] = (np.array(moved) - np.array(w_z)) / h
+    sd = np.sqrt(np.maximum(np.diag(jac @ cov[:2, :2] @ jac.T), 0.0))
+    gain = float((theta[2] + theta[3]) / (1.0 - theta[0] - theta[1]))
+    n = sum(len(y) for _, y in runs)
+    level = float(np.std(setpoints))
+    return Valve(Parameter("valve_natural_frequency_rad_per_s", w_z[0], float(sd[0]), level,
+                           SPOOL_MIN_STD),
+                 Parameter("valve_damping_ratio", w_z[1], float(sd[1]), level, SPOOL_MIN_STD),
+                 d, gain, math.sqrt(rss / max(n, 1)))
+
+
+def _omega_zeta(a1: float, a2: float, period_s: float) -> tuple[float, float] | None:
+    """(w, zeta) of the continuous poles s = ln z / T of z^2 - a1 z - a2 (None when unstable
+    or a pole is not positive real or complex: no continuous second-order equivalent)."""
+    poles = np.roots([1.0, -a1, -a2]).astype(complex)
+    if np.any(np.abs(poles) >= 1.0) or np.any((np.abs(poles.imag) < 1e-12) & (poles.real <= 0)):
+        return None
+    s = np.log(poles) / period_s
+    w = math.sqrt(abs(s[0] * s[1]))
+    return w, float(-(s[0] + s[1]).real / (2.0 * w))
 
 
 @dataclass(frozen=True, slots=True)
@@ -243,4 +535,12 @@ def validate(cfg: ServiceConfig, t_s: np.ndarray, position_m: np.ndarray, p1_pa:
     return Validation(float(t_s[-1] - t_s[0]), alarms, (peak[0], peak[1]))
 
 
-__all__ = ["Identified", "Parameter", "Validation", "identify", "validate"]
+__all__ = [
+    "Identified",
+    "Parameter",
+    "Validation",
+    "Valve",
+    "identify",
+    "identify_valve",
+    "validate",
+]

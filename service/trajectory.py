@@ -125,17 +125,24 @@ SEPTIC_PEAK_VELOCITY = 2.1875
 #: reference_plant.md), where the flow equations still hold without the spool's dynamics
 SWEEP_BAND_HZ = (0.2, 5.0)
 SWEEP_COMPONENTS = 8
+#: each component's share of the velocity bound grows as f^this: 0 would give every
+#: component the same velocity (the low ones the largest strokes), 1 the same
+#: acceleration. 1/2: the top component's acceleration is 5x the 0.2 Hz one's, so the
+#: inertia force (m a) stands above the friction model's error and the load disturbances
+#: that hide it at equal velocities (docs/commissioning.md, "Why the sweep is weighted")
+SWEEP_VELOCITY_EXPONENT = 0.5
 
 
 def _sweep_components(c: TrajectoryConfig) -> tuple[tuple[float, float], ...]:
-    """(amplitude, frequency) of the sweep: each component the same share of the velocity
-    bound (amplitude ~ 1/f), all scaled down together if their amplitudes add up to more
-    than the excursion."""
+    """(amplitude, frequency) of the sweep: component f's share of the velocity bound
+    ~ f^SWEEP_VELOCITY_EXPONENT, all scaled down together if their amplitudes add up to
+    more than the excursion."""
     freqs = c.multisine_frequencies_hz or tuple(
         SWEEP_BAND_HZ[0] * (SWEEP_BAND_HZ[1] / SWEEP_BAND_HZ[0]) ** (i / (SWEEP_COMPONENTS - 1))
         for i in range(SWEEP_COMPONENTS))
-    v_each = c.max_velocity_m_per_s / len(freqs)
-    amps = [v_each / (2.0 * math.pi * f) for f in freqs]
+    weights = [f ** SWEEP_VELOCITY_EXPONENT for f in freqs]
+    amps = [c.max_velocity_m_per_s * w / sum(weights) / (2.0 * math.pi * f)
+            for w, f in zip(weights, freqs, strict=True)]
     scale = min(1.0, c.amplitude_m / sum(amps))
     return tuple((a * scale, f) for a, f in zip(amps, freqs, strict=True))
 

@@ -1,22 +1,25 @@
-"""``ehfdi identify``: the model of an axis from a healthy log, written as a partial service
+"""``ehfdi identify``: the model of an axis from healthy logs, written as a partial service
 config (docs/commissioning.md, "Identification").
 
-Reads the service's samples of one MCAP log (either device profile; best a commissioning
-run, ``trajectory: {kind: commissioning}``) and the service config stored in it, solves
-the batch-LS equations of the detector once over the whole log and writes the ``model:``
-entries it identified with nominal values and sets (``--out``) and the noise levels it
-measured at rest. Refuses (exit 2, one line) a log that is too short or does not excite a
-parameter, naming the parameter and the excitation level.
+Reads the service's samples of one or more MCAP logs of the same axis (either device
+profile; best commissioning runs, ``trajectory: {kind: commissioning}``) and the service
+config stored in the first, solves the batch-LS equations of the detector once over all
+of them and writes the ``model:`` entries it identified with nominal values and sets
+(``--out``) and the noise levels it measured at rest. A CiA 408 log carries the spool's
+reading: the valve's natural frequency and damping are identified from it first (and the
+pressure equations then use them). Refuses (exit 2, one line) logs that are too short or
+do not excite a parameter, naming the parameter and the excitation level.
+
+``--report DIR`` writes report.md (fit quality per equation, confidence per parameter, the
+written sets against the config's) and residuals.png.
 
 ``--validate OTHER.mcap`` then runs the detectors with the identified config (OTHER's
 stored config with the written entries merged in) on a second healthy log and reports
 every alarm (exit 1 if there is one) and the residuals' peak against their thresholds.
-
-Not yet: several logs at once, the valve's bandwidth from a CiA 408 log's spool readings,
-external leakages, the report with residual plots.
 """
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -25,19 +28,28 @@ import numpy as np
 import yaml
 
 if TYPE_CHECKING:
+    from service.commissioning import Identified, Valve
     from service.config import ServiceConfig
+
+#: the decoded CiA 408 frames with the spool's setpoint and its reading
+SPOOL_SETPOINT = ("/decoded/CO_RPDO1", "SpoolSetpoint")
+SPOOL_ACTUAL = ("/decoded/CO_TPDO1", "SpoolActual")
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     p = sub.add_parser(
         "identify",
-        help="identify the axis' model and uncertainty sets from a healthy MCAP log",
+        help="identify the axis' model and uncertainty sets from healthy MCAP logs",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("log", metavar="LOG.mcap", help="a healthy service log")
+    p.add_argument("logs", nargs="+", metavar="LOG.mcap",
+                   help="healthy service logs of one axis (all used together)")
     p.add_argument("--out", metavar="YAML", required=True,
-                   help="the partial service config to write (model: entries, noise levels)")
+                   help="the partial service config to write (model: entries, noise levels, "
+                   "valve dynamics)")
+    p.add_argument("--report", metavar="DIR",
+                   help="write report.md and residuals.png into DIR")
     p.add_argument("--validate", metavar="OTHER.mcap",
                    help="then run the detectors with the identified config on this second "
                    "healthy log (open loop, the commands it recorded): its alarms (expected: "
@@ -63,62 +75,131 @@ def _samples(data: list[dict[str, Any]]) -> dict[str, np.ndarray]:
             "reference_velocity_m_per_s": col(lambda d: d["reference"]["velocity_m_per_s"])}
 
 
-def _read(path: Path, override: Path | None = None) -> "tuple[ServiceConfig, dict[str, np.ndarray]] | str":
-    """(the log's service config with ``override`` merged in, its samples), or why not."""
+@dataclasses.dataclass(frozen=True, slots=True)
+class _Log:
+    path: Path
+    cfg: "ServiceConfig"
+    samples: dict[str, np.ndarray]
+    #: (setpoint, reading) per SYNC cycle, for a CiA 408 log
+    spool: tuple[np.ndarray, np.ndarray] | None
+
+
+def _read(path: Path, override: Path | None = None) -> "_Log | str":
+    """The log's service config (``override`` merged in), its samples and spool readings,
+    or why not."""
     from service.recording.reader import read_log
     from service.recording.replay import log_config
     from service.recording.schemas import TOPIC_SAMPLE
 
     if not path.is_file():
         return f"cannot read {path}: no such file"
-    log = read_log(path, {TOPIC_SAMPLE})
+    log = read_log(path, {TOPIC_SAMPLE, SPOOL_SETPOINT[0], SPOOL_ACTUAL[0]})
     data = [m.data for m in log.messages(TOPIC_SAMPLE)]
     if not data:
         return f"{path} holds no service samples ({TOPIC_SAMPLE})"
-    return log_config(log, override), _samples(data)
+    return _Log(path, log_config(log, override), _samples(data), _spool(log))
+
+
+def _spool(log: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """Per reading, the last setpoint sent at or before it (the fit searches the delay)."""
+    sent, read = log.messages(SPOOL_SETPOINT[0]), log.messages(SPOOL_ACTUAL[0])
+    if not sent or not read:
+        return None
+    t_sent = np.array([m.log_time_ns for m in sent])
+    u = np.array([m.data[SPOOL_SETPOINT[1]] for m in sent], dtype=float)
+    t_read = np.array([m.log_time_ns for m in read])
+    y = np.array([m.data[SPOOL_ACTUAL[1]] for m in read], dtype=float)
+    k = np.searchsorted(t_sent, t_read, side="right") - 1
+    return np.where(k >= 0, u[np.maximum(k, 0)], 0.0), y
+
+
+def _round(x: float) -> float:
+    return float(f"{x:.4g}")
 
 
 def run(args: argparse.Namespace) -> int:
-    from service.commissioning import identify
+    from service.commissioning import identify, identify_valve
 
-    path = Path(args.log)
-    read = _read(path)
-    if isinstance(read, str):
-        return _error(read)
-    cfg, samples = read
+    logs = []
+    for name in args.logs:
+        read = _read(Path(name))
+        if isinstance(read, str):
+            return _error(read)
+        logs.append(read)
+    cfg = logs[0].cfg
+    period = cfg.runtime.period_s
+    for lg in logs[1:]:
+        if abs(lg.cfg.runtime.period_s - period) > 1e-12:
+            return _error(f"{lg.path} was sampled every {lg.cfg.runtime.period_s * 1e3:g} ms, "
+                          f"{logs[0].path} every {period * 1e3:g} ms: identify one cycle's logs")
+    spool_runs = [lg.spool for lg in logs if lg.spool is not None]
+    valve: Valve | str | None = identify_valve(period, spool_runs) if spool_runs else None
+    if valve is not None and not isinstance(valve, str):  # the pressure equations' spool model
+        cfg = dataclasses.replace(cfg, fdi=dataclasses.replace(
+            cfg.fdi, valve_omega_rad_per_s=valve.natural_frequency_rad_per_s.value,
+            valve_damping=valve.damping_ratio.value))
+    names = ", ".join(lg.path.name for lg in logs)
     try:
-        result = identify(cfg, **samples)
+        result = identify(cfg, [lg.samples for lg in logs])
     except ValueError as exc:
-        return _error(f"{path}: {exc}")
+        return _error(f"{names}: {exc}")
     refused = result.refusals()
     if refused:
-        return _error(f"{path}: not identifiable: " + "; ".join(refused))
-    model: dict[str, Any] = {}
-    kept = []
-    for key, p in result.parameters.items():
-        if not p.physical:  # the log did not pin it: the config's set stands
-            kept.append(key)
-            continue
-        lo, hi = p.bounds()
-        model[key] = {"nominal": float(f"{p.value:.4g}"), "min": float(f"{lo:.4g}"),
-                      "max": float(f"{hi:.4g}")}
-    out: dict[str, Any] = {"model": model}
-    if result.position_noise_std_m is not None:
-        out["realism"] = {"position_noise_std_m": float(f"{result.position_noise_std_m:.3g}"),
-                          "pressure_noise_std_pa": float(f"{result.pressure_noise_std_pa:.3g}")}
-    header = (f"# identified by ehfdi identify from {path.name}: {result.duration_s:.1f} s, "
+        return _error(f"{names}: not identifiable: " + "; ".join(refused))
+    kept = result.kept()
+    out = _written(result, valve, kept)
+    header = (f"# identified by ehfdi identify from {names}: {result.duration_s:.1f} s, "
               f"{result.samples} samples, {result.rest_s:.1f} s at rest\n"
               "# sets: the estimate +- max(3 sd, 10 %) (docs/commissioning.md)\n"
-              + "".join(f"# {k}: estimate not physical, the config's set kept\n" for k in kept))
+              + "".join(f"# {k}: {why}: the config's set kept\n" for k, why in kept.items())
+              + (f"# valve dynamics: {valve}: the config's kept\n" if isinstance(valve, str)
+                 else ""))
     Path(args.out).write_text(header + yaml.safe_dump(out, sort_keys=False))
     for key, p in result.parameters.items():
-        note = "" if p.physical else "  not physical: the config's set kept"
+        note = f"  {kept[key]}: the config's set kept" if key in kept else ""
         print(f"{key:32s} {p.value:12.4g}  sd {p.sd:10.3g}  excitation {p.lambda_min:.3g} "
               f"(needs {p.pe_min:.3g}){note}")
+    if valve is None:
+        print("valve dynamics: the logs carry no spool reading (DBC profile): config kept")
+    elif isinstance(valve, str):
+        print(f"valve dynamics not identified: {valve}: config kept")
+    else:
+        w, z = valve.natural_frequency_rad_per_s, valve.damping_ratio
+        print(f"valve: natural frequency {w.value:.1f} rad/s (sd {w.sd:.2g}), damping "
+              f"{z.value:.3f} (sd {z.sd:.2g}), delay {valve.delay_cycles} cycle(s), static "
+              f"gain {valve.static_gain:.4f}")
     print(f"written: {args.out}")
+    if args.report:
+        from ehfdi.cli.identify_report import write_report
+
+        write_report(Path(args.report), names, cfg, result, valve, kept)
+        print(f"report: {Path(args.report) / 'report.md'}")
     if args.validate:
         return _validate(Path(args.validate), Path(args.out))
     return 0
+
+
+def _written(result: "Identified", valve: "Valve | str | None",
+             kept: dict[str, str]) -> dict[str, Any]:
+    model: dict[str, Any] = {}
+    for key, p in result.parameters.items():
+        if p.written and key not in kept:
+            lo, hi = p.bounds()
+            model[key] = {"nominal": _round(p.value), "min": _round(lo), "max": _round(hi)}
+    out: dict[str, Any] = {"model": model}
+    realism: dict[str, Any] = {}
+    if result.position_noise_std_m is not None and result.pressure_noise_std_pa is not None:
+        realism = {"position_noise_std_m": float(f"{result.position_noise_std_m:.3g}"),
+                   "pressure_noise_std_pa": float(f"{result.pressure_noise_std_pa:.3g}")}
+    if valve is not None and not isinstance(valve, str):
+        w, z = valve.natural_frequency_rad_per_s, valve.damping_ratio
+        out["fdi"] = {"valve_omega_rad_per_s": _round(w.value), "valve_damping": _round(z.value)}
+        for p in (w, z):
+            lo, hi = p.bounds()
+            realism[p.key] = {"nominal": _round(p.value), "min": _round(lo), "max": _round(hi)}
+    if realism:
+        out["realism"] = realism
+    return out
 
 
 def _validate(path: Path, identified: Path) -> int:
@@ -127,8 +208,7 @@ def _validate(path: Path, identified: Path) -> int:
     read = _read(path, identified)
     if isinstance(read, str):
         return _error(read)
-    cfg, samples = read
-    v = validate(cfg, **samples)
+    v = validate(read.cfg, **read.samples)
     print(f"validation on {path.name} ({v.duration_s:.1f} s) with {identified}: residual peak / "
           f"threshold P1 {v.peak_ratio[0]:.2f}, P2 {v.peak_ratio[1]:.2f}; "
           + (f"{len(v.alarms)} alarm(s): " + ", ".join(f"{c} / {f} at {t:.3f} s"

@@ -89,6 +89,13 @@ class RegressorBuilder:
         self.a1, self.a2, self.vh1, self.vh2, self.ps, self.pr = a1, a2, vh1, vh2, ps, pr
         self.vc = vc
         self.lam = lam
+        #: the derivative gain that makes lam' (1 - H) the backward difference of H exactly
+        #: for the discrete filter h <- a h + (1 - a) x, a = exp(-lam T): (1 - a) / (a T) =
+        #: (exp(lam T) - 1) / T. With lam itself, (1 - H) lam is 1 - lam T / 2 ... = 2.5 %
+        #: short at lam T = 0.05, so every derivative term was 2.5 % small and every second
+        #: derivative 5 %: identification found the mass 5 % high and the bulk modulus
+        #: 3 % low (docs/fdi.md, "Discrete filters")
+        self.lam_d = math.expm1(lam * period_s) / period_s
         # filter bank state: first stage over all raw columns, second over SECOND
         self.h1 = np.zeros(N_RAW)
         self.h2 = np.zeros(N_SECOND)
@@ -107,7 +114,7 @@ class RegressorBuilder:
 
     def _row_matrix(self) -> np.ndarray:
         """Row = M @ [raw, H raw, H^2 raw(SECOND)]: every stored term is linear in these."""
-        lam = self.lam
+        lam = self.lam_d
         nr, ns = N_RAW, len(SECOND)
         m = np.zeros((N_COLS, 2 * nr + ns))
         raw, h1, h2 = 0, nr, 2 * nr
