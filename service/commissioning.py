@@ -65,18 +65,23 @@ class Parameter:
     spread: float = 0.0
     #: how far its fit's unexplained residual could move it at most (:func:`bias_bounds`)
     bias_bound: float = 0.0
-    #: the width (max - min) of the config's set for it
-    config_width: float = math.inf
-
-    @property
-    def informative(self) -> bool:
-        """What the log leaves unexplained could not move it across the config's whole set
-        (else the log does not pin it: the config's set stands)."""
-        return self.bias_bound < self.config_width
+    #: the least half-width of its set (the lumped force's: below)
+    floor: float = 0.0
+    #: the config's set for it (min, max), where the config has one
+    config_set: tuple[float, float] | None = None
 
     @property
     def identifiable(self) -> bool:
         return math.isfinite(self.value) and self.lambda_min >= self.pe_min
+
+    @property
+    def informative(self) -> bool:
+        """What the fit leaves unexplained could not move it across the config's whole set.
+        Else the log does not pin it: the config's set stands."""
+        if self.config_set is None:
+            return True
+        lo, hi = self.config_set
+        return self.bias_bound < hi - lo
 
     @property
     def physical(self) -> bool:
@@ -85,11 +90,12 @@ class Parameter:
         return self.key not in NON_NEGATIVE or self.value >= 0.0
 
     def half_width(self) -> float:
-        return max(SET_SIGMAS * self.sd, SET_MIN_FRACTION * abs(self.value)) + self.spread
+        return max(SET_SIGMAS * self.sd, SET_MIN_FRACTION * abs(self.value), self.floor) \
+            + self.spread
 
     def bounds(self) -> tuple[float, float]:
         """The set written for it: the estimate +- max(SET_SIGMAS sd, SET_MIN_FRACTION of
-        it), not below 0 where the physics forbids it."""
+        it, its floor) (+ the lands' spread), not below 0 where the physics forbids it."""
         half = self.half_width()
         lo = self.value - half
         if self.key in NON_NEGATIVE:
@@ -146,8 +152,13 @@ class Identified:
             elif not p.physical:
                 why[p.key] = f"estimate {p.value:.3g} not physical"
             elif not p.informative:
+                assert p.config_set is not None
+                lo, hi = p.config_set
                 why[p.key] = (f"the fit's unexplained residual could move it by "
-                              f"{p.bias_bound:.3g}, more than the config's whole set")
+                              f"{p.bias_bound:.3g}, more than the config's whole set"
+                              + ("" if lo <= p.value <= hi else
+                                            "; the estimate lies outside the config's set: "
+                                            "check it"))
         return why
 
     def residuals(self, equation: str) -> tuple[np.ndarray, np.ndarray]:
@@ -359,12 +370,16 @@ def _fits(cfg: ServiceConfig, gram: np.ndarray, n: int, pe_min: dict[str, float]
               m.coulomb_friction_n.nominal, force_scale_n)
     for j, key in enumerate(("mass_kg", "viscous_damping_n_s_per_m", "coulomb_friction_n",
                              "lumped_force_n")):
+        # a constant force is pinned no closer than the force the fit leaves unexplained
+        # (load variations, disturbances), which the service's d_n must follow: its set is
+        # at least SET_SIGMAS x F4's residual RMS wide either side
+        floor = SET_SIGMAS * math.sqrt(fo.rss / fo.rows) if key == "lumped_force_n" else 0.0
         params.append(Parameter(key, fo.theta[j] * scales[j],
                                 math.sqrt(fo.covariance[j, j]) * scales[j], lam["force"], pf,
-                                bias_bound=bb["F4 force"][j] * scales[j]))
-    widths = {key: b.max - b.min for key in (p.key for p in params)
-              if isinstance(b := getattr(m, key, None), Bounds)}
-    params = [dataclasses.replace(p, config_width=widths[p.key]) if p.key in widths else p
+                                bias_bound=bb["F4 force"][j] * scales[j], floor=floor))
+    sets = {key: (b.min, b.max) for key in (p.key for p in params)
+            if isinstance(b := getattr(m, key, None), Bounds)}
+    params = [dataclasses.replace(p, config_set=sets[p.key]) if p.key in sets else p
               for p in params]
     return {p.key: p for p in params}, fits
 
