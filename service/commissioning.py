@@ -21,6 +21,7 @@ import numpy as np
 from service.config import Bounds, ServiceConfig
 from service.fdi import arsr, bls, kernels, regressors
 from service.fdi.monitor import FaultMonitor
+from service.supply import SupplySet
 
 #: samples skipped at the start: the regressor filters (lam = 50 /s: 5 time constants
 #: are 0.1 s) and the spool model start from rest, and the loop settles onto the trajectory
@@ -195,7 +196,7 @@ def identify(cfg: ServiceConfig, logs: list[Samples]) -> Identified:
             continue
         duration += float(t_s[-1] - t_s[0])
         mon = FaultMonitor(cfg.fdi, cfg.model, period)
-        rows = _rows(mon, log, period)
+        rows = _rows(mon, log, period, SupplySet.of(cfg))
         first = int(np.searchsorted(t_s, t_s[0] + WARMUP_S))
         blocks = np.zeros((1, regressors.N_COLS, regressors.N_COLS))
         bls._block_gram(rows, first, len(t_s) - first, blocks, 0)  # compiled: rows^T rows
@@ -210,14 +211,24 @@ def identify(cfg: ServiceConfig, logs: list[Samples]) -> Identified:
     return Identified(duration, used, params, fits, pos_sd, p_sd, rest, used_rows)
 
 
-def _rows(mon: FaultMonitor, log: Samples, period_s: float) -> np.ndarray:
-    """The detector's regressor row of every sample (kernels.front, as the live service)."""
+def _rows(mon: FaultMonitor, log: Samples, period_s: float, supply_set: SupplySet
+          ) -> np.ndarray:
+    """The detector's regressor row of every sample (kernels.front, as the live service),
+    with the supply reading in force at each (``supply_pa``, NaN: none yet)."""
     b, sp = mon.builder, mon.spool
     x, p1, p2, v, u = (log["position_m"], log["p1_pa"], log["p2_pa"], log["velocity_m_per_s"],
                        log["command"])
     rows = np.zeros((len(x), regressors.N_COLS))
+    supply = log.get("supply_pa")
+    in_force = math.nan
     u_prev = 0.0
     for k, periods in enumerate(_periods(log["t_s"], period_s)):
+        if supply is not None:
+            reading = float(supply[k])
+            # as the live service: the latest plausible reading, else the datasheet set point
+            if reading != in_force and math.isfinite(reading) and supply_set.plausible(reading):
+                in_force = reading
+                b.set_supply(*supply_set.measured(reading)[:4])
         kernels.front(float(x[k]), float(p1[k]), float(p2[k]), float(v[k]), u_prev, periods,
                       sp.state, sp.k, b.consts, b.h1, b.h2, b.started, b.matrix, b.stack,
                       rows, k)

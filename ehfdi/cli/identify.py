@@ -34,6 +34,9 @@ if TYPE_CHECKING:
 #: the decoded CiA 408 frames with the spool's setpoint and its reading
 SPOOL_SETPOINT = ("/decoded/CO_RPDO1", "SpoolSetpoint")
 SPOOL_ACTUAL = ("/decoded/CO_TPDO1", "SpoolActual")
+#: the supply transducer's readings: the DBC profile's frame, the CiA 408 valve's TPDO
+SUPPLY_READINGS = (("/decoded/SUPPLY_DATA", "SupplyPressure"),
+                   ("/decoded/CO_TPDO3", "SupplyPressure"))
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -93,11 +96,27 @@ def _read(path: Path, override: Path | None = None) -> "_Log | str":
 
     if not path.is_file():
         return f"cannot read {path}: no such file"
-    log = read_log(path, {TOPIC_SAMPLE, SPOOL_SETPOINT[0], SPOOL_ACTUAL[0]})
-    data = [m.data for m in log.messages(TOPIC_SAMPLE)]
-    if not data:
+    log = read_log(path, {TOPIC_SAMPLE, SPOOL_SETPOINT[0], SPOOL_ACTUAL[0],
+                          *(t for t, _ in SUPPLY_READINGS)})
+    messages = log.messages(TOPIC_SAMPLE)
+    if not messages:
         return f"{path} holds no service samples ({TOPIC_SAMPLE})"
-    return _Log(path, log_config(log, override), _samples(data), _spool(log))
+    samples = _samples([m.data for m in messages])
+    samples["supply_pa"] = _supply(log, np.array([m.log_time_ns for m in messages]))
+    return _Log(path, log_config(log, override), samples, _spool(log))
+
+
+def _supply(log: Any, sample_ns: np.ndarray) -> np.ndarray:
+    """Per sample, the latest supply reading at or before it (NaN: none yet, or the log has
+    no supply transducer)."""
+    for topic, field in SUPPLY_READINGS:
+        readings = log.messages(topic)
+        if readings:
+            t = np.array([m.log_time_ns for m in readings])
+            p = np.array([m.data[field] for m in readings], dtype=float)
+            k = np.searchsorted(t, sample_ns, side="right") - 1
+            return np.where(k >= 0, p[np.maximum(k, 0)], np.nan)
+    return np.full(sample_ns.size, np.nan)
 
 
 def _spool(log: Any) -> tuple[np.ndarray, np.ndarray] | None:
@@ -208,7 +227,9 @@ def _validate(path: Path, identified: Path) -> int:
     read = _read(path, identified)
     if isinstance(read, str):
         return _error(read)
-    v = validate(read.cfg, **read.samples)
+    samples = dict(read.samples)
+    samples.pop("supply_pa")  # validation takes the supply as unmeasured (its set)
+    v = validate(read.cfg, **samples)
     print(f"validation on {path.name} ({v.duration_s:.1f} s) with {identified}: residual peak / "
           f"threshold P1 {v.peak_ratio[0]:.2f}, P2 {v.peak_ratio[1]:.2f}; "
           + (f"{len(v.alarms)} alarm(s): " + ", ".join(f"{c} / {f} at {t:.3f} s"
