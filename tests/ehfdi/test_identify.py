@@ -90,6 +90,21 @@ def test_several_logs_and_the_report(commissioning_log: Path, tmp_path: Path,
     assert "valve dynamics: the logs carry no spool reading" in capsys.readouterr().out
 
 
+def test_the_supply_readings_in_force_at_each_sample(commissioning_log: Path) -> None:
+    """The rows use the node's SUPPLY_DATA readings as the live service does (every 10 ms,
+    the latest at or before each sample)."""
+    from ehfdi.cli.identify import _read
+
+    read = _read(commissioning_log)
+    assert not isinstance(read, str)
+    supply = read.samples["supply_pa"]
+    assert supply.size == read.samples["t_s"].size
+    measured = supply[np.isfinite(supply)]
+    assert measured.size >= supply.size - 20  # the first reading comes within 10 ms
+    assert np.all(np.abs(measured - 7.0e6) < 5e4)  # the set point, noise and resolution
+    assert np.unique(measured).size > 5  # readings (1 kPa resolution), not one value held
+
+
 def _run(tmp_path: Path, duration_s: float, trajectory: TrajectoryConfig) -> Path:
     sc = dataclasses.replace(load_scenario("healthy"), duration_s=duration_s,
                              trajectory=trajectory)
