@@ -1,13 +1,15 @@
-"""Identify an axis from a healthy log: the model's parameters and their uncertainty sets
-(docs/commissioning.md, "Identification").
+"""Identify an axis from healthy logs: the model's parameters and their uncertainty sets,
+and the valve's dynamics from a CiA 408 log's spool readings (docs/commissioning.md,
+"Identification").
 
 The equations and their filtered forms are the batch-LS detector's (service/fdi/bls.py,
-docs/fdi.md F1-F4), solved once over the whole log instead of over sliding windows: every
-sample's regressor row goes into one Gram matrix, and the detector's own fit routine solves
-it, with the same persistence-of-excitation levels. A fit below its level is refused with
-that level named: the log does not excite what the parameter multiplies.
+docs/fdi.md F1-F4), solved once over whole logs instead of over sliding windows: every
+sample's regressor row (the detector's compiled row builder) goes into one Gram matrix.
+The detector's own fit routine runs on it for the persistence-of-excitation levels: a fit
+below its level is refused with that level named. The estimates come from :func:`solve`
+(the chamber fit with its leakage columns free, the flow balance, the force equation).
 
-Pure: samples in, estimates out. Reading the log and writing the YAML are the CLI's
+Pure: samples in, estimates out. Reading the logs and writing the YAML are the CLI's
 (ehfdi/cli/identify.py).
 """
 
