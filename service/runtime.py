@@ -48,8 +48,12 @@ class ServiceRuntime:
     """Runs one :class:`ServiceNode` on one python-can bus (through :class:`ServiceDriver`)."""
 
     def __init__(self, bus: can.BusABC, node: ServiceNode, clock: Clock = time.monotonic,
-                 tick_interval_s: float = 0.001, recorder: "McapRecorder | None" = None) -> None:
+                 tick_interval_s: float = 0.001, recorder: "McapRecorder | None" = None,
+                 idle: Callable[[], None] | None = None) -> None:
+        """``idle``: called by :meth:`run` right after a received frame was handled (its
+        command sent): the loop's slack, e.g. for the real-time mode's garbage collection."""
         self.bus = bus
+        self.idle = idle
         self.node = node
         self.clock = clock
         self.tick_interval_s = tick_interval_s
@@ -100,7 +104,8 @@ class ServiceRuntime:
         deadline = None if duration_s is None else self.clock() + duration_s
         try:
             while not stop.is_set() and (deadline is None or self.clock() < deadline):
-                self.poll(self.tick_interval_s)
+                if self.poll(self.tick_interval_s) and self.idle is not None:
+                    self.idle()
         finally:
             self.stop()
         return self.stats

@@ -44,10 +44,14 @@ class NodeRuntime:
     def __init__(self, bus: can.BusABC, node: SimNode, timing: TimingConfig,
                  clock: Clock = time.monotonic, *,
                  on_sent: MessageHook | None = None,
-                 on_received: MessageHook | None = None) -> None:
+                 on_received: MessageHook | None = None,
+                 idle: Callable[[], None] | None = None) -> None:
         """``on_sent``/``on_received``: optional hooks called with every frame sent
         (after ``bus.send`` returned) and received (before it is handled), for
-        instrumentation such as latency measurements; keep them cheap."""
+        instrumentation such as latency measurements; keep them cheap. ``idle``: called
+        by :meth:`run` right after a period's frames were sent (the slack before the
+        command comes back), e.g. for the real-time mode's garbage collection."""
+        self.idle = idle
         self.bus = bus
         self.node = node
         self.timing = timing
@@ -127,6 +131,8 @@ class NodeRuntime:
         try:
             while not stop.is_set() and (max_periods is None or k < max_periods):
                 self.start_period()
+                if self.idle is not None:
+                    self.idle()
                 k += 1
                 if self.timing.mode == "lockstep":
                     self.pump_until_answered(self.timing.lockstep_timeout_s)

@@ -1,7 +1,8 @@
 """``ehfdi evaluate``: Monte Carlo evaluation of detection and isolation, in-process.
 
 Runs every scenario ``--runs`` times with seeded parameter draws inside the service's
-uncertainty sets, on all cores (``--jobs``), shows progress, writes JSON and a Markdown
+uncertainty sets, on a Dask cluster (``--scheduler``, default a local cluster of ``--jobs``
+workers: ehfdi/cluster.py), shows progress, writes JSON and a Markdown
 table: per scenario and threshold variant (adaptive, fixed worst-case) the detection
 rate, detection delay, the detector that raised it, isolation accuracy, identified size
 against the truth and false alarms. Both variants run the same detectors; only the ARSR
@@ -13,14 +14,12 @@ detect; with accommodation on, a compensation started by another detector can mo
 
 import argparse
 import json
-import os
-import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 
 from dbc.config_io import ConfigError
+from ehfdi.cluster import add_cluster_arguments, run_jobs
 from ehfdi.evaluation import RunSpec, markdown_table, run_one, summarise
 from ehfdi.scenario import load_scenario
 
@@ -38,12 +37,12 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--seed", type=int, default=1, help="first seed (default 1)")
     p.add_argument("--duration", type=float, metavar="S", help="override scenario durations")
     p.add_argument("--magnitude", type=float, help="override the fault size of every scenario")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
     p.add_argument("--config", help="service YAML (default config/service.yaml)")
     p.add_argument("--no-accommodation", action="store_true",
                    help="disable the fault-compensating control (for comparison)")
     p.add_argument("--healthy-reference", action="store_true",
                    help="also run each faulty seed healthy, for rms_ratio_to_healthy (2x time)")
+    add_cluster_arguments(p)
     p.add_argument("--json", metavar="PATH", help="write the results as JSON")
     p.add_argument("--markdown", metavar="PATH", help="write the table as Markdown")
     p.set_defaults(func=run)
@@ -59,24 +58,25 @@ def run(args: argparse.Namespace) -> int:
                      not args.no_accommodation, args.healthy_reference)
              for n in names for i in range(args.runs)]
     t0 = time.perf_counter()
-    outcomes = []
-    with ProcessPoolExecutor(args.jobs) as pool:
-        for k, o in enumerate(pool.map(run_one, specs, chunksize=1), 1):
-            outcomes.append(o)
-            print(f"\r[{k}/{len(specs)}] {o.scenario} seed {o.seed} "
-                  f"{time.perf_counter() - t0:6.1f} s", end="", file=sys.stderr, flush=True)
+    fanned = run_jobs(args.scheduler, args.jobs, run_one, specs,
+                      label=lambda o: f"{o.scenario} seed {o.seed}")
     wall = time.perf_counter() - t0
-    print(file=sys.stderr)
+    outcomes = fanned.done()
+    if not outcomes:
+        print("no run finished")
+        return 130 if fanned.interrupted else 1
     summary = summarise(outcomes)
     table = markdown_table(summary)
     print(table, end="")
-    print(f"{len(specs)} runs in {wall:.1f} s on {args.jobs} workers")
+    print(f"{len(outcomes)} runs in {wall:.1f} s on {fanned.workers} workers"
+          + (" (interrupted)" if fanned.interrupted else ""))
     doc = {"scenarios": labels, "runs_per_scenario": args.runs, "wall_s": wall,
-           "jobs": args.jobs, "summary": summary, "runs": [asdict(o) for o in outcomes]}
+           "workers": fanned.workers, "interrupted": fanned.interrupted, "summary": summary,
+           "runs": [asdict(o) for o in outcomes]}
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
         print(f"JSON written to {args.json}")
     if args.markdown:
         Path(args.markdown).write_text(table)
         print(f"Markdown written to {args.markdown}")
-    return 0
+    return 130 if fanned.interrupted else 0

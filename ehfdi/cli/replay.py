@@ -1,13 +1,17 @@
 """``ehfdi replay``: feed a log's received frames into a fresh service offline and compare,
-or re-send them onto a bus (``--to-bus``)."""
+or re-send them onto a bus (``--to-bus``); many logs (or directories of them) are replayed
+on a Dask cluster with one summary table."""
 
 import argparse
 import json
 import sys
 import time
+from functools import partial
 from pathlib import Path
+from typing import Any
 
 from dbc.bus import BusConfig, add_bus_arguments, open_bus
+from ehfdi.cluster import add_cluster_arguments, run_jobs
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -21,9 +25,13 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
         "log's. With --config (a partial service YAML applied onto the logged config, e.g. "
         "other thresholds) the differences are the result: this is how detectors are tuned "
         "on field logs. A log cut short (SIGKILL) is read up to its last complete chunk. "
-        "With --to-bus the logged received frames are re-sent onto a bus instead.",
+        "With --to-bus the logged received frames are re-sent onto a bus instead. "
+        "Several logs, or directories (every *.mcap below them), are replayed as a fleet on a "
+        "Dask cluster (--scheduler, default a local cluster of --jobs workers) with one table: "
+        "per log match, decisions, alarms, recovered fraction; exit code 1 if any log does not "
+        "match.",
     )
-    p.add_argument("log", metavar="LOG.mcap")
+    p.add_argument("log", metavar="LOG.mcap", nargs="+", help="a log, several, or directories")
     p.add_argument("--config", metavar="OVERRIDE.yaml",
                    help="partial service config applied onto the one stored in the log")
     p.add_argument("--out", metavar="NEW.mcap", help="record the replayed run to this file")
@@ -36,6 +44,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    help="re-send the logged received frames onto a bus (bus options below)")
     p.add_argument("--realtime", action="store_true",
                    help="with --to-bus: keep the original timing (default: as fast as possible)")
+    add_cluster_arguments(p)
     add_bus_arguments(p)
     p.set_defaults(func=run)
 
@@ -68,7 +77,89 @@ def _to_bus(args: argparse.Namespace) -> int:
     return 0
 
 
+def fleet_logs(names: list[str]) -> list[Path]:
+    """The logs named: files as given, directories as every ``*.mcap`` below them (sorted);
+    ValueError names the first that does not exist."""
+    logs: list[Path] = []
+    for name in names:
+        path = Path(name)
+        if path.is_dir():
+            logs += sorted(path.rglob("*.mcap"))
+        elif path.is_file():
+            logs.append(path)
+        else:
+            raise ValueError(f"no such file or directory: {path}")
+    return logs
+
+
+def replay_summary(path: Path, config: str | None) -> dict[str, Any]:
+    """One log of a fleet, on a worker: the replay's result as JSON, or the reason it could
+    not be read."""
+    from service.recording.replay import replay
+
+    try:
+        r = replay(path, config).as_json()
+    except (OSError, ValueError) as exc:
+        return {"log": str(path), "error": str(exc)}
+    r["log"] = str(path)
+    return r
+
+
+def _alarms(decisions: list[dict[str, Any]]) -> str:
+    found = [f"{d['detail']}@{d['t_s']:.2f}" for d in decisions if d["kind"] == "detection"]
+    return ", ".join(found) if found else "-"
+
+
+def fleet_table(rows: list[dict[str, Any]]) -> str:
+    """The fleet's Markdown table, one row per log."""
+    lines = ["| log | match | decisions logged / replayed | alarms (replayed) | recovered "
+             "| x real time |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"| {r['log']} | unreadable: {r['error']} | | | | |")
+            continue
+        lines.append(f"| {r['log']} | {'MATCH' if r['match'] else 'NO MATCH'} | "
+                     f"{len(r['logged_decisions'])} / {len(r['replayed_decisions'])} | "
+                     f"{_alarms(r['replayed_decisions'])} | {r['recovered_fraction']:.1%} | "
+                     f"{r['realtime_factor']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def _fleet(args: argparse.Namespace) -> int:
+    if args.out or args.to_bus:
+        print("ehfdi replay: --out and --to-bus take one log", file=sys.stderr)
+        return 2
+    try:
+        logs = fleet_logs(args.log)
+    except ValueError as exc:
+        print(f"ehfdi replay: {exc}", file=sys.stderr)
+        return 2
+    if not logs:
+        print("ehfdi replay: no *.mcap log found", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    fanned = run_jobs(args.scheduler, args.jobs, partial(replay_summary, config=args.config),
+                      logs, label=lambda r: Path(r["log"]).name)
+    wall = time.perf_counter() - t0
+    rows = fanned.done()
+    print(fleet_table(rows), end="")
+    matched = sum(1 for r in rows if r.get("match"))
+    print(f"{matched} of {len(rows)} logs match; {len(rows)} replayed in {wall:.1f} s on "
+          f"{fanned.workers} workers" + (" (interrupted)" if fanned.interrupted else ""))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"wall_s": wall, "workers": fanned.workers,
+                                               "interrupted": fanned.interrupted,
+                                               "logs": rows}, indent=1) + "\n")
+        print(f"JSON written to {args.json}")
+    if fanned.interrupted:
+        return 130
+    return 0 if matched == len(rows) == len(logs) else 1
+
+
 def run(args: argparse.Namespace) -> int:
+    if len(args.log) > 1 or Path(args.log[0]).is_dir():
+        return _fleet(args)
+    args.log = args.log[0]
     path = Path(args.log)
     if not path.is_file():
         print(f"ehfdi replay: no such file: {path}", file=sys.stderr)

@@ -9,6 +9,7 @@ from dbc.bus import add_bus_arguments, open_bus
 from dbc.codec import Codec
 from dbc.config_io import ConfigError
 from ehfdi.cli.signals import stop_on_signals
+from ehfdi.realtime import add_realtime_argument, realtime_from
 from service.config import ServiceConfig, at_cycle, load_service_config
 from service.node import ServiceNode
 from service.pipeline import Pipeline
@@ -44,6 +45,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    help="record every frame, the internals and the decisions to this MCAP file "
                    "(finished on SIGINT/SIGTERM; after SIGKILL `ehfdi replay` recovers all but "
                    "the last ~0.25 s)")
+    add_realtime_argument(p)
     add_bus_arguments(p)
     p.set_defaults(func=run)
 
@@ -80,7 +82,11 @@ def run(args: argparse.Namespace) -> int:
         recorder = open_recorder(args.record, cfg, codec, extra={"mode": "service"})
     try:
         with stop_on_signals() as stop, open_bus(cfg.bus, args) as bus:
-            runtime = ServiceRuntime(bus, node, recorder=recorder)
+            rt = realtime_from(args)
+            runtime = ServiceRuntime(bus, node, recorder=recorder,
+                                     idle=rt.idle if rt is not None else None)
+            if rt is not None:
+                print(f"service: {rt.describe()}", file=sys.stderr, flush=True)
             print(f"service: {cfg.controller} on {bus.channel_info}, period "
                   f"{cfg.runtime.period_s * 1e3:g} ms"
                   + (f", recording to {args.record}" if args.record else ""),
@@ -123,7 +129,11 @@ def _run_cia408(args: argparse.Namespace, cfg: ServiceConfig) -> int:
             sys.setswitchinterval(0.0005)
             recorder = open_recorder(args.record, cfg, codec, extra={"mode": "service"},
                                      link=link, sync_produced_here=False)
-        runtime = ServiceRuntime(bus, node, recorder=recorder)
+        rt = realtime_from(args)
+        runtime = ServiceRuntime(bus, node, recorder=recorder,
+                                 idle=rt.idle if rt is not None else None)
+        if rt is not None:
+            print(f"service: {rt.describe()}", file=sys.stderr, flush=True)
         sync = start_sync(sync_bus, dev)
         print(f"service: {cfg.controller} on CiA 408 node {dev.node_id}, SYNC every "
               f"{dev.cycle_s * 1e3:g} ms", file=sys.stderr, flush=True)

@@ -7,6 +7,7 @@ from dbc.bus import add_bus_arguments, open_bus
 from dbc.codec import Codec
 from dbc.config_io import ConfigError
 from ehfdi.cli.signals import stop_on_signals
+from ehfdi.realtime import add_realtime_argument, realtime_from
 from ehfdi.scenario import load_scenario
 from sim_node.config import TimingConfig, load_sim_node_config
 from sim_node.faults import ScheduledFault
@@ -45,6 +46,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    "the next SYNC)")
     p.add_argument("--duration", type=float, metavar="S",
                    help="stop after this much simulated time (default: run until stopped)")
+    add_realtime_argument(p)
     add_bus_arguments(p)
     p.set_defaults(func=run)
 
@@ -86,7 +88,10 @@ def run(args: argparse.Namespace) -> int:
     if args.device_fault:
         raise ConfigError("command line", "--device-fault", "only with --profile cia408")
     with stop_on_signals() as stop, open_bus(cfg.bus, args) as bus:
-        runtime = NodeRuntime(bus, node, timing)
+        rt = realtime_from(args)
+        runtime = NodeRuntime(bus, node, timing, idle=rt.idle if rt is not None else None)
+        if rt is not None:
+            print(f"sim-node: {rt.describe()}", file=sys.stderr, flush=True)
         print(f"sim-node: {timing.mode} on {bus.channel_info}, period "
               f"{sim.period_s * 1e3:g} ms", file=sys.stderr, flush=True)
         stats = runtime.run(stop, max_periods)
@@ -117,6 +122,9 @@ def _run_cia408(args: argparse.Namespace, mark_m: float | None, sim: Simulator, 
         print(f"sim-node: CiA 408 valve, node {args.node_id}, {timing.mode} on "
               f"{bus.channel_info}, plant period {sim.period_s * 1e3:g} ms", file=sys.stderr,
               flush=True)
+        rt = realtime_from(args, collect_in_slack=False)
+        if rt is not None:
+            print(f"sim-node: {rt.describe()}", file=sys.stderr, flush=True)
         runtime.boot()
         stats = runtime.serve(stop, max_periods, faults)
     v = valve.stats
