@@ -49,6 +49,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -193,10 +194,12 @@ class ThreadedRun:
 
 def run_node_and_service_threads(axis: Axis, node: SimNode, svc: ServiceNode, n: int,
                                  hooks: tuple[MessageHook, MessageHook],
-                                 record: Path | None) -> ThreadedRun:
+                                 record: Path | None,
+                                 idle: Callable[[], None] | None = None) -> ThreadedRun:
     """The node's real-time runtime for ``n`` periods and the service's runtime, each in its
     own thread, on two bus objects of one ``virtual`` channel (``record``: the service's
-    MCAP recording, None for none)."""
+    MCAP recording, None for none; ``idle``: both loops' slack hook, the real-time mode's
+    garbage collection)."""
     on_sent, on_received = hooks
     now = time.perf_counter
     channel = f"ehfdi-bench-{os.getpid()}"
@@ -204,9 +207,9 @@ def run_node_and_service_threads(axis: Axis, node: SimNode, svc: ServiceNode, n:
     with can.Bus(interface="virtual", channel=channel) as node_bus, \
             can.Bus(interface="virtual", channel=channel) as svc_bus:
         rt = NodeRuntime(node_bus, node, TimingConfig("realtime"),
-                         on_sent=on_sent, on_received=on_received)
+                         on_sent=on_sent, on_received=on_received, idle=idle)
         recorder = open_recorder_off_cpu(record, axis.service_cfg, axis.codec)
-        srt = ServiceRuntime(svc_bus, svc, recorder=recorder)
+        srt = ServiceRuntime(svc_bus, svc, recorder=recorder, idle=idle)
         svc_thread = threading.Thread(target=srt.run, args=(stop,), name="service")
         node_thread = threading.Thread(target=rt.run, args=(threading.Event(), n), name="node")
         with GcPauses() as pauses:
@@ -241,7 +244,8 @@ def latency_summary(sent: np.ndarray, arrived: np.ndarray, n: int,
 
 
 def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario,
-                 record: Path | None = None) -> dict[str, float]:
+                 record: Path | None = None,
+                 idle: Callable[[], None] | None = None) -> dict[str, float]:
     """Section 3: node and service in real time over the virtual bus for ``seconds``."""
     axis = build_axis(scenario, service=service)
     sim = axis.sim
@@ -251,7 +255,7 @@ def realtime_run(seconds: float, service: ServiceConfig, scenario: Scenario,
     sent = np.full(n, np.nan)
     arrived = np.full(n, np.nan)
     hooks = latency_hooks(axis.codec, n, sent, arrived)
-    run = run_node_and_service_threads(axis, node, svc, n, hooks, record)
+    run = run_node_and_service_threads(axis, node, svc, n, hooks, record, idle)
     for c in list(svc.fault_history)[:5]:
         print(f"  fault decision on the healthy axis: {c.t_s:.3f} s {'+'.join(c.events)} "
               f"{c.isolated}")
