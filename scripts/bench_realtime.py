@@ -79,7 +79,7 @@ def one_case(seconds: float, cpu: int, priority: int | None, load: bool) -> dict
                 return {"refused": str(exc), "load_processes": burners}
             idle = rt.idle
         try:
-            r = realtime_run(seconds, service, scenario, idle=idle)
+            r: dict[str, Any] = dict(realtime_run(seconds, service, scenario, idle=idle))
         finally:
             if priority is not None:
                 leave_realtime()
