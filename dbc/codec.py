@@ -42,7 +42,7 @@ import cantools
 from cantools.database.can import Database, EncodeError
 from cantools.database.can import Message as DbcMessage
 
-from .e2e import DATA_IDS, crc8_autosar_profile2
+from .e2e import DATA_IDS, crc8_autosar_profile2, derive_data_ids
 from .messages import (
     AccommodationState,
     CommFault,
@@ -84,7 +84,8 @@ from .signals import (
     unsigned_field,
 )
 
-__all__ = ["DBC_PATH", "Buffer", "Codec", "load_database"]
+__all__ = ["DBC_PATH", "NODE_IDS", "Buffer", "Codec", "contract_frame_id", "load_database",
+           "node_database"]
 
 DBC_PATH: Final = Path(__file__).with_name("ehfdi.dbc")
 """The contract's DBC file, next to this module."""
@@ -100,6 +101,42 @@ def load_database(path: str | Path | None = None) -> Database:
     if not isinstance(db, Database):
         raise TypeError(f"{path} is not a CAN database")
     return db
+
+
+#: the node ids of the DBC profile: every message's id is its node-1 id in the DBC plus
+#: ``NodeIdStride x (node id - 1)``; up to 15 the ids of different nodes never meet
+#: (SERVICE_STATUS 0x710.. ends below NODE_STATUS 0x701..'s next block, FAULT_ESTIMATE
+#: 0x290.. starts after SUPPLY_DATA 0x281..0x28F; FAULT_INJECT and its ACK take 2 per node)
+NODE_IDS: Final = range(1, 16)
+NODE_ID_STRIDE_ATTRIBUTE: Final = "NodeIdStride"
+
+
+def contract_frame_id(name: str) -> int:
+    """The id of message ``name`` in the contract file (node 1's)."""
+    return int(load_database().get_message_by_name(name).frame_id)
+
+
+def node_database(node_id: int) -> tuple[Database, str]:
+    """The contract DBC for the axis with ``node_id`` and its DBC text: each message's id
+    moved by its ``NodeIdStride`` attribute (default 1) per node after the first. Node 1
+    is the contract file itself (its text unchanged). ValueError outside :data:`NODE_IDS`."""
+    if node_id not in NODE_IDS:
+        raise ValueError(f"node id {node_id} is outside {NODE_IDS.start}..{NODE_IDS.stop - 1} "
+                         "(the DBC profile's node-addressed identifiers)")
+    text = DBC_PATH.read_text()
+    if node_id == 1:
+        return load_database(), text
+    db = cantools.database.load_string(text, "dbc", strict=True)
+    if not isinstance(db, Database):
+        raise TypeError("the contract is not a CAN database")
+    definition = db.dbc.attribute_definitions.get(NODE_ID_STRIDE_ATTRIBUTE) if db.dbc else None
+    default = int(str(definition.default_value)) if definition is not None else 1
+    for m in db.messages:
+        attribute = m.dbc.attributes.get(NODE_ID_STRIDE_ATTRIBUTE) if m.dbc else None
+        stride = int(attribute.value) if attribute is not None else default
+        m.frame_id = m.frame_id + stride * (node_id - 1)
+    db.refresh()
+    return db, db.as_dbc_string()
 
 
 # --- the codec ---------------------------------------------------------------------
@@ -140,9 +177,23 @@ class Codec:
             (m.name, s.name): SignalSpec.of(m.name, s) for m in self._db.messages for s in m.signals
         }
         self._e2e = {m.name for m in self._db.messages if m.name in DATA_IDS}
+        # E2E data ids from the frame's own id (node 1: the contract's DATA_IDS): a frame of
+        # another axis read under this axis's id fails its CRC
+        self._data_ids = {m.name: derive_data_ids(m.frame_id) for m in self._db.messages
+                          if m.name in self._e2e}
         self._magnitude = self._magnitude_signals()
         self._init_fast_paths()
         self._entries = self._build_entries()
+
+    @classmethod
+    def for_node(cls, node_id: int) -> "Codec":
+        """The codec of the axis with ``node_id`` (:func:`node_database`)."""
+        db, text = node_database(node_id)
+        return cls(db if node_id != 1 else None, dbc_text=text)
+
+    def frame_ids(self) -> frozenset[int]:
+        """Every arbitration id of the codec's DBC (the ids of its axis)."""
+        return frozenset(self._entries)
 
     @classmethod
     def from_dbc_text(cls, dbc_text: str) -> "Codec":
@@ -273,7 +324,7 @@ class Codec:
             raise EncodeRangeError(f"{name}: {exc}") from exc
         if counter is None:
             return bytes(payload)
-        crc = crc8_autosar_profile2(payload, DATA_IDS[name][counter])
+        crc = crc8_autosar_profile2(payload, self._data_ids[name][counter])
         return bytes((crc,)) + bytes(payload[1:])
 
     # decode
@@ -332,7 +383,7 @@ class Codec:
     def _generic_decoder(self, message: DbcMessage, build: _Builder) -> _Decoder:
         """Return the cantools-based decoder of ``message`` (CRC, range, then build)."""
         name = message.name
-        data_ids = DATA_IDS[name] if name in self._e2e else None
+        data_ids = self._data_ids[name] if name in self._e2e else None
         sigs = {s.name: self._sigs[name, s.name] for s in message.signals}
         mux = self._sigs[name, "FaultKind"] if message.is_multiplexed() else None
 
@@ -423,8 +474,8 @@ class Codec:
         s = self._sigs
         self._sensor_id = self.frame_id("SENSOR_DATA")
         self._command_id = self.frame_id("VALVE_CMD")
-        self._ids_sensor = DATA_IDS["SENSOR_DATA"]
-        self._ids_command = DATA_IDS["VALVE_CMD"]
+        self._ids_sensor = self._data_ids["SENSOR_DATA"]
+        self._ids_command = self._data_ids["VALVE_CMD"]
         self._pos = s["SENSOR_DATA", "Position"]
         self._p1 = s["SENSOR_DATA", "P1"]
         self._p2 = s["SENSOR_DATA", "P2"]

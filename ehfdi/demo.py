@@ -16,6 +16,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -161,6 +162,67 @@ def run_scenario(scenario: Scenario, *, realtime: bool = False, channel: str | N
     if progress:
         print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
     return _summary(axis, truth, rt, node, svc, clock() - t0, record, dropped, timing.mode)
+
+
+def run_axes(scenarios: Sequence[Scenario], services: Sequence[ServiceConfig], *,
+             realtime: bool = False, channel: str | None = None, progress: bool = False,
+             record_dir: Path | None = None) -> list[DemoSummary]:
+    """Several axes (``scenarios[i]`` simulated against ``services[i]``, whose
+    ``device.node_id`` sets its CAN ids) on one virtual bus: one sim node runtime with all
+    the simulated axes and one service runtime with all the service's axes, as the
+    ``ehfdi sim-node --axes`` and ``ehfdi service --axes`` processes run them. Every axis
+    gets its own summary (and MCAP log ``record_dir/axis<node id>.mcap``); the run lasts
+    the first scenario's duration. ConfigError if the axes do not fit their bus
+    (``ehfdi.axes.check_axes``)."""
+    from ehfdi.axes import check_axes
+
+    if len(scenarios) != len(services) or not scenarios:
+        raise ValueError("one scenario per service config, at least one")
+    duration = scenarios[0].duration_s
+    axes = [build_axis(dataclasses.replace(sc, duration_s=duration), service=cfg)
+            for sc, cfg in zip(scenarios, services, strict=True)]
+    check_axes([a.service_cfg for a in axes], "axes")
+    sims = [a.sim for a in axes]
+    nodes = [a.sim_node(lockstep=not realtime) for a in axes]
+    svcs = [a.service_node() for a in axes]
+    timing = TimingConfig("realtime" if realtime else "lockstep",
+                          axes[0].timing.lockstep_timeout_s)
+    bus_cfg = BusConfig("virtual", channel or f"ehfdi-axes-{os.getpid()}-{id(sims[0])}", 0)
+    truths = [_Truth(a.periods) for a in axes]
+    records = [record_dir / f"axis{a.service_cfg.device.node_id}.mcap"
+               if record_dir is not None else None for a in axes]
+    recorders = [_recorder(r, a, timing, realtime) for r, a in zip(records, axes, strict=True)]
+    clock = time.monotonic
+    sim0 = sims[0]
+    t0 = clock()
+    with open_bus(bus_cfg) as node_bus, open_bus(bus_cfg) as svc_bus:
+        rt = NodeRuntime(node_bus, nodes[0], timing, clock, axes=nodes[1:])
+        srt = ServiceRuntime(svc_bus, svcs[0], clock if realtime else (lambda: sim0.t_s),
+                             recorder=recorders[0],
+                             axes=list(zip(svcs[1:], recorders[1:], strict=True)))
+        for k in range(axes[0].periods):
+            for truth, a in zip(truths, axes, strict=True):
+                truth.take(k, a.sim, a.trajectory)
+            deadline = t0 + (k + 1) * sim0.period_s
+            rt.start_period()
+            srt.serve_pending()
+            if realtime:
+                if clock() > deadline:
+                    rt.stats.overruns += 1
+                rt.pump_until(deadline)
+            else:
+                rt.pump_until_answered(timing.lockstep_timeout_s)
+            if progress and k % 2000 == 0:
+                print(f"\r  t = {sim0.t_s:6.2f} / {duration:g} s, {len(axes)} axes", end="",
+                      file=sys.stderr, flush=True)
+        srt.stop()
+    dropped = [r.close().dropped if r is not None else 0 for r in recorders]
+    if progress:
+        print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
+    wall = clock() - t0
+    return [_summary(a, truth, rt, node, svc, wall, rec, d, timing.mode)
+            for a, truth, node, svc, rec, d in zip(axes, truths, nodes, svcs, records, dropped,
+                                                   strict=True)]
 
 
 def run_scenario_cia408(scenario: Scenario, *, channel: str | None = None,

@@ -84,5 +84,17 @@ def build_axis(scenario: Scenario, *, service: ServiceConfig | None = None,
         node = dataclasses.replace(node, reference_mark_m=scenario.reference_mark_m)
         cfg = dataclasses.replace(cfg, accommodation=dataclasses.replace(
             cfg.accommodation, reference_mark_m=scenario.reference_mark_m))
-    return Axis(scenario, sim, cfg, node, node_cfg.timing, Codec(),
+    return Axis(scenario, sim, cfg, node, node_cfg.timing, axis_codec(cfg),
                 Trajectory(scenario.trajectory))
+
+
+def axis_codec(cfg: ServiceConfig) -> Codec:
+    """The DBC codec of the axis: its ids follow ``device.node_id`` in the DBC profile
+    (``dbc.codec.node_database``); a CiA 408 axis uses the contract's (only the service's
+    own status frames are DBC messages there). ConfigError for a node id outside 1..15."""
+    if cfg.device.profile != "dbc":
+        return Codec()
+    try:
+        return Codec.for_node(cfg.device.node_id)
+    except ValueError as exc:
+        raise ConfigError("service config", "device.node_id", str(exc)) from None

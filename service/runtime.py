@@ -13,12 +13,17 @@ Two ways to drive it:
 
 The clock is injectable: the lockstep demo passes the simulator's time so that the
 service's timeouts are in simulated time there, exactly as the node's watchdog.
+
+Several axes on one bus (``axes``): one driver per axis; a received frame goes to the axis
+whose codec has its id (each axis's ids follow its node id, ``dbc.codec.node_database``),
+an id no axis has to the first (whose receiver counts it as unknown); every tick ticks them
+all. An axis never sees another's frames.
 """
 
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -45,13 +50,17 @@ class ServiceRuntimeStats:
 
 
 class ServiceRuntime:
-    """Runs one :class:`ServiceNode` on one python-can bus (through :class:`ServiceDriver`)."""
+    """Runs one :class:`ServiceNode` (or several axes') on one python-can bus (through one
+    :class:`ServiceDriver` each)."""
 
     def __init__(self, bus: can.BusABC, node: ServiceNode, clock: Clock = time.monotonic,
                  tick_interval_s: float = 0.001, recorder: "McapRecorder | None" = None,
-                 idle: Callable[[], None] | None = None) -> None:
+                 idle: Callable[[], None] | None = None, *,
+                 axes: Sequence[tuple[ServiceNode, "McapRecorder | None"]] = ()) -> None:
         """``idle``: called by :meth:`run` right after a received frame was handled (its
-        command sent): the loop's slack, e.g. for the real-time mode's garbage collection."""
+        command sent): the loop's slack, e.g. for the real-time mode's garbage collection.
+        ``axes``: further axes on the same bus, each a node and its recorder (or None);
+        their ids must not overlap (ValueError)."""
         self.bus = bus
         self.idle = idle
         self.node = node
@@ -60,6 +69,14 @@ class ServiceRuntime:
         self.stats = ServiceRuntimeStats()
         self.recorder = recorder
         self.driver = ServiceDriver(node, self.send, recorder)
+        self.drivers = [self.driver] + [ServiceDriver(n, self.send, r) for n, r in axes]
+        self._route: dict[int, ServiceDriver] = {}
+        if axes:
+            for d in self.drivers:
+                for frame_id in d.node.codec.frame_ids():
+                    if frame_id in self._route:
+                        raise ValueError(f"two axes use the id 0x{frame_id:03X}")
+                    self._route[frame_id] = d
 
     def send(self, frame: Frame) -> bool:
         """Send one frame; a python-can error is counted and logged, never raised."""
@@ -71,12 +88,15 @@ class ServiceRuntime:
 
     def _dispatch(self, msg: can.Message) -> None:
         self.stats.frames_received += 1
-        self.driver.receive(self.clock(), msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
-                            msg.is_remote_frame, msg.is_error_frame)
+        driver = self._route.get(msg.arbitration_id, self.driver)
+        driver.receive(self.clock(), msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
+                       msg.is_remote_frame, msg.is_error_frame)
 
     def tick(self) -> None:
-        """Run the node's supervision now and send what it produces."""
-        self.driver.tick(self.clock())
+        """Run every node's supervision now and send what it produces."""
+        now = self.clock()
+        for d in self.drivers:
+            d.tick(now)
 
     def poll(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` for one frame, handle it, then tick; True if one came."""
@@ -96,8 +116,10 @@ class ServiceRuntime:
         return n
 
     def stop(self) -> None:
-        """Send the shutdown frames (HOLD command, SERVICE_STATUS STOPPING)."""
-        self.driver.stop(self.clock())
+        """Send every axis's shutdown frames (HOLD command, SERVICE_STATUS STOPPING)."""
+        now = self.clock()
+        for d in self.drivers:
+            d.stop(now)
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> ServiceRuntimeStats:
         """Serve until ``stop`` is set (or ``duration_s`` of clock time); then :meth:`stop`."""

@@ -20,7 +20,7 @@ import math
 import time
 from collections.abc import Callable
 
-from dbc.codec import Codec
+from dbc.codec import Codec, contract_frame_id
 from dbc.e2e import CounterTx
 from dbc.messages import (
     ControlWord,
@@ -75,6 +75,9 @@ class SimNode:
             load_key(cfg.injection_key_file) if cfg.injection_key_file else None)
         self.freshness = FreshnessCheck(cfg.injection_freshness_window_s, wall_clock)
         self._inject_id = codec.frame_id("FAULT_INJECT")
+        # cfg.injection_id is node 1's; an axis with another node id accepts the tool's
+        # request on the id moved as FAULT_INJECT's own (dbc.codec.node_database)
+        self._tool_id = cfg.injection_id + self._inject_id - contract_frame_id("FAULT_INJECT")
         self.cfg = cfg
         self.codec = codec
         self.lockstep = lockstep
@@ -192,7 +195,7 @@ class SimNode:
 
         if not self.cfg.injection_enabled:
             return ack(InjectResult.INJECTION_DISABLED)
-        if arbitration_id != self.cfg.injection_id:
+        if arbitration_id != self._tool_id:
             return ack(InjectResult.WRONG_SENDER)
         if self.key is not None:  # SecOC: MAC over the payload and the full freshness value
             fv = self.freshness.rebuild(req.freshness)

@@ -8,12 +8,16 @@ Two timing modes (``config/sim_node.yaml`` ``timing.mode``):
 - ``lockstep``: period k+1 starts as soon as the command answering sensor frame k has
   arrived, or after ``lockstep_timeout_s`` of wall time without it (then the node runs on
   with its watchdog in simulated time). Deterministic and as fast as the peer allows.
+
+Several axes on one bus (``axes``): every period starts for all of them together; a
+received frame goes to the axis whose codec has its id (an id no axis has to the first,
+which counts it); lockstep waits until every axis is answered.
 """
 
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import can
@@ -45,13 +49,23 @@ class NodeRuntime:
                  clock: Clock = time.monotonic, *,
                  on_sent: MessageHook | None = None,
                  on_received: MessageHook | None = None,
-                 idle: Callable[[], None] | None = None) -> None:
+                 idle: Callable[[], None] | None = None,
+                 axes: Sequence[SimNode] = ()) -> None:
         """``on_sent``/``on_received``: optional hooks called with every frame sent
         (after ``bus.send`` returned) and received (before it is handled), for
         instrumentation such as latency measurements; keep them cheap. ``idle``: called
         by :meth:`run` right after a period's frames were sent (the slack before the
-        command comes back), e.g. for the real-time mode's garbage collection."""
+        command comes back), e.g. for the real-time mode's garbage collection. ``axes``:
+        further simulated axes on the same bus (their ids must not overlap: ValueError)."""
         self.idle = idle
+        self.nodes = [node, *axes]
+        self._route: dict[int, SimNode] = {}
+        if axes:
+            for n in self.nodes:
+                for frame_id in n.codec.frame_ids():
+                    if frame_id in self._route:
+                        raise ValueError(f"two axes use the id 0x{frame_id:03X}")
+                    self._route[frame_id] = n
         self.bus = bus
         self.node = node
         self.timing = timing
@@ -71,10 +85,14 @@ class NodeRuntime:
         return True
 
     def start_period(self) -> float:
-        """Send the period's frames, then integrate it with the command in force; returns u."""
-        for frame in self.node.begin_period():
-            self.send(frame)
+        """Send the period's frames, then integrate it with the command in force (every
+        axis); returns the first axis's u."""
+        for n in self.nodes:
+            for frame in n.begin_period():
+                self.send(frame)
         u = self.node.end_period()
+        for n in self.nodes[1:]:
+            n.end_period()
         self.stats.periods += 1
         return u
 
@@ -85,7 +103,7 @@ class NodeRuntime:
         self.stats.frames_received += 1
         if self.on_received is not None:
             self.on_received(msg)
-        for reply in self.node.handle(
+        for reply in self._route.get(msg.arbitration_id, self.node).handle(
             msg.arbitration_id,
             bytes(msg.data),
             is_extended=msg.is_extended_id,
@@ -112,10 +130,10 @@ class NodeRuntime:
             self._receive_one(remaining)
 
     def pump_until_answered(self, timeout_s: float) -> bool:
-        """Handle frames until the last sensor frame is answered; False on timeout."""
+        """Handle frames until the last sensor frame (of every axis) is answered; False on
+        timeout."""
         deadline = self.clock() + timeout_s
-        counter = self.node.last_sensor_counter
-        while self.node.answered_counter != counter:
+        while any(n.answered_counter != n.last_sensor_counter for n in self.nodes):
             remaining = deadline - self.clock()
             if remaining <= 0.0:
                 self.stats.lockstep_timeouts += 1
@@ -142,5 +160,6 @@ class NodeRuntime:
                         self.stats.overruns += 1
                     self.pump_until(deadline)
         finally:
-            self.send(self.node.status_frame())
+            for n in self.nodes:
+                self.send(n.status_frame())
         return self.stats

@@ -11,9 +11,10 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
+from dbc.config_io import ConfigError
 from ehfdi.demo import DemoSummary, run_scenario
-from ehfdi.scenario import load_scenario
-from service.config import load_service_config
+from ehfdi.scenario import Scenario, load_scenario
+from service.config import ServiceConfig, load_service_config
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -48,6 +49,13 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    "runs/<time>-<scenario>)")
     p.add_argument("--no-record", action="store_true",
                    help="do not write the MCAP log and report")
+    p.add_argument("--axes", type=int, metavar="N",
+                   help="N axes (node ids 1..N) on one bus, one sim node runtime and one "
+                   "service runtime for all; the scenario's faults on --fault-axis only, the "
+                   "others run it healthy; one log per axis (axis<N>.mcap); refused if the "
+                   "axes do not fit the bus (docs/multi_axis.md)")
+    p.add_argument("--fault-axis", type=int, metavar="K",
+                   help="with --axes: the node id that gets the scenario's faults (default N)")
     p.set_defaults(func=run)
 
 
@@ -110,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
         print("ehfdi demo: --cycle-ms needs --profile cia408 and at least 1 ms",
               file=sys.stderr)
         return 2
+    if args.axes is not None or args.fault_axis is not None:
+        return _run_axes(args, scenario, service)
     out: Path | None = None
     if not args.no_record:
         stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -137,4 +147,37 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(asdict(summary), indent=2) + "\n")
         print(f"summary written to {args.json}")
+    return 0
+
+
+def _run_axes(args: argparse.Namespace, scenario: Scenario, service: ServiceConfig) -> int:
+    from ehfdi.axes import numbered_axes
+    from ehfdi.demo import run_axes
+
+    n = args.axes if args.axes is not None else 1
+    fault_axis = args.fault_axis if args.fault_axis is not None else n
+    if args.profile != "dbc":
+        raise ConfigError("command line", "--axes", "several axes run on the dbc profile only")
+    if not 1 <= fault_axis <= n:
+        raise ConfigError("command line", "--fault-axis", f"must be one of the node ids 1..{n}")
+    if args.controller is not None:
+        service = dataclasses.replace(service, controller=args.controller)
+    cfgs = numbered_axes(service, n)
+    healthy = dataclasses.replace(scenario, name=f"{scenario.name}-healthy", faults=())
+    scenarios = [scenario if k == fault_axis else healthy for k in range(1, n + 1)]
+    out: Path | None = None
+    if not args.no_record:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        out = Path(args.out) if args.out else Path("runs") / f"{stamp}-{scenario.name}-{n}axes"
+        out.mkdir(parents=True, exist_ok=True)
+    summaries = run_axes(scenarios, cfgs, realtime=args.realtime,
+                         progress=sys.stderr.isatty(), record_dir=out)
+    for k, s in enumerate(summaries, 1):
+        print(f"axis {k} (node id {k}):")
+        print_summary(s)
+    if out is not None:
+        print(f"MCAP logs: {', '.join(str(s.mcap) for s in summaries)}")
+    if args.json:
+        Path(args.json).write_text(json.dumps([asdict(s) for s in summaries], indent=2) + "\n")
+        print(f"summaries written to {args.json}")
     return 0

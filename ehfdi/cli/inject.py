@@ -37,6 +37,9 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    "drift m/s, valve gain factor)")
     p.add_argument("--ramp-s", type=float, help="ramp time in s (0 = step; 0.5 s steps, max 31.5)")
     p.add_argument("--clear", action="store_true", help="clear this fault (all faults without FAULT)")
+    p.add_argument("--node-id", type=int, default=1, metavar="N",
+                   help="the axis (its node id, 1-15; default 1): the request goes on its "
+                   "FAULT_INJECT id")
     p.add_argument("--timeout", type=float, default=1.0, metavar="S",
                    help="how long to wait for the acknowledgement (default 1 s)")
     p.add_argument("--config", help="sim node YAML whose bus section to use (default config/sim_node.yaml)")
@@ -95,7 +98,10 @@ def _signed(args: argparse.Namespace, codec: Codec, key: bytes | None,
 
 def run(args: argparse.Namespace) -> int:
     cfg, _ = load_sim_node_config(args.config)
-    codec = Codec()
+    try:
+        codec = Codec.for_node(args.node_id)
+    except ValueError as exc:
+        raise ConfigError("command line", "--node-id", str(exc)) from None
     key = load_key(args.key_file)
     ack_id = codec.frame_id("FAULT_INJECT_ACK")
     with open_bus(cfg.bus, args) as bus:

@@ -9,10 +9,10 @@ from dbc.config_io import ConfigError
 from ehfdi.cli.signals import stop_on_signals
 from ehfdi.realtime import add_realtime_argument, realtime_from
 from ehfdi.scenario import load_scenario
-from sim_node.config import TimingConfig, load_sim_node_config
+from sim_node.config import NodeConfig, TimingConfig, load_sim_node_config
 from sim_node.faults import ScheduledFault
 from sim_node.node import SimNode
-from sim_node.params import load_plant
+from sim_node.params import PlantConfig, load_plant
 from sim_node.runtime import NodeRuntime
 from sim_node.simulator import Simulator
 
@@ -34,7 +34,13 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--profile", choices=("dbc", "cia408"), default="dbc",
                    help="device profile (default dbc)")
     p.add_argument("--node-id", type=int, default=1, metavar="N",
-                   help="cia408: the CANopen node id (default 1)")
+                   help="the node id (default 1): dbc, 1-15, the CAN ids follow it (the first "
+                   "axis's with --axes); cia408, the CANopen node id")
+    p.add_argument("--axes", type=int, default=1, metavar="N",
+                   help="dbc: simulate N axes, node ids --node-id .. --node-id+N-1, each its own "
+                   "plant (seed + axis index) on the same bus and period")
+    p.add_argument("--axis-scenario", action="append", default=[], metavar="ID=SCENARIO",
+                   help="with --axes: this node id runs this scenario instead (repeatable)")
     p.add_argument("--cycle-ms", type=int, default=1, metavar="MS",
                    help="cia408 lockstep: plant periods integrated per SYNC (default 1)")
     p.add_argument("--device-fault", action="append", default=[], metavar="KIND@T",
@@ -78,7 +84,9 @@ def run(args: argparse.Namespace) -> int:
         seed, schedule = scenario.seed, scenario.schedule()
     timing = TimingConfig("lockstep", cfg.timing.lockstep_timeout_s) if args.lockstep else cfg.timing
     sim = Simulator(plant, seed, schedule)
-    node = SimNode(sim, cfg.node, Codec(), lockstep=timing.mode == "lockstep")
+    lockstep = timing.mode == "lockstep"
+    node = SimNode(sim, cfg.node, _codec(args.node_id) if args.profile == "dbc" else Codec(),
+                   lockstep=lockstep)
     max_periods = None
     if args.duration is not None:
         max_periods = round(args.duration / sim.period_s)
@@ -87,20 +95,67 @@ def run(args: argparse.Namespace) -> int:
                            cfg.bus)
     if args.device_fault:
         raise ConfigError("command line", "--device-fault", "only with --profile cia408")
+    axes = _more_axes(args, cfg.node, load_plant(plant_path), seed, scenario_name, lockstep)
     with stop_on_signals() as stop, open_bus(cfg.bus, args) as bus:
         rt = realtime_from(args)
-        runtime = NodeRuntime(bus, node, timing, idle=rt.idle if rt is not None else None)
+        runtime = NodeRuntime(bus, node, timing, idle=rt.idle if rt is not None else None,
+                              axes=axes)
         if rt is not None:
             print(f"sim-node: {rt.describe()}", file=sys.stderr, flush=True)
         print(f"sim-node: {timing.mode} on {bus.channel_info}, period "
               f"{sim.period_s * 1e3:g} ms", file=sys.stderr, flush=True)
         stats = runtime.run(stop, max_periods)
+    nodes = [node, *axes]
     print(f"sim-node: stopped at t={sim.t_s:.3f} s, {stats.periods} periods, "
           f"{stats.overruns} overruns, {stats.lockstep_timeouts} lockstep timeouts, "
-          f"commands_ok={node.commands_ok} watchdog_trips={node.watchdog_trips}, "
-          f"rejected {node.receiver.counts}",
+          f"commands_ok={sum(n.commands_ok for n in nodes)} "
+          f"watchdog_trips={sum(n.watchdog_trips for n in nodes)}"
+          + (f", rejected {node.receiver.counts}" if not axes else " (all axes)"),
           file=sys.stderr)
+    if axes:
+        for k, n in enumerate(nodes):
+            print(f"sim-node: axis {args.node_id + k}: commands_ok={n.commands_ok} "
+                  f"watchdog_trips={n.watchdog_trips}, rejected {n.receiver.counts}",
+                  file=sys.stderr)
     return 0
+
+
+def _codec(node_id: int) -> Codec:
+    try:
+        return Codec.for_node(node_id)
+    except ValueError as exc:
+        raise ConfigError("command line", "--node-id", str(exc)) from None
+
+
+def _more_axes(args: argparse.Namespace, node_cfg: NodeConfig, base: PlantConfig, seed: int,
+               scenario_name: str | None, lockstep: bool) -> list[SimNode]:
+    """The axes after the first (``--axes``): node ids in sequence, seeds seed + index, the
+    first axis's scenario unless ``--axis-scenario`` names another."""
+    if args.axes < 1:
+        raise ConfigError("command line", "--axes", "need at least one axis")
+    ids = range(args.node_id, args.node_id + args.axes)
+    per_axis: dict[int, str] = {}
+    for item in args.axis_scenario:
+        key, sep, name = item.partition("=")
+        if not sep or not key.strip().isdigit() or int(key) not in ids:
+            raise ConfigError("command line", "--axis-scenario",
+                              f"{item!r}: expected ID=SCENARIO with ID one of {ids.start}.."
+                              f"{ids.stop - 1}")
+        per_axis[int(key)] = name
+    if args.node_id in per_axis:
+        raise ConfigError("command line", "--axis-scenario",
+                          "the first axis runs --scenario")
+    out = []
+    for index, node_id in enumerate(ids[1:], 1):
+        name = per_axis.get(node_id, scenario_name)
+        plant, axis_seed = base, seed + index
+        schedule: tuple[ScheduledFault, ...] = ()
+        if name:
+            sc = load_scenario(name)
+            plant, axis_seed, schedule = base.with_overrides(sc.plant), sc.seed + index, sc.schedule()
+        out.append(SimNode(Simulator(plant, axis_seed, schedule), node_cfg, _codec(node_id),
+                           lockstep=lockstep))
+    return out
 
 
 def _run_cia408(args: argparse.Namespace, mark_m: float | None, sim: Simulator, node: SimNode,

@@ -77,6 +77,33 @@ cat valve.err service.err absent.err
 """
 
 
+AXES_SCRIPT = NETNS + f"""
+cat > s1_early.yaml <<'YAML'
+name: s1_early
+duration_s: 5.0
+trajectory: {{kind: sine, amplitude_m: 0.05, frequency_hz: 0.5, taper_s: 1.0}}
+faults: [{{id: S1, onset_s: 3.0}}]
+YAML
+# the shipped two axes; a lockstep node across processes on a loaded machine can pause
+# longer than the 5 ms sensor timeout (wall time), which is not what this test is about
+cat > axes.yaml <<'YAML'
+base: {REPO}/config/service.yaml
+axes:
+  - {{node_id: 1, runtime: {{sensor_timeout_s: 1.0}}}}
+  - {{node_id: 2, runtime: {{sensor_timeout_s: 1.0}}}}
+YAML
+$EHFDI service --axes axes.yaml --record run.mcap -i udp_multicast -c {GROUP} \
+    2>service.err &
+SERVICE=$!
+for i in $(seq 600); do grep -q "axes on" service.err && break; sleep 0.1; done
+set +e
+$EHFDI sim-node --lockstep --axes 2 --scenario healthy --axis-scenario 2=s1_early.yaml \
+    --duration 5 -i udp_multicast -c {GROUP} 2>node.err; echo "node=$?"
+kill -INT $SERVICE; wait $SERVICE; echo "service=$?"
+cat node.err service.err
+"""
+
+
 def _in_netns(script: str, cwd: Path, timeout_s: float) -> "subprocess.CompletedProcess[str]":
     return subprocess.run(["unshare", "-n", "bash", "-c", script], capture_output=True,
                           text=True, timeout=timeout_s, cwd=cwd,
@@ -166,3 +193,29 @@ def test_cia408_service_boots_and_cycles_a_valve_in_another_process(tmp_path: Pa
     from service.recording.replay import replay
 
     assert replay(tmp_path / "service.mcap").match
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    not _netns_available(), reason="needs `unshare -n` (root or user namespaces) and iproute2"
+)
+def test_two_axes_in_one_service_and_one_sim_node_process(tmp_path: Path) -> None:
+    """`ehfdi service --axes` drives the two axes of `ehfdi sim-node --axes 2` in another
+    process on one bus: a P1 sensor bias on axis 2 is detected there and nowhere else, every
+    command of both axes arrives, and each axis's log replays exactly."""
+    proc = _in_netns(AXES_SCRIPT, tmp_path, 240)
+    out = proc.stdout
+    assert "node=0" in out and "service=0" in out, out + proc.stderr
+    assert "axes 1, 2, worst-case load 51.5%" in out, out
+    for k in (1, 2):
+        node = re.search(rf"sim-node: axis {k}: commands_ok=(\d+) watchdog_trips=(\d+)", out)
+        assert node is not None and int(node[1]) >= 4900 and int(node[2]) == 0, out
+    decisions = {int(m[1]): int(m[2]) for m in
+                 re.finditer(r"service: axis (\d) stopped .* timeouts=0 decisions=(\d+)", out)}
+    assert decisions[1] == 0 and decisions[2] >= 1, out
+    from service.recording.replay import replay
+
+    for k in (1, 2):
+        r = replay(tmp_path / f"run.axis{k}.mcap")
+        assert r.match, k
+        assert bool(r.logged_decisions) == (k == 2)

@@ -1,0 +1,244 @@
+"""Worst-case CAN bus load of the ehfdi contract, from the DBC's GenMsgCycleTime, and the
+bus budget of a machine's axes (``ehfdi service --axes``, ``ehfdi demo --axes``).
+
+Classic CAN, standard (11-bit) data frames: ``47 + 8 * DLC`` bits nominal (SOF,
+arbitration, control, data, CRC, delimiters, ACK, EOF and the 3-bit intermission) and at
+worst ``floor((34 + 8 * DLC - 1) / 4)`` stuff bits on top. A message's load is bits per
+frame times frames per second over the bit rate. Event messages (no cycle time) count as
+0: they are rare and sporadic. CyclicAndOnChange messages count their cycle only.
+
+With ``--profile cia408 [--cycle-ms N]``: the CANopen frames of one CiA 408 valve as the
+service configures it (docs/cia408.md): per SYNC cycle the SYNC (with its counter), RPDO1
+and TPDO1/TPDO2 (their sizes from the shipped EDS's mapping), TPDO3 (the supply pressure)
+every 10th SYNC, the two heartbeats, plus the service's own messages from the DBC
+(SERVICE_STATUS, FAULT_STATUS, FAULT_ESTIMATE; the DBC profile's node messages are not
+sent on a CANopen bus).
+
+The budget of several axes (:func:`axes_budget`): per bus (channel), the sum over its axes
+of each axis's messages at that axis's configured periods (the control period for
+SENSOR_DATA/VALVE_CMD, the status periods for the service's status frames, the DBC's for
+the rest; on a CiA 408 bus the SYNC and the service's heartbeat once per bus). A bus whose
+worst-case load passes MAX_BUS_LOAD does not fit (docs/multi_axis.md).
+
+``python scripts/bus_load.py [--dbc PATH] [--bitrate BIT_PER_S] [--profile dbc|cia408]
+[--cycle-ms N]`` prints one axis's table and, as the last line, one JSON object
+``{"total_worst_percent": ..., "total_nominal_percent": ..., "messages": {...}}``.
+"""
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+from cantools.database.can import Database
+
+from dbc.codec import DBC_PATH, load_database
+from service.config import DeviceConfig, ServiceConfig
+
+#: the worst-case load a bus may carry: the rest is for error recovery. One error frame
+#: (at most 20 bits with its delimiter and intermission) and the retransmission of the
+#: longest frame (135 bits) per 1 ms period take 155 bits, 15.5 % of a 1 Mbit/s bus; 20 %
+#: leaves that and the jitter of the lowest-priority status frames bounded.
+MAX_BUS_LOAD = 0.8
+
+
+@dataclass(frozen=True, slots=True)
+class MessageLoad:
+    """Bus load of one message: bits per frame and percent of the bit rate."""
+
+    frame_id: str
+    dlc: int
+    send_type: str
+    cycle_ms: float | None
+    bits_nominal: int
+    bits_worst: int
+    nominal_percent: float
+    worst_percent: float
+
+
+def frame_bits(dlc: int) -> tuple[int, int]:
+    """Return (nominal, worst-case stuffed) bits of a classic standard data frame."""
+    nominal = 47 + 8 * dlc
+    return nominal, nominal + (34 + 8 * dlc - 1) // 4
+
+
+def message_loads(db: Database, bitrate: float) -> dict[str, MessageLoad]:
+    """Return message name -> its load, in frame id order."""
+    loads = {}
+    for m in sorted(db.messages, key=lambda m: m.frame_id):
+        nominal, worst = frame_bits(m.length)
+        cycle = float(m.cycle_time) if m.cycle_time else None
+        rate_hz = 1000.0 / cycle if cycle else 0.0
+        loads[m.name] = MessageLoad(
+            frame_id=f"0x{m.frame_id:03X}", dlc=m.length, send_type=str(m.send_type),
+            cycle_ms=cycle, bits_nominal=nominal, bits_worst=worst,
+            nominal_percent=round(100.0 * nominal * rate_hz / bitrate, 4),
+            worst_percent=round(100.0 * worst * rate_hz / bitrate, 4),
+        )
+    return loads
+
+
+#: the DBC messages a CiA 408 bus carries: the service's own
+SERVICE_MESSAGES = ("SERVICE_STATUS", "FAULT_STATUS", "FAULT_ESTIMATE")
+
+
+def _load(frame_id: int, dlc: int, cycle_ms: float, bitrate: float) -> MessageLoad:
+    nominal, worst = frame_bits(dlc)
+    rate_hz = 1000.0 / cycle_ms
+    return MessageLoad(frame_id=f"0x{frame_id:03X}", dlc=dlc, send_type="Cyclic",
+                       cycle_ms=cycle_ms, bits_nominal=nominal, bits_worst=worst,
+                       nominal_percent=round(100.0 * nominal * rate_hz / bitrate, 4),
+                       worst_percent=round(100.0 * worst * rate_hz / bitrate, 4))
+
+
+def cia408_loads(db: Database, bitrate: float, cycle_ms: float,
+                 node_id: int = 1, device: "DeviceConfig | None" = None) -> dict[str, MessageLoad]:
+    """The CiA 408 profile's frames (module doc) with ``device``'s settings (default: the
+    service config's defaults)."""
+    from dbc import cia408 as co
+
+    dev = device if device is not None else DeviceConfig(profile="cia408", node_id=node_id,
+                                                         cycle_s=cycle_ms / 1e3)
+    node_id = dev.node_id
+    od = co.load_dictionary(node_id)
+    size = {m: co.pdo_layout(od, m).struct.size
+            for m in (co.RPDO1_MAP, co.TPDO1_MAP, co.TPDO2_MAP, co.TPDO3_MAP)}
+    loads = {
+        "SYNC": _load(co.SYNC_COB_ID, 1 if dev.sync_counter_overflow else 0, cycle_ms, bitrate),
+        "RPDO1": _load(co.RPDO1_BASE + node_id, size[co.RPDO1_MAP], cycle_ms, bitrate),
+        "TPDO1": _load(co.TPDO1_BASE + node_id, size[co.TPDO1_MAP], cycle_ms, bitrate),
+        "TPDO2": _load(co.TPDO2_BASE + node_id, size[co.TPDO2_MAP], cycle_ms, bitrate),
+        "TPDO3": _load(co.TPDO3_BASE + node_id, size[co.TPDO3_MAP],
+                       cycle_ms * dev.supply_every_cycles, bitrate),
+        "HEARTBEAT_VALVE": _load(co.HEARTBEAT_BASE + node_id, 1, dev.valve_heartbeat_ms,
+                                 bitrate),
+        "HEARTBEAT_SERVICE": _load(co.HEARTBEAT_BASE + dev.master_node_id, 1,
+                                   dev.master_heartbeat_ms, bitrate),
+    }
+    dbc_loads = message_loads(db, bitrate)
+    loads.update({name: dbc_loads[name] for name in SERVICE_MESSAGES if name in dbc_loads})
+    return loads
+
+
+@dataclass(frozen=True, slots=True)
+class BusBudget:
+    """One bus of a machine: its channel, bit rate, axes (node ids) and worst-case load."""
+
+    channel: str
+    bitrate: float
+    node_ids: tuple[int, ...]
+    worst_load: float
+    nominal_load: float
+
+    @property
+    def fits(self) -> bool:
+        return self.worst_load <= MAX_BUS_LOAD
+
+    def describe(self) -> str:
+        return (f"bus {self.channel} at {self.bitrate / 1e6:g} Mbit/s: axes "
+                f"{', '.join(map(str, self.node_ids))}, worst-case load "
+                f"{self.worst_load:.1%} (nominal {self.nominal_load:.1%}; limit "
+                f"{MAX_BUS_LOAD:.0%})")
+
+
+def axis_loads(cfg: ServiceConfig) -> dict[str, MessageLoad]:
+    """One axis's frames at its own configured periods (module doc)."""
+    bitrate = float(cfg.bus.bitrate or 1_000_000)
+    if cfg.device.profile == "cia408":
+        return cia408_loads(load_database(), bitrate, cfg.device.cycle_s * 1e3,
+                            device=cfg.device)
+    from ehfdi.wiring import axis_codec
+
+    loads = message_loads(axis_codec(cfg).database, bitrate)
+    rt = cfg.runtime
+    periods_ms = {"SENSOR_DATA": rt.period_s * 1e3, "VALVE_CMD": rt.period_s * 1e3,
+                  "SERVICE_STATUS": rt.status_period_s * 1e3,
+                  "FAULT_STATUS": rt.fault_status_period_s * 1e3,
+                  "FAULT_ESTIMATE": rt.fault_status_period_s * 1e3}
+    for name, cycle_ms in periods_ms.items():
+        if name in loads:
+            ld = loads[name]
+            loads[name] = replace(_load(int(ld.frame_id, 16), ld.dlc, cycle_ms, bitrate),
+                                  send_type=ld.send_type)
+    return loads
+
+
+#: frames of a CiA 408 bus sent once for all its valves
+SHARED_CIA408 = ("SYNC", "HEARTBEAT_SERVICE")
+
+
+def axes_budget(cfgs: Sequence[ServiceConfig]) -> list[BusBudget]:
+    """The budget of every bus the axes ``cfgs`` use (grouped by bus channel)."""
+    channels: dict[str, list[ServiceConfig]] = {}
+    for cfg in cfgs:
+        channels.setdefault(cfg.bus.channel, []).append(cfg)
+    out = []
+    for channel, group in channels.items():
+        worst = nominal = 0.0
+        shared_counted: set[str] = set()
+        for cfg in group:
+            for name, ld in axis_loads(cfg).items():
+                if name in SHARED_CIA408:
+                    if name in shared_counted:
+                        continue
+                    shared_counted.add(name)
+                worst += ld.worst_percent / 100.0
+                nominal += ld.nominal_percent / 100.0
+        out.append(BusBudget(channel, float(group[0].bus.bitrate or 1_000_000),
+                             tuple(c.device.node_id for c in group), worst, nominal))
+    return out
+
+
+def default_bitrate(db: Database) -> float:
+    """The DBC's Baudrate attribute [bit/s], 1 Mbit/s when absent."""
+    attribute = db.dbc.attributes.get("Baudrate") if db.dbc is not None else None
+    return float(attribute.value) if attribute is not None else 1e6
+
+
+def print_table(loads: dict[str, MessageLoad], bitrate: float) -> None:
+    """Print the per-message table and the totals."""
+    print(f"bus load at {bitrate / 1e6:g} Mbit/s (classic CAN, standard frames)")
+    print(f"{'message':18} {'id':>5} {'dlc':>3} {'cycle':>8} {'bits':>4} {'worst':>5}"
+          f" {'nominal %':>9} {'worst %':>8}")
+    for name, ld in loads.items():
+        cycle = f"{ld.cycle_ms:g} ms" if ld.cycle_ms else "event"
+        print(f"{name:18} {ld.frame_id:>5} {ld.dlc:>3} {cycle:>8} {ld.bits_nominal:>4}"
+              f" {ld.bits_worst:>5} {ld.nominal_percent:>9.3f} {ld.worst_percent:>8.3f}")
+    nominal = sum(ld.nominal_percent for ld in loads.values())
+    worst = sum(ld.worst_percent for ld in loads.values())
+    print(f"{'total':18} {'':>5} {'':>3} {'':>8} {'':>4} {'':>5} {nominal:>9.3f} {worst:>8.3f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Compute and print the bus load; the last line is JSON."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dbc", type=Path, default=DBC_PATH, help="DBC file")
+    parser.add_argument("--bitrate", type=float, default=None, help="bit/s (default: DBC)")
+    parser.add_argument("--profile", choices=("dbc", "cia408"), default="dbc",
+                        help="device profile (default dbc)")
+    parser.add_argument("--cycle-ms", type=float, default=1.0,
+                        help="cia408: the SYNC period [ms] (default 1)")
+    args = parser.parse_args(argv)
+    db = load_database(args.dbc)
+    bitrate = args.bitrate or default_bitrate(db)
+    if args.profile == "cia408":
+        if args.cycle_ms <= 0:
+            parser.error("--cycle-ms must be positive")
+        loads = cia408_loads(db, bitrate, args.cycle_ms)
+    else:
+        loads = message_loads(db, bitrate)
+    print_table(loads, bitrate)
+    summary = {
+        "bitrate_bit_per_s": bitrate,
+        "total_worst_percent": round(sum(ld.worst_percent for ld in loads.values()), 4),
+        "total_nominal_percent": round(sum(ld.nominal_percent for ld in loads.values()), 4),
+        "messages": {name: asdict(ld) for name, ld in loads.items()},
+    }
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
