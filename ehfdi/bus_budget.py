@@ -166,7 +166,7 @@ def axis_loads(cfg: ServiceConfig) -> dict[str, MessageLoad]:
 
 
 #: frames of a CiA 408 bus sent once for all its valves
-SHARED_CIA408 = ("SYNC", "HEARTBEAT_SERVICE")
+ONCE_PER_CANOPEN_BUS = ("SYNC", "HEARTBEAT_SERVICE")
 
 
 def axes_budget(cfgs: Sequence[ServiceConfig]) -> list[BusBudget]:
@@ -180,7 +180,7 @@ def axes_budget(cfgs: Sequence[ServiceConfig]) -> list[BusBudget]:
         shared_counted: set[str] = set()
         for cfg in group:
             for name, ld in axis_loads(cfg).items():
-                if name in SHARED_CIA408:
+                if name in ONCE_PER_CANOPEN_BUS:
                     if name in shared_counted:
                         continue
                     shared_counted.add(name)
