@@ -2,10 +2,13 @@
 
 Three things keep a 1 ms loop on time on a busy Linux machine (docs/realtime.md):
 
-1. ``SCHED_FIFO`` at priority N for the process's threads (those started later inherit it;
-   children forked later, such as the recorder's writer process, do not:
-   ``SCHED_RESET_ON_FORK``), so a CPU-bound process at normal priority cannot take the CPU
-   from the loop when a frame arrives;
+1. ``SCHED_FIFO`` at priority N for every thread of the process, those running now (each
+   set by its thread id) and those started later (they inherit it), so a CPU-bound
+   process at normal priority cannot take the CPU from the loop when a frame arrives.
+   Not ``SCHED_RESET_ON_FORK``: on Linux that flag resets every clone(), threads
+   included, so the loop's threads started after it ran at normal priority. A child
+   process inherits the policy too; the recorder's writer process, which must not
+   compete with the loop, drops it first thing (service/recording/writer.py);
 2. ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault on the loop's path (the first
    touch of a page of the heap, or a page evicted under memory pressure);
 3. the cyclic garbage collector kept out of the loop: everything allocated at start-up is
@@ -63,6 +66,24 @@ def _mlockall() -> None:
         raise OSError(err, os.strerror(err))
 
 
+def _thread_ids() -> list[int]:
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:  # no procfs: the calling thread only
+        return [0]
+
+
+def _set_all_threads(policy: int, priority: int) -> None:
+    """``policy`` for every thread of this process (a thread that ended meanwhile is
+    skipped); PermissionError if the first (the calling thread) is refused."""
+    os.sched_setscheduler(0, policy, os.sched_param(priority))
+    for tid in _thread_ids():
+        try:
+            os.sched_setscheduler(tid, policy, os.sched_param(priority))
+        except ProcessLookupError:
+            continue
+
+
 def add_realtime_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rt-priority", type=int, metavar="N",
                    help="real-time mode: SCHED_FIFO priority N (1-99), memory locked, the "
@@ -86,8 +107,7 @@ def enter_realtime(priority: int, collect_in_slack: bool = True) -> Realtime:
     if not low <= priority <= high:
         raise ConfigError("command line", "--rt-priority", f"must be in {low}..{high}")
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK,
-                              os.sched_param(priority))
+        _set_all_threads(os.SCHED_FIFO, priority)
     except PermissionError:
         raise ConfigError("command line", "--rt-priority",
                           f"SCHED_FIFO priority {priority} is not permitted for this process: "
@@ -97,7 +117,7 @@ def enter_realtime(priority: int, collect_in_slack: bool = True) -> Realtime:
     try:
         _mlockall()
     except OSError as exc:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        _set_all_threads(os.SCHED_OTHER, 0)
         raise ConfigError("command line", "--rt-priority",
                           f"cannot lock the process's memory ({exc.strerror}): raise the "
                           "memlock limit (ulimit -l unlimited, or LimitMEMLOCK=infinity in "
@@ -111,7 +131,7 @@ def enter_realtime(priority: int, collect_in_slack: bool = True) -> Realtime:
 
 def leave_realtime() -> None:
     """Back to normal scheduling and automatic collection (benchmarks that compare)."""
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    _set_all_threads(os.SCHED_OTHER, 0)
     libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
     libc.munlockall()
     gc.unfreeze()

@@ -10,6 +10,7 @@ SIGINT: the service decides when to stop (and sends the end of stream).
 
 import contextlib
 import json
+import os
 import pickle
 import select
 import signal
@@ -152,8 +153,17 @@ class _Writer:
         self.file.close()
 
 
+def _drop_inherited_priority() -> None:
+    """A service in the real-time mode (SCHED_FIFO) passes its policy on to this process;
+    the writer must not compete with the loop: back to normal scheduling (lowering is
+    always permitted). Its memory is not locked: locks are not inherited."""
+    if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
 def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _drop_inherited_priority()
     inp, out = sys.stdin.buffer, sys.stdout.buffer
     path, dbc_text, metadata, attachments, chunk_size, flush_interval_s = recv_frame(inp)
     try:

@@ -7,15 +7,38 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+from support import REPO
 
 from ehfdi.cli.main import main as ehfdi
 
 _PROBE = """
-import gc, json, os
+import gc, json, os, threading
 from ehfdi.realtime import enter_realtime
+from service.recording.recorder import McapRecorder
+policies = {}
+started = threading.Event()
+go = threading.Event()
+def before():
+    started.set()
+    go.wait()
+    policies["thread started before"] = os.sched_getscheduler(0)
+t0 = threading.Thread(target=before)
+t0.start()
+started.wait()
 rt = enter_realtime(10)
+go.set()
+t0.join()
+t1 = threading.Thread(target=lambda: policies.update({"thread started after":
+                                                      os.sched_getscheduler(0)}))
+t1.start()
+t1.join()
+rec = McapRecorder(os.environ["PROBE_MCAP"], dbc_text=open("dbc/ehfdi.dbc").read(),
+                   metadata={})
+writer_policy = os.sched_getscheduler(rec.writer_pid)
+rec.close()
 policy = os.sched_getscheduler(0)
 frozen = gc.get_freeze_count()
 enabled = gc.isenabled()
@@ -26,17 +49,25 @@ for _ in range(2000):  # cyclic garbage, which only the collector frees
     a.other, b.other = b, a
 rt.idle()
 print(json.dumps({"policy": policy, "fifo": os.SCHED_FIFO, "frozen": frozen,
+                  "threads": policies, "writer": writer_policy, "other": os.SCHED_OTHER,
                   "enabled": enabled, "collections": rt.collections,
                   "young": gc.get_count()[0], "text": rt.describe()}))
 """
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="needs the privilege the mode needs (root)")
-def test_the_mode_applies_fifo_and_collects_only_when_asked() -> None:
+def test_the_mode_applies_fifo_and_collects_only_when_asked(tmp_path: Path) -> None:
+    """SCHED_FIFO on every thread, those running when the mode starts and those started
+    after it (the loop's runtimes; an earlier SCHED_RESET_ON_FORK left those at normal
+    priority), the recorder's writer process back at normal priority."""
     out = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True,
-                         check=True, timeout=60)
+                         check=True, timeout=120, cwd=REPO,
+                         env={**os.environ, "PROBE_MCAP": str(tmp_path / "probe.mcap")})
     r = json.loads(out.stdout)
-    assert r["policy"] == r["fifo"] | os.SCHED_RESET_ON_FORK
+    assert r["policy"] == r["fifo"]
+    assert r["threads"] == {"thread started before": r["fifo"],
+                            "thread started after": r["fifo"]}
+    assert r["writer"] == r["other"]
     assert r["frozen"] > 1000 and not r["enabled"]
     assert r["collections"] == 1 and r["young"] < 700
     assert "SCHED_FIFO priority 10, memory locked" in r["text"]
