@@ -7,8 +7,8 @@ The last line printed is one JSON object.
 Each case runs in a fresh process pinned to ``--cpu``: ``--wakeups`` periods of 1 ms, each
 a sleep until the next absolute deadline on the monotonic clock; the lateness is the time
 from the deadline to the return of the sleep. The load is one CPU-bound process per core
-(normal priority, pinned to its core). Needs root or CAP_SYS_NICE for the SCHED_FIFO cases
-(otherwise they are reported as refused).
+(normal priority, pinned to its core: ``bench_realtime.cpu_load``). Needs root or
+CAP_SYS_NICE for the SCHED_FIFO cases (otherwise they are reported as refused).
 
 Usage: ``python scripts/bench_wakeup.py [--wakeups N] [--priority P] [--cpu K]``.
 """
@@ -22,13 +22,7 @@ import time
 from typing import Any
 
 import numpy as np
-
-
-def _burn(cpu: int) -> None:
-    os.sched_setaffinity(0, {cpu})
-    x = 0
-    while True:
-        x = (x + 1) & 0xFFFF
+from bench_realtime import cpu_load
 
 
 def _wake(cpu: int, priority: int | None, n: int, out: Any) -> None:
@@ -55,22 +49,12 @@ def _wake(cpu: int, priority: int | None, n: int, out: Any) -> None:
 
 def one_case(cpu: int, priority: int | None, load: bool, n: int) -> dict[str, Any]:
     ctx = multiprocessing.get_context("spawn")
-    burners = [ctx.Process(target=_burn, args=(c,), daemon=True)
-               for c in sorted(os.sched_getaffinity(0))] if load else []
-    for b in burners:
-        b.start()
-    if burners:
-        time.sleep(1.0)
-    try:
+    with cpu_load(load):
         recv, send = ctx.Pipe(duplex=False)
         p = ctx.Process(target=_wake, args=(cpu, priority, n, send))
         p.start()
         result: dict[str, Any] = recv.recv()
         p.join()
-    finally:
-        for b in burners:
-            b.kill()
-            b.join()
     return result
 
 
