@@ -3,7 +3,8 @@
 -> command latency p99 <= 1 ms and no missed deadline in 60 s). The last line printed is
 one JSON object.
 
-For N = 1, 2, ... (up to ``--max-axes``, stopping after the first N that misses the goal):
+For N = 1, 2, ... (up to ``--max-axes``, stopping after the first N that misses the goal
+unless ``--keep-going``, which also counts the axes meeting the latency half alone):
 N healthy axes (node ids 1..N, seeds 1..N) in one sim node runtime and one service
 runtime, as ``ehfdi sim-node --axes N`` and ``ehfdi service --axes FILE`` run them, each
 runtime in its own thread over python-can's ``virtual`` bus (as many axes on a bus as the
@@ -172,10 +173,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="CPU to pin to (default: the lowest allowed one)")
     ap.add_argument("--priority", type=int, default=50, help="SCHED_FIFO priority (default 50)")
     ap.add_argument("--no-rt", action="store_true", help="normal scheduling")
+    ap.add_argument("--keep-going", action="store_true",
+                    help="try every N up to --max-axes, not only until the first miss")
     args = ap.parse_args(argv)
     cpu = args.cpu if args.cpu is not None else min(os.sched_getaffinity(0))
     out: dict[str, Any] = {"seconds": args.seconds, "cpu": cpu, "rt": not args.no_rt, "runs": []}
     best = 0
+    best_p99 = 0  # the largest N whose p99 <= 1 ms, missed deadlines or not
     with pinned(cpu):
         idle = None
         if not args.no_rt:
@@ -197,15 +201,20 @@ def main(argv: list[str] | None = None) -> int:
                       f"missed {r['missed_deadlines']:5d}  watchdog trips "
                       f"{r['watchdog_trips']}  buses {r['buses']}  "
                       f"{'ok' if ok else 'goal missed'}", flush=True)
-                if not ok:
+                if r["latency_p99_us"] <= LATENCY_GOAL_US and best_p99 == n_axes - 1:
+                    best_p99 = n_axes
+                if ok and best == n_axes - 1:
+                    best = n_axes
+                if not ok and not args.keep_going:
                     break
-                best = n_axes
         finally:
             if not args.no_rt:
                 leave_realtime()
     out["axes_meeting_goal"] = best
+    out["axes_meeting_p99"] = best_p99
     print(f"axes at 1 kHz on one core with p99 <= 1 ms and no missed deadline: {best} "
-          f"(goal: at least 6)")
+          f"(goal: at least 6); with p99 <= 1 ms alone: {best_p99}"
+          f"{'' if args.keep_going or best_p99 <= best else ' or more (see --keep-going)'}")
     print(json.dumps(out))
     return 0
 

@@ -168,3 +168,10 @@ class Session:
             pytest.fail(f"{proc.name} did not stop on SIGINT within {timeout_s:g} s\n{self.report()}")
         self.rc[proc.name] = rc
         return rc
+
+    def kill_remaining(self) -> None:
+        """SIGKILL every process of the session still running (a fixture's teardown)."""
+        for p in self.procs.values():
+            if p.popen.poll() is None:
+                p.popen.kill()
+                p.popen.wait()

@@ -204,14 +204,6 @@ def _report_summaries(s: Session, pytestconfig: pytest.Config) -> None:
         _progress(pytestconfig, m[0] if m else f"no summary from {name}")
 
 
-def _kill_leftovers(s: Session) -> None:
-    """Kill every process of the session still running."""
-    for p in s.procs.values():
-        if p.popen.poll() is None:
-            p.popen.kill()
-            p.popen.wait()
-
-
 @pytest.fixture(scope="module")
 def session(channel: str, tmp_path_factory: pytest.TempPathFactory,
             pytestconfig: pytest.Config) -> Iterator[Session]:
@@ -235,7 +227,7 @@ def session(channel: str, tmp_path_factory: pytest.TempPathFactory,
         _report_summaries(s, pytestconfig)
         yield s
     finally:
-        _kill_leftovers(s)
+        s.kill_remaining()
 
 
 def _decode_input(capture: Capture) -> list[str]:

@@ -63,10 +63,7 @@ def axes_session(channel: str, tmp_path_factory: pytest.TempPathFactory) -> Iter
         s.capture.poll()
         yield s
     finally:
-        for p in s.procs.values():
-            if p.popen.poll() is None:
-                p.popen.kill()
-                p.popen.wait()
+        s.kill_remaining()
 
 
 def test_both_axes_close_their_loops_on_their_own_ids(axes_session: Session) -> None:

@@ -33,7 +33,7 @@ import pytest
 import yaml
 
 from service.config import ARSR_MAX_GAIN_TIMES_PERIOD
-from vcan.session import CLI, REPO, STARTUP_S, STEP_S, Capture, Proc, Session
+from vcan.session import CLI, REPO, STARTUP_S, STEP_S, Capture, Session
 
 NODE = 3
 SYNC, NMT = 0x080, 0x000
@@ -67,10 +67,6 @@ def _write_config(d: Path) -> Path:
     return path
 
 
-def _stop(s: Session, p: Proc) -> None:
-    s.stop(p)
-
-
 @pytest.fixture(scope="module")
 def session(channel: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Session]:
     d = tmp_path_factory.mktemp("vcan408")
@@ -96,17 +92,14 @@ def session(channel: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
         s.wait_for("the service's safe state",
                    lambda: "safe state (HOLD)" in service.stderr(), running)
         time.sleep(1.0)
-        _stop(s, service)
-        _stop(s, valve)
+        s.stop(service)
+        s.stop(valve)
         time.sleep(0.5)
-        _stop(s, candump)
+        s.stop(candump)
         s.capture.poll()
         yield s
     finally:
-        for p in s.procs.values():
-            if p.popen.poll() is None:
-                p.popen.kill()
-                p.popen.wait()
+        s.kill_remaining()
 
 
 def _index(s: Session, can_id: int, data: bytes | None = None, start: int = 0) -> int:
