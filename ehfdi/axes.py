@@ -24,7 +24,7 @@ from typing import Any
 from dbc.config_io import ConfigError, from_mapping, load_yaml
 from ehfdi.bus_budget import BusBudget, axes_budget
 from ehfdi.wiring import axis_codec
-from service.config import ServiceConfig, default_service_path
+from service.config import ServiceConfig, at_cycle, default_service_path
 from service.recording.replay import deep_merge
 
 
@@ -39,22 +39,33 @@ def check_axes(cfgs: Sequence[ServiceConfig], source: str) -> list[BusBudget]:
         if key in seen:
             raise ConfigError(source, "axes", f"node id {key[1]} twice on bus {key[0]}")
         seen.add(key)
-        axis_codec(cfg)  # ConfigError for a node id without ids in the DBC profile
-    profiles = {c.device.profile for c in cfgs}
-    if "cia408" in profiles and len(cfgs) > 1:
-        raise ConfigError(source, "axes", "several CiA 408 axes in one service are not "
-                          "supported yet (one SYNC producer per bus): one service per valve")
+        # ConfigError for a node id without ids (DBC profile; several CiA 408 valves, whose
+        # status frames follow the node id)
+        axis_codec(cfg, one_of_several=len(cfgs) > 1)
+    for channel in {c.bus.channel for c in cfgs}:
+        on_bus = [c for c in cfgs if c.bus.channel == channel]
+        if len({c.device.profile for c in on_bus}) > 1:
+            raise ConfigError(source, "axes", f"bus {channel} mixes the dbc and cia408 "
+                              "profiles: give each profile a bus of its own")
+        if on_bus[0].device.profile == "cia408" and len(
+                {(c.device.cycle_s, c.device.sync_counter_overflow) for c in on_bus}) > 1:
+            raise ConfigError(source, "axes", f"the CiA 408 valves on bus {channel} need one "
+                              "SYNC: the same device.cycle_s and device.sync_counter_overflow")
     budgets = axes_budget(cfgs)
     for b in budgets:
         if not b.fits:
+            longer = ("lengthen their SYNC cycle (device.cycle_s, or --cycle-ms)"
+                      if any(c.device.profile == "cia408" for c in cfgs)
+                      else "lengthen their period (runtime.period_s)")
             raise ConfigError(source, "axes", f"{b.describe()}: does not fit; put axes on "
-                              "another bus (bus: {channel: ...}) or lengthen their period "
-                              "(runtime.period_s)")
+                              f"another bus (bus: {{channel: ...}}) or {longer}")
     return budgets
 
 
-def load_axes(path: str | Path) -> tuple[list[ServiceConfig], list[BusBudget]]:
-    """The axes of ``path`` (module doc) and their buses' budgets."""
+def load_axes(path: str | Path, cycle_s: float | None = None
+              ) -> tuple[list[ServiceConfig], list[BusBudget]]:
+    """The axes of ``path`` (module doc) and their buses' budgets; ``cycle_s``: the CiA 408
+    axes at this SYNC cycle (``service.config.at_cycle``: ``ehfdi service --cycle-ms``)."""
     p = Path(path)
     doc = load_yaml(p)
     if not isinstance(doc, dict) or not isinstance(doc.get("axes"), list):
@@ -71,7 +82,12 @@ def load_axes(path: str | Path) -> tuple[list[ServiceConfig], list[BusBudget]]:
         override: dict[str, Any] = {k: v for k, v in entry.items() if k != "node_id"}
         data = deep_merge(base, override)
         data = deep_merge(data, {"device": {"node_id": entry["node_id"]}})
-        cfgs.append(from_mapping(ServiceConfig, data, source=f"{p} axes[{i}]"))
+        cfg = from_mapping(ServiceConfig, data, source=f"{p} axes[{i}]")
+        if cycle_s is not None:
+            if cfg.device.profile != "cia408":
+                raise ConfigError("command line", "--cycle-ms", "needs cia408 axes")
+            cfg = at_cycle(cfg, cycle_s)
+        cfgs.append(cfg)
     return cfgs, check_axes(cfgs, str(p))
 
 

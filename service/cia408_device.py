@@ -99,17 +99,20 @@ class CiA408Device:
     def __init__(self, link: ValveLink, *, cycle_s: float = 0.001,
                  heartbeat_timeout_s: float = 0.25, stale_cycles: int = 3,
                  master_node_id: int = 0x7F, master_heartbeat_s: float = 0.1,
-                 sync_produced_here: bool = True) -> None:
+                 sync_produced_here: bool = True, heartbeat_produced_here: bool = True) -> None:
         """``sync_produced_here``: :meth:`tick` sends the SYNC (lockstep, tests); False:
         another producer sends it (the runtime's ``send_periodic`` task, the kernel's
         broadcast manager on SocketCAN, or the machine's PLC) and the cycles start at the
-        SYNC frames received."""
+        SYNC frames received. ``heartbeat_produced_here``: :meth:`tick` sends the master's
+        heartbeat (False: another axis of the same service on this bus sends it; a master
+        has one heartbeat, whatever the number of valves)."""
         self.link = link
         self.sync_produced_here = sync_produced_here
         self.cycle_s = cycle_s  # the service's sample period (config: runtime.period_s)
         self._next_sync_s: float | None = None
         self._master_heartbeat = (co.HEARTBEAT_BASE + master_node_id, bytes([co.HB_OPERATIONAL]))
-        self.master_heartbeat_s = master_heartbeat_s
+        self.master_heartbeat_s = master_heartbeat_s if heartbeat_produced_here else 0.0
+        self.heartbeat_produced_here = heartbeat_produced_here
         self._next_heartbeat_s: float | None = None
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.stale_cycles = stale_cycles
@@ -144,18 +147,28 @@ class CiA408Device:
 
     @classmethod
     def from_config(cls, link: ValveLink, cfg: "ServiceConfig", *,
-                    sync_produced_here: bool) -> "CiA408Device":
+                    sync_produced_here: bool,
+                    heartbeat_produced_here: bool = True) -> "CiA408Device":
         dev = cfg.device
         return cls(link, cycle_s=cfg.device.cycle_s,
                    heartbeat_timeout_s=dev.heartbeat_timeout_s,
                    master_node_id=dev.master_node_id,
                    master_heartbeat_s=dev.master_heartbeat_ms / 1e3,
-                   sync_produced_here=sync_produced_here)
+                   sync_produced_here=sync_produced_here,
+                   heartbeat_produced_here=heartbeat_produced_here)
 
     # --- port ---------------------------------------------------------------------
     @property
     def rejected(self) -> RejectCounts:
         return self.counts.as_reject_counts()
+
+    def frame_ids(self) -> frozenset[int]:
+        """The valve's TPDOs, EMCY and heartbeat (what it sends; its node id's COB-IDs)."""
+        return frozenset(i for i in self._ids if i >= 0)
+
+    def shared_ids(self) -> frozenset[int]:
+        """The SYNC: every valve's cycle starts on it."""
+        return frozenset({co.SYNC_COB_ID})
 
     def tick(self, t_wall_s: float) -> list[Frame]:
         """The SYNC when a cycle is due, and the master's heartbeat when due."""

@@ -77,6 +77,12 @@ class DbcDevice:
     def rejected(self) -> RejectCounts:
         return self.receiver.counts
 
+    def frame_ids(self) -> frozenset[int]:
+        return self.codec.frame_ids()
+
+    def shared_ids(self) -> frozenset[int]:
+        return frozenset()
+
     def receive(self, t_wall_s: float, arbitration_id: int, data: bytes, is_extended: bool,
                 is_remote: bool, is_error: bool) -> DeviceInput | None:
         receiver = self.receiver

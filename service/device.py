@@ -83,3 +83,11 @@ class DevicePort(Protocol):
     def tick(self, t_wall_s: float) -> list[Frame]:
         """The profile's own periodic frames due at wall time ``t_wall_s`` (a SYNC, the
         master's heartbeat; none in the DBC profile, whose node drives the cycle)."""
+
+    def frame_ids(self) -> frozenset[int]:
+        """The ids of this axis's frames (several axes on one bus: the runtime hands each
+        axis the frames of its ids)."""
+
+    def shared_ids(self) -> frozenset[int]:
+        """The ids every axis of the bus receives (the CiA 408 SYNC; none in the DBC
+        profile)."""

@@ -15,9 +15,10 @@ The clock is injectable: the lockstep demo passes the simulator's time so that t
 service's timeouts are in simulated time there, exactly as the node's watchdog.
 
 Several axes on one bus (``axes``): one driver per axis; a received frame goes to the axis
-whose codec has its id (each axis's ids follow its node id, ``dbc.codec.node_database``),
-an id no axis has to the first (whose receiver counts it as unknown); every tick ticks them
-all. An axis never sees another's frames.
+whose device has its id (each axis's ids follow its node id: ``dbc.codec.node_database``
+in the DBC profile, the CANopen COB-IDs in CiA 408), an id every device shares (the CiA
+408 SYNC) to every axis, an id no axis has to the first (whose receiver counts it as
+unknown); every tick ticks them all. An axis never sees another's frames.
 """
 
 import logging
@@ -40,6 +41,26 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 Clock = Callable[[], float]
+
+_handling = threading.local()
+
+
+def axis_being_handled() -> int | None:
+    """The node id of the axis whose frame or tick this thread is handling, in a runtime of
+    several axes (None otherwise): ``AxisLogFilter`` names it in every log line."""
+    return getattr(_handling, "node_id", None)
+
+
+class AxisLogFilter(logging.Filter):
+    """Prefixes a record logged while a runtime of several axes handles one with "axis N:"
+    (the service's messages do not know which axis they are about)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        node_id = axis_being_handled()
+        if node_id is not None and not getattr(record, "axis_named", False):
+            record.msg = f"axis {node_id}: {record.msg}"
+            record.axis_named = True  # once, however many handlers filter it
+        return True
 
 
 @dataclass(slots=True)
@@ -71,9 +92,11 @@ class ServiceRuntime:
         self.driver = ServiceDriver(node, self.send, recorder)
         self.drivers = [self.driver] + [ServiceDriver(n, self.send, r) for n, r in axes]
         self._route: dict[int, ServiceDriver] = {}
+        self._shared: frozenset[int] = frozenset()
         if axes:
+            self._shared = frozenset().union(*(d.node.device.shared_ids() for d in self.drivers))
             for d in self.drivers:
-                for frame_id in d.node.codec.frame_ids():
+                for frame_id in d.node.device.frame_ids() - self._shared:
                     if frame_id in self._route:
                         raise ValueError(f"two axes use the id 0x{frame_id:03X}")
                     self._route[frame_id] = d
@@ -88,15 +111,31 @@ class ServiceRuntime:
 
     def _dispatch(self, msg: can.Message) -> None:
         self.stats.frames_received += 1
+        if msg.arbitration_id in self._shared:
+            now, data = self.clock(), bytes(msg.data)
+            for d in self.drivers:
+                _handling.node_id = d.node.cfg.device.node_id
+                d.receive(now, msg.arbitration_id, data, msg.is_extended_id,
+                          msg.is_remote_frame, msg.is_error_frame)
+            _handling.node_id = None
+            return
         driver = self._route.get(msg.arbitration_id, self.driver)
+        if self._route:
+            _handling.node_id = driver.node.cfg.device.node_id
         driver.receive(self.clock(), msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
                        msg.is_remote_frame, msg.is_error_frame)
+        _handling.node_id = None
 
     def tick(self) -> None:
         """Run every node's supervision now and send what it produces."""
         now = self.clock()
+        if not self._route:
+            self.driver.tick(now)
+            return
         for d in self.drivers:
+            _handling.node_id = d.node.cfg.device.node_id
             d.tick(now)
+        _handling.node_id = None
 
     def poll(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` for one frame, handle it, then tick; True if one came."""
@@ -119,7 +158,9 @@ class ServiceRuntime:
         """Send every axis's shutdown frames (HOLD command, SERVICE_STATUS STOPPING)."""
         now = self.clock()
         for d in self.drivers:
+            _handling.node_id = d.node.cfg.device.node_id if self._route else None
             d.stop(now)
+        _handling.node_id = None
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> ServiceRuntimeStats:
         """Serve until ``stop`` is set (or ``duration_s`` of clock time); then :meth:`stop`."""

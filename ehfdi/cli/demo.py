@@ -51,9 +51,10 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    help="do not write the MCAP log and report")
     p.add_argument("--axes", type=int, metavar="N",
                    help="N axes (node ids 1..N) on one bus, one sim node runtime and one "
-                   "service runtime for all; the scenario's faults on --fault-axis only, the "
-                   "others run it healthy; one log per axis (axis<N>.mcap); refused if the "
-                   "axes do not fit the bus (docs/multi_axis.md)")
+                   "service runtime for all (cia408: N valves, one SYNC); the scenario's "
+                   "faults on --fault-axis only, the others run it healthy; one log per axis "
+                   "(axis<N>.mcap); refused if the axes do not fit the bus (cia408 at 1 ms: "
+                   "one valve; --cycle-ms 2: three; docs/multi_axis.md)")
     p.add_argument("--fault-axis", type=int, metavar="K",
                    help="with --axes: the node id that gets the scenario's faults (default N)")
     p.set_defaults(func=run)
@@ -156,12 +157,15 @@ def _run_axes(args: argparse.Namespace, scenario: Scenario, service: ServiceConf
 
     n = args.axes if args.axes is not None else 1
     fault_axis = args.fault_axis if args.fault_axis is not None else n
-    if args.profile != "dbc":
-        raise ConfigError("command line", "--axes", "several axes run on the dbc profile only")
     if not 1 <= fault_axis <= n:
         raise ConfigError("command line", "--fault-axis", f"must be one of the node ids 1..{n}")
     if args.controller is not None:
         service = dataclasses.replace(service, controller=args.controller)
+    if args.profile == "cia408":
+        from service.config import at_cycle
+
+        service = at_cycle(service, args.cycle_ms / 1e3 if args.cycle_ms is not None
+                           else service.device.cycle_s)
     cfgs = numbered_axes(service, n)
     healthy = dataclasses.replace(scenario, name=f"{scenario.name}-healthy", faults=())
     scenarios = [scenario if k == fault_axis else healthy for k in range(1, n + 1)]
@@ -170,8 +174,14 @@ def _run_axes(args: argparse.Namespace, scenario: Scenario, service: ServiceConf
         stamp = time.strftime("%Y%m%d-%H%M%S")
         out = Path(args.out) if args.out else Path("runs") / f"{stamp}-{scenario.name}-{n}axes"
         out.mkdir(parents=True, exist_ok=True)
-    summaries = run_axes(scenarios, cfgs, realtime=args.realtime,
-                         progress=sys.stderr.isatty(), record_dir=out)
+    if args.profile == "cia408":
+        from ehfdi.cia408_axes import run_axes_cia408
+
+        summaries = run_axes_cia408(scenarios, cfgs, progress=sys.stderr.isatty(),
+                                    record_dir=out)
+    else:
+        summaries = run_axes(scenarios, cfgs, realtime=args.realtime,
+                             progress=sys.stderr.isatty(), record_dir=out)
     for k, s in enumerate(summaries, 1):
         print(f"axis {k} (node id {k}):")
         print_summary(s)

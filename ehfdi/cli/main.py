@@ -52,6 +52,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from service.runtime import AxisLogFilter
+
+    for handler in logging.getLogger().handlers:  # several axes: each line names its axis
+        if not any(isinstance(f, AxisLogFilter) for f in handler.filters):
+            handler.addFilter(AxisLogFilter())
     try:
         code: int = args.func(args)
     except ConfigError as exc:

@@ -3,9 +3,7 @@
 import argparse
 import dataclasses
 import sys
-import threading
 import time
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 from dbc.bus import add_bus_arguments, open_bus
@@ -20,7 +18,7 @@ from service.pipeline import Pipeline
 from service.runtime import ServiceRuntime
 
 if TYPE_CHECKING:
-    from service.recording.recorder import McapRecorder
+    pass
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -42,8 +40,9 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    help="the axis's node id (default: the config's device.node_id): dbc, 1-15, "
                    "its CAN ids follow it; cia408, the valve's CANopen node id")
     p.add_argument("--cycle-ms", type=int, metavar="MS",
-                   help="cia408: the SYNC cycle (default: the config's device.cycle_s); the "
-                   "service samples once per cycle, its sample period becomes the cycle "
+                   help="cia408: the SYNC cycle (default: the config's device.cycle_s; with "
+                   "--axes, of every valve); the service samples once per cycle, its sample "
+                   "period becomes the cycle "
                    "(docs/cia408.md, \"Cycle times\")")
     p.add_argument("--controller", choices=("arc", "pid"),
                    help="position controller (default: the config's `controller`)")
@@ -54,10 +53,10 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    "(finished on SIGINT/SIGTERM; after SIGKILL `ehfdi replay` recovers all but "
                    "the last ~0.25 s)")
     p.add_argument("--axes", metavar="AXES.yaml",
-                   help="drive several axes (dbc profile): each with its node id, config "
-                   "sections and bus (docs/multi_axis.md; config/axes.yaml); one log per axis "
-                   "with --record (RUN.mcap -> RUN.axis<N>.mcap); refused if a bus does not "
-                   "fit its axes")
+                   help="drive several axes: each with its node id, config sections and bus "
+                   "(docs/multi_axis.md; config/axes.yaml); dbc or cia408 (several valves, "
+                   "one SYNC per bus, each booted in turn); one log per axis with --record "
+                   "(RUN.mcap -> RUN.axis<N>.mcap); refused if a bus does not fit its axes")
     add_realtime_argument(p)
     add_bus_arguments(p)
     p.set_defaults(func=run)
@@ -65,7 +64,9 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
 
 def run(args: argparse.Namespace) -> int:
     if args.axes:
-        return _run_axes(args)
+        from ehfdi.cli.service_axes import run_axes
+
+        return run_axes(args)
     cfg = load_service_config(args.config)
     if args.controller is not None:
         cfg = dataclasses.replace(cfg, controller=args.controller)
@@ -172,78 +173,4 @@ def _run_cia408(args: argparse.Namespace, cfg: ServiceConfig) -> int:
           f"send_errors={stats.send_errors}, valve state "
           f"{device.state.name if device.state else 'unknown'}, EMCY {emcy}, "
           f"missed cycles {device.counts.missed_cycles}", file=sys.stderr)
-    return 0
-
-
-def _axis_log(record: str, node_id: int) -> Path:
-    p = Path(record)
-    return p.with_name(f"{p.stem}.axis{node_id}{p.suffix or '.mcap'}")
-
-
-def _run_axes(args: argparse.Namespace) -> int:
-    """Several axes: one bus per channel of the axes file, one runtime per bus with one
-    driver per axis (the first bus in this thread, the others in threads of their own)."""
-    from ehfdi.axes import load_axes
-
-    cfgs, budgets = load_axes(args.axes)
-    if args.controller is not None:
-        cfgs = [dataclasses.replace(c, controller=args.controller) for c in cfgs]
-    if any(c.device.profile != "dbc" for c in cfgs):
-        raise ConfigError(args.axes, "device.profile", "--axes drives dbc-profile axes")
-    if getattr(args, "channel", None) and len(budgets) > 1:
-        raise ConfigError("command line", "--channel", "the axes use several buses: give "
-                          "each its channel in the axes file")
-    for b in budgets:
-        print(f"service: {b.describe()}", file=sys.stderr)
-    groups: dict[str, list[ServiceConfig]] = {}
-    for c in cfgs:
-        groups.setdefault(c.bus.channel, []).append(c)
-    nodes = {c.device.node_id: ServiceNode(Pipeline(c), c, axis_codec(c)) for c in cfgs}
-    recorders: dict[int, McapRecorder | None] = {c.device.node_id: None for c in cfgs}
-    if args.record:
-        from service.recording.session import open_recorder
-
-        sys.setswitchinterval(0.0005)
-        for c in cfgs:
-            n = c.device.node_id
-            recorders[n] = open_recorder(_axis_log(args.record, n), c, nodes[n].codec,
-                                         extra={"mode": "service", "axes": len(cfgs)})
-    threads: list[threading.Thread] = []
-    try:
-        with stop_on_signals() as stop:
-            buses = [open_bus(group[0].bus, args) for group in groups.values()]
-            try:
-                realtime = realtime_from(args)
-                runtimes = [
-                    ServiceRuntime(bus, nodes[g[0].device.node_id],
-                                   recorder=recorders[g[0].device.node_id],
-                                   idle=realtime.idle if realtime is not None else None,
-                                   axes=[(nodes[c.device.node_id], recorders[c.device.node_id])
-                                         for c in g[1:]])
-                    for bus, g in zip(buses, groups.values(), strict=True)]
-                if realtime is not None:
-                    print(f"service: {realtime.describe()}", file=sys.stderr, flush=True)
-                print(f"service: {len(cfgs)} axes on {len(buses)} bus(es), period "
-                      f"{cfgs[0].runtime.period_s * 1e3:g} ms", file=sys.stderr, flush=True)
-                for r in runtimes[1:]:
-                    t = threading.Thread(target=r.run, args=(stop, args.duration), daemon=True)
-                    t.start()
-                    threads.append(t)
-                runtimes[0].run(stop, args.duration)
-                stop.set()
-                for t in threads:
-                    t.join()
-            finally:
-                for bus in buses:
-                    bus.shutdown()
-    finally:
-        for n, rec in recorders.items():
-            if rec is not None:
-                rs = rec.close()
-                print(f"service: axis {n} log finished: {rs.written} messages, "
-                      f"{rs.dropped} dropped", file=sys.stderr)
-    for n, node in nodes.items():
-        print(f"service: axis {n} stopped at t={node.t_s:.3f} s, samples={node.samples} "
-              f"timeouts={node.timeouts} decisions={len(node.fault_history)}, rejected "
-              f"{node.rejected}", file=sys.stderr)
     return 0

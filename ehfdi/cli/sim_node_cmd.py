@@ -37,8 +37,9 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    help="the node id (default 1): dbc, 1-15, the CAN ids follow it (the first "
                    "axis's with --axes); cia408, the CANopen node id")
     p.add_argument("--axes", type=int, default=1, metavar="N",
-                   help="dbc: simulate N axes, node ids --node-id .. --node-id+N-1, each its own "
-                   "plant (seed + axis index) on the same bus and period")
+                   help="simulate N axes, node ids --node-id .. --node-id+N-1 (1-15), each its "
+                   "own plant (seed + axis index) on the same bus and period (cia408: N valves "
+                   "on the master's one SYNC)")
     p.add_argument("--axis-scenario", action="append", default=[], metavar="ID=SCENARIO",
                    help="with --axes: this node id runs this scenario instead (repeatable)")
     p.add_argument("--cycle-ms", type=int, default=1, metavar="MS",
@@ -85,17 +86,19 @@ def run(args: argparse.Namespace) -> int:
     timing = TimingConfig("lockstep", cfg.timing.lockstep_timeout_s) if args.lockstep else cfg.timing
     sim = Simulator(plant, seed, schedule)
     lockstep = timing.mode == "lockstep"
-    node = SimNode(sim, cfg.node, _codec(args.node_id) if args.profile == "dbc" else Codec(),
+    # several CiA 408 valves: each one's FAULT_INJECT follows its node id, as in the DBC profile
+    per_node = args.profile == "dbc" or args.axes != 1
+    node = SimNode(sim, cfg.node, _codec(args.node_id) if per_node else Codec(),
                    lockstep=lockstep)
     max_periods = None
     if args.duration is not None:
         max_periods = round(args.duration / sim.period_s)
+    axes = _more_axes(args, cfg.node, load_plant(plant_path), seed, scenario_name, lockstep)
     if args.profile == "cia408":
-        return _run_cia408(args, cfg.node.reference_mark_m, sim, node, timing, max_periods,
-                           cfg.bus)
+        return _run_cia408(args, cfg.node.reference_mark_m, [node, *axes], timing,
+                           max_periods, cfg.bus)
     if args.device_fault:
         raise ConfigError("command line", "--device-fault", "only with --profile cia408")
-    axes = _more_axes(args, cfg.node, load_plant(plant_path), seed, scenario_name, lockstep)
     with stop_on_signals() as stop, open_bus(cfg.bus, args) as bus:
         rt = realtime_from(args)
         runtime = NodeRuntime(bus, node, timing, idle=rt.idle if rt is not None else None,
@@ -158,32 +161,55 @@ def _more_axes(args: argparse.Namespace, node_cfg: NodeConfig, base: PlantConfig
     return out
 
 
-def _run_cia408(args: argparse.Namespace, mark_m: float | None, sim: Simulator, node: SimNode,
+def _run_cia408(args: argparse.Namespace, mark_m: float | None, nodes: list[SimNode],
                 timing: TimingConfig, max_periods: int | None, bus_cfg: object) -> int:
+    """The valve (or ``--axes`` valves, node ids in sequence: each its own bus handle and
+    runtime thread, as separate nodes are) until stopped."""
+    import threading
+    from contextlib import ExitStack
+
     from sim_node.cia408_runtime import ValveRuntime
     from sim_node.cia408_valve import CiA408Valve
 
-    if not 1 <= args.node_id <= 127:
-        raise ConfigError("command line", "--node-id", f"{args.node_id} is outside 1..127")
+    ids = range(args.node_id, args.node_id + len(nodes))
+    if not (ids.start >= 1 and ids.stop - 1 <= 127):
+        raise ConfigError("command line", "--node-id", f"{ids.start}..{ids.stop - 1} is "
+                          "outside 1..127")
     if args.cycle_ms < 1:
         raise ConfigError("command line", "--cycle-ms", "must be at least 1")
+    if args.device_fault and len(nodes) > 1:
+        raise ConfigError("command line", "--device-fault", "one valve only (not with --axes)")
     faults = _device_faults(args.device_fault)
-    valve = CiA408Valve(sim, args.node_id, reference_mark_m=mark_m, injector=node)
+    valves = [CiA408Valve(n.sim, node_id, reference_mark_m=mark_m, injector=n)
+              for n, node_id in zip(nodes, ids, strict=True)]
     lockstep = timing.mode == "lockstep"
-    with stop_on_signals() as stop, open_bus(bus_cfg, args) as bus:  # type: ignore[arg-type]
-        runtime = ValveRuntime(bus, valve, lockstep=lockstep,
-                               cycle_periods=args.cycle_ms if lockstep else 1,
-                               lockstep_timeout_s=timing.lockstep_timeout_s)
-        print(f"sim-node: CiA 408 valve, node {args.node_id}, {timing.mode} on "
-              f"{bus.channel_info}, plant period {sim.period_s * 1e3:g} ms", file=sys.stderr,
-              flush=True)
+    with stop_on_signals() as stop, ExitStack() as stack:
+        runtimes = [ValveRuntime(stack.enter_context(open_bus(bus_cfg, args)),  # type: ignore[arg-type]
+                                 v, lockstep=lockstep,
+                                 cycle_periods=args.cycle_ms if lockstep else 1,
+                                 lockstep_timeout_s=timing.lockstep_timeout_s)
+                    for v in valves]
+        channel = runtimes[0].bus.channel_info
+        names = f"node {ids.start}" if len(ids) == 1 else f"nodes {ids.start}..{ids.stop - 1}"
+        print(f"sim-node: CiA 408 valve, {names}, {timing.mode} on {channel}, plant period "
+              f"{valves[0].sim.period_s * 1e3:g} ms", file=sys.stderr, flush=True)
         rt = realtime_from(args, collect_in_slack=False)
         if rt is not None:
             print(f"sim-node: {rt.describe()}", file=sys.stderr, flush=True)
-        runtime.boot()
-        stats = runtime.serve(stop, max_periods, faults)
-    v = valve.stats
-    print(f"sim-node: stopped at t={sim.t_s:.3f} s, NMT {valve.nmt_state}, device "
-          f"{valve.state.name}, {v.syncs} SYNCs, {v.tpdos_sent} TPDOs, {v.rpdos} RPDOs, "
-          f"{v.emcys} EMCYs, {stats.overruns} overruns", file=sys.stderr)
+        for r in runtimes:
+            r.boot()
+        threads = [threading.Thread(target=r.serve, args=(stop, max_periods), daemon=True)
+                   for r in runtimes[1:]]
+        for th in threads:
+            th.start()
+        runtimes[0].serve(stop, max_periods, faults)
+        stop.set()
+        for th in threads:
+            th.join()
+    for valve, r in zip(valves, runtimes, strict=True):
+        v = valve.stats
+        print(f"sim-node: {'' if len(valves) == 1 else f'valve {valve.node_id}: '}stopped at "
+              f"t={valve.sim.t_s:.3f} s, NMT {valve.nmt_state}, device {valve.state.name}, "
+              f"{v.syncs} SYNCs, {v.tpdos_sent} TPDOs, {v.rpdos} RPDOs, {v.emcys} EMCYs, "
+              f"{r.stats.overruns} overruns", file=sys.stderr)
     return 0

@@ -64,8 +64,10 @@ def _layout(data: dict[str, Any]) -> co.PdoLayout:
                         struct.Struct(data["format"]))
 
 
-def link_json(link: ValveLink, sync_produced_here: bool) -> str:
-    """The link as JSON (and how the SYNC was produced, which replay must repeat)."""
+def link_json(link: ValveLink, sync_produced_here: bool,
+              heartbeat_produced_here: bool = True) -> str:
+    """The link as JSON (and whether this side produced the SYNC and the master's
+    heartbeat, which replay must repeat)."""
     def scaling(s: co.Scaling | None) -> list[int] | None:
         return None if s is None else [s.unit, s.prefix]
 
@@ -76,10 +78,13 @@ def link_json(link: ValveLink, sync_produced_here: bool) -> str:
         "supply": scaling(link.supply), "spool_full_scale": link.spool_full_scale,
         "sync_counter_overflow": link.sync_counter_overflow,
         "written": [list(w) for w in link.written],
-        "sync_produced_here": sync_produced_here}, indent=1)
+        "sync_produced_here": sync_produced_here,
+        "heartbeat_produced_here": heartbeat_produced_here}, indent=1)
 
 
-def link_from_json(text: str) -> tuple[ValveLink, bool]:
+def link_from_json(text: str) -> tuple[ValveLink, bool, bool]:
+    """The link, whether the SYNC and whether the master's heartbeat were produced here
+    (logs before several valves per service: always)."""
     d = json.loads(text)
 
     def scaling(v: list[int] | None) -> co.Scaling | None:
@@ -94,7 +99,7 @@ def link_from_json(text: str) -> tuple[ValveLink, bool]:
                      sync_counter_overflow=int(d["sync_counter_overflow"]),
                      # logs before the DCF attachment carry no downloads
                      written=tuple((int(i), int(s), int(v)) for i, s, v in d.get("written", ())))
-    return link, bool(d["sync_produced_here"])
+    return link, bool(d["sync_produced_here"]), bool(d.get("heartbeat_produced_here", True))
 
 
 def _signals(layout: co.PdoLayout, link: ValveLink) -> list[str]:

@@ -286,7 +286,7 @@ def replay(path: str | Path, config: str | Path | None = None,
     log = stream.log
     cfg = log_config(log, config)
     codec = log_codec(log)
-    link, sync_here = None, False
+    link, sync_here, heartbeat_here = None, False, True
     if cfg.device.profile == "cia408":
         from service.cia408_device import CiA408Device
         from service.recording.cia408_log import LINK_ATTACHMENT, link_from_json
@@ -295,9 +295,9 @@ def replay(path: str | Path, config: str | Path | None = None,
         if raw is None:
             raise ConfigError(str(log.path), LINK_ATTACHMENT,
                               "a cia408 log without the link its boot established")
-        link, sync_here = link_from_json(raw.decode())
+        link, sync_here, heartbeat_here = link_from_json(raw.decode())
         node = ServiceNode(Pipeline(cfg), cfg, codec, device=CiA408Device.from_config(
-            link, cfg, sync_produced_here=sync_here))
+            link, cfg, sync_produced_here=sync_here, heartbeat_produced_here=heartbeat_here))
     else:
         node = ServiceNode(Pipeline(cfg), cfg, codec)
     recorder = None
@@ -306,7 +306,7 @@ def replay(path: str | Path, config: str | Path | None = None,
 
         recorder = open_recorder(out, cfg, codec, extra={
             **log.metadata.get("ehfdi", {}), "replayed_from": str(path)}, lossless=True,
-            link=link, sync_produced_here=sync_here)
+            link=link, sync_produced_here=sync_here, heartbeat_produced_here=heartbeat_here)
     r = _Replayer(node, codec, recorder)
     # what exists now lives on (the node, the config, the caller's objects): frozen, the
     # collector's scans during the replay leave it out

@@ -44,7 +44,8 @@ def config_yaml(cfg: ServiceConfig) -> str:
 
 def open_recorder(path: str | Path, cfg: ServiceConfig, codec: Codec,
                   extra: dict[str, Any] | None = None, *, link: "ValveLink | None" = None,
-                  sync_produced_here: bool = False, **kwargs: Any) -> McapRecorder:
+                  sync_produced_here: bool = False, heartbeat_produced_here: bool = True,
+                  **kwargs: Any) -> McapRecorder:
     """A recorder whose file carries the effective service config and ``codec``'s DBC;
     with ``link`` (the CiA 408 profile) also the link, the valve's dictionary, and the
     CANopen frames decoded into topics of their own (service/recording/cia408_log.py)."""
@@ -75,7 +76,8 @@ def open_recorder(path: str | Path, cfg: ServiceConfig, codec: Codec,
 
         meta["device_profile"] = "cia408"
         attachments += [
-            (LINK_ATTACHMENT, "application/json", link_json(link, sync_produced_here).encode()),
+            (LINK_ATTACHMENT, "application/json", link_json(link, sync_produced_here,
+                                                                heartbeat_produced_here).encode()),
             (EDS_ATTACHMENT, "text/plain", Path(cfg.device.dictionary or EDS_PATH).read_bytes()),
             (DCF_ATTACHMENT, "text/plain",
              dcf_text(link, cfg.device.dictionary or EDS_PATH).encode()),

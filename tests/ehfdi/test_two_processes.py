@@ -104,6 +104,27 @@ cat node.err service.err
 """
 
 
+VALVES_408_SCRIPT = NETNS + f"""
+cat > axes.yaml <<'YAML'
+base: {REPO}/config/service.yaml
+axes:
+  - {{node_id: 1, device: {{profile: cia408}}, runtime: {{sensor_timeout_s: 1.0}}}}
+  - {{node_id: 2, device: {{profile: cia408}}, runtime: {{sensor_timeout_s: 1.0}}}}
+YAML
+$EHFDI sim-node --profile cia408 --axes 2 --lockstep --cycle-ms 2 --scenario healthy \
+    -i udp_multicast -c {GROUP} 2>valves.err &
+VALVES=$!
+for i in $(seq 600); do grep -q "CiA 408 valve" valves.err && break; sleep 0.1; done
+set +e
+$EHFDI service --axes axes.yaml --cycle-ms 2 --duration 6 --record run.mcap \
+    -i udp_multicast -c {GROUP} 2>service.err; echo "service=$?"
+kill -INT $VALVES; wait $VALVES; echo "valves=$?"
+$EHFDI service --axes {REPO}/config/axes_cia408.yaml -i udp_multicast -c {GROUP} \
+    2>refused.err; echo "refused=$?"
+cat valves.err service.err refused.err
+"""
+
+
 def _in_netns(script: str, cwd: Path, timeout_s: float) -> "subprocess.CompletedProcess[str]":
     return subprocess.run(["unshare", "-n", "bash", "-c", script], capture_output=True,
                           text=True, timeout=timeout_s, cwd=cwd,
@@ -219,3 +240,33 @@ def test_two_axes_in_one_service_and_one_sim_node_process(tmp_path: Path) -> Non
         r = replay(tmp_path / f"run.axis{k}.mcap")
         assert r.match, k
         assert bool(r.logged_decisions) == (k == 2)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    not _netns_available(), reason="needs `unshare -n` (root or user namespaces) and iproute2"
+)
+def test_two_cia408_valves_in_one_service_on_one_sync(tmp_path: Path) -> None:
+    """`ehfdi service --axes --cycle-ms 2` boots both valves of `ehfdi sim-node --profile
+    cia408 --axes 2` (another process) in turn, cycles both on one SYNC, shuts both down
+    (NMT stop), and each axis's log replays exactly. At 1 ms the two do not fit the bus:
+    refused, exit 2. (The decisions are not asserted here: the SYNC runs on wall time, and
+    a TPDO or RPDO late on a busy machine is a real timing fault of the loop; that a fault
+    on one valve leaves the other's decisions as they are alone is tests/ehfdi/
+    test_cia408_axes.py's, in lockstep.)"""
+    proc = _in_netns(VALVES_408_SCRIPT, tmp_path, 300)
+    out = proc.stdout
+    assert "service=0" in out and "valves=0" in out, out + proc.stderr
+    assert "refused=2" in out and "does not fit" in out and "device.cycle_s" in out, out
+    assert out.count("service: booting CiA 408 valve") == 2, out
+    assert "2 CiA 408 valves on 1 bus(es), SYNC every 2 ms" in out, out
+    samples = {int(m[1]): int(m[2]) for m in re.finditer(
+        r"service: axis (\d) stopped .* samples=(\d+) timeouts=\d+ decisions=\d+", out)}
+    assert samples[1] > 1000 and samples[2] > 1000, out
+    for k in (1, 2):
+        assert re.search(rf"sim-node: valve {k}: stopped at .* NMT STOPPED, device "
+                         r"(FAULT_)?DISABLED", out), out
+    from service.recording.replay import replay
+
+    for k in (1, 2):
+        assert replay(tmp_path / f"run.axis{k}.mcap").match, k
