@@ -2,10 +2,10 @@
 (``ehfdi demo --axes N --profile cia408``; docs/multi_axis.md, "CiA 408").
 
 The bus has one SYNC producer and one master heartbeat, whatever the number of valves: the
-loop sends the SYNC on a bus handle of its own (as ``ehfdi service --axes`` does with
-``send_periodic``), so the service receives it like any node and hands it to every valve's
-device (``ServiceRuntime``'s shared ids); only the first axis's device sends the master's
-heartbeat. Each valve has its own bus handle and runtime (a real valve is a node of its
+loop sends the SYNC and hands it to the service's runtime as received (as the SYNC of
+``ehfdi service``'s ``send_periodic`` reaches its receiving handle), which gives it to
+every valve's device (``ServiceRuntime``'s shared ids); only the first axis's device sends
+the master's heartbeat. Each valve has its own bus handle and runtime (a real valve is a node of its
 own), its own plant, and its node id's COB-IDs; each service axis its pipeline, its status
 frames on its node id's DBC ids, and its log."""
 
@@ -44,11 +44,13 @@ if TYPE_CHECKING:
 
 def run_axes_cia408(scenarios: Sequence[Scenario], services: Sequence[ServiceConfig], *,
                     channel: str | None = None, progress: bool = False,
-                    record_dir: Path | None = None) -> list[DemoSummary]:
+                    record_dir: Path | None = None,
+                    records: Sequence[Path | None] | None = None) -> list[DemoSummary]:
     """``scenarios[i]`` simulated as the CiA 408 valve ``services[i].device.node_id``, all
     on one virtual bus at the first config's SYNC cycle, the run as long as the first
     scenario. ConfigError when the axes do not fit the bus or do not share one SYNC
-    (``ehfdi.axes.check_axes``). Summaries per axis; logs ``record_dir/axis<node id>.mcap``."""
+    (``ehfdi.axes.check_axes``). Summaries per axis; logs ``record_dir/axis<node id>.mcap``
+    (or ``records[i]``, None: not recorded)."""
     from ehfdi.axes import check_axes
 
     if len(scenarios) != len(services) or not scenarios:
@@ -68,21 +70,22 @@ def run_axes_cia408(scenarios: Sequence[Scenario], services: Sequence[ServiceCon
     if cycle < 1 or not math.isclose(cycle * sim0.period_s, dev0.cycle_s):
         raise ConfigError("axes", "device.cycle_s", f"{dev0.cycle_s} s is not a whole number "
                           f"of the node's {sim0.period_s} s periods")
+    several = len(axes) > 1  # then the status frames and FAULT_INJECT follow the node id
     valves = [CiA408Valve(a.sim, a.service_cfg.device.node_id,
                           reference_mark_m=a.node_cfg.reference_mark_m,
                           injector=SimNode(a.sim, a.node_cfg,
-                                           axis_codec(a.service_cfg, one_of_several=True),
+                                           axis_codec(a.service_cfg, one_of_several=several),
                                            lockstep=True))
               for a in axes]
     truths = [_Truth(a.periods) for a in axes]
-    records = [record_dir / f"axis{c.device.node_id}.mcap" if record_dir is not None else None
-               for c in cfgs]
+    if records is None:
+        records = [record_dir / f"axis{c.device.node_id}.mcap" if record_dir is not None
+                   else None for c in cfgs]
     clock = time.monotonic
     t0 = clock()
     with ExitStack() as stack:
         valve_buses = [stack.enter_context(open_bus(bus_cfg)) for _ in valves]
         svc_bus = stack.enter_context(open_bus(bus_cfg))
-        sync_bus = stack.enter_context(open_bus(bus_cfg))
         vrts = [ValveRuntime(b, v, lockstep=True, cycle_periods=cycle)
                 for b, v in zip(valve_buses, valves, strict=True)]
         links = _boot(vrts, svc_bus, cfgs)
@@ -91,7 +94,7 @@ def run_axes_cia408(scenarios: Sequence[Scenario], services: Sequence[ServiceCon
         for k, (a, link, rec) in enumerate(zip(axes, links, records, strict=True)):
             device = CiA408Device.from_config(link, a.service_cfg, sync_produced_here=False,
                                               heartbeat_produced_here=k == 0)
-            codec = axis_codec(a.service_cfg, one_of_several=True)
+            codec = axis_codec(a.service_cfg, one_of_several=several)
             svcs.append(ServiceNode(Pipeline(a.service_cfg), a.service_cfg, codec,
                                     device=device))
             recorders.append(None if rec is None else _recorder(rec, a.service_cfg, codec, link,
@@ -102,7 +105,9 @@ def run_axes_cia408(scenarios: Sequence[Scenario], services: Sequence[ServiceCon
         k = n_syncs = 0
         periods = axes[0].periods
         while k < periods:
-            sync_bus.send(syncs[n_syncs % len(syncs)])  # the SYNC of this cycle
+            sync = syncs[n_syncs % len(syncs)]  # the SYNC of this cycle: to the valves,
+            svc_bus.send(sync)
+            srt.dispatch(sync)  # and looped back to the service's axes
             n_syncs += 1
             for vrt in vrts:
                 vrt.pump_pending()  # each valve answers with its TPDOs

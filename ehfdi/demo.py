@@ -24,7 +24,6 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from dbc.bus import BusConfig, open_bus
-from dbc.config_io import ConfigError
 from ehfdi.scenario import Scenario
 from ehfdi.wiring import Axis, build_axis
 from service.config import ServiceConfig, at_cycle
@@ -231,81 +230,19 @@ def run_scenario_cia408(scenario: Scenario, *, channel: str | None = None,
                         node_id: int = 1, record: Path | None = None,
                         cycle_s: float | None = None) -> DemoSummary:
     """``scenario`` on the CiA 408 profile, in lockstep over a virtual bus: the simulated
-    valve (its runtime) and the service (booting it by SDO, then producing the SYNC in
-    simulated time) as two bus handles of one channel. The boot needs the valve to answer
-    while canopen's SDO client waits: its runtime serves the bus from a thread until the
-    valve is OPERATIONAL; then the loop runs in one thread, one SYNC cycle per step."""
-    import threading
+    valve ``node_id`` (its runtime) and the service booting it by SDO, then cycling it by
+    the SYNC in simulated time (``cycle_s``, default the config's), one SYNC cycle per
+    step: the one-valve case of ``ehfdi.cia408_axes.run_axes_cia408``."""
+    from ehfdi.cia408_axes import run_axes_cia408
+    from service.config import load_service_config
 
-    from service.cia408_boot import boot_on_bus
-    from service.cia408_device import CiA408Device
-    from service.pipeline import Pipeline
-    from sim_node.cia408_runtime import ValveRuntime
-    from sim_node.cia408_valve import CiA408Valve
-
-    axis = build_axis(scenario, service=service, controller=controller)
-    sim = axis.sim
-    base = axis.service_cfg
+    base = service if service is not None else load_service_config()
+    if controller is not None:
+        base = dataclasses.replace(base, controller=controller)
     cfg = at_cycle(dataclasses.replace(base, device=dataclasses.replace(
         base.device, node_id=node_id)), cycle_s if cycle_s is not None else base.device.cycle_s)
-    cycle = round(cfg.device.cycle_s / sim.period_s)  # plant periods per SYNC cycle
-    if cycle < 1 or not math.isclose(cycle * sim.period_s, cfg.device.cycle_s):
-        raise ConfigError("command line", "cycle", f"{cfg.device.cycle_s} s is not a whole "
-                          f"number of the node's {sim.period_s} s periods")
-    valve = CiA408Valve(sim, node_id, reference_mark_m=axis.node_cfg.reference_mark_m,
-                        injector=axis.sim_node(lockstep=True))
-    bus_cfg = BusConfig("virtual", channel or f"ehfdi-demo-{os.getpid()}-{id(sim)}", 0)
-    truth = _Truth(axis.periods)
-    clock = time.monotonic
-    t0 = clock()
-    with open_bus(bus_cfg) as valve_bus, open_bus(bus_cfg) as svc_bus:
-        vrt = ValveRuntime(valve_bus, valve, lockstep=True, cycle_periods=cycle)
-        vrt.boot()
-        booted = threading.Event()
-
-        def serve_boot() -> None:
-            while not booted.is_set():
-                msg = valve_bus.recv(timeout=0.01)
-                if msg is not None:
-                    vrt.handle_message(msg)
-
-        server = threading.Thread(target=serve_boot, name="valve-boot", daemon=True)
-        server.start()
-        try:
-            link = boot_on_bus(svc_bus, cfg.device)
-        finally:
-            booted.set()
-            server.join()
-        device = CiA408Device.from_config(link, cfg, sync_produced_here=True)
-        svc = ServiceNode(Pipeline(cfg), cfg, axis.codec, device=device)
-        recorder = None
-        if record is not None:
-            from service.recording.session import open_recorder
-
-            recorder = open_recorder(record, cfg, axis.codec, extra={
-                "scenario": scenario.name, "seed": scenario.seed, "mode": "lockstep",
-                "fault_onset_s": min((f.onset_s for f in scenario.schedule()), default="none")},
-                link=link, sync_produced_here=True, lossless=True)
-        srt = ServiceRuntime(svc_bus, svc, lambda: sim.t_s, recorder=recorder)
-        k = 0
-        while k < axis.periods:
-            srt.tick()  # the SYNC of this cycle
-            vrt.pump_pending()  # the valve answers with its TPDOs
-            srt.serve_pending()  # the service answers with the RPDO
-            vrt.pump_pending()  # kept for the next SYNC
-            for _ in range(min(cycle, axis.periods - k)):
-                truth.take(k, sim, axis.trajectory)
-                vrt.step_period()
-                k += 1
-            if progress and k % 2000 < cycle:
-                print(f"\r  t = {sim.t_s:6.2f} / {scenario.duration_s:g} s", end="",
-                      file=sys.stderr, flush=True)
-        srt.stop()
-        srt.send(device.disable())
-    dropped = recorder.close().dropped if recorder is not None else 0
-    if progress:
-        print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
-    return _summary_cia408(axis, truth, vrt, valve, svc, clock() - t0, record, dropped)
+    return run_axes_cia408([scenario], [cfg], channel=channel, progress=progress,
+                           records=[record])[0]
 
 
 def _summary_cia408(axis: Axis, truth: "_Truth", vrt: "ValveRuntime", valve: "CiA408Valve",

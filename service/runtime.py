@@ -109,7 +109,10 @@ class ServiceRuntime:
         self.stats.frames_sent += 1
         return True
 
-    def _dispatch(self, msg: can.Message) -> None:
+    def dispatch(self, msg: can.Message) -> None:
+        """Hand one frame to its axis (or to every axis: the shared ids) as received: from
+        the bus, or looped back (the SYNC the service itself sends, as SocketCAN's loopback
+        delivers it to the service's receiving socket)."""
         self.stats.frames_received += 1
         if msg.arbitration_id in self._shared:
             now, data = self.clock(), bytes(msg.data)
@@ -141,7 +144,7 @@ class ServiceRuntime:
         """Wait up to ``timeout_s`` for one frame, handle it, then tick; True if one came."""
         msg = self.bus.recv(timeout=max(timeout_s, 0.0))
         if msg is not None:
-            self._dispatch(msg)
+            self.dispatch(msg)
         self.tick()
         return msg is not None
 
@@ -149,7 +152,7 @@ class ServiceRuntime:
         """Handle every frame already received (no waiting), then tick; returns how many."""
         n = 0
         while (msg := self.bus.recv(timeout=0.0)) is not None:
-            self._dispatch(msg)
+            self.dispatch(msg)
             n += 1
         self.tick()
         return n
