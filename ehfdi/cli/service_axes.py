@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 import can
 
-from dbc.bus import open_bus
+from dbc.bus import open_bus, send_frame
 from dbc.config_io import ConfigError
 from ehfdi.cli.signals import stop_on_signals
 from ehfdi.realtime import realtime_from
@@ -151,6 +151,10 @@ def _serve_cia408(args: argparse.Namespace, groups: dict[str, list[ServiceConfig
                 link = boot_on_bus(bus, c.device)
             except BootError as exc:
                 print(f"ehfdi: {exc}", file=sys.stderr)
+                for b, g in zip(buses, groups.values(), strict=True):  # the ones already up
+                    for booted in g:
+                        if booted.device.node_id in devices:
+                            send_frame(b, *nmt_stop(booted.device.node_id))
                 return None
             devices[n] = CiA408Device.from_config(link, c, sync_produced_here=False,
                                                   heartbeat_produced_here=k == 0)

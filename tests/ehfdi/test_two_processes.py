@@ -118,10 +118,18 @@ for i in $(seq 600); do grep -q "CiA 408 valve" valves.err && break; sleep 0.1; 
 set +e
 $EHFDI service --axes axes.yaml --cycle-ms 2 --duration 6 --record run.mcap \
     -i udp_multicast -c {GROUP} 2>service.err; echo "service=$?"
+cat > absent.yaml <<'YAML'
+base: {REPO}/config/service.yaml
+axes:
+  - {{node_id: 1, device: {{profile: cia408, boot_timeout_s: 1.0}}}}
+  - {{node_id: 9, device: {{profile: cia408, boot_timeout_s: 1.0}}}}
+YAML
+$EHFDI service --axes absent.yaml --cycle-ms 2 -i udp_multicast -c {GROUP} 2>absent.err
+echo "absent=$?"
 kill -INT $VALVES; wait $VALVES; echo "valves=$?"
 $EHFDI service --axes {REPO}/config/axes_cia408.yaml -i udp_multicast -c {GROUP} \
     2>refused.err; echo "refused=$?"
-cat valves.err service.err refused.err
+cat valves.err service.err absent.err refused.err
 """
 
 
@@ -258,14 +266,18 @@ def test_two_cia408_valves_in_one_service_on_one_sync(tmp_path: Path) -> None:
     out = proc.stdout
     assert "service=0" in out and "valves=0" in out, out + proc.stderr
     assert "refused=2" in out and "does not fit" in out and "device.cycle_s" in out, out
-    assert out.count("service: booting CiA 408 valve") == 2, out
+    assert out.count("service: booting CiA 408 valve 1 ") == 2, out  # and again below
+    assert out.count("service: booting CiA 408 valve 2 ") == 1, out
     assert "2 CiA 408 valves on 1 bus(es), SYNC every 2 ms" in out, out
     samples = {int(m[1]): int(m[2]) for m in re.finditer(
         r"service: axis (\d) stopped .* samples=(\d+) timeouts=\d+ decisions=\d+", out)}
     assert samples[1] > 1000 and samples[2] > 1000, out
-    for k in (1, 2):
-        assert re.search(rf"sim-node: valve {k}: stopped at .* NMT STOPPED, device "
-                         r"(FAULT_)?DISABLED", out), out
+    assert re.search(r"sim-node: valve 2: stopped at .* NMT STOPPED, device "
+                     r"(FAULT_)?DISABLED", out), out
+    # a valve that does not boot stops the start (exit 1), and the one booted before it
+    # is stopped again (NMT stop), not left OPERATIONAL without a SYNC
+    assert "absent=1" in out and "node 9: no boot-up message" in out, out
+    assert re.search(r"sim-node: valve 1: stopped at .* NMT STOPPED", out), out
     from service.recording.replay import replay
 
     for k in (1, 2):
