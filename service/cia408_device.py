@@ -279,7 +279,9 @@ class CiA408Device:
             self.link.p2.si(t2[self._i_p2]), self.state is co.DeviceState.ACTIVE,
             periods, restarted, co.spool_fraction(t1[self._i_spool], self.link.spool_full_scale),
             bool(status & co.BIT_REFERENCE_MARK))
-        return DeviceInput(sample, lost)
+        # after a missed cycle the pair may answer the missed SYNC (docs/cia408.md,
+        # "Freshness"): its time is uncertain by a cycle
+        return DeviceInput(sample, lost, timing_uncertain=lost)
 
     def _link_alive(self, t_wall_s: float) -> bool:
         hb = self.heartbeat

@@ -57,6 +57,10 @@ class DeviceInput(NamedTuple):
     """The transport saw frames of the axis go missing (communication degraded)."""
     supply_pa: float | None = None
     """A reading of the supply pressure at the valve [Pa], when the frame carried one."""
+    timing_uncertain: bool = False
+    """The sample may be a cycle older than the time it is given: a transport whose frames
+    carry no counter (CiA 408 PDOs), after a missed cycle, cannot tell a late answer to the
+    missed SYNC from the answer to the current one. The node treats it as a late sample."""
 
 
 class DevicePort(Protocol):

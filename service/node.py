@@ -177,10 +177,10 @@ class ServiceNode:
             if got.frames_lost:
                 self._update_comm_fault(t_wall_s)
             return []
-        command = self._on_sample(t_wall_s, sample)
+        command = self._on_sample(t_wall_s, sample, got.timing_uncertain)
         return [command, *self._fault_frames()]
 
-    def _on_sample(self, t_wall_s: float, s: AxisSample) -> Frame:
+    def _on_sample(self, t_wall_s: float, s: AxisSample, timing_uncertain: bool = False) -> Frame:
         self._period_index += s.periods
         self._last_valid_s = t_wall_s
         t_s = self._period_index * self._period_s
@@ -189,7 +189,7 @@ class ServiceNode:
                 log.warning("sensor frames back at service t=%.3f s: running again", t_s)
             self.state = _RUNNING
             self._next_safe_s = math.inf
-        if self._late(t_wall_s):
+        if self._late(t_wall_s) or timing_uncertain:
             self.late_samples += 1
             self._set_degraded(t_wall_s)
             self.pipeline.late_sample(t_s)

@@ -8,8 +8,27 @@ Two timing modes, as for the DBC node (``sim_node/runtime.py``):
 - ``lockstep``: the valve waits for the master's SYNC; each SYNC is answered, then the
   plant integrates the cycle (``cycle_periods`` plant periods) with the spool demand in
   force, so a run is deterministic and as fast as the master allows.
+
+Lockstep on a loaded machine: when this process was descheduled, several SYNCs wait in the
+receive queue. Each one is still one cycle of the plant (the master's model runs on the
+SYNC count): the later ones stay queued until the cycle of the first is integrated.
+(Answering them all from one plant state and integrating once put the plant behind the
+master by every such cycle, 0.2 s in 6 s, and the service raised decisions on a healthy
+valve.) And a SYNC whose successor is already waiting is not answered with TPDOs: a real
+valve's electronics answer within microseconds, so TPDOs sent a cycle or more late are an
+artefact of this process's scheduling, and the master would take the first of them for the
+answer to its latest SYNC (a stale position with the newest time). Withheld, they are what
+a master sees of a valve whose answers missed their cycle: a missed cycle, counted there
+(``late_answers`` here). The same holds for an answer that would leave more than
+``answer_window_cycles`` cycles after its SYNC arrived (by the bus's receive timestamp,
+``time.time`` based as python-can's are): the next SYNC may already be on its way, and the
+master would read the answer as its. That window plays the part of CiA 301's synchronous window
+(0x1007, outside which a device sends no synchronous PDO; not in this valve's dictionary):
+``ehfdi sim-node`` sets it to half the SYNC cycle, the in-process demo (one thread, no
+wall time) leaves it off.
 """
 
+import collections
 import logging
 import threading
 import time
@@ -34,6 +53,7 @@ class ValveRuntimeStats:
     send_errors: int = 0
     frames_received: int = 0
     idle_timeouts: int = 0
+    late_answers: int = 0  # lockstep: SYNCs superseded or answered late: TPDOs withheld
 
 
 class ValveRuntime:
@@ -41,15 +61,22 @@ class ValveRuntime:
 
     def __init__(self, bus: can.BusABC, valve: CiA408Valve, *, lockstep: bool,
                  cycle_periods: int = 1, clock: Clock = time.monotonic,
-                 lockstep_timeout_s: float = 1.0) -> None:
+                 lockstep_timeout_s: float = 1.0, answer_window_cycles: float | None = None,
+                 wall_clock: Clock = time.time) -> None:
         self.bus = bus
         self.valve = valve
         self.lockstep = lockstep
         self.cycle_periods = cycle_periods
         self.clock = clock
         self.lockstep_timeout_s = lockstep_timeout_s
+        self.answer_window_s = (None if answer_window_cycles is None else
+                                answer_window_cycles * cycle_periods * valve.sim.period_s)
+        self.wall_clock = wall_clock
         self.stats = ValveRuntimeStats()
         self._synced = False  # lockstep: a SYNC was handled since the last integration
+        # frames read ahead of their turn (lockstep: a SYNC waiting behind the one handled)
+        self._ahead: collections.deque[can.Message] = collections.deque()
+        self._tpdo_ids = valve.tpdo_ids()
 
     def send(self, frame: Frame) -> None:
         if send_frame(self.bus, *frame) is None:
@@ -64,20 +91,50 @@ class ValveRuntime:
         self.stats.frames_received += 1
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             return
-        for f in self.valve.handle(self.valve.sim.t_s, msg.arbitration_id, bytes(msg.data)):
-            self.send(f)
+        frames = self.valve.handle(self.valve.sim.t_s, msg.arbitration_id, bytes(msg.data))
         if msg.arbitration_id == co.SYNC_COB_ID:
             self._synced = True
+            if self.lockstep and frames and (self._answer_late(msg) or self._sync_superseded()):
+                kept = [f for f in frames if f[0] not in self._tpdo_ids]
+                if len(kept) != len(frames):
+                    self.stats.late_answers += 1
+                    self.valve.stats.tpdos_sent -= len(frames) - len(kept)
+                frames = kept
+        for f in frames:
+            self.send(f)
+
+    def _answer_late(self, sync: can.Message) -> bool:
+        """Lockstep: would the answer leave later than ``answer_window_s`` after its SYNC?"""
+        window = self.answer_window_s
+        return (window is not None and sync.timestamp > 0.0
+                and self.wall_clock() - sync.timestamp > window)
+
+    def _sync_superseded(self) -> bool:
+        """Lockstep: is a later SYNC already waiting? (What has arrived is read ahead.)"""
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            self._ahead.append(msg)
+        return any(m.arbitration_id == co.SYNC_COB_ID and not m.is_extended_id
+                   for m in self._ahead)
+
+    def _recv(self, timeout_s: float) -> can.Message | None:
+        if self._ahead:
+            return self._ahead.popleft()
+        return self.bus.recv(timeout=timeout_s)
 
     def pump_pending(self) -> int:
-        """Handle every frame already received; returns how many."""
+        """Handle every frame already received; returns how many. In lockstep, a SYNC
+        after the one already handled ends it and is kept for the next cycle."""
         n = 0
-        while (msg := self.bus.recv(timeout=0.0)) is not None:
+        while (msg := self._recv(0.0)) is not None:
+            if self.lockstep and self._synced and msg.arbitration_id == co.SYNC_COB_ID:
+                self._ahead.appendleft(msg)
+                break
             self.handle_message(msg)
             n += 1
         return n
 
     def step_period(self) -> None:
+        self._synced = False  # the cycle of the SYNC handled is under way
         for f in self.valve.tick(self.valve.sim.t_s):
             self.send(f)
         self.valve.end_period()
@@ -123,7 +180,7 @@ class ValveRuntime:
                         self.stats.idle_timeouts += 1
                         # no SYNC (the master is not cycling, NMT stopped): time goes on
                         break
-                    msg = self.bus.recv(timeout=min(remaining, 0.05))
+                    msg = self._recv(min(remaining, 0.05))
                     if msg is not None:
                         self.handle_message(msg)
                 self.pump_pending()

@@ -256,6 +256,10 @@ class CiA408Valve:
         word = self._param(co.CONSUMER_HEARTBEAT, 1)
         return (word & 0xFFFF) / 1e3 if word & 0xFFFF else None
 
+    def tpdo_ids(self) -> frozenset[int]:
+        """The COB-IDs of this valve's TPDOs (what it sends in answer to a SYNC)."""
+        return frozenset({self._tpdo1_id, self._tpdo2_id, self._tpdo3_id})
+
     # --- the SYNC cycle ------------------------------------------------------------
     def _on_sync(self, t_s: float) -> list[Frame]:
         self.stats.syncs += 1

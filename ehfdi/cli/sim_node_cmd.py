@@ -187,7 +187,8 @@ def _run_cia408(args: argparse.Namespace, mark_m: float | None, nodes: list[SimN
         runtimes = [ValveRuntime(stack.enter_context(open_bus(bus_cfg, args)),  # type: ignore[arg-type]
                                  v, lockstep=lockstep,
                                  cycle_periods=args.cycle_ms if lockstep else 1,
-                                 lockstep_timeout_s=timing.lockstep_timeout_s)
+                                 lockstep_timeout_s=timing.lockstep_timeout_s,
+                                 answer_window_cycles=0.5 if lockstep else None)
                     for v in valves]
         channel = runtimes[0].bus.channel_info
         names = f"node {ids.start}" if len(ids) == 1 else f"nodes {ids.start}..{ids.stop - 1}"
@@ -211,5 +212,6 @@ def _run_cia408(args: argparse.Namespace, mark_m: float | None, nodes: list[SimN
         print(f"sim-node: {'' if len(valves) == 1 else f'valve {valve.node_id}: '}stopped at "
               f"t={valve.sim.t_s:.3f} s, NMT {valve.nmt_state}, device {valve.state.name}, "
               f"{v.syncs} SYNCs, {v.tpdos_sent} TPDOs, {v.rpdos} RPDOs, {v.emcys} EMCYs, "
-              f"{r.stats.overruns} overruns", file=sys.stderr)
+              f"{r.stats.overruns} overruns, {r.stats.late_answers} late SYNCs unanswered",
+              file=sys.stderr)
     return 0

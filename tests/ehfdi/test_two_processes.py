@@ -133,6 +133,12 @@ cat valves.err service.err absent.err refused.err
 """
 
 
+# a detection or an isolation (a plant or sensor fault decided); a starved loop's
+# oscillation reaction (command above 10 Hz while a third of the cycles are missed) is
+# the loop's health, not a fault decision
+PLANT_DECISION = re.compile(r"fault status: [a-z_, ]*\b(detection|isolation)\b")
+
+
 def _in_netns(script: str, cwd: Path, timeout_s: float) -> "subprocess.CompletedProcess[str]":
     return subprocess.run(["unshare", "-n", "bash", "-c", script], capture_output=True,
                           text=True, timeout=timeout_s, cwd=cwd,
@@ -209,16 +215,18 @@ def test_node_watchdog_when_the_service_is_killed(tmp_path: Path) -> None:
 def test_cia408_service_boots_and_cycles_a_valve_in_another_process(tmp_path: Path) -> None:
     """`ehfdi service --profile cia408` boots the simulated valve of another process by SDO,
     cycles it by SYNC for 4 s of wall time, records, shuts it down (NMT stop); its log
-    replays to MATCH. A node id nobody answers is refused in one line, exit 1."""
+    replays to MATCH; the healthy valve gets no detection or isolation and raises no EMCY
+    (cycles missed on a loaded machine are timing, never a plant fault). A node id nobody answers is
+    refused in one line, exit 1."""
     proc = _in_netns(VALVE_408_SCRIPT, tmp_path, 240)
     out = proc.stdout
     assert "service=0" in out and "valve=0" in out, out + proc.stderr
     assert "absent=1" in out and "no boot-up message" in out, out
     service = re.search(r"service: stopped at .* samples=(\d+) timeouts=(\d+)", out)
     assert service is not None and int(service[1]) > 1000, out
-    # the shutdown reached the valve: NMT stop after DISABLED (FAULT_DISABLED when a
-    # fault of its own, e.g. the spool monitor on a loaded machine, latched meanwhile)
-    assert re.search(r"sim-node: stopped at .* NMT STOPPED, device (FAULT_)?DISABLED", out), out
+    assert not PLANT_DECISION.search(out) and "EMCY none" in out, out
+    # the shutdown reached the valve: NMT stop after DISABLED
+    assert re.search(r"sim-node: stopped at .* NMT STOPPED, device DISABLED", out), out
     from service.recording.replay import replay
 
     assert replay(tmp_path / "service.mcap").match
@@ -257,11 +265,11 @@ def test_two_axes_in_one_service_and_one_sim_node_process(tmp_path: Path) -> Non
 def test_two_cia408_valves_in_one_service_on_one_sync(tmp_path: Path) -> None:
     """`ehfdi service --axes --cycle-ms 2` boots both valves of `ehfdi sim-node --profile
     cia408 --axes 2` (another process) in turn, cycles both on one SYNC, shuts both down
-    (NMT stop), and each axis's log replays exactly. At 1 ms the two do not fit the bus:
-    refused, exit 2. (The decisions are not asserted here: the SYNC runs on wall time, and
-    a TPDO or RPDO late on a busy machine is a real timing fault of the loop; that a fault
-    on one valve leaves the other's decisions as they are alone is tests/ehfdi/
-    test_cia408_axes.py's, in lockstep.)"""
+    (NMT stop), and each axis's log replays exactly; neither healthy valve gets a
+    detection or an isolation or raises an EMCY, though the SYNC runs on wall time and
+    cycles are missed on a loaded machine (that a fault on one valve leaves the other's
+    decisions as they are is tests/ehfdi/test_cia408_axes.py's, in lockstep). At 1 ms the
+    two do not fit the bus: refused, exit 2."""
     proc = _in_netns(VALVES_408_SCRIPT, tmp_path, 300)
     out = proc.stdout
     assert "service=0" in out and "valves=0" in out, out + proc.stderr
@@ -272,8 +280,10 @@ def test_two_cia408_valves_in_one_service_on_one_sync(tmp_path: Path) -> None:
     samples = {int(m[1]): int(m[2]) for m in re.finditer(
         r"service: axis (\d) stopped .* samples=(\d+) timeouts=\d+ decisions=\d+", out)}
     assert samples[1] > 1000 and samples[2] > 1000, out
-    assert re.search(r"sim-node: valve 2: stopped at .* NMT STOPPED, device "
-                     r"(FAULT_)?DISABLED", out), out
+    assert not PLANT_DECISION.search(out), out
+    assert "service: valve 1 state ACTIVE, EMCY none" in out, out
+    assert "service: valve 2 state ACTIVE, EMCY none" in out, out
+    assert re.search(r"sim-node: valve 2: stopped at .* NMT STOPPED, device DISABLED", out), out
     # a valve that does not boot stops the start (exit 1), and the one booted before it
     # is stopped again (NMT stop), not left OPERATIONAL without a SYNC
     assert "absent=1" in out and "node 9: no boot-up message" in out, out

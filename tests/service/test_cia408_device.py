@@ -163,3 +163,31 @@ def test_missing_and_stale_tpdos_are_no_sample(plant: PlantConfig) -> None:
     assert got[0] is not None and got[1] is not None  # a repeat is possible once
     assert got[2] is None and got[3] is None
     assert dev.counts.stale == 2 and dev.counts.missed_cycles == 1
+
+
+def test_the_sample_after_a_missed_cycle_has_an_uncertain_time(plant: PlantConfig) -> None:
+    """PDOs carry no counter: the answer to a SYNC that arrives after the next SYNC reads
+    as the next cycle's (a cycle older than its time). So the first sample after a missed
+    cycle is flagged, and the node treats it as a late sample (its reconstructions restart,
+    no new alarm for fdi.late_quiet_s); a second pair within one cycle is counted late."""
+    v = _valve(plant)
+    dev, _ = _boot(v)
+    for k in range(3):
+        _cycle(v, dev, k, 0.0)
+
+    def answers(t: float) -> list[tuple[int, bytes]]:
+        return [f for sync in dev.tick(t) for f in v.handle(t, *sync)]
+
+    held = answers(3e-3)  # the valve answered SYNC 3 late: after SYNC 4 went out
+    v.end_period()
+    fresh = answers(4e-3)
+    v.end_period()
+    got = [dev.receive(4e-3, cid, data, False, False, False) for cid, data in held + fresh]
+    samples = [g for g in got if g is not None and g.sample is not None]
+    assert len(samples) == 1 and samples[0].frames_lost and samples[0].timing_uncertain
+    assert dev.counts.missed_cycles == 1 and dev.counts.late >= 1
+    sample, _ = _cycle(v, dev, 5, 0.0)
+    assert sample is not None
+    fine = [dev.receive(6e-3, cid, data, False, False, False) for cid, data in answers(6e-3)]
+    assert any(g is not None and g.sample is not None and not g.timing_uncertain
+               for g in fine)

@@ -1,6 +1,8 @@
 """The simulated CiA 408 valve: NMT, SDO (canopen's client against it), the device state
 machine, the synchronous PDOs and their one cycle of latency, EMCY and fault reset."""
 
+import threading
+
 import canopen
 import pytest
 
@@ -229,3 +231,64 @@ def test_the_deviation_monitor_runs_between_syncs_not_only_on_them(valve: CiA408
         valve.end_period()
     assert valve.state is co.DeviceState.ACTIVE
     assert valve.stats.emcys == 0
+
+
+def test_lockstep_syncs_queued_together_are_one_cycle_each_and_only_the_last_answered(
+        valve: CiA408Valve) -> None:
+    """This process descheduled, three SYNCs wait together: the plant integrates three
+    cycles (it stays on the master's SYNC count), and only the last SYNC is answered with
+    TPDOs: answers to the two already superseded would reach the master after its newer
+    SYNC and read as the answer to it (a stale position with the newest time)."""
+    import can
+
+    from sim_node.cia408_runtime import ValveRuntime
+
+    _operational(valve)
+    with can.Bus(interface="virtual", channel="cia408-lockstep-queue") as valve_bus, \
+            can.Bus(interface="virtual", channel="cia408-lockstep-queue") as master:
+        rt = ValveRuntime(valve_bus, valve, lockstep=True, cycle_periods=2,
+                          lockstep_timeout_s=0.2)
+        for _ in range(3):
+            master.send(can.Message(arbitration_id=co.SYNC_COB_ID, data=b"",
+                                    is_extended_id=False))
+        stop = threading.Event()
+        rt.serve(stop, max_periods=6)
+        assert rt.stats.periods == 6 and valve.stats.syncs == 3
+        assert rt.stats.late_answers == 2
+        answers = []
+        while (msg := master.recv(timeout=0.05)) is not None:
+            answers.append(msg.arbitration_id)
+        tpdo1 = co.TPDO1_BASE + NID
+        assert answers.count(tpdo1) == 1 and answers.count(co.TPDO2_BASE + NID) == 1
+        assert valve.stats.tpdos_sent == len([a for a in answers if a in valve.tpdo_ids()])
+
+
+def test_lockstep_withholds_an_answer_later_than_its_window(valve: CiA408Valve) -> None:
+    """A SYNC is answered only within the answer window after its arrival (the bus's receive
+    timestamp; ``ehfdi sim-node``: half a cycle): later, the master's next SYNC may be out
+    first. The cycle is still
+    integrated: the plant stays on the SYNC count."""
+    import time
+
+    import can
+
+    from sim_node.cia408_runtime import ValveRuntime
+
+    _operational(valve)
+    lag_s = [0.0]
+    with can.Bus(interface="virtual", channel="cia408-answer-window") as valve_bus, \
+            can.Bus(interface="virtual", channel="cia408-answer-window") as master:
+        rt = ValveRuntime(valve_bus, valve, lockstep=True, cycle_periods=2,
+                          lockstep_timeout_s=0.2, answer_window_cycles=25.0,
+                          wall_clock=lambda: time.time() + lag_s[0])
+        assert rt.answer_window_s == pytest.approx(0.05)  # wide: a slow machine's pauses
+        answers = []
+        for lag in (0.0, 0.1, 0.0):  # the middle answer would leave 0.1 s after its SYNC
+            lag_s[0] = lag
+            master.send(can.Message(arbitration_id=co.SYNC_COB_ID, data=b"",
+                                    is_extended_id=False))
+            rt.serve(threading.Event(), max_periods=2)
+            while (msg := master.recv(timeout=0.05)) is not None:
+                answers.append(msg.arbitration_id)
+        assert rt.stats.periods == 6 and rt.stats.late_answers == 1
+        assert answers.count(co.TPDO1_BASE + NID) == 2
