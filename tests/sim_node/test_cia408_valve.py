@@ -254,6 +254,7 @@ def test_lockstep_syncs_queued_together_are_one_cycle_each_and_only_the_last_ans
         stop = threading.Event()
         rt.serve(stop, max_periods=6)
         assert rt.stats.periods == 6 and valve.stats.syncs == 3
+        assert rt.stats.idle_timeouts == 0  # each cycle had its SYNC: none ran on a timeout
         assert rt.stats.late_answers == 2
         answers = []
         while (msg := master.recv(timeout=0.05)) is not None:
