@@ -180,7 +180,7 @@ class ServiceNode:
         command = self._on_sample(t_wall_s, sample, got.timing_uncertain)
         return [command, *self._fault_frames()]
 
-    def _on_sample(self, t_wall_s: float, s: AxisSample, timing_uncertain: bool = False) -> Frame:
+    def _on_sample(self, t_wall_s: float, s: AxisSample, timing_uncertain: bool) -> Frame:
         self._period_index += s.periods
         self._last_valid_s = t_wall_s
         t_s = self._period_index * self._period_s

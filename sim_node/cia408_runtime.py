@@ -22,10 +22,10 @@ a master sees of a valve whose answers missed their cycle: a missed cycle, count
 (``late_answers`` here). The same holds for an answer that would leave more than
 ``answer_window_cycles`` cycles after its SYNC arrived (by the bus's receive timestamp,
 ``time.time`` based as python-can's are): the next SYNC may already be on its way, and the
-master would read the answer as its. That window plays the part of CiA 301's synchronous window
-(0x1007, outside which a device sends no synchronous PDO; not in this valve's dictionary):
-``ehfdi sim-node`` sets it to half the SYNC cycle, the in-process demo (one thread, no
-wall time) leaves it off.
+master would read the answer as its. That window plays the part of CiA 301's synchronous
+window (0x1007, outside which a device sends no synchronous PDO; not in this valve's
+dictionary): ``ehfdi sim-node`` sets it to half the SYNC cycle. Without it (the in-process
+demo: one thread, no wall time, never two SYNCs waiting) every SYNC is answered.
 """
 
 import collections
@@ -76,7 +76,6 @@ class ValveRuntime:
         self._synced = False  # lockstep: a SYNC was handled since the last integration
         # frames read ahead of their turn (lockstep: a SYNC waiting behind the one handled)
         self._ahead: collections.deque[can.Message] = collections.deque()
-        self._tpdo_ids = valve.tpdo_ids()
 
     def send(self, frame: Frame) -> None:
         if send_frame(self.bus, *frame) is None:
@@ -91,23 +90,25 @@ class ValveRuntime:
         self.stats.frames_received += 1
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             return
-        frames = self.valve.handle(self.valve.sim.t_s, msg.arbitration_id, bytes(msg.data))
+        answer = True
         if msg.arbitration_id == co.SYNC_COB_ID:
             self._synced = True
-            if self.lockstep and frames and (self._answer_late(msg) or self._sync_superseded()):
-                kept = [f for f in frames if f[0] not in self._tpdo_ids]
-                if len(kept) != len(frames):
-                    self.stats.late_answers += 1
-                    self.valve.stats.tpdos_sent -= len(frames) - len(kept)
-                frames = kept
-        for f in frames:
+            if self.valve.nmt_state == "OPERATIONAL" and self._answer_late(msg):
+                answer = False
+                self.stats.late_answers += 1
+        for f in self.valve.handle(self.valve.sim.t_s, msg.arbitration_id, bytes(msg.data),
+                                   answer=answer):
             self.send(f)
 
     def _answer_late(self, sync: can.Message) -> bool:
-        """Lockstep: would the answer leave later than ``answer_window_s`` after its SYNC?"""
+        """Lockstep with an answer window: would the answer to ``sync`` come too late (more
+        than the window after it arrived, or a later SYNC already waiting)?"""
         window = self.answer_window_s
-        return (window is not None and sync.timestamp > 0.0
-                and self.wall_clock() - sync.timestamp > window)
+        if not self.lockstep or window is None:
+            return False
+        if sync.timestamp > 0.0 and self.wall_clock() - sync.timestamp > window:
+            return True
+        return self._sync_superseded()
 
     def _sync_superseded(self) -> bool:
         """Lockstep: is a later SYNC already waiting? (What has arrived is read ahead.)"""
@@ -144,7 +145,6 @@ class ValveRuntime:
         """Lockstep: the plant periods of one SYNC cycle."""
         for _ in range(self.cycle_periods):
             self.step_period()
-        self._synced = False
 
     def _apply_faults(self, faults: list[tuple[float, str]]) -> None:
         f = self.valve.faults

@@ -220,11 +220,13 @@ class CiA408Valve:
             self._pending = (int.from_bytes(data, "little"), self.setpoint_raw)
 
     # --- frames ------------------------------------------------------------------------
-    def handle(self, t_s: float, can_id: int, data: bytes) -> list[Frame]:
-        """One received frame at valve time ``t_s``; returns the frames to send."""
+    def handle(self, t_s: float, can_id: int, data: bytes, *, answer: bool = True) -> list[Frame]:
+        """One received frame at valve time ``t_s``; returns the frames to send.
+        ``answer`` False: a SYNC runs its cycle without the TPDOs (their answer would come
+        too late, sim_node/cia408_runtime.py), as when they are dropped."""
         self.t_s = t_s
         if can_id == co.SYNC_COB_ID:
-            return self._on_sync(t_s)
+            return self._on_sync(t_s, answer)
         if can_id == self._inject_id and self.injector is not None:
             return self.injector.handle(can_id, data)
         if can_id == self._rpdo_id:
@@ -256,12 +258,8 @@ class CiA408Valve:
         word = self._param(co.CONSUMER_HEARTBEAT, 1)
         return (word & 0xFFFF) / 1e3 if word & 0xFFFF else None
 
-    def tpdo_ids(self) -> frozenset[int]:
-        """The COB-IDs of this valve's TPDOs (what it sends in answer to a SYNC)."""
-        return frozenset({self._tpdo1_id, self._tpdo2_id, self._tpdo3_id})
-
     # --- the SYNC cycle ------------------------------------------------------------
-    def _on_sync(self, t_s: float) -> list[Frame]:
+    def _on_sync(self, t_s: float, answer: bool = True) -> list[Frame]:
         self.stats.syncs += 1
         if self.nmt_state != "OPERATIONAL":
             return self.network.take()
@@ -270,7 +268,7 @@ class CiA408Valve:
             self._pending = None
         self._step_state_machine()
         frames = self.network.take()
-        if self.faults.tpdo_drop:
+        if self.faults.tpdo_drop or not answer:
             return frames
         tp1, tp2 = self._tpdo_data()
         if self.faults.tpdo_stale:

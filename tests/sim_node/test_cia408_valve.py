@@ -246,8 +246,9 @@ def test_lockstep_syncs_queued_together_are_one_cycle_each_and_only_the_last_ans
     _operational(valve)
     with can.Bus(interface="virtual", channel="cia408-lockstep-queue") as valve_bus, \
             can.Bus(interface="virtual", channel="cia408-lockstep-queue") as master:
+        # a wide answer window: only the SYNCs waiting behind one another count here
         rt = ValveRuntime(valve_bus, valve, lockstep=True, cycle_periods=2,
-                          lockstep_timeout_s=0.2)
+                          lockstep_timeout_s=0.2, answer_window_cycles=25.0)
         for _ in range(3):
             master.send(can.Message(arbitration_id=co.SYNC_COB_ID, data=b"",
                                     is_extended_id=False))
@@ -261,7 +262,8 @@ def test_lockstep_syncs_queued_together_are_one_cycle_each_and_only_the_last_ans
             answers.append(msg.arbitration_id)
         tpdo1 = co.TPDO1_BASE + NID
         assert answers.count(tpdo1) == 1 and answers.count(co.TPDO2_BASE + NID) == 1
-        assert valve.stats.tpdos_sent == len([a for a in answers if a in valve.tpdo_ids()])
+        tpdos = {co.TPDO1_BASE + NID, co.TPDO2_BASE + NID, co.TPDO3_BASE + NID}
+        assert valve.stats.tpdos_sent == len([a for a in answers if a in tpdos])
 
 
 def test_lockstep_withholds_an_answer_later_than_its_window(valve: CiA408Valve) -> None:
