@@ -7,29 +7,37 @@ control loop (runs in simulated time, which have no deadline, wait instead: ``lo
 events (detection, isolation, accommodation, communication) go to their own
 queue and are never dropped.
 
-A forwarder thread hands the queued tuples over in batches (one pickle of at most 64
-records every ~2 ms) through a pipe to a writer process (``service/recording/writer.py``),
-which turns them into JSON (schemas.py), decodes the CAN frames with the DBC into
-``/decoded/<MESSAGE>``, writes them with the ``mcap`` writer (chunked, LZ4) and calls
-``Writer.flush()`` at least every ``flush_interval_s`` (0.25 s). So the JSON, decoding and
-compression work does not compete with the control loop for the interpreter lock
-(measured: as a thread in the same process it pushed the loop's p99 latency to 2.8 ms). If
-the service process dies, the writer sees the pipe close and finishes the file; if both
-die (SIGKILL of the group, power loss), everything up to the last flush is on disk and
-reader.py recovers it. :meth:`close` sends what is left and waits for the writer to finish
-the file (summary, index, footer).
+Every ``batch_items`` (64) records, and at a tick when ``batch_interval_s`` (2 ms) has passed
+since the last send, the recorder pickles what is queued (one pickle per 64 records) and
+writes it, without waiting, into the pipe of a writer process
+(``service/recording/writer.py``): from the loop's own thread, as far as the pipe takes it
+(what it does not take waits for the next call). The writer turns the records into JSON
+(schemas.py), decodes the CAN frames with the DBC into ``/decoded/<MESSAGE>``, writes them
+with the ``mcap`` writer (chunked, LZ4) and calls ``Writer.flush()`` at least every
+``flush_interval_s`` (0.25 s). So the JSON, decoding and compression work does not compete
+with the control loop for the interpreter lock (measured: as a thread in the same process
+it pushed the loop's p99 latency to 2.8 ms). The writer starts (imports, opens the file)
+while the loop runs; a path that cannot be written fails in the constructor. If the writer
+dies, the loop goes on and the records are counted as dropped. If the service process
+dies, the writer sees the pipe close and finishes the file; if both die (SIGKILL of the
+group, power loss), everything up to the last flush is on disk and reader.py recovers
+it. :meth:`close` sends what is left and waits for the writer to finish the file
+(summary, index, footer).
 
 Log time of every message: the runtime's injected clock in integer nanoseconds (the
 simulator's clock in the lockstep demo, ``time.monotonic`` in ``ehfdi service``).
 """
 
 import collections
+import contextlib
 import dataclasses
 import logging
+import os
+import select
 import subprocess
 import sys
-import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -43,7 +51,7 @@ from service.recording.records import (
     WindowRecord,
 )
 from service.recording.snapshot import take
-from service.recording.writer import recv_frame, send_frame
+from service.recording.writer import frame_bytes, recv_frame, send_frame
 
 if TYPE_CHECKING:
     from service.node import ServiceNode
@@ -65,25 +73,31 @@ class McapRecorder:
                  attachments: list[tuple[str, str, bytes]] | None = None,
                  queue_size: int = 50_000, chunk_size: int = 256 * 1024,
                  flush_interval_s: float = 0.25, batch_interval_s: float = 0.002,
-                 batch_items: int = 64, lossless: bool = False) -> None:
+                 batch_items: int = 64, lossless: bool = False,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         """``lossless``: when the queue is full, wait for the writer instead of dropping:
         for runs in simulated time (the lockstep demo, ``replay --out``), which have no
         deadline and would otherwise outrun the writer and lose records. Never for the
-        real-time service."""
+        real-time service. ``clock``: for ``batch_interval_s`` only."""
         self.path = Path(path)
         self.queue_size = queue_size
         self.lossless = lossless
         self.batch_interval_s = batch_interval_s
         self.batch_items = batch_items
         self.stats = RecorderStats()
+        self._clock = clock
         self._q: collections.deque[Record] = collections.deque()
         self._events: collections.deque[EventRecord] = collections.deque()
+        self._pending = bytearray()  # pickled batches the pipe has not taken yet
+        self._last_send_s = clock()
         self._call = 0
         self._ticks: list[tuple[int, float]] = []
         self._tick_t_ns = 0
         self._last_window: object = None
         self._closed = False
-        self._stop = threading.Event()
+        self._lost: str | None = None  # why the writer is gone, once it is
+        with open(self.path, "wb"):  # a path that cannot be written fails here, at once
+            pass
         # a fresh interpreter (not a fork of this threaded process), same process group:
         # it ignores SIGINT (the service decides when to stop) but dies with the group
         self._proc = subprocess.Popen([sys.executable, "-m", "service.recording.writer"],
@@ -92,12 +106,10 @@ class McapRecorder:
         self._out, self._in = self._proc.stdin, self._proc.stdout
         send_frame(self._out, (str(self.path), dbc_text, metadata, attachments or [],
                                chunk_size, flush_interval_s))
-        ready = recv_frame(self._in)  # the file holds its header, metadata, attachments
-        if ready != "ready":
-            self._proc.wait()
-            raise OSError(f"MCAP writer could not start: {ready}")
-        self._thread = threading.Thread(target=self._forward, name="mcap-forwarder", daemon=True)
-        self._thread.start()
+        # the writer starts (imports, opens the file) while the loop runs: its "ready" is
+        # read when the first batch goes out; until then the pipe and _pending hold them
+        self._fd = self._out.fileno()
+        os.set_blocking(self._fd, False)
 
     @property
     def writer_pid(self) -> int:
@@ -105,14 +117,16 @@ class McapRecorder:
 
     # --- hot path ------------------------------------------------------------------------
     def _put(self, item: Record) -> None:
-        if len(self._q) >= self.queue_size:
-            while self.lossless and len(self._q) >= self.queue_size and self._thread.is_alive():
-                time.sleep(0.0005)  # the forwarder drains meanwhile
-            if len(self._q) >= self.queue_size:
+        q = self._q
+        if len(q) >= self.queue_size:
+            self._send(block=self.lossless)  # the writer is behind: wait (lossless) or drop
+            if len(q) >= self.queue_size:
                 self.stats.dropped += 1
                 return
-        self._q.append(item)
+        q.append(item)
         self.stats.queued += 1
+        if len(q) >= self.batch_items:
+            self._send(block=False)
 
     def _next_call(self) -> int:
         self._call += 1
@@ -140,6 +154,9 @@ class McapRecorder:
             self._tick_t_ns = t_ns
         for ev in node.events:
             self._events.append(EventRecord(t_ns, node.t_s, str(ev.kind), ev.detail, ev.value))
+        if (self._q or self._events or self._pending) and \
+                self._clock() - self._last_send_s >= self.batch_interval_s:
+            self._send(block=False)
 
     def sample(self, t_s: float, node: "ServiceNode") -> None:
         """After a sensor frame was stepped: internals, batch-LS window, events."""
@@ -161,48 +178,87 @@ class McapRecorder:
         """An event from outside the node (start, stop) at clock ``t_s``."""
         self._events.append(EventRecord(int(t_s * 1e9), service_t_s, kind, detail, value))
 
-    # --- forwarder thread ----------------------------------------------------------------
-    def _send_batch(self) -> None:
-        q, ev = self._q, self._events
-        # small batches: one pickle holds the interpreter lock for its whole duration, and
-        # the loop must get it back within a fraction of its period
-        items = [q.popleft() for _ in range(min(len(q), self.batch_items))]
-        events = [ev.popleft() for _ in range(len(ev))]
-        if items or events:
-            s = self.stats
-            send_frame(self._out, (items, events, (s.queued, s.dropped, len(q))))
+    # --- sending: in the caller's thread, never blocking it unless asked ---------------
+    def _send(self, *, block: bool) -> None:
+        """Move what is queued into the writer's pipe, in batches of at most
+        ``batch_items`` records (one pickle each), as far as the pipe takes them without
+        waiting; ``block``: all of it, waiting for the writer.
 
-    def _forward(self) -> None:
+        From the loop's own thread, not a thread of its own: such a thread has to win the
+        interpreter lock back from the busy loop after every pipe write (up to the 5 ms
+        switch interval), so it moved one batch per about 5 ms and fell behind a lockstep
+        run (measured: the writer idle 70 % of the time, 50 000 records queued at the
+        end, the loop then waiting for them)."""
+        q, ev = self._q, self._events
+        if self._lost is not None:  # nothing to send them to: counted as dropped, not kept
+            self.stats.queued -= len(q)
+            self.stats.dropped += len(q)
+            q.clear()
+            ev.clear()
+            return
         try:
-            while not self._stop.is_set():
-                self._send_batch()
-                time.sleep(self.batch_interval_s if len(self._q) < self.batch_items else 0.0)
-        except (OSError, EOFError) as exc:  # the writer is gone: nothing more to do
+            while True:
+                if self._pending and not self._write(block):
+                    return  # the pipe is full: the rest goes on a later call
+                if not q and not ev:
+                    break
+                items = [q.popleft() for _ in range(min(len(q), self.batch_items))]
+                events = [ev.popleft() for _ in range(len(ev))]
+                s = self.stats
+                self._pending += frame_bytes((items, events, (s.queued, s.dropped, len(q))))
+        except OSError as exc:  # the writer is gone: the loop goes on without a log
+            self._lost = str(exc)
             log.error("MCAP writer lost: %s", exc)
+        self._last_send_s = self._clock()
+
+    def _write(self, block: bool) -> bool:
+        """Write ``_pending`` into the pipe; True when all of it went."""
+        view = memoryview(self._pending)
+        done = 0
+        try:
+            while done < len(view):
+                try:
+                    done += os.write(self._fd, view[done:])
+                except BlockingIOError:
+                    if not block:
+                        break
+                    if self._proc.poll() is not None:
+                        raise OSError(f"writer exited with status {self._proc.returncode}") from None
+                    select.select([], [self._fd], [], 0.05)
+        finally:
+            view.release()
+            del self._pending[:done]
+        return not self._pending
 
     def close(self) -> RecorderStats:
         """Write everything still queued and finish the file (idempotent)."""
         if self._closed:
             return self.stats
         self._closed = True
-        self._stop.set()
-        self._thread.join()
+        if self._ticks:
+            self._q.append(TickBatch(self._tick_t_ns, self._ticks))
+            self._ticks = []
+        self._send(block=True)
         try:
-            if self._ticks:
-                self._q.append(TickBatch(self._tick_t_ns, self._ticks))
-                self._ticks = []
-            while self._q or self._events:
-                self._send_batch()
-            send_frame(self._out, None)  # end of stream
+            if self._lost is not None:
+                raise OSError(self._lost)
+            self._pending += frame_bytes(None)  # end of stream
+            self._write(block=True)
             self._out.close()
+            ready = recv_frame(self._in)
+            if ready != "ready":
+                raise OSError(f"could not start: {ready}")
             self.stats.written = int(recv_frame(self._in))
         except (OSError, EOFError, ValueError) as exc:
             log.error("MCAP writer lost before the end: %s", exc)
+            with contextlib.suppress(OSError):
+                self._out.close()
         try:
             self._proc.wait(timeout=60)
         except subprocess.TimeoutExpired:
             log.error("MCAP writer did not finish within 60 s: killed")
             self._proc.kill()
         if self.stats.dropped:
-            log.warning("recorder dropped %d records (queue full)", self.stats.dropped)
+            log.warning("recorder dropped %d records (queue full or writer lost)",
+                        self.stats.dropped)
         return self.stats

@@ -35,9 +35,14 @@ from service.recording.snapshot import bls_record, sample_record
 _LEN = struct.Struct("<I")
 
 
-def send_frame(out: IO[bytes], obj: object) -> None:
+def frame_bytes(obj: object) -> bytes:
+    """One frame of the stream: the pickle's length (4 bytes, little-endian), the pickle."""
     data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    out.write(_LEN.pack(len(data)) + data)
+    return _LEN.pack(len(data)) + data
+
+
+def send_frame(out: IO[bytes], obj: object) -> None:
+    out.write(frame_bytes(obj))
     out.flush()
 
 

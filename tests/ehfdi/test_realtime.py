@@ -37,7 +37,11 @@ t1.start()
 t1.join()
 rec = McapRecorder(os.environ["PROBE_MCAP"], dbc_text=open("dbc/ehfdi.dbc").read(),
                    metadata={})
-writer_policy = os.sched_getscheduler(rec.writer_pid)
+import time
+deadline = time.monotonic() + 20  # the writer starts while the loop runs: wait for it
+while (writer_policy := os.sched_getscheduler(rec.writer_pid)) != os.SCHED_OTHER \
+        and time.monotonic() < deadline:
+    time.sleep(0.01)
 rec.close()
 policy = os.sched_getscheduler(0)
 frozen = gc.get_freeze_count()

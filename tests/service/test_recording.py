@@ -290,6 +290,29 @@ def test_a_lossless_recorder_waits_for_the_writer(tmp_path: Path) -> None:
     assert len(read_log(tmp_path / "all.mcap", {schemas.TOPIC_RX}).messages(schemas.TOPIC_RX)) == 5_000
 
 
+def test_the_recorder_sends_from_the_caller_s_thread_and_survives_its_writer(
+        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """No thread of its own (a sender thread has to win the interpreter lock back from
+    the busy loop after every pipe write and fell behind a lockstep run); a path that
+    cannot be written fails at once; a writer that dies costs the log, not the loop."""
+    from dbc.codec import Codec
+    from service.recording.session import open_recorder
+
+    with pytest.raises(OSError):
+        open_recorder(tmp_path / "no" / "such" / "dir.mcap", load_service_config(), Codec())
+    threads = threading.active_count()
+    rec = open_recorder(tmp_path / "lost.mcap", load_service_config(), Codec())
+    assert threading.active_count() == threads
+    for k in range(1_000):
+        rec.rx(k * 1e-3, 0x181, bytes(8))
+    os.kill(rec.writer_pid, signal.SIGKILL)
+    for k in range(1_000, 200_000):  # more than the pipe holds: the loss is noticed
+        rec.rx(k * 1e-3, 0x181, bytes(8))
+    stats = rec.close()  # logs, does not raise
+    assert stats.dropped > 0 and stats.queued + stats.dropped == 200_000
+    assert any("MCAP writer lost" in r.message for r in caplog.records)
+
+
 @pytest.mark.slow
 def test_a_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> None:
     from dbc.codec import Codec
