@@ -7,8 +7,9 @@ control loop (runs in simulated time, which have no deadline, wait instead: ``lo
 events (detection, isolation, accommodation, communication) go to their own
 queue and are never dropped.
 
-Every ``batch_items`` (64) records, and at a tick when ``batch_interval_s`` (2 ms) has passed
-since the last send, the recorder pickles what is queued (one pickle per 64 records) and
+At a tick (after the node's tick, so in the live loop after the command went out), when
+``batch_items`` (64) records wait or ``batch_interval_s`` (2 ms) has passed since the last
+send, the recorder pickles what is queued (one pickle per 64 records) and
 writes it, without waiting, into the pipe of a writer process
 (``service/recording/writer.py``): from the loop's own thread, as far as the pipe takes it
 (what it does not take waits for the next call). The writer turns the records into JSON
@@ -125,8 +126,6 @@ class McapRecorder:
                 return
         q.append(item)
         self.stats.queued += 1
-        if len(q) >= self.batch_items:
-            self._send(block=False)
 
     def _next_call(self) -> int:
         self._call += 1
@@ -154,8 +153,10 @@ class McapRecorder:
             self._tick_t_ns = t_ns
         for ev in node.events:
             self._events.append(EventRecord(t_ns, node.t_s, str(ev.kind), ev.detail, ev.value))
-        if (self._q or self._events or self._pending) and \
-                self._clock() - self._last_send_s >= self.batch_interval_s:
+        # the send after the node's tick: in the live loop the command has gone by then
+        if len(self._q) >= self.batch_items or ((self._q or self._events or self._pending) and
+                                                self._clock() - self._last_send_s >=
+                                                self.batch_interval_s):
             self._send(block=False)
 
     def sample(self, t_s: float, node: "ServiceNode") -> None:
