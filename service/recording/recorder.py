@@ -34,6 +34,7 @@ import contextlib
 import dataclasses
 import logging
 import os
+import pickle
 import select
 import subprocess
 import sys
@@ -97,6 +98,7 @@ class McapRecorder:
         self._last_window: object = None
         self._closed = False
         self._lost: str | None = None  # why the writer is gone, once it is
+        self._ready = False  # the writer's "ready" read
         with open(self.path, "wb"):  # a path that cannot be written fails here, at once
             pass
         # a fresh interpreter (not a fork of this threaded process), same process group:
@@ -208,8 +210,8 @@ class McapRecorder:
                 s = self.stats
                 self._pending += frame_bytes((items, events, (s.queued, s.dropped, len(q))))
         except OSError as exc:  # the writer is gone: the loop goes on without a log
-            self._lost = str(exc)
-            log.error("MCAP writer lost: %s", exc)
+            self._lost = self._writer_says() or str(exc)
+            log.error("MCAP writer lost: %s", self._lost)
         self._last_send_s = self._clock()
 
     def _write(self, block: bool) -> bool:
@@ -231,6 +233,17 @@ class McapRecorder:
             del self._pending[:done]
         return not self._pending
 
+    def _writer_says(self) -> str | None:
+        """The reason a writer that could not start gave (its first answer), if any."""
+        if self._ready or not select.select([self._in], [], [], 1.0)[0]:
+            return None
+        try:
+            answer = recv_frame(self._in)
+        except (EOFError, OSError, pickle.UnpicklingError):
+            return None
+        self._ready = answer == "ready"
+        return None if self._ready else f"could not start: {answer}"
+
     def close(self) -> RecorderStats:
         """Write everything still queued and finish the file (idempotent)."""
         if self._closed:
@@ -246,9 +259,8 @@ class McapRecorder:
             self._pending += frame_bytes(None)  # end of stream
             self._write(block=True)
             self._out.close()
-            ready = recv_frame(self._in)
-            if ready != "ready":
-                raise OSError(f"could not start: {ready}")
+            if not self._ready and recv_frame(self._in) != "ready":
+                raise OSError("could not start")
             self.stats.written = int(recv_frame(self._in))
         except (OSError, EOFError, ValueError) as exc:
             log.error("MCAP writer lost before the end: %s", exc)

@@ -296,6 +296,7 @@ def test_the_recorder_sends_from_the_caller_s_thread_and_survives_its_writer(
     the busy loop after every pipe write and fell behind a lockstep run); a path that
     cannot be written fails at once; a writer that dies costs the log, not the loop."""
     from dbc.codec import Codec
+    from service.recording.recorder import McapRecorder
     from service.recording.session import open_recorder
 
     with pytest.raises(OSError):
@@ -311,6 +312,12 @@ def test_the_recorder_sends_from_the_caller_s_thread_and_survives_its_writer(
     stats = rec.close()  # logs, does not raise
     assert stats.dropped > 0 and stats.queued + stats.dropped == 200_000
     assert any("MCAP writer lost" in r.message for r in caplog.records)
+    caplog.clear()
+    bad = McapRecorder(tmp_path / "bad.mcap", dbc_text="not a DBC", metadata={})
+    for k in range(200_000):  # a writer that cannot start: its reason is logged
+        bad.rx(k * 1e-3, 0x181, bytes(8))
+    assert bad.close().dropped > 0
+    assert any("MCAP writer lost: could not start:" in r.message for r in caplog.records)
 
 
 @pytest.mark.slow
