@@ -12,8 +12,8 @@ The sequence (docs/cia408.md):
    order: the commissioning values a CANopen tool or ``valve_configuration.dcf`` of an
    earlier log holds), then what the service itself sets: device mode 1 (bus), control mode
    (spool closed loop), the valve's heartbeat producer time, its consumer time for the
-   master's heartbeat, the SYNC counter overflow; the TPDOs' and the RPDO's transmission
-   type 1 (synchronous);
+   master's heartbeat, the SYNC counter overflow, the synchronous window (0x1007, if the
+   dictionary has it); the TPDOs' and the RPDO's transmission type 1 (synchronous);
 4. the PDO maps read from the valve (0x1600, 0x1A00, 0x1A01) and the transducers' units and
    prefixes (0x6210-0x6212 sub 2, 3), which fix the scaling the service decodes with;
 5. NMT start (OPERATIONAL). The control word's DISABLED -> HOLD -> ACTIVE walk, each state
@@ -161,6 +161,9 @@ def boot_valve(network: canopen.Network, settings: DeviceConfig) -> ValveLink:
         _write_checked(node, co.CONSUMER_HEARTBEAT, 1, consumer, written)
         _write_checked(node, co.SYNC_COUNTER_OVERFLOW, None, settings.sync_counter_overflow,
                        written)
+        if co.SYNC_WINDOW in od:
+            _write_checked(node, co.SYNC_WINDOW, None,
+                           round(settings.sync_window_fraction * settings.cycle_s * 1e6), written)
         for comm in (co.RPDO1_COMM, co.TPDO1_COMM, co.TPDO2_COMM):
             _write_checked(node, comm, 2, 1, written)
         supply: co.Scaling | None = None

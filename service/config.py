@@ -261,6 +261,10 @@ class DeviceConfig:
     heartbeat_timeout_s: float = bounded(0.25, gt=0.0, le=60.0)
     #: 0x1019: the SYNC carries a counter 1..overflow (0: no counter)
     sync_counter_overflow: int = bounded(16, ge=0, le=240)
+    #: 0x1007, the synchronous window written at boot: this fraction of the cycle (0: no
+    #: window; a valve without 0x1007 is left as it is). A synchronous PDO that would leave
+    #: later is not sent (CiA 301): the master would read it as the answer to its next SYNC
+    sync_window_fraction: float = bounded(0.5, ge=0.0, le=1.0)
     #: the supply pressure TPDO every this many SYNCs (0: the valve has no supply transducer)
     supply_every_cycles: int = bounded(10, ge=0, le=240)
     boot_timeout_s: float = bounded(2.0, gt=0.0, le=600.0)

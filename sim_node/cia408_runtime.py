@@ -19,13 +19,14 @@ valve's electronics answer within microseconds, so TPDOs sent a cycle or more la
 artefact of this process's scheduling, and the master would take the first of them for the
 answer to its latest SYNC (a stale position with the newest time). Withheld, they are what
 a master sees of a valve whose answers missed their cycle: a missed cycle, counted there
-(``late_answers`` here). The same holds for an answer that would leave more than
-``answer_window_cycles`` cycles after its SYNC arrived (by the bus's receive timestamp,
-``time.time`` based as python-can's are): the next SYNC may already be on its way, and the
-master would read the answer as its. That window plays the part of CiA 301's synchronous
-window (0x1007, outside which a device sends no synchronous PDO; not in this valve's
-dictionary): ``ehfdi sim-node`` sets it to half the SYNC cycle. Without it (the in-process
-demo: one thread, no wall time, never two SYNCs waiting) every SYNC is answered.
+(``late_answers`` here). The same holds for an answer that would leave later than the
+synchronous window after its SYNC arrived (by the bus's receive timestamp, ``time.time``
+based as python-can's are): CiA 301's 0x1007, outside which a device sends no synchronous
+PDO, in the valve's dictionary; the master writes it at boot (``device.sync_window_fraction``
+of the cycle, half by default): later, its next SYNC may be out first and it would read
+the answer as the answer to that one. Both checks need a master on its own clock:
+``ehfdi sim-node`` makes them (``answer_in_time``); the in-process demo (one thread, no
+wall time, never two SYNCs waiting) answers every SYNC.
 """
 
 import collections
@@ -61,7 +62,7 @@ class ValveRuntime:
 
     def __init__(self, bus: can.BusABC, valve: CiA408Valve, *, lockstep: bool,
                  cycle_periods: int = 1, clock: Clock = time.monotonic,
-                 lockstep_timeout_s: float = 1.0, answer_window_cycles: float | None = None,
+                 lockstep_timeout_s: float = 1.0, answer_in_time: bool = False,
                  wall_clock: Clock = time.time) -> None:
         self.bus = bus
         self.valve = valve
@@ -69,8 +70,7 @@ class ValveRuntime:
         self.cycle_periods = cycle_periods
         self.clock = clock
         self.lockstep_timeout_s = lockstep_timeout_s
-        self.answer_window_s = (None if answer_window_cycles is None else
-                                answer_window_cycles * cycle_periods * valve.sim.period_s)
+        self.answer_in_time = answer_in_time
         self.wall_clock = wall_clock
         self.stats = ValveRuntimeStats()
         self._synced = False  # lockstep: a SYNC was handled since the last integration
@@ -101,12 +101,14 @@ class ValveRuntime:
             self.send(f)
 
     def _answer_late(self, sync: can.Message) -> bool:
-        """Lockstep with an answer window: would the answer to ``sync`` come too late (more
-        than the window after it arrived, or a later SYNC already waiting)?"""
-        window = self.answer_window_s
-        if not self.lockstep or window is None:
+        """Lockstep against a master on its own clock (``answer_in_time``): would the answer
+        to ``sync`` come too late (a later SYNC already waiting, or later than the valve's
+        synchronous window after it arrived)?"""
+        if not (self.lockstep and self.answer_in_time):
             return False
-        if sync.timestamp > 0.0 and self.wall_clock() - sync.timestamp > window:
+        window = self.valve.sync_window_s
+        if window is not None and sync.timestamp > 0.0 and \
+                self.wall_clock() - sync.timestamp > window:
             return True
         return self._sync_superseded()
 

@@ -205,6 +205,14 @@ class CiA408Valve:
     def nmt_state(self) -> str:
         return self.node.nmt.state
 
+    @property
+    def sync_window_s(self) -> float | None:
+        """0x1007, the synchronous window the master set (None: 0, or no such object)."""
+        if co.SYNC_WINDOW not in self.od:
+            return None
+        us = self._param(co.SYNC_WINDOW)
+        return us / 1e6 if us else None
+
     def _param(self, index: int, sub: int | None = None) -> int:
         """An integer object's value, cached until an SDO write or a reset changes it (the
         cycle reads a dozen parameters: through canopen's accessors each costs ~10 us)."""

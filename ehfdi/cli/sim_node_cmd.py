@@ -188,7 +188,7 @@ def _run_cia408(args: argparse.Namespace, mark_m: float | None, nodes: list[SimN
                                  v, lockstep=lockstep,
                                  cycle_periods=args.cycle_ms if lockstep else 1,
                                  lockstep_timeout_s=timing.lockstep_timeout_s,
-                                 answer_window_cycles=0.5 if lockstep else None)
+                                 answer_in_time=lockstep)
                     for v in valves]
         channel = runtimes[0].bus.channel_info
         names = f"node {ids.start}" if len(ids) == 1 else f"nodes {ids.start}..{ids.stop - 1}"

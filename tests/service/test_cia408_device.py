@@ -49,8 +49,31 @@ def test_the_boot_sequence_frame_by_frame(plant: PlantConfig) -> None:
     assert v.node.sdo[co.PRODUCER_HEARTBEAT].raw == 50
     assert v.node.sdo[co.SYNC_COUNTER_OVERFLOW].raw == 16
     assert v.node.sdo[co.CONSUMER_HEARTBEAT][1].raw == (0x7F << 16) | 200
+    assert v.node.sdo[co.SYNC_WINDOW].raw == 500 and v.sync_window_s == 0.0005  # half of 1 ms
     # and last, NMT start
     assert log[-1] == ("master", (co.NMT_COB_ID, bytes([co.NMT_START, NID])))
+    assert v.nmt_state == "OPERATIONAL"
+
+
+def test_the_synchronous_window_follows_the_cycle_and_is_optional(
+        plant: PlantConfig, tmp_path: Path) -> None:
+    """0x1007 is the configured fraction of the SYNC cycle; a valve whose dictionary has no
+    0x1007 (it is optional in CiA 301) boots without it."""
+    v = _valve(plant)
+    dev, _ = _boot(v, cycle_s=0.002, sync_window_fraction=0.25)
+    assert (co.SYNC_WINDOW, 0, 500) in dev.link.written and v.sync_window_s == 0.0005
+    v = _valve(plant)
+    _boot(v, sync_window_fraction=0.0)
+    assert v.sync_window_s is None
+    eds = tmp_path / "no1007.eds"
+    text = co.EDS_PATH.read_text().replace("32=0x1007\n", "").replace(
+        "SupportedObjects=32", "SupportedObjects=31")
+    start = text.index("[1007]")
+    eds.write_text(text[:start] + text[text.index("[1008]"):])
+    v = _valve(plant, eds)
+    dev, _ = _boot(v, dictionary=str(eds))  # the master's dictionary: that valve's EDS
+    assert co.SYNC_WINDOW not in v.od and v.sync_window_s is None
+    assert all(index != co.SYNC_WINDOW for index, _, _ in dev.link.written)
     assert v.nmt_state == "OPERATIONAL"
 
 

@@ -246,9 +246,10 @@ def test_lockstep_syncs_queued_together_are_one_cycle_each_and_only_the_last_ans
     _operational(valve)
     with can.Bus(interface="virtual", channel="cia408-lockstep-queue") as valve_bus, \
             can.Bus(interface="virtual", channel="cia408-lockstep-queue") as master:
-        # a wide answer window: only the SYNCs waiting behind one another count here
+        # a wide synchronous window: only the SYNCs waiting behind one another count here
+        valve.node.sdo[co.SYNC_WINDOW].raw = 50_000
         rt = ValveRuntime(valve_bus, valve, lockstep=True, cycle_periods=2,
-                          lockstep_timeout_s=0.2, answer_window_cycles=25.0)
+                          lockstep_timeout_s=0.2, answer_in_time=True)
         for _ in range(3):
             master.send(can.Message(arbitration_id=co.SYNC_COB_ID, data=b"",
                                     is_extended_id=False))
@@ -267,9 +268,9 @@ def test_lockstep_syncs_queued_together_are_one_cycle_each_and_only_the_last_ans
 
 
 def test_lockstep_withholds_an_answer_later_than_its_window(valve: CiA408Valve) -> None:
-    """A SYNC is answered only within the answer window after its arrival (the bus's receive
-    timestamp; ``ehfdi sim-node``: half a cycle): later, the master's next SYNC may be out
-    first. The cycle is still
+    """A SYNC is answered only within the synchronous window (0x1007, which the master
+    writes at boot: half a cycle by default) after its arrival (the bus's receive
+    timestamp): later, the master's next SYNC may be out first. The cycle is still
     integrated: the plant stays on the SYNC count."""
     import time
 
@@ -281,10 +282,12 @@ def test_lockstep_withholds_an_answer_later_than_its_window(valve: CiA408Valve) 
     lag_s = [0.0]
     with can.Bus(interface="virtual", channel="cia408-answer-window") as valve_bus, \
             can.Bus(interface="virtual", channel="cia408-answer-window") as master:
+        assert valve.sync_window_s is None  # 0 until the master writes it
+        valve.node.sdo[co.SYNC_WINDOW].raw = 50_000  # us, wide: a slow machine's pauses
+        assert valve.sync_window_s == pytest.approx(0.05)
         rt = ValveRuntime(valve_bus, valve, lockstep=True, cycle_periods=2,
-                          lockstep_timeout_s=0.2, answer_window_cycles=25.0,
+                          lockstep_timeout_s=0.2, answer_in_time=True,
                           wall_clock=lambda: time.time() + lag_s[0])
-        assert rt.answer_window_s == pytest.approx(0.05)  # wide: a slow machine's pauses
         answers = []
         for lag in (0.0, 0.1, 0.0):  # the middle answer would leave 0.1 s after its SYNC
             lag_s[0] = lag
