@@ -366,10 +366,12 @@ class CiA408Valve:
         self._fault_code = code
         self.state = co.DeviceState.FAULT_REACTION
         self._reaction_cycles = 1
-        if code not in self._emcy_sent:
+        self.node.data_store.setdefault(co.ERROR_REGISTER, {})[0] = bytes(
+            [co.ERROR_REGISTER_GENERIC])
+        # no EMCY in NMT STOPPED (CiA 301: only NMT and the heartbeat run there); the
+        # fault itself stands
+        if code not in self._emcy_sent and self.nmt_state != "STOPPED":
             self._emcy_sent.add(code)
-            self.node.data_store.setdefault(co.ERROR_REGISTER, {})[0] = bytes(
-                [co.ERROR_REGISTER_GENERIC])
             self.node.emcy.send(code, co.ERROR_REGISTER_GENERIC)
             self.stats.emcys += 1
             self.stats.emcy_log.append((self.t_s, code))

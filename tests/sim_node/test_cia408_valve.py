@@ -196,6 +196,22 @@ def test_the_masters_heartbeat_lost_is_a_fault_of_the_valve(valve: CiA408Valve) 
     assert valve.state is co.DeviceState.FAULT_HOLD
 
 
+def test_a_stopped_valve_sends_no_emcy_when_the_masters_heartbeat_ends(
+        valve: CiA408Valve) -> None:
+    """NMT STOPPED: no EMCY (CiA 301: only NMT and the heartbeat run in that state), though
+    the lost heartbeat is still a fault of the valve. (Found on vcan0: a service stopping
+    its two valves, then its heartbeat, had valve 1 send 0x8130 in STOPPED.)"""
+    node = _sdo(valve)
+    node.sdo[co.CONSUMER_HEARTBEAT][1].raw = (0x7F << 16) | 200  # master 127, 200 ms
+    _operational(valve)
+    valve.handle(0.0, co.HEARTBEAT_BASE + 0x7F, bytes([co.HB_OPERATIONAL]))
+    valve.handle(0.01, co.NMT_COB_ID, bytes([co.NMT_STOP, NID]))
+    assert valve.nmt_state == "STOPPED"
+    frames = [f for k in range(400) for f in valve.tick(k * 1e-3)]
+    assert _emcy(frames) == [] and valve.stats.emcys == 0
+    assert valve.state is co.DeviceState.FAULT_REACTION
+
+
 def test_fault_inject_reaches_the_plant_through_the_dbc_nodes_handler(plant: PlantConfig) -> None:
     from dbc.codec import Codec
     from dbc.messages import FaultInject, FaultInjectAck, FaultKind, InjectAction, InjectResult
