@@ -70,6 +70,7 @@ device:                              # the axis' device profile (docs/cia408.md)
   master_heartbeat_ms: 100
   heartbeat_timeout_s: 0.25          # no valve heartbeat this long -> no samples (comm loss)
   sync_counter_overflow: 16          # 0x1019: SYNC counter 1..16 (0: none)
+  sync_window_fraction: 0.5          # cia408: 0x1007 = this part of the cycle (0: no window)
   supply_every_cycles: 10            # supply pressure TPDO3 every 10th SYNC (0: no transducer)
   boot_timeout_s: 2.0                # cia408: NMT reset -> boot-up message at most this long
   sdo_timeout_s: 0.5                 # cia408: an SDO request of the boot answered within this

@@ -125,6 +125,7 @@ def node_loop(service: ServiceConfig, scenario: Scenario,
             for f in replies:
                 rec.tx(t, *f)
             rec.tick(t, node)
+            rec.flush()
             hot[k] = (t1 - t0) + (clock() - t2)
         handle[k] = t2 - t1
         cmd = codec.decode(*replies[0])
@@ -390,12 +391,10 @@ def bench_realtime(seconds: float, service: ServiceConfig, scenario: Scenario,
 def bench_realtime_recording(seconds: float, service: ServiceConfig, scenario: Scenario,
                              cpu: int | None) -> dict[str, float]:
     """Section 3 again with ``ehfdi service --record``'s recording."""
-    sys.setswitchinterval(0.0005)  # as `ehfdi service --record` does
     with pinned(cpu), tempfile.TemporaryDirectory() as tmp:
         rt_rec = realtime_run(seconds, service,
                               dataclasses.replace(scenario, duration_s=seconds),
                               Path(tmp) / "rt.mcap")
-    sys.setswitchinterval(0.005)
     print(f"  the same with everything recorded to MCAP: latency p50 "
           f"{rt_rec['latency_p50_us']:.0f} us   p99 {rt_rec['latency_p99_us']:.0f} us   max "
           f"{rt_rec['latency_max_us']:.0f} us, missed {rt_rec['missed_deadlines']}, "

@@ -48,9 +48,12 @@ class ServiceDriver:
     def tick(self, t_s: float) -> list[Frame]:
         """The node's supervision at clock ``t_s``; returns (and sends) what it produces."""
         frames = self.node.tick(t_s)
-        if self.recorder is not None:
-            self.recorder.tick(t_s, self.node)
+        rec = self.recorder
+        if rec is not None:
+            rec.tick(t_s, self.node)
         self._out(t_s, frames)
+        if rec is not None:
+            rec.flush()  # after the frames: the recorder's sending never delays one
         return frames
 
     def stop(self, t_s: float) -> list[Frame]:

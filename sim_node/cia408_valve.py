@@ -256,6 +256,8 @@ class CiA408Valve:
         if (limit is not None and self._master_seen_s is not None
                 and t_s - self._master_seen_s > limit and self._fault_code is None):
             self._raise_fault(co.EMCY_HEARTBEAT_CONSUMER)
+        elif self._fault_code is not None:
+            self._send_emcy()  # (a fault raised while STOPPED: due once it is left)
         return frames + self.network.take()
 
     def _consumed_id(self) -> int:
@@ -368,14 +370,18 @@ class CiA408Valve:
         self._reaction_cycles = 1
         self.node.data_store.setdefault(co.ERROR_REGISTER, {})[0] = bytes(
             [co.ERROR_REGISTER_GENERIC])
-        # no EMCY in NMT STOPPED (CiA 301: only NMT and the heartbeat run there); the
-        # fault itself stands
-        if code not in self._emcy_sent and self.nmt_state != "STOPPED":
+        self._send_emcy()
+        log.warning("valve %d: fault 0x%04X at t=%.3f s", self.node_id, code, self.t_s)
+
+    def _send_emcy(self) -> None:
+        """The standing fault's EMCY, once; not in NMT STOPPED (CiA 301: only NMT and the
+        heartbeat run there): a fault raised there is sent when the valve leaves it."""
+        code = self._fault_code
+        if code is not None and code not in self._emcy_sent and self.nmt_state != "STOPPED":
             self._emcy_sent.add(code)
             self.node.emcy.send(code, co.ERROR_REGISTER_GENERIC)
             self.stats.emcys += 1
             self.stats.emcy_log.append((self.t_s, code))
-        log.warning("valve %d: fault 0x%04X at t=%.3f s", self.node_id, code, self.t_s)
 
     def _monitor_deviation(self, t_s: float) -> None:
         """0x6350-0x6355: the spool's control deviation outside its band for longer than

@@ -59,8 +59,8 @@ def run_axes(args: argparse.Namespace) -> int:
     for c in cfgs:
         groups.setdefault(c.bus.channel, []).append(c)
     recorders: dict[int, McapRecorder | None] = {c.device.node_id: None for c in cfgs}
-    if args.record:
-        # the recorders' forwarder threads share the GIL with the loops: hand it over often
+    if len(groups) > 1:
+        # one runtime thread per bus, sharing the GIL: hand it over often
         sys.setswitchinterval(0.0005)
     try:
         with stop_on_signals() as stop, ExitStack() as buses:
@@ -104,10 +104,12 @@ def _run_all(runtimes: list[ServiceRuntime], stop: threading.Event,
                for r in runtimes[1:]]
     for t in threads:
         t.start()
-    runtimes[0].run(stop, duration_s)
-    stop.set()
-    for t in threads:
-        t.join()
+    try:
+        runtimes[0].run(stop, duration_s)
+    finally:  # the others stop too, and are done before their recorders close
+        stop.set()
+        for t in threads:
+            t.join()
 
 
 def _serve_dbc(args: argparse.Namespace, groups: dict[str, list[ServiceConfig]],

@@ -92,9 +92,6 @@ def run(args: argparse.Namespace) -> int:
     if args.record:
         from service.recording.session import open_recorder
 
-        # the recorder's forwarder thread (it pickles batches for the writer process)
-        # shares the GIL with the loop: hand it over often
-        sys.setswitchinterval(0.0005)
         recorder = open_recorder(args.record, cfg, codec, extra={"mode": "service"})
     try:
         with stop_on_signals() as stop, open_bus(cfg.bus, args) as bus:
@@ -138,11 +135,12 @@ def _run_cia408(args: argparse.Namespace, cfg: ServiceConfig) -> int:
         device = CiA408Device.from_config(link, cfg, sync_produced_here=False)
         codec = Codec()
         node = ServiceNode(Pipeline(cfg), cfg, codec, device=device)
+        # python-can's SYNC task is a thread off SocketCAN: let it have the GIL promptly
+        sys.setswitchinterval(0.0005)
         recorder = None
         if args.record:
             from service.recording.session import open_recorder
 
-            sys.setswitchinterval(0.0005)
             recorder = open_recorder(args.record, cfg, codec, extra={"mode": "service"},
                                      link=link, sync_produced_here=False)
         rt = realtime_from(args)

@@ -1,16 +1,16 @@
 """The service's MCAP recorder: a bounded queue on the hot path, a writer *process* off it.
 
 Hot path (:meth:`McapRecorder.rx`, ``tx``, ``tick``, ``sample``): append a small tuple to
-a ``collections.deque`` (atomic under the GIL, no lock, no I/O, no JSON). When the queue
+a ``collections.deque`` (no I/O, no JSON; one thread: the loop's). When the queue
 holds ``queue_size`` records the record is dropped and counted instead of blocking the
 control loop (runs in simulated time, which have no deadline, wait instead: ``lossless``);
 events (detection, isolation, accommodation, communication) go to their own
 queue and are never dropped.
 
-At a tick (after the node's tick, so in the live loop after the command went out), when
-``batch_items`` (64) records wait or ``batch_interval_s`` (2 ms) has passed since the last
-send, the recorder pickles what is queued (one pickle per 64 records) and
-writes it, without waiting, into the pipe of a writer process
+At :meth:`McapRecorder.flush` (the driver's, after a tick's frames went out: in the live
+loop the command went out before), when ``batch_items`` (64) records wait or
+``batch_interval_s`` (2 ms) has passed since the last send, the recorder pickles what is
+queued (one pickle per 64 records) and writes it, without waiting, into the pipe of a writer process
 (``service/recording/writer.py``): from the loop's own thread, as far as the pipe takes it
 (what it does not take waits for the next call). The writer turns the records into JSON
 (schemas.py), decodes the CAN frames with the DBC into ``/decoded/<MESSAGE>``, writes them
@@ -42,7 +42,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from service.recording.records import (
     EventRecord,
@@ -53,12 +53,16 @@ from service.recording.records import (
     WindowRecord,
 )
 from service.recording.snapshot import take
-from service.recording.writer import frame_bytes, recv_frame, send_frame
+from service.recording.writer import frame_bytes, recv_frame
 
 if TYPE_CHECKING:
     from service.node import ServiceNode
 
 log = logging.getLogger(__name__)
+
+CLOSE_WAIT_S = 60.0
+"""How long a blocking send (the close, a full lossless queue) waits for a writer that
+takes nothing, and the close for the writer's answers, before it gives the writer up."""
 
 
 @dataclass(slots=True)
@@ -107,12 +111,15 @@ class McapRecorder:
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         assert self._proc.stdin is not None and self._proc.stdout is not None
         self._out, self._in = self._proc.stdin, self._proc.stdout
-        send_frame(self._out, (str(self.path), dbc_text, metadata, attachments or [],
-                               chunk_size, flush_interval_s))
-        # the writer starts (imports, opens the file) while the loop runs: its "ready" is
-        # read when the first batch goes out; until then the pipe and _pending hold them
         self._fd = self._out.fileno()
         os.set_blocking(self._fd, False)
+        # the writer starts (imports, opens the file) while the loop runs: what the pipe
+        # does not take yet waits in _pending; its "ready" is read at the close (or when it
+        # is found gone)
+        self._pending += frame_bytes((str(self.path), dbc_text, metadata, attachments or [],
+                                      chunk_size, flush_interval_s))
+        self._pending_records = 0  # records in _pending, not all of them in the pipe yet
+        self._write(block=False)
 
     @property
     def writer_pid(self) -> int:
@@ -155,7 +162,12 @@ class McapRecorder:
             self._tick_t_ns = t_ns
         for ev in node.events:
             self._events.append(EventRecord(t_ns, node.t_s, str(ev.kind), ev.detail, ev.value))
-        # the send after the node's tick: in the live loop the command has gone by then
+
+    def flush(self) -> None:
+        """Send what is due: ``batch_items`` records waiting, or ``batch_interval_s`` passed
+        since the last send. The driver calls it after a tick's frames went out (in the
+        live loop the command has gone out before the tick), so the pickling and the pipe
+        write never delay a frame."""
         if len(self._q) >= self.batch_items or ((self._q or self._events or self._pending) and
                                                 self._clock() - self._last_send_s >=
                                                 self.batch_interval_s):
@@ -185,7 +197,7 @@ class McapRecorder:
     def _send(self, *, block: bool) -> None:
         """Move what is queued into the writer's pipe, in batches of at most
         ``batch_items`` records (one pickle each), as far as the pipe takes them without
-        waiting; ``block``: all of it, waiting for the writer.
+        waiting; ``block``: all of it, waiting for the writer (at most ``CLOSE_WAIT_S``).
 
         From the loop's own thread, not a thread of its own: such a thread has to win the
         interpreter lock back from the busy loop after every pipe write (up to the 5 ms
@@ -193,40 +205,63 @@ class McapRecorder:
         run (measured: the writer idle 70 % of the time, 50 000 records queued at the
         end, the loop then waiting for them)."""
         q, ev = self._q, self._events
-        if self._lost is not None:  # nothing to send them to: counted as dropped, not kept
-            self.stats.queued -= len(q)
-            self.stats.dropped += len(q)
-            q.clear()
-            ev.clear()
+        if self._lost is not None:
+            self._drop_all()
             return
         try:
             while True:
                 if self._pending and not self._write(block):
                     return  # the pipe is full: the rest goes on a later call
+                self._pending_records = 0
                 if not q and not ev:
                     break
                 items = [q.popleft() for _ in range(min(len(q), self.batch_items))]
                 events = [ev.popleft() for _ in range(len(ev))]
                 s = self.stats
-                self._pending += frame_bytes((items, events, (s.queued, s.dropped, len(q))))
+                try:
+                    data = frame_bytes((items, events, (s.queued, s.dropped, len(q))))
+                except Exception as exc:  # a record that does not pickle: never the loop's end
+                    s.queued -= len(items)
+                    s.dropped += len(items)
+                    log.error("recorder: %d records not picklable, dropped: %r", len(items), exc)
+                    continue
+                self._pending += data
+                self._pending_records += len(items)
         except OSError as exc:  # the writer is gone: the loop goes on without a log
             self._lost = self._writer_says() or str(exc)
             log.error("MCAP writer lost: %s", self._lost)
+            self._drop_all()
         self._last_send_s = self._clock()
 
+    def _drop_all(self) -> None:
+        """The writer is gone: what is queued or not yet in the pipe counts as dropped."""
+        n = len(self._q) + self._pending_records
+        self.stats.queued -= n
+        self.stats.dropped += n
+        self._q.clear()
+        self._events.clear()
+        self._pending.clear()
+        self._pending_records = 0
+
     def _write(self, block: bool) -> bool:
-        """Write ``_pending`` into the pipe; True when all of it went."""
+        """Write ``_pending`` into the pipe; True when all of it went. ``block``: wait for
+        room, but not past ``CLOSE_WAIT_S`` without progress (OSError: a writer that
+        stopped reading)."""
         view = memoryview(self._pending)
         done = 0
+        since = time.monotonic()
         try:
             while done < len(view):
                 try:
                     done += os.write(self._fd, view[done:])
+                    since = time.monotonic()
                 except BlockingIOError:
                     if not block:
                         break
                     if self._proc.poll() is not None:
                         raise OSError(f"writer exited with status {self._proc.returncode}") from None
+                    if time.monotonic() - since > CLOSE_WAIT_S:
+                        raise OSError(f"writer took nothing for {CLOSE_WAIT_S:g} s") from None
                     select.select([], [self._fd], [], 0.05)
         finally:
             view.release()
@@ -235,7 +270,7 @@ class McapRecorder:
 
     def _writer_says(self) -> str | None:
         """The reason a writer that could not start gave (its first answer), if any."""
-        if self._ready or not select.select([self._in], [], [], 1.0)[0]:
+        if self._ready or not select.select([self._in], [], [], 0.2)[0]:  # (gone: at once)
             return None
         try:
             answer = recv_frame(self._in)
@@ -243,6 +278,12 @@ class McapRecorder:
             return None
         self._ready = answer == "ready"
         return None if self._ready else f"could not start: {answer}"
+
+    def _answer(self) -> Any:
+        """The writer's next answer on its stdout, waited for at most ``CLOSE_WAIT_S``."""
+        if not select.select([self._in], [], [], CLOSE_WAIT_S)[0]:
+            raise OSError(f"no answer within {CLOSE_WAIT_S:g} s")
+        return recv_frame(self._in)
 
     def close(self) -> RecorderStats:
         """Write everything still queued and finish the file (idempotent)."""
@@ -257,19 +298,22 @@ class McapRecorder:
             if self._lost is not None:
                 raise OSError(self._lost)
             self._pending += frame_bytes(None)  # end of stream
-            self._write(block=True)
+            try:
+                self._write(block=True)
+            except OSError as exc:
+                raise OSError(self._writer_says() or str(exc)) from None
             self._out.close()
-            if not self._ready and recv_frame(self._in) != "ready":
-                raise OSError("could not start")
-            self.stats.written = int(recv_frame(self._in))
+            if not self._ready and (answer := self._answer()) != "ready":
+                raise OSError(f"could not start: {answer}")
+            self.stats.written = int(self._answer())
         except (OSError, EOFError, ValueError) as exc:
             log.error("MCAP writer lost before the end: %s", exc)
             with contextlib.suppress(OSError):
                 self._out.close()
         try:
-            self._proc.wait(timeout=60)
+            self._proc.wait(timeout=CLOSE_WAIT_S)
         except subprocess.TimeoutExpired:
-            log.error("MCAP writer did not finish within 60 s: killed")
+            log.error("MCAP writer did not finish within %g s: killed", CLOSE_WAIT_S)
             self._proc.kill()
         if self.stats.dropped:
             log.warning("recorder dropped %d records (queue full or writer lost)",

@@ -313,6 +313,16 @@ def test_the_recorder_sends_from_the_caller_s_thread_and_survives_its_writer(
     assert stats.dropped > 0 and stats.queued + stats.dropped == 200_000
     assert any("MCAP writer lost" in r.message for r in caplog.records)
     caplog.clear()
+    odd = open_recorder(tmp_path / "odd.mcap", load_service_config(), Codec())
+    odd.rx(0.0, 0x181, bytes(8))
+    odd.event(0.0, 0.0, "odd", detail=lambda: None)  # type: ignore[arg-type]  # no pickle
+    for k in range(1, 100):
+        odd.rx(k * 1e-3, 0x181, bytes(8))
+    stats = odd.close()  # the batch with it is dropped and counted; the rest is written
+    assert stats.dropped == 64 and stats.queued == 36 and stats.written > 0
+    assert any("not picklable" in r.message for r in caplog.records)
+    assert len(read_log(tmp_path / "odd.mcap", {schemas.TOPIC_RX}).messages(schemas.TOPIC_RX)) == 36
+    caplog.clear()
     bad = McapRecorder(tmp_path / "bad.mcap", dbc_text="not a DBC", metadata={})
     for k in range(200_000):  # a writer that cannot start: its reason is logged
         bad.rx(k * 1e-3, 0x181, bytes(8))

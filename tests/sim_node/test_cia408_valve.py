@@ -199,7 +199,8 @@ def test_the_masters_heartbeat_lost_is_a_fault_of_the_valve(valve: CiA408Valve) 
 def test_a_stopped_valve_sends_no_emcy_when_the_masters_heartbeat_ends(
         valve: CiA408Valve) -> None:
     """NMT STOPPED: no EMCY (CiA 301: only NMT and the heartbeat run in that state), though
-    the lost heartbeat is still a fault of the valve. (Found on vcan0: a service stopping
+    the lost heartbeat is still a fault of the valve, whose EMCY goes out once the valve
+    leaves STOPPED. (Found on vcan0: a service stopping
     its two valves, then its heartbeat, had valve 1 send 0x8130 in STOPPED.)"""
     node = _sdo(valve)
     node.sdo[co.CONSUMER_HEARTBEAT][1].raw = (0x7F << 16) | 200  # master 127, 200 ms
@@ -210,6 +211,9 @@ def test_a_stopped_valve_sends_no_emcy_when_the_masters_heartbeat_ends(
     frames = [f for k in range(400) for f in valve.tick(k * 1e-3)]
     assert _emcy(frames) == [] and valve.stats.emcys == 0
     assert valve.state is co.DeviceState.FAULT_REACTION
+    valve.handle(0.4, co.NMT_COB_ID, bytes([co.NMT_START, NID]))  # out of STOPPED: now due
+    frames = valve.tick(0.401) + valve.tick(0.402)
+    assert _emcy(frames) == [co.EMCY_HEARTBEAT_CONSUMER] and valve.stats.emcys == 1
 
 
 def test_fault_inject_reaches_the_plant_through_the_dbc_nodes_handler(plant: PlantConfig) -> None:
