@@ -59,8 +59,9 @@ def run_axes(args: argparse.Namespace) -> int:
     for c in cfgs:
         groups.setdefault(c.bus.channel, []).append(c)
     recorders: dict[int, McapRecorder | None] = {c.device.node_id: None for c in cfgs}
-    if len(groups) > 1:
-        # one runtime thread per bus, sharing the GIL: hand it over often
+    if len(groups) > 1 or profiles == {"cia408"}:
+        # threads sharing the GIL (one runtime per bus; python-can's SYNC task off
+        # SocketCAN): hand it over often
         sys.setswitchinterval(0.0005)
     try:
         with stop_on_signals() as stop, ExitStack() as buses:

@@ -17,8 +17,9 @@ queued (one pickle per 64 records) and writes it, without waiting, into the pipe
 with the ``mcap`` writer (chunked, LZ4) and calls ``Writer.flush()`` at least every
 ``flush_interval_s`` (0.25 s). So the JSON, decoding and compression work does not compete
 with the control loop for the interpreter lock (measured: as a thread in the same process
-it pushed the loop's p99 latency to 2.8 ms). The writer starts (imports, opens the file)
-while the loop runs; a path that cannot be written fails in the constructor. If the writer
+it pushed the loop's p99 latency to 2.8 ms). In simulated time (``lossless``) the writer
+starts (imports, opens the file) while the loop runs; a live loop waits for it in the
+constructor. A path that cannot be written fails in the constructor. If the writer
 dies, the loop goes on and the records are counted as dropped. If the service process
 dies, the writer sees the pipe close and finishes the file; if both die (SIGKILL of the
 group, power loss), everything up to the last flush is on disk and reader.py recovers
@@ -113,13 +114,27 @@ class McapRecorder:
         self._out, self._in = self._proc.stdin, self._proc.stdout
         self._fd = self._out.fileno()
         os.set_blocking(self._fd, False)
-        # the writer starts (imports, opens the file) while the loop runs: what the pipe
-        # does not take yet waits in _pending; its "ready" is read at the close (or when it
-        # is found gone)
+        # in simulated time (lossless) the writer starts (imports, opens the file) while the
+        # loop runs: what the pipe does not take yet waits in _pending; its "ready" is read
+        # at the close (or when it is found gone)
         self._pending += frame_bytes((str(self.path), dbc_text, metadata, attachments or [],
                                       chunk_size, flush_interval_s))
         self._pending_records = 0  # records in _pending, not all of them in the pipe yet
         self._write(block=False)
+        if not lossless:
+            self._wait_ready()
+
+    def _wait_ready(self) -> None:
+        """Wait for the writer's start-up (its imports take about a CPU second). A live loop
+        must not share its first second with it: measured, two valves' writers starting
+        beside a loaded service's loop starved it of its heartbeat for over 200 ms (both
+        valves' EMCY 0x8130). Runs in simulated time (``lossless``) do not wait."""
+        self._write(block=True)
+        answer = self._answer()
+        if answer != "ready":
+            self._proc.wait()
+            raise OSError(f"MCAP writer could not start: {answer}")
+        self._ready = True
 
     @property
     def writer_pid(self) -> int:

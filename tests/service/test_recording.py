@@ -323,8 +323,10 @@ def test_the_recorder_sends_from_the_caller_s_thread_and_survives_its_writer(
     assert any("not picklable" in r.message for r in caplog.records)
     assert len(read_log(tmp_path / "odd.mcap", {schemas.TOPIC_RX}).messages(schemas.TOPIC_RX)) == 36
     caplog.clear()
-    bad = McapRecorder(tmp_path / "bad.mcap", dbc_text="not a DBC", metadata={})
-    for k in range(200_000):  # a writer that cannot start: its reason is logged
+    with pytest.raises(OSError, match="could not start"):  # live: waits for the start-up
+        McapRecorder(tmp_path / "bad.mcap", dbc_text="not a DBC", metadata={})
+    bad = McapRecorder(tmp_path / "bad.mcap", dbc_text="not a DBC", metadata={}, lossless=True)
+    for k in range(200_000):  # simulated time does not wait: the reason is logged
         bad.rx(k * 1e-3, 0x181, bytes(8))
     assert bad.close().dropped > 0
     assert any("MCAP writer lost: could not start:" in r.message for r in caplog.records)
