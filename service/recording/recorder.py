@@ -130,11 +130,11 @@ class McapRecorder:
         beside a loaded service's loop starved it of its heartbeat for over 200 ms (both
         valves' EMCY 0x8130). Runs in simulated time (``lossless``) do not wait."""
         self._write(block=True)
-        answer = self._answer()
-        if answer != "ready":
+        try:
+            self._expect_ready()
+        except OSError as exc:
             self._proc.wait()
-            raise OSError(f"MCAP writer could not start: {answer}")
-        self._ready = True
+            raise OSError(f"MCAP writer {exc}") from None
 
     @property
     def writer_pid(self) -> int:
@@ -300,6 +300,14 @@ class McapRecorder:
             raise OSError(f"no answer within {CLOSE_WAIT_S:g} s")
         return recv_frame(self._in)
 
+    def _expect_ready(self) -> None:
+        """Read the writer's "ready" unless read already; OSError with its reason if not."""
+        if not self._ready:
+            answer = self._answer()
+            if answer != "ready":
+                raise OSError(f"could not start: {answer}")
+            self._ready = True
+
     def close(self) -> RecorderStats:
         """Write everything still queued and finish the file (idempotent)."""
         if self._closed:
@@ -318,8 +326,7 @@ class McapRecorder:
             except OSError as exc:
                 raise OSError(self._writer_says() or str(exc)) from None
             self._out.close()
-            if not self._ready and (answer := self._answer()) != "ready":
-                raise OSError(f"could not start: {answer}")
+            self._expect_ready()
             self.stats.written = int(self._answer())
         except (OSError, EOFError, ValueError) as exc:
             log.error("MCAP writer lost before the end: %s", exc)

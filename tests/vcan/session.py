@@ -84,6 +84,14 @@ class Capture:
     def of(self, can_id: int) -> list[Frame]:
         return [f for f in self.frames if f.can_id == can_id]
 
+    def index(self, can_id: int, data: bytes | None = None, start: int = 0) -> int:
+        """The position of the first frame ``can_id`` (with ``data``, if given) from
+        ``start`` on; AssertionError if there is none."""
+        for i, f in enumerate(self.frames[start:], start):
+            if f.can_id == can_id and (data is None or f.data == data):
+                return i
+        raise AssertionError(f"no frame {can_id:03X}#{data.hex() if data else ''} after {start}")
+
 
 @dataclass
 class Proc:

@@ -102,20 +102,13 @@ def session(channel: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
         s.kill_remaining()
 
 
-def _index(s: Session, can_id: int, data: bytes | None = None, start: int = 0) -> int:
-    for i, f in enumerate(s.capture.frames[start:], start):
-        if f.can_id == can_id and (data is None or f.data == data):
-            return i
-    raise AssertionError(f"no frame {can_id:03X}#{data.hex() if data else ''} after {start}")
-
-
 def test_the_boot_sequence_on_the_bus(session: Session) -> None:
     s = session
     assert s.rc == {"warm-up": 0, "service": 0, "valve": 0, "candump": 0}, s.report()
-    reset = _index(s, NMT, bytes([0x81, NODE]))
-    bootup = _index(s, HEARTBEAT, b"\x00", reset)
-    first_sdo = _index(s, SDO_RX, None, bootup)
-    start = _index(s, NMT, bytes([0x01, NODE]), first_sdo)
+    reset = s.capture.index(NMT, bytes([0x81, NODE]))
+    bootup = s.capture.index(HEARTBEAT, b"\x00", reset)
+    first_sdo = s.capture.index(SDO_RX, None, bootup)
+    start = s.capture.index(NMT, bytes([0x01, NODE]), first_sdo)
     between = s.capture.frames[first_sdo:start]
     requests = [f for f in between if f.can_id == SDO_RX]
     answers = [f for f in between if f.can_id == SDO_TX]
@@ -150,7 +143,7 @@ def test_the_valve_answers_the_syncs_and_the_service_commands_it(session: Sessio
 def test_nmt_stop_from_cansend_gives_the_communication_loss_reaction(session: Session) -> None:
     s = session
     assert s.cansend is not None and s.cansend.returncode == 0, s.cansend
-    stop = _index(s, NMT, bytes([0x02, NODE]))
+    stop = s.capture.index(NMT, bytes([0x02, NODE]))
     after = s.capture.frames[stop + 1:]
     # the valve stopped: no PDO of it after the command (a frame already queued aside)
     assert len([f for f in after if f.can_id in (TPDO1, TPDO2)]) <= 2

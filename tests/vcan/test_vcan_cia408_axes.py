@@ -61,13 +61,6 @@ def axes408(channel: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
         s.kill_remaining()
 
 
-def _index(s: Session, can_id: int, data: bytes | None = None, start: int = 0) -> int:
-    for i, f in enumerate(s.capture.frames[start:], start):
-        if f.can_id == can_id and (data is None or f.data == data):
-            return i
-    raise AssertionError(f"no frame {can_id:03X}#{data.hex() if data else ''} after {start}")
-
-
 def test_each_valve_boots_in_turn_with_its_synchronous_window(axes408: Session) -> None:
     """Valve 1's boot (reset, SDO download, NMT start) ends before valve 2's begins; each
     download writes 0x1007 = half the 50 ms cycle (25 000 us) to that valve only; the SYNC
@@ -77,8 +70,8 @@ def test_each_valve_boots_in_turn_with_its_synchronous_window(axes408: Session) 
     window = bytes([0x23, 0x07, 0x10, 0x00]) + round(CYCLE_S / 2 * 1e6).to_bytes(4, "little")
     end = 0
     for n in NODES:
-        reset = _index(s, NMT, bytes([0x81, n]), end)
-        start = _index(s, NMT, bytes([0x01, n]), reset)
+        reset = s.capture.index(NMT, bytes([0x81, n]), end)
+        start = s.capture.index(NMT, bytes([0x01, n]), reset)
         requests = [f for f in s.capture.frames[reset:start] if f.can_id == 0x600 + n]
         answers = [f for f in s.capture.frames[reset:start] if f.can_id == 0x580 + n]
         assert len(requests) == len(answers) >= 20, (n, len(requests), len(answers))
