@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dbc.catalogue import CAMPAIGN_DRAWS, DrawScale
 from dbc.messages import FaultKind, IsolatedFault
 from ehfdi.scenario import Scenario, ScenarioFault
 from service.config import Bounds, ServiceConfig
@@ -39,44 +40,29 @@ MAX_REFERENCE_ACCELERATION_M_PER_S2 = 3.0
 
 @dataclass(frozen=True, slots=True)
 class FaultClass:
-    """One class of faults the campaign injects: its simulator kind, what the service should
-    isolate, and the range its size is drawn from (log-uniform; see ``size_of``)."""
+    """One class of faults the campaign injects (from the catalogue, dbc/catalogue.py): its
+    simulator kind, what the service should isolate, the range its size is drawn from
+    (log-uniform; see ``size_of``), how the size becomes the simulator's magnitude, and its
+    family (a second fault is of another family)."""
 
     name: str
     kind: FaultKind
     expected: IsolatedFault
     low: float
     high: float
-    signed: bool = False
+    signed: bool
+    scale: DrawScale
+    family: str
 
 
-#: the classes and their size ranges: from about the healthy set's edge (or a few sensor
-#: noise sigmas) to 4x the catalogue's size, capped where the physics ends (a bulk modulus
-#: or a flow gain cannot fall to zero). Sizes: leakage coefficients [m^3/(s Pa)]; air and
-#: water, the fraction by which beta leaves its healthy set; valve gain, the fraction the
-#: flow gain falls below its set; biases [Pa]; drift [m/s]
-FAULT_CLASSES = (
-    FaultClass("internal_leakage", FaultKind.INTERNAL_LEAKAGE, IsolatedFault.INTERNAL_LEAKAGE,
-               5e-13, 2e-11),
-    FaultClass("external_leakage_1", FaultKind.EXTERNAL_LEAKAGE_1,
-               IsolatedFault.EXTERNAL_LEAKAGE_1, 2e-13, 1.2e-11),
-    FaultClass("external_leakage_2", FaultKind.EXTERNAL_LEAKAGE_2,
-               IsolatedFault.EXTERNAL_LEAKAGE_2, 2e-13, 1.2e-11),
-    FaultClass("air", FaultKind.BULK_MODULUS, IsolatedFault.CONTAMINATION_AIR, 0.05, 0.8),
-    FaultClass("water", FaultKind.BULK_MODULUS, IsolatedFault.CONTAMINATION_WATER, 0.05, 1.7),
-    FaultClass("valve_gain", FaultKind.VALVE_GAIN, IsolatedFault.VALVE_GAIN_LOSS, 0.05, 0.8),
-    FaultClass("p1_bias", FaultKind.P1_BIAS, IsolatedFault.P1_SENSOR_BIAS, 2e4, 8e5, signed=True),
-    FaultClass("p2_bias", FaultKind.P2_BIAS, IsolatedFault.P2_SENSOR_BIAS, 2e4, 8e5, signed=True),
-    FaultClass("position_drift", FaultKind.POSITION_DRIFT, IsolatedFault.POSITION_SENSOR_DRIFT,
-               2e-4, 8e-3, signed=True),
-    FaultClass("p1_stuck", FaultKind.P1_STUCK, IsolatedFault.P1_SENSOR_STUCK, 1.0, 1.0),
-)
+#: the classes and their size ranges (dbc/catalogue.py, CampaignDraw). Sizes: leakage
+#: coefficients [m^3/(s Pa)]; air and water, the fraction by which beta leaves its healthy
+#: set; valve gain, the fraction the flow gain falls below its set; biases [Pa]; drift [m/s]
+FAULT_CLASSES = tuple(FaultClass(d.name, d.kind, spec.fault, d.low, d.high, d.signed, d.scale,
+                                 spec.family.value) for spec, d in CAMPAIGN_DRAWS)
 CLASSES = {c.name: c for c in FAULT_CLASSES}
 #: classes that are the same component family: a second fault is of another family
-FAMILY = {"internal_leakage": "leakage", "external_leakage_1": "leakage",
-          "external_leakage_2": "leakage", "air": "fluid", "water": "fluid",
-          "valve_gain": "valve", "p1_bias": "sensor", "p2_bias": "sensor",
-          "position_drift": "sensor", "p1_stuck": "sensor"}
+FAMILY = {c.name: c.family for c in FAULT_CLASSES}
 
 
 @dataclass(frozen=True, slots=True)
@@ -194,14 +180,14 @@ def _feasible(amplitude: float, frequency: float) -> float:
 def magnitude_of(c: FaultClass, size: float, cfg: ServiceConfig) -> float | None:
     """The simulator's magnitude for a class's size."""
     m = cfg.model
-    if c.name == "air":
+    if c.scale is DrawScale.BELOW_BULK_MODULUS_SET:
         return m.bulk_modulus_pa.min * (1.0 - size)
-    if c.name == "water":
+    if c.scale is DrawScale.ABOVE_BULK_MODULUS_SET:
         return m.bulk_modulus_pa.max * (1.0 + size)
-    if c.name == "valve_gain":
+    if c.scale is DrawScale.BELOW_FLOW_GAIN_SET:
         q = m.flow_gain_m3_per_s_sqrt_pa
         return q.min / q.nominal * (1.0 - size)
-    if c.kind is FaultKind.P1_STUCK:
+    if c.scale is DrawScale.NONE:
         return None
     return size
 
@@ -213,7 +199,7 @@ def draw_fault(rng: np.random.Generator, cfg: ServiceConfig, onset_low: float, o
     size = log_uniform(rng, c.low, c.high)
     if c.signed and rng.random() < 0.5:
         size = -size
-    ramp = 0.0 if rng.random() < 0.5 or c.kind is FaultKind.P1_STUCK else float(rng.uniform(0.0, MAX_RAMP_S))
+    ramp = 0.0 if rng.random() < 0.5 or c.scale is DrawScale.NONE else float(rng.uniform(0.0, MAX_RAMP_S))
     onset = float(rng.uniform(onset_low, max(onset_low, onset_high - ramp)))
     return DrawnFault(c.name, size, magnitude_of(c, abs(size) if not c.signed else size, cfg),
                       onset, ramp, None)

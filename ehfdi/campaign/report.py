@@ -5,12 +5,12 @@ from typing import Any
 
 import numpy as np
 
+from dbc.catalogue import Family
 from ehfdi.campaign.draw import FAULT_CLASSES
 from ehfdi.campaign.run import DETECT_WITHIN_S, FaultOutcome, RunOutcome
 
 #: the component classes whose isolation accuracy is a goal
-COMPONENT_CLASSES = ("internal_leakage", "external_leakage_1", "external_leakage_2", "air", "water",
-                     "valve_gain")
+COMPONENT_CLASSES = tuple(c.name for c in FAULT_CLASSES if c.family != Family.SENSOR)
 FLOOR_SHARE = 0.95
 """The detectability floor: the smallest size from which this share of runs is detected
 within DETECT_WITHIN_S."""

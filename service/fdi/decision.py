@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 from enum import StrEnum
 
+from dbc.catalogue import CATALOGUE, Family
 from dbc.messages import DetectedClass, IsolatedFault
 
 
@@ -22,25 +23,9 @@ class Detector(StrEnum):
 #: every detector, in the order the evaluation lists them
 DETECTORS = tuple(Detector)
 
-CLASS_OF: dict[IsolatedFault, DetectedClass] = {
-    IsolatedFault.NONE: DetectedClass.NONE,
-    IsolatedFault.INTERNAL_LEAKAGE: DetectedClass.LEAKAGE,
-    IsolatedFault.CONTAMINATION_AIR: DetectedClass.CONTAMINATION,
-    IsolatedFault.CONTAMINATION_WATER: DetectedClass.CONTAMINATION,
-    IsolatedFault.EXTERNAL_LEAKAGE_1: DetectedClass.EXTERNAL_LEAKAGE,
-    IsolatedFault.EXTERNAL_LEAKAGE_2: DetectedClass.EXTERNAL_LEAKAGE,
-    IsolatedFault.P1_SENSOR_BIAS: DetectedClass.SENSOR,
-    IsolatedFault.P2_SENSOR_BIAS: DetectedClass.SENSOR,
-    IsolatedFault.POSITION_SENSOR_DRIFT: DetectedClass.SENSOR,
-    IsolatedFault.P1_SENSOR_STUCK: DetectedClass.SENSOR,
-    IsolatedFault.P2_SENSOR_STUCK: DetectedClass.SENSOR,
-    IsolatedFault.POSITION_SENSOR_BIAS: DetectedClass.SENSOR,
-    IsolatedFault.POSITION_SENSOR_STUCK: DetectedClass.SENSOR,
-    IsolatedFault.VALVE_GAIN_LOSS: DetectedClass.VALVE,
-    IsolatedFault.UNKNOWN: DetectedClass.UNKNOWN,
-    IsolatedFault.VALVE_SPOOL_FAULT: DetectedClass.VALVE,
-}
-"""The class FAULT_STATUS reports for an isolated fault."""
+CLASS_OF: dict[IsolatedFault, DetectedClass] = {f: s.detected_class for f, s in CATALOGUE.items()}
+"""The class FAULT_STATUS reports for an isolated fault (from the catalogue)."""
+_FAMILY_OF: dict[IsolatedFault, Family] = {f: s.family for f, s in CATALOGUE.items()}
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,11 +44,9 @@ _UNKNOWN_FAULT = IsolatedFault.UNKNOWN
 _NO_FAULT = IsolatedFault.NONE
 
 
-def _family(fault: IsolatedFault) -> DetectedClass:
-    """The class a fault counts in for "another class": the leakages are one family (the
-    batch LS may name a second path of the same leak while its hypothesis settles)."""
-    c = CLASS_OF[fault]
-    return DetectedClass.LEAKAGE if c is DetectedClass.EXTERNAL_LEAKAGE else c
+def _family(fault: IsolatedFault) -> Family:
+    """The family a fault counts in for "another class" (dbc/catalogue.py)."""
+    return _FAMILY_OF[fault]
 
 
 class Decision:
@@ -83,7 +66,7 @@ class Decision:
         #: the faults reported before the current one (a second fault's predecessor)
         self.earlier: list[FdiStatus] = []
         self._watch_from_s: float | None = None  # watching for a second fault from then
-        self._masked: set[DetectedClass] = set()
+        self._masked: set[Family] = set()
 
     @property
     def watching(self) -> bool:
@@ -102,7 +85,7 @@ class Decision:
     def masks(self, fault: IsolatedFault) -> bool:
         """A fault of a class already reported (not a second one)."""
         if fault is _UNKNOWN_FAULT:  # a leakage whose path is not settled yet
-            return DetectedClass.LEAKAGE in self._masked
+            return Family.LEAKAGE in self._masked
         return _family(fault) in self._masked
 
     def _second(self, t_s: float) -> bool:

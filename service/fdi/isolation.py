@@ -8,6 +8,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from dbc.catalogue import Parameter, faults_where
 from dbc.messages import IsolatedFault
 from service.config import FdiConfig, ModelConfig
 from service.fdi import arsr
@@ -26,8 +27,8 @@ from service.fdi.observers import (
 #: a leakage is significant but which one is not settled yet (detect, do not isolate)
 LEAK_PENDING = IsolatedFault.UNKNOWN
 #: faults isolated on the chambers' fit (bulk modulus, flow gain)
-PARAMETER_FAULTS = frozenset((IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER,
-                              IsolatedFault.VALVE_GAIN_LOSS))
+PARAMETER_FAULTS = (faults_where(moves=Parameter.BULK_MODULUS)
+                    | faults_where(moves=Parameter.FLOW_GAIN))
 #: the leakage hypotheses of the batch LS and the faults they stand for
 LEAK_FAULT = {"I": IsolatedFault.INTERNAL_LEAKAGE, "E1": IsolatedFault.EXTERNAL_LEAKAGE_1,
               "E2": IsolatedFault.EXTERNAL_LEAKAGE_2}

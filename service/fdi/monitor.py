@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from dbc.catalogue import Parameter, faults_where
 from dbc.messages import IsolatedFault
 from service.config import FdiConfig, ModelConfig
 from service.fdi import arsr, kernels, regressors
@@ -28,8 +29,6 @@ from service.fdi.bls import HYPOTHESES, WindowedLeastSquares, WindowResult
 from service.fdi.decision import Decision, Detector, FdiStatus
 from service.fdi.identification import Estimates, Identification
 from service.fdi.isolation import (
-    LEAK_FAULT,
-    PARAMETER_FAULTS,
     STUCK,
     ComponentIsolation,
     PressureStep,
@@ -43,10 +42,11 @@ from service.supply import SupplyInForce
 log = logging.getLogger(__name__)
 
 _RESIDUAL, _STUCK = Detector.RESIDUAL, Detector.STUCK
-LEAK_FAULTS = frozenset(LEAK_FAULT.values())
+LEAK_FAULTS = faults_where(moves=Parameter.LEAKAGE)
 #: faults the reconstructions hold once isolated (their estimates leave the healthy sets)
-MODEL_FAULTS = LEAK_FAULTS | PARAMETER_FAULTS
-CONTAMINATIONS = frozenset((IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER))
+MODEL_FAULTS = faults_where(held_in_model=True)
+CONTAMINATIONS = faults_where(moves=Parameter.BULK_MODULUS)
+FLOW_GAIN_FAULTS = faults_where(moves=Parameter.FLOW_GAIN)
 
 
 def _samples(duration_s: float, period_s: float) -> int:
@@ -202,7 +202,7 @@ class FaultMonitor:
             known = self.known
             if known in CONTAMINATIONS:
                 beta = max(e.bulk_modulus_pa, 0.05 * b.min)  # the isolated fault's estimate
-            elif known is IsolatedFault.VALVE_GAIN_LOSS:
+            elif known in FLOW_GAIN_FAULTS:
                 kq = self.kq_n * min(max(e.flow_gain_factor, 0.05), q.max / q.nominal)
             leak_max = math.inf if known in LEAK_FAULTS else 1.0
             ctm = cem1 = cem2 = 0.0

@@ -25,6 +25,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from dbc.catalogue import CATALOGUE
+from dbc.messages import IsolatedFault
 from service.model import THETA_NAMES
 from service.recording.reader import Recovery, read_log
 from service.recording.schemas import PROFILE, TOPIC_BLS, TOPIC_EVENTS, TOPIC_SAMPLE
@@ -39,14 +41,6 @@ Array = npt.NDArray[np.float64]
 MAX_POINTS = 5000      # per plotted line
 SETTLE_S = 2.0         # RMS window start when nothing was detected
 CHANNELS = ("p1", "p2", "velocity")
-#: unit of FAULT_ESTIMATE's size by isolated fault (dbc/ehfdi.dbc, SizeEstimate)
-SIZE_UNITS = {
-    "INTERNAL_LEAKAGE": "m³/(s·Pa)", "EXTERNAL_LEAKAGE_1": "m³/(s·Pa)",
-    "EXTERNAL_LEAKAGE_2": "m³/(s·Pa)", "CONTAMINATION_AIR": "Pa", "CONTAMINATION_WATER": "Pa",
-    "P1_SENSOR_BIAS": "Pa", "P2_SENSOR_BIAS": "Pa", "POSITION_SENSOR_DRIFT": "m/s",
-    "VALVE_GAIN_LOSS": "",
-    "VALVE_SPOOL_FAULT": "",
-}
 _FIELDS: dict[str, tuple[str, ...]] = {
     "t": ("t_s",), "x": ("measurement", "position_m"), "r": ("reference", "position_m"),
     "u": ("u",), "u_n": ("u_n",), "u_r": ("u_r",),
@@ -335,13 +329,11 @@ def _num(x: float | None, fmt: str = ".3f") -> str:
     return "-" if x is None or math.isnan(x) else format(x, fmt)
 
 
-def _size(fault: str, size: float | None) -> str:
+def size_text(fault: str, size: float | None) -> str:
+    """A FAULT_ESTIMATE size in its fault's unit (dbc/catalogue.py)."""
     if size is None:
         return "-"
-    unit = SIZE_UNITS.get(fault, "")
-    if unit == "Pa":
-        return f"{size / 1e6:.4g} MPa"
-    return f"{size:.4g} {unit}".strip()
+    return CATALOGUE[IsolatedFault.__members__.get(fault, IsolatedFault.UNKNOWN)].display(size)
 
 
 def _table(run: _Run) -> list[str]:
@@ -361,7 +353,7 @@ def _table(run: _Run) -> list[str]:
         ("detection", f"{run.detection_s:.3f} s" if run.detection_s is not None else "none"),
         ("isolated as", f"{run.isolated} at {run.isolation_s:.3f} s" if run.isolation_s is not None
          else "none"),
-        ("size", _size(run.isolated, run.size)),
+        ("size", size_text(run.isolated, run.size)),
         ("accommodation start", acc),
         (f"tracking RMS {run.rms_window[0]:.3g}-{run.rms_window[1]:.3g} s",
          f"{_num(run.rms_mm, '.4f')} mm"),

@@ -9,7 +9,7 @@ from collections import deque
 import numpy as np
 import pytest
 
-from service.accommodation import MARK_FIT_PASSES, line_fit
+from service.accommodation.reference_mark import MARK_FIT_PASSES, line_fit
 from service.config import ServiceConfig
 from service.fdi.bls import HYPOTHESES, Fit, WindowResult
 from service.fdi.identification import Identification, ratio_variance
