@@ -17,3 +17,4 @@ S2:  {kind: P2_BIAS, magnitude: -2.0e5, ramp_s: 0.0, expected: P2_SENSOR_BIAS, d
 S3:  {kind: POSITION_DRIFT, magnitude: 2.0e-3, ramp_s: 0.0, expected: POSITION_SENSOR_DRIFT, description: "position sensor drift +2 mm/s"}
 S4:  {kind: P1_STUCK, ramp_s: 0.0, expected: P1_SENSOR_STUCK, description: "P1 sensor stuck at its value at onset"}
 V1:  {kind: VALVE_GAIN, magnitude: 0.6, ramp_s: 0.0, expected: VALVE_GAIN_LOSS, description: "valve flow-gain loss (k_q x 0.6)"}
+N1:  {kind: VALVE_NULL_SHIFT, magnitude: 0.03, ramp_s: 0.0, expected: VALVE_NULL_SHIFT, description: "valve null shift, 3 % of the spool stroke"}

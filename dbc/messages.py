@@ -104,6 +104,9 @@ class IsolatedFault(IntEnum):
     VALVE_SPOOL_FAULT = 15
     """The spool does not follow its setpoint (seen on a valve that reports its spool
     position: the CiA 408 profile, service/fdi/spool.py)."""
+    VALVE_NULL_SHIFT = 16
+    """The valve's hydraulic null has moved (wear, silting): the axis holds with a steady
+    command offset (service/fdi/null_shift.py)."""
 
 
 class AccommodationState(IntEnum):
@@ -135,6 +138,7 @@ class FaultKind(IntEnum):
     POSITION_BIAS = 10
     POSITION_STUCK = 11
     VALVE_GAIN = 12
+    VALVE_NULL_SHIFT = 13
 
 
 class InjectAction(IntEnum):

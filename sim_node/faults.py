@@ -29,7 +29,11 @@ PARAMETER_SLOT: Mapping[FaultKind, int] = {
     FaultKind.BULK_MODULUS: params.I_BETA,
     FaultKind.EXTERNAL_LEAKAGE_1: params.I_CEM1,
     FaultKind.EXTERNAL_LEAKAGE_2: params.I_CEM2,
+    FaultKind.VALVE_NULL_SHIFT: params.I_NULL,
 }
+#: Kinds whose magnitude is a leakage coefficient (not negative).
+LEAKAGE_KINDS = frozenset({FaultKind.INTERNAL_LEAKAGE, FaultKind.EXTERNAL_LEAKAGE_1,
+                           FaultKind.EXTERNAL_LEAKAGE_2})
 STUCK_KINDS = frozenset({FaultKind.P1_STUCK, FaultKind.P2_STUCK, FaultKind.POSITION_STUCK})
 #: Unit of the magnitude per kind (for messages and --help).
 UNITS: Mapping[FaultKind, str] = {
@@ -42,6 +46,7 @@ UNITS: Mapping[FaultKind, str] = {
     FaultKind.POSITION_DRIFT: "m/s, drift rate of the position reading",
     FaultKind.POSITION_BIAS: "m, added to the position",
     FaultKind.VALVE_GAIN: "factor on k_q1 and k_q2",
+    FaultKind.VALVE_NULL_SHIFT: "fraction of the spool stroke, the hydraulic null's new position",
     FaultKind.P1_STUCK: "none",
     FaultKind.P2_STUCK: "none",
     FaultKind.POSITION_STUCK: "none",
@@ -68,7 +73,7 @@ def check_magnitude(kind: FaultKind, magnitude: float | None) -> None:
         return
     if magnitude is None or not np.isfinite(magnitude):
         raise ValueError(f"{kind.name} needs a finite magnitude ({UNITS[kind]})")
-    if kind in PARAMETER_SLOT and kind is not FaultKind.BULK_MODULUS and magnitude < 0.0:
+    if kind in LEAKAGE_KINDS and magnitude < 0.0:
         raise ValueError(f"{kind.name}: a leakage coefficient cannot be negative")
     if kind in (FaultKind.BULK_MODULUS, FaultKind.VALVE_GAIN) and magnitude <= 0.0:
         raise ValueError(f"{kind.name}: magnitude must be positive")

@@ -274,7 +274,8 @@ I_KDROOP, I_RIPPLE, I_RIPPLE_HZ = range(28, 31)  # supply droop, ripple amplitud
 I_KU, I_XU = range(31, 33)  # underlap flow gain, underlap width
 I_AIR = 33  # entrained air fraction at atmospheric pressure
 I_TAU_P = 34  # pressure-sensor lag time constant
-N_PARAMS = 35
+I_NULL = 35  # the spool position of the hydraulic null [1] (0: healthy; a null-shift fault)
+N_PARAMS = 36
 
 
 def to_array(cfg: PlantConfig) -> npt.NDArray[np.float64]:
@@ -317,4 +318,5 @@ def to_array(cfg: PlantConfig) -> npt.NDArray[np.float64]:
     p[I_XU] = r.underlap_width
     p[I_AIR] = r.air_fraction
     p[I_TAU_P] = r.pressure_sensor_lag_s
+    p[I_NULL] = 0.0
     return p

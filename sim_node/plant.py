@@ -35,6 +35,7 @@ from sim_node.params import (
     I_A1,
     I_A2,
     I_AIR,
+    I_NULL,
     I_BETA,
     I_CEM1,
     I_CEM2,
@@ -230,10 +231,13 @@ def rhs(
     v1 = max(p[I_VH1] + a1 * x, MIN_VOLUME_M3)
     v2 = max(p[I_VH2] - a2 * x, MIN_VOLUME_M3)
     # (R3) supply pressure with pump ripple and droop under flow
-    ps = supply_pressure(xv, p1, p2, p, t) if p[I_RIPPLE] > 0.0 or p[I_KDROOP] > 0.0 else p[I_PS]
-    q1, q2 = valve_flows_at(xv, p1, p2, ps, p)
+    # (F1) the lands meter from the hydraulic null, which a null-shift fault moves off the
+    # spool's centre: the opening is the spool position less the null
+    xh = xv - p[I_NULL]
+    ps = supply_pressure(xh, p1, p2, p, t) if p[I_RIPPLE] > 0.0 or p[I_KDROOP] > 0.0 else p[I_PS]
+    q1, q2 = valve_flows_at(xh, p1, p2, ps, p)
     if p[I_KU] > 0.0:  # (R5) null underlap: extra flows into chamber 1 and into chamber 2
-        qa, qb = underlap_flows(xv, p1, p2, ps, p)
+        qa, qb = underlap_flows(xh, p1, p2, ps, p)
         q1 += qa
         q2 -= qb
     pr = p[I_PR]

@@ -291,7 +291,7 @@ def test_no_float_noise() -> None:
         ValveCommand(0, 0, ControlWord.ACTIVE, math.nan),
         ValveCommand(0, -1, ControlWord.ACTIVE, 0.0),
         ValveCommand(0, 0, 4, 0.0),  # type: ignore[arg-type]
-        FaultStatus(0, DetectedClass.NONE, 16, AccommodationState.OFF, False, 0.0),  # type: ignore[arg-type]
+        FaultStatus(0, DetectedClass.NONE, max(IsolatedFault) + 1, AccommodationState.OFF, False, 0.0),  # type: ignore[arg-type]
         FaultStatus(0, DetectedClass.NONE, IsolatedFault.NONE, AccommodationState.OFF, False, -1.0),
         FaultStatus(16, DetectedClass.NONE, IsolatedFault.NONE, AccommodationState.OFF, False, 0.0),
         FaultEstimate(0, IsolatedFault.NONE, math.nan),

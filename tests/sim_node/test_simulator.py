@@ -56,6 +56,7 @@ SLOTS = {
     FaultKind.EXTERNAL_LEAKAGE_1: [params.I_CEM1],
     FaultKind.EXTERNAL_LEAKAGE_2: [params.I_CEM2],
     FaultKind.VALVE_GAIN: [params.I_KQ1, params.I_KQ2],
+    FaultKind.VALVE_NULL_SHIFT: [params.I_NULL],
 }
 
 
