@@ -78,45 +78,53 @@ bus:
   interface: virtual
   channel: ehfdi
   bitrate: 1000000
-fdi:                                 # fault detection and isolation (docs/fdi.md)
+fdi:                                 # fault detection and isolation (docs/fdi.md), one section per stage
   enabled: true
   variant: adaptive                  # adaptive | fixed: which thresholds the bus reports
   compare_variants: false            # run both variants side by side (ehfdi evaluate sets it)
-  valve_omega_rad_per_s: 628.0       # valve datasheet: spool bandwidth and damping
-  valve_damping: 0.7
-  filter_rad_per_s: 50.0             # regressor filter H(s) = lam / (s + lam)
-  window_s: 0.3                      # batch least-squares window ...
-  force_window_s: 1.0                # ... (force equation: longer, it is less excited)
-  hop_s: 0.05                        # a window is solved every hop
-  pe_min_leak: 1.0e-3                # persistence-of-excitation levels (lambda_min of the
-  pe_min_chambers: 1.0e-4            #   normalised information matrix) below which the
-  pe_min_force: 5.0e-3               #   estimate is held
-  covariance_inflation: 2.0
-  k_sigma: 4.0                       # confidence multiple for alarms and adaptive thresholds
-  relative_margin: 0.1
-  component_persistence: 3           # consecutive windows before a component alarm
-  leak_stability_windows: 8
-  arsr_gain_per_s: 200.0
-  velocity_arsr_gain_per_s: 50.0
-  pressure_noise_band_pa: 25000.0
-  velocity_noise_band_m_per_s: 0.002
-  velocity_error_bound_m_per_s: 0.005
-  persistence_samples: 5             # residual above threshold this many samples -> alarm
-  jump_threshold_pa: 100000.0        # one-sample step in one pressure reading -> sensor bias
-  jump_other_ratio: 0.3
-  jump_confirm_s: 0.02               # the other channel must stay quiet this long
-  stuck_samples: 30
-  observer_tau_s: 1.0                # the sensor observer bank's exponential window (docs/fdi.md, S)
-  drift_threshold_m_per_s: 3.0e-4    # floors of its thresholds (k_sigma x learnt scatter if larger)
-  bias_threshold_pa: 3.0e4
-  observer_null_opening: 0.03        # no bank sample below this spool opening: the widest underlap of realism
-  drift_confirm_s: 0.5               # the best significant hypothesis this long -> isolated
-  drift_baseline_min_s: 1.0          # bank armed after this much healthy baseline (its samples: moving)
-  drift_estimate_tau_s: 5.0          # averaging of the estimates the observer bank uses
-  isolation_timeout_s: 3.0
-  clear_windows: 10                  # fault gone from the estimates this many windows -> cleared
-  restart_quiet_s: 2.0               # after the start, a withdrawal or an outage: no new alarm while the loop settles
-  late_quiet_s: 0.1                  # after a late sample: no new alarm, no drift-window sample
+  regressors:                        # spool model and regressor filter of the batch least squares
+    valve_omega_rad_per_s: 628.0     # valve datasheet: spool bandwidth and damping
+    valve_damping: 0.7
+    filter_rad_per_s: 50.0           # regressor filter H(s) = lam / (s + lam)
+  bls:                               # batch least squares and its component decisions
+    window_s: 0.3                    # batch least-squares window ...
+    force_window_s: 1.0              # ... (force equation: longer, it is less excited)
+    hop_s: 0.05                      # a window is solved every hop
+    pe_min_leak: 1.0e-3              # persistence-of-excitation levels (lambda_min of the
+    pe_min_chambers: 1.0e-4          #   normalised information matrix) below which the
+    pe_min_force: 5.0e-3             #   estimate is held
+    covariance_inflation: 2.0
+    k_sigma: 4.0                     # confidence multiple for alarms and adaptive thresholds
+    relative_margin: 0.1
+    component_persistence: 3         # consecutive windows before a component alarm
+    leak_stability_windows: 8
+  residuals:                         # state reconstructions (ARSR) and their thresholds
+    arsr_gain_per_s: 200.0
+    velocity_arsr_gain_per_s: 50.0
+    pressure_noise_band_pa: 25000.0
+    velocity_noise_band_m_per_s: 0.002
+    velocity_error_bound_m_per_s: 0.005
+    persistence_samples: 5           # residual above threshold this many samples -> alarm
+  jump:                              # pressure step check
+    jump_threshold_pa: 100000.0      # one-sample step in one pressure reading -> sensor bias
+    jump_other_ratio: 0.3
+    jump_confirm_s: 0.02             # the other channel must stay quiet this long
+  stuck:
+    stuck_samples: 30
+  observers:                         # sensor observer bank (docs/fdi.md, S)
+    observer_tau_s: 1.0              # its exponential window
+    bias_threshold_pa: 3.0e4         # floor of its pressure bias threshold (k_sigma x learnt scatter if larger)
+    observer_null_opening: 0.03      # no bank sample below this spool opening: the widest underlap of realism
+  drift:                             # the observer bank's decision
+    drift_threshold_m_per_s: 3.0e-4  # floor of its drift threshold (k_sigma x learnt scatter if larger)
+    drift_confirm_s: 0.5             # the best significant hypothesis this long -> isolated
+    drift_baseline_min_s: 1.0        # bank armed after this much healthy baseline (its samples: moving)
+    drift_estimate_tau_s: 5.0        # averaging of the estimates the observer bank uses
+  decision:
+    isolation_timeout_s: 3.0
+    clear_windows: 10                # fault gone from the estimates this many windows -> cleared
+    restart_quiet_s: 2.0             # after the start, a withdrawal or an outage: no new alarm while the loop settles
+    late_quiet_s: 0.1                # after a late sample: no new alarm, no drift-window sample
 accommodation:                       # fault-compensating control (docs/accommodation.md)
   enabled: true
   ramp_s: 0.3                        # bumpless hand-over: compensation blended in over this

@@ -7,10 +7,19 @@ dotted key. The CLI turns it into that line on stderr and exit code 2.
 Range limits are declared on the dataclass fields with :func:`bounded`; cross-field rules
 go into ``__post_init__`` and raise ``ValueError``, which is reported against the
 dataclass's key.
+
+A dataclass whose settings are grouped in sections (fields that are dataclasses
+themselves) may declare ``accepts_flat_section_keys: ClassVar[bool] = True``: a key of one
+of its sections given directly under it (``fdi.k_sigma`` for ``fdi.bls.k_sigma``) is moved
+into its section with one warning line naming both keys; given in both places it is an
+error. Which section a key belongs to is read from the sections' fields
+(:func:`section_of_keys`).
 """
 
 import dataclasses
 import enum
+import functools
+import logging
 import math
 import re
 import types
@@ -22,6 +31,8 @@ from typing import Any, TypeVar
 import yaml
 
 T = TypeVar("T")
+
+log = logging.getLogger(__name__)
 
 
 class _Loader(yaml.SafeLoader):
@@ -187,6 +198,7 @@ def from_mapping(cls: type[T], data: Any, *, source: str, path: str = "") -> T:
         raise ConfigError(source, path or "(top level)", f"must be a mapping, got {type(data).__name__}")
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"{cls!r} is not a dataclass")
+    data = _move_section_keys(cls, data, source, path)
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(str(k) for k in data if k not in fields)
@@ -208,6 +220,69 @@ def from_mapping(cls: type[T], data: Any, *, source: str, path: str = "") -> T:
         return cls(**kwargs)
     except ValueError as exc:
         raise ConfigError(source, path or "(top level)", str(exc)) from None
+
+
+def _sections(cls: type) -> dict[str, type]:
+    """The fields of the dataclass ``cls`` that are dataclasses themselves: name -> type."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)
+            if dataclasses.is_dataclass(hints[f.name]) and isinstance(hints[f.name], type)}
+
+
+@functools.cache
+def section_of_keys(cls: type) -> dict[str, str]:
+    """For a dataclass that accepts flat section keys (module doc): every key of its
+    sections -> the name of its section, read from the sections' fields (empty for any
+    other dataclass). A key in two sections, or also one of ``cls``'s own, is a TypeError."""
+    if not getattr(cls, "accepts_flat_section_keys", False):
+        return {}
+    own = {f.name for f in dataclasses.fields(cls)}
+    table: dict[str, str] = {}
+    for section, tp in _sections(cls).items():
+        for f in dataclasses.fields(tp):
+            if f.name in own or f.name in table:
+                raise TypeError(f"{cls.__name__}: key {f.name} of section {section} is not "
+                                "unique, a flat key could not be placed")
+            table[f.name] = section
+    return table
+
+
+def _move_section_keys(cls: type, data: Mapping[Any, Any], source: str,
+                       path: str) -> Mapping[Any, Any]:
+    """``data`` with its flat section keys (module doc) moved into their sections."""
+    table = section_of_keys(cls)
+    flat = [k for k in data if k in table]
+    if not flat:
+        return data
+    out = dict(data)
+    for key in flat:
+        section = table[key]
+        old, new = _join(path, key), _join(_join(path, section), key)
+        inner = out.get(section)
+        if inner is None:
+            inner = {}
+        if not isinstance(inner, Mapping):
+            raise ConfigError(source, _join(path, section),
+                              f"must be a mapping, got {type(inner).__name__}")
+        if key in inner:
+            raise ConfigError(source, old, f"given twice, as {old} and as {new}: keep {new}")
+        out[section] = {**inner, key: out.pop(key)}
+        log.warning("%s: %s is now %s", source, old, new)
+    return out
+
+
+def move_section_keys(cls: type[Any], data: Any, *, source: str, path: str = "") -> Any:
+    """``data`` (parsed YAML for ``cls``) with the flat section keys (module doc) moved into
+    their sections at every level, warning once per key, as :func:`from_mapping` does; for
+    mappings that are merged before they are loaded (one file's section key would otherwise
+    meet another's flat one). Anything else in ``data`` is left for :func:`from_mapping`."""
+    if not isinstance(data, Mapping):
+        return data
+    out = dict(_move_section_keys(cls, data, source, path))
+    for name, tp in _sections(cls).items():
+        if name in out:
+            out[name] = move_section_keys(tp, out[name], source=source, path=_join(path, name))
+    return out
 
 
 def load_yaml(path: str | Path) -> Any:

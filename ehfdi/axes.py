@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from dbc.config_io import ConfigError, from_mapping, load_yaml
+from dbc.config_io import ConfigError, from_mapping, load_yaml, move_section_keys
 from ehfdi.bus_budget import BusBudget, axes_budget
 from ehfdi.wiring import axis_codec
 from service.config import ServiceConfig, at_cycle, default_service_path
@@ -74,12 +74,15 @@ def load_axes(path: str | Path, cycle_s: float | None = None
     if unknown:
         raise ConfigError(str(p), ", ".join(sorted(unknown)), "unknown key (base, axes)")
     base_path = p.parent / doc["base"] if doc.get("base") else default_service_path()
-    base = load_yaml(base_path)
+    # flat section keys into their sections before the merge (dbc/config_io.py)
+    base = move_section_keys(ServiceConfig, load_yaml(base_path), source=str(base_path))
     cfgs = []
     for i, entry in enumerate(doc["axes"]):
         if not isinstance(entry, dict) or not isinstance(entry.get("node_id"), int):
             raise ConfigError(str(p), f"axes[{i}]", "needs an integer node_id")
-        override: dict[str, Any] = {k: v for k, v in entry.items() if k != "node_id"}
+        override: dict[str, Any] = move_section_keys(
+            ServiceConfig,
+            {k: v for k, v in entry.items() if k != "node_id"}, source=f"{p} axes[{i}]")
         data = deep_merge(base, override)
         data = deep_merge(data, {"device": {"node_id": entry["node_id"]}})
         cfg = from_mapping(ServiceConfig, data, source=f"{p} axes[{i}]")

@@ -325,7 +325,7 @@ class Accommodation:
             return
         if iso is _UNISOLATED:  # detected, still not isolated after the timeout
             self.safe_stop(t_s, "fault detected but not isolated within "
-                           f"{self.cfg.fdi.isolation_timeout_s:g} s")
+                           f"{self.cfg.fdi.decision.isolation_timeout_s:g} s")
             return
         if iso is _P1_BIAS or iso is _P2_BIAS:
             started = self._pressure_bias(t_s, fault)
@@ -485,7 +485,7 @@ class Accommodation:
             self._windows_seen = e.accepted_windows
             tb = e.bulk_modulus_pa / self.model.beta_n
             arc.track_identified(tb, tb * e.flow_gain_factor,
-                                 self.cfg.fdi.hop_s / self.cfg.accommodation.identified_tau_s)
+                                 self.cfg.fdi.bls.hop_s / self.cfg.accommodation.identified_tau_s)
 
 
 def line_fit(fixes: "deque[tuple[float, float, float]]", t_s: float) -> tuple[float, float] | None:

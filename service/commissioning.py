@@ -36,7 +36,7 @@ MIN_LOG_S = 10.0
 SET_SIGMAS = 3.0
 #: and at least this fraction of the estimate. The filtered equations' residuals are
 #: coloured (neighbouring rows share their filters' memory), so the white-noise covariance,
-#: even inflated by fdi.covariance_inflation, understates the error by far (measured on the
+#: even inflated by fdi.bls.covariance_inflation, understates the error by far (measured on the
 #: first test axis: mass sd 0.3 %, its error 6 %). Until the error distribution over drawn
 #: plants is measured, a set is at least twice the 5 % precision the identification is
 #: held to (issue 18): 10 %
@@ -338,11 +338,11 @@ def _fits(cfg: ServiceConfig, gram: np.ndarray, n: int, pe_min: dict[str, float]
     held = np.zeros((len(bls.FITS), bls._ROW))
     out = np.zeros((len(bls.FITS), bls._ROW))
     k = np.array([pe_min["leak"], pe_min["chambers"], pe_min["force"],
-                  cfg.fdi.covariance_inflation, 0.0, 0.0])
+                  cfg.fdi.bls.covariance_inflation, 0.0, 0.0])
     # the detector's own fits, for their excitation levels (the refusal rule)
     bls._window(gram[None, :, :].copy(), 0, 1, n, n, bls.REF, k, held, out)
     lam = {name: float(out[i, bls._LAM]) for i, name in enumerate(bls.FITS)}
-    infl = cfg.fdi.covariance_inflation
+    infl = cfg.fdi.bls.covariance_inflation
     fl = solve(gram, [FLOW_EQUATION], n, infl)
     fo = solve(gram, [FORCE_EQUATION], n, infl)
     # the leakage columns are free in the chamber fit: what they take up (the leakages,

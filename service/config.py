@@ -9,7 +9,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 from dbc.bus import BusConfig
 from dbc.config_io import bounded, from_mapping, load_yaml, repo_config_dir
@@ -127,15 +127,23 @@ class PidConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class FdiConfig:
-    """Fault detection and isolation settings (docs/fdi.md)."""
+class RegressorConfig:
+    """The spool model and the regressor filter of the batch least squares (docs/fdi.md,
+    section B); the observer bank filters with the same H(s)."""
 
-    enabled: bool = True
-    variant: Literal["adaptive", "fixed"] = "adaptive"
-    compare_variants: bool = False
+    #: valve datasheet: spool bandwidth and damping
     valve_omega_rad_per_s: float = bounded(628.0, gt=0.0)
     valve_damping: float = bounded(0.7, gt=0.0)
+    #: regressor filter H(s) = lam / (s + lam)
     filter_rad_per_s: float = bounded(50.0, gt=0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class BlsConfig:
+    """The windowed batch least squares and its component decisions (docs/fdi.md,
+    section B). ``k_sigma`` is also the confidence multiple of the adaptive residual
+    thresholds and of the observer bank's learnt thresholds."""
+
     window_s: float = bounded(0.3, gt=0.0)
     force_window_s: float = bounded(1.0, gt=0.0)
     hop_s: float = bounded(0.05, gt=0.0)
@@ -147,30 +155,6 @@ class FdiConfig:
     relative_margin: float = bounded(0.1, ge=0.0)
     component_persistence: int = bounded(3, ge=1)
     leak_stability_windows: int = bounded(8, ge=2)
-    arsr_gain_per_s: float = bounded(200.0, gt=0.0)
-    velocity_arsr_gain_per_s: float = bounded(50.0, gt=0.0)
-    pressure_noise_band_pa: float = bounded(25e3, ge=0.0)
-    velocity_noise_band_m_per_s: float = bounded(2e-3, ge=0.0)
-    velocity_error_bound_m_per_s: float = bounded(5e-3, ge=0.0)
-    persistence_samples: int = bounded(5, ge=1)
-    jump_threshold_pa: float = bounded(1.0e5, gt=0.0)
-    jump_other_ratio: float = bounded(0.3, gt=0.0, le=1.0)
-    jump_confirm_s: float = bounded(0.02, ge=0.0)
-    stuck_samples: int = bounded(30, ge=2)
-    drift_threshold_m_per_s: float = bounded(1e-3, gt=0.0)
-    drift_confirm_s: float = bounded(0.5, ge=0.0)
-    drift_estimate_tau_s: float = bounded(5.0, gt=0.0)
-    drift_baseline_tau_s: float = bounded(20.0, gt=0.0)
-    drift_baseline_min_s: float = bounded(2.0, ge=0.0)
-    observer_tau_s: float = bounded(1.0, gt=0.0)
-    bias_threshold_pa: float = bounded(3e4, gt=0.0)
-    observer_null_opening: float = bounded(0.03, ge=0.0, lt=1.0)
-    isolation_timeout_s: float = bounded(3.0, gt=0.0)
-    clear_windows: int = bounded(10, ge=1)
-    restart_quiet_s: float = bounded(2.0, ge=0.0)
-    #: after a late sample (its command reached the node a period late): no new alarm and
-    #: no drift-window sample for this long (docs/bus_faults.md, "Late samples")
-    late_quiet_s: float = bounded(0.1, ge=0.0)
 
     def __post_init__(self) -> None:
         # the batch-LS windows are sums of hop-long blocks (service/fdi/bls.py)
@@ -179,6 +163,89 @@ class FdiConfig:
             if abs(ratio - round(ratio)) > 1e-6:
                 raise ValueError(f"{name} ({getattr(self, name)} s) must be a whole multiple of "
                                  f"hop_s ({self.hop_s} s)")
+
+
+@dataclass(frozen=True, slots=True)
+class ResidualConfig:
+    """The adaptive robust state reconstructions and their residual thresholds
+    (docs/fdi.md, section A; service/fdi/arsr.py)."""
+
+    arsr_gain_per_s: float = bounded(200.0, gt=0.0)
+    velocity_arsr_gain_per_s: float = bounded(50.0, gt=0.0)
+    pressure_noise_band_pa: float = bounded(25e3, ge=0.0)
+    velocity_noise_band_m_per_s: float = bounded(2e-3, ge=0.0)
+    velocity_error_bound_m_per_s: float = bounded(5e-3, ge=0.0)
+    persistence_samples: int = bounded(5, ge=1)
+
+
+@dataclass(frozen=True, slots=True)
+class JumpConfig:
+    """The pressure step (sensor bias) check on the reconstruction residuals."""
+
+    jump_threshold_pa: float = bounded(1.0e5, gt=0.0)
+    jump_other_ratio: float = bounded(0.3, gt=0.0, le=1.0)
+    jump_confirm_s: float = bounded(0.02, ge=0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class StuckConfig:
+    """The stuck sensor check (service/fdi/sensors.py)."""
+
+    stuck_samples: int = bounded(30, ge=2)
+
+
+@dataclass(frozen=True, slots=True)
+class DriftConfig:
+    """The isolation of a position drift or a pressure bias from the observer bank: the
+    drift floor of its thresholds, its baseline and its confirmation (docs/fdi.md, S)."""
+
+    drift_threshold_m_per_s: float = bounded(1e-3, gt=0.0)
+    drift_confirm_s: float = bounded(0.5, ge=0.0)
+    drift_estimate_tau_s: float = bounded(5.0, gt=0.0)
+    drift_baseline_tau_s: float = bounded(20.0, gt=0.0)
+    drift_baseline_min_s: float = bounded(2.0, ge=0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class ObserverConfig:
+    """The sensor observer bank (docs/fdi.md, S; service/fdi/observers.py)."""
+
+    observer_tau_s: float = bounded(1.0, gt=0.0)
+    bias_threshold_pa: float = bounded(3e4, gt=0.0)
+    observer_null_opening: float = bounded(0.03, ge=0.0, lt=1.0)
+
+
+@dataclass(frozen=True, slots=True)
+class DecisionConfig:
+    """The decision over detection, isolation and clearing (service/fdi/decision.py)."""
+
+    isolation_timeout_s: float = bounded(3.0, gt=0.0)
+    clear_windows: int = bounded(10, ge=1)
+    restart_quiet_s: float = bounded(2.0, ge=0.0)
+    #: after a late sample (its command reached the node a period late): no new alarm and
+    #: no drift-window sample for this long (docs/bus_faults.md, "Late samples")
+    late_quiet_s: float = bounded(0.1, ge=0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class FdiConfig:
+    """Fault detection and isolation settings (docs/fdi.md), one section per stage."""
+
+    #: a section's key given directly under ``fdi:`` loads into its section with a warning
+    #: (dbc/config_io.py)
+    accepts_flat_section_keys: ClassVar[bool] = True
+
+    enabled: bool = True
+    variant: Literal["adaptive", "fixed"] = "adaptive"
+    compare_variants: bool = False
+    regressors: RegressorConfig = field(default_factory=RegressorConfig)
+    bls: BlsConfig = field(default_factory=BlsConfig)
+    residuals: ResidualConfig = field(default_factory=ResidualConfig)
+    jump: JumpConfig = field(default_factory=JumpConfig)
+    stuck: StuckConfig = field(default_factory=StuckConfig)
+    drift: DriftConfig = field(default_factory=DriftConfig)
+    observers: ObserverConfig = field(default_factory=ObserverConfig)
+    decision: DecisionConfig = field(default_factory=DecisionConfig)
 
 
 @dataclass(frozen=True, slots=True)
@@ -311,9 +378,10 @@ class ServiceConfig:
         # the reconstructions and their bounds are stepped by forward Euler over one period
         # (service/fdi/arsr.py): stable and a bound of the residual only for k T < 1
         for name in ("arsr_gain_per_s", "velocity_arsr_gain_per_s"):
-            k_t = getattr(self.fdi, name) * self.runtime.period_s
+            k_t = getattr(self.fdi.residuals, name) * self.runtime.period_s
             if not k_t < 1.0:
-                raise ValueError(f"fdi.{name} x runtime.period_s = {k_t:g} must be below 1")
+                raise ValueError(f"fdi.residuals.{name} x runtime.period_s = {k_t:g} must be "
+                                 "below 1")
 
 
 #: the largest k T of a reconstruction gain ``at_cycle`` keeps: forward Euler's residual
@@ -328,15 +396,15 @@ def at_cycle(cfg: ServiceConfig, cycle_s: float) -> ServiceConfig:
     samples; a reconstruction gain whose k T would pass ARSR_MAX_GAIN_TIMES_PERIOD is
     lowered to it (docs/cia408.md, "Cycle times"). Everything else is kept."""
     scale = cycle_s / cfg.runtime.period_s
-    fdi = cfg.fdi
+    res = cfg.fdi.residuals
     cap = ARSR_MAX_GAIN_TIMES_PERIOD / cycle_s
     return dataclasses.replace(
         cfg, device=dataclasses.replace(cfg.device, profile="cia408", cycle_s=cycle_s),
         runtime=dataclasses.replace(cfg.runtime, period_s=cycle_s,
                                     sensor_timeout_s=cfg.runtime.sensor_timeout_s * scale),
-        fdi=dataclasses.replace(
-            fdi, arsr_gain_per_s=min(fdi.arsr_gain_per_s, cap),
-            velocity_arsr_gain_per_s=min(fdi.velocity_arsr_gain_per_s, cap)))
+        fdi=dataclasses.replace(cfg.fdi, residuals=dataclasses.replace(
+            res, arsr_gain_per_s=min(res.arsr_gain_per_s, cap),
+            velocity_arsr_gain_per_s=min(res.velocity_arsr_gain_per_s, cap))))
 
 
 def default_service_path() -> Path:

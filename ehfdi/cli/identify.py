@@ -155,8 +155,9 @@ def run(args: argparse.Namespace) -> int:
     valve: Valve | str | None = identify_valve(period, spool_runs) if spool_runs else None
     if valve is not None and not isinstance(valve, str):  # the pressure equations' spool model
         cfg = dataclasses.replace(cfg, fdi=dataclasses.replace(
-            cfg.fdi, valve_omega_rad_per_s=valve.natural_frequency_rad_per_s.value,
-            valve_damping=valve.damping_ratio.value))
+            cfg.fdi, regressors=dataclasses.replace(
+                cfg.fdi.regressors, valve_omega_rad_per_s=valve.natural_frequency_rad_per_s.value,
+                valve_damping=valve.damping_ratio.value)))
     names = ", ".join(lg.path.name for lg in logs)
     try:
         result = identify(cfg, [lg.samples for lg in logs])
@@ -212,7 +213,8 @@ def _written(result: "Identified", valve: "Valve | str | None",
                    "pressure_noise_std_pa": float(f"{result.pressure_noise_std_pa:.3g}")}
     if valve is not None and not isinstance(valve, str):
         w, z = valve.natural_frequency_rad_per_s, valve.damping_ratio
-        out["fdi"] = {"valve_omega_rad_per_s": _round(w.value), "valve_damping": _round(z.value)}
+        out["fdi"] = {"regressors": {"valve_omega_rad_per_s": _round(w.value),
+                                     "valve_damping": _round(z.value)}}
         for p in (w, z):
             lo, hi = p.bounds()
             realism[p.key] = {"nominal": _round(p.value), "min": _round(lo), "max": _round(hi)}

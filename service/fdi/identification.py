@@ -51,8 +51,8 @@ class Identification:
         self.cfg = fdi
         self.model = model
         self.beta_n = model.bulk_modulus_pa.nominal
-        self.pe_min = {"leak": fdi.pe_min_leak, "chambers": fdi.pe_min_chambers,
-                       "force": fdi.pe_min_force}
+        self.pe_min = {"leak": fdi.bls.pe_min_leak, "chambers": fdi.bls.pe_min_chambers,
+                       "force": fdi.bls.pe_min_force}
         self.est = Estimates(self.beta_n, math.inf, 1.0, math.inf,
                              dict.fromkeys(HYPOTHESES, model.internal_leakage_m3_per_s_pa.nominal),
                              dict.fromkeys(HYPOTHESES, math.inf),
@@ -72,7 +72,7 @@ class Identification:
         #: since when the leakage hypotheses are judged (the window a leakage appeared in)
         self._leak_since: float | None = None
         self._leak_hist: dict[str, deque[float]] = {
-            h: deque(maxlen=fdi.leak_stability_windows) for h in HYPOTHESES}
+            h: deque(maxlen=fdi.bls.leak_stability_windows) for h in HYPOTHESES}
 
     def healthy_pressure_parameters(self) -> tuple[float, float]:
         """(theta_beta, theta_q) of the healthy axis: the slow averages (held while a fault
@@ -101,7 +101,7 @@ class Identification:
             if self.slow is None:
                 self.slow = now
             else:
-                a = min(1.0, self.cfg.hop_s / self.cfg.drift_estimate_tau_s)
+                a = min(1.0, self.cfg.bls.hop_s / self.cfg.drift.drift_estimate_tau_s)
                 self._learn_scatter(now, a)
                 self.slow = tuple(s + a * (n - s) for s, n in zip(self.slow, now, strict=True))  # type: ignore[assignment]
 
@@ -154,7 +154,7 @@ class Identification:
                 e.leak_bias[h] = f.bias[1] * scale
                 e.leak_cross[h] = dict(zip((o for o in HYPOTHESES if o != h), f.cross,
                                            strict=True))
-        fully_after = self._leak_since is None or w.t_s - self.cfg.window_s >= self._leak_since
+        fully_after = self._leak_since is None or w.t_s - self.cfg.bls.window_s >= self._leak_since
         for h in HYPOTHESES:
             f = w.leak[h]
             if f.updated and f.lambda_min >= pe and fully_after:

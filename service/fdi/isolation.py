@@ -79,7 +79,7 @@ class ComponentIsolation:
         c, e, m = self.cfg, ident.est, self.model
         if e.accepted_windows == 0:
             return _NONE, 0.0
-        k, marg = c.k_sigma, c.relative_margin
+        k, marg = c.bls.k_sigma, c.bls.relative_margin
         limits = {"I": m.internal_leakage_m3_per_s_pa.max, "E1": m.external_leakage_1_m3_per_s_pa.max,
                   "E2": m.external_leakage_2_m3_per_s_pa.max}
         low = [(e.leak[h] - k * e.leak_sd[h] - e.leak_bias[h]) * (1.0 - marg) for h in HYPOTHESES]
@@ -133,7 +133,7 @@ class ComponentIsolation:
     def _parameter_candidate(self, e: Estimates) -> tuple[IsolatedFault, float]:
         """(fault, size) of a chambers' parameter (bulk modulus, flow gain) leaving its set
         with confidence; (NONE, 0) if none does."""
-        k, marg, m = self.cfg.k_sigma, self.cfg.relative_margin, self.model
+        k, marg, m = self.cfg.bls.k_sigma, self.cfg.bls.relative_margin, self.model
         b = m.bulk_modulus_pa
         wide = k * e.bulk_modulus_sd + e.bulk_modulus_bias
         if e.bulk_modulus_pa + wide < b.min * (1.0 - marg):
@@ -160,10 +160,10 @@ class ComponentIsolation:
         self._abnormal_since = None if fault is _NONE else since
         clean = self._fresh_windows if fault is prev and fault in PARAMETER_FAULTS else 0
         if (fault in PARAMETER_FAULTS and ident.chambers_fresh
-                and t_s - self.cfg.window_s >= since - 1e-9):
+                and t_s - self.cfg.bls.window_s >= since - 1e-9):
             clean += 1
         self._fresh_windows = clean
-        persistence = self.cfg.component_persistence
+        persistence = self.cfg.bls.component_persistence
         if count < persistence:
             return
         decisions = list(decisions)
@@ -185,7 +185,7 @@ class ComponentIsolation:
 
     def fault_cleared(self) -> bool:
         """No component candidate for ``clear_windows`` consecutive windows."""
-        return self._clear_streak >= self.cfg.clear_windows
+        return self._clear_streak >= self.cfg.decision.clear_windows
 
     def restart(self) -> None:
         """After a fault was cleared: judge afresh."""
@@ -243,9 +243,9 @@ class PressureStepCheck:
             if pending is not None:
                 me, other = chans[pending.channel], chans[1 - pending.channel]
                 if (abs(other[arsr.RES]) > other[arsr.THR]
-                        or abs(me[arsr.JUMP]) > c.jump_other_ratio * abs(pending.size_pa)):
+                        or abs(me[arsr.JUMP]) > c.jump.jump_other_ratio * abs(pending.size_pa)):
                     self._pending[i] = None
-                elif t_s - pending.since_s >= c.jump_confirm_s:
+                elif t_s - pending.since_s >= c.jump.jump_confirm_s:
                     decision.isolate(t_s, pending.fault, pending.size_pa)
                     if i == self._reported:
                         self.last = PressureStep(pending.fault, pending.size_pa, t_s)
@@ -254,7 +254,7 @@ class PressureStepCheck:
             j1, j2 = float(chans[0, arsr.JUMP]), float(chans[1, arsr.JUMP])
             for channel, fault, mine, others in ((0, IsolatedFault.P1_SENSOR_BIAS, j1, j2),
                                                  (1, IsolatedFault.P2_SENSOR_BIAS, j2, j1)):
-                if abs(mine) > c.jump_threshold_pa and abs(others) < c.jump_other_ratio * abs(mine):
+                if abs(mine) > c.jump.jump_threshold_pa and abs(others) < c.jump.jump_other_ratio * abs(mine):
                     decision.detect(t_s, _JUMP, fault)
                     self._pending[i] = _PendingStep(channel, fault, mine, t_s)
                     break
@@ -290,13 +290,13 @@ class SensorIsolation:
         self.base = np.zeros(n)
         self.var = np.zeros(n)
         self.learnt = 0
-        self.floor = np.array((fdi.drift_threshold_m_per_s, fdi.bias_threshold_pa,
-                               fdi.bias_threshold_pa))
+        self.floor = np.array((fdi.drift.drift_threshold_m_per_s, fdi.observers.bias_threshold_pa,
+                               fdi.observers.bias_threshold_pa))
         #: thresholds in force (m/s, Pa, Pa): the floors, or ``k_sigma`` times the healthy
         #: scatter each estimate showed about its baseline, if larger (updated as it learns)
         self.threshold = self.floor.copy()
-        self._min_learnt = max(1, round(fdi.drift_baseline_min_s / bank.period_s))
-        self._baseline_samples = max(1, round(fdi.drift_baseline_tau_s / bank.period_s))
+        self._min_learnt = max(1, round(fdi.drift.drift_baseline_min_s / bank.period_s))
+        self._baseline_samples = max(1, round(fdi.drift.drift_baseline_tau_s / bank.period_s))
         self._armed_samples = max(1, round(0.5 * bank.tau_s / bank.period_s))  # half a window
         #: the deviations of the last armed sample (None: not armed)
         self.deviation: np.ndarray | None = None
@@ -391,7 +391,7 @@ class SensorIsolation:
         d = est - self.base
         if self.learnt > 1:
             self.var += a * (d * d - self.var)
-            self.threshold = np.maximum(self.floor, self.cfg.k_sigma * np.sqrt(self.var))
+            self.threshold = np.maximum(self.floor, self.cfg.bls.k_sigma * np.sqrt(self.var))
         self.base += a * d
 
     def decide(self, t_s: float, candidate: IsolatedFault, alarmed: bool,
@@ -457,7 +457,7 @@ class SensorIsolation:
         if best != self.best:
             self.best, self._best_samples = best, 0
         self._best_samples += 1
-        if self._best_samples * self.bank.period_s < self.cfg.drift_confirm_s:
+        if self._best_samples * self.bank.period_s < self.cfg.drift.drift_confirm_s:
             return  # (samples the bank took: a dwell does not confirm)
         fault = SENSOR_FAULTS[best]
         for d in decisions:

@@ -61,7 +61,7 @@ def residual_model_constants(fdi: FdiConfig, model: ModelConfig) -> np.ndarray:
     beta_max = model.bulk_modulus_pa.max
     kq_n = model.flow_gain_m3_per_s_sqrt_pa.nominal
     dq = model.flow_uncertainty_fraction * kq_n * math.sqrt(model.rated_pressure_drop_pa)
-    ev = fdi.velocity_error_bound_m_per_s
+    ev = fdi.residuals.velocity_error_bound_m_per_s
     mm, bv = model.mass_kg, model.viscous_damping_n_s_per_m
     mc = np.zeros(arsr.N_MODEL)
     mc[[arsr.M_A1, arsr.M_A2, arsr.M_VH1, arsr.M_VH2, arsr.M_PS, arsr.M_PR]] = (
@@ -90,35 +90,36 @@ class FaultMonitor:
         self.period_s = period_s
         self.beta_n = model.bulk_modulus_pa.nominal
         self.kq_n = model.flow_gain_m3_per_s_sqrt_pa.nominal
-        self.spool = regressors.SpoolModel(fdi.valve_omega_rad_per_s, fdi.valve_damping, period_s)
+        self.spool = regressors.SpoolModel(fdi.regressors.valve_omega_rad_per_s,
+                                           fdi.regressors.valve_damping, period_s)
         self.builder = regressors.RegressorBuilder(
             a1=model.area_head_m2, a2=model.area_rod_m2, vh1=model.volume_head_m3,
             vh2=model.volume_rod_m3, ps=model.supply_pressure_pa, pr=model.return_pressure_pa,
             beta_n=self.beta_n, kq_n=self.kq_n, mass_n=model.mass_kg.nominal,
             damping_n=model.viscous_damping_n_s_per_m.nominal,
             coulomb_n=model.coulomb_friction_n.nominal, force_scale_n=100.0,
-            vc=model.coulomb_smoothing_m_per_s, lam=fdi.filter_rad_per_s, period_s=period_s,
+            vc=model.coulomb_smoothing_m_per_s, lam=fdi.regressors.filter_rad_per_s, period_s=period_s,
             beta_max=model.bulk_modulus_pa.max, kq_max=model.flow_gain_m3_per_s_sqrt_pa.max)
         self.ident = Identification(fdi, model)
-        self.bls = WindowedLeastSquares(_samples(fdi.window_s, period_s),
-                                        _samples(fdi.force_window_s, period_s),
-                                        _samples(fdi.hop_s, period_s), self.ident.pe_min,
-                                        fdi.covariance_inflation,
+        self.bls = WindowedLeastSquares(_samples(fdi.bls.window_s, period_s),
+                                        _samples(fdi.bls.force_window_s, period_s),
+                                        _samples(fdi.bls.hop_s, period_s), self.ident.pe_min,
+                                        fdi.bls.covariance_inflation,
                                         (model.area_head_m2, model.area_rod_m2))
         # the service runs the variant it reports; evaluation runs both side by side
         self.variants = ("adaptive", "fixed") if fdi.compare_variants else (fdi.variant,)
         # a start is like a restart: no new alarm for restart_quiet_s while the loop comes
         # from rest onto the trajectory and the estimators leave their initial values
-        self.decision = {v: Decision(fdi.isolation_timeout_s, fdi.restart_quiet_s)
+        self.decision = {v: Decision(fdi.decision.isolation_timeout_s, fdi.decision.restart_quiet_s)
                          for v in self.variants}
         self.components = ComponentIsolation(fdi, model)
         self.steps = PressureStepCheck(fdi, len(self.variants), self.variants.index(fdi.variant))
-        self.stuck = StuckCheck(fdi.stuck_samples)
+        self.stuck = StuckCheck(fdi.stuck.stuck_samples)
         self._residuals(fdi, model, period_s)
         self.sensors = SensorIsolation(fdi, ObserverBank(
-            fdi.observer_tau_s, period_s, fdi.filter_rad_per_s, model.area_head_m2,
+            fdi.observers.observer_tau_s, period_s, fdi.regressors.filter_rad_per_s, model.area_head_m2,
             model.area_rod_m2, self.beta_n, self.kq_n, model.supply_pressure_pa,
-            model.return_pressure_pa, fdi.observer_null_opening))
+            model.return_pressure_pa, fdi.observers.observer_null_opening))
         self.supply_measured = False
         #: the isolated fault held in the model (None: the healthy model)
         self.known: IsolatedFault | None = None
@@ -132,10 +133,12 @@ class FaultMonitor:
         """The reconstructions of all variants (P1, P2 and the velocity) and their constants."""
         self.pstate = arsr.fresh(len(self.variants), 2)
         self.vstate = arsr.fresh(len(self.variants))
-        self._pgains = arsr.gains(fdi.arsr_gain_per_s, period_s, fdi.pressure_noise_band_pa,
-                                  fdi.persistence_samples)
-        self._vgains = arsr.gains(fdi.velocity_arsr_gain_per_s, period_s,
-                                  fdi.velocity_noise_band_m_per_s, fdi.persistence_samples)
+        self._pgains = arsr.gains(fdi.residuals.arsr_gain_per_s, period_s,
+                                  fdi.residuals.pressure_noise_band_pa,
+                                  fdi.residuals.persistence_samples)
+        self._vgains = arsr.gains(fdi.residuals.velocity_arsr_gain_per_s, period_s,
+                                  fdi.residuals.velocity_noise_band_m_per_s,
+                                  fdi.residuals.persistence_samples)
         self._model_consts = residual_model_constants(fdi, model)
         self._coef = np.array([self._variant_coefficients(v) for v in self.variants])
 
@@ -182,7 +185,7 @@ class FaultMonitor:
         e = self.est
         if variant == "fixed" or e.accepted_windows == 0:
             return wb_full, max(wq_full, 0.0), wl[0], wl[1], wl[2]
-        k = self.cfg.k_sigma
+        k = self.cfg.bls.k_sigma
         wb = min(wb_full, max((k * e.bulk_modulus_sd + e.bulk_modulus_bias) / self.beta_n, 0.03))
         wq = min(wq_full, max(k * e.flow_gain_sd + e.flow_gain_bias, 0.03))
         wlk = [min(w, max(k * e.leak_sd[h] + e.leak_bias[h], 0.1 * w))
@@ -236,7 +239,7 @@ class FaultMonitor:
         if self._quiet_after_gap:
             self._quiet_after_gap = False
             for d in self.decision.values():
-                d.quiet_until_s = max(d.quiet_until_s, t_s + self.cfg.restart_quiet_s)
+                d.quiet_until_s = max(d.quiet_until_s, t_s + self.cfg.decision.restart_quiet_s)
         b, bls, sp = self.builder, self.bls, self.spool
         slot = bls.slot()
         xv = kernels.front(x, p1, p2, v, u_applied, periods, sp.state, sp.k, b.consts, b.h1,
@@ -258,7 +261,7 @@ class FaultMonitor:
         st = self.stuck
         flags, stuck = kernels.back(
             x, p1, p2, v, xv, self._model_consts, self._coef, self.pstate, self.vstate,
-            self._pgains, self._vgains, self.cfg.jump_threshold_pa, st.last, st.count,
+            self._pgains, self._vgains, self.cfg.jump.jump_threshold_pa, st.last, st.count,
             st.samples, moving)
         if bank_on:
             assert slow is not None
@@ -320,7 +323,7 @@ class FaultMonitor:
         iso = d.status.isolated
         if iso is IsolatedFault.NONE or iso is IsolatedFault.UNKNOWN or self.known is not None:
             return
-        d.watch(t_s, self.cfg.restart_quiet_s)
+        d.watch(t_s, self.cfg.decision.restart_quiet_s)
         self._hold_in_model(iso)
 
     def _hold_in_model(self, fault: IsolatedFault | None) -> None:
@@ -334,8 +337,8 @@ class FaultMonitor:
     def _fresh_decisions(self, t_s: float) -> None:
         """Fresh decisions, quiet for ``restart_quiet_s``, on the healthy model; fresh
         component streaks, drift windows (same baseline) and reconstructions."""
-        quiet = t_s + self.cfg.restart_quiet_s
-        self.decision = {v: Decision(self.cfg.isolation_timeout_s, quiet) for v in self.variants}
+        quiet = t_s + self.cfg.decision.restart_quiet_s
+        self.decision = {v: Decision(self.cfg.decision.isolation_timeout_s, quiet) for v in self.variants}
         self._hold_in_model(None)
         self.restart_drift_windows()
         self.components.restart()
@@ -427,7 +430,7 @@ class FaultMonitor:
         in force reached the node a period later. That is timing, not the plant: the
         reconstructions restart, and for ``late_quiet_s`` no new alarm is raised and the
         drift windows take no sample (docs/bus_faults.md, "Late samples")."""
-        self._late_until_s = t_s + self.cfg.late_quiet_s
+        self._late_until_s = t_s + self.cfg.decision.late_quiet_s
         for d in self.decision.values():
             d.quiet_until_s = max(d.quiet_until_s, self._late_until_s)
         self.reset_residuals()

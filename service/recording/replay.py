@@ -27,7 +27,7 @@ from typing import Any
 import yaml
 
 from dbc.codec import Codec
-from dbc.config_io import ConfigError, from_mapping, load_yaml
+from dbc.config_io import ConfigError, from_mapping, load_yaml, move_section_keys
 from dbc.messages import ValveCommand
 from service.config import ServiceConfig
 from service.device import Frame
@@ -90,8 +90,12 @@ def log_config(log: Log, override: str | Path | None = None) -> ServiceConfig:
         if isinstance(data, dict) and isinstance(data.get(section), dict):
             for key in keys:
                 data[section].pop(key, None)
+    # each side's flat section keys into their sections first (dbc/config_io.py), so that
+    # a flat key of an earlier log and its section's in the override are one key
+    data = move_section_keys(ServiceConfig, data, source=str(log.path))
     if override is not None:
-        data = deep_merge(data, load_yaml(override))
+        data = deep_merge(data, move_section_keys(ServiceConfig, load_yaml(override),
+                                                  source=str(override)))
     return from_mapping(ServiceConfig, data, source=str(override or log.path))
 
 

@@ -84,7 +84,7 @@ def test_leakage_beyond_the_tolerable_size_stops_and_holds(cfg: ServiceConfig) -
     assert status is not None and status.detection_time_s is not None
     assert status.isolated is IsolatedFault.UNKNOWN
     assert 3.0 <= status.detection_time_s <= 3.05
-    assert stop_s == pytest.approx(status.detection_time_s + cfg.fdi.isolation_timeout_s, abs=2e-3)
+    assert stop_s == pytest.approx(status.detection_time_s + cfg.fdi.decision.isolation_timeout_s, abs=2e-3)
     assert np.all(np.isfinite(us))
     # after the stop it pushes towards the held position with all it has
     k = round(stop_s / 1e-3)

@@ -206,7 +206,7 @@ def test_no_spool_fault_on_valves_at_the_corners_of_the_realism_box(w: float, z:
 def test_a_missed_cycle_makes_the_next_sample_a_late_one_and_no_fault() -> None:
     """Every 50th cycle's TPDO1 lost on the healthy scenario: each next sample may be a late
     answer (PDOs carry no counter), so the node takes it as a late sample (reconstructions
-    restart, no new alarm for fdi.late_quiet_s); the loop tracks and nothing is decided."""
+    restart, no new alarm for fdi.decision.late_quiet_s); the loop tracks and nothing is decided."""
     sc = dataclasses.replace(load_scenario("healthy"), duration_s=4.0)
     r = run_cia408_loop(sc, drop=lambda k, f: k % 50 == 25 and f[0] == co.TPDO1_BASE + 1)
     assert r.device.counts.missed_cycles == 80

@@ -65,7 +65,7 @@ def test_batch_ls_windows_must_be_whole_hops(tmp_path: Path) -> None:
     from service.config import load_service_config
 
     f = _shipped_with(tmp_path, "service.yaml", "window_s: 0.3 ", "window_s: 0.33")
-    with pytest.raises(ConfigError, match=r"fdi: window_s \(0.33 s\) must be a whole multiple of hop_s"):
+    with pytest.raises(ConfigError, match=r"fdi.bls: window_s \(0.33 s\) must be a whole multiple of hop_s"):
         load_service_config(f)
 
 
@@ -75,7 +75,8 @@ def test_arsr_gain_times_period_must_be_below_one(tmp_path: Path) -> None:
     from service.config import load_service_config
 
     f = _shipped_with(tmp_path, "service.yaml", "arsr_gain_per_s: 200.0", "arsr_gain_per_s: 1000.0")
-    with pytest.raises(ConfigError, match=r"fdi.arsr_gain_per_s x runtime.period_s = 1 must be below 1"):
+    with pytest.raises(ConfigError,
+                       match=r"fdi.residuals.arsr_gain_per_s x runtime.period_s = 1 must be below 1"):
         load_service_config(f)
 
 
@@ -92,9 +93,10 @@ def test_a_cia408_axis_samples_once_per_sync(tmp_path: Path) -> None:
     five = at_cycle(base, 0.005)
     assert five.device.profile == "cia408" and five.runtime.period_s == five.device.cycle_s == 0.005
     assert five.runtime.sensor_timeout_s == pytest.approx(5 * base.runtime.sensor_timeout_s)
-    assert five.fdi.arsr_gain_per_s * 0.005 == pytest.approx(ARSR_MAX_GAIN_TIMES_PERIOD)
-    assert five.fdi.velocity_arsr_gain_per_s * 0.005 == pytest.approx(ARSR_MAX_GAIN_TIMES_PERIOD)
-    assert at_cycle(base, 0.004).fdi.velocity_arsr_gain_per_s == base.fdi.velocity_arsr_gain_per_s
+    assert five.fdi.residuals.arsr_gain_per_s * 0.005 == pytest.approx(ARSR_MAX_GAIN_TIMES_PERIOD)
+    assert five.fdi.residuals.velocity_arsr_gain_per_s * 0.005 == pytest.approx(ARSR_MAX_GAIN_TIMES_PERIOD)
+    assert (at_cycle(base, 0.004).fdi.residuals.velocity_arsr_gain_per_s
+            == base.fdi.residuals.velocity_arsr_gain_per_s)
     assert at_cycle(base, 0.001).fdi == base.fdi
     assert ehfdi(["service", "--cycle-ms", "5", "--duration", "0.01"]) == 2  # DBC profile
 

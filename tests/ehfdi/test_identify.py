@@ -185,8 +185,8 @@ def test_the_valve_of_a_cia408_log_is_identified(tmp_path: Path,
     out = tmp_path / "id.yaml"
     assert ehfdi(["identify", str(log), "--out", str(out)]) == 0
     written = yaml.safe_load(out.read_text())
-    assert written["fdi"]["valve_omega_rad_per_s"] == pytest.approx(500.0, rel=0.02)
-    assert written["fdi"]["valve_damping"] == pytest.approx(0.6, rel=0.03)
+    assert written["fdi"]["regressors"]["valve_omega_rad_per_s"] == pytest.approx(500.0, rel=0.02)
+    assert written["fdi"]["regressors"]["valve_damping"] == pytest.approx(0.6, rel=0.03)
     band = written["realism"]["valve_natural_frequency_rad_per_s"]
     assert band["min"] <= 500.0 <= band["max"]
     line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("valve:"))

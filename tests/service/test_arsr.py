@@ -215,8 +215,8 @@ def _first_sample(cfg: ServiceConfig, mc: np.ndarray,
     from one variant's channels after their first sample: then the innovation is 0, so
     x_hat = y + T rate, and rho = T e_bar."""
     ps, vs = arsr.fresh(1, 2), arsr.fresh(1)
-    pg = arsr.gains(cfg.fdi.arsr_gain_per_s, T, 0.0, 5)
-    vg = arsr.gains(cfg.fdi.velocity_arsr_gain_per_s, T, 0.0, 5)
+    pg = arsr.gains(cfg.fdi.residuals.arsr_gain_per_s, T, 0.0, 5)
+    vg = arsr.gains(cfg.fdi.residuals.velocity_arsr_gain_per_s, T, 0.0, 5)
     x, p1, p2, v, xv = state
     arsr.residuals_step(x, p1, p2, v, xv, mc, np.ascontiguousarray(row[None, :]), ps, vs, pg, vg,
                      math.inf)
@@ -256,7 +256,7 @@ def test_pressure_rates_and_bounds_are_the_documented_formulas(cfg: ServiceConfi
     bmax = m.bulk_modulus_pa.max
     dq = m.flow_uncertainty_fraction * m.flow_gain_m3_per_s_sqrt_pa.nominal * math.sqrt(
         m.rated_pressure_drop_pa)
-    ev = cfg.fdi.velocity_error_bound_m_per_s
+    ev = cfg.fdi.residuals.velocity_error_bound_m_per_s
     want_ebar = (
         (wb * beta * (a1 * abs(v) + abs(q1)) + wq * beta * abs(q1)
          + bmax * (wl * abs(dp) + we1 * abs(p1 - pr) + dq + a1 * ev)) / v1,
@@ -298,7 +298,7 @@ def test_fixed_bounds_cover_every_plant_in_the_uncertainty_sets(cfg: ServiceConf
                                                   for s, f in zip(sets, truth, strict=True))
     dq = m.flow_uncertainty_fraction * m.flow_gain_m3_per_s_sqrt_pa.nominal * math.sqrt(
         m.rated_pressure_drop_pa)
-    v_true = v + errs[0] * cfg.fdi.velocity_error_bound_m_per_s
+    v_true = v + errs[0] * cfg.fdi.residuals.velocity_error_bound_m_per_s
     a1, a2, ps, pr = m.area_head_m2, m.area_rod_m2, m.supply_pressure_pa, m.return_pressure_pa
     v1, v2 = m.volume_head_m3 + a1 * x, m.volume_rod_m3 - a2 * x
     d1, d2 = (ps - p1, p2 - pr) if xv >= 0 else (p1 - pr, ps - p2)
@@ -360,8 +360,8 @@ def _drive(cfg: ServiceConfig, mc: np.ndarray, overrides: PlantOverrides, coef: 
     sim = Simulator(dataclasses.replace(plant, hydraulics=h), 1)
     nv = coef.shape[0]
     ps, vs = arsr.fresh(nv, 2), arsr.fresh(nv)
-    pg = arsr.gains(cfg.fdi.arsr_gain_per_s, T, 0.0, cfg.fdi.persistence_samples)
-    vg = arsr.gains(cfg.fdi.velocity_arsr_gain_per_s, T, 1.0, cfg.fdi.persistence_samples)
+    pg = arsr.gains(cfg.fdi.residuals.arsr_gain_per_s, T, 0.0, cfg.fdi.residuals.persistence_samples)
+    vg = arsr.gains(cfg.fdi.residuals.velocity_arsr_gain_per_s, T, 1.0, cfg.fdi.residuals.persistence_samples)
     worst = np.zeros((nv, 2))
     flags = 0
     for k in range(round(seconds / T)):

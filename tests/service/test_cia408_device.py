@@ -192,7 +192,7 @@ def test_the_sample_after_a_missed_cycle_has_an_uncertain_time(plant: PlantConfi
     """PDOs carry no counter: the answer to a SYNC that arrives after the next SYNC reads
     as the next cycle's (a cycle older than its time). So the first sample after a missed
     cycle is flagged, and the node treats it as a late sample (its reconstructions restart,
-    no new alarm for fdi.late_quiet_s); a second pair within one cycle is counted late."""
+    no new alarm for fdi.decision.late_quiet_s); a second pair within one cycle is counted late."""
     v = _valve(plant)
     dev, _ = _boot(v)
     for k in range(3):

@@ -55,7 +55,7 @@ def test_flow_gain_sd_is_at_least_the_learnt_healthy_scatter(cfg: ServiceConfig)
     rng = np.random.default_rng(3)
     scatter = 0.004
     for k in range(400):
-        ident.on_window(_window(k * cfg.fdi.hop_s, 1.0 + 0.005 * rng.standard_normal(),
+        ident.on_window(_window(k * cfg.fdi.bls.hop_s, 1.0 + 0.005 * rng.standard_normal(),
                                 1.0 + scatter * rng.standard_normal()), suspected=False)
     covariance_sd = math.sqrt(ratio_variance((1.0, 1.0), (1e-4, 1e-4), 0.99e-8))
     assert covariance_sd < 1e-4
@@ -63,7 +63,7 @@ def test_flow_gain_sd_is_at_least_the_learnt_healthy_scatter(cfg: ServiceConfig)
     # nothing is learnt while a fault is suspected: a jump of the estimate does not widen it
     before = ident.flow_gain_scatter_var
     for k in range(400, 440):
-        ident.on_window(_window(k * cfg.fdi.hop_s, 1.0, 0.7), suspected=True)
+        ident.on_window(_window(k * cfg.fdi.bls.hop_s, 1.0, 0.7), suspected=True)
     assert ident.flow_gain_scatter_var == before
     assert ident.est.flow_gain_factor == pytest.approx(0.7)
 

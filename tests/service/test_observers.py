@@ -18,7 +18,7 @@ T = 1e-3
 
 def _bank(cfg: ServiceConfig) -> ob.ObserverBank:
     m = cfg.model
-    return ob.ObserverBank(1.0, T, cfg.fdi.filter_rad_per_s, m.area_head_m2, m.area_rod_m2,
+    return ob.ObserverBank(1.0, T, cfg.fdi.regressors.filter_rad_per_s, m.area_head_m2, m.area_rod_m2,
                            m.bulk_modulus_pa.nominal, m.flow_gain_m3_per_s_sqrt_pa.nominal,
                            m.supply_pressure_pa, m.return_pressure_pa)
 

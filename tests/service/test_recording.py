@@ -111,7 +111,7 @@ def test_replay_streams_keeping_a_few_hundred_calls(s1_log: Path,
 @pytest.mark.slow
 def test_replay_with_other_thresholds_reports_the_differences(s1_log: Path, tmp_path: Path) -> None:
     override = tmp_path / "override.yaml"
-    override.write_text("fdi:\n  jump_threshold_pa: 1.0e6\n")  # the 0.2 MPa step is not a jump now
+    override.write_text("fdi:\n  jump:\n    jump_threshold_pa: 1.0e6\n")  # the 0.2 MPa step is not a jump now
     out = tmp_path / "replayed.mcap"
     r = replay(s1_log, override, out)
     assert not r.match and not r.decisions_match and r.outputs_differing > 0

@@ -304,7 +304,7 @@ def test_final_frames(cfg: ServiceConfig) -> None:
 def test_a_late_sample_of_a_realtime_node_is_timing_not_a_fault(cfg: ServiceConfig,
                                                                  lockstep: bool) -> None:
     """A frame arriving 0.7 ms behind the node's phase (its command misses the node's next
-    period): DEGRADED communication and the detectors quiet for fdi.late_quiet_s, no
+    period): DEGRADED communication and the detectors quiet for fdi.decision.late_quiet_s, no
     alarm; jitter below runtime.late_threshold_s is not late; a lockstep node waits for
     the command, so nothing is late there."""
     node = service_node(cfg)
@@ -319,7 +319,7 @@ def test_a_late_sample_of_a_realtime_node_is_timing_not_a_fault(cfg: ServiceConf
         assert node.late_samples == 0 and node.comm_fault is CommFault.OK
         return
     assert node.late_samples == 1 and node.comm_fault is CommFault.DEGRADED
-    assert monitor._late_until_s == pytest.approx(node.t_s + cfg.fdi.late_quiet_s)
+    assert monitor._late_until_s == pytest.approx(node.t_s + cfg.fdi.decision.late_quiet_s)
     quiet = min(d.quiet_until_s for d in monitor.decision.values())
-    assert quiet >= node.t_s + cfg.fdi.late_quiet_s - 1e-9  # (here inside the start's quiet)
+    assert quiet >= node.t_s + cfg.fdi.decision.late_quiet_s - 1e-9  # (here inside the start's quiet)
     assert not node.pipeline.monitor.alarmed

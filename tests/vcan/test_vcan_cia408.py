@@ -57,7 +57,7 @@ def _write_config(d: Path) -> Path:
     # the k T of service.config.at_cycle
     cfg["runtime"]["period_s"] = CYCLE_S
     for gain in ("arsr_gain_per_s", "velocity_arsr_gain_per_s"):
-        cfg["fdi"][gain] = ARSR_MAX_GAIN_TIMES_PERIOD / CYCLE_S
+        cfg["fdi"]["residuals"][gain] = ARSR_MAX_GAIN_TIMES_PERIOD / CYCLE_S
     dev = cfg["device"]
     dev.update({"profile": "cia408", "node_id": NODE, "cycle_s": CYCLE_S,
                 "heartbeat_timeout_s": 30.0, "master_heartbeat_ms": 10000,
