@@ -283,4 +283,4 @@ class Accommodation:
             self._windows_seen = e.accepted_windows
             tb = e.bulk_modulus_pa / self.model.beta_n
             arc.track_identified(tb, tb * e.flow_gain_factor,
-                                 self.cfg.fdi.hop_s / self.cfg.accommodation.identified_tau_s)
+                                 self.cfg.fdi.bls.hop_s / self.cfg.accommodation.identified_tau_s)

@@ -18,7 +18,7 @@ class SafeStop:
 
     def start(self, acc: "Accommodation", t_s: float, fault: FdiStatus) -> bool:
         if fault.isolated is IsolatedFault.UNKNOWN:  # detected, not isolated in time
-            why = f"fault detected but not isolated within {acc.cfg.fdi.isolation_timeout_s:g} s"
+            why = f"fault detected but not isolated within {acc.cfg.fdi.decision.isolation_timeout_s:g} s"
         else:
             why = f"{fault.isolated.name}: no compensation can carry it"
         acc.safe_stop(t_s, why)
