@@ -120,6 +120,12 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
     drift_confirm_s: 0.5             # the best significant hypothesis this long -> isolated
     drift_baseline_min_s: 1.0        # bank armed after this much healthy baseline (its samples: moving)
     drift_estimate_tau_s: 5.0        # averaging of the estimates the observer bank uses
+  null_shift:                        # the valve's null from the command at rest (docs/fdi.md, "Valve null shift")
+    null_window_s: 0.25              # one estimate per this much rest
+    null_rest_band_m: 1.0e-4         # at rest: the reading spans less than this (docs/fdi.md: the motion needs < 1/4 of the null set's flow)
+    null_settle_windows: 0           # skipped after a move (the span test already rejects a move's tail)
+    null_persistence_windows: 2      # beyond the set this many windows in a row -> detected and isolated
+    healthy_null_offset: 0.01        # the valve datasheet's null bias, fraction of the spool stroke
   decision:
     isolation_timeout_s: 3.0
     clear_windows: 10                # fault gone from the estimates this many windows -> cleared

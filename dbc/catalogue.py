@@ -59,6 +59,8 @@ class Strategy(StrEnum):
     PRESSURE_BIAS = "pressure_bias"
     #: the position reading corrected by an offset growing at the identified rate
     POSITION_DRIFT = "position_drift"
+    #: the identified null offset added to the valve command
+    NULL_OFFSET = "null_offset"
 
 
 class DrawScale(StrEnum):
@@ -151,6 +153,9 @@ SPECS: tuple[FaultSpec, ...] = (
               draw=CampaignDraw("position_drift", _K.POSITION_DRIFT, 2e-4, 8e-3, signed=True)),
     FaultSpec(_F.P1_SENSOR_STUCK, _C.SENSOR, Family.SENSOR, "", Strategy.REPORT,
               draw=CampaignDraw("p1_stuck", _K.P1_STUCK, 1.0, 1.0, scale=DrawScale.NONE)),
+    FaultSpec(_F.VALVE_NULL_SHIFT, _C.VALVE, Family.VALVE, "", Strategy.NULL_OFFSET,
+              draw=CampaignDraw("valve_null_shift", _K.VALVE_NULL_SHIFT, 0.01, 0.12, signed=True),
+              display_unit="% of stroke", display_scale=100.0),
     FaultSpec(_F.NONE, _C.NONE, Family.NONE, "", Strategy.REPORT),
     FaultSpec(_F.P2_SENSOR_STUCK, _C.SENSOR, Family.SENSOR, "", Strategy.REPORT),
     FaultSpec(_F.POSITION_SENSOR_BIAS, _C.SENSOR, Family.SENSOR, "m", Strategy.REPORT),

@@ -216,6 +216,23 @@ class ObserverConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class NullShiftConfig:
+    """The valve's hydraulic null from the command at rest (docs/fdi.md, "Valve null
+    shift"): windows of rest, the null's healthy set, the confirmation."""
+
+    #: one estimate per this much rest
+    null_window_s: float = bounded(0.25, gt=0.0)
+    #: a window is at rest when the position reading spans less than this [m]
+    null_rest_band_m: float = bounded(1e-4, gt=0.0)
+    #: the first rest windows after a move are skipped (the pressures settle)
+    null_settle_windows: int = bounded(0, ge=0)
+    #: windows in a row beyond the healthy set -> detected and isolated
+    null_persistence_windows: int = bounded(2, ge=1)
+    #: the valve's healthy null offset (its datasheet's null bias), fraction of the stroke
+    healthy_null_offset: float = bounded(0.01, ge=0.0, lt=1.0)
+
+
+@dataclass(frozen=True, slots=True)
 class DecisionConfig:
     """The decision over detection, isolation and clearing (service/fdi/decision.py)."""
 
@@ -245,6 +262,7 @@ class FdiConfig:
     stuck: StuckConfig = field(default_factory=StuckConfig)
     drift: DriftConfig = field(default_factory=DriftConfig)
     observers: ObserverConfig = field(default_factory=ObserverConfig)
+    null_shift: NullShiftConfig = field(default_factory=NullShiftConfig)
     decision: DecisionConfig = field(default_factory=DecisionConfig)
 
 

@@ -197,9 +197,10 @@ class Pipeline:
                 ref_c = self._reference(t_s + t_)  # (held after a safe stop)
             out = self.arc.step(ref_c, x1, x2, p1, p2, periods, adapt=node_active)
             command = out.command
-            self._last_command = command
+            self._last_command = command  # the model's command (about the model's null)
+            sent = self.accommodation.commanded(command)
             if spool is not None and self.spool_watch is not None:
-                self.spool_watch.sent(command)
+                self.spool_watch.sent(sent)
             if self.cfg.oscillation.enabled:
                 if self.oscillation.update(t_s, command, periods):
                     self._on_oscillation(t_s)
@@ -207,11 +208,12 @@ class Pipeline:
                     # the estimates one and two seconds back, kept for the reaction above
                     self._theta_snapshots = (self._theta_snapshots[1], self.arc.estimates())
                     self._snapshot_due_s = t_s + 1.0
-            return StepResult(command, ref.position_m, v, out.z1, out.z2, out.z3, out.saturated,
+            return StepResult(sent, ref.position_m, v, out.z1, out.z2, out.z3, out.saturated,
                               fault, *self._decisions(fault))
         assert self.pid is not None
         u, sat = self.pid.command(ref.position_m - m.position_m, ref.velocity_m_per_s, periods)
         self._last_command = u
+        u = self.accommodation.commanded(u)
         if spool is not None and self.spool_watch is not None:
             self.spool_watch.sent(u)
         return StepResult(u, ref.position_m, v, m.position_m - ref.position_m, 0.0, 0.0, sat, fault,

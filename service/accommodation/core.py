@@ -61,6 +61,8 @@ class Accommodation:
         self.correction_capped = False
         #: the hypothesis was withdrawn as unexplained: nothing is compensated any more
         self.withdrawn = False
+        #: added to the valve command (a null-shift strategy), 0: none
+        self.command_offset = 0.0
         self.marks = ReferenceMark(cfg.accommodation.reference_mark_m)
         self.check = TrackingCheck(cfg.accommodation, cfg.runtime.period_s)
 
@@ -95,6 +97,14 @@ class Accommodation:
         if c is None:
             return m
         return CORRECTION_OF[c.fault].correct(self, t_s, m, c)
+
+    def commanded(self, command: float) -> float:
+        """The command sent to the valve for the controller's ``command`` (the offset of a
+        command strategy added, within the spool's range)."""
+        offset = self.command_offset
+        if offset == 0.0:
+            return command
+        return min(max(command + offset, -1.0), 1.0)
 
     @property
     def position_uncertainty_m(self) -> float:
@@ -188,6 +198,7 @@ class Accommodation:
         if self.monitor is not None:
             self.monitor.unexplained(t_s)
             self.monitor.reset_residuals()
+        self.command_offset = 0.0
         self.active = None
         self.withdrawn = True
         self._hold_until_s = float("inf")
@@ -201,6 +212,8 @@ class Accommodation:
             return self.correction is None
         if room is Room.CONTROLLER:
             return arc.compensation is None
+        if room is Room.COMMAND:
+            return self.command_offset == 0.0
         return False
 
     def _second_fault(self, t_s: float, fault: FdiStatus, arc: ArcController) -> bool:

@@ -8,6 +8,7 @@ from dbc.catalogue import CATALOGUE, Strategy
 from dbc.messages import IsolatedFault
 from service.accommodation.contamination import Contamination
 from service.accommodation.leakage import Leakage
+from service.accommodation.null_offset import NullOffset
 from service.accommodation.position_drift import PositionDrift
 from service.accommodation.pressure_bias import PressureBias
 from service.accommodation.safe_stop import SafeStop
@@ -22,6 +23,7 @@ STRATEGIES: Mapping[Strategy, Compensation] = MappingProxyType({
     Strategy.PRESSURE_BIAS: PRESSURE_BIAS,
     Strategy.POSITION_DRIFT: POSITION_DRIFT,
     Strategy.SAFE_STOP: SafeStop(),
+    Strategy.NULL_OFFSET: NullOffset(),
 })
 """The implementation of each strategy that compensates (all but REPORT)."""
 

@@ -18,6 +18,7 @@ class Detector(StrEnum):
     JUMP = "jump"
     STUCK = "stuck"
     OBSERVER = "observer"
+    NULL = "null"
 
 
 #: every detector, in the order the evaluation lists them

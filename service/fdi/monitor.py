@@ -35,6 +35,7 @@ from service.fdi.isolation import (
     PressureStepCheck,
     SensorIsolation,
 )
+from service.fdi.null_shift import NullShiftCheck
 from service.fdi.observers import ObserverBank, bank_step
 from service.fdi.sensors import StuckCheck
 from service.supply import SupplyInForce
@@ -42,6 +43,7 @@ from service.supply import SupplyInForce
 log = logging.getLogger(__name__)
 
 _RESIDUAL, _STUCK = Detector.RESIDUAL, Detector.STUCK
+_NULL_SHIFT = IsolatedFault.VALVE_NULL_SHIFT
 LEAK_FAULTS = faults_where(moves=Parameter.LEAKAGE)
 #: faults the reconstructions hold once isolated (their estimates leave the healthy sets)
 MODEL_FAULTS = faults_where(held_in_model=True)
@@ -115,6 +117,7 @@ class FaultMonitor:
         self.components = ComponentIsolation(fdi, model)
         self.steps = PressureStepCheck(fdi, len(self.variants), self.variants.index(fdi.variant))
         self.stuck = StuckCheck(fdi.stuck.stuck_samples)
+        self.null_shift = NullShiftCheck(fdi.null_shift, model, period_s)
         self._residuals(fdi, model, period_s)
         self.sensors = SensorIsolation(fdi, ObserverBank(
             fdi.observers.observer_tau_s, period_s, fdi.regressors.filter_rad_per_s, model.area_head_m2,
@@ -268,6 +271,11 @@ class FaultMonitor:
             bank = self.sensors.bank
             bank_step(bls.buf[slot], p1, p2, xv, slow[0], slow[1], slow[2], bank.consts,
                       bank.gram, bank.filt, bank.out, bank.rows, bank.scratch, bank.cols)
+        null = self.null_shift.update(x, p1, p2, u_applied)
+        if null is not None:
+            for d in self.decision.values():
+                d.detect(t_s, Detector.NULL, _NULL_SHIFT)
+                d.isolate(t_s, _NULL_SHIFT, null)
         self._decide(t_s, x, p1, p2, flags, stuck, bank_on)
 
     def _log_window(self, t_s: float, w: WindowResult) -> None:
@@ -405,6 +413,7 @@ class FaultMonitor:
         # fault was suspected: they are kept
         self._fresh_decisions(t_s)
         self.ident.restart()
+        self.null_shift.restart()
 
     def restart_after_gap(self) -> None:
         """After a communication outage (no samples for longer than the sensor timeout):
@@ -416,6 +425,7 @@ class FaultMonitor:
         self.reset_residuals()
         self.restart_drift_windows()
         self._quiet_after_gap = True  # decisions quiet while the loop re-acquires
+        self.null_shift.restart()
         self.builder.started[0] = 0.0
         self.spool.state[:] = 0.0  # the node held the spool at centre
         self.bls.restart()
