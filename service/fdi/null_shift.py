@@ -7,8 +7,10 @@ so the null is the command at rest less the opening the leakage needs:
 
     u_0 = u - Q1 / (k_q s(dP)),   dP = P_s - P1 (Q1 >= 0) or P1 - P_r (Q1 < 0).
 
-A window is at rest when the position reading spans less than ``null_rest_band_m``; the
-first ``null_settle_windows`` windows of each rest are skipped. The estimate is beyond the
+A window is at rest when the position reading spans less than ``null_rest_band_m`` and the
+command stays off the spool's limits (a saturated valve does not hold the rod: an end stop
+or the load does, and the command says nothing about the null); the first
+``null_settle_windows`` windows of each rest are skipped. The estimate is beyond the
 healthy set when |u_0| exceeds the valve's healthy null offset plus what the leakage sets
 leave open (the opening the largest healthy leakage needs); ``null_persistence_windows``
 such windows in a row are a null shift, its size their mean.
@@ -17,6 +19,9 @@ such windows in a row are a null shift, its size their mean.
 import math
 
 from service.config import ModelConfig, NullShiftConfig
+
+#: a command this close to the spool's limit (1) is saturated: no holding command
+SATURATED = 0.999
 
 
 class NullShiftCheck:
@@ -34,6 +39,7 @@ class NullShiftCheck:
         self._sums = [0.0, 0.0, 0.0]  # command, P1, P2
         self._n = 0
         self._lo = self._hi = 0.0
+        self._saturated = False
         self._rest_windows = 0  # rest windows in a row (this rest)
         self._beyond: list[float] = []  # the estimates beyond the set, in a row
 
@@ -49,10 +55,13 @@ class NullShiftCheck:
         if self._n == 0:
             self._lo = self._hi = x
             self._sums[0] = self._sums[1] = self._sums[2] = 0.0
+            self._saturated = False
         elif x < self._lo:
             self._lo = x
         elif x > self._hi:
             self._hi = x
+        if abs(u) >= SATURATED:
+            self._saturated = True
         s = self._sums
         s[0] += u
         s[1] += p1
@@ -61,7 +70,7 @@ class NullShiftCheck:
         if self._n < self.window:
             return None
         n, self._n = self._n, 0
-        if self._hi - self._lo >= self.cfg.null_rest_band_m:
+        if self._hi - self._lo >= self.cfg.null_rest_band_m or self._saturated:
             self._rest_windows = 0
             return None
         self._rest_windows += 1
