@@ -95,7 +95,7 @@ def test_drift_rate_from_the_crossing_is_exact_on_a_first_order_response(
 
 
 def test_mark_fixes_line_fit_weights_by_variance() -> None:
-    """The reference-mark fixes' straight line (service/accommodation.py): exact on a line,
+    """The reference-mark fixes' straight line (service/accommodation/): exact on a line,
     a fix with a large variance barely moves it, fewer than two fixes give none."""
     fixes: deque[tuple[float, float, float]] = deque(maxlen=MARK_FIT_PASSES)
     assert line_fit(fixes, 0.0) is None

@@ -68,9 +68,10 @@ def test_shipped_plant_has_every_effect_off(plant: PlantConfig) -> None:
     assert plant.realism == Realism()
     p = to_array(plant)
     assert p[params.I_FS] == p[params.I_FC]
-    for slot in (params.I_KDROOP, params.I_RIPPLE, params.I_KU, params.I_AIR, params.I_TAU_P):
+    for slot in (params.I_KDROOP, params.I_RIPPLE, params.I_KU, params.I_AIR, params.I_TAU_P,
+                 params.I_NULL):
         assert p[slot] == 0.0
-    assert params.N_PARAMS == p.size == 35
+    assert params.N_PARAMS == p.size == 36
 
 
 def test_the_fault_slots_are_where_they_were() -> None:
@@ -78,7 +79,7 @@ def test_the_fault_slots_are_where_they_were() -> None:
     assert (params.I_CTM, params.I_BETA, params.I_CEM1, params.I_CEM2) == (15, 12, 16, 17)
     assert (params.I_KQ1, params.I_KQ2) == (22, 23)
     new = [params.I_FS, params.I_VS, params.I_KDROOP, params.I_RIPPLE, params.I_RIPPLE_HZ,
-           params.I_KU, params.I_XU, params.I_AIR, params.I_TAU_P]
+           params.I_KU, params.I_XU, params.I_AIR, params.I_TAU_P, params.I_NULL]
     assert sorted(new) == list(range(26, params.N_PARAMS))
 
 
