@@ -3,6 +3,7 @@
 - ``ehfdi.dbc``: the CAN contract (messages, signals, value tables);
 - ``messages``: its messages and enumerations as typed records;
 - ``signals``: each signal's range and scaling, the fast paths' layouts;
+- ``database``: the DBC file loaded with cantools, its node-addressed copies;
 - ``codec``: :class:`~dbc.codec.Codec`, typed encode/decode of frames;
 - ``receiver``: :class:`~dbc.receiver.Receiver`, decode plus the E2E counter check and
   reject counters;

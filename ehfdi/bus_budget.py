@@ -34,7 +34,7 @@ from pathlib import Path
 
 from cantools.database.can import Database
 
-from dbc.codec import DBC_PATH, load_database
+from dbc.database import DBC_PATH, load_database
 from service.config import DeviceConfig, ServiceConfig
 
 #: the worst-case load a bus may carry: the rest is for error recovery. One error frame

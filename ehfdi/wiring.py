@@ -90,7 +90,7 @@ def build_axis(scenario: Scenario, *, service: ServiceConfig | None = None,
 
 def axis_codec(cfg: ServiceConfig, *, one_of_several: bool = False) -> Codec:
     """The DBC codec of the axis: its ids follow ``device.node_id`` in the DBC profile
-    (``dbc.codec.node_database``); a CiA 408 axis uses the contract's (only the service's
+    (``dbc.database.node_database``); a CiA 408 axis uses the contract's (only the service's
     own status frames are DBC messages there), except ``one_of_several`` valves on one
     service, whose status frames follow their node ids too. ConfigError for a node id
     outside 1..15 where the ids follow it."""

@@ -15,7 +15,7 @@ The clock is injectable: the lockstep demo passes the simulator's time so that t
 service's timeouts are in simulated time there, exactly as the node's watchdog.
 
 Several axes on one bus (``axes``): one driver per axis; a received frame goes to the axis
-whose device has its id (each axis's ids follow its node id: ``dbc.codec.node_database``
+whose device has its id (each axis's ids follow its node id: ``dbc.database.node_database``
 in the DBC profile, the CANopen COB-IDs in CiA 408), an id every device shares (the CiA
 408 SYNC) to every axis, an id no axis has to the first (whose receiver counts it as
 unknown); every tick ticks them all. An axis never sees another's frames.

@@ -20,7 +20,8 @@ import math
 import time
 from collections.abc import Callable
 
-from dbc.codec import Codec, contract_frame_id
+from dbc.codec import Codec
+from dbc.database import contract_frame_id
 from dbc.e2e import CounterTx
 from dbc.messages import (
     ControlWord,
@@ -76,7 +77,7 @@ class SimNode:
         self.freshness = FreshnessCheck(cfg.injection_freshness_window_s, wall_clock)
         self._inject_id = codec.frame_id("FAULT_INJECT")
         # cfg.injection_id is node 1's; an axis with another node id accepts the tool's
-        # request on the id moved as FAULT_INJECT's own (dbc.codec.node_database)
+        # request on the id moved as FAULT_INJECT's own (dbc.database.node_database)
         self._tool_id = cfg.injection_id + self._inject_id - contract_frame_id("FAULT_INJECT")
         self.cfg = cfg
         self.codec = codec

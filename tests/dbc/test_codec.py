@@ -25,7 +25,7 @@ from support.codec_cases import (
     with_crc,
 )
 
-from dbc.codec import DBC_PATH, load_database
+from dbc.database import DBC_PATH, load_database
 from dbc.e2e import DATA_IDS, E2E_FRAME_IDS
 from dbc.messages import (
     ENUM_SIGNALS,

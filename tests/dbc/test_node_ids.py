@@ -1,10 +1,11 @@
-"""The DBC profile's node-addressed ids (dbc.codec.node_database): every message of axis N
+"""The DBC profile's node-addressed ids (dbc.database.node_database): every message of axis N
 is its node-1 id plus NodeIdStride x (N - 1); the 15 node ids never share an id; node 1 is
 the contract unchanged; E2E data ids follow the frame's own id."""
 
 import pytest
 
-from dbc.codec import NODE_IDS, Codec, contract_frame_id
+from dbc.codec import Codec
+from dbc.database import NODE_IDS, contract_frame_id
 from dbc.messages import ControlWord, Rejected, RejectReason, ValveCommand
 
 CODECS = {n: Codec.for_node(n) for n in NODE_IDS}

@@ -361,7 +361,8 @@ def test_a_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> No
 def test_a_recorder_and_replay_out_keep_the_codec_s_own_dbc(tmp_path: Path) -> None:
     """open_recorder attaches the DBC of the codec it is given, not the repository's: a log
     made with another DBC, replayed with --out, records that DBC again."""
-    from dbc.codec import DBC_PATH, Codec
+    from dbc.codec import Codec
+    from dbc.database import DBC_PATH
     from dbc.messages import NodeState, SensorData
     from service.recording.session import DBC_ATTACHMENT, open_recorder
 
