@@ -15,14 +15,24 @@ Pure: samples in, estimates out. Reading the logs and writing the YAML are the C
 
 import dataclasses
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from service.commissioning_ls import (
+    CHAMBER_EQUATIONS,
+    EQUATIONS,
+    FLOW_EQUATION,
+    FORCE_EQUATION,
+    Solved,
+    bias_bounds,
+    ratio,
+    solve,
+)
 from service.config import Bounds, ServiceConfig
 from service.fdi import arsr, bls, kernels, regressors
 from service.fdi.monitor import FaultMonitor
+from service.rest_noise import noise_at_rest
 from service.supply import SupplySet
 
 #: samples skipped at the start: the regressor filters (lam = 50 /s: 5 time constants
@@ -41,9 +51,6 @@ SET_SIGMAS = 3.0
 #: plants is measured, a set is at least twice the 5 % precision the identification is
 #: held to (issue 18): 10 %
 SET_MIN_FRACTION = 0.10
-#: rest, for the noise levels: the reference still for this long (a dwell), its first
-#: half skipped (the axis settles)
-REST_MIN_S = 0.5
 
 
 #: parameters that cannot be negative
@@ -104,21 +111,6 @@ class Parameter:
         if self.key in NON_NEGATIVE:
             lo = max(lo, 0.0)
         return lo, self.value + half
-
-
-@dataclass(frozen=True, slots=True)
-class Solved:
-    """One stacked least-squares problem solved over the whole log."""
-
-    theta: np.ndarray
-    covariance: np.ndarray
-    rss: float
-    #: the share of the equations' left side (sum of squares) the fit explains
-    explained: float
-    rows: int
-    #: smallest eigenvalue of the Gram normalised to unit diagonal: 1 for orthogonal
-    #: regressors, 0 for regressors one of which is a combination of the others
-    separation: float
 
 
 #: one log's sample columns, as ``identify`` and ``validate`` take them
@@ -209,7 +201,7 @@ def identify(cfg: ServiceConfig, logs: list[Samples]) -> Identified:
         raise ValueError(f"the log holds {duration:.1f} s of samples; identification needs at "
                          f"least {MIN_LOG_S:g} s of a commissioning run")
     params, fits = _fits(cfg, gram, used, mon.ident.pe_min, mon.builder.sdm, used_rows)
-    pos_sd, p_sd, rest = _noise(logs)
+    pos_sd, p_sd, rest = noise_at_rest(logs)
     return Identified(duration, used, params, fits, pos_sd, p_sd, rest, used_rows)
 
 
@@ -245,123 +237,55 @@ def _periods(t_s: np.ndarray, period_s: float) -> list[int]:
     return [max(1, int(g)) for g in gaps]
 
 
-#: an equation: its z column and the column each parameter multiplies (-1: not in it)
-Equation = tuple[int, tuple[int, ...]]
-
-
-def solve(gram: np.ndarray, equations: Sequence[Equation], n: int,
-          inflation: float) -> Solved:
-    """theta minimising sum over the equations of |z - phi theta|^2, every equation one row
-    per sample: ``equations`` = (z column, the column each parameter multiplies, -1 where it
-    does not appear in that equation). ``gram``: rows^T rows of the samples (n of them)."""
-    p = len(equations[0][1])
-    g = np.zeros((p, p))
-    b = np.zeros(p)
-    zz = 0.0
-    for z, cols in equations:
-        for i, ci in enumerate(cols):
-            if ci < 0:
-                continue
-            b[i] += gram[ci, z]
-            for j, cj in enumerate(cols):
-                if cj >= 0:
-                    g[i, j] += gram[ci, cj]
-        zz += gram[z, z]
-    d = np.sqrt(np.maximum(np.diag(g), 1e-300))
-    gn = g / np.outer(d, d)
-    separation = float(np.linalg.eigvalsh(gn)[0])
-    theta = np.linalg.solve(gn, b / d) / d
-    rss = max(zz - float(theta @ b), 0.0)
-    rows = n * len(equations)
-    s2 = rss / max(rows - p, 1) * inflation
-    cov = s2 * np.linalg.inv(gn) / np.outer(d, d)
-    return Solved(theta, cov, rss, 1.0 - rss / zz if zz > 0 else 0.0, rows, separation)
-
-
-#: the chamber fit (F2 and F3 stacked, docs/commissioning.md): bulk modulus, each land's
-#: flow gain and, as nuisance terms, the leakage columns of both chambers (the column each
-#: parameter multiplies in chamber 1's and chamber 2's equation; -1: not in it)
-CHAMBER_EQUATIONS: list[Equation] = [
-    (regressors.C_ZB1, (regressors.C_BB1, regressors.C_QB1, -1, regressors.C_DB1,
-                        regressors.C_PB1, -1)),
-    (regressors.C_ZB2, (regressors.C_BB2, -1, regressors.C_QB2, regressors.C_DB2, -1,
-                        regressors.C_PB2)),
-]
-#: the force fit (F4): mass, viscous, Coulomb, lumped force, each relative to its column's
-#: nominal scale (service/fdi/regressors.py)
-FORCE_EQUATION: Equation = (regressors.C_ZM, (regressors.C_MM, regressors.C_BM, regressors.C_CM,
-                                    regressors.C_DM))
-#: the flow balance (F1) with the detector's internal-leakage hypothesis: its fit quality
-#: is reported (F1 is A2 F2 + A1 F3, so it adds no parameter)
-FLOW_EQUATION: Equation = (regressors.C_ZA, (regressors.C_QA, regressors.C_IA))
-#: the equations of :attr:`Identified.fits`, by name
-EQUATIONS: dict[str, list[Equation]] = {"F1 flow balance": [FLOW_EQUATION],
-                                        "F2+F3 chambers": CHAMBER_EQUATIONS,
-                                        "F4 force": [FORCE_EQUATION]}
-
-
-def bias_bounds(fit: Solved, equations: Sequence[Equation],
-                rows: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-    """The most the fit's estimates could be moved by an unmodelled term of the size of its
-    residual: theta = G^-1 Phi^T (z + e), so |d theta_i| <= max|e| sum_k |(Phi G^-1)_ki|;
-    with max|e| taken as the residual's RMS (docs/commissioning.md, "Bias bounds"). A worst
-    case, every row's error aligned against the estimate: far wider than the estimate's sd,
-    and meant to be. It decides whether a log pins a parameter at all."""
-    p = len(equations[0][1])
-    g = np.zeros((p, p))
-    phis = []
-    for _, r in rows:
-        for _, cols in equations:
-            phi = np.zeros((len(r), p))
-            for i, c in enumerate(cols):
-                if c >= 0:
-                    phi[:, i] = r[:, c]
-            g += phi.T @ phi
-            phis.append(phi)
-    g_inv = np.linalg.inv(g)
-    total = sum(np.abs(phi @ g_inv).sum(axis=0) for phi in phis)
-    bound: np.ndarray = math.sqrt(fit.rss / max(fit.rows, 1)) * np.asarray(total)
-    return bound
-
-
-def _ratio(num: float, den: float, var_n: float, var_d: float, cov: float) -> tuple[float, float]:
-    """num / den and its standard deviation (first order)."""
-    r = num / den
-    var = (var_n - 2.0 * r * cov + r * r * var_d) / (den * den)
-    return r, math.sqrt(max(var, 0.0))
-
-
 def _fits(cfg: ServiceConfig, gram: np.ndarray, n: int, pe_min: dict[str, float],
           force_scale_n: float, rows: list[tuple[np.ndarray, np.ndarray]]
           ) -> tuple[dict[str, Parameter], dict[str, Solved]]:
-    m = cfg.model
-    held = np.zeros((len(bls.FITS), bls._ROW))
-    out = np.zeros((len(bls.FITS), bls._ROW))
-    k = np.array([pe_min["leak"], pe_min["chambers"], pe_min["force"],
-                  cfg.fdi.covariance_inflation, 0.0, 0.0])
-    # the detector's own fits, for their excitation levels (the refusal rule)
-    bls._window(gram[None, :, :].copy(), 0, 1, n, n, bls.REF, k, held, out)
-    lam = {name: float(out[i, bls._LAM]) for i, name in enumerate(bls.FITS)}
+    lam = _excitation_levels(cfg, gram, n, pe_min)
     infl = cfg.fdi.covariance_inflation
     fl = solve(gram, [FLOW_EQUATION], n, infl)
     fo = solve(gram, [FORCE_EQUATION], n, infl)
     # the leakage columns are free in the chamber fit: what they take up (the leakages,
     # and whatever else is proportional to the pressures) does not move beta and k_q
     ch = solve(gram, CHAMBER_EQUATIONS, n, infl)
-    c_i = float(fl.theta[1])  # F1: beta C_tm / (beta_n 1e-12) (column C_IA)
-    th, cv = ch.theta, ch.covariance
     fits = {"F1 flow balance": fl, "F2+F3 chambers": ch, "F4 force": fo}
     assert fits.keys() == EQUATIONS.keys()
     bb = {name: bias_bounds(f, EQUATIONS[name], rows) for name, f in fits.items()}
+    params = _hydraulic_parameters(cfg, fl, ch, lam, pe_min, bb)
+    params += _force_parameters(cfg, fo, lam["force"], pe_min["force"], bb["F4 force"],
+                                force_scale_n)
+    params = _with_config_sets(cfg, params)
+    return {p.key: p for p in params}, fits
+
+
+def _excitation_levels(cfg: ServiceConfig, gram: np.ndarray, n: int,
+                       pe_min: dict[str, float]) -> dict[str, float]:
+    """The detector's own fits over ``gram``: their excitation levels, by fit name (the
+    refusal rule)."""
+    held = np.zeros((len(bls.FITS), bls._ROW))
+    out = np.zeros((len(bls.FITS), bls._ROW))
+    k = np.array([pe_min["leak"], pe_min["chambers"], pe_min["force"],
+                  cfg.fdi.covariance_inflation, 0.0, 0.0])
+    bls._window(gram[None, :, :].copy(), 0, 1, n, n, bls.REF, k, held, out)
+    return {name: float(out[i, bls._LAM]) for i, name in enumerate(bls.FITS)}
+
+
+def _hydraulic_parameters(cfg: ServiceConfig, fl: Solved, ch: Solved, lam: dict[str, float],
+                          pe_min: dict[str, float], bb: dict[str, np.ndarray]
+                          ) -> list[Parameter]:
+    """From the chamber fit ``ch`` and the flow balance ``fl``: the bulk modulus, each land's
+    flow gain (reported), the one flow gain the service models, the internal leakage."""
+    m = cfg.model
+    c_i = float(fl.theta[1])  # F1: beta C_tm / (beta_n 1e-12) (column C_IA)
+    th, cv = ch.theta, ch.covariance
     beta_n, kq_n = m.bulk_modulus_pa.nominal, m.flow_gain_m3_per_s_sqrt_pa.nominal
     tb = th[0]
-    pc, pl, pf = pe_min["chambers"], pe_min["leak"], pe_min["force"]
+    pc, pl = pe_min["chambers"], pe_min["leak"]
     params = [Parameter("bulk_modulus_pa", tb * beta_n, math.sqrt(cv[0, 0]) * beta_n,
                         lam["chambers"], pc, bias_bound=bb["F2+F3 chambers"][0] * beta_n)]
     lands = []
     for j in (1, 2):
-        q, q_sd = _ratio(th[j], tb, cv[j, j], cv[0, 0], cv[0, j]) if tb > 0 else (math.nan,
-                                                                                  math.inf)
+        q, q_sd = ratio(th[j], tb, cv[j, j], cv[0, 0], cv[0, j]) if tb > 0 else (math.nan,
+                                                                                 math.inf)
         # |d(a / b)| <= (|da| + |a / b| |db|) / b
         q_bb = (bb["F2+F3 chambers"][j] + abs(q) * bb["F2+F3 chambers"][0]) / tb
         lands.append(Parameter(f"flow_gain_land_{j}", q * kq_n, q_sd * kq_n, lam["chambers"],
@@ -374,13 +298,21 @@ def _fits(cfg: ServiceConfig, gram: np.ndarray, n: int, pe_min: dict[str, float]
                             spread=0.5 * abs(q1 - q2),
                             bias_bound=0.5 * (lands[0].bias_bound + lands[1].bias_bound)))
     # C_tm = c_i 1e-12 beta_n / beta, beta from the chambers
-    c, c_sd = _ratio(c_i, tb, fl.covariance[1, 1], cv[0, 0], 0.0) if tb > 0 else (math.nan,
-                                                                                 math.inf)
+    c, c_sd = ratio(c_i, tb, fl.covariance[1, 1], cv[0, 0], 0.0) if tb > 0 else (math.nan,
+                                                                                math.inf)
     params.append(Parameter("internal_leakage_m3_per_s_pa", c * regressors.LEAK_SCALE,
                             c_sd * regressors.LEAK_SCALE, lam["leak_I"], pl,
                             bias_bound=bb["F1 flow balance"][1] / tb * regressors.LEAK_SCALE))
+    return params
+
+
+def _force_parameters(cfg: ServiceConfig, fo: Solved, lam: float, pe_min: float,
+                      bb: np.ndarray, force_scale_n: float) -> list[Parameter]:
+    """From the force fit ``fo``: mass, viscous and Coulomb friction, the lumped force."""
+    m = cfg.model
     scales = (m.mass_kg.nominal, m.viscous_damping_n_s_per_m.nominal,
               m.coulomb_friction_n.nominal, force_scale_n)
+    params = []
     for j, key in enumerate(("mass_kg", "viscous_damping_n_s_per_m", "coulomb_friction_n",
                              "lumped_force_n")):
         # a constant force is pinned no closer than the force the fit leaves unexplained
@@ -388,50 +320,18 @@ def _fits(cfg: ServiceConfig, gram: np.ndarray, n: int, pe_min: dict[str, float]
         # at least SET_SIGMAS x F4's residual RMS wide either side
         floor = SET_SIGMAS * math.sqrt(fo.rss / fo.rows) if key == "lumped_force_n" else 0.0
         params.append(Parameter(key, fo.theta[j] * scales[j],
-                                math.sqrt(fo.covariance[j, j]) * scales[j], lam["force"], pf,
-                                bias_bound=bb["F4 force"][j] * scales[j], floor=floor))
+                                math.sqrt(fo.covariance[j, j]) * scales[j], lam, pe_min,
+                                bias_bound=bb[j] * scales[j], floor=floor))
+    return params
+
+
+def _with_config_sets(cfg: ServiceConfig, params: list[Parameter]) -> list[Parameter]:
+    """Each parameter with the config's set for it, where the config has one."""
+    m = cfg.model
     sets = {key: (b.min, b.max) for key in (p.key for p in params)
             if isinstance(b := getattr(m, key, None), Bounds)}
-    params = [dataclasses.replace(p, config_set=sets[p.key]) if p.key in sets else p
-              for p in params]
-    return {p.key: p for p in params}, fits
-
-
-def _noise(logs: list[Samples]) -> tuple[float | None, float | None, float]:
-    """Sensor noise at rest: over each dwell (the reference still for REST_MIN_S), its
-    second half, the readings' differences from one sample to the next over sqrt 2 (white
-    noise of sd s has differences of sd s sqrt 2; the axis' own slow creep under the loop
-    adds next to nothing to a one-sample difference); pooled over the dwells of all logs."""
-    pos: list[np.ndarray] = []
-    pre: list[np.ndarray] = []
-    rest = 0.0
-    for log in logs:
-        rest += _dwells(log, pos, pre)
-    if not pos:
-        return None, None, 0.0
-    return (float(np.std(np.concatenate(pos))), float(np.std(np.concatenate(pre))), rest)
-
-
-def _dwells(log: Samples, pos: list[np.ndarray], pre: list[np.ndarray]) -> float:
-    t_s, x, p1, p2 = log["t_s"], log["position_m"], log["p1_pa"], log["p2_pa"]
-    still = np.abs(log["reference_velocity_m_per_s"]) == 0.0
-    rest = 0.0
-    k, n = 0, len(t_s)
-    while k < n:
-        if not still[k]:
-            k += 1
-            continue
-        j = k
-        while j < n and still[j]:
-            j += 1
-        if t_s[j - 1] - t_s[k] >= REST_MIN_S:
-            half = (k + j) // 2
-            tt = t_s[half:j]
-            rest += float(tt[-1] - tt[0])
-            for sig, acc in ((x, pos), (p1, pre), (p2, pre)):
-                acc.append(np.diff(sig[half:j]) / math.sqrt(2.0))
-        k = j
-    return rest
+    return [dataclasses.replace(p, config_set=sets[p.key]) if p.key in sets else p
+            for p in params]
 
 
 #: the spool's delay behind its setpoint searched, in cycles: CiA 408 applies an RPDO at the
