@@ -22,7 +22,7 @@ from service.fdi.spool import SpoolWatch
 from service.model import ScaledModel
 from service.oscillation import OscillationWatch
 from service.pid import PidController
-from service.supply import SupplyInForce, SupplySet
+from service.supply import SupplyInForce, SupplyReadings, SupplySet
 from service.trajectory import Trajectory, TrajectoryPoint
 from service.velocity import VelocityObserver
 
@@ -76,30 +76,29 @@ class Pipeline:
         nominal = self.theta_hat.copy()
         self._theta_snapshots = (nominal, nominal)  # (older, newer) ARC estimates
         self._snapshot_due_s = 1.0
-        self.supply = SupplySet.of(cfg)
-        self._supply_read_s: float | None = None  # service time of the last supply reading
-        self._implausible_supply = False
-        self.supply_in_force = self.supply.unmeasured()
-        self._apply_supply(self.supply_in_force)
+        self._supply = SupplyReadings(SupplySet.of(cfg), cfg.runtime.supply_timeout_s)
+        self._apply_supply(self._supply.in_force)
 
     def set_supply_pressure(self, t_s: float, supply_pa: float) -> None:
         """A reading of the supply pressure (SUPPLY_DATA) at service time ``t_s``: the models
         use it until a newer one, or until none came for ``runtime.supply_timeout_s``
         (service/supply.py). A reading the supply set does not allow is not used."""
-        if not self.supply.plausible(supply_pa):
-            if not self._implausible_supply:
-                log.warning("supply reading %.4g Pa outside the supply set at t=%.3f s: not "
-                            "used", supply_pa, t_s)
-                self._implausible_supply = True
-            return
-        self._implausible_supply = False
-        if self._supply_read_s is None:
-            log.info("supply pressure measured from t=%.3f s", t_s)
-        self._supply_read_s = t_s
-        self._apply_supply(self.supply.measured(supply_pa))
+        supply = self._supply.reading(t_s, supply_pa)
+        if supply is not None:
+            self._apply_supply(supply)
+
+    @property
+    def supply(self) -> SupplySet:
+        """The supply's set from the config."""
+        return self._supply.set
+
+    @property
+    def supply_in_force(self) -> SupplyInForce:
+        """What the models use now (measured or the set bounded)."""
+        return self._supply.in_force
 
     def _apply_supply(self, supply: SupplyInForce) -> None:
-        self.supply_in_force = supply
+        self._supply.in_force = supply
         self.model.set_supply_pressure(supply.pressure_pa)
         if self.arc is not None:
             self.arc.set_supply_pressure(supply.pressure_pa)
@@ -158,12 +157,9 @@ class Pipeline:
         its estimates must not learn an open loop. ``spool``: the valve's spool position
         [-1, 1] when the profile reports it (the spool-follow check, service/fdi/spool.py)."""
         self.samples += 1
-        if (self._supply_read_s is not None
-                and t_s - self._supply_read_s > self.cfg.runtime.supply_timeout_s + 1e-9):
-            log.warning("no supply reading since t=%.3f s: the supply set is bounded instead",
-                        self._supply_read_s)
-            self._supply_read_s = None
-            self._apply_supply(self.supply.unmeasured())
+        supply = self._supply
+        if supply.read_s is not None and t_s - supply.read_s > supply.timeout_s + 1e-9:
+            self._apply_supply(supply.timed_out())
         if not node_active:
             self._last_command = 0.0
         m = self.accommodation.corrected(t_s, m)
@@ -182,33 +178,46 @@ class Pipeline:
                 fault = self._spool_check(t_s, spool, periods, node_active, fault)
             self.accommodation.step(t_s, fault, m.position_m - ref.position_m)
         if self.arc is not None:
-            x1, x2, p1, p2, ref_c = m.position_m, v, m.p1_pa, m.p2_pa, ref
-            if self.cfg.arc.predict_delay:
-                # the command acts one period later (transport delay): control the predicted
-                # state at t + T (docs/controller.md, section D)
-                t_ = self.cfg.arc.prediction_horizon_s
-                comp = self.arc.compensation
-                leak = 0.0
-                if comp is not None and comp.kind in ("leakage", "withdraw-leakage"):
-                    # the compensated leakage belongs in the prediction too
-                    leak = comp.blend * comp.theta_f * self.model.beta_n * 1e-12
-                x1, x2, p1, p2 = self.model.predict(self.arc.theta_hat, x1, x2, p1, p2,
-                                                    self._last_command, accel, t_, leak)
-                ref_c = self._reference(t_s + t_)  # (held after a safe stop)
-            out = self.arc.step(ref_c, x1, x2, p1, p2, periods, adapt=node_active)
-            command = out.command
-            self._last_command = command
-            if spool is not None and self.spool_watch is not None:
-                self.spool_watch.sent(command)
-            if self.cfg.oscillation.enabled:
-                if self.oscillation.update(t_s, command, periods):
-                    self._on_oscillation(t_s)
-                elif t_s >= self._snapshot_due_s and self.oscillation.detected_s is None:
-                    # the estimates one and two seconds back, kept for the reaction above
-                    self._theta_snapshots = (self._theta_snapshots[1], self.arc.estimates())
-                    self._snapshot_due_s = t_s + 1.0
-            return StepResult(command, ref.position_m, v, out.z1, out.z2, out.z3, out.saturated,
-                              fault, *self._decisions(fault))
+            return self._arc_step(self.arc, t_s, m, v, accel, ref, periods, node_active, spool,
+                                  fault)
+        return self._pid_step(m, v, ref, periods, spool, fault)
+
+    def _arc_step(self, arc: ArcController, t_s: float, m: Measurement, v: float, accel: float,
+                  ref: TrajectoryPoint, periods: int, node_active: bool, spool: float | None,
+                  fault: FdiStatus | None) -> StepResult:
+        """The ARC's command for the sample (of the predicted state with ``predict_delay``),
+        the oscillation watch on it, the step's result."""
+        x1, x2, p1, p2, ref_c = m.position_m, v, m.p1_pa, m.p2_pa, ref
+        if self.cfg.arc.predict_delay:
+            # the command acts one period later (transport delay): control the predicted
+            # state at t + T (docs/controller.md, section D)
+            t_ = self.cfg.arc.prediction_horizon_s
+            comp = arc.compensation
+            leak = 0.0
+            if comp is not None and comp.kind in ("leakage", "withdraw-leakage"):
+                # the compensated leakage belongs in the prediction too
+                leak = comp.blend * comp.theta_f * self.model.beta_n * 1e-12
+            x1, x2, p1, p2 = self.model.predict(arc.theta_hat, x1, x2, p1, p2,
+                                                self._last_command, accel, t_, leak)
+            ref_c = self._reference(t_s + t_)  # (held after a safe stop)
+        out = arc.step(ref_c, x1, x2, p1, p2, periods, adapt=node_active)
+        command = out.command
+        self._last_command = command
+        if spool is not None and self.spool_watch is not None:
+            self.spool_watch.sent(command)
+        if self.cfg.oscillation.enabled:
+            if self.oscillation.update(t_s, command, periods):
+                self._on_oscillation(t_s)
+            elif t_s >= self._snapshot_due_s and self.oscillation.detected_s is None:
+                # the estimates one and two seconds back, kept for the reaction above
+                self._theta_snapshots = (self._theta_snapshots[1], arc.estimates())
+                self._snapshot_due_s = t_s + 1.0
+        return StepResult(command, ref.position_m, v, out.z1, out.z2, out.z3, out.saturated,
+                          fault, *self._decisions(fault))
+
+    def _pid_step(self, m: Measurement, v: float, ref: TrajectoryPoint, periods: int,
+                  spool: float | None, fault: FdiStatus | None) -> StepResult:
+        """The PID's command for the sample, the step's result."""
         assert self.pid is not None
         u, sat = self.pid.command(ref.position_m - m.position_m, ref.velocity_m_per_s, periods)
         self._last_command = u

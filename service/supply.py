@@ -13,11 +13,14 @@ set point anywhere in ``realism.supply_pressure_pa``, the ripple, and a droop pr
 to the flow drawn, up to ``realism.supply_droop_at_rated_flow_pa`` at the rated flow.
 """
 
+import logging
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
 from service.config import ServiceConfig
+
+log = logging.getLogger(__name__)
 
 
 class SupplyInForce(NamedTuple):
@@ -80,3 +83,41 @@ class SupplySet:
         droop = 1.5 * self.droop_at_rated_flow_pa
         return (self.set_point_min_pa - droop - span <= reading_pa
                 <= self.set_point_max_pa + span)
+
+
+class SupplyReadings:
+    """The supply readings as the models take them (:class:`service.pipeline.Pipeline`): the
+    latest plausible one until none came for ``timeout_s``, then the set bounded; what is in
+    force now (``in_force``)."""
+
+    __slots__ = ("_implausible", "in_force", "read_s", "set", "timeout_s")
+
+    def __init__(self, supply_set: SupplySet, timeout_s: float) -> None:
+        self.set = supply_set
+        self.timeout_s = timeout_s
+        #: service time of the last reading used (None: not measured)
+        self.read_s: float | None = None
+        self._implausible = False
+        self.in_force = supply_set.unmeasured()
+
+    def reading(self, t_s: float, supply_pa: float) -> SupplyInForce | None:
+        """A reading at service time ``t_s``: what it puts in force (None: a reading the
+        set does not allow, not used; warned once per run of them)."""
+        if not self.set.plausible(supply_pa):
+            if not self._implausible:
+                log.warning("supply reading %.4g Pa outside the supply set at t=%.3f s: not "
+                            "used", supply_pa, t_s)
+                self._implausible = True
+            return None
+        self._implausible = False
+        if self.read_s is None:
+            log.info("supply pressure measured from t=%.3f s", t_s)
+        self.read_s = t_s
+        return self.set.measured(supply_pa)
+
+    def timed_out(self) -> SupplyInForce:
+        """No reading for ``timeout_s`` (the caller checks ``read_s``): the set bounded."""
+        log.warning("no supply reading since t=%.3f s: the supply set is bounded instead",
+                    self.read_s)
+        self.read_s = None
+        return self.set.unmeasured()
