@@ -148,8 +148,7 @@ def _in_netns(argv: list[str]) -> int:
     return subprocess.run(cmd, env=env).returncode
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
+def parse_args(argv: list[str]) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="each N (default 60 s)")
     ap.add_argument("--max-axes", type=int, default=8, help="largest N tried (default 8)")
@@ -160,7 +159,38 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep-going", action="store_true",
                     help="try every N up to --max-axes, not only until the first miss")
     ap.add_argument("--node-child", type=int, default=None, help=argparse.SUPPRESS)
-    args = ap.parse_args(argv)
+    return ap.parse_args(argv)
+
+
+def sweep(args: argparse.Namespace, node_cpu: int, idle: Callable[[], None],
+          out: dict[str, Any]) -> tuple[int, int]:
+    """N = 1, 2, ... axes (until the first that misses the goal, or ``--max-axes``), each
+    run appended to ``out["runs"]``: the largest N meeting the goal, and meeting p99 alone."""
+    best = best_p99 = 0
+    run_axes_threads(1, WARM_UP_S, idle)  # loads the service's compiled kernels
+    for n_axes in range(1, args.max_axes + 1):
+        print(f"{n_axes} axes: {args.seconds:g} s ...", file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        r = run_split(n_axes, args.seconds, node_cpu, args.priority, idle)
+        r["wall_s"] = round(time.perf_counter() - t0, 1)
+        out["runs"].append(r)
+        p99_ok = r["latency_p99_us"] <= LATENCY_GOAL_US
+        ok = p99_ok and r["missed_deadlines"] == 0
+        best_p99 = n_axes if p99_ok and best_p99 == n_axes - 1 else best_p99
+        best = n_axes if ok and best == n_axes - 1 else best
+        print(f"{n_axes} axes  p50 {r['latency_p50_us']:6.0f} us  p99 "
+              f"{r['latency_p99_us']:6.0f} us  max {r['latency_max_us']:7.0f} us  "
+              f"missed {r['missed_deadlines']:5d}  unanswered {r['unanswered']:5d}  "
+              f"watchdog trips {r['watchdog_trips']}  buses {r['buses']}  "
+              f"{'ok' if ok else 'goal missed'}", flush=True)
+        if not ok and not args.keep_going:
+            break
+    return best, best_p99
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse_args(argv)
     if args.node_child is not None:
         assert args.cpu is not None
         return node_child(args.node_child, args.seconds, args.cpu, args.priority)
@@ -176,7 +206,6 @@ def main(argv: list[str] | None = None) -> int:
     node_cpu = others[-1]
     out: dict[str, Any] = {"seconds": args.seconds, "cpu": cpu, "node_cpu": node_cpu,
                            "runs": []}
-    best = best_p99 = 0
     with pinned(cpu):
         try:
             idle = enter_realtime(args.priority).idle
@@ -184,24 +213,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"bench_axes_split: {exc}", file=sys.stderr)
             return 2
         try:
-            run_axes_threads(1, WARM_UP_S, idle)  # loads the service's compiled kernels
-            for n_axes in range(1, args.max_axes + 1):
-                print(f"{n_axes} axes: {args.seconds:g} s ...", file=sys.stderr, flush=True)
-                t0 = time.perf_counter()
-                r = run_split(n_axes, args.seconds, node_cpu, args.priority, idle)
-                r["wall_s"] = round(time.perf_counter() - t0, 1)
-                out["runs"].append(r)
-                p99_ok = r["latency_p99_us"] <= LATENCY_GOAL_US
-                ok = p99_ok and r["missed_deadlines"] == 0
-                best_p99 = n_axes if p99_ok and best_p99 == n_axes - 1 else best_p99
-                best = n_axes if ok and best == n_axes - 1 else best
-                print(f"{n_axes} axes  p50 {r['latency_p50_us']:6.0f} us  p99 "
-                      f"{r['latency_p99_us']:6.0f} us  max {r['latency_max_us']:7.0f} us  "
-                      f"missed {r['missed_deadlines']:5d}  unanswered {r['unanswered']:5d}  "
-                      f"watchdog trips {r['watchdog_trips']}  buses {r['buses']}  "
-                      f"{'ok' if ok else 'goal missed'}", flush=True)
-                if not ok and not args.keep_going:
-                    break
+            best, best_p99 = sweep(args, node_cpu, idle, out)
         finally:
             leave_realtime()
     out["axes_meeting_goal"] = best

@@ -149,27 +149,21 @@ def _median_floor(floors: list[float | None]) -> float:
     return float(np.median([_floor_key(f) for f in floors]))
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--plants", type=int, default=50)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--json", metavar="PATH")
-    a = ap.parse_args()
-    if a.plants < 1 or a.jobs < 1:
-        ap.error("--plants and --jobs must be at least 1")
-    t0 = time.perf_counter()
+def run_plants(a: argparse.Namespace) -> list[dict[str, Any]]:
+    """:func:`one` for each of ``--plants`` drawn plants, ``--jobs`` at a time."""
     results = []
     with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(a.jobs) as pool:
         for k, r in enumerate(pool.map(one, [(a.seed, i, tmp) for i in range(a.plants)]), 1):
             results.append(r)
             print(f"\r  {k} / {a.plants} plants", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
-    summary: dict[str, Any] = {"plants": a.plants, "seed": a.seed,
-                               "refused": sum(1 for r in results if r["refused"]),
-                               "identify_s_median": statistics.median(r["seconds"] for r in results),
-                               "identify_s_max": max(r["seconds"] for r in results),
-                               "wall_s": time.perf_counter() - t0, "params": {}}
+    return results
+
+
+def parameter_summary(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per parameter over the plants: within the goal, median and p95 error, truth in the
+    set, config kept; printed as a table."""
+    params: dict[str, Any] = {}
     print(f"{'parameter':32s} {'within goal':>12s} {'median err':>11s} {'p95 err':>9s} "
           f"{'truth in set':>13s} {'config kept':>12s}")
     for key in results[0]["params"]:
@@ -187,23 +181,49 @@ def main() -> None:
         in_set = sum(x["in_set"] for x in rows) / len(rows)
         kept_n = sum(x["kept"] for x in rows)
         med, p95 = float(np.median(err)), float(np.percentile(err, 95))
-        summary["params"][key] = {"within_goal": goal, "median_error": med, "p95_error": p95,
-                                  "truth_in_set": in_set, "config_kept": kept_n}
+        params[key] = {"within_goal": goal, "median_error": med, "p95_error": p95,
+                       "truth_in_set": in_set, "config_kept": kept_n}
         goal_s = "-" if goal != goal else f"{goal:.0%}"
         print(f"{key:32s} {goal_s:>12s} {fmt.format(med):>11s} {fmt.format(p95):>9s} "
               f"{in_set:>13.0%} {kept_n:>12d}")
+    return params
+
+
+def config_summary(results: list[dict[str, Any]], name: str, plants: int) -> dict[str, Any]:
+    """The ``name`` config's false alarms and internal-leakage floors over the plants;
+    printed."""
+    fa = [r["compare"][name]["false_alarms"] for r in results]
+    floors = [r["compare"][name]["leak_floor"] for r in results]
+    s = {"plants_with_false_alarm": sum(1 for f in fa if f),
+         "false_alarms": sum(fa),
+         "leak_floor_median": _median_floor(floors),
+         "leak_not_detected": sum(1 for f in floors if f is None)}
+    print(f"{name:12s} config: false alarms {s['false_alarms']} in {HEALTHY_RUNS * plants}"
+          f" healthy runs ({s['plants_with_false_alarm']} plants); internal-leakage floor "
+          f"median {s['leak_floor_median']:.2g}, not detected up to {LEAK_LADDER[-1]:.0e} "
+          f"on {s['leak_not_detected']} plants")
+    return s
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--plants", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--json", metavar="PATH")
+    a = ap.parse_args()
+    if a.plants < 1 or a.jobs < 1:
+        ap.error("--plants and --jobs must be at least 1")
+    t0 = time.perf_counter()
+    results = run_plants(a)
+    summary: dict[str, Any] = {"plants": a.plants, "seed": a.seed,
+                               "refused": sum(1 for r in results if r["refused"]),
+                               "identify_s_median": statistics.median(r["seconds"] for r in results),
+                               "identify_s_max": max(r["seconds"] for r in results),
+                               "wall_s": time.perf_counter() - t0}
+    summary["params"] = parameter_summary(results)
     for name in ("handwritten", "identified"):
-        fa = [r["compare"][name]["false_alarms"] for r in results]
-        floors = [r["compare"][name]["leak_floor"] for r in results]
-        summary[name] = {"plants_with_false_alarm": sum(1 for f in fa if f),
-                         "false_alarms": sum(fa),
-                         "leak_floor_median": _median_floor(floors),
-                         "leak_not_detected": sum(1 for f in floors if f is None)}
-        s = summary[name]
-        print(f"{name:12s} config: false alarms {s['false_alarms']} in {HEALTHY_RUNS * a.plants}"
-              f" healthy runs ({s['plants_with_false_alarm']} plants); internal-leakage floor "
-              f"median {s['leak_floor_median']:.2g}, not detected up to {LEAK_LADDER[-1]:.0e} "
-              f"on {s['leak_not_detected']} plants")
+        summary[name] = config_summary(results, name, a.plants)
     no_worse = sum(1 for r in results if _floor_key(r["compare"]["identified"]["leak_floor"])
                    <= _floor_key(r["compare"]["handwritten"]["leak_floor"]))
     summary["floor_no_worse_share"] = no_worse / len(results)
