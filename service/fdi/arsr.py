@@ -84,6 +84,21 @@ JUMP_FLAG = 1 << 16
 N_MODEL = 20
 
 
+@njit(cache=True)
+def _drooped_land_errors(kq_hi: float, xv: float, opening: bool, p1: float, p2: float,
+                         s1: float, s2: float, ds1: float, ds2: float, droop: float,
+                         mc: np.ndarray) -> tuple[float, float]:
+    """The supply land's flow-function errors (chamber 1's, chamber 2's) with the supply's
+    droop under the flow drawn through it at the upper flow gain ``kq_hi``."""
+    e1, e2 = ds1, ds2
+    q_supply = kq_hi * abs(xv) * (s1 + ds1 if opening else s2 + ds2)
+    if opening:
+        e1 = supply_land_error(p1, s1, mc[M_PS_LO], mc[M_PS_HI], droop * q_supply)
+    else:
+        e2 = supply_land_error(p2, s2, mc[M_PS_LO], mc[M_PS_HI], droop * q_supply)
+    return e1, e2
+
+
 @njit(
     "i8(f8, f8, f8, f8, f8, f8[::1], f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[::1], f8[::1], "
     "f8)",
@@ -127,11 +142,8 @@ def residuals_step(x: float, p1: float, p2: float, v: float, xv: float, mc: np.n
         kq_hi = kq * (1.0 + wq)
         e1, e2 = ds1, ds2
         if droop > 0.0:
-            q_supply = kq_hi * abs(xv) * (s1 + ds1 if opening else s2 + ds2)
-            if opening:
-                e1 = supply_land_error(p1, s1, mc[M_PS_LO], mc[M_PS_HI], droop * q_supply)
-            else:
-                e2 = supply_land_error(p2, s2, mc[M_PS_LO], mc[M_PS_HI], droop * q_supply)
+            e1, e2 = _drooped_land_errors(kq_hi, xv, opening, p1, p2, s1, s2, ds1, ds2, droop,
+                                          mc)
         sup1 = bm * kq_hi * abs(xv) * e1
         sup2 = bm * kq_hi * abs(xv) * e2
         r1 = beta / v1 * (-a1 * v + q1 - ctm * dp - cem1 * (p1 - pr))

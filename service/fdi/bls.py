@@ -215,30 +215,14 @@ def _block_gram(buf: np.ndarray, start: int, n: int, blocks: np.ndarray, b: int)
             out[i, j] = out[j, i]
 
 
-@njit("i8(f8[:, :, ::1], i8, i8, i8, i8, f8[::1], f8[::1], f8[:, ::1], f8[:, ::1])",
-      cache=True)
-def _window(blocks: np.ndarray, newest: int, nw: int, n: int, nf: int, ref: np.ndarray,
-            k: np.ndarray, held: np.ndarray, out: np.ndarray) -> int:
-    """All fits of one window (rows of ``out`` in :data:`FITS` order). Gram of the last
-    ``n`` rows: the sum of the ``nw`` newest blocks (``newest`` the last one written); the
-    force equation's over all blocks (``nf`` rows). ``ref``: the column scales, ``k``:
-    (pe_min leak, chambers, force, inflation); ``held``: the last accepted fits (updated in
-    place). Returns the best leakage hypothesis (smallest rss)."""
-    nb, m = blocks.shape[0], blocks.shape[1]
-    g = np.zeros((m, m))
-    for i in range(nw):
-        g += blocks[(newest - i) % nb]
-    gf = np.zeros((5, 5))
-    for blk in range(nb):
-        for i in range(5):
-            for j in range(5):
-                gf[i, j] += blocks[blk, _FORCE_IDX[i], _FORCE_IDX[j]]
-    pe_leak, pe_ch, pe_force, infl = k[0], k[1], k[2], k[3]
-    out[:, :] = 0.0
+@njit(cache=True)
+def _leak_fits(g: np.ndarray, n: int, ref: np.ndarray, pe_leak: float, infl: float,
+               sens: np.ndarray, held: np.ndarray, out: np.ndarray) -> int:
+    """The flow balance under each leakage hypothesis (rows 0-2 of ``out``, :data:`FITS`
+    order) from the window's Gram ``g`` of ``n`` rows, each with its response to the other
+    two paths' leakages. Returns the best hypothesis (smallest rss)."""
     za, qa = C_ZA, C_QA
     di = ref[qa]
-    sens = np.empty(6)
-    sens[4], sens[5] = k[4], k[5]
     for h in range(3):
         col = _LEAK_COL[h]
         dj = ref[col]
@@ -263,6 +247,14 @@ def _window(blocks: np.ndarray, newest: int, nw: int, n: int, nf: int, ref: np.n
     for h in range(1, 3):
         if out[h, _RSS] < out[best, _RSS]:
             best = h
+    return best
+
+
+@njit(cache=True)
+def _chamber_fit(g: np.ndarray, n: int, best: int, ref: np.ndarray, pe_ch: float,
+                 infl: float, sens: np.ndarray, held: np.ndarray, out: np.ndarray) -> None:
+    """The stacked chambers' fit (row 3 of ``out``) with the leakage of hypothesis ``best``
+    taken out of z."""
     c_i = out[0, 1] if (out[0, _STATE] == UPDATED and best == 0) else 0.0
     c_e1 = out[1, 1] if best == 1 else 0.0
     c_e2 = out[2, 1] if best == 2 else 0.0
@@ -284,6 +276,32 @@ def _window(blocks: np.ndarray, newest: int, nw: int, n: int, nf: int, ref: np.n
                   (gw1[C_BB1] + gw2[C_BB2]) / (bi * m), (gw1[C_QB1] + gw2[C_QB2]) / (bq * m),
                   zz, m, bi, bq, pe_ch, infl, sens, out[3])
     _settle(3, ok, held, out, 1.0)
+
+
+@njit("i8(f8[:, :, ::1], i8, i8, i8, i8, f8[::1], f8[::1], f8[:, ::1], f8[:, ::1])",
+      cache=True)
+def _window(blocks: np.ndarray, newest: int, nw: int, n: int, nf: int, ref: np.ndarray,
+            k: np.ndarray, held: np.ndarray, out: np.ndarray) -> int:
+    """All fits of one window (rows of ``out`` in :data:`FITS` order). Gram of the last
+    ``n`` rows: the sum of the ``nw`` newest blocks (``newest`` the last one written); the
+    force equation's over all blocks (``nf`` rows). ``ref``: the column scales, ``k``:
+    (pe_min leak, chambers, force, inflation); ``held``: the last accepted fits (updated in
+    place). Returns the best leakage hypothesis (smallest rss)."""
+    nb, m = blocks.shape[0], blocks.shape[1]
+    g = np.zeros((m, m))
+    for i in range(nw):
+        g += blocks[(newest - i) % nb]
+    gf = np.zeros((5, 5))
+    for blk in range(nb):
+        for i in range(5):
+            for j in range(5):
+                gf[i, j] += blocks[blk, _FORCE_IDX[i], _FORCE_IDX[j]]
+    pe_leak, pe_ch, pe_force, infl = k[0], k[1], k[2], k[3]
+    out[:, :] = 0.0
+    sens = np.empty(6)
+    sens[4], sens[5] = k[4], k[5]
+    best = _leak_fits(g, n, ref, pe_leak, infl, sens, held, out)
+    _chamber_fit(g, n, best, ref, pe_ch, infl, sens, held, out)
     d = np.empty(4)
     for i in range(4):
         d[i] = ref[_FORCE_COLS[i]]

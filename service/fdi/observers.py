@@ -152,6 +152,38 @@ def _fit(g: np.ndarray, cols: np.ndarray, a: np.ndarray, b: np.ndarray, w: np.nd
     return rss, w[n - 1] / last, 1.0 / (last * last)
 
 
+@njit(cache=True)
+def _accumulate(g: np.ndarray, x1: np.ndarray, x2: np.ndarray, forget: float) -> None:
+    """The bank's Gram with forgetting: g <- forget g + x1 x1^T + x2 x2^T (both chambers'
+    rows of this sample)."""
+    n = N_BANK + 1
+    for i in range(n):
+        for j in range(i, n):
+            v = forget * g[i, j] + x1[i] * x1[j] + x2[i] * x2[j]
+            g[i, j] = v
+            g[j, i] = v
+
+
+@njit(cache=True)
+def _fit_hypotheses(g: np.ndarray, scratch: np.ndarray, cols: np.ndarray,
+                    out: np.ndarray) -> None:
+    """The nuisances alone, then each hypothesis with them, fitted over the Gram ``g``:
+    their rss, the sensor hypotheses' estimates and unit variances into ``out``."""
+    yy = g[N_BANK, N_BANK]
+    mat, rhs, w = scratch[:N_FIT], scratch[N_FIT], scratch[N_FIT + 1]
+    h = N_FIT - 1  # the hypothesis' slot in cols
+    # the nuisances alone
+    out[OUT_RSS] = _fit(g, cols[:h], mat[:h, :h], rhs[:h], w[:h], yy)[0]
+    for m in range(len(HYPOTHESIS_COLS)):
+        cols[h] = HYPOTHESIS_COLS[m]
+        rss, est, unit_var = _fit(g, cols, mat, rhs, w, yy)
+        out[OUT_RSS + 1 + m] = rss
+        if m < len(SENSOR_HYPOTHESES):
+            unit = 1.0 if m == 0 else BIAS_SCALE_PA
+            out[OUT_EST + m] = est * unit
+            out[OUT_UNIT_VAR + m] = unit_var * unit * unit
+
+
 @njit("void(f8[::1], f8, f8, f8, f8, f8, f8, f8[::1], f8[:, ::1], f8[::1], f8[::1], "
       "f8[:, ::1], f8[:, ::1], i8[::1])", cache=True)
 def bank_step(row: np.ndarray, p1: float, p2: float, xv: float, th_b: float, th_q: float,
@@ -202,22 +234,5 @@ def bank_step(row: np.ndarray, p1: float, p2: float, xv: float, th_b: float, th_
     x2[COL_S2] = sign
     x1[N_BANK] = (row[rg.C_ZB1] - model1) * sc1
     x2[N_BANK] = -(row[rg.C_ZB2] - model2) * sc2
-    n = N_BANK + 1
-    for i in range(n):
-        for j in range(i, n):
-            v = forget * g[i, j] + x1[i] * x1[j] + x2[i] * x2[j]
-            g[i, j] = v
-            g[j, i] = v
-    yy = g[N_BANK, N_BANK]
-    mat, rhs, w = scratch[:N_FIT], scratch[N_FIT], scratch[N_FIT + 1]
-    h = N_FIT - 1  # the hypothesis' slot in cols
-    # the nuisances alone
-    out[OUT_RSS] = _fit(g, cols[:h], mat[:h, :h], rhs[:h], w[:h], yy)[0]
-    for m in range(len(HYPOTHESIS_COLS)):
-        cols[h] = HYPOTHESIS_COLS[m]
-        rss, est, unit_var = _fit(g, cols, mat, rhs, w, yy)
-        out[OUT_RSS + 1 + m] = rss
-        if m < len(SENSOR_HYPOTHESES):
-            unit = 1.0 if m == 0 else BIAS_SCALE_PA
-            out[OUT_EST + m] = est * unit
-            out[OUT_UNIT_VAR + m] = unit_var * unit * unit
+    _accumulate(g, x1, x2, forget)
+    _fit_hypotheses(g, scratch, cols, out)

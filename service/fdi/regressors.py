@@ -161,28 +161,18 @@ class RegressorBuilder:
         return row
 
 
-@njit(
-    "void(f8, f8, f8, f8, f8, f8[::1], f8[::1], f8[::1], f8[::1], f8[:, ::1], f8[::1], "
-    "f8[::1], i8)",
-    cache=True)
-def _row(x: float, p1: float, p2: float, v: float, xv: float, c: np.ndarray, h1: np.ndarray,
-         h2: np.ndarray, started: np.ndarray, mat: np.ndarray, stack: np.ndarray,
-         row: np.ndarray, periods: int) -> None:
-    """Compiled body of :meth:`RegressorBuilder.update`: raw signals, the first-order filter
-    bank over all of them and its second stage over SECOND (h <- a h + (1 - a) input, the
-    discrete lam/(s + lam); the first sample initialises them), then
-    row = M @ [raw, H raw, H^2 raw].
-    ``c`` = (a1, a2, vh1, vh2, ps, pr, vc, a, ps_lo, ps_hi, droop, kq_max) with
-    a = exp(-lam T); over a gap of ``periods`` sample times the filters decay with
-    a^periods."""
-    a1, a2, vh1, vh2, ps, pr, vc, a = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
+@njit(cache=True)
+def _raw_signals(x: float, p1: float, p2: float, v: float, xv: float, c: np.ndarray,
+                 raw: np.ndarray) -> None:
+    """The equations' raw signals of one sample into ``raw`` (the R_ columns), the supply
+    land's sensitivities included; ``c`` as :func:`_row`'s."""
+    a1, a2, vh1, vh2, ps, pr, vc = c[0], c[1], c[2], c[3], c[4], c[5], c[6]
     v1 = vh1 + a1 * x
     v2 = vh2 - a2 * x
     d1, d2 = land_drops(xv >= 0.0, p1, p2, ps, pr)
     s1 = math.sqrt(max(d1, MIN_DROP_PA))
     s2 = math.sqrt(max(d2, MIN_DROP_PA))
     dp = p1 - p2
-    raw = stack[:N_RAW]
     raw[R_W] = a2 * v1 * p1 + a1 * v2 * p2
     raw[R_VDP] = a1 * a2 * v * dp
     raw[R_QA] = xv * (a2 * s1 - a1 * s2)
@@ -221,6 +211,14 @@ def _row(x: float, p1: float, p2: float, v: float, xv: float, c: np.ndarray, h1:
     raw[R_D1] = flow * raw[R_S1]
     raw[R_S2] = 0.0 if opening else -sens
     raw[R_D2] = flow * raw[R_S2]
+
+
+@njit(cache=True)
+def _filter(raw: np.ndarray, a: float, periods: int, h1: np.ndarray, h2: np.ndarray,
+            started: np.ndarray) -> None:
+    """The first-order filter bank ``h1`` over the raw signals and its second stage ``h2``
+    over SECOND (h <- a h + (1 - a) input; the first sample initialises them); over a gap
+    of ``periods`` sample times they decay with a^periods."""
     if started[0] == 0.0:
         for i in range(N_RAW):
             h1[i] = raw[i]
@@ -235,13 +233,38 @@ def _row(x: float, p1: float, p2: float, v: float, xv: float, c: np.ndarray, h1:
             h1[i] = h1[i] * a + b * raw[i]
         for j in range(N_SECOND):
             h2[j] = h2[j] * a + b * h1[SECOND[j]]
-    for i in range(N_RAW):
-        stack[N_RAW + i] = h1[i]
-    for j in range(N_SECOND):
-        stack[2 * N_RAW + j] = h2[j]
+
+
+@njit(cache=True)
+def _project(mat: np.ndarray, stack: np.ndarray, row: np.ndarray) -> None:
+    """row = M @ stack."""
     n = stack.shape[0]
     for r in range(N_COLS):
         acc = 0.0
         for k in range(n):
             acc += mat[r, k] * stack[k]
         row[r] = acc
+
+
+@njit(
+    "void(f8, f8, f8, f8, f8, f8[::1], f8[::1], f8[::1], f8[::1], f8[:, ::1], f8[::1], "
+    "f8[::1], i8)",
+    cache=True)
+def _row(x: float, p1: float, p2: float, v: float, xv: float, c: np.ndarray, h1: np.ndarray,
+         h2: np.ndarray, started: np.ndarray, mat: np.ndarray, stack: np.ndarray,
+         row: np.ndarray, periods: int) -> None:
+    """Compiled body of :meth:`RegressorBuilder.update`: raw signals, the first-order filter
+    bank over all of them and its second stage over SECOND (h <- a h + (1 - a) input, the
+    discrete lam/(s + lam); the first sample initialises them), then
+    row = M @ [raw, H raw, H^2 raw].
+    ``c`` = (a1, a2, vh1, vh2, ps, pr, vc, a, ps_lo, ps_hi, droop, kq_max) with
+    a = exp(-lam T); over a gap of ``periods`` sample times the filters decay with
+    a^periods."""
+    raw = stack[:N_RAW]
+    _raw_signals(x, p1, p2, v, xv, c, raw)
+    _filter(raw, c[7], periods, h1, h2, started)
+    for i in range(N_RAW):
+        stack[N_RAW + i] = h1[i]
+    for j in range(N_SECOND):
+        stack[2 * N_RAW + j] = h2[j]
+    _project(mat, stack, row)
