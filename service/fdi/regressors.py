@@ -86,8 +86,7 @@ class RegressorBuilder:
         """``beta_max``, ``kq_max``: the upper ends of the bulk modulus and flow gain sets
         (the flow error bound's scale; default the nominal values). The supply the rows
         use is ``ps`` exactly until :meth:`set_supply`."""
-        self.a1, self.a2, self.vh1, self.vh2, self.ps, self.pr = a1, a2, vh1, vh2, ps, pr
-        self.vc = vc
+        self.a1, self.a2 = a1, a2  # the areas (the row matrix); the rest lives in consts
         self.lam = lam
         #: the derivative gain that makes lam' (1 - H) the backward difference of H exactly
         #: for the discrete filter h <- a h + (1 - a) x, a = exp(-lam T): (1 - a) / (a T) =

@@ -43,7 +43,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any, NamedTuple
 
 from service.recording.records import (
     EventRecord,
@@ -64,6 +64,16 @@ log = logging.getLogger(__name__)
 CLOSE_WAIT_S = 60.0
 """How long a blocking send (the close, a full lossless queue) waits for a writer that
 takes nothing, and the close for the writer's answers, before it gives the writer up."""
+
+
+class _WriterPipe(NamedTuple):
+    """The writer process and its pipe's ends: ``out`` its stdin (non-blocking, ``fd``),
+    ``inp`` its stdout (its answers)."""
+
+    proc: "subprocess.Popen[bytes]"
+    out: IO[bytes]
+    inp: IO[bytes]
+    fd: int
 
 
 @dataclass(slots=True)
@@ -108,12 +118,11 @@ class McapRecorder:
             pass
         # a fresh interpreter (not a fork of this threaded process), same process group:
         # it ignores SIGINT (the service decides when to stop) but dies with the group
-        self._proc = subprocess.Popen([sys.executable, "-m", "service.recording.writer"],
-                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-        assert self._proc.stdin is not None and self._proc.stdout is not None
-        self._out, self._in = self._proc.stdin, self._proc.stdout
-        self._fd = self._out.fileno()
-        os.set_blocking(self._fd, False)
+        proc = subprocess.Popen([sys.executable, "-m", "service.recording.writer"],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        assert proc.stdin is not None and proc.stdout is not None
+        self._writer = _WriterPipe(proc, proc.stdin, proc.stdout, proc.stdin.fileno())
+        os.set_blocking(self._writer.fd, False)
         # in simulated time (lossless) the writer starts (imports, opens the file) while the
         # loop runs: what the pipe does not take yet waits in _pending; its "ready" is read
         # at the close (or when it is found gone)
@@ -133,12 +142,12 @@ class McapRecorder:
         try:
             self._expect_ready()
         except OSError as exc:
-            self._proc.wait()
+            self._writer.proc.wait()
             raise OSError(f"MCAP writer {exc}") from None
 
     @property
     def writer_pid(self) -> int:
-        return self._proc.pid
+        return self._writer.proc.pid
 
     # --- hot path ------------------------------------------------------------------------
     def _put(self, item: Record) -> None:
@@ -268,16 +277,16 @@ class McapRecorder:
         try:
             while done < len(view):
                 try:
-                    done += os.write(self._fd, view[done:])
+                    done += os.write(self._writer.fd, view[done:])
                     since = time.monotonic()
                 except BlockingIOError:
                     if not block:
                         break
-                    if self._proc.poll() is not None:
-                        raise OSError(f"writer exited with status {self._proc.returncode}") from None
+                    if self._writer.proc.poll() is not None:
+                        raise OSError(f"writer exited with status {self._writer.proc.returncode}") from None
                     if time.monotonic() - since > CLOSE_WAIT_S:
                         raise OSError(f"writer took nothing for {CLOSE_WAIT_S:g} s") from None
-                    select.select([], [self._fd], [], 0.05)
+                    select.select([], [self._writer.fd], [], 0.05)
         finally:
             view.release()
             del self._pending[:done]
@@ -285,10 +294,10 @@ class McapRecorder:
 
     def _writer_says(self) -> str | None:
         """The reason a writer that could not start gave (its first answer), if any."""
-        if self._ready or not select.select([self._in], [], [], 0.2)[0]:  # (gone: at once)
+        if self._ready or not select.select([self._writer.inp], [], [], 0.2)[0]:  # (gone: at once)
             return None
         try:
-            answer = recv_frame(self._in)
+            answer = recv_frame(self._writer.inp)
         except (EOFError, OSError, pickle.UnpicklingError):
             return None
         self._ready = answer == "ready"
@@ -296,9 +305,9 @@ class McapRecorder:
 
     def _answer(self) -> Any:
         """The writer's next answer on its stdout, waited for at most ``CLOSE_WAIT_S``."""
-        if not select.select([self._in], [], [], CLOSE_WAIT_S)[0]:
+        if not select.select([self._writer.inp], [], [], CLOSE_WAIT_S)[0]:
             raise OSError(f"no answer within {CLOSE_WAIT_S:g} s")
-        return recv_frame(self._in)
+        return recv_frame(self._writer.inp)
 
     def _expect_ready(self) -> None:
         """Read the writer's "ready" unless read already; OSError with its reason if not."""
@@ -325,18 +334,18 @@ class McapRecorder:
                 self._write(block=True)
             except OSError as exc:
                 raise OSError(self._writer_says() or str(exc)) from None
-            self._out.close()
+            self._writer.out.close()
             self._expect_ready()
             self.stats.written = int(self._answer())
         except (OSError, EOFError, ValueError) as exc:
             log.error("MCAP writer lost before the end: %s", exc)
             with contextlib.suppress(OSError):
-                self._out.close()
+                self._writer.out.close()
         try:
-            self._proc.wait(timeout=CLOSE_WAIT_S)
+            self._writer.proc.wait(timeout=CLOSE_WAIT_S)
         except subprocess.TimeoutExpired:
             log.error("MCAP writer did not finish within %g s: killed", CLOSE_WAIT_S)
-            self._proc.kill()
+            self._writer.proc.kill()
         if self.stats.dropped:
             log.warning("recorder dropped %d records (queue full or writer lost)",
                         self.stats.dropped)

@@ -126,6 +126,33 @@ _COMPARE_EVERY = 256   # calls compared in batches of this many
 _RX, _TX = schemas.TOPIC_RX, schemas.TOPIC_TX
 
 
+class _Comparison:
+    """The tally of the frames compared: how many, how many differ, the first difference,
+    the largest difference of the valve command."""
+
+    def __init__(self, codec: Codec) -> None:
+        self.codec = codec
+        self.compared = self.differing = 0
+        self.first: dict[str, Any] | None = None
+        self.max_du = 0.0
+
+    def frames(self, call: int, a: list[Frame], b: list[Frame]) -> None:
+        """Call ``call``'s logged frames ``a`` against its replayed ones ``b``, in order."""
+        for i in range(max(len(a), len(b))):
+            fa = a[i] if i < len(a) else None
+            fb = b[i] if i < len(b) else None
+            self.compared += 1
+            if fa == fb:
+                continue
+            self.differing += 1
+            if self.first is None:
+                self.first = {"call": call, "logged": _hex(fa), "replayed": _hex(fb)}
+            if fa is not None and fb is not None:
+                ua, ub = _command(self.codec, fa), _command(self.codec, fb)
+                if ua is not None and ub is not None:
+                    self.max_du = max(self.max_du, abs(ua - ub))
+
+
 class _Replayer:
     """Makes the logged calls on ``node`` in call order while the log streams in, and
     compares each call's frames with the logged ones as soon as all of them are read.
@@ -137,7 +164,8 @@ class _Replayer:
     is a few hundred calls, whatever the length of the log."""
 
     def __init__(self, node: ServiceNode, codec: Codec, recorder: Any) -> None:
-        self.node, self.codec, self.recorder = node, codec, recorder
+        self.node, self.recorder = node, recorder
+        self.comparison = _Comparison(codec)
         # the frames a call produces are compared, not sent
         self.driver = ServiceDriver(node, _discard, recorder)
         self.pending: dict[int, tuple[str, Any]] = {}
@@ -153,9 +181,6 @@ class _Replayer:
         self.events: list[dict[str, Any]] = []
         self.logged_events: list[dict[str, Any]] = []
         self.recorder_stats: dict[str, Any] | None = None
-        self.compared = self.differing = 0
-        self.first: dict[str, Any] | None = None
-        self.max_du = 0.0
 
     def feed(self, topic: str, data: dict[str, Any]) -> None:
         if topic == _RX:
@@ -230,23 +255,8 @@ class _Replayer:
         logged, produced = self.logged, self.produced
         keys = [c for c in set(logged) | set(produced) if c <= upto]
         for call in sorted(keys):
-            self._compare(call, logged.pop(call, []), produced.pop(call, []))
+            self.comparison.frames(call, logged.pop(call, []), produced.pop(call, []))
         self.compared_to = upto
-
-    def _compare(self, call: int, a: list[Frame], b: list[Frame]) -> None:
-        for i in range(max(len(a), len(b))):
-            fa = a[i] if i < len(a) else None
-            fb = b[i] if i < len(b) else None
-            self.compared += 1
-            if fa == fb:
-                continue
-            self.differing += 1
-            if self.first is None:
-                self.first = {"call": call, "logged": _hex(fa), "replayed": _hex(fb)}
-            if fa is not None and fb is not None:
-                ua, ub = _command(self.codec, fa), _command(self.codec, fb)
-                if ua is not None and ub is not None:
-                    self.max_du = max(self.max_du, abs(ua - ub))
 
     def finish(self, complete: bool) -> float | None:
         """The log has ended: make and compare what is left. Returns the service time up
@@ -338,14 +348,15 @@ def _run(r: _Replayer, stream: LogStream, messages: Iterator[tuple[str, LogMessa
         replayed_ev = [e for e in replayed_ev if e["t_s"] <= t_cut]
     dropped = r.recorder_stats["dropped"] if r.recorder_stats else 0
     span = r.last_clock - r.first_clock if r.first_clock is not None else 0.0
+    c = r.comparison
     return ReplayResult(
-        match=r.differing == 0 and logged_ev == replayed_ev,
-        frames_match=r.differing == 0, decisions_match=logged_ev == replayed_ev,
+        match=c.differing == 0 and logged_ev == replayed_ev,
+        frames_match=c.differing == 0, decisions_match=logged_ev == replayed_ev,
         frames=r.frames, calls=r.calls,
         realtime_factor=span / wall if wall > 0 else 0.0,
         recovered_fraction=log.recovery.fraction, log_complete=log.recovery.complete,
-        logged_dropped=dropped, outputs_compared=r.compared, outputs_differing=r.differing,
-        first_difference=r.first, max_command_difference=r.max_du,
+        logged_dropped=dropped, outputs_compared=c.compared, outputs_differing=c.differing,
+        first_difference=c.first, max_command_difference=c.max_du,
         logged_decisions=logged_ev, replayed_decisions=replayed_ev,
         logged_version=log.metadata.get("ehfdi", {}).get("software_version", ""),
         replay_version=software_version())
