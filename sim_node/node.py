@@ -64,6 +64,69 @@ class MarkSwitch:
             (last - self.mark_m) * (x_true_m - self.mark_m) <= 0.0)
 
 
+class SupplyAverage:
+    """SUPPLY_DATA every ``period_s``: the mean of the transducer's readings since the last
+    one (which averages the pump ripple out)."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self._tx = CounterTx()
+        self._next_s = 0.0
+        self._sum_pa, self._readings = 0.0, 0
+
+    def add(self, t_s: float, reading_pa: float) -> SupplyData | None:
+        """The reading at ``t_s``; the frame's message when one is due."""
+        self._sum_pa += reading_pa
+        self._readings += 1
+        if t_s + 1e-9 < self._next_s:
+            return None
+        msg = SupplyData(self._tx.next(), self._sum_pa / self._readings)
+        self._sum_pa, self._readings = 0.0, 0
+        self._next_s = t_s + self.period_s
+        return msg
+
+
+class InjectionGate:
+    """Which FAULT_INJECT requests the node takes: injection enabled, from the tool's id
+    and, with a key, authenticated (SecOC: the MAC over the payload and the full freshness
+    value, the freshness not stale). Counts the refusals by InjectResult name."""
+
+    def __init__(self, cfg: NodeConfig, codec: Codec, key: bytes | None,
+                 wall_clock: Callable[[], float]) -> None:
+        """``key``: default from ``cfg.injection_key_file``; ``wall_clock``: the clock the
+        requests' freshness values are checked against."""
+        self.enabled = cfg.injection_enabled
+        self.key = key if key is not None else (
+            load_key(cfg.injection_key_file) if cfg.injection_key_file else None)
+        self.freshness = FreshnessCheck(cfg.injection_freshness_window_s, wall_clock)
+        self._inject_id = codec.frame_id("FAULT_INJECT")
+        # cfg.injection_id is node 1's; an axis with another node id accepts the tool's
+        # request on the id moved as FAULT_INJECT's own (dbc.database.node_database)
+        self._tool_id = cfg.injection_id + self._inject_id - contract_frame_id("FAULT_INJECT")
+        self.refused: dict[str, int] = {}
+
+    def check(self, req: FaultInject, arbitration_id: int, data: bytes) -> InjectResult | None:
+        """Why ``req`` (received on ``arbitration_id`` as ``data``) is refused; None: taken
+        (its freshness value accepted)."""
+        if not self.enabled:
+            return InjectResult.INJECTION_DISABLED
+        if arbitration_id != self._tool_id:
+            return InjectResult.WRONG_SENDER
+        if self.key is not None:
+            fv = self.freshness.rebuild(req.freshness)
+            if not hmac.compare_digest(mac24(self.key, self._inject_id, data, fv).to_bytes(3, "big"),
+                                       req.mac.to_bytes(3, "big")):
+                return InjectResult.BAD_MAC
+            if not self.freshness.fresh(fv):
+                return InjectResult.STALE_FRESHNESS
+            self.freshness.accept(fv)
+        return None
+
+    def refuse(self, result: InjectResult) -> None:
+        self.refused[result.name] = self.refused.get(result.name, 0) + 1
+        log.warning("fault injection refused: %s", result.name)
+
+
 class SimNode:
     """Protocol state machine around one :class:`Simulator`."""
 
@@ -72,13 +135,7 @@ class SimNode:
         """``key``: the FAULT_INJECT key (default: from ``cfg.injection_key_file``);
         ``wall_clock``: the clock the requests' freshness values are checked against."""
         self.sim = sim
-        self.key = key if key is not None else (
-            load_key(cfg.injection_key_file) if cfg.injection_key_file else None)
-        self.freshness = FreshnessCheck(cfg.injection_freshness_window_s, wall_clock)
-        self._inject_id = codec.frame_id("FAULT_INJECT")
-        # cfg.injection_id is node 1's; an axis with another node id accepts the tool's
-        # request on the id moved as FAULT_INJECT's own (dbc.database.node_database)
-        self._tool_id = cfg.injection_id + self._inject_id - contract_frame_id("FAULT_INJECT")
+        self._gate = InjectionGate(cfg, codec, key, wall_clock)
         self.cfg = cfg
         self.codec = codec
         self.lockstep = lockstep
@@ -90,9 +147,7 @@ class SimNode:
         # it: ignored without counting (Receiver.is_foreign)
         self._tx_sensor = CounterTx()
         self._tx_status = CounterTx()
-        self._tx_supply = CounterTx()
-        self._next_supply_s = 0.0
-        self._supply_sum_pa, self._supply_readings = 0.0, 0
+        self._supply = SupplyAverage(cfg.supply_period_s)
         self._setpoint = 0.0
         self._last_valid_s = -math.inf
         self._next_status_s = 0.0
@@ -100,12 +155,16 @@ class SimNode:
         self.answered_counter = -1
         self.commands_ok = 0
         self.watchdog_trips = 0
-        self.injections_refused: dict[str, int] = {}  # by InjectResult name
         self.mark = MarkSwitch(cfg.reference_mark_m) if cfg.reference_mark_m is not None else None
 
     @property
     def t_s(self) -> float:
         return self.sim.t_s
+
+    @property
+    def injections_refused(self) -> dict[str, int]:
+        """Fault injection requests refused, by InjectResult name."""
+        return self._gate.refused
 
     def begin_period(self) -> list[Frame]:
         """Frames to send at the start of the period: sensor data, and status when due."""
@@ -120,13 +179,9 @@ class SimNode:
             )
         ]
         if self.cfg.supply_period_s > 0.0:
-            self._supply_sum_pa += self.sim.supply_reading_pa()
-            self._supply_readings += 1
-            if self.t_s + 1e-9 >= self._next_supply_s:
-                frames.append(self.codec.encode(SupplyData(
-                    self._tx_supply.next(), self._supply_sum_pa / self._supply_readings)))
-                self._supply_sum_pa, self._supply_readings = 0.0, 0
-                self._next_supply_s = self.t_s + self.cfg.supply_period_s
+            supply = self._supply.add(self.t_s, self.sim.supply_reading_pa())
+            if supply is not None:
+                frames.append(self.codec.encode(supply))
         if self.t_s + 1e-9 >= self._next_status_s:
             frames.append(self.status_frame())
             self._next_status_s = self.t_s + self.cfg.status_period_s
@@ -189,23 +244,13 @@ class SimNode:
     def _on_inject(self, req: FaultInject, arbitration_id: int, data: bytes) -> FaultInjectAck:
         def ack(result: InjectResult) -> FaultInjectAck:
             if result is not InjectResult.ACCEPTED:
-                self.injections_refused[result.name] = self.injections_refused.get(result.name, 0) + 1
-                log.warning("fault injection refused: %s", result.name)
+                self._gate.refuse(result)
             return FaultInjectAck(req.kind, req.action, result, req.freshness,
                                   self.sim.faults.active_mask())
 
-        if not self.cfg.injection_enabled:
-            return ack(InjectResult.INJECTION_DISABLED)
-        if arbitration_id != self._tool_id:
-            return ack(InjectResult.WRONG_SENDER)
-        if self.key is not None:  # SecOC: MAC over the payload and the full freshness value
-            fv = self.freshness.rebuild(req.freshness)
-            if not hmac.compare_digest(mac24(self.key, self._inject_id, data, fv).to_bytes(3, "big"),
-                                       req.mac.to_bytes(3, "big")):
-                return ack(InjectResult.BAD_MAC)
-            if not self.freshness.fresh(fv):
-                return ack(InjectResult.STALE_FRESHNESS)
-            self.freshness.accept(fv)
+        refused = self._gate.check(req, arbitration_id, data)
+        if refused is not None:
+            return ack(refused)
         if req.action is InjectAction.CLEAR_ALL:
             self.sim.clear(None)
         elif req.action is InjectAction.CLEAR:
