@@ -90,6 +90,25 @@ class _IndexedNormals:
         return float(self._block[k - self._start])
 
 
+class _BandLimitedNoise:
+    """The disturbance's band-limited noise, first order: x <- a x + b w (w from
+    ``stream``), a = exp(-2 pi f_b T), b = sd sqrt(1 - a^2); started from one draw of
+    standard deviation ``std_n``. ``value``: the current period's [N]."""
+
+    __slots__ = ("_a", "_b", "_stream", "value")
+
+    def __init__(self, stream: "_NormalStream", std_n: float, bandwidth_hz: float,
+                 period_s: float) -> None:
+        self._stream = stream
+        self._a = math.exp(-2.0 * math.pi * bandwidth_hz * period_s)
+        self._b = std_n * math.sqrt(1.0 - self._a**2)
+        self.value = std_n * float(stream.next_row()[0])
+
+    def advance(self) -> None:
+        """To the next period."""
+        self.value = self._a * self.value + self._b * float(self._stream.next_row()[0])
+
+
 class Simulator:
     """One simulated servovalve/cylinder axis."""
 
@@ -115,7 +134,6 @@ class Simulator:
         # child 2, new, is the supply transducer's, so adding it changed no existing draw
         seeds = np.random.SeedSequence(seed).spawn(3)
         self._sensor_noise = _NormalStream(np.random.default_rng(seeds[0]), 3)
-        self._dist_noise = _NormalStream(np.random.default_rng(seeds[1]), 1)
         self._supply_noise = _IndexedNormals(np.random.default_rng(seeds[2]))
         r = plant.realism
         self._lagged = r.pressure_sensor_lag_s > 0.0
@@ -127,9 +145,8 @@ class Simulator:
         )
         self._supply_reading: float | None = None
         d = plant.disturbance
-        self._dist_a = math.exp(-2.0 * math.pi * d.noise_bandwidth_hz * self.period_s)
-        self._dist_b = d.noise_std_n * math.sqrt(1.0 - self._dist_a**2)
-        self._dist_state = d.noise_std_n * float(self._dist_noise.next_row()[0])
+        self._dist_noise = _BandLimitedNoise(_NormalStream(np.random.default_rng(seeds[1]), 1),
+                                             d.noise_std_n, d.noise_bandwidth_hz, self.period_s)
         self.k = 0
         self._reading: SensorReading | None = None
         self._stuck: dict[str, float] = {}
@@ -172,7 +189,7 @@ class Simulator:
         """External force over the current period: sine plus band-limited noise [N]."""
         d = self.config.disturbance
         sine = d.sine_amplitude_n * math.sin(2.0 * math.pi * d.sine_frequency_hz * self.t_s)
-        return sine + self._dist_state
+        return sine + self._dist_noise.value
 
     def load_force_n(self) -> float:
         """External load force over the current period (realism): constant plus a slow sine
@@ -268,9 +285,7 @@ class Simulator:
         else:
             integrate_period(self._y, u, force, self._params, self.period_s, self.substeps,
                              self.t_s)
-        self._dist_state = self._dist_a * self._dist_state + self._dist_b * float(
-            self._dist_noise.next_row()[0]
-        )
+        self._dist_noise.advance()
         self.k += 1
         self._reading = None
         self._supply_reading = None
