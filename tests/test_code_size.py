@@ -22,7 +22,8 @@ MAX_CLASS_ATTRIBUTES = 20
 PACKAGES = ("dbc", "service", "sim_node", "ehfdi")
 
 NUMBA_RECORDS: dict[str, str] = {
-    # "package/module.py:ClassName": "one-line reason (the numba record it lays out)",
+    "sim_node/params.py:PlantOverrides": "one override per slot of the packed parameter vector "
+                                         "the compiled plant reads (params.to_array)",
 }
 """Classes exempt from ``MAX_CLASS_ATTRIBUTES``: numba-facing records only."""
 

@@ -2,8 +2,8 @@
 
 Each run draws independently, from its seed: the true plant (every set of the service's
 config, realism included), the reference (sine, point-to-point moves or a multi-sine), the
-fault (none in 30 % of the runs; else one of ten classes with a log-uniform size, step or
-ramp, any onset, cleared in a fifth, a second fault of another class in a tenth) and bus
+fault (none in 30 % of the runs; else one of the fault catalogue's classes with a log-uniform
+size, step or ramp, any onset, cleared in a fifth, a second fault of another class in a tenth) and bus
 trouble in a fifth. Runs on a Dask cluster (``--scheduler``, default a local cluster of
 ``--jobs`` workers: ehfdi/cluster.py) with progress; writes JSON and a Markdown table with
 the goals (false alarms, limit cycles, isolation accuracy, delays, second faults,

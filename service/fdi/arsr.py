@@ -51,6 +51,26 @@ def gains(gain_per_s: float, period_s: float, noise_band: float, persistence: in
     return np.array((period_s, gain_per_s, 1.0 - k_t, noise_band, float(persistence)))
 
 
+class Reconstructions:
+    """The state of every variant's reconstructions (P1, P2 and the velocity) and the
+    arrays the compiled step reads: the channels' gains, the model's constants and each
+    variant's coefficients (rows of ``coef``)."""
+
+    def __init__(self, variants: int, pressure_gains: np.ndarray, velocity_gains: np.ndarray,
+                 model_consts: np.ndarray, coef: np.ndarray) -> None:
+        self.pstate = fresh(variants, 2)
+        self.vstate = fresh(variants)
+        self.pgains = pressure_gains
+        self.vgains = velocity_gains
+        self.model_consts = model_consts
+        self.coef = coef
+
+    def reset(self) -> None:
+        """Restart the reconstructions (the first sample initialises them again)."""
+        self.pstate[:] = fresh(*self.pstate.shape[:-1])
+        self.vstate[:] = fresh(*self.vstate.shape[:-1])
+
+
 @njit("b1(f8[:], f8, f8, f8, f8[::1])", cache=True)
 def channel_step(c: np.ndarray, y: float, rate: float, ebar: float, g: np.ndarray) -> bool:
     """One sample of one channel: residual and threshold now, then x_hat' = k (y - x_hat) +

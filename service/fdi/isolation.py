@@ -395,6 +395,44 @@ class SensorIsolation:
             self.threshold = np.maximum(self.floor, self.cfg.bls.k_sigma * np.sqrt(self.var))
         self.base += a * d
 
+    def _follow_drift(self, t_s: float, dev: np.ndarray, thr: np.ndarray) -> None:
+        """Whether a drift is building (above half its threshold), since when, and the
+        offset it built up since."""
+        building = abs(dev[0]) > 0.5 * thr[0]
+        if building and self.building_since_s is None:
+            self.building_since_s = t_s
+            self._building_level = math.copysign(0.5 * float(thr[0]), float(dev[0]))
+        elif not building:
+            self.building_since_s = None
+        self._drift_integral_m = self._drift_integral_m + dev[0] * self.bank.period_s if building else 0.0
+
+    def _best_hypothesis(self, dev: np.ndarray, leak_suspected: bool) -> int | None:
+        """The hypothesis that explains the most. A deviation dev of hypothesis h from its
+        baseline explains dev^2 / u_h of the residual sum of squares (u_h: the unit
+        variance, the inverse Gram's diagonal at h's column), so the hypotheses are
+        compared on their departures from the healthy axis, not on how well their columns
+        fit its model error; significant or not (a bias still building up must not lose to
+        a weaker hypothesis past its threshold). While a leakage builds up the leakage
+        hypotheses compete with the biases on the fit and the drift does not (docs/fdi.md,
+        "The observer bank"). None: no candidate."""
+        rss = self.bank.out[OUT_RSS + 1:OUT_RSS + 1 + len(HYPOTHESIS_COLS)]
+        n_sensor = len(SENSOR_HYPOTHESES)
+        best: int | None = None
+        if leak_suspected:
+            best_rss = np.inf
+            for h in range(1, len(HYPOTHESIS_COLS)):
+                if rss[h] < best_rss:
+                    best, best_rss = h, float(rss[h])
+            return best
+        unit = self.bank.out[OUT_UNIT_VAR:OUT_UNIT_VAR + n_sensor]
+        explained = dev * dev / unit
+        if np.any(np.isnan(explained)):
+            return None
+        best = int(np.argmax(explained))
+        if best != int(np.argmin(rss[:n_sensor])):
+            return None  # the deviations and the fits disagree: no candidate
+        return best
+
     def decide(self, t_s: float, candidate: IsolatedFault, alarmed: bool,
                decisions: Iterable[Decision], leak_suspected: bool = False) -> None:
         """One sample of the bank's fits; ``candidate``: the component test's, ``alarmed``:
@@ -419,38 +457,12 @@ class SensorIsolation:
         dev = est - self.base
         self.deviation = dev
         thr = self.threshold
-        building = abs(dev[0]) > 0.5 * thr[0]
-        if building and self.building_since_s is None:
-            self.building_since_s = t_s
-            self._building_level = math.copysign(0.5 * float(thr[0]), float(dev[0]))
-        elif not building:
-            self.building_since_s = None
-        self._drift_integral_m = self._drift_integral_m + dev[0] * self.bank.period_s if building else 0.0
+        self._follow_drift(t_s, dev, thr)
         if candidate is _NONE and not alarmed and not np.any(np.abs(dev) > thr):
             self._learn(est)
         significant = np.abs(dev) > thr
-        rss = self.bank.out[OUT_RSS + 1:OUT_RSS + 1 + len(HYPOTHESIS_COLS)]
-        best, best_rss = None, np.inf
+        best = self._best_hypothesis(dev, leak_suspected)
         n_sensor = len(SENSOR_HYPOTHESES)
-        # which deviation explains the most: a deviation dev of hypothesis h from its
-        # baseline explains dev^2 / u_h of the residual sum of squares (u_h: the unit
-        # variance, the inverse Gram's diagonal at h's column), so the hypotheses are
-        # compared on their departures from the healthy axis, not on how well their columns
-        # fit its model error; significant or not (a bias still building up must not lose
-        # to a weaker hypothesis past its threshold). While a leakage builds up the
-        # leakage hypotheses compete with the biases on the fit and the drift does not
-        # (docs/fdi.md, "The observer bank")
-        if leak_suspected:
-            for h in range(1, len(HYPOTHESIS_COLS)):
-                if rss[h] < best_rss:
-                    best, best_rss = h, float(rss[h])
-        else:
-            unit = self.bank.out[OUT_UNIT_VAR:OUT_UNIT_VAR + n_sensor]
-            explained = dev * dev / unit
-            if not np.any(np.isnan(explained)):
-                best = int(np.argmax(explained))
-                if best != int(np.argmin(rss[:n_sensor])):
-                    best = None  # the deviations and the fits disagree: no candidate
         if (best is None or best >= n_sensor or not significant[best]
                 or candidate is not _NONE):
             self.best = None

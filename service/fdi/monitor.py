@@ -89,9 +89,6 @@ class FaultMonitor:
     def __init__(self, fdi: FdiConfig, model: ModelConfig, period_s: float) -> None:
         self.cfg = fdi
         self.m = model
-        self.period_s = period_s
-        self.beta_n = model.bulk_modulus_pa.nominal
-        self.kq_n = model.flow_gain_m3_per_s_sqrt_pa.nominal
         self.spool = regressors.SpoolModel(fdi.regressors.valve_omega_rad_per_s,
                                            fdi.regressors.valve_damping, period_s)
         self.builder = regressors.RegressorBuilder(
@@ -118,7 +115,7 @@ class FaultMonitor:
         self.steps = PressureStepCheck(fdi, len(self.variants), self.variants.index(fdi.variant))
         self.stuck = StuckCheck(fdi.stuck.stuck_samples)
         self.null_shift = NullShiftCheck(fdi.null_shift, model, period_s)
-        self._residuals(fdi, model, period_s)
+        self.rec = self._residuals(fdi, model, period_s)
         self.sensors = SensorIsolation(fdi, ObserverBank(
             fdi.observers.observer_tau_s, period_s, fdi.regressors.filter_rad_per_s, model.area_head_m2,
             model.area_rod_m2, self.beta_n, self.kq_n, model.supply_pressure_pa,
@@ -127,23 +124,39 @@ class FaultMonitor:
         #: the isolated fault held in the model (None: the healthy model)
         self.known: IsolatedFault | None = None
         self.window: WindowResult | None = None
-        self.samples = 0
         self._quiet_after_gap = False
         self._late_until_s = -math.inf
         self._last_decisions: dict[str, str] = {}
 
-    def _residuals(self, fdi: FdiConfig, model: ModelConfig, period_s: float) -> None:
+    def _residuals(self, fdi: FdiConfig, model: ModelConfig,
+                   period_s: float) -> arsr.Reconstructions:
         """The reconstructions of all variants (P1, P2 and the velocity) and their constants."""
-        self.pstate = arsr.fresh(len(self.variants), 2)
-        self.vstate = arsr.fresh(len(self.variants))
-        self._pgains = arsr.gains(fdi.residuals.arsr_gain_per_s, period_s,
-                                  fdi.residuals.pressure_noise_band_pa,
-                                  fdi.residuals.persistence_samples)
-        self._vgains = arsr.gains(fdi.residuals.velocity_arsr_gain_per_s, period_s,
-                                  fdi.residuals.velocity_noise_band_m_per_s,
-                                  fdi.residuals.persistence_samples)
-        self._model_consts = residual_model_constants(fdi, model)
-        self._coef = np.array([self._variant_coefficients(v) for v in self.variants])
+        r = fdi.residuals
+        pgains = arsr.gains(r.arsr_gain_per_s, period_s, r.pressure_noise_band_pa,
+                            r.persistence_samples)
+        vgains = arsr.gains(r.velocity_arsr_gain_per_s, period_s, r.velocity_noise_band_m_per_s,
+                            r.persistence_samples)
+        coef = np.array([self._variant_coefficients(v) for v in self.variants])
+        return arsr.Reconstructions(len(self.variants), pgains, vgains,
+                                    residual_model_constants(fdi, model), coef)
+
+    @property
+    def pstate(self) -> np.ndarray:
+        """The pressure reconstructions: (variants, 2, fields)."""
+        return self.rec.pstate
+
+    @property
+    def vstate(self) -> np.ndarray:
+        """The velocity reconstructions: (variants, fields)."""
+        return self.rec.vstate
+
+    @property
+    def beta_n(self) -> float:
+        return self.m.bulk_modulus_pa.nominal
+
+    @property
+    def kq_n(self) -> float:
+        return self.m.flow_gain_m3_per_s_sqrt_pa.nominal
 
     def set_supply(self, supply: SupplyInForce) -> None:
         """The supply pressure the models use and the interval the thresholds bound
@@ -152,7 +165,7 @@ class FaultMonitor:
         self.builder.set_supply(*supply[:4])
         self.sensors.bank.set_supply(supply[0])
         self.bls.set_supply_error(supply.offset_pa, supply.droop_pa_per_m3_per_s)
-        mc = self._model_consts
+        mc = self.rec.model_consts
         mc[arsr.M_PS], mc[arsr.M_PS_LO], mc[arsr.M_PS_HI], mc[arsr.M_DROOP] = supply[:4]
         self.supply_measured = supply.measured
         self.components.supply_measured = supply.measured
@@ -228,7 +241,7 @@ class FaultMonitor:
     def _on_window(self, w: WindowResult) -> None:
         suspected = self.sensors.suspected or self.sensors.best is not None or self.alarmed
         self.ident.on_window(w, suspected)
-        self._coef[:] = [self._variant_coefficients(v) for v in self.variants]
+        self.rec.coef[:] = [self._variant_coefficients(v) for v in self.variants]
         self.components.bank_leak = self.sensors.best_leak()
         self.components.on_window(w.t_s, self.ident, self.decision.values())
 
@@ -238,7 +251,6 @@ class FaultMonitor:
         """One sample; ``u_applied`` is the valve command in force from now on (0 when the
         node holds the spool at centre), ``periods`` the sample times since the last
         sample (> 1 after lost frames: the reconstructions restart here)."""
-        self.samples += 1
         if self._quiet_after_gap:
             self._quiet_after_gap = False
             for d in self.decision.values():
@@ -261,10 +273,10 @@ class FaultMonitor:
         # pressure"), so it is off then
         bank_on = (self.est.accepted_windows > 0 and slow is not None and self.supply_measured
                    and t_s >= self._late_until_s and self.sensors.take())
-        st = self.stuck
+        st, rec = self.stuck, self.rec
         flags, stuck = kernels.back(
-            x, p1, p2, v, xv, self._model_consts, self._coef, self.pstate, self.vstate,
-            self._pgains, self._vgains, self.cfg.jump.jump_threshold_pa, st.last, st.count,
+            x, p1, p2, v, xv, rec.model_consts, rec.coef, rec.pstate, rec.vstate,
+            rec.pgains, rec.vgains, self.cfg.jump.jump_threshold_pa, st.last, st.count,
             st.samples, moving)
         if bank_on:
             assert slow is not None
@@ -340,7 +352,7 @@ class FaultMonitor:
         self.known = fault
         self.components.known_leak = fault in LEAK_FAULTS
         self.ident.beta_known = fault in CONTAMINATIONS
-        self._coef[:] = [self._variant_coefficients(v) for v in self.variants]
+        self.rec.coef[:] = [self._variant_coefficients(v) for v in self.variants]
 
     def _fresh_decisions(self, t_s: float) -> None:
         """Fresh decisions, quiet for ``restart_quiet_s``, on the healthy model; fresh
@@ -432,8 +444,7 @@ class FaultMonitor:
 
     def reset_residuals(self) -> None:
         """Restart the state reconstructions (after a sensor reading was corrected)."""
-        self.pstate[:] = arsr.fresh(*self.pstate.shape[:-1])
-        self.vstate[:] = arsr.fresh(*self.vstate.shape[:-1])
+        self.rec.reset()
 
     def late_sample(self, t_s: float) -> None:
         """The sample of ``t_s`` came late (service/node.py): the command the models take as

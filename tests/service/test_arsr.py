@@ -28,7 +28,7 @@ def consts(cfg: ServiceConfig) -> tuple[np.ndarray, np.ndarray]:
     the monitor builds them: nominal parameters, full widths of the uncertainty sets."""
     fdi = dataclasses.replace(cfg.fdi, variant="fixed", compare_variants=False)
     mon = FaultMonitor(fdi, cfg.model, T)
-    return mon._model_consts.copy(), mon._coef[0].copy()
+    return mon.rec.model_consts.copy(), mon.rec.coef[0].copy()
 
 
 def _reference(ys: np.ndarray, rates: np.ndarray, ebars: np.ndarray, k: float, noise: float,
