@@ -23,7 +23,7 @@ PACKAGES = ("dbc", "service", "sim_node", "ehfdi")
 
 NUMBA_RECORDS: dict[str, str] = {
     "sim_node/params.py:PlantOverrides": "one override per slot of the packed parameter vector "
-                                         "the compiled plant reads (params.to_array)",
+                                         "the numba plant reads (params.to_array)",
 }
 """Classes exempt from ``MAX_CLASS_ATTRIBUTES``: numba-facing records only."""
 
