@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def summary(results: list[dict[str, Any]], wall_s: float) -> dict[str, Any]:
     ratios = [r["healthy_max_ratio"] for r in results if r["healthy_max_ratio"] is not None]
-    first = [r["first_isolated"] for r in results]
+    first = [str(r["first_isolated"]) for r in results]
     sizes = [r["size_ratio"] for r in results if r["size_ratio"] is not None]
     delays = [r["null_isolated_after_s"] for r in results if r["null_isolated_after_s"] is not None]
     return {
@@ -110,7 +110,7 @@ def summary(results: list[dict[str, Any]], wall_s: float) -> dict[str, Any]:
         "healthy_runs_with_any_detection": sum(r["healthy_any_detection"] for r in results),
         "healthy_max_ratio_median": float(np.median(ratios)) if ratios else None,
         "healthy_max_ratio_max": max(ratios) if ratios else None,
-        "first_isolated": {k: first.count(k) for k in sorted(set(map(str, first)))},
+        "first_isolated": {k: first.count(k) for k in sorted(set(first))},
         "null_isolated_at_all": len(delays),
         "null_delay_median_s": float(np.median(delays)) if delays else None,
         "size_ratio_median": float(np.median(sizes)) if sizes else None,
