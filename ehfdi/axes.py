@@ -23,8 +23,9 @@ from typing import Any
 
 from dbc.config_io import ConfigError, from_mapping, load_yaml
 from ehfdi.bus_budget import BusBudget, axes_budget
+from ehfdi.profiles import PROFILES, get_profile
 from ehfdi.wiring import axis_codec
-from service.config import ServiceConfig, at_cycle, default_service_path
+from service.config import ServiceConfig, default_service_path
 from service.recording.replay import deep_merge
 
 
@@ -44,21 +45,19 @@ def check_axes(cfgs: Sequence[ServiceConfig], source: str) -> list[BusBudget]:
         axis_codec(cfg, one_of_several=len(cfgs) > 1)
     for channel in {c.bus.channel for c in cfgs}:
         on_bus = [c for c in cfgs if c.bus.channel == channel]
-        if len({c.device.profile for c in on_bus}) > 1:
-            raise ConfigError(source, "axes", f"bus {channel} mixes the dbc and cia408 "
-                              "profiles: give each profile a bus of its own")
-        if on_bus[0].device.profile == "cia408" and len(
-                {(c.device.cycle_s, c.device.sync_counter_overflow) for c in on_bus}) > 1:
-            raise ConfigError(source, "axes", f"the CiA 408 valves on bus {channel} need one "
-                              "SYNC: the same device.cycle_s and device.sync_counter_overflow")
+        names = {c.device.profile for c in on_bus}
+        if len(names) > 1:
+            mixed = " and ".join(n for n in PROFILES if n in names)
+            raise ConfigError(source, "axes", f"bus {channel} mixes the {mixed} profiles: "
+                              "give each profile a bus of its own")
+        get_profile(on_bus[0].device.profile).check_bus(channel, on_bus, source)
     budgets = axes_budget(cfgs)
     for b in budgets:
         if not b.fits:
-            longer = ("lengthen their SYNC cycle (device.cycle_s, or --cycle-ms)"
-                      if any(c.device.profile == "cia408" for c in cfgs)
-                      else "lengthen their period (runtime.period_s)")
+            profile = get_profile(next(c for c in cfgs
+                                       if c.bus.channel == b.channel).device.profile)
             raise ConfigError(source, "axes", f"{b.describe()}: does not fit; put axes on "
-                              f"another bus (bus: {{channel: ...}}) or {longer}")
+                              f"another bus (bus: {{channel: ...}}) or {profile.longer_period}")
     return budgets
 
 
@@ -84,9 +83,7 @@ def load_axes(path: str | Path, cycle_s: float | None = None
         data = deep_merge(data, {"device": {"node_id": entry["node_id"]}})
         cfg = from_mapping(ServiceConfig, data, source=f"{p} axes[{i}]")
         if cycle_s is not None:
-            if cfg.device.profile != "cia408":
-                raise ConfigError("command line", "--cycle-ms", "needs cia408 axes")
-            cfg = at_cycle(cfg, cycle_s)
+            cfg = get_profile(cfg.device.profile).at_cycle(cfg, cycle_s)
         cfgs.append(cfg)
     return cfgs, check_axes(cfgs, str(p))
 

@@ -29,97 +29,24 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from cantools.database.can import Database
 
 from dbc.codec import DBC_PATH, load_database
-from service.config import DeviceConfig, ServiceConfig
+from ehfdi.frame_load import SERVICE_MESSAGES, MessageLoad, frame_bits, frame_load, message_loads
+from ehfdi.profiles import PROFILES, get_profile
+from service.config import ServiceConfig
+
+__all__ = ["MAX_BUS_LOAD", "SERVICE_MESSAGES", "BusBudget", "MessageLoad", "axes_budget",
+           "axis_loads", "frame_bits", "frame_load", "message_loads"]
 
 #: the worst-case load a bus may carry: the rest is for error recovery. One error frame
 #: (at most 20 bits with its delimiter and intermission) and the retransmission of the
 #: longest frame (135 bits) per 1 ms period take 155 bits, 15.5 % of a 1 Mbit/s bus; 20 %
 #: leaves that and the jitter of the lowest-priority status frames bounded.
 MAX_BUS_LOAD = 0.8
-
-
-@dataclass(frozen=True, slots=True)
-class MessageLoad:
-    """Bus load of one message: bits per frame and percent of the bit rate."""
-
-    frame_id: str
-    dlc: int
-    send_type: str
-    cycle_ms: float | None
-    bits_nominal: int
-    bits_worst: int
-    nominal_percent: float
-    worst_percent: float
-
-
-def frame_bits(dlc: int) -> tuple[int, int]:
-    """Return (nominal, worst-case stuffed) bits of a classic standard data frame."""
-    nominal = 47 + 8 * dlc
-    return nominal, nominal + (34 + 8 * dlc - 1) // 4
-
-
-def message_loads(db: Database, bitrate: float) -> dict[str, MessageLoad]:
-    """Return message name -> its load, in frame id order."""
-    loads = {}
-    for m in sorted(db.messages, key=lambda m: m.frame_id):
-        nominal, worst = frame_bits(m.length)
-        cycle = float(m.cycle_time) if m.cycle_time else None
-        rate_hz = 1000.0 / cycle if cycle else 0.0
-        loads[m.name] = MessageLoad(
-            frame_id=f"0x{m.frame_id:03X}", dlc=m.length, send_type=str(m.send_type),
-            cycle_ms=cycle, bits_nominal=nominal, bits_worst=worst,
-            nominal_percent=round(100.0 * nominal * rate_hz / bitrate, 4),
-            worst_percent=round(100.0 * worst * rate_hz / bitrate, 4),
-        )
-    return loads
-
-
-#: the DBC messages a CiA 408 bus carries: the service's own
-SERVICE_MESSAGES = ("SERVICE_STATUS", "FAULT_STATUS", "FAULT_ESTIMATE")
-
-
-def _load(frame_id: int, dlc: int, cycle_ms: float, bitrate: float) -> MessageLoad:
-    nominal, worst = frame_bits(dlc)
-    rate_hz = 1000.0 / cycle_ms
-    return MessageLoad(frame_id=f"0x{frame_id:03X}", dlc=dlc, send_type="Cyclic",
-                       cycle_ms=cycle_ms, bits_nominal=nominal, bits_worst=worst,
-                       nominal_percent=round(100.0 * nominal * rate_hz / bitrate, 4),
-                       worst_percent=round(100.0 * worst * rate_hz / bitrate, 4))
-
-
-def cia408_loads(db: Database, bitrate: float, cycle_ms: float,
-                 node_id: int = 1, device: "DeviceConfig | None" = None) -> dict[str, MessageLoad]:
-    """The CiA 408 profile's frames (module doc) with ``device``'s settings (default: the
-    service config's defaults)."""
-    from dbc import cia408 as co
-
-    dev = device if device is not None else DeviceConfig(profile="cia408", node_id=node_id,
-                                                         cycle_s=cycle_ms / 1e3)
-    node_id = dev.node_id
-    od = co.load_dictionary(node_id)
-    size = {m: co.pdo_layout(od, m).struct.size
-            for m in (co.RPDO1_MAP, co.TPDO1_MAP, co.TPDO2_MAP, co.TPDO3_MAP)}
-    loads = {
-        "SYNC": _load(co.SYNC_COB_ID, 1 if dev.sync_counter_overflow else 0, cycle_ms, bitrate),
-        "RPDO1": _load(co.RPDO1_BASE + node_id, size[co.RPDO1_MAP], cycle_ms, bitrate),
-        "TPDO1": _load(co.TPDO1_BASE + node_id, size[co.TPDO1_MAP], cycle_ms, bitrate),
-        "TPDO2": _load(co.TPDO2_BASE + node_id, size[co.TPDO2_MAP], cycle_ms, bitrate),
-        "TPDO3": _load(co.TPDO3_BASE + node_id, size[co.TPDO3_MAP],
-                       cycle_ms * dev.supply_every_cycles, bitrate),
-        "HEARTBEAT_VALVE": _load(co.HEARTBEAT_BASE + node_id, 1, dev.valve_heartbeat_ms,
-                                 bitrate),
-        "HEARTBEAT_SERVICE": _load(co.HEARTBEAT_BASE + dev.master_node_id, 1,
-                                   dev.master_heartbeat_ms, bitrate),
-    }
-    dbc_loads = message_loads(db, bitrate)
-    loads.update({name: dbc_loads[name] for name in SERVICE_MESSAGES if name in dbc_loads})
-    return loads
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,29 +71,9 @@ class BusBudget:
 
 
 def axis_loads(cfg: ServiceConfig) -> dict[str, MessageLoad]:
-    """One axis's frames at its own configured periods (module doc)."""
-    bitrate = float(cfg.bus.bitrate or 1_000_000)
-    if cfg.device.profile == "cia408":
-        return cia408_loads(load_database(), bitrate, cfg.device.cycle_s * 1e3,
-                            device=cfg.device)
-    from ehfdi.wiring import axis_codec
-
-    loads = message_loads(axis_codec(cfg).database, bitrate)
-    rt = cfg.runtime
-    periods_ms = {"SENSOR_DATA": rt.period_s * 1e3, "VALVE_CMD": rt.period_s * 1e3,
-                  "SERVICE_STATUS": rt.status_period_s * 1e3,
-                  "FAULT_STATUS": rt.fault_status_period_s * 1e3,
-                  "FAULT_ESTIMATE": rt.fault_status_period_s * 1e3}
-    for name, cycle_ms in periods_ms.items():
-        if name in loads:
-            ld = loads[name]
-            loads[name] = replace(_load(int(ld.frame_id, 16), ld.dlc, cycle_ms, bitrate),
-                                  send_type=ld.send_type)
-    return loads
-
-
-#: frames of a CiA 408 bus sent once for all its valves
-ONCE_PER_CANOPEN_BUS = ("SYNC", "HEARTBEAT_SERVICE")
+    """One axis's frames at its own configured periods (module doc; its device profile
+    lists them)."""
+    return get_profile(cfg.device.profile).bus_loads(cfg, float(cfg.bus.bitrate or 1_000_000))
 
 
 def axes_budget(cfgs: Sequence[ServiceConfig]) -> list[BusBudget]:
@@ -179,8 +86,9 @@ def axes_budget(cfgs: Sequence[ServiceConfig]) -> list[BusBudget]:
         worst = nominal = 0.0
         shared_counted: set[str] = set()
         for cfg in group:
+            once = get_profile(cfg.device.profile).once_per_bus
             for name, ld in axis_loads(cfg).items():
-                if name in ONCE_PER_CANOPEN_BUS:
+                if name in once:
                     if name in shared_counted:
                         continue
                     shared_counted.add(name)
@@ -216,19 +124,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dbc", type=Path, default=DBC_PATH, help="DBC file")
     parser.add_argument("--bitrate", type=float, default=None, help="bit/s (default: DBC)")
-    parser.add_argument("--profile", choices=("dbc", "cia408"), default="dbc",
+    parser.add_argument("--profile", choices=sorted(PROFILES), default="dbc",
                         help="device profile (default dbc)")
     parser.add_argument("--cycle-ms", type=float, default=1.0,
                         help="cia408: the SYNC period [ms] (default 1)")
     args = parser.parse_args(argv)
     db = load_database(args.dbc)
     bitrate = args.bitrate or default_bitrate(db)
-    if args.profile == "cia408":
-        if args.cycle_ms <= 0:
-            parser.error("--cycle-ms must be positive")
-        loads = cia408_loads(db, bitrate, args.cycle_ms)
-    else:
-        loads = message_loads(db, bitrate)
+    if args.cycle_ms <= 0:
+        parser.error("--cycle-ms must be positive")
+    loads = get_profile(args.profile).contract_loads(db, bitrate, args.cycle_ms)
     print_table(loads, bitrate)
     summary = {
         "bitrate_bit_per_s": bitrate,

@@ -1,10 +1,11 @@
-"""The main job: a scenario end to end, the sim node and the supervisory service in one
-process on python-can's virtual bus.
+"""The main job: a scenario end to end, the simulated axes and the supervisory service in
+one process on python-can's virtual bus (``ehfdi demo``), N axes or one.
 
-Runs a scenario in lockstep (or real time) with every sample crossing the bus as DBC
-frames: the sim node (:class:`NodeRuntime`) and the service (:class:`ServiceRuntime`, the
-configured ARC or PID controller) on two virtual bus objects of one channel, interleaved
-in one thread. Figures come from the simulator's truth.
+One loop (:func:`run_axes`) for every profile: the profile's simulated nodes
+(``DeviceProfile.demo_side``: the DBC sim node's runtime, or the CiA 408 valves booted by
+the service and cycled by its SYNC) and the service (:class:`ServiceRuntime`, the
+configured ARC or PID controller, one driver per axis) on virtual bus handles of one
+channel, interleaved in one thread. Figures come from the simulator's truth.
 
 In lockstep the service's clock is the simulator's time (its sensor timeout is in simulated
 time, like the node's watchdog), so a run is deterministic whatever the machine's load; in
@@ -17,6 +18,7 @@ import os
 import sys
 import time
 from collections.abc import Sequence
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -24,21 +26,21 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from dbc.bus import BusConfig, open_bus
+from dbc.config_io import ConfigError
+from ehfdi.axes import check_axes
+from ehfdi.profiles import DeviceProfile, NodeFigures, get_profile
+from ehfdi.profiles.cia408 import CiA408Profile
 from ehfdi.scenario import Scenario
 from ehfdi.wiring import Axis, build_axis
-from service.config import ServiceConfig, at_cycle
+from service.config import ServiceConfig, load_service_config
 from service.node import ServiceNode
+from service.pipeline import Pipeline
 from service.runtime import ServiceRuntime
 from service.trajectory import Trajectory
-from sim_node.config import TimingConfig
-from sim_node.node import SimNode
-from sim_node.runtime import NodeRuntime
 from sim_node.simulator import Simulator
 
 if TYPE_CHECKING:
     from service.recording.recorder import McapRecorder
-    from sim_node.cia408_runtime import ValveRuntime
-    from sim_node.cia408_valve import CiA408Valve
 
 SETTLE_S = 2.0
 
@@ -122,106 +124,18 @@ def run_scenario(scenario: Scenario, *, realtime: bool = False, channel: str | N
                  progress: bool = False, service: ServiceConfig | None = None,
                  controller: Literal["arc", "pid"] | None = None,
                  record: Path | None = None) -> DemoSummary:
-    """Run ``scenario`` in-process over a virtual bus; figures from the simulator's truth.
+    """Run ``scenario`` in-process over a virtual bus; figures from the simulator's truth:
+    :func:`run_axes` with one axis.
 
     ``service``: the service config (default ``config/service.yaml``), its trajectory
     replaced by the scenario's; ``controller`` ("arc"/"pid") overrides its controller;
     ``record``: write the service's MCAP log there.
     """
-    axis = build_axis(scenario, service=service, controller=controller)
-    sim = axis.sim
-    node = axis.sim_node(lockstep=not realtime)
-    svc = axis.service_node()
-    timing = TimingConfig("realtime" if realtime else "lockstep", axis.timing.lockstep_timeout_s)
-    bus_cfg = BusConfig("virtual", channel or f"ehfdi-demo-{os.getpid()}-{id(sim)}", 0)
-    truth = _Truth(axis.periods)
-    clock = time.monotonic
-    t0 = clock()
-    recorder = _recorder(record, axis, timing, realtime)
-    with open_bus(bus_cfg) as node_bus, open_bus(bus_cfg) as svc_bus:
-        rt = NodeRuntime(node_bus, node, timing, clock)
-        srt = ServiceRuntime(svc_bus, svc, clock if realtime else (lambda: sim.t_s),
-                             recorder=recorder)
-        for k in range(axis.periods):
-            truth.take(k, sim, axis.trajectory)
-            deadline = t0 + (k + 1) * sim.period_s
-            rt.start_period()
-            srt.serve_pending()
-            if realtime:
-                if clock() > deadline:
-                    rt.stats.overruns += 1
-                rt.pump_until(deadline)
-            else:
-                rt.pump_until_answered(timing.lockstep_timeout_s)
-            if progress and k % 2000 == 0:
-                print(f"\r  t = {sim.t_s:6.2f} / {scenario.duration_s:g} s", end="",
-                      file=sys.stderr, flush=True)
-        srt.stop()
-    dropped = recorder.close().dropped if recorder is not None else 0
-    if progress:
-        print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
-    return _summary(axis, truth, rt, node, svc, clock() - t0, record, dropped, timing.mode)
-
-
-def run_axes(scenarios: Sequence[Scenario], services: Sequence[ServiceConfig], *,
-             realtime: bool = False, channel: str | None = None, progress: bool = False,
-             record_dir: Path | None = None) -> list[DemoSummary]:
-    """Several axes (``scenarios[i]`` simulated against ``services[i]``, whose
-    ``device.node_id`` sets its CAN ids) on one virtual bus: one sim node runtime with all
-    the simulated axes and one service runtime with all the service's axes, as the
-    ``ehfdi sim-node --axes`` and ``ehfdi service --axes`` processes run them. Every axis
-    gets its own summary (and MCAP log ``record_dir/axis<node id>.mcap``); the run lasts
-    the first scenario's duration. ConfigError if the axes do not fit their bus
-    (``ehfdi.axes.check_axes``)."""
-    from ehfdi.axes import check_axes
-
-    if len(scenarios) != len(services) or not scenarios:
-        raise ValueError("one scenario per service config, at least one")
-    duration = scenarios[0].duration_s
-    axes = [build_axis(dataclasses.replace(sc, duration_s=duration), service=cfg)
-            for sc, cfg in zip(scenarios, services, strict=True)]
-    check_axes([a.service_cfg for a in axes], "axes")
-    sims = [a.sim for a in axes]
-    nodes = [a.sim_node(lockstep=not realtime) for a in axes]
-    svcs = [a.service_node() for a in axes]
-    timing = TimingConfig("realtime" if realtime else "lockstep",
-                          axes[0].timing.lockstep_timeout_s)
-    bus_cfg = BusConfig("virtual", channel or f"ehfdi-axes-{os.getpid()}-{id(sims[0])}", 0)
-    truths = [_Truth(a.periods) for a in axes]
-    records = [record_dir / f"axis{a.service_cfg.device.node_id}.mcap"
-               if record_dir is not None else None for a in axes]
-    recorders = [_recorder(r, a, timing, realtime) for r, a in zip(records, axes, strict=True)]
-    clock = time.monotonic
-    sim0 = sims[0]
-    t0 = clock()
-    with open_bus(bus_cfg) as node_bus, open_bus(bus_cfg) as svc_bus:
-        rt = NodeRuntime(node_bus, nodes[0], timing, clock, axes=nodes[1:])
-        srt = ServiceRuntime(svc_bus, svcs[0], clock if realtime else (lambda: sim0.t_s),
-                             recorder=recorders[0],
-                             axes=list(zip(svcs[1:], recorders[1:], strict=True)))
-        for k in range(axes[0].periods):
-            for truth, a in zip(truths, axes, strict=True):
-                truth.take(k, a.sim, a.trajectory)
-            deadline = t0 + (k + 1) * sim0.period_s
-            rt.start_period()
-            srt.serve_pending()
-            if realtime:
-                if clock() > deadline:
-                    rt.stats.overruns += 1
-                rt.pump_until(deadline)
-            else:
-                rt.pump_until_answered(timing.lockstep_timeout_s)
-            if progress and k % 2000 == 0:
-                print(f"\r  t = {sim0.t_s:6.2f} / {duration:g} s, {len(axes)} axes", end="",
-                      file=sys.stderr, flush=True)
-        srt.stop()
-    dropped = [r.close().dropped if r is not None else 0 for r in recorders]
-    if progress:
-        print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
-    wall = clock() - t0
-    return [_summary(a, truth, rt, node, svc, wall, rec, d, timing.mode)
-            for a, truth, node, svc, rec, d in zip(axes, truths, nodes, svcs, records, dropped,
-                                                   strict=True)]
+    cfg = service if service is not None else load_service_config()
+    if controller is not None:
+        cfg = dataclasses.replace(cfg, controller=controller)
+    return run_axes([scenario], [cfg], realtime=realtime, channel=channel, progress=progress,
+                    records=[record])[0]
 
 
 def run_scenario_cia408(scenario: Scenario, *, channel: str | None = None,
@@ -230,44 +144,100 @@ def run_scenario_cia408(scenario: Scenario, *, channel: str | None = None,
                         node_id: int = 1, record: Path | None = None,
                         cycle_s: float | None = None) -> DemoSummary:
     """``scenario`` on the CiA 408 profile, in lockstep over a virtual bus: the simulated
-    valve ``node_id`` (its runtime) and the service booting it by SDO, then cycling it by
-    the SYNC in simulated time (``cycle_s``, default the config's), one SYNC cycle per
-    step: the one-valve case of ``ehfdi.cia408_axes.run_axes_cia408``."""
-    from ehfdi.cia408_axes import run_axes_cia408
-    from service.config import load_service_config
-
+    valve ``node_id`` and the service booting it by SDO, then cycling it by the SYNC in
+    simulated time (``cycle_s``, default the config's), one SYNC cycle per step: the
+    one-valve case of :func:`run_axes`."""
     base = service if service is not None else load_service_config()
     if controller is not None:
         base = dataclasses.replace(base, controller=controller)
-    cfg = at_cycle(dataclasses.replace(base, device=dataclasses.replace(
-        base.device, node_id=node_id)), cycle_s if cycle_s is not None else base.device.cycle_s)
-    return run_axes_cia408([scenario], [cfg], channel=channel, progress=progress,
-                           records=[record])[0]
+    cfg = CiA408Profile().at_cycle(  # (sets the profile)
+        dataclasses.replace(base, device=dataclasses.replace(base.device, node_id=node_id)),
+        cycle_s if cycle_s is not None else base.device.cycle_s)
+    return run_axes([scenario], [cfg], channel=channel, progress=progress,
+                    records=[record])[0]
 
 
-def _summary_cia408(axis: Axis, truth: "_Truth", vrt: "ValveRuntime", valve: "CiA408Valve",
-                    svc: ServiceNode, wall: float, record: Path | None,
-                    dropped: int) -> DemoSummary:
-    base = _summary(axis, truth, None, None, svc, wall, record, dropped, "lockstep")
-    # the valve's watchdog is its heartbeat consumer: the master's heartbeat lost
-    from dbc.cia408 import EMCY_HEARTBEAT_CONSUMER
+def run_axes(scenarios: Sequence[Scenario], services: Sequence[ServiceConfig], *,
+             realtime: bool = False, channel: str | None = None, progress: bool = False,
+             record_dir: Path | None = None,
+             records: Sequence[Path | None] | None = None) -> list[DemoSummary]:
+    """Several axes (``scenarios[i]`` simulated against ``services[i]``, whose
+    ``device.node_id`` sets its CAN ids) on one virtual bus, as the ``ehfdi sim-node
+    --axes`` and ``ehfdi service --axes`` processes run them: the profile's simulated nodes
+    (``DeviceProfile.demo_side``) and one service runtime with all the service's axes. Every
+    axis gets its own summary and MCAP log (``record_dir/axis<node id>.mcap``, or
+    ``records[i]``, None: not recorded); the run lasts the first scenario's duration.
+    ConfigError if the axes mix profiles, do not fit their bus (``ehfdi.axes.check_axes``)
+    or the profile cannot run so."""
+    if len(scenarios) != len(services) or not scenarios:
+        raise ValueError("one scenario per service config, at least one")
+    names = {c.device.profile for c in services}
+    if len(names) > 1:
+        raise ConfigError("axes", "device.profile", "one run drives one device profile, not "
+                          + " and ".join(sorted(names)))
+    profile = get_profile(services[0].device.profile)
+    bus_cfg = BusConfig("virtual", channel or f"ehfdi-demo-{os.getpid()}-{id(services)}", 0)
+    cfgs = profile.demo_configs(services, bus_cfg.channel)
+    check_axes(cfgs, "axes")
+    duration = scenarios[0].duration_s
+    axes = [build_axis(dataclasses.replace(sc, duration_s=duration), service=cfg)
+            for sc, cfg in zip(scenarios, cfgs, strict=True)]
+    side = profile.demo_side(axes, realtime=realtime)
+    several = len(axes) > 1
+    codecs = [profile.codec(a.service_cfg, one_of_several=several) for a in axes]
+    truths = [_Truth(a.periods) for a in axes]
+    if records is None:
+        records = [record_dir / f"axis{a.service_cfg.device.node_id}.mcap"
+                   if record_dir is not None else None for a in axes]
+    clock = time.monotonic
+    sim0 = axes[0].sim
+    t0 = clock()
+    with ExitStack() as stack:
+        side.open(stack, bus_cfg)
+        svc_bus = stack.enter_context(open_bus(bus_cfg))
+        devices = side.start(svc_bus, codecs)
+        svcs = [ServiceNode(Pipeline(a.service_cfg), a.service_cfg, codec, device)
+                for a, codec, device in zip(axes, codecs, devices, strict=True)]
+        recorders = [_recorder(rec, a, svc, profile, side.mode)
+                     for rec, a, svc in zip(records, axes, svcs, strict=True)]
+        srt = ServiceRuntime(svc_bus, svcs[0], clock if realtime else (lambda: sim0.t_s),
+                             recorder=recorders[0],
+                             axes=list(zip(svcs[1:], recorders[1:], strict=True)))
 
-    trips = sum(code == EMCY_HEARTBEAT_CONSUMER for _, code in valve.stats.emcy_log)
-    return dataclasses.replace(base, overruns=vrt.stats.overruns, profile="cia408",
-                               lockstep_timeouts=vrt.stats.idle_timeouts, watchdog_trips=trips)
+        def take(k: int) -> None:
+            for truth, a in zip(truths, axes, strict=True):
+                truth.take(k, a.sim, a.trajectory)
+
+        k, periods = 0, axes[0].periods
+        while k < periods:
+            done = side.cycle(k, srt, take, t0)
+            if (progress and k // 2000 != (k + done) // 2000) or (progress and k == 0):
+                print(f"\r  t = {sim0.t_s:6.2f} / {duration:g} s, {len(axes)} axes", end="",
+                      file=sys.stderr, flush=True)
+            k += done
+        srt.stop()
+        side.wind_down(srt)
+    dropped = [r.close().dropped if r is not None else 0 for r in recorders]
+    if progress:
+        print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
+    wall = clock() - t0
+    return [_summary(a, truth, side.figures(i), svc, wall, rec, d, side.mode, profile.name)
+            for i, (a, truth, svc, rec, d) in enumerate(zip(axes, truths, svcs, records,
+                                                            dropped, strict=True))]
 
 
-def _recorder(record: Path | None, axis: Axis, timing: TimingConfig,
-              realtime: bool) -> "McapRecorder | None":
+def _recorder(record: Path | None, axis: Axis, svc: ServiceNode, profile: DeviceProfile,
+              mode: str) -> "McapRecorder | None":
     if record is None:
         return None
     from service.recording.session import open_recorder
 
     sc = axis.scenario
-    return open_recorder(record, axis.service_cfg, axis.codec, extra={
-        "scenario": sc.name, "seed": sc.seed, "mode": timing.mode,
+    return open_recorder(record, axis.service_cfg, svc.codec, extra={
+        "scenario": sc.name, "seed": sc.seed, "mode": mode,
         "fault_onset_s": min((f.onset_s for f in sc.schedule()), default="none")},
-        lossless=not realtime)  # in lockstep the loop may wait for the writer
+        extension=profile.log_extension(axis.service_cfg, svc.device, svc.codec),
+        lossless=mode == "lockstep")  # in lockstep the loop may wait for the writer
 
 
 class _Truth:
@@ -284,9 +254,8 @@ class _Truth:
         self.p1_pa[k], self.p2_pa[k] = st.p1_pa, st.p2_pa
 
 
-def _summary(axis: Axis, truth: _Truth, rt: NodeRuntime | None, node: SimNode | None,
-             svc: ServiceNode, wall: float, record: Path | None, dropped: int,
-             mode: str) -> DemoSummary:
+def _summary(axis: Axis, truth: _Truth, node: NodeFigures, svc: ServiceNode, wall: float,
+             record: Path | None, dropped: int, mode: str, profile: str) -> DemoSummary:
     scenario, sim = axis.scenario, axis.sim
     err, n = truth.error_m, axis.periods
     final_err = sim.state.position_m - axis.trajectory.sample(sim.t_s).position_m
@@ -308,10 +277,10 @@ def _summary(axis: Axis, truth: _Truth, rt: NodeRuntime | None, node: SimNode | 
         p2_range_pa=(float(truth.p2_pa.min()), float(truth.p2_pa.max())),
         wall_s=wall,
         realtime_factor=scenario.duration_s / wall,
-        lockstep_timeouts=rt.stats.lockstep_timeouts if rt is not None else 0,
-        overruns=rt.stats.overruns if rt is not None else 0,
-        watchdog_trips=node.watchdog_trips if node is not None else 0,
-        rejected_frames=sum(asdict(node.receiver.counts).values()) if node is not None else 0,
+        lockstep_timeouts=node.lockstep_timeouts,
+        overruns=node.overruns,
+        watchdog_trips=node.watchdog_trips,
+        rejected_frames=node.rejected_frames,
         service_samples=svc.samples,
         service_timeouts=svc.timeouts,
         service_rejected_frames=sum(asdict(svc.rejected).values()),
@@ -320,4 +289,5 @@ def _summary(axis: Axis, truth: _Truth, rt: NodeRuntime | None, node: SimNode | 
         fault_status_changes=_fault_changes(svc),
         mcap=str(record) if record is not None else None,
         recorder_dropped=dropped,
+        profile=profile,
     )

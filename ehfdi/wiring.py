@@ -5,14 +5,14 @@ node. The demo, the frame-by-frame loop, the in-process closed loop and the benc
 build their runs from here."""
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import Literal
 
 from dbc.codec import Codec
-from dbc.config_io import ConfigError
+from ehfdi.profiles import get_profile
 from ehfdi.scenario import Scenario
 from service.config import ServiceConfig, load_service_config
+from service.dbc_device import DbcDevice
 from service.node import ServiceNode
 from service.pipeline import Pipeline
 from service.trajectory import Trajectory
@@ -50,7 +50,10 @@ class Axis:
         return Pipeline(self.service_cfg)
 
     def service_node(self) -> ServiceNode:
-        return ServiceNode(self.pipeline(), self.service_cfg, self.codec)
+        """The service node of a DBC-profile axis (a profile with a boot builds its port
+        from the boot: ``DeviceProfile.demo_side``)."""
+        return ServiceNode(self.pipeline(), self.service_cfg, self.codec,
+                           DbcDevice(self.codec, self.service_cfg.runtime))
 
 
 def build_axis(scenario: Scenario, *, service: ServiceConfig | None = None,
@@ -67,15 +70,7 @@ def build_axis(scenario: Scenario, *, service: ServiceConfig | None = None,
     cfg = dataclasses.replace(cfg, trajectory=scenario.trajectory)
     if controller is not None:
         cfg = dataclasses.replace(cfg, controller=controller)
-    if cfg.device.profile == "cia408":  # sampled once per SYNC cycle of the valve
-        n = cfg.runtime.period_s / sim.period_s
-        if not (round(n) >= 1 and math.isclose(n, round(n))):
-            raise ConfigError("service config", "runtime.period_s",
-                              f"{cfg.runtime.period_s} s is not a whole number of the node's "
-                              f"{sim.period_s} s periods")
-    elif not math.isclose(cfg.runtime.period_s, sim.period_s):
-        raise ConfigError("service config", "runtime.period_s",
-                          f"{cfg.runtime.period_s} s differs from the node's {sim.period_s} s")
+    get_profile(cfg.device.profile).check_periods(cfg, sim.period_s)
     node = node_cfg.node if scenario.supply_sensor else dataclasses.replace(node_cfg.node,
                                                                              supply_period_s=0.0)
     if scenario.reference_mark_m is not None:
@@ -89,14 +84,8 @@ def build_axis(scenario: Scenario, *, service: ServiceConfig | None = None,
 
 
 def axis_codec(cfg: ServiceConfig, *, one_of_several: bool = False) -> Codec:
-    """The DBC codec of the axis: its ids follow ``device.node_id`` in the DBC profile
-    (``dbc.codec.node_database``); a CiA 408 axis uses the contract's (only the service's
-    own status frames are DBC messages there), except ``one_of_several`` valves on one
-    service, whose status frames follow their node ids too. ConfigError for a node id
-    outside 1..15 where the ids follow it."""
-    if cfg.device.profile != "dbc" and not one_of_several:
-        return Codec()
-    try:
-        return Codec.for_node(cfg.device.node_id)
-    except ValueError as exc:
-        raise ConfigError("service config", "device.node_id", str(exc)) from None
+    """The DBC codec of the axis's service, as its device profile gives it (the DBC
+    profile: the ids follow ``device.node_id``; CiA 408: the contract's, except
+    ``one_of_several`` valves on one service). ConfigError for a node id outside 1..15
+    where the ids follow it."""
+    return get_profile(cfg.device.profile).codec(cfg, one_of_several=one_of_several)

@@ -22,8 +22,8 @@ import time
 from pathlib import Path
 
 from ehfdi.demo import run_scenario
+from ehfdi.profiles import replay
 from ehfdi.scenario import load_scenario
-from service.recording.replay import replay
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -48,6 +48,7 @@ from dbc.messages import (
 )
 from ehfdi import frame_loop
 from ehfdi.scenario import load_scenario
+from service.dbc_device import DbcDevice
 from service.node import Frame, ServiceNode
 from sim_node.node import SimNode
 
@@ -189,7 +190,9 @@ def run_fuzzed_loop(fz: Fuzzer, periods: int, seed: int, check: Callable[[Frame]
     wall = time.perf_counter() - t0
     bad_sent = sum(fz.sent.values()) - sent_before - fz.sent["bursts"]
     applied_bad = [u for u in r.command if not (math.isfinite(u) and abs(u) <= 1.0)]
-    svc_reasons = {k.name: v for k, v in r.service.receiver.reason_counts.items()}
+    device = r.service.device
+    assert isinstance(device, DbcDevice)
+    svc_reasons = {k.name: v for k, v in device.receiver.reason_counts.items()}
     node_reasons = {k.name: v for k, v in r.node.receiver.reason_counts.items()}
     return FuzzRun(r, periods, wall, bad_sent, applied_bad, svc_reasons, node_reasons)
 

@@ -170,6 +170,10 @@ class CiA408Device:
         """The SYNC: every valve's cycle starts on it."""
         return frozenset({co.SYNC_COB_ID})
 
+    def peer_in_real_time(self) -> bool:
+        """The valve answers the SYNC: its samples follow the service's cycle."""
+        return False
+
     def tick(self, t_wall_s: float) -> list[Frame]:
         """The SYNC when a cycle is due, and the master's heartbeat when due."""
         frames: list[Frame] = []

@@ -156,3 +156,7 @@ class DbcDevice:
 
     def tick(self, t_wall_s: float) -> list[Frame]:
         return []
+
+    def peer_in_real_time(self) -> bool:
+        st = self.node_status
+        return st is not None and not st.lockstep

@@ -2,11 +2,12 @@
 command goes out, whatever the transport between them.
 
 A device profile implements :class:`DevicePort` with the transport's own checks behind
-it (codec, E2E counters, the profile's cycle source): today ``service/dbc_device.py``, the
-project's own DBC profile (one SENSOR_DATA frame per cycle, answered by one VALVE_CMD).
-The service node (``service/node.py``) sees only :class:`AxisSample` values and hands back
-a command; a profile that cycles on a SYNC, or that reports more (the spool position),
-fits the same port.
+it (codec, E2E counters, the profile's cycle source): ``service/dbc_device.py``, the
+project's own DBC profile (one SENSOR_DATA frame per cycle, answered by one VALVE_CMD),
+and ``service/cia408_device.py``, a CANopen CiA 408 valve cycled by the SYNC. The service
+node (``service/node.py``) knows only this protocol: it sees :class:`AxisSample` values
+and hands back a command. The composition root's profile registry (``ehfdi/profiles/``)
+says which port a configured profile gets.
 """
 
 from typing import NamedTuple, Protocol
@@ -95,3 +96,9 @@ class DevicePort(Protocol):
     def shared_ids(self) -> frozenset[int]:
         """The ids every axis of the bus receives (the CiA 408 SYNC; none in the DBC
         profile)."""
+
+    def peer_in_real_time(self) -> bool:
+        """Whether the valve sends its samples on a real-time clock of its own, so that a
+        sample can arrive late against the service's clock (the DBC node's NODE_STATUS
+        says so; a lockstep node waits for the command, a SYNC-cycled valve answers the
+        service's own SYNC: never late in that sense)."""

@@ -5,12 +5,13 @@ The driver (``service/driver.py``) passes every received frame to
 :meth:`ServiceNode.handle` and calls :meth:`ServiceNode.tick` regularly (at least every
 1 ms), both with the wall time it read; nothing in here reads a clock.
 
-The axis is behind a device port (``service/device.py``; today the DBC profile,
-``service/dbc_device.py``): it turns frames into samples with their periods (how the
-sample time advances across lost frames, counter jumps and outages is the profile's) and
-the service's commands into frames. The node steps the pipeline once per sample at
-service time ``t = periods so far x runtime.period_s`` and sends the service's own
-frames (SERVICE_STATUS, FAULT_STATUS, FAULT_ESTIMATE).
+The axis is behind a device port (``service/device.py``: the DBC profile
+``service/dbc_device.py``, the CiA 408 profile ``service/cia408_device.py``): it turns
+frames into samples with their periods (how the sample time advances across lost frames,
+counter jumps and outages is the profile's) and the service's commands into frames. The
+node steps the pipeline once per sample at service time ``t = periods so far x
+runtime.period_s`` and sends the service's own frames (SERVICE_STATUS, FAULT_STATUS,
+FAULT_ESTIMATE).
 
 Safety. Every command carries a finite setpoint in [-1, 1]: the pipeline's command is
 clamped, and a non-finite one (NaN, +-inf) is replaced by 0 and counted
@@ -44,14 +45,11 @@ from dbc.messages import (
     ControllerKind,
     FaultEstimate,
     FaultStatus,
-    NodeStatus,
     RejectCounts,
     ServiceState,
     ServiceStatus,
 )
-from dbc.receiver import Receiver
 from service.config import ServiceConfig
-from service.dbc_device import DbcDevice
 from service.device import AxisSample, DevicePort, Frame, Measurement
 from service.events import CommEvents, ServiceEvent
 from service.fdi.decision import FdiStatus
@@ -100,11 +98,12 @@ class ServiceNode:
     """Protocol state machine around one :class:`Pipeline` and one axis device."""
 
     def __init__(self, pipeline: Pipeline, cfg: ServiceConfig, codec: Codec,
-                 device: DevicePort | None = None) -> None:
+                 device: DevicePort) -> None:
+        """``codec``: the service's own status frames; ``device``: the axis's port."""
         self.pipeline = pipeline
         self.cfg = cfg
         self.codec = codec
-        self.device: DevicePort = device if device is not None else DbcDevice(codec, cfg.runtime)
+        self.device: DevicePort = device
         self.controller = _CONTROLLER_KINDS[cfg.controller]
         self._tx_status = CounterTx()
         self._tx_fault = CounterTx()
@@ -140,17 +139,6 @@ class ServiceNode:
     def rejected(self) -> RejectCounts:
         """Frames rejected so far (full counts)."""
         return self.device.rejected
-
-    @property
-    def receiver(self) -> Receiver:
-        """The DBC profile's receiver (its reject counts by reason)."""
-        assert isinstance(self.device, DbcDevice)
-        return self.device.receiver
-
-    @property
-    def node_status(self) -> NodeStatus | None:
-        """The DBC profile's node heartbeat (None before the first)."""
-        return self.device.node_status if isinstance(self.device, DbcDevice) else None
 
     def handle(
         self,
@@ -217,8 +205,7 @@ class ServiceNode:
         command answering it reaches the node after its next period began
         (docs/bus_faults.md, "Late samples"). A lockstep node waits for the command: never."""
         limit = self.cfg.runtime.late_threshold_s
-        ns = self.node_status
-        if limit <= 0.0 or ns is None or ns.lockstep:
+        if limit <= 0.0 or not self.device.peer_in_real_time():
             return False
         lag = t_wall_s - self._period_index * self._period_s
         phase = self._phase_s

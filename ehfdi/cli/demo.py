@@ -12,9 +12,11 @@ from dataclasses import asdict
 from pathlib import Path
 
 from dbc.config_io import ConfigError
-from ehfdi.demo import DemoSummary, run_scenario
-from ehfdi.scenario import Scenario, load_scenario
-from service.config import ServiceConfig, load_service_config
+from ehfdi.axes import numbered_axes
+from ehfdi.demo import DemoSummary, run_axes
+from ehfdi.profiles import PROFILES, get_profile
+from ehfdi.scenario import load_scenario
+from service.config import load_service_config
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -35,7 +37,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    help="service config (default config/service.yaml); the scenario's "
                    "trajectory replaces its trajectory")
     p.add_argument("--realtime", action="store_true", help="real-time pacing instead of lockstep")
-    p.add_argument("--profile", choices=("dbc", "cia408"), default="dbc",
+    p.add_argument("--profile", choices=sorted(PROFILES), default="dbc",
                    help="device profile: dbc (our DBC node, default) or cia408 (the simulated "
                    "CiA 408 valve, booted by the service and cycled by its SYNC; lockstep)")
     p.add_argument("--cycle-ms", type=int, metavar="MS",
@@ -110,33 +112,45 @@ def run(args: argparse.Namespace) -> int:
     if args.no_accommodation:
         service = dataclasses.replace(service, accommodation=dataclasses.replace(
             service.accommodation, enabled=False))
-    if args.profile == "cia408" and args.realtime:
-        print("ehfdi demo: --realtime is not available with --profile cia408 (run "
-              "`ehfdi sim-node --profile cia408` and `ehfdi service --profile cia408`)",
-              file=sys.stderr)
+    profile = get_profile(args.profile)
+    if args.realtime and not profile.demo_realtime:
+        print(f"ehfdi demo: --realtime is not available with --profile {profile.name} (run "
+              f"`ehfdi sim-node --profile {profile.name}` and `ehfdi service --profile "
+              f"{profile.name}`)", file=sys.stderr)
         return 2
-    if args.cycle_ms is not None and (args.profile != "cia408" or args.cycle_ms < 1):
-        print("ehfdi demo: --cycle-ms needs --profile cia408 and at least 1 ms",
-              file=sys.stderr)
+    if args.cycle_ms is not None and (not profile.cycle_option or args.cycle_ms < 1):
+        print("ehfdi demo: --cycle-ms needs --profile " + " or ".join(
+            name for name, p in PROFILES.items() if p.cycle_option) + " and at least 1 ms",
+            file=sys.stderr)
         return 2
-    if args.axes is not None or args.fault_axis is not None:
-        return _run_axes(args, scenario, service)
+    if args.controller is not None:
+        service = dataclasses.replace(service, controller=args.controller)
+    service = dataclasses.replace(service, device=dataclasses.replace(
+        service.device, profile=args.profile))
+    if profile.cycle_option:
+        service = profile.at_cycle(service, args.cycle_ms / 1e3 if args.cycle_ms is not None
+                                   else service.device.cycle_s)
+    several = args.axes is not None or args.fault_axis is not None
+    n = args.axes if args.axes is not None else 1
+    fault_axis = args.fault_axis if args.fault_axis is not None else n
+    if not 1 <= fault_axis <= n:
+        raise ConfigError("command line", "--fault-axis", f"must be one of the node ids 1..{n}")
+    cfgs = numbered_axes(service, n) if several else [service]
+    healthy = dataclasses.replace(scenario, name=f"{scenario.name}-healthy", faults=())
+    scenarios = [scenario if k == fault_axis else healthy for k in range(1, n + 1)]
     out: Path | None = None
     if not args.no_record:
         stamp = time.strftime("%Y%m%d-%H%M%S")
-        out = Path(args.out) if args.out else Path("runs") / f"{stamp}-{scenario.name}"
+        name = f"{scenario.name}-{n}axes" if several else scenario.name
+        out = Path(args.out) if args.out else Path("runs") / f"{stamp}-{name}"
         out.mkdir(parents=True, exist_ok=True)
+    if several:
+        summaries = run_axes(scenarios, cfgs, realtime=args.realtime,
+                             progress=sys.stderr.isatty(), record_dir=out)
+        return _print_axes(args, summaries, out)
     record = out / f"{scenario.name}.mcap" if out is not None else None
-    if args.profile == "cia408":
-        from ehfdi.demo import run_scenario_cia408
-
-        summary = run_scenario_cia408(scenario, progress=sys.stderr.isatty(), service=service,
-                                      controller=args.controller, record=record,
-                                      cycle_s=(args.cycle_ms / 1e3 if args.cycle_ms is not None
-                                               else None))
-    else:
-        summary = run_scenario(scenario, realtime=args.realtime, progress=sys.stderr.isatty(),
-                               service=service, controller=args.controller, record=record)
+    summary = run_axes(scenarios, cfgs, realtime=args.realtime, progress=sys.stderr.isatty(),
+                       records=[record])[0]
     print_summary(summary)
     if out is not None and summary.mcap is not None:
         print(f"MCAP log: {summary.mcap}" + (f" ({summary.recorder_dropped} records dropped)"
@@ -151,37 +165,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_axes(args: argparse.Namespace, scenario: Scenario, service: ServiceConfig) -> int:
-    from ehfdi.axes import numbered_axes
-    from ehfdi.demo import run_axes
-
-    n = args.axes if args.axes is not None else 1
-    fault_axis = args.fault_axis if args.fault_axis is not None else n
-    if not 1 <= fault_axis <= n:
-        raise ConfigError("command line", "--fault-axis", f"must be one of the node ids 1..{n}")
-    if args.controller is not None:
-        service = dataclasses.replace(service, controller=args.controller)
-    if args.profile == "cia408":
-        from service.config import at_cycle
-
-        service = at_cycle(service, args.cycle_ms / 1e3 if args.cycle_ms is not None
-                           else service.device.cycle_s)
-    cfgs = numbered_axes(service, n)
-    healthy = dataclasses.replace(scenario, name=f"{scenario.name}-healthy", faults=())
-    scenarios = [scenario if k == fault_axis else healthy for k in range(1, n + 1)]
-    out: Path | None = None
-    if not args.no_record:
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        out = Path(args.out) if args.out else Path("runs") / f"{stamp}-{scenario.name}-{n}axes"
-        out.mkdir(parents=True, exist_ok=True)
-    if args.profile == "cia408":
-        from ehfdi.cia408_axes import run_axes_cia408
-
-        summaries = run_axes_cia408(scenarios, cfgs, progress=sys.stderr.isatty(),
-                                    record_dir=out)
-    else:
-        summaries = run_axes(scenarios, cfgs, realtime=args.realtime,
-                             progress=sys.stderr.isatty(), record_dir=out)
+def _print_axes(args: argparse.Namespace, summaries: list[DemoSummary],
+                out: Path | None) -> int:
     for k, s in enumerate(summaries, 1):
         print(f"axis {k} (node id {k}):")
         print_summary(s)

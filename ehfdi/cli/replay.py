@@ -95,7 +95,7 @@ def fleet_logs(names: list[str]) -> list[Path]:
 def replay_summary(path: Path, config: str | None) -> dict[str, Any]:
     """One log of a fleet, on a worker: the replay's result as JSON, or the reason it could
     not be read."""
-    from service.recording.replay import replay
+    from ehfdi.profiles import replay
 
     try:
         r = replay(path, config).as_json()
@@ -166,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.to_bus:
         return _to_bus(args)
-    from service.recording.replay import replay
+    from ehfdi.profiles import replay
 
     shown = [False]
 

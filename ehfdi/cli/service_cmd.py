@@ -2,23 +2,13 @@
 
 import argparse
 import dataclasses
-import sys
-import time
-from typing import TYPE_CHECKING
 
-from dbc.bus import add_bus_arguments, open_bus
-from dbc.codec import Codec
+from dbc.bus import add_bus_arguments
 from dbc.config_io import ConfigError
-from ehfdi.cli.signals import stop_on_signals
-from ehfdi.realtime import add_realtime_argument, realtime_from
-from ehfdi.wiring import axis_codec
-from service.config import ServiceConfig, at_cycle, load_service_config
-from service.node import ServiceNode
-from service.pipeline import Pipeline
-from service.runtime import ServiceRuntime
-
-if TYPE_CHECKING:
-    pass
+from ehfdi.profiles import PROFILES, get_profile
+from ehfdi.realtime import add_realtime_argument
+from ehfdi.service_run import serve
+from service.config import load_service_config
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -32,10 +22,9 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
         "SERVICE_STATUS STOPPING.",
     )
     p.add_argument("--config", help="service YAML (default config/service.yaml)")
-    p.add_argument("--profile", choices=("dbc", "cia408"),
-                   help="device profile (default: the config's device.profile): dbc, our DBC "
-                   "node; cia408, a CANopen CiA 408 valve booted and cycled by the service "
-                   "(device.node_id, device.cycle_s, device.dictionary)")
+    p.add_argument("--profile", choices=sorted(PROFILES),
+                   help="device profile (default: the config's device.profile): "
+                   + "; ".join(p.description for p in PROFILES.values()))
     p.add_argument("--node-id", type=int, metavar="N",
                    help="the axis's node id (default: the config's device.node_id): dbc, 1-15, "
                    "its CAN ids follow it; cia408, the valve's CANopen node id")
@@ -79,96 +68,10 @@ def run(args: argparse.Namespace) -> int:
                 node_id=args.node_id if args.node_id is not None else cfg.device.node_id))
         except ValueError as exc:
             raise ConfigError("command line", "--profile/--node-id", str(exc)) from None
+    profile = get_profile(cfg.device.profile)
     if args.cycle_ms is not None:
-        if cfg.device.profile != "cia408" or args.cycle_ms < 1:
-            raise ConfigError("command line", "--cycle-ms",
-                              "needs the cia408 profile and at least 1 ms")
-        cfg = at_cycle(cfg, args.cycle_ms / 1e3)
-    if cfg.device.profile == "cia408":
-        return _run_cia408(args, cfg)
-    codec = axis_codec(cfg)
-    node = ServiceNode(Pipeline(cfg), cfg, codec)
-    recorder = None
-    if args.record:
-        from service.recording.session import open_recorder
-
-        recorder = open_recorder(args.record, cfg, codec, extra={"mode": "service"})
-    try:
-        with stop_on_signals() as stop, open_bus(cfg.bus, args) as bus:
-            rt = realtime_from(args)
-            runtime = ServiceRuntime(bus, node, recorder=recorder,
-                                     idle=rt.idle if rt is not None else None)
-            if rt is not None:
-                print(f"service: {rt.describe()}", file=sys.stderr, flush=True)
-            print(f"service: {cfg.controller} on {bus.channel_info}, period "
-                  f"{cfg.runtime.period_s * 1e3:g} ms"
-                  + (f", recording to {args.record}" if args.record else ""),
-                  file=sys.stderr, flush=True)
-            stats = runtime.run(stop, args.duration)
-    finally:
-        if recorder is not None:
-            rs = recorder.close()
-            print(f"service: log {args.record} finished: {rs.written} messages, "
-                  f"{rs.dropped} dropped", file=sys.stderr)
-    print(f"service: stopped at t={node.t_s:.3f} s, samples={node.samples} "
-          f"timeouts={node.timeouts} nan_commands={node.nan_commands} "
-          f"send_errors={stats.send_errors}, rejected {node.rejected}", file=sys.stderr)
-    return 0
-
-
-def _run_cia408(args: argparse.Namespace, cfg: ServiceConfig) -> int:
-    """Boot the valve, start the SYNC, run the loop; on the way out HOLD, DISABLED (each
-    applied at a SYNC), then the SYNC stops and the valve gets NMT stop."""
-    from service.cia408_boot import BootError, boot_on_bus, nmt_stop, start_sync
-    from service.cia408_device import CiA408Device
-
-    dev = cfg.device
-    with stop_on_signals() as stop, open_bus(cfg.bus, args) as bus, \
-            open_bus(cfg.bus, args) as sync_bus:
-        print(f"service: booting CiA 408 valve {dev.node_id} on {bus.channel_info}",
-              file=sys.stderr, flush=True)
-        try:
-            link = boot_on_bus(bus, dev)
-        except BootError as exc:
-            print(f"ehfdi: {exc}", file=sys.stderr)
-            return 1
-        device = CiA408Device.from_config(link, cfg, sync_produced_here=False)
-        codec = Codec()
-        node = ServiceNode(Pipeline(cfg), cfg, codec, device=device)
-        # python-can's SYNC task is a thread off SocketCAN: let it have the GIL promptly
-        sys.setswitchinterval(0.0005)
-        recorder = None
-        if args.record:
-            from service.recording.session import open_recorder
-
-            recorder = open_recorder(args.record, cfg, codec, extra={"mode": "service"},
-                                     link=link, sync_produced_here=False)
-        rt = realtime_from(args)
-        runtime = ServiceRuntime(bus, node, recorder=recorder,
-                                 idle=rt.idle if rt is not None else None)
-        if rt is not None:
-            print(f"service: {rt.describe()}", file=sys.stderr, flush=True)
-        sync = start_sync(sync_bus, dev)
-        print(f"service: {cfg.controller} on CiA 408 node {dev.node_id}, SYNC every "
-              f"{dev.cycle_s * 1e3:g} ms", file=sys.stderr, flush=True)
-        try:
-            stats = runtime.run(stop, args.duration)  # ends with a HOLD
-            # the SYNC still runs: the valve applies the HOLD, then the DISABLED, at the
-            # next SYNCs (what arrives meanwhile is not handled: the log ends at the stop)
-            time.sleep(3 * dev.cycle_s)
-            runtime.send(device.disable())
-            time.sleep(3 * dev.cycle_s)
-        finally:
-            sync.stop()
-            runtime.send(nmt_stop(dev.node_id))
-            if recorder is not None:
-                rs = recorder.close()
-                print(f"service: log {args.record} finished: {rs.written} messages, "
-                      f"{rs.dropped} dropped", file=sys.stderr)
-    emcy = ", ".join(f"0x{e.code:04X}" for e in device.emergencies) or "none"
-    print(f"service: stopped at t={node.t_s:.3f} s, samples={node.samples} "
-          f"timeouts={node.timeouts} nan_commands={node.nan_commands} "
-          f"send_errors={stats.send_errors}, valve state "
-          f"{device.state.name if device.state else 'unknown'}, EMCY {emcy}, "
-          f"missed cycles {device.counts.missed_cycles}", file=sys.stderr)
-    return 0
+        if args.cycle_ms < 1:
+            raise ConfigError("command line", "--cycle-ms", "must be at least 1 ms")
+        cfg = profile.at_cycle(cfg, args.cycle_ms / 1e3)
+    profile.codec(cfg)  # ConfigError for a node id the profile has no ids for
+    return serve(args, [cfg], several=False)

@@ -24,7 +24,9 @@ import cantools
 from cantools.database.can import Database
 
 from dbc import cia408 as co
-from service.cia408_device import ValveLink
+from service.cia408_device import CiA408Device, ValveLink
+from service.config import ServiceConfig
+from service.recording.session import LogExtension
 
 LINK_ATTACHMENT = "cia408_link.json"
 EDS_ATTACHMENT = "valve_dictionary.eds"
@@ -170,3 +172,33 @@ def decoding_dbc_text(profile_dbc_text: str, link: ValveLink) -> str:
                   version=base.version, dbc_specifics=base.dbc)
     db.refresh()
     return db.as_dbc_string()
+
+
+def log_extension(cfg: ServiceConfig, device: CiA408Device, profile_dbc_text: str) -> LogExtension:
+    """What a CiA 408 log adds (module doc): the link of ``device`` with which axis
+    produced the SYNC and the master heartbeat, the dictionary, the DCF, the decoding."""
+    link = device.link
+    dictionary = cfg.device.dictionary or co.EDS_PATH
+    return LogExtension(
+        metadata={"device_profile": "cia408"},
+        attachments=[
+            (LINK_ATTACHMENT, "application/json",
+             link_json(link, device.sync_produced_here, device.heartbeat_produced_here).encode()),
+            (EDS_ATTACHMENT, "text/plain", Path(dictionary).read_bytes()),
+            (DCF_ATTACHMENT, "text/plain", dcf_text(link, dictionary).encode()),
+        ],
+        decoding_dbc_text=decoding_dbc_text(profile_dbc_text, link))
+
+
+def device_from_log(cfg: ServiceConfig, attachments: dict[str, bytes],
+                    source: str) -> CiA408Device:
+    """The device port a CiA 408 log was recorded with (its link attachment)."""
+    from dbc.config_io import ConfigError
+
+    raw = attachments.get(LINK_ATTACHMENT)
+    if raw is None:
+        raise ConfigError(source, LINK_ATTACHMENT,
+                          "a cia408 log without the link its boot established")
+    link, sync_here, heartbeat_here = link_from_json(raw.decode())
+    return CiA408Device.from_config(link, cfg, sync_produced_here=sync_here,
+                                    heartbeat_produced_here=heartbeat_here)

@@ -30,14 +30,20 @@ from dbc.codec import Codec
 from dbc.config_io import ConfigError, from_mapping, load_yaml
 from dbc.messages import ValveCommand
 from service.config import ServiceConfig
-from service.device import Frame
+from service.dbc_device import DbcDevice
+from service.device import DevicePort, Frame
 from service.driver import ServiceDriver
 from service.events import DECISIONS
 from service.node import ServiceNode
 from service.pipeline import Pipeline
 from service.recording import schemas
 from service.recording.reader import Log, LogMessage, LogStream
-from service.recording.session import CONFIG_ATTACHMENT, DBC_ATTACHMENT, software_version
+from service.recording.session import (
+    CONFIG_ATTACHMENT,
+    DBC_ATTACHMENT,
+    LogExtension,
+    software_version,
+)
 
 
 @dataclass
@@ -272,12 +278,26 @@ class _Replayer:
         return t_cut
 
 
+ReplayDevice = Callable[[ServiceConfig, Codec, Log], "tuple[DevicePort, LogExtension | None]"]
+"""A device profile's port rebuilt from a log (its config, DBC and attachments), and what
+its recording of the replayed run adds (None: nothing)."""
+
+
+def dbc_replay_device(cfg: ServiceConfig, codec: Codec, log: Log
+                      ) -> "tuple[DevicePort, LogExtension | None]":
+    """The DBC profile's port: nothing in the log beyond the config and the DBC."""
+    return DbcDevice(codec, cfg.runtime), None
+
+
 def replay(path: str | Path, config: str | Path | None = None,
            out: str | Path | None = None,
-           progress: Callable[[float, float], None] | None = None) -> ReplayResult:
+           progress: Callable[[float, float], None] | None = None, *,
+           device_for: Callable[[str], ReplayDevice] | None = None) -> ReplayResult:
     """Replay ``path``; ``config``: partial YAML applied onto the log's config; ``out``:
     record the replayed run to this MCAP file; ``progress(fraction of the file read,
-    service time [s])`` is called about twice a second."""
+    service time [s])`` is called about twice a second. ``device_for(profile name)``: how
+    the log's device profile rebuilds its port (the composition root's profile registry,
+    ``ehfdi.profiles.replay``); None: the DBC profile's."""
     stream = LogStream(path, set(TOPICS))
     messages = iter(stream)
     first = next(messages, None)  # an ehfdi log has its config and DBC before any message
@@ -286,27 +306,16 @@ def replay(path: str | Path, config: str | Path | None = None,
     log = stream.log
     cfg = log_config(log, config)
     codec = log_codec(log)
-    link, sync_here, heartbeat_here = None, False, True
-    if cfg.device.profile == "cia408":
-        from service.cia408_device import CiA408Device
-        from service.recording.cia408_log import LINK_ATTACHMENT, link_from_json
-
-        raw = log.attachments.get(LINK_ATTACHMENT)
-        if raw is None:
-            raise ConfigError(str(log.path), LINK_ATTACHMENT,
-                              "a cia408 log without the link its boot established")
-        link, sync_here, heartbeat_here = link_from_json(raw.decode())
-        node = ServiceNode(Pipeline(cfg), cfg, codec, device=CiA408Device.from_config(
-            link, cfg, sync_produced_here=sync_here, heartbeat_produced_here=heartbeat_here))
-    else:
-        node = ServiceNode(Pipeline(cfg), cfg, codec)
+    make_device = device_for(cfg.device.profile) if device_for is not None else dbc_replay_device
+    device, extension = make_device(cfg, codec, log)
+    node = ServiceNode(Pipeline(cfg), cfg, codec, device)
     recorder = None
     if out is not None:
         from service.recording.session import open_recorder
 
         recorder = open_recorder(out, cfg, codec, extra={
             **log.metadata.get("ehfdi", {}), "replayed_from": str(path)}, lossless=True,
-            link=link, sync_produced_here=sync_here, heartbeat_produced_here=heartbeat_here)
+            extension=extension)
     r = _Replayer(node, codec, recorder)
     # what exists now lives on (the node, the config, the caller's objects): frozen, the
     # collector's scans during the replay leave it out

@@ -3,9 +3,11 @@
 import datetime
 import platform
 import subprocess
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import yaml
 
@@ -13,9 +15,6 @@ from dbc.codec import Codec
 from dbc.config_io import to_mapping
 from service.config import ServiceConfig
 from service.recording.recorder import McapRecorder
-
-if TYPE_CHECKING:
-    from service.cia408_device import ValveLink
 
 CONFIG_ATTACHMENT = "service_config.yaml"
 DBC_ATTACHMENT = "ehfdi.dbc"
@@ -42,13 +41,23 @@ def config_yaml(cfg: ServiceConfig) -> str:
     return yaml.safe_dump(to_mapping(cfg), sort_keys=False)
 
 
+@dataclass(frozen=True, slots=True)
+class LogExtension:
+    """What a device profile adds to a log so that it replays and decodes: metadata,
+    attachments (name, media type, bytes) and the DBC text the writer decodes the frames
+    with (the service's DBC plus the profile's own frames). The DBC profile adds none;
+    the CiA 408 profile's is ``service/recording/cia408_log.py``'s ``log_extension``."""
+
+    metadata: Mapping[str, str]
+    attachments: Sequence[tuple[str, str, bytes]]
+    decoding_dbc_text: str
+
+
 def open_recorder(path: str | Path, cfg: ServiceConfig, codec: Codec,
-                  extra: dict[str, Any] | None = None, *, link: "ValveLink | None" = None,
-                  sync_produced_here: bool = False, heartbeat_produced_here: bool = True,
-                  **kwargs: Any) -> McapRecorder:
-    """A recorder whose file carries the effective service config and ``codec``'s DBC;
-    with ``link`` (the CiA 408 profile) also the link, the valve's dictionary, and the
-    CANopen frames decoded into topics of their own (service/recording/cia408_log.py)."""
+                  extra: dict[str, Any] | None = None, *,
+                  extension: LogExtension | None = None, **kwargs: Any) -> McapRecorder:
+    """A recorder whose file carries the effective service config and ``codec``'s DBC,
+    and what the device profile's ``extension`` adds (None: nothing)."""
     meta = {
         "software_version": software_version(),
         "python": platform.python_version(),
@@ -63,25 +72,9 @@ def open_recorder(path: str | Path, cfg: ServiceConfig, codec: Codec,
         (DBC_ATTACHMENT, "text/plain", codec.dbc_text.encode()),
     ]
     decode_with = codec.dbc_text
-    if link is not None:
-        from dbc.cia408 import EDS_PATH
-        from service.recording.cia408_log import (
-            DCF_ATTACHMENT,
-            EDS_ATTACHMENT,
-            LINK_ATTACHMENT,
-            dcf_text,
-            decoding_dbc_text,
-            link_json,
-        )
-
-        meta["device_profile"] = "cia408"
-        attachments += [
-            (LINK_ATTACHMENT, "application/json", link_json(link, sync_produced_here,
-                                                                heartbeat_produced_here).encode()),
-            (EDS_ATTACHMENT, "text/plain", Path(cfg.device.dictionary or EDS_PATH).read_bytes()),
-            (DCF_ATTACHMENT, "text/plain",
-             dcf_text(link, cfg.device.dictionary or EDS_PATH).encode()),
-        ]
-        decode_with = decoding_dbc_text(codec.dbc_text, link)
+    if extension is not None:
+        meta.update(extension.metadata)
+        attachments += extension.attachments
+        decode_with = extension.decoding_dbc_text
     return McapRecorder(path, dbc_text=decode_with, metadata=meta,
                         attachments=attachments, **kwargs)

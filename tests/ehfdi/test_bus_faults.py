@@ -17,6 +17,7 @@ from dbc.messages import CommFault, ControlWord, NodeState, SensorData, ServiceS
 from ehfdi.frame_loop import LoopResult, outage, random_delay, random_loss, run_frame_loop
 from ehfdi.scenario import load_scenario
 from service.config import load_service_config
+from service.dbc_device import DbcDevice
 from service.node import ServiceNode
 from service.pipeline import Pipeline
 from service.runtime import ServiceRuntime
@@ -149,7 +150,7 @@ def test_send_failures_are_counted_never_raised_and_the_loop_resumes(
     cfg = load_service_config()
     codec = Codec()
     channel = "bus-off-test"
-    node = ServiceNode(Pipeline(cfg), cfg, codec)
+    node = ServiceNode(Pipeline(cfg), cfg, codec, DbcDevice(codec, cfg.runtime))
 
     clock = iter(np.arange(0.0, 10.0, 1e-3))
     with _FailingBus(channel) as bus, can.Bus(interface="virtual", channel=channel) as peer:

@@ -10,12 +10,12 @@ import pytest
 
 from dbc.config_io import ConfigError
 from ehfdi.axes import check_axes, load_axes, numbered_axes
-from ehfdi.cia408_axes import run_axes_cia408
 from ehfdi.cli.main import main as ehfdi
+from ehfdi.demo import run_axes as run_axes_cia408
 from ehfdi.demo import run_scenario_cia408
+from ehfdi.profiles import replay
 from ehfdi.scenario import load_scenario
 from service.config import ServiceConfig, at_cycle
-from service.recording.replay import replay
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -143,7 +143,7 @@ def test_a_cia408_demo_log_has_its_canopen_topics_and_replays_to_match(tmp_path)
     from mcap.reader import make_reader
 
     from ehfdi.demo import run_scenario_cia408
-    from service.recording.replay import replay
+    from ehfdi.profiles import replay
 
     sc = dataclasses.replace(load_scenario("L1"), duration_s=10.0)
     log = tmp_path / "l1.mcap"

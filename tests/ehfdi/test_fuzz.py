@@ -24,6 +24,7 @@ from dbc.messages import (
 )
 from dbc.receiver import Receiver
 from service.config import load_service_config
+from service.dbc_device import DbcDevice
 from service.node import ServiceNode
 from service.pipeline import Pipeline
 from sim_node.config import NodeConfig
@@ -66,7 +67,7 @@ def _safe(frames_out: list[tuple[int, bytes]]) -> None:
 def test_service_survives_any_frames_between_valid_ones(junk, values) -> None:
     """Random ids, lengths, payloads and flags mixed into a valid sensor stream with values
     anywhere in range: handle/tick never raise, every command is finite and in [-1, 1]."""
-    node = ServiceNode(Pipeline(CFG), CFG, CODEC)
+    node = ServiceNode(Pipeline(CFG), CFG, CODEC, DbcDevice(CODEC, CFG.runtime))
     t = 0.0
     for k, (x, p1, p2) in enumerate(values):
         _safe(node.handle(t, *_valid_sensor(k, x, p1, p2)))
@@ -83,7 +84,7 @@ def test_service_survives_any_frames_between_valid_ones(junk, values) -> None:
 def test_service_time_never_runs_backwards_or_jumps_on_bad_counters(counters) -> None:
     """Any sequence of counters (repeats, jumps, old frames) from a lockstep node: the
     sample time only moves forward, by at most max_counter_delta periods per frame."""
-    node = ServiceNode(Pipeline(CFG), CFG, CODEC)
+    node = ServiceNode(Pipeline(CFG), CFG, CODEC, DbcDevice(CODEC, CFG.runtime))
     step_s = CFG.runtime.max_counter_delta * CFG.runtime.period_s
     last_t, frames_since_step = 0.0, 0
     for k, c in enumerate(counters):
@@ -102,7 +103,7 @@ def test_realtime_service_time_follows_the_clock_across_counter_jumps(steps) -> 
     """A real-time node, frames arriving after any gaps (1..40 ms) with any counters: the
     sample time never runs backwards, and a step that the counter does not vouch for (a
     resynchronisation) lies within half the counter's range (8 periods) of the clock's gap."""
-    node = ServiceNode(Pipeline(CFG), CFG, CODEC)
+    node = ServiceNode(Pipeline(CFG), CFG, CODEC, DbcDevice(CODEC, CFG.runtime))
     node.handle(0.0, *CODEC.encode(NodeStatus(0, NodeState.ACTIVE, FaultReaction.NONE, True,
                                               False, RejectCounts())))
     period = CFG.runtime.period_s

@@ -182,9 +182,9 @@ def test_service_closes_the_loop_across_processes(tmp_path: Path) -> None:
     assert service is not None, out
     assert int(service[1]) >= 2900, out
     # `--record`: SIGINT finished the log properly, and it replays exactly
+    from ehfdi.profiles import replay
     from service.recording import schemas
     from service.recording.reader import read_log
-    from service.recording.replay import replay
 
     log = read_log(tmp_path / "service.mcap", {schemas.TOPIC_SAMPLE})
     assert log.recovery.complete, log.recovery
@@ -227,7 +227,7 @@ def test_cia408_service_boots_and_cycles_a_valve_in_another_process(tmp_path: Pa
     assert not PLANT_DECISION.search(out) and "EMCY none" in out, out
     # the shutdown reached the valve: NMT stop after DISABLED
     assert re.search(r"sim-node: stopped at .* NMT STOPPED, device DISABLED", out), out
-    from service.recording.replay import replay
+    from ehfdi.profiles import replay
 
     assert replay(tmp_path / "service.mcap").match
 
@@ -250,7 +250,7 @@ def test_two_axes_in_one_service_and_one_sim_node_process(tmp_path: Path) -> Non
     decisions = {int(m[1]): int(m[2]) for m in
                  re.finditer(r"service: axis (\d) stopped .* timeouts=0 decisions=(\d+)", out)}
     assert decisions[1] == 0 and decisions[2] >= 1, out
-    from service.recording.replay import replay
+    from ehfdi.profiles import replay
 
     for k in (1, 2):
         r = replay(tmp_path / f"run.axis{k}.mcap")
@@ -288,7 +288,7 @@ def test_two_cia408_valves_in_one_service_on_one_sync(tmp_path: Path) -> None:
     # is stopped again (NMT stop), not left OPERATIONAL without a SYNC
     assert "absent=1" in out and "node 9: no boot-up message" in out, out
     assert re.search(r"sim-node: valve 1: stopped at .* NMT STOPPED", out), out
-    from service.recording.replay import replay
+    from ehfdi.profiles import replay
 
     for k in (1, 2):
         assert replay(tmp_path / f"run.axis{k}.mcap").match, k

@@ -243,6 +243,7 @@ def test_the_service_consumes_a_python_can_log_through_the_player(s1_log: Path,
     """can.LogReader + can.MessageSync (what ``python -m can.player`` does) onto a bus
     where a service runtime listens: it answers the logged sensor frames."""
     from dbc.codec import Codec
+    from service.dbc_device import DbcDevice
     from service.node import ServiceNode
     from service.pipeline import Pipeline
     from service.recording.canio import export
@@ -251,7 +252,7 @@ def test_the_service_consumes_a_python_can_log_through_the_player(s1_log: Path,
     played = tmp_path / "sensor.log"
     export(s1_log, played, "rx")
     cfg = load_service_config()
-    node = ServiceNode(Pipeline(cfg), cfg, Codec())
+    node = ServiceNode(Pipeline(cfg), cfg, Codec(), DbcDevice(Codec(), cfg.runtime))
     channel = f"player-{os.getpid()}"
     with can.Bus(interface="virtual", channel=channel) as sb, \
             can.Bus(interface="virtual", channel=channel) as pb:

@@ -32,6 +32,7 @@ from dbc.messages import (
     ValveCommand,
 )
 from service.config import ServiceConfig
+from service.dbc_device import DbcDevice
 from service.node import ServiceNode, safe_command
 
 
@@ -130,7 +131,7 @@ def test_bad_frames_are_counted_and_reported(cfg: ServiceConfig) -> None:
         assert node.handle(0.0, CODEC.frame_id(name), b"\x00" * 8) == []
     # the node's heartbeat is for the service (lockstep flag): a garbage one is a CRC error
     assert node.handle(0.0, CODEC.frame_id("NODE_STATUS"), b"\x00" * 8) == []
-    assert node.node_status is None
+    assert node.device.node_status is None
     c = node.rejected
     assert (c.crc, c.length, c.range, c.counter, c.other) == (2, 1, 1, 1, 3)
     assert node.samples == 1
@@ -210,7 +211,7 @@ def test_time_after_an_outage_follows_a_realtime_node(cfg: ServiceConfig, lockst
     = (9 + 200) mod 16; counter 3 -> the nearest count = 3 - 9 (mod 16), 202), so the
     trajectory stays aligned. A lockstep node advanced one period per frame."""
     spy = SpyPipeline(cfg)
-    node = ServiceNode(spy, cfg, CODEC)
+    node = ServiceNode(spy, cfg, CODEC, DbcDevice(CODEC, cfg.runtime))
     node.handle(0.999, *CODEC.encode(NodeStatus(0, NodeState.ACTIVE, FaultReaction.NONE,
                                                 True, lockstep, RejectCounts())))
     for k in range(10):

@@ -28,6 +28,7 @@ from dbc.messages import (
 )
 from ehfdi.cli.main import main as ehfdi
 from service.config import ServiceConfig, load_service_config
+from service.dbc_device import DbcDevice
 from service.node import ServiceNode
 from service.pipeline import Pipeline
 from service.runtime import ServiceRuntime
@@ -158,7 +159,7 @@ def test_fault_status_is_sent_periodically_and_on_change() -> None:
 
     codec = Codec()
     cfg = load_service_config()
-    node = ServiceNode(Pipeline(cfg), cfg, codec)
+    node = ServiceNode(Pipeline(cfg), cfg, codec, DbcDevice(codec, cfg.runtime))
     sim = Simulator(load_plant(), 1, (ScheduledFault(FaultSpec(FaultKind.P1_BIAS, 2e5), 2.6),))
     tx = CounterTx()
     statuses: list[tuple[float, FaultStatus]] = []

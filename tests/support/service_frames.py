@@ -11,6 +11,7 @@ from dbc.messages import (
     ValveCommand,
 )
 from service.config import ServiceConfig
+from service.dbc_device import DbcDevice
 from service.device import Measurement
 from service.node import ServiceNode
 from service.pipeline import Pipeline, StepResult
@@ -82,4 +83,5 @@ def status_of(frames: list[tuple[int, bytes]]) -> ServiceStatus:
 
 
 def service_node(cfg: ServiceConfig, pipeline: Pipeline | None = None) -> ServiceNode:
-    return ServiceNode(pipeline if pipeline is not None else Pipeline(cfg), cfg, CODEC)
+    return ServiceNode(pipeline if pipeline is not None else Pipeline(cfg), cfg, CODEC,
+                       DbcDevice(CODEC, cfg.runtime))
