@@ -86,7 +86,7 @@ def compare(plant: Any, rng: np.random.Generator, seed: int, configs: dict[str, 
 def one(args: tuple[int, int, str]) -> dict[str, Any]:
     seed, index, tmp = args
     from ehfdi.campaign.draw import draw_plant
-    from ehfdi.cli.identify import _read, _written
+    from ehfdi.cli.identify import identified_config, read_identification_log
     from ehfdi.demo import run_scenario
     from ehfdi.scenario import load_scenario
     from service.commissioning import identify
@@ -107,14 +107,14 @@ def one(args: tuple[int, int, str]) -> dict[str, Any]:
         cfg.accommodation, enabled=False))
     run_scenario(sc, record=log_path, service=monitor_only)
     t0 = time.perf_counter()
-    read = _read(log_path)  # as ehfdi identify reads it
+    read = read_identification_log(log_path)  # as ehfdi identify reads it
     assert not isinstance(read, str), read
     res = identify(read.cfg, [read.samples])
     seconds = time.perf_counter() - t0
     log = read_log(log_path, {TOPIC_SAMPLE})
     kept = res.kept()
     written = Path(tmp) / f"plant{index}.yaml"
-    written.write_text(yaml.safe_dump(_written(res, None, kept)))
+    written.write_text(yaml.safe_dump(identified_config(res, None, kept)))
     identified = log_config(log, written)
     log_path.unlink()
     written.unlink()

@@ -87,7 +87,7 @@ class _Log:
     spool: tuple[np.ndarray, np.ndarray] | None
 
 
-def _read(path: Path, override: Path | None = None) -> "_Log | str":
+def read_identification_log(path: Path, override: Path | None = None) -> "_Log | str":
     """The log's service config (``override`` merged in), its samples and spool readings,
     or why not."""
     from service.recording.reader import read_log
@@ -141,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
 
     logs = []
     for name in args.logs:
-        read = _read(Path(name))
+        read = read_identification_log(Path(name))
         if isinstance(read, str):
             return _error(read)
         logs.append(read)
@@ -166,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
     if refused:
         return _error(f"{names}: not identifiable: " + "; ".join(refused))
     kept = result.kept()
-    out = _written(result, valve, kept)
+    out = identified_config(result, valve, kept)
     header = (f"# identified by ehfdi identify from {names}: {result.duration_s:.1f} s, "
               f"{result.samples} samples, {result.rest_s:.1f} s at rest\n"
               "# sets: the estimate +- max(3 sd, 10 %) (docs/commissioning.md)\n"
@@ -198,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _written(result: "Identified", valve: "Valve | str | None",
+def identified_config(result: "Identified", valve: "Valve | str | None",
              kept: dict[str, str]) -> dict[str, Any]:
     model: dict[str, Any] = {}
     for key, p in result.parameters.items():
@@ -224,7 +224,7 @@ def _written(result: "Identified", valve: "Valve | str | None",
 def _validate(path: Path, identified: Path) -> int:
     from service.commissioning import validate
 
-    read = _read(path, identified)
+    read = read_identification_log(path, identified)
     if isinstance(read, str):
         return _error(read)
     samples = dict(read.samples)

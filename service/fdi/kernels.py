@@ -17,8 +17,9 @@ import numpy as np
 from numba import njit  # explicit signatures: compiled (or loaded from cache) at import
 
 from service.fdi.arsr import residuals_step
-from service.fdi.regressors import _row, _spool_step
-from service.fdi.sensors import _stuck_step
+from service.fdi.regressors import regressor_row as _row
+from service.fdi.regressors import spool_step as _spool_step
+from service.fdi.sensors import stuck_step as _stuck_step
 
 
 @njit(

@@ -245,3 +245,8 @@ def _row(x: float, p1: float, p2: float, v: float, xv: float, c: np.ndarray, h1:
         for k in range(n):
             acc += mat[r, k] * stack[k]
         row[r] = acc
+
+
+#: the compiled helpers as the fused kernels (``service/fdi/kernels.py``) import them
+spool_step = _spool_step
+regressor_row = _row

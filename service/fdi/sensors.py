@@ -33,3 +33,7 @@ def _stuck_step(last: np.ndarray, count: np.ndarray, x: float, p1: float, p2: fl
         if moving and count[i] >= samples and stuck < 0:
             stuck = i
     return stuck
+
+
+#: the compiled helper as the fused kernels (``service/fdi/kernels.py``) import it
+stuck_step = _stuck_step

@@ -93,9 +93,9 @@ def test_several_logs_and_the_report(commissioning_log: Path, tmp_path: Path,
 def test_the_supply_readings_in_force_at_each_sample(commissioning_log: Path) -> None:
     """The rows use the node's SUPPLY_DATA readings as the live service does (every 10 ms,
     the latest at or before each sample)."""
-    from ehfdi.cli.identify import _read
+    from ehfdi.cli.identify import read_identification_log
 
-    read = _read(commissioning_log)
+    read = read_identification_log(commissioning_log)
     assert not isinstance(read, str)
     supply = read.samples["supply_pa"]
     assert supply.size == read.samples["t_s"].size
