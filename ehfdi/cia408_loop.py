@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dbc.frame import ReceivedFrame
 from ehfdi.frame_loop import tracking_rms
 from ehfdi.scenario import Scenario
 from ehfdi.wiring import build_axis
@@ -97,7 +98,7 @@ def run_cia408_loop(scenario: Scenario, *, service: ServiceConfig | None = None,
         for f in frames:
             if drop(k, f):
                 continue
-            driver.receive(t_s, f[0], f[1])
+            driver.receive(ReceivedFrame(t_s, f[0], f[1]))
             if svc.events:
                 events.extend((svc.t_s, e) for e in svc.events)
 

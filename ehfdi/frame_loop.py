@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dbc.frame import ReceivedFrame
 from ehfdi.scenario import Scenario
 from ehfdi.wiring import build_axis
 from service.config import ServiceConfig
@@ -92,11 +93,12 @@ def tracking_rms(t_s: np.ndarray, error_m: np.ndarray, t_from_s: float,
     return float(np.sqrt(np.mean(e * e)))
 
 
-def _deliver(receive: Callable[..., list[Frame]], frame: BusFrame, *args: float) -> list[Frame]:
+def _deliver(receive: Callable[..., list[Frame]], frame: BusFrame) -> list[Frame]:
+    """The sim node's ``handle`` (the frame's parts)."""
     if len(frame) == 2:
-        return receive(*args, frame[0], frame[1])
+        return receive(frame[0], frame[1])
     arb, data, ext, rtr, err = frame
-    return receive(*args, arb, data, is_extended=ext, is_remote=rtr, is_error=err)
+    return receive(arb, data, is_extended=ext, is_remote=rtr, is_error=err)
 
 
 def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: Fate = perfect,
@@ -139,7 +141,7 @@ def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: F
         up.send(k, [*node.begin_period(), *extra])
         if service_alive is None or service_alive(k):
             for frame in up.due(k):
-                _deliver(driver.receive, frame, t_s)
+                driver.receive(ReceivedFrame(t_s, *frame))
                 if svc.events:
                     events += [(svc.t_s, e) for e in svc.events]
             driver.tick(t_s)

@@ -59,6 +59,7 @@ import numpy as np
 from bench_timing import GcPauses, pinned, stats_us, thread_wakeup_floor
 
 from dbc.codec import Codec
+from dbc.frame import ReceivedFrame
 from dbc.messages import ControlWord, NodeState, SensorData, ValveCommand
 from ehfdi.demo import DemoSummary, run_scenario
 from ehfdi.harness import run_closed_loop
@@ -116,9 +117,9 @@ def node_loop(service: ServiceConfig, scenario: Scenario,
         t = sim.t_s
         t0 = clock()
         if rec is not None:
-            rec.rx(t, fid, data)
+            rec.rx(ReceivedFrame(t, fid, data))
         t1 = clock()
-        replies = node.handle(t, fid, data)
+        replies = node.handle(ReceivedFrame(t, fid, data))
         t2 = clock()
         if rec is not None:
             rec.sample(t, node)

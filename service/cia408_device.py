@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from dbc import cia408 as co
+from dbc.frame import ReceivedFrame
 from dbc.messages import RejectCounts
 from service.device import AxisSample, DeviceInput, Frame
 
@@ -214,8 +215,8 @@ class CiA408Device:
         else:  # one record for every cycle: no allocation per SYNC
             cycle.sync, cycle.tpdo1, cycle.tpdo2 = self._syncs, None, None
 
-    def receive(self, t_wall_s: float, arbitration_id: int, data: bytes, is_extended: bool,
-                is_remote: bool, is_error: bool) -> DeviceInput | None:
+    def receive(self, frame: ReceivedFrame) -> DeviceInput | None:
+        t_wall_s, arbitration_id, data, is_extended, is_remote, is_error = frame
         if is_extended or is_error or is_remote:
             return None
         if arbitration_id == co.SYNC_COB_ID:

@@ -28,6 +28,7 @@ import logging
 
 from dbc.codec import Codec
 from dbc.e2e import BEHIND, CounterTx, E2EStatus
+from dbc.frame import ReceivedFrame
 from dbc.messages import (
     ControlWord,
     NodeState,
@@ -83,8 +84,8 @@ class DbcDevice:
     def shared_ids(self) -> frozenset[int]:
         return frozenset()
 
-    def receive(self, t_wall_s: float, arbitration_id: int, data: bytes, is_extended: bool,
-                is_remote: bool, is_error: bool) -> DeviceInput | None:
+    def receive(self, frame: ReceivedFrame) -> DeviceInput | None:
+        t_wall_s, arbitration_id, data, is_extended, is_remote, is_error = frame
         receiver = self.receiver
         if receiver.is_foreign(arbitration_id, is_extended=is_extended, is_error=is_error):
             return None

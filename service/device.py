@@ -12,6 +12,7 @@ says which port a configured profile gets.
 
 from typing import NamedTuple, Protocol
 
+from dbc.frame import ReceivedFrame
 from dbc.messages import RejectCounts
 
 Frame = tuple[int, bytes]
@@ -71,10 +72,9 @@ class DevicePort(Protocol):
     def rejected(self) -> RejectCounts:
         """Frames the profile rejected so far (full counts)."""
 
-    def receive(self, t_wall_s: float, arbitration_id: int, data: bytes, is_extended: bool,
-                is_remote: bool, is_error: bool) -> DeviceInput | None:
-        """One frame from the bus at wall time ``t_wall_s``; None when it is not for the
-        service at all (another node's traffic)."""
+    def receive(self, frame: ReceivedFrame) -> DeviceInput | None:
+        """One frame from the bus (at its wall time ``frame.t_s``); None when it is not for
+        the service at all (another node's traffic)."""
 
     def command(self, setpoint: float) -> Frame:
         """The valve command in [-1, 1] answering the last sample."""

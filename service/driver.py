@@ -12,6 +12,7 @@ handle, record the sample, record and send the replies.
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
+from dbc.frame import ReceivedFrame
 from service.device import Frame
 from service.node import ServiceNode
 
@@ -31,18 +32,17 @@ class ServiceDriver:
         self.send = send
         self.recorder = recorder
 
-    def receive(self, t_s: float, arbitration_id: int, data: bytes, is_extended: bool = False,
-                is_remote: bool = False, is_error: bool = False) -> list[Frame]:
-        """One received frame at clock ``t_s``; returns (and sends) the node's replies."""
+    def receive(self, frame: ReceivedFrame) -> list[Frame]:
+        """One received frame (at clock ``frame.t_s``); returns (and sends) the node's
+        replies."""
         node, rec = self.node, self.recorder
         if rec is not None:
-            rec.rx(t_s, arbitration_id, data, is_extended, is_remote, is_error)
+            rec.rx(frame)
         samples = node.samples
-        replies = node.handle(t_s, arbitration_id, data, is_extended=is_extended,
-                              is_remote=is_remote, is_error=is_error)
+        replies = node.handle(frame)
         if rec is not None and node.samples != samples:
-            rec.sample(t_s, node)
-        self._out(t_s, replies)
+            rec.sample(frame.t_s, node)
+        self._out(frame.t_s, replies)
         return replies
 
     def tick(self, t_s: float) -> list[Frame]:

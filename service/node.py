@@ -40,6 +40,7 @@ from typing import NamedTuple
 
 from dbc.codec import Codec
 from dbc.e2e import CounterTx
+from dbc.frame import ReceivedFrame
 from dbc.messages import (
     CommFault,
     ControllerKind,
@@ -140,22 +141,14 @@ class ServiceNode:
         """Frames rejected so far (full counts)."""
         return self.device.rejected
 
-    def handle(
-        self,
-        t_wall_s: float,
-        arbitration_id: int,
-        data: bytes,
-        *,
-        is_extended: bool = False,
-        is_remote: bool = False,
-        is_error: bool = False,
-    ) -> list[Frame]:
-        """Process one received frame at wall time ``t_wall_s``; returns frames to send."""
+    def handle(self, frame: ReceivedFrame) -> list[Frame]:
+        """Process one received frame (at its wall time ``frame.t_s``); returns frames to
+        send."""
         self.events = _NO_EVENTS
-        got = self.device.receive(t_wall_s, arbitration_id, data, is_extended, is_remote,
-                                  is_error)
+        got = self.device.receive(frame)
         if got is None:
             return []
+        t_wall_s = frame.t_s
         if got.frames_lost:
             self._set_degraded(t_wall_s)
         if got.supply_pa is not None:

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING
 import can
 
 from dbc.bus import send_frame
+from dbc.frame import ReceivedFrame
 from service.device import Frame
 from service.driver import ServiceDriver
 from service.node import ServiceNode
@@ -114,19 +115,18 @@ class ServiceRuntime:
         the bus, or looped back (the SYNC the service itself sends, as SocketCAN's loopback
         delivers it to the service's receiving socket)."""
         self.stats.frames_received += 1
-        if msg.arbitration_id in self._shared:
-            now, data = self.clock(), bytes(msg.data)
+        frame = ReceivedFrame(self.clock(), msg.arbitration_id, bytes(msg.data),
+                              msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame)
+        if frame.arbitration_id in self._shared:
             for d in self.drivers:
                 _handling.node_id = d.node.cfg.device.node_id
-                d.receive(now, msg.arbitration_id, data, msg.is_extended_id,
-                          msg.is_remote_frame, msg.is_error_frame)
+                d.receive(frame)
             _handling.node_id = None
             return
-        driver = self._route.get(msg.arbitration_id, self.driver)
+        driver = self._route.get(frame.arbitration_id, self.driver)
         if self._route:
             _handling.node_id = driver.node.cfg.device.node_id
-        driver.receive(self.clock(), msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
-                       msg.is_remote_frame, msg.is_error_frame)
+        driver.receive(frame)
         _handling.node_id = None
 
     def tick(self) -> None:

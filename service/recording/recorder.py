@@ -45,6 +45,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from dbc.frame import ReceivedFrame
 from service.recording.records import (
     EventRecord,
     FrameRecord,
@@ -155,11 +156,12 @@ class McapRecorder:
         self._call += 1
         return self._call
 
-    def rx(self, t_s: float, arbitration_id: int, data: bytes, extended: bool = False,
-           remote: bool = False, error: bool = False) -> None:
-        """A frame received and handed to the node (one ``handle`` call at clock ``t_s``)."""
-        self._put(FrameRecord(False, int(t_s * 1e9), self._next_call(), arbitration_id, data, extended,
-                   remote, error, t_s))
+    def rx(self, frame: ReceivedFrame) -> None:
+        """A frame received and handed to the node (one ``handle`` call at clock
+        ``frame.t_s``)."""
+        t_s, arbitration_id, data, extended, remote, error = frame
+        self._put(FrameRecord(False, int(t_s * 1e9), self._next_call(), arbitration_id, data,
+                              extended, remote, error, t_s))
 
     def tx(self, t_s: float, arbitration_id: int, data: bytes) -> None:
         """A frame the node produced (sent, or attempted: send errors are the runtime's)."""

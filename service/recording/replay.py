@@ -28,6 +28,7 @@ import yaml
 
 from dbc.codec import Codec
 from dbc.config_io import ConfigError, from_mapping, load_yaml
+from dbc.frame import ReceivedFrame
 from dbc.messages import ValveCommand
 from service.config import ServiceConfig
 from service.dbc_device import DbcDevice
@@ -213,8 +214,9 @@ class _Replayer:
             self.frames += 1
             t = payload["clock_s"]
             samples = node.samples
-            res = self.driver.receive(t, payload["id"], bytes(payload["data"]),
-                                      payload["extended"], payload["remote"], payload["error"])
+            res = self.driver.receive(ReceivedFrame(
+                t, payload["id"], bytes(payload["data"]), payload["extended"],
+                payload["remote"], payload["error"]))
             if node.samples != samples:
                 self.events += [{"t_s": node.t_s, "kind": str(e.kind), "detail": e.detail}
                                 for e in node.events if e.kind in DECISIONS]

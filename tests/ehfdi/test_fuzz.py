@@ -12,6 +12,7 @@ from support import REPO
 
 from dbc.codec import Codec
 from dbc.e2e import DATA_IDS, crc8_autosar_profile2
+from dbc.frame import ReceivedFrame
 from dbc.messages import (
     ControlWord,
     FaultReaction,
@@ -70,9 +71,9 @@ def test_service_survives_any_frames_between_valid_ones(junk, values) -> None:
     node = ServiceNode(Pipeline(CFG), CFG, CODEC, DbcDevice(CODEC, CFG.runtime))
     t = 0.0
     for k, (x, p1, p2) in enumerate(values):
-        _safe(node.handle(t, *_valid_sensor(k, x, p1, p2)))
+        _safe(node.handle(ReceivedFrame(t, *_valid_sensor(k, x, p1, p2))))
         for arb, data, ext, rtr, err in junk[k::len(values)]:
-            _safe(node.handle(t, arb, data, is_extended=ext, is_remote=rtr, is_error=err))
+            _safe(node.handle(ReceivedFrame(t, arb, data, is_extended=ext, is_remote=rtr, is_error=err)))
         _safe(node.tick(t))
         t += 1e-3
     assert node.samples >= 1
@@ -88,7 +89,7 @@ def test_service_time_never_runs_backwards_or_jumps_on_bad_counters(counters) ->
     step_s = CFG.runtime.max_counter_delta * CFG.runtime.period_s
     last_t, frames_since_step = 0.0, 0
     for k, c in enumerate(counters):
-        node.handle(k * 1e-3, *_valid_sensor(c, 0.0, 2e6, 3.3e6))
+        node.handle(ReceivedFrame(k * 1e-3, *_valid_sensor(c, 0.0, 2e6, 3.3e6)))
         frames_since_step += 1
         assert node.t_s >= last_t
         if k and node.t_s > last_t:
@@ -104,14 +105,14 @@ def test_realtime_service_time_follows_the_clock_across_counter_jumps(steps) -> 
     sample time never runs backwards, and a step that the counter does not vouch for (a
     resynchronisation) lies within half the counter's range (8 periods) of the clock's gap."""
     node = ServiceNode(Pipeline(CFG), CFG, CODEC, DbcDevice(CODEC, CFG.runtime))
-    node.handle(0.0, *CODEC.encode(NodeStatus(0, NodeState.ACTIVE, FaultReaction.NONE, True,
-                                              False, RejectCounts())))
+    node.handle(ReceivedFrame(0.0, *CODEC.encode(NodeStatus(0, NodeState.ACTIVE, FaultReaction.NONE, True,
+                                              False, RejectCounts()))))
     period = CFG.runtime.period_s
     t_wall, last_t, last_wall, last_samples = 0.0, 0.0, 0.0, 0
     for c, gap_ms in steps:
         t_wall += gap_ms * 1e-3
         node.tick(t_wall)
-        node.handle(t_wall, *_valid_sensor(c, 0.0, 2e6, 3.3e6))
+        node.handle(ReceivedFrame(t_wall, *_valid_sensor(c, 0.0, 2e6, 3.3e6)))
         assert node.t_s >= last_t
         if node.samples > last_samples:
             advance = round((node.t_s - last_t) / period)

@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from dbc import cia408 as co
+from dbc.frame import ReceivedFrame
 from service.cia408_boot import BootError, LinkedNetwork, boot_valve
 from service.cia408_device import CiA408Device
 from service.config import DeviceConfig
@@ -123,7 +124,7 @@ def _cycle(v: CiA408Valve, dev: CiA408Device, k: int, setpoint: float) -> tuple[
     sample = None
     for f in dev.tick(t):
         for tid, data in v.handle(t, *f):
-            got = dev.receive(t, tid, data, False, False, False)
+            got = dev.receive(ReceivedFrame(t, tid, data))
             if got is not None and got.sample is not None:
                 sample = got.sample
     cid, data = dev.command(setpoint)
@@ -205,12 +206,12 @@ def test_the_sample_after_a_missed_cycle_has_an_uncertain_time(plant: PlantConfi
     v.end_period()
     fresh = answers(4e-3)
     v.end_period()
-    got = [dev.receive(4e-3, cid, data, False, False, False) for cid, data in held + fresh]
+    got = [dev.receive(ReceivedFrame(4e-3, cid, data)) for cid, data in held + fresh]
     samples = [g for g in got if g is not None and g.sample is not None]
     assert len(samples) == 1 and samples[0].frames_lost and samples[0].timing_uncertain
     assert dev.counts.missed_cycles == 1 and dev.counts.late >= 1
     sample, _ = _cycle(v, dev, 5, 0.0)
     assert sample is not None
-    fine = [dev.receive(6e-3, cid, data, False, False, False) for cid, data in answers(6e-3)]
+    fine = [dev.receive(ReceivedFrame(6e-3, cid, data)) for cid, data in answers(6e-3)]
     assert any(g is not None and g.sample is not None and not g.timing_uncertain
                for g in fine)

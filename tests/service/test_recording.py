@@ -18,6 +18,7 @@ import pytest
 from mcap.reader import make_reader
 from support import REPO
 
+from dbc.frame import ReceivedFrame
 from ehfdi.demo import run_scenario
 from ehfdi.scenario import load_scenario
 from service.config import load_service_config
@@ -285,7 +286,7 @@ def test_a_lossless_recorder_waits_for_the_writer(tmp_path: Path) -> None:
     rec = open_recorder(tmp_path / "all.mcap", load_service_config(), Codec(), queue_size=10,
                         lossless=True)
     for k in range(5_000):  # far faster than the writer
-        rec.rx(k * 1e-3, 0x181, bytes(8))
+        rec.rx(ReceivedFrame(k * 1e-3, 0x181, bytes(8)))
     stats = rec.close()
     assert stats.dropped == 0 and stats.queued == 5_000
     assert len(read_log(tmp_path / "all.mcap", {schemas.TOPIC_RX}).messages(schemas.TOPIC_RX)) == 5_000
@@ -306,19 +307,19 @@ def test_the_recorder_sends_from_the_caller_s_thread_and_survives_its_writer(
     rec = open_recorder(tmp_path / "lost.mcap", load_service_config(), Codec())
     assert threading.active_count() == threads
     for k in range(1_000):
-        rec.rx(k * 1e-3, 0x181, bytes(8))
+        rec.rx(ReceivedFrame(k * 1e-3, 0x181, bytes(8)))
     os.kill(rec.writer_pid, signal.SIGKILL)
     for k in range(1_000, 200_000):  # more than the pipe holds: the loss is noticed
-        rec.rx(k * 1e-3, 0x181, bytes(8))
+        rec.rx(ReceivedFrame(k * 1e-3, 0x181, bytes(8)))
     stats = rec.close()  # logs, does not raise
     assert stats.dropped > 0 and stats.queued + stats.dropped == 200_000
     assert any("MCAP writer lost" in r.message for r in caplog.records)
     caplog.clear()
     odd = open_recorder(tmp_path / "odd.mcap", load_service_config(), Codec())
-    odd.rx(0.0, 0x181, bytes(8))
+    odd.rx(ReceivedFrame(0.0, 0x181, bytes(8)))
     odd.event(0.0, 0.0, "odd", detail=lambda: None)  # type: ignore[arg-type]  # no pickle
     for k in range(1, 100):
-        odd.rx(k * 1e-3, 0x181, bytes(8))
+        odd.rx(ReceivedFrame(k * 1e-3, 0x181, bytes(8)))
     stats = odd.close()  # the batch with it is dropped and counted; the rest is written
     assert stats.dropped == 64 and stats.queued == 36 and stats.written > 0
     assert any("not picklable" in r.message for r in caplog.records)
@@ -328,7 +329,7 @@ def test_the_recorder_sends_from_the_caller_s_thread_and_survives_its_writer(
         McapRecorder(tmp_path / "bad.mcap", dbc_text="not a DBC", metadata={})
     bad = McapRecorder(tmp_path / "bad.mcap", dbc_text="not a DBC", metadata={}, lossless=True)
     for k in range(200_000):  # simulated time does not wait: the reason is logged
-        bad.rx(k * 1e-3, 0x181, bytes(8))
+        bad.rx(ReceivedFrame(k * 1e-3, 0x181, bytes(8)))
     assert bad.close().dropped > 0
     assert any("MCAP writer lost: could not start:" in r.message for r in caplog.records)
 
@@ -341,7 +342,7 @@ def test_a_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> No
     cfg = load_service_config()
     rec = open_recorder(tmp_path / "small.mcap", cfg, Codec(), queue_size=10)
     for k in range(20_000):  # far faster than the writer: the queue overflows
-        rec.rx(k * 1e-3, 0x181, bytes(8))
+        rec.rx(ReceivedFrame(k * 1e-3, 0x181, bytes(8)))
     rec.event(20.0, 20.0, "stop", "end of test")
     stats = rec.close()
     assert stats.dropped > 0 and stats.queued + stats.dropped == 20_000
@@ -371,7 +372,8 @@ def test_a_recorder_and_replay_out_keep_the_codec_s_own_dbc(tmp_path: Path) -> N
     codec = Codec.from_dbc_text(other)
     rec = open_recorder(tmp_path / "b.mcap", load_service_config(), codec, lossless=True)
     for k in range(200):
-        rec.rx(k * 1e-3, *codec.encode(SensorData(k % 16, NodeState.ACTIVE, 0.0, 2.0e6, 3.3e6)))
+        frame = codec.encode(SensorData(k % 16, NodeState.ACTIVE, 0.0, 2.0e6, 3.3e6))
+        rec.rx(ReceivedFrame(k * 1e-3, *frame))
     rec.close()
     assert read_log(tmp_path / "b.mcap").attachments[DBC_ATTACHMENT].decode() == other
     replay(tmp_path / "b.mcap", out=tmp_path / "b2.mcap")

@@ -19,6 +19,7 @@ from support.service_frames import (
 )
 
 from dbc.e2e import DATA_IDS, crc8_autosar_profile2
+from dbc.frame import ReceivedFrame
 from dbc.messages import (
     CommFault,
     ControllerKind,
@@ -41,7 +42,7 @@ def test_one_reply_per_valid_sensor_frame_echoes_its_counter(cfg: ServiceConfig)
     node = service_node(cfg, spy)
     assert node.state is ServiceState.INIT
     for k in range(40):
-        cmd = command_of(node.handle(k * MS, *sensor_frame(k)))
+        cmd = command_of(node.handle(ReceivedFrame(k * MS, *sensor_frame(k))))
         assert cmd.sensor_counter == k % 16 and cmd.counter == k % 16
         assert cmd.control_word is ControlWord.ACTIVE and node.last_result is not None
         # the pipeline's own command, clamped, to the setpoint's resolution (1/16384)
@@ -57,24 +58,24 @@ def test_sample_time_follows_the_counters(cfg: ServiceConfig) -> None:
     spy = SpyPipeline(cfg)
     node = service_node(cfg, spy)
     for c in (0, 1, 3):  # frame 2 lost: accepted with periods = 2
-        node.handle(0.0, *sensor_frame(c))
+        node.handle(ReceivedFrame(0.0, *sensor_frame(c)))
     assert spy.calls[-1] == pytest.approx((0.003, 2))
-    assert node.handle(0.0, *sensor_frame(9)) == []  # jump of 6 > max_counter_delta: rejected
+    assert node.handle(ReceivedFrame(0.0, *sensor_frame(9))) == []  # jump of 6 > max_counter_delta: rejected
     # a resynchronisation, not 6 periods: no heartbeat seen (a lockstep node), so one
     # period for the rejected frame and one for this one
-    node.handle(0.0, *sensor_frame(10))
+    node.handle(ReceivedFrame(0.0, *sensor_frame(10)))
     assert spy.calls[-1] == pytest.approx((0.005, 2))
-    node.handle(0.0, *sensor_frame(11))
+    node.handle(ReceivedFrame(0.0, *sensor_frame(11)))
     assert spy.calls[-1] == pytest.approx((0.006, 1))
     assert node.rejected.counter == 1 and node.samples == 5
     for c in range(12, 40):  # across the 15 -> 0 wrap
-        node.handle(0.0, *sensor_frame(c))
+        node.handle(ReceivedFrame(0.0, *sensor_frame(c)))
     assert node.t_s == pytest.approx(0.034)
 
 
 def _heartbeat(node: ServiceNode, t_wall_s: float, *, lockstep: bool) -> None:
-    node.handle(t_wall_s, *CODEC.encode(NodeStatus(0, NodeState.ACTIVE, FaultReaction.NONE,
-                                                   True, lockstep, RejectCounts())))
+    node.handle(ReceivedFrame(t_wall_s, *CODEC.encode(NodeStatus(0, NodeState.ACTIVE, FaultReaction.NONE,
+                                                   True, lockstep, RejectCounts()))))
 
 
 @pytest.mark.parametrize(("arrival_s", "expected_s"),
@@ -90,9 +91,9 @@ def test_counter_jump_resynchronises_on_the_clock_for_a_realtime_node(
     node = service_node(cfg, spy)
     _heartbeat(node, 0.0, lockstep=False)
     for c in (0, 1, 2, 3):
-        node.handle(c * MS, *sensor_frame(c))
-    assert node.handle(arrival_s - MS, *sensor_frame(9)) == []  # jump of 6: rejected
-    node.handle(arrival_s, *sensor_frame(10))
+        node.handle(ReceivedFrame(c * MS, *sensor_frame(c)))
+    assert node.handle(ReceivedFrame(arrival_s - MS, *sensor_frame(9))) == []  # jump of 6: rejected
+    node.handle(ReceivedFrame(arrival_s, *sensor_frame(10)))
     assert spy.calls[-1] == pytest.approx((expected_s, 7))
 
 
@@ -105,7 +106,7 @@ def test_counter_jumps_in_a_row_advance_one_period_per_frame_in_lockstep(
     node = service_node(cfg, spy)
     _heartbeat(node, 0.0, lockstep=True)
     for k, c in enumerate((11, 2, 9, 0, 1)):
-        node.handle(k * MS, *sensor_frame(c))
+        node.handle(ReceivedFrame(k * MS, *sensor_frame(c)))
     assert node.rejected.counter == 3 and node.samples == 2
     assert spy.calls[-1] == pytest.approx((0.004, 4))
 
@@ -113,24 +114,24 @@ def test_counter_jumps_in_a_row_advance_one_period_per_frame_in_lockstep(
 def test_bad_frames_are_counted_and_reported(cfg: ServiceConfig) -> None:
     node = service_node(cfg)
     fid, data = sensor_frame(0)
-    assert node.handle(0.0, fid, bytes([data[0] ^ 0xFF]) + data[1:]) == []  # CRC
-    assert node.handle(0.0, fid, data[:5]) == []  # length
-    assert node.handle(0.0, 0x123, b"\x00" * 8) == []  # unknown id
-    assert node.handle(0.0, 0x181, data, is_extended=True) == []  # 29-bit id
-    assert node.handle(0.0, fid, data, is_remote=True) == []
+    assert node.handle(ReceivedFrame(0.0, fid, bytes([data[0] ^ 0xFF]) + data[1:])) == []  # CRC
+    assert node.handle(ReceivedFrame(0.0, fid, data[:5])) == []  # length
+    assert node.handle(ReceivedFrame(0.0, 0x123, b"\x00" * 8)) == []  # unknown id
+    assert node.handle(ReceivedFrame(0.0, 0x181, data, is_extended=True)) == []  # 29-bit id
+    assert node.handle(ReceivedFrame(0.0, fid, data, is_remote=True)) == []
     # position count 0x7FFFF um, beyond the DBC range of +-0.12 m, with a valid CRC
     raw = bytearray(data)
     raw[2], raw[3], raw[4] = 0xFF, 0xFF, (raw[4] & 0xF0) | 0x07
     raw[0] = crc8_autosar_profile2(raw, DATA_IDS["SENSOR_DATA"][raw[1] & 0x0F])
-    assert node.handle(0.0, fid, bytes(raw)) == []  # range
-    assert len(commands_of(node.handle(0.0, fid, data))) == 1
-    assert node.handle(0.0, fid, data) == []  # repeated counter
+    assert node.handle(ReceivedFrame(0.0, fid, bytes(raw))) == []  # range
+    assert len(commands_of(node.handle(ReceivedFrame(0.0, fid, data)))) == 1
+    assert node.handle(ReceivedFrame(0.0, fid, data)) == []  # repeated counter
     # known messages not for the service: ignored, not counted
     for name in ("SERVICE_STATUS", "VALVE_CMD", "FAULT_INJECT", "FAULT_INJECT_ACK",
                  "FAULT_STATUS", "FAULT_ESTIMATE"):
-        assert node.handle(0.0, CODEC.frame_id(name), b"\x00" * 8) == []
+        assert node.handle(ReceivedFrame(0.0, CODEC.frame_id(name), b"\x00" * 8)) == []
     # the node's heartbeat is for the service (lockstep flag): a garbage one is a CRC error
-    assert node.handle(0.0, CODEC.frame_id("NODE_STATUS"), b"\x00" * 8) == []
+    assert node.handle(ReceivedFrame(0.0, CODEC.frame_id("NODE_STATUS"), b"\x00" * 8)) == []
     assert node.device.node_status is None
     c = node.rejected
     assert (c.crc, c.length, c.range, c.counter, c.other) == (2, 1, 1, 1, 3)
@@ -160,7 +161,7 @@ def test_timeout_safe_state_hold_commands_and_recovery(cfg: ServiceConfig) -> No
     assert node.state is ServiceState.INIT
     t = 1.0
     for k in range(10):
-        node.handle(t + k * MS, *sensor_frame(k))
+        node.handle(ReceivedFrame(t + k * MS, *sensor_frame(k)))
         assert not [f for f in node.tick(t + k * MS) if f[0] != CODEC.frame_id("SERVICE_STATUS")]
     last = t + 9 * MS
     assert [f for f in node.tick(last + 0.005) if f[0] == CODEC.frame_id("VALVE_CMD")] == []
@@ -189,12 +190,12 @@ def test_timeout_safe_state_hold_commands_and_recovery(cfg: ServiceConfig) -> No
     # frames return with any counter (the counter check restarted): running again. No
     # heartbeat seen (as from a lockstep node): one period after the last sample
     t2 = last + 0.2
-    cmd = command_of(node.handle(t2, *sensor_frame(3)))
+    cmd = command_of(node.handle(ReceivedFrame(t2, *sensor_frame(3))))
     assert cmd.control_word is ControlWord.ACTIVE and cmd.sensor_counter == 3
     assert node.state is ServiceState.RUNNING and node.comm_fault is CommFault.OK
     assert spy.calls[-1] == pytest.approx((0.010, 1))
     assert node.rejected == RejectCounts()
-    node.handle(t2 + MS, *sensor_frame(4))
+    node.handle(ReceivedFrame(t2 + MS, *sensor_frame(4)))
     assert spy.calls[-1] == pytest.approx((0.011, 1))
     frames = node.tick(t2 + MS + 0.004)  # no timeout yet
     assert CODEC.frame_id("VALVE_CMD") not in [f[0] for f in frames]
@@ -212,14 +213,14 @@ def test_time_after_an_outage_follows_a_realtime_node(cfg: ServiceConfig, lockst
     trajectory stays aligned. A lockstep node advanced one period per frame."""
     spy = SpyPipeline(cfg)
     node = ServiceNode(spy, cfg, CODEC, DbcDevice(CODEC, cfg.runtime))
-    node.handle(0.999, *CODEC.encode(NodeStatus(0, NodeState.ACTIVE, FaultReaction.NONE,
-                                                True, lockstep, RejectCounts())))
+    node.handle(ReceivedFrame(0.999, *CODEC.encode(NodeStatus(0, NodeState.ACTIVE, FaultReaction.NONE,
+                                                True, lockstep, RejectCounts()))))
     for k in range(10):
-        node.handle(1.0 + k * MS, *sensor_frame(k))
+        node.handle(ReceivedFrame(1.0 + k * MS, *sensor_frame(k)))
         node.tick(1.0 + k * MS)
     node.tick(1.009 + 0.0051)
     assert node.state is ServiceState.SAFE_STATE
-    node.handle(1.009 + 0.2, *sensor_frame(counter))
+    node.handle(ReceivedFrame(1.009 + 0.2, *sensor_frame(counter)))
     assert node.state is ServiceState.RUNNING
     assert spy.calls[-1] == pytest.approx((expected_s, 1))
 
@@ -227,28 +228,28 @@ def test_time_after_an_outage_follows_a_realtime_node(cfg: ServiceConfig, lockst
 def test_lost_frames_flag_degraded_for_the_hold_time(cfg: ServiceConfig) -> None:
     node = service_node(cfg)
     hold = cfg.runtime.degraded_hold_s
-    node.handle(0.0, *sensor_frame(0))
-    node.handle(0.001, *sensor_frame(1))
+    node.handle(ReceivedFrame(0.0, *sensor_frame(0)))
+    node.handle(ReceivedFrame(0.001, *sensor_frame(1)))
     assert node.comm_fault is CommFault.OK
-    node.handle(0.003, *sensor_frame(3))  # one frame lost
+    node.handle(ReceivedFrame(0.003, *sensor_frame(3)))  # one frame lost
     assert node.comm_fault is CommFault.DEGRADED
     assert status_of(node.tick(0.003)).comm_fault is CommFault.DEGRADED
     k, t = 4, 0.004
     while t < 0.003 + hold - 0.002:
-        node.handle(t, *sensor_frame(k))
+        node.handle(ReceivedFrame(t, *sensor_frame(k)))
         node.tick(t)
         k, t = k + 1, t + MS
     assert node.comm_fault is CommFault.DEGRADED
     while t < 0.003 + hold + 0.002:
-        node.handle(t, *sensor_frame(k))
+        node.handle(ReceivedFrame(t, *sensor_frame(k)))
         node.tick(t)
         k, t = k + 1, t + MS
     assert node.comm_fault is CommFault.OK
     assert status_of([node.status_frame()]).comm_fault is CommFault.OK
     # a jump beyond max_counter_delta (rejected) also means lost frames
-    assert node.handle(t, *sensor_frame(k + 6)) == []
+    assert node.handle(ReceivedFrame(t, *sensor_frame(k + 6))) == []
     assert node.comm_fault is CommFault.DEGRADED
-    assert len(commands_of(node.handle(t + MS, *sensor_frame(k + 7)))) == 1
+    assert len(commands_of(node.handle(ReceivedFrame(t + MS, *sensor_frame(k + 7))))) == 1
     assert node.comm_fault is CommFault.DEGRADED
 
 
@@ -268,7 +269,7 @@ def test_command_always_finite_and_in_range(cfg: ServiceConfig, controller: str)
             p1, p2 = rng.choice((0.0, 1.0e7)), rng.choice((0.0, 1.0e7))
         else:
             x, p1, p2 = rng.uniform(-0.12, 0.12), rng.uniform(0, 1e7), rng.uniform(0, 1e7)
-        cmd = command_of(node.handle(k * MS, *sensor_frame(k, x, p1, p2)))
+        cmd = command_of(node.handle(ReceivedFrame(k * MS, *sensor_frame(k, x, p1, p2))))
         assert node.last_result is not None
         raw = node.last_result.command
         assert math.isfinite(raw) and -1.0 <= raw <= 1.0
@@ -285,14 +286,14 @@ def test_command_always_finite_and_in_range(cfg: ServiceConfig, controller: str)
 def test_bad_controller_output_is_made_safe(cfg: ServiceConfig, raw: float, sent: float,
                                             counted: int) -> None:
     node = service_node(cfg, ConstantPipeline(cfg, raw))
-    cmd = command_of(node.handle(0.0, *sensor_frame(0)))
+    cmd = command_of(node.handle(ReceivedFrame(0.0, *sensor_frame(0))))
     assert cmd.spool_setpoint == sent and node.nan_commands == counted
     assert safe_command(raw) == (sent, bool(counted))
 
 
 def test_final_frames(cfg: ServiceConfig) -> None:
     node = service_node(cfg)
-    node.handle(0.0, *sensor_frame(5))
+    node.handle(ReceivedFrame(0.0, *sensor_frame(5)))
     hold_frame, status_frame = node.final_frames()
     hold = decode(hold_frame)
     status = decode(status_frame)
@@ -311,9 +312,9 @@ def test_a_late_sample_of_a_realtime_node_is_timing_not_a_fault(cfg: ServiceConf
     node = service_node(cfg)
     _heartbeat(node, 0.0, lockstep=lockstep)
     for c in range(1, 9):
-        node.handle(c * MS + (0.0002 if c % 3 else 0.0), *sensor_frame(c % 16))
+        node.handle(ReceivedFrame(c * MS + (0.0002 if c % 3 else 0.0), *sensor_frame(c % 16)))
     assert node.late_samples == 0 and node.comm_fault is CommFault.OK
-    node.handle(9 * MS + 0.0007, *sensor_frame(9))
+    node.handle(ReceivedFrame(9 * MS + 0.0007, *sensor_frame(9)))
     monitor = node.pipeline.monitor
     assert monitor is not None
     if lockstep:

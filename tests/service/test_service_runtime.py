@@ -16,6 +16,7 @@ from support.service_frames import (
 
 from dbc.codec import Codec
 from dbc.e2e import CounterTx
+from dbc.frame import ReceivedFrame
 from dbc.messages import (
     ControllerKind,
     ControlWord,
@@ -168,7 +169,7 @@ def test_fault_status_is_sent_periodically_and_on_change() -> None:
     for k in range(3200):
         r = sim.measure()
         frame = codec.encode(SensorData(tx.next(), NodeState.ACTIVE, r.position_m, r.p1_pa, r.p2_pa))
-        for fid, data in node.handle(k * 1e-3, *frame):
+        for fid, data in node.handle(ReceivedFrame(k * 1e-3, *frame)):
             msg = codec.decode(fid, data)
             if isinstance(msg, ValveCommand):
                 pending = msg.spool_setpoint

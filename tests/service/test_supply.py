@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from dbc.codec import Codec
+from dbc.frame import ReceivedFrame
 from dbc.messages import SensorData, SupplyData
 from service.config import ServiceConfig
 from service.dbc_device import DbcDevice
@@ -75,9 +76,9 @@ def test_pipeline_uses_a_reading_until_it_times_out(cfg: ServiceConfig) -> None:
 
 def test_service_node_takes_the_reading_from_supply_data(cfg: ServiceConfig) -> None:
     node = ServiceNode(Pipeline(cfg), cfg, CODEC, DbcDevice(CODEC, cfg.runtime))
-    frames = node.handle(0.0, *CODEC.encode(SensorData(0, 4, 0.0, 2.5e6, 2.5e6)))
+    frames = node.handle(ReceivedFrame(0.0, *CODEC.encode(SensorData(0, 4, 0.0, 2.5e6, 2.5e6))))
     assert frames  # the sample is answered
-    assert node.handle(0.0005, *CODEC.encode(SupplyData(0, 6.9e6))) == []
+    assert node.handle(ReceivedFrame(0.0005, *CODEC.encode(SupplyData(0, 6.9e6)))) == []
     assert node.pipeline.supply_in_force.measured
     assert node.pipeline.supply_in_force.pressure_pa == 6.9e6
     assert node.rejected.counter == 0 and node.rejected.crc == 0
@@ -90,7 +91,7 @@ def test_a_log_dbc_without_supply_data_still_decodes_samples(cfg: ServiceConfig)
     old = Codec.from_dbc_text(text[:start] + text[end + 2:])
     assert not old.has_message("SUPPLY_DATA")
     node = ServiceNode(Pipeline(cfg), cfg, old, DbcDevice(old, cfg.runtime))
-    assert node.handle(0.0, *old.encode(SensorData(0, 4, 0.0, 2.5e6, 2.5e6)))
+    assert node.handle(ReceivedFrame(0.0, *old.encode(SensorData(0, 4, 0.0, 2.5e6, 2.5e6))))
 
 
 def test_bias_bound_covers_a_supply_offset_and_droop() -> None:
