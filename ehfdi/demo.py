@@ -17,7 +17,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -28,7 +28,7 @@ import numpy as np
 from dbc.bus import BusConfig, open_bus
 from dbc.config_io import ConfigError
 from ehfdi.axes import check_axes
-from ehfdi.profiles import DeviceProfile, NodeFigures, get_profile
+from ehfdi.profiles import DemoSide, DeviceProfile, NodeFigures, get_profile
 from ehfdi.profiles.cia408 import CiA408Profile
 from ehfdi.scenario import Scenario
 from ehfdi.wiring import Axis, build_axis
@@ -169,19 +169,7 @@ def run_axes(scenarios: Sequence[Scenario], services: Sequence[ServiceConfig], *
     ``records[i]``, None: not recorded); the run lasts the first scenario's duration.
     ConfigError if the axes mix profiles, do not fit their bus (``ehfdi.axes.check_axes``)
     or the profile cannot run so."""
-    if len(scenarios) != len(services) or not scenarios:
-        raise ValueError("one scenario per service config, at least one")
-    names = {c.device.profile for c in services}
-    if len(names) > 1:
-        raise ConfigError("axes", "device.profile", "one run drives one device profile, not "
-                          + " and ".join(sorted(names)))
-    profile = get_profile(services[0].device.profile)
-    bus_cfg = BusConfig("virtual", channel or f"ehfdi-demo-{os.getpid()}-{id(services)}", 0)
-    cfgs = profile.demo_configs(services, bus_cfg.channel)
-    check_axes(cfgs, "axes")
-    duration = scenarios[0].duration_s
-    axes = [build_axis(dataclasses.replace(sc, duration_s=duration), service=cfg)
-            for sc, cfg in zip(scenarios, cfgs, strict=True)]
+    profile, bus_cfg, axes = _axes(scenarios, services, channel)
     side = profile.demo_side(axes, realtime=realtime)
     several = len(axes) > 1
     codecs = [profile.codec(a.service_cfg, one_of_several=several) for a in axes]
@@ -208,22 +196,49 @@ def run_axes(scenarios: Sequence[Scenario], services: Sequence[ServiceConfig], *
             for truth, a in zip(truths, axes, strict=True):
                 truth.take(k, a.sim, a.trajectory)
 
-        k, periods = 0, axes[0].periods
-        while k < periods:
-            done = side.cycle(k, srt, take, t0)
-            if (progress and k // 2000 != (k + done) // 2000) or (progress and k == 0):
-                print(f"\r  t = {sim0.t_s:6.2f} / {duration:g} s, {len(axes)} axes", end="",
-                      file=sys.stderr, flush=True)
-            k += done
-        srt.stop()
-        side.wind_down(srt)
+        _loop(side, srt, take, t0, axes, progress)
     dropped = [r.close().dropped if r is not None else 0 for r in recorders]
-    if progress:
-        print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
     wall = clock() - t0
     return [_summary(a, truth, side.figures(i), svc, wall, rec, d, side.mode, profile.name)
             for i, (a, truth, svc, rec, d) in enumerate(zip(axes, truths, svcs, records,
                                                             dropped, strict=True))]
+
+
+def _axes(scenarios: Sequence[Scenario], services: Sequence[ServiceConfig],
+          channel: str | None) -> tuple[DeviceProfile, BusConfig, list[Axis]]:
+    """The run's profile, its virtual bus and its axes (checked against the bus)."""
+    if len(scenarios) != len(services) or not scenarios:
+        raise ValueError("one scenario per service config, at least one")
+    names = {c.device.profile for c in services}
+    if len(names) > 1:
+        raise ConfigError("axes", "device.profile", "one run drives one device profile, not "
+                          + " and ".join(sorted(names)))
+    profile = get_profile(services[0].device.profile)
+    bus_cfg = BusConfig("virtual", channel or f"ehfdi-demo-{os.getpid()}-{id(services)}", 0)
+    cfgs = profile.demo_configs(services, bus_cfg.channel)
+    check_axes(cfgs, "axes")
+    duration = scenarios[0].duration_s
+    return profile, bus_cfg, [build_axis(dataclasses.replace(sc, duration_s=duration),
+                                         service=cfg)
+                              for sc, cfg in zip(scenarios, cfgs, strict=True)]
+
+
+def _loop(side: DemoSide, srt: ServiceRuntime, take: Callable[[int], None], t0: float,
+          axes: Sequence[Axis], progress: bool) -> None:
+    """The run: the profile's cycles until the first axis's periods are done, then the
+    service's shutdown frames and the devices' way out."""
+    sim0, periods = axes[0].sim, axes[0].periods
+    k = 0
+    while k < periods:
+        done = side.cycle(k, srt, take, t0)
+        if progress and (k == 0 or k // 2000 != (k + done) // 2000):
+            print(f"\r  t = {sim0.t_s:6.2f} / {axes[0].scenario.duration_s:g} s, "
+                  f"{len(axes)} axes", end="", file=sys.stderr, flush=True)
+        k += done
+    srt.stop()
+    side.wind_down(srt)
+    if progress:
+        print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
 
 
 def _recorder(record: Path | None, axis: Axis, svc: ServiceNode, profile: DeviceProfile,

@@ -134,61 +134,11 @@ def boot_valve(network: canopen.Network, settings: DeviceConfig) -> ValveLink:
     node = canopen.RemoteNode(nid, od)
     network.add_node(node)
     node.sdo.RESPONSE_TIMEOUT = settings.sdo_timeout_s
-    booted = threading.Event()
-    written: list[tuple[int, int, int]] = []
-    node.nmt.add_heartbeat_callback(lambda state: booted.set() if state == co.HB_BOOTUP else None)
     try:
-        node.nmt.send_command(co.NMT_RESET_NODE)
-        if not booted.wait(settings.boot_timeout_s):
-            raise BootError(f"node {nid}: no boot-up message within {settings.boot_timeout_s} s "
-                            "of the NMT reset (wrong node id, bit rate or wiring?)")
-        device_type = co.sdo_value(node.sdo, co.DEVICE_TYPE)
-        if device_type & 0xFFFF != co.DEVICE_PROFILE:
-            raise BootError(f"node {nid}: device type 0x{device_type:08X} is not a CiA 408 "
-                            "device (low 16 bits must be 408)")
-        for sub, name in ((1, "vendor id"), (2, "product code")):
-            want, got = co.od_default(od, co.IDENTITY, sub), co.sdo_value(node.sdo, co.IDENTITY, sub)
-            if got != want:
-                raise BootError(f"node {nid}: identity {name} 0x{got:08X} differs from the "
-                                f"dictionary's 0x{want:08X} ({dictionary})")
-        for index, subindex, value in parameter_values(od):
-            _write_checked(node, index, subindex, value, written)
-        _write_checked(node, co.DEVICE_MODE, None, co.DEVICE_MODE_BUS, written)
-        _write_checked(node, co.CONTROL_MODE, None, co.CONTROL_MODE_SPOOL_CLOSED_LOOP, written)
-        _write_checked(node, co.PRODUCER_HEARTBEAT, None, settings.valve_heartbeat_ms, written)
-        consumer = ((settings.master_node_id << 16) | 2 * settings.master_heartbeat_ms
-                    if settings.master_heartbeat_ms else 0)
-        _write_checked(node, co.CONSUMER_HEARTBEAT, 1, consumer, written)
-        _write_checked(node, co.SYNC_COUNTER_OVERFLOW, None, settings.sync_counter_overflow,
-                       written)
-        if co.SYNC_WINDOW in od:
-            _write_checked(node, co.SYNC_WINDOW, None,
-                           round(settings.sync_window_fraction * settings.cycle_s * 1e6), written)
-        for comm in (co.RPDO1_COMM, co.TPDO1_COMM, co.TPDO2_COMM):
-            _write_checked(node, comm, 2, 1, written)
-        supply: co.Scaling | None = None
-        if settings.supply_every_cycles:
-            _write_checked(node, co.TPDO3_COMM, 2, settings.supply_every_cycles, written)
-            supply = co.Scaling(co.sdo_value(node.sdo, co.SUPPLY_ACTUAL, 2),
-                                co.sdo_value(node.sdo, co.SUPPLY_ACTUAL, 3))
-            if supply.unit != co.UNIT_PASCAL:
-                raise BootError(f"node {nid}: the supply transducer reports unit "
-                                f"0x{supply.unit:02X}, expected 0x{co.UNIT_PASCAL:02X}")
-        else:
-            _write_checked(node, co.TPDO3_COMM, 2, 0xFF, written)  # event-driven: never sent
-        layouts = []
-        for mapping in (co.TPDO1_MAP, co.TPDO2_MAP, co.RPDO1_MAP):
-            count = co.sdo_value(node.sdo, mapping, 0)
-            words = tuple(co.sdo_value(node.sdo, mapping, i) for i in range(1, count + 1))
-            layouts.append(co.pdo_layout(od, mapping, words))
-        scalings = [co.Scaling(co.sdo_value(node.sdo, i, 2), co.sdo_value(node.sdo, i, 3))
-                    for i in (co.POSITION_ACTUAL, co.P1_ACTUAL, co.P2_ACTUAL)]
-        for s, unit, what in zip(scalings, (co.UNIT_METRE, co.UNIT_PASCAL, co.UNIT_PASCAL),
-                                 ("position", "P1", "P2"), strict=True):
-            if s.unit != unit:
-                raise BootError(f"node {nid}: the {what} transducer reports unit 0x{s.unit:02X}, "
-                                f"expected 0x{unit:02X}")
-        full_scale = co.sdo_value(node.sdo, co.SPOOL_REFERENCE)
+        _reset(node, settings)
+        _check_identity(node, od, dictionary)
+        written, supply = _configure(node, od, settings)
+        layouts, scalings, full_scale = _read_maps(node, od)
         node.nmt.send_command(co.NMT_START)
     except SdoError as exc:
         raise BootError(f"node {nid}: SDO {exc}") from exc
@@ -202,16 +152,97 @@ def boot_valve(network: canopen.Network, settings: DeviceConfig) -> ValveLink:
                          spool_full_scale=full_scale,
                          sync_counter_overflow=settings.sync_counter_overflow,
                          written=tuple(written))
-        needed: tuple[tuple[co.PdoLayout, set[tuple[int, int]]], ...] = (
-            (link.tpdo1, {(co.STATUS_WORD, 0), (co.SPOOL_ACTUAL, 1), (co.POSITION_ACTUAL, 1)}),
-            (link.tpdo2, {(co.P1_ACTUAL, 1), (co.P2_ACTUAL, 1)}),
-            (link.rpdo, {(co.CONTROL_WORD, 0), (co.SPOOL_SETPOINT, 1)}))
-        for layout, entries in needed:
-            if not entries <= set(layout.entries):
-                raise BootError(f"node {nid}: PDO map {layout.entries} lacks "
-                                f"{sorted(entries - set(layout.entries))}")
+        _check_maps(link)
     except ValueError as exc:
         raise BootError(f"node {nid}: {exc}") from exc
     log.info("valve %d up: TPDO1 %s, TPDO2 %s, RPDO %s, position %s", nid, link.tpdo1.entries,
              link.tpdo2.entries, link.rpdo.entries, link.position.describe())
     return link
+
+
+def _reset(node: canopen.RemoteNode, settings: DeviceConfig) -> None:
+    """Step 1: NMT reset node, then the boot-up message."""
+    booted = threading.Event()
+    node.nmt.add_heartbeat_callback(lambda state: booted.set() if state == co.HB_BOOTUP else None)
+    node.nmt.send_command(co.NMT_RESET_NODE)
+    if not booted.wait(settings.boot_timeout_s):
+        raise BootError(f"node {node.id}: no boot-up message within {settings.boot_timeout_s} "
+                        "s of the NMT reset (wrong node id, bit rate or wiring?)")
+
+
+def _check_identity(node: canopen.RemoteNode, od: canopen.ObjectDictionary,
+                    dictionary: str) -> None:
+    """Step 2: a CiA 408 device, the vendor and product of the dictionary."""
+    nid = node.id
+    device_type = co.sdo_value(node.sdo, co.DEVICE_TYPE)
+    if device_type & 0xFFFF != co.DEVICE_PROFILE:
+        raise BootError(f"node {nid}: device type 0x{device_type:08X} is not a CiA 408 "
+                        "device (low 16 bits must be 408)")
+    for sub, name in ((1, "vendor id"), (2, "product code")):
+        want, got = co.od_default(od, co.IDENTITY, sub), co.sdo_value(node.sdo, co.IDENTITY, sub)
+        if got != want:
+            raise BootError(f"node {nid}: identity {name} 0x{got:08X} differs from the "
+                            f"dictionary's 0x{want:08X} ({dictionary})")
+
+
+def _configure(node: canopen.RemoteNode, od: canopen.ObjectDictionary,
+               settings: DeviceConfig) -> tuple[list[tuple[int, int, int]], co.Scaling | None]:
+    """Step 3: the DCF's values, then the service's own, each read back; what was written
+    and the supply transducer's scaling (None: no TPDO3)."""
+    written: list[tuple[int, int, int]] = []
+    for index, subindex, value in parameter_values(od):
+        _write_checked(node, index, subindex, value, written)
+    _write_checked(node, co.DEVICE_MODE, None, co.DEVICE_MODE_BUS, written)
+    _write_checked(node, co.CONTROL_MODE, None, co.CONTROL_MODE_SPOOL_CLOSED_LOOP, written)
+    _write_checked(node, co.PRODUCER_HEARTBEAT, None, settings.valve_heartbeat_ms, written)
+    consumer = ((settings.master_node_id << 16) | 2 * settings.master_heartbeat_ms
+                if settings.master_heartbeat_ms else 0)
+    _write_checked(node, co.CONSUMER_HEARTBEAT, 1, consumer, written)
+    _write_checked(node, co.SYNC_COUNTER_OVERFLOW, None, settings.sync_counter_overflow,
+                   written)
+    if co.SYNC_WINDOW in od:
+        _write_checked(node, co.SYNC_WINDOW, None,
+                       round(settings.sync_window_fraction * settings.cycle_s * 1e6), written)
+    for comm in (co.RPDO1_COMM, co.TPDO1_COMM, co.TPDO2_COMM):
+        _write_checked(node, comm, 2, 1, written)
+    if not settings.supply_every_cycles:
+        _write_checked(node, co.TPDO3_COMM, 2, 0xFF, written)  # event-driven: never sent
+        return written, None
+    _write_checked(node, co.TPDO3_COMM, 2, settings.supply_every_cycles, written)
+    supply = co.Scaling(co.sdo_value(node.sdo, co.SUPPLY_ACTUAL, 2),
+                        co.sdo_value(node.sdo, co.SUPPLY_ACTUAL, 3))
+    if supply.unit != co.UNIT_PASCAL:
+        raise BootError(f"node {node.id}: the supply transducer reports unit "
+                        f"0x{supply.unit:02X}, expected 0x{co.UNIT_PASCAL:02X}")
+    return written, supply
+
+
+def _read_maps(node: canopen.RemoteNode, od: canopen.ObjectDictionary
+               ) -> tuple[list[co.PdoLayout], list[co.Scaling], int]:
+    """Step 4: the PDO maps (TPDO1, TPDO2, RPDO1), the transducers' scalings (position,
+    P1, P2) and the spool's full scale, as the valve reports them."""
+    layouts = []
+    for mapping in (co.TPDO1_MAP, co.TPDO2_MAP, co.RPDO1_MAP):
+        count = co.sdo_value(node.sdo, mapping, 0)
+        words = tuple(co.sdo_value(node.sdo, mapping, i) for i in range(1, count + 1))
+        layouts.append(co.pdo_layout(od, mapping, words))
+    scalings = [co.Scaling(co.sdo_value(node.sdo, i, 2), co.sdo_value(node.sdo, i, 3))
+                for i in (co.POSITION_ACTUAL, co.P1_ACTUAL, co.P2_ACTUAL)]
+    for s, unit, what in zip(scalings, (co.UNIT_METRE, co.UNIT_PASCAL, co.UNIT_PASCAL),
+                             ("position", "P1", "P2"), strict=True):
+        if s.unit != unit:
+            raise BootError(f"node {node.id}: the {what} transducer reports unit "
+                            f"0x{s.unit:02X}, expected 0x{unit:02X}")
+    return layouts, scalings, co.sdo_value(node.sdo, co.SPOOL_REFERENCE)
+
+
+def _check_maps(link: ValveLink) -> None:
+    """The maps carry every object the cycle needs."""
+    needed: tuple[tuple[co.PdoLayout, set[tuple[int, int]]], ...] = (
+        (link.tpdo1, {(co.STATUS_WORD, 0), (co.SPOOL_ACTUAL, 1), (co.POSITION_ACTUAL, 1)}),
+        (link.tpdo2, {(co.P1_ACTUAL, 1), (co.P2_ACTUAL, 1)}),
+        (link.rpdo, {(co.CONTROL_WORD, 0), (co.SPOOL_SETPOINT, 1)}))
+    for layout, entries in needed:
+        if not entries <= set(layout.entries):
+            raise BootError(f"node {link.node_id}: PDO map {layout.entries} lacks "
+                            f"{sorted(entries - set(layout.entries))}")

@@ -16,7 +16,7 @@ from ehfdi.axes import numbered_axes
 from ehfdi.demo import DemoSummary, run_axes
 from ehfdi.profiles import PROFILES, get_profile
 from ehfdi.scenario import load_scenario
-from service.config import load_service_config
+from service.config import ServiceConfig, load_service_config
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -108,28 +108,9 @@ def run(args: argparse.Namespace) -> int:
             print("ehfdi demo: --duration must be positive", file=sys.stderr)
             return 2
         scenario = dataclasses.replace(scenario, duration_s=args.duration)
-    service = load_service_config(args.config)
-    if args.no_accommodation:
-        service = dataclasses.replace(service, accommodation=dataclasses.replace(
-            service.accommodation, enabled=False))
-    profile = get_profile(args.profile)
-    if args.realtime and not profile.demo_realtime:
-        print(f"ehfdi demo: --realtime is not available with --profile {profile.name} (run "
-              f"`ehfdi sim-node --profile {profile.name}` and `ehfdi service --profile "
-              f"{profile.name}`)", file=sys.stderr)
+    service = _service(args)
+    if service is None:
         return 2
-    if args.cycle_ms is not None and (not profile.cycle_option or args.cycle_ms < 1):
-        print("ehfdi demo: --cycle-ms needs --profile " + " or ".join(
-            name for name, p in PROFILES.items() if p.cycle_option) + " and at least 1 ms",
-            file=sys.stderr)
-        return 2
-    if args.controller is not None:
-        service = dataclasses.replace(service, controller=args.controller)
-    service = dataclasses.replace(service, device=dataclasses.replace(
-        service.device, profile=args.profile))
-    if profile.cycle_option:
-        service = profile.at_cycle(service, args.cycle_ms / 1e3 if args.cycle_ms is not None
-                                   else service.device.cycle_s)
     several = args.axes is not None or args.fault_axis is not None
     n = args.axes if args.axes is not None else 1
     fault_axis = args.fault_axis if args.fault_axis is not None else n
@@ -163,6 +144,33 @@ def run(args: argparse.Namespace) -> int:
         Path(args.json).write_text(json.dumps(asdict(summary), indent=2) + "\n")
         print(f"summary written to {args.json}")
     return 0
+
+
+def _service(args: argparse.Namespace) -> ServiceConfig | None:
+    """The service config the options ask for (None: refused, the reason printed)."""
+    service = load_service_config(args.config)
+    if args.no_accommodation:
+        service = dataclasses.replace(service, accommodation=dataclasses.replace(
+            service.accommodation, enabled=False))
+    profile = get_profile(args.profile)
+    if args.realtime and not profile.demo_realtime:
+        print(f"ehfdi demo: --realtime is not available with --profile {profile.name} (run "
+              f"`ehfdi sim-node --profile {profile.name}` and `ehfdi service --profile "
+              f"{profile.name}`)", file=sys.stderr)
+        return None
+    if args.cycle_ms is not None and (not profile.cycle_option or args.cycle_ms < 1):
+        print("ehfdi demo: --cycle-ms needs --profile " + " or ".join(
+            name for name, p in PROFILES.items() if p.cycle_option) + " and at least 1 ms",
+            file=sys.stderr)
+        return None
+    if args.controller is not None:
+        service = dataclasses.replace(service, controller=args.controller)
+    service = dataclasses.replace(service, device=dataclasses.replace(
+        service.device, profile=args.profile))
+    if profile.cycle_option:
+        service = profile.at_cycle(service, args.cycle_ms / 1e3 if args.cycle_ms is not None
+                                   else service.device.cycle_s)
+    return service
 
 
 def _print_axes(args: argparse.Namespace, summaries: list[DemoSummary],
