@@ -36,6 +36,7 @@ its communication events and keeps both of the last call in :attr:`ServiceNode.e
 import logging
 import math
 from collections import deque
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from dbc.codec import Codec
@@ -58,7 +59,8 @@ from service.pipeline import Pipeline, StepResult
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FAULT_HISTORY_LENGTH", "FaultChange", "Frame", "ServiceNode", "safe_command"]
+__all__ = ["FAULT_HISTORY_LENGTH", "FaultChange", "Frame", "ServiceCounts", "ServiceNode",
+           "StatusTx", "Supervision", "safe_command"]
 
 _CONTROLLER_KINDS = {"arc": ControllerKind.ARC, "pid": ControllerKind.PID}
 _EPS_S = 1e-9
@@ -95,6 +97,42 @@ def safe_command(u: float) -> tuple[float, bool]:
     return min(max(u, -1.0), 1.0), False
 
 
+@dataclass(slots=True)
+class StatusTx:
+    """The service's own status frames: their alive counters and when each is next due."""
+
+    status: CounterTx = field(default_factory=CounterTx)
+    fault: CounterTx = field(default_factory=CounterTx)
+    estimate: CounterTx = field(default_factory=CounterTx)
+    next_status_s: float | None = None
+    next_fault_status_s: float = 0.0
+
+
+@dataclass(slots=True)
+class Supervision:
+    """The communication supervision: the service's state, the communication fault, the
+    times they change at, and the node's clock phase (late samples)."""
+
+    state: ServiceState = ServiceState.INIT
+    comm_fault: CommFault = CommFault.OK
+    last_valid_s: float | None = None
+    degraded_until_s: float = -math.inf
+    next_safe_s: float = math.inf
+    phase_s: float | None = None
+    """The earliest clock lag of a sample seen."""
+    events: CommEvents = field(default_factory=CommEvents)
+
+
+@dataclass(slots=True)
+class ServiceCounts:
+    """What the node counted."""
+
+    samples: int = 0
+    timeouts: int = 0
+    nan_commands: int = 0
+    late_samples: int = 0
+
+
 class ServiceNode:
     """Protocol state machine around one :class:`Pipeline` and one axis device."""
 
@@ -106,30 +144,43 @@ class ServiceNode:
         self.codec = codec
         self.device: DevicePort = device
         self.controller = _CONTROLLER_KINDS[cfg.controller]
-        self._tx_status = CounterTx()
-        self._tx_fault = CounterTx()
-        self._tx_estimate = CounterTx()
-        self._next_fault_status_s = 0.0
+        self._tx = StatusTx()
+        self._sup = Supervision()
+        self.counts = ServiceCounts()
         self.fault_history: deque[FaultChange] = deque(maxlen=FAULT_HISTORY_LENGTH)
         """Every change of the fault status, oldest first (FAULT_HISTORY_LENGTH kept)."""
         self.events: tuple[ServiceEvent, ...] = _NO_EVENTS
         """The events of the last :meth:`handle` or :meth:`tick` call."""
-        self._comm_events = CommEvents()
-        self.state = ServiceState.INIT
-        self.comm_fault = CommFault.OK
         self._period_index = 0  # service sample time = index * period
-        self._last_valid_s: float | None = None
-        self._degraded_until_s = -math.inf
-        self._next_status_s: float | None = None
-        self._next_safe_s = math.inf
         self._period_s = cfg.runtime.period_s
-        self.samples = 0
-        self.timeouts = 0
-        self.nan_commands = 0
-        #: samples of a real-time node that arrived late (see _late)
-        self.late_samples = 0
-        self._phase_s: float | None = None  # the earliest clock lag of a sample seen
         self.last_result: StepResult | None = None
+
+    @property
+    def state(self) -> ServiceState:
+        """The service's state (RUNNING, SAFE_STATE...)."""
+        return self._sup.state
+
+    @property
+    def comm_fault(self) -> CommFault:
+        """The communication fault reported in SERVICE_STATUS."""
+        return self._sup.comm_fault
+
+    @property
+    def samples(self) -> int:
+        return self.counts.samples
+
+    @property
+    def timeouts(self) -> int:
+        return self.counts.timeouts
+
+    @property
+    def nan_commands(self) -> int:
+        return self.counts.nan_commands
+
+    @property
+    def late_samples(self) -> int:
+        """Samples of a real-time node that arrived late (see ``_late``)."""
+        return self.counts.late_samples
 
     @property
     def t_s(self) -> float:
@@ -163,15 +214,16 @@ class ServiceNode:
 
     def _on_sample(self, t_wall_s: float, s: AxisSample, timing_uncertain: bool) -> Frame:
         self._period_index += s.periods
-        self._last_valid_s = t_wall_s
+        sup = self._sup
+        sup.last_valid_s = t_wall_s
         t_s = self._period_index * self._period_s
-        if self.state is not _RUNNING:
-            if self.state is _SAFE_STATE:
+        if sup.state is not _RUNNING:
+            if sup.state is _SAFE_STATE:
                 log.warning("sensor frames back at service t=%.3f s: running again", t_s)
-            self.state = _RUNNING
-            self._next_safe_s = math.inf
+            sup.state = _RUNNING
+            sup.next_safe_s = math.inf
         if self._late(t_wall_s) or timing_uncertain:
-            self.late_samples += 1
+            self.counts.late_samples += 1
             self._set_degraded(t_wall_s)
             self.pipeline.late_sample(t_s)
         self._update_comm_fault(t_wall_s)
@@ -179,15 +231,15 @@ class ServiceNode:
         res = self.pipeline.step(t_s, Measurement(s.position_m, s.p1_pa, s.p2_pa, s.reference_mark),
                                  periods=1 if s.restarted else s.periods,
                                  node_active=s.node_active, spool=s.spool_position)
-        self.samples += 1
+        self.counts.samples += 1
         self.last_result = res
-        comm = self._comm_events.update(self.comm_fault, self.state)
+        comm = sup.events.update(sup.comm_fault, sup.state)
         self.events = res.events + comm if comm else res.events
         u = res.command
         if not -1.0 <= u <= 1.0:  # (NaN fails this too)
             u, bad = safe_command(u)
             if bad:
-                self.nan_commands += 1
+                self.counts.nan_commands += 1
                 log.error("non-finite command %r at service t=%.3f s: sent 0", res.command, t_s)
         return self.device.command(u)
 
@@ -201,11 +253,11 @@ class ServiceNode:
         if limit <= 0.0 or not self.device.peer_in_real_time():
             return False
         lag = t_wall_s - self._period_index * self._period_s
-        phase = self._phase_s
+        phase = self._sup.phase_s
         if phase is None or lag < phase:
-            self._phase_s = lag
+            self._sup.phase_s = lag
             return False
-        self._phase_s = phase + 1e-3 * self._period_s
+        self._sup.phase_s = phase + 1e-3 * self._period_s
         return lag - phase > limit
 
     def _fault_frames(self) -> list[Frame]:
@@ -216,7 +268,7 @@ class ServiceNode:
         if fault is None or res is None:
             return []
         changed = bool(res.events)
-        if not changed and self.t_s + _EPS_S < self._next_fault_status_s:
+        if not changed and self.t_s + _EPS_S < self._tx.next_fault_status_s:
             return []
         if changed:
             kinds = tuple(str(e.kind) for e in res.events)
@@ -226,7 +278,7 @@ class ServiceNode:
             log.warning("fault status: %s: %s %s (size %.4g) at service t=%.3f s",
                         ", ".join(kinds), fault.detected_class.name, fault.isolated.name,
                         fault.size, self.t_s)
-        self._next_fault_status_s = self.t_s + self.cfg.runtime.fault_status_period_s
+        self._tx.next_fault_status_s = self.t_s + self.cfg.runtime.fault_status_period_s
         return self.fault_frames_for(fault, res)
 
     def fault_frames_for(self, fault: FdiStatus, res: StepResult) -> list[Frame]:
@@ -235,58 +287,59 @@ class ServiceNode:
         size = fault.size if math.isfinite(fault.size) and abs(fault.size) < 3.4e38 else 0.0
         return [
             self.codec.encode(FaultStatus(
-                self._tx_fault.next(), fault.detected_class, fault.isolated,
+                self._tx.fault.next(), fault.detected_class, fault.isolated,
                 res.accommodation, fault.alarm, min(max(det, 0.0), 4294967.295))),
             self.codec.encode(FaultEstimate(
-                self._tx_estimate.next(), fault.isolated, float(size),
+                self._tx.estimate.next(), fault.isolated, float(size),
                 min(self.pipeline.accommodation.position_uncertainty_m, 0.0255))),
         ]
 
     def _set_degraded(self, t_wall_s: float) -> None:
-        if t_wall_s >= self._degraded_until_s:
+        if t_wall_s >= self._sup.degraded_until_s:
             log.info("sensor frames lost: communication degraded")
-        self._degraded_until_s = t_wall_s + self.cfg.runtime.degraded_hold_s
+        self._sup.degraded_until_s = t_wall_s + self.cfg.runtime.degraded_hold_s
 
     def _update_comm_fault(self, t_wall_s: float) -> None:
-        if self.state is _SAFE_STATE:
-            self.comm_fault = _TIMEOUT
-        elif t_wall_s < self._degraded_until_s:
-            self.comm_fault = _DEGRADED
+        sup = self._sup
+        if sup.state is _SAFE_STATE:
+            sup.comm_fault = _TIMEOUT
+        elif t_wall_s < sup.degraded_until_s:
+            sup.comm_fault = _DEGRADED
         else:
-            self.comm_fault = _OK
+            sup.comm_fault = _OK
 
     def tick(self, t_wall_s: float) -> list[Frame]:
         """Supervision at wall time ``t_wall_s``: timeout, safe-state commands, heartbeat."""
         rt = self.cfg.runtime
         frames: list[Frame] = self.device.tick(t_wall_s)
-        if (self.state is _RUNNING and self._last_valid_s is not None
-                and t_wall_s - self._last_valid_s > rt.sensor_timeout_s + _EPS_S):
+        if (self._sup.state is _RUNNING and self._sup.last_valid_s is not None
+                and t_wall_s - self._sup.last_valid_s > rt.sensor_timeout_s + _EPS_S):
             self._enter_safe_state(t_wall_s)
             frames.append(self.hold_frame())
-        elif self.state is _SAFE_STATE and t_wall_s + _EPS_S >= self._next_safe_s:
+        elif self._sup.state is _SAFE_STATE and t_wall_s + _EPS_S >= self._sup.next_safe_s:
             frames.append(self.hold_frame())
-            self._next_safe_s += rt.safe_command_period_s
-            if self._next_safe_s <= t_wall_s:
-                self._next_safe_s = t_wall_s + rt.safe_command_period_s
+            self._sup.next_safe_s += rt.safe_command_period_s
+            if self._sup.next_safe_s <= t_wall_s:
+                self._sup.next_safe_s = t_wall_s + rt.safe_command_period_s
         self._update_comm_fault(t_wall_s)
-        self.events = self._comm_events.update(self.comm_fault, self.state)
-        if self._next_status_s is None or t_wall_s + _EPS_S >= self._next_status_s:
+        self.events = self._sup.events.update(self._sup.comm_fault, self._sup.state)
+        if self._tx.next_status_s is None or t_wall_s + _EPS_S >= self._tx.next_status_s:
             frames.append(self.status_frame())
-            nxt = (t_wall_s if self._next_status_s is None else self._next_status_s)
+            nxt = (t_wall_s if self._tx.next_status_s is None else self._tx.next_status_s)
             nxt += rt.status_period_s
-            self._next_status_s = nxt if nxt > t_wall_s else t_wall_s + rt.status_period_s
+            self._tx.next_status_s = nxt if nxt > t_wall_s else t_wall_s + rt.status_period_s
         return frames
 
     def _enter_safe_state(self, t_wall_s: float) -> None:
         rt = self.cfg.runtime
-        self.state = _SAFE_STATE
-        self.timeouts += 1
+        self._sup.state = _SAFE_STATE
+        self.counts.timeouts += 1
         log.warning("no valid sensor frame for %.1f ms: safe state (HOLD), service t=%.3f s",
                     rt.sensor_timeout_s * 1e3, self.t_s)
         self.device.restart()
         self.pipeline.reset()
-        self._phase_s = None  # the node's phase is found afresh
-        self._next_safe_s = t_wall_s + rt.safe_command_period_s
+        self._sup.phase_s = None  # the node's phase is found afresh
+        self._sup.next_safe_s = t_wall_s + rt.safe_command_period_s
 
     def hold_frame(self) -> Frame:
         """A HOLD command (spool to centre) answering the last sample."""
@@ -296,9 +349,9 @@ class ServiceNode:
         """SERVICE_STATUS with the current (or the given) state."""
         return self.codec.encode(
             ServiceStatus(
-                counter=self._tx_status.next(),
-                state=self.state if state is None else state,
-                comm_fault=self.comm_fault,
+                counter=self._tx.status.next(),
+                state=self._sup.state if state is None else state,
+                comm_fault=self._sup.comm_fault,
                 controller=self.controller,
                 rejected=self.device.rejected,
             )
@@ -307,5 +360,5 @@ class ServiceNode:
     def final_frames(self) -> list[Frame]:
         """For shutdown: a HOLD command (setpoint 0) and a SERVICE_STATUS with STOPPING."""
         frames = [self.hold_frame(), self.status_frame(ServiceState.STOPPING)]
-        self.state = ServiceState.STOPPING
+        self._sup.state = ServiceState.STOPPING
         return frames
