@@ -94,6 +94,81 @@ class _Heartbeat:
     history: list[int] = field(default_factory=list)
 
 
+@dataclass(frozen=True, slots=True)
+class PdoMap:
+    """Where the valve's frames and the objects in them are (from the link): the COB-IDs
+    of its node id and each object's position in its PDO."""
+
+    tpdo1_id: int
+    tpdo2_id: int
+    tpdo3_id: int
+    """-1: the valve reports no supply pressure."""
+    emcy_id: int
+    heartbeat_id: int
+    rpdo_id: int
+    ids: frozenset[int]
+    i_status: int
+    i_spool: int
+    i_pos: int
+    i_p1: int
+    i_p2: int
+    rpdo_order: tuple[int, int]
+    """The positions of the control word and the spool setpoint in the RPDO."""
+
+    @classmethod
+    def of(cls, link: ValveLink) -> "PdoMap":
+        nid = link.node_id
+        tpdo1, tpdo2 = co.TPDO1_BASE + nid, co.TPDO2_BASE + nid
+        tpdo3 = co.TPDO3_BASE + nid if link.supply is not None else -1
+        emcy, heartbeat = co.EMCY_BASE + nid, co.HEARTBEAT_BASE + nid
+        t1, t2, r = link.tpdo1.entries, link.tpdo2.entries, link.rpdo.entries
+        return cls(tpdo1, tpdo2, tpdo3, emcy, heartbeat, co.RPDO1_BASE + nid,
+                   frozenset({tpdo1, tpdo2, tpdo3, emcy, heartbeat}),
+                   t1.index((co.STATUS_WORD, 0)), t1.index((co.SPOOL_ACTUAL, 1)),
+                   t1.index((co.POSITION_ACTUAL, 1)), t2.index((co.P1_ACTUAL, 1)),
+                   t2.index((co.P2_ACTUAL, 1)),
+                   (r.index((co.CONTROL_WORD, 0)), r.index((co.SPOOL_SETPOINT, 1))))
+
+
+@dataclass(slots=True)
+class _SyncCount:
+    """The SYNCs counted (the service's time base) and the cycle under way."""
+
+    syncs: int = 0
+    counter: int = 0
+    """The last SYNC's counter (0x1019)."""
+    cycle: _Cycle | None = None
+    next_s: float | None = None
+    """When this side sends the next SYNC (``sync_produced_here``)."""
+
+
+@dataclass(slots=True)
+class _Freshness:
+    """What tells a fresh sample: the SYNC of the last one, the restart of the count, the
+    last TPDO pair and how often it repeated."""
+
+    last_sample_sync: int | None = None
+    restart: bool = True
+    last_pair: tuple[bytes, bytes] | None = None
+    repeats: int = 0
+
+
+@dataclass(slots=True)
+class _MasterHeartbeat:
+    frame: Frame
+    period_s: float
+    """0: another axis sends it."""
+    next_s: float | None = None
+
+
+@dataclass(slots=True)
+class _FaultReset:
+    """The operator's fault reset: asked for, and its rising edge of R sent."""
+
+    requested: bool = False
+    sent: bool = False
+
+
 class CiA408Device:
     """The CiA 408 valve as the service's device port."""
 
@@ -109,42 +184,22 @@ class CiA408Device:
         has one heartbeat, whatever the number of valves)."""
         self.link = link
         self.sync_produced_here = sync_produced_here
-        self.cycle_s = cycle_s  # the service's sample period (config: runtime.period_s)
-        self._next_sync_s: float | None = None
-        self._master_heartbeat = (co.HEARTBEAT_BASE + master_node_id, bytes([co.HB_OPERATIONAL]))
-        self.master_heartbeat_s = master_heartbeat_s if heartbeat_produced_here else 0.0
         self.heartbeat_produced_here = heartbeat_produced_here
-        self._next_heartbeat_s: float | None = None
+        self.cycle_s = cycle_s  # the service's sample period (config: runtime.period_s)
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.stale_cycles = stale_cycles
-        nid = link.node_id
-        self._tpdo1_id, self._tpdo2_id = co.TPDO1_BASE + nid, co.TPDO2_BASE + nid
-        self._emcy_id, self._heartbeat_id = co.EMCY_BASE + nid, co.HEARTBEAT_BASE + nid
-        self._rpdo_id = co.RPDO1_BASE + nid
-        self._tpdo3_id = co.TPDO3_BASE + nid if link.supply is not None else -1
-        self._ids = {self._tpdo1_id, self._tpdo2_id, self._tpdo3_id, self._emcy_id,
-                     self._heartbeat_id}
-        self._i_status = link.tpdo1.entries.index((co.STATUS_WORD, 0))
-        self._i_spool = link.tpdo1.entries.index((co.SPOOL_ACTUAL, 1))
-        self._i_pos = link.tpdo1.entries.index((co.POSITION_ACTUAL, 1))
-        self._i_p1 = link.tpdo2.entries.index((co.P1_ACTUAL, 1))
-        self._i_p2 = link.tpdo2.entries.index((co.P2_ACTUAL, 1))
-        self._rpdo_order = [link.rpdo.entries.index((co.CONTROL_WORD, 0)),
-                            link.rpdo.entries.index((co.SPOOL_SETPOINT, 1))]
+        self._map = PdoMap.of(link)
+        self._sync = _SyncCount()
+        self._fresh = _Freshness()
+        self._master = _MasterHeartbeat(
+            (co.HEARTBEAT_BASE + master_node_id, bytes([co.HB_OPERATIONAL])),
+            master_heartbeat_s if heartbeat_produced_here else 0.0)
+        self._reset = _FaultReset()
         self.counts = _Counts()
         self.heartbeat = _Heartbeat()
         self.emergencies: list[Emergency] = []
         self.state: co.DeviceState | None = None
         """The valve's device state from its last status word."""
-        self._syncs = 0
-        self._sync_counter = 0
-        self._cycle: _Cycle | None = None
-        self._last_sample_sync: int | None = None
-        self._restart = True
-        self._last_pair: tuple[bytes, bytes] | None = None
-        self._repeats = 0
-        self._reset_requested = False
-        self._reset_sent = False
 
     @classmethod
     def from_config(cls, link: ValveLink, cfg: "ServiceConfig", *,
@@ -165,7 +220,7 @@ class CiA408Device:
 
     def frame_ids(self) -> frozenset[int]:
         """The valve's TPDOs, EMCY and heartbeat (what it sends; its node id's COB-IDs)."""
-        return frozenset(i for i in self._ids if i >= 0)
+        return frozenset(i for i in self._map.ids if i >= 0)
 
     def shared_ids(self) -> frozenset[int]:
         """The SYNC: every valve's cycle starts on it."""
@@ -179,20 +234,20 @@ class CiA408Device:
         """The SYNC when a cycle is due, and the master's heartbeat when due."""
         frames: list[Frame] = []
         if self.sync_produced_here and (
-                self._next_sync_s is None or t_wall_s + 1e-9 >= self._next_sync_s):
+                self._sync.next_s is None or t_wall_s + 1e-9 >= self._sync.next_s):
             frames.append(self.sync_frame())
-            nxt = (t_wall_s if self._next_sync_s is None else self._next_sync_s) + self.cycle_s
-            self._next_sync_s = nxt if nxt > t_wall_s else t_wall_s + self.cycle_s
-        if self.master_heartbeat_s > 0.0 and (
-                self._next_heartbeat_s is None or t_wall_s + 1e-9 >= self._next_heartbeat_s):
-            frames.append(self._master_heartbeat)
-            self._next_heartbeat_s = t_wall_s + self.master_heartbeat_s
+            nxt = (t_wall_s if self._sync.next_s is None else self._sync.next_s) + self.cycle_s
+            self._sync.next_s = nxt if nxt > t_wall_s else t_wall_s + self.cycle_s
+        if self._master.period_s > 0.0 and (
+                self._master.next_s is None or t_wall_s + 1e-9 >= self._master.next_s):
+            frames.append(self._master.frame)
+            self._master.next_s = t_wall_s + self._master.period_s
         return frames
 
     def sync_frame(self) -> Frame:
         """The SYNC starting the next cycle (with its counter when 0x1019 asks for one)."""
         overflow = self.link.sync_counter_overflow
-        counter = self._sync_counter % overflow + 1 if overflow else None
+        counter = self._sync.counter % overflow + 1 if overflow else None
         self._start_cycle(counter)
         return co.SYNC_COB_ID, b"" if counter is None else bytes([counter])
 
@@ -200,20 +255,21 @@ class CiA408Device:
         """A SYNC: the cycle it starts is ``counter - last counter`` (mod the overflow)
         SYNCs after the last one, so a SYNC this side missed still counts its period;
         without a counter, one."""
-        if self._cycle is not None and (self._cycle.tpdo1 is None or self._cycle.tpdo2 is None):
+        count = self._sync
+        cycle = count.cycle
+        if cycle is not None and (cycle.tpdo1 is None or cycle.tpdo2 is None):
             self.counts.missed_cycles += 1
         overflow = self.link.sync_counter_overflow
         step = 1
-        if counter is not None and overflow and self._cycle is not None:
-            step = (counter - self._sync_counter) % overflow or overflow
+        if counter is not None and overflow and cycle is not None:
+            step = (counter - count.counter) % overflow or overflow
         if counter is not None:
-            self._sync_counter = counter
-        self._syncs += step
-        cycle = self._cycle
+            count.counter = counter
+        count.syncs += step
         if cycle is None:
-            self._cycle = _Cycle(self._syncs)
+            count.cycle = _Cycle(count.syncs)
         else:  # one record for every cycle: no allocation per SYNC
-            cycle.sync, cycle.tpdo1, cycle.tpdo2 = self._syncs, None, None
+            cycle.sync, cycle.tpdo1, cycle.tpdo2 = count.syncs, None, None
 
     def receive(self, frame: ReceivedFrame) -> DeviceInput | None:
         t_wall_s, arbitration_id, data, is_extended, is_remote, is_error = frame
@@ -223,23 +279,24 @@ class CiA408Device:
             if not self.sync_produced_here:
                 self._start_cycle(data[0] if len(data) == 1 else None)
             return None
-        if arbitration_id not in self._ids:
+        ids = self._map
+        if arbitration_id not in ids.ids:
             return None
-        if arbitration_id == self._heartbeat_id:
+        if arbitration_id == ids.heartbeat_id:
             return self._on_heartbeat(t_wall_s, data)
-        if arbitration_id == self._emcy_id:
+        if arbitration_id == ids.emcy_id:
             return self._on_emcy(t_wall_s, data)
-        if arbitration_id == self._tpdo3_id:
+        if arbitration_id == ids.tpdo3_id:
             if len(data) != 4 or self.link.supply is None:
                 self.counts.wrong_length += 1
                 return _NOTHING
             return DeviceInput(None, False,
                                self.link.supply.si(int.from_bytes(data, "little", signed=True)))
-        cycle = self._cycle
+        cycle = self._sync.cycle
         if cycle is None:  # before the first SYNC
             self.counts.late += 1
             return _NOTHING
-        if arbitration_id == self._tpdo1_id:
+        if arbitration_id == ids.tpdo1_id:
             if len(data) != self.link.tpdo1.struct.size:
                 self.counts.wrong_length += 1
                 return _LOST
@@ -262,27 +319,28 @@ class CiA408Device:
     def _sample(self, t_wall_s: float, cycle: _Cycle) -> DeviceInput:
         assert cycle.tpdo1 is not None and cycle.tpdo2 is not None
         pair = (cycle.tpdo1, cycle.tpdo2)
-        self._repeats = self._repeats + 1 if pair == self._last_pair else 0
-        self._last_pair = pair
-        if self._repeats >= self.stale_cycles - 1:
+        fresh, where, link = self._fresh, self._map, self.link
+        fresh.repeats = fresh.repeats + 1 if pair == fresh.last_pair else 0
+        fresh.last_pair = pair
+        if fresh.repeats >= self.stale_cycles - 1:
             self.counts.stale += 1
             return _LOST
         if not self._link_alive(t_wall_s):
             return _NOTHING
-        t1 = self.link.tpdo1.unpack(cycle.tpdo1)
-        t2 = self.link.tpdo2.unpack(cycle.tpdo2)
-        status = t1[self._i_status]
+        t1 = link.tpdo1.unpack(cycle.tpdo1)
+        t2 = link.tpdo2.unpack(cycle.tpdo2)
+        status = t1[where.i_status]
         self.state = co.state_of(status)
-        restarted = self._restart
-        last = self._last_sample_sync
+        restarted = fresh.restart
+        last = fresh.last_sample_sync
         periods = 0 if last is None else cycle.sync - last
         lost = last is not None and cycle.sync - last > 1
-        self._last_sample_sync = cycle.sync
-        self._restart = False
+        fresh.last_sample_sync = cycle.sync
+        fresh.restart = False
         sample = AxisSample(
-            self.link.position.si(t1[self._i_pos]), self.link.p1.si(t2[self._i_p1]),
-            self.link.p2.si(t2[self._i_p2]), self.state is co.DeviceState.ACTIVE,
-            periods, restarted, co.spool_fraction(t1[self._i_spool], self.link.spool_full_scale),
+            link.position.si(t1[where.i_pos]), link.p1.si(t2[where.i_p1]),
+            link.p2.si(t2[where.i_p2]), self.state is co.DeviceState.ACTIVE,
+            periods, restarted, co.spool_fraction(t1[where.i_spool], link.spool_full_scale),
             bool(status & co.BIT_REFERENCE_MARK))
         # after a missed cycle the pair may answer the missed SYNC (docs/cia408.md,
         # "Freshness"): its time is uncertain by a cycle
@@ -328,17 +386,17 @@ class CiA408Device:
     # --- the master side of the device state machine -------------------------------------
     def request_fault_reset(self) -> None:
         """The operator's request: the next commands carry a rising edge of the R bit."""
-        self._reset_requested = True
+        self._reset.requested = True
 
     def _control_word(self, want: co.Request) -> int:
         st = self.state
         if st in co.FAULT_STATES:
-            if self._reset_requested and not self._reset_sent:
-                self._reset_sent = True
+            if self._reset.requested and not self._reset.sent:
+                self._reset.sent = True
                 return co.control_word(co.Request.DISABLED, reset=True)
             return co.control_word(co.Request.HOLD)
-        if self._reset_sent:  # the fault is gone: the R bit falls again
-            self._reset_requested = self._reset_sent = False
+        if self._reset.sent:  # the fault is gone: the R bit falls again
+            self._reset.requested = self._reset.sent = False
         if want is co.Request.ACTIVE and st is not co.DeviceState.ACTIVE:
             # one step per cycle, each after the status word showed the previous one
             if st is co.DeviceState.HOLD:
@@ -350,9 +408,9 @@ class CiA408Device:
 
     def _rpdo(self, cw: int, setpoint: float) -> Frame:
         values = [0, 0]
-        values[self._rpdo_order[0]] = cw
-        values[self._rpdo_order[1]] = co.spool_raw(setpoint, self.link.spool_full_scale)
-        return self._rpdo_id, self.link.rpdo.pack(*values)
+        values[self._map.rpdo_order[0]] = cw
+        values[self._map.rpdo_order[1]] = co.spool_raw(setpoint, self.link.spool_full_scale)
+        return self._map.rpdo_id, self.link.rpdo.pack(*values)
 
     def command(self, setpoint: float) -> Frame:
         return self._rpdo(self._control_word(co.Request.ACTIVE), setpoint)
@@ -365,7 +423,7 @@ class CiA408Device:
         return self._rpdo(co.control_word(co.Request.DISABLED), 0.0)
 
     def restart(self) -> None:
-        self._restart = True
-        self._last_sample_sync = None
-        self._last_pair = None
-        self._repeats = 0
+        self._fresh.restart = True
+        self._fresh.last_sample_sync = None
+        self._fresh.last_pair = None
+        self._fresh.repeats = 0
