@@ -127,6 +127,66 @@ class ValveStats:
     """(valve time, code) of every EMCY sent."""
 
 
+@dataclass(frozen=True, slots=True)
+class ValvePdos:
+    """The valve's PDOs as its own dictionary maps them, their COB-IDs and the
+    transducers' scalings."""
+
+    rpdo_id: int
+    rpdo: co.PdoLayout
+    tpdo1_id: int
+    tpdo1: co.PdoLayout
+    tpdo2_id: int
+    tpdo2: co.PdoLayout
+    tpdo3_id: int
+    tpdo3: co.PdoLayout
+    scalings: dict[int, co.Scaling]
+
+    @classmethod
+    def of(cls, od: canopen.ObjectDictionary, node_id: int) -> "ValvePdos":
+        return cls(co.RPDO1_BASE + node_id, co.pdo_layout(od, co.RPDO1_MAP),
+                   co.TPDO1_BASE + node_id, co.pdo_layout(od, co.TPDO1_MAP),
+                   co.TPDO2_BASE + node_id, co.pdo_layout(od, co.TPDO2_MAP),
+                   co.TPDO3_BASE + node_id, co.pdo_layout(od, co.TPDO3_MAP),
+                   {i: co.scaling_from(od, i) for i in (
+                       co.POSITION_ACTUAL, co.P1_ACTUAL, co.P2_ACTUAL, co.SUPPLY_ACTUAL)})
+
+
+@dataclass(slots=True)
+class _Command:
+    """The master's command as the valve holds it."""
+
+    control_word: int = 0
+    setpoint_raw: int = 0
+    pending: tuple[int, int] | None = None
+    """The RPDO's data until the next SYNC applies it."""
+    last_reset_bit: bool = False
+
+
+@dataclass(slots=True)
+class _Monitors:
+    """The standing fault and the monitors that raise one: the spool's control deviation
+    and the consumer of the master's heartbeat."""
+
+    fault_code: int | None = None
+    reaction_cycles: int = 0
+    emcy_sent: set[int] = field(default_factory=set)
+    deviation_since_s: float | None = None
+    deviation: bool = False
+    master_seen_s: float | None = None
+
+
+@dataclass(slots=True)
+class _Transmit:
+    """What the TPDOs carry across cycles: the frozen pair (``tpdo_stale``) and the supply
+    readings since the last TPDO3."""
+
+    stale: tuple[bytes, bytes] | None = None
+    supply_sum_pa: float = 0.0
+    supply_readings: int = 0
+    syncs_operational: int = 0
+
+
 class CiA408Valve:
     """The valve's CANopen node and device state machine around one :class:`Simulator`."""
 
@@ -150,16 +210,7 @@ class CiA408Valve:
         self._params: dict[tuple[int, int], int] = {}
         self.faults = DeviceFaults()
         self.stats = ValveStats()
-        self._rpdo_id = co.RPDO1_BASE + node_id
-        self._rpdo = co.pdo_layout(self.od, co.RPDO1_MAP)
-        self._tpdo1 = co.pdo_layout(self.od, co.TPDO1_MAP)
-        self._tpdo2 = co.pdo_layout(self.od, co.TPDO2_MAP)
-        self._tpdo1_id = co.TPDO1_BASE + node_id
-        self._tpdo2_id = co.TPDO2_BASE + node_id
-        self._tpdo3 = co.pdo_layout(self.od, co.TPDO3_MAP)
-        self._tpdo3_id = co.TPDO3_BASE + node_id
-        self._scalings = {i: co.scaling_from(self.od, i) for i in (
-            co.POSITION_ACTUAL, co.P1_ACTUAL, co.P2_ACTUAL, co.SUPPLY_ACTUAL)}
+        self._pdos = ValvePdos.of(self.od, node_id)
         self.mark = MarkSwitch(reference_mark_m) if reference_mark_m is not None else None
         self._reset_application()
         self.t_s = 0.0
@@ -167,18 +218,9 @@ class CiA408Valve:
     # --- NMT ------------------------------------------------------------------------
     def _reset_application(self) -> None:
         self.state = co.DeviceState.INIT
-        self.control_word = 0
-        self._pending: tuple[int, int] | None = None  # RPDO data until the next SYNC
-        self.setpoint_raw = 0
-        self._last_reset_bit = False
-        self._fault_code: int | None = None
-        self._reaction_cycles = 0
-        self._deviation_since_s: float | None = None
-        self.deviation = False
-        self._stale: tuple[bytes, bytes] | None = None
-        self._master_seen_s: float | None = None
-        self._emcy_sent: set[int] = set()
-        self._supply_sum_pa, self._supply_readings, self._syncs_operational = 0.0, 0, 0
+        self._cmd = _Command()
+        self._mon = _Monitors()
+        self._tx = _Transmit()
 
     def boot(self) -> list[Frame]:
         """Power on: boot-up message, PRE-OPERATIONAL, the heartbeat from 0x1017."""
@@ -225,7 +267,7 @@ class CiA408Valve:
     def _on_sdo_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
         self._params.pop((index, subindex), None)
         if index == co.CONTROL_WORD:
-            self._pending = (int.from_bytes(data, "little"), self.setpoint_raw)
+            self._cmd.pending = (int.from_bytes(data, "little"), self._cmd.setpoint_raw)
 
     # --- frames ------------------------------------------------------------------------
     def handle(self, t_s: float, can_id: int, data: bytes, *, answer: bool = True) -> list[Frame]:
@@ -237,13 +279,13 @@ class CiA408Valve:
             return self._on_sync(t_s, answer)
         if can_id == self._inject_id and self.injector is not None:
             return self.injector.handle(can_id, data)
-        if can_id == self._rpdo_id:
-            if self.nmt_state == "OPERATIONAL" and len(data) == self._rpdo.struct.size:
-                self._pending = self._rpdo.unpack(data)  # type: ignore[assignment]
+        if can_id == self._pdos.rpdo_id:
+            if self.nmt_state == "OPERATIONAL" and len(data) == self._pdos.rpdo.struct.size:
+                self._cmd.pending = self._pdos.rpdo.unpack(data)  # type: ignore[assignment]
                 self.stats.rpdos += 1
             return []
         if can_id == co.HEARTBEAT_BASE + self._consumed_id():
-            self._master_seen_s = t_s
+            self._mon.master_seen_s = t_s
             return []
         self.network.notify(can_id, bytearray(data), t_s)
         return self.network.take()
@@ -253,10 +295,10 @@ class CiA408Valve:
         self.t_s = t_s
         frames = [] if self.faults.heartbeat_stopped else self.network.due(t_s)
         limit = self._consumer_time_s()
-        if (limit is not None and self._master_seen_s is not None
-                and t_s - self._master_seen_s > limit and self._fault_code is None):
+        if (limit is not None and self._mon.master_seen_s is not None
+                and t_s - self._mon.master_seen_s > limit and self._mon.fault_code is None):
             self._raise_fault(co.EMCY_HEARTBEAT_CONSUMER)
-        elif self._fault_code is not None:
+        elif self._mon.fault_code is not None:
             self._send_emcy()  # (a fault raised while STOPPED: due once it is left)
         return frames + self.network.take()
 
@@ -273,22 +315,22 @@ class CiA408Valve:
         self.stats.syncs += 1
         if self.nmt_state != "OPERATIONAL":
             return self.network.take()
-        if self._pending is not None:
-            self.control_word, self.setpoint_raw = self._pending
-            self._pending = None
+        if self._cmd.pending is not None:
+            self._cmd.control_word, self._cmd.setpoint_raw = self._cmd.pending
+            self._cmd.pending = None
         self._step_state_machine()
         frames = self.network.take()
         if self.faults.tpdo_drop or not answer:
             return frames
         tp1, tp2 = self._tpdo_data()
         if self.faults.tpdo_stale:
-            if self._stale is None:
-                self._stale = (tp1, tp2)
-            tp1, tp2 = self._stale
+            if self._tx.stale is None:
+                self._tx.stale = (tp1, tp2)
+            tp1, tp2 = self._tx.stale
         else:
-            self._stale = None
+            self._tx.stale = None
         self.stats.tpdos_sent += 2
-        frames += [(self._tpdo1_id, tp1), (self._tpdo2_id, tp2)]
+        frames += [(self._pdos.tpdo1_id, tp1), (self._pdos.tpdo2_id, tp2)]
         supply = self._supply_tpdo()
         if supply is not None:
             frames.append(supply)
@@ -301,49 +343,49 @@ class CiA408Valve:
         every = self._param(co.TPDO3_COMM, 2)
         if not 1 <= every <= 240:
             return None
-        self._supply_sum_pa += self.sim.supply_reading_pa()
-        self._supply_readings += 1
-        self._syncs_operational += 1
-        if (self._syncs_operational - 1) % every:
+        self._tx.supply_sum_pa += self.sim.supply_reading_pa()
+        self._tx.supply_readings += 1
+        self._tx.syncs_operational += 1
+        if (self._tx.syncs_operational - 1) % every:
             return None
-        mean = self._supply_sum_pa / self._supply_readings
-        self._supply_sum_pa, self._supply_readings = 0.0, 0
+        mean = self._tx.supply_sum_pa / self._tx.supply_readings
+        self._tx.supply_sum_pa, self._tx.supply_readings = 0.0, 0
         self.stats.tpdos_sent += 1
-        return self._tpdo3_id, self._tpdo3.pack(self._scalings[co.SUPPLY_ACTUAL].raw(mean))
+        return self._pdos.tpdo3_id, self._pdos.tpdo3.pack(self._pdos.scalings[co.SUPPLY_ACTUAL].raw(mean))
 
     def _tpdo_data(self) -> tuple[bytes, bytes]:
         reading = self.sim.measure()
         values = {
             (co.STATUS_WORD, 0): co.status_word(
-                self.state, self.deviation,
+                self.state, self._mon.deviation,
                 self.mark is not None and self.mark.passed(self.sim.state.position_m)),
             (co.SPOOL_ACTUAL, 1): co.spool_raw(self.spool_actual()),
-            (co.POSITION_ACTUAL, 1): self._scalings[co.POSITION_ACTUAL].raw(reading.position_m),
-            (co.P1_ACTUAL, 1): self._scalings[co.P1_ACTUAL].raw(reading.p1_pa),
-            (co.P2_ACTUAL, 1): self._scalings[co.P2_ACTUAL].raw(reading.p2_pa),
+            (co.POSITION_ACTUAL, 1): self._pdos.scalings[co.POSITION_ACTUAL].raw(reading.position_m),
+            (co.P1_ACTUAL, 1): self._pdos.scalings[co.P1_ACTUAL].raw(reading.p1_pa),
+            (co.P2_ACTUAL, 1): self._pdos.scalings[co.P2_ACTUAL].raw(reading.p2_pa),
         }
-        return (self._tpdo1.pack(*(values[e] for e in self._tpdo1.entries)),
-                self._tpdo2.pack(*(values[e] for e in self._tpdo2.entries)))
+        return (self._pdos.tpdo1.pack(*(values[e] for e in self._pdos.tpdo1.entries)),
+                self._pdos.tpdo2.pack(*(values[e] for e in self._pdos.tpdo2.entries)))
 
     def _step_state_machine(self) -> None:
-        cw = self.control_word
-        reset_edge = bool(cw & co.BIT_R) and not self._last_reset_bit
-        self._last_reset_bit = bool(cw & co.BIT_R)
-        if self.faults.device_fault and self._fault_code is None:
+        cw = self._cmd.control_word
+        reset_edge = bool(cw & co.BIT_R) and not self._cmd.last_reset_bit
+        self._cmd.last_reset_bit = bool(cw & co.BIT_R)
+        if self.faults.device_fault and self._mon.fault_code is None:
             self._raise_fault(co.EMCY_DEVICE_HARDWARE)
-        if self._fault_code is not None:
+        if self._mon.fault_code is not None:
             if reset_edge and self._cause_gone():
-                log.info("valve %d: fault 0x%04X reset", self.node_id, self._fault_code)
-                self._fault_code = None
-                self._emcy_sent.clear()
-                self.deviation = False
-                self._deviation_since_s = None
+                log.info("valve %d: fault 0x%04X reset", self.node_id, self._mon.fault_code)
+                self._mon.fault_code = None
+                self._mon.emcy_sent.clear()
+                self._mon.deviation = False
+                self._mon.deviation_since_s = None
                 self.node.emcy.reset()
                 self.node.data_store.setdefault(co.ERROR_REGISTER, {})[0] = b"\x00"
                 self.state = co.DeviceState.DISABLED
                 return
-            if self.state is co.DeviceState.FAULT_REACTION and self._reaction_cycles > 0:
-                self._reaction_cycles -= 1
+            if self.state is co.DeviceState.FAULT_REACTION and self._mon.reaction_cycles > 0:
+                self._mon.reaction_cycles -= 1
                 return
             want = co.requested(cw)
             self.state = (co.DeviceState.FAULT_DISABLED if want is co.Request.DISABLED
@@ -357,7 +399,7 @@ class CiA408Valve:
                       co.Request.ACTIVE: co.DeviceState.ACTIVE}[want]
 
     def _cause_gone(self) -> bool:
-        code = self._fault_code
+        code = self._mon.fault_code
         if code == co.EMCY_DEVICE_HARDWARE:
             return not self.faults.device_fault
         if code == co.EMCY_SPOOL_CONTROL_DEVIATION:
@@ -365,9 +407,9 @@ class CiA408Valve:
         return True
 
     def _raise_fault(self, code: int) -> None:
-        self._fault_code = code
+        self._mon.fault_code = code
         self.state = co.DeviceState.FAULT_REACTION
-        self._reaction_cycles = 1
+        self._mon.reaction_cycles = 1
         self.node.data_store.setdefault(co.ERROR_REGISTER, {})[0] = bytes(
             [co.ERROR_REGISTER_GENERIC])
         self._send_emcy()
@@ -376,9 +418,9 @@ class CiA408Valve:
     def _send_emcy(self) -> None:
         """The standing fault's EMCY, once; not in NMT STOPPED (CiA 301: only NMT and the
         heartbeat run there): a fault raised there is sent when the valve leaves it."""
-        code = self._fault_code
-        if code is not None and code not in self._emcy_sent and self.nmt_state != "STOPPED":
-            self._emcy_sent.add(code)
+        code = self._mon.fault_code
+        if code is not None and code not in self._mon.emcy_sent and self.nmt_state != "STOPPED":
+            self._mon.emcy_sent.add(code)
             self.node.emcy.send(code, co.ERROR_REGISTER_GENERIC)
             self.stats.emcys += 1
             self.stats.emcy_log.append((self.t_s, code))
@@ -390,20 +432,20 @@ class CiA408Valve:
         self.node.data_store.setdefault(co.SPOOL_DEVIATION, {})[0] = int(
             max(-32768, min(32767, dev))).to_bytes(2, "little", signed=True)
         if not self._param(co.SPOOL_MONITORING_TYPE):
-            self.deviation = False
+            self._mon.deviation = False
             return
         low = self._param(co.SPOOL_MONITORING_LOWER)
         outside = not low <= dev <= self._param(co.SPOOL_MONITORING_UPPER)
         if not outside:
-            self._deviation_since_s = None
-            self.deviation = False
+            self._mon.deviation_since_s = None
+            self._mon.deviation = False
             return
-        if self._deviation_since_s is None:
-            self._deviation_since_s = t_s
+        if self._mon.deviation_since_s is None:
+            self._mon.deviation_since_s = t_s
         delay_s = self._param(co.SPOOL_MONITORING_DELAY_MS) / 1e3
-        if t_s - self._deviation_since_s + 1e-9 >= delay_s:
-            self.deviation = True
-            if self._fault_code is None:
+        if t_s - self._mon.deviation_since_s + 1e-9 >= delay_s:
+            self._mon.deviation = True
+            if self._mon.fault_code is None:
                 self._raise_fault(co.EMCY_SPOOL_CONTROL_DEVIATION)
 
     # --- the plant ------------------------------------------------------------------
@@ -411,7 +453,7 @@ class CiA408Valve:
         """The spool opening the valve's electronics demand now [-1, 1]."""
         st = self.state
         if st is co.DeviceState.ACTIVE and self._param(co.DEVICE_MODE) == co.DEVICE_MODE_BUS:
-            return co.spool_fraction(self.setpoint_raw)
+            return co.spool_fraction(self._cmd.setpoint_raw)
         if st in (co.DeviceState.HOLD, co.DeviceState.FAULT_HOLD, co.DeviceState.ACTIVE):
             return co.spool_fraction(self._param(co.SPOOL_HOLD_SETPOINT, 1))
         return 0.0  # DISABLED, FAULT_DISABLED, FAULT_REACTION, INIT: spool to its centre
