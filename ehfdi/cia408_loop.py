@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dbc.frame import ReceivedFrame
-from ehfdi.frame_loop import tracking_rms
+from ehfdi.frame_loop import Periods, run_periods, tracking_rms
 from ehfdi.scenario import Scenario
 from ehfdi.wiring import build_axis
 from service.cia408_boot import LinkedNetwork, boot_valve
@@ -66,26 +66,19 @@ def run_cia408_loop(scenario: Scenario, *, service: ServiceConfig | None = None,
                     valve_hook: Callable[[int, CiA408Valve], None] | None = None,
                     drop: Drop = _never) -> Cia408Result:
     axis = build_axis(scenario, service=service)
-    sim, trajectory = axis.sim, axis.trajectory
     base = axis.service_cfg
     cfg = at_cycle(dataclasses.replace(base, device=dataclasses.replace(
         base.device, node_id=node_id)), cycle_periods * base.runtime.period_s)
-    valve = CiA408Valve(sim, node_id, reference_mark_m=axis.node_cfg.reference_mark_m)
+    valve = CiA408Valve(axis.sim, node_id, reference_mark_m=axis.node_cfg.reference_mark_m)
     power_on = [("peer", f) for f in valve.boot()]
     net = LinkedNetwork(lambda cid, data: valve.handle(0.0, cid, data))
     link = boot_valve(net, cfg.device)
     boot_log = power_on + net.log
     device = CiA408Device.from_config(link, cfg, sync_produced_here=True)
-    svc = ServiceNode(Pipeline(cfg), cfg, axis.codec, device=device)
+    svc = ServiceNode(Pipeline(cfg), cfg, axis.codec, device)
     out: list[Frame] = []
     driver = ServiceDriver(svc, out.append)
-    n = axis.periods
-    t = np.empty(n)
-    err = np.empty(n)
-    u = np.empty(n)
-    states: list[str] = []
-    comm: list[str] = []
-    events: list[tuple[float, ServiceEvent]] = []
+    run = Periods.of(axis)
 
     def to_valve(k: int, t_s: float, frames: list[Frame]) -> list[Frame]:
         answers: list[Frame] = []
@@ -99,29 +92,22 @@ def run_cia408_loop(scenario: Scenario, *, service: ServiceConfig | None = None,
             if drop(k, f):
                 continue
             driver.receive(ReceivedFrame(t_s, f[0], f[1]))
-            if svc.events:
-                events.extend((svc.t_s, e) for e in svc.events)
+            run.note(svc)
 
-    for k in range(n):
-        t_s = sim.t_s
-        t[k] = t_s
-        if valve_hook is not None:
-            valve_hook(k, valve)
-        held = svc.pipeline.safe_stop_position_m
-        err[k] = sim.state.position_m - (held if held is not None
-                                          else trajectory.sample(t_s).position_m)
+    def period(k: int, t_s: float) -> float:
         driver.tick(t_s)
-        if svc.events:
-            events.extend((svc.t_s, e) for e in svc.events)
+        run.note(svc)
         ticked, out[:] = list(out), []
         replies = to_valve(k, t_s, ticked)
         to_service(k, t_s, replies + valve.tick(t_s))
         commands, out[:] = list(out), []
         to_service(k, t_s, to_valve(k, t_s, commands))
-        u[k] = valve.end_period()
-        states.append(svc.state.name)
-        comm.append(svc.comm_fault.name)
-    return Cia408Result(t, err, u, valve, svc, device, boot_log, states, comm, events)
+        return valve.end_period()
+
+    run_periods(axis, svc, run, period,
+                None if valve_hook is None else lambda k: valve_hook(k, valve))
+    return Cia408Result(run.t_s, run.error_m, run.command, valve, svc, device, boot_log,
+                        run.service_states, run.comm_faults, run.events)
 
 
 __all__ = ["Cia408Result", "run_cia408_loop"]

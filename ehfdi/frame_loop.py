@@ -22,7 +22,7 @@ import numpy as np
 
 from dbc.frame import ReceivedFrame
 from ehfdi.scenario import Scenario
-from ehfdi.wiring import build_axis
+from ehfdi.wiring import Axis, build_axis
 from service.config import ServiceConfig
 from service.device import Frame
 from service.driver import ServiceDriver
@@ -93,6 +93,53 @@ def tracking_rms(t_s: np.ndarray, error_m: np.ndarray, t_from_s: float,
     return float(np.sqrt(np.mean(e * e)))
 
 
+@dataclass
+class Periods:
+    """What one frame-by-frame run records per plant period: the time, the true tracking
+    error (against the held position after a safe stop), the command the node applied,
+    the service's communication state and state, and every event the service raised."""
+
+    t_s: np.ndarray
+    error_m: np.ndarray
+    command: np.ndarray
+    comm_faults: list[str] = field(default_factory=list)
+    service_states: list[str] = field(default_factory=list)
+    events: list[tuple[float, ServiceEvent]] = field(default_factory=list)
+
+
+    @classmethod
+    def of(cls, axis: Axis) -> "Periods":
+        n = axis.periods
+        return cls(np.empty(n), np.empty(n), np.empty(n))
+
+    def note(self, svc: ServiceNode) -> None:
+        """The events of the service's last call, with its time."""
+        if svc.events:
+            self.events.extend((svc.t_s, e) for e in svc.events)
+
+
+def run_periods(axis: Axis, svc: ServiceNode, out: Periods,
+                period: Callable[[int, float], float],
+                before: Callable[[int], None] | None = None) -> None:
+    """The frame-by-frame loop of every profile: per plant period k at the simulator's
+    time, ``before(k)`` (a test's hook), the truth recorded in ``out``, then
+    ``period(k, t)``: the profile's exchange of frames between the simulated node and the
+    service's driver (noting the service's events with ``out.note``), ending with the
+    period integrated; it returns the command applied."""
+    sim, trajectory = axis.sim, axis.trajectory
+    for k in range(axis.periods):
+        t_s = sim.t_s
+        out.t_s[k] = t_s
+        if before is not None:
+            before(k)
+        held = svc.pipeline.safe_stop_position_m  # after a safe stop, the held position
+        out.error_m[k] = sim.state.position_m - (held if held is not None
+                                                  else trajectory.sample(t_s).position_m)
+        out.command[k] = period(k, t_s)
+        out.comm_faults.append(svc.comm_fault.name)
+        out.service_states.append(svc.state.name)
+
+
 def _deliver(receive: Callable[..., list[Frame]], frame: BusFrame) -> list[Frame]:
     """The sim node's ``handle`` (the frame's parts)."""
     if len(frame) == 2:
@@ -112,7 +159,6 @@ def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: F
     service is dead (it neither receives nor sends); ``on_service_frame``: sees every frame
     the service sends; ``node_key``: the node's FAULT_INJECT key (dbc/secoc.py)."""
     axis = build_axis(scenario, service=service)
-    sim, trajectory = axis.sim, axis.trajectory
     node = axis.sim_node(lockstep=False, key=node_key)
     svc = axis.service_node()
     sent: list[Frame] = []
@@ -124,29 +170,17 @@ def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: F
 
     driver = ServiceDriver(svc, send)
     up, down = Channel(to_service), Channel(to_node)
-    n = axis.periods
-    t = np.empty(n)
-    err = np.empty(n)
-    u = np.empty(n)
-    comm: list[str] = []
-    states: list[str] = []
-    events: list[tuple[float, ServiceEvent]] = []
-    for k in range(n):
-        t_s = sim.t_s
-        t[k] = t_s
-        held = svc.pipeline.safe_stop_position_m  # after a safe stop, the held position
-        err[k] = sim.state.position_m - (held if held is not None
-                                          else trajectory.sample(t_s).position_m)
+    run = Periods.of(axis)
+
+    def period(k: int, t_s: float) -> float:
         extra = inject(k) if inject is not None else []
         up.send(k, [*node.begin_period(), *extra])
         if service_alive is None or service_alive(k):
             for frame in up.due(k):
                 driver.receive(ReceivedFrame(t_s, *frame))
-                if svc.events:
-                    events += [(svc.t_s, e) for e in svc.events]
+                run.note(svc)
             driver.tick(t_s)
-            if svc.events:
-                events += [(svc.t_s, e) for e in svc.events]
+            run.note(svc)
             down.send(k, [*sent, *extra])
             sent.clear()
         else:
@@ -154,10 +188,11 @@ def run_frame_loop(scenario: Scenario, *, to_service: Fate = perfect, to_node: F
             down.send(k, extra)
         for frame in down.due(k):
             _deliver(node.handle, frame)
-        u[k] = node.end_period()
-        comm.append(svc.comm_fault.name)
-        states.append(svc.state.name)
-    return LoopResult(t, err, u, node, svc, up, down, comm, states, events)
+        return node.end_period()
+
+    run_periods(axis, svc, run, period)
+    return LoopResult(run.t_s, run.error_m, run.command, node, svc, up, down, run.comm_faults,
+                      run.service_states, run.events)
 
 
 def random_loss(rate: float, seed: int, ids: set[int] | None = None) -> Fate:
