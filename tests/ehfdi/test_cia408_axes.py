@@ -1,7 +1,8 @@
-"""Several CiA 408 valves in one service (ehfdi/cia408_axes.py, ServiceRuntime's shared
-ids): on one SYNC, a fault on one valve leaves the other's run bit for bit what it is
-alone, each valve's run is the one-valve run, each axis's log replays exactly; the axes'
-checks refuse what one SYNC or one bus cannot carry."""
+"""Several CiA 408 valves in one service (the demo's run with the CiA 408 profile's
+simulated valves, ehfdi/profiles/cia408.py; ServiceRuntime's shared ids): on one SYNC, a
+fault on one valve leaves the other's run bit for bit what it is alone, each valve's run
+is the one-valve run, each axis's log replays exactly; the axes' checks refuse what one
+SYNC or one bus cannot carry."""
 
 import dataclasses
 from pathlib import Path
