@@ -11,13 +11,15 @@ Adding a profile: docs/architecture.md, "How to add a device profile".
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dbc.config_io import ConfigError
 from ehfdi.profiles.base import DemoSide, DeviceProfile, DeviceStartError, NodeFigures
 from ehfdi.profiles.cia408 import CiA408Profile
 from ehfdi.profiles.dbc import DbcProfile
-from service.recording.replay import ReplayDevice, ReplayResult
-from service.recording.replay import replay as replay_log
+
+if TYPE_CHECKING:
+    from service.recording.replay import ReplayDevice, ReplayResult
 
 __all__ = ["PROFILES", "DemoSide", "DeviceProfile", "DeviceStartError", "NodeFigures",
            "get_profile", "replay"]
@@ -35,12 +37,14 @@ def get_profile(name: str) -> DeviceProfile:
                           + ", ".join(sorted(PROFILES))) from None
 
 
-def _replay_device(name: str) -> ReplayDevice:
+def _replay_device(name: str) -> "ReplayDevice":
     return get_profile(name).replay_device
 
 
 def replay(path: str | Path, config: str | Path | None = None, out: str | Path | None = None,
-           progress: Callable[[float, float], None] | None = None) -> ReplayResult:
+           progress: Callable[[float, float], None] | None = None) -> "ReplayResult":
     """Replay a log of any profile (``service.recording.replay.replay`` with the port of
     the log's profile)."""
+    from service.recording.replay import replay as replay_log
+
     return replay_log(path, config, out, progress, device_for=_replay_device)

@@ -31,14 +31,14 @@ from dbc.config_io import ConfigError
 from ehfdi.frame_load import MessageLoad
 from service.config import ServiceConfig
 from service.device import DevicePort
-from service.recording.reader import Log
-from service.recording.session import LogExtension
-from service.runtime import ServiceRuntime
 from sim_node.config import SimNodeConfig, TimingConfig
-from sim_node.node import SimNode
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # (the service's and the simulator's heavy modules: only where run)
     from ehfdi.wiring import Axis
+    from service.recording.reader import Log
+    from service.recording.session import LogExtension
+    from service.runtime import ServiceRuntime
+    from sim_node.node import SimNode
 
 
 class DeviceStartError(RuntimeError):
@@ -68,13 +68,13 @@ class DemoSide(Protocol):
         """Power the nodes on (boot what needs booting over ``svc_bus``); the service's
         device port of each axis."""
 
-    def cycle(self, k: int, srt: ServiceRuntime, take: Callable[[int], None],
+    def cycle(self, k: int, srt: "ServiceRuntime", take: Callable[[int], None],
               t0: float) -> int:
         """One cycle from plant period ``k`` on (the run started at wall time ``t0``):
         the nodes' frames, the service's answers (``srt``), the plant integrated;
         ``take(j)`` before period j is integrated. Returns the periods done."""
 
-    def wind_down(self, srt: ServiceRuntime) -> None:
+    def wind_down(self, srt: "ServiceRuntime") -> None:
         """After the service's shutdown frames: what the devices get on the way out."""
 
     def figures(self, index: int) -> NodeFigures:
@@ -145,12 +145,12 @@ class DeviceProfile(ABC):
         returns what stops it."""
         return _nothing
 
-    def wind_down(self, runtimes: Sequence[ServiceRuntime],
+    def wind_down(self, runtimes: "Sequence[ServiceRuntime]",
                   cfgs: Sequence[ServiceConfig]) -> None:
         """After the runtimes' shutdown frames, with the cycle still running."""
         return None
 
-    def release(self, runtimes: Sequence[ServiceRuntime]) -> None:
+    def release(self, runtimes: "Sequence[ServiceRuntime]") -> None:
         """The last frames, after the cycle stopped."""
         return None
 
@@ -165,13 +165,13 @@ class DeviceProfile(ABC):
         return None
 
     def log_extension(self, cfg: ServiceConfig, device: DevicePort,
-                      codec: Codec) -> LogExtension | None:
+                      codec: Codec) -> "LogExtension | None":
         """What a log of this axis adds (None: nothing beyond config and DBC)."""
         return None
 
     @abstractmethod
     def replay_device(self, cfg: ServiceConfig, codec: Codec,
-                      log: Log) -> tuple[DevicePort, LogExtension | None]:
+                      log: "Log") -> "tuple[DevicePort, LogExtension | None]":
         """The port a log of this profile was recorded with, and its extension."""
 
     # --- the simulated side ----------------------------------------------------------
@@ -181,7 +181,7 @@ class DeviceProfile(ABC):
 
     @abstractmethod
     def run_sim_node(self, args: argparse.Namespace, cfg: SimNodeConfig,
-                     nodes: list[SimNode], timing: TimingConfig,
+                     nodes: "list[SimNode]", timing: TimingConfig,
                      max_periods: int | None) -> int:
         """``ehfdi sim-node``: the simulated devices around ``nodes`` until stopped."""
 

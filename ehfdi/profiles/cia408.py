@@ -29,17 +29,15 @@ from service.cia408_boot import BootError, boot_on_bus, nmt_stop, start_sync, sy
 from service.cia408_device import CiA408Device, ValveLink
 from service.config import DeviceConfig, ServiceConfig, at_cycle
 from service.device import DevicePort
-from service.recording.cia408_log import device_from_log, log_extension
-from service.recording.reader import Log
-from service.recording.session import LogExtension
-from service.runtime import ServiceRuntime
-from sim_node.cia408_runtime import ValveRuntime
-from sim_node.cia408_valve import CiA408Valve
 from sim_node.config import SimNodeConfig, TimingConfig
-from sim_node.node import SimNode
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # (the service's and the simulator's heavy modules: only where run)
     from ehfdi.wiring import Axis
+    from service.recording.reader import Log
+    from service.recording.session import LogExtension
+    from service.runtime import ServiceRuntime
+    from sim_node.cia408_runtime import ValveRuntime
+    from sim_node.node import SimNode
 
 DEVICE_FAULTS = ("emcy", "heartbeat-stop", "tpdo-drop", "tpdo-stale", "spool-jam")
 
@@ -164,7 +162,7 @@ class CiA408Profile(DeviceProfile):
                     cfgs: Sequence[ServiceConfig]) -> Callable[[], None]:
         return start_sync(open_handle(), cfgs[0].device).stop
 
-    def wind_down(self, runtimes: Sequence[ServiceRuntime],
+    def wind_down(self, runtimes: "Sequence[ServiceRuntime]",
                   cfgs: Sequence[ServiceConfig]) -> None:
         """The SYNC still runs: the valves apply the HOLD, then the DISABLED, at the next
         SYNCs (what arrives meanwhile is not handled: the logs end at the stop)."""
@@ -175,7 +173,7 @@ class CiA408Profile(DeviceProfile):
                 r.send(_valve(d.node.device).disable())
         time.sleep(3 * cycle_s)
 
-    def release(self, runtimes: Sequence[ServiceRuntime]) -> None:
+    def release(self, runtimes: "Sequence[ServiceRuntime]") -> None:
         for r in runtimes:
             for d in r.drivers:
                 r.send(nmt_stop(_valve(d.node.device).link.node_id))
@@ -197,11 +195,15 @@ class CiA408Profile(DeviceProfile):
                 f"missed cycles {dev.counts.missed_cycles}")
 
     def log_extension(self, cfg: ServiceConfig, device: DevicePort,
-                      codec: Codec) -> LogExtension | None:
+                      codec: Codec) -> "LogExtension | None":
+        from service.recording.cia408_log import log_extension
+
         return log_extension(cfg, _valve(device), codec.dbc_text)
 
     def replay_device(self, cfg: ServiceConfig, codec: Codec,
-                      log: Log) -> tuple[DevicePort, LogExtension | None]:
+                      log: "Log") -> "tuple[DevicePort, LogExtension | None]":
+        from service.recording.cia408_log import device_from_log, log_extension
+
         device = device_from_log(cfg, log.attachments, str(log.path))
         return device, log_extension(cfg, device, codec.dbc_text)
 
@@ -217,10 +219,13 @@ class CiA408Profile(DeviceProfile):
             raise ConfigError("command line", "--node-id", str(exc)) from None
 
     def run_sim_node(self, args: argparse.Namespace, cfg: SimNodeConfig,
-                     nodes: list[SimNode], timing: TimingConfig,
+                     nodes: "list[SimNode]", timing: TimingConfig,
                      max_periods: int | None) -> int:
         """The valve (or ``--axes`` valves, node ids in sequence: each its own bus handle
         and runtime thread, as separate nodes are) until stopped."""
+        from sim_node.cia408_runtime import ValveRuntime
+        from sim_node.cia408_valve import CiA408Valve
+
         ids = range(args.node_id, args.node_id + len(nodes))
         if not (ids.start >= 1 and ids.stop - 1 <= 127):
             raise ConfigError("command line", "--node-id", f"{ids.start}..{ids.stop - 1} is "
@@ -274,7 +279,7 @@ class CiA408Profile(DeviceProfile):
         return Cia408DemoSide(axes, self)
 
 
-def _serve_valves(runtimes: list[ValveRuntime], stop: threading.Event,
+def _serve_valves(runtimes: "list[ValveRuntime]", stop: threading.Event,
                   max_periods: int | None, faults: list[tuple[float, str]]) -> None:
     """Boot every valve, then serve each in a thread of its own (the first here)."""
     for r in runtimes:
@@ -300,6 +305,9 @@ class Cia408DemoSide:
     mode = "lockstep"
 
     def __init__(self, axes: "Sequence[Axis]", profile: CiA408Profile) -> None:
+        from sim_node.cia408_valve import CiA408Valve
+        from sim_node.node import SimNode
+
         dev0, sim0 = axes[0].service_cfg.device, axes[0].sim
         self.cycle_periods = round(dev0.cycle_s / sim0.period_s)  # plant periods per SYNC
         if self.cycle_periods < 1 or not math.isclose(self.cycle_periods * sim0.period_s,
@@ -326,6 +334,8 @@ class Cia408DemoSide:
         self._buses = [stack.enter_context(open_bus(bus_cfg)) for _ in self.valves]
 
     def start(self, svc_bus: can.BusABC, codecs: Sequence[Codec]) -> list[DevicePort]:
+        from sim_node.cia408_runtime import ValveRuntime
+
         self._svc_bus = svc_bus
         self.runtimes = [ValveRuntime(b, v, lockstep=True, cycle_periods=self.cycle_periods)
                          for b, v in zip(self._buses, self.valves, strict=True)]
@@ -334,7 +344,7 @@ class Cia408DemoSide:
                                          heartbeat_produced_here=k == 0)
                 for k, (link, c) in enumerate(zip(links, self.cfgs, strict=True))]
 
-    def cycle(self, k: int, srt: ServiceRuntime, take: Callable[[int], None],
+    def cycle(self, k: int, srt: "ServiceRuntime", take: Callable[[int], None],
               t0: float) -> int:
         assert self._svc_bus is not None
         sync = self.syncs[self.sent % len(self.syncs)]  # the SYNC of this cycle: to the
@@ -353,7 +363,7 @@ class Cia408DemoSide:
                 vrt.step_period()
         return n
 
-    def wind_down(self, srt: ServiceRuntime) -> None:
+    def wind_down(self, srt: "ServiceRuntime") -> None:
         for d in srt.drivers:
             d.send(_valve(d.node.device).disable())
 
@@ -364,7 +374,7 @@ class Cia408DemoSide:
         return NodeFigures(vrt.stats.idle_timeouts, vrt.stats.overruns, trips, 0)
 
 
-def _boot(vrts: list[ValveRuntime], svc_bus: can.BusABC,
+def _boot(vrts: "list[ValveRuntime]", svc_bus: can.BusABC,
           cfgs: Sequence[ServiceConfig]) -> list[ValveLink]:
     """Power the valves on and boot each by SDO in turn, while a thread serves their buses
     (canopen's SDO client waits for the answers)."""

@@ -25,16 +25,15 @@ from ehfdi.realtime import realtime_from
 from service.config import ServiceConfig
 from service.dbc_device import DbcDevice
 from service.device import DevicePort
-from service.recording.reader import Log
-from service.recording.replay import dbc_replay_device
-from service.recording.session import LogExtension
-from service.runtime import ServiceRuntime
 from sim_node.config import SimNodeConfig, TimingConfig
-from sim_node.node import SimNode
-from sim_node.runtime import NodeRuntime
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # (the service's and the simulator's heavy modules: only where run)
     from ehfdi.wiring import Axis
+    from service.recording.reader import Log
+    from service.recording.session import LogExtension
+    from service.runtime import ServiceRuntime
+    from sim_node.node import SimNode
+    from sim_node.runtime import NodeRuntime
 
 
 class DbcProfile(DeviceProfile):
@@ -91,7 +90,9 @@ class DbcProfile(DeviceProfile):
         return f"{cfg.controller} on {channels[0]}, {period}"
 
     def replay_device(self, cfg: ServiceConfig, codec: Codec,
-                      log: Log) -> tuple[DevicePort, LogExtension | None]:
+                      log: "Log") -> "tuple[DevicePort, LogExtension | None]":
+        from service.recording.replay import dbc_replay_device
+
         return dbc_replay_device(cfg, codec, log)
 
     # --- the simulated side ----------------------------------------------------------
@@ -102,8 +103,10 @@ class DbcProfile(DeviceProfile):
             raise ConfigError("command line", "--node-id", str(exc)) from None
 
     def run_sim_node(self, args: argparse.Namespace, cfg: SimNodeConfig,
-                     nodes: list[SimNode], timing: TimingConfig,
+                     nodes: "list[SimNode]", timing: TimingConfig,
                      max_periods: int | None) -> int:
+        from sim_node.runtime import NodeRuntime
+
         node, axes = nodes[0], nodes[1:]
         with stop_on_signals() as stop, open_bus(cfg.bus, args) as bus:
             rt = realtime_from(args)
@@ -152,13 +155,15 @@ class DbcDemoSide:
         self._bus = stack.enter_context(open_bus(bus_cfg))
 
     def start(self, svc_bus: can.BusABC, codecs: Sequence[Codec]) -> list[DevicePort]:
+        from sim_node.runtime import NodeRuntime
+
         assert self._bus is not None
         self._rt = NodeRuntime(self._bus, self.nodes[0], self.timing, self.clock,
                                axes=self.nodes[1:])
         return [DbcDevice(codec, runtime)
                 for codec, runtime in zip(codecs, self._runtimes, strict=True)]
 
-    def cycle(self, k: int, srt: ServiceRuntime, take: Callable[[int], None],
+    def cycle(self, k: int, srt: "ServiceRuntime", take: Callable[[int], None],
               t0: float) -> int:
         rt = self._rt
         assert rt is not None
@@ -174,7 +179,7 @@ class DbcDemoSide:
             rt.pump_until_answered(self.timing.lockstep_timeout_s)
         return 1
 
-    def wind_down(self, srt: ServiceRuntime) -> None:
+    def wind_down(self, srt: "ServiceRuntime") -> None:
         pass
 
     def figures(self, index: int) -> NodeFigures:

@@ -5,6 +5,8 @@ import counts, function-level ones too; those under ``if TYPE_CHECKING:`` (never
 not."""
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -137,3 +139,18 @@ def test_the_checks_can_fail(tmp_path: Path, a: str, b: str, cyclic: bool) -> No
             assert private == ["a.py:2 imports _secret from pkg.b"]
     assert bool(cycles(edges)) is cyclic
 
+
+
+@pytest.mark.parametrize(("command", "absent"), [
+    ("service_cmd", "sim_node.simulator"),
+    ("sim_node_cmd", "service.pipeline"),
+])
+def test_a_command_loads_only_its_own_side(command: str, absent: str) -> None:
+    """The profile registry imports each profile's heavy parts where they run: ``ehfdi
+    service`` loads no simulator (whose kernels would compile), ``ehfdi sim-node`` no
+    service pipeline."""
+    code = (f"import sys; import ehfdi.cli.{command}; import ehfdi.profiles; "
+            f"print({absent!r} in sys.modules)")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=REPO, check=True)
+    assert res.stdout.strip() == "False", res.stdout + res.stderr
