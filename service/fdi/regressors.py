@@ -267,3 +267,8 @@ def _row(x: float, p1: float, p2: float, v: float, xv: float, c: np.ndarray, h1:
     for j in range(N_SECOND):
         stack[2 * N_RAW + j] = h2[j]
     _project(mat, stack, row)
+
+
+#: the compiled helpers as the fused kernels (``service/fdi/kernels.py``) import them
+spool_step = _spool_step
+regressor_row = _row

@@ -1,7 +1,8 @@
-"""Several CiA 408 valves in one service (ehfdi/cia408_axes.py, ServiceRuntime's shared
-ids): on one SYNC, a fault on one valve leaves the other's run bit for bit what it is
-alone, each valve's run is the one-valve run, each axis's log replays exactly; the axes'
-checks refuse what one SYNC or one bus cannot carry."""
+"""Several CiA 408 valves in one service (the demo's run with the CiA 408 profile's
+simulated valves, ehfdi/profiles/cia408.py; ServiceRuntime's shared ids): on one SYNC, a
+fault on one valve leaves the other's run bit for bit what it is alone, each valve's run
+is the one-valve run, each axis's log replays exactly; the axes' checks refuse what one
+SYNC or one bus cannot carry."""
 
 import dataclasses
 from pathlib import Path
@@ -10,12 +11,12 @@ import pytest
 
 from dbc.config_io import ConfigError
 from ehfdi.axes import check_axes, load_axes, numbered_axes
-from ehfdi.cia408_axes import run_axes_cia408
 from ehfdi.cli.main import main as ehfdi
+from ehfdi.demo import run_axes as run_axes_cia408
 from ehfdi.demo import run_scenario_cia408
+from ehfdi.profiles import replay
 from ehfdi.scenario import load_scenario
 from service.config import ServiceConfig, at_cycle
-from service.recording.replay import replay
 
 REPO = Path(__file__).resolve().parents[2]
 

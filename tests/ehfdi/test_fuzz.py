@@ -12,6 +12,7 @@ from support import REPO
 
 from dbc.codec import Codec
 from dbc.e2e import DATA_IDS, crc8_autosar_profile2
+from dbc.frame import ReceivedFrame
 from dbc.messages import (
     ControlWord,
     FaultReaction,
@@ -24,6 +25,7 @@ from dbc.messages import (
 )
 from dbc.receiver import Receiver
 from service.config import load_service_config
+from service.dbc_device import DbcDevice
 from service.node import ServiceNode
 from service.pipeline import Pipeline
 from sim_node.config import NodeConfig
@@ -66,12 +68,12 @@ def _safe(frames_out: list[tuple[int, bytes]]) -> None:
 def test_service_survives_any_frames_between_valid_ones(junk, values) -> None:
     """Random ids, lengths, payloads and flags mixed into a valid sensor stream with values
     anywhere in range: handle/tick never raise, every command is finite and in [-1, 1]."""
-    node = ServiceNode(Pipeline(CFG), CFG, CODEC)
+    node = ServiceNode(Pipeline(CFG), CFG, CODEC, DbcDevice(CODEC, CFG.runtime))
     t = 0.0
     for k, (x, p1, p2) in enumerate(values):
-        _safe(node.handle(t, *_valid_sensor(k, x, p1, p2)))
+        _safe(node.handle(ReceivedFrame(t, *_valid_sensor(k, x, p1, p2))))
         for arb, data, ext, rtr, err in junk[k::len(values)]:
-            _safe(node.handle(t, arb, data, is_extended=ext, is_remote=rtr, is_error=err))
+            _safe(node.handle(ReceivedFrame(t, arb, data, is_extended=ext, is_remote=rtr, is_error=err)))
         _safe(node.tick(t))
         t += 1e-3
     assert node.samples >= 1
@@ -83,11 +85,11 @@ def test_service_survives_any_frames_between_valid_ones(junk, values) -> None:
 def test_service_time_never_runs_backwards_or_jumps_on_bad_counters(counters) -> None:
     """Any sequence of counters (repeats, jumps, old frames) from a lockstep node: the
     sample time only moves forward, by at most max_counter_delta periods per frame."""
-    node = ServiceNode(Pipeline(CFG), CFG, CODEC)
+    node = ServiceNode(Pipeline(CFG), CFG, CODEC, DbcDevice(CODEC, CFG.runtime))
     step_s = CFG.runtime.max_counter_delta * CFG.runtime.period_s
     last_t, frames_since_step = 0.0, 0
     for k, c in enumerate(counters):
-        node.handle(k * 1e-3, *_valid_sensor(c, 0.0, 2e6, 3.3e6))
+        node.handle(ReceivedFrame(k * 1e-3, *_valid_sensor(c, 0.0, 2e6, 3.3e6)))
         frames_since_step += 1
         assert node.t_s >= last_t
         if k and node.t_s > last_t:
@@ -102,15 +104,15 @@ def test_realtime_service_time_follows_the_clock_across_counter_jumps(steps) -> 
     """A real-time node, frames arriving after any gaps (1..40 ms) with any counters: the
     sample time never runs backwards, and a step that the counter does not vouch for (a
     resynchronisation) lies within half the counter's range (8 periods) of the clock's gap."""
-    node = ServiceNode(Pipeline(CFG), CFG, CODEC)
-    node.handle(0.0, *CODEC.encode(NodeStatus(0, NodeState.ACTIVE, FaultReaction.NONE, True,
-                                              False, RejectCounts())))
+    node = ServiceNode(Pipeline(CFG), CFG, CODEC, DbcDevice(CODEC, CFG.runtime))
+    node.handle(ReceivedFrame(0.0, *CODEC.encode(NodeStatus(0, NodeState.ACTIVE, FaultReaction.NONE, True,
+                                              False, RejectCounts()))))
     period = CFG.runtime.period_s
     t_wall, last_t, last_wall, last_samples = 0.0, 0.0, 0.0, 0
     for c, gap_ms in steps:
         t_wall += gap_ms * 1e-3
         node.tick(t_wall)
-        node.handle(t_wall, *_valid_sensor(c, 0.0, 2e6, 3.3e6))
+        node.handle(ReceivedFrame(t_wall, *_valid_sensor(c, 0.0, 2e6, 3.3e6)))
         assert node.t_s >= last_t
         if node.samples > last_samples:
             advance = round((node.t_s - last_t) / period)

@@ -16,6 +16,7 @@ from support.service_frames import (
 
 from dbc.codec import Codec
 from dbc.e2e import CounterTx
+from dbc.frame import ReceivedFrame
 from dbc.messages import (
     ControllerKind,
     ControlWord,
@@ -28,6 +29,7 @@ from dbc.messages import (
 )
 from ehfdi.cli.main import main as ehfdi
 from service.config import ServiceConfig, load_service_config
+from service.dbc_device import DbcDevice
 from service.node import ServiceNode
 from service.pipeline import Pipeline
 from service.runtime import ServiceRuntime
@@ -158,7 +160,7 @@ def test_fault_status_is_sent_periodically_and_on_change() -> None:
 
     codec = Codec()
     cfg = load_service_config()
-    node = ServiceNode(Pipeline(cfg), cfg, codec)
+    node = ServiceNode(Pipeline(cfg), cfg, codec, DbcDevice(codec, cfg.runtime))
     sim = Simulator(load_plant(), 1, (ScheduledFault(FaultSpec(FaultKind.P1_BIAS, 2e5), 2.6),))
     tx = CounterTx()
     statuses: list[tuple[float, FaultStatus]] = []
@@ -167,7 +169,7 @@ def test_fault_status_is_sent_periodically_and_on_change() -> None:
     for k in range(3200):
         r = sim.measure()
         frame = codec.encode(SensorData(tx.next(), NodeState.ACTIVE, r.position_m, r.p1_pa, r.p2_pa))
-        for fid, data in node.handle(k * 1e-3, *frame):
+        for fid, data in node.handle(ReceivedFrame(k * 1e-3, *frame)):
             msg = codec.decode(fid, data)
             if isinstance(msg, ValveCommand):
                 pending = msg.spool_setpoint
