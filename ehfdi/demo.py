@@ -46,12 +46,10 @@ SETTLE_S = 2.0
 
 
 @dataclass(frozen=True, slots=True)
-class DemoSummary:
-    scenario: str
-    controller: str
-    mode: str
-    duration_s: float
-    fault_onset_s: float | None
+class TrackingFigures:
+    """The simulator's truth over the run: tracking error after the settling time (and
+    before and after the first fault's onset) and the chamber pressures' ranges."""
+
     tracking_rms_m: float
     tracking_rms_before_fault_m: float
     tracking_rms_after_fault_m: float | None
@@ -59,6 +57,13 @@ class DemoSummary:
     tracking_final_m: float
     p1_range_pa: tuple[float, float]
     p2_range_pa: tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class RunCounts:
+    """How the run went: its speed, the node's and the service's counts, the recorder's
+    losses."""
+
     wall_s: float
     realtime_factor: float
     lockstep_timeouts: int
@@ -69,11 +74,32 @@ class DemoSummary:
     service_timeouts: int
     service_rejected_frames: int
     nan_commands: int
+    recorder_dropped: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class DemoSummary:
+    """One demo run: what ran, its tracking, its counts and the service's fault story."""
+
+    scenario: str
+    controller: str
+    mode: str
+    duration_s: float
+    fault_onset_s: float | None
+    tracking: TrackingFigures
+    counts: RunCounts
     faults: tuple[dict[str, object], ...] = ()
     fault_status_changes: tuple[dict[str, object], ...] = ()
     mcap: str | None = None
-    recorder_dropped: int = 0
     profile: str = "dbc"
+
+    def as_json(self) -> dict[str, object]:
+        """The summary as one flat JSON object (``ehfdi demo --json``)."""
+        out = {f: getattr(self, f) for f in ("scenario", "controller", "mode", "duration_s",
+                                              "fault_onset_s")}
+        return {**out, **asdict(self.tracking), **asdict(self.counts), "faults": self.faults,
+                "fault_status_changes": self.fault_status_changes, "mcap": self.mcap,
+                "profile": self.profile}
 
 
 def _fault_changes(svc: ServiceNode) -> tuple[dict[str, object], ...]:
@@ -283,26 +309,28 @@ def _summary(axis: Axis, truth: _Truth, node: NodeFigures, svc: ServiceNode, wal
         mode=mode,
         duration_s=scenario.duration_s,
         fault_onset_s=onset,
-        tracking_rms_m=_rms(err[i0:]),
-        tracking_rms_before_fault_m=_rms(err[i0:max(i_f, i0)]),
-        tracking_rms_after_fault_m=_rms(err[i_f:]) if onset is not None else None,
-        tracking_max_m=float(np.max(np.abs(err[i0:]))) if n > i0 else math.nan,
-        tracking_final_m=abs(final_err),
-        p1_range_pa=(float(truth.p1_pa.min()), float(truth.p1_pa.max())),
-        p2_range_pa=(float(truth.p2_pa.min()), float(truth.p2_pa.max())),
-        wall_s=wall,
-        realtime_factor=scenario.duration_s / wall,
-        lockstep_timeouts=node.lockstep_timeouts,
-        overruns=node.overruns,
-        watchdog_trips=node.watchdog_trips,
-        rejected_frames=node.rejected_frames,
-        service_samples=svc.samples,
-        service_timeouts=svc.timeouts,
-        service_rejected_frames=sum(asdict(svc.rejected).values()),
-        nan_commands=svc.nan_commands,
+        tracking=TrackingFigures(
+            tracking_rms_m=_rms(err[i0:]),
+            tracking_rms_before_fault_m=_rms(err[i0:max(i_f, i0)]),
+            tracking_rms_after_fault_m=_rms(err[i_f:]) if onset is not None else None,
+            tracking_max_m=float(np.max(np.abs(err[i0:]))) if n > i0 else math.nan,
+            tracking_final_m=abs(final_err),
+            p1_range_pa=(float(truth.p1_pa.min()), float(truth.p1_pa.max())),
+            p2_range_pa=(float(truth.p2_pa.min()), float(truth.p2_pa.max()))),
+        counts=RunCounts(
+            wall_s=wall,
+            realtime_factor=scenario.duration_s / wall,
+            lockstep_timeouts=node.lockstep_timeouts,
+            overruns=node.overruns,
+            watchdog_trips=node.watchdog_trips,
+            rejected_frames=node.rejected_frames,
+            service_samples=svc.samples,
+            service_timeouts=svc.timeouts,
+            service_rejected_frames=sum(asdict(svc.rejected).values()),
+            nan_commands=svc.nan_commands,
+            recorder_dropped=dropped),
         faults=_faults(scenario, svc),
         fault_status_changes=_fault_changes(svc),
         mcap=str(record) if record is not None else None,
-        recorder_dropped=dropped,
         profile=profile,
     )

@@ -44,7 +44,7 @@ def one_run(duration_s: float, record: Path | None) -> dict[str, float]:
     loop_cpu = _cpu_s(resource.RUSAGE_SELF) - self0
     writer_cpu = _cpu_s(resource.RUSAGE_CHILDREN) - child0
     size = record.stat().st_size if record is not None else 0
-    return {"realtime_factor": demo.realtime_factor, "wall_s": wall, "loop_cpu_s": loop_cpu,
+    return {"realtime_factor": demo.counts.realtime_factor, "wall_s": wall, "loop_cpu_s": loop_cpu,
             "writer_cpu_s": writer_cpu, "mcap_bytes": float(size)}
 
 

@@ -44,8 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     det = {d["kind"]: d for d in r.logged_decisions}
     rep = {d["kind"]: d for d in r.replayed_decisions}
     print(f"live run {args.scenario} {args.duration:g} s with recording: {record_s:.1f} s wall "
-          f"({live.realtime_factor:.2f}x real time), log {size_mb:.1f} MB, "
-          f"{live.recorder_dropped} records dropped")
+          f"({live.counts.realtime_factor:.2f}x real time), log {size_mb:.1f} MB, "
+          f"{live.counts.recorder_dropped} records dropped")
     print(f"replay: {r.frames} frames, {r.realtime_factor:.1f}x real time reading and replaying, "
           f"whole command {args.duration / total_s:.1f}x ({total_s:.2f} s incl. set-up)")
     for kind in ("detection", "isolation"):
@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
         "frames": r.frames, "realtime_factor": round(r.realtime_factor, 2),
         "realtime_factor_whole_command": round(args.duration / total_s, 2),
         "recovered_fraction": r.recovered_fraction, "log_mb": round(size_mb, 2),
-        "live_realtime_factor_with_recording": round(live.realtime_factor, 2),
+        "live_realtime_factor_with_recording": round(live.counts.realtime_factor, 2),
         "decisions_live": r.logged_decisions, "decisions_replay": r.replayed_decisions,
     }))
     return 0 if r.match else 1

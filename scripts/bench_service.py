@@ -408,8 +408,8 @@ def bench_realtime_recording(seconds: float, service: ServiceConfig, scenario: S
 def bench_lockstep(scenario: Scenario, service: ServiceConfig) -> DemoSummary:
     """Section 4: the in-process demo loop's speed."""
     demo = run_scenario(scenario, service=service)
-    print(f"lockstep demo loop (virtual bus, one thread): {demo.realtime_factor:.2f}x real time "
-          f"(target >= 3x), RMS 2 s..end {demo.tracking_rms_m * 1e3:.3f} mm")
+    print(f"lockstep demo loop (virtual bus, one thread): {demo.counts.realtime_factor:.2f}x real time "
+          f"(target >= 3x), RMS 2 s..end {demo.tracking.tracking_rms_m * 1e3:.3f} mm")
     return demo
 
 
@@ -441,7 +441,7 @@ def main(argv: list[str] | None = None) -> int:
         "realtime_recording": rt_rec,
         "realtime_cpu": cpu,
         "thread_pingpong": floor,
-        "lockstep_realtime_factor": round(demo.realtime_factor, 2),
+        "lockstep_realtime_factor": round(demo.counts.realtime_factor, 2),
         "closed_loop_rms_m": cl.rms_m,
     }
     print(json.dumps(result))

@@ -8,7 +8,6 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 from dbc.config_io import ConfigError
@@ -68,20 +67,20 @@ def _mm(x: float | None) -> str:
 
 def print_summary(s: DemoSummary) -> None:
     print(f"scenario {s.scenario}: {s.duration_s:g} s, {s.mode}, controller {s.controller}, "
-          f"{s.realtime_factor:.1f}x real time")
+          f"{s.counts.realtime_factor:.1f}x real time")
     rows = [
-        ("tracking RMS 2 s..end [mm]", _mm(s.tracking_rms_m)),
-        ("tracking RMS 2 s..fault [mm]", _mm(s.tracking_rms_before_fault_m)),
-        ("tracking RMS fault..end [mm]", _mm(s.tracking_rms_after_fault_m)),
-        ("tracking max |e| 2 s..end [mm]", _mm(s.tracking_max_m)),
-        ("tracking final |e| [mm]", _mm(s.tracking_final_m)),
-        ("P1 range [MPa]", f"{s.p1_range_pa[0] / 1e6:.3f} .. {s.p1_range_pa[1] / 1e6:.3f}"),
-        ("P2 range [MPa]", f"{s.p2_range_pa[0] / 1e6:.3f} .. {s.p2_range_pa[1] / 1e6:.3f}"),
+        ("tracking RMS 2 s..end [mm]", _mm(s.tracking.tracking_rms_m)),
+        ("tracking RMS 2 s..fault [mm]", _mm(s.tracking.tracking_rms_before_fault_m)),
+        ("tracking RMS fault..end [mm]", _mm(s.tracking.tracking_rms_after_fault_m)),
+        ("tracking max |e| 2 s..end [mm]", _mm(s.tracking.tracking_max_m)),
+        ("tracking final |e| [mm]", _mm(s.tracking.tracking_final_m)),
+        ("P1 range [MPa]", f"{s.tracking.p1_range_pa[0] / 1e6:.3f} .. {s.tracking.p1_range_pa[1] / 1e6:.3f}"),
+        ("P2 range [MPa]", f"{s.tracking.p2_range_pa[0] / 1e6:.3f} .. {s.tracking.p2_range_pa[1] / 1e6:.3f}"),
         ("fault onset [s]", "-" if s.fault_onset_s is None else f"{s.fault_onset_s:g}"),
-        ("realtime factor", f"{s.realtime_factor:.2f}x ({s.wall_s:.2f} s wall)"),
-        ("node: watchdog trips / rejected frames", f"{s.watchdog_trips} / {s.rejected_frames}"),
+        ("realtime factor", f"{s.counts.realtime_factor:.2f}x ({s.counts.wall_s:.2f} s wall)"),
+        ("node: watchdog trips / rejected frames", f"{s.counts.watchdog_trips} / {s.counts.rejected_frames}"),
         ("service: samples / timeouts / rejected frames",
-         f"{s.service_samples} / {s.service_timeouts} / {s.service_rejected_frames}"),
+         f"{s.counts.service_samples} / {s.counts.service_timeouts} / {s.counts.service_rejected_frames}"),
     ]
     if not s.faults:
         rows.append(("fault detected", "none"))
@@ -134,14 +133,14 @@ def run(args: argparse.Namespace) -> int:
                        records=[record])[0]
     print_summary(summary)
     if out is not None and summary.mcap is not None:
-        print(f"MCAP log: {summary.mcap}" + (f" ({summary.recorder_dropped} records dropped)"
-                                             if summary.recorder_dropped else ""))
+        print(f"MCAP log: {summary.mcap}" + (f" ({summary.counts.recorder_dropped} records dropped)"
+                                             if summary.counts.recorder_dropped else ""))
         from service.recording.report import write_report
 
         rep = write_report([Path(summary.mcap)], out)
         print(f"report: {rep}")
     if args.json:
-        Path(args.json).write_text(json.dumps(asdict(summary), indent=2) + "\n")
+        Path(args.json).write_text(json.dumps(summary.as_json(), indent=2) + "\n")
         print(f"summary written to {args.json}")
     return 0
 
@@ -181,6 +180,6 @@ def _print_axes(args: argparse.Namespace, summaries: list[DemoSummary],
     if out is not None:
         print(f"MCAP logs: {', '.join(str(s.mcap) for s in summaries)}")
     if args.json:
-        Path(args.json).write_text(json.dumps([asdict(s) for s in summaries], indent=2) + "\n")
+        Path(args.json).write_text(json.dumps([s.as_json() for s in summaries], indent=2) + "\n")
         print(f"summaries written to {args.json}")
     return 0

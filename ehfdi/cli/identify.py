@@ -175,6 +175,21 @@ def run(args: argparse.Namespace) -> int:
               + (f"# valve dynamics: {valve}: the config's kept\n" if isinstance(valve, str)
                  else ""))
     Path(args.out).write_text(header + yaml.safe_dump(out, sort_keys=False))
+    _print_identified(result, valve, kept)
+    print(f"written: {args.out}")
+    if args.report:
+        from ehfdi.cli.identify_report import write_report
+
+        write_report(Path(args.report), names, cfg, result, valve, kept)
+        print(f"report: {Path(args.report) / 'report.md'}")
+    if args.validate:
+        return _validate(Path(args.validate), Path(args.out))
+    return 0
+
+
+def _print_identified(result: "Identified", valve: "Valve | str | None",
+                      kept: dict[str, str]) -> None:
+    """The identified parameters and the valve's dynamics, one line each."""
     for key, p in result.parameters.items():
         note = f"  {kept[key]}: the config's set kept" if key in kept else ""
         print(f"{key:32s} {p.value:12.4g}  sd {p.sd:10.3g}  excitation {p.lambda_min:.3g} "
@@ -188,15 +203,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"valve: natural frequency {w.value:.1f} rad/s (sd {w.sd:.2g}), damping "
               f"{z.value:.3f} (sd {z.sd:.2g}), delay {valve.delay_cycles} cycle(s), static "
               f"gain {valve.static_gain:.4f}")
-    print(f"written: {args.out}")
-    if args.report:
-        from ehfdi.cli.identify_report import write_report
-
-        write_report(Path(args.report), names, cfg, result, valve, kept)
-        print(f"report: {Path(args.report) / 'report.md'}")
-    if args.validate:
-        return _validate(Path(args.validate), Path(args.out))
-    return 0
 
 
 def identified_config(result: "Identified", valve: "Valve | str | None",

@@ -8,10 +8,13 @@ import sys
 import time
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from dbc.bus import BusConfig, add_bus_arguments, open_bus
 from ehfdi.cluster import add_cluster_arguments, run_jobs
+
+if TYPE_CHECKING:
+    from service.recording.replay import ReplayResult
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -156,6 +159,35 @@ def _fleet(args: argparse.Namespace) -> int:
     return 0 if matched == len(rows) == len(logs) else 1
 
 
+def _print_comparison(path: Path, r: "ReplayResult", wall: float) -> None:
+    """What the replay read and how its frames and decisions compare with the log's."""
+    if r.log_complete:
+        print(f"log {path}: complete, {r.frames} received frames, {r.calls} calls")
+    else:
+        print(f"log {path}: truncated, recovered {r.recovered_fraction:.1%} of the file "
+              f"({r.frames} received frames)")
+    if r.logged_version != r.replay_version:
+        print(f"  note: recorded with ehfdi {r.logged_version or '?'}, replayed with "
+              f"{r.replay_version}: other code may decide differently")
+    if r.logged_dropped:
+        print(f"  the recorder dropped {r.logged_dropped} records: an exact match is not expected")
+    print(f"replay: {r.realtime_factor:.1f}x real time (reading and replaying the log), "
+          f"{wall:.2f} s wall in total")
+    print(f"  frames sent: {r.outputs_compared - r.outputs_differing} of {r.outputs_compared} "
+          f"identical" + (f"; first difference at call {r.first_difference['call']}: logged "
+                          f"{r.first_difference['logged']}, replayed "
+                          f"{r.first_difference['replayed']}" if r.first_difference else ""))
+    if r.max_command_difference:
+        print(f"  largest valve command difference {r.max_command_difference:.4f}")
+    print("  decisions: " + ("identical" if r.decisions_match else "DIFFERENT"))
+    width = max((len(f"{d['kind']} {d['detail']}") for d in r.logged_decisions
+                 + r.replayed_decisions), default=10)
+    for label, ds in (("logged", r.logged_decisions), ("replayed", r.replayed_decisions)):
+        if not r.decisions_match or label == "logged":
+            for d in ds:
+                print(f"    {label:<8} {d['kind'] + ' ' + d['detail']:<{width}}  t = {d['t_s']:.3f} s")
+
+
 def run(args: argparse.Namespace) -> int:
     if len(args.log) > 1 or Path(args.log[0]).is_dir():
         return _fleet(args)
@@ -185,32 +217,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if shown[0]:
             print(file=sys.stderr)
-    wall = time.perf_counter() - t0
-    if r.log_complete:
-        print(f"log {path}: complete, {r.frames} received frames, {r.calls} calls")
-    else:
-        print(f"log {path}: truncated, recovered {r.recovered_fraction:.1%} of the file "
-              f"({r.frames} received frames)")
-    if r.logged_version != r.replay_version:
-        print(f"  note: recorded with ehfdi {r.logged_version or '?'}, replayed with "
-              f"{r.replay_version}: other code may decide differently")
-    if r.logged_dropped:
-        print(f"  the recorder dropped {r.logged_dropped} records: an exact match is not expected")
-    print(f"replay: {r.realtime_factor:.1f}x real time (reading and replaying the log), "
-          f"{wall:.2f} s wall in total")
-    print(f"  frames sent: {r.outputs_compared - r.outputs_differing} of {r.outputs_compared} "
-          f"identical" + (f"; first difference at call {r.first_difference['call']}: logged "
-                          f"{r.first_difference['logged']}, replayed "
-                          f"{r.first_difference['replayed']}" if r.first_difference else ""))
-    if r.max_command_difference:
-        print(f"  largest valve command difference {r.max_command_difference:.4f}")
-    print("  decisions: " + ("identical" if r.decisions_match else "DIFFERENT"))
-    width = max((len(f"{d['kind']} {d['detail']}") for d in r.logged_decisions
-                 + r.replayed_decisions), default=10)
-    for label, ds in (("logged", r.logged_decisions), ("replayed", r.replayed_decisions)):
-        if not r.decisions_match or label == "logged":
-            for d in ds:
-                print(f"    {label:<8} {d['kind'] + ' ' + d['detail']:<{width}}  t = {d['t_s']:.3f} s")
+    _print_comparison(path, r, time.perf_counter() - t0)
     print("MATCH" if r.match else "NO MATCH")
     if args.out:
         print(f"replayed run recorded to {args.out}")

@@ -25,9 +25,10 @@ def test_a_fault_on_one_axis_leaves_the_others_as_they_are_alone(cfg: ServiceCon
     alone = run_scenario(healthy)
     for s in axes[:2]:
         assert s.faults == () and s.fault_status_changes == alone.fault_status_changes == ()
-        assert s.tracking_rms_m == alone.tracking_rms_m
-        assert s.p1_range_pa == alone.p1_range_pa and s.rejected_frames == 0
-        assert s.service_rejected_frames == 0 and s.service_samples == alone.service_samples
+        assert s.tracking.tracking_rms_m == alone.tracking.tracking_rms_m
+        assert s.tracking.p1_range_pa == alone.tracking.p1_range_pa and s.counts.rejected_frames == 0
+        assert s.counts.service_rejected_frames == 0
+        assert s.counts.service_samples == alone.counts.service_samples
     detected = axes[2].faults
     assert [f["isolated_as"] for f in detected] == ["P1_SENSOR_BIAS"]
 

@@ -31,11 +31,12 @@ def test_two_valves_on_one_sync_run_as_each_runs_alone(cfg: ServiceConfig,
     alone = [run_scenario_cia408(healthy, service=cfg, cycle_s=0.002, node_id=1),
              run_scenario_cia408(faulty, service=cfg, cycle_s=0.002, node_id=2)]
     for s, a in zip(both, alone, strict=True):
-        assert s.tracking_rms_m == a.tracking_rms_m and s.p1_range_pa == a.p1_range_pa
+        assert s.tracking.tracking_rms_m == a.tracking.tracking_rms_m
+        assert s.tracking.p1_range_pa == a.tracking.p1_range_pa
         assert s.faults == a.faults and s.fault_status_changes == a.fault_status_changes
-        assert s.service_samples == a.service_samples == 5000
-        assert s.service_timeouts == 0 and s.service_rejected_frames == 0
-        assert s.watchdog_trips == 0 and s.lockstep_timeouts == 0
+        assert s.counts.service_samples == a.counts.service_samples == 5000
+        assert s.counts.service_timeouts == 0 and s.counts.service_rejected_frames == 0
+        assert s.counts.watchdog_trips == 0 and s.counts.lockstep_timeouts == 0
     assert both[0].faults == ()
     assert [f["isolated_as"] for f in both[1].faults] == ["INTERNAL_LEAKAGE"]
     for k in (1, 2):

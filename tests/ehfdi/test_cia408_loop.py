@@ -148,7 +148,7 @@ def test_a_cia408_demo_log_has_its_canopen_topics_and_replays_to_match(tmp_path)
     sc = dataclasses.replace(load_scenario("L1"), duration_s=10.0)
     log = tmp_path / "l1.mcap"
     summary = run_scenario_cia408(sc, record=log)
-    assert summary.profile == "cia408" and summary.recorder_dropped == 0
+    assert summary.profile == "cia408" and summary.counts.recorder_dropped == 0
     assert [f["isolated_as"] for f in summary.faults] == ["INTERNAL_LEAKAGE"]
     with log.open("rb") as fh:
         reader = make_reader(fh)

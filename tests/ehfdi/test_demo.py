@@ -44,15 +44,16 @@ def test_demo_pid_baseline_is_worse_than_arc() -> None:
     pid = run_scenario(sc, controller="pid")
     assert arc.controller == "arc" and pid.controller == "pid"
     # measured: PID 0.0863 mm, ARC / PID 0.463 (README has the 20 s figures); x 1.5
-    assert pid.tracking_rms_m < 0.13e-3
-    assert arc.tracking_rms_m < 0.7 * pid.tracking_rms_m
+    assert pid.tracking.tracking_rms_m < 0.13e-3
+    assert arc.tracking.tracking_rms_m < 0.7 * pid.tracking.tracking_rms_m
 
 
 @pytest.mark.slow
 def test_demo_is_deterministic_in_lockstep() -> None:
     sc = replace(load_scenario("healthy"), duration_s=3.0)
     a, b = run_scenario(sc), run_scenario(sc)
-    assert a.tracking_rms_m == b.tracking_rms_m and a.p1_range_pa == b.p1_range_pa
+    assert a.tracking.tracking_rms_m == b.tracking.tracking_rms_m
+    assert a.tracking.p1_range_pa == b.tracking.p1_range_pa
 
 
 @pytest.mark.slow
@@ -60,11 +61,11 @@ def test_demo_realtime_mode_runs() -> None:
     sc = replace(load_scenario("healthy"), duration_s=2.5)
     s = run_scenario(sc, realtime=True)
     assert s.mode == "realtime"
-    assert s.realtime_factor <= 1.05
+    assert s.counts.realtime_factor <= 1.05
     # loose bound: a loaded machine misses deadlines (the service's safe state holds the
     # spool for a few ms each time: 3.4 mm with 6 of them in 2.5 s, measured while a VM
     # ran on the other core); an open loop is ~35 mm off
-    assert s.tracking_rms_m < 10e-3 and s.service_samples == 2500
+    assert s.tracking.tracking_rms_m < 10e-3 and s.counts.service_samples == 2500
 
 
 @pytest.mark.slow

@@ -31,7 +31,7 @@ from service.recording.replay import replay
 def s1_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("rec") / "s1.mcap"
     summary = run_scenario(dataclasses.replace(load_scenario("S1"), duration_s=10.0), record=path)
-    assert summary.mcap == str(path) and summary.recorder_dropped == 0
+    assert summary.mcap == str(path) and summary.counts.recorder_dropped == 0
     return path
 
 
