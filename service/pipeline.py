@@ -203,7 +203,8 @@ class Pipeline:
         out = arc.step(ref_c, x1, x2, p1, p2, periods, adapt=node_active)
         command = out.command
         self._last_command = command  # the model's command (about the model's null)
-        sent = self.accommodation.commanded(command)
+        acc = self.accommodation
+        sent = command if acc.command_offset == 0.0 else acc.commanded(command)
         if spool is not None and self.spool_watch is not None:
             self.spool_watch.sent(sent)
         if self.cfg.oscillation.enabled:

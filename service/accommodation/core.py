@@ -92,7 +92,9 @@ class Accommodation:
     def corrected(self, t_s: float, m: Measurement) -> Measurement:
         """Sensor-fault accommodation: the faulty reading replaced by its estimate from
         analytical redundancy (its strategy's correction)."""
-        self.marks.observe(t_s, m)
+        marks = self.marks
+        if marks.mark_m is not None:  # (per sample: no call for an axis without a mark)
+            marks.observe(t_s, m)
         c = self.correction
         if c is None:
             return m
@@ -265,7 +267,8 @@ class Accommodation:
         if fault.alarm and fault.isolated is _NONE:
             self.remember_estimates(arc)
             return
-        self.restore_remembered(arc, restore=fault.isolated not in COMPONENT_FAULTS)
+        if self._theta_at_detection is not None:  # (per sample: no call when none is kept)
+            self.restore_remembered(arc, restore=fault.isolated not in COMPONENT_FAULTS)
 
     def _bias_cleared(self, t_s: float, arc: ArcController) -> bool:
         """A corrected pressure bias that goes away (the strategy's own check)."""

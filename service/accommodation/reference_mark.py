@@ -41,7 +41,7 @@ class ReferenceMark:
         self.fix = None
         mark = self.mark_m
         if mark is None:
-            return
+            return  # (the fix stays None: the axis has no mark)
         if m.reference_mark and self._last_raw_m is not None:
             # the rod passed the mark during the last period, on average half a period
             # before this sample: the rod is now at the mark plus half the period's travel
