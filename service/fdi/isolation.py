@@ -1,17 +1,16 @@
 """The isolation rules of the signature table (docs/fdi.md, sections B, S and I): which
-fault a pattern of estimates, steps and velocity inconsistencies points to, and when it is
-confirmed. Each rule tells the variants' decisions what it saw."""
+fault a pattern of estimates and velocity inconsistencies points to, and when it is
+confirmed (the one-channel pressure step: ``pressure_steps.py``). Each rule tells the
+variants' decisions what it saw."""
 
 import math
 from collections.abc import Iterable
-from typing import NamedTuple
 
 import numpy as np
 
 from dbc.catalogue import Parameter, faults_where
 from dbc.messages import IsolatedFault
 from service.config import FdiConfig, ModelConfig
-from service.fdi import arsr
 from service.fdi.bls import HYPOTHESES
 from service.fdi.decision import Decision, Detector
 from service.fdi.identification import Estimates, Identification
@@ -32,12 +31,14 @@ PARAMETER_FAULTS = (faults_where(moves=Parameter.BULK_MODULUS)
 #: the leakage hypotheses of the batch LS and the faults they stand for
 LEAK_FAULT = {"I": IsolatedFault.INTERNAL_LEAKAGE, "E1": IsolatedFault.EXTERNAL_LEAKAGE_1,
               "E2": IsolatedFault.EXTERNAL_LEAKAGE_2}
+#: the batch-LS hypothesis of each leakage fault
+LEAK_HYPOTHESIS = {fault: h for h, fault in LEAK_FAULT.items()}
 #: the stuck check's channels (position, P1, P2) and the faults they stand for
 STUCK = (IsolatedFault.POSITION_SENSOR_STUCK, IsolatedFault.P1_SENSOR_STUCK,
          IsolatedFault.P2_SENSOR_STUCK)
 _NONE = IsolatedFault.NONE
 _DRIFT = IsolatedFault.POSITION_SENSOR_DRIFT
-_COMPONENT, _JUMP, _OBSERVER = Detector.COMPONENT, Detector.JUMP, Detector.OBSERVER
+_COMPONENT, _OBSERVER = Detector.COMPONENT, Detector.OBSERVER
 #: a restarted observer bank takes no sample for this long (SensorIsolation.restart)
 SETTLE_S = 0.2
 #: a leakage path is the bank's clear choice when its rss is below this share of the next
@@ -58,6 +59,9 @@ class ComponentIsolation:
         #: an isolated leakage is held in the model: no chambers' parameter is a candidate
         #: beside it (see candidate_of)
         self.known_leak = False
+        #: the isolated fault the models hold (None: none): it clears only on evidence as
+        #: strong as what raised it (see gone)
+        self.known: IsolatedFault | None = None
         #: the leakage fits are above their own sets (see candidate_of): no drift decided
         self.leak_suspected = False
         #: the candidate of the last window (NONE: every estimate inside its set)
@@ -152,7 +156,8 @@ class ComponentIsolation:
         """The persistence rules after the window of ``t_s``; detects and isolates."""
         fault, size = self.candidate_of(ident, t_s)
         self.candidate = fault
-        self._clear_streak = self._clear_streak + 1 if fault is _NONE else 0
+        gone = fault is _NONE and (self.known is None or self.gone(ident.est, self.known))
+        self._clear_streak = self._clear_streak + 1 if gone else 0
         prev, count = self._streak
         count = count + 1 if (fault is prev and fault is not _NONE) else (
             1 if fault is not _NONE else 0)
@@ -184,8 +189,35 @@ class ComponentIsolation:
             if d.status.detection_time_s is not None:
                 d.isolate(t_s, fault, size)
 
+    def gone(self, e: Estimates, fault: IsolatedFault) -> bool:
+        """The held fault's estimate is back inside its healthy set with the confidence that
+        isolated it outside: the bound on the other side of the estimate (the estimate plus
+        its k-sigma width and bias, the relative margin the other way) is inside the set.
+        Not candidate any more is weaker evidence: a fit whose width grows (the supply
+        unmeasured, less excitation) stops being confidently outside with its estimate
+        unchanged, and that is no sign the fault went (docs/fdi.md, "Clearing")."""
+        k, marg, m = self.cfg.bls.k_sigma, self.cfg.bls.relative_margin, self.model
+        hypothesis = LEAK_HYPOTHESIS.get(fault)
+        if hypothesis is not None:
+            limits = {"I": m.internal_leakage_m3_per_s_pa.max,
+                      "E1": m.external_leakage_1_m3_per_s_pa.max,
+                      "E2": m.external_leakage_2_m3_per_s_pa.max}
+            high = ((e.leak[hypothesis] + k * e.leak_sd[hypothesis] + e.leak_bias[hypothesis])
+                    * (1.0 + marg))
+            return high <= self.healthy_fit_max(e, hypothesis, limits)
+        b, q = m.bulk_modulus_pa, m.flow_gain_m3_per_s_sqrt_pa
+        wide = k * e.bulk_modulus_sd + e.bulk_modulus_bias
+        if fault is IsolatedFault.CONTAMINATION_AIR:
+            return e.bulk_modulus_pa - wide >= b.min * (1.0 - marg)
+        if fault is IsolatedFault.CONTAMINATION_WATER:
+            return e.bulk_modulus_pa + wide <= b.max * (1.0 + marg)
+        if fault is IsolatedFault.VALVE_GAIN_LOSS:
+            return (e.flow_gain_factor - k * e.flow_gain_sd - e.flow_gain_bias
+                    >= q.min / q.nominal * (1.0 - marg))
+        return True
+
     def fault_cleared(self) -> bool:
-        """No component candidate for ``clear_windows`` consecutive windows."""
+        """The held fault gone (:meth:`gone`) for ``clear_windows`` consecutive windows."""
         return self._clear_streak >= self.cfg.decision.clear_windows
 
     def restart(self) -> None:
@@ -195,71 +227,6 @@ class ComponentIsolation:
         self._fresh_windows = 0
         self._leak_active = False
         self._clear_streak = 0
-
-
-class PressureStep(NamedTuple):
-    """A confirmed one-channel pressure step: that sensor's bias and its size."""
-
-    fault: IsolatedFault
-    size_pa: float
-    t_s: float
-
-
-class _PendingStep(NamedTuple):
-    channel: int  # 0: P1, 1: P2
-    fault: IsolatedFault
-    size_pa: float
-    since_s: float
-
-
-class PressureStepCheck:
-    """A step in one pressure reading only: that sensor's bias (size = the jump), seen by
-    each variant in its own reconstructions (docs/fdi.md, section S).
-
-    Confirmed over ``jump_confirm_s``: the other channel's residual must stay inside its
-    threshold and the stepping channel must not keep stepping (a contamination makes both
-    channels' innovations grow, sample after sample)."""
-
-    def __init__(self, fdi: FdiConfig, variants: int, reported: int) -> None:
-        self.cfg = fdi
-        self._pending: list[_PendingStep | None] = [None] * variants
-        self._reported = reported
-        #: a step is being confirmed in some variant
-        self.any_pending = False
-        #: the last confirmed step of the reported variant, latched or not
-        self.last: PressureStep | None = None
-
-    @property
-    def pending(self) -> bool:
-        """A step is being confirmed in the reported variant."""
-        return self._pending[self._reported] is not None
-
-    def check(self, t_s: float, pstate: np.ndarray, decisions: list[Decision]) -> None:
-        """One sample: ``pstate`` (variants, 2, fields) the pressure reconstructions,
-        ``decisions`` in the same variant order."""
-        c = self.cfg
-        for i, decision in enumerate(decisions):
-            chans = pstate[i]
-            pending = self._pending[i]
-            if pending is not None:
-                me, other = chans[pending.channel], chans[1 - pending.channel]
-                if (abs(other[arsr.RES]) > other[arsr.THR]
-                        or abs(me[arsr.JUMP]) > c.jump.jump_other_ratio * abs(pending.size_pa)):
-                    self._pending[i] = None
-                elif t_s - pending.since_s >= c.jump.jump_confirm_s:
-                    decision.isolate(t_s, pending.fault, pending.size_pa)
-                    if i == self._reported:
-                        self.last = PressureStep(pending.fault, pending.size_pa, t_s)
-                    self._pending[i] = None
-                continue
-            j1, j2 = float(chans[0, arsr.JUMP]), float(chans[1, arsr.JUMP])
-            for channel, fault, mine, others in ((0, IsolatedFault.P1_SENSOR_BIAS, j1, j2),
-                                                 (1, IsolatedFault.P2_SENSOR_BIAS, j2, j1)):
-                if abs(mine) > c.jump.jump_threshold_pa and abs(others) < c.jump.jump_other_ratio * abs(mine):
-                    decision.detect(t_s, _JUMP, fault)
-                    self._pending[i] = _PendingStep(channel, fault, mine, t_s)
-                    break
-        self.any_pending = any(p is not None for p in self._pending)
 
 
 def drift_from_crossing(integral_m: float, deviation: float, level: float, since_s: float,

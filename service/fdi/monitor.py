@@ -31,12 +31,11 @@ from service.fdi.identification import Estimates, Identification
 from service.fdi.isolation import (
     STUCK,
     ComponentIsolation,
-    PressureStep,
-    PressureStepCheck,
     SensorIsolation,
 )
 from service.fdi.null_shift import NullShiftCheck
 from service.fdi.observers import ObserverBank, bank_step
+from service.fdi.pressure_steps import PressureStep, PressureStepCheck
 from service.fdi.sensors import StuckCheck
 from service.supply import SupplyInForce
 
@@ -351,6 +350,7 @@ class FaultMonitor:
         from it for the leakage candidates, the leakage scaling and the reconstructions."""
         self.known = fault
         self.components.known_leak = fault in LEAK_FAULTS
+        self.components.known = fault
         self.ident.beta_known = fault in CONTAMINATIONS
         self.rec.coef[:] = [self._variant_coefficients(v) for v in self.variants]
 
