@@ -234,7 +234,7 @@ class Codec:
             }
         if isinstance(msg, FaultEstimate):
             values = {"IsolatedFault": msg.isolated_fault, "SizeEstimate": msg.size_estimate}
-            if ("FAULT_ESTIMATE", "PositionUncertainty") in self._sigs:  # (issue 16 on)
+            if ("FAULT_ESTIMATE", "PositionUncertainty") in self._sigs:  # (DBCs that carry it)
                 values["PositionUncertainty"] = msg.position_uncertainty_m
             return "FAULT_ESTIMATE", msg.counter, values
         if isinstance(msg, FaultInject):
@@ -386,7 +386,7 @@ class Codec:
     def _build_fault_estimate(self, r: RawSignals) -> FaultEstimate:
         return FaultEstimate(
             int(r["Counter"]), IsolatedFault(int(r["IsolatedFault"])), float(r["SizeEstimate"]),
-            # (absent from the DBC of logs recorded before issue 16)
+            # (absent from the DBC of logs recorded by earlier versions)
             self._phys("FAULT_ESTIMATE", "PositionUncertainty", r)
             if "PositionUncertainty" in r else 0.0,
         )

@@ -147,7 +147,7 @@ FAST_LAYOUTS: Final = {
 
 
 #: layouts of earlier contract versions the fast path reads the same: SENSOR_DATA before
-#: issue 16 had NodeState over bits 12-15 (its values 0-7 leave bit 15, now
+#: an earlier layout had NodeState over bits 12-15 (its values 0-7 leave bit 15, now
 #: ReferenceMark, at 0), so logs recorded with that DBC decode unchanged
 EARLIER_LAYOUTS: Final = {
     "SENSOR_DATA": ((

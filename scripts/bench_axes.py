@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Benchmark: how many axes one core runs at 1 kHz (issue 19's goal: at least 6 with sensor
+"""Benchmark: how many axes one core runs at 1 kHz (the goal: at least 6 with sensor
 -> command latency p99 <= 1 ms and no missed deadline in 60 s). The last line printed is
 one JSON object.
 

@@ -1,6 +1,6 @@
 #!/usr/bin/env python
 """Benchmark: how many axes the *service* runs at 1 kHz on one core when the plants are
-elsewhere (issue 19's goal: at least 6 with sensor -> command latency p99 <= 1 ms and no
+elsewhere (the goal: at least 6 with sensor -> command latency p99 <= 1 ms and no
 missed deadline in 60 s). The last line printed is one JSON object.
 
 ``scripts/bench_axes.py`` runs the N plant simulations on the service's own core (the

@@ -9,7 +9,7 @@ job submitted to the last result (the cluster's start, 1-3 s, reported apart). B
 timing, every worker runs one job untimed (a fresh worker process loads the compiled
 kernels from the cache the first time: a cost of the worker's start, not per run).
 
-Efficiency = (runs/s on 2 workers) / (2 x runs/s on 1 worker). Issue 19's goals: at
+Efficiency = (runs/s on 2 workers) / (2 x runs/s on 1 worker). The goals: at
 least 90 %, and 2000 runs of 20 s in at most 10 minutes on two cores (the campaign's runs
 are 24 s; the estimate scales by run length).
 

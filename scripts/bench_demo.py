@@ -11,7 +11,7 @@ the writer process's CPU time (``RUSAGE_CHILDREN``: the writer is the only child
 in ``close()``). ``duration / writer CPU`` is the writer's own ceiling; ``duration /
 (loop CPU with recording)`` the loop's. Medians over the repeats; figures within one run.
 
-Issue 19's goal: the demo with recording at least 10x real time.
+The goal: the demo with recording at least 10x real time.
 
 Usage: ``python scripts/bench_demo.py [--duration S] [--repeats N]``.
 """

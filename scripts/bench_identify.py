@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""The identification's goal figures over drawn plants (issue 18; docs/commissioning.md).
+"""The identification's goal figures over drawn plants (docs/commissioning.md).
 
 For each of ``--plants`` axes drawn as the randomized campaign draws them
 (ehfdi/campaign/draw.py ``draw_plant``: every set of the service's config and its realism
@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-#: the goals of issue 18: relative for these, absolute for the internal leakage
+#: the identification's goals: relative for these, absolute for the internal leakage
 GOAL_RELATIVE = {"mass_kg": 0.05, "bulk_modulus_pa": 0.05, "flow_gain_m3_per_s_sqrt_pa": 0.05}
 GOAL_LEAK_ABS = 1e-13
 #: healthy runs per plant and config for the false-alarm comparison

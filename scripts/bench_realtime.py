@@ -14,7 +14,7 @@ deadlines, node overruns and watchdog trips. Four cases, in this order:
    core (each pinned to its core, normal priority, a pure-Python busy loop);
 4. real-time mode with the same load.
 
-Goal (issue 19): with the load and the real-time mode, p99 <= 1 ms and no watchdog trip in
+Goal: with the load and the real-time mode, p99 <= 1 ms and no watchdog trip in
 60 s. Needs the privilege the mode needs (root or CAP_SYS_NICE, a memlock limit); without
 it cases 2 and 4 are reported as refused with the reason.
 

@@ -49,7 +49,7 @@ SET_SIGMAS = 3.0
 #: even inflated by fdi.bls.covariance_inflation, understates the error by far (measured on the
 #: first test axis: mass sd 0.3 %, its error 6 %). Until the error distribution over drawn
 #: plants is measured, a set is at least twice the 5 % precision the identification is
-#: held to (issue 18): 10 %
+#: held to: 10 %
 SET_MIN_FRACTION = 0.10
 
 

@@ -94,7 +94,7 @@ def summarise(runs: list[RunOutcome]) -> dict[str, Any]:
     }
 
 
-#: issue 16's sensor-goal sizes: pressure biases from this size [Pa], drifts from this
+#: the sensor goals' sizes: pressure biases from this size [Pa], drifts from this
 #: rate [m/s], drift detection within this long [s], leakage ramps of these lengths [s]
 BIAS_GOAL_PA = 5e4
 DRIFT_GOAL_M_PER_S = 5e-4
@@ -103,7 +103,7 @@ LEAK_RAMP_S = (0.5, 4.0)
 
 
 def sensor_goals(by_class: dict[str, list[FaultOutcome]]) -> dict[str, Any]:
-    """The sensor figures of issue 16, on the first faults of their classes."""
+    """The sensor goals' figures, on the first faults of their classes."""
     biases = [o for c in ("p1_bias", "p2_bias") for o in by_class[c]
               if not o.second and abs(o.size) >= BIAS_GOAL_PA]
     drifts = [o for o in by_class["position_drift"]
@@ -156,7 +156,7 @@ def goals(summary: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
 
 
 def sensor_goal_rows(g: dict[str, Any], fmt: Any) -> list[tuple[str, str, str, bool | None]]:
-    """Issue 16's rows: pressure biases, drifts, leakage ramps (the rows that need a
+    """The sensor goals' rows: pressure biases, drifts, leakage ramps (the rows that need a
     reference mark or the truth of the offset at a hold are measured by the tests, not
     here: the campaign's axes have no mark)."""
     bias, drift, ramp = g["bias_isolated_right"], g["drift_detected_in_time"], g["leak_ramp_isolated_right"]

@@ -41,6 +41,15 @@ if TYPE_CHECKING:  # (the service's and the simulator's heavy modules: only wher
     from sim_node.node import SimNode
 
 
+def node_codec(node_id: int, source: str, key: str) -> Codec:
+    """The DBC codec whose ids follow ``node_id``; ConfigError naming ``source`` and ``key``
+    for a node id outside 1..15."""
+    try:
+        return Codec.for_node(node_id)
+    except ValueError as exc:
+        raise ConfigError(source, key, str(exc)) from None
+
+
 class DeviceStartError(RuntimeError):
     """A device did not come up (one-line reason): the service stops (exit 1)."""
 

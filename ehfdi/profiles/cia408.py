@@ -24,7 +24,7 @@ from dbc.config_io import ConfigError
 from dbc.database import load_database
 from ehfdi.cli.signals import stop_on_signals
 from ehfdi.frame_load import SERVICE_MESSAGES, MessageLoad, frame_load, message_loads
-from ehfdi.profiles.base import DemoSide, DeviceProfile, DeviceStartError, NodeFigures
+from ehfdi.profiles.base import DemoSide, DeviceProfile, DeviceStartError, NodeFigures, node_codec
 from ehfdi.realtime import realtime_from
 from service.cia408_boot import BootError, boot_on_bus, nmt_stop, start_sync, sync_messages
 from service.cia408_device import CiA408Device, ValveLink
@@ -120,10 +120,7 @@ class CiA408Profile(DeviceProfile):
         node ids."""
         if not one_of_several:
             return Codec()
-        try:
-            return Codec.for_node(cfg.device.node_id)
-        except ValueError as exc:
-            raise ConfigError("service config", "device.node_id", str(exc)) from None
+        return node_codec(cfg.device.node_id, "service config", "device.node_id")
 
     def at_cycle(self, cfg: ServiceConfig, cycle_s: float) -> ServiceConfig:
         return at_cycle(cfg, cycle_s)
@@ -214,10 +211,7 @@ class CiA408Profile(DeviceProfile):
         profile; one valve keeps the contract's."""
         if axes == 1:
             return Codec()
-        try:
-            return Codec.for_node(node_id)
-        except ValueError as exc:
-            raise ConfigError("command line", "--node-id", str(exc)) from None
+        return node_codec(node_id, "command line", "--node-id")
 
     def run_sim_node(self, args: argparse.Namespace, cfg: SimNodeConfig,
                      nodes: "list[SimNode]", timing: TimingConfig,

@@ -20,7 +20,7 @@ from dbc.codec import Codec
 from dbc.config_io import ConfigError
 from ehfdi.cli.signals import stop_on_signals
 from ehfdi.frame_load import MessageLoad, frame_load, message_loads
-from ehfdi.profiles.base import DemoSide, DeviceProfile, NodeFigures
+from ehfdi.profiles.base import DemoSide, DeviceProfile, NodeFigures, node_codec
 from ehfdi.realtime import realtime_from
 from service.config import ServiceConfig
 from service.dbc_device import DbcDevice
@@ -49,10 +49,7 @@ class DbcProfile(DeviceProfile):
 
     def codec(self, cfg: ServiceConfig, *, one_of_several: bool = False) -> Codec:
         """Every id follows ``device.node_id`` (``dbc.codec.node_database``)."""
-        try:
-            return Codec.for_node(cfg.device.node_id)
-        except ValueError as exc:
-            raise ConfigError("service config", "device.node_id", str(exc)) from None
+        return node_codec(cfg.device.node_id, "service config", "device.node_id")
 
     def bus_loads(self, cfg: ServiceConfig, bitrate: float) -> dict[str, MessageLoad]:
         """The contract's messages, the control period for SENSOR_DATA/VALVE_CMD and the
@@ -97,10 +94,7 @@ class DbcProfile(DeviceProfile):
 
     # --- the simulated side ----------------------------------------------------------
     def sim_codec(self, node_id: int, axes: int) -> Codec:
-        try:
-            return Codec.for_node(node_id)
-        except ValueError as exc:
-            raise ConfigError("command line", "--node-id", str(exc)) from None
+        return node_codec(node_id, "command line", "--node-id")
 
     def run_sim_node(self, args: argparse.Namespace, cfg: SimNodeConfig,
                      nodes: "list[SimNode]", timing: TimingConfig,

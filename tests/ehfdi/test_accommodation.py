@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from service.pipeline import Pipeline
 
 
-# Reduction by accommodation on the nominal plant, measured after issue 15 (margin-designed
+# Reduction by accommodation on the nominal plant, measured with (margin-designed
 # gains) over seeds 1-5 (this test: seed 1), RMS from 10 s: reduction off/on L1 2.99-8.15,
 # L2 32-42, C1 2.27-3.04; ratio on / healthy twin L1 0.96-2.4 (seed 4: 2.4, the 1.5 goal
 # is not met on every seed), L2 1.19-1.33, C1 1.17-1.33. Bounds: ratio <= 1.5 (the goal;

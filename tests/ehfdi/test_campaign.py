@@ -56,7 +56,7 @@ def _corner(cfg: ServiceConfig, seed: int, supply_sensor: bool = True, **plant: 
 
 # Measured: 0.049 / 0.066 of the command above 10 Hz at the slow-spool corner (the
 # limit-cycle criterion is 0.3), tracking 0.117 / 0.171 mm (seeds 5 / 24); the gains before
-# issue 15 limit-cycled there at 0.67-0.9. Supply corner: 0.069, 0.183 mm, both modes.
+# the earlier gains limit-cycled there at 0.67-0.9. Supply corner: 0.069, 0.183 mm, both modes.
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [5, 24])
 def test_slow_spool_with_sensor_lag_tracks_without_limit_cycle_or_alarm(cfg: ServiceConfig,

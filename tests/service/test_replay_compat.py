@@ -1,6 +1,6 @@
-"""A log recorded by an earlier version of the service replays with this one. Up to issue
-15 it replayed exactly (the redesign into peers, a composition root and one driver loop
-changed no frame and no decision); issue 15 changed the detection on purpose (the healthy
+"""A log recorded by an earlier version of the service replays with this one. For a while it
+replayed exactly (the redesign into peers, a composition root and one driver loop
+changed no frame and no decision); a later change altered the detection on purpose (the healthy
 leakages of all paths bound the one-path fits; docs/fdi.md), so the replay now finds where
 this version decides differently and still isolates the log's fault the same way
 (tests/data/replay_l2.yaml says how the log was made)."""
