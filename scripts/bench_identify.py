@@ -6,7 +6,7 @@ For each of ``--plants`` axes drawn as the randomized campaign draws them
 sets, so including what the service does not model: unequal lands, Stribeck friction, air,
 supply droop and ripple, sensor lag, underlap), runs the commissioning scenario in
 lockstep with recording (accommodation off: a commissioning run does not react to
-alarms), identifies the axis from its log (service/commissioning.py, as
+alarms), identifies the axis from its log (service/commissioning/identify.py, as
 ``ehfdi identify`` does) and compares with the drawn truth. Prints per parameter the share
 within the goal, the median and 95th-percentile error, the share of plants whose truth lies
 in the written set, the identification's time per log; then, with the identified config
@@ -89,7 +89,7 @@ def one(args: tuple[int, int, str]) -> dict[str, Any]:
     from ehfdi.cli.identify import identified_config, read_identification_log
     from ehfdi.demo import run_scenario
     from ehfdi.scenario import load_scenario
-    from service.commissioning import identify
+    from service.commissioning.identify import identify
     from service.config import load_service_config
     from service.recording.reader import read_log
     from service.recording.replay import log_config
@@ -131,7 +131,7 @@ def one(args: tuple[int, int, str]) -> dict[str, Any]:
         assert truth_value is not None  # draw_plant draws every one of them
         value = float(truth_value)
         p = res.parameters[key]
-        # a parameter the log does not pin keeps the config's set (service/commissioning.py)
+        # a parameter the log does not pin keeps the config's set (service/commissioning/identify.py)
         lo, hi = ((getattr(cfg.model, key).min, getattr(cfg.model, key).max) if key in kept
                   else p.bounds())
         out["params"][key] = {"truth": float(value), "estimate": float(p.value),

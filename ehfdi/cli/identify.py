@@ -28,7 +28,7 @@ import numpy as np
 import yaml
 
 if TYPE_CHECKING:
-    from service.commissioning import Identified, Valve
+    from service.commissioning.identify import Identified, Valve
     from service.config import ServiceConfig
 
 #: the decoded CiA 408 frames with the spool's setpoint and its reading
@@ -137,7 +137,7 @@ def _round(x: float) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
-    from service.commissioning import identify, identify_valve
+    from service.commissioning.identify import identify, identify_valve
 
     logs = []
     for name in args.logs:
@@ -230,7 +230,7 @@ def identified_config(result: "Identified", valve: "Valve | str | None",
 
 
 def _validate(path: Path, identified: Path) -> int:
-    from service.commissioning import validate
+    from service.commissioning.identify import validate
 
     read = read_identification_log(path, identified)
     if isinstance(read, str):

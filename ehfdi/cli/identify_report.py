@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from service.commissioning import Identified, Parameter, Valve
+    from service.commissioning.identify import Identified, Parameter, Valve
     from service.config import ServiceConfig
 
 #: points per residual trace in the figure (every k-th sample; the envelope is kept by

@@ -152,7 +152,7 @@ def test_the_valve_fit_recovers_a_zero_order_hold_second_order_spool(
         omega: float, zeta: float, delay: int) -> None:
     """The fit's derivation checked numerically: a spool simulated by the exact matrix
     exponential, read with a 14-bit quantisation, over a random setpoint (the loop's)."""
-    from service.commissioning import identify_valve
+    from service.commissioning.identify import identify_valve
 
     rng = np.random.default_rng(4)
     u = np.repeat(rng.normal(0.0, 0.05, 2000), 5)  # held 5 ms: content below ~100 Hz
@@ -166,7 +166,7 @@ def test_the_valve_fit_recovers_a_zero_order_hold_second_order_spool(
 
 
 def test_a_still_spool_is_not_fitted() -> None:
-    from service.commissioning import identify_valve
+    from service.commissioning.identify import identify_valve
 
     u = np.zeros(5000)
     assert "needs 0.001" in str(identify_valve(1e-3, [(u, u)]))

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.commissioning_ls import (
+from service.commissioning.least_squares import (
     CHAMBER_EQUATIONS,
     EQUATIONS,
     FLOW_EQUATION,
@@ -29,10 +29,10 @@ from service.commissioning_ls import (
     ratio,
     solve,
 )
+from service.commissioning.rest_noise import noise_at_rest
 from service.config import Bounds, ServiceConfig
 from service.fdi import arsr, bls, kernels, regressors
 from service.fdi.monitor import FaultMonitor
-from service.rest_noise import noise_at_rest
 from service.supply import SupplySet
 
 #: samples skipped at the start: the regressor filters (lam = 50 /s: 5 time constants

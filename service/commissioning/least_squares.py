@@ -1,4 +1,4 @@
-"""The whole-log least-squares problems of the identification (service/commissioning.py):
+"""The whole-log least-squares problems of the identification (service/commissioning/identify.py):
 the equations stacked from the batch-LS detector's regressor columns (F1 flow balance,
 F2+F3 chambers, F4 force; docs/commissioning.md), their solution over a Gram matrix, the
 estimates' worst-case bias bounds, a ratio's first-order spread."""

@@ -1,5 +1,5 @@
 """Sensor noise at rest, from healthy logs' dwells (the identification's ``realism:``
-levels; service/commissioning.py, docs/commissioning.md)."""
+levels; service/commissioning/identify.py, docs/commissioning.md)."""
 
 import math
 from collections.abc import Mapping, Sequence
