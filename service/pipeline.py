@@ -6,6 +6,7 @@ the same object without a bus. No clock, bus or file in here.
 """
 
 import logging
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -13,6 +14,7 @@ import numpy as np
 from dbc.messages import AccommodationState, DetectedClass, IsolatedFault
 from service.accommodation import Accommodation
 from service.arc import ArcController
+from service.commissioning.script import CommandScript
 from service.config import ServiceConfig
 from service.device import Measurement
 from service.events import EventKind, FaultEvents, ServiceEvent
@@ -78,6 +80,23 @@ class Pipeline:
         self._snapshot_due_s = 1.0
         self._supply = SupplyReadings(SupplySet.of(cfg), cfg.runtime.supply_timeout_s)
         self._apply_supply(self._supply.in_force)
+        #: open-loop scripts run in place of the controller from ``_scripts_from_s`` on, one
+        #: after the other (the standstill tests of commissioning, then the return home)
+        self._scripts: list[CommandScript] = []
+        self._scripts_from_s = math.inf
+        self._last_script_s = -math.inf
+
+    def run_scripts(self, scripts: list[CommandScript], from_s: float) -> None:
+        """Send what ``scripts`` command, one after the other, from service time ``from_s``
+        on instead of the controller's command; the controller takes over again after the
+        last (its estimates not adapted meanwhile)."""
+        self._scripts, self._scripts_from_s = list(scripts), from_s
+
+    @property
+    def script_phase(self) -> str | None:
+        """The running script's phase (None: the controller commands)."""
+        return self._scripts[0].phase if self._scripts and self.samples and \
+            self._last_script_s >= self._scripts_from_s else None
 
     def set_supply_pressure(self, t_s: float, supply_pa: float) -> None:
         """A reading of the supply pressure (SUPPLY_DATA) at service time ``t_s``: the models
@@ -177,10 +196,28 @@ class Pipeline:
             if spool is not None:
                 fault = self._spool_check(t_s, spool, periods, node_active, fault)
             self.accommodation.step(t_s, fault, m.position_m - ref.position_m)
+        if self._scripts and t_s >= self._scripts_from_s:
+            scripted = self._script_step(t_s, m, v, fault)
+            if scripted is not None:
+                return scripted
         if self.arc is not None:
             return self._arc_step(self.arc, t_s, m, v, accel, ref, periods, node_active, spool,
                                   fault)
         return self._pid_step(m, v, ref, periods, spool, fault)
+
+    def _script_step(self, t_s: float, m: Measurement, v: float,
+                     fault: FdiStatus | None) -> StepResult | None:
+        """The running script's command (None: the last script has finished)."""
+        self._last_script_s = t_s
+        while self._scripts:
+            u = self._scripts[0].command(t_s, m.position_m, m.p1_pa, m.p2_pa)
+            if u is not None:
+                u = max(-1.0, min(1.0, u))
+                self._last_command = u
+                return StepResult(u, m.position_m, v, 0.0, 0.0, 0.0, abs(u) >= 1.0, fault,
+                                  *self._decisions(fault))
+            log.info("%s finished at t=%.3f s", self._scripts.pop(0).phase, t_s)
+        return None
 
     def _arc_step(self, arc: ArcController, t_s: float, m: Measurement, v: float, accel: float,
                   ref: TrajectoryPoint, periods: int, node_active: bool, spool: float | None,

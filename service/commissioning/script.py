@@ -1,0 +1,65 @@
+"""Open-loop command scripts the pipeline runs in place of the controller (the standstill
+tests of commissioning), and the return to the trajectory's rest position after one.
+
+A script is asked once per sample for the valve command to send (None: it has finished).
+It sees only the measurement and its own state, so running it again over a log's samples
+gives the same commands and phases (the analysis recovers the phases so).
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+
+class CommandScript(Protocol):
+    @property
+    def phase(self) -> str:
+        """What the script is doing at the last sample (for the log)."""
+        ...
+
+    def command(self, t_s: float, position_m: float, p1_pa: float, p2_pa: float) -> float | None:
+        """The valve command for this sample, None once the script has finished."""
+        ...
+
+
+@dataclass(slots=True)
+class ReturnHome:
+    """After a script: a gentle proportional move back to ``home_m`` (the trajectory's rest
+    position), so the controller takes over without a step of its error.
+
+    ``gain_per_m``: command per metre of error. With the rod's velocity about K_v u (K_v the
+    valve's full-opening speed, 0.1-1 m/s on axes of this kind) the move is a first-order
+    loop of time constant 1 / (gain K_v): 20 /m gives 0.05-0.5 s, slow against the 1 ms
+    of transport delay (no overshoot), quick against the tests. ``max_command`` (0.1) caps
+    the speed at a tenth of the valve's; done once within ``tolerance_m`` for ``settle_s``,
+    or after ``timeout_s`` (the controller then takes over from where the rod is)."""
+
+    home_m: float = 0.0
+    gain_per_m: float = 20.0
+    max_command: float = 0.1
+    tolerance_m: float = 0.5e-3
+    settle_s: float = 0.2
+    timeout_s: float = 10.0
+    _started_s: float = math.nan
+    _inside_since_s: float = math.nan
+    null_command: float = 0.0
+
+    @property
+    def phase(self) -> str:
+        return "return"
+
+    def command(self, t_s: float, position_m: float, p1_pa: float, p2_pa: float) -> float | None:
+        if math.isnan(self._started_s):
+            self._started_s = t_s
+        error = position_m - self.home_m
+        if abs(error) <= self.tolerance_m:
+            if math.isnan(self._inside_since_s):
+                self._inside_since_s = t_s
+            if t_s - self._inside_since_s >= self.settle_s:
+                return None
+        else:
+            self._inside_since_s = math.nan
+        if t_s - self._started_s > self.timeout_s:
+            return None
+        u = -self.gain_per_m * error
+        return self.null_command + max(-self.max_command, min(self.max_command, u))
