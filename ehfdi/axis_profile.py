@@ -20,7 +20,7 @@ from typing import Any
 
 import yaml
 
-from dbc.config_io import ConfigError, from_mapping, load_yaml, move_section_keys
+from dbc.config_io import ConfigError, from_mapping, load_yaml, move_section_keys, to_mapping
 from service.config import ServiceConfig, default_service_path
 from service.recording.replay import deep_merge
 
@@ -85,3 +85,9 @@ def service_config_with(profile: AxisProfile | None, config_path: str | Path | N
     if profile is not None:
         data = deep_merge(data, profile.service)
     return from_mapping(ServiceConfig, data, source=str(path))
+
+
+def merged_config(base: ServiceConfig, profile: AxisProfile) -> ServiceConfig:
+    """``base`` with the profile's service section merged over it. Raises ConfigError."""
+    data = deep_merge(to_mapping(base), profile.service)
+    return from_mapping(ServiceConfig, data, source="axis profile")

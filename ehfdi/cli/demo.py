@@ -15,7 +15,7 @@ from ehfdi.axes import numbered_axes
 from ehfdi.demo import DemoSummary, run_axes
 from ehfdi.profiles import PROFILES, get_profile
 from ehfdi.scenario import load_scenario
-from service.config import ServiceConfig, load_service_config
+from service.config import ServiceConfig
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -32,6 +32,9 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    help="disable the fault-compensating control (for comparison)")
     p.add_argument("--controller", choices=("arc", "pid"),
                    help="position controller of the service (default: the service config's)")
+    p.add_argument("--axis-profile", metavar="PROFILE.yaml",
+                   help="the axis profile `ehfdi commission` wrote: its model, gains and "
+                   "learnt normal behaviour applied over the service config")
     p.add_argument("--config", metavar="YAML",
                    help="service config (default config/service.yaml); the scenario's "
                    "trajectory replaces its trajectory")
@@ -147,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _service(args: argparse.Namespace) -> ServiceConfig | None:
     """The service config the options ask for (None: refused, the reason printed)."""
-    service = load_service_config(args.config)
+    service = _config(args)
     if args.no_accommodation:
         service = dataclasses.replace(service, accommodation=dataclasses.replace(
             service.accommodation, enabled=False))
@@ -183,3 +186,11 @@ def _print_axes(args: argparse.Namespace, summaries: list[DemoSummary],
         Path(args.json).write_text(json.dumps([s.as_json() for s in summaries], indent=2) + "\n")
         print(f"summaries written to {args.json}")
     return 0
+
+
+def _config(args: argparse.Namespace) -> "ServiceConfig":
+    """The service config (``--config``) with the axis profile (``--axis-profile``) over it."""
+    from ehfdi.axis_profile import load_axis_profile, service_config_with
+
+    profile = load_axis_profile(args.axis_profile) if args.axis_profile else None
+    return service_config_with(profile, args.config)

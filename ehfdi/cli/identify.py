@@ -136,21 +136,46 @@ def _round(x: float) -> float:
     return float(f"{x:.4g}")
 
 
-def run(args: argparse.Namespace) -> int:
+@dataclasses.dataclass(frozen=True, slots=True)
+class IdentifiedAxis:
+    """What ``identify`` made of some logs: the estimates, the valve's dynamics, the
+    parameters that keep the config's set (and why), the partial config written, the
+    config the logs were identified with."""
+
+    names: str
+    cfg: "ServiceConfig"
+    result: "Identified"
+    valve: "Valve | str | None"
+    kept: dict[str, str]
+    partial: dict[str, Any]
+
+    def header(self) -> str:
+        """The comment lines above the written YAML."""
+        r = self.result
+        return (f"# identified by ehfdi identify from {self.names}: {r.duration_s:.1f} s, "
+                f"{r.samples} samples, {r.rest_s:.1f} s at rest\n"
+                "# sets: the estimate +- max(3 sd, 10 %) (docs/commissioning.md)\n"
+                + "".join(f"# {k}: {why}: the config's set kept\n" for k, why in self.kept.items())
+                + (f"# valve dynamics: {self.valve}: the config's kept\n"
+                   if isinstance(self.valve, str) else ""))
+
+
+def identify_logs(paths: list[Path]) -> IdentifiedAxis | str:
+    """Identify the axis from ``paths`` (logs of one axis), or the one-line reason why not."""
     from service.commissioning.identify import identify, identify_valve
 
     logs = []
-    for name in args.logs:
-        read = read_identification_log(Path(name))
+    for path in paths:
+        read = read_identification_log(path)
         if isinstance(read, str):
-            return _error(read)
+            return read
         logs.append(read)
     cfg = logs[0].cfg
     period = cfg.runtime.period_s
     for lg in logs[1:]:
         if abs(lg.cfg.runtime.period_s - period) > 1e-12:
-            return _error(f"{lg.path} was sampled every {lg.cfg.runtime.period_s * 1e3:g} ms, "
-                          f"{logs[0].path} every {period * 1e3:g} ms: identify one cycle's logs")
+            return (f"{lg.path} was sampled every {lg.cfg.runtime.period_s * 1e3:g} ms, "
+                    f"{logs[0].path} every {period * 1e3:g} ms: identify one cycle's logs")
     spool_runs = [lg.spool for lg in logs if lg.spool is not None]
     valve: Valve | str | None = identify_valve(period, spool_runs) if spool_runs else None
     if valve is not None and not isinstance(valve, str):  # the pressure equations' spool model
@@ -162,32 +187,32 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = identify(cfg, [lg.samples for lg in logs])
     except ValueError as exc:
-        return _error(f"{names}: {exc}")
+        return f"{names}: {exc}"
     refused = result.refusals()
     if refused:
-        return _error(f"{names}: not identifiable: " + "; ".join(refused))
+        return f"{names}: not identifiable: " + "; ".join(refused)
     kept = result.kept()
-    out = identified_config(result, valve, kept)
-    header = (f"# identified by ehfdi identify from {names}: {result.duration_s:.1f} s, "
-              f"{result.samples} samples, {result.rest_s:.1f} s at rest\n"
-              "# sets: the estimate +- max(3 sd, 10 %) (docs/commissioning.md)\n"
-              + "".join(f"# {k}: {why}: the config's set kept\n" for k, why in kept.items())
-              + (f"# valve dynamics: {valve}: the config's kept\n" if isinstance(valve, str)
-                 else ""))
-    Path(args.out).write_text(header + yaml.safe_dump(out, sort_keys=False))
-    _print_identified(result, valve, kept)
+    return IdentifiedAxis(names, cfg, result, valve, kept, identified_config(result, valve, kept))
+
+
+def run(args: argparse.Namespace) -> int:
+    axis = identify_logs([Path(name) for name in args.logs])
+    if isinstance(axis, str):
+        return _error(axis)
+    Path(args.out).write_text(axis.header() + yaml.safe_dump(axis.partial, sort_keys=False))
+    print_identified(axis.result, axis.valve, axis.kept)
     print(f"written: {args.out}")
     if args.report:
         from ehfdi.cli.identify_report import write_report
 
-        write_report(Path(args.report), names, cfg, result, valve, kept)
+        write_report(Path(args.report), axis.names, axis.cfg, axis.result, axis.valve, axis.kept)
         print(f"report: {Path(args.report) / 'report.md'}")
     if args.validate:
         return _validate(Path(args.validate), Path(args.out))
     return 0
 
 
-def _print_identified(result: "Identified", valve: "Valve | str | None",
+def print_identified(result: "Identified", valve: "Valve | str | None",
                       kept: dict[str, str]) -> None:
     """The identified parameters and the valve's dynamics, one line each."""
     for key, p in result.parameters.items():

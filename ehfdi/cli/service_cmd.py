@@ -8,7 +8,7 @@ from dbc.config_io import ConfigError
 from ehfdi.profiles import PROFILES, get_profile
 from ehfdi.realtime import add_realtime_argument
 from ehfdi.service_run import serve
-from service.config import load_service_config
+from service.config import ServiceConfig
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -21,6 +21,9 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
         "Stops on SIGINT/SIGTERM (or after --duration) with a final HOLD command and "
         "SERVICE_STATUS STOPPING.",
     )
+    p.add_argument("--axis-profile", metavar="PROFILE.yaml",
+                   help="the axis profile `ehfdi commission` wrote: its model, gains and "
+                   "learnt normal behaviour applied over the service config")
     p.add_argument("--config", help="service YAML (default config/service.yaml)")
     p.add_argument("--profile", choices=sorted(PROFILES),
                    help="device profile (default: the config's device.profile): "
@@ -56,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         from ehfdi.cli.service_axes import run_axes
 
         return run_axes(args)
-    cfg = load_service_config(args.config)
+    cfg = _config(args)
     if args.controller is not None:
         cfg = dataclasses.replace(cfg, controller=args.controller)
     if args.duration is not None and not args.duration > 0:
@@ -75,3 +78,11 @@ def run(args: argparse.Namespace) -> int:
         cfg = profile.at_cycle(cfg, args.cycle_ms / 1e3)
     profile.codec(cfg)  # ConfigError for a node id the profile has no ids for
     return serve(args, [cfg], several=False)
+
+
+def _config(args: argparse.Namespace) -> "ServiceConfig":
+    """The service config (``--config``) with the axis profile (``--axis-profile``) over it."""
+    from ehfdi.axis_profile import load_axis_profile, service_config_with
+
+    profile = load_axis_profile(args.axis_profile) if args.axis_profile else None
+    return service_config_with(profile, args.config)

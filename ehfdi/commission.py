@@ -1,0 +1,169 @@
+"""``ehfdi commission``'s runs and what it makes of them (docs/commissioning.md, "The
+workflow"): the commissioning run (the identification trajectory, then the standstill
+tests), the identification and the tests' analysis, the controller's gains for the
+identified axis, the learning run with the identified model, the normal behaviour learnt
+from it; each step's result merged into one axis profile.
+
+The runs go over the bus, the service driving the axis, so the same steps commission the
+simulated axis (in-process, either device profile: :class:`SimulatedAxis`) and a live one
+(the service's own runtime on the user's bus: :class:`LiveAxis`). The analysis reads only
+the logs the runs wrote.
+"""
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from ehfdi.axis_profile import AxisProfile
+from ehfdi.scenario import Scenario, load_scenario
+from service.config import ServiceConfig
+from service.trajectory import Trajectory, TrajectoryConfig
+from sim_node.params import PlantOverrides
+
+#: the commissioning run's trajectory (config/scenarios/commissioning.yaml)
+COMMISSIONING_SCENARIO = "commissioning"
+#: rest after the identification trajectory before the standstill tests: the loop settles
+#: onto the rest position (the ARC's error decays in a few tens of milliseconds; 0.5 s is
+#: ten times that)
+SETTLE_S = 0.5
+
+
+class Axis(Protocol):
+    """Where the runs go: ``run`` drives the axis with ``cfg`` for ``duration_s`` and
+    records the service's log at ``record``."""
+
+    @property
+    def description(self) -> str: ...
+
+    def run(self, cfg: ServiceConfig, duration_s: float, record: Path) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class SimulatedAxis:
+    """The simulated axis (the plant ``plant``; ``supply_sensor`` False: no supply
+    transducer) driven in lockstep over a virtual bus, with the device profile of the
+    service config."""
+
+    plant: PlantOverrides = dataclasses.field(default_factory=PlantOverrides)
+    supply_sensor: bool = True
+    seed: int = 1
+    description: str = "the simulated axis"
+
+    def run(self, cfg: ServiceConfig, duration_s: float, record: Path) -> None:
+        from ehfdi.demo import run_axes
+
+        scenario = Scenario(name=record.stem, duration_s=duration_s, seed=self.seed,
+                            trajectory=cfg.trajectory, plant=self.plant,
+                            supply_sensor=self.supply_sensor)
+        run_axes([scenario], [cfg], records=[record])
+
+
+@dataclass(frozen=True, slots=True)
+class LiveAxis:
+    """A live axis: the service's runtime on the bus ``bus_arguments`` name (the options of
+    ``ehfdi service``), for the run's duration in wall time."""
+
+    bus_arguments: tuple[str, ...]
+    description: str = "the axis on the bus"
+
+    def run(self, cfg: ServiceConfig, duration_s: float, record: Path) -> None:
+        from ehfdi.cli.main import build_parser
+        from ehfdi.service_run import serve
+
+        args = build_parser(["service"]).parse_args(
+            ["service", "--record", str(record), "--duration", f"{duration_s:g}",
+             *self.bus_arguments])
+        code = serve(args, [cfg], several=False)
+        if code != 0:
+            raise RuntimeError(f"the service's run on {self.description} ended with {code}")
+
+
+def commissioning_config(base: ServiceConfig) -> tuple[ServiceConfig, float]:
+    """The service config of the commissioning run and the run's length: the identification
+    trajectory, accommodation off (an alarm on the old sets must not stop the run that is
+    to replace them), the standstill tests after the trajectory."""
+    trajectory = load_scenario(COMMISSIONING_SCENARIO).trajectory
+    cfg = dataclasses.replace(base, trajectory=trajectory, accommodation=dataclasses.replace(
+        base.accommodation, enabled=False))
+    duration = Trajectory(trajectory).duration_s
+    assert duration is not None
+    return cfg, duration + SETTLE_S + standstill_budget_s(cfg)
+
+
+def standstill_budget_s(cfg: ServiceConfig) -> float:
+    """The longest the standstill tests and the return home can take (0: none configured)."""
+    return 0.0
+
+
+def learning_config(base: ServiceConfig, profile: AxisProfile,
+                    trajectory: TrajectoryConfig | None) -> ServiceConfig:
+    """The service config of a learning run: the base with the profile so far applied, on
+    ``trajectory`` (None: the config's own)."""
+    from ehfdi.axis_profile import merged_config
+
+    cfg = merged_config(base, profile)
+    return cfg if trajectory is None else dataclasses.replace(cfg, trajectory=trajectory)
+
+
+@dataclass(slots=True)
+class Commissioning:
+    """The steps, each printing one line through ``say`` and growing ``profile``."""
+
+    axis: Axis
+    base: ServiceConfig
+    log_dir: Path
+    say: Callable[[str], None] = print
+    profile: AxisProfile = dataclasses.field(default_factory=AxisProfile)
+    timings_s: dict[str, float] = dataclasses.field(default_factory=dict)
+
+    def _timed(self, name: str, started: float) -> None:
+        self.timings_s[name] = time.perf_counter() - started
+
+    def commissioning_run(self) -> Path:
+        cfg, duration = commissioning_config(self.base)
+        log = self.log_dir / "commissioning.mcap"
+        self.say(f"commissioning run on {self.axis.description}: {duration:.1f} s "
+                 f"(identification trajectory, standstill tests) -> {log}")
+        t0 = time.perf_counter()
+        self.axis.run(cfg, duration, log)
+        self._timed("commissioning_run", t0)
+        return log
+
+    def identify(self, log: Path) -> str | None:
+        """Identify from the commissioning log into the profile; the reason when refused."""
+        from ehfdi.cli.identify import identify_logs
+
+        t0 = time.perf_counter()
+        axis = identify_logs([log])
+        self._timed("identify", t0)
+        if isinstance(axis, str):
+            return axis
+        kept = {k: why for k, why in axis.kept.items()}
+        self.profile = self.profile.with_service(axis.partial, (str(log),)).with_commissioning(
+            {"identification": {"log": str(log), "duration_s": round(axis.result.duration_s, 3),
+                                "kept_config_sets": kept,
+                                "valve": axis.valve if isinstance(axis.valve, str) or
+                                axis.valve is None else "identified"}})
+        self.say(f"identified: {len(axis.partial.get('model', {}))} model parameters written"
+                 + (f", {len(kept)} keep the config's set" if kept else ""))
+        return None
+
+    def learning_runs(self, count: int, duration_s: float,
+                      trajectory: TrajectoryConfig | None) -> list[Path]:
+        cfg = learning_config(self.base, self.profile, trajectory)
+        logs = []
+        t0 = time.perf_counter()
+        for k in range(count):
+            log = self.log_dir / f"learn{k + 1}.mcap"
+            self.say(f"learning run {k + 1}/{count}: {duration_s:.1f} s of the production "
+                     f"trajectory with the identified model -> {log}")
+            self.axis.run(cfg, duration_s, log)
+            logs.append(log)
+        self._timed("learning_runs", t0)
+        return logs
+
+    def summary(self) -> dict[str, Any]:
+        return {k: round(v, 2) for k, v in self.timings_s.items()}
