@@ -17,6 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
+
 from ehfdi.axis_profile import AxisProfile
 from ehfdi.scenario import Scenario, load_scenario
 from service.config import ServiceConfig
@@ -141,14 +143,33 @@ class Commissioning:
         self._timed("identify", t0)
         if isinstance(axis, str):
             return axis
-        kept = {k: why for k, why in axis.kept.items()}
-        self.profile = self.profile.with_service(axis.partial, (str(log),)).with_commissioning(
-            {"identification": {"log": str(log), "duration_s": round(axis.result.duration_s, 3),
-                                "kept_config_sets": kept,
-                                "valve": axis.valve if isinstance(axis.valve, str) or
-                                axis.valve is None else "identified"}})
+        valve = "identified" if axis.valve is not None and not isinstance(axis.valve, str) \
+            else axis.valve
+        self.profile = with_identified(self.profile, axis.partial, axis.kept, str(log),
+                                       axis.result.duration_s, valve)
         self.say(f"identified: {len(axis.partial.get('model', {}))} model parameters written"
-                 + (f", {len(kept)} keep the config's set" if kept else ""))
+                 + (f", {len(axis.kept)} keep the config's set" if axis.kept else ""))
+        return None
+
+    def learn(self, logs: list[Path]) -> str | None:
+        """Learn the normal behaviour from the learning runs' logs; the reason when refused."""
+        from ehfdi.axis_profile import merged_config
+        from ehfdi.cli.identify import read_identification_log
+
+        t0 = time.perf_counter()
+        samples = []
+        for log in logs:
+            read = read_identification_log(log)
+            if isinstance(read, str):
+                return read
+            samples.append(read.samples)
+        learnt = profile_with_learning(merged_config(self.base, self.profile), self.profile,
+                                       samples, [str(x) for x in logs])
+        self._timed("learn", t0)
+        if isinstance(learnt, str):
+            return learnt
+        self.profile = learnt
+        self.say("normal behaviour learnt from " + ", ".join(x.name for x in logs))
         return None
 
     def learning_runs(self, count: int, duration_s: float,
@@ -167,3 +188,44 @@ class Commissioning:
 
     def summary(self) -> dict[str, Any]:
         return {k: round(v, 2) for k, v in self.timings_s.items()}
+
+
+def with_identified(profile: AxisProfile, partial: dict[str, Any], kept: dict[str, str],
+                    source: str, duration_s: float, valve: str | None) -> AxisProfile:
+    """``profile`` with the identification's partial config and its record."""
+    return profile.with_service(partial, (source,)).with_commissioning(
+        {"identification": {"log": source, "duration_s": round(duration_s, 3),
+                            "kept_config_sets": dict(kept), "valve": valve}})
+
+
+def profile_from_commissioning(cfg: ServiceConfig, samples: dict[str, np.ndarray],
+                               source: str) -> AxisProfile | str:
+    """The profile of a commissioning run's samples (the per-sample entries of its log,
+    ``cfg`` the config it ran with), or why the axis could not be commissioned."""
+    from ehfdi.cli.identify import identified_config
+    from service.commissioning.identify import identify
+
+    try:
+        result = identify(cfg, [samples])
+    except ValueError as exc:
+        return f"{source}: {exc}"
+    refused = result.refusals()
+    if refused:
+        return f"{source}: not identifiable: " + "; ".join(refused)
+    kept = result.kept()
+    partial = identified_config(result, None, kept)
+    return with_identified(AxisProfile(), partial, kept, source, result.duration_s, None)
+
+
+def profile_with_learning(cfg: ServiceConfig, profile: AxisProfile,
+                          samples: list[dict[str, np.ndarray]], sources: list[str]
+                          ) -> AxisProfile | str:
+    """``profile`` with the normal behaviour learnt from healthy runs' samples (``cfg``: the
+    config with the profile so far applied), or why it could not be learnt."""
+    from service.fdi.normal_behaviour import learn_from_samples
+
+    try:
+        table = learn_from_samples(cfg, samples)
+    except ValueError as exc:
+        return f"{', '.join(sources)}: {exc}"
+    return profile.with_service({"fdi": {"normal_behaviour": table}}, tuple(sources))

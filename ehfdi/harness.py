@@ -34,6 +34,9 @@ class ClosedLoopRun:
     step_ns: np.ndarray | None = None  # per sample, with a step clock
     measurements: list[Measurement] | None = None  # as stepped, with a step clock
     events: tuple[tuple[float, ServiceEvent], ...] = ()  # (service time, event) of the run
+    #: what the service's log would hold per sample (``service_samples``): the arrays
+    #: ``ehfdi identify`` and ``ehfdi learn`` read from a log's samples
+    samples: dict[str, np.ndarray] | None = None
 
     @property
     def error_m(self) -> np.ndarray:
@@ -51,10 +54,12 @@ class ClosedLoopRun:
 
 def run_closed_loop(scenario: Scenario, service: ServiceConfig,
                     plant: PlantConfig | None = None,
-                    step_clock: Callable[[], int] | None = None) -> ClosedLoopRun:
+                    step_clock: Callable[[], int] | None = None,
+                    service_samples: bool = False) -> ClosedLoopRun:
     """Run ``scenario`` with the service's pipeline in the loop; truth recorded per sample.
     ``step_clock`` (e.g. ``time.perf_counter_ns``): time each ``Pipeline.step`` with it
-    (``ClosedLoopRun.step_ns``) and keep the measurements (for benchmarks)."""
+    (``ClosedLoopRun.step_ns``) and keep the measurements (for benchmarks);
+    ``service_samples``: keep what the service would log per sample (``samples``)."""
     axis = build_axis(scenario, service=service, plant=plant)
     sim, pipe = axis.sim, axis.pipeline()
     n = axis.periods
@@ -69,6 +74,7 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
     supply_sum, readings = 0.0, 0
     mark_m = axis.node_cfg.reference_mark_m
     mark = MarkSwitch(mark_m) if mark_m is not None else None
+    tap = _SampleTap(n) if service_samples else None
     for k in range(n):
         st = sim.state
         r = sim.measure()
@@ -87,14 +93,39 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
         if res.events:
             events += [(sim.t_s, e) for e in res.events]
         theta[k] = pipe.theta_hat
+        if tap is not None:
+            tap.take(k, sim.t_s, pipe, res.command, res.velocity_estimate_m_per_s)
         if supply_every:  # as the node sends SUPPLY_DATA, after the sensor frame
             supply_sum += sim.supply_reading_pa()
             readings += 1
             if k % supply_every == 0:
                 pipe.set_supply_pressure(sim.t_s, supply_sum / readings)
+                if tap is not None:
+                    tap.supply_pa = supply_sum / readings
                 supply_sum, readings = 0.0, 0
         sim.step(pending)
         pending = res.command
     return ClosedLoopRun(out["t"], out["x"], out["r"], out["u"], out["p1"], out["p2"], theta,
                          out["sat"].astype(bool), pipe.accommodation_started_s, pipe, step_ns,
-                         measurements, tuple(events))
+                         measurements, tuple(events), tap.arrays if tap is not None else None)
+
+
+class _SampleTap:
+    """The service's per-sample log entries as arrays (the keys of ``ehfdi identify``'s
+    samples): the measurement as the pipeline used it, its velocity estimate, the command
+    sent, the reference's velocity, the latest supply reading (NaN: none yet)."""
+
+    KEYS = ("t_s", "position_m", "p1_pa", "p2_pa", "velocity_m_per_s", "command",
+            "reference_velocity_m_per_s", "supply_pa")
+
+    def __init__(self, n: int) -> None:
+        self.arrays = {k: np.full(n, np.nan) for k in self.KEYS}
+        self.supply_pa = np.nan
+
+    def take(self, k: int, t_s: float, pipe: Pipeline, command: float, v: float) -> None:
+        m, ref, a = pipe.last_measurement, pipe.last_reference, self.arrays
+        assert m is not None and ref is not None
+        a["t_s"][k], a["position_m"][k], a["p1_pa"][k], a["p2_pa"][k] = (
+            t_s, m.position_m, m.p1_pa, m.p2_pa)
+        a["velocity_m_per_s"][k], a["command"][k] = v, command
+        a["reference_velocity_m_per_s"][k], a["supply_pa"][k] = ref.velocity_m_per_s, self.supply_pa

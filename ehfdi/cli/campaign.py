@@ -18,11 +18,15 @@ import time
 from dataclasses import asdict
 from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dbc.config_io import ConfigError
 from ehfdi.campaign.report import markdown, summarise
 from ehfdi.campaign.run import RunOutcome, run_one
 from ehfdi.cluster import add_cluster_arguments, run_jobs
+
+if TYPE_CHECKING:
+    from ehfdi.campaign.commissioned import AxisOutcome
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -38,6 +42,19 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--no-supply-sensor", action="store_true",
                    help="every run without a supply pressure transducer (no SUPPLY_DATA: the "
                    "service bounds the supply by its set)")
+    com = p.add_argument_group(
+        "commissioned axes (--commissioned): each drawn axis commissioned, its normal behaviour "
+        "learnt from runs of its own, then judged on runs not used for learning, with both "
+        "threshold variants and both supply modes (docs/campaign.md)")
+    com.add_argument("--commissioned", action="store_true",
+                     help="the campaign as a user meets it; --runs is then the number of axes")
+    com.add_argument("--learn-runs", type=int, default=3, metavar="K",
+                     help="healthy learning runs per axis (default 3)")
+    com.add_argument("--runs-per-axis", type=int, default=4, metavar="M",
+                     help="judged runs per axis and variant (default 4)")
+    com.add_argument("--supply-modes", choices=("both", "measured", "none"), default="both",
+                     help="supply transducer on every axis, on none, or each axis in both "
+                     "modes (default both; --no-supply-sensor is 'none')")
     p.add_argument("--verbose", action="store_true",
                    help="show the service's warnings from every run (default: errors only)")
     p.set_defaults(func=run)
@@ -54,6 +71,8 @@ def _run(seed: int, config_path: str | None, supply_sensor: bool, verbose: bool)
 def run(args: argparse.Namespace) -> int:
     if args.runs < 1 or args.jobs < 1:
         raise ConfigError("command line", "--runs/--jobs", "need runs >= 1 and jobs >= 1")
+    if args.commissioned:
+        return _commissioned(args)
     seeds = range(args.seed, args.seed + args.runs)
     t0 = time.perf_counter()
     job = partial(_run, config_path=args.config, supply_sensor=not args.no_supply_sensor,
@@ -80,3 +99,49 @@ def run(args: argparse.Namespace) -> int:
         Path(args.markdown).write_text(table)
         print(f"Markdown written to {args.markdown}")
     return 130 if interrupted else 0
+
+
+def _axis(job: tuple[int, bool], config_path: str | None, learn_runs: int, runs_per_axis: int,
+          verbose: bool) -> "AxisOutcome":
+    from ehfdi.campaign.commissioned import run_axis
+
+    if not verbose:
+        logging.getLogger().setLevel(logging.ERROR)
+    return run_axis(job[0], config_path, job[1], learn_runs, runs_per_axis)
+
+
+def _commissioned(args: argparse.Namespace) -> int:
+    from ehfdi.campaign.commissioned import markdown as commissioned_markdown
+    from ehfdi.campaign.commissioned import summarise_axes
+
+    if args.learn_runs < 1 or args.runs_per_axis < 1:
+        raise ConfigError("command line", "--learn-runs/--runs-per-axis", "need at least 1")
+    modes = {"both": (True, False), "measured": (True,), "none": (False,)}[
+        "none" if args.no_supply_sensor else args.supply_modes]
+    jobs = [(seed, supply) for seed in range(args.seed, args.seed + args.runs) for supply in modes]
+    t0 = time.perf_counter()
+    job = partial(_axis, config_path=args.config, learn_runs=args.learn_runs,
+                  runs_per_axis=args.runs_per_axis, verbose=args.verbose)
+    fanned = run_jobs(args.scheduler, args.jobs, job, jobs,
+                      label=lambda o: f"axis {o.axis_seed}"
+                      + ("" if o.supply_sensor else " (no supply sensor)"))
+    wall = time.perf_counter() - t0
+    axes = fanned.done()
+    if not axes:
+        print("no axis finished", file=sys.stderr)
+        return 130 if fanned.interrupted else 1
+    summary = summarise_axes(axes)
+    table = commissioned_markdown(summary)
+    print(table, end="")
+    print(f"{len(axes)} axis commissionings in {wall:.1f} s on {fanned.workers} workers")
+    if args.json:
+        doc = {"commissioned": True, "axes": [args.seed, args.seed + args.runs - 1],
+               "learn_runs": args.learn_runs, "runs_per_axis": args.runs_per_axis,
+               "wall_s": wall, "workers": fanned.workers, "interrupted": fanned.interrupted,
+               "summary": summary, "outcomes": [asdict(a) for a in axes]}
+        Path(args.json).write_text(json.dumps(doc, indent=1, default=str) + "\n")
+        print(f"JSON written to {args.json}")
+    if args.markdown:
+        Path(args.markdown).write_text(table)
+        print(f"Markdown written to {args.markdown}")
+    return 130 if fanned.interrupted else 0

@@ -1,0 +1,258 @@
+"""The campaign as a user meets it (``ehfdi campaign --commissioned``; docs/campaign.md,
+"Commissioned axes"): each drawn axis is commissioned by its own commissioning run,
+learns its normal behaviour from healthy runs of its own, and is then judged on seeded
+runs that were not used for learning, with each threshold variant.
+
+Per axis, from its seed: the true plant (every set of the service's config, realism
+included: ``draw.draw_plant``), the learning runs' trajectories (``draw.draw_trajectory``)
+and the judged runs (``draw.draw_run`` of seeds of the axis's own, their plant replaced by
+the axis's). The commissioning and learning runs go through the in-process closed loop with
+the service's per-sample log entries kept (``ehfdi/harness.py``), so the same pure steps as
+``ehfdi commission`` apply: identification, the standstill tests' analysis, learning.
+"""
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ehfdi.axis_profile import AxisProfile, merged_config
+from ehfdi.campaign.draw import draw_plant, draw_run, draw_trajectory
+from ehfdi.campaign.report import summarise
+from ehfdi.campaign.run import RunOutcome, judge, simulate
+from ehfdi.commission import commissioning_config, learning_config
+from ehfdi.harness import run_closed_loop
+from ehfdi.scenario import Scenario
+from service.config import ServiceConfig, load_service_config
+from sim_node.params import PlantOverrides
+
+#: the variants judged: the seed's adaptive robust thresholds, and the CUSUM on the learnt
+#: normal behaviour
+VARIANTS = ("adaptive", "learnt")
+#: the judged runs' seeds of axis a: a * SEED_STRIDE + 1 ... (no two axes share one)
+SEED_STRIDE = 1000
+#: the length of one learning run [s] (the campaign's run length)
+LEARN_S = 24.0
+
+
+@dataclass(frozen=True, slots=True)
+class AxisOutcome:
+    axis_seed: int
+    supply_sensor: bool
+    refused: str | None
+    """Why the axis could not be commissioned (None: it was)."""
+    commissioning_s: float
+    """CPU-side wall time of commissioning and learning [s]."""
+    runs: dict[str, tuple[RunOutcome, ...]]
+    """Per variant, the judged runs."""
+    profile: dict[str, Any]
+    goal_samples: dict[str, tuple[tuple[str, bool], ...]] = dataclasses.field(
+        default_factory=dict)
+    """Per variant, (goal, met) of each first fault a detection goal covers."""
+
+
+#: the detection goals: (class, sizes it covers, within [s]); the sizes relative to the
+#: axis's own healthy value where the class is a factor of it (air, valve gain)
+DETECTION_GOALS: dict[str, tuple[tuple[str, ...], Any, float]] = {
+    "internal_leakage_3e-12_within_2s": (("internal_leakage",), lambda x: x >= 3e-12, 2.0),
+    "air_0.6x_within_2s": (("air",), lambda x: x <= 0.6, 2.0),
+    "valve_gain_0.8x_within_2s": (("valve_gain",), lambda x: x <= 0.8, 2.0),
+    "bias_50kPa_within_3s": (("p1_bias", "p2_bias"), lambda x: abs(x) >= 5e4, 3.0),
+    "drift_0.5mm_per_s_within_3s": (("position_drift",), lambda x: abs(x) >= 5e-4, 3.0),
+}
+#: status changes (detection, isolation, cleared) a fault episode may take: detected,
+#: isolated, and cleared when the fault goes
+MAX_STATUS_CHANGES = 3
+
+
+def status_changes(run: RunOutcome) -> int:
+    """The fault status changes of the run from its first fault's onset on."""
+    onset = run.faults[0].onset_s if run.faults else math.inf
+    return sum(1 for t, kind, _ in run.events
+               if t >= onset and kind in ("detection", "isolation", "cleared"))
+
+
+def _relative_size(fault_class: str, magnitude: float | None, size: float,
+                   plant: PlantOverrides, base: ServiceConfig) -> float:
+    """A fault's size as its goal reads it: air as the bulk modulus over the axis's own,
+    a valve-gain loss as the flow gain's factor, the others as drawn."""
+    if fault_class == "air" and magnitude is not None:
+        return magnitude / (plant.bulk_modulus_pa or base.model.bulk_modulus_pa.nominal)
+    if fault_class == "valve_gain" and magnitude is not None:
+        return magnitude
+    return size
+
+
+def goal_samples(runs: list[tuple[Any, RunOutcome]], plant: PlantOverrides,
+                 base: ServiceConfig) -> tuple[tuple[str, bool], ...]:
+    """(goal, met) of every first fault of the runs a detection goal covers."""
+    out = []
+    for drawn, outcome in runs:
+        if not outcome.faults:
+            continue
+        f, d = outcome.faults[0], drawn.faults[0]
+        rel = _relative_size(f.fault_class, d.magnitude, f.size, plant, base)
+        for goal, (classes, covers, within) in DETECTION_GOALS.items():
+            if f.fault_class in classes and covers(rel):
+                out.append((goal, f.detected_s is not None
+                            and f.detected_s - f.onset_s <= within))
+    return tuple(out)
+
+
+def axis_plant(axis_seed: int, cfg: ServiceConfig) -> tuple[PlantOverrides, np.random.Generator]:
+    """The axis's true plant and the generator its learning trajectories come from."""
+    rng = np.random.default_rng(np.random.SeedSequence([20261224, axis_seed]))
+    return draw_plant(rng, cfg), rng
+
+
+def commission_axis(axis_seed: int, base: ServiceConfig, supply_sensor: bool,
+                    learn_runs: int) -> AxisProfile | str:
+    """Commission the drawn axis: its commissioning run, identification and standstill
+    analysis, then ``learn_runs`` healthy learning runs and the normal behaviour learnt
+    from them. The profile, or why the axis could not be commissioned."""
+    from ehfdi.commission import profile_from_commissioning, profile_with_learning
+
+    plant, rng = axis_plant(axis_seed, base)
+    cfg, duration = commissioning_config(base)
+    scenario = Scenario(f"axis{axis_seed}-commissioning", duration_s=duration, seed=axis_seed,
+                        trajectory=cfg.trajectory, plant=plant, supply_sensor=supply_sensor)
+    run = run_closed_loop(scenario, cfg, service_samples=True)
+    assert run.samples is not None
+    profile = profile_from_commissioning(cfg, run.samples, f"axis{axis_seed}-commissioning")
+    if isinstance(profile, str):
+        return profile
+    samples = []
+    for k in range(learn_runs):
+        trajectory, _ = draw_trajectory(rng)
+        learn_cfg = learning_config(base, profile, trajectory)
+        sc = Scenario(f"axis{axis_seed}-learn{k + 1}", duration_s=LEARN_S,
+                      seed=axis_seed * SEED_STRIDE + 500 + k, trajectory=trajectory, plant=plant,
+                      supply_sensor=supply_sensor)
+        learnt = run_closed_loop(sc, learn_cfg, service_samples=True)
+        assert learnt.samples is not None
+        samples.append(learnt.samples)
+    return profile_with_learning(merged_config(base, profile), profile, samples,
+                                 [f"axis{axis_seed}-learn{k + 1}" for k in range(learn_runs)])
+
+
+def run_axis(axis_seed: int, config_path: str | None, supply_sensor: bool, learn_runs: int,
+             runs_per_axis: int, variants: tuple[str, ...] = VARIANTS) -> AxisOutcome:
+    """One axis commissioned and judged (top level: the cluster calls it)."""
+    base = load_service_config(config_path)
+    t0 = time.perf_counter()
+    profile = commission_axis(axis_seed, base, supply_sensor, learn_runs)
+    spent = time.perf_counter() - t0
+    if isinstance(profile, str):
+        return AxisOutcome(axis_seed, supply_sensor, profile, spent, {}, {})
+    plant, _ = axis_plant(axis_seed, base)
+    commissioned = merged_config(base, profile)
+    runs: dict[str, tuple[RunOutcome, ...]] = {}
+    goals: dict[str, tuple[tuple[str, bool], ...]] = {}
+    # the runs drawn with the base config: the same faults for every variant, sized on
+    # the datasheet's sets, not on the commissioned ones
+    drawn_runs = []
+    for j in range(1, runs_per_axis + 1):
+        drawn = draw_run(axis_seed * SEED_STRIDE + j, base)
+        drawn_runs.append(dataclasses.replace(drawn, scenario=dataclasses.replace(
+            drawn.scenario, plant=plant, supply_sensor=supply_sensor)))
+    for variant in variants:
+        cfg = dataclasses.replace(commissioned, fdi=dataclasses.replace(
+            commissioned.fdi, variant=variant))  # type: ignore[arg-type]
+        judged = [(d, judge(d, cfg, *simulate(d, cfg))) for d in drawn_runs]
+        runs[variant] = tuple(o for _, o in judged)
+        goals[variant] = goal_samples(judged, plant, base)
+    return AxisOutcome(axis_seed, supply_sensor, None, spent, runs,
+                       {"service": profile.service, "commissioning": profile.commissioning},
+                       goals)
+
+
+def false_alarm_bound_per_hour(false_alarms: int, healthy_s: float) -> float | None:
+    """The 95 % upper bound of the false-alarm rate [1/h]: with none seen in T seconds,
+    3 / T (the Poisson count whose probability of giving 0 is 5 %: -ln 0.05 = 3.0); with
+    n seen, the chi-square bound chi2(0.95, 2n + 2) / 2 / T."""
+    if healthy_s <= 0.0:
+        return None
+    from scipy.stats import chi2
+
+    events = 0.5 * float(chi2.ppf(0.95, 2 * false_alarms + 2))
+    return events / healthy_s * 3600.0
+
+
+def summarise_axes(axes: list[AxisOutcome]) -> dict[str, Any]:
+    """Per supply mode and variant: the campaign's summary of the judged runs, the false
+    alarms' 95 % bound, and the axes that could not be commissioned."""
+    out: dict[str, Any] = {}
+    for supply in sorted({a.supply_sensor for a in axes}, reverse=True):
+        mine = [a for a in axes if a.supply_sensor == supply]
+        mode: dict[str, Any] = {
+            "axes": len(mine), "refused": {a.axis_seed: a.refused for a in mine if a.refused},
+            "commissioning_s_median": float(np.median([a.commissioning_s for a in mine]))}
+        for variant in sorted({v for a in mine for v in a.runs}):
+            runs = [r for a in mine for r in a.runs.get(variant, ())]
+            s = summarise(runs)
+            s["false_alarm_bound_per_hour"] = false_alarm_bound_per_hour(
+                s["false_alarms"], s["monitored_before_faults_s"])
+            s["false_alarm_axes"] = sorted({a.axis_seed for a in mine for r in a.runs.get(
+                variant, ()) if r.false_alarms})
+            changes = [status_changes(r) for r in runs if r.faults]
+            s["status_changes_max"] = max(changes, default=0)
+            s["runs_over_status_changes"] = sum(c > MAX_STATUS_CHANGES for c in changes)
+            samples = [g for a in mine for g in a.goal_samples.get(variant, ())]
+            s["detection_goals"] = {
+                goal: {"runs": sum(1 for g, _ in samples if g == goal),
+                       "met_share": (sum(ok for g, ok in samples if g == goal)
+                                     / max(1, sum(1 for g, _ in samples if g == goal)))}
+                for goal in DETECTION_GOALS}
+            mode[variant] = s
+        out["supply_measured" if supply else "no_supply_sensor"] = mode
+    return out
+
+
+def fmt(x: float | None, f: str = "{:.3g}") -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f.format(x)
+
+
+#: the goals table's rows: (figure, goal, the summary's figure and whether it is met)
+def goal_rows(mode: dict[str, Any], variant: str) -> list[tuple[str, str, str, bool | None]]:
+    s = mode[variant]
+    healthy, alarms = s["monitored_before_faults_s"], s["false_alarms"]
+    rows: list[tuple[str, str, str, bool | None]] = [
+        ("false alarms in healthy time", "0 in >= 1e5 s (bar: 0 in >= 3e4 s)",
+         f"{alarms} in {healthy:.0f} s (95 % bound {fmt(s['false_alarm_bound_per_hour'])}/h)",
+         # too little healthy time to tell: neither met nor missed
+         False if alarms else (True if healthy >= 1e5 else None)),
+        ("status changes per fault episode", "<= 3 in every run",
+         f"max {s['status_changes_max']}, {s['runs_over_status_changes']} runs above",
+         s["runs_over_status_changes"] == 0)]
+    for goal, g in s["detection_goals"].items():
+        rows.append((goal.replace("_", " "), ">= 95 %",
+                     f"{fmt(100 * g['met_share'], '{:.0f}')} % of {g['runs']}" if g["runs"]
+                     else "no run", g["met_share"] >= 0.95 if g["runs"] else None))
+    accuracy = {c: v["isolation_accuracy_above_floor"] for c, v in s["classes"].items()}
+    known = [a for a in accuracy.values() if a is not None]
+    rows.append(("isolation right, every class above its floor", "(the next goal: >= 90 %)",
+                 ", ".join(f"{c} {fmt(100 * a, '{:.0f}')} %" for c, a in accuracy.items()
+                           if a is not None), min(known) >= 0.9 if known else None))
+    return rows
+
+
+def markdown(summary: dict[str, Any]) -> str:
+    """The goals table per supply mode and variant."""
+    out = []
+    for mode_name, mode in summary.items():
+        out.append(f"## {mode_name.replace('_', ' ')}: {mode['axes']} axes, "
+                   f"{len(mode['refused'])} not commissioned, commissioning "
+                   f"{mode['commissioning_s_median']:.1f} s median per axis\n")
+        for variant in VARIANTS:
+            if variant not in mode:
+                continue
+            out.append(f"\n### thresholds: {variant} ({mode[variant]['runs']} judged runs)\n\n"
+                       "| figure | goal | measured | met |\n|---|---|---|---|\n")
+            for figure, goal, measured, met in goal_rows(mode, variant):
+                mark = "-" if met is None else ("yes" if met else "no")
+                out.append(f"| {figure} | {goal} | {measured} | {mark} |\n")
+        out.append("\n")
+    return "".join(out)
