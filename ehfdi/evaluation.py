@@ -82,6 +82,10 @@ class RunSpec:
     magnitude: float | None = None
     accommodation: bool = True
     healthy_reference: bool = False
+    #: an axis profile applied over the service config; the runs' plant is then that axis
+    #: (the datasheet plant, or the campaign's draw of ``plant_seed``), not a draw per run
+    axis_profile: str | None = None
+    plant_seed: int | None = None
 
 
 def _expected(scenario: Scenario) -> tuple[str, float | None, float | None]:
@@ -125,7 +129,14 @@ def run_one(spec: RunSpec) -> RunOutcome:
     if spec.magnitude is not None and faults:
         faults = (dataclasses.replace(faults[0], magnitude=spec.magnitude), *faults[1:])
     cfg: ServiceConfig = load_service_config(spec.service_config)
-    sc = dataclasses.replace(base, seed=spec.seed, plant=draw_plant(spec.seed, cfg.model),
+    plant = draw_plant(spec.seed, cfg.model)
+    if spec.axis_profile is not None:
+        from ehfdi.axis_profile import load_axis_profile, merged_config
+        from ehfdi.cli.commission import drawn_plant
+
+        plant = drawn_plant(spec.plant_seed, cfg)
+        cfg = merged_config(cfg, load_axis_profile(spec.axis_profile))
+    sc = dataclasses.replace(base, seed=spec.seed, plant=plant,
                              faults=faults, duration_s=spec.duration_s or base.duration_s)
     cfg = dataclasses.replace(
         cfg, trajectory=sc.trajectory,

@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     if args.on_bus is not None:
         axis = LiveAxis(tuple(args.on_bus))
     else:
-        plant = _drawn_plant(args.plant_seed, base)
+        plant = drawn_plant(args.plant_seed, base)
         axis = SimulatedAxis(plant, not args.no_supply_sensor,
                              description="the simulated axis" + (
                                  f" drawn with seed {args.plant_seed}"
@@ -119,7 +119,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _drawn_plant(seed: int | None, base: "ServiceConfig") -> "PlantOverrides":
+def drawn_plant(seed: int | None, base: "ServiceConfig") -> "PlantOverrides":
+    """The simulated axis: the datasheet plant (None) or the campaign's draw of ``seed``."""
     import numpy as np
 
     from ehfdi.campaign.draw import draw_plant

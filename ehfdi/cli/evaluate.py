@@ -38,6 +38,11 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--duration", type=float, metavar="S", help="override scenario durations")
     p.add_argument("--magnitude", type=float, help="override the fault size of every scenario")
     p.add_argument("--config", help="service YAML (default config/service.yaml)")
+    p.add_argument("--axis-profile", metavar="PROFILE.yaml",
+                   help="run the commissioned axis: the profile over the config, and every run "
+                   "on the axis it was commissioned on (the datasheet plant, or --plant-seed's)")
+    p.add_argument("--plant-seed", type=int, metavar="N",
+                   help="with --axis-profile: the plant `ehfdi commission --plant-seed N` drew")
     p.add_argument("--no-accommodation", action="store_true",
                    help="disable the fault-compensating control (for comparison)")
     p.add_argument("--healthy-reference", action="store_true",
@@ -55,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
                           "need scenarios, runs >= 1, jobs >= 1")
     labels = [load_scenario(n).name for n in names]  # validates every scenario first
     specs = [RunSpec(n, args.seed + i, args.config, args.duration, args.magnitude,
-                     not args.no_accommodation, args.healthy_reference)
+                     not args.no_accommodation, args.healthy_reference, args.axis_profile,
+                     args.plant_seed)
              for n in names for i in range(args.runs)]
     t0 = time.perf_counter()
     fanned = run_jobs(args.scheduler, args.jobs, run_one, specs,
