@@ -12,7 +12,7 @@ gains at every corner of the identified set: spool frequency and damping, sensor
 (datasheet axis) the config's four mass/bulk-modulus/flow-gain corners x the reference and
 the fast sine (scripts/arc_margins.py). Prints figures, then JSON.
 
-Usage: ``python scripts/arc_gains.py [--seeds 1 2 3] [--sensor-lag-ms 0] [--jobs N]``.
+Usage: ``python scripts/arc_gains.py [--seeds 1 2 3] [--sensor-lag-ms 0] [--margin 1.15] [--jobs N]``.
 """
 
 import argparse
@@ -37,6 +37,7 @@ from ehfdi.evaluation import draw_plant
 from ehfdi.harness import run_closed_loop
 from ehfdi.scenario import load_scenario
 from service.commissioning.controller_gains import (
+    GAIN_MARGIN,
     GainDesign,
     LoopSets,
     design_for_valve,
@@ -125,10 +126,11 @@ def axes(seeds: list[int]) -> list[tuple[str, PlantOverrides, int]]:
 
 
 def axis_figures(cfg: ServiceConfig, name: str, axis: PlantOverrides, seed: int,
-                 lag: Bounds | None, pool: ProcessPoolExecutor) -> dict[str, Any]:
+                 lag: Bounds | None, margin: float, pool: ProcessPoolExecutor) -> dict[str, Any]:
     valve = commissioned_valve(*DATASHEET_VALVE, cfg.runtime.period_s, seed=seed)
     sets = identified_sets(valve, cfg.realism, cfg.runtime.period_s, lag)
-    design = design_for_valve(valve, cfg.realism, cfg.model, cfg.arc, cfg.runtime.period_s, lag)
+    design = design_for_valve(valve, cfg.realism, cfg.model, cfg.arc, cfg.runtime.period_s, lag,
+                              margin)
     designed = with_design(cfg, design)
     pid = dataclasses.replace(cfg, controller="pid")
     tracking = list(pool.map(one, [(c, axis, cfg.trajectory) for c in (cfg, designed, pid)]))
@@ -155,6 +157,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="*", default=[1, 2, 3])
     ap.add_argument("--sensor-lag-ms", type=float, default=None,
                     help="the pressure transducers' lag, if known (default: the config's set)")
+    ap.add_argument("--margin", type=float, default=GAIN_MARGIN,
+                    help=f"the gain margin (default {GAIN_MARGIN}; 1: the equal-phase gains)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     a = ap.parse_args()
     t0 = time.perf_counter()
@@ -163,7 +167,7 @@ def main() -> None:
     results = []
     with ProcessPoolExecutor(a.jobs) as pool:
         for name, axis, seed in axes(a.seeds):
-            r = axis_figures(cfg, name, axis, seed, lag, pool)
+            r = axis_figures(cfg, name, axis, seed, lag, a.margin, pool)
             results.append(r)
             d = r["design"]
             print(f"{name:14s} valve {r['valve_rad_per_s']:.1f} rad/s (sd {r['valve_sd_rad_per_s']:.2f})"
@@ -175,7 +179,7 @@ def main() -> None:
                   f"tracking, worst oscillation {r['worst_oscillation']:.3f}, worst rms "
                   f"{r['worst_corner_rms_mm']:.3f} mm", flush=True)
     print(f"{time.perf_counter() - t0:.0f} s")
-    print(json.dumps({"sensor_lag_ms": a.sensor_lag_ms, "axes": results}))
+    print(json.dumps({"sensor_lag_ms": a.sensor_lag_ms, "margin": a.margin, "axes": results}))
 
 
 if __name__ == "__main__":

@@ -162,32 +162,34 @@ def identified_sets(valve: Valve, realism: RealismConfig, transport_delay_s: flo
 
 
 def design_gains(identified: LoopSets, verified: LoopSets, model: ModelConfig,
-                 arc: ArcConfig) -> GainDesign:
+                 arc: ArcConfig, gain_margin: float = GAIN_MARGIN) -> GainDesign:
     """The ARC gains for the identified sets by the margins rule (module docstring):
-    the phase lag the current gains tolerate over ``verified`` kept over ``identified``."""
+    the phase lag the current gains tolerate over ``verified`` kept over ``identified``
+    (``gain_margin`` 1: the equal-phase gains, for the check of the margin itself)."""
     theta1 = mass_scaled(model, arc.pressure_scale_pa)
     current = loop_frequency_rad_per_s(arc.k1_per_s, arc.k2s, arc.k3s, theta1)
     budget, verified_corner = worst_phase(current, verified)
     equal_phase = frequency_for_phase(budget, identified)
     outer = arc.k1_per_s + arc.k2s / theta1
-    scale = max(equal_phase - arc.k3s, 0.0) / outer / GAIN_MARGIN
+    scale = max(equal_phase - arc.k3s, 0.0) / outer / gain_margin
     designed = loop_frequency_rad_per_s(arc.k1_per_s * scale, arc.k2s * scale, arc.k3s, theta1)
     worst, corner = worst_phase(designed, identified)
     lead = current * arc.prediction_horizon_s
     reason = (f"the current gains' worst phase lag {budget:.3f} rad at w_p {current:.0f} rad/s "
               f"(config set corner w_v {verified_corner[0]:.0f}, zeta {verified_corner[1]:.2f}, "
               f"lag {verified_corner[2] * 1e3:.1f} ms) is reached at w_p {equal_phase:.0f} rad/s "
-              f"over the identified set; k1, k2s x{scale:.2f} (/{GAIN_MARGIN} margin), k3s kept: "
+              f"over the identified set; k1, k2s x{scale:.2f} (/{gain_margin:.2f} margin), k3s kept: "
               f"w_p {designed:.0f} rad/s, worst lag {worst:.3f} rad at w_v {corner[0]:.0f}, zeta "
               f"{corner[1]:.2f}, lag {corner[2] * 1e3:.1f} ms; prediction lead {lead:.2f} rad kept")
     return GainDesign(arc.k1_per_s * scale, arc.k2s * scale, arc.k3s,
                       prediction_horizon_s(lead, designed, identified.transport_delay_s), scale,
-                      designed, current, budget, worst, corner, reason)
+                      designed, current, budget, worst, corner, reason, gain_margin)
 
 
 def design_for_valve(valve: Valve, realism: RealismConfig, model: ModelConfig, arc: ArcConfig,
-                     transport_delay_s: float, sensor_lag_s: Bounds | None = None) -> GainDesign:
+                     transport_delay_s: float, sensor_lag_s: Bounds | None = None,
+                     gain_margin: float = GAIN_MARGIN) -> GainDesign:
     """:func:`design_gains` for a valve of ``identify_valve``, the current gains verified over
     the config's realism sets; the sensor lag the config's set unless known."""
     return design_gains(identified_sets(valve, realism, transport_delay_s, sensor_lag_s),
-                        config_sets(realism, transport_delay_s), model, arc)
+                        config_sets(realism, transport_delay_s), model, arc, gain_margin)
