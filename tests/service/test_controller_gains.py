@@ -134,13 +134,14 @@ def _run(cfg: ServiceConfig, plant: PlantOverrides, trajectory: TrajectoryConfig
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("spool", "damping", "lag", "mass"), [
-    ("min", "min", "max", 30.0), ("min", "max", "max", 30.0), ("min", "max", "max", 60.0),
-    ("min", "min", "min", 30.0), ("max", "min", "min", 30.0)])
+    *[(w, z, lag, 30.0) for w in ("min", "max") for z in ("min", "max") for lag in ("min", "max")],
+    ("min", "max", "max", 60.0)])
 def test_the_designed_gains_do_not_limit_cycle_on_the_identified_corners(
         designed: tuple[GainDesign, ServiceConfig], cfg: ServiceConfig, spool: str, damping: str,
         lag: str, mass: float) -> None:
-    """The corners where the equal-phase gains limit-cycle (light mass, fast sine; slow spool
-    with the longest lag, or no lag where the prediction leads most), stiff oil, k_q + 10 %."""
+    """Every corner of the identified loop sets (spool, damping, sensor lag) at the light
+    mass with stiff oil and k_q + 10 % on the fast sine, where the equal-phase gains
+    limit-cycle (docs/controller_gains.md), and the slowest corner at the heavy mass."""
     design, service = designed
     valve = _datasheet_valve()
     w, z = valve.natural_frequency_rad_per_s.bounds(), valve.damping_ratio.bounds()
@@ -166,3 +167,20 @@ def test_the_commissioned_datasheet_axis_tracks_better_than_with_the_shipped_gai
     assert oscillation < OSCILLATION_RMS / 2
     assert rms < 0.8 * shipped
     assert pid > 2.5 * rms
+
+
+@pytest.mark.slow
+def test_without_the_margin_the_slow_spool_corner_limit_cycles(cfg: ServiceConfig) -> None:
+    """The margin is needed: the equal-phase gains (gain margin 1) limit-cycle at the
+    identified set's slowest spool with the longest lag, light mass, fast sine."""
+    valve = _datasheet_valve()
+    design = design_for_valve(valve, cfg.realism, cfg.model, cfg.arc, cfg.runtime.period_s,
+                              gain_margin=1.0)
+    service = dataclasses.replace(cfg, arc=dataclasses.replace(cfg.arc, **design.partial_config()["arc"]))
+    plant = PlantOverrides(
+        mass_kg=30.0, bulk_modulus_pa=cfg.model.bulk_modulus_pa.max, flow_gain_factor=1.1,
+        valve_natural_frequency_rad_per_s=valve.natural_frequency_rad_per_s.bounds()[0],
+        valve_damping_ratio=valve.damping_ratio.bounds()[1],
+        pressure_sensor_lag_s=cfg.realism.pressure_sensor_lag_s.max)
+    oscillation, _ = _run(service, plant, FAST)
+    assert oscillation > OSCILLATION_RMS
