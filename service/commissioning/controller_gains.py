@@ -18,7 +18,7 @@ sensor sets instead of the realism set's corners. The rule, in the loop's own dy
   crossover, ``w_p T_p`` (0.79 rad shipped), no more: ``T_p = w_p,current T_p,current / w_p``.
 
 Designing for the config's own set returns k1, k2s over GAIN_MARGIN of the current ones
-(equal phase: scale 1 before the margin) and the current T_p: the rule is the one the
+(equal phase: scale 1 before the margin) and the current lead (T_p 4.3 ms): the rule is the one the
 shipped gains satisfy, expressed in the loop's dynamics, not a fit to the reference sine.
 """
 
@@ -44,7 +44,7 @@ MAX_SPOOL_FRACTION = 0.95
 #: the designed k1, k2s are the equal-phase ones over this [-]: the shipped gains' measured
 #: distance to their first limit cycle over the config's set (60/30 none of 64 corners,
 #: 70/35 one: docs/controller.md, "Margins"); the phase model is first order, and measured
-#: on the identified datasheet sets the equal-phase gains are themselves 1.05-1.15 past the
+#: on the identified datasheet sets the equal-phase gains are themselves 1.04-1.14 past the
 #: first limit cycle (docs/controller_gains.md), so the margin is needed, not a reserve
 GAIN_MARGIN = 1.15
 
