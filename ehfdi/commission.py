@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -24,6 +24,9 @@ from ehfdi.scenario import Scenario, load_scenario
 from service.config import ServiceConfig
 from service.trajectory import Trajectory, TrajectoryConfig
 from sim_node.params import PlantOverrides
+
+if TYPE_CHECKING:
+    from service.commissioning.identify import Valve
 
 #: the commissioning run's trajectory (config/scenarios/commissioning.yaml)
 COMMISSIONING_SCENARIO = "commissioning"
@@ -149,6 +152,13 @@ class Commissioning:
                                        axis.result.duration_s, valve)
         self.say(f"identified: {len(axis.partial.get('model', {}))} model parameters written"
                  + (f", {len(axis.kept)} keep the config's set" if axis.kept else ""))
+        if axis.valve is not None and not isinstance(axis.valve, str):
+            self.profile = with_gains(self.profile, self.base, axis.valve)
+            self.say("controller gains designed for the identified valve: "
+                     + str(self.profile.commissioning["controller_gains"]["reason"]))
+        else:
+            self.say("controller gains kept (the valve's dynamics were not identified: "
+                     "the config's set is what they are designed for)")
         return None
 
     def learn(self, logs: list[Path]) -> str | None:
@@ -229,3 +239,16 @@ def profile_with_learning(cfg: ServiceConfig, profile: AxisProfile,
     except ValueError as exc:
         return f"{', '.join(sources)}: {exc}"
     return profile.with_service({"fdi": {"normal_behaviour": table}}, tuple(sources))
+
+
+def with_gains(profile: AxisProfile, base: ServiceConfig, valve: "Valve") -> AxisProfile:
+    """``profile`` with the ARC's gains designed for the identified valve
+    (docs/controller.md, "Gains for the identified axis"): the phase lag the shipped
+    gains are verified for over the config's realism set, kept over the identified set."""
+    from service.commissioning.controller_gains import design_for_valve
+
+    design = design_for_valve(valve, base.realism, base.model, base.arc, base.runtime.period_s)
+    gains = design.partial_config()
+    return profile.with_service({"arc": {k: float(f"{v:.4g}") for k, v in gains["arc"].items()}}
+                                ).with_commissioning({"controller_gains": {
+                                    "scale": round(design.scale, 4), "reason": design.reason}})
