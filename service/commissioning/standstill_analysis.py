@@ -18,6 +18,9 @@ from service.commissioning.standstill_null import NullMap, fit_null_map
 from service.commissioning.standstill_types import BulkModulus, DecaySignature, Refusal
 from service.config import ModelConfig
 
+#: atmospheric pressure [Pa]: the pressures are gauge, the air sees P + P_ATM_PA
+P_ATM_PA = 101325.0
+
 Arr = npt.NDArray[np.float64]
 
 
@@ -44,6 +47,8 @@ class StandstillResults:
                 "internal_leakage_m3_per_s_pa": b.internal_leakage_m3_per_s_pa,
                 "external_leakage_1_m3_per_s_pa": b.external_leakage_1_m3_per_s_pa,
                 "external_leakage_2_m3_per_s_pa": b.external_leakage_2_m3_per_s_pa,
+                "oil_bulk_modulus_pa": b.oil_bulk_modulus_pa,
+                "air_fraction": b.air_fraction,
             }
         if self.null_map is not None:
             out["null_map"] = self.null_map.as_dict()
@@ -128,12 +133,16 @@ def _sweep_rows(config: StandstillConfig, model: ModelConfig, idx: npt.NDArray[n
     vol2 = model.volume_rod_m3 - a2 * x[keep]
     lo = model.return_pressure_pa + config.rail_margin_pa
     hi = model.supply_pressure_pa - config.rail_margin_pa
+    # a chamber whose pressure no longer moves (the valve's flow balanced by leakage) tells
+    # nothing of its compliance, and its rate's noise would bias the fit (errors in the
+    # regressor): kept only while the compression flow is a fair share of the valve's
+    c0, share = 1.0 / model.bulk_modulus_pa.nominal, config.sweep_min_flow_share
     rows = []
     for j, k in enumerate(keep):
         d = p1[k] - p2[k]
-        if lo < p1[k] < hi:
+        if lo < p1[k] < hi and abs(vol1[j] * r1[k] * c0) > share * abs(q1[j]):
             rows.append((1, p1[k], vol1[j] * r1[k], d, p1[k], q1[j] - a1 * v[k]))
-        if lo < p2[k] < hi:
+        if lo < p2[k] < hi and abs(vol2[j] * r2[k] * c0) > share * abs(q2[j]):
             rows.append((2, p2[k], vol2[j] * r2[k], -d, p2[k], -q2[j] + a2 * v[k]))
     return rows
 
@@ -142,11 +151,13 @@ def _bulk(config: StandstillConfig, model: ModelConfig, phases: Sequence[str],
           sig: tuple[Arr, Arr, Arr, Arr], rates: tuple[Arr, Arr, Arr],
           refusals: list[Refusal]) -> BulkModulus | None:
     """V c(P) dP/dt + leakage = valve flow - A v per chamber and sample, c = 1 / beta
-    piecewise constant over pressure bins, solved with C_tm, C_em1, C_em2 by least squares."""
+    piecewise constant over pressure bins, solved with C_tm, C_em1, C_em2 by least squares;
+    and c(P) = 1 / beta_oil + a p_atm / P_abs^2 (oil with a little isothermal air) fitted to
+    the same rows."""
     rows: list[tuple[int, float, float, float, float, float]] = []
     for name in ("sweep_release", "sweep_press"):
         idx = _segment(phases, name)
-        if len(idx) > config.spool_settle_samples + 2:
+        if len(idx) > config.spool_settle_samples + config.rate_window_samples + 2:
             rows += _sweep_rows(config, model, idx, sig, rates)
     if len(rows) < config.bulk_min_samples:
         refusals.append(Refusal("bulk_modulus", "bulk_modulus_pa",
@@ -155,19 +166,12 @@ def _bulk(config: StandstillConfig, model: ModelConfig, phases: Sequence[str],
     arr = np.array(rows)
     width = config.bulk_bin_width_pa
     bins = np.floor(arr[:, 1] / width).astype(int)
-    used = [b for b in np.unique(bins) if np.sum(bins == b) >= config.bulk_min_samples]
+    used = [int(b) for b in np.unique(bins) if np.sum(bins == b) >= config.bulk_min_samples]
     if not used:
         refusals.append(Refusal("bulk_modulus", "bulk_modulus_pa", "no pressure bin filled"))
         return None
     arr, bins = arr[np.isin(bins, used)], bins[np.isin(bins, used)]
-    a = np.zeros((len(arr), len(used) + 3))
-    for j, b in enumerate(used):
-        a[bins == b, j] = arr[bins == b, 2]
-    a[:, -3] = arr[:, 3]
-    a[:, -2] = np.where(arr[:, 0] == 1, arr[:, 4], 0.0)
-    a[:, -1] = np.where(arr[:, 0] == 2, arr[:, 4], 0.0)
-    scale = np.maximum(np.sqrt(np.sum(a * a, axis=0)), 1e-300)
-    sol = np.linalg.lstsq(a / scale, arr[:, 5], rcond=None)[0] / scale
+    sol = _solve(np.column_stack([np.where(bins == b, arr[:, 2], 0.0) for b in used]), arr)
     pressures, betas, counts = [], [], []
     for j, b in enumerate(used):
         if sol[j] <= 0.0:
@@ -177,7 +181,25 @@ def _bulk(config: StandstillConfig, model: ModelConfig, phases: Sequence[str],
         pressures.append(float(np.mean(arr[bins == b, 1])))  # where the bin's data lie
         betas.append(float(1.0 / sol[j]))
         counts.append(int(np.sum(bins == b)))
-    return BulkModulus(pressures, betas, counts, float(sol[-3]), float(sol[-2]), float(sol[-1]))
+    pabs = arr[:, 1] + P_ATM_PA
+    air = _solve(np.column_stack([arr[:, 2], arr[:, 2] * P_ATM_PA / pabs**2]), arr)
+    oil = float(1.0 / air[0]) if air[0] > 0.0 else None
+    if oil is None:
+        refusals.append(Refusal("bulk_modulus", "oil_bulk_modulus_pa",
+                                "non-positive oil compliance fitted"))
+    return BulkModulus(pressures, betas, counts, float(sol[-3]), float(sol[-2]), float(sol[-1]),
+                       oil, float(air[1]))
+
+
+def _solve(compliance_columns: Arr, arr: Arr) -> Arr:
+    """Least squares of the rows ``arr`` (chamber, P, V dP/dt, P1 - P2 sign, P_i, flow) with
+    the given compliance columns and C_tm, C_em1, C_em2 appended; columns scaled to unit
+    norm first."""
+    a = np.column_stack([compliance_columns, arr[:, 3], np.where(arr[:, 0] == 1, arr[:, 4], 0.0),
+                         np.where(arr[:, 0] == 2, arr[:, 4], 0.0)])
+    scale = np.maximum(np.sqrt(np.sum(a * a, axis=0)), 1e-300)
+    sol: Arr = np.linalg.lstsq(a / scale, arr[:, 5], rcond=None)[0] / scale
+    return sol
 
 
 def _decay(config: StandstillConfig, phases: Sequence[str], sig: tuple[Arr, Arr, Arr, Arr],

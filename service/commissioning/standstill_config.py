@@ -69,6 +69,9 @@ class StandstillConfig:
     bulk_min_samples: int = bounded(15, ge=3)
     #: analysis: sweep samples this close to a rail [Pa] are left out (flow law regularised)
     rail_margin_pa: float = bounded(2.0e5, ge=0.0)
+    #: analysis: sweep samples count while the compression flow (V dP/dt / beta nominal) is
+    #: at least this share of the valve's flow (not at a valve-leakage balance)
+    sweep_min_flow_share: float = bounded(0.3, gt=0.0, lt=1.0)
 
     def __post_init__(self) -> None:
         if self.end_stop_side not in (-1, 1):

@@ -37,3 +37,14 @@ class BulkModulus:
     internal_leakage_m3_per_s_pa: float
     external_leakage_1_m3_per_s_pa: float
     external_leakage_2_m3_per_s_pa: float
+    #: the same rows fitted with c(P) = 1 / beta_oil + a p_atm / P_abs^2: oil and a little
+    #: isothermal air (a: its volume fraction at atmospheric pressure)
+    oil_bulk_modulus_pa: float | None = None
+    air_fraction: float = 0.0
+
+    def at(self, pressure_pa: float) -> float | None:
+        """beta at a gauge pressure from the oil-and-air fit (None without it) [Pa]."""
+        if self.oil_bulk_modulus_pa is None:
+            return None
+        pabs = max(pressure_pa + 101325.0, 1000.0)
+        return 1.0 / (1.0 / self.oil_bulk_modulus_pa + self.air_fraction * 101325.0 / pabs**2)
