@@ -52,7 +52,7 @@ class StandstillConfig:
     reposition_gain_per_m: float = bounded(20.0, gt=0.0)
     reposition_max_opening: float = bounded(0.1, gt=0.0, le=1.0)
     reposition_tolerance_m: float = bounded(1.0e-3, gt=0.0)
-    reposition_timeout_s: float = bounded(3.0, gt=0.0)
+    reposition_timeout_s: float = bounded(8.0, gt=0.0)
     #: settle in place (closed loop) before the valve is set to its null [s]
     decay_settle_s: float = bounded(0.3, ge=0.0)
     decay_time_s: float = bounded(0.6, gt=0.0)

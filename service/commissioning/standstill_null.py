@@ -19,6 +19,9 @@ Arr = npt.NDArray[np.float64]
 #: underlap widths tried (normalised spool travel): from finer than the staircase's step to
 #: well beyond the widest underlap a servovalve has
 WIDTH_GRID = np.geomspace(0.002, 0.2, 121)
+#: steps with both pressures off the rails the fit needs: 2 equations each for the four
+#: conductances and the width, with one step to spare
+MIN_POINTS_INSIDE = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,10 +134,11 @@ def fit_null_map(config: StandstillConfig, model: ModelConfig, points: Sequence[
     ps, pr, margin = model.supply_pressure_pa, model.return_pressure_pa, config.rail_margin_pa
     inside = [q for q in points
               if all(pr + margin < p < ps - margin for p in (q.p1_pa, q.p2_pa))]
-    if len(inside) < 2:
+    if len(inside) < MIN_POINTS_INSIDE:
         refusals.append(Refusal("null_map", "underlap conductances",
-                                "fewer than two staircase points off the rails: lands critical "
-                                "or lapped at this staircase's resolution"))
+                                f"fewer than {MIN_POINTS_INSIDE} staircase points off the rails: "
+                                "lands critical or lapped at this staircase's resolution, or "
+                                "the rod not held near the null"))
         return out
     rows = _point_rows(config, model, points, sig, rates, c_tm, bulk)
     width, g, rms = _fit_width(rows)

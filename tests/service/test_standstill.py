@@ -240,7 +240,7 @@ def test_guard_approach_stroke() -> None:
 
 def test_guard_too_much_motion() -> None:
     # the stop gives a little as the pressures sweep: a motion limit below that aborts
-    samples, tests = _short(StandstillConfig(max_test_motion_m=2.0e-5))
+    _, tests = _short(StandstillConfig(max_test_motion_m=2.0e-5))
     assert tests.phase == ABORTED
     assert tests.abort_reason is not None and "moved" in tests.abort_reason
     assert tests.stall_position_m is not None
@@ -262,3 +262,22 @@ def test_config_rejects_staircase_outside_sweep() -> None:
         StandstillConfig(null_map_commands=(0.1,))
     with pytest.raises(ValueError):
         StandstillConfig(end_stop_side=0)
+
+
+def test_rod_side_stop_measures_beta_and_refuses_the_null_map() -> None:
+    # at the rod-side stop the null's pressures pull the rod off (A1 > A2): the staircase
+    # ends after its first steps, and the analysis says so rather than fit them
+    ov = PlantOverrides(underlap_flow_gain_m3_per_s_sqrt_pa=1.8e-9, air_fraction=0.005)
+    plant = load_plant().with_overrides(ov)
+    model = _model_with_flow_gain(plant)
+    cfg = StandstillConfig(end_stop_side=-1)
+    samples, _, tests = run_tests(plant, model, cfg, 2)
+    assert tests.phase == DONE, tests.abort_reason
+    assert tests.stall_position_m == pytest.approx(-0.1, abs=1e-3)
+    res = analyse(cfg, model, samples)
+    assert res.bulk is not None and res.bulk.oil_bulk_modulus_pa is not None
+    assert res.bulk.oil_bulk_modulus_pa == pytest.approx(2.0e8, rel=BULK_FIT_TOL)
+    assert res.bulk.air_fraction == pytest.approx(0.005, abs=AIR_TOL)
+    assert res.null_map is not None and res.null_map.conductance_pa_m3_per_s_sqrt_pa is None
+    assert {r.parameter for r in res.refusals} >= {"hydraulic_null_command",
+                                                    "underlap conductances"}
