@@ -42,13 +42,16 @@ class NullPoint:
 
 @dataclass(frozen=True, slots=True)
 class StandstillSample:
-    """One logged sample and the command the tests sent in reply (None: finished)."""
+    """One logged sample and the command the tests sent in reply (None: finished); the
+    supply pressure at the valve's P port where the axis has a transducer there (the state
+    machine does not use it, the analysis's flows do)."""
 
     t_s: float
     position_m: float
     p1_pa: float
     p2_pa: float
     command: float | None
+    supply_pa: float | None = None
 
 
 def slope_per_s(t_s: Sequence[float], y: Sequence[float]) -> float:
@@ -230,7 +233,9 @@ class StandstillTests:
         area = m.area_head_m2 if self.side > 0 else m.area_rod_m2
         kq = m.flow_gain_m3_per_s_sqrt_pa.nominal
         opening = area * c.approach_speed_m_per_s / (kq * math.sqrt(c.approach_pressure_drop_pa))
-        return self.side * min(opening, 1.0)
+        assert self._phase_t0 is not None
+        ramp = min((t - self._phase_t0) / c.approach_ramp_s, 1.0) if c.approach_ramp_s > 0 else 1.0
+        return self.side * min(opening, 1.0) * ramp
 
     def _press(self) -> float:
         return self.side * self.config.sweep_opening

@@ -5,6 +5,7 @@ Only measurements and the service's own model enter: the areas, volumes, supply 
 pressures and the identified flow gain of the critical lands.
 """
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -29,6 +30,8 @@ class StandstillResults:
     """What the standstill tests measured, and what they could not."""
 
     stall_position_m: float | None = None
+    #: the supply pressure the flows used: measured (median) or the model's [Pa]
+    supply_pressure_pa: float | None = None
     bulk: BulkModulus | None = None
     null_map: NullMap | None = None
     decay: list[DecaySignature] = field(default_factory=list)
@@ -38,6 +41,7 @@ class StandstillResults:
     def as_dict(self) -> dict[str, object]:
         """Plain floats, lists and strings (an axis profile's ``commissioning:`` entries)."""
         out: dict[str, object] = {"stall_position_m": self.stall_position_m,
+                                  "supply_pressure_pa": self.supply_pressure_pa,
                                   "aborted": self.aborted}
         if self.bulk is not None:
             b = self.bulk
@@ -78,6 +82,14 @@ def analyse(config: StandstillConfig, model: ModelConfig,
     """Replay the state machine over the log (checking its commands), then each test."""
     phases, tests = replay(config, model, samples)
     res = StandstillResults(stall_position_m=tests.stall_position_m, aborted=tests.abort_reason)
+    supply = [s.supply_pa for s in samples]
+    if supply and all(v is not None and math.isfinite(v) for v in supply):
+        # a supply transducer at the valve: its median over the log replaces the model's set
+        # point in the flows (the droop at the tests' small flows is negligible)
+        res.supply_pressure_pa = float(np.median(np.array(supply, dtype=float)))
+        model = dataclasses.replace(model, supply_pressure_pa=res.supply_pressure_pa)
+    else:
+        res.supply_pressure_pa = model.supply_pressure_pa
     t = np.array([s.t_s for s in samples])
     x = np.array([s.position_m for s in samples])
     p1 = np.array([s.p1_pa for s in samples])

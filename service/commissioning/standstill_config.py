@@ -20,6 +20,9 @@ class StandstillConfig:
     #: approach: speed aimed at [m/s], a reading above the maximum aborts
     approach_speed_m_per_s: float = bounded(0.04, gt=0.0, le=0.5)
     approach_max_speed_m_per_s: float = bounded(0.1, gt=0.0, le=1.0)
+    #: the approach's opening ramps up over this [s] (a step would ring the load's hydraulic
+    #: resonance past the maximum speed)
+    approach_ramp_s: float = bounded(0.2, ge=0.0)
     #: the approach gives up (abort) after this much travel [m] or time [s]
     approach_max_stroke_m: float = bounded(0.25, gt=0.0)
     approach_timeout_s: float = bounded(10.0, gt=0.0)

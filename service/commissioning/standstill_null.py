@@ -34,7 +34,10 @@ class NullMap:
     p1_pa: list[float]
     p2_pa: list[float]
     settled: list[bool]
+    #: the fitted valve's null (P1 = P2 from the edges alone), else the staircase's crossing
     hydraulic_null_command: float | None
+    #: where the staircase's P1 - P2 crossed zero (None: it did not, with the rod held)
+    pressure_crossing_command: float | None
     conductance_pa_m3_per_s_sqrt_pa: float | None = None
     conductance_at_m3_per_s_sqrt_pa: float | None = None
     conductance_pb_m3_per_s_sqrt_pa: float | None = None
@@ -120,17 +123,16 @@ def fit_null_map(config: StandstillConfig, model: ModelConfig, points: Sequence[
         refusals.append(Refusal("null_map", "pressure_gain", "the staircase did not run"))
         return None
     cmds = [q.command for q in points]
-    null = hydraulic_null(cmds, [q.p1_pa - q.p2_pa for q in points])
-    if null is None:
-        refusals.append(Refusal("null_map", "hydraulic_null_command",
+    crossing = hydraulic_null(cmds, [q.p1_pa - q.p2_pa for q in points])
+    if crossing is None:
+        refusals.append(Refusal("null_map", "pressure_crossing_command",
                                 "P1 - P2 did not cross zero over the staircase"))
-        null = None
     for q in points:
         if not q.settled:
             refusals.append(Refusal("null_map", f"equilibrium at u = {q.command:+.4f}",
                                     "pressures did not settle (the flow balance uses the rate)"))
     out = NullMap(cmds, [q.p1_pa for q in points], [q.p2_pa for q in points],
-                  [q.settled for q in points], null)
+                  [q.settled for q in points], crossing, crossing)
     ps, pr, margin = model.supply_pressure_pa, model.return_pressure_pa, config.rail_margin_pa
     inside = [q for q in points
               if all(pr + margin < p < ps - margin for p in (q.p1_pa, q.p2_pa))]
@@ -139,8 +141,33 @@ def fit_null_map(config: StandstillConfig, model: ModelConfig, points: Sequence[
                                 f"fewer than {MIN_POINTS_INSIDE} staircase points off the rails: "
                                 "lands critical or lapped at this staircase's resolution, or "
                                 "the rod not held near the null"))
+        if crossing is None:
+            refusals.append(Refusal("null_map", "hydraulic_null_command",
+                                    "neither a crossing nor an edge fit"))
         return out
     rows = _point_rows(config, model, points, sig, rates, c_tm, bulk)
     width, g, rms = _fit_width(rows)
-    return NullMap(out.commands, out.p1_pa, out.p2_pa, out.settled, null,
+    null = valve_null(model.flow_gain_m3_per_s_sqrt_pa.nominal, g, width)
+    return NullMap(out.commands, out.p1_pa, out.p2_pa, out.settled, null, crossing,
                    float(g[0]), float(g[1]), float(g[2]), float(g[3]), width, rms)
+
+
+def valve_null(kq: float, g: Arr, width: float) -> float:
+    """The command at which the fitted valve alone (no piston leakage) holds P1 = P2 at
+    blocked ports: each chamber sits at P_r + (P_s - P_r) G_P^2 / (G_P^2 + G_T^2), so P1 = P2
+    where G_PA G_BT = G_PB G_AT; bisection over +-(width + 0.01), where the critical lands
+    make the sign certain."""
+    def f(u: float) -> float:
+        lam = max(1.0 - abs(u) / width, 0.0)
+        up, un = max(u, 0.0), max(-u, 0.0)
+        pa, at = kq * up + g[0] * lam, kq * un + g[1] * lam
+        pb, bt = kq * un + g[2] * lam, kq * up + g[3] * lam
+        return float(pa * bt - pb * at)
+    lo, hi = -(width + 0.01), width + 0.01
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if f(mid) > 0.0:
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)

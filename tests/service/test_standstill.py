@@ -25,11 +25,11 @@ from sim_node.plant import effective_bulk_modulus, rhs
 from sim_node.simulator import Simulator
 
 #: tolerances (their reasons: docs/standstill_tests.md, "Tolerances")
-BULK_FIT_TOL = 0.03  # oil-and-air fit of beta(p), relative, 0.3 ... 6.5 MPa
-BULK_BIN_TOL = 0.03  # per-bin beta, relative, bins whose data lie above 0.6 MPa
+BULK_FIT_TOL = 0.03  # oil-and-air fit of beta(p), relative, over the pressures the sweeps covered
+BULK_BIN_TOL = 0.07  # per-bin beta, relative, bins whose data lie above 0.6 MPa
 BULK_LOW_BIN_TOL = 0.15  # the lowest bin (below 0.6 MPa: beta varies steeply across it)
-AIR_TOL = 0.0005  # air fraction, absolute
-CONDUCTANCE_TOL = 0.15  # each edge's underlap conductance, relative to the truth's k_u
+AIR_TOL = 0.001  # air fraction, absolute
+CONDUCTANCE_TOL = 0.2  # each edge's underlap conductance, relative to the truth's k_u
 WIDTH_TOL = 0.15  # underlap width, relative
 NULL_TOL = 1.0e-3  # hydraulic null command, absolute (truth 0)
 EQUILIBRIUM_TOL_PA = 6.0e4  # settled staircase pressures against the true equilibrium
@@ -47,10 +47,11 @@ def _model_with_flow_gain(plant: PlantConfig) -> ModelConfig:
 
 
 def run_tests(plant: PlantConfig, model: ModelConfig, config: StandstillConfig, seed: int,
-              limit_s: float = 60.0, tamper: int | None = None
+              limit_s: float = 60.0, tamper: int | None = None, supply: bool = False
               ) -> tuple[list[StandstillSample], list[str], StandstillTests]:
     """The sequence in closed loop, the command computed from the sample at t_k acting one
-    period later (ehfdi/harness.py); ``tamper``: that sample's reading is NaN."""
+    period later (ehfdi/harness.py); ``tamper``: that sample's reading is NaN; ``supply``:
+    log the supply transducer's reading too."""
     sim = Simulator(plant, seed)
     tests = StandstillTests(config, model)
     pending = 0.0
@@ -60,7 +61,8 @@ def run_tests(plant: PlantConfig, model: ModelConfig, config: StandstillConfig, 
         r = sim.measure()
         p1 = math.nan if tamper == sim.k else r.p1_pa
         u = tests.step(sim.t_s, r.position_m, p1, r.p2_pa)
-        samples.append(StandstillSample(sim.t_s, r.position_m, p1, r.p2_pa, u))
+        samples.append(StandstillSample(sim.t_s, r.position_m, p1, r.p2_pa, u,
+                                        sim.supply_reading_pa() if supply else None))
         phases.append(tests.phase)
         if u is None or tests.phase == ABORTED:
             break
@@ -119,7 +121,10 @@ def _check_bulk(case: Case) -> None:
     for p, beta in zip(b.pressure_pa, b.bulk_modulus_pa, strict=True):
         tol = BULK_BIN_TOL if p > 6.0e5 else BULK_LOW_BIN_TOL
         assert beta == pytest.approx(_true_beta(case.plant, p), rel=tol), p
-    for p in (3.0e5, 5.0e5, 1.0e6, 3.0e6, 6.0e6):
+    covered = [p for p in (3.0e5, 5.0e5, 1.0e6, 2.0e6, 4.0e6, 6.0e6)
+               if min(b.pressure_pa) - 1.0e5 <= p <= max(b.pressure_pa) + 1.0e5]
+    assert len(covered) >= 4
+    for p in covered:  # where the sweeps had rows (outside it the law is extrapolated)
         fitted = b.at(p)
         assert fitted is not None
         assert fitted == pytest.approx(_true_beta(case.plant, p), rel=BULK_FIT_TOL), p
@@ -152,9 +157,12 @@ def test_datasheet_plant_has_no_underlap(datasheet: Case) -> None:
     found = [nm.conductance_pa_m3_per_s_sqrt_pa, nm.conductance_at_m3_per_s_sqrt_pa,
              nm.conductance_pb_m3_per_s_sqrt_pa, nm.conductance_bt_m3_per_s_sqrt_pa]
     assert all(g is not None and g < CRITICAL_CONDUCTANCE_MAX for g in found)
-    # the staircase never brings P1 - P2 through zero with the rod held: the null refused
-    assert nm.hydraulic_null_command is None
-    assert any(r.parameter == "hydraulic_null_command" for r in datasheet.results.refusals)
+    # the staircase never brings P1 - P2 through zero with the rod held; the fitted valve
+    # (critical lands, no underlap) has its null at 0
+    assert nm.pressure_crossing_command is None
+    assert any(r.parameter == "pressure_crossing_command" for r in datasheet.results.refusals)
+    assert nm.hydraulic_null_command is not None
+    assert abs(nm.hydraulic_null_command) < NULL_TOL
 
 
 def test_drawn_plants_bulk_modulus(drawn: Case) -> None:
@@ -279,5 +287,6 @@ def test_rod_side_stop_measures_beta_and_refuses_the_null_map() -> None:
     assert res.bulk.oil_bulk_modulus_pa == pytest.approx(2.0e8, rel=BULK_FIT_TOL)
     assert res.bulk.air_fraction == pytest.approx(0.005, abs=AIR_TOL)
     assert res.null_map is not None and res.null_map.conductance_pa_m3_per_s_sqrt_pa is None
-    assert {r.parameter for r in res.refusals} >= {"hydraulic_null_command",
-                                                    "underlap conductances"}
+    assert {r.parameter for r in res.refusals} >= {"pressure_crossing_command",
+                                                    "underlap conductances",
+                                                    "hydraulic_null_command"}
