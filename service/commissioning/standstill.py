@@ -100,7 +100,7 @@ class StandstillTests:
         self.null_points: list[NullPoint] = []
         self._count = -1  # index of the current sample
         self._hist: deque[tuple[float, float, float, float]] = deque(
-            maxlen=max(config.rate_window_samples, 2 * config.settle_window_samples))
+            maxlen=max(config.rate_window_samples, 2 * config.stop.settle_window_samples))
         self._phase_t0: float | None = None
         self._anchor_m: float | None = None  # where the current test started
         self._slow_since: float | None = None
@@ -146,10 +146,10 @@ class StandstillTests:
         c = self.config
         if not all(math.isfinite(v) for v in (x, p1, p2)):
             return "a reading is not finite"
-        if abs(x) > self.model.position_limit_m + c.position_margin_m:
+        if abs(x) > self.model.position_limit_m + c.guards.position_margin_m:
             return f"position {x:.4f} m beyond the stroke"
         for name, p in (("P1", p1), ("P2", p2)):
-            if not c.pressure_min_pa <= p <= c.pressure_max_pa:
+            if not c.guards.pressure_min_pa <= p <= c.guards.pressure_max_pa:
                 return f"{name} {p:.0f} Pa out of range"
         return None
 
@@ -157,7 +157,7 @@ class StandstillTests:
         name = self.phase.split("[")[0]
         if name == "reposition" or self._anchor_m is None:
             return None
-        if abs(x - self._anchor_m) > self.config.max_test_motion_m:
+        if abs(x - self._anchor_m) > self.config.guards.max_test_motion_m:
             return f"{self.phase}: the rod moved {abs(x - self._anchor_m):.4f} m"
         return None
 
@@ -192,13 +192,13 @@ class StandstillTests:
 
     def _mean(self, column: int) -> float:
         """Mean over the last settle window."""
-        rows = self._recent(self.config.settle_window_samples)
+        rows = self._recent(self.config.stop.settle_window_samples)
         return sum(h[column] for h in rows) / len(rows)
 
     def _settled(self) -> bool:
         """Both pressures' means over the last two settle windows differ by less than the
         settle rate times a window's length."""
-        n = self.config.settle_window_samples
+        n = self.config.stop.settle_window_samples
         if len(self._hist) < 2 * n:
             return False
         rows = list(self._hist)[-2 * n:]
@@ -206,7 +206,7 @@ class StandstillTests:
         for col in (2, 3):
             old = sum(h[col] for h in rows[:n]) / n
             new = sum(h[col] for h in rows[n:]) / n
-            if abs(new - old) > self.config.settle_rate_pa_per_s * span_s:
+            if abs(new - old) > self.config.stop.settle_rate_pa_per_s * span_s:
                 return False
         return True
 
@@ -215,16 +215,16 @@ class StandstillTests:
     def _approach(self, t: float, x: float) -> float:
         c, m = self.config, self.model
         assert self._anchor_m is not None
-        if abs(x - self._anchor_m) > c.approach_max_stroke_m:
+        if abs(x - self._anchor_m) > c.approach.approach_max_stroke_m:
             return self._abort("approach: no stop within the stroke limit")
-        if self._timed_out(t, c.approach_timeout_s):
+        if self._timed_out(t, c.approach.approach_timeout_s):
             return self._abort("approach: timeout, never stalled")
         v = self._rate(1) if self._full() else 0.0
-        if abs(v) > c.approach_max_speed_m_per_s:
+        if abs(v) > c.approach.approach_max_speed_m_per_s:
             return self._abort(f"approach: speed {abs(v):.3f} m/s above the maximum")
-        if self._full() and abs(v) < c.stall_speed_m_per_s:
+        if self._full() and abs(v) < c.approach.stall_speed_m_per_s:
             self._slow_since = t if self._slow_since is None else self._slow_since
-            if t - self._slow_since >= c.stall_time_s:
+            if t - self._slow_since >= c.approach.stall_time_s:
                 self.stall_position_m = x
                 self._goto("preload", anchor_m=x)
                 return self._press()
@@ -232,25 +232,26 @@ class StandstillTests:
             self._slow_since = None
         area = m.area_head_m2 if self.side > 0 else m.area_rod_m2
         kq = m.flow_gain_m3_per_s_sqrt_pa.nominal
-        opening = area * c.approach_speed_m_per_s / (kq * math.sqrt(c.approach_pressure_drop_pa))
+        a = c.approach
+        opening = area * a.approach_speed_m_per_s / (kq * math.sqrt(a.approach_pressure_drop_pa))
         assert self._phase_t0 is not None
-        ramp = min((t - self._phase_t0) / c.approach_ramp_s, 1.0) if c.approach_ramp_s > 0 else 1.0
+        ramp = min((t - self._phase_t0) / a.approach_ramp_s, 1.0) if a.approach_ramp_s > 0 else 1.0
         return self.side * min(opening, 1.0) * ramp
 
     def _press(self) -> float:
-        return self.side * self.config.sweep_opening
+        return self.side * self.config.stop.sweep_opening
 
     def _holding_force_n(self, p1: float, p2: float) -> float:
         m = self.model
         return self.side * (p1 * m.area_head_m2 - p2 * m.area_rod_m2)
 
     def _at_rails(self, p1: float, p2: float) -> bool:
-        m, margin = self.model, self.config.preload_margin_pa
+        m, margin = self.model, self.config.stop.preload_margin_pa
         high, low = (p1, p2) if self.side > 0 else (p2, p1)
         return (high > m.supply_pressure_pa - margin) and (low < m.return_pressure_pa + margin)
 
     def _preload(self, t: float, p1: float, p2: float) -> float:
-        if self._at_rails(p1, p2) or self._timed_out(t, self.config.preload_timeout_s):
+        if self._at_rails(p1, p2) or self._timed_out(t, self.config.stop.preload_timeout_s):
             self._goto("sweep_release")
             return -self._press()
         return self._press()
@@ -258,17 +259,17 @@ class StandstillTests:
     def _sweep(self, name: str, t: float, p1: float, p2: float) -> float | None:
         c = self.config
         if name == "sweep_release":
-            if (self._holding_force_n(p1, p2) <= c.hold_force_n
-                    or self._timed_out(t, c.sweep_timeout_s)):
+            if (self._holding_force_n(p1, p2) <= c.stop.hold_force_n
+                    or self._timed_out(t, c.stop.sweep_timeout_s)):
                 self._goto("sweep_press")
                 return self._press()
             return -self._press()
-        if self._at_rails(p1, p2) or self._timed_out(t, c.sweep_timeout_s):
+        if self._at_rails(p1, p2) or self._timed_out(t, c.stop.sweep_timeout_s):
             return self._start_null_step(0)
         return self._press()
 
     def _start_null_step(self, i: int) -> float | None:
-        cmds = self.config.null_map_commands
+        cmds = self.config.stop.null_map_commands
         if i >= len(cmds):
             return self._finish_null_map()
         self._goto(f"null_map[{i}]")
@@ -278,14 +279,14 @@ class StandstillTests:
 
     def _null_map(self, t: float, p1: float, p2: float) -> float | None:
         c = self.config
-        u = self.side * c.null_map_commands[self._index]
-        if self._holding_force_n(p1, p2) < c.hold_force_n:
+        u = self.side * c.stop.null_map_commands[self._index]
+        if self._holding_force_n(p1, p2) < c.stop.hold_force_n:
             # the next steps would only lower the holding force further: the staircase ends
             return self._finish_null_map()
         assert self._phase_t0 is not None
         held = t - self._phase_t0
         settled = self._settled()
-        if (held >= c.null_step_min_s and settled) or held >= c.null_step_timeout_s:
+        if (held >= c.stop.null_step_min_s and settled) or held >= c.stop.null_step_timeout_s:
             self.null_points.append(NullPoint(u, self._mean(2), self._mean(3), settled,
                                               self._count))
             return self._start_null_step(self._index + 1)
@@ -298,7 +299,7 @@ class StandstillTests:
         return self._start_reposition(0)
 
     def _start_reposition(self, j: int) -> float | None:
-        if j >= len(self.config.decay_positions_m):
+        if j >= len(self.config.decay.decay_positions_m):
             self._goto(DONE)
             return None
         self._index = j
@@ -307,28 +308,28 @@ class StandstillTests:
 
     def _position_loop(self, x: float) -> float:
         c = self.config
-        e = c.decay_positions_m[self._index] - x
-        u = self.null_command + c.reposition_gain_per_m * e
-        return min(max(u, -c.reposition_max_opening), c.reposition_max_opening)
+        e = c.decay.decay_positions_m[self._index] - x
+        u = self.null_command + c.decay.reposition_gain_per_m * e
+        return min(max(u, -c.decay.reposition_max_opening), c.decay.reposition_max_opening)
 
     def _decay_tests(self, name: str, t: float, x: float) -> float | None:
         c, j = self.config, self._index
         if name == "reposition":
-            target = c.decay_positions_m[j]
-            if abs(target) > self.model.position_limit_m - c.position_margin_m:
+            target = c.decay.decay_positions_m[j]
+            if abs(target) > self.model.position_limit_m - c.guards.position_margin_m:
                 return self._abort(f"decay position {target} m outside the stroke")
-            if self._timed_out(t, c.reposition_timeout_s):
+            if self._timed_out(t, c.decay.reposition_timeout_s):
                 return self._abort(f"{self.phase}: timeout")
-            if (self._full() and abs(x - target) < c.reposition_tolerance_m
-                    and abs(self._rate(1)) < c.stall_speed_m_per_s):
+            if (self._full() and abs(x - target) < c.decay.reposition_tolerance_m
+                    and abs(self._rate(1)) < c.approach.stall_speed_m_per_s):
                 self._goto(f"decay_settle[{j}]", anchor_m=x)
             return self._position_loop(x)
         if name == "decay_settle":
-            if self._timed_out(t, c.decay_settle_s):
+            if self._timed_out(t, c.decay.decay_settle_s):
                 self._goto(f"decay[{j}]", anchor_m=x)
                 return self.null_command
             return self._position_loop(x)
-        if self._timed_out(t, c.decay_time_s):
+        if self._timed_out(t, c.decay.decay_time_s):
             return self._start_reposition(j + 1)
         return self.null_command
 

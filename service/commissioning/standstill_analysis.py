@@ -135,7 +135,7 @@ def _sweep_rows(config: StandstillConfig, model: ModelConfig, idx: npt.NDArray[n
     # the command of sample k acts over [t_k+1, t_k+2]: the sweep's flow shapes samples
     # idx[0] + 2 ... idx[-1] + 2; a centred rate needs its whole window inside, spool settled
     half = config.rate_window_samples // 2
-    first = idx[0] + 2 + config.spool_settle_samples + half
+    first = idx[0] + 2 + config.analysis.spool_settle_samples + half
     keep = idx[(idx >= first) & (idx <= idx[-1] + 2 - half)]
     keep = keep[np.isfinite(r1[keep]) & np.isfinite(r2[keep]) & np.isfinite(v[keep])]
     cmd = float(u[idx[0]])
@@ -143,12 +143,12 @@ def _sweep_rows(config: StandstillConfig, model: ModelConfig, idx: npt.NDArray[n
     a1, a2 = model.area_head_m2, model.area_rod_m2
     vol1 = model.volume_head_m3 + a1 * x[keep]
     vol2 = model.volume_rod_m3 - a2 * x[keep]
-    lo = model.return_pressure_pa + config.rail_margin_pa
-    hi = model.supply_pressure_pa - config.rail_margin_pa
+    lo = model.return_pressure_pa + config.analysis.rail_margin_pa
+    hi = model.supply_pressure_pa - config.analysis.rail_margin_pa
     # a chamber whose pressure no longer moves (the valve's flow balanced by leakage) tells
     # nothing of its compliance, and its rate's noise would bias the fit (errors in the
     # regressor): kept only while the compression flow is a fair share of the valve's
-    c0, share = 1.0 / model.bulk_modulus_pa.nominal, config.sweep_min_flow_share
+    c0, share = 1.0 / model.bulk_modulus_pa.nominal, config.analysis.sweep_min_flow_share
     rows = []
     for j, k in enumerate(keep):
         d = p1[k] - p2[k]
@@ -169,16 +169,16 @@ def _bulk(config: StandstillConfig, model: ModelConfig, phases: Sequence[str],
     rows: list[tuple[int, float, float, float, float, float]] = []
     for name in ("sweep_release", "sweep_press"):
         idx = _segment(phases, name)
-        if len(idx) > config.spool_settle_samples + config.rate_window_samples + 2:
+        if len(idx) > config.analysis.spool_settle_samples + config.rate_window_samples + 2:
             rows += _sweep_rows(config, model, idx, sig, rates)
-    if len(rows) < config.bulk_min_samples:
+    if len(rows) < config.analysis.bulk_min_samples:
         refusals.append(Refusal("bulk_modulus", "bulk_modulus_pa",
                                 "too few sweep samples off the rails"))
         return None
     arr = np.array(rows)
-    width = config.bulk_bin_width_pa
+    width = config.analysis.bulk_bin_width_pa
     bins = np.floor(arr[:, 1] / width).astype(int)
-    used = [int(b) for b in np.unique(bins) if np.sum(bins == b) >= config.bulk_min_samples]
+    used = [int(b) for b in np.unique(bins) if np.sum(bins == b) >= config.analysis.bulk_min_samples]
     if not used:
         refusals.append(Refusal("bulk_modulus", "bulk_modulus_pa", "no pressure bin filled"))
         return None
@@ -219,9 +219,9 @@ def _decay(config: StandstillConfig, phases: Sequence[str], sig: tuple[Arr, Arr,
     """Per decay position: straight-line rates of P1, P2, P1 - P2 and x over the test."""
     t, x, p1, p2 = sig
     out = []
-    for j in range(len(config.decay_positions_m)):
+    for j in range(len(config.decay.decay_positions_m)):
         idx = _segment(phases, f"decay[{j}]")
-        idx = idx[1 + config.spool_settle_samples:]
+        idx = idx[1 + config.analysis.spool_settle_samples:]
         if len(idx) < config.rate_window_samples:
             refusals.append(Refusal("decay", f"position {j}", "the test did not run"))
             continue

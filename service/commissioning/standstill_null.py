@@ -71,7 +71,7 @@ def _point_rows(config: StandstillConfig, model: ModelConfig, points: Sequence[N
         model.external_leakage_1_m3_per_s_pa.nominal)
     em2 = bulk.external_leakage_2_m3_per_s_pa if bulk is not None else (
         model.external_leakage_2_m3_per_s_pa.nominal)
-    n = config.settle_window_samples
+    n = config.stop.settle_window_samples
     rows = []
     for q in points:
         # the step's command shapes the samples up to last_sample + 2; centred rates whose
@@ -133,7 +133,7 @@ def fit_null_map(config: StandstillConfig, model: ModelConfig, points: Sequence[
                                     "pressures did not settle (the flow balance uses the rate)"))
     out = NullMap(cmds, [q.p1_pa for q in points], [q.p2_pa for q in points],
                   [q.settled for q in points], crossing, crossing)
-    ps, pr, margin = model.supply_pressure_pa, model.return_pressure_pa, config.rail_margin_pa
+    ps, pr, margin = model.supply_pressure_pa, model.return_pressure_pa, config.analysis.rail_margin_pa
     inside = [q for q in points
               if all(pr + margin < p < ps - margin for p in (q.p1_pa, q.p2_pa))]
     if len(inside) < MIN_POINTS_INSIDE:

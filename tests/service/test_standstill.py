@@ -18,7 +18,12 @@ from service.commissioning.standstill import (
     replay_phases,
 )
 from service.commissioning.standstill_analysis import StandstillResults, analyse
-from service.commissioning.standstill_config import StandstillConfig
+from service.commissioning.standstill_config import (
+    ApproachConfig,
+    GuardConfig,
+    StandstillConfig,
+    StopTestsConfig,
+)
 from service.config import ModelConfig, load_service_config
 from sim_node.params import PlantConfig, PlantOverrides, load_plant, to_array
 from sim_node.plant import effective_bulk_modulus, rhs
@@ -195,8 +200,8 @@ def test_drawn_plants_null_map(drawn: Case) -> None:
 
 def test_decay_signatures(drawn: Case) -> None:
     decay = drawn.results.decay
-    assert len(decay) == len(StandstillConfig().decay_positions_m)
-    for d, x in zip(decay, StandstillConfig().decay_positions_m, strict=True):
+    assert len(decay) == len(StandstillConfig().decay.decay_positions_m)
+    for d, x in zip(decay, StandstillConfig().decay.decay_positions_m, strict=True):
         assert d.position_m == pytest.approx(x, abs=0.01)
         assert d.dload_dt_pa_per_s == pytest.approx(d.dp1_dt_pa_per_s - d.dp2_dt_pa_per_s,
                                                     rel=1e-6, abs=1.0)
@@ -233,7 +238,7 @@ def _short(config: StandstillConfig, tamper: int | None = None
 
 
 def test_guard_approach_timeout() -> None:
-    samples, tests = _short(StandstillConfig(approach_timeout_s=0.5))
+    samples, tests = _short(StandstillConfig(approach=ApproachConfig(approach_timeout_s=0.5)))
     assert tests.phase == ABORTED
     assert tests.abort_reason is not None and "timeout" in tests.abort_reason
     assert samples[-1].command == 0.0
@@ -241,14 +246,14 @@ def test_guard_approach_timeout() -> None:
 
 
 def test_guard_approach_stroke() -> None:
-    _, tests = _short(StandstillConfig(approach_max_stroke_m=0.03))
+    _, tests = _short(StandstillConfig(approach=ApproachConfig(approach_max_stroke_m=0.03)))
     assert tests.phase == ABORTED
     assert tests.abort_reason is not None and "stroke" in tests.abort_reason
 
 
 def test_guard_too_much_motion() -> None:
     # the stop gives a little as the pressures sweep: a motion limit below that aborts
-    _, tests = _short(StandstillConfig(max_test_motion_m=2.0e-5))
+    _, tests = _short(StandstillConfig(guards=GuardConfig(max_test_motion_m=2.0e-5)))
     assert tests.phase == ABORTED
     assert tests.abort_reason is not None and "moved" in tests.abort_reason
     assert tests.stall_position_m is not None
@@ -265,9 +270,12 @@ def test_hydraulic_null_interpolates_nearest_crossing() -> None:
     assert hydraulic_null([0.01, 0.0], [2e6, 1e5]) is None
 
 
-def test_config_rejects_staircase_outside_sweep() -> None:
+def test_config_sections_and_their_checks() -> None:
+    from dbc.config_io import from_mapping
+    flat = from_mapping(StandstillConfig, {"hold_force_n": 250.0, "end_stop_side": -1}, source="t")
+    assert flat.stop.hold_force_n == 250.0 and flat.end_stop_side == -1
     with pytest.raises(ValueError):
-        StandstillConfig(null_map_commands=(0.1,))
+        StopTestsConfig(null_map_commands=(0.1,))
     with pytest.raises(ValueError):
         StandstillConfig(end_stop_side=0)
 
