@@ -19,21 +19,18 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from ehfdi.axis_profile import AxisProfile
+from ehfdi.axis_profile import AxisProfile, merged_config
 from ehfdi.scenario import Scenario, load_scenario
 from service.config import ServiceConfig
-from service.trajectory import Trajectory, TrajectoryConfig
+from service.trajectory import TrajectoryConfig
 from sim_node.params import PlantOverrides
 
 if TYPE_CHECKING:
     from service.commissioning.identify import Valve
+    from service.config import ModelConfig
 
 #: the commissioning run's trajectory (config/scenarios/commissioning.yaml)
 COMMISSIONING_SCENARIO = "commissioning"
-#: rest after the identification trajectory before the standstill tests: the loop settles
-#: onto the rest position (the ARC's error decays in a few tens of milliseconds; 0.5 s is
-#: ten times that)
-SETTLE_S = 0.5
 
 
 class Axis(Protocol):
@@ -90,25 +87,21 @@ def commissioning_config(base: ServiceConfig) -> tuple[ServiceConfig, float]:
     """The service config of the commissioning run and the run's length: the identification
     trajectory, accommodation off (an alarm on the old sets must not stop the run that is
     to replace them), the standstill tests after the trajectory."""
-    trajectory = load_scenario(COMMISSIONING_SCENARIO).trajectory
+    from service.commissioning.script import longest_scripts_s, standstill_start_s
+
+    trajectory = dataclasses.replace(load_scenario(COMMISSIONING_SCENARIO).trajectory,
+                                     standstill_tests=True)
     cfg = dataclasses.replace(base, trajectory=trajectory, accommodation=dataclasses.replace(
         base.accommodation, enabled=False))
-    duration = Trajectory(trajectory).duration_s
-    assert duration is not None
-    return cfg, duration + SETTLE_S + standstill_budget_s(cfg)
-
-
-def standstill_budget_s(cfg: ServiceConfig) -> float:
-    """The longest the standstill tests and the return home can take (0: none configured)."""
-    return 0.0
+    start = standstill_start_s(cfg)
+    assert start is not None
+    return cfg, start + longest_scripts_s(cfg)
 
 
 def learning_config(base: ServiceConfig, profile: AxisProfile,
                     trajectory: TrajectoryConfig | None) -> ServiceConfig:
     """The service config of a learning run: the base with the profile so far applied, on
     ``trajectory`` (None: the config's own)."""
-    from ehfdi.axis_profile import merged_config
-
     cfg = merged_config(base, profile)
     return cfg if trajectory is None else dataclasses.replace(cfg, trajectory=trajectory)
 
@@ -152,6 +145,7 @@ class Commissioning:
                                        axis.result.duration_s, valve)
         self.say(f"identified: {len(axis.partial.get('model', {}))} model parameters written"
                  + (f", {len(axis.kept)} keep the config's set" if axis.kept else ""))
+        self._standstill(log)
         if axis.valve is not None and not isinstance(axis.valve, str):
             self.profile = with_gains(self.profile, self.base, axis.valve)
             self.say("controller gains designed for the identified valve: "
@@ -161,9 +155,23 @@ class Commissioning:
                      "the config's set is what they are designed for)")
         return None
 
+    def _standstill(self, log: Path) -> None:
+        """The standstill tests' analysis of the commissioning log into the profile."""
+        from ehfdi.cli.identify import read_identification_log
+
+        t0 = time.perf_counter()
+        read = read_identification_log(log)
+        assert not isinstance(read, str)  # identified from it just now
+        results = standstill_results(read.cfg, merged_config(read.cfg, self.profile).model,
+                                     read.samples)
+        self._timed("standstill_analysis", t0)
+        if results is None:
+            return
+        self.profile = self.profile.with_commissioning({"standstill": results})
+        self.say("standstill tests: " + standstill_line(results))
+
     def learn(self, logs: list[Path]) -> str | None:
         """Learn the normal behaviour from the learning runs' logs; the reason when refused."""
-        from ehfdi.axis_profile import merged_config
         from ehfdi.cli.identify import read_identification_log
 
         t0 = time.perf_counter()
@@ -224,7 +232,9 @@ def profile_from_commissioning(cfg: ServiceConfig, samples: dict[str, np.ndarray
         return f"{source}: not identifiable: " + "; ".join(refused)
     kept = result.kept()
     partial = identified_config(result, None, kept)
-    return with_identified(AxisProfile(), partial, kept, source, result.duration_s, None)
+    profile = with_identified(AxisProfile(), partial, kept, source, result.duration_s, None)
+    results = standstill_results(cfg, merged_config(cfg, profile).model, samples)
+    return profile if results is None else profile.with_commissioning({"standstill": results})
 
 
 def profile_with_learning(cfg: ServiceConfig, profile: AxisProfile,
@@ -252,3 +262,50 @@ def with_gains(profile: AxisProfile, base: ServiceConfig, valve: "Valve") -> Axi
     return profile.with_service({"arc": {k: float(f"{v:.4g}") for k, v in gains["arc"].items()}}
                                 ).with_commissioning({"controller_gains": {
                                     "scale": round(design.scale, 4), "reason": design.reason}})
+
+
+def standstill_results(run_cfg: ServiceConfig, model: "ModelConfig",
+                       samples: dict[str, np.ndarray]) -> dict[str, Any] | None:
+    """What the standstill tests of a commissioning run measured (its per-sample entries,
+    ``run_cfg`` the config it ran with, ``model`` the identified one the flows are
+    computed with), as the profile's ``commissioning.standstill`` entry; None when the run
+    had no standstill tests."""
+    from service.commissioning.script import standstill_start_s
+    from service.commissioning.standstill import StandstillSample
+    from service.commissioning.standstill_analysis import analyse
+
+    start = standstill_start_s(run_cfg)
+    if start is None:
+        return None
+    first = int(np.searchsorted(samples["t_s"], start))
+    supply = samples.get("supply_pa")
+    tests = [StandstillSample(float(samples["t_s"][k]), float(samples["position_m"][k]),
+                              float(samples["p1_pa"][k]), float(samples["p2_pa"][k]),
+                              float(samples["command"][k]),
+                              float(supply[k]) if supply is not None and np.isfinite(supply[k])
+                              else None)
+             for k in range(first, samples["t_s"].size)]
+    try:
+        return analyse(run_cfg.standstill, model, tests, run_model=run_cfg.model).as_dict()
+    except ValueError as exc:  # the log is not of this sequence (another config or model)
+        return {"refusals": [{"test": "replay", "parameter": "all", "reason": str(exc)}]}
+
+
+def standstill_line(results: dict[str, Any]) -> str:
+    """One line on what the standstill tests measured and refused."""
+    parts = []
+    bulk = results.get("bulk_modulus")
+    if bulk:
+        parts.append(f"oil bulk modulus {bulk['oil_bulk_modulus_pa'] / 1e6:.0f} MPa, air "
+                     f"fraction {bulk['air_fraction']:.4f}")
+    null = results.get("null_map")
+    if null and null.get("hydraulic_null_command") is not None:
+        parts.append(f"hydraulic null {null['hydraulic_null_command']:+.4f}")
+    parts.append(f"{len(results.get('decay', []))} decay signatures")
+    refusals = results.get("refusals", [])
+    if refusals:
+        parts.append("not pinned: " + "; ".join(f"{r['test']} {r['parameter']} ({r['reason']})"
+                                                for r in refusals))
+    if results.get("aborted"):
+        parts.append(f"aborted: {results['aborted']}")
+    return ", ".join(parts)

@@ -13,6 +13,7 @@ from typing import ClassVar, Literal
 
 from dbc.bus import BusConfig
 from dbc.config_io import bounded, from_mapping, load_yaml, repo_config_dir
+from service.commissioning.standstill_config import StandstillConfig
 from service.trajectory import TrajectoryConfig
 
 
@@ -380,6 +381,8 @@ class ServiceConfig:
     realism: RealismConfig = field(default_factory=RealismConfig)
     oscillation: OscillationConfig = field(default_factory=OscillationConfig)
     device: DeviceConfig = field(default_factory=DeviceConfig)
+    #: the standstill tests of commissioning (run with ``trajectory.standstill_tests``)
+    standstill: StandstillConfig = field(default_factory=StandstillConfig)
 
     def __post_init__(self) -> None:
         if self.device.profile == "cia408":

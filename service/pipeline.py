@@ -14,7 +14,7 @@ import numpy as np
 from dbc.messages import AccommodationState, DetectedClass, IsolatedFault
 from service.accommodation import Accommodation
 from service.arc import ArcController
-from service.commissioning.script import CommandScript
+from service.commissioning.script import CommandScript, commissioning_scripts
 from service.config import ServiceConfig
 from service.device import Measurement
 from service.events import EventKind, FaultEvents, ServiceEvent
@@ -82,8 +82,8 @@ class Pipeline:
         self._apply_supply(self._supply.in_force)
         #: open-loop scripts run in place of the controller from ``_scripts_from_s`` on, one
         #: after the other (the standstill tests of commissioning, then the return home)
-        self._scripts: list[CommandScript] = []
-        self._scripts_from_s = math.inf
+        self._scripts: list[CommandScript]
+        self._scripts, self._scripts_from_s = commissioning_scripts(cfg)
         self._last_script_s = -math.inf
 
     def run_scripts(self, scripts: list[CommandScript], from_s: float) -> None:
@@ -210,7 +210,7 @@ class Pipeline:
         """The running script's command (None: the last script has finished)."""
         self._last_script_s = t_s
         while self._scripts:
-            u = self._scripts[0].command(t_s, m.position_m, m.p1_pa, m.p2_pa)
+            u = self._scripts[0].step(t_s, m.position_m, m.p1_pa, m.p2_pa)
             if u is not None:
                 u = max(-1.0, min(1.0, u))
                 self._last_command = u

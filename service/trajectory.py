@@ -45,8 +45,13 @@ class TrajectoryConfig:
     sweep_s: float = bounded(20.0, gt=0.0, le=600.0)
     slow_move_s: float = bounded(5.0, gt=0.0, le=600.0)
     max_velocity_m_per_s: float = bounded(0.15, gt=0.0, le=2.0)
+    #: commissioning: the standstill tests after the trajectory (docs/commissioning.md), the
+    #: controller handing over to them once the trajectory is at rest
+    standstill_tests: bool = False
 
     def __post_init__(self) -> None:
+        if self.standstill_tests and self.kind != "commissioning":
+            raise ValueError("standstill_tests belong to the commissioning kind")
         if len(self.multisine_amplitudes_m) != len(self.multisine_frequencies_hz):
             raise ValueError("multisine_amplitudes_m and multisine_frequencies_hz need the same length")
         if self.kind == "multisine" and not self.multisine_amplitudes_m:

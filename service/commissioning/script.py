@@ -10,6 +10,15 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
+from service.commissioning.standstill import StandstillTests
+from service.config import ServiceConfig
+from service.trajectory import Trajectory
+
+#: rest after the identification trajectory before the standstill tests: the loop settles
+#: onto the rest position (the ARC's error decays within a few tens of milliseconds; 0.5 s
+#: is ten times that)
+STANDSTILL_AFTER_S = 0.5
+
 
 class CommandScript(Protocol):
     @property
@@ -17,7 +26,7 @@ class CommandScript(Protocol):
         """What the script is doing at the last sample (for the log)."""
         ...
 
-    def command(self, t_s: float, position_m: float, p1_pa: float, p2_pa: float) -> float | None:
+    def step(self, t_s: float, position_m: float, p1_pa: float, p2_pa: float) -> float | None:
         """The valve command for this sample, None once the script has finished."""
         ...
 
@@ -48,7 +57,7 @@ class ReturnHome:
     def phase(self) -> str:
         return "return"
 
-    def command(self, t_s: float, position_m: float, p1_pa: float, p2_pa: float) -> float | None:
+    def step(self, t_s: float, position_m: float, p1_pa: float, p2_pa: float) -> float | None:
         if math.isnan(self._started_s):
             self._started_s = t_s
         error = position_m - self.home_m
@@ -63,3 +72,26 @@ class ReturnHome:
             return None
         u = -self.gain_per_m * error
         return self.null_command + max(-self.max_command, min(self.max_command, u))
+
+
+def standstill_start_s(cfg: ServiceConfig) -> float | None:
+    """When the standstill tests start in a commissioning run (None: the config runs none)."""
+    if cfg.trajectory.kind != "commissioning" or not cfg.trajectory.standstill_tests:
+        return None
+    duration = Trajectory(cfg.trajectory).duration_s
+    assert duration is not None
+    return duration + STANDSTILL_AFTER_S
+
+
+def commissioning_scripts(cfg: ServiceConfig) -> tuple[list[CommandScript], float]:
+    """The scripts a commissioning run's pipeline runs and from when: the standstill tests,
+    then the return to the trajectory's rest position (none for other configs)."""
+    start = standstill_start_s(cfg)
+    if start is None:
+        return [], math.inf
+    return [StandstillTests(cfg.standstill, cfg.model), ReturnHome()], start
+
+
+def longest_scripts_s(cfg: ServiceConfig) -> float:
+    """The longest the scripts of :func:`commissioning_scripts` can take [s]."""
+    return cfg.standstill.longest_s() + ReturnHome().timeout_s + ReturnHome().settle_s

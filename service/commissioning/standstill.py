@@ -345,11 +345,17 @@ def replay_phases(config: StandstillConfig, model: ModelConfig,
 def replay(config: StandstillConfig, model: ModelConfig, samples: Sequence[StandstillSample]
            ) -> tuple[list[str], StandstillTests]:
     """:func:`replay_phases` and the tests as they ended (their null points, null command,
-    stall position, abort reason)."""
+    stall position, abort reason); the phases end with the sample the tests finished at
+    (the samples after it, the return home and the controller's, are not replayed)."""
     tests = StandstillTests(config, model)
     phases: list[str] = []
     for k, s in enumerate(samples):
+        if tests.phase == DONE:
+            break  # what follows the tests in the log is not theirs
         u = tests.step(s.t_s, s.position_m, s.p1_pa, s.p2_pa)
+        if u is None and tests.phase == DONE:
+            phases.append(DONE)
+            break
         if u != s.command and not (u is not None and s.command is not None
                                    and abs(u - s.command) <= 1e-12):
             raise ValueError(f"sample {k} (t = {s.t_s:.4f} s): the log sent {s.command}, "

@@ -78,9 +78,13 @@ def centred_slope(t_s: Arr, y: Arr, half: int) -> Arr:
 
 
 def analyse(config: StandstillConfig, model: ModelConfig,
-            samples: Sequence[StandstillSample]) -> StandstillResults:
-    """Replay the state machine over the log (checking its commands), then each test."""
-    phases, tests = replay(config, model, samples)
+            samples: Sequence[StandstillSample],
+            run_model: ModelConfig | None = None) -> StandstillResults:
+    """Replay the state machine over the log (checking its commands; ``run_model``: the
+    model the run was made with, default ``model``), then each test with ``model`` (the
+    identified one)."""
+    phases, tests = replay(config, run_model if run_model is not None else model, samples)
+    samples = samples[:len(phases)]
     res = StandstillResults(stall_position_m=tests.stall_position_m, aborted=tests.abort_reason)
     supply = [s.supply_pa for s in samples]
     if supply and all(v is not None and math.isfinite(v) for v in supply):

@@ -132,3 +132,11 @@ class StandstillConfig:
     def __post_init__(self) -> None:
         if self.end_stop_side not in (-1, 1):
             raise ValueError("end_stop_side must be +1 or -1")
+
+    def longest_s(self) -> float:
+        """The longest the sequence can take: every test to its timeout [s]."""
+        a, st, d = self.approach, self.stop, self.decay
+        per_position = d.reposition_timeout_s + d.decay_settle_s + d.decay_time_s
+        return (a.approach_timeout_s + st.preload_timeout_s + 2.0 * st.sweep_timeout_s
+                + len(st.null_map_commands) * st.null_step_timeout_s
+                + len(d.decay_positions_m) * per_position)
