@@ -197,7 +197,7 @@ class Pipeline:
                 fault = self._spool_check(t_s, spool, periods, node_active, fault)
             self.accommodation.step(t_s, fault, m.position_m - ref.position_m)
         if self._scripts and t_s >= self._scripts_from_s:
-            scripted = self._script_step(t_s, m, v, fault)
+            scripted = self._script_step(t_s, m, v, fault, spool)
             if scripted is not None:
                 return scripted
         if self.arc is not None:
@@ -205,8 +205,8 @@ class Pipeline:
                                   fault)
         return self._pid_step(m, v, ref, periods, spool, fault)
 
-    def _script_step(self, t_s: float, m: Measurement, v: float,
-                     fault: FdiStatus | None) -> StepResult | None:
+    def _script_step(self, t_s: float, m: Measurement, v: float, fault: FdiStatus | None,
+                     spool: float | None) -> StepResult | None:
         """The running script's command (None: the last script has finished)."""
         self._last_script_s = t_s
         while self._scripts:
@@ -214,6 +214,8 @@ class Pipeline:
             if u is not None:
                 u = max(-1.0, min(1.0, u))
                 self._last_command = u
+                if spool is not None and self.spool_watch is not None:
+                    self.spool_watch.sent(u)
                 return StepResult(u, m.position_m, v, 0.0, 0.0, 0.0, abs(u) >= 1.0, fault,
                                   *self._decisions(fault))
             log.info("%s finished at t=%.3f s", self._scripts.pop(0).phase, t_s)
