@@ -80,8 +80,17 @@ bus:
   bitrate: 1000000
 fdi:                                 # fault detection and isolation (docs/fdi.md), one section per stage
   enabled: true
-  variant: adaptive                  # adaptive | fixed: which thresholds the bus reports
-  compare_variants: false            # run both variants side by side (ehfdi evaluate sets it)
+  variant: adaptive                  # adaptive | fixed | learnt: which thresholds the bus reports (learnt needs normal_behaviour)
+  compare_variants: false            # run the variants side by side (ehfdi evaluate sets it; learnt with a table)
+  mean_time_between_false_alarms_s: 1.0e6   # the learnt variant's residual CUSUMs are designed for this (docs/normal_behaviour.md)
+  normal:                            # the learnt normal-behaviour layer (docs/normal_behaviour.md)
+    block_time_constants: 10.0       # block = this many time constants of the slowest reconstruction
+    min_blocks: 30                   # a region with fewer learnt blocks abstains
+    shift_sigmas: 2.0                # the CUSUMs' design shift of the whitened block mean
+    load_edges: [-0.3, 0.0, 0.3]     # load-pressure bands, (A1 P1 - A2 P2) / (A1 Ps)
+    speed_edges_m_per_s: [0.005, 0.05]   # speed bands: at rest, slow, fast
+    coverage_blocks: 50              # coverage: share of learnt regions among the latest blocks
+  normal_behaviour: null             # the learnt table (ehfdi learn writes it into an axis profile)
   regressors:                        # spool model and regressor filter of the batch least squares
     valve_omega_rad_per_s: 628.0     # valve datasheet: spool bandwidth and damping
     valve_damping: 0.7

@@ -18,6 +18,10 @@ from service.pipeline import Pipeline
 from sim_node.node import MarkSwitch
 from sim_node.params import PlantConfig
 
+#: the columns of :attr:`ClosedLoopRun.samples`
+SAMPLE_COLUMNS = ("t_s", "position_m", "p1_pa", "p2_pa", "velocity_m_per_s", "command",
+                  "supply_pa")
+
 
 @dataclass(frozen=True, slots=True)
 class ClosedLoopRun:
@@ -34,6 +38,9 @@ class ClosedLoopRun:
     step_ns: np.ndarray | None = None  # per sample, with a step clock
     measurements: list[Measurement] | None = None  # as stepped, with a step clock
     events: tuple[tuple[float, ServiceEvent], ...] = ()  # (service time, event) of the run
+    #: what the service log holds per sample (measured, never the truth), with
+    #: ``record_samples``: t_s, position_m, p1_pa, p2_pa, velocity_m_per_s, command, supply_pa
+    samples: dict[str, np.ndarray] | None = None
 
     @property
     def error_m(self) -> np.ndarray:
@@ -51,15 +58,19 @@ class ClosedLoopRun:
 
 def run_closed_loop(scenario: Scenario, service: ServiceConfig,
                     plant: PlantConfig | None = None,
-                    step_clock: Callable[[], int] | None = None) -> ClosedLoopRun:
+                    step_clock: Callable[[], int] | None = None,
+                    record_samples: bool = False) -> ClosedLoopRun:
     """Run ``scenario`` with the service's pipeline in the loop; truth recorded per sample.
     ``step_clock`` (e.g. ``time.perf_counter_ns``): time each ``Pipeline.step`` with it
-    (``ClosedLoopRun.step_ns``) and keep the measurements (for benchmarks)."""
+    (``ClosedLoopRun.step_ns``) and keep the measurements (for benchmarks);
+    ``record_samples``: keep the service's samples as its log would (``samples``)."""
     axis = build_axis(scenario, service=service, plant=plant)
     sim, pipe = axis.sim, axis.pipeline()
     n = axis.periods
     out = {k: np.empty(n) for k in ("t", "x", "r", "u", "p1", "p2", "sat")}
     theta = np.empty((n, pipe.theta_hat.size))
+    logged = np.full((7, n), np.nan) if record_samples else None
+    last_supply = np.nan
     step_ns = np.zeros(n, dtype=np.int64)
     measurements: list[Measurement] = []
     events: list[tuple[float, ServiceEvent]] = []
@@ -87,14 +98,19 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
         if res.events:
             events += [(sim.t_s, e) for e in res.events]
         theta[k] = pipe.theta_hat
+        if logged is not None:
+            logged[:, k] = (sim.t_s, m.position_m, m.p1_pa, m.p2_pa,
+                            res.velocity_estimate_m_per_s, res.command, last_supply)
         if supply_every:  # as the node sends SUPPLY_DATA, after the sensor frame
             supply_sum += sim.supply_reading_pa()
             readings += 1
             if k % supply_every == 0:
                 pipe.set_supply_pressure(sim.t_s, supply_sum / readings)
+                last_supply = supply_sum / readings
                 supply_sum, readings = 0.0, 0
         sim.step(pending)
         pending = res.command
     return ClosedLoopRun(out["t"], out["x"], out["r"], out["u"], out["p1"], out["p2"], theta,
                          out["sat"].astype(bool), pipe.accommodation_started_s, pipe, step_ns,
-                         measurements, tuple(events))
+                         measurements, tuple(events),
+                         None if logged is None else dict(zip(SAMPLE_COLUMNS, logged, strict=True)))

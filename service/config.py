@@ -9,10 +9,11 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 from dbc.bus import BusConfig
 from dbc.config_io import bounded, from_mapping, load_yaml, repo_config_dir
+from service.normal_config import NormalBehaviourConfig, validate_table
 from service.trajectory import TrajectoryConfig
 
 
@@ -253,8 +254,15 @@ class FdiConfig:
     accepts_flat_section_keys: ClassVar[bool] = True
 
     enabled: bool = True
-    variant: Literal["adaptive", "fixed"] = "adaptive"
+    #: ``learnt``: the residual alarms from the CUSUMs of the learnt normal behaviour
+    #: (docs/normal_behaviour.md) on the adaptive reconstructions
+    variant: Literal["adaptive", "fixed", "learnt"] = "adaptive"
     compare_variants: bool = False
+    #: the wanted mean time between false alarms of the learnt variant's residuals [s]
+    mean_time_between_false_alarms_s: float = bounded(1.0e6, gt=0.0)
+    normal: NormalBehaviourConfig = field(default_factory=NormalBehaviourConfig)
+    #: the learnt table (``ehfdi learn``); None: not learnt
+    normal_behaviour: dict[str, Any] | None = None
     regressors: RegressorConfig = field(default_factory=RegressorConfig)
     bls: BlsConfig = field(default_factory=BlsConfig)
     residuals: ResidualConfig = field(default_factory=ResidualConfig)
@@ -264,6 +272,13 @@ class FdiConfig:
     observers: ObserverConfig = field(default_factory=ObserverConfig)
     null_shift: NullShiftConfig = field(default_factory=NullShiftConfig)
     decision: DecisionConfig = field(default_factory=DecisionConfig)
+
+    def __post_init__(self) -> None:
+        if self.normal_behaviour is not None:
+            validate_table(self.normal_behaviour)
+        elif self.variant == "learnt":
+            raise ValueError("variant learnt needs a learnt table, fdi.normal_behaviour "
+                             "(ehfdi learn writes it into an axis profile)")
 
 
 @dataclass(frozen=True, slots=True)

@@ -18,7 +18,8 @@ from dbc.config_io import ConfigError
 #: kernels); ``--help`` or an unknown command imports them all, for the full list.
 COMMANDS = {"demo": "demo", "service": "service_cmd", "sim-node": "sim_node_cmd",
             "inject": "inject", "evaluate": "evaluate", "campaign": "campaign", "replay": "replay",
-            "report": "report", "export": "export", "identify": "identify"}
+            "report": "report", "export": "export", "identify": "identify",
+            "learn": "learn"}
 
 
 def _command_in(argv: Sequence[str]) -> str | None:

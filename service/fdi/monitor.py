@@ -28,14 +28,17 @@ from service.fdi import arsr, kernels, regressors
 from service.fdi.bls import HYPOTHESES, WindowedLeastSquares, WindowResult
 from service.fdi.decision import Decision, Detector, FdiStatus
 from service.fdi.identification import Estimates, Identification
-from service.fdi.isolation import (
-    STUCK,
-    ComponentIsolation,
-    SensorIsolation,
+from service.fdi.isolation import STUCK, ComponentIsolation, SensorIsolation
+from service.fdi.normal_behaviour import (
+    BlockConsumer,
+    BlockMeans,
+    NormalBehaviourDetector,
+    blocks_for,
 )
 from service.fdi.null_shift import NullShiftCheck
 from service.fdi.observers import ObserverBank, bank_step
 from service.fdi.pressure_steps import PressureStep, PressureStepCheck
+from service.fdi.residual_constants import residual_model_constants
 from service.fdi.sensors import StuckCheck
 from service.supply import SupplyInForce
 
@@ -48,40 +51,13 @@ LEAK_FAULTS = faults_where(moves=Parameter.LEAKAGE)
 MODEL_FAULTS = faults_where(held_in_model=True)
 CONTAMINATIONS = faults_where(moves=Parameter.BULK_MODULUS)
 FLOW_GAIN_FAULTS = faults_where(moves=Parameter.FLOW_GAIN)
+#: the variants on the current estimates (learnt: the adaptive reconstructions, its alarms
+#: from the learnt normal behaviour's CUSUMs instead of the worst-case thresholds)
+_ADAPTIVE = ("adaptive", "learnt")
 
 
 def _samples(duration_s: float, period_s: float) -> int:
     return max(1, round(duration_s / period_s))
-
-
-def residual_model_constants(fdi: FdiConfig, model: ModelConfig) -> np.ndarray:
-    """The constants of the reconstructions and their error bounds (service/fdi/arsr.py):
-    geometry, the worst-case bulk modulus and flow terms, the nominal force equation and
-    the bound of its error from the uncertainty sets."""
-    a1, a2 = model.area_head_m2, model.area_rod_m2
-    beta_max = model.bulk_modulus_pa.max
-    kq_n = model.flow_gain_m3_per_s_sqrt_pa.nominal
-    dq = model.flow_uncertainty_fraction * kq_n * math.sqrt(model.rated_pressure_drop_pa)
-    ev = fdi.residuals.velocity_error_bound_m_per_s
-    mm, bv = model.mass_kg, model.viscous_damping_n_s_per_m
-    mc = np.zeros(arsr.N_MODEL)
-    mc[[arsr.M_A1, arsr.M_A2, arsr.M_VH1, arsr.M_VH2, arsr.M_PS, arsr.M_PR]] = (
-        a1, a2, model.volume_head_m3, model.volume_rod_m3, model.supply_pressure_pa,
-        model.return_pressure_pa)
-    mc[[arsr.M_BM, arsr.M_C1, arsr.M_C2]] = (beta_max, beta_max * (dq + a1 * ev),
-                                             beta_max * (dq + a2 * ev))
-    mc[[arsr.M_MASS, arsr.M_B, arsr.M_FC, arsr.M_VC]] = (
-        mm.nominal, bv.nominal, model.coulomb_friction_n.nominal, model.coulomb_smoothing_m_per_s)
-    mc[arsr.M_DM] = max(mm.max - mm.nominal, mm.nominal - mm.min) / mm.min
-    mc[arsr.M_DB] = bv.max - bv.min
-    mc[arsr.M_DC] = (model.coulomb_friction_n.max + max(abs(model.lumped_force_n.min),
-                                                        abs(model.lumped_force_n.max))
-                     + model.force_uncertainty_n)
-    mc[arsr.M_MMIN] = mm.min
-    # the supply exactly as configured until the pipeline says otherwise (set_supply)
-    mc[[arsr.M_PS_LO, arsr.M_PS_HI, arsr.M_DROOP]] = (model.supply_pressure_pa,
-                                                      model.supply_pressure_pa, 0.0)
-    return mc
 
 
 class FaultMonitor:
@@ -104,8 +80,13 @@ class FaultMonitor:
                                         _samples(fdi.bls.hop_s, period_s), self.ident.pe_min,
                                         fdi.bls.covariance_inflation,
                                         (model.area_head_m2, model.area_rod_m2))
-        # the service runs the variant it reports; evaluation runs both side by side
-        self.variants = ("adaptive", "fixed") if fdi.compare_variants else (fdi.variant,)
+        # the service runs the variant it reports; evaluation runs them side by side
+        self.variants: tuple[str, ...] = (fdi.variant,)
+        if fdi.compare_variants:
+            learnt = ("learnt",) if fdi.normal_behaviour is not None else ()
+            self.variants = ("adaptive", "fixed", *learnt)
+        # the residual alarm bits of the variants raised by the worst-case thresholds
+        self._alarm_mask = sum(3 << (2 * i) for i, v in enumerate(self.variants) if v != "learnt")
         # a start is like a restart: no new alarm for restart_quiet_s while the loop comes
         # from rest onto the trajectory and the estimators leave their initial values
         self.decision = {v: Decision(fdi.decision.isolation_timeout_s, fdi.decision.restart_quiet_s)
@@ -126,6 +107,37 @@ class FaultMonitor:
         self._quiet_after_gap = False
         self._late_until_s = -math.inf
         self._last_decisions: dict[str, str] = {}
+        self.period_s = period_s
+        self.blocks: BlockMeans | None = None
+        self._block_row = 0
+        #: the learnt variant's detector (None without the learnt variant)
+        self.normal: NormalBehaviourDetector | None = None
+        if "learnt" in self.variants:
+            self.normal = NormalBehaviourDetector(fdi, model, period_s)
+            self.attach_blocks(self.normal, "learnt")
+
+    def attach_blocks(self, consumer: BlockConsumer, variant: str) -> None:
+        """Feed the block means of ``variant``'s residuals to ``consumer`` (the learnt
+        variant's detector, or learning: service/commissioning/normal.py)."""
+        self._block_row = self.variants.index(variant)
+        self.blocks = blocks_for(self.cfg, self.m, self.period_s, consumer)
+
+    def _feed_blocks(self, t_s: float, u: float, p1: float, p2: float, v: float) -> None:
+        """One sample into the blocks: none while the decisions are quiet or after a late
+        sample (what the loop does then is not its normal behaviour)."""
+        blocks = self.blocks
+        assert blocks is not None
+        if t_s < self._late_until_s or self._settling(t_s):
+            blocks.restart()
+            return
+        i, res = self._block_row, arsr.RES
+        p, vs = self.rec.pstate, self.rec.vstate
+        blocks.add(t_s, u, p1, p2, v, float(p[i, 0, res]), float(p[i, 1, res]),
+                   float(vs[i, res]))
+        n = self.normal
+        if n is not None and n.alarm:
+            n.alarm = False
+            self.decision["learnt"].detect(t_s, _RESIDUAL)
 
     def _residuals(self, fdi: FdiConfig, model: ModelConfig,
                    period_s: float) -> arsr.Reconstructions:
@@ -211,7 +223,7 @@ class FaultMonitor:
         """(beta, k_q, C_tm, C_em1, C_em2, w_beta, w_q, w_ctm, w_cem1, w_cem2) for a variant:
         recomputed when a batch-LS window is accepted, constant in between."""
         m, e = self.m, self.est
-        if variant == "adaptive" and e.accepted_windows:
+        if variant in _ADAPTIVE and e.accepted_windows:
             # the estimates projected into the healthy sets (the seed's projection): a fault
             # outside them cannot be absorbed into the model the residuals compare with
             b, q = m.bulk_modulus_pa, m.flow_gain_m3_per_s_sqrt_pa
@@ -288,6 +300,8 @@ class FaultMonitor:
                 d.detect(t_s, Detector.NULL, _NULL_SHIFT)
                 d.isolate(t_s, _NULL_SHIFT, null)
         self._decide(t_s, x, p1, p2, flags, stuck, bank_on)
+        if self.blocks is not None:
+            self._feed_blocks(t_s, u_applied, p1, p2, v)
 
     def _log_window(self, t_s: float, w: WindowResult) -> None:
         for name, reason in w.decisions.items():
@@ -299,7 +313,7 @@ class FaultMonitor:
                 bank_on: bool) -> None:
         """What this sample's residuals and checks tell the decisions."""
         decisions = self.decision
-        if flags & arsr.ALARMS:
+        if flags & self._alarm_mask:
             for i, variant in enumerate(self.variants):
                 if (flags >> (2 * i)) & 3:
                     decisions[variant].detect(t_s, _RESIDUAL)
@@ -445,6 +459,8 @@ class FaultMonitor:
     def reset_residuals(self) -> None:
         """Restart the state reconstructions (after a sensor reading was corrected)."""
         self.rec.reset()
+        if self.blocks is not None:
+            self.blocks.restart()
 
     def late_sample(self, t_s: float) -> None:
         """The sample of ``t_s`` came late (service/node.py): the command the models take as

@@ -1,0 +1,286 @@
+"""The learnt normal behaviour of the residuals and detection at a designed false-alarm
+rate (docs/normal_behaviour.md).
+
+The ARSR residuals of a real axis carry repeatable behaviour the model lacks (null and
+underlap flows, air, leakage paths), which the worst-case thresholds must cover. Here,
+per residual (P1, P2, velocity) and per operating region (spool-command sign x load-pressure
+band x speed band), the healthy mean and spread of the residual's block means are learnt
+(:func:`learn_table`) and, on line, the block mean's departure from its region's mean is
+whitened, z = (block mean - mean) / (sd x inflation), and fed to one two-sided CUSUM per
+residual (service/fdi/cusum.py) whose threshold follows from the configured mean time
+between false alarms and the number of residuals monitored together
+(:class:`NormalBehaviourDetector`). A region with fewer than ``min_blocks`` learnt blocks
+abstains; the share of recent blocks in learnt regions is the coverage.
+
+The blocks (:class:`BlockMeans`) are the same on line and when learning: fed by the
+monitor (service/fdi/monitor.py) with the adaptive reconstructions' residuals, dropped
+while the decisions are quiet and for one block after the reconstructions restart.
+"""
+
+import bisect
+import logging
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from service.config import FdiConfig, ModelConfig
+from service.fdi.cusum import Cusum
+from service.normal_config import RESIDUALS, TABLE_VERSION, NormalBehaviourConfig, region_count
+
+log = logging.getLogger(__name__)
+
+
+def block_samples(fdi: FdiConfig, period_s: float) -> int:
+    """Block length [samples]: ``block_time_constants`` time constants 1 / (k T) of the
+    slowest reconstruction (the residual r+ = (1 - k T) r + T e forgets its start by
+    exp(-10) over ten of them)."""
+    r = fdi.residuals
+    slowest = min(r.arsr_gain_per_s, r.velocity_arsr_gain_per_s) * period_s
+    return max(1, math.ceil(fdi.normal.block_time_constants / slowest))
+
+
+class Regions:
+    """The operating regions: spool-command sign x load-pressure band x speed band, by the
+    block's mean command, load pressure (A1 P1 - A2 P2) / (A1 Ps) and |v|."""
+
+    def __init__(self, load_edges: Sequence[float], speed_edges: Sequence[float],
+                 supply_pa: float, area_head_m2: float) -> None:
+        self.load_edges = list(load_edges)
+        self.speed_edges = list(speed_edges)
+        self.count = region_count(self.load_edges, self.speed_edges)
+        self._load_scale = 1.0 / (area_head_m2 * supply_pa)
+        self._loads = len(self.load_edges) + 1
+        self._speeds = len(self.speed_edges) + 1
+
+    def index(self, command: float, force_n: float, speed_m_per_s: float) -> int:
+        """The region of a block's mean command, pressure force A1 P1 - A2 P2 and speed."""
+        load = bisect.bisect_right(self.load_edges, force_n * self._load_scale)
+        speed = bisect.bisect_right(self.speed_edges, speed_m_per_s)
+        return ((0 if command >= 0.0 else 1) * self._loads + load) * self._speeds + speed
+
+    def name(self, index: int) -> str:
+        """``u+ load 2/4 speed 1/3``: the region's bands (0-based)."""
+        sign, rest = divmod(index, self._loads * self._speeds)
+        load, speed = divmod(rest, self._speeds)
+        return (f"u{'+-'[sign]} load {load}/{self._loads} speed {speed}/{self._speeds}")
+
+
+class BlockConsumer(Protocol):
+    def on_block(self, t_s: float, region: int, means: tuple[float, float, float],
+                 segment: int) -> None: ...
+
+    def restart(self) -> None: ...
+
+
+class BlockMeans:
+    """Block means of the three residuals and the block's region. A restart (the
+    reconstructions restarted, or the decisions are quiet) drops the block in progress,
+    skips one block's samples while the residuals settle and opens a new segment."""
+
+    def __init__(self, samples: int, regions: Regions, area_head_m2: float,
+                 area_rod_m2: float, consumer: BlockConsumer) -> None:
+        self.samples = samples
+        self.regions = regions
+        self.consumer = consumer
+        self._a1, self._a2 = area_head_m2, area_rod_m2
+        self.segment = 0
+        self._skip = samples
+        self._n = 0
+        self._sums = [0.0] * 6  # u, force, |v|, r1, r2, rv
+
+    def restart(self) -> None:
+        if self._n or self._skip < self.samples:
+            self.segment += 1
+            self.consumer.restart()
+        self._n = 0
+        self._skip = self.samples
+
+    def add(self, t_s: float, u: float, p1: float, p2: float, v: float, r1: float,
+            r2: float, rv: float) -> None:
+        if self._skip:
+            self._skip -= 1
+            return
+        s = self._sums
+        if self._n == 0:
+            s[:] = (u, self._a1 * p1 - self._a2 * p2, abs(v), r1, r2, rv)
+        else:
+            s[0] += u
+            s[1] += self._a1 * p1 - self._a2 * p2
+            s[2] += abs(v)
+            s[3] += r1
+            s[4] += r2
+            s[5] += rv
+        self._n += 1
+        if self._n == self.samples:
+            self._n = 0
+            n = float(self.samples)
+            region = self.regions.index(s[0] / n, s[1] / n, s[2] / n)
+            self.consumer.on_block(t_s, region, (s[3] / n, s[4] / n, s[5] / n), self.segment)
+
+
+@dataclass(slots=True)
+class BlockRecord:
+    """What learning keeps of each block."""
+
+    t_s: list[float]
+    region: list[int]
+    means: list[tuple[float, float, float]]
+    segment: list[int]
+
+    def on_block(self, t_s: float, region: int, means: tuple[float, float, float],
+                 segment: int) -> None:
+        self.t_s.append(t_s)
+        self.region.append(region)
+        self.means.append(means)
+        self.segment.append(segment)
+
+    def restart(self) -> None:
+        """Nothing to forget: the segments keep the blocks of one stretch apart."""
+
+
+def new_record() -> BlockRecord:
+    return BlockRecord([], [], [], [])
+
+
+def _inflation(z: np.ndarray, segment: np.ndarray, ok: np.ndarray) -> tuple[float, float]:
+    """(lag-1 correlation, long-run spread factor sqrt((1 + rho) / (1 - rho))) of the
+    whitened departures of consecutive blocks of one segment (rho clipped to [0, 0.9])."""
+    pair = ok[:-1] & ok[1:] & (segment[:-1] == segment[1:])
+    if pair.sum() < 10:
+        return 0.0, 1.0
+    a, b = z[:-1][pair], z[1:][pair]
+    rho = float(np.mean(a * b) / max(math.sqrt(np.mean(a * a) * np.mean(b * b)), 1e-300))
+    rho = min(max(rho, 0.0), 0.9)
+    return rho, math.sqrt((1.0 + rho) / (1.0 - rho))
+
+
+def learn_table(rec: BlockRecord, cfg: NormalBehaviourConfig, block: int) -> dict[str, Any]:
+    """The learnt table from healthy blocks: per residual and region the count, mean and
+    spread (sd, ddof 1) of the block means; per residual the inflation of the spread for
+    the correlation left between consecutive blocks (learnt on the regions with at least
+    ``min_blocks``)."""
+    region = np.asarray(rec.region, dtype=int)
+    means = np.asarray(rec.means, dtype=float).reshape(-1, len(RESIDUALS))
+    segment = np.asarray(rec.segment, dtype=int)
+    residuals: dict[str, Any] = {}
+    for i, name in enumerate(RESIDUALS):
+        rows: dict[int, dict[str, Any]] = {}
+        z = np.zeros(region.size)
+        ok = np.zeros(region.size, dtype=bool)
+        for r in np.unique(region):
+            sel = region == r
+            x = means[sel, i]
+            if x.size < 2:
+                continue
+            sd = max(float(np.std(x, ddof=1)), 1e-12 * (abs(float(np.mean(x))) + 1e-12))
+            rows[int(r)] = {"blocks": int(x.size), "mean": float(np.mean(x)), "sd": sd}
+            if x.size >= cfg.min_blocks:
+                z[sel], ok[sel] = (x - np.mean(x)) / sd, True
+        rho, infl = _inflation(z, segment, ok)
+        residuals[name] = {"inflation": infl, "lag1_correlation": rho, "regions": rows}
+    return {"version": TABLE_VERSION, "block_samples": block,
+            "load_edges": list(cfg.load_edges),
+            "speed_edges_m_per_s": list(cfg.speed_edges_m_per_s), "residuals": residuals}
+
+
+def cusum_for(fdi: FdiConfig, block: int, period_s: float) -> Cusum:
+    """One residual's CUSUM: the residuals monitored together raise false alarms at the
+    sum of their rates, so each is designed for len(RESIDUALS) x the wanted mean time
+    between false alarms, in blocks (both sides together: service/fdi/cusum.py)."""
+    blocks = len(RESIDUALS) * fdi.mean_time_between_false_alarms_s / (block * period_s)
+    return Cusum.designed(fdi.normal.shift_sigmas, blocks)
+
+
+class NormalBehaviourDetector:
+    """Per block: the whitened departures of the three residuals from their region's
+    learnt mean into one CUSUM each; a region with fewer than ``min_blocks`` learnt blocks
+    abstains (no update). :attr:`alarm` is set by a block whose CUSUM alarmed (the monitor
+    reads and clears it); :attr:`coverage` is the share of the latest ``coverage_blocks``
+    blocks in learnt regions."""
+
+    def __init__(self, fdi: FdiConfig, model: ModelConfig, period_s: float) -> None:
+        table = fdi.normal_behaviour
+        if table is None:
+            raise ValueError("the learnt variant needs fdi.normal_behaviour (ehfdi learn)")
+        cfg = fdi.normal
+        self.block = int(table["block_samples"])
+        self.regions = Regions(table["load_edges"], table["speed_edges_m_per_s"],
+                               model.supply_pressure_pa, model.area_head_m2)
+        n = self.regions.count
+        self.mean = np.zeros((n, len(RESIDUALS)))
+        self.scale = np.zeros((n, len(RESIDUALS)))  # 1 / (sd x inflation)
+        self.learnt = [False] * n
+        for i, name in enumerate(RESIDUALS):
+            entry = table["residuals"][name]
+            for r, row in entry["regions"].items():
+                if row["blocks"] >= cfg.min_blocks:
+                    self.learnt[r] = True
+                    self.mean[r, i] = row["mean"]
+                    self.scale[r, i] = 1.0 / (row["sd"] * entry["inflation"])
+        self.cusums = [cusum_for(fdi, self.block, period_s) for _ in RESIDUALS]
+        self._recent: deque[bool] = deque(maxlen=cfg.coverage_blocks)
+        self._covered = 0
+        self.alarm = False
+        #: (time, residual, side +1/-1) of every CUSUM alarm
+        self.alarms: list[tuple[float, str, int]] = []
+        self.judged_blocks = 0
+        self.abstained_blocks = 0
+        self._low_coverage = False
+
+    @property
+    def coverage(self) -> float:
+        """Share of the latest blocks in learnt regions (1 before the first block)."""
+        return self._covered / len(self._recent) if self._recent else 1.0
+
+    def _count(self, covered: bool) -> None:
+        recent = self._recent
+        if len(recent) == recent.maxlen and recent[0]:
+            self._covered -= 1
+        recent.append(covered)
+        self._covered += covered
+        low = len(recent) == recent.maxlen and self.coverage < 0.5
+        if low != self._low_coverage:
+            self._low_coverage = low
+            log.info("learnt normal behaviour: coverage %.0f %% of the latest %d blocks%s",
+                     100.0 * self.coverage, len(recent),
+                     " (abstaining: the axis runs outside the regions learnt)" if low else "")
+
+    def on_block(self, t_s: float, region: int, means: tuple[float, float, float],
+                 segment: int) -> None:
+        del segment
+        covered = self.learnt[region]
+        self._count(covered)
+        if not covered:
+            self.abstained_blocks += 1
+            return
+        self.judged_blocks += 1
+        mu, sc = self.mean[region], self.scale[region]
+        for i, c in enumerate(self.cusums):
+            side = c.update((means[i] - mu[i]) * sc[i])
+            if side:
+                self.alarm = True
+                self.alarms.append((t_s, RESIDUALS[i], side))
+
+    def restart(self) -> None:
+        """The CUSUMs from zero (after the reconstructions restarted, a quiet period)."""
+        for c in self.cusums:
+            c.reset()
+
+
+def blocks_for(fdi: FdiConfig, model: ModelConfig, period_s: float,
+               consumer: BlockConsumer) -> BlockMeans:
+    """The blocks a consumer takes: the learnt table's length and bands when the config
+    has one (the detector judges blocks as they were learnt), else the config's."""
+    table = fdi.normal_behaviour
+    if table is not None:
+        block, load, speed = (int(table["block_samples"]), table["load_edges"],
+                              table["speed_edges_m_per_s"])
+    else:
+        block = block_samples(fdi, period_s)
+        load, speed = list(fdi.normal.load_edges), list(fdi.normal.speed_edges_m_per_s)
+    regions = Regions(load, speed, model.supply_pressure_pa, model.area_head_m2)
+    return BlockMeans(block, regions, model.area_head_m2, model.area_rod_m2, consumer)
