@@ -15,6 +15,8 @@ from dbc.config_io import bounded
 TABLE_VERSION = 1
 #: the residuals the layer monitors, in the order of their CUSUMs
 RESIDUALS = ("p1", "p2", "velocity")
+#: a block's operating point: mean command, load pressure / supply, speed
+FEATURES = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,15 +75,21 @@ def _check_residual(name: str, entry: Any, regions: int) -> None:
     where = f"normal_behaviour.residuals.{name}"
     if not isinstance(entry, dict):
         raise ValueError(f"{where} must be a mapping")
-    _number(entry.get("inflation"), f"{where}.inflation", 1.0)
+    if _number(entry.get("inflation"), f"{where}.inflation") <= 0.0:
+        raise ValueError(f"{where}.inflation must be > 0")
     table = entry.get("regions")
     if not isinstance(table, dict):
         raise ValueError(f"{where}.regions must be a mapping region -> blocks, mean, sd")
     for key, row in table.items():
         if not isinstance(key, int) or not 0 <= key < regions:
             raise ValueError(f"{where}.regions: region {key!r} is not in 0..{regions - 1}")
-        if not isinstance(row, dict) or set(row) != {"blocks", "mean", "sd"}:
-            raise ValueError(f"{where}.regions.{key} must have blocks, mean and sd")
+        if not isinstance(row, dict) or set(row) != {"blocks", "mean", "sd", "centre", "slope"}:
+            raise ValueError(f"{where}.regions.{key} must have blocks, mean, sd, centre, slope")
+        for vec in ("centre", "slope"):
+            if not isinstance(row[vec], list) or len(row[vec]) != FEATURES:
+                raise ValueError(f"{where}.regions.{key}.{vec} must be {FEATURES} numbers")
+            for v in row[vec]:
+                _number(v, f"{where}.regions.{key}.{vec}")
         if isinstance(row["blocks"], bool) or not isinstance(row["blocks"], int) or row["blocks"] < 0:
             raise ValueError(f"{where}.regions.{key}.blocks must be a count")
         _number(row["mean"], f"{where}.regions.{key}.mean")
@@ -92,7 +100,7 @@ def _check_residual(name: str, entry: Any, regions: int) -> None:
 def validate_table(table: Any) -> None:
     """Raise ValueError (naming the entry) unless ``table`` is a learnt table of this
     version: {version, block_samples, load_edges, speed_edges_m_per_s, residuals: {name:
-    {inflation, regions: {index: {blocks, mean, sd}}}}}."""
+    {inflation, regions: {index: {blocks, mean, sd, centre, slope}}}}}."""
     if not isinstance(table, dict):
         raise ValueError("normal_behaviour must be a mapping (written by ehfdi learn)")
     if table.get("version") != TABLE_VERSION:

@@ -33,6 +33,10 @@ from service.normal_config import RESIDUALS, TABLE_VERSION, NormalBehaviourConfi
 
 log = logging.getLogger(__name__)
 
+#: a block's operating point: (mean command, mean load pressure / supply, mean |v| [m/s])
+Features = tuple[float, float, float]
+Means = tuple[float, float, float]
+
 
 def block_samples(fdi: FdiConfig, period_s: float) -> int:
     """Block length [samples]: ``block_time_constants`` time constants 1 / (k T) of the
@@ -56,11 +60,15 @@ class Regions:
         self._loads = len(self.load_edges) + 1
         self._speeds = len(self.speed_edges) + 1
 
-    def index(self, command: float, force_n: float, speed_m_per_s: float) -> int:
-        """The region of a block's mean command, pressure force A1 P1 - A2 P2 and speed."""
-        load = bisect.bisect_right(self.load_edges, force_n * self._load_scale)
-        speed = bisect.bisect_right(self.speed_edges, speed_m_per_s)
-        return ((0 if command >= 0.0 else 1) * self._loads + load) * self._speeds + speed
+    def features(self, command: float, force_n: float, speed_m_per_s: float) -> Features:
+        """A block's operating point: (command, load pressure / supply, speed [m/s])."""
+        return command, force_n * self._load_scale, speed_m_per_s
+
+    def index(self, f: Features) -> int:
+        """The region of a block's operating point (:meth:`features`)."""
+        load = bisect.bisect_right(self.load_edges, f[1])
+        speed = bisect.bisect_right(self.speed_edges, f[2])
+        return ((0 if f[0] >= 0.0 else 1) * self._loads + load) * self._speeds + speed
 
     def name(self, index: int) -> str:
         """``u+ load 2/4 speed 1/3``: the region's bands (0-based)."""
@@ -70,7 +78,7 @@ class Regions:
 
 
 class BlockConsumer(Protocol):
-    def on_block(self, t_s: float, region: int, means: tuple[float, float, float],
+    def on_block(self, t_s: float, region: int, means: Means, features: Features,
                  segment: int) -> None: ...
 
     def restart(self) -> None: ...
@@ -118,8 +126,9 @@ class BlockMeans:
         if self._n == self.samples:
             self._n = 0
             n = float(self.samples)
-            region = self.regions.index(s[0] / n, s[1] / n, s[2] / n)
-            self.consumer.on_block(t_s, region, (s[3] / n, s[4] / n, s[5] / n), self.segment)
+            f = self.regions.features(s[0] / n, s[1] / n, s[2] / n)
+            self.consumer.on_block(t_s, self.regions.index(f), (s[3] / n, s[4] / n, s[5] / n),
+                                   f, self.segment)
 
 
 @dataclass(slots=True)
@@ -128,14 +137,16 @@ class BlockRecord:
 
     t_s: list[float]
     region: list[int]
-    means: list[tuple[float, float, float]]
+    means: list[Means]
+    features: list[Features]
     segment: list[int]
 
-    def on_block(self, t_s: float, region: int, means: tuple[float, float, float],
+    def on_block(self, t_s: float, region: int, means: Means, features: Features,
                  segment: int) -> None:
         self.t_s.append(t_s)
         self.region.append(region)
         self.means.append(means)
+        self.features.append(features)
         self.segment.append(segment)
 
     def restart(self) -> None:
@@ -143,28 +154,64 @@ class BlockRecord:
 
 
 def new_record() -> BlockRecord:
-    return BlockRecord([], [], [], [])
+    return BlockRecord([], [], [], [], [])
+
+
+#: the lags [blocks] of the long-run variance: a CUSUM excursion to the default design's
+#: threshold (h ~ 8 at k = 1) spans about h / k ~ 10 blocks
+LONG_RUN_LAGS = 10
 
 
 def _inflation(z: np.ndarray, segment: np.ndarray, ok: np.ndarray) -> tuple[float, float]:
-    """(lag-1 correlation, long-run spread factor sqrt((1 + rho) / (1 - rho))) of the
-    whitened departures of consecutive blocks of one segment (rho clipped to [0, 0.9])."""
-    pair = ok[:-1] & ok[1:] & (segment[:-1] == segment[1:])
-    if pair.sum() < 10:
+    """(lag-1 correlation, spread factor) of the whitened departures: the factor is the
+    square root of their long-run variance over :data:`LONG_RUN_LAGS` lags (Bartlett
+    weights, pairs of blocks of one segment), what a CUSUM's sum over an excursion sees;
+    clipped to [0.5, 3]."""
+    var = float(np.mean(z[ok] ** 2)) if ok.any() else 0.0
+    if ok.sum() < 10 * LONG_RUN_LAGS or var <= 0.0:
         return 0.0, 1.0
-    a, b = z[:-1][pair], z[1:][pair]
-    rho = float(np.mean(a * b) / max(math.sqrt(np.mean(a * a) * np.mean(b * b)), 1e-300))
-    rho = min(max(rho, 0.0), 0.9)
-    return rho, math.sqrt((1.0 + rho) / (1.0 - rho))
+    rho = []
+    for lag in range(1, LONG_RUN_LAGS + 1):
+        pair = ok[:-lag] & ok[lag:] & (segment[:-lag] == segment[lag:])
+        rho.append(float(np.mean(z[:-lag][pair] * z[lag:][pair])) / var if pair.any() else 0.0)
+    lrv = 1.0 + 2.0 * sum((1.0 - lag / (LONG_RUN_LAGS + 1)) * r for lag, r in enumerate(rho, 1))
+    return rho[0], min(max(math.sqrt(max(lrv, 0.0)), 0.5), 3.0)
+
+
+def _fit(x: np.ndarray, f: np.ndarray) -> dict[str, Any]:
+    """One region's normal behaviour of one residual: its block means ``x`` as mean +
+    slope . (operating point - centre) (least squares on the blocks' operating points
+    ``f``), and the spread of what that leaves, widened by sqrt(1 + p / n) for the blocks it
+    was not fitted on (the mean leverage of p fitted terms)."""
+    n, p = x.size, f.shape[1] + 1
+    centre = f.mean(axis=0)
+    if n <= 2 * p:  # too few blocks for a slope: the mean alone (such a region abstains)
+        slope, e, dof = np.zeros(f.shape[1]), x - x.mean(), max(n - 1, 1)
+    else:
+        a = np.column_stack([np.ones(n), f - centre])
+        coef, *_ = np.linalg.lstsq(a, x, rcond=1e-9)
+        slope, e, dof = coef[1:], x - a @ coef, n - p
+    sd = math.sqrt(float(e @ e) / dof * (1.0 + p / n))
+    sd = max(sd, 1e-12 * (abs(float(x.mean())) + 1e-12))
+    return {"blocks": int(n), "mean": float(x.mean()), "sd": sd,
+            "centre": [float(c) for c in centre], "slope": [float(c) for c in slope]}
+
+
+def _departure(row: dict[str, Any], x: float, f: Sequence[float]) -> float:
+    """A block mean's departure from the region's normal behaviour [sd]."""
+    expected = row["mean"] + sum(k * (fi - c) for k, fi, c in zip(row["slope"], f, row["centre"],
+                                                                  strict=True))
+    return float((x - expected) / row["sd"])
 
 
 def learn_table(rec: BlockRecord, cfg: NormalBehaviourConfig, block: int) -> dict[str, Any]:
-    """The learnt table from healthy blocks: per residual and region the count, mean and
-    spread (sd, ddof 1) of the block means; per residual the inflation of the spread for
-    the correlation left between consecutive blocks (learnt on the regions with at least
-    ``min_blocks``)."""
+    """The learnt table from healthy blocks: per residual and region the count, the
+    normal block mean (mean and slope on the operating point, :func:`_fit`) and the
+    spread about it; per residual the inflation of the spread for the correlation left
+    between consecutive blocks (learnt on the regions with at least ``min_blocks``)."""
     region = np.asarray(rec.region, dtype=int)
     means = np.asarray(rec.means, dtype=float).reshape(-1, len(RESIDUALS))
+    feats = np.asarray(rec.features, dtype=float).reshape(-1, 3)
     segment = np.asarray(rec.segment, dtype=int)
     residuals: dict[str, Any] = {}
     for i, name in enumerate(RESIDUALS):
@@ -172,14 +219,13 @@ def learn_table(rec: BlockRecord, cfg: NormalBehaviourConfig, block: int) -> dic
         z = np.zeros(region.size)
         ok = np.zeros(region.size, dtype=bool)
         for r in np.unique(region):
-            sel = region == r
-            x = means[sel, i]
-            if x.size < 2:
+            sel = np.flatnonzero(region == r)
+            if sel.size < 2:
                 continue
-            sd = max(float(np.std(x, ddof=1)), 1e-12 * (abs(float(np.mean(x))) + 1e-12))
-            rows[int(r)] = {"blocks": int(x.size), "mean": float(np.mean(x)), "sd": sd}
-            if x.size >= cfg.min_blocks:
-                z[sel], ok[sel] = (x - np.mean(x)) / sd, True
+            row = rows[int(r)] = _fit(means[sel, i], feats[sel])
+            if sel.size >= cfg.min_blocks:
+                z[sel] = [_departure(row, means[j, i], feats[j]) for j in sel]
+                ok[sel] = True
         rho, infl = _inflation(z, segment, ok)
         residuals[name] = {"inflation": infl, "lag1_correlation": rho, "regions": rows}
     return {"version": TABLE_VERSION, "block_samples": block,
@@ -211,16 +257,15 @@ class NormalBehaviourDetector:
         self.regions = Regions(table["load_edges"], table["speed_edges_m_per_s"],
                                model.supply_pressure_pa, model.area_head_m2)
         n = self.regions.count
-        self.mean = np.zeros((n, len(RESIDUALS)))
-        self.scale = np.zeros((n, len(RESIDUALS)))  # 1 / (sd x inflation)
+        #: per region, per residual: the learnt row with its sd times the inflation
+        self.rows: list[list[dict[str, Any]] | None] = [None] * n
         self.learnt = [False] * n
-        for i, name in enumerate(RESIDUALS):
-            entry = table["residuals"][name]
-            for r, row in entry["regions"].items():
-                if row["blocks"] >= cfg.min_blocks:
-                    self.learnt[r] = True
-                    self.mean[r, i] = row["mean"]
-                    self.scale[r, i] = 1.0 / (row["sd"] * entry["inflation"])
+        for r in range(n):
+            rows = [table["residuals"][name]["regions"].get(r) for name in RESIDUALS]
+            if all(row is not None and row["blocks"] >= cfg.min_blocks for row in rows):
+                self.learnt[r] = True
+                self.rows[r] = [{**row, "sd": row["sd"] * table["residuals"][name]["inflation"]}
+                                for name, row in zip(RESIDUALS, rows, strict=True) if row]
         self.cusums = [cusum_for(fdi, self.block, period_s) for _ in RESIDUALS]
         self._recent: deque[bool] = deque(maxlen=cfg.coverage_blocks)
         self._covered = 0
@@ -249,18 +294,24 @@ class NormalBehaviourDetector:
                      100.0 * self.coverage, len(recent),
                      " (abstaining: the axis runs outside the regions learnt)" if low else "")
 
-    def on_block(self, t_s: float, region: int, means: tuple[float, float, float],
+    def departures(self, region: int, means: Means, features: Features) -> list[float] | None:
+        """The whitened departures z of a block (None: its region abstains)."""
+        rows = self.rows[region]
+        if rows is None:
+            return None
+        return [_departure(row, x, features) for row, x in zip(rows, means, strict=True)]
+
+    def on_block(self, t_s: float, region: int, means: Means, features: Features,
                  segment: int) -> None:
         del segment
-        covered = self.learnt[region]
-        self._count(covered)
-        if not covered:
+        z = self.departures(region, means, features)
+        self._count(z is not None)
+        if z is None:
             self.abstained_blocks += 1
             return
         self.judged_blocks += 1
-        mu, sc = self.mean[region], self.scale[region]
         for i, c in enumerate(self.cusums):
-            side = c.update((means[i] - mu[i]) * sc[i])
+            side = c.update(z[i])
             if side:
                 self.alarm = True
                 self.alarms.append((t_s, RESIDUALS[i], side))
