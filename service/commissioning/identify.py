@@ -216,7 +216,7 @@ def _rows(mon: FaultMonitor, log: Samples, period_s: float, supply_set: SupplySe
     supply = log.get("supply_pa")
     in_force = math.nan
     u_prev = 0.0
-    for k, periods in enumerate(_periods(log["t_s"], period_s)):
+    for k, periods in enumerate(sample_periods(log["t_s"], period_s)):
         if supply is not None:
             reading = float(supply[k])
             # as the live service: the latest plausible reading, else the datasheet set point
@@ -230,7 +230,7 @@ def _rows(mon: FaultMonitor, log: Samples, period_s: float, supply_set: SupplySe
     return rows
 
 
-def _periods(t_s: np.ndarray, period_s: float) -> list[int]:
+def sample_periods(t_s: np.ndarray, period_s: float) -> list[int]:
     """Sample times since the previous sample (1 for the first): > 1 where frames were
     lost, as the live service counts them."""
     gaps = np.rint(np.diff(t_s, prepend=t_s[0] - period_s) / period_s)
@@ -445,7 +445,7 @@ def validate(cfg: ServiceConfig, t_s: np.ndarray, position_m: np.ndarray, p1_pa:
     seen: tuple[str, str] | None = None
     u_prev = 0.0
     start = t_s[0] + WARMUP_S
-    for k, periods in enumerate(_periods(t_s, cfg.runtime.period_s)):
+    for k, periods in enumerate(sample_periods(t_s, cfg.runtime.period_s)):
         t = float(t_s[k])
         mon.step(t, float(position_m[k]), float(p1_pa[k]), float(p2_pa[k]),
                  float(velocity_m_per_s[k]), u_prev, periods)

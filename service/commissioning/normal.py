@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from service.commissioning.identify import _periods
+from service.commissioning.identify import sample_periods
 from service.config import ServiceConfig
 from service.fdi.monitor import FaultMonitor
 from service.fdi.normal_behaviour import BlockRecord, block_samples, learn_table, new_record
@@ -45,15 +45,15 @@ def record_blocks(cfg: ServiceConfig, samples: Mapping[str, np.ndarray],
     cfg = learning_config(cfg)
     rec = rec if rec is not None else new_record()
     mon = FaultMonitor(cfg.fdi, cfg.model, cfg.runtime.period_s)
-    mon.attach_blocks(rec, "adaptive")
+    mon.attach_blocks(rec, "adaptive", cfg.runtime.period_s)
     readings = SupplyReadings(SupplySet.of(cfg), cfg.runtime.supply_timeout_s)
     mon.set_supply(readings.in_force)
     t, x, p1, p2, v, u = (np.asarray(samples[c], dtype=float) for c in COLUMNS)
     supply = _supply_column(samples, t.size)
     last, u_prev = math.nan, 0.0
     if rec.segment:  # a new log is a new stretch
-        mon.blocks.segment = rec.segment[-1] + 1  # type: ignore[union-attr]
-    for k, periods in enumerate(_periods(t, cfg.runtime.period_s)):
+        mon.layer.blocks.segment = rec.segment[-1] + 1  # type: ignore[union-attr]
+    for k, periods in enumerate(sample_periods(t, cfg.runtime.period_s)):
         tk = float(t[k])
         mon.step(tk, float(x[k]), float(p1[k]), float(p2[k]), float(v[k]), u_prev, periods)
         u_prev = float(u[k])

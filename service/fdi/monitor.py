@@ -31,7 +31,7 @@ from service.fdi.identification import Estimates, Identification
 from service.fdi.isolation import STUCK, ComponentIsolation, SensorIsolation
 from service.fdi.normal_behaviour import (
     BlockConsumer,
-    BlockMeans,
+    BlockFeed,
     NormalBehaviourDetector,
     blocks_for,
 )
@@ -63,7 +63,7 @@ def _samples(duration_s: float, period_s: float) -> int:
 class FaultMonitor:
     def __init__(self, fdi: FdiConfig, model: ModelConfig, period_s: float) -> None:
         self.cfg = fdi
-        self.m = model
+        self.ident = Identification(fdi, model)  # first: it holds the model (``m``)
         self.spool = regressors.SpoolModel(fdi.regressors.valve_omega_rad_per_s,
                                            fdi.regressors.valve_damping, period_s)
         self.builder = regressors.RegressorBuilder(
@@ -74,7 +74,6 @@ class FaultMonitor:
             coulomb_n=model.coulomb_friction_n.nominal, force_scale_n=100.0,
             vc=model.coulomb_smoothing_m_per_s, lam=fdi.regressors.filter_rad_per_s, period_s=period_s,
             beta_max=model.bulk_modulus_pa.max, kq_max=model.flow_gain_m3_per_s_sqrt_pa.max)
-        self.ident = Identification(fdi, model)
         self.bls = WindowedLeastSquares(_samples(fdi.bls.window_s, period_s),
                                         _samples(fdi.bls.force_window_s, period_s),
                                         _samples(fdi.bls.hop_s, period_s), self.ident.pe_min,
@@ -85,8 +84,6 @@ class FaultMonitor:
         if fdi.compare_variants:
             learnt = ("learnt",) if fdi.normal_behaviour is not None else ()
             self.variants = ("adaptive", "fixed", *learnt)
-        # the residual alarm bits of the variants raised by the worst-case thresholds
-        self._alarm_mask = sum(3 << (2 * i) for i, v in enumerate(self.variants) if v != "learnt")
         # a start is like a restart: no new alarm for restart_quiet_s while the loop comes
         # from rest onto the trajectory and the estimators leave their initial values
         self.decision = {v: Decision(fdi.decision.isolation_timeout_s, fdi.decision.restart_quiet_s)
@@ -107,34 +104,40 @@ class FaultMonitor:
         self._quiet_after_gap = False
         self._late_until_s = -math.inf
         self._last_decisions: dict[str, str] = {}
-        self.period_s = period_s
-        self.blocks: BlockMeans | None = None
-        self._block_row = 0
-        #: the learnt variant's detector (None without the learnt variant)
-        self.normal: NormalBehaviourDetector | None = None
+        #: the blocks of one variant's residuals and who takes them (None: nobody)
+        self.layer: BlockFeed | None = None
         if "learnt" in self.variants:
-            self.normal = NormalBehaviourDetector(fdi, model, period_s)
-            self.attach_blocks(self.normal, "learnt")
+            self.attach_blocks(NormalBehaviourDetector(fdi, model, period_s), "learnt", period_s)
 
-    def attach_blocks(self, consumer: BlockConsumer, variant: str) -> None:
+    @property
+    def m(self) -> ModelConfig:
+        return self.ident.model
+
+    @property
+    def normal(self) -> NormalBehaviourDetector | None:
+        """The learnt variant's detector (None without the learnt variant)."""
+        return self.layer.detector if self.layer is not None else None
+
+    def attach_blocks(self, consumer: BlockConsumer, variant: str, period_s: float) -> None:
         """Feed the block means of ``variant``'s residuals to ``consumer`` (the learnt
         variant's detector, or learning: service/commissioning/normal.py)."""
-        self._block_row = self.variants.index(variant)
-        self.blocks = blocks_for(self.cfg, self.m, self.period_s, consumer)
+        blocks = blocks_for(self.cfg, self.m, period_s, consumer)
+        detector = consumer if isinstance(consumer, NormalBehaviourDetector) else None
+        self.layer = BlockFeed(blocks, self.variants.index(variant), detector)
 
     def _feed_blocks(self, t_s: float, u: float, p1: float, p2: float, v: float) -> None:
         """One sample into the blocks: none while the decisions are quiet or after a late
         sample (what the loop does then is not its normal behaviour)."""
-        blocks = self.blocks
-        assert blocks is not None
+        layer = self.layer
+        assert layer is not None
         if t_s < self._late_until_s or self._settling(t_s):
-            blocks.restart()
+            layer.blocks.restart()
             return
-        i, res = self._block_row, arsr.RES
+        i, res = layer.row, arsr.RES
         p, vs = self.rec.pstate, self.rec.vstate
-        blocks.add(t_s, u, p1, p2, v, float(p[i, 0, res]), float(p[i, 1, res]),
-                   float(vs[i, res]))
-        n = self.normal
+        layer.blocks.add(t_s, u, p1, p2, v, float(p[i, 0, res]), float(p[i, 1, res]),
+                         float(vs[i, res]))
+        n = layer.detector
         if n is not None and n.alarm:
             n.alarm = False
             self.decision["learnt"].detect(t_s, _RESIDUAL)
@@ -300,7 +303,7 @@ class FaultMonitor:
                 d.detect(t_s, Detector.NULL, _NULL_SHIFT)
                 d.isolate(t_s, _NULL_SHIFT, null)
         self._decide(t_s, x, p1, p2, flags, stuck, bank_on)
-        if self.blocks is not None:
+        if self.layer is not None:
             self._feed_blocks(t_s, u_applied, p1, p2, v)
 
     def _log_window(self, t_s: float, w: WindowResult) -> None:
@@ -313,9 +316,10 @@ class FaultMonitor:
                 bank_on: bool) -> None:
         """What this sample's residuals and checks tell the decisions."""
         decisions = self.decision
-        if flags & self._alarm_mask:
+        if flags & arsr.ALARMS:
             for i, variant in enumerate(self.variants):
-                if (flags >> (2 * i)) & 3:
+                # the learnt variant's residual alarms come from its CUSUMs (_feed_blocks)
+                if (flags >> (2 * i)) & 3 and variant != "learnt":
                     decisions[variant].detect(t_s, _RESIDUAL)
         if self.steps.any_pending or flags & arsr.JUMP_FLAG:
             self.steps.check(t_s, self.pstate, list(decisions.values()))
@@ -459,8 +463,8 @@ class FaultMonitor:
     def reset_residuals(self) -> None:
         """Restart the state reconstructions (after a sensor reading was corrected)."""
         self.rec.reset()
-        if self.blocks is not None:
-            self.blocks.restart()
+        if self.layer is not None:
+            self.layer.blocks.restart()
 
     def late_sample(self, t_s: float) -> None:
         """The sample of ``t_s`` came late (service/node.py): the command the models take as

@@ -335,3 +335,13 @@ def blocks_for(fdi: FdiConfig, model: ModelConfig, period_s: float,
         load, speed = list(fdi.normal.load_edges), list(fdi.normal.speed_edges_m_per_s)
     regions = Regions(load, speed, model.supply_pressure_pa, model.area_head_m2)
     return BlockMeans(block, regions, model.area_head_m2, model.area_rod_m2, consumer)
+
+
+@dataclass(frozen=True, slots=True)
+class BlockFeed:
+    """What the monitor feeds: the blocks, the row of the variant whose residuals they
+    take, and the learnt variant's detector among their consumers (None: learning)."""
+
+    blocks: BlockMeans
+    row: int
+    detector: "NormalBehaviourDetector | None"
