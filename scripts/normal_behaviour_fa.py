@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ehfdi.campaign.draw import draw_plant
+from ehfdi.campaign.draw import draw_plant, draw_run
 from ehfdi.harness import run_closed_loop
 from ehfdi.scenario import Scenario, ScenarioFault
 from service.commissioning.normal import learn_normal_behaviour
@@ -33,15 +33,22 @@ from sim_node.params import PlantOverrides
 TRAJECTORY = TrajectoryConfig(kind="sine", amplitude_m=0.05, frequency_hz=0.5, taper_s=1.0)
 
 
-def plant_of(seed: int, cfg: ServiceConfig) -> PlantOverrides:
-    return draw_plant(np.random.default_rng(np.random.SeedSequence([7, seed])), cfg)
+def axis_of(seed: int, cfg: ServiceConfig, campaign: bool) -> tuple[PlantOverrides,
+                                                                     TrajectoryConfig]:
+    """The axis of ``seed`` and its working cycle: the campaign's run of that seed (its
+    plant and reference), or a plant drawn the same way on the reference sine."""
+    if campaign:
+        sc = draw_run(seed, cfg).scenario
+        return sc.plant, sc.trajectory
+    return draw_plant(np.random.default_rng(np.random.SeedSequence([7, seed])), cfg), TRAJECTORY
 
 
-def run(plant: PlantOverrides, noise_seed: int, duration_s: float, cfg: ServiceConfig,
-        faults: tuple[ScenarioFault, ...] = ()) -> Any:
+def run(axis: tuple[PlantOverrides, TrajectoryConfig], noise_seed: int, duration_s: float,
+        cfg: ServiceConfig, faults: tuple[ScenarioFault, ...] = ()) -> Any:
+    plant, trajectory = axis
     sc = Scenario(f"axis-{noise_seed}", duration_s=duration_s, seed=noise_seed,
-                  trajectory=TRAJECTORY, plant=plant, faults=faults)
-    return run_closed_loop(sc, dataclasses.replace(cfg, trajectory=TRAJECTORY),
+                  trajectory=trajectory, plant=plant, faults=faults)
+    return run_closed_loop(sc, dataclasses.replace(cfg, trajectory=trajectory),
                            record_samples=True)
 
 
@@ -51,21 +58,22 @@ def judged_config(cfg: ServiceConfig, table: dict[str, Any] | None) -> ServiceCo
         cfg.accommodation, enabled=False))
 
 
-def one_seed(a: tuple[int, int, int, float, float, float]) -> dict[str, Any]:
-    seed, learn, judge, duration, leak, onset = a
+def one_seed(a: tuple[int, int, int, float, float, float, bool]) -> dict[str, Any]:
+    seed, learn, judge, duration, leak, onset, campaign = a
     cfg = load_service_config()
-    plant = plant_of(seed, cfg)
+    plant = axis_of(seed, cfg, campaign)
     table = learn_normal_behaviour(cfg, [run(plant, 100 * seed + i, duration, cfg).samples
                                          for i in range(learn)])
     jc = judged_config(cfg, table)
     first: dict[str, Counter[str]] = {}
-    learnt_alarms, judged, hours = 0, 0, 0.0
+    learnt_alarms: Counter[str] = Counter()
+    judged, hours = 0, 0.0
     for i in range(judge):
         mon = run(plant, 100 * seed + 50 + i, duration, jc).pipeline.monitor
         hours += duration / 3600.0
         for v, d in mon.decision.items():
             first.setdefault(v, Counter()).update(k.value for k in d.first_alarm_s)
-        learnt_alarms += len(mon.normal.alarms)
+        learnt_alarms.update(a[1] for a in mon.normal.alarms)
         judged += mon.normal.judged_blocks
     fault = ScenarioFault(id="L1", magnitude=leak, onset_s=onset)
     mon = run(plant, 100 * seed + 99, duration, jc, (fault,)).pipeline.monitor
@@ -78,7 +86,7 @@ def one_seed(a: tuple[int, int, int, float, float, float]) -> dict[str, Any]:
     return {"seed": seed, "healthy_hours": hours,
             "first_alarms_per_hour": {v: {k: round(n / hours, 1) for k, n in c.items()}
                                       for v, c in first.items()},
-            "learnt_cusum_alarms": learnt_alarms,
+            "learnt_cusum_alarms": dict(learnt_alarms),
             "learnt_covered_s": judged * table["block_samples"] * cfg.runtime.period_s,
             "regions_learnt": sum(r["blocks"] >= cfg.fdi.normal.min_blocks
                                   for r in table["residuals"]["p1"]["regions"].values()),
@@ -94,9 +102,13 @@ def main() -> None:
     p.add_argument("--duration", type=float, default=60.0, help="run length [s]")
     p.add_argument("--leak", type=float, default=3e-12, help="internal leakage [m^3/(s Pa)]")
     p.add_argument("--onset", type=float, default=30.0, help="leakage onset [s]")
+    p.add_argument("--campaign", action="store_true",
+                   help="each seed's axis and reference as the campaign draws them (else the "
+                   "reference sine, 50 mm 0.5 Hz)")
     a = p.parse_args()
     with ProcessPoolExecutor() as pool:
-        out = list(pool.map(one_seed, [(s, a.learn, a.judge, a.duration, a.leak, a.onset)
+        out = list(pool.map(one_seed, [(s, a.learn, a.judge, a.duration, a.leak, a.onset,
+                                        a.campaign)
                                        for s in a.seeds]))
     for o in out:
         print(json.dumps(o))
