@@ -33,7 +33,8 @@ def base() -> ServiceConfig:
 
 @pytest.fixture(scope="module")
 def plant(base: ServiceConfig) -> Any:
-    """Axis 1 of scripts/normal_behaviour_fa.py: every set drawn, realism included."""
+    """Axis 1 of scripts/normal_behaviour_fa.py: every set drawn, realism included.
+    Measured in (a): 4 false alarms (P2) in 231 s judged at a design of 30 s: 58 s."""
     return draw_plant(np.random.default_rng(np.random.SeedSequence([7, 1])), base)
 
 
@@ -77,19 +78,16 @@ def test_measured_mean_time_between_false_alarms_within_twice_the_design(
 
 def test_a_region_not_learnt_abstains(base: ServiceConfig, plant: Any,
                                       table: dict[str, Any]) -> None:
-    """Point-to-point moves with long dwells: at rest (a region the sine never reaches)
-    the detector abstains: no CUSUM update, no alarm even at a design of 1 s, and the
-    coverage says so."""
-    rest = TrajectoryConfig(kind="point_to_point", start_m=-0.02, end_m=0.02, move_s=0.5,
-                            dwell_s=6.0)
-    mon = _run(plant, 160, _judged(base, table, 1.0), trajectory=rest).pipeline.monitor  # type: ignore[union-attr]
+    """A 1 mm sine: below 5 mm/s throughout, a speed band the learnt 50 mm sine never
+    dwells in long enough. Every block abstains (no CUSUM update): no residual alarm of the
+    learnt variant even at a design of 1 s, and the coverage is 0."""
+    slow = TrajectoryConfig(kind="sine", amplitude_m=0.001, frequency_hz=0.5, taper_s=1.0)
+    mon = _run(plant, 160, _judged(base, table, 1.0), trajectory=slow).pipeline.monitor  # type: ignore[union-attr]
     assert mon is not None and mon.normal is not None
     nb = mon.normal
-    assert nb.abstained_blocks > 0.5 * (nb.abstained_blocks + nb.judged_blocks)
-    assert nb.coverage < 0.5
-    learnt_alarms = {a[0] for a in nb.alarms}
-    # every alarm came from a block of a learnt region (the moves), none from the dwells
-    assert len(learnt_alarms) <= nb.judged_blocks
+    assert nb.judged_blocks == 0 and nb.abstained_blocks > 0.9 * (RUN_S - 3.0) / 0.2
+    assert nb.coverage == 0.0
+    assert nb.alarms == [] and Detector.RESIDUAL not in mon.decision["learnt"].first_alarm_s
 
 
 def test_abstention_counts_on_synthetic_blocks(base: ServiceConfig,
@@ -114,7 +112,8 @@ def test_abstention_counts_on_synthetic_blocks(base: ServiceConfig,
 def test_a_learnt_axis_still_detects_a_catalogue_leakage(base: ServiceConfig, plant: Any,
                                                          table: dict[str, Any]) -> None:
     """Internal leakage 3e-12 m^3/(s Pa) (L1's size) from 30 s, at the default design of
-    1e6 s: the learnt variant's residuals detect it. Measured: 0.4 s after the onset."""
+    1e6 s: the learnt variant's residuals detect it. Measured: 0.20 s after the onset (the
+    first block; the batch-LS component test of every variant: 0.60 s)."""
     onset = 30.0
     cfg = _judged(base, table, base.fdi.mean_time_between_false_alarms_s)
     mon = _run(plant, 170, cfg, (ScenarioFault(id="L1", magnitude=3e-12, onset_s=onset),)
