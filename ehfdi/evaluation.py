@@ -22,6 +22,8 @@ from service.pipeline import Pipeline
 from sim_node.faults import load_catalogue
 from sim_node.params import PlantOverrides
 
+#: the threshold variants every evaluation compares (plus ``learnt`` when the config has
+#: a learnt table, docs/normal_behaviour.md)
 VARIANTS = ("adaptive", "fixed")
 
 
@@ -144,7 +146,7 @@ def run_one(spec: RunSpec) -> RunOutcome:
             ref = _rms_from(err_h, det + 1.0)
             ratio = rms_post / ref if ref else None
     outcomes = {}
-    for v in VARIANTS:
+    for v in pipe.monitor.variants:  # with a learnt table: learnt as well
         d = pipe.monitor.decision[v]
         s = d.earlier[0] if d.earlier else d.status  # the first fault's decision
         outcomes[v] = VariantOutcome(s.detection_time_s, s.isolated.name, s.isolation_time_s,
@@ -162,7 +164,7 @@ def summarise(runs: list[RunOutcome]) -> dict[str, dict[str, dict[str, object]]]
     for name in dict.fromkeys(r.scenario for r in runs):
         group = [r for r in runs if r.scenario == name]
         out[name] = {}
-        for v in VARIANTS:
+        for v in group[0].variants:
             delays, iso_ok, false_alarms, detected, sizes = [], 0, 0, 0, []
             res_delays, res_false, detectors = [], 0, dict.fromkeys(DETECTORS, 0)
             for r in group:

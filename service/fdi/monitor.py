@@ -7,7 +7,9 @@ step on the variant's own reconstructions, the stuck check and the observer bank
 detection both isolate with the batch-LS signatures. Only the residuals' thresholds differ:
 ``adaptive``: reconstructions on the current estimates, thresholds narrowed by the
 batch-LS confidence; ``fixed``: reconstructions on the nominal parameters, worst-case
-thresholds from the full uncertainty sets (the seed's robust strawman). Each decision
+thresholds from the full uncertainty sets (the seed's robust strawman); ``learnt``: the
+adaptive reconstructions, their alarms from CUSUMs on the departures from the learnt
+normal behaviour (service/fdi/normal_behaviour.py, docs/normal_behaviour.md). Each decision
 records which detector raised its first alarm and when each detector first did
 (:attr:`Decision.first_alarm_s`), so the thresholds can be compared on their own.
 

@@ -142,3 +142,23 @@ def test_the_learnt_variant_needs_a_table_and_the_table_is_validated(
                           ({**table, "residuals": {"p1": table["residuals"]["p1"]}}, "exactly")):
         with pytest.raises(ConfigError, match=words):
             from_mapping(FdiConfig, {"normal_behaviour": broken}, source="t")
+
+
+@pytest.mark.slow
+def test_the_evaluation_compares_the_learnt_variant_when_the_config_has_a_table(
+        table: dict[str, Any], tmp_path: Any) -> None:
+    """``ehfdi evaluate``'s runs list the learnt variant beside the others (the table is
+    another axis' here: the evaluation draws a plant per run, so this checks the plumbing,
+    not the figures)."""
+    import yaml
+
+    from dbc.config_io import repo_config_dir
+    from ehfdi.evaluation import RunSpec, run_one, summarise
+
+    data = yaml.safe_load((repo_config_dir() / "service.yaml").read_text())
+    data["fdi"]["normal_behaviour"] = table
+    path = tmp_path / "service.yaml"
+    path.write_text(yaml.safe_dump(data))
+    o = run_one(RunSpec("healthy", 1, str(path), duration_s=6.0))
+    assert set(o.variants) == {"adaptive", "fixed", "learnt"}
+    assert set(summarise([o])["healthy"]) == {"adaptive", "fixed", "learnt"}
