@@ -75,8 +75,7 @@ def _check_residual(name: str, entry: Any, regions: int) -> None:
     where = f"normal_behaviour.residuals.{name}"
     if not isinstance(entry, dict):
         raise ValueError(f"{where} must be a mapping")
-    if _number(entry.get("inflation"), f"{where}.inflation") <= 0.0:
-        raise ValueError(f"{where}.inflation must be > 0")
+    _number(entry.get("inflation"), f"{where}.inflation", 1.0)
     table = entry.get("regions")
     if not isinstance(table, dict):
         raise ValueError(f"{where}.regions must be a mapping region -> blocks, mean, sd")

@@ -166,7 +166,9 @@ def _inflation(z: np.ndarray, segment: np.ndarray, ok: np.ndarray) -> tuple[floa
     """(lag-1 correlation, spread factor) of the whitened departures: the factor is the
     square root of their long-run variance over :data:`LONG_RUN_LAGS` lags (Bartlett
     weights, pairs of blocks of one segment), what a CUSUM's sum over an excursion sees;
-    clipped to [0.5, 3]."""
+    clipped to [1, 3]: not below 1, since a negative correlation (a periodic pattern that
+    cancels over a cycle) helps only excursions longer than the cycle, and a short one
+    sees the blocks' own spread; not above 3, an estimate from a few hundred blocks."""
     var = float(np.mean(z[ok] ** 2)) if ok.any() else 0.0
     if ok.sum() < 10 * LONG_RUN_LAGS or var <= 0.0:
         return 0.0, 1.0
@@ -175,7 +177,7 @@ def _inflation(z: np.ndarray, segment: np.ndarray, ok: np.ndarray) -> tuple[floa
         pair = ok[:-lag] & ok[lag:] & (segment[:-lag] == segment[lag:])
         rho.append(float(np.mean(z[:-lag][pair] * z[lag:][pair])) / var if pair.any() else 0.0)
     lrv = 1.0 + 2.0 * sum((1.0 - lag / (LONG_RUN_LAGS + 1)) * r for lag, r in enumerate(rho, 1))
-    return rho[0], min(max(math.sqrt(max(lrv, 0.0)), 0.5), 3.0)
+    return rho[0], min(max(math.sqrt(max(lrv, 0.0)), 1.0), 3.0)
 
 
 def _fit(x: np.ndarray, f: np.ndarray) -> dict[str, Any]:
