@@ -51,8 +51,9 @@ def record_blocks(cfg: ServiceConfig, samples: Mapping[str, np.ndarray],
     t, x, p1, p2, v, u = (np.asarray(samples[c], dtype=float) for c in COLUMNS)
     supply = _supply_column(samples, t.size)
     last, u_prev = math.nan, 0.0
+    assert mon.layer is not None
     if rec.segment:  # a new log is a new stretch
-        mon.layer.blocks.segment = rec.segment[-1] + 1  # type: ignore[union-attr]
+        mon.layer.blocks.segment = rec.segment[-1] + 1
     for k, periods in enumerate(sample_periods(t, cfg.runtime.period_s)):
         tk = float(t[k])
         mon.step(tk, float(x[k]), float(p1[k]), float(p2[k]), float(v[k]), u_prev, periods)
@@ -68,7 +69,7 @@ def record_blocks(cfg: ServiceConfig, samples: Mapping[str, np.ndarray],
     return rec
 
 
-def unusable(samples: Mapping[str, np.ndarray], period_s: float) -> str | None:
+def unusable(samples: Mapping[str, np.ndarray]) -> str | None:
     """Why a log's samples cannot be learnt from (None: they can)."""
     missing = [c for c in COLUMNS if c not in samples]
     if missing:
@@ -78,7 +79,6 @@ def unusable(samples: Mapping[str, np.ndarray], period_s: float) -> str | None:
         return "fewer than two samples, or times that do not increase"
     if not all(np.all(np.isfinite(np.asarray(samples[c], dtype=float))) for c in COLUMNS):
         return "non-finite samples"
-    del period_s
     return None
 
 
@@ -89,7 +89,7 @@ def learn_normal_behaviour(cfg: ServiceConfig,
     ValueError when a log cannot be used or no region has ``min_blocks`` blocks."""
     rec = new_record()
     for i, samples in enumerate(logs):
-        why = unusable(samples, cfg.runtime.period_s)
+        why = unusable(samples)
         if why is not None:
             raise ValueError(f"log {i + 1}: {why}")
         record_blocks(cfg, samples, rec)
