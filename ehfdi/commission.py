@@ -242,10 +242,10 @@ def profile_with_learning(cfg: ServiceConfig, profile: AxisProfile,
                           ) -> AxisProfile | str:
     """``profile`` with the normal behaviour learnt from healthy runs' samples (``cfg``: the
     config with the profile so far applied), or why it could not be learnt."""
-    from service.fdi.normal_behaviour import learn_from_samples
+    from service.commissioning.normal import learn_normal_behaviour
 
     try:
-        table = learn_from_samples(cfg, samples)
+        table = learn_normal_behaviour(cfg, samples)
     except ValueError as exc:
         return f"{', '.join(sources)}: {exc}"
     return profile.with_service({"fdi": {"normal_behaviour": table}}, tuple(sources))

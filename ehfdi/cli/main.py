@@ -19,7 +19,8 @@ from dbc.config_io import ConfigError
 COMMANDS = {"demo": "demo", "service": "service_cmd", "sim-node": "sim_node_cmd",
             "inject": "inject", "evaluate": "evaluate", "campaign": "campaign", "replay": "replay",
             "report": "report", "export": "export", "identify": "identify",
-            "commission": "commission"}
+            "commission": "commission",
+            "learn": "learn"}
 
 
 def _command_in(argv: Sequence[str]) -> str | None:

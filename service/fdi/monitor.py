@@ -7,7 +7,9 @@ step on the variant's own reconstructions, the stuck check and the observer bank
 detection both isolate with the batch-LS signatures. Only the residuals' thresholds differ:
 ``adaptive``: reconstructions on the current estimates, thresholds narrowed by the
 batch-LS confidence; ``fixed``: reconstructions on the nominal parameters, worst-case
-thresholds from the full uncertainty sets (the seed's robust strawman). Each decision
+thresholds from the full uncertainty sets (the seed's robust strawman); ``learnt``: the
+adaptive reconstructions, their alarms from CUSUMs on the departures from the learnt
+normal behaviour (service/fdi/normal_behaviour.py, docs/normal_behaviour.md). Each decision
 records which detector raised its first alarm and when each detector first did
 (:attr:`Decision.first_alarm_s`), so the thresholds can be compared on their own.
 
@@ -28,14 +30,17 @@ from service.fdi import arsr, kernels, regressors
 from service.fdi.bls import HYPOTHESES, WindowedLeastSquares, WindowResult
 from service.fdi.decision import Decision, Detector, FdiStatus
 from service.fdi.identification import Estimates, Identification
-from service.fdi.isolation import (
-    STUCK,
-    ComponentIsolation,
-    SensorIsolation,
+from service.fdi.isolation import STUCK, ComponentIsolation, SensorIsolation
+from service.fdi.normal_behaviour import (
+    BlockConsumer,
+    BlockFeed,
+    NormalBehaviourDetector,
+    blocks_for,
 )
 from service.fdi.null_shift import NullShiftCheck
 from service.fdi.observers import ObserverBank, bank_step
 from service.fdi.pressure_steps import PressureStep, PressureStepCheck
+from service.fdi.residual_constants import residual_model_constants
 from service.fdi.sensors import StuckCheck
 from service.supply import SupplyInForce
 
@@ -48,46 +53,19 @@ LEAK_FAULTS = faults_where(moves=Parameter.LEAKAGE)
 MODEL_FAULTS = faults_where(held_in_model=True)
 CONTAMINATIONS = faults_where(moves=Parameter.BULK_MODULUS)
 FLOW_GAIN_FAULTS = faults_where(moves=Parameter.FLOW_GAIN)
+#: the variants on the current estimates (learnt: the adaptive reconstructions, its alarms
+#: from the learnt normal behaviour's CUSUMs instead of the worst-case thresholds)
+_ADAPTIVE = ("adaptive", "learnt")
 
 
 def _samples(duration_s: float, period_s: float) -> int:
     return max(1, round(duration_s / period_s))
 
 
-def residual_model_constants(fdi: FdiConfig, model: ModelConfig) -> np.ndarray:
-    """The constants of the reconstructions and their error bounds (service/fdi/arsr.py):
-    geometry, the worst-case bulk modulus and flow terms, the nominal force equation and
-    the bound of its error from the uncertainty sets."""
-    a1, a2 = model.area_head_m2, model.area_rod_m2
-    beta_max = model.bulk_modulus_pa.max
-    kq_n = model.flow_gain_m3_per_s_sqrt_pa.nominal
-    dq = model.flow_uncertainty_fraction * kq_n * math.sqrt(model.rated_pressure_drop_pa)
-    ev = fdi.residuals.velocity_error_bound_m_per_s
-    mm, bv = model.mass_kg, model.viscous_damping_n_s_per_m
-    mc = np.zeros(arsr.N_MODEL)
-    mc[[arsr.M_A1, arsr.M_A2, arsr.M_VH1, arsr.M_VH2, arsr.M_PS, arsr.M_PR]] = (
-        a1, a2, model.volume_head_m3, model.volume_rod_m3, model.supply_pressure_pa,
-        model.return_pressure_pa)
-    mc[[arsr.M_BM, arsr.M_C1, arsr.M_C2]] = (beta_max, beta_max * (dq + a1 * ev),
-                                             beta_max * (dq + a2 * ev))
-    mc[[arsr.M_MASS, arsr.M_B, arsr.M_FC, arsr.M_VC]] = (
-        mm.nominal, bv.nominal, model.coulomb_friction_n.nominal, model.coulomb_smoothing_m_per_s)
-    mc[arsr.M_DM] = max(mm.max - mm.nominal, mm.nominal - mm.min) / mm.min
-    mc[arsr.M_DB] = bv.max - bv.min
-    mc[arsr.M_DC] = (model.coulomb_friction_n.max + max(abs(model.lumped_force_n.min),
-                                                        abs(model.lumped_force_n.max))
-                     + model.force_uncertainty_n)
-    mc[arsr.M_MMIN] = mm.min
-    # the supply exactly as configured until the pipeline says otherwise (set_supply)
-    mc[[arsr.M_PS_LO, arsr.M_PS_HI, arsr.M_DROOP]] = (model.supply_pressure_pa,
-                                                      model.supply_pressure_pa, 0.0)
-    return mc
-
-
 class FaultMonitor:
     def __init__(self, fdi: FdiConfig, model: ModelConfig, period_s: float) -> None:
         self.cfg = fdi
-        self.m = model
+        self.ident = Identification(fdi, model)  # first: it holds the model (``m``)
         self.spool = regressors.SpoolModel(fdi.regressors.valve_omega_rad_per_s,
                                            fdi.regressors.valve_damping, period_s)
         self.builder = regressors.RegressorBuilder(
@@ -98,14 +76,16 @@ class FaultMonitor:
             coulomb_n=model.coulomb_friction_n.nominal, force_scale_n=100.0,
             vc=model.coulomb_smoothing_m_per_s, lam=fdi.regressors.filter_rad_per_s, period_s=period_s,
             beta_max=model.bulk_modulus_pa.max, kq_max=model.flow_gain_m3_per_s_sqrt_pa.max)
-        self.ident = Identification(fdi, model)
         self.bls = WindowedLeastSquares(_samples(fdi.bls.window_s, period_s),
                                         _samples(fdi.bls.force_window_s, period_s),
                                         _samples(fdi.bls.hop_s, period_s), self.ident.pe_min,
                                         fdi.bls.covariance_inflation,
                                         (model.area_head_m2, model.area_rod_m2))
-        # the service runs the variant it reports; evaluation runs both side by side
-        self.variants = ("adaptive", "fixed") if fdi.compare_variants else (fdi.variant,)
+        # the service runs the variant it reports; evaluation runs them side by side
+        self.variants: tuple[str, ...] = (fdi.variant,)
+        if fdi.compare_variants:
+            learnt = ("learnt",) if fdi.normal_behaviour is not None else ()
+            self.variants = ("adaptive", "fixed", *learnt)
         # a start is like a restart: no new alarm for restart_quiet_s while the loop comes
         # from rest onto the trajectory and the estimators leave their initial values
         self.decision = {v: Decision(fdi.decision.isolation_timeout_s, fdi.decision.restart_quiet_s)
@@ -126,6 +106,43 @@ class FaultMonitor:
         self._quiet_after_gap = False
         self._late_until_s = -math.inf
         self._last_decisions: dict[str, str] = {}
+        #: the blocks of one variant's residuals and who takes them (None: nobody)
+        self.layer: BlockFeed | None = None
+        if "learnt" in self.variants:
+            self.attach_blocks(NormalBehaviourDetector(fdi, model, period_s), "learnt", period_s)
+
+    @property
+    def m(self) -> ModelConfig:
+        return self.ident.model
+
+    @property
+    def normal(self) -> NormalBehaviourDetector | None:
+        """The learnt variant's detector (None without the learnt variant)."""
+        return self.layer.detector if self.layer is not None else None
+
+    def attach_blocks(self, consumer: BlockConsumer, variant: str, period_s: float) -> None:
+        """Feed the block means of ``variant``'s residuals to ``consumer`` (the learnt
+        variant's detector, or learning: service/commissioning/normal.py)."""
+        blocks = blocks_for(self.cfg, self.m, period_s, consumer)
+        detector = consumer if isinstance(consumer, NormalBehaviourDetector) else None
+        self.layer = BlockFeed(blocks, self.variants.index(variant), detector)
+
+    def _feed_blocks(self, t_s: float, u: float, p1: float, p2: float, v: float) -> None:
+        """One sample into the blocks: none while the decisions are quiet or after a late
+        sample (what the loop does then is not its normal behaviour)."""
+        layer = self.layer
+        assert layer is not None
+        if t_s < self._late_until_s or self._settling(t_s):
+            layer.blocks.restart()
+            return
+        i, res = layer.row, arsr.RES
+        p, vs = self.rec.pstate, self.rec.vstate
+        layer.blocks.add(t_s, u, p1, p2, v, float(p[i, 0, res]), float(p[i, 1, res]),
+                         float(vs[i, res]))
+        n = layer.detector
+        if n is not None and n.alarm:
+            n.alarm = False
+            self.decision["learnt"].detect(t_s, _RESIDUAL)
 
     def _residuals(self, fdi: FdiConfig, model: ModelConfig,
                    period_s: float) -> arsr.Reconstructions:
@@ -211,7 +228,7 @@ class FaultMonitor:
         """(beta, k_q, C_tm, C_em1, C_em2, w_beta, w_q, w_ctm, w_cem1, w_cem2) for a variant:
         recomputed when a batch-LS window is accepted, constant in between."""
         m, e = self.m, self.est
-        if variant == "adaptive" and e.accepted_windows:
+        if variant in _ADAPTIVE and e.accepted_windows:
             # the estimates projected into the healthy sets (the seed's projection): a fault
             # outside them cannot be absorbed into the model the residuals compare with
             b, q = m.bulk_modulus_pa, m.flow_gain_m3_per_s_sqrt_pa
@@ -288,6 +305,8 @@ class FaultMonitor:
                 d.detect(t_s, Detector.NULL, _NULL_SHIFT)
                 d.isolate(t_s, _NULL_SHIFT, null)
         self._decide(t_s, x, p1, p2, flags, stuck, bank_on)
+        if self.layer is not None:
+            self._feed_blocks(t_s, u_applied, p1, p2, v)
 
     def _log_window(self, t_s: float, w: WindowResult) -> None:
         for name, reason in w.decisions.items():
@@ -301,7 +320,8 @@ class FaultMonitor:
         decisions = self.decision
         if flags & arsr.ALARMS:
             for i, variant in enumerate(self.variants):
-                if (flags >> (2 * i)) & 3:
+                # the learnt variant's residual alarms come from its CUSUMs (_feed_blocks)
+                if (flags >> (2 * i)) & 3 and variant != "learnt":
                     decisions[variant].detect(t_s, _RESIDUAL)
         if self.steps.any_pending or flags & arsr.JUMP_FLAG:
             self.steps.check(t_s, self.pstate, list(decisions.values()))
@@ -445,6 +465,8 @@ class FaultMonitor:
     def reset_residuals(self) -> None:
         """Restart the state reconstructions (after a sensor reading was corrected)."""
         self.rec.reset()
+        if self.layer is not None:
+            self.layer.blocks.restart()
 
     def late_sample(self, t_s: float) -> None:
         """The sample of ``t_s`` came late (service/node.py): the command the models take as
