@@ -220,11 +220,11 @@ def profile_from_commissioning(cfg: ServiceConfig, samples: dict[str, np.ndarray
                                source: str) -> AxisProfile | str:
     """The profile of a commissioning run's samples (the per-sample entries of its log,
     ``cfg`` the config it ran with), or why the axis could not be commissioned."""
-    from ehfdi.cli.identify import identified_config
+    from ehfdi.cli.identify import identified_config, trajectory_part
     from service.commissioning.identify import identify
 
     try:
-        result = identify(cfg, [samples])
+        result = identify(cfg, [trajectory_part(cfg, samples)])
     except ValueError as exc:
         return f"{source}: {exc}"
     refused = result.refusals()

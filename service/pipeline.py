@@ -188,7 +188,8 @@ class Pipeline:
         accel = self.model.acceleration(self.theta_hat, pl, self.observer.velocity_m_per_s)
         v = self.observer.update(m.position_m, accel, periods)
         fault = None
-        if self.monitor is not None:
+        scripted = bool(self._scripts) and t_s >= self._scripts_from_s
+        if self.monitor is not None and not scripted:
             # the command computed at the previous sample is the one acting from now on
             self.monitor.step(t_s, m.position_m, m.p1_pa, m.p2_pa, v, self._last_command,
                               periods)
@@ -196,10 +197,10 @@ class Pipeline:
             if spool is not None:
                 fault = self._spool_check(t_s, spool, periods, node_active, fault)
             self.accommodation.step(t_s, fault, m.position_m - ref.position_m)
-        if self._scripts and t_s >= self._scripts_from_s:
-            scripted = self._script_step(t_s, m, v, fault, spool)
-            if scripted is not None:
-                return scripted
+        if scripted:
+            result = self._script_step(t_s, m, v, fault, spool)
+            if result is not None:
+                return result
         if self.arc is not None:
             return self._arc_step(self.arc, t_s, m, v, accel, ref, periods, node_active, spool,
                                   fault)
@@ -207,7 +208,10 @@ class Pipeline:
 
     def _script_step(self, t_s: float, m: Measurement, v: float, fault: FdiStatus | None,
                      spool: float | None) -> StepResult | None:
-        """The running script's command (None: the last script has finished)."""
+        """The running script's command (None: the last script has finished). The monitor
+        is not stepped meanwhile: the tests take the axis where its model does not hold
+        (against an end stop, the valve at its null) on purpose, and the standstill tests
+        have their own guards."""
         self._last_script_s = t_s
         while self._scripts:
             u = self._scripts[0].step(t_s, m.position_m, m.p1_pa, m.p2_pa)
@@ -219,6 +223,8 @@ class Pipeline:
                 return StepResult(u, m.position_m, v, 0.0, 0.0, 0.0, abs(u) >= 1.0, fault,
                                   *self._decisions(fault))
             log.info("%s finished at t=%.3f s", self._scripts.pop(0).phase, t_s)
+        if self.monitor is not None:  # not stepped while the scripts ran (their tests
+            self.monitor.restart_after_gap()  # leave the model: an end stop, a null valve)
         return None
 
     def _arc_step(self, arc: ArcController, t_s: float, m: Measurement, v: float, accel: float,

@@ -160,6 +160,19 @@ class IdentifiedAxis:
                    if isinstance(self.valve, str) else ""))
 
 
+def trajectory_part(cfg: "ServiceConfig", samples: dict[str, np.ndarray]
+                    ) -> dict[str, np.ndarray]:
+    """A commissioning run's samples up to its standstill tests (the identification's
+    equations hold in motion, not against an end stop); other logs whole."""
+    from service.commissioning.script import standstill_start_s
+
+    start = standstill_start_s(cfg)
+    if start is None:
+        return samples
+    end = int(np.searchsorted(samples["t_s"], start))
+    return {k: v[:end] for k, v in samples.items()}
+
+
 def identify_logs(paths: list[Path]) -> IdentifiedAxis | str:
     """Identify the axis from ``paths`` (logs of one axis), or the one-line reason why not."""
     from service.commissioning.identify import identify, identify_valve
@@ -185,7 +198,7 @@ def identify_logs(paths: list[Path]) -> IdentifiedAxis | str:
                 valve_damping=valve.damping_ratio.value)))
     names = ", ".join(lg.path.name for lg in logs)
     try:
-        result = identify(cfg, [lg.samples for lg in logs])
+        result = identify(cfg, [trajectory_part(lg.cfg, lg.samples) for lg in logs])
     except ValueError as exc:
         return f"{names}: {exc}"
     refused = result.refusals()

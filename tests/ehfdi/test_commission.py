@@ -63,7 +63,7 @@ def test_commission_cia408_writes_a_profile(tmp_path: Path,
                                             capsys: pytest.CaptureFixture[str]) -> None:
     out, logs = tmp_path / "axis.yaml", tmp_path / "logs"
     code = ehfdi(["commission", "--out", str(out), "--logs", str(logs), "--profile", "cia408",
-                  "--learn-runs", "1", "--learn-s", "6"])
+                  "--learn-runs", "1", "--learn-s", "20"])
     assert code == 0, capsys.readouterr().err
     data = yaml.safe_load(out.read_text())
     assert data["axis_profile"] == 1
