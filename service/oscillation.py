@@ -11,6 +11,8 @@ sample.
 
 import math
 
+import numpy as np
+
 from service.config import OscillationConfig
 
 
@@ -40,3 +42,19 @@ class OscillationWatch:
             self.detected_s = t_s
             return True
         return False
+
+
+class EstimateSnapshots:
+    """The ARC's estimates one and two seconds back (taken every second), for the
+    oscillation reaction's roll-back."""
+
+    def __init__(self, nominal: np.ndarray) -> None:
+        self.older, self.newer = nominal, nominal
+        self.due_s = 1.0
+
+    def due(self, t_s: float) -> bool:
+        return t_s >= self.due_s
+
+    def take(self, t_s: float, estimates: np.ndarray) -> None:
+        self.older, self.newer = self.newer, estimates
+        self.due_s = t_s + 1.0

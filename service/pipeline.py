@@ -6,7 +6,6 @@ the same object without a bus. No clock, bus or file in here.
 """
 
 import logging
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -14,7 +13,7 @@ import numpy as np
 from dbc.messages import AccommodationState, DetectedClass, IsolatedFault
 from service.accommodation import Accommodation
 from service.arc import ArcController
-from service.commissioning.script import CommandScript, commissioning_scripts
+from service.commissioning.script import CommandScript, ScriptRunner, commissioning_scripts
 from service.config import ServiceConfig
 from service.device import Measurement
 from service.events import EventKind, FaultEvents, ServiceEvent
@@ -22,7 +21,7 @@ from service.fdi.decision import FdiStatus
 from service.fdi.monitor import FaultMonitor
 from service.fdi.spool import SpoolWatch
 from service.model import ScaledModel
-from service.oscillation import OscillationWatch
+from service.oscillation import EstimateSnapshots, OscillationWatch
 from service.pid import PidController
 from service.supply import SupplyInForce, SupplyReadings, SupplySet
 from service.trajectory import Trajectory, TrajectoryPoint
@@ -76,27 +75,23 @@ class Pipeline:
         self._spool_fault: FdiStatus | None = None
         self._oscillation_event: ServiceEvent | None = None
         nominal = self.theta_hat.copy()
-        self._theta_snapshots = (nominal, nominal)  # (older, newer) ARC estimates
-        self._snapshot_due_s = 1.0
+        self._theta_snapshots = EstimateSnapshots(nominal)
         self._supply = SupplyReadings(SupplySet.of(cfg), cfg.runtime.supply_timeout_s)
         self._apply_supply(self._supply.in_force)
-        #: open-loop scripts run in place of the controller from ``_scripts_from_s`` on, one
-        #: after the other (the standstill tests of commissioning, then the return home)
-        self._scripts: list[CommandScript]
-        self._scripts, self._scripts_from_s = commissioning_scripts(cfg)
-        self._last_script_s = -math.inf
+        #: open-loop scripts run in place of the controller (the standstill tests of
+        #: commissioning, then the return home)
+        self.scripts = ScriptRunner(*commissioning_scripts(cfg))
 
     def run_scripts(self, scripts: list[CommandScript], from_s: float) -> None:
         """Send what ``scripts`` command, one after the other, from service time ``from_s``
         on instead of the controller's command; the controller takes over again after the
         last (its estimates not adapted meanwhile)."""
-        self._scripts, self._scripts_from_s = list(scripts), from_s
+        self.scripts = ScriptRunner(scripts, from_s)
 
     @property
     def script_phase(self) -> str | None:
         """The running script's phase (None: the controller commands)."""
-        return self._scripts[0].phase if self._scripts and self.samples and \
-            self._last_script_s >= self._scripts_from_s else None
+        return self.scripts.phase
 
     def set_supply_pressure(self, t_s: float, supply_pa: float) -> None:
         """A reading of the supply pressure (SUPPLY_DATA) at service time ``t_s``: the models
@@ -188,7 +183,7 @@ class Pipeline:
         accel = self.model.acceleration(self.theta_hat, pl, self.observer.velocity_m_per_s)
         v = self.observer.update(m.position_m, accel, periods)
         fault = None
-        scripted = bool(self._scripts) and t_s >= self._scripts_from_s
+        scripted = self.scripts.due(t_s)
         if self.monitor is not None and not scripted:
             # the command computed at the previous sample is the one acting from now on
             self.monitor.step(t_s, m.position_m, m.p1_pa, m.p2_pa, v, self._last_command,
@@ -212,17 +207,13 @@ class Pipeline:
         is not stepped meanwhile: the tests take the axis where its model does not hold
         (against an end stop, the valve at its null) on purpose, and the standstill tests
         have their own guards."""
-        self._last_script_s = t_s
-        while self._scripts:
-            u = self._scripts[0].step(t_s, m.position_m, m.p1_pa, m.p2_pa)
-            if u is not None:
-                u = max(-1.0, min(1.0, u))
-                self._last_command = u
-                if spool is not None and self.spool_watch is not None:
-                    self.spool_watch.sent(u)
-                return StepResult(u, m.position_m, v, 0.0, 0.0, 0.0, abs(u) >= 1.0, fault,
-                                  *self._decisions(fault))
-            log.info("%s finished at t=%.3f s", self._scripts.pop(0).phase, t_s)
+        u = self.scripts.step(t_s, m.position_m, m.p1_pa, m.p2_pa)
+        if u is not None:
+            self._last_command = u
+            if spool is not None and self.spool_watch is not None:
+                self.spool_watch.sent(u)
+            return StepResult(u, m.position_m, v, 0.0, 0.0, 0.0, abs(u) >= 1.0, fault,
+                              *self._decisions(fault))
         if self.monitor is not None:  # not stepped while the scripts ran (their tests
             self.monitor.restart_after_gap()  # leave the model: an end stop, a null valve)
         return None
@@ -255,10 +246,9 @@ class Pipeline:
         if self.cfg.oscillation.enabled:
             if self.oscillation.update(t_s, command, periods):
                 self._on_oscillation(t_s)
-            elif t_s >= self._snapshot_due_s and self.oscillation.detected_s is None:
+            elif self._theta_snapshots.due(t_s) and self.oscillation.detected_s is None:
                 # the estimates one and two seconds back, kept for the reaction above
-                self._theta_snapshots = (self._theta_snapshots[1], arc.estimates())
-                self._snapshot_due_s = t_s + 1.0
+                self._theta_snapshots.take(t_s, arc.estimates())
         return StepResult(sent, ref.position_m, v, out.z1, out.z2, out.z3, out.saturated,
                           fault, *self._decisions(fault))
 
@@ -306,7 +296,7 @@ class Pipeline:
         self.arc.detune(factor)
         # what the adaptation learnt while the oscillation built up is the oscillation: the
         # estimates go back to the snapshot at least a second old (nominal before)
-        self.arc.restore_estimates(self._theta_snapshots[0].copy())
+        self.arc.restore_estimates(self._theta_snapshots.older.copy())
         if self.monitor is not None and self.accommodation.active is None:
             self.monitor.after_oscillation(t_s)
         self._oscillation_event = ServiceEvent(EventKind.OSCILLATION,

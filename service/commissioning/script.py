@@ -6,6 +6,7 @@ It sees only the measurement and its own state, so running it again over a log's
 gives the same commands and phases (the analysis recovers the phases so).
 """
 
+import logging
 import math
 from dataclasses import dataclass
 from typing import Protocol
@@ -18,6 +19,8 @@ from service.trajectory import Trajectory
 #: onto the rest position (the ARC's error decays within a few tens of milliseconds; 0.5 s
 #: is ten times that)
 STANDSTILL_AFTER_S = 0.5
+
+log = logging.getLogger(__name__)
 
 
 class CommandScript(Protocol):
@@ -95,3 +98,32 @@ def commissioning_scripts(cfg: ServiceConfig) -> tuple[list[CommandScript], floa
 def longest_scripts_s(cfg: ServiceConfig) -> float:
     """The longest the scripts of :func:`commissioning_scripts` can take [s]."""
     return cfg.standstill.longest_s() + ReturnHome().timeout_s + ReturnHome().settle_s
+
+
+class ScriptRunner:
+    """The scripts a pipeline runs in place of its controller from ``from_s`` on, one after
+    the other."""
+
+    def __init__(self, scripts: list[CommandScript], from_s: float) -> None:
+        self.scripts = list(scripts)
+        self.from_s = from_s
+        self.last_s = -math.inf
+
+    def due(self, t_s: float) -> bool:
+        """A script commands this sample."""
+        return bool(self.scripts) and t_s >= self.from_s
+
+    @property
+    def phase(self) -> str | None:
+        """The running script's phase (None: none running)."""
+        return self.scripts[0].phase if self.scripts and self.last_s >= self.from_s else None
+
+    def step(self, t_s: float, position_m: float, p1_pa: float, p2_pa: float) -> float | None:
+        """The running script's command, finished ones dropped (None: all have finished)."""
+        self.last_s = t_s
+        while self.scripts:
+            u = self.scripts[0].step(t_s, position_m, p1_pa, p2_pa)
+            if u is not None:
+                return max(-1.0, min(1.0, u))
+            log.info("%s finished at t=%.3f s", self.scripts.pop(0).phase, t_s)
+        return None
