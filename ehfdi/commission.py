@@ -248,7 +248,10 @@ def profile_with_learning(cfg: ServiceConfig, profile: AxisProfile,
         table = learn_normal_behaviour(cfg, samples)
     except ValueError as exc:
         return f"{', '.join(sources)}: {exc}"
-    return profile.with_service({"fdi": {"normal_behaviour": table}}, tuple(sources))
+    # the service reports the learnt variant from now on: detection at the designed rate
+    # (``fdi.variant: adaptive`` in the profile restores the seed's thresholds)
+    return profile.with_service({"fdi": {"normal_behaviour": table, "variant": "learnt"}},
+                                tuple(sources))
 
 
 def with_gains(profile: AxisProfile, base: ServiceConfig, valve: "Valve") -> AxisProfile:
