@@ -24,6 +24,7 @@ Examples:
 
 import argparse
 import dataclasses
+import logging
 import sys
 import time
 from pathlib import Path
@@ -100,6 +101,10 @@ def run(args: argparse.Namespace) -> int:
     log_dir = Path(args.logs) if args.logs else Path("runs") / (
         time.strftime("%Y%m%d-%H%M%S") + "-commission")
     log_dir.mkdir(parents=True, exist_ok=True)
+    if not getattr(args, "verbose", 0):
+        # the runs' fault decisions (on the sets commissioning is to replace, accommodation
+        # off) are in their logs; printed only with -v
+        logging.getLogger("service").setLevel(logging.ERROR)
     started = time.perf_counter()
     steps = Commissioning(axis, base, log_dir)
     log = steps.commissioning_run()
