@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 from ehfdi.profiles import PROFILES
 
 if TYPE_CHECKING:
+    from ehfdi.commission import Axis
     from service.config import ServiceConfig
     from sim_node.params import PlantOverrides
 
@@ -76,9 +77,7 @@ def _error(msg: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ehfdi.axis_profile import save_axis_profile
-    from ehfdi.commission import Axis, Commissioning, LiveAxis, SimulatedAxis
-    from ehfdi.scenario import load_scenario
+    from ehfdi.commission import Axis, LiveAxis, SimulatedAxis
     from service.config import load_service_config
 
     if args.learn_runs < 0 or not args.learn_s > 0:
@@ -101,10 +100,24 @@ def run(args: argparse.Namespace) -> int:
     log_dir = Path(args.logs) if args.logs else Path("runs") / (
         time.strftime("%Y%m%d-%H%M%S") + "-commission")
     log_dir.mkdir(parents=True, exist_ok=True)
+    service_log = logging.getLogger("service")
+    level = service_log.level
     if not getattr(args, "verbose", 0):
         # the runs' fault decisions (on the sets commissioning is to replace, accommodation
         # off) are in their logs; printed only with -v
-        logging.getLogger("service").setLevel(logging.ERROR)
+        service_log.setLevel(logging.ERROR)
+    try:
+        return _commission(args, axis, base, log_dir)
+    finally:
+        service_log.setLevel(level)
+
+
+def _commission(args: argparse.Namespace, axis: "Axis", base: "ServiceConfig",
+                log_dir: Path) -> int:
+    from ehfdi.axis_profile import save_axis_profile
+    from ehfdi.commission import Commissioning
+    from ehfdi.scenario import load_scenario
+
     started = time.perf_counter()
     steps = Commissioning(axis, base, log_dir)
     log = steps.commissioning_run()
