@@ -220,16 +220,11 @@ def profile_from_commissioning(cfg: ServiceConfig, samples: dict[str, np.ndarray
                                source: str) -> AxisProfile | str:
     """The profile of a commissioning run's samples (the per-sample entries of its log,
     ``cfg`` the config it ran with), or why the axis could not be commissioned."""
-    from ehfdi.cli.identify import identified_config, trajectory_part
-    from service.commissioning.identify import identify
+    from ehfdi.cli.identify import identified_config, identify_samples, trajectory_part
 
-    try:
-        result = identify(cfg, [trajectory_part(cfg, samples)])
-    except ValueError as exc:
-        return f"{source}: {exc}"
-    refused = result.refusals()
-    if refused:
-        return f"{source}: not identifiable: " + "; ".join(refused)
+    result = identify_samples(cfg, [trajectory_part(cfg, samples)], source)
+    if isinstance(result, str):
+        return result
     kept = result.kept()
     partial = identified_config(result, None, kept)
     profile = with_identified(AxisProfile(), partial, kept, source, result.duration_s, None)

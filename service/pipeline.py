@@ -13,7 +13,7 @@ import numpy as np
 from dbc.messages import AccommodationState, DetectedClass, IsolatedFault
 from service.accommodation import Accommodation
 from service.arc import ArcController
-from service.commissioning.script import CommandScript, ScriptRunner, commissioning_scripts
+from service.commissioning.script import ScriptRunner, commissioning_scripts
 from service.config import ServiceConfig
 from service.device import Measurement
 from service.events import EventKind, FaultEvents, ServiceEvent
@@ -81,17 +81,6 @@ class Pipeline:
         #: open-loop scripts run in place of the controller (the standstill tests of
         #: commissioning, then the return home)
         self.scripts = ScriptRunner(*commissioning_scripts(cfg))
-
-    def run_scripts(self, scripts: list[CommandScript], from_s: float) -> None:
-        """Send what ``scripts`` command, one after the other, from service time ``from_s``
-        on instead of the controller's command; the controller takes over again after the
-        last (its estimates not adapted meanwhile)."""
-        self.scripts = ScriptRunner(scripts, from_s)
-
-    @property
-    def script_phase(self) -> str | None:
-        """The running script's phase (None: the controller commands)."""
-        return self.scripts.phase
 
     def set_supply_pressure(self, t_s: float, supply_pa: float) -> None:
         """A reading of the supply pressure (SUPPLY_DATA) at service time ``t_s``: the models

@@ -173,9 +173,24 @@ def trajectory_part(cfg: "ServiceConfig", samples: dict[str, np.ndarray]
     return {k: v[:end] for k, v in samples.items()}
 
 
+def identify_samples(cfg: "ServiceConfig", samples: list[dict[str, np.ndarray]],
+                     names: str) -> "Identified | str":
+    """:func:`identify` over the runs' samples, or the one-line reason it refused them."""
+    from service.commissioning.identify import identify
+
+    try:
+        result = identify(cfg, samples)
+    except ValueError as exc:
+        return f"{names}: {exc}"
+    refused = result.refusals()
+    if refused:
+        return f"{names}: not identifiable: " + "; ".join(refused)
+    return result
+
+
 def identify_logs(paths: list[Path]) -> IdentifiedAxis | str:
     """Identify the axis from ``paths`` (logs of one axis), or the one-line reason why not."""
-    from service.commissioning.identify import identify, identify_valve
+    from service.commissioning.identify import identify_valve
 
     logs = []
     for path in paths:
@@ -197,13 +212,9 @@ def identify_logs(paths: list[Path]) -> IdentifiedAxis | str:
                 cfg.fdi.regressors, valve_omega_rad_per_s=valve.natural_frequency_rad_per_s.value,
                 valve_damping=valve.damping_ratio.value)))
     names = ", ".join(lg.path.name for lg in logs)
-    try:
-        result = identify(cfg, [trajectory_part(lg.cfg, lg.samples) for lg in logs])
-    except ValueError as exc:
-        return f"{names}: {exc}"
-    refused = result.refusals()
-    if refused:
-        return f"{names}: not identifiable: " + "; ".join(refused)
+    result = identify_samples(cfg, [trajectory_part(lg.cfg, lg.samples) for lg in logs], names)
+    if isinstance(result, str):
+        return result
     kept = result.kept()
     return IdentifiedAxis(names, cfg, result, valve, kept, identified_config(result, valve, kept))
 

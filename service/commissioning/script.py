@@ -107,20 +107,13 @@ class ScriptRunner:
     def __init__(self, scripts: list[CommandScript], from_s: float) -> None:
         self.scripts = list(scripts)
         self.from_s = from_s
-        self.last_s = -math.inf
 
     def due(self, t_s: float) -> bool:
         """A script commands this sample."""
         return bool(self.scripts) and t_s >= self.from_s
 
-    @property
-    def phase(self) -> str | None:
-        """The running script's phase (None: none running)."""
-        return self.scripts[0].phase if self.scripts and self.last_s >= self.from_s else None
-
     def step(self, t_s: float, position_m: float, p1_pa: float, p2_pa: float) -> float | None:
         """The running script's command, finished ones dropped (None: all have finished)."""
-        self.last_s = t_s
         while self.scripts:
             u = self.scripts[0].step(t_s, position_m, p1_pa, p2_pa)
             if u is not None:
