@@ -54,6 +54,7 @@ def record_blocks(cfg: ServiceConfig, samples: Mapping[str, np.ndarray],
     assert mon.layer is not None
     if rec.segment:  # a new log is a new stretch
         mon.layer.blocks.segment = rec.segment[-1] + 1
+        rec.current_log = rec.log[-1] + 1
     for k, periods in enumerate(sample_periods(t, cfg.runtime.period_s)):
         tk = float(t[k])
         mon.step(tk, float(x[k]), float(p1[k]), float(p2[k]), float(v[k]), u_prev, periods)

@@ -140,6 +140,9 @@ class BlockRecord:
     means: list[Means]
     features: list[Features]
     segment: list[int]
+    log: list[int]
+    """The log each block came from (cross-validation of the spread: :func:`learn_table`)."""
+    current_log: int = 0
 
     def on_block(self, t_s: float, region: int, means: Means, features: Features,
                  segment: int) -> None:
@@ -148,13 +151,14 @@ class BlockRecord:
         self.means.append(means)
         self.features.append(features)
         self.segment.append(segment)
+        self.log.append(self.current_log)
 
     def restart(self) -> None:
         """Nothing to forget: the segments keep the blocks of one stretch apart."""
 
 
 def new_record() -> BlockRecord:
-    return BlockRecord([], [], [], [], [])
+    return BlockRecord([], [], [], [], [], [])
 
 
 #: the lags [blocks] of the long-run variance: a CUSUM excursion to the default design's
@@ -163,12 +167,15 @@ LONG_RUN_LAGS = 10
 
 
 def _inflation(z: np.ndarray, segment: np.ndarray, ok: np.ndarray) -> tuple[float, float]:
-    """(lag-1 correlation, spread factor) of the whitened departures: the factor is the
-    square root of their long-run variance over :data:`LONG_RUN_LAGS` lags (Bartlett
-    weights, pairs of blocks of one segment), what a CUSUM's sum over an excursion sees;
-    clipped to [1, 3]: not below 1, since a negative correlation (a periodic pattern that
-    cancels over a cycle) helps only excursions longer than the cycle, and a short one
-    sees the blocks' own spread; not above 3, an estimate from a few hundred blocks."""
+    """(lag-1 correlation, spread factor) of the whitened departures ``z``: the factor is
+    the square root of their long-run variance over :data:`LONG_RUN_LAGS` lags (their
+    variance times 1 + 2 sum of Bartlett-weighted autocorrelations, pairs of blocks of one
+    segment), what a CUSUM's sum over an excursion sees. ``z`` are the departures of
+    blocks from a fit not made on their log (:func:`learn_table`), so the variance carries
+    the error of the fit on runs it did not see. Clipped to [1, 3]: not below 1, since a
+    negative correlation (a periodic pattern that cancels over a cycle) helps only
+    excursions longer than the cycle, and a short one sees the blocks' own spread; not above
+    3, an estimate from a few hundred blocks."""
     var = float(np.mean(z[ok] ** 2)) if ok.any() else 0.0
     if ok.sum() < 10 * LONG_RUN_LAGS or var <= 0.0:
         return 0.0, 1.0
@@ -176,7 +183,8 @@ def _inflation(z: np.ndarray, segment: np.ndarray, ok: np.ndarray) -> tuple[floa
     for lag in range(1, LONG_RUN_LAGS + 1):
         pair = ok[:-lag] & ok[lag:] & (segment[:-lag] == segment[lag:])
         rho.append(float(np.mean(z[:-lag][pair] * z[lag:][pair])) / var if pair.any() else 0.0)
-    lrv = 1.0 + 2.0 * sum((1.0 - lag / (LONG_RUN_LAGS + 1)) * r for lag, r in enumerate(rho, 1))
+    lrv = var * (1.0 + 2.0 * sum((1.0 - lag / (LONG_RUN_LAGS + 1)) * r
+                                for lag, r in enumerate(rho, 1)))
     return rho[0], min(max(math.sqrt(max(lrv, 0.0)), 1.0), 3.0)
 
 
@@ -206,6 +214,21 @@ def _departure(row: dict[str, Any], x: float, f: Sequence[float]) -> float:
     return float((x - expected) / row["sd"])
 
 
+def _held_out(z: np.ndarray, ok: np.ndarray, sel: np.ndarray, logs: np.ndarray,
+              x: np.ndarray, feats: np.ndarray, row: dict[str, Any]) -> None:
+    """The departures of a region's blocks ``sel`` in units of the region's spread
+    (``row``, fitted on all its blocks), each block's expected mean from a fit on the other
+    logs' blocks of the region (leave one log out): the spread the detector meets on runs
+    the table was not learnt from, not the smaller one the fit leaves on its own blocks.
+    With one log, or a region the other logs hardly visit (fewer than 2 blocks), the
+    departures from the fit on all blocks."""
+    for log in np.unique(logs[sel]):
+        mine, others = sel[logs[sel] == log], sel[logs[sel] != log]
+        fit = _fit(x[others], feats[others]) if others.size >= 2 else row
+        z[mine] = [(_departure(fit, x[j], feats[j]) * fit["sd"] / row["sd"]) for j in mine]
+        ok[mine] = True
+
+
 def learn_table(rec: BlockRecord, cfg: NormalBehaviourConfig, block: int) -> dict[str, Any]:
     """The learnt table from healthy blocks: per residual and region the count, the
     normal block mean (mean and slope on the operating point, :func:`_fit`) and the
@@ -215,6 +238,7 @@ def learn_table(rec: BlockRecord, cfg: NormalBehaviourConfig, block: int) -> dic
     means = np.asarray(rec.means, dtype=float).reshape(-1, len(RESIDUALS))
     feats = np.asarray(rec.features, dtype=float).reshape(-1, 3)
     segment = np.asarray(rec.segment, dtype=int)
+    logs = np.asarray(rec.log, dtype=int)
     residuals: dict[str, Any] = {}
     for i, name in enumerate(RESIDUALS):
         rows: dict[int, dict[str, Any]] = {}
@@ -226,8 +250,7 @@ def learn_table(rec: BlockRecord, cfg: NormalBehaviourConfig, block: int) -> dic
                 continue
             row = rows[int(r)] = _fit(means[sel, i], feats[sel])
             if sel.size >= cfg.min_blocks:
-                z[sel] = [_departure(row, means[j, i], feats[j]) for j in sel]
-                ok[sel] = True
+                _held_out(z, ok, sel, logs, means[:, i], feats, row)
         rho, infl = _inflation(z, segment, ok)
         residuals[name] = {"inflation": infl, "lag1_correlation": rho, "regions": rows}
     return {"version": TABLE_VERSION, "block_samples": block,

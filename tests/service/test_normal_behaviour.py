@@ -162,3 +162,29 @@ def test_the_evaluation_compares_the_learnt_variant_when_the_config_has_a_table(
     o = run_one(RunSpec("healthy", 1, str(path), duration_s=6.0))
     assert set(o.variants) == {"adaptive", "fixed", "learnt"}
     assert set(summarise([o])["healthy"]) == {"adaptive", "fixed", "learnt"}
+
+
+def test_the_spread_is_judged_on_logs_the_fit_did_not_see(base: ServiceConfig) -> None:
+    """Two logs whose blocks of one region sit 3 sd apart (a region's normal behaviour
+    that differs between working cycles): the spread fitted on both is about 1.8 sd, and
+    the departures from it have unit variance, but a fit on one log meets the other's
+    blocks 1.7 of that spread off, so the inflation (from the held-out departures) is about
+    1.7. One log alone: no held-out log, the inflation stays near 1."""
+    from service.fdi.normal_behaviour import learn_table, new_record
+
+    rng = np.random.default_rng(3)
+    rec = new_record()
+    n = 120
+    for log in (0, 1):
+        rec.current_log = log
+        for j in range(n):
+            value = 3.0 * log + float(rng.normal())
+            rec.on_block(float(j), 0, (value, value, value), (0.0, 0.0, 0.0), log * n + j)
+    both = learn_table(rec, base.fdi.normal, 200)["residuals"]["p1"]
+    assert 1.5 < both["inflation"] < 2.0, both["inflation"]
+    one = new_record()
+    for j in range(n):
+        value = float(rng.normal())
+        one.on_block(float(j), 0, (value, value, value), (0.0, 0.0, 0.0), j)
+    alone = learn_table(one, base.fdi.normal, 200)["residuals"]["p1"]
+    assert alone["inflation"] < 1.2, alone["inflation"]
