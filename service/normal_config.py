@@ -12,7 +12,7 @@ from typing import Any
 from dbc.config_io import bounded
 
 #: the version of the learnt table written by ``ehfdi learn``; another one is refused
-TABLE_VERSION = 1
+TABLE_VERSION = 2
 #: the residuals the layer monitors, in the order of their CUSUMs
 RESIDUALS = ("p1", "p2", "velocity")
 #: a block's operating point: mean command, load pressure / supply, speed
@@ -67,8 +67,8 @@ def _edges(value: Any, where: str) -> list[float]:
 
 def region_count(load_edges: list[float] | tuple[float, ...],
                  speed_edges: list[float] | tuple[float, ...]) -> int:
-    """Regions: spool-command sign x load band x speed band."""
-    return 2 * (len(load_edges) + 1) * (len(speed_edges) + 1)
+    """Regions: spool side (u >= 0, u < 0, crossing the null) x load band x speed band."""
+    return 3 * (len(load_edges) + 1) * (len(speed_edges) + 1)
 
 
 def _check_residual(name: str, entry: Any, regions: int) -> None:

@@ -48,8 +48,13 @@ def block_samples(fdi: FdiConfig, period_s: float) -> int:
 
 
 class Regions:
-    """The operating regions: spool-command sign x load-pressure band x speed band, by the
-    block's mean command, load pressure (A1 P1 - A2 P2) / (A1 Ps) and |v|."""
+    """The operating regions: spool side x load-pressure band x speed band, by the block's
+    command range (u >= 0 throughout, u < 0 throughout, or crossing the null), mean load
+    pressure (A1 P1 - A2 P2) / (A1 Ps) and mean |v|."""
+
+    #: the spool sides: the supply edge of chamber 1 open throughout, that of chamber 2,
+    #: or the null crossed within the block (both edge pairs and the null region mixed)
+    SIDES = ("u+", "u-", "u0")
 
     def __init__(self, load_edges: Sequence[float], speed_edges: Sequence[float],
                  supply_pa: float, area_head_m2: float) -> None:
@@ -64,17 +69,25 @@ class Regions:
         """A block's operating point: (command, load pressure / supply, speed [m/s])."""
         return command, force_n * self._load_scale, speed_m_per_s
 
-    def index(self, f: Features) -> int:
-        """The region of a block's operating point (:meth:`features`)."""
+    @staticmethod
+    def side(lowest_command: float, highest_command: float) -> int:
+        """The spool side of a block from its command range (an index of :data:`SIDES`)."""
+        if lowest_command >= 0.0:
+            return 0
+        return 1 if highest_command < 0.0 else 2
+
+    def index(self, f: Features, side: int) -> int:
+        """The region of a block's operating point (:meth:`features`) and spool side
+        (:meth:`side`)."""
         load = bisect.bisect_right(self.load_edges, f[1])
         speed = bisect.bisect_right(self.speed_edges, f[2])
-        return ((0 if f[0] >= 0.0 else 1) * self._loads + load) * self._speeds + speed
+        return (side * self._loads + load) * self._speeds + speed
 
     def name(self, index: int) -> str:
-        """``u+ load 2/4 speed 1/3``: the region's bands (0-based)."""
-        sign, rest = divmod(index, self._loads * self._speeds)
+        """``u+ load 2/4 speed 1/3``: the region's side and bands (0-based)."""
+        side, rest = divmod(index, self._loads * self._speeds)
         load, speed = divmod(rest, self._speeds)
-        return (f"u{'+-'[sign]} load {load}/{self._loads} speed {speed}/{self._speeds}")
+        return f"{self.SIDES[side]} load {load}/{self._loads} speed {speed}/{self._speeds}"
 
 
 class BlockConsumer(Protocol):
@@ -99,6 +112,7 @@ class BlockMeans:
         self._skip = samples
         self._n = 0
         self._sums = [0.0] * 6  # u, force, |v|, r1, r2, rv
+        self._u_range = [0.0, 0.0]
 
     def restart(self) -> None:
         if self._n or self._skip < self.samples:
@@ -115,7 +129,12 @@ class BlockMeans:
         s = self._sums
         if self._n == 0:
             s[:] = (u, self._a1 * p1 - self._a2 * p2, abs(v), r1, r2, rv)
+            self._u_range[:] = (u, u)
         else:
+            if u < self._u_range[0]:
+                self._u_range[0] = u
+            elif u > self._u_range[1]:
+                self._u_range[1] = u
             s[0] += u
             s[1] += self._a1 * p1 - self._a2 * p2
             s[2] += abs(v)
@@ -127,7 +146,8 @@ class BlockMeans:
             self._n = 0
             n = float(self.samples)
             f = self.regions.features(s[0] / n, s[1] / n, s[2] / n)
-            self.consumer.on_block(t_s, self.regions.index(f), (s[3] / n, s[4] / n, s[5] / n),
+            side = Regions.side(self._u_range[0], self._u_range[1])
+            self.consumer.on_block(t_s, self.regions.index(f, side), (s[3] / n, s[4] / n, s[5] / n),
                                    f, self.segment)
 
 

@@ -126,9 +126,12 @@ def test_a_learnt_axis_still_detects_a_catalogue_leakage(base: ServiceConfig, pl
 
 def test_regions_and_their_names(base: ServiceConfig) -> None:
     r = Regions([-0.3, 0.0, 0.3], [0.005, 0.05], 7e6, 1e-3)
-    assert r.count == 24
-    assert r.name(r.index(r.features(0.1, 0.5 * 7e3, 0.1))) == "u+ load 3/4 speed 2/3"
-    assert r.name(r.index(r.features(-0.1, -0.1 * 7e3, 0.0))) == "u- load 1/4 speed 0/3"
+    assert r.count == 36
+    assert r.name(r.index(r.features(0.1, 0.5 * 7e3, 0.1), r.side(0.05, 0.2))) == "u+ load 3/4 speed 2/3"
+    assert r.name(r.index(r.features(-0.1, -0.1 * 7e3, 0.0), r.side(-0.2, -0.01))) == "u- load 1/4 speed 0/3"
+    # a block whose command crosses the null (a reversal, or a dwell dithering about it)
+    assert r.name(r.index(r.features(-0.01, 0.0, 0.06), r.side(-0.3, 0.3))) == "u0 load 2/4 speed 2/3"
+    assert r.side(0.0, 0.0) == 0 and r.side(-1e-9, 0.0) == 2
 
 
 def test_the_learnt_variant_needs_a_table_and_the_table_is_validated(
