@@ -107,9 +107,6 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
     relative_margin: 0.1
     component_persistence: 3         # consecutive windows before a component alarm
     leak_stability_windows: 8
-    learnt_bulk_modulus_min_pa: null # the component test's healthy edges learnt from healthy runs
-    learnt_bulk_modulus_max_pa: null #   (ehfdi learn writes them into an axis profile; null: the
-    learnt_flow_gain_factor_min: null #  model sets': docs/normal_behaviour.md)
   residuals:                         # state reconstructions (ARSR) and their thresholds
     arsr_gain_per_s: 200.0
     velocity_arsr_gain_per_s: 50.0

@@ -240,15 +240,13 @@ def profile_with_learning(cfg: ServiceConfig, profile: AxisProfile,
     from service.commissioning.normal import learn_normal_behaviour
 
     try:
-        table, sets = learn_normal_behaviour(cfg, samples)
+        table = learn_normal_behaviour(cfg, samples)
     except ValueError as exc:
         return f"{', '.join(sources)}: {exc}"
     # the service reports the learnt variant from now on: detection at the designed rate
     # (``fdi.variant: adaptive`` in the profile restores the seed's thresholds)
-    learnt: dict[str, Any] = {"fdi": {"normal_behaviour": table, "variant": "learnt",
-                                      "bls": sets}}
-    return profile.with_service(learnt, tuple(sources)).with_commissioning(
-        {"learning": {"component_edges_widened": sorted(sets)}})
+    return profile.with_service({"fdi": {"normal_behaviour": table, "variant": "learnt"}},
+                                tuple(sources))
 
 
 def with_gains(profile: AxisProfile, base: ServiceConfig, valve: "Valve") -> AxisProfile:

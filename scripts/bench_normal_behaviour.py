@@ -40,7 +40,7 @@ def main() -> None:
     learnt = run_closed_loop(sc, dataclasses.replace(base, trajectory=sc.trajectory),
                              service_samples=True)
     assert learnt.samples is not None
-    table = learn_normal_behaviour(base, [learnt.samples]).table
+    table = learn_normal_behaviour(base, [learnt.samples])
 
     def fdi(**kw: object) -> ServiceConfig:
         return dataclasses.replace(base, fdi=dataclasses.replace(base.fdi, **kw))  # type: ignore[arg-type]

@@ -63,7 +63,7 @@ def one_seed(a: tuple[int, int, int, float, float, float, bool]) -> dict[str, An
     cfg = load_service_config()
     plant = axis_of(seed, cfg, campaign)
     table = learn_normal_behaviour(cfg, [run(plant, 100 * seed + i, duration, cfg).samples
-                                         for i in range(learn)]).table
+                                         for i in range(learn)])
     jc = judged_config(cfg, table)
     first: dict[str, Counter[str]] = {}
     learnt_alarms: Counter[str] = Counter()

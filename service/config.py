@@ -157,12 +157,6 @@ class BlsConfig:
     relative_margin: float = bounded(0.1, ge=0.0)
     component_persistence: int = bounded(3, ge=1)
     leak_stability_windows: int = bounded(8, ge=2)
-    #: the component test's healthy edges learnt from healthy runs, in place of the model
-    #: sets' (None: the set's; ``ehfdi learn`` writes them: docs/normal_behaviour.md, "The
-    #: component test's healthy sets"): bulk modulus [Pa] and flow-gain factor
-    learnt_bulk_modulus_min_pa: float | None = None
-    learnt_bulk_modulus_max_pa: float | None = None
-    learnt_flow_gain_factor_min: float | None = None
 
     def __post_init__(self) -> None:
         # the batch-LS windows are sums of hop-long blocks (service/fdi/bls.py)

@@ -81,22 +81,19 @@ def run(args: argparse.Namespace) -> int:
             return _error(log)
         samples.append(log.samples)
     try:
-        table, sets = learn_normal_behaviour(cfg, samples)
+        table = learn_normal_behaviour(cfg, samples)
     except ValueError as exc:
         return _error(str(exc))
     out = Path(args.out) if args.out else Path(args.axis_profile)
     # a table learnt afresh replaces the earlier one (merged, its old regions would stay)
     fdi = {k: v for k, v in profile.service.get("fdi", {}).items() if k != "normal_behaviour"}
     profile = dataclasses.replace(profile, service={**profile.service, "fdi": fdi})
-    learnt: dict[str, Any] = {"fdi": {"normal_behaviour": table, "bls": sets}}
-    save_axis_profile(out, profile.with_service(learnt, tuple(str(x) for x in args.logs)))
+    save_axis_profile(out, profile.with_service({"fdi": {"normal_behaviour": table}},
+                                                tuple(str(x) for x in args.logs)))
     block_s = table["block_samples"] * cfg.runtime.period_s
     print(f"learnt from {len(samples)} log(s), blocks of {block_s:.3f} s; regions abstain "
           f"below {cfg.fdi.normal.min_blocks} blocks")
     for line in coverage_lines(table, cfg.fdi.normal.min_blocks):
         print(line)
-    for key, value in sets.items():
-        print(f"component test: fdi.bls.{key} = {value:.4g} (the healthy windows' "
-              f"confidence edges)")
     print(f"written into {out}")
     return 0

@@ -1,9 +1,7 @@
 """Learning the normal behaviour of an axis' residuals from healthy logged samples
 (docs/normal_behaviour.md): the monitor run open loop over each log's samples with the
 commands that were sent, its adaptive reconstructions' block means collected
-(service/fdi/normal_behaviour.py) and turned into the learnt table, and its batch-LS
-windows' confidence edges into the component test's healthy sets
-(service/commissioning/healthy_sets.py).
+(service/fdi/normal_behaviour.py) and turned into the learnt table.
 
 Only what the service measured goes in: positions, chamber pressures, its velocity
 estimate, the commands, and the supply readings when the log has them.
@@ -12,11 +10,10 @@ estimate, the commands, and the supply readings when the log has them.
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
-from service.commissioning.healthy_sets import WindowEdges, learnt_sets
 from service.commissioning.identify import sample_periods
 from service.config import ServiceConfig
 from service.fdi.monitor import FaultMonitor
@@ -41,17 +38,12 @@ def _supply_column(samples: Mapping[str, np.ndarray], n: int) -> np.ndarray:
 
 
 def record_blocks(cfg: ServiceConfig, samples: Mapping[str, np.ndarray],
-                  rec: BlockRecord | None = None,
-                  edges: WindowEdges | None = None) -> BlockRecord:
-    """The monitor open loop over one log's samples; its blocks appended to ``rec`` and
-    its accepted windows' confidence edges to ``edges``. The supply readings
-    (``supply_pa``, NaN: none) reach the monitor as the pipeline passes them
-    (service/supply.py), so the residuals are those the service computed."""
+                  rec: BlockRecord | None = None) -> BlockRecord:
+    """The monitor open loop over one log's samples; its blocks appended to ``rec``. The
+    supply readings (``supply_pa``, NaN: none) reach the monitor as the pipeline passes
+    them (service/supply.py), so the residuals are those the service computed."""
     cfg = learning_config(cfg)
     rec = rec if rec is not None else new_record()
-    if edges is not None:
-        edges.new_log()
-    windows = 0
     mon = FaultMonitor(cfg.fdi, cfg.model, cfg.runtime.period_s)
     mon.attach_blocks(rec, "adaptive", cfg.runtime.period_s)
     readings = SupplyReadings(SupplySet.of(cfg), cfg.runtime.supply_timeout_s)
@@ -66,9 +58,6 @@ def record_blocks(cfg: ServiceConfig, samples: Mapping[str, np.ndarray],
     for k, periods in enumerate(sample_periods(t, cfg.runtime.period_s)):
         tk = float(t[k])
         mon.step(tk, float(x[k]), float(p1[k]), float(p2[k]), float(v[k]), u_prev, periods)
-        if edges is not None and mon.est.accepted_windows > windows:
-            windows = mon.est.accepted_windows
-            edges.add(mon.est, cfg.fdi)
         u_prev = float(u[k])
         sp = float(supply[k])
         if math.isfinite(sp) and sp != last:
@@ -94,29 +83,21 @@ def unusable(samples: Mapping[str, np.ndarray]) -> str | None:
     return None
 
 
-class Learnt(NamedTuple):
-    table: dict[str, Any]
-    """The learnt table (``fdi.normal_behaviour``)."""
-    sets: dict[str, float]
-    """The component test's widened healthy edges, ``fdi.bls`` keys (empty: nothing
-    widened)."""
-
-
 def learn_normal_behaviour(cfg: ServiceConfig,
-                           logs: Sequence[Mapping[str, np.ndarray]]) -> Learnt:
-    """The learnt table and healthy sets from healthy logs' samples (columns
+                           logs: Sequence[Mapping[str, np.ndarray]]) -> dict[str, Any]:
+    """The learnt table (``fdi.normal_behaviour``) from healthy logs' samples (columns
     :data:`COLUMNS`, optionally ``supply_pa``), each a mapping name -> array. Raises
     ValueError when a log cannot be used or no region has ``min_blocks`` blocks."""
     rec = new_record()
-    edges = WindowEdges()
     for i, samples in enumerate(logs):
         why = unusable(samples)
         if why is not None:
             raise ValueError(f"log {i + 1}: {why}")
-        record_blocks(cfg, samples, rec, edges)
+        record_blocks(cfg, samples, rec)
     table = learn_table(rec, cfg.fdi.normal, block_samples(cfg.fdi, cfg.runtime.period_s))
     counts = table["residuals"]["p1"]["regions"]
     if not any(r["blocks"] >= cfg.fdi.normal.min_blocks for r in counts.values()):
         raise ValueError(f"{len(rec.region)} healthy blocks, no region with the "
                          f"{cfg.fdi.normal.min_blocks} blocks it needs: longer logs")
-    return Learnt(table, learnt_sets(cfg.model, cfg.fdi, edges))
+    return table
+

@@ -135,28 +135,19 @@ class ComponentIsolation:
         cross = e.leak_cross.get(h, {})
         return limits[h] + sum(max(0.0, m) * limits[j] for j, m in cross.items())
 
-    def healthy_edges(self) -> tuple[float, float, float]:
-        """(bulk modulus min, max [Pa], flow-gain factor min) the component test compares
-        with: learnt from healthy runs where learning gave them (``fdi.bls.learnt_*``),
-        else the model sets'."""
-        bls, b, q = self.cfg.bls, self.model.bulk_modulus_pa, self.model.flow_gain_m3_per_s_sqrt_pa
-        return (b.min if bls.learnt_bulk_modulus_min_pa is None else bls.learnt_bulk_modulus_min_pa,
-                b.max if bls.learnt_bulk_modulus_max_pa is None else bls.learnt_bulk_modulus_max_pa,
-                q.min / q.nominal if bls.learnt_flow_gain_factor_min is None
-                else bls.learnt_flow_gain_factor_min)
-
     def _parameter_candidate(self, e: Estimates) -> tuple[IsolatedFault, float]:
         """(fault, size) of a chambers' parameter (bulk modulus, flow gain) leaving its set
         with confidence; (NONE, 0) if none does."""
-        k, marg = self.cfg.bls.k_sigma, self.cfg.bls.relative_margin
-        b_min, b_max, q_min = self.healthy_edges()
+        k, marg, m = self.cfg.bls.k_sigma, self.cfg.bls.relative_margin, self.model
+        b = m.bulk_modulus_pa
         wide = k * e.bulk_modulus_sd + e.bulk_modulus_bias
-        if e.bulk_modulus_pa + wide < b_min * (1.0 - marg):
+        if e.bulk_modulus_pa + wide < b.min * (1.0 - marg):
             return IsolatedFault.CONTAMINATION_AIR, e.bulk_modulus_pa
-        if e.bulk_modulus_pa - wide > b_max * (1.0 + marg):
+        if e.bulk_modulus_pa - wide > b.max * (1.0 + marg):
             return IsolatedFault.CONTAMINATION_WATER, e.bulk_modulus_pa
+        q = m.flow_gain_m3_per_s_sqrt_pa
         if (e.flow_gain_factor + k * e.flow_gain_sd + e.flow_gain_bias
-                < q_min * (1.0 - marg)):
+                < q.min / q.nominal * (1.0 - marg)):
             return IsolatedFault.VALVE_GAIN_LOSS, e.flow_gain_factor
         return _NONE, 0.0
 
@@ -214,15 +205,15 @@ class ComponentIsolation:
             high = ((e.leak[hypothesis] + k * e.leak_sd[hypothesis] + e.leak_bias[hypothesis])
                     * (1.0 + marg))
             return high <= self.healthy_fit_max(e, hypothesis, limits)
-        b_min, b_max, q_min = self.healthy_edges()
+        b, q = m.bulk_modulus_pa, m.flow_gain_m3_per_s_sqrt_pa
         wide = k * e.bulk_modulus_sd + e.bulk_modulus_bias
         if fault is IsolatedFault.CONTAMINATION_AIR:
-            return e.bulk_modulus_pa - wide >= b_min * (1.0 - marg)
+            return e.bulk_modulus_pa - wide >= b.min * (1.0 - marg)
         if fault is IsolatedFault.CONTAMINATION_WATER:
-            return e.bulk_modulus_pa + wide <= b_max * (1.0 + marg)
+            return e.bulk_modulus_pa + wide <= b.max * (1.0 + marg)
         if fault is IsolatedFault.VALVE_GAIN_LOSS:
             return (e.flow_gain_factor - k * e.flow_gain_sd - e.flow_gain_bias
-                    >= q_min * (1.0 - marg))
+                    >= q.min / q.nominal * (1.0 - marg))
         return True
 
     def fault_cleared(self) -> bool:

@@ -12,7 +12,6 @@ from ehfdi.axis_profile import AxisProfile, load_axis_profile, save_axis_profile
 from ehfdi.cli.main import main as ehfdi
 from ehfdi.demo import run_scenario
 from ehfdi.scenario import load_scenario
-from service.normal_config import TABLE_VERSION
 from service.trajectory import TrajectoryConfig
 from sim_node.params import PlantOverrides
 
@@ -44,14 +43,10 @@ def test_learn_writes_a_profile_the_service_config_loads(
         assert name in text
     learnt = load_axis_profile(out)
     assert learnt.logs == (str(healthy_log),)
-    bls = learnt.service["fdi"]["bls"]
-    assert bls["k_sigma"] == 3.0  # the rest of the profile kept
-    # beside it only the component test's learnt edges
-    assert set(bls) <= {"k_sigma", "learnt_bulk_modulus_min_pa", "learnt_bulk_modulus_max_pa",
-                        "learnt_flow_gain_factor_min"}
+    assert learnt.service["fdi"]["bls"] == {"k_sigma": 3.0}  # the rest of the profile kept
     cfg = service_config_with(learnt)
     table = cfg.fdi.normal_behaviour
-    assert table is not None and table["version"] == TABLE_VERSION and cfg.fdi.bls.k_sigma == 3.0
+    assert table is not None and table["version"] == 1 and cfg.fdi.bls.k_sigma == 3.0
     assert set(table["residuals"]) == {"p1", "p2", "velocity"}
     # the learnt variant loads with it, and a profile saying so is a valid one
     with_variant = learnt.with_service({"fdi": {"variant": "learnt"}})

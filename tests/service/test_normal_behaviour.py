@@ -50,7 +50,7 @@ def _run(plant: Any, seed: int, cfg: ServiceConfig, faults: tuple[ScenarioFault,
 def table(base: ServiceConfig, plant: Any) -> dict[str, Any]:
     runs = [_run(plant, 100 + i, base) for i in range(3)]
     assert all(r.samples is not None for r in runs)
-    return learn_normal_behaviour(base, [r.samples for r in runs if r.samples is not None]).table
+    return learn_normal_behaviour(base, [r.samples for r in runs if r.samples is not None])
 
 
 def _judged(base: ServiceConfig, table: dict[str, Any], design_s: float) -> ServiceConfig:
