@@ -12,6 +12,7 @@ from ehfdi.axis_profile import AxisProfile, load_axis_profile, save_axis_profile
 from ehfdi.cli.main import main as ehfdi
 from ehfdi.demo import run_scenario
 from ehfdi.scenario import load_scenario
+from service.normal_config import TABLE_VERSION
 from service.trajectory import TrajectoryConfig
 from sim_node.params import PlantOverrides
 
@@ -46,7 +47,7 @@ def test_learn_writes_a_profile_the_service_config_loads(
     assert learnt.service["fdi"]["bls"] == {"k_sigma": 3.0}  # the rest of the profile kept
     cfg = service_config_with(learnt)
     table = cfg.fdi.normal_behaviour
-    assert table is not None and table["version"] == 1 and cfg.fdi.bls.k_sigma == 3.0
+    assert table is not None and table["version"] == TABLE_VERSION and cfg.fdi.bls.k_sigma == 3.0
     assert set(table["residuals"]) == {"p1", "p2", "velocity"}
     # the learnt variant loads with it, and a profile saying so is a valid one
     with_variant = learnt.with_service({"fdi": {"variant": "learnt"}})
