@@ -227,11 +227,15 @@ def _fit(x: np.ndarray, f: np.ndarray) -> dict[str, Any]:
             "centre": [float(c) for c in centre], "slope": [float(c) for c in slope]}
 
 
+def _expected(row: dict[str, Any], f: Sequence[float]) -> float:
+    """A region's normal block mean at the operating point ``f``."""
+    return float(row["mean"] + sum(k * (fi - c) for k, fi, c in zip(row["slope"], f,
+                                                                    row["centre"], strict=True)))
+
+
 def _departure(row: dict[str, Any], x: float, f: Sequence[float]) -> float:
     """A block mean's departure from the region's normal behaviour [sd]."""
-    expected = row["mean"] + sum(k * (fi - c) for k, fi, c in zip(row["slope"], f, row["centre"],
-                                                                  strict=True))
-    return float((x - expected) / row["sd"])
+    return float((x - _expected(row, f)) / row["sd"])
 
 
 def _held_out(z: np.ndarray, ok: np.ndarray, sel: np.ndarray, logs: np.ndarray,
@@ -245,7 +249,7 @@ def _held_out(z: np.ndarray, ok: np.ndarray, sel: np.ndarray, logs: np.ndarray,
     for log in np.unique(logs[sel]):
         mine, others = sel[logs[sel] == log], sel[logs[sel] != log]
         fit = _fit(x[others], feats[others]) if others.size >= 2 else row
-        z[mine] = [(_departure(fit, x[j], feats[j]) * fit["sd"] / row["sd"]) for j in mine]
+        z[mine] = [(x[j] - _expected(fit, feats[j])) / row["sd"] for j in mine]
         ok[mine] = True
 
 
