@@ -120,6 +120,42 @@ class AccommodationState(IntEnum):
     HOMING_REQUIRED = 3
 
 
+class TestState(IntEnum):
+    """The active standstill test for the current fault (FAULT_STATUS.TestState;
+    docs/fdi.md, "Active standstill tests")."""
+
+    NONE = 0
+    #: a test is wanted: waiting for the machine's permission (or for a dwell)
+    WAITING = 1
+    RUNNING = 2
+    #: the test confirmed the isolated fault
+    CONFIRMED = 3
+    #: the test pointed to another fault: that one is reported, confirmed
+    REISOLATED = 4
+    #: the test found the axis as commissioned: the alarm stays reported, not accommodated
+    NOT_CONFIRMED = 5
+    #: the test could not tell (too little signal, two hypotheses alike)
+    INCONCLUSIVE = 6
+    #: abandoned: motion beyond its limit, a lost frame, the permission withdrawn, timeout
+    ABORTED = 7
+
+
+class StandstillTest(IntEnum):
+    """Which active test runs (the log; FAULT_ESTIMATE.TestKind)."""
+
+    NONE = 0
+    #: the valve at its identified null: internal against external leakage, null shift
+    NULL_HOLD = 1
+    #: a small spool step: the flow gain
+    FLOW_STEP = 2
+    #: a short spool pulse, then the valve closed: the oil's stiffness (air against water)
+    PRESSURE_STEP = 3
+    #: the valve at null, the reading's velocity against the flows' (position drift)
+    STANDSTILL_VELOCITY = 4
+    #: the rates consistent at rest, the bias's channel from the observer bank
+    PRESSURE_CONSISTENCY = 5
+
+
 class FaultKind(IntEnum):
     """Injectable fault of the simulated node (FAULT_INJECT, FAULT_INJECT_ACK).
 
