@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dbc.messages import AccommodationState, DetectedClass, IsolatedFault
+from dbc.messages import AccommodationState, DetectedClass, IsolatedFault, TestState
 from service.accommodation import Accommodation
 from service.arc import ArcController
 from service.commissioning.script import ScriptRunner, commissioning_scripts
@@ -49,6 +49,7 @@ class StepResult(NamedTuple):
     fault: FdiStatus | None = None
     accommodation: AccommodationState = AccommodationState.OFF
     events: tuple[ServiceEvent, ...] = ()
+    test_state: TestState = TestState.NONE
 
 
 class Pipeline:
@@ -66,6 +67,9 @@ class Pipeline:
         self.accommodation = Accommodation(cfg, self.model, self.trajectory, self.arc,
                                            self.monitor)
         self.samples = 0
+        #: the machine permits active tests (its permission frame; the in-process loop
+        #: grants it as the simulated node does by default)
+        self.test_permitted = False
         self._last_command = 0.0
         self.last_measurement: Measurement | None = None
         self.last_reference: TrajectoryPoint | None = None
