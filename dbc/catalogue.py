@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 from types import MappingProxyType
 
-from dbc.messages import DetectedClass, FaultKind, IsolatedFault
+from dbc.messages import DetectedClass, FaultKind, IsolatedFault, StandstillTest
 
 
 class Family(StrEnum):
@@ -107,6 +107,10 @@ class FaultSpec:
     draw: CampaignDraw | None = None
     display_unit: str | None = None
     display_scale: float = 1.0
+    #: the active standstill test that confirms or refutes it (docs/fdi.md, "Active
+    #: standstill tests"); NONE: its detector's evidence needs none (a frozen reading, a
+    #: spool that does not follow), or no test at rest can see it
+    test: StandstillTest = StandstillTest.NONE
 
     def display(self, size: float) -> str:
         """The size as a report shows it (e.g. "0.25 MPa")."""
@@ -114,7 +118,7 @@ class FaultSpec:
         return f"{size * self.display_scale:.4g} {unit}".strip()
 
 
-_F, _C, _K = IsolatedFault, DetectedClass, FaultKind
+_F, _C, _K, _T = IsolatedFault, DetectedClass, FaultKind, StandstillTest
 _LEAK_UNIT = "m³/(s·Pa)"
 
 #: the catalogue, in the campaign's draw order first (a run's seed picks its class by this
@@ -122,40 +126,44 @@ _LEAK_UNIT = "m³/(s·Pa)"
 SPECS: tuple[FaultSpec, ...] = (
     FaultSpec(_F.INTERNAL_LEAKAGE, _C.LEAKAGE, Family.LEAKAGE, _LEAK_UNIT, Strategy.LEAKAGE,
               Parameter.LEAKAGE, True,
-              CampaignDraw("internal_leakage", _K.INTERNAL_LEAKAGE, 5e-13, 2e-11)),
+              CampaignDraw("internal_leakage", _K.INTERNAL_LEAKAGE, 5e-13, 2e-11),
+              test=_T.NULL_HOLD),
     FaultSpec(_F.EXTERNAL_LEAKAGE_1, _C.EXTERNAL_LEAKAGE, Family.LEAKAGE, _LEAK_UNIT,
               Strategy.REPORT, Parameter.LEAKAGE, True,
-              CampaignDraw("external_leakage_1", _K.EXTERNAL_LEAKAGE_1, 2e-13, 1.2e-11)),
+              CampaignDraw("external_leakage_1", _K.EXTERNAL_LEAKAGE_1, 2e-13, 1.2e-11),
+              test=_T.NULL_HOLD),
     FaultSpec(_F.EXTERNAL_LEAKAGE_2, _C.EXTERNAL_LEAKAGE, Family.LEAKAGE, _LEAK_UNIT,
               Strategy.REPORT, Parameter.LEAKAGE, True,
-              CampaignDraw("external_leakage_2", _K.EXTERNAL_LEAKAGE_2, 2e-13, 1.2e-11)),
+              CampaignDraw("external_leakage_2", _K.EXTERNAL_LEAKAGE_2, 2e-13, 1.2e-11),
+              test=_T.NULL_HOLD),
     FaultSpec(_F.CONTAMINATION_AIR, _C.CONTAMINATION, Family.FLUID, "Pa", Strategy.CONTAMINATION,
               Parameter.BULK_MODULUS, True,
               CampaignDraw("air", _K.BULK_MODULUS, 0.05, 0.8,
                            scale=DrawScale.BELOW_BULK_MODULUS_SET),
-              display_unit="MPa", display_scale=1e-6),
+              display_unit="MPa", display_scale=1e-6, test=_T.PRESSURE_STEP),
     FaultSpec(_F.CONTAMINATION_WATER, _C.CONTAMINATION, Family.FLUID, "Pa",
               Strategy.CONTAMINATION, Parameter.BULK_MODULUS, True,
               CampaignDraw("water", _K.BULK_MODULUS, 0.05, 1.7,
                            scale=DrawScale.ABOVE_BULK_MODULUS_SET),
-              display_unit="MPa", display_scale=1e-6),
+              display_unit="MPa", display_scale=1e-6, test=_T.PRESSURE_STEP),
     FaultSpec(_F.VALVE_GAIN_LOSS, _C.VALVE, Family.VALVE, "", Strategy.REPORT,
               Parameter.FLOW_GAIN, True,
               CampaignDraw("valve_gain", _K.VALVE_GAIN, 0.05, 0.8,
-                           scale=DrawScale.BELOW_FLOW_GAIN_SET)),
+                           scale=DrawScale.BELOW_FLOW_GAIN_SET), test=_T.FLOW_STEP),
     FaultSpec(_F.P1_SENSOR_BIAS, _C.SENSOR, Family.SENSOR, "Pa", Strategy.PRESSURE_BIAS,
               draw=CampaignDraw("p1_bias", _K.P1_BIAS, 2e4, 8e5, signed=True),
-              display_unit="MPa", display_scale=1e-6),
+              display_unit="MPa", display_scale=1e-6, test=_T.PRESSURE_CONSISTENCY),
     FaultSpec(_F.P2_SENSOR_BIAS, _C.SENSOR, Family.SENSOR, "Pa", Strategy.PRESSURE_BIAS,
               draw=CampaignDraw("p2_bias", _K.P2_BIAS, 2e4, 8e5, signed=True),
-              display_unit="MPa", display_scale=1e-6),
+              display_unit="MPa", display_scale=1e-6, test=_T.PRESSURE_CONSISTENCY),
     FaultSpec(_F.POSITION_SENSOR_DRIFT, _C.SENSOR, Family.SENSOR, "m/s", Strategy.POSITION_DRIFT,
-              draw=CampaignDraw("position_drift", _K.POSITION_DRIFT, 2e-4, 8e-3, signed=True)),
+              draw=CampaignDraw("position_drift", _K.POSITION_DRIFT, 2e-4, 8e-3, signed=True),
+              test=_T.STANDSTILL_VELOCITY),
     FaultSpec(_F.P1_SENSOR_STUCK, _C.SENSOR, Family.SENSOR, "", Strategy.REPORT,
               draw=CampaignDraw("p1_stuck", _K.P1_STUCK, 1.0, 1.0, scale=DrawScale.NONE)),
     FaultSpec(_F.VALVE_NULL_SHIFT, _C.VALVE, Family.VALVE, "", Strategy.NULL_OFFSET,
               draw=CampaignDraw("valve_null_shift", _K.VALVE_NULL_SHIFT, 0.01, 0.12, signed=True),
-              display_unit="% of stroke", display_scale=100.0),
+              display_unit="% of stroke", display_scale=100.0, test=_T.NULL_HOLD),
     FaultSpec(_F.NONE, _C.NONE, Family.NONE, "", Strategy.REPORT),
     FaultSpec(_F.P2_SENSOR_STUCK, _C.SENSOR, Family.SENSOR, "", Strategy.REPORT),
     FaultSpec(_F.POSITION_SENSOR_BIAS, _C.SENSOR, Family.SENSOR, "m", Strategy.REPORT),

@@ -62,6 +62,7 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
     ``service_samples``: keep what the service would log per sample (``samples``)."""
     axis = build_axis(scenario, service=service, plant=plant)
     sim, pipe = axis.sim, axis.pipeline()
+    pipe.test_permitted = True  # the simulated node stands in for the machine: it permits
     n = axis.periods
     out = {k: np.empty(n) for k in ("t", "x", "r", "u", "p1", "p2", "sat")}
     theta = np.empty((n, pipe.theta_hat.size))

@@ -24,6 +24,8 @@ class EventKind(StrEnum):
     ACCOMMODATION_OFF = "accommodation_off"
     SAFE_STOP = "safe_stop"
     OSCILLATION = "oscillation"
+    #: an active standstill test's verdict (detail: "KIND OUTCOME FAULT", value: confidence)
+    ACTIVE_TEST = "active_test"
     COMM_FAULT = "comm_fault"
     SERVICE_STATE = "service_state"
 
@@ -31,7 +33,7 @@ class EventKind(StrEnum):
 #: the fault decisions (replay compares these; the others are communication state)
 DECISIONS = frozenset({EventKind.DETECTION, EventKind.ISOLATION, EventKind.CLEARED,
                        EventKind.ACCOMMODATION_ON, EventKind.ACCOMMODATION_OFF,
-                       EventKind.SAFE_STOP, EventKind.OSCILLATION})
+                       EventKind.SAFE_STOP, EventKind.OSCILLATION, EventKind.ACTIVE_TEST})
 
 
 class ServiceEvent(NamedTuple):

@@ -10,8 +10,17 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dbc.messages import AccommodationState, DetectedClass, IsolatedFault, TestState
+from dbc.messages import (
+    AccommodationState,
+    DetectedClass,
+    IsolatedFault,
+    StandstillTest,
+    TestState,
+)
 from service.accommodation import Accommodation
+from service.active_tests.programs import TestContext, Verdict
+from service.active_tests.report import TestReport
+from service.active_tests.runner import ActiveTests, Stage
 from service.arc import ArcController
 from service.commissioning.script import ScriptRunner, commissioning_scripts
 from service.config import ServiceConfig
@@ -31,6 +40,8 @@ log = logging.getLogger(__name__)
 
 _OFF, _ACTIVE, _SAFE_STOP = AccommodationState.OFF, AccommodationState.ACTIVE, AccommodationState.SAFE_STOP
 _HOMING = AccommodationState.HOMING_REQUIRED
+#: the confidence reported for an isolation a test did not confirm
+NOT_CONFIRMED_CONFIDENCE = 0.25
 
 
 class StepResult(NamedTuple):
@@ -70,6 +81,16 @@ class Pipeline:
         #: the machine permits active tests (its permission frame; the in-process loop
         #: grants it as the simulated node does by default)
         self.test_permitted = False
+        #: the active standstill tests (None: never run, or no monitor or ARC to hold with)
+        self.active_tests = (ActiveTests(cfg) if cfg.fdi.enabled and cfg.controller == "arc"
+                             and cfg.fdi.active_tests != "never" else None)
+        #: every finished test (the recorder logs each once)
+        self.test_reports: list[TestReport] = (self.active_tests.reports
+                                               if self.active_tests is not None else [])
+        #: the test running or last run (FAULT_ESTIMATE.TestKind)
+        self.test_kind = StandstillTest.NONE
+        self._paused_at_s: float | None = None
+        self._test_event: ServiceEvent | None = None
         self._last_command = 0.0
         self.last_measurement: Measurement | None = None
         self.last_reference: TrajectoryPoint | None = None
@@ -135,6 +156,9 @@ class Pipeline:
         held = self.accommodation.safe_stop_position_m
         if held is not None:
             return TrajectoryPoint(held, 0.0, 0.0, 0.0)
+        tests = self.active_tests
+        if tests is not None and tests.hold_position_m is not None:
+            return TrajectoryPoint(tests.hold_position_m, 0.0, 0.0, 0.0)
         return self.trajectory.sample(t_s)
 
     def late_sample(self, t_s: float) -> None:
@@ -177,7 +201,9 @@ class Pipeline:
         v = self.observer.update(m.position_m, accel, periods)
         fault = None
         scripted = self.scripts.due(t_s)
-        if self.monitor is not None and not scripted:
+        tests = self.active_tests
+        testing = tests is not None and tests.busy
+        if self.monitor is not None and not scripted and not testing:
             # the command computed at the previous sample is the one acting from now on
             self.monitor.step(t_s, m.position_m, m.p1_pa, m.p2_pa, v, self._last_command,
                               periods)
@@ -185,6 +211,16 @@ class Pipeline:
             if spool is not None:
                 fault = self._spool_check(t_s, spool, periods, node_active, fault)
             self.accommodation.step(t_s, fault, m.position_m - ref.position_m)
+            if tests is not None:
+                self._ask_for_test(tests, t_s, fault, ref, node_active)
+                ref = self._reference(t_s)  # (held from now on if a test began)
+                testing = tests.busy
+        if testing:
+            assert tests is not None and self.monitor is not None
+            result = self._test_step(tests, t_s, m, v, periods, node_active, spool)
+            if result is not None:
+                return result
+            fault = self.monitor.status(self.cfg.fdi.variant)
         if scripted:
             result = self._script_step(t_s, m, v, fault, spool)
             if result is not None:
@@ -210,6 +246,73 @@ class Pipeline:
         if self.monitor is not None:  # not stepped while the scripts ran (their tests
             self.monitor.restart_after_gap()  # leave the model: an end stop, a null valve)
         return None
+
+    # --- the active tests ----------------------------------------------------------------
+    def _ask_for_test(self, tests: ActiveTests, t_s: float, fault: FdiStatus,
+                      ref: TrajectoryPoint, node_active: bool) -> None:
+        """The status asks for a test; a waiting one begins once permitted (not while the
+        axis is held by a safe stop: the hold is the reaction already)."""
+        tests.want(t_s, fault)
+        if tests.stage is not Stage.WAITING:
+            return
+        if self.accommodation.safe_stop_position_m is not None or not fault.alarm:
+            tests.withdraw()
+            return
+        if tests.may_start(t_s, self.test_permitted, node_active, ref.velocity_m_per_s):
+            ctx = TestContext(self.cfg.model, self.cfg.fdi.tests, self.cfg.fdi,
+                              self._supply.in_force.pressure_pa)
+            null = self.cfg.fdi.tests.null_command + self.accommodation.command_offset
+            tests.begin(t_s, ref.position_m, ctx, null)
+            self.test_kind = tests.kind
+            self._paused_at_s = t_s
+
+    def _test_step(self, tests: ActiveTests, t_s: float, m: Measurement, v: float,
+                   periods: int, node_active: bool, spool: float | None) -> StepResult | None:
+        """A sample while a test holds the axis: its open-loop command (a result), or None
+        when the position loop holds the paused reference (the caller steps the ARC)."""
+        u = tests.step(t_s, m.position_m, m.p1_pa, m.p2_pa, periods, node_active,
+                       self.test_permitted, self._last_command)
+        if tests.verdict is not None:
+            self._apply_verdict(t_s, tests.verdict)
+            tests.verdict = None
+        if not tests.busy:  # resumed: the trajectory goes on from where it paused
+            if self._paused_at_s is not None:
+                self.trajectory.paused_s += t_s - self._paused_at_s
+                self._paused_at_s = None
+            assert self.monitor is not None
+            self.monitor.restart_after_gap()  # (its windows straddle the test)
+        if u is None:
+            return None
+        self._last_command = u
+        if spool is not None and self.spool_watch is not None:
+            self.spool_watch.sent(u)
+        assert self.monitor is not None
+        fault = self.monitor.status(self.cfg.fdi.variant)
+        return StepResult(u, m.position_m if tests.hold_position_m is None
+                          else tests.hold_position_m, v, 0.0, 0.0, 0.0, abs(u) >= 1.0, fault,
+                          *self._decisions(fault))
+
+    def _apply_verdict(self, t_s: float, verdict: Verdict) -> None:
+        """The test's verdict into every variant's decision (the test is one physical
+        fact for all of them), and its event."""
+        assert self.monitor is not None and self.active_tests is not None
+        outcome = verdict.outcome
+        for d in self.monitor.decision.values():
+            if not d.status.alarm:
+                continue
+            if outcome is TestState.CONFIRMED:
+                d.confirm(t_s)
+            elif outcome is TestState.REISOLATED:
+                d.reisolate(t_s, verdict.fault, verdict.size)
+            elif (outcome in (TestState.INCONCLUSIVE, TestState.ABORTED)
+                  and d.status.isolated is IsolatedFault.UNKNOWN):
+                d.confirm(t_s)  # nothing explains it, not even the test: the axis is held
+            else:
+                d.not_confirmed(t_s, min(d.status.confidence, NOT_CONFIRMED_CONFIDENCE))
+        self._test_event = ServiceEvent(
+            EventKind.ACTIVE_TEST,
+            f"{self.active_tests.kind.name} {outcome.name} {verdict.fault.name}",
+            verdict.confidence)
 
     def _arc_step(self, arc: ArcController, t_s: float, m: Measurement, v: float, accel: float,
                   ref: TrajectoryPoint, periods: int, node_active: bool, spool: float | None,
@@ -297,14 +400,18 @@ class Pipeline:
                                                self.oscillation.rms)
 
     def _decisions(self, fault: FdiStatus | None) -> tuple[AccommodationState,
-                                                           tuple[ServiceEvent, ...]]:
-        """The accommodation state and the fault events of this sample."""
+                                                           tuple[ServiceEvent, ...], TestState]:
+        """The accommodation state, the fault events and the test state of this sample."""
         if self.safe_stop_position_m is not None:
             state = _HOMING if self.accommodation.correction_capped else _SAFE_STOP
         else:
             state = _OFF if self.accommodating is None else _ACTIVE
         events = self._events.update(fault, self.accommodating, self.safe_stop_position_m)
+        if self._test_event is not None:
+            events = (self._test_event, *events)
+            self._test_event = None
         if self._oscillation_event is not None:
             events = (self._oscillation_event, *events)
             self._oscillation_event = None
-        return state, events
+        tests = self.active_tests
+        return state, events, (tests.state if tests is not None else TestState.NONE)

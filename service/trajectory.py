@@ -219,6 +219,9 @@ class Trajectory:
         self._components = (tuple(zip(cfg.multisine_amplitudes_m, cfg.multisine_frequencies_hz,
                                       strict=True)) if cfg.kind == "multisine" else ())
         self._commissioning = _Commissioning(cfg) if cfg.kind == "commissioning" else None
+        #: time the trajectory stood paused so far (the active tests hold the axis) [s]:
+        #: it resumes where it stopped
+        self.paused_s = 0.0
 
     @property
     def duration_s(self) -> float | None:
@@ -227,6 +230,7 @@ class Trajectory:
 
     def sample(self, t_s: float) -> TrajectoryPoint:
         c = self.cfg
+        t_s -= self.paused_s
         if self._commissioning is not None:
             return TrajectoryPoint._make(self._commissioning.sample(t_s))
         if self._is_sine:

@@ -232,6 +232,8 @@ class Accommodation:
             if fault.alarm:  # a second detection, not isolated yet: nothing is learnt
                 arc.hold_adaptation(True)
             return False
+        if not self.confirmed(fault):
+            return False  # (reported; acted on once a test or a second detector confirms)
         self.second = iso
         if iso is _UNISOLATED:
             self._unexplained(t_s, "an alarm the compensated fault does not explain")
@@ -250,9 +252,18 @@ class Accommodation:
                         iso.name, t_s, first)
         return False
 
+    def confirmed(self, fault: FdiStatus) -> bool:
+        """Only a confirmed isolation is acted on (docs/accommodation.md, "Confirmed
+        only"): by an active test, by two detectors agreeing, or by a detector whose evidence
+        needs no test; an unknown fault stops the axis unconfirmed only where no test can
+        run (``fdi.active_tests: never``), as the seed's design does."""
+        if fault.confidence >= 1.0:
+            return True
+        return fault.isolated is _UNISOLATED and self.cfg.fdi.active_tests == "never"
+
     def _start(self, t_s: float, fault: FdiStatus) -> None:
         iso = fault.isolated
-        if iso is _NONE:
+        if iso is _NONE or not self.confirmed(fault):
             return
         strategy = STRATEGY_OF.get(iso)
         if strategy is not None and strategy.start(self, t_s, fault):

@@ -2,12 +2,13 @@
 fault is isolated and the service has it in its model, a watch for a fault of another
 class (docs/fdi.md, section I, "After the first fault")."""
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from enum import StrEnum
 
 from dbc.catalogue import CATALOGUE, Family
-from dbc.messages import DetectedClass, IsolatedFault
+from dbc.messages import DetectedClass, IsolatedFault, StandstillTest
 
 
 class Detector(StrEnum):
@@ -44,6 +45,9 @@ class FdiStatus:
     confidence: float = 0.0
 
 
+#: the confidence of an isolation one detector made alone, before a test
+SINGLE_DETECTOR_CONFIDENCE = 0.5
+
 _UNKNOWN_FAULT = IsolatedFault.UNKNOWN
 _NO_FAULT = IsolatedFault.NONE
 
@@ -71,6 +75,8 @@ class Decision:
         self.earlier: list[FdiStatus] = []
         self._watch_from_s: float | None = None  # watching for a second fault from then
         self._masked: set[Family] = set()
+        #: per fault, the detectors that pointed to it (two agreeing confirm it)
+        self._pointed: dict[IsolatedFault, set[Detector]] = {}
 
     @property
     def watching(self) -> bool:
@@ -112,6 +118,8 @@ class Decision:
         a detector with a signature (docs/fdi.md, "After the first fault")."""
         if t_s < self.quiet_until_s or (fault is not None and self.masks(fault)):
             return
+        if fault is not None:
+            self._pointed.setdefault(fault, set()).add(by)
         if by not in self.first_alarm_s:
             self.first_alarm_s[by] = t_s
         if self.status.detection_time_s is None or (by is not Detector.RESIDUAL
@@ -126,16 +134,44 @@ class Decision:
         if s.isolated not in (IsolatedFault.NONE, IsolatedFault.UNKNOWN):
             if s.isolated is fault:
                 self.status = FdiStatus(True, s.detected_class, fault, size, s.detection_time_s,
-                                        s.isolation_time_s)
+                                        s.isolation_time_s,
+                                        max(s.confidence, self.agreement(fault)))
                 return
             if self.masks(fault) or not self._second(t_s):
                 return
-            self.status = FdiStatus(True, CLASS_OF[fault], fault, size, t_s, t_s)
+            self.status = FdiStatus(True, CLASS_OF[fault], fault, size, t_s, t_s,
+                                    self.agreement(fault))
             return
         if self.earlier and self.masks(fault):
             return  # a second fault's decision is not the first seen again
         det = s.detection_time_s if s.detection_time_s is not None else t_s
-        self.status = FdiStatus(True, CLASS_OF[fault], fault, size, det, t_s)
+        self.status = FdiStatus(True, CLASS_OF[fault], fault, size, det, t_s,
+                                self.agreement(fault))
+
+    def agreement(self, fault: IsolatedFault) -> float:
+        """The confidence of an isolation before any test: 1 when two independent detectors
+        pointed to the fault, or when its detector's evidence needs no test (a frozen
+        reading; the catalogue names no test); 0.5 for one detector alone."""
+        if fault is not IsolatedFault.UNKNOWN and CATALOGUE[fault].test is StandstillTest.NONE:
+            return 1.0
+        return 1.0 if len(self._pointed.get(fault, ())) >= 2 else SINGLE_DETECTOR_CONFIDENCE
+
+    def confirm(self, t_s: float, confidence: float = 1.0) -> None:
+        """An active test confirmed the isolated fault."""
+        self.status = dataclasses.replace(self.status, confidence=confidence)
+
+    def reisolate(self, t_s: float, fault: IsolatedFault, size: float) -> None:
+        """An active test found another fault than the one isolated: it is reported from now
+        on, confirmed; the one isolated before is dropped (it was the test's suspicion, not
+        a fault of its own)."""
+        s = self.status
+        det = s.detection_time_s if s.detection_time_s is not None else t_s
+        self.status = FdiStatus(True, CLASS_OF[fault], fault, size, det, t_s, 1.0)
+
+    def not_confirmed(self, t_s: float, confidence: float) -> None:
+        """An active test did not confirm the isolation (the axis as commissioned, or the
+        test could not tell): reported with the lower confidence, not accommodated."""
+        self.status = dataclasses.replace(self.status, confidence=confidence)
 
     def unexplained(self, t_s: float) -> None:
         """The fault hypothesis in force does not explain the data (the accommodation

@@ -1,0 +1,38 @@
+"""The flow step (docs/fdi.md, "Active standstill tests", "Flow step"): a small spool
+opening out and the same back, beyond the widest underlap, for long enough that the flow
+goes into steady motion: A1 dx = int k_q u sqrt(P_s - P1) dt to within the compression
+term, so a lost flow gain shows directly against the identified one."""
+
+from dataclasses import dataclass
+
+from dbc.messages import IsolatedFault, StandstillTest
+from service.active_tests.continuity import Fit
+from service.active_tests.programs import Phase, TestContext, Verdict, judge
+
+#: what the flow step tells apart
+CANDIDATES = ("flow_gain", "compliance", "null_shift", "drift", "internal", "external_1",
+              "external_2")
+
+
+@dataclass(frozen=True, slots=True)
+class FlowStep:
+    kind: StandstillTest = StandstillTest.FLOW_STEP
+    candidates: tuple[str, ...] = CANDIDATES
+
+    def phases(self, ctx: TestContext) -> tuple[Phase, ...]:
+        t = ctx.tests
+        # twice the underlap width: the critical lands alone meter the flow
+        opening = max(2.0 * t.underlap_width,
+                      ctx.opening_for_speed(t.flow_step_travel_m / t.flow_step_s))
+        duration = min(t.flow_step_s, t.flow_step_travel_m / max(
+            1e-9, opening / ctx.opening_for_speed(1.0)))
+        pause = t.between_steps_s
+        return (Phase("null", pause, 0.0), Phase("step_out", duration, opening),
+                Phase("null", pause, 0.0), Phase("step_back", duration, -opening),
+                Phase("null", pause, 0.0))
+
+    def decide(self, fit: Fit | None, suspected: IsolatedFault, ctx: TestContext) -> Verdict:
+        return judge(fit, self.candidates, suspected, ctx)[0]
+
+
+TEST = FlowStep()

@@ -1,0 +1,36 @@
+"""The pressure step (docs/fdi.md, "Active standstill tests", "Pressure step"): a short
+spool pulse, then the valve closed. While the pulse accelerates the rod, and while the
+closed chambers stop it, the rod's motion compresses the oil: c V1 dP1 = -A1 dx with the
+valve shut, so the oil's compliance shows without the flow gain. Entrained air raises the
+compliance (beta below its set), water lowers it (beta above)."""
+
+from dataclasses import dataclass
+
+from dbc.messages import IsolatedFault, StandstillTest
+from service.active_tests.continuity import Fit
+from service.active_tests.programs import Phase, TestContext, Verdict, judge
+
+#: what the pressure step tells apart
+CANDIDATES = ("compliance", "flow_gain", "null_shift", "drift", "internal", "external_1",
+              "external_2")
+
+
+@dataclass(frozen=True, slots=True)
+class PressureStep:
+    kind: StandstillTest = StandstillTest.PRESSURE_STEP
+    candidates: tuple[str, ...] = CANDIDATES
+
+    def phases(self, ctx: TestContext) -> tuple[Phase, ...]:
+        t = ctx.tests
+        opening = max(2.0 * t.underlap_width,
+                      ctx.opening_for_speed(t.pressure_pulse_speed_m_per_s))
+        closed = t.closed_after_pulse_s
+        return (Phase("null", t.between_steps_s, 0.0),
+                Phase("pulse_out", t.pressure_pulse_s, opening), Phase("closed", closed, 0.0),
+                Phase("pulse_back", t.pressure_pulse_s, -opening), Phase("closed", closed, 0.0))
+
+    def decide(self, fit: Fit | None, suspected: IsolatedFault, ctx: TestContext) -> Verdict:
+        return judge(fit, self.candidates, suspected, ctx)[0]
+
+
+TEST = PressureStep()

@@ -1,0 +1,180 @@
+"""What every active test shares: its phases, what it knows of the axis, its verdict, and
+the decision over the continuity fit's hypotheses (docs/fdi.md, "Active standstill tests",
+"The decision rule")."""
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+from dbc.messages import IsolatedFault, StandstillTest, TestState
+from service.active_tests.continuity import Fit
+from service.config import FdiConfig, ModelConfig, StandstillTestConfig
+
+#: the fault each hypothesis of the fit stands for (compliance: by its sign, see fault_of)
+HYPOTHESIS_FAULT = {"internal": IsolatedFault.INTERNAL_LEAKAGE,
+                    "external_1": IsolatedFault.EXTERNAL_LEAKAGE_1,
+                    "external_2": IsolatedFault.EXTERNAL_LEAKAGE_2,
+                    "null_shift": IsolatedFault.VALVE_NULL_SHIFT,
+                    "drift": IsolatedFault.POSITION_SENSOR_DRIFT,
+                    "flow_gain": IsolatedFault.VALVE_GAIN_LOSS}
+#: a size beyond its set edge by this many standard errors counts as outside the set
+EDGE_SIGMAS = 2.0
+
+
+@dataclass(frozen=True, slots=True)
+class Phase:
+    """One phase of a test: ``opening`` is the valve command relative to the identified
+    null for ``duration_s`` (None: the position loop holds the paused reference)."""
+
+    name: str
+    duration_s: float
+    opening: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class TestContext:
+    """What a test knows of the axis: the service's model (its commissioned sets), the
+    tests' settings and the detectors' (their floors), the supply in force."""
+
+    model: ModelConfig
+    tests: StandstillTestConfig
+    fdi: FdiConfig
+    supply_pa: float
+
+    def opening_for_speed(self, speed_m_per_s: float) -> float:
+        """The opening that moves a healthy rod at ``speed_m_per_s``: with half the supply
+        across each land, A1 v = k_q u sqrt(P_s / 2)."""
+        m = self.model
+        flow = m.area_head_m2 * speed_m_per_s
+        return flow / (m.flow_gain_m3_per_s_sqrt_pa.nominal * math.sqrt(0.5 * self.supply_pa))
+
+
+@dataclass(frozen=True, slots=True)
+class Verdict:
+    outcome: TestState
+    fault: IsolatedFault
+    size: float
+    confidence: float
+    reason: str
+
+
+class StandstillTestProgram(Protocol):
+    @property
+    def kind(self) -> StandstillTest: ...
+
+    @property
+    def candidates(self) -> tuple[str, ...]: ...
+
+    def phases(self, ctx: TestContext) -> tuple[Phase, ...]:
+        """The test's open-loop phases."""
+        ...
+
+    def decide(self, fit: Fit | None, suspected: IsolatedFault, ctx: TestContext) -> Verdict:
+        """The verdict from the fit over the test's samples."""
+        ...
+
+
+def hypothesis_of(fault: IsolatedFault) -> str | None:
+    """The fit's hypothesis of a fault (None: the fit has none)."""
+    if fault in (IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER):
+        return "compliance"
+    return next((h for h, f in HYPOTHESIS_FAULT.items() if f is fault), None)
+
+
+def fault_of(hypothesis: str, size: float) -> IsolatedFault:
+    if hypothesis == "compliance":
+        return (IsolatedFault.CONTAMINATION_AIR if size > 0.0
+                else IsolatedFault.CONTAMINATION_WATER)
+    return HYPOTHESIS_FAULT[hypothesis]
+
+
+def outside_set(hypothesis: str, size: float, error: float, ctx: TestContext) -> bool:
+    """The fitted size lies beyond the healthy set the commissioning left (by EDGE_SIGMAS
+    standard errors), in the direction of a catalogued fault."""
+    m, f = ctx.model, ctx.fdi
+    lo, hi = size - EDGE_SIGMAS * error, size + EDGE_SIGMAS * error
+    if hypothesis == "internal":
+        b = m.internal_leakage_m3_per_s_pa
+        return lo > b.max - b.nominal
+    if hypothesis in ("external_1", "external_2"):
+        b = (m.external_leakage_1_m3_per_s_pa if hypothesis == "external_1"
+             else m.external_leakage_2_m3_per_s_pa)
+        return lo > b.max - b.nominal
+    if hypothesis == "null_shift":
+        edge = f.null_shift.healthy_null_offset
+        return lo > edge or hi < -edge
+    if hypothesis == "drift":
+        edge = f.drift.drift_threshold_m_per_s
+        return lo > edge or hi < -edge
+    if hypothesis == "flow_gain":
+        q = m.flow_gain_m3_per_s_sqrt_pa
+        return hi < q.min / q.nominal - 1.0
+    if hypothesis == "compliance":
+        b = m.bulk_modulus_pa
+        return lo > b.nominal / b.min - 1.0 or hi < b.nominal / b.max - 1.0
+    raise ValueError(f"unknown hypothesis {hypothesis!r}")
+
+
+def reported_size(hypothesis: str, size: float, model: ModelConfig) -> float:
+    """The fitted size in the isolated fault's unit (FAULT_ESTIMATE)."""
+    if hypothesis == "internal":
+        return model.internal_leakage_m3_per_s_pa.nominal + size
+    if hypothesis == "external_1":
+        return model.external_leakage_1_m3_per_s_pa.nominal + size
+    if hypothesis == "external_2":
+        return model.external_leakage_2_m3_per_s_pa.nominal + size
+    if hypothesis == "flow_gain":
+        return 1.0 + size
+    if hypothesis == "compliance":
+        return model.bulk_modulus_pa.nominal / max(1.0 + size, 1e-3)
+    return size
+
+
+def judge(fit: Fit | None, candidates: Sequence[str], suspected: IsolatedFault,
+          ctx: TestContext) -> tuple[Verdict, str | None]:
+    """The decision rule shared by the tests (docs/fdi.md): the candidate that lowers the
+    whitened residual sum most wins if it does so significantly, lies outside its healthy
+    set, and the runner-up leaves at least ``1 - distinct_ratio`` of what it explains
+    unexplained (the confidence); else the axis is as commissioned (NOT_CONFIRMED) or the
+    test cannot tell (INCONCLUSIVE). Also returns the winning hypothesis (None: none)."""
+    cfg = ctx.tests
+    if fit is None or fit.windows < 3:
+        return Verdict(TestState.INCONCLUSIVE, IsolatedFault.NONE, 0.0, 0.0,
+                       "too few samples"), None
+    ranked = sorted(candidates, key=lambda h: fit.rss[h])
+    best = ranked[0]
+    explained = fit.drop(best)
+    significant = explained >= cfg.significance
+    if not significant or not outside_set(best, fit.sizes[best], fit.errors[best], ctx):
+        why = (f"best {best} explains {explained:.3g} (needs {cfg.significance:g})"
+               if not significant else f"{best} {fit.sizes[best]:.3g} inside its set")
+        return Verdict(TestState.NOT_CONFIRMED, IsolatedFault.NONE, 0.0,
+                       max(0.0, 1.0 - explained / max(cfg.significance, 1e-12)),
+                       f"as commissioned: {why}"), None
+    second = ranked[1] if len(ranked) > 1 else None
+    confidence = 1.0
+    if second is not None:
+        confidence = min(1.0, max(0.0, (fit.rss[second] - fit.rss[best]) / explained))
+    fault = fault_of(best, fit.sizes[best])
+    size = reported_size(best, fit.sizes[best], ctx.model)
+    if confidence < 1.0 - cfg.distinct_ratio:
+        # the test cannot tell the best from the runner-up: it still confirms the
+        # suspicion when that is one of the alike hypotheses and lies outside its set (the
+        # in-motion detector and the test agree; the test rules out the others)
+        mine = hypothesis_of(suspected)
+        alike = [h for h in ranked if fit.rss[h] - fit.rss[best]
+                 <= (1.0 - cfg.distinct_ratio) * explained]
+        if (mine in alike and fit.drop(mine) >= cfg.significance
+                and outside_set(mine, fit.sizes[mine], fit.errors[mine], ctx)
+                and fault_of(mine, fit.sizes[mine]) is suspected):
+            return Verdict(TestState.CONFIRMED, suspected,
+                           reported_size(mine, fit.sizes[mine], ctx.model), confidence,
+                           f"{mine} {fit.sizes[mine]:.3g} among the alike "
+                           f"{', '.join(alike)}: agrees with the suspicion"), mine
+        return Verdict(TestState.INCONCLUSIVE, fault, size, confidence,
+                       f"{best} and {second} alike (confidence {confidence:.2f})"), best
+    outcome = TestState.CONFIRMED if fault is suspected else TestState.REISOLATED
+    return Verdict(outcome, fault, size, confidence,
+                   f"{best} {fit.sizes[best]:.3g} +- {fit.errors[best]:.2g}, "
+                   f"confidence {confidence:.2f}"), best
