@@ -140,8 +140,33 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
     clear_windows: 10                # fault gone from the estimates this many windows -> cleared
     restart_quiet_s: 2.0             # after the start, a withdrawal or an outage: no new alarm while the loop settles
     late_quiet_s: 0.1                # after a late sample: no new alarm, no drift-window sample
+  active_tests: never                # on_detection | at_dwell | never: active standstill tests (docs/fdi.md), each needs the machine's permission
+  tests:                             # the active standstill tests' timing, excitation, limits and decision (docs/fdi.md)
+    hold_settle_s: 0.3               # closed-loop hold at the paused reference before the test
+    resume_s: 0.3                    # closed-loop hold after it, before the trajectory resumes
+    max_motion_m: 5.0e-4             # a test never moves the reading more than this (abandoned beyond)
+    phase_motion_share: 0.8          # the open-loop phases end once the reading has moved this share of it
+    null_hold_s: 0.8                 # the valve at its identified null
+    flow_step_s: 0.12                # each of the flow step's two steps (out and back) at most
+    flow_step_travel_m: 2.0e-4       # the travel the flow step aims at
+    pressure_pulse_s: 0.015          # each of the pressure step's two pulses
+    pressure_pulse_speed_m_per_s: 0.008   # the speed the pulse aims at
+    closed_after_pulse_s: 0.15       # the valve closed after each pulse
+    between_steps_s: 0.08            # the valve at null between steps
+    integration_window_s: 0.005      # the continuity equations integrated over windows of this length
+    pressure_noise_pa: 5.0e3         # the readings' noise (transducer datasheets)
+    position_noise_m: 2.0e-6
+    distinct_ratio: 0.5              # the runner-up must leave this share of what the best explains unexplained
+    significance: 25.0               # a hypothesis must lower the whitened residual sum by this (5 sigma)
+    dwell_speed_m_per_s: 1.0e-3      # at_dwell: the reference at rest below this speed ...
+    dwell_settle_s: 0.2              # ... for this long
+    null_map:                        # the valve's null as commissioning mapped it (defaults: critical centre)
+      command: 0.0                   # the identified null command
+      conductances_m3_per_s_sqrt_pa: [0.0, 0.0, 0.0, 0.0]   # g_PA, g_AT, g_PB, g_BT
+      underlap_width: 0.02
 accommodation:                       # fault-compensating control (docs/accommodation.md)
   enabled: true
+  confirmed_only: false              # act only on a confirmed isolation (a test, two detectors agreeing)
   ramp_s: 0.3                        # bumpless hand-over: compensation blended in over this
   max_internal_leakage_m3_per_s_pa: 5.0e-11   # maximum tolerable leakage (projection bound)
   max_contamination_fraction: 0.8    # theta_f in [0, this]: beta down to 20 % of its minimum

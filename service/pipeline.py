@@ -78,26 +78,14 @@ class Pipeline:
         self.accommodation = Accommodation(cfg, self.model, self.trajectory, self.arc,
                                            self.monitor)
         self.samples = 0
-        #: the machine permits active tests (its permission frame; the in-process loop
-        #: grants it as the simulated node does by default)
-        self.test_permitted = False
-        #: the active standstill tests (None: never run, or no monitor or ARC to hold with)
-        self.active_tests = (ActiveTests(cfg) if cfg.fdi.enabled and cfg.controller == "arc"
-                             and cfg.fdi.active_tests != "never" else None)
-        #: every finished test (the recorder logs each once)
-        self.test_reports: list[TestReport] = (self.active_tests.reports
-                                               if self.active_tests is not None else [])
-        #: the test running or last run (FAULT_ESTIMATE.TestKind)
-        self.test_kind = StandstillTest.NONE
-        self._paused_at_s: float | None = None
-        self._test_event: ServiceEvent | None = None
+        #: the active standstill tests (never run with ``fdi.active_tests: never``)
+        self.active_tests = ActiveTests(cfg)
         self._last_command = 0.0
         self.last_measurement: Measurement | None = None
         self.last_reference: TrajectoryPoint | None = None
         self._events = FaultEvents()
         self.oscillation = OscillationWatch(cfg.oscillation, period)
         self.spool_watch = SpoolWatch(cfg.realism, period) if cfg.fdi.enabled else None
-        self._spool_fault: FdiStatus | None = None
         self._oscillation_event: ServiceEvent | None = None
         nominal = self.theta_hat.copy()
         self._theta_snapshots = EstimateSnapshots(nominal)
@@ -114,6 +102,26 @@ class Pipeline:
         supply = self._supply.reading(t_s, supply_pa)
         if supply is not None:
             self._apply_supply(supply)
+
+    @property
+    def test_permitted(self) -> bool:
+        """The machine permits active tests (its permission frame; the in-process loop
+        grants it as the simulated node does by default)."""
+        return self.active_tests.permitted
+
+    @test_permitted.setter
+    def test_permitted(self, permitted: bool) -> None:
+        self.active_tests.permitted = permitted
+
+    @property
+    def test_reports(self) -> list[TestReport]:
+        """Every finished test, oldest first (the recorder logs each once)."""
+        return self.active_tests.reports
+
+    @property
+    def test_kind(self) -> StandstillTest:
+        """The test running or last run (FAULT_ESTIMATE.TestKind)."""
+        return self.active_tests.kind
 
     @property
     def supply(self) -> SupplySet:
@@ -156,9 +164,9 @@ class Pipeline:
         held = self.accommodation.safe_stop_position_m
         if held is not None:
             return TrajectoryPoint(held, 0.0, 0.0, 0.0)
-        tests = self.active_tests
-        if tests is not None and tests.hold_position_m is not None:
-            return TrajectoryPoint(tests.hold_position_m, 0.0, 0.0, 0.0)
+        hold = self.active_tests.hold_position_m
+        if hold is not None:
+            return TrajectoryPoint(hold, 0.0, 0.0, 0.0)
         return self.trajectory.sample(t_s)
 
     def late_sample(self, t_s: float) -> None:
@@ -202,7 +210,7 @@ class Pipeline:
         fault = None
         scripted = self.scripts.due(t_s)
         tests = self.active_tests
-        testing = tests is not None and tests.busy
+        testing = tests.busy
         if self.monitor is not None and not scripted and not testing:
             # the command computed at the previous sample is the one acting from now on
             self.monitor.step(t_s, m.position_m, m.p1_pa, m.p2_pa, v, self._last_command,
@@ -211,12 +219,12 @@ class Pipeline:
             if spool is not None:
                 fault = self._spool_check(t_s, spool, periods, node_active, fault)
             self.accommodation.step(t_s, fault, m.position_m - ref.position_m)
-            if tests is not None:
+            if tests.mode != "never":
                 self._ask_for_test(tests, t_s, fault, ref, node_active)
                 ref = self._reference(t_s)  # (held from now on if a test began)
                 testing = tests.busy
         if testing:
-            assert tests is not None and self.monitor is not None
+            assert self.monitor is not None
             result = self._test_step(tests, t_s, m, v, periods, node_active, spool)
             if result is not None:
                 return result
@@ -261,10 +269,8 @@ class Pipeline:
         if tests.may_start(t_s, self.test_permitted, node_active, ref.velocity_m_per_s):
             ctx = TestContext(self.cfg.model, self.cfg.fdi.tests, self.cfg.fdi,
                               self._supply.in_force.pressure_pa)
-            null = self.cfg.fdi.tests.null_command + self.accommodation.command_offset
+            null = self.cfg.fdi.tests.null_map.command + self.accommodation.command_offset
             tests.begin(t_s, ref.position_m, ctx, null)
-            self.test_kind = tests.kind
-            self._paused_at_s = t_s
 
     def _test_step(self, tests: ActiveTests, t_s: float, m: Measurement, v: float,
                    periods: int, node_active: bool, spool: float | None) -> StepResult | None:
@@ -276,9 +282,9 @@ class Pipeline:
             self._apply_verdict(t_s, tests.verdict)
             tests.verdict = None
         if not tests.busy:  # resumed: the trajectory goes on from where it paused
-            if self._paused_at_s is not None:
-                self.trajectory.paused_s += t_s - self._paused_at_s
-                self._paused_at_s = None
+            if tests.paused_at_s is not None:
+                self.trajectory.paused_s += t_s - tests.paused_at_s
+                tests.paused_at_s = None
             assert self.monitor is not None
             self.monitor.restart_after_gap()  # (its windows straddle the test)
         if u is None:
@@ -295,7 +301,7 @@ class Pipeline:
     def _apply_verdict(self, t_s: float, verdict: Verdict) -> None:
         """The test's verdict into every variant's decision (the test is one physical
         fact for all of them), and its event."""
-        assert self.monitor is not None and self.active_tests is not None
+        assert self.monitor is not None
         outcome = verdict.outcome
         for d in self.monitor.decision.values():
             if not d.status.alarm:
@@ -309,10 +315,6 @@ class Pipeline:
                 d.confirm(t_s)  # nothing explains it, not even the test: the axis is held
             else:
                 d.not_confirmed(t_s, min(d.status.confidence, NOT_CONFIRMED_CONFIDENCE))
-        self._test_event = ServiceEvent(
-            EventKind.ACTIVE_TEST,
-            f"{self.active_tests.kind.name} {outcome.name} {verdict.fault.name}",
-            verdict.confidence)
 
     def _arc_step(self, arc: ArcController, t_s: float, m: Measurement, v: float, accel: float,
                   ref: TrajectoryPoint, periods: int, node_active: bool, spool: float | None,
@@ -367,18 +369,18 @@ class Pipeline:
         from the envelope as the size) and the axis held (safe stop). It stays reported."""
         watch = self.spool_watch
         assert watch is not None
-        if self._spool_fault is None:
+        if watch.fault is None:
             if not node_active:
                 watch.reset(spool)
             elif watch.update(t_s, spool, periods):
                 log.warning("spool at %.4f does not follow its setpoint (%.3g outside the "
                             "envelope for %d samples) at t=%.3f s", spool, watch.residual,
                             watch.persistence, t_s)
-                self._spool_fault = FdiStatus(True, DetectedClass.VALVE,
+                watch.fault = FdiStatus(True, DetectedClass.VALVE,
                                               IsolatedFault.VALVE_SPOOL_FAULT, watch.residual,
                                               t_s, t_s)
                 self.accommodation.safe_stop(t_s, "the spool does not follow its setpoint")
-        return self._spool_fault if self._spool_fault is not None else fault
+        return watch.fault if watch.fault is not None else fault
 
     def _on_oscillation(self, t_s: float) -> None:
         """A sustained oscillation of the loop (service/oscillation.py): the gains reduced
@@ -407,11 +409,11 @@ class Pipeline:
         else:
             state = _OFF if self.accommodating is None else _ACTIVE
         events = self._events.update(fault, self.accommodating, self.safe_stop_position_m)
-        if self._test_event is not None:
-            events = (self._test_event, *events)
-            self._test_event = None
+        tests = self.active_tests
+        if tests.event is not None:
+            events = (ServiceEvent(EventKind.ACTIVE_TEST, *tests.event), *events)
+            tests.event = None
         if self._oscillation_event is not None:
             events = (self._oscillation_event, *events)
             self._oscillation_event = None
-        tests = self.active_tests
-        return state, events, (tests.state if tests is not None else TestState.NONE)
+        return state, events, tests.state

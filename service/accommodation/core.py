@@ -257,7 +257,7 @@ class Accommodation:
         only"): by an active test, by two detectors agreeing, or by a detector whose evidence
         needs no test; an unknown fault stops the axis unconfirmed only where no test can
         run (``fdi.active_tests: never``), as the seed's design does."""
-        if fault.confidence >= 1.0:
+        if fault.confidence >= 1.0 or not self.cfg.accommodation.confirmed_only:
             return True
         return fault.isolated is _UNISOLATED and self.cfg.fdi.active_tests == "never"
 

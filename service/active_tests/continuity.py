@@ -15,13 +15,15 @@ position drift (A1 T, -A2 T), a null shift (int dQ1/du, -int dQ2/du), a flow-gai
 nearly nothing: the rates do not see an offset.
 """
 
+import itertools
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
+from service.active_tests.config import StandstillTestConfig
 from service.active_tests.flows import ValveFlows
-from service.config import ModelConfig, StandstillTestConfig
+from service.config import ModelConfig
 
 #: the hypotheses' names, in column order
 HYPOTHESES = ("internal", "external_1", "external_2", "null_shift", "drift", "flow_gain",
@@ -149,7 +151,7 @@ class ContinuityWindows:
         stays) from a soft oil (a deficit while the pressure builds that comes back)."""
         a = np.asarray(self.rows)
         bounds = [*self.phase_starts, len(self.rows)]
-        sums = [a[i:j].sum(axis=0) for i, j in zip(bounds[:-1], bounds[1:], strict=True)
+        sums = [a[i:j].sum(axis=0) for i, j in itertools.pairwise(bounds)
                 if j - i >= 2]
         return np.vstack([a, *sums]) if sums else a
 

@@ -22,7 +22,7 @@ class FlowStep:
     def phases(self, ctx: TestContext) -> tuple[Phase, ...]:
         t = ctx.tests
         # twice the underlap width: the critical lands alone meter the flow
-        opening = max(2.0 * t.underlap_width,
+        opening = max(2.0 * t.null_map.underlap_width,
                       ctx.opening_for_speed(t.flow_step_travel_m / t.flow_step_s))
         duration = min(t.flow_step_s, t.flow_step_travel_m / max(
             1e-9, opening / ctx.opening_for_speed(1.0)))

@@ -10,9 +10,10 @@ from dbc.messages import IsolatedFault, StandstillTest
 from service.active_tests.continuity import Fit
 from service.active_tests.programs import Phase, TestContext, Verdict, judge
 
-#: what the pressure step tells apart
-CANDIDATES = ("compliance", "flow_gain", "null_shift", "drift", "internal", "external_1",
-              "external_2")
+#: what the pressure step tells apart. Not the flow gain: a short pulse into soft oil
+#: looks like a lost flow (the volume goes into compression at a pressure rise near the
+#: readings' noise), measured on the datasheet axis with beta x 0.3 (docs/fdi.md)
+CANDIDATES = ("compliance", "null_shift", "drift", "internal", "external_1", "external_2")
 
 
 @dataclass(frozen=True, slots=True)
@@ -22,7 +23,7 @@ class PressureStep:
 
     def phases(self, ctx: TestContext) -> tuple[Phase, ...]:
         t = ctx.tests
-        opening = max(2.0 * t.underlap_width,
+        opening = max(2.0 * t.null_map.underlap_width,
                       ctx.opening_for_speed(t.pressure_pulse_speed_m_per_s))
         closed = t.closed_after_pulse_s
         return (Phase("null", t.between_steps_s, 0.0),

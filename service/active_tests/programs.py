@@ -8,8 +8,9 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from dbc.messages import IsolatedFault, StandstillTest, TestState
+from service.active_tests.config import StandstillTestConfig
 from service.active_tests.continuity import Fit
-from service.config import FdiConfig, ModelConfig, StandstillTestConfig
+from service.config import FdiConfig, ModelConfig
 
 #: the fault each hypothesis of the fit stands for (compliance: by its sign, see fault_of)
 HYPOTHESIS_FAULT = {"internal": IsolatedFault.INTERNAL_LEAKAGE,

@@ -13,6 +13,7 @@ where the open-loop phases began, the test running past its phases' length.
 
 import logging
 import math
+from dataclasses import dataclass
 from enum import Enum
 
 from dbc.catalogue import CATALOGUE
@@ -93,7 +94,9 @@ class ActiveTests:
 
     def __init__(self, cfg: ServiceConfig) -> None:
         self.cfg = cfg
-        self.mode = cfg.fdi.active_tests
+        #: never where nothing could hold the axis (no monitor, no ARC)
+        self.mode = (cfg.fdi.active_tests if cfg.fdi.enabled and cfg.controller == "arc"
+                     else "never")
         self.tests = cfg.fdi.tests
         self.period_s = cfg.runtime.period_s
         r = cfg.fdi.regressors
@@ -109,22 +112,18 @@ class ActiveTests:
         #: the verdict of the test that just ended (taken by the pipeline)
         self.verdict: Verdict | None = None
         self._spool = SpoolModel(r.valve_omega_rad_per_s, r.valve_damping, self.period_s)
+        #: the machine permits active tests now (its permission frame)
+        self.permitted = False
+        #: when the trajectory was paused for the test under way (None: not paused)
+        self.paused_at_s: float | None = None
+        #: the event of the verdict just given (taken by the pipeline)
+        self.event: tuple[str, float] | None = None
         self._tested: set[tuple[float | None, IsolatedFault]] = set()
         self._suspected = IsolatedFault.NONE
-        self._suspected_key: tuple[float | None, IsolatedFault] = (None, IsolatedFault.NONE)
-        self._program: StandstillTestProgram | None = None
-        self._phases: tuple[Phase, ...] = ()
-        self._phase_index = 0
-        self._phase_started_s = 0.0
         self._stage_started_s = 0.0
         self._requested_s = 0.0
-        self._run_started_s = math.nan
-        self._start_position_m = 0.0
-        self._motion_m = 0.0
         self._rest_since_s: float | None = None
-        self._windows: ContinuityWindows | None = None
-        self._ctx: TestContext | None = None
-        self._null_command = 0.0
+        self._run: _Run | None = None
 
     @property
     def busy(self) -> bool:
@@ -143,7 +142,7 @@ class ActiveTests:
         if key in self._tested or program_for(iso) is None:
             return
         self._tested.add(key)
-        self._suspected, self._suspected_key = iso, key
+        self._suspected = iso
         self._requested_s = t_s
         self.stage, self.state = Stage.WAITING, TestState.WAITING
         self.kind = program_for(iso).kind  # type: ignore[union-attr]
@@ -177,12 +176,10 @@ class ActiveTests:
         self.hold_position_m = reference_m
         self.stage, self.state = Stage.SETTLE, TestState.RUNNING
         self._stage_started_s = t_s
-        self._ctx = ctx
-        self._null_command = null_command
+        self.paused_at_s = t_s
         program = program_for(self._suspected)
         assert program is not None
-        self._program = program
-        self._phases = program.phases(ctx)
+        self._run = _Run(program, program.phases(ctx), ctx, null_command)
         log.info("active test %s started at t=%.3f s (holding x = %.4f m)", self.kind.name,
                  t_s, reference_m)
 
@@ -193,6 +190,7 @@ class ActiveTests:
         if stage is Stage.RESUME:
             if t_s - self._stage_started_s >= self.tests.resume_s:
                 self.stage, self.hold_position_m = Stage.IDLE, None
+                self._run = None
             return None
         trouble = self._trouble(periods, node_active, permitted, position_m, p1_pa, p2_pa)
         if stage is Stage.SETTLE:
@@ -202,24 +200,24 @@ class ActiveTests:
             if t_s - self._stage_started_s < self.tests.hold_settle_s:
                 return None
             self._start_run(t_s, position_m, last_command)
-        motion = abs(position_m - self._start_position_m)
-        self._motion_m = max(self._motion_m, motion)
+        run = self._run
+        assert run is not None and run.windows is not None
+        motion = abs(position_m - run.start_position_m)
+        run.motion_m = max(run.motion_m, motion)
         if trouble is None and motion > self.tests.max_motion_m:
             trouble = f"moved {motion * 1e3:.3g} mm (limit {self.tests.max_motion_m * 1e3:g} mm)"
-        if trouble is None and t_s - self._run_started_s > self._length_s() + TIMEOUT_MARGIN_S:
+        if trouble is None and t_s - run.started_s > run.length_s() + TIMEOUT_MARGIN_S:
             trouble = "timeout"
         if trouble is not None:
             self._end(t_s, self._aborted(trouble))
             return None
-        assert self._windows is not None and self._ctx is not None
         spool = self._spool.advance(last_command)
-        self._windows.add(position_m, p1_pa, p2_pa, spool,
-                          self._ctx.supply_pa)
-        phase = self._phase(t_s)
+        run.windows.add(position_m, p1_pa, p2_pa, spool, run.ctx.supply_pa)
+        phase = run.phase(t_s)
         if phase is None or motion > self.tests.phase_motion_share * self.tests.max_motion_m:
             self._end(t_s, self._decide())
             return None
-        return self._null_command + (phase.opening or 0.0)
+        return run.null_command + (phase.opening or 0.0)
 
     # --- internals -------------------------------------------------------------------------
     def _trouble(self, periods: int, node_active: bool, permitted: bool, x: float, p1: float,
@@ -234,40 +232,24 @@ class ActiveTests:
             return "a reading that is not finite"
         return None
 
-    def _length_s(self) -> float:
-        return sum(p.duration_s for p in self._phases)
-
     def _start_run(self, t_s: float, position_m: float, last_command: float) -> None:
-        assert self._ctx is not None
-        ctx = self._ctx
-        t = ctx.tests
-        flows = ValveFlows(ctx.model.flow_gain_m3_per_s_sqrt_pa.nominal,
-                           t.null_conductances_m3_per_s_sqrt_pa, t.underlap_width,
-                           ctx.model.return_pressure_pa)
-        self._windows = ContinuityWindows(ctx.model, t, flows, self.period_s)
+        run = self._run
+        assert run is not None
+        t = run.ctx.tests
+        flows = ValveFlows(run.ctx.model.flow_gain_m3_per_s_sqrt_pa.nominal,
+                           t.null_map.conductances_m3_per_s_sqrt_pa, t.null_map.underlap_width,
+                           run.ctx.model.return_pressure_pa)
+        run.windows = ContinuityWindows(run.ctx.model, t, flows, self.period_s)
         self._spool.start(last_command)
         self.stage = Stage.RUN
-        self._run_started_s = self._phase_started_s = t_s
-        self._phase_index = 0
-        self._start_position_m = position_m
-        self._motion_m = 0.0
-
-    def _phase(self, t_s: float) -> Phase | None:
-        while self._phase_index < len(self._phases):
-            p = self._phases[self._phase_index]
-            if t_s - self._phase_started_s < p.duration_s - 1e-9:
-                return p
-            self._phase_index += 1
-            self._phase_started_s = t_s
-            if self._windows is not None and self._phase_index < len(self._phases):
-                self._windows.new_phase(bool(self._phases[self._phase_index].opening))
-        return None
+        run.started_s = run.phase_started_s = t_s
+        run.start_position_m = position_m
 
     def _decide(self) -> Verdict:
-        assert self._program is not None and self._ctx is not None and self._windows is not None
-        program = self._program
-        fit = self._windows.fit(program.candidates)
-        return program.decide(fit, self._suspected, self._ctx)
+        run = self._run
+        assert run is not None and run.windows is not None
+        fit = run.windows.fit(run.program.candidates)
+        return run.program.decide(fit, self._suspected, run.ctx)
 
     def _aborted(self, why: str) -> Verdict:
         return Verdict(TestState.ABORTED, IsolatedFault.NONE, 0.0, 0.0, why)
@@ -275,22 +257,53 @@ class ActiveTests:
     def _end(self, t_s: float, verdict: Verdict) -> None:
         self.verdict = verdict
         self.state = verdict.outcome
+        self.event = (f"{self.kind.name} {verdict.outcome.name} {verdict.fault.name}",
+                      verdict.confidence)
+        run = self._run
         estimates: dict[str, float] = {}
-        if self._windows is not None and self._program is not None:
-            fit = self._windows.fit(self._program.candidates)
-            if fit is not None:
-                estimates = {f"{h}_size": s for h, s in fit.sizes.items()}
-                estimates.update({f"{h}_drop": fit.drop(h) for h in fit.sizes})
-                estimates["windows"] = float(fit.windows)
-        started = self._run_started_s if math.isfinite(self._run_started_s) else t_s
+        fit = (run.windows.fit(run.program.candidates)
+               if run is not None and run.windows is not None else None)
+        if fit is not None:
+            estimates = {f"{h}_size": s for h, s in fit.sizes.items()}
+            estimates.update({f"{h}_drop": fit.drop(h) for h in fit.sizes})
+            estimates["windows"] = float(fit.windows)
+        started = run.started_s if run is not None and math.isfinite(run.started_s) else t_s
         self.reports.append(TestReport(
             self.kind, verdict.outcome, self._requested_s, started, t_s, self._suspected,
-            verdict.fault, verdict.size, verdict.confidence, self._motion_m, verdict.reason,
-            estimates))
+            verdict.fault, verdict.size, verdict.confidence,
+            run.motion_m if run is not None else 0.0, verdict.reason, estimates))
         log.warning("active test %s at t=%.3f s: %s, %s (%s)", self.kind.name, t_s,
                     verdict.outcome.name, verdict.fault.name, verdict.reason)
         self.stage = Stage.RESUME
         self._stage_started_s = t_s
-        self.last_rows = self._windows.rows if self._windows is not None else []
-        self._windows = None
-        self._run_started_s = math.nan
+
+
+@dataclass(slots=True)
+class _Run:
+    """The test under way: its program and phases, what it knows, its samples so far."""
+
+    program: StandstillTestProgram
+    phases: tuple[Phase, ...]
+    ctx: TestContext
+    null_command: float
+    windows: ContinuityWindows | None = None
+    phase_index: int = 0
+    phase_started_s: float = math.nan
+    started_s: float = math.nan
+    start_position_m: float = 0.0
+    motion_m: float = 0.0
+
+    def length_s(self) -> float:
+        return sum(p.duration_s for p in self.phases)
+
+    def phase(self, t_s: float) -> Phase | None:
+        """The phase of ``t_s`` (None: all done); a new phase tells the windows."""
+        while self.phase_index < len(self.phases):
+            p = self.phases[self.phase_index]
+            if t_s - self.phase_started_s < p.duration_s - 1e-9:
+                return p
+            self.phase_index += 1
+            self.phase_started_s = t_s
+            if self.windows is not None and self.phase_index < len(self.phases):
+                self.windows.new_phase(bool(self.phases[self.phase_index].opening))
+        return None

@@ -23,6 +23,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from service.config import RealismConfig
+from service.fdi.decision import FdiStatus
 
 MARGIN = 0.03
 """[1] of the stroke: the envelope's slack. The widest underlap of the realism set (3 % of
@@ -61,6 +62,8 @@ class SpoolWatch:
         self._sent_before = self._sent_last = 0.0
         self._outside = 0
         self.residual = 0.0
+        #: the spool fault once reported (it stays reported)
+        self.fault: FdiStatus | None = None
         """The distance of the last reading outside the envelope (0 inside)."""
         self.tripped_s: float | None = None
 

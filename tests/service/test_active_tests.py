@@ -1,0 +1,155 @@
+"""The active standstill tests against the simulated axis (fixed seeds): each test's pair
+told apart on the datasheet axis and on two axes drawn off it, the healthy axis as
+commissioned, the guards (a lost frame, the motion limit), and the decision's rules."""
+
+import dataclasses
+import logging
+
+import pytest
+
+from dbc.messages import DetectedClass, IsolatedFault, StandstillTest, TestState
+from ehfdi.active_test_probe import force_test
+from ehfdi.evaluation import draw_plant
+from ehfdi.scenario import Scenario, load_scenario
+from service.config import ServiceConfig, load_service_config
+from service.fdi.decision import Decision, Detector
+from sim_node.params import PlantOverrides
+
+F = IsolatedFault
+SEEDS = (None, 3, 7)  # the datasheet axis, two drawn off it (mass, beta, k_q, C_tm, b)
+
+
+@pytest.fixture(scope="module")
+def cfg() -> ServiceConfig:
+    return load_service_config(None)
+
+
+@pytest.fixture(scope="module")
+def scenario() -> Scenario:
+    return dataclasses.replace(load_scenario("healthy"), duration_s=8.0)
+
+
+def _plant(seed: int | None, **truth: float) -> PlantOverrides:
+    base = draw_plant(seed) if seed is not None else PlantOverrides()
+    return dataclasses.replace(base, **truth)
+
+
+@pytest.fixture(autouse=True)
+def _quiet(caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.ERROR)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("suspected", [F.INTERNAL_LEAKAGE, F.VALVE_GAIN_LOSS,
+                                       F.CONTAMINATION_AIR, F.POSITION_SENSOR_DRIFT, F.UNKNOWN])
+def test_a_healthy_axis_is_found_as_commissioned(cfg: ServiceConfig, scenario: Scenario,
+                                                 seed: int | None,
+                                                 suspected: IsolatedFault) -> None:
+    run = force_test(scenario, cfg, suspected, _plant(seed))
+    assert run.report is not None
+    assert run.report.outcome is TestState.NOT_CONFIRMED, run.report.reason
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize(("truth", "fault"), [
+    ({"external_leakage_1_m3_per_s_pa": 1e-12}, F.EXTERNAL_LEAKAGE_1),
+    ({"external_leakage_2_m3_per_s_pa": 1e-12}, F.EXTERNAL_LEAKAGE_2)])
+def test_the_null_hold_tells_external_from_internal_leakage(
+        cfg: ServiceConfig, scenario: Scenario, seed: int | None, truth: dict[str, float],
+        fault: IsolatedFault) -> None:
+    """Suspected as itself it is confirmed; suspected as internal leakage it is never
+    confirmed as internal (re-isolated as the external path, or undecided)."""
+    own = force_test(scenario, cfg, fault, _plant(seed, **truth)).report
+    assert own is not None and own.outcome is TestState.CONFIRMED, own.reason
+    other = force_test(scenario, cfg, F.INTERNAL_LEAKAGE, _plant(seed, **truth)).report
+    assert (other is not None and other.verdict is not F.INTERNAL_LEAKAGE) or (
+        other.outcome is not TestState.CONFIRMED), other.reason
+    assert other.outcome is not TestState.CONFIRMED or other.verdict is fault
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_pressure_step_finds_water(cfg: ServiceConfig, scenario: Scenario,
+                                       seed: int | None) -> None:
+    beta = (draw_plant(seed).bulk_modulus_pa if seed is not None else None) or 2.0e8
+    run = force_test(scenario, cfg, F.CONTAMINATION_AIR, _plant(seed, bulk_modulus_pa=2 * beta))
+    # (the first test may be the monitor's own: it isolates the water in motion as well)
+    assert run.report is not None
+    assert run.report.outcome in (TestState.REISOLATED, TestState.CONFIRMED), run.report.reason
+    assert run.report.verdict is F.CONTAMINATION_WATER
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_flow_step_finds_a_lost_flow_gain(cfg: ServiceConfig, scenario: Scenario,
+                                              seed: int | None) -> None:
+    run = force_test(scenario, cfg, F.VALVE_GAIN_LOSS, _plant(seed, flow_gain_factor=0.6))
+    assert run.report is not None and run.report.outcome is TestState.CONFIRMED
+    assert run.report.kind is StandstillTest.FLOW_STEP
+    assert 0.5 <= run.report.size <= 0.75  # the factor against the axis's own (0.6 x k_q)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_a_test_never_moves_the_axis_beyond_its_limit(cfg: ServiceConfig, scenario: Scenario,
+                                                      seed: int | None) -> None:
+    """A severe internal leakage runs the rod at null (12 mm/s and more on a single-rod
+    cylinder): the test ends at its motion budget."""
+    limit = cfg.fdi.tests.max_motion_m
+    run = force_test(scenario, cfg, F.INTERNAL_LEAKAGE,
+                     _plant(seed, internal_leakage_m3_per_s_pa=2e-11))
+    assert run.report is not None
+    assert run.report.motion_m <= limit
+    assert run.true_motion_m <= limit + 1e-4  # the reading's noise and the stop's overshoot
+
+
+def test_a_lost_frame_abandons_the_test(cfg: ServiceConfig, scenario: Scenario) -> None:
+    run = force_test(scenario, cfg, F.INTERNAL_LEAKAGE, lose_frame_after_s=0.5)
+    assert run.report is not None and run.report.outcome is TestState.ABORTED
+    assert "lost frame" in run.report.reason
+    assert run.pipeline.active_tests is not None and not run.pipeline.active_tests.busy
+
+
+def test_a_withdrawn_permission_abandons_the_test(cfg: ServiceConfig, scenario: Scenario) -> None:
+    """The permission taken back mid-test (the machine needs the axis)."""
+    run = force_test(scenario, cfg, F.INTERNAL_LEAKAGE, withdraw_after_s=0.5)
+    assert run.report is not None and run.report.outcome is TestState.ABORTED
+    assert "permission" in run.report.reason
+
+
+def test_two_detectors_agreeing_confirm_an_isolation() -> None:
+    d = Decision(3.0)
+    d.detect(1.0, Detector.COMPONENT, F.INTERNAL_LEAKAGE)
+    d.isolate(1.0, F.INTERNAL_LEAKAGE, 1e-12)
+    assert d.status.confidence < 1.0
+    d.detect(1.1, Detector.OBSERVER, F.INTERNAL_LEAKAGE)
+    d.isolate(1.1, F.INTERNAL_LEAKAGE, 1e-12)
+    assert d.status.confidence == 1.0
+
+
+def test_a_frozen_reading_needs_no_test() -> None:
+    d = Decision(3.0)
+    d.detect(1.0, Detector.STUCK, F.P1_SENSOR_STUCK)
+    d.isolate(1.0, F.P1_SENSOR_STUCK, 2e6)
+    assert d.status.confidence == 1.0
+
+
+def test_a_test_reisolates_and_the_decision_follows() -> None:
+    d = Decision(3.0)
+    d.detect(1.0, Detector.COMPONENT, F.CONTAMINATION_AIR)
+    d.isolate(1.0, F.CONTAMINATION_AIR, 6e7)
+    d.reisolate(2.0, F.VALVE_GAIN_LOSS, 0.6)
+    s = d.status
+    assert (s.isolated, s.detected_class, s.confidence, s.detection_time_s) == (
+        F.VALVE_GAIN_LOSS, DetectedClass.VALVE, 1.0, 1.0)
+
+
+def test_confirmed_only_accommodation_waits_for_a_confirmation(cfg: ServiceConfig) -> None:
+    """With ``accommodation.confirmed_only`` and no test, an internal leakage isolated by
+    the component test alone is reported, not compensated."""
+    from ehfdi.harness import run_closed_loop
+
+    only = dataclasses.replace(cfg, accommodation=dataclasses.replace(
+        cfg.accommodation, confirmed_only=True))
+    run = run_closed_loop(load_scenario("L1"), only)
+    kinds = [e.kind for _, e in run.events]
+    assert "isolation" in kinds and "accommodation_on" not in kinds
+    plain = run_closed_loop(load_scenario("L1"), cfg)
+    assert "accommodation_on" in [e.kind for _, e in plain.events]
