@@ -164,6 +164,7 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
       command: 0.0                   # the identified null command
       conductances_m3_per_s_sqrt_pa: [0.0, 0.0, 0.0, 0.0]   # g_PA, g_AT, g_PB, g_BT
       underlap_width: 0.02
+      tolerance: 0.01                # the null's healthy spread about it: the datasheet's 1 % until commissioning maps it
 accommodation:                       # fault-compensating control (docs/accommodation.md)
   enabled: true
   confirmed_only: false              # act only on a confirmed isolation (a test, two detectors agreeing)
@@ -175,6 +176,7 @@ accommodation:                       # fault-compensating control (docs/accommod
   identified_tau_s: 1.0              # ... which they follow with this time constant after isolation
   position_drift: true               # correct a drifting position reading (offset + rate)
   max_position_correction_m: 0.005   # ... by at most this since the last absolute reference
+  drift_hold_m: 0.001                # an unconfirmed drift without a mark: held once its offset reaches this
   reference_mark_m: null             # the axis' reference (index) mark [m], if it has one
   # water (beta above its set) is reported, not compensated: with the margin-designed gains
   # the nominal ARC holds C2 at 0.056 mm median, its Theorem-3 compensation made it 0.118 mm

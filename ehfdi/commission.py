@@ -167,7 +167,7 @@ class Commissioning:
         self._timed("standstill_analysis", t0)
         if results is None:
             return
-        self.profile = self.profile.with_commissioning({"standstill": results})
+        self.profile = with_standstill(self.profile, results)
         self.say("standstill tests: " + standstill_line(results))
 
     def learn(self, logs: list[Path]) -> str | None:
@@ -229,7 +229,31 @@ def profile_from_commissioning(cfg: ServiceConfig, samples: dict[str, np.ndarray
     partial = identified_config(result, None, kept)
     profile = with_identified(AxisProfile(), partial, kept, source, result.duration_s, None)
     results = standstill_results(cfg, merged_config(cfg, profile).model, samples)
-    return profile if results is None else profile.with_commissioning({"standstill": results})
+    return profile if results is None else with_standstill(profile, results)
+
+
+#: the identified null's healthy spread for the active tests, fraction of the stroke:
+#: three times the worst fitted-null error over the drawn plants (6e-4,
+#: docs/standstill_tests.md), which also covers the null's drift with temperature
+#: over a shift (a few 1e-4 on servovalves' datasheets)
+COMMISSIONED_NULL_TOLERANCE = 2e-3
+
+
+def with_standstill(profile: AxisProfile, results: dict[str, Any]) -> AxisProfile:
+    """``profile`` with the standstill tests' results, and their null map as the active
+    tests' (``fdi.tests.null_map``) where the fit gave the null and the four edges."""
+    profile = profile.with_commissioning({"standstill": results})
+    null = results.get("null_map") or {}
+    edges = [null.get(f"conductance_{e}_m3_per_s_sqrt_pa") for e in ("pa", "at", "pb", "bt")]
+    command, width = null.get("hydraulic_null_command"), null.get("underlap_width")
+    if command is None:
+        return profile
+    mapped: dict[str, Any] = {"command": float(f"{command:.6g}"),
+                              "tolerance": COMMISSIONED_NULL_TOLERANCE}
+    if width is not None and all(g is not None for g in edges):
+        mapped["conductances_m3_per_s_sqrt_pa"] = [float(f"{g:.6g}") for g in edges]
+        mapped["underlap_width"] = float(f"{width:.6g}")
+    return profile.with_service({"fdi": {"tests": {"null_map": mapped}}})
 
 
 def profile_with_learning(cfg: ServiceConfig, profile: AxisProfile,

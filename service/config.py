@@ -306,6 +306,10 @@ class AccommodationConfig:
     compensate_water: bool = True
     #: the most a position correction may move the axis without an absolute reference
     max_position_correction_m: float = bounded(0.005, gt=0.0)
+    #: an unconfirmed position drift on an axis without a reference mark: the axis is held
+    #: once the offset built up since the drift began reaches this (half the 2 mm the
+    #: believed position may be off, the other half for the estimate's own error)
+    drift_hold_m: float = bounded(0.001, gt=0.0)
     #: the rod position of the axis' reference (index) mark [m], which the node reports
     #: passing (SENSOR_DATA.ReferenceMark); None: the axis has none
     reference_mark_m: float | None = None

@@ -252,6 +252,19 @@ class Accommodation:
                         iso.name, t_s, first)
         return False
 
+    def _hold_unconfirmed_drift(self, t_s: float) -> None:
+        """A drift reported but not corrected, on an axis without a reference mark: the
+        reading walks away from the rod, so the axis is held (homing required) once the
+        offset built up reaches ``accommodation.drift_hold_m``."""
+        if self.marks.mark_m is not None or self.monitor is None:
+            return
+        drift = self.monitor.drift_estimate(t_s)
+        limit = self.cfg.accommodation.drift_hold_m
+        if drift is not None and abs(drift[1]) >= limit and self.safe_stop_position_m is None:
+            self.correction_capped = True
+            self.safe_stop(t_s, f"unconfirmed position drift: offset {drift[1] * 1e3:.3g} mm "
+                           f"since it began, at the {limit * 1e3:g} mm hold; homing required")
+
     def confirmed(self, fault: FdiStatus) -> bool:
         """Only a confirmed isolation is acted on (docs/accommodation.md, "Confirmed
         only"): by an active test, by two detectors agreeing, or by a detector whose evidence
@@ -263,6 +276,8 @@ class Accommodation:
 
     def _start(self, t_s: float, fault: FdiStatus) -> None:
         iso = fault.isolated
+        if iso is _DRIFT and not self.confirmed(fault):
+            self._hold_unconfirmed_drift(t_s)
         if iso is _NONE or not self.confirmed(fault):
             return
         strategy = STRATEGY_OF.get(iso)

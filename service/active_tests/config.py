@@ -15,6 +15,9 @@ class NullMapConfig:
     command: float = bounded(0.0, ge=-0.2, le=0.2)
     conductances_m3_per_s_sqrt_pa: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     underlap_width: float = bounded(0.02, gt=0.0, le=0.5)
+    #: how far the null may lie from ``command`` on a healthy axis, fraction of the
+    #: stroke: the valve datasheet's null bias (1 %) until commissioning maps it
+    tolerance: float = bounded(0.01, gt=0.0, le=0.2)
 
 
 @dataclass(frozen=True, slots=True)

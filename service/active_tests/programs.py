@@ -103,7 +103,7 @@ def outside_set(hypothesis: str, size: float, error: float, ctx: TestContext) ->
              else m.external_leakage_2_m3_per_s_pa)
         return lo > b.max - b.nominal
     if hypothesis == "null_shift":
-        edge = f.null_shift.healthy_null_offset
+        edge = ctx.tests.null_map.tolerance
         return lo > edge or hi < -edge
     if hypothesis == "drift":
         edge = f.drift.drift_threshold_m_per_s

@@ -7,7 +7,8 @@ import logging
 
 import pytest
 
-from dbc.messages import DetectedClass, IsolatedFault, StandstillTest, TestState
+from dbc.messages import DetectedClass, IsolatedFault, StandstillTest
+from dbc.messages import TestState as State
 from ehfdi.active_test_probe import force_test
 from ehfdi.evaluation import draw_plant
 from ehfdi.scenario import Scenario, load_scenario
@@ -47,7 +48,7 @@ def test_a_healthy_axis_is_found_as_commissioned(cfg: ServiceConfig, scenario: S
                                                  suspected: IsolatedFault) -> None:
     run = force_test(scenario, cfg, suspected, _plant(seed))
     assert run.report is not None
-    assert run.report.outcome is TestState.NOT_CONFIRMED, run.report.reason
+    assert run.report.outcome is State.NOT_CONFIRMED, run.report.reason
 
 
 @pytest.mark.parametrize("seed", SEEDS)
@@ -60,11 +61,11 @@ def test_the_null_hold_tells_external_from_internal_leakage(
     """Suspected as itself it is confirmed; suspected as internal leakage it is never
     confirmed as internal (re-isolated as the external path, or undecided)."""
     own = force_test(scenario, cfg, fault, _plant(seed, **truth)).report
-    assert own is not None and own.outcome is TestState.CONFIRMED, own.reason
+    assert own is not None and own.outcome is State.CONFIRMED, own.reason
     other = force_test(scenario, cfg, F.INTERNAL_LEAKAGE, _plant(seed, **truth)).report
     assert (other is not None and other.verdict is not F.INTERNAL_LEAKAGE) or (
-        other.outcome is not TestState.CONFIRMED), other.reason
-    assert other.outcome is not TestState.CONFIRMED or other.verdict is fault
+        other.outcome is not State.CONFIRMED), other.reason
+    assert other.outcome is not State.CONFIRMED or other.verdict is fault
 
 
 @pytest.mark.parametrize("seed", SEEDS)
@@ -74,7 +75,7 @@ def test_the_pressure_step_finds_water(cfg: ServiceConfig, scenario: Scenario,
     run = force_test(scenario, cfg, F.CONTAMINATION_AIR, _plant(seed, bulk_modulus_pa=2 * beta))
     # (the first test may be the monitor's own: it isolates the water in motion as well)
     assert run.report is not None
-    assert run.report.outcome in (TestState.REISOLATED, TestState.CONFIRMED), run.report.reason
+    assert run.report.outcome in (State.REISOLATED, State.CONFIRMED), run.report.reason
     assert run.report.verdict is F.CONTAMINATION_WATER
 
 
@@ -82,7 +83,7 @@ def test_the_pressure_step_finds_water(cfg: ServiceConfig, scenario: Scenario,
 def test_the_flow_step_finds_a_lost_flow_gain(cfg: ServiceConfig, scenario: Scenario,
                                               seed: int | None) -> None:
     run = force_test(scenario, cfg, F.VALVE_GAIN_LOSS, _plant(seed, flow_gain_factor=0.6))
-    assert run.report is not None and run.report.outcome is TestState.CONFIRMED
+    assert run.report is not None and run.report.outcome is State.CONFIRMED
     assert run.report.kind is StandstillTest.FLOW_STEP
     assert 0.5 <= run.report.size <= 0.75  # the factor against the axis's own (0.6 x k_q)
 
@@ -102,7 +103,7 @@ def test_a_test_never_moves_the_axis_beyond_its_limit(cfg: ServiceConfig, scenar
 
 def test_a_lost_frame_abandons_the_test(cfg: ServiceConfig, scenario: Scenario) -> None:
     run = force_test(scenario, cfg, F.INTERNAL_LEAKAGE, lose_frame_after_s=0.5)
-    assert run.report is not None and run.report.outcome is TestState.ABORTED
+    assert run.report is not None and run.report.outcome is State.ABORTED
     assert "lost frame" in run.report.reason
     assert run.pipeline.active_tests is not None and not run.pipeline.active_tests.busy
 
@@ -110,7 +111,7 @@ def test_a_lost_frame_abandons_the_test(cfg: ServiceConfig, scenario: Scenario) 
 def test_a_withdrawn_permission_abandons_the_test(cfg: ServiceConfig, scenario: Scenario) -> None:
     """The permission taken back mid-test (the machine needs the axis)."""
     run = force_test(scenario, cfg, F.INTERNAL_LEAKAGE, withdraw_after_s=0.5)
-    assert run.report is not None and run.report.outcome is TestState.ABORTED
+    assert run.report is not None and run.report.outcome is State.ABORTED
     assert "permission" in run.report.reason
 
 
