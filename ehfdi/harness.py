@@ -37,6 +37,8 @@ class ClosedLoopRun:
     #: what the service's log would hold per sample (``service_samples``): the arrays
     #: ``ehfdi identify`` and ``ehfdi learn`` read from a log's samples
     samples: dict[str, np.ndarray] | None = None
+    #: the position the service believes per sample (its reading as corrected)
+    believed_m: np.ndarray | None = None
 
     @property
     def error_m(self) -> np.ndarray:
@@ -64,7 +66,7 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
     sim, pipe = axis.sim, axis.pipeline()
     pipe.test_permitted = True  # the simulated node stands in for the machine: it permits
     n = axis.periods
-    out = {k: np.empty(n) for k in ("t", "x", "r", "u", "p1", "p2", "sat")}
+    out = {k: np.empty(n) for k in ("t", "x", "r", "u", "p1", "p2", "sat", "b")}
     theta = np.empty((n, pipe.theta_hat.size))
     step_ns = np.zeros(n, dtype=np.int64)
     measurements: list[Measurement] = []
@@ -91,6 +93,8 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
         out["t"][k], out["x"][k], out["r"][k] = sim.t_s, st.position_m, res.reference_m
         out["u"][k], out["p1"][k], out["p2"][k] = res.command, st.p1_pa, st.p2_pa
         out["sat"][k] = res.saturated
+        believed = pipe.last_measurement
+        out["b"][k] = believed.position_m if believed is not None else np.nan
         if res.events:
             events += [(sim.t_s, e) for e in res.events]
         theta[k] = pipe.theta_hat
@@ -108,7 +112,8 @@ def run_closed_loop(scenario: Scenario, service: ServiceConfig,
         pending = res.command
     return ClosedLoopRun(out["t"], out["x"], out["r"], out["u"], out["p1"], out["p2"], theta,
                          out["sat"].astype(bool), pipe.accommodation_started_s, pipe, step_ns,
-                         measurements, tuple(events), tap.arrays if tap is not None else None)
+                         measurements, tuple(events), tap.arrays if tap is not None else None,
+                         out["b"])
 
 
 class _SampleTap:

@@ -33,7 +33,7 @@ def axis_runs(job: tuple[int, bool, int]) -> dict[str, Any]:
         drawn = draw_run(axis_seed * SEED_STRIDE + j, base)
         drawn = dataclasses.replace(drawn, scenario=dataclasses.replace(
             drawn.scenario, plant=plant, supply_sensor=supply))
-        out = judge(drawn, base, *simulate(drawn, base))
+        out = judge(drawn, base, simulate(drawn, base))
         alarms += out.false_alarms
         healthy_s += out.monitored_before_fault_s
         moves += out.false_alarms if out.trajectory.startswith("moves") else 0

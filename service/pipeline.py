@@ -18,7 +18,7 @@ from dbc.messages import (
     TestState,
 )
 from service.accommodation import Accommodation
-from service.active_tests.programs import TestContext, Verdict
+from service.active_tests.programs import TestContext, Verdict, with_known
 from service.active_tests.report import TestReport
 from service.active_tests.runner import ActiveTests, Stage
 from service.arc import ArcController
@@ -267,8 +267,12 @@ class Pipeline:
             tests.withdraw()
             return
         if tests.may_start(t_s, self.test_permitted, node_active, ref.velocity_m_per_s):
-            ctx = TestContext(self.cfg.model, self.cfg.fdi.tests, self.cfg.fdi,
-                              self._supply.in_force.pressure_pa)
+            assert self.monitor is not None
+            earlier = tuple((f.isolated, f.size) for f in
+                            self.monitor.decision[self.cfg.fdi.variant].earlier)
+            ctx = TestContext(with_known(self.cfg.model, earlier), self.cfg.fdi.tests,
+                              self.cfg.fdi, self._supply.in_force.pressure_pa,
+                              tuple(f for f, _ in earlier))
             null = self.cfg.fdi.tests.null_map.command + self.accommodation.command_offset
             tests.begin(t_s, ref.position_m, ctx, null)
 

@@ -32,6 +32,11 @@ from sim_node.params import PlantOverrides
 #: the variants judged: the seed's adaptive robust thresholds, and the CUSUM on the learnt
 #: normal behaviour
 VARIANTS = ("adaptive", "learnt")
+#: how the judged runs decide and act (``--test-modes``): ``seed``, no active tests and
+#: every isolation acted on (the seed's design); ``never``, no tests and only confirmed
+#: isolations acted on (two detectors agreeing); ``on_detection`` and ``at_dwell``, the
+#: active standstill tests (docs/fdi.md) and confirmed-only accommodation
+TEST_MODES = ("seed", "never", "on_detection", "at_dwell")
 #: the judged runs' seeds of axis a: a * SEED_STRIDE + 1 ... (no two axes share one)
 SEED_STRIDE = 1000
 #: the length of one learning run [s] (the campaign's run length)
@@ -138,8 +143,22 @@ def commission_axis(axis_seed: int, base: ServiceConfig, supply_sensor: bool,
                                  [f"axis{axis_seed}-learn{k + 1}" for k in range(learn_runs)])
 
 
+def mode_config(cfg: ServiceConfig, variant: str, mode: str) -> ServiceConfig:
+    """``cfg`` with the threshold variant and the test mode of :data:`TEST_MODES`."""
+    tests = "never" if mode == "seed" else mode
+    return dataclasses.replace(
+        cfg, fdi=dataclasses.replace(cfg.fdi, variant=variant, active_tests=tests),  # type: ignore[arg-type]
+        accommodation=dataclasses.replace(cfg.accommodation, confirmed_only=mode != "seed"))
+
+
+def run_key(variant: str, mode: str) -> str:
+    """The key of a variant's runs in a test mode (the seed mode keeps the variant's name)."""
+    return variant if mode == "seed" else f"{variant}/{mode}"
+
+
 def run_axis(axis_seed: int, config_path: str | None, supply_sensor: bool, learn_runs: int,
-             runs_per_axis: int, variants: tuple[str, ...] = VARIANTS) -> AxisOutcome:
+             runs_per_axis: int, variants: tuple[str, ...] = VARIANTS,
+             modes: tuple[str, ...] = ("seed",)) -> AxisOutcome:
     """One axis commissioned and judged (top level: the cluster calls it)."""
     base = load_service_config(config_path)
     t0 = time.perf_counter()
@@ -159,11 +178,12 @@ def run_axis(axis_seed: int, config_path: str | None, supply_sensor: bool, learn
         drawn_runs.append(dataclasses.replace(drawn, scenario=dataclasses.replace(
             drawn.scenario, plant=plant, supply_sensor=supply_sensor)))
     for variant in variants:
-        cfg = dataclasses.replace(commissioned, fdi=dataclasses.replace(
-            commissioned.fdi, variant=variant))  # type: ignore[arg-type]
-        judged = [(d, judge(d, cfg, *simulate(d, cfg))) for d in drawn_runs]
-        runs[variant] = tuple(o for _, o in judged)
-        goals[variant] = goal_samples(judged, plant, base)
+        for mode in modes:
+            cfg = mode_config(commissioned, variant, mode)
+            judged = [(d, judge(d, cfg, simulate(d, cfg))) for d in drawn_runs]
+            key = run_key(variant, mode)
+            runs[key] = tuple(o for _, o in judged)
+            goals[key] = goal_samples(judged, plant, base)
     return AxisOutcome(axis_seed, supply_sensor, None, spent, runs,
                        {"service": profile.service, "commissioning": profile.commissioning},
                        goals)
@@ -199,6 +219,19 @@ def summarise_axes(axes: list[AxisOutcome]) -> dict[str, Any]:
                 variant, ()) if r.false_alarms})
             changes = [status_changes(r) for r in runs if r.faults]
             s["status_changes_max"] = max(changes, default=0)
+            s["test_motion_max_m"] = max((r.test_motion_m for r in runs), default=0.0)
+            s["tests_run"] = sum(len(r.test_outcomes) for r in runs)
+            outcomes: dict[str, int] = {}
+            for r in runs:
+                for detail in r.test_outcomes:
+                    kind, outcome = detail.split()[:2]
+                    outcomes[f"{kind} {outcome}"] = outcomes.get(f"{kind} {outcome}", 0) + 1
+            s["test_outcomes"] = dict(sorted(outcomes.items()))
+            s["harmful_runs"] = sum(1 for r in runs if r.harm)
+            drift = [r.believed_gap_m for r in runs
+                     if r.faults and r.faults[0].fault_class == "position_drift"
+                     and abs(r.faults[0].size) >= 5e-4]
+            s["drift_believed_gap_max_m"] = max(drift, default=None)
             s["runs_over_status_changes"] = sum(c > MAX_STATUS_CHANGES for c in changes)
             samples = [g for a in mine for g in a.goal_samples.get(variant, ())]
             s["detection_goals"] = {
@@ -233,9 +266,18 @@ def goal_rows(mode: dict[str, Any], variant: str) -> list[tuple[str, str, str, b
                      else "no run", g["met_share"] >= 0.95 if g["runs"] else None))
     accuracy = {c: v["isolation_accuracy_above_floor"] for c, v in s["classes"].items()}
     known = [a for a in accuracy.values() if a is not None]
-    rows.append(("isolation right, every class above its floor", "(the next goal: >= 90 %)",
+    rows.append(("isolation right, every class above its floor", ">= 90 %",
                  ", ".join(f"{c} {fmt(100 * a, '{:.0f}')} %" for c, a in accuracy.items()
                            if a is not None), min(known) >= 0.9 if known else None))
+    rows.append(("accommodation harm (tracking > 1.1x the unaccommodated twin)", "0 runs",
+                 f"{s['harmful_runs']} runs", s["harmful_runs"] == 0))
+    rows.append(("a test's axis motion", "<= 0.5 mm in every run",
+                 f"max {s['test_motion_max_m'] * 1e3:.2f} mm over {s['tests_run']} tests",
+                 s["test_motion_max_m"] <= 5e-4))
+    gap = s["drift_believed_gap_max_m"]
+    rows.append(("drift >= 0.5 mm/s: true axis from the believed position before the hold",
+                 "<= 2 mm", "no run" if gap is None else f"max {gap * 1e3:.2f} mm",
+                 None if gap is None else gap <= 2e-3))
     return rows
 
 
@@ -246,13 +288,16 @@ def markdown(summary: dict[str, Any]) -> str:
         out.append(f"## {mode_name.replace('_', ' ')}: {mode['axes']} axes, "
                    f"{len(mode['refused'])} not commissioned, commissioning "
                    f"{mode['commissioning_s_median']:.1f} s median per axis\n")
-        for variant in VARIANTS:
-            if variant not in mode:
-                continue
+        for variant in [k for k in mode if isinstance(mode[k], dict) and "runs" in mode[k]
+                        and k != "refused"]:
             out.append(f"\n### thresholds: {variant} ({mode[variant]['runs']} judged runs)\n\n"
                        "| figure | goal | measured | met |\n|---|---|---|---|\n")
             for figure, goal, measured, met in goal_rows(mode, variant):
                 mark = "-" if met is None else ("yes" if met else "no")
                 out.append(f"| {figure} | {goal} | {measured} | {mark} |\n")
+            tests = mode[variant].get("test_outcomes")
+            if tests:
+                out.append("\nactive tests: " + ", ".join(f"{k} {v}" for k, v in tests.items())
+                           + "\n")
         out.append("\n")
     return "".join(out)

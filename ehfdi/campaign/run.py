@@ -16,7 +16,7 @@ import numpy as np
 
 from ehfdi.campaign.draw import CLASSES, BusTrouble, CampaignRun, draw_run
 from ehfdi.frame_loop import BusFrame, Fate, outage, random_delay, random_loss, run_frame_loop
-from ehfdi.harness import run_closed_loop
+from ehfdi.harness import ClosedLoopRun, run_closed_loop
 from service.config import ServiceConfig, load_service_config
 from service.events import EventKind, ServiceEvent
 
@@ -66,6 +66,12 @@ class RunOutcome:
     rms_accommodated_m: float | None
     rms_unaccommodated_m: float | None
     events: tuple[tuple[float, str, str], ...]
+    #: the active tests' largest reading motion [m] (0: none ran) and their outcomes
+    test_motion_m: float = 0.0
+    test_outcomes: tuple[str, ...] = ()
+    #: the largest distance of the true rod from the position the service believed,
+    #: before the axis was held (a position drift's figure) [m]
+    believed_gap_m: float = 0.0
 
 
 def oscillation_rms(command: np.ndarray, period_s: float = 1e-3) -> float:
@@ -81,17 +87,39 @@ def oscillation_rms(command: np.ndarray, period_s: float = 1e-3) -> float:
     return worst
 
 
-Simulated = tuple[np.ndarray, np.ndarray, list[tuple[float, ServiceEvent]]]
+@dataclass(frozen=True, slots=True)
+class Simulated:
+    """What one run gave: the true tracking error, the applied command, the events, and
+    (in-process runs) the active tests' largest motion and the believed position's gap."""
+
+    error_m: np.ndarray
+    command: np.ndarray
+    events: list[tuple[float, ServiceEvent]]
+    test_motion_m: float = 0.0
+    believed_gap_m: float = 0.0
 
 
 def simulate(run: CampaignRun, cfg: ServiceConfig) -> Simulated:
-    """(true tracking error, applied command, events) of one run."""
+    """One run, in process or frame by frame."""
     if run.bus is None:
         r = run_closed_loop(run.scenario, cfg)
-        return r.error_m, r.command, list(r.events)
+        motion = max((t.motion_m for t in r.pipeline.test_reports), default=0.0) if (
+            r.pipeline is not None) else 0.0
+        return Simulated(r.error_m, r.command, list(r.events), motion, _gap(r))
     to_service, to_node = _fates(run.bus, run.seed)
     fr = run_frame_loop(run.scenario, service=cfg, to_service=to_service, to_node=to_node)
-    return fr.error_m, fr.command, fr.events
+    return Simulated(fr.error_m, fr.command, fr.events)
+
+
+def _gap(r: "ClosedLoopRun") -> float:
+    """max |believed - true| up to the first safe stop (the hold), from 2 s on."""
+    if r.believed_m is None:
+        return 0.0
+    stop = next((t for t, e in r.events if e.kind is EventKind.SAFE_STOP), None)
+    end = r.t_s.size if stop is None else int(np.searchsorted(r.t_s, stop)) + 1
+    start = int(np.searchsorted(r.t_s, 2.0))
+    gap = np.abs(r.believed_m[start:end] - r.position_m[start:end])
+    return float(np.nanmax(gap)) if gap.size else 0.0
 
 
 def _fates(bus: BusTrouble, seed: int) -> tuple[Fate, Fate]:
@@ -127,7 +155,8 @@ def _judge_faults(run: CampaignRun,
         end = run.faults[i + 1].onset_s if i + 1 < len(run.faults) else math.inf
         mine = [(t, e) for t, e in decisions if f.onset_s <= t < end]
         detected = next((t for t, e in mine if e.kind in (EventKind.DETECTION, EventKind.ISOLATION)), None)
-        iso = next(((t, e) for t, e in mine if e.kind is EventKind.ISOLATION), None)
+        # the last isolation of the fault's window: an active test may re-isolate it
+        iso = next(((t, e) for t, e in reversed(mine) if e.kind is EventKind.ISOLATION), None)
         expected = CLASSES[f.fault_class].expected.name
         out.append(FaultOutcome(
             f.fault_class, f.size, _true_size(run, i), f.onset_s, f.ramp_s, detected,
@@ -136,8 +165,8 @@ def _judge_faults(run: CampaignRun,
     return out
 
 
-def judge(run: CampaignRun, cfg: ServiceConfig, error_m: np.ndarray, command: np.ndarray,
-          events: list[tuple[float, ServiceEvent]]) -> RunOutcome:
+def judge(run: CampaignRun, cfg: ServiceConfig, sim: Simulated) -> RunOutcome:
+    error_m, command, events = sim.error_m, sim.command, sim.events
     decisions = [(t, e) for t, e in events if e.kind not in (EventKind.COMM_FAULT, EventKind.SERVICE_STATE)]
     first_onset = run.faults[0].onset_s if run.faults else run.scenario.duration_s
     false_alarms = sum(1 for t, e in decisions if e.kind is EventKind.DETECTION and t < first_onset)
@@ -148,7 +177,7 @@ def judge(run: CampaignRun, cfg: ServiceConfig, error_m: np.ndarray, command: np
         k0 = round(acc[0] / 1e-3)
         rms_acc = float(np.sqrt(np.mean(error_m[k0:] ** 2)))
         off = dataclasses.replace(cfg, accommodation=dataclasses.replace(cfg.accommodation, enabled=False))
-        e_off, _, _ = simulate(run, off)
+        e_off = simulate(run, off).error_m
         rms_unacc = float(np.sqrt(np.mean(e_off[k0:] ** 2)))
         harm = rms_acc > HARM_RATIO * rms_unacc
     osc = oscillation_rms(command[round(2.0 / 1e-3):])
@@ -158,7 +187,10 @@ def judge(run: CampaignRun, cfg: ServiceConfig, error_m: np.ndarray, command: np
         false_alarms, first_onset, osc > OSCILLATION_RMS or sat > SATURATION_SHARE, osc, sat,
         any(e.kind is EventKind.SAFE_STOP for _, e in decisions),
         acc[1].detail if acc else None, harm, float(np.sqrt(np.mean(error_m[2000:] ** 2))),
-        rms_acc, rms_unacc, tuple((round(t, 4), str(e.kind), e.detail) for t, e in decisions))
+        rms_acc, rms_unacc, tuple((round(t, 4), str(e.kind), e.detail) for t, e in decisions),
+        sim.test_motion_m,
+        tuple(e.detail for _, e in decisions if e.kind is EventKind.ACTIVE_TEST),
+        sim.believed_gap_m)
 
 
 def run_one(seed: int, config_path: str | None = None, supply_sensor: bool = True) -> RunOutcome:
@@ -169,5 +201,4 @@ def run_one(seed: int, config_path: str | None = None, supply_sensor: bool = Tru
     if not supply_sensor:
         run = dataclasses.replace(run, scenario=dataclasses.replace(run.scenario,
                                                                     supply_sensor=False))
-    error_m, command, events = simulate(run, cfg)
-    return judge(run, cfg, error_m, command, events)
+    return judge(run, cfg, simulate(run, cfg))

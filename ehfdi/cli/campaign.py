@@ -55,6 +55,12 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     com.add_argument("--supply-modes", choices=("both", "measured", "none"), default="both",
                      help="supply transducer on every axis, on none, or each axis in both "
                      "modes (default both; --no-supply-sensor is 'none')")
+    com.add_argument("--test-modes", default="seed", metavar="M[,M...]",
+                     help="how the judged runs decide and act, each measured: seed (no active "
+                     "tests, every isolation acted on), never (no tests, confirmed isolations "
+                     "only), on_detection, at_dwell (active standstill tests); default seed")
+    com.add_argument("--variants", default="adaptive,learnt", metavar="V[,V...]",
+                     help="threshold variants judged (default adaptive,learnt)")
     p.add_argument("--verbose", action="store_true",
                    help="show the service's warnings from every run (default: errors only)")
     p.set_defaults(func=run)
@@ -102,17 +108,27 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _axis(job: tuple[int, bool], config_path: str | None, learn_runs: int, runs_per_axis: int,
-          verbose: bool) -> "AxisOutcome":
+          verbose: bool, variants: tuple[str, ...] = ("adaptive", "learnt"),
+          modes: tuple[str, ...] = ("seed",)) -> "AxisOutcome":
     from ehfdi.campaign.commissioned import run_axis
 
     if not verbose:
         logging.getLogger().setLevel(logging.ERROR)
-    return run_axis(job[0], config_path, job[1], learn_runs, runs_per_axis)
+    return run_axis(job[0], config_path, job[1], learn_runs, runs_per_axis, variants, modes)
+
+
+def _choices(text: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]:
+    chosen = tuple(x.strip() for x in text.split(",") if x.strip())
+    bad = [x for x in chosen if x not in allowed]
+    if bad or not chosen:
+        raise ConfigError("command line", option,
+                          f"{', '.join(bad) or 'none given'}: choose from {', '.join(allowed)}")
+    return chosen
 
 
 def _commissioned(args: argparse.Namespace) -> int:
+    from ehfdi.campaign.commissioned import TEST_MODES, VARIANTS, summarise_axes
     from ehfdi.campaign.commissioned import markdown as commissioned_markdown
-    from ehfdi.campaign.commissioned import summarise_axes
 
     if args.learn_runs < 1 or args.runs_per_axis < 1:
         raise ConfigError("command line", "--learn-runs/--runs-per-axis", "need at least 1")
@@ -120,8 +136,11 @@ def _commissioned(args: argparse.Namespace) -> int:
         "none" if args.no_supply_sensor else args.supply_modes]
     jobs = [(seed, supply) for seed in range(args.seed, args.seed + args.runs) for supply in modes]
     t0 = time.perf_counter()
+    modes_judged = _choices(args.test_modes, TEST_MODES, "--test-modes")
+    variants = _choices(args.variants, VARIANTS, "--variants")
     job = partial(_axis, config_path=args.config, learn_runs=args.learn_runs,
-                  runs_per_axis=args.runs_per_axis, verbose=args.verbose)
+                  runs_per_axis=args.runs_per_axis, verbose=args.verbose, variants=variants,
+                  modes=modes_judged)
     fanned = run_jobs(args.scheduler, args.jobs, job, jobs,
                       label=lambda o: f"axis {o.axis_seed}"
                       + ("" if o.supply_sensor else " (no supply sensor)"))
@@ -137,6 +156,7 @@ def _commissioned(args: argparse.Namespace) -> int:
     if args.json:
         doc = {"commissioned": True, "axes": [args.seed, args.seed + args.runs - 1],
                "learn_runs": args.learn_runs, "runs_per_axis": args.runs_per_axis,
+               "test_modes": list(modes_judged), "variants": list(variants),
                "wall_s": wall, "workers": fanned.workers, "interrupted": fanned.interrupted,
                "summary": summary, "outcomes": [asdict(a) for a in axes]}
         Path(args.json).write_text(json.dumps(doc, indent=1, default=str) + "\n")

@@ -2,6 +2,7 @@
 the decision over the continuity fit's hypotheses (docs/fdi.md, "Active standstill tests",
 "The decision rule")."""
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -42,6 +43,9 @@ class TestContext:
     tests: StandstillTestConfig
     fdi: FdiConfig
     supply_pa: float
+    #: faults already in the model (a first fault's identified size is in ``model``):
+    #: a second fault's test does not name them again
+    known: tuple[IsolatedFault, ...] = ()
 
     def opening_for_speed(self, speed_m_per_s: float) -> float:
         """The opening that moves a healthy rod at ``speed_m_per_s``: with half the supply
@@ -49,6 +53,31 @@ class TestContext:
         m = self.model
         flow = m.area_head_m2 * speed_m_per_s
         return flow / (m.flow_gain_m3_per_s_sqrt_pa.nominal * math.sqrt(0.5 * self.supply_pa))
+
+
+def with_known(model: ModelConfig, known: tuple[tuple[IsolatedFault, float], ...]
+               ) -> ModelConfig:
+    """``model`` with the faults already isolated and held in it at their identified sizes
+    (a leakage's coefficient, the bulk modulus, the flow gain's factor): the test of a
+    second fault is judged against the axis as it now is."""
+    for fault, size in known:
+        if not math.isfinite(size) or size <= 0.0:
+            continue
+        field = {IsolatedFault.INTERNAL_LEAKAGE: "internal_leakage_m3_per_s_pa",
+                 IsolatedFault.EXTERNAL_LEAKAGE_1: "external_leakage_1_m3_per_s_pa",
+                 IsolatedFault.EXTERNAL_LEAKAGE_2: "external_leakage_2_m3_per_s_pa",
+                 IsolatedFault.CONTAMINATION_AIR: "bulk_modulus_pa",
+                 IsolatedFault.CONTAMINATION_WATER: "bulk_modulus_pa"}.get(fault)
+        if field is not None:
+            b = getattr(model, field)
+            model = dataclasses.replace(model, **{field: dataclasses.replace(
+                b, nominal=size, min=min(b.min, size), max=max(b.max, size))})
+        elif fault is IsolatedFault.VALVE_GAIN_LOSS:
+            b = model.flow_gain_m3_per_s_sqrt_pa
+            k = b.nominal * size
+            model = dataclasses.replace(model, flow_gain_m3_per_s_sqrt_pa=dataclasses.replace(
+                b, nominal=k, min=min(b.min, k), max=max(b.max, k)))
+    return model
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,7 +169,9 @@ def judge(fit: Fit | None, candidates: Sequence[str], suspected: IsolatedFault,
     unexplained (the confidence); else the axis is as commissioned (NOT_CONFIRMED) or the
     test cannot tell (INCONCLUSIVE). Also returns the winning hypothesis (None: none)."""
     cfg = ctx.tests
-    if fit is None or fit.windows < 3:
+    known = {hypothesis_of(f) for f in ctx.known}
+    candidates = [h for h in candidates if h not in known]
+    if fit is None or fit.windows < 3 or not candidates:
         return Verdict(TestState.INCONCLUSIVE, IsolatedFault.NONE, 0.0, 0.0,
                        "too few samples"), None
     ranked = sorted(candidates, key=lambda h: fit.rss[h])

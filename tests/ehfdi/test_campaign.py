@@ -51,7 +51,7 @@ def _corner(cfg: ServiceConfig, seed: int, supply_sensor: bool = True, **plant: 
     sc = dataclasses.replace(run.scenario, plant=dataclasses.replace(run.scenario.plant, **plant),
                              supply_sensor=supply_sensor)
     run = dataclasses.replace(run, scenario=sc)
-    return judge(run, cfg, *simulate(run, cfg))
+    return judge(run, cfg, simulate(run, cfg))
 
 
 # Measured: 0.049 / 0.066 of the command above 10 Hz at the slow-spool corner (the
