@@ -45,7 +45,7 @@ def force_test(scenario: Scenario, cfg: ServiceConfig, suspected: IsolatedFault,
     for _ in range(axis.periods):
         r = sim.measure()
         m = Measurement(r.position_m, r.p1_pa, r.p2_pa, False)
-        if started_s is None and sim.t_s >= at_s:
+        if started_s is None and sim.t_s >= at_s and tests.stage is Stage.IDLE:
             tests.want(sim.t_s, FdiStatus(True, DetectedClass.UNKNOWN, suspected, 0.0, sim.t_s,
                                           sim.t_s, 0.0))
             ctx = TestContext(cfg.model, cfg.fdi.tests, cfg.fdi, pipe.supply_in_force.pressure_pa)
@@ -70,5 +70,7 @@ def force_test(scenario: Scenario, cfg: ServiceConfig, suspected: IsolatedFault,
         pending = res.command
         if started_s is not None and not tests.busy and pipe.test_reports:
             break
-    report = pipe.test_reports[0] if pipe.test_reports else None
+    # the forced test's report (the monitor may have asked for one of its own before)
+    report = next((r for r in pipe.test_reports if started_s is not None
+                   and r.requested_s >= started_s - 1e-9), None)
     return ProbeRun(report, pipe, true_motion)

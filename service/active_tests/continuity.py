@@ -45,6 +45,12 @@ class Fit:
     rss: dict[str, float]
     rss_healthy: float
     windows: int
+    #: the flow gain and the compliance fitted together (the steps excite both: the
+    #: steady speed pins the flow, the pressure's build-up at each step the compliance)
+    joint_sizes: tuple[float, float] = (0.0, 0.0)
+    joint_errors: tuple[float, float] = (float("inf"), float("inf"))
+    joint_rss: float = float("inf")
+    joint_correlation: float = 1.0
 
     def drop(self, h: str) -> float:
         """How much the hypothesis lowers the whitened residual sum."""
@@ -175,4 +181,24 @@ class ContinuityWindows:
             sizes[h], errors[h] = s, info ** -0.5
             e = r - s * phi
             rss[h] = float(np.sum(w * e * e))
-        return Fit(sizes, errors, rss, rss0, len(self.rows))
+        return Fit(sizes, errors, rss, rss0, len(self.rows), *_joint(a, r, w))
+
+
+def _joint(a: np.ndarray, r: np.ndarray, w: np.ndarray
+           ) -> tuple[tuple[float, float], tuple[float, float], float, float]:
+    """Flow gain and compliance fitted together: sizes, standard errors, residual sum,
+    the correlation of the two estimates."""
+    cols = []
+    for h in ("flow_gain", "compliance"):
+        i = 4 + 2 * _INDEX[h]
+        cols.append(np.concatenate([a[:, i], a[:, i + 1]]))
+    x = np.column_stack(cols)
+    info = x.T @ (w[:, None] * x)
+    if np.linalg.cond(info) > 1e12:
+        return (0.0, 0.0), (float("inf"), float("inf")), float(np.sum(w * r * r)), 1.0
+    cov = np.linalg.inv(info)
+    theta = cov @ (x.T @ (w * r))
+    e = r - x @ theta
+    sd = (float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1])))
+    return ((float(theta[0]), float(theta[1])), sd, float(np.sum(w * e * e)),
+            float(cov[0, 1] / (sd[0] * sd[1])))

@@ -5,10 +5,14 @@ term, so a lost flow gain shows directly against the identified one."""
 
 from dataclasses import dataclass
 
-from dbc.messages import IsolatedFault, StandstillTest
+from dbc.messages import IsolatedFault, StandstillTest, TestState
 from service.active_tests.continuity import Fit
-from service.active_tests.programs import Phase, TestContext, Verdict, judge
+from service.active_tests.programs import Phase, TestContext, Verdict, judge, outside_set
 
+#: air, water and a lost flow gain: the step confirms one of them, it does not re-isolate
+#: among them (docs/fdi.md)
+PAIR = (IsolatedFault.CONTAMINATION_AIR, IsolatedFault.CONTAMINATION_WATER,
+        IsolatedFault.VALVE_GAIN_LOSS)
 #: what the flow step tells apart
 CANDIDATES = ("flow_gain", "compliance", "null_shift", "drift", "internal", "external_1",
               "external_2")
@@ -32,7 +36,18 @@ class FlowStep:
                 Phase("null", pause, 0.0))
 
     def decide(self, fit: Fit | None, suspected: IsolatedFault, ctx: TestContext) -> Verdict:
-        return judge(fit, self.candidates, suspected, ctx)[0]
+        verdict = judge(fit, self.candidates, suspected, ctx)[0]
+        if (fit is not None and verdict.fault in PAIR and outside_set(
+                "compliance", fit.joint_sizes[1], fit.joint_errors[1], ctx)):
+            # the flow and the oil's compliance fitted together put the compliance outside
+            # its set as well: a soft oil and a lost flow look alike here (docs/fdi.md)
+            return Verdict(TestState.INCONCLUSIVE, IsolatedFault.NONE, 0.0, 0.0,
+                           f"{verdict.reason}; but with the flow gain the compliance "
+                           f"{fit.joint_sizes[1]:.3g} is outside its set too")
+        if verdict.fault in PAIR and verdict.fault is not suspected:
+            return Verdict(TestState.INCONCLUSIVE, IsolatedFault.NONE, 0.0, 0.0,
+                           f"{verdict.reason}: not re-isolated within the pair")
+        return verdict
 
 
 TEST = FlowStep()

@@ -22,6 +22,10 @@ HYPOTHESIS_FAULT = {"internal": IsolatedFault.INTERNAL_LEAKAGE,
                     "flow_gain": IsolatedFault.VALVE_GAIN_LOSS}
 #: a size beyond its set edge by this many standard errors counts as outside the set
 EDGE_SIGMAS = 2.0
+#: hypotheses within this share of what the best explains are alike: the data cannot
+#: tell them apart (the null hold's internal leakage, null shift and drift columns differ
+#: by a few per cent on a single-rod cylinder; an external path's by far more)
+ALIKE_SHARE = 0.1
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,12 +166,14 @@ def reported_size(hypothesis: str, size: float, model: ModelConfig) -> float:
 
 
 def judge(fit: Fit | None, candidates: Sequence[str], suspected: IsolatedFault,
-          ctx: TestContext) -> tuple[Verdict, str | None]:
+          ctx: TestContext, agree_when_alike: bool = True) -> tuple[Verdict, str | None]:
     """The decision rule shared by the tests (docs/fdi.md): the candidate that lowers the
     whitened residual sum most wins if it does so significantly, lies outside its healthy
     set, and the runner-up leaves at least ``1 - distinct_ratio`` of what it explains
     unexplained (the confidence); else the axis is as commissioned (NOT_CONFIRMED) or the
-    test cannot tell (INCONCLUSIVE). Also returns the winning hypothesis (None: none)."""
+    test cannot tell (INCONCLUSIVE). ``agree_when_alike``: a suspicion among hypotheses
+    the test cannot tell apart is confirmed (off where a wrong confirmation would move the
+    axis: a drift's correction). Also returns the winning hypothesis (None: none)."""
     cfg = ctx.tests
     known = {hypothesis_of(f) for f in ctx.known}
     candidates = [h for h in candidates if h not in known]
@@ -195,9 +201,8 @@ def judge(fit: Fit | None, candidates: Sequence[str], suspected: IsolatedFault,
         # suspicion when that is one of the alike hypotheses and lies outside its set (the
         # in-motion detector and the test agree; the test rules out the others)
         mine = hypothesis_of(suspected)
-        alike = [h for h in ranked if fit.rss[h] - fit.rss[best]
-                 <= (1.0 - cfg.distinct_ratio) * explained]
-        if (mine in alike and fit.drop(mine) >= cfg.significance
+        alike = [h for h in ranked if fit.rss[h] - fit.rss[best] <= ALIKE_SHARE * explained]
+        if (agree_when_alike and mine in alike and fit.drop(mine) >= cfg.significance
                 and outside_set(mine, fit.sizes[mine], fit.errors[mine], ctx)
                 and fault_of(mine, fit.sizes[mine]) is suspected):
             return Verdict(TestState.CONFIRMED, suspected,

@@ -20,7 +20,10 @@ class StandstillVelocity:
         return (Phase("null", ctx.tests.null_hold_s, 0.0),)
 
     def decide(self, fit: Fit | None, suspected: IsolatedFault, ctx: TestContext) -> Verdict:
-        return judge(fit, self.candidates, suspected, ctx)[0]
+        # a drift is confirmed only when the test tells it from a leakage or a null shift
+        # (the three columns lie within 10-15 degrees at rest): its correction moves the
+        # axis, so the suspicion alone does not carry it
+        return judge(fit, self.candidates, suspected, ctx, agree_when_alike=False)[0]
 
 
 TEST = StandstillVelocity()

@@ -69,14 +69,34 @@ def test_the_null_hold_tells_external_from_internal_leakage(
 
 
 @pytest.mark.parametrize("seed", SEEDS)
-def test_the_pressure_step_finds_water(cfg: ServiceConfig, scenario: Scenario,
-                                       seed: int | None) -> None:
+def test_the_pressure_step_confirms_water(cfg: ServiceConfig, scenario: Scenario,
+                                          seed: int | None) -> None:
     beta = (draw_plant(seed).bulk_modulus_pa if seed is not None else None) or 2.0e8
-    run = force_test(scenario, cfg, F.CONTAMINATION_AIR, _plant(seed, bulk_modulus_pa=2 * beta))
-    # (the first test may be the monitor's own: it isolates the water in motion as well)
+    run = force_test(scenario, cfg, F.CONTAMINATION_WATER,
+                     _plant(seed, bulk_modulus_pa=2 * beta))
     assert run.report is not None
-    assert run.report.outcome in (State.REISOLATED, State.CONFIRMED), run.report.reason
+    assert run.report.outcome is State.CONFIRMED, run.report.reason
     assert run.report.verdict is F.CONTAMINATION_WATER
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("truth", [{"bulk_modulus_pa": 0.3}, {"bulk_modulus_pa": 2.0},
+                                   {"flow_gain_factor": 0.6}])
+def test_the_pressure_step_never_reisolates_within_air_water_and_flow_gain(
+        cfg: ServiceConfig, scenario: Scenario, seed: int | None,
+        truth: dict[str, float]) -> None:
+    """A soft oil's step has been seen to fit as a stiffer oil with a lost flow: within
+    the three the test confirms the suspicion or stays undecided, and it never confirms
+    air where there is none."""
+    base = draw_plant(seed) if seed is not None else PlantOverrides()
+    key, factor = next(iter(truth.items()))
+    own = getattr(base, key) or (2.0e8 if key == "bulk_modulus_pa" else 1.0)
+    run = force_test(scenario, cfg, F.CONTAMINATION_AIR,
+                     dataclasses.replace(base, **{key: factor * own}))
+    assert run.report is not None
+    assert run.report.outcome is not State.REISOLATED, run.report.reason
+    if key != "bulk_modulus_pa" or factor > 1.0:
+        assert run.report.outcome is not State.CONFIRMED, run.report.reason
 
 
 @pytest.mark.parametrize("seed", SEEDS)
