@@ -42,13 +42,14 @@ from cantools.database.can import Message as DbcMessage
 
 from .database import DBC_PATH, load_database, node_database
 from .e2e import DATA_IDS, crc8_autosar_profile2, derive_data_ids
+from .fast_path import FastPaths
 from .messages import (
     AccommodationState,
     CommFault,
     ControllerKind,
-    ControlWord,
     Decoded,
     DetectedClass,
+    FaultConfidence,
     FaultEstimate,
     FaultInject,
     FaultInjectAck,
@@ -58,6 +59,7 @@ from .messages import (
     InjectAction,
     InjectResult,
     IsolatedFault,
+    MachineStatus,
     Message,
     NodeState,
     NodeStatus,
@@ -66,21 +68,18 @@ from .messages import (
     SensorData,
     ServiceState,
     ServiceStatus,
+    StandstillTest,
     SupplyData,
+    TestState,
     ValveCommand,
 )
 from .signals import (
-    FAST_LAYOUTS,
     EncodeRangeError,
     RawSignals,
     RawValue,
     SignalSpec,
-    check_fast_layout,
-    enum_table,
-    fast_count,
     reject_count_values,
     reject_counts_from_raw,
-    unsigned_field,
 )
 
 __all__ = ["Buffer", "Codec"]
@@ -132,7 +131,8 @@ class Codec:
         self._data_ids = {m.name: derive_data_ids(m.frame_id) for m in self._db.messages
                           if m.name in self._e2e}
         self._magnitude = self._magnitude_signals()
-        self._init_fast_paths()
+        self._fast = FastPaths(self._db, self._sigs, self._data_ids)
+        self._sensor_id, self._command_id = self._fast.sensor_id, self._fast.command_id
         self._entries = self._build_entries()
 
     @classmethod
@@ -203,9 +203,9 @@ class Codec:
         the CRC in byte 0.
         """
         if isinstance(msg, SensorData):
-            return self._sensor_id, self._encode_sensor(msg)
+            return self._sensor_id, self._fast.encode_sensor(msg)
         if isinstance(msg, ValveCommand):
-            return self._command_id, self._encode_command(msg)
+            return self._command_id, self._fast.encode_command(msg)
         name, counter, values = self._signal_values(msg)
         return self.frame_id(name), self._encode_generic(name, counter, values)
 
@@ -227,16 +227,23 @@ class Codec:
                 "Controller": msg.controller, **reject_count_values(msg.rejected),
             }
         if isinstance(msg, FaultStatus):
-            return "FAULT_STATUS", msg.counter, {
+            values = {
                 "DetectedClass": msg.detected_class, "IsolatedFault": msg.isolated_fault,
                 "Accommodation": msg.accommodation, "Alarm": int(msg.alarm),
                 "DetectionTime": msg.detection_time_s,
             }
+            return "FAULT_STATUS", msg.counter, self._carried(
+                "FAULT_STATUS", values, TestState=msg.test_state)
         if isinstance(msg, FaultEstimate):
             values = {"IsolatedFault": msg.isolated_fault, "SizeEstimate": msg.size_estimate}
-            if ("FAULT_ESTIMATE", "PositionUncertainty") in self._sigs:  # (DBCs that carry it)
-                values["PositionUncertainty"] = msg.position_uncertainty_m
-            return "FAULT_ESTIMATE", msg.counter, values
+            return "FAULT_ESTIMATE", msg.counter, self._carried(
+                "FAULT_ESTIMATE", values, PositionUncertainty=msg.position_uncertainty_m,
+                TestKind=msg.test_kind)
+        if isinstance(msg, FaultConfidence):
+            return "FAULT_CONFIDENCE", msg.counter, {
+                "IsolatedFault": msg.isolated_fault, "Confidence": msg.confidence}
+        if isinstance(msg, MachineStatus):
+            return "MACHINE_STATUS", msg.counter, {"TestPermit": int(msg.test_permit)}
         if isinstance(msg, FaultInject):
             return "FAULT_INJECT", None, self._inject_values(msg)
         if isinstance(msg, FaultInjectAck):
@@ -245,6 +252,12 @@ class Codec:
                 "Freshness": msg.freshness, "ActiveFaults": msg.active_faults,
             }
         raise TypeError(f"not a message of the contract: {msg!r}")
+
+    def _carried(self, name: str, values: dict[str, float], **later: float) -> dict[str, float]:
+        """``values`` with the signals ``later`` added where the DBC carries them (a log's
+        DBC from before they existed does not: its frames are encoded as they were)."""
+        values.update({s: v for s, v in later.items() if (name, s) in self._sigs})
+        return values
 
     def _inject_values(self, msg: FaultInject) -> dict[str, float]:
         """Return the FAULT_INJECT signal values, magnitude on the kind's mux signal."""
@@ -313,6 +326,8 @@ class Codec:
             "SERVICE_STATUS": self._build_service_status,
             "FAULT_STATUS": self._build_fault_status,
             "FAULT_ESTIMATE": self._build_fault_estimate,
+            "FAULT_CONFIDENCE": self._build_fault_confidence,
+            "MACHINE_STATUS": self._build_machine_status,
             "FAULT_INJECT": self._build_fault_inject,
             "FAULT_INJECT_ACK": self._build_fault_inject_ack,
         }
@@ -322,9 +337,9 @@ class Codec:
                 continue
             decoder: _Decoder
             if m.name == "SENSOR_DATA":
-                decoder = self._decode_sensor
+                decoder = self._fast.decode_sensor
             elif m.name == "VALVE_CMD":
-                decoder = self._decode_command
+                decoder = self._fast.decode_command
             else:
                 decoder = self._generic_decoder(m, builders[m.name])
             entries[m.frame_id] = _Entry(m.name, m.length, decoder)
@@ -381,6 +396,8 @@ class Codec:
             int(r["Counter"]), DetectedClass(int(r["DetectedClass"])),
             IsolatedFault(int(r["IsolatedFault"])), AccommodationState(int(r["Accommodation"])),
             bool(r["Alarm"]), self._phys("FAULT_STATUS", "DetectionTime", r),
+            # (absent from the DBC of logs recorded by earlier versions)
+            TestState(int(r["TestState"])) if "TestState" in r else TestState.NONE,
         )
 
     def _build_fault_estimate(self, r: RawSignals) -> FaultEstimate:
@@ -389,7 +406,15 @@ class Codec:
             # (absent from the DBC of logs recorded by earlier versions)
             self._phys("FAULT_ESTIMATE", "PositionUncertainty", r)
             if "PositionUncertainty" in r else 0.0,
+            StandstillTest(int(r["TestKind"])) if "TestKind" in r else StandstillTest.NONE,
         )
+
+    def _build_fault_confidence(self, r: RawSignals) -> FaultConfidence:
+        return FaultConfidence(int(r["Counter"]), IsolatedFault(int(r["IsolatedFault"])),
+                               self._phys("FAULT_CONFIDENCE", "Confidence", r))
+
+    def _build_machine_status(self, r: RawSignals) -> MachineStatus:
+        return MachineStatus(int(r["Counter"]), bool(r["TestPermit"]))
 
     def _build_fault_inject(self, r: RawSignals) -> FaultInject:
         kind = FaultKind(int(r["FaultKind"]))
@@ -414,86 +439,3 @@ class Codec:
             for s in message.signals
             for mux_id in (s.multiplexer_ids or ())
         }
-
-    # fast paths: SENSOR_DATA and VALVE_CMD
-
-    def _init_fast_paths(self) -> None:
-        """Check the two fast-path layouts against the DBC and cache their limits."""
-        for name in FAST_LAYOUTS:
-            check_fast_layout(self._db.get_message_by_name(name))
-        s = self._sigs
-        self._sensor_id = self.frame_id("SENSOR_DATA")
-        self._command_id = self.frame_id("VALVE_CMD")
-        self._ids_sensor = self._data_ids["SENSOR_DATA"]
-        self._ids_command = self._data_ids["VALVE_CMD"]
-        self._pos = s["SENSOR_DATA", "Position"]
-        self._p1 = s["SENSOR_DATA", "P1"]
-        self._p2 = s["SENSOR_DATA", "P2"]
-        self._spool = s["VALVE_CMD", "SpoolSetpoint"]
-        self._states = enum_table(NodeState, s["SENSOR_DATA", "NodeState"])
-        self._words = enum_table(ControlWord, s["VALVE_CMD", "ControlWord"])
-        pos_div, spool_div = self._pos.reciprocal, self._spool.reciprocal
-        if pos_div is None or spool_div is None or self._p1.lo != 0 or self._p2.lo != 0:
-            raise ValueError("SENSOR_DATA/VALVE_CMD scaling or range unfit for the fast path")
-        # decode constants: (pos lo, pos hi, p1 hi, p2 hi, pos divisor, p scale)
-        self._sensor_k = (
-            int(self._pos.lo), int(self._pos.hi), int(self._p1.hi), int(self._p2.hi),
-            pos_div, float(self._p1.scale),
-        )
-        self._spool_k = (int(self._spool.lo), int(self._spool.hi), spool_div)
-
-    def _encode_sensor(self, m: SensorData) -> bytes:
-        """SENSOR_DATA by bit arithmetic: byte-identical to cantools + profile-2 CRC."""
-        counter = unsigned_field("SENSOR_DATA.Counter", m.counter, 4)
-        state = m.node_state
-        if not 0 <= state < 8 or self._states[state] is None:
-            raise self._sigs["SENSOR_DATA", "NodeState"].error(state)
-        pos = fast_count(self._pos, m.position_m)
-        p1 = fast_count(self._p1, m.p1_pa)
-        p2 = fast_count(self._p2, m.p2_pa)
-        v = (counter << 8 | state << 12 | int(bool(m.reference_mark)) << 15
-             | (pos & 0xFFFFF) << 16 | p1 << 36 | p2 << 50)
-        crc = crc8_autosar_profile2(v.to_bytes(8, "little"), self._ids_sensor[counter])
-        return (v | crc).to_bytes(8, "little")
-
-    def _decode_sensor(self, arbitration_id: int, data: Buffer) -> SensorData | Rejected:
-        """SENSOR_DATA by bit arithmetic (length already checked)."""
-        counter = data[1] & 0x0F
-        if data[0] != crc8_autosar_profile2(data, self._ids_sensor[counter]):
-            return Rejected(RejectReason.CRC, arbitration_id, "SENSOR_DATA: bad CRC")
-        v = int.from_bytes(data, "little")
-        state = self._states[(v >> 12) & 0x07]
-        pos = (((v >> 16) & 0xFFFFF) ^ 0x80000) - 0x80000  # sign-extend 20 bits
-        p1 = (v >> 36) & 0x3FFF
-        p2 = v >> 50
-        pos_lo, pos_hi, p1_hi, p2_hi, pos_div, p_scale = self._sensor_k
-        if state is None or not (pos_lo <= pos <= pos_hi and p1 <= p1_hi and p2 <= p2_hi):
-            detail = f"SENSOR_DATA: state={(v >> 12) & 0x07} pos={pos} p1={p1} p2={p2} counts"
-            return Rejected(RejectReason.RANGE, arbitration_id, detail)
-        return SensorData(counter, state, pos / pos_div, p1 * p_scale, p2 * p_scale,
-                          bool(v >> 15 & 1))
-
-    def _encode_command(self, m: ValveCommand) -> bytes:
-        """VALVE_CMD by bit arithmetic: byte-identical to cantools + profile-2 CRC."""
-        counter = unsigned_field("VALVE_CMD.Counter", m.counter, 4)
-        sensor_counter = unsigned_field("VALVE_CMD.SensorCounter", m.sensor_counter, 4)
-        word = m.control_word
-        if not 0 <= word < 16 or self._words[word] is None:
-            raise self._sigs["VALVE_CMD", "ControlWord"].error(word)
-        spool = fast_count(self._spool, m.spool_setpoint)
-        v = counter << 8 | sensor_counter << 12 | word << 16 | (spool & 0xFFFF) << 24
-        crc = crc8_autosar_profile2(v.to_bytes(5, "little"), self._ids_command[counter])
-        return (v | crc).to_bytes(5, "little")
-
-    def _decode_command(self, arbitration_id: int, data: Buffer) -> ValveCommand | Rejected:
-        """VALVE_CMD by bit arithmetic (length already checked; bits 20..23 ignored)."""
-        counter = data[1] & 0x0F
-        if data[0] != crc8_autosar_profile2(data, self._ids_command[counter]):
-            return Rejected(RejectReason.CRC, arbitration_id, "VALVE_CMD: bad CRC")
-        word = self._words[data[2] & 0x0F]
-        spool = ((data[3] | data[4] << 8) ^ 0x8000) - 0x8000  # sign-extend 16 bits
-        spool_lo, spool_hi, spool_div = self._spool_k
-        if word is None or not spool_lo <= spool <= spool_hi:
-            detail = f"VALVE_CMD: control_word={data[2] & 0x0F} spool={spool} counts"
-            return Rejected(RejectReason.RANGE, arbitration_id, detail)
-        return ValveCommand(counter, data[1] >> 4, word, spool / spool_div)

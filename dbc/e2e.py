@@ -91,8 +91,10 @@ E2E_FRAME_IDS: Final = MappingProxyType(
         "FAULT_STATUS": 0x090,
         "SENSOR_DATA": 0x181,
         "VALVE_CMD": 0x201,
+        "MACHINE_STATUS": 0x210,
         "SUPPLY_DATA": 0x281,
         "FAULT_ESTIMATE": 0x290,
+        "FAULT_CONFIDENCE": 0x490,
         "NODE_STATUS": 0x701,
         "SERVICE_STATUS": 0x710,
     }

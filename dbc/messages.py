@@ -124,6 +124,8 @@ class TestState(IntEnum):
     """The active standstill test for the current fault (FAULT_STATUS.TestState;
     docs/fdi.md, "Active standstill tests")."""
 
+    __test__ = False  # (not a test class: pytest collects names starting with "Test")
+
     NONE = 0
     #: a test is wanted: waiting for the machine's permission (or for a dwell)
     WAITING = 1
@@ -217,8 +219,11 @@ ENUM_SIGNALS: Final[Mapping[type[IntEnum], tuple[tuple[str, str], ...]]] = Mappi
         CommFault: (("SERVICE_STATUS", "CommFault"),),
         ControllerKind: (("SERVICE_STATUS", "Controller"),),
         DetectedClass: (("FAULT_STATUS", "DetectedClass"),),
-        IsolatedFault: (("FAULT_STATUS", "IsolatedFault"), ("FAULT_ESTIMATE", "IsolatedFault")),
+        IsolatedFault: (("FAULT_STATUS", "IsolatedFault"), ("FAULT_ESTIMATE", "IsolatedFault"),
+                        ("FAULT_CONFIDENCE", "IsolatedFault")),
         AccommodationState: (("FAULT_STATUS", "Accommodation"),),
+        TestState: (("FAULT_STATUS", "TestState"),),
+        StandstillTest: (("FAULT_ESTIMATE", "TestKind"),),
         FaultKind: (("FAULT_INJECT", "FaultKind"), ("FAULT_INJECT_ACK", "FaultKind")),
         InjectAction: (("FAULT_INJECT", "Action"), ("FAULT_INJECT_ACK", "Action")),
         InjectResult: (("FAULT_INJECT_ACK", "Result"),),
@@ -342,6 +347,8 @@ class FaultStatus:
     accommodation: AccommodationState
     alarm: bool
     detection_time_s: float
+    #: the active standstill test for the current fault (NONE: none wanted)
+    test_state: TestState = TestState.NONE
 
 
 @dataclass(frozen=True, slots=True)
@@ -359,6 +366,35 @@ class FaultEstimate:
     #: how far the corrected position may be off [m]: the position correction applied
     #: since the last absolute reference (0 without one); saturates at 25.5 mm on the bus
     position_uncertainty_m: float = 0.0
+    #: the active standstill test running, or the last one run (NONE before any)
+    test_kind: StandstillTest = StandstillTest.NONE
+
+
+@dataclass(frozen=True, slots=True)
+class FaultConfidence:
+    """FAULT_CONFIDENCE (0x490, service, every 100 ms, with FAULT_STATUS), E2E protected.
+
+    ``confidence``: how sure the isolation of ``isolated_fault`` is, 0..1, resolution 0.005
+    (0 when nothing is isolated). FAULT_ESTIMATE has no free bits left for it.
+    """
+
+    counter: int
+    isolated_fault: IsolatedFault
+    confidence: float
+
+
+@dataclass(frozen=True, slots=True)
+class MachineStatus:
+    """MACHINE_STATUS (0x210, the machine's controller -> service, every 10 ms), E2E
+    protected.
+
+    ``test_permit``: the machine allows the service to hold the axis for an active
+    standstill test now. The service takes it as withdrawn when the frame is missing for
+    ``runtime.test_permit_timeout_s`` or a frame of it is rejected.
+    """
+
+    counter: int
+    test_permit: bool
 
 
 @dataclass(frozen=True, slots=True)
@@ -404,6 +440,8 @@ Message: TypeAlias = (
     | ServiceStatus
     | FaultStatus
     | FaultEstimate
+    | FaultConfidence
+    | MachineStatus
     | FaultInject
     | FaultInjectAck
 )
@@ -421,6 +459,8 @@ MESSAGE_NAMES: Final[Mapping[type[Message], str]] = MappingProxyType(
         ServiceStatus: "SERVICE_STATUS",
         FaultStatus: "FAULT_STATUS",
         FaultEstimate: "FAULT_ESTIMATE",
+        FaultConfidence: "FAULT_CONFIDENCE",
+        MachineStatus: "MACHINE_STATUS",
         FaultInject: "FAULT_INJECT",
         FaultInjectAck: "FAULT_INJECT_ACK",
     }

@@ -35,6 +35,7 @@ from dbc.messages import (
     ControllerKind,
     ControlWord,
     DetectedClass,
+    FaultConfidence,
     FaultEstimate,
     FaultInject,
     FaultInjectAck,
@@ -43,6 +44,7 @@ from dbc.messages import (
     FaultStatus,
     InjectAction,
     IsolatedFault,
+    MachineStatus,
     Message,
     NodeState,
     NodeStatus,
@@ -51,7 +53,9 @@ from dbc.messages import (
     RejectReason,
     SensorData,
     ServiceStatus,
+    StandstillTest,
     SupplyData,
+    TestState,
     ValveCommand,
 )
 from dbc.signals import EncodeRangeError
@@ -126,7 +130,7 @@ def _resolution(msg: Message, field: str) -> float:
         "position_m": "Position", "p1_pa": "P1", "p2_pa": "P2",
         "spool_setpoint": "SpoolSetpoint", "detection_time_s": "DetectionTime",
         "ramp_s": "RampTime", "supply_pressure_pa": "SupplyPressure",
-        "position_uncertainty_m": "PositionUncertainty",
+        "position_uncertainty_m": "PositionUncertainty", "confidence": "Confidence",
     }
     if field == "magnitude":
         assert isinstance(msg, FaultInject)
@@ -188,10 +192,14 @@ def cantools_signals(msg: Message) -> dict[str, float]:
     elif isinstance(msg, FaultStatus):
         values = {"DetectedClass": msg.detected_class, "IsolatedFault": msg.isolated_fault,
                   "Accommodation": msg.accommodation, "Alarm": msg.alarm,
-                  "DetectionTime": msg.detection_time_s}
+                  "DetectionTime": msg.detection_time_s, "TestState": msg.test_state}
     elif isinstance(msg, FaultEstimate):
         values = {"IsolatedFault": msg.isolated_fault, "SizeEstimate": msg.size_estimate,
-                  "PositionUncertainty": msg.position_uncertainty_m}
+                  "PositionUncertainty": msg.position_uncertainty_m, "TestKind": msg.test_kind}
+    elif isinstance(msg, FaultConfidence):
+        values = {"IsolatedFault": msg.isolated_fault, "Confidence": msg.confidence}
+    elif isinstance(msg, MachineStatus):
+        values = {"TestPermit": msg.test_permit}
     elif isinstance(msg, SupplyData):
         values = {"SupplyPressure": msg.supply_pressure_pa}
     elif isinstance(msg, FaultInject):
@@ -236,8 +244,16 @@ def test_encoding_equals_cantools_for_every_message(msg: Message) -> None:
         ValveCommand(0, 15, ControlWord.RESET_FAULT, 1.0),
         ValveCommand(15, 0, ControlWord.DISABLE, -1.0),
         FaultStatus(0, DetectedClass.NONE, IsolatedFault.NONE, AccommodationState.OFF, False, 0),
+        FaultStatus(9, DetectedClass.LEAKAGE, IsolatedFault.INTERNAL_LEAKAGE,
+                    AccommodationState.ACTIVE, True, 4294967.295, TestState.ABORTED),
         FaultEstimate(3, IsolatedFault.UNKNOWN, 3.4e38),
         FaultEstimate(4, IsolatedFault.POSITION_SENSOR_DRIFT, 1e-3, 0.0255),
+        FaultEstimate(5, IsolatedFault.VALVE_NULL_SHIFT, 0.03, 0.0,
+                      StandstillTest.PRESSURE_CONSISTENCY),
+        FaultConfidence(0, IsolatedFault.NONE, 0.0),
+        FaultConfidence(15, IsolatedFault.VALVE_NULL_SHIFT, 1.0),
+        MachineStatus(0, False),
+        MachineStatus(15, True),
         FaultInject(FaultKind.BULK_MODULUS, InjectAction.CLEAR, 31.5, 6553500000.0, 255, 2**24 - 1),
         FaultInject(FaultKind.P1_BIAS, InjectAction.INJECT, 0.0, -32768000.0, 0, 0),
         FaultInject(FaultKind.POSITION_STUCK, InjectAction.CLEAR_ALL, 0.0, None, 1, 2),
@@ -272,6 +288,9 @@ def test_no_float_noise() -> None:
     status = CODEC.decode(0x090, raw_frame("FAULT_STATUS", DetectionTime=12345))
     assert isinstance(status, FaultStatus)
     assert status.detection_time_s == 12.345
+    confidence = CODEC.decode(0x490, raw_frame("FAULT_CONFIDENCE", Confidence=70))
+    assert isinstance(confidence, FaultConfidence)
+    assert confidence.confidence == 0.35
 
 
 # --- encode range errors -----------------------------------------------------------
@@ -297,6 +316,14 @@ def test_no_float_noise() -> None:
         FaultEstimate(0, IsolatedFault.NONE, math.nan),
         FaultEstimate(0, IsolatedFault.NONE, -math.inf),
         FaultEstimate(0, IsolatedFault.NONE, 3.41e38),
+        FaultEstimate(0, IsolatedFault.NONE, 0.0, 0.0, 6),  # type: ignore[arg-type]
+        FaultStatus(0, DetectedClass.NONE, IsolatedFault.NONE, AccommodationState.OFF, False, 0.0,
+                    8),  # type: ignore[arg-type]
+        FaultConfidence(0, IsolatedFault.NONE, 1.0026),
+        FaultConfidence(0, IsolatedFault.NONE, -0.003),
+        FaultConfidence(0, IsolatedFault.NONE, math.nan),
+        FaultConfidence(16, IsolatedFault.NONE, 0.5),
+        MachineStatus(16, True),
         FaultInject(FaultKind.BULK_MODULUS, InjectAction.INJECT, 0.0, None, 0, 0),
         FaultInject(FaultKind.BULK_MODULUS, InjectAction.INJECT, 0.0, 0.0, 0, 0),
         FaultInject(FaultKind.P1_STUCK, InjectAction.INJECT, 0.0, 1.0, 0, 0),
@@ -340,6 +367,8 @@ wild_ints = st.integers(-3, 20)
         st.builds(FaultStatus, wild_ints, wild_ints, wild_ints, wild_ints, st.booleans(),
                   wild_floats),
         st.builds(FaultEstimate, wild_ints, wild_ints, wild_floats),
+        st.builds(FaultConfidence, wild_ints, wild_ints, wild_floats | floats(-0.1, 1.1)),
+        st.builds(MachineStatus, wild_ints, st.booleans()),
         st.builds(FaultInject, wild_ints, st.integers(-1, 3), wild_floats,
                   st.none() | wild_floats, st.integers(-1, 256), st.integers(-1, 2**24)),
         st.builds(NodeStatus, wild_ints, wild_ints, wild_ints, st.booleans(), st.booleans(),

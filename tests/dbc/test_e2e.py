@@ -59,7 +59,7 @@ def test_profile2_crc_detects_single_bit_errors() -> None:
 def test_data_id_lists_have_sixteen_distinct_bytes() -> None:
     assert set(DATA_IDS) == {
         "SENSOR_DATA", "VALVE_CMD", "SUPPLY_DATA", "NODE_STATUS", "SERVICE_STATUS",
-        "FAULT_STATUS", "FAULT_ESTIMATE",
+        "FAULT_STATUS", "FAULT_ESTIMATE", "FAULT_CONFIDENCE", "MACHINE_STATUS",
     }
     for ids in DATA_IDS.values():
         assert len(ids) == 16

@@ -6,6 +6,7 @@ import pytest
 
 from dbc.codec import Codec
 from dbc.database import NODE_IDS, contract_frame_id
+from dbc.e2e import derive_data_ids
 from dbc.messages import ControlWord, Rejected, RejectReason, ValveCommand
 
 CODECS = {n: Codec.for_node(n) for n in NODE_IDS}
@@ -44,3 +45,24 @@ def test_another_axis_s_frame_is_not_this_axis_s() -> None:
     assert isinstance(unknown, Rejected) and unknown.reason is RejectReason.UNKNOWN_ID
     masquerade = CODECS[1].decode(CODECS[1].frame_id("VALVE_CMD"), payload)
     assert isinstance(masquerade, Rejected) and masquerade.reason is RejectReason.CRC
+
+
+def test_no_two_protected_frames_of_any_axes_share_a_data_id() -> None:
+    """E2E data ids per frame id: for every counter, the protected frames of all 15 axes
+    (MACHINE_STATUS and FAULT_CONFIDENCE among them) have distinct data ids, so a frame
+    whose id was corrupted into another protected id of the bus fails its CRC."""
+    protected = [c.frame_id(m.name) for c in CODECS.values() for m in c.database.messages
+                 if c.is_e2e(m.name)]
+    assert len(protected) == 15 * 9
+    for k in range(16):
+        ids = [derive_data_ids(frame_id)[k] for frame_id in protected]
+        assert len(set(ids)) == len(ids), k
+
+
+def test_the_machine_s_permission_and_the_confidence_follow_the_node_id() -> None:
+    """MACHINE_STATUS is the service node's (0x10) RPDO1-like 0x210, FAULT_CONFIDENCE its
+    TPDO4-like 0x490; both move by one per axis, next to the service's other frames."""
+    assert [CODECS[n].frame_id("MACHINE_STATUS") for n in (1, 2, 15)] == [0x210, 0x211, 0x21E]
+    assert [CODECS[n].frame_id("FAULT_CONFIDENCE") for n in (1, 2, 15)] == [0x490, 0x491, 0x49E]
+    assert CODECS[15].frame_id("VALVE_CMD") < CODECS[1].frame_id("MACHINE_STATUS")
+    assert CODECS[15].frame_id("MACHINE_STATUS") < CODECS[1].frame_id("SUPPLY_DATA")

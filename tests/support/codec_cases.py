@@ -14,6 +14,7 @@ from dbc.messages import (
     ControllerKind,
     ControlWord,
     DetectedClass,
+    FaultConfidence,
     FaultEstimate,
     FaultInject,
     FaultInjectAck,
@@ -23,6 +24,7 @@ from dbc.messages import (
     InjectAction,
     InjectResult,
     IsolatedFault,
+    MachineStatus,
     Message,
     NodeState,
     NodeStatus,
@@ -30,7 +32,9 @@ from dbc.messages import (
     SensorData,
     ServiceState,
     ServiceStatus,
+    StandstillTest,
     SupplyData,
+    TestState,
     ValveCommand,
 )
 
@@ -102,11 +106,15 @@ service_status = st.builds(
 fault_status = st.builds(
     FaultStatus, counters, st.sampled_from(DetectedClass), st.sampled_from(IsolatedFault),
     st.sampled_from(AccommodationState), st.booleans(), floats(0, 4294967.295),
+    st.sampled_from(TestState),
 )
 fault_estimate = st.builds(
     FaultEstimate, counters, st.sampled_from(IsolatedFault), floats(-3.4e38, 3.4e38),
-    floats(0.0, 0.0255)
+    floats(0.0, 0.0255), st.sampled_from(StandstillTest),
 )
+fault_confidence = st.builds(FaultConfidence, counters, st.sampled_from(IsolatedFault),
+                             floats(0.0, 1.0))
+machine_status = st.builds(MachineStatus, counters, st.booleans())
 
 
 def magnitudes(kind: FaultKind) -> st.SearchStrategy[float | None]:
@@ -126,5 +134,5 @@ fault_inject_ack = st.builds(
 )
 messages: st.SearchStrategy[Message] = st.one_of(
     sensor_data, valve_commands, supply_data, node_status, service_status, fault_status, fault_estimate,
-    fault_inject, fault_inject_ack,
+    fault_confidence, machine_status, fault_inject, fault_inject_ack,
 )
