@@ -27,7 +27,8 @@ def load_database(path: str | Path | None = None) -> Database:
 #: the node ids of the DBC profile: every message's id is its node-1 id in the DBC plus
 #: ``NodeIdStride x (node id - 1)``; up to 15 the ids of different nodes never meet
 #: (SERVICE_STATUS 0x710.. ends below NODE_STATUS 0x701..'s next block, FAULT_ESTIMATE
-#: 0x290.. starts after SUPPLY_DATA 0x281..0x28F; FAULT_INJECT and its ACK take 2 per node)
+#: 0x290.. starts after SUPPLY_DATA 0x281..0x28F, MACHINE_STATUS 0x210.. after VALVE_CMD
+#: 0x201..0x20F; FAULT_INJECT and its ACK take 2 per node)
 NODE_IDS: Final = range(1, 16)
 NODE_ID_STRIDE_ATTRIBUTE: Final = "NodeIdStride"
 

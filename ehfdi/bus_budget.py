@@ -11,8 +11,8 @@ With ``--profile cia408 [--cycle-ms N]``: the CANopen frames of one CiA 408 valv
 service configures it (docs/cia408.md): per SYNC cycle the SYNC (with its counter), RPDO1
 and TPDO1/TPDO2 (their sizes from the shipped EDS's mapping), TPDO3 (the supply pressure)
 every 10th SYNC, the two heartbeats, plus the service's own messages from the DBC
-(SERVICE_STATUS, FAULT_STATUS, FAULT_ESTIMATE; the DBC profile's node messages are not
-sent on a CANopen bus).
+(SERVICE_STATUS, FAULT_STATUS, FAULT_ESTIMATE, FAULT_CONFIDENCE) and the machine's
+MACHINE_STATUS (the DBC profile's node messages are not sent on a CANopen bus).
 
 The budget of several axes (:func:`axes_budget`): per bus (channel), the sum over its axes
 of each axis's messages at that axis's configured periods (the control period for

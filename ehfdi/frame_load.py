@@ -43,8 +43,10 @@ def message_loads(db: Database, bitrate: float) -> dict[str, MessageLoad]:
     return loads
 
 
-#: the DBC messages a CiA 408 bus carries: the service's own
-SERVICE_MESSAGES = ("SERVICE_STATUS", "FAULT_STATUS", "FAULT_ESTIMATE")
+#: the DBC messages a CiA 408 bus carries: the service's own, and the machine's permission
+#: for the active tests (its controller is a node of that bus too)
+SERVICE_MESSAGES = ("SERVICE_STATUS", "FAULT_STATUS", "FAULT_ESTIMATE", "FAULT_CONFIDENCE",
+                    "MACHINE_STATUS")
 
 
 def frame_load(frame_id: int, dlc: int, cycle_ms: float, bitrate: float) -> MessageLoad:

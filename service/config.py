@@ -388,10 +388,11 @@ class DeviceConfig:
         if self.node_id == self.master_node_id:
             raise ValueError(f"node_id and master_node_id are both {self.node_id}")
         if self.node_id == 0x10:
-            # SERVICE_STATUS 0x710, FAULT_STATUS 0x090 and FAULT_ESTIMATE 0x290 sit on node
-            # 16's heartbeat, EMCY and TPDO2 identifiers
+            # SERVICE_STATUS 0x710, FAULT_STATUS 0x090, FAULT_ESTIMATE 0x290 and
+            # FAULT_CONFIDENCE 0x490 sit on node 16's heartbeat, EMCY, TPDO2 and TPDO4
+            # identifiers, the machine's MACHINE_STATUS 0x210 on its RPDO1
             raise ValueError("node_id 16 collides with the service's own frames "
-                             "(0x090, 0x290, 0x710)")
+                             "(0x090, 0x210, 0x290, 0x490, 0x710)")
 
 
 @dataclass(frozen=True, slots=True)

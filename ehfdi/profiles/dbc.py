@@ -59,7 +59,8 @@ class DbcProfile(DeviceProfile):
         periods_ms = {"SENSOR_DATA": rt.period_s * 1e3, "VALVE_CMD": rt.period_s * 1e3,
                       "SERVICE_STATUS": rt.status_period_s * 1e3,
                       "FAULT_STATUS": rt.fault_status_period_s * 1e3,
-                      "FAULT_ESTIMATE": rt.fault_status_period_s * 1e3}
+                      "FAULT_ESTIMATE": rt.fault_status_period_s * 1e3,
+                      "FAULT_CONFIDENCE": rt.fault_status_period_s * 1e3}
         for name, cycle_ms in periods_ms.items():
             if name in loads:
                 ld = loads[name]

@@ -243,7 +243,7 @@ def test_two_axes_in_one_service_and_one_sim_node_process(tmp_path: Path) -> Non
     proc = _in_netns(AXES_SCRIPT, tmp_path, 240)
     out = proc.stdout
     assert "node=0" in out and "service=0" in out, out + proc.stderr
-    assert "axes 1, 2, worst-case load 51.5%" in out, out
+    assert "axes 1, 2, worst-case load 53.2%" in out, out
     for k in (1, 2):
         node = re.search(rf"sim-node: axis {k}: commands_ok=(\d+) watchdog_trips=(\d+)", out)
         assert node is not None and int(node[1]) >= 4900 and int(node[2]) == 0, out
