@@ -60,6 +60,7 @@ runtime:
   safe_command_period_s: 0.01        # HOLD commands while in the safe state
   supply_timeout_s: 0.05             # no SUPPLY_DATA this long -> the supply set is bounded instead
   late_threshold_s: 0.0005           # a real-time node's frame this much behind its phase is late
+  test_permit_timeout_s: 0.05        # no MACHINE_STATUS this long -> no active test permitted
 device:                              # the axis' device profile (docs/cia408.md)
   profile: dbc                       # dbc (our DBC node) | cia408 (a CANopen CiA 408 valve)
   dictionary: null                   # cia408: the valve's EDS/DCF (null: dbc/ehfdi_valve.eds)

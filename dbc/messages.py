@@ -306,6 +306,12 @@ class RejectCounts:
             other=counts.get(RejectReason.UNKNOWN_ID, 0) + counts.get(RejectReason.OTHER, 0),
         )
 
+    def __add__(self, other: "RejectCounts") -> "RejectCounts":
+        """The counts of two receivers together (a port with a second one)."""
+        return RejectCounts(self.crc + other.crc, self.counter + other.counter,
+                            self.length + other.length, self.range + other.range,
+                            self.other + other.other)
+
 
 @dataclass(frozen=True, slots=True)
 class NodeStatus:

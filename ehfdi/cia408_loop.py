@@ -74,7 +74,7 @@ def run_cia408_loop(scenario: Scenario, *, service: ServiceConfig | None = None,
     net = LinkedNetwork(lambda cid, data: valve.handle(0.0, cid, data))
     link = boot_valve(net, cfg.device)
     boot_log = power_on + net.log
-    device = CiA408Device.from_config(link, cfg, sync_produced_here=True)
+    device = CiA408Device.from_config(link, cfg, sync_produced_here=True, codec=axis.codec)
     svc = ServiceNode(Pipeline(cfg), cfg, axis.codec, device)
     out: list[Frame] = []
     driver = ServiceDriver(svc, out.append)

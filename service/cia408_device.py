@@ -17,6 +17,11 @@ for ``heartbeat_timeout_s``, or its NMT state leaving OPERATIONAL, stops the sam
 service node's sensor timeout then gives the communication-loss reaction of the DBC
 profile. A TPDO pair repeating its bytes exactly (``stale_cycles`` cycles running: noisy
 transducers never do) is taken for no sample as well.
+
+The machine's permission for an active test is not the valve's: the machine's controller
+sends its MACHINE_STATUS on the same bus (the DBC frame, at the service node's RPDO1 id),
+received here beside the PDOs (``service/machine_permit.py``; docs/cia408.md, "The
+machine's permission").
 """
 
 import logging
@@ -25,9 +30,11 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from dbc import cia408 as co
+from dbc.codec import Codec
 from dbc.frame import ReceivedFrame
 from dbc.messages import RejectCounts
 from service.device import AxisSample, DeviceInput, Frame
+from service.machine_permit import PermitReception
 
 if TYPE_CHECKING:
     from service.config import ServiceConfig
@@ -175,8 +182,13 @@ class CiA408Device:
     def __init__(self, link: ValveLink, *, cycle_s: float = 0.001,
                  heartbeat_timeout_s: float = 0.25, stale_cycles: int = 3,
                  master_node_id: int = 0x7F, master_heartbeat_s: float = 0.1,
-                 sync_produced_here: bool = True, heartbeat_produced_here: bool = True) -> None:
-        """``sync_produced_here``: :meth:`tick` sends the SYNC (lockstep, tests); False:
+                 sync_produced_here: bool = True, heartbeat_produced_here: bool = True,
+                 codec: Codec | None = None, test_permit_timeout_s: float = 0.05,
+                 max_counter_delta: int = 3) -> None:
+        """``codec``: the service's DBC codec of the axis, whose MACHINE_STATUS (the
+        machine's permission for an active test) the port receives too (None: none; the
+        timeout restarts its counter check, ``max_counter_delta`` its jumps).
+        ``sync_produced_here``: :meth:`tick` sends the SYNC (lockstep, tests); False:
         another producer sends it (the runtime's ``send_periodic`` task, the kernel's
         broadcast manager on SocketCAN, or the machine's PLC) and the cycles start at the
         SYNC frames received. ``heartbeat_produced_here``: :meth:`tick` sends the master's
@@ -200,27 +212,34 @@ class CiA408Device:
         self.emergencies: list[Emergency] = []
         self.state: co.DeviceState | None = None
         """The valve's device state from its last status word."""
+        self.permit = PermitReception.of(codec, test_permit_timeout_s, max_counter_delta)
+        self._permit_id = self.permit.frame_id if self.permit is not None else -1
 
     @classmethod
     def from_config(cls, link: ValveLink, cfg: "ServiceConfig", *,
-                    sync_produced_here: bool,
-                    heartbeat_produced_here: bool = True) -> "CiA408Device":
-        dev = cfg.device
+                    sync_produced_here: bool, heartbeat_produced_here: bool = True,
+                    codec: Codec | None = None) -> "CiA408Device":
+        """``codec``: the service's codec of the axis (its MACHINE_STATUS is received)."""
+        dev, rt = cfg.device, cfg.runtime
         return cls(link, cycle_s=cfg.device.cycle_s,
                    heartbeat_timeout_s=dev.heartbeat_timeout_s,
                    master_node_id=dev.master_node_id,
                    master_heartbeat_s=dev.master_heartbeat_ms / 1e3,
                    sync_produced_here=sync_produced_here,
-                   heartbeat_produced_here=heartbeat_produced_here)
+                   heartbeat_produced_here=heartbeat_produced_here, codec=codec,
+                   test_permit_timeout_s=rt.test_permit_timeout_s,
+                   max_counter_delta=rt.max_counter_delta)
 
     # --- port ---------------------------------------------------------------------
     @property
     def rejected(self) -> RejectCounts:
-        return self.counts.as_reject_counts()
+        own = self.counts.as_reject_counts()
+        return own if self.permit is None else own + self.permit.rejected
 
     def frame_ids(self) -> frozenset[int]:
-        """The valve's TPDOs, EMCY and heartbeat (what it sends; its node id's COB-IDs)."""
-        return frozenset(i for i in self._map.ids if i >= 0)
+        """The valve's TPDOs, EMCY and heartbeat (what it sends; its node id's COB-IDs), and
+        the machine's MACHINE_STATUS for this axis."""
+        return frozenset(i for i in (*self._map.ids, self._permit_id) if i >= 0)
 
     def shared_ids(self) -> frozenset[int]:
         """The SYNC: every valve's cycle starts on it."""
@@ -273,7 +292,11 @@ class CiA408Device:
 
     def receive(self, frame: ReceivedFrame) -> DeviceInput | None:
         t_wall_s, arbitration_id, data, is_extended, is_remote, is_error = frame
-        if is_extended or is_error or is_remote:
+        if is_extended or is_error:
+            return None
+        if arbitration_id == self._permit_id:
+            return self.permit.receive(frame)  # type: ignore[union-attr]
+        if is_remote:
             return None
         if arbitration_id == co.SYNC_COB_ID:
             if not self.sync_produced_here:

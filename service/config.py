@@ -351,6 +351,9 @@ class RuntimeConfig:
     #: a sensor frame of a real-time node arriving this much later than the earliest phase
     #: seen is late: its command misses the node's next period (0: not checked)
     late_threshold_s: float = bounded(0.0005, ge=0.0, le=1.0)
+    #: the machine's permission for an active test (MACHINE_STATUS, every 10 ms) missing
+    #: this long: withdrawn (as it is at once by a frame refusing it or a rejected frame)
+    test_permit_timeout_s: float = bounded(0.05, gt=0.0, le=10.0)
 
 
 @dataclass(frozen=True, slots=True)

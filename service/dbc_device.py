@@ -22,6 +22,10 @@ The next accepted frame advances by
 
 After a reception timeout (:meth:`DbcDevice.restart`) the counter check restarts and the
 first frame after it advances by the same rule (one period for a lockstep node).
+
+The machine's controller's MACHINE_STATUS (the permission for an active test) comes in on
+the same bus and through the same receiver (its rejections are counted with the rest):
+``service/machine_permit.py``.
 """
 
 import logging
@@ -42,6 +46,8 @@ from dbc.messages import (
 from dbc.receiver import Receiver
 from service.config import RuntimeConfig
 from service.device import AxisSample, DeviceInput, Frame
+from service.machine_permit import MESSAGE as MACHINE_STATUS
+from service.machine_permit import PermitReception
 
 log = logging.getLogger(__name__)
 
@@ -62,9 +68,13 @@ class DbcDevice:
         # the other messages of the contract (fault injection, our own frames) are not for
         # the service: skipped without counting (Receiver.is_foreign)
         # SUPPLY_DATA is optional (a log recorded before it existed has a DBC without it)
-        wanted = {"SENSOR_DATA", "NODE_STATUS"} | (
-            {"SUPPLY_DATA"} if codec.has_message("SUPPLY_DATA") else set())
-        self.receiver = Receiver(codec, wanted, runtime.max_counter_delta)
+        # so is MACHINE_STATUS (the machine's permission for an active test)
+        optional = {name for name in ("SUPPLY_DATA", MACHINE_STATUS) if codec.has_message(name)}
+        self.receiver = Receiver(codec, {"SENSOR_DATA", "NODE_STATUS"} | optional,
+                                 runtime.max_counter_delta)
+        self.permit = (PermitReception(self.receiver, codec, runtime.test_permit_timeout_s)
+                       if MACHINE_STATUS in optional else None)
+        self._permit_id = self.permit.frame_id if self.permit is not None else -1
         self._sensor_id = codec.frame_id("SENSOR_DATA")
         self.node_status: NodeStatus | None = None
         """The node's last heartbeat (it tells whether the node runs in lockstep)."""
@@ -86,6 +96,8 @@ class DbcDevice:
 
     def receive(self, frame: ReceivedFrame) -> DeviceInput | None:
         t_wall_s, arbitration_id, data, is_extended, is_remote, is_error = frame
+        if arbitration_id == self._permit_id and not (is_extended or is_error):
+            return self.permit.receive(frame)  # type: ignore[union-attr]
         receiver = self.receiver
         if receiver.is_foreign(arbitration_id, is_extended=is_extended, is_error=is_error):
             return None

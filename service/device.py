@@ -63,6 +63,10 @@ class DeviceInput(NamedTuple):
     """The sample may be a cycle older than the time it is given: a transport whose frames
     carry no counter (CiA 408 PDOs), after a missed cycle, cannot tell a late answer to the
     missed SYNC from the answer to the current one. The node treats it as a late sample."""
+    test_permit: bool | None = None
+    """The frame was the machine's MACHINE_STATUS (service/machine_permit.py): whether it
+    permits an active standstill test now (False too for such a frame rejected); None for
+    any other frame."""
 
 
 class DevicePort(Protocol):

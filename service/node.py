@@ -11,7 +11,12 @@ frames into samples with their periods (how the sample time advances across lost
 counter jumps and outages is the profile's) and the service's commands into frames. The
 node steps the pipeline once per sample at service time ``t = periods so far x
 runtime.period_s`` and sends the service's own frames (SERVICE_STATUS, FAULT_STATUS,
-FAULT_ESTIMATE).
+FAULT_ESTIMATE, FAULT_CONFIDENCE).
+
+The machine's permission for an active standstill test (its MACHINE_STATUS, which the
+device port decodes: ``service/machine_permit.py``) becomes ``Pipeline.test_permitted``:
+granted by a frame permitting it, withdrawn by a frame refusing it, by a rejected frame of
+its id, or when none came for ``runtime.test_permit_timeout_s`` (wall time).
 
 Safety. Every command carries a finite setpoint in [-1, 1]: the pipeline's command is
 clamped, and a non-finite one (NaN, +-inf) is replaced by 0 and counted
@@ -29,8 +34,8 @@ Communication supervision (wall time passed in by the runtime):
 
 Events. The pipeline's step result carries the fault events of each sample; the node adds
 its communication events and keeps both of the last call in :attr:`ServiceNode.events`
-(what the recorder logs and replay compares), and every fault-status change in
-:attr:`ServiceNode.fault_history`.
+(what the recorder logs and replay compares), and every fault-status change (an event, or
+a change of the active test's state) in :attr:`ServiceNode.fault_history`.
 """
 
 import logging
@@ -45,16 +50,19 @@ from dbc.frame import ReceivedFrame
 from dbc.messages import (
     CommFault,
     ControllerKind,
+    FaultConfidence,
     FaultEstimate,
     FaultStatus,
     RejectCounts,
     ServiceState,
     ServiceStatus,
+    TestState,
 )
 from service.config import ServiceConfig
 from service.device import AxisSample, DevicePort, Frame, Measurement
 from service.events import CommEvents, ServiceEvent
 from service.fdi.decision import FdiStatus
+from service.machine_permit import TestPermit
 from service.pipeline import Pipeline, StepResult
 
 log = logging.getLogger(__name__)
@@ -84,6 +92,8 @@ class FaultChange(NamedTuple):
     accommodation: str
     size: float
     detection_time_s: float | None
+    test_state: str = TestState.NONE.name
+    """The active standstill test's state (FAULT_STATUS.TestState) after the change."""
 
 
 FAULT_HISTORY_LENGTH = 1000
@@ -99,13 +109,17 @@ def safe_command(u: float) -> tuple[float, bool]:
 
 @dataclass(slots=True)
 class StatusTx:
-    """The service's own status frames: their alive counters and when each is next due."""
+    """The service's own status frames: their alive counters, when each is next due, and
+    the active test's state FAULT_STATUS last reported (a change sends it at once)."""
 
     status: CounterTx = field(default_factory=CounterTx)
     fault: CounterTx = field(default_factory=CounterTx)
     estimate: CounterTx = field(default_factory=CounterTx)
+    confidence: CounterTx | None = None
+    """FAULT_CONFIDENCE's (None: a DBC without it, a log's from before it existed)."""
     next_status_s: float | None = None
     next_fault_status_s: float = 0.0
+    test_state: TestState = TestState.NONE
 
 
 @dataclass(slots=True)
@@ -144,8 +158,11 @@ class ServiceNode:
         self.codec = codec
         self.device: DevicePort = device
         self.controller = _CONTROLLER_KINDS[cfg.controller]
-        self._tx = StatusTx()
+        self._tx = StatusTx(confidence=CounterTx() if codec.has_message("FAULT_CONFIDENCE")
+                            else None)
         self._sup = Supervision()
+        self.permit = TestPermit(cfg.runtime.test_permit_timeout_s)
+        """The machine's permission for an active test (``Pipeline.test_permitted``)."""
         self.counts = ServiceCounts()
         self.fault_history: deque[FaultChange] = deque(maxlen=FAULT_HISTORY_LENGTH)
         """Every change of the fault status, oldest first (FAULT_HISTORY_LENGTH kept)."""
@@ -200,6 +217,9 @@ class ServiceNode:
         if got is None:
             return []
         t_wall_s = frame.t_s
+        if got.test_permit is not None:
+            self.pipeline.test_permitted = self.permit.frame(t_wall_s, got.test_permit)
+            return []
         if got.frames_lost:
             self._set_degraded(t_wall_s)
         if got.supply_pa is not None:
@@ -227,6 +247,7 @@ class ServiceNode:
             self._set_degraded(t_wall_s)
             self.pipeline.late_sample(t_s)
         self._update_comm_fault(t_wall_s)
+        self.pipeline.test_permitted = self.permit.check(t_wall_s)
         # the first sample after a restart: the estimators restarted, one period for them
         res = self.pipeline.step(t_s, Measurement(s.position_m, s.p1_pa, s.p2_pa, s.reference_mark),
                                  periods=1 if s.restarted else s.periods,
@@ -261,38 +282,55 @@ class ServiceNode:
         return lag - phase > limit
 
     def _fault_frames(self) -> list[Frame]:
-        """FAULT_STATUS (+ FAULT_ESTIMATE) every fault_status_period_s of service time and
-        at once when the fault status changes (the sample has fault events)."""
+        """FAULT_STATUS (+ FAULT_ESTIMATE, FAULT_CONFIDENCE) every fault_status_period_s of
+        service time and at once when the fault status changes (the sample has fault
+        events, or the active test's state changed)."""
         res = self.last_result
         fault = res.fault if res is not None else None
         if fault is None or res is None:
             return []
-        changed = bool(res.events)
+        test_changed = res.test_state is not self._tx.test_state
+        changed = bool(res.events) or test_changed
         if not changed and self.t_s + _EPS_S < self._tx.next_fault_status_s:
             return []
         if changed:
-            kinds = tuple(str(e.kind) for e in res.events)
-            self.fault_history.append(FaultChange(
-                self.t_s, kinds, fault.alarm, fault.detected_class.name, fault.isolated.name,
-                res.accommodation.name, float(fault.size), fault.detection_time_s))
-            log.warning("fault status: %s: %s %s (size %.4g) at service t=%.3f s",
-                        ", ".join(kinds), fault.detected_class.name, fault.isolated.name,
-                        fault.size, self.t_s)
+            self._fault_change(fault, res, test_changed)
         self._tx.next_fault_status_s = self.t_s + self.cfg.runtime.fault_status_period_s
         return self.fault_frames_for(fault, res)
 
+    def _fault_change(self, fault: FdiStatus, res: StepResult, test_changed: bool) -> None:
+        """A change of the fault status: in the history and the log."""
+        kinds = tuple(str(e.kind) for e in res.events)
+        test = res.test_state.name
+        self._tx.test_state = res.test_state
+        self.fault_history.append(FaultChange(
+            self.t_s, kinds, fault.alarm, fault.detected_class.name, fault.isolated.name,
+            res.accommodation.name, float(fault.size), fault.detection_time_s, test))
+        what = ", ".join((*kinds, f"active test {test}") if test_changed else kinds)
+        log.warning("fault status: %s: %s %s (size %.4g) at service t=%.3f s", what,
+                    fault.detected_class.name, fault.isolated.name, fault.size, self.t_s)
+
     def fault_frames_for(self, fault: FdiStatus, res: StepResult) -> list[Frame]:
-        """FAULT_STATUS and FAULT_ESTIMATE for ``fault`` (the recorder logs the same data)."""
+        """FAULT_STATUS, FAULT_ESTIMATE and FAULT_CONFIDENCE for ``fault`` (the recorder
+        logs the same data)."""
         det = fault.detection_time_s if fault.detection_time_s is not None else 0.0
         size = fault.size if math.isfinite(fault.size) and abs(fault.size) < 3.4e38 else 0.0
-        return [
+        kind = self.pipeline.test_kind
+        frames = [
             self.codec.encode(FaultStatus(
                 self._tx.fault.next(), fault.detected_class, fault.isolated,
-                res.accommodation, fault.alarm, min(max(det, 0.0), 4294967.295))),
+                res.accommodation, fault.alarm, min(max(det, 0.0), 4294967.295),
+                res.test_state)),
             self.codec.encode(FaultEstimate(
                 self._tx.estimate.next(), fault.isolated, float(size),
-                min(self.pipeline.accommodation.position_uncertainty_m, 0.0255))),
+                min(self.pipeline.accommodation.position_uncertainty_m, 0.0255), kind)),
         ]
+        if self._tx.confidence is not None:
+            c = fault.confidence
+            frames.append(self.codec.encode(FaultConfidence(
+                self._tx.confidence.next(), fault.isolated,
+                min(max(c, 0.0), 1.0) if math.isfinite(c) else 0.0)))
+        return frames
 
     def _set_degraded(self, t_wall_s: float) -> None:
         if t_wall_s >= self._sup.degraded_until_s:
@@ -312,6 +350,7 @@ class ServiceNode:
         """Supervision at wall time ``t_wall_s``: timeout, safe-state commands, heartbeat."""
         rt = self.cfg.runtime
         frames: list[Frame] = self.device.tick(t_wall_s)
+        self.pipeline.test_permitted = self.permit.check(t_wall_s)
         if (self._sup.state is _RUNNING and self._sup.last_valid_s is not None
                 and t_wall_s - self._sup.last_valid_s > rt.sensor_timeout_s + _EPS_S):
             self._enter_safe_state(t_wall_s)

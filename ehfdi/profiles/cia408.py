@@ -150,7 +150,8 @@ class CiA408Profile(DeviceProfile):
             except BootError as exc:
                 raise DeviceStartError(str(exc)) from exc
             started.append(CiA408Device.from_config(link, c, sync_produced_here=False,
-                                                    heartbeat_produced_here=k == 0))
+                                                    heartbeat_produced_here=k == 0,
+                                                    codec=codecs[k]))
 
     def abandon(self, bus: can.BusABC, devices: Sequence[DevicePort]) -> None:
         for d in devices:
@@ -202,7 +203,7 @@ class CiA408Profile(DeviceProfile):
                       log: "Log") -> "tuple[DevicePort, LogExtension | None]":
         from service.recording.cia408_log import device_from_log, log_extension
 
-        device = device_from_log(cfg, log.attachments, str(log.path))
+        device = device_from_log(cfg, log.attachments, str(log.path), codec)
         return device, log_extension(cfg, device, codec.dbc_text)
 
     # --- the simulated side ----------------------------------------------------------
@@ -336,8 +337,9 @@ class Cia408DemoSide:
                          for b, v in zip(self._buses, self.valves, strict=True)]
         links = _boot(self.runtimes, svc_bus, self.cfgs)
         return [CiA408Device.from_config(link, c, sync_produced_here=False,
-                                         heartbeat_produced_here=k == 0)
-                for k, (link, c) in enumerate(zip(links, self.cfgs, strict=True))]
+                                         heartbeat_produced_here=k == 0, codec=codec)
+                for k, (link, c, codec) in enumerate(zip(links, self.cfgs, codecs,
+                                                         strict=True))]
 
     def cycle(self, k: int, srt: "ServiceRuntime", take: Callable[[int], None],
               t0: float) -> int:

@@ -24,6 +24,7 @@ import cantools
 from cantools.database.can import Database
 
 from dbc import cia408 as co
+from dbc.codec import Codec
 from service.cia408_device import CiA408Device, ValveLink
 from service.config import ServiceConfig
 from service.recording.session import LogExtension
@@ -191,8 +192,9 @@ def log_extension(cfg: ServiceConfig, device: CiA408Device, profile_dbc_text: st
 
 
 def device_from_log(cfg: ServiceConfig, attachments: dict[str, bytes],
-                    source: str) -> CiA408Device:
-    """The device port a CiA 408 log was recorded with (its link attachment)."""
+                    source: str, codec: Codec | None = None) -> CiA408Device:
+    """The device port a CiA 408 log was recorded with (its link attachment); ``codec``: the
+    log's DBC codec (its MACHINE_STATUS, if it has one, is received as it was)."""
     from dbc.config_io import ConfigError
 
     raw = attachments.get(LINK_ATTACHMENT)
@@ -201,4 +203,4 @@ def device_from_log(cfg: ServiceConfig, attachments: dict[str, bytes],
                           "a cia408 log without the link its boot established")
     link, sync_here, heartbeat_here = link_from_json(raw.decode())
     return CiA408Device.from_config(link, cfg, sync_produced_here=sync_here,
-                                    heartbeat_produced_here=heartbeat_here)
+                                    heartbeat_produced_here=heartbeat_here, codec=codec)

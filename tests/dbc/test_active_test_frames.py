@@ -2,12 +2,10 @@
 FAULT_CONFIDENCE and the machine's MACHINE_STATUS, read and written by cantools as by the
 codec; a log's DBC from before them encodes the fault frames as it always did."""
 
-import cantools
 import pytest
-from support.codec_cases import CODEC, DB, raw_frame, reference_decode
+from support.codec_cases import CODEC, DB, dbc_text_before_the_tests, raw_frame, reference_decode
 
 from dbc.codec import Codec
-from dbc.database import DBC_PATH
 from dbc.e2e import DATA_IDS
 from dbc.messages import (
     AccommodationState,
@@ -80,26 +78,8 @@ def test_confidence_is_half_percent_steps_in_zero_to_one() -> None:
     assert reference_decode("FAULT_CONFIDENCE", data)["Confidence"] == pytest.approx(0.81)
 
 
-def _before_the_tests() -> str:
-    """The contract as logs recorded before the active tests carry it."""
-    lines = DBC_PATH.read_text().splitlines(keepends=True)
-    out, skip = [], False
-    for line in lines:
-        if line.startswith(("BO_ 528 ", "BO_ 1168 ")):
-            skip = True
-        if skip:
-            skip = line.strip() != ""
-            continue
-        if any(k in line for k in ("TestState", "TestKind", " 528 ", " 1168 ", "MACHINE")):
-            continue
-        out.append(line)
-    text = "".join(out).replace("BU_: VALVE_NODE SERVICE TOOL MACHINE", "BU_: VALVE_NODE SERVICE TOOL")
-    cantools.database.load_string(text, "dbc", strict=True)
-    return text
-
-
 def test_a_dbc_from_before_the_tests_encodes_the_fault_frames_as_before() -> None:
-    old = Codec.from_dbc_text(_before_the_tests())
+    old = Codec.from_dbc_text(dbc_text_before_the_tests())
     assert not old.has_message("MACHINE_STATUS") and not old.has_message("FAULT_CONFIDENCE")
     status = FaultStatus(5, DetectedClass.SENSOR, IsolatedFault.P1_SENSOR_BIAS,
                          AccommodationState.ACTIVE, True, 2.25)

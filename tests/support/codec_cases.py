@@ -3,9 +3,11 @@ frames with cantools, and hypothesis strategies for every message."""
 
 from typing import Any
 
+import cantools
 from hypothesis import strategies as st
 
 from dbc.codec import Codec
+from dbc.database import DBC_PATH
 from dbc.e2e import DATA_IDS, crc8_autosar_profile2
 from dbc.messages import (
     MESSAGE_NAMES,
@@ -74,6 +76,24 @@ def raw_frame(name: str, **raw: float) -> bytes:
         return data
     data = bytes(message.encode(signals, scaling=False, strict=False))
     return with_crc(name, data) if name in DATA_IDS else data
+
+
+def dbc_text_before_the_tests() -> str:
+    """The contract as logs recorded before the active tests carry it."""
+    lines = DBC_PATH.read_text().splitlines(keepends=True)
+    out, skip = [], False
+    for line in lines:
+        if line.startswith(("BO_ 528 ", "BO_ 1168 ")):
+            skip = True
+        if skip:
+            skip = line.strip() != ""
+            continue
+        if any(k in line for k in ("TestState", "TestKind", " 528 ", " 1168 ", "MACHINE")):
+            continue
+        out.append(line)
+    text = "".join(out).replace("BU_: VALVE_NODE SERVICE TOOL MACHINE", "BU_: VALVE_NODE SERVICE TOOL")
+    cantools.database.load_string(text, "dbc", strict=True)
+    return text
 
 
 # --- strategies --------------------------------------------------------------------
