@@ -51,7 +51,8 @@ def _safe(frames_out: list[tuple[int, bytes]]) -> None:
     """Every frame the service sends is a valid frame of the contract (a peer's receiver
     accepts it: CRC, length, ranges), and a command is ACTIVE or HOLD (never a control
     word the node would reject)."""
-    rx = Receiver(CODEC, {"VALVE_CMD", "SERVICE_STATUS", "FAULT_STATUS", "FAULT_ESTIMATE"},
+    rx = Receiver(CODEC, {"VALVE_CMD", "SERVICE_STATUS", "FAULT_STATUS", "FAULT_ESTIMATE",
+                          "FAULT_CONFIDENCE"},
                   max_delta=15)
     for f in frames_out:
         m = rx.receive(*f)
