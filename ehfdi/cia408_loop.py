@@ -8,7 +8,9 @@ Per plant period k, as on a bus in real time:
 1. the service ticks (its SYNC when a cycle begins, its heartbeat, supervision);
 2. the valve takes the SYNC (applying the RPDO of the previous cycle) and answers with its
    TPDOs; the service answers those with the RPDO (applied at the next SYNC);
-3. the valve ticks (heartbeat) and integrates the period with the spool demand in force.
+3. the valve ticks (heartbeat), the machine's controller sends its MACHINE_STATUS when
+   due (the permission for active tests, ``sim_node/machine.py``), and the valve
+   integrates the period with the spool demand in force.
 
 ``valve_hook(k, valve)`` runs before each period: tests inject the device's own faults
 through it (``valve.faults``), or drop frames.
@@ -76,6 +78,7 @@ def run_cia408_loop(scenario: Scenario, *, service: ServiceConfig | None = None,
     boot_log = power_on + net.log
     device = CiA408Device.from_config(link, cfg, sync_produced_here=True, codec=axis.codec)
     svc = ServiceNode(Pipeline(cfg), cfg, axis.codec, device)
+    machine = axis.machine()
     out: list[Frame] = []
     driver = ServiceDriver(svc, out.append)
     run = Periods.of(axis)
@@ -99,7 +102,7 @@ def run_cia408_loop(scenario: Scenario, *, service: ServiceConfig | None = None,
         run.note(svc)
         ticked, out[:] = list(out), []
         replies = to_valve(k, t_s, ticked)
-        to_service(k, t_s, replies + valve.tick(t_s))
+        to_service(k, t_s, replies + valve.tick(t_s) + machine.frames(t_s))
         commands, out[:] = list(out), []
         to_service(k, t_s, to_valve(k, t_s, commands))
         return valve.end_period()

@@ -106,7 +106,8 @@ def _fault_changes(svc: ServiceNode) -> tuple[dict[str, object], ...]:
     """Every change of the service's fault status, oldest first."""
     return tuple({"t_s": round(c.t_s, 6), "events": list(c.events), "alarm": c.alarm,
                   "detected_class": c.detected_class, "isolated_as": c.isolated,
-                  "accommodation": c.accommodation, "size": c.size}
+                  "accommodation": c.accommodation, "size": c.size,
+                  "test_state": c.test_state}
                  for c in svc.fault_history)
 
 

@@ -16,7 +16,8 @@ from service.dbc_device import DbcDevice
 from service.node import ServiceNode
 from service.pipeline import Pipeline
 from service.trajectory import Trajectory
-from sim_node.config import NodeConfig, TimingConfig, load_sim_node_config
+from sim_node.config import MachineConfig, NodeConfig, TimingConfig, load_sim_node_config
+from sim_node.machine import MachineStandIn
 from sim_node.node import SimNode
 from sim_node.params import PlantConfig, load_plant
 from sim_node.simulator import Simulator
@@ -36,6 +37,8 @@ class Axis:
     codec: Codec
     trajectory: Trajectory
     """The reference the service follows, to measure the true tracking error against."""
+    machine_cfg: MachineConfig = dataclasses.field(default_factory=MachineConfig)
+    """The machine's controller the sim node stands in for (``config/sim_node.yaml``)."""
 
     @property
     def periods(self) -> int:
@@ -44,7 +47,13 @@ class Axis:
 
     def sim_node(self, *, lockstep: bool, key: bytes | None = None) -> SimNode:
         """The simulated valve node around the simulator (``key``: its FAULT_INJECT key)."""
-        return SimNode(self.sim, self.node_cfg, self.codec, lockstep=lockstep, key=key)
+        return SimNode(self.sim, self.node_cfg, self.codec, lockstep=lockstep, key=key,
+                       machine=self.machine_cfg)
+
+    def machine(self) -> MachineStandIn:
+        """The machine's controller on its own (a profile whose simulated device is not the
+        DBC node: the CiA 408 valve)."""
+        return MachineStandIn(self.codec, self.machine_cfg)
 
     def pipeline(self) -> Pipeline:
         return Pipeline(self.service_cfg)
@@ -80,7 +89,7 @@ def build_axis(scenario: Scenario, *, service: ServiceConfig | None = None,
         cfg = dataclasses.replace(cfg, accommodation=dataclasses.replace(
             cfg.accommodation, reference_mark_m=scenario.reference_mark_m))
     return Axis(scenario, sim, cfg, node, node_cfg.timing, axis_codec(cfg),
-                Trajectory(scenario.trajectory))
+                Trajectory(scenario.trajectory), node_cfg.machine)
 
 
 def axis_codec(cfg: ServiceConfig, *, one_of_several: bool = False) -> Codec:

@@ -27,6 +27,10 @@ of the cycle, half by default): later, its next SYNC may be out first and it wou
 the answer as the answer to that one. Both checks need a master on its own clock:
 ``ehfdi sim-node`` makes them (``answer_in_time``); the in-process demo (one thread, no
 wall time, never two SYNCs waiting) answers every SYNC.
+
+The process stands in for the machine's controller too (``machine``): its MACHINE_STATUS,
+the permission for the service's active tests, goes out in the plant periods
+(``sim_node/machine.py``; docs/cia408.md, "The machine's permission").
 """
 
 import collections
@@ -41,6 +45,7 @@ import can
 from dbc import cia408 as co
 from dbc.bus import send_frame
 from sim_node.cia408_valve import CiA408Valve, Frame
+from sim_node.machine import MachineStandIn
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +68,10 @@ class ValveRuntime:
     def __init__(self, bus: can.BusABC, valve: CiA408Valve, *, lockstep: bool,
                  cycle_periods: int = 1, clock: Clock = time.monotonic,
                  lockstep_timeout_s: float = 1.0, answer_in_time: bool = False,
-                 wall_clock: Clock = time.time) -> None:
+                 wall_clock: Clock = time.time, machine: MachineStandIn | None = None) -> None:
+        """``machine``: the machine's controller this process stands in for too (its
+        MACHINE_STATUS sent in the plant periods; None: none)."""
+        self.machine = machine
         self.bus = bus
         self.valve = valve
         self.lockstep = lockstep
@@ -138,8 +146,12 @@ class ValveRuntime:
 
     def step_period(self) -> None:
         self._synced = False  # the cycle of the SYNC handled is under way
-        for f in self.valve.tick(self.valve.sim.t_s):
+        t_s = self.valve.sim.t_s
+        for f in self.valve.tick(t_s):
             self.send(f)
+        if self.machine is not None:
+            for f in self.machine.frames(t_s):
+                self.send(f)
         self.valve.end_period()
         self.stats.periods += 1
 

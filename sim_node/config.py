@@ -36,6 +36,18 @@ class NodeConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class MachineConfig:
+    """The machine's controller, which the sim node stands in for (``config/sim_node.yaml``,
+    section ``machine``): its MACHINE_STATUS, the permission for the service's active
+    standstill tests (granted by default, as a machine at rest would)."""
+
+    test_permit: bool = True
+    #: MACHINE_STATUS every this long; 0: the machine sends none (the service then never
+    #: runs an active test)
+    period_s: float = bounded(0.010, ge=0.0, le=10.0)
+
+
+@dataclass(frozen=True, slots=True)
 class TimingConfig:
     mode: Literal["realtime", "lockstep"] = "realtime"
     lockstep_timeout_s: float = bounded(0.1, gt=0.0, le=60.0)
@@ -49,6 +61,7 @@ class SimNodeConfig:
     bus: BusConfig = field(default_factory=BusConfig)
     node: NodeConfig = field(default_factory=NodeConfig)
     timing: TimingConfig = field(default_factory=TimingConfig)
+    machine: MachineConfig = field(default_factory=MachineConfig)
 
 
 def default_path() -> Path:

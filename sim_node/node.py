@@ -5,7 +5,9 @@ The node is stepped by its runtime with explicit simulated time. One period k:
 1. :meth:`SimNode.begin_period` returns the frames to send at t_k: the sensor frame
    (reading at t_k) and, when due, the supply reading (SUPPLY_DATA: the mean of the
    transducer's readings since the last one, which averages the pump ripple out; none when
-   the node has no supply transducer, ``supply_period_s`` 0) and the status heartbeat;
+   the node has no supply transducer, ``supply_period_s`` 0), the status heartbeat and the
+   machine's permission for active tests (MACHINE_STATUS: the node stands in for the
+   machine's controller too, ``sim_node/machine.py``);
 2. :meth:`SimNode.handle` is called for every frame received during the period;
 3. :meth:`SimNode.end_period` applies the latest valid command (zero-order hold) with the
    watchdog, and integrates the plant over [t_k, t_k+1].
@@ -40,8 +42,9 @@ from dbc.messages import (
 )
 from dbc.receiver import Receiver
 from dbc.secoc import FreshnessCheck, load_key, mac24
-from sim_node.config import NodeConfig
+from sim_node.config import MachineConfig, NodeConfig
 from sim_node.faults import FaultSpec, check_magnitude
+from sim_node.machine import MachineStandIn
 from sim_node.simulator import Simulator
 
 log = logging.getLogger(__name__)
@@ -131,9 +134,12 @@ class SimNode:
     """Protocol state machine around one :class:`Simulator`."""
 
     def __init__(self, sim: Simulator, cfg: NodeConfig, codec: Codec, lockstep: bool,
-                 key: bytes | None = None, wall_clock: Callable[[], float] = time.time) -> None:
+                 key: bytes | None = None, wall_clock: Callable[[], float] = time.time, *,
+                 machine: MachineConfig | None = None) -> None:
         """``key``: the FAULT_INJECT key (default: from ``cfg.injection_key_file``);
-        ``wall_clock``: the clock the requests' freshness values are checked against."""
+        ``wall_clock``: the clock the requests' freshness values are checked against;
+        ``machine``: the machine's controller the node stands in for (default: granting the
+        permission for active tests every 10 ms)."""
         self.sim = sim
         self._gate = InjectionGate(cfg, codec, key, wall_clock)
         self.cfg = cfg
@@ -156,6 +162,7 @@ class SimNode:
         self.commands_ok = 0
         self.watchdog_trips = 0
         self.mark = MarkSwitch(cfg.reference_mark_m) if cfg.reference_mark_m is not None else None
+        self.machine = MachineStandIn(codec, machine if machine is not None else MachineConfig())
 
     @property
     def t_s(self) -> float:
@@ -185,6 +192,7 @@ class SimNode:
         if self.t_s + 1e-9 >= self._next_status_s:
             frames.append(self.status_frame())
             self._next_status_s = self.t_s + self.cfg.status_period_s
+        frames += self.machine.frames(self.t_s)
         return frames
 
     def status_frame(self) -> Frame:

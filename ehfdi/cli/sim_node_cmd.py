@@ -1,13 +1,16 @@
 """``ehfdi sim-node``: run the simulated valve node on a bus until SIGINT/SIGTERM."""
 
 import argparse
+import dataclasses
+import sys
 
 from dbc.bus import add_bus_arguments
 from dbc.config_io import ConfigError
+from ehfdi.cli.signals import on_sigusr1
 from ehfdi.profiles import PROFILES, DeviceProfile, get_profile
 from ehfdi.realtime import add_realtime_argument
 from ehfdi.scenario import load_scenario
-from sim_node.config import NodeConfig, TimingConfig, load_sim_node_config
+from sim_node.config import SimNodeConfig, TimingConfig, load_sim_node_config
 from sim_node.faults import ScheduledFault
 from sim_node.node import SimNode
 from sim_node.params import PlantConfig, load_plant
@@ -48,6 +51,10 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--lockstep", action="store_true",
                    help="advance only when the peer answered (dbc: the sensor frame; cia408: "
                    "the next SYNC)")
+    p.add_argument("--test-permit", action=argparse.BooleanOptionalAction, default=None,
+                   help="as the machine's controller, permit the service's active standstill "
+                   "tests (MACHINE_STATUS TestPermit; default: the config's machine.test_permit, "
+                   "true); SIGUSR1 toggles it while the node runs (kill -USR1 PID)")
     p.add_argument("--duration", type=float, metavar="S",
                    help="stop after this much simulated time (default: run until stopped)")
     add_realtime_argument(p)
@@ -57,6 +64,9 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
 
 def run(args: argparse.Namespace) -> int:
     cfg, plant_path = load_sim_node_config(args.config)
+    if args.test_permit is not None:
+        cfg = dataclasses.replace(cfg, machine=dataclasses.replace(cfg.machine,
+                                                                   test_permit=args.test_permit))
     plant = load_plant(plant_path)
     scenario_name = args.scenario or cfg.scenario
     seed: int = cfg.seed
@@ -72,16 +82,35 @@ def run(args: argparse.Namespace) -> int:
     if args.device_fault and not profile.device_faults:
         raise ConfigError("command line", "--device-fault", "only with --profile " + " or ".join(
             name for name, p in PROFILES.items() if p.device_faults))
-    node = SimNode(sim, cfg.node, profile.sim_codec(args.node_id, args.axes), lockstep=lockstep)
+    node = SimNode(sim, cfg.node, profile.sim_codec(args.node_id, args.axes), lockstep=lockstep,
+                   machine=cfg.machine)
     max_periods = None
     if args.duration is not None:
         max_periods = round(args.duration / sim.period_s)
-    axes = _more_axes(args, cfg.node, load_plant(plant_path), seed, scenario_name, lockstep,
-                      profile)
-    return profile.run_sim_node(args, cfg, [node, *axes], timing, max_periods)
+    axes = _more_axes(args, cfg, load_plant(plant_path), seed, scenario_name, lockstep, profile)
+    nodes = [node, *axes]
+    period = (f"MACHINE_STATUS every {cfg.machine.period_s * 1e3:g} ms"
+              if cfg.machine.period_s > 0 else "no MACHINE_STATUS")
+    print(f"sim-node: as the machine, active tests {_permitted(cfg.machine.test_permit)} "
+          f"({period}; SIGUSR1 toggles)", file=sys.stderr, flush=True)
+    with on_sigusr1(lambda: toggle_test_permit(nodes)):
+        return profile.run_sim_node(args, cfg, nodes, timing, max_periods)
 
 
-def _more_axes(args: argparse.Namespace, node_cfg: NodeConfig, base: PlantConfig, seed: int,
+def _permitted(permit: bool) -> str:
+    return "permitted" if permit else "not permitted"
+
+
+def toggle_test_permit(nodes: list[SimNode]) -> None:
+    """The machine's permission for active tests, withdrawn where granted and granted where
+    withdrawn, on every axis (from each one's next MACHINE_STATUS on)."""
+    for n in nodes:
+        n.machine.permit = not n.machine.permit
+    print(f"sim-node: as the machine, active tests {_permitted(nodes[0].machine.permit)}",
+          file=sys.stderr, flush=True)
+
+
+def _more_axes(args: argparse.Namespace, cfg: SimNodeConfig, base: PlantConfig, seed: int,
                scenario_name: str | None, lockstep: bool,
                profile: DeviceProfile) -> list[SimNode]:
     """The axes after the first (``--axes``): node ids in sequence, seeds seed + index, the
@@ -108,6 +137,7 @@ def _more_axes(args: argparse.Namespace, node_cfg: NodeConfig, base: PlantConfig
         if name:
             sc = load_scenario(name)
             plant, axis_seed, schedule = base.with_overrides(sc.plant), sc.seed + index, sc.schedule()
-        out.append(SimNode(Simulator(plant, axis_seed, schedule), node_cfg,
-                           profile.sim_codec(node_id, args.axes), lockstep=lockstep))
+        out.append(SimNode(Simulator(plant, axis_seed, schedule), cfg.node,
+                           profile.sim_codec(node_id, args.axes), lockstep=lockstep,
+                           machine=cfg.machine))
     return out

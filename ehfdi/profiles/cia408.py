@@ -241,8 +241,8 @@ class CiA408Profile(DeviceProfile):
                                      v, lockstep=lockstep,
                                      cycle_periods=args.cycle_ms if lockstep else 1,
                                      lockstep_timeout_s=timing.lockstep_timeout_s,
-                                     answer_in_time=lockstep)
-                        for v in valves]
+                                     answer_in_time=lockstep, machine=n.machine)
+                        for v, n in zip(valves, nodes, strict=True)]
             channel = runtimes[0].bus.channel_info
             names = (f"node {ids.start}" if len(ids) == 1
                      else f"nodes {ids.start}..{ids.stop - 1}")
@@ -318,7 +318,7 @@ class Cia408DemoSide:
                                    injector=SimNode(a.sim, a.node_cfg,
                                                     profile.codec(a.service_cfg,
                                                                   one_of_several=several),
-                                                    lockstep=True))
+                                                    lockstep=True, machine=a.machine_cfg))
                        for a in axes]
         self.syncs = sync_messages(dev0.sync_counter_overflow)
         self.sent = 0
@@ -333,7 +333,8 @@ class Cia408DemoSide:
         from sim_node.cia408_runtime import ValveRuntime
 
         self._svc_bus = svc_bus
-        self.runtimes = [ValveRuntime(b, v, lockstep=True, cycle_periods=self.cycle_periods)
+        self.runtimes = [ValveRuntime(b, v, lockstep=True, cycle_periods=self.cycle_periods,
+                                      machine=v.injector.machine if v.injector else None)
                          for b, v in zip(self._buses, self.valves, strict=True)]
         links = _boot(self.runtimes, svc_bus, self.cfgs)
         return [CiA408Device.from_config(link, c, sync_produced_here=False,
