@@ -4,7 +4,8 @@ Hot path (:meth:`McapRecorder.rx`, ``tx``, ``tick``, ``sample``): append a small
 a ``collections.deque`` (no I/O, no JSON; one thread: the loop's). When the queue
 holds ``queue_size`` records the record is dropped and counted instead of blocking the
 control loop (runs in simulated time, which have no deadline, wait instead: ``lossless``);
-events (detection, isolation, accommodation, communication) go to their own
+events (detection, isolation, accommodation, communication) and the report of each finished
+active test (``Pipeline.test_reports``, each logged once, when it appears) go to their own
 queue and are never dropped.
 
 At :meth:`McapRecorder.flush` (the driver's, after a tick's frames went out: in the live
@@ -47,6 +48,7 @@ from typing import IO, TYPE_CHECKING, Any, NamedTuple
 
 from dbc.frame import ReceivedFrame
 from service.recording.records import (
+    ActiveTestRecord,
     EventRecord,
     FrameRecord,
     Record,
@@ -58,6 +60,9 @@ from service.recording.snapshot import take
 from service.recording.writer import frame_bytes, recv_frame
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from service.active_tests.report import TestReport
     from service.node import ServiceNode
 
 log = logging.getLogger(__name__)
@@ -105,13 +110,14 @@ class McapRecorder:
         self.stats = RecorderStats()
         self._clock = clock
         self._q: collections.deque[Record] = collections.deque()
-        self._events: collections.deque[EventRecord] = collections.deque()
+        self._events: collections.deque[EventRecord | ActiveTestRecord] = collections.deque()
         self._pending = bytearray()  # pickled batches the pipe has not taken yet
         self._last_send_s = clock()
         self._call = 0
         self._ticks: list[tuple[int, float]] = []
         self._tick_t_ns = 0
         self._last_window: object = None
+        self._last_report: object = None  # the last test report logged (by identity)
         self._closed = False
         self._lost: str | None = None  # why the writer is gone, once it is
         self._ready = False  # the writer's "ready" read
@@ -186,8 +192,8 @@ class McapRecorder:
             self._ticks = []
         if len(self._ticks) == 1:
             self._tick_t_ns = t_ns
-        for ev in node.events:
-            self._events.append(EventRecord(t_ns, node.t_s, str(ev.kind), ev.detail, ev.value))
+        if node.events:
+            self._log_events(t_ns, node)
 
     def flush(self) -> None:
         """Send what is due: ``batch_items`` records waiting, or ``batch_interval_s`` passed
@@ -211,8 +217,30 @@ class McapRecorder:
             e = mon.est  # mutable: a copy for the writer
             self._put(WindowRecord(t_ns, mon.window,
                        dataclasses.replace(e, leak=dict(e.leak), leak_sd=dict(e.leak_sd))))
+        if node.events:
+            self._log_events(t_ns, node)
+        reports = node.pipeline.test_reports
+        if reports and reports[-1] is not self._last_report:
+            self._log_reports(t_ns, node.t_s, reports)
+
+    def _log_events(self, t_ns: int, node: "ServiceNode") -> None:
+        res = node.last_result
+        test = res.test_state.name if res is not None else "NONE"
         for ev in node.events:
-            self._events.append(EventRecord(t_ns, node.t_s, str(ev.kind), ev.detail, ev.value))
+            self._events.append(EventRecord(t_ns, node.t_s, str(ev.kind), ev.detail, ev.value,
+                                            test))
+
+    def _log_reports(self, t_ns: int, t_s: float, reports: "Sequence[TestReport]") -> None:
+        """The reports after the last one logged (all of them if it is gone from the list:
+        a list that keeps only the latest)."""
+        new = []
+        for report in reversed(reports):
+            if report is self._last_report:
+                break
+            new.append(report)
+        self._last_report = reports[-1]
+        for report in reversed(new):
+            self._events.append(ActiveTestRecord(t_ns, t_s, report.as_dict()))
 
     def event(self, t_s: float, service_t_s: float, kind: str, detail: str = "",
               value: float | None = None) -> None:

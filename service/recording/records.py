@@ -51,6 +51,7 @@ class FaultSnapshot(NamedTuple):
     size: float
     detection_time_s: float | None
     isolation_time_s: float | None
+    confidence: float = 0.0
 
 
 class ControlSnapshot(NamedTuple):
@@ -79,6 +80,9 @@ class Snapshot(NamedTuple):
     safe_stop: bool
     comm_fault: str
     service_state: str
+    active_test: tuple[str, str, bool] = ("NONE", "NONE", False)
+    """The active test's state (FAULT_STATUS.TestState), its kind, and whether the machine
+    permits one."""
 
 
 class SampleRecord(NamedTuple):
@@ -102,7 +106,18 @@ class EventRecord(NamedTuple):
     kind: str
     detail: str
     value: float | None
+    test_state: str = "NONE"
+    """The active test's state when it happened (FAULT_STATUS.TestState)."""
+
+
+class ActiveTestRecord(NamedTuple):
+    """One finished active test (``/service/active_test``): ``report`` its
+    ``TestReport.as_dict()``; like the events, never dropped."""
+
+    t_ns: int
+    t_s: float
+    report: dict[str, Any]
 
 
 Record = FrameRecord | TickBatch | SampleRecord | WindowRecord
-"""What the bounded queue holds (events have their own queue)."""
+"""What the bounded queue holds (events and test reports have their own queue)."""

@@ -9,6 +9,9 @@ topics of each log and writes into ``out_dir``:
 * ``tracking.png``: measured minus reference position of every log (e.g. with and without
   accommodation);
 * ``command.png``: valve command u and its nominal / fault-compensating parts (first log);
+* ``active_tests.png`` (``active_tests_<n>.png`` for the n-th log), when a log has records of
+  active standstill tests (``/service/active_test``): each test's window, position, P1, P2
+  and the command, its verdict in the title (``service/recording/active_report.py``);
 * ``report.md``: a table per log and each figure with its caption.
 
 Fault onset (metadata ``fault_onset_s``) and detection (first ``detection`` event) are
@@ -16,9 +19,10 @@ marked in every figure. A service log has no true position, so the tracking erro
 measured position (after any sensor correction) minus the reference.
 """
 
+import functools
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -28,8 +32,15 @@ import numpy.typing as npt
 from dbc.catalogue import CATALOGUE
 from dbc.messages import IsolatedFault
 from service.model import THETA_NAMES
+from service.recording import active_report
 from service.recording.reader import Recovery, read_log
-from service.recording.schemas import PROFILE, TOPIC_BLS, TOPIC_EVENTS, TOPIC_SAMPLE
+from service.recording.schemas import (
+    PROFILE,
+    TOPIC_ACTIVE_TEST,
+    TOPIC_BLS,
+    TOPIC_EVENTS,
+    TOPIC_SAMPLE,
+)
 from service.recording.session import CONFIG_ATTACHMENT
 
 if TYPE_CHECKING:
@@ -43,6 +54,7 @@ SETTLE_S = 2.0         # RMS window start when nothing was detected
 CHANNELS = ("p1", "p2", "velocity")
 _FIELDS: dict[str, tuple[str, ...]] = {
     "t": ("t_s",), "x": ("measurement", "position_m"), "r": ("reference", "position_m"),
+    "p1": ("measurement", "p1_pa"), "p2": ("measurement", "p2_pa"),
     "u": ("u",), "u_n": ("u_n",), "u_r": ("u_r",),
     **{f"res_{c}": ("residuals", c, "residual") for c in CHANNELS},
     **{f"thr_{c}": ("residuals", c, "threshold") for c in CHANNELS},
@@ -74,6 +86,8 @@ class _Run:
     rms_window: tuple[float, float] = (math.nan, math.nan)
     rms_mm: float = math.nan
     label: str = ""
+    tests: list[dict[str, Any]] = field(default_factory=list)
+    """The log's active standstill tests (``/service/active_test``), in order."""
 
     @property
     def error_mm(self) -> Array:
@@ -110,7 +124,7 @@ def _first(events: list[dict[str, Any]], kind: str) -> dict[str, Any] | None:
 
 
 def _load(path: Path) -> _Run:
-    log = read_log(path, topics={TOPIC_SAMPLE, TOPIC_EVENTS, TOPIC_BLS})
+    log = read_log(path, topics={TOPIC_SAMPLE, TOPIC_EVENTS, TOPIC_BLS, TOPIC_ACTIVE_TEST})
     samples = [m.data for m in log.messages(TOPIC_SAMPLE)]
     if not samples:
         why = f" ({log.recovery.error})" if log.recovery.error else ""
@@ -126,6 +140,7 @@ def _load(path: Path) -> _Run:
     run = _Run(path, meta, cfg, note, log.recovery, s, [m.data for m in log.messages(TOPIC_EVENTS)],
                np.array([b["t_s"] for b in bls], dtype=np.float64),
                np.array([b["estimates"]["bulk_modulus_pa"] for b in bls], dtype=np.float64))
+    run.tests = [m.data for m in log.messages(TOPIC_ACTIVE_TEST)]
     try:
         run.onset_s = float(meta["fault_onset_s"])
     except (KeyError, ValueError):
@@ -355,6 +370,7 @@ def _table(run: _Run) -> list[str]:
          else "none"),
         ("size", size_text(run.isolated, run.size)),
         ("accommodation start", acc),
+        ("active tests", active_report.summary(run.tests)),
         (f"tracking RMS {run.rms_window[0]:.3g}-{run.rms_window[1]:.3g} s",
          f"{_num(run.rms_mm, '.4f')} mm"),
         ("recovered", recovered),
@@ -365,6 +381,24 @@ def _table(run: _Run) -> list[str]:
     if run.cfg_note:
         out += ["", f"Note: {run.cfg_note}."]
     return [*out, ""]
+
+
+def _test_figures(runs: Sequence[_Run]) -> list[tuple[str, Callable[[Path], None], str]]:
+    """The active tests' figure of every log that has tests."""
+    out: list[tuple[str, Callable[[Path], None], str]] = []
+    for n, run in enumerate(runs, 1):
+        if not run.tests:
+            continue
+        name = "active_tests.png" if n == 1 else f"active_tests_{n}.png"
+        draw = functools.partial(active_report.draw, run.tests, run.s, run.path.name)
+        out.append((name, draw,
+                    f"The active standstill tests of `{run.path.name}`: per test, from "
+                    f"{active_report.MARGIN_S:g} s before its start to "
+                    f"{active_report.MARGIN_S:g} s after its end, the rod position, the "
+                    "chamber pressures and the valve command; shaded: the test, dotted: when "
+                    "it was asked for; the title: its kind, the fault it was run for, its "
+                    "outcome and verdict."))
+    return out
 
 
 def write_report(logs: list[Path], out_dir: Path) -> Path:
@@ -409,7 +443,7 @@ def write_report(logs: list[Path], out_dir: Path) -> Path:
     for run in runs:
         lines += _table(run)
     lines += ["## Figures", ""]
-    for name, draw, caption in figures:
+    for name, draw, caption in (*figures, *_test_figures(runs)):
         draw(out_dir / name)
         lines += [f"![{name}]({name})", "", caption, ""]
     report = out_dir / "report.md"

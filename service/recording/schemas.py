@@ -10,6 +10,7 @@ from typing import Any
 
 from cantools.database import Database
 
+from dbc.messages import IsolatedFault, StandstillTest, TestState
 from service.model import THETA_NAMES
 
 PROFILE = "ehfdi"
@@ -20,6 +21,7 @@ TOPIC_SAMPLE = "/service/sample"
 TOPIC_BLS = "/service/bls"
 TOPIC_EVENTS = "/service/events"
 TOPIC_RECORDER = "/service/recorder"
+TOPIC_ACTIVE_TEST = "/service/active_test"
 DECODED_PREFIX = "/decoded/"
 
 JsonSchema = dict[str, Any]
@@ -58,6 +60,9 @@ TICK = _obj({"calls": {"type": "array", "items": _INT},
              "clock_s": {"type": "array", "items": _NUM}}, "ehfdi.Ticks")
 
 _CHANNEL = _obj({"residual": _NUM, "threshold": _NUM, "alarm": _BOOL})
+_TEST_STATE: JsonSchema = {"type": "string", "enum": [s.name for s in TestState]}
+_TEST_KIND: JsonSchema = {"type": "string", "enum": [k.name for k in StandstillTest]}
+_FAULT: JsonSchema = {"type": "string", "enum": [f.name for f in IsolatedFault]}
 _THETA = _obj({n: _NUM for n in THETA_NAMES})
 
 SAMPLE = _obj({
@@ -74,10 +79,12 @@ SAMPLE = _obj({
     "residuals": _obj({"p1": _CHANNEL, "p2": _CHANNEL, "velocity": _CHANNEL}),
     "drift_deviation_m_per_s": _NUM_OR_NULL,
     "fault": _obj({"alarm": _BOOL, "detected_class": _STR, "isolated": _STR, "size": _NUM,
-                   "detection_time_s": _NUM_OR_NULL, "isolation_time_s": _NUM_OR_NULL}),
+                   "detection_time_s": _NUM_OR_NULL, "isolation_time_s": _NUM_OR_NULL,
+                   "confidence": _NUM, "test_state": _TEST_STATE}),
     "accommodation": _obj({"state": _STR, "accommodating": _STR}),
     "comm_fault": _STR,
     "service_state": _STR,
+    "active_test": _obj({"kind": _TEST_KIND, "permitted": _BOOL}),
 }, "ehfdi.Sample")
 
 _FIT = _obj({"theta": {"type": "array", "items": _NUM}, "sigma": {"type": "array",
@@ -96,8 +103,18 @@ EVENT = _obj({
     "t_s": _NUM, "kind": {"type": "string", "enum": [
         "start", "detection", "isolation", "cleared", "accommodation_on", "accommodation_off",
         "safe_stop", "comm_fault", "service_state", "stop"]},
-    "detail": _STR, "value": _NUM_OR_NULL,
+    "detail": _STR, "value": _NUM_OR_NULL, "test_state": _TEST_STATE,
 }, "ehfdi.Event")
+
+#: one finished active test (``TestReport.as_dict()``, service/active_tests/report.py),
+#: logged at service time ``t_s`` of the sample it ended in
+ACTIVE_TEST = _obj({
+    "t_s": _NUM, "kind": _TEST_KIND, "outcome": _TEST_STATE,
+    "requested_s": _NUM, "started_s": _NUM, "ended_s": _NUM,
+    "suspected": _FAULT, "verdict": _FAULT, "size": _NUM_OR_NULL, "confidence": _NUM,
+    "motion_m": _NUM, "reason": _STR,
+    "estimates": {"type": "object", "additionalProperties": _NUM_OR_NULL},
+}, "ehfdi.ActiveTest")
 
 RECORDER = _obj({"queued": _INT, "written": _INT, "dropped": _INT, "queue_depth": _INT},
                 "ehfdi.RecorderStats")
@@ -106,6 +123,8 @@ FIXED_TOPICS: dict[str, JsonSchema] = {
     TOPIC_RX: CAN_FRAME, TOPIC_TX: CAN_FRAME, TOPIC_TICK: TICK, TOPIC_SAMPLE: SAMPLE,
     TOPIC_BLS: BLS, TOPIC_EVENTS: EVENT, TOPIC_RECORDER: RECORDER,
 }
+#: topics registered with their first message (a log without active tests has none)
+LATER_TOPICS: dict[str, JsonSchema] = {TOPIC_ACTIVE_TEST: ACTIVE_TEST}
 
 
 def decoded_schema(db: Database, name: str) -> JsonSchema:

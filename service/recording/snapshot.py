@@ -54,26 +54,29 @@ def take(node: "ServiceNode") -> Snapshot:
     f = r.fault
     fault = None if f is None else FaultSnapshot(
         f.alarm, f.detected_class.name, f.isolated.name, float(f.size), f.detection_time_s,
-        f.isolation_time_s)
+        f.isolation_time_s, float(f.confidence))
     # plain numbers and strings only: the record is pickled to the writer process
     return Snapshot(node.t_s, ResultSnapshot(r.command, r.velocity_estimate_m_per_s, r.z1_m,
                                              r.z2_m_per_s, r.z3, r.saturated, fault),
                     (ref.position_m, ref.velocity_m_per_s, ref.acceleration_m_per_s2),
                     (m.position_m, m.p1_pa, m.p2_pa), ctl, chans, drift,
                     acc, p.safe_stop_position_m is not None, node.comm_fault.name,
-                    node.state.name)
+                    node.state.name, (r.test_state.name, p.test_kind.name, p.test_permitted))
 
 
 def sample_record(snap: Snapshot) -> dict[str, Any]:
     """Writer process: the JSON object of one sample (schemas.SAMPLE)."""
     ctl, res, ref, meas, ch = snap.control, snap.result, snap.reference, snap.measurement, snap.channels
+    test_state, test_kind, permitted = snap.active_test
     fault = {"alarm": False, "detected_class": "NONE", "isolated": "NONE", "size": 0.0,
-             "detection_time_s": None, "isolation_time_s": None}
+             "detection_time_s": None, "isolation_time_s": None, "confidence": 0.0,
+             "test_state": test_state}
     f = res.fault
     if f is not None:
         fault = {"alarm": bool(f.alarm), "detected_class": f.detected_class,
                  "isolated": f.isolated, "size": fnum(f.size),
-                 "detection_time_s": f.detection_time_s, "isolation_time_s": f.isolation_time_s}
+                 "detection_time_s": f.detection_time_s, "isolation_time_s": f.isolation_time_s,
+                 "confidence": fnum(f.confidence), "test_state": test_state}
     acc = snap.accommodating
     return {
         "t_s": fnum(snap.t_s),
@@ -103,7 +106,19 @@ def sample_record(snap: Snapshot) -> dict[str, Any]:
                           "accommodating": acc},
         "comm_fault": snap.comm_fault,
         "service_state": snap.service_state,
+        "active_test": {"kind": test_kind, "permitted": bool(permitted)},
     }
+
+
+def active_test_record(t_s: float, report: dict[str, Any]) -> dict[str, Any]:
+    """Writer process: one finished active test (schemas.ACTIVE_TEST) from its
+    ``TestReport.as_dict()``, logged at service time ``t_s``."""
+    out = dict(report)
+    for key in ("requested_s", "started_s", "ended_s", "confidence", "motion_m"):
+        out[key] = fnum(float(out[key]))
+    out["size"] = num(float(out["size"]))
+    out["estimates"] = {str(k): num(float(v)) for k, v in dict(out["estimates"]).items()}
+    return {"t_s": fnum(t_s), **out}
 
 
 def _fit(f: "Fit") -> dict[str, Any]:

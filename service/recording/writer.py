@@ -23,6 +23,7 @@ import orjson
 
 from service.recording import schemas
 from service.recording.records import (
+    ActiveTestRecord,
     EventRecord,
     FrameRecord,
     Record,
@@ -30,7 +31,7 @@ from service.recording.records import (
     TickBatch,
     WindowRecord,
 )
-from service.recording.snapshot import bls_record, sample_record
+from service.recording.snapshot import active_test_record, bls_record, sample_record
 
 _LEN = struct.Struct("<I")
 
@@ -145,9 +146,17 @@ class _Writer:
             w: WindowRecord = item  # type: ignore[assignment]
             self.write(schemas.TOPIC_BLS, t_ns, bls_record(w.window, w.estimates))
 
-    def event(self, ev: EventRecord) -> None:
-        self.write(schemas.TOPIC_EVENTS, ev.t_ns, {"t_s": float(ev.t_s), "kind": ev.kind,
-                                                   "detail": str(ev.detail), "value": ev.value})
+    def event(self, ev: EventRecord | ActiveTestRecord) -> None:
+        if isinstance(ev, ActiveTestRecord):
+            topic = schemas.TOPIC_ACTIVE_TEST
+            if topic not in self.channels:
+                self.channel(topic, schemas.LATER_TOPICS[topic])
+            self.write(topic, ev.t_ns, active_test_record(ev.t_s, ev.report))
+            return
+        e = ev
+        self.write(schemas.TOPIC_EVENTS, e.t_ns, {"t_s": float(e.t_s), "kind": e.kind,
+                                                  "detail": str(e.detail), "value": e.value,
+                                                  "test_state": e.test_state})
 
     def stats(self, queued: int, dropped: int, depth: int) -> None:
         self.write(schemas.TOPIC_RECORDER, self.last_t_ns, {

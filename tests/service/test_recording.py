@@ -82,8 +82,9 @@ def test_every_message_validates_against_its_schema_with_crcs_checked(s1_log: Pa
 def test_replay_with_the_same_config_matches_exactly(s1_log: Path) -> None:
     r = replay(s1_log)
     assert r.match and r.frames_match and r.decisions_match, r.first_difference
-    # 10 s: 10 000 SENSOR_DATA, 1 000 SUPPLY_DATA, 200 NODE_STATUS
-    assert r.frames == 11_200 and r.outputs_differing == 0 and r.log_complete
+    # 10 s: 10 000 SENSOR_DATA, 1 000 SUPPLY_DATA, 200 NODE_STATUS, and the machine's
+    # 1 000 MACHINE_STATUS
+    assert r.frames == 12_200 and r.outputs_differing == 0 and r.log_complete
     assert [d["kind"] for d in r.replayed_decisions] == ["detection", "isolation", "accommodation_on"]
 
 
@@ -234,7 +235,7 @@ def test_python_can_logger_and_reader_plugins_and_export(s1_log: Path, tmp_path:
         out = tmp_path / f"s1{suffix}"
         n = export(s1_log, out, "rx")
         again = list(can.LogReader(str(out)))
-        assert n == 11_200 == len(again) == len(rx)
+        assert n == 12_200 == len(again) == len(rx)  # (the machine's MACHINE_STATUS among them)
         assert [m.data for m in again[:500]] == [m.data for m in rx[:500]]
 
 
