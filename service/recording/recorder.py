@@ -83,6 +83,15 @@ class _WriterPipe(NamedTuple):
 
 
 @dataclass(slots=True)
+class _Logged:
+    """The last batch-LS window and the last active test's report logged, each by identity
+    (the pipeline keeps the same objects until a new one comes)."""
+
+    window: object = None
+    report: object = None
+
+
+@dataclass(slots=True)
 class RecorderStats:
     queued: int = 0
     written: int = 0
@@ -116,8 +125,7 @@ class McapRecorder:
         self._call = 0
         self._ticks: list[tuple[int, float]] = []
         self._tick_t_ns = 0
-        self._last_window: object = None
-        self._last_report: object = None  # the last test report logged (by identity)
+        self._logged = _Logged()
         self._closed = False
         self._lost: str | None = None  # why the writer is gone, once it is
         self._ready = False  # the writer's "ready" read
@@ -212,15 +220,15 @@ class McapRecorder:
             return
         self._put(SampleRecord(t_ns, take(node)))
         mon = node.pipeline.monitor
-        if mon is not None and mon.window is not None and mon.window is not self._last_window:
-            self._last_window = mon.window
+        if mon is not None and mon.window is not None and mon.window is not self._logged.window:
+            self._logged.window = mon.window
             e = mon.est  # mutable: a copy for the writer
             self._put(WindowRecord(t_ns, mon.window,
                        dataclasses.replace(e, leak=dict(e.leak), leak_sd=dict(e.leak_sd))))
         if node.events:
             self._log_events(t_ns, node)
         reports = node.pipeline.test_reports
-        if reports and reports[-1] is not self._last_report:
+        if reports and reports[-1] is not self._logged.report:
             self._log_reports(t_ns, node.t_s, reports)
 
     def _log_events(self, t_ns: int, node: "ServiceNode") -> None:
@@ -235,10 +243,10 @@ class McapRecorder:
         a list that keeps only the latest)."""
         new = []
         for report in reversed(reports):
-            if report is self._last_report:
+            if report is self._logged.report:
                 break
             new.append(report)
-        self._last_report = reports[-1]
+        self._logged.report = reports[-1]
         for report in reversed(new):
             self._events.append(ActiveTestRecord(t_ns, t_s, report.as_dict()))
 
