@@ -11,6 +11,7 @@ from typing import Any
 from cantools.database import Database
 
 from dbc.messages import IsolatedFault, StandstillTest, TestState
+from service.events import EventKind
 from service.model import THETA_NAMES
 
 PROFILE = "ehfdi"
@@ -100,9 +101,9 @@ BLS = _obj({
 }, "ehfdi.BatchLeastSquares")
 
 EVENT = _obj({
-    "t_s": _NUM, "kind": {"type": "string", "enum": [
-        "start", "detection", "isolation", "cleared", "accommodation_on", "accommodation_off",
-        "safe_stop", "comm_fault", "service_state", "stop"]},
+    # the service's events (service/events.py: an oscillation's reaction, an active test's
+    # end among them) and the runtime's start and stop
+    "t_s": _NUM, "kind": {"type": "string", "enum": ["start", *map(str, EventKind), "stop"]},
     "detail": _STR, "value": _NUM_OR_NULL, "test_state": _TEST_STATE,
 }, "ehfdi.Event")
 

@@ -164,17 +164,38 @@ def test_the_report_draws_each_test_s_window(scripted_log: tuple[Path, ServiceNo
 
 
 @pytest.mark.slow
-def test_a_log_with_the_machine_s_frames_replays_to_match(tmp_path: Path) -> None:
-    """A demo run's log: MACHINE_STATUS received, FAULT_CONFIDENCE sent, no test records
-    (and no test figure); replay makes the same calls and produces the same frames."""
-    path = tmp_path / "healthy.mcap"
-    run_scenario(dataclasses.replace(load_scenario("L1"), duration_s=9.5), record=path)
-    log = read_log(path, topics={schemas.TOPIC_RX, schemas.TOPIC_TX, schemas.TOPIC_ACTIVE_TEST})
-    rx = {m.data["id"] for m in log.messages(schemas.TOPIC_RX)}
-    tx = {m.data["id"] for m in log.messages(schemas.TOPIC_TX)}
-    assert 0x210 in rx and 0x490 in tx and not list(log.messages(schemas.TOPIC_ACTIVE_TEST))
+def test_a_demo_log_with_a_test_permitted_over_the_bus_replays_to_match(
+        cfg: ServiceConfig, tmp_path: Path) -> None:
+    """The active tests on (``fdi.active_tests: on_detection``), L1: the sim node's
+    MACHINE_STATUS permits them, a test runs and ends, its record is logged once and
+    validates, FAULT_STATUS carried its state, and replay makes the same calls and produces
+    the same frames; the report draws it."""
+    path = tmp_path / "l1.mcap"
+    on = dataclasses.replace(cfg, fdi=dataclasses.replace(cfg.fdi, active_tests="on_detection"))
+    run_scenario(dataclasses.replace(load_scenario("L1"), duration_s=10.0), record=path,
+                 service=on)
+    topics = _messages(path)
+    rx = {m["id"] for m in topics[schemas.TOPIC_RX]}
+    tx = {m["id"] for m in topics[schemas.TOPIC_TX]}
+    assert 0x210 in rx and 0x490 in tx
+    records = topics[schemas.TOPIC_ACTIVE_TEST]
+    assert records and len({r["started_s"] for r in records}) == len(records)
+    status = [TestState(int(d["TestState"]))  # type: ignore[call-overload]
+              for d in topics[schemas.DECODED_PREFIX + "FAULT_STATUS"]]
+    assert TestState.RUNNING in status and status[-1].name == records[-1]["outcome"]
     r = replay(path)
     assert r.match, r.first_difference
-    assert [d["kind"] for d in r.logged_decisions][:1] == ["detection"]
     md = write_report([path], tmp_path / "report").read_text()
-    assert "| active tests | none |" in md and not (tmp_path / "report" / "active_tests.png").exists()
+    assert f"| active tests | {records[0]['kind']} {records[0]['outcome']} at" in md
+    assert (tmp_path / "report" / "active_tests.png").exists()
+
+
+@pytest.mark.slow
+def test_a_log_without_tests_has_no_test_figure(tmp_path: Path) -> None:
+    path = tmp_path / "healthy.mcap"
+    run_scenario(dataclasses.replace(load_scenario("healthy"), duration_s=3.0), record=path)
+    assert not read_log(path, topics={schemas.TOPIC_ACTIVE_TEST}).messages(
+        schemas.TOPIC_ACTIVE_TEST)
+    md = write_report([path], tmp_path / "report").read_text()
+    assert "| active tests | none |" in md
+    assert not (tmp_path / "report" / "active_tests.png").exists()
