@@ -150,7 +150,8 @@ class CiA408Profile(DeviceProfile):
             except BootError as exc:
                 raise DeviceStartError(str(exc)) from exc
             started.append(CiA408Device.from_config(link, c, sync_produced_here=False,
-                                                    heartbeat_produced_here=k == 0))
+                                                    heartbeat_produced_here=k == 0,
+                                                    codec=codecs[k]))
 
     def abandon(self, bus: can.BusABC, devices: Sequence[DevicePort]) -> None:
         for d in devices:
@@ -202,7 +203,7 @@ class CiA408Profile(DeviceProfile):
                       log: "Log") -> "tuple[DevicePort, LogExtension | None]":
         from service.recording.cia408_log import device_from_log, log_extension
 
-        device = device_from_log(cfg, log.attachments, str(log.path))
+        device = device_from_log(cfg, log.attachments, str(log.path), codec)
         return device, log_extension(cfg, device, codec.dbc_text)
 
     # --- the simulated side ----------------------------------------------------------
@@ -240,8 +241,8 @@ class CiA408Profile(DeviceProfile):
                                      v, lockstep=lockstep,
                                      cycle_periods=args.cycle_ms if lockstep else 1,
                                      lockstep_timeout_s=timing.lockstep_timeout_s,
-                                     answer_in_time=lockstep)
-                        for v in valves]
+                                     answer_in_time=lockstep, machine=n.machine)
+                        for v, n in zip(valves, nodes, strict=True)]
             channel = runtimes[0].bus.channel_info
             names = (f"node {ids.start}" if len(ids) == 1
                      else f"nodes {ids.start}..{ids.stop - 1}")
@@ -317,7 +318,7 @@ class Cia408DemoSide:
                                    injector=SimNode(a.sim, a.node_cfg,
                                                     profile.codec(a.service_cfg,
                                                                   one_of_several=several),
-                                                    lockstep=True))
+                                                    lockstep=True, machine=a.machine_cfg))
                        for a in axes]
         self.syncs = sync_messages(dev0.sync_counter_overflow)
         self.sent = 0
@@ -332,12 +333,14 @@ class Cia408DemoSide:
         from sim_node.cia408_runtime import ValveRuntime
 
         self._svc_bus = svc_bus
-        self.runtimes = [ValveRuntime(b, v, lockstep=True, cycle_periods=self.cycle_periods)
+        self.runtimes = [ValveRuntime(b, v, lockstep=True, cycle_periods=self.cycle_periods,
+                                      machine=v.injector.machine if v.injector else None)
                          for b, v in zip(self._buses, self.valves, strict=True)]
         links = _boot(self.runtimes, svc_bus, self.cfgs)
         return [CiA408Device.from_config(link, c, sync_produced_here=False,
-                                         heartbeat_produced_here=k == 0)
-                for k, (link, c) in enumerate(zip(links, self.cfgs, strict=True))]
+                                         heartbeat_produced_here=k == 0, codec=codec)
+                for k, (link, c, codec) in enumerate(zip(links, self.cfgs, codecs,
+                                                         strict=True))]
 
     def cycle(self, k: int, srt: "ServiceRuntime", take: Callable[[int], None],
               t0: float) -> int:

@@ -3,9 +3,11 @@ frames with cantools, and hypothesis strategies for every message."""
 
 from typing import Any
 
+import cantools
 from hypothesis import strategies as st
 
 from dbc.codec import Codec
+from dbc.database import DBC_PATH
 from dbc.e2e import DATA_IDS, crc8_autosar_profile2
 from dbc.messages import (
     MESSAGE_NAMES,
@@ -14,6 +16,7 @@ from dbc.messages import (
     ControllerKind,
     ControlWord,
     DetectedClass,
+    FaultConfidence,
     FaultEstimate,
     FaultInject,
     FaultInjectAck,
@@ -23,6 +26,7 @@ from dbc.messages import (
     InjectAction,
     InjectResult,
     IsolatedFault,
+    MachineStatus,
     Message,
     NodeState,
     NodeStatus,
@@ -30,7 +34,9 @@ from dbc.messages import (
     SensorData,
     ServiceState,
     ServiceStatus,
+    StandstillTest,
     SupplyData,
+    TestState,
     ValveCommand,
 )
 
@@ -72,6 +78,24 @@ def raw_frame(name: str, **raw: float) -> bytes:
     return with_crc(name, data) if name in DATA_IDS else data
 
 
+def dbc_text_before_the_tests() -> str:
+    """The contract as logs recorded before the active tests carry it."""
+    lines = DBC_PATH.read_text().splitlines(keepends=True)
+    out, skip = [], False
+    for line in lines:
+        if line.startswith(("BO_ 528 ", "BO_ 1168 ")):
+            skip = True
+        if skip:
+            skip = line.strip() != ""
+            continue
+        if any(k in line for k in ("TestState", "TestKind", " 528 ", " 1168 ", "MACHINE")):
+            continue
+        out.append(line)
+    text = "".join(out).replace("BU_: VALVE_NODE SERVICE TOOL MACHINE", "BU_: VALVE_NODE SERVICE TOOL")
+    cantools.database.load_string(text, "dbc", strict=True)
+    return text
+
+
 # --- strategies --------------------------------------------------------------------
 
 counters = st.integers(0, 15)
@@ -102,11 +126,15 @@ service_status = st.builds(
 fault_status = st.builds(
     FaultStatus, counters, st.sampled_from(DetectedClass), st.sampled_from(IsolatedFault),
     st.sampled_from(AccommodationState), st.booleans(), floats(0, 4294967.295),
+    st.sampled_from(TestState),
 )
 fault_estimate = st.builds(
     FaultEstimate, counters, st.sampled_from(IsolatedFault), floats(-3.4e38, 3.4e38),
-    floats(0.0, 0.0255)
+    floats(0.0, 0.0255), st.sampled_from(StandstillTest),
 )
+fault_confidence = st.builds(FaultConfidence, counters, st.sampled_from(IsolatedFault),
+                             floats(0.0, 1.0))
+machine_status = st.builds(MachineStatus, counters, st.booleans())
 
 
 def magnitudes(kind: FaultKind) -> st.SearchStrategy[float | None]:
@@ -126,5 +154,5 @@ fault_inject_ack = st.builds(
 )
 messages: st.SearchStrategy[Message] = st.one_of(
     sensor_data, valve_commands, supply_data, node_status, service_status, fault_status, fault_estimate,
-    fault_inject, fault_inject_ack,
+    fault_confidence, machine_status, fault_inject, fault_inject_ack,
 )
