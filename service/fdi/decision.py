@@ -40,8 +40,9 @@ class FdiStatus:
     size: float = 0.0
     detection_time_s: float | None = None
     isolation_time_s: float | None = None
-    #: how sure the isolation is, in [0, 1] (FAULT_ESTIMATE.Confidence): 1 once confirmed
+    #: how sure the isolation is, in [0, 1]: 1 once confirmed
     #: by an active test or by two independent detectors, lower for one detector alone
+    #: (FAULT_CONFIDENCE.Confidence)
     confidence: float = 0.0
 
 
