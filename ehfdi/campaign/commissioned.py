@@ -230,7 +230,7 @@ def summarise_axes(axes: list[AxisOutcome]) -> dict[str, Any]:
             s["harmful_runs"] = sum(1 for r in runs if r.harm)
             drift = [r.believed_gap_m for r in runs
                      if r.faults and r.faults[0].fault_class == "position_drift"
-                     and abs(r.faults[0].size) >= 5e-4]
+                     and abs(r.faults[0].size) >= 5e-4 and r.believed_gap_m is not None]
             s["drift_believed_gap_max_m"] = max(drift, default=None)
             s["runs_over_status_changes"] = sum(c > MAX_STATUS_CHANGES for c in changes)
             samples = [g for a in mine for g in a.goal_samples.get(variant, ())]

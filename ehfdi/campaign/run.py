@@ -70,8 +70,9 @@ class RunOutcome:
     test_motion_m: float = 0.0
     test_outcomes: tuple[str, ...] = ()
     #: the largest distance of the true rod from the position the service believed,
-    #: before the axis was held (a position drift's figure) [m]
-    believed_gap_m: float = 0.0
+    #: before the axis was held (a position drift's figure) [m]; None: not measured (a
+    #: run frame by frame)
+    believed_gap_m: float | None = None
 
 
 def oscillation_rms(command: np.ndarray, period_s: float = 1e-3) -> float:
@@ -96,7 +97,7 @@ class Simulated:
     command: np.ndarray
     events: list[tuple[float, ServiceEvent]]
     test_motion_m: float = 0.0
-    believed_gap_m: float = 0.0
+    believed_gap_m: float | None = None
 
 
 def simulate(run: CampaignRun, cfg: ServiceConfig) -> Simulated:
