@@ -36,7 +36,6 @@ from service.config import ServiceConfig, load_service_config
 from service.node import ServiceNode
 from service.pipeline import Pipeline
 from service.runtime import ServiceRuntime
-from service.trajectory import Trajectory
 from sim_node.simulator import Simulator
 
 if TYPE_CHECKING:
@@ -220,8 +219,8 @@ def run_axes(scenarios: Sequence[Scenario], services: Sequence[ServiceConfig], *
                              axes=list(zip(svcs[1:], recorders[1:], strict=True)))
 
         def take(k: int) -> None:
-            for truth, a in zip(truths, axes, strict=True):
-                truth.take(k, a.sim, a.trajectory)
+            for truth, a, svc in zip(truths, axes, svcs, strict=True):
+                truth.take(k, a.sim, svc.pipeline)
 
         _loop(side, srt, take, t0, axes, progress)
     dropped = [r.close().dropped if r is not None else 0 for r in recorders]
@@ -290,9 +289,11 @@ class _Truth:
         self.p1_pa = np.empty(n)
         self.p2_pa = np.empty(n)
 
-    def take(self, k: int, sim: Simulator, trajectory: Trajectory) -> None:
+    def take(self, k: int, sim: Simulator, pipeline: Pipeline) -> None:
+        """The truth against the reference the service follows (the trajectory, paused
+        while an active test holds the axis, or the held position)."""
         st = sim.state
-        self.error_m[k] = st.position_m - trajectory.sample(sim.t_s).position_m
+        self.error_m[k] = st.position_m - pipeline.reference(sim.t_s).position_m
         self.p1_pa[k], self.p2_pa[k] = st.p1_pa, st.p2_pa
 
 
@@ -300,7 +301,7 @@ def _summary(axis: Axis, truth: _Truth, node: NodeFigures, svc: ServiceNode, wal
              record: Path | None, dropped: int, mode: str, profile: str) -> DemoSummary:
     scenario, sim = axis.scenario, axis.sim
     err, n = truth.error_m, axis.periods
-    final_err = sim.state.position_m - axis.trajectory.sample(sim.t_s).position_m
+    final_err = sim.state.position_m - svc.pipeline.reference(sim.t_s).position_m
     onset = min((f.onset_s for f in scenario.schedule()), default=None)
     i0 = round(SETTLE_S / sim.period_s)
     i_f = round(onset / sim.period_s) if onset is not None else n

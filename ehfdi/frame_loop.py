@@ -126,15 +126,15 @@ def run_periods(axis: Axis, svc: ServiceNode, out: Periods,
     ``period(k, t)``: the profile's exchange of frames between the simulated node and the
     service's driver (noting the service's events with ``out.note``), ending with the
     period integrated; it returns the command applied."""
-    sim, trajectory = axis.sim, axis.trajectory
+    sim = axis.sim
     for k in range(axis.periods):
         t_s = sim.t_s
         out.t_s[k] = t_s
         if before is not None:
             before(k)
-        held = svc.pipeline.safe_stop_position_m  # after a safe stop, the held position
-        out.error_m[k] = sim.state.position_m - (held if held is not None
-                                                  else trajectory.sample(t_s).position_m)
+        # against what the service follows: held after a safe stop or during a test, the
+        # trajectory paused while a test held the axis
+        out.error_m[k] = sim.state.position_m - svc.pipeline.reference(t_s).position_m
         out.command[k] = period(k, t_s)
         out.comm_faults.append(svc.comm_fault.name)
         out.service_states.append(svc.state.name)

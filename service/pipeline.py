@@ -159,6 +159,12 @@ class Pipeline:
         """The held position after a safe stop (None: following the trajectory)."""
         return self.accommodation.safe_stop_position_m
 
+    def reference(self, t_s: float) -> TrajectoryPoint:
+        """The reference the service follows at ``t_s``: the trajectory (paused while an
+        active test held the axis), the position held during a test or after a safe stop
+        (what a tracking error is measured against)."""
+        return self._reference(t_s)
+
     def _reference(self, t_s: float) -> TrajectoryPoint:
         """The trajectory, or after a safe stop the position held at rest."""
         held = self.accommodation.safe_stop_position_m

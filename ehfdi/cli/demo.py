@@ -30,6 +30,10 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    help="scenario name (config/scenarios/NAME.yaml) or YAML path (default L1)")
     p.add_argument("--no-accommodation", action="store_true",
                    help="disable the fault-compensating control (for comparison)")
+    p.add_argument("--active-tests", choices=("on_detection", "at_dwell", "never"),
+                   help="run the active standstill tests (fdi.active_tests; the simulated node "
+                   "permits them) and act only on confirmed isolations "
+                   "(accommodation.confirmed_only); default: the service config's")
     p.add_argument("--controller", choices=("arc", "pid"),
                    help="position controller of the service (default: the service config's)")
     p.add_argument("--axis-profile", metavar="PROFILE.yaml",
@@ -154,6 +158,10 @@ def _service(args: argparse.Namespace) -> ServiceConfig | None:
     if args.no_accommodation:
         service = dataclasses.replace(service, accommodation=dataclasses.replace(
             service.accommodation, enabled=False))
+    if args.active_tests is not None:
+        service = dataclasses.replace(
+            service, fdi=dataclasses.replace(service.fdi, active_tests=args.active_tests),
+            accommodation=dataclasses.replace(service.accommodation, confirmed_only=True))
     profile = get_profile(args.profile)
     if args.realtime and not profile.demo_realtime:
         print(f"ehfdi demo: --realtime is not available with --profile {profile.name} (run "
