@@ -139,13 +139,14 @@ class ActiveTests:
         if iso is IsolatedFault.NONE or fault.confidence >= 1.0:
             return
         key = (fault.detection_time_s, iso)
-        if key in self._tested or program_for(iso) is None:
+        program = program_for(iso)
+        if key in self._tested or program is None:
             return
         self._tested.add(key)
         self._suspected = iso
         self._requested_s = t_s
         self.stage, self.state = Stage.WAITING, TestState.WAITING
-        self.kind = program_for(iso).kind  # type: ignore[union-attr]
+        self.kind = program.kind
         self._rest_since_s = None
         log.info("active test %s wanted at t=%.3f s for %s", self.kind.name, t_s, iso.name)
 
@@ -195,7 +196,7 @@ class ActiveTests:
         trouble = self._trouble(periods, node_active, permitted, position_m, p1_pa, p2_pa)
         if stage is Stage.SETTLE:
             if trouble is not None:
-                self._end(t_s, self._aborted(trouble))
+                self._end(t_s, self._aborted(trouble), self._fit())
                 return None
             if t_s - self._stage_started_s < self.tests.hold_settle_s:
                 return None
@@ -209,13 +210,14 @@ class ActiveTests:
         if trouble is None and t_s - run.started_s > run.length_s() + TIMEOUT_MARGIN_S:
             trouble = "timeout"
         if trouble is not None:
-            self._end(t_s, self._aborted(trouble))
+            self._end(t_s, self._aborted(trouble), self._fit())
             return None
         spool = self._spool.advance(last_command)
         run.windows.add(position_m, p1_pa, p2_pa, spool, run.ctx.supply_pa)
         phase = run.phase(t_s)
         if phase is None or motion > self.tests.phase_motion_share * self.tests.max_motion_m:
-            self._end(t_s, self._decide())
+            fit = self._fit()
+            self._end(t_s, run.program.decide(fit, self._suspected, run.ctx), fit)
             return None
         return run.null_command + (phase.opening or 0.0)
 
@@ -245,24 +247,23 @@ class ActiveTests:
         run.started_s = run.phase_started_s = t_s
         run.start_position_m = position_m
 
-    def _decide(self) -> Verdict:
+    def _fit(self) -> Fit | None:
+        """The fit over the test's samples so far (None: the open-loop phases never ran)."""
         run = self._run
-        assert run is not None and run.windows is not None
-        fit = run.windows.fit(run.program.candidates)
-        return run.program.decide(fit, self._suspected, run.ctx)
+        if run is None or run.windows is None:
+            return None
+        return run.windows.fit(run.program.candidates)
 
     def _aborted(self, why: str) -> Verdict:
         return Verdict(TestState.ABORTED, IsolatedFault.NONE, 0.0, 0.0, why)
 
-    def _end(self, t_s: float, verdict: Verdict) -> None:
+    def _end(self, t_s: float, verdict: Verdict, fit: Fit | None) -> None:
         self.verdict = verdict
         self.state = verdict.outcome
         self.event = (f"{self.kind.name} {verdict.outcome.name} {verdict.fault.name}",
                       verdict.confidence)
         run = self._run
         estimates: dict[str, float] = {}
-        fit = (run.windows.fit(run.program.candidates)
-               if run is not None and run.windows is not None else None)
         if fit is not None:
             estimates = {f"{h}_size": s for h, s in fit.sizes.items()}
             estimates.update({f"{h}_drop": fit.drop(h) for h in fit.sizes})
