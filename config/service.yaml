@@ -141,7 +141,7 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
     clear_windows: 10                # fault gone from the estimates this many windows -> cleared
     restart_quiet_s: 2.0             # after the start, a withdrawal or an outage: no new alarm while the loop settles
     late_quiet_s: 0.1                # after a late sample: no new alarm, no drift-window sample
-  active_tests: never                # on_detection | at_dwell | never: active standstill tests (docs/fdi.md), each needs the machine's permission
+  active_tests: on_detection         # on_detection | at_dwell | never: active standstill tests (docs/fdi.md), each needs the machine's permission
   tests:                             # the active standstill tests' timing, excitation, limits and decision (docs/fdi.md)
     hold_settle_s: 0.3               # closed-loop hold at the paused reference before the test
     resume_s: 0.3                    # closed-loop hold after it, before the trajectory resumes
@@ -168,7 +168,7 @@ fdi:                                 # fault detection and isolation (docs/fdi.m
       tolerance: 0.01                # the null's healthy spread about it: the datasheet's 1 % until commissioning maps it
 accommodation:                       # fault-compensating control (docs/accommodation.md)
   enabled: true
-  confirmed_only: false              # act only on a confirmed isolation (a test, two detectors agreeing)
+  confirmed_only: true               # act only on a confirmed isolation (a test, two detectors agreeing)
   ramp_s: 0.3                        # bumpless hand-over: compensation blended in over this
   max_internal_leakage_m3_per_s_pa: 5.0e-11   # maximum tolerable leakage (projection bound)
   max_contamination_fraction: 0.8    # theta_f in [0, this]: beta down to 20 % of its minimum

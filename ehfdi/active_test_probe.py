@@ -23,6 +23,9 @@ class ProbeRun:
     pipeline: Pipeline
     #: the true rod's largest distance, during the open-loop phases, from where they began [m]
     true_motion_m: float
+    #: the true rod's largest distance from the held position while the closed loop holds
+    #: it (before the open-loop phases and after them) [m]
+    hold_drift_m: float
 
 
 def force_test(scenario: Scenario, cfg: ServiceConfig, suspected: IsolatedFault,
@@ -41,7 +44,7 @@ def force_test(scenario: Scenario, cfg: ServiceConfig, suspected: IsolatedFault,
     tests = pipe.active_tests
     assert tests is not None
     pending, started_s = 0.0, None
-    true_motion, run_start_m = 0.0, None
+    true_motion, run_start_m, hold_drift = 0.0, None, 0.0
     for _ in range(axis.periods):
         r = sim.measure()
         m = Measurement(r.position_m, r.p1_pa, r.p2_pa, False)
@@ -49,8 +52,7 @@ def force_test(scenario: Scenario, cfg: ServiceConfig, suspected: IsolatedFault,
             tests.want(sim.t_s, FdiStatus(True, DetectedClass.UNKNOWN, suspected, 0.0, sim.t_s,
                                           sim.t_s, 0.0))
             ctx = TestContext(cfg.model, cfg.fdi.tests, cfg.fdi, pipe.supply_in_force.pressure_pa)
-            tests.begin(sim.t_s, pipe.trajectory.sample(sim.t_s).position_m, ctx,
-                        cfg.fdi.tests.null_map.command)
+            pipe.begin_test(sim.t_s, ctx, cfg.fdi.tests.null_map.command)
             started_s = sim.t_s
         periods = 1
         if (lose_frame_after_s is not None and started_s is not None
@@ -60,6 +62,8 @@ def force_test(scenario: Scenario, cfg: ServiceConfig, suspected: IsolatedFault,
                 and sim.t_s - started_s >= withdraw_after_s):
             pipe.test_permitted = False
         res = pipe.step(sim.t_s, m, periods)
+        if tests.stage in (Stage.SETTLE, Stage.RESUME) and tests.hold_position_m is not None:
+            hold_drift = max(hold_drift, abs(sim.state.position_m - tests.hold_position_m))
         if tests.stage is Stage.RUN:
             if run_start_m is None:
                 run_start_m = sim.state.position_m
@@ -73,4 +77,4 @@ def force_test(scenario: Scenario, cfg: ServiceConfig, suspected: IsolatedFault,
     # the forced test's report (the monitor may have asked for one of its own before)
     report = next((r for r in pipe.test_reports if started_s is not None
                    and r.requested_s >= started_s - 1e-9), None)
-    return ProbeRun(report, pipe, true_motion)
+    return ProbeRun(report, pipe, true_motion, hold_drift)

@@ -276,7 +276,7 @@ class FdiConfig:
     decision: DecisionConfig = field(default_factory=DecisionConfig)
     #: when the active standstill tests run: at a detection, at the reference's next
     #: dwell, or never (isolation in motion only); each needs the machine's permission
-    active_tests: Literal["on_detection", "at_dwell", "never"] = "never"
+    active_tests: Literal["on_detection", "at_dwell", "never"] = "on_detection"
     tests: StandstillTestConfig = field(default_factory=StandstillTestConfig)
 
     def __post_init__(self) -> None:
@@ -294,7 +294,7 @@ class AccommodationConfig:
     enabled: bool = True
     #: act only on a confirmed isolation (an active test, two detectors agreeing, or a
     #: detector whose evidence needs no test); off: on every isolation, as the seed does
-    confirmed_only: bool = False
+    confirmed_only: bool = True
     ramp_s: float = bounded(0.3, gt=0.0)
     max_internal_leakage_m3_per_s_pa: float = bounded(5e-11, gt=0.0)
     max_contamination_fraction: float = bounded(0.8, gt=0.0, lt=1.0)

@@ -63,6 +63,13 @@ class StepResult(NamedTuple):
     test_state: TestState = TestState.NONE
 
 
+#: an active test's reference slows to rest along its path, and speeds up again after the
+#: test, with its rate ramped over this long [s]: it adds at most 1.5 |v| / STOP_RAMP_S of
+#: deceleration and covers STOP_RAMP_S / 2 of the path's time (docs/fdi.md, "Pausing the
+#: reference")
+STOP_RAMP_S = 0.3
+
+
 class Pipeline:
     """Estimator + controller of the service, stepped once per sensor sample."""
 
@@ -280,21 +287,30 @@ class Pipeline:
                               self.cfg.fdi, self._supply.in_force.pressure_pa,
                               tuple(f for f, _ in earlier))
             null = self.cfg.fdi.tests.null_map.command + self.accommodation.command_offset
-            tests.begin(t_s, ref.position_m, ctx, null)
+            self.begin_test(t_s, ctx, null)
+
+    def begin_test(self, t_s: float, ctx: TestContext, null_command: float) -> None:
+        """The wanted test begins: the reference slows to rest along its path."""
+        self.active_tests.begin(t_s, ctx, null_command)
+        self.trajectory.ramp_rate(t_s, 0.0, STOP_RAMP_S)
 
     def _test_step(self, tests: ActiveTests, t_s: float, m: Measurement, v: float,
                    periods: int, node_active: bool, spool: float | None) -> StepResult | None:
         """A sample while a test holds the axis: its open-loop command (a result), or None
         when the position loop holds the paused reference (the caller steps the ARC)."""
+        if tests.stage is Stage.STOP and self.trajectory.at_rest(t_s):
+            tests.stopped(t_s, self.trajectory.sample(t_s).position_m)
         u = tests.step(t_s, m.position_m, m.p1_pa, m.p2_pa, periods, node_active,
                        self.test_permitted, self._last_command)
         if tests.verdict is not None:
             self._apply_verdict(t_s, tests.verdict)
             tests.verdict = None
-        if not tests.busy:  # resumed: the trajectory goes on from where it paused
-            if tests.paused_at_s is not None:
-                self.trajectory.paused_s += t_s - tests.paused_at_s
-                tests.paused_at_s = None
+            assert self.monitor is not None  # a confirmed fault is accommodated from now on,
+            hold = tests.hold_position_m  # not after the hold that follows the test
+            self.accommodation.step(t_s, self.monitor.status(self.cfg.fdi.variant),
+                                    0.0 if hold is None else m.position_m - hold)
+        if not tests.busy:  # resumed: the trajectory speeds up from where it stopped
+            self.trajectory.ramp_rate(t_s, 1.0, STOP_RAMP_S)
             assert self.monitor is not None
             self.monitor.restart_after_gap()  # (its windows straddle the test)
         if u is None:

@@ -219,18 +219,64 @@ class Trajectory:
         self._components = (tuple(zip(cfg.multisine_amplitudes_m, cfg.multisine_frequencies_hz,
                                       strict=True)) if cfg.kind == "multisine" else ())
         self._commissioning = _Commissioning(cfg) if cfg.kind == "commissioning" else None
-        #: time the trajectory stood paused so far (the active tests hold the axis) [s]:
-        #: it resumes where it stopped
-        self.paused_s = 0.0
+        #: the trajectory's own time runs at a rate s in [0, 1] of the service's (the active
+        #: tests pause it): the rate ramps from ``_rate_from`` to ``_rate_to`` over
+        #: ``_ramp_s`` from ``_ramp_start_s``, when the trajectory's time was ``_tau_start_s``
+        self._ramp_start_s = 0.0
+        self._tau_start_s = 0.0
+        self._rate_from = self._rate_to = 1.0
+        self._ramp_s = 0.0
 
     @property
     def duration_s(self) -> float | None:
         """The commissioning run's length (at rest at 0 afterwards); None: unending kinds."""
         return self._commissioning.duration_s if self._commissioning is not None else None
 
+    # --- pause and resume (docs/fdi.md, "Pausing the reference") ----------------------------
+    def _warp(self, t_s: float) -> tuple[float, float, float, float]:
+        """The trajectory's time at service time ``t_s`` and its rate's value and first two
+        derivatives: tau, s, ds/dt, d2s/dt2."""
+        dt = t_s - self._ramp_start_s
+        a, b, ramp = self._rate_from, self._rate_to, self._ramp_s
+        if ramp <= 0.0 or dt >= ramp:
+            return self._tau_start_s + ramp * (a + b) / 2.0 + b * (dt - ramp), b, 0.0, 0.0
+        r = max(dt, 0.0) / ramp
+        d = b - a  # the rate s = a + d h(r), h = 3 r^2 - 2 r^3 (smoothstep)
+        tau = self._tau_start_s + ramp * (a * r + d * (r**3 - r**4 / 2.0))
+        return (tau, a + d * (3.0 * r * r - 2.0 * r**3), d * (6.0 * r - 6.0 * r * r) / ramp,
+                d * (6.0 - 12.0 * r) / (ramp * ramp))
+
+    def ramp_rate(self, t_s: float, rate: float, ramp_s: float) -> None:
+        """From ``t_s`` on, ramp the trajectory's rate from where it is to ``rate`` (0:
+        stop, 1: go) over ``ramp_s`` (0: at once): the reference follows its own path,
+        slowing to rest or speeding up to the trajectory, with continuous position,
+        velocity and acceleration."""
+        tau, s, _, _ = self._warp(t_s)
+        self._ramp_start_s, self._tau_start_s = t_s, tau
+        self._rate_from, self._rate_to, self._ramp_s = s, rate, ramp_s
+
+    def at_rest(self, t_s: float) -> bool:
+        """Stopped: the rate ramped to 0 and the ramp is over."""
+        return self._rate_to == 0.0 and t_s - self._ramp_start_s >= self._ramp_s
+
+    @property
+    def paused_s(self) -> float:
+        """How far the trajectory's time is behind the service's at the last rate change
+        [s]; the reference of a paused trajectory resumes where it stopped."""
+        return self._ramp_start_s - self._tau_start_s
+
     def sample(self, t_s: float) -> TrajectoryPoint:
+        """The reference at service time ``t_s``: the trajectory at its own time tau, its
+        derivatives by the chain rule through the rate s = dtau/dt."""
+        if self._rate_from == self._rate_to == 1.0:  # (running: no warp)
+            return self._sample(t_s - self.paused_s)
+        tau, s, s1, s2 = self._warp(t_s)
+        x, v, a, j = self._sample(tau)
+        return TrajectoryPoint(x, v * s, a * s * s + v * s1,
+                               j * s**3 + 3.0 * a * s * s1 + v * s2)
+
+    def _sample(self, t_s: float) -> TrajectoryPoint:
         c = self.cfg
-        t_s -= self.paused_s
         if self._commissioning is not None:
             return TrajectoryPoint._make(self._commissioning.sample(t_s))
         if self._is_sine:

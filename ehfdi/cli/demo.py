@@ -31,9 +31,10 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--no-accommodation", action="store_true",
                    help="disable the fault-compensating control (for comparison)")
     p.add_argument("--active-tests", choices=("on_detection", "at_dwell", "never"),
-                   help="run the active standstill tests (fdi.active_tests; the simulated node "
-                   "permits them) and act only on confirmed isolations "
-                   "(accommodation.confirmed_only); default: the service config's")
+                   help="when to run the active standstill tests (fdi.active_tests; the "
+                   "simulated node permits them), acting only on confirmed isolations "
+                   "(accommodation.confirmed_only); default: the service config's "
+                   "(shipped: on_detection, confirmed only)")
     p.add_argument("--controller", choices=("arc", "pid"),
                    help="position controller of the service (default: the service config's)")
     p.add_argument("--axis-profile", metavar="PROFILE.yaml",

@@ -1,8 +1,9 @@
 """The active tests' state machine (docs/fdi.md, "Active standstill tests"): a detection
 asks for the test its signature names; where the machine permits it (and, ``at_dwell``,
-once the reference rests), the trajectory is paused, the position loop holds the axis,
-the test's open-loop phases run, the verdict is given, and the loop holds again before the
-trajectory resumes where it stopped.
+once the reference rests), the trajectory slows to rest along its own path (STOP: the
+pipeline ramps its rate to 0), the position loop holds the axis where it stopped, the
+test's open-loop phases run, the verdict is given, and the loop holds again before the
+trajectory's rate ramps back up from where it stopped.
 
 Pure: the samples, the permission and the time come in; the commands, the state and the
 reports go out. Guards (each abandons the test, ABORTED): the permission withdrawn, a lost
@@ -75,6 +76,7 @@ TIMEOUT_MARGIN_S = 0.5
 class Stage(Enum):
     IDLE = "idle"
     WAITING = "waiting"
+    STOP = "stop"
     SETTLE = "settle"
     RUN = "run"
     RESUME = "resume"
@@ -114,8 +116,6 @@ class ActiveTests:
         self._spool = SpoolModel(r.valve_omega_rad_per_s, r.valve_damping, self.period_s)
         #: the machine permits active tests now (its permission frame)
         self.permitted = False
-        #: when the trajectory was paused for the test under way (None: not paused)
-        self.paused_at_s: float | None = None
         #: the event of the verdict just given (taken by the pipeline)
         self.event: tuple[str, float] | None = None
         self._tested: set[tuple[float | None, IsolatedFault]] = set()
@@ -127,8 +127,8 @@ class ActiveTests:
 
     @property
     def busy(self) -> bool:
-        """The test holds the axis (settling, running or resuming)."""
-        return self.stage in (Stage.SETTLE, Stage.RUN, Stage.RESUME)
+        """The test has the axis (stopping, settling, running or resuming)."""
+        return self.stage in (Stage.STOP, Stage.SETTLE, Stage.RUN, Stage.RESUME)
 
     # --- requests -------------------------------------------------------------------------
     def want(self, t_s: float, fault: FdiStatus) -> None:
@@ -171,18 +171,20 @@ class ActiveTests:
             self._rest_since_s = t_s
         return t_s - self._rest_since_s >= self.tests.dwell_settle_s
 
-    def begin(self, t_s: float, reference_m: float, ctx: TestContext,
-              null_command: float) -> None:
-        """Pause the trajectory at ``reference_m`` and settle there in closed loop."""
-        self.hold_position_m = reference_m
-        self.stage, self.state = Stage.SETTLE, TestState.RUNNING
+    def begin(self, t_s: float, ctx: TestContext, null_command: float) -> None:
+        """The test begins: the trajectory slows to rest (the pipeline ramps its rate)."""
+        self.stage, self.state = Stage.STOP, TestState.RUNNING
         self._stage_started_s = t_s
-        self.paused_at_s = t_s
         program = program_for(self._suspected)
         assert program is not None
         self._run = _Run(program, program.phases(ctx), ctx, null_command)
-        log.info("active test %s started at t=%.3f s (holding x = %.4f m)", self.kind.name,
-                 t_s, reference_m)
+        log.info("active test %s started at t=%.3f s", self.kind.name, t_s)
+
+    def stopped(self, t_s: float, reference_m: float) -> None:
+        """The reference came to rest at ``reference_m``: hold it and settle there."""
+        self.hold_position_m = reference_m
+        self.stage = Stage.SETTLE
+        self._stage_started_s = t_s
 
     def step(self, t_s: float, position_m: float, p1_pa: float, p2_pa: float, periods: int,
              node_active: bool, permitted: bool, last_command: float) -> float | None:
@@ -194,6 +196,10 @@ class ActiveTests:
                 self._run = None
             return None
         trouble = self._trouble(periods, node_active, permitted, position_m, p1_pa, p2_pa)
+        if stage is Stage.STOP:
+            if trouble is not None:
+                self._end(t_s, self._aborted(trouble), None)
+            return None
         if stage is Stage.SETTLE:
             if trouble is not None:
                 self._end(t_s, self._aborted(trouble), self._fit())

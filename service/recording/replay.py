@@ -86,6 +86,13 @@ def deep_merge(base: Any, override: Any) -> Any:
 RETIRED_KEYS = {"fdi": ("drift_window_s", "drift_rate_window_s")}
 
 
+#: keys a log of an earlier version does not have, per section, with what their absence
+#: meant then (the shipped default has changed since): no active tests, the seed's
+#: accommodation on any isolation
+EARLIER_MEANING: dict[str, dict[str, Any]] = {
+    "fdi": {"active_tests": "never"}, "accommodation": {"confirmed_only": False}}
+
+
 def log_config(log: Log, override: str | Path | None = None) -> ServiceConfig:
     """The service config stored in the log (keys retired since dropped), with
     ``override`` (partial YAML) applied."""
@@ -97,6 +104,9 @@ def log_config(log: Log, override: str | Path | None = None) -> ServiceConfig:
         if isinstance(data, dict) and isinstance(data.get(section), dict):
             for key in keys:
                 data[section].pop(key, None)
+    for section, meanings in EARLIER_MEANING.items():
+        if isinstance(data, dict):
+            data[section] = {**meanings, **(data.get(section) or {})}
     # each side's flat section keys into their sections first (dbc/config_io.py), so that
     # a flat key of an earlier log and its section's in the override are one key
     data = move_section_keys(ServiceConfig, data, source=str(log.path))

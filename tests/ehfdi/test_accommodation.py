@@ -6,10 +6,18 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from support import seed_policy
 
 from ehfdi.harness import run_closed_loop
 from ehfdi.scenario import Scenario, load_scenario
 from service.config import ServiceConfig
+
+
+@pytest.fixture(scope="module")
+def cfg(cfg: ServiceConfig) -> ServiceConfig:
+    """The shipped config with the seed's policy (``support.seed_policy``): these tests
+    are of the accommodation's mechanics, not of when it acts."""
+    return seed_policy(cfg)
 
 if TYPE_CHECKING:
     from service.fdi.decision import FdiStatus

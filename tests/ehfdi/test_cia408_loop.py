@@ -8,12 +8,14 @@ from collections.abc import Callable
 
 import canopen
 import pytest
+from support import seed_policy
 
 from dbc import cia408 as co
 from ehfdi.cia408_loop import run_cia408_loop
 from ehfdi.harness import run_closed_loop
 from ehfdi.scenario import load_scenario
 from ehfdi.wiring import build_axis
+from service.config import ServiceConfig
 from service.events import EventKind
 from sim_node.cia408_valve import CiA408Valve
 
@@ -125,9 +127,13 @@ def _decisions(events: "list[tuple[float, object]]") -> list[tuple[float, str, s
 
 
 @pytest.mark.parametrize("name", ["L1", "V1", "C1", "S1"])
-def test_a_5_ms_cycle_detects_and_isolates_as_the_1_ms_cycle(name: str) -> None:
-    sc = load_scenario(name)
-    five, one = run_cia408_loop(sc, cycle_periods=5), run_cia408_loop(sc)
+def test_a_5_ms_cycle_detects_and_isolates_as_the_1_ms_cycle(name: str, cfg: ServiceConfig) -> None:
+    """The detectors and the accommodation at 5 ms as at 1 ms, under the seed's policy
+    (every isolation accommodated, no active tests: those at a 5 ms cycle are not compared
+    here)."""
+    sc, seed = load_scenario(name), seed_policy(cfg)
+    five = run_cia408_loop(sc, service=seed, cycle_periods=5)
+    one = run_cia408_loop(sc, service=seed)
     got, want = _decisions(five.events), _decisions(one.events)
     assert [(k, d) for _, k, d in got] == [(k, d) for _, k, d in want]
     slack = [abs(a - b) for (a, _, _), (b, _, _) in zip(got, want, strict=True)]

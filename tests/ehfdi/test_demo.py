@@ -22,13 +22,16 @@ def test_demo_json_summary(tmp_path: Path, capsys) -> None:
     assert data["controller"] == "arc"
     assert data["fault_onset_s"] == 8.0
     # bounds: the measured value (this seed, this code) x 1.5. Before the fault 0.0412 mm
-    # RMS, 0.996 mm max |e| 2..10 s (the leakage's step, before accommodation), 0.114 mm
-    # RMS over 2..10 s; the leakage degrades it
+    # RMS; 2.02 mm max |e| 2..10 s and 0.310 mm RMS over 2..10 s, measured against the
+    # reference the service follows: the shipped policy compensates the leakage only once
+    # the null hold has confirmed it (1.7 s after the onset), and the loop holds the axis
+    # at rest for the test with the leakage uncompensated (the seed's policy, compensating
+    # on the isolation: 0.996 mm max, 0.114 mm RMS)
     assert 0 < data["tracking_rms_before_fault_m"] < 0.062e-3
     assert data["tracking_rms_after_fault_m"] > data["tracking_rms_before_fault_m"]
-    assert data["tracking_rms_before_fault_m"] <= data["tracking_max_m"] < 1.5e-3
+    assert data["tracking_rms_before_fault_m"] <= data["tracking_max_m"] < 3.0e-3
     assert 0 < data["tracking_rms_m"] <= data["tracking_max_m"]
-    assert data["tracking_rms_m"] < 0.17e-3
+    assert data["tracking_rms_m"] < 0.47e-3
     assert data["lockstep_timeouts"] == 0 and data["watchdog_trips"] == 0
     assert data["rejected_frames"] == 0 and data["service_rejected_frames"] == 0
     assert data["service_samples"] == 10000 and data["service_timeouts"] == 0

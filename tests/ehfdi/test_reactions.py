@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from support import seed_policy
 
 from dbc.messages import AccommodationState, IsolatedFault
 from ehfdi.campaign.run import OSCILLATION_RMS, oscillation_rms
@@ -19,6 +20,13 @@ from service.events import EventKind
 from service.fdi.decision import FdiStatus
 from service.pipeline import Pipeline
 from sim_node.params import PlantOverrides
+
+
+@pytest.fixture(scope="module")
+def cfg(cfg: ServiceConfig) -> ServiceConfig:
+    """The shipped config with the seed's policy (``support.seed_policy``): these tests
+    are of the accommodation's mechanics, not of when it acts."""
+    return seed_policy(cfg)
 
 
 def _kinds(run: ClosedLoopRun) -> list[tuple[str, str]]:

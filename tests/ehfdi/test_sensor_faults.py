@@ -10,6 +10,7 @@ move, 1 s dwell) none of them is isolated: a known limit (the bank's estimates w
 +-0.5 mm/s from move to move on a healthy axis, docs/fdi.md)."""
 
 import pytest
+from support import seed_policy
 
 from dbc.messages import FaultKind, IsolatedFault
 from ehfdi.campaign.run import run_one
@@ -18,6 +19,13 @@ from ehfdi.scenario import Scenario, ScenarioFault
 from service.config import ServiceConfig
 from service.events import EventKind
 from service.trajectory import TrajectoryConfig
+
+
+@pytest.fixture(scope="module")
+def cfg(cfg: ServiceConfig) -> ServiceConfig:
+    """The shipped config with the seed's policy (``support.seed_policy``): these tests
+    are of the accommodation's mechanics, not of when it acts."""
+    return seed_policy(cfg)
 
 TRAJECTORIES = {
     "sine": TrajectoryConfig(kind="sine", amplitude_m=0.05, frequency_hz=0.5, taper_s=1.0),

@@ -6,6 +6,7 @@ import dataclasses
 import logging
 
 import pytest
+from support import seed_policy
 
 from dbc.messages import DetectedClass, IsolatedFault, StandstillTest
 from dbc.messages import TestState as State
@@ -102,10 +103,25 @@ def test_the_pressure_step_never_reisolates_within_air_water_and_flow_gain(
 @pytest.mark.parametrize("seed", SEEDS)
 def test_the_flow_step_finds_a_lost_flow_gain(cfg: ServiceConfig, scenario: Scenario,
                                               seed: int | None) -> None:
-    run = force_test(scenario, cfg, F.VALVE_GAIN_LOSS, _plant(seed, flow_gain_factor=0.6))
-    assert run.report is not None and run.report.outcome is State.CONFIRMED
-    assert run.report.kind is StandstillTest.FLOW_STEP
-    assert 0.5 <= run.report.size <= 0.75  # the factor against the axis's own (0.6 x k_q)
+    """Started at three points of the sine (the axis stops where the reference slows to
+    rest): the flow step never names another fault; it confirms the loss, at its size,
+    where the flow gain and the compliance fitted together leave the compliance in its
+    set, and is inconclusive where they do not (a stiff oil and a lost flow look alike
+    there: measured, 5 of 15 starts confirmed on these axes; docs/fdi.md)."""
+    confirmed = 0
+    for at_s in (4.0, 5.0, 5.5):
+        run = force_test(scenario, cfg, F.VALVE_GAIN_LOSS, _plant(seed, flow_gain_factor=0.6),
+                         at_s=at_s)
+        r = run.report
+        assert r is not None and r.kind is StandstillTest.FLOW_STEP
+        assert r.outcome in (State.CONFIRMED, State.INCONCLUSIVE), (at_s, r.reason)
+        if r.outcome is State.CONFIRMED:
+            confirmed += 1
+            assert 0.5 <= r.size <= 0.75  # the factor against the axis's own (0.6 x k_q)
+        else:
+            assert "compliance" in r.reason
+        assert -0.55 <= r.estimates["flow_gain_size"] <= -0.25, at_s  # the loss, fitted
+    assert confirmed >= 1
 
 
 @pytest.mark.parametrize("seed", SEEDS)
@@ -164,13 +180,18 @@ def test_a_test_reisolates_and_the_decision_follows() -> None:
 
 def test_confirmed_only_accommodation_waits_for_a_confirmation(cfg: ServiceConfig) -> None:
     """With ``accommodation.confirmed_only`` and no test, an internal leakage isolated by
-    the component test alone is reported, not compensated."""
+    the component test alone is reported, not compensated; with the test (the shipped
+    config) it is compensated once the test confirms it; under the seed's policy at once."""
     from ehfdi.harness import run_closed_loop
 
-    only = dataclasses.replace(cfg, accommodation=dataclasses.replace(
-        cfg.accommodation, confirmed_only=True))
-    run = run_closed_loop(load_scenario("L1"), only)
+    assert cfg.accommodation.confirmed_only and cfg.fdi.active_tests == "on_detection"
+    no_test = dataclasses.replace(cfg, fdi=dataclasses.replace(cfg.fdi, active_tests="never"))
+    run = run_closed_loop(load_scenario("L1"), no_test)
     kinds = [e.kind for _, e in run.events]
     assert "isolation" in kinds and "accommodation_on" not in kinds
-    plain = run_closed_loop(load_scenario("L1"), cfg)
-    assert "accommodation_on" in [e.kind for _, e in plain.events]
+    tested = run_closed_loop(load_scenario("L1"), cfg)
+    times = {e.kind: t for t, e in reversed(tested.events)}  # (the first of each kind)
+    assert times["active_test"] <= times["accommodation_on"]
+    seed = run_closed_loop(load_scenario("L1"), seed_policy(cfg))
+    first = {e.kind: t for t, e in reversed(seed.events)}
+    assert "active_test" not in first and first["accommodation_on"] < times["accommodation_on"]

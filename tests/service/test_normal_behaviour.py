@@ -82,7 +82,9 @@ def test_a_region_not_learnt_abstains(base: ServiceConfig, plant: Any,
     dwells in long enough. Every block abstains (no CUSUM update): no residual alarm of the
     learnt variant even at a design of 1 s, and the coverage is 0."""
     slow = TrajectoryConfig(kind="sine", amplitude_m=0.001, frequency_hz=0.5, taper_s=1.0)
-    mon = _run(plant, 160, _judged(base, table, 1.0), trajectory=slow).pipeline.monitor  # type: ignore[union-attr]
+    judged = _judged(base, table, 1.0)  # (no active test: the monitor judges every block)
+    judged = dataclasses.replace(judged, fdi=dataclasses.replace(judged.fdi, active_tests="never"))
+    mon = _run(plant, 160, judged, trajectory=slow).pipeline.monitor  # type: ignore[union-attr]
     assert mon is not None and mon.normal is not None
     nb = mon.normal
     assert nb.judged_blocks == 0 and nb.abstained_blocks > 0.9 * (RUN_S - 3.0) / 0.2

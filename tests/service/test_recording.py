@@ -70,7 +70,11 @@ def test_every_message_validates_against_its_schema_with_crcs_checked(s1_log: Pa
     assert counts[schemas.TOPIC_SAMPLE] == 10_000  # one per 1 ms sample
     log = read_log(s1_log, {schemas.TOPIC_EVENTS, schemas.TOPIC_SAMPLE})
     kinds = [(m.data["kind"], m.data["detail"]) for m in log.messages(schemas.TOPIC_EVENTS)]
-    assert ("isolation", "P1_SENSOR_BIAS") in kinds and ("accommodation_on", "P1_SENSOR_BIAS") in kinds
+    # the bias isolated, its test run and logged (a bias cannot be confirmed at rest: the
+    # shipped confirmed-only policy reports it and does not correct it)
+    assert ("isolation", "P1_SENSOR_BIAS") in kinds
+    assert ("active_test", "PRESSURE_CONSISTENCY INCONCLUSIVE P1_SENSOR_BIAS") in kinds
+    assert counts[schemas.TOPIC_ACTIVE_TEST] > 0
     # timestamps: integer nanoseconds of the injected (simulated) clock
     samples = log.messages(schemas.TOPIC_SAMPLE)
     steps = {b.log_time_ns - a.log_time_ns for a, b in itertools.pairwise(samples)}
@@ -85,7 +89,7 @@ def test_replay_with_the_same_config_matches_exactly(s1_log: Path) -> None:
     # 10 s: 10 000 SENSOR_DATA, 1 000 SUPPLY_DATA, 200 NODE_STATUS, and the machine's
     # 1 000 MACHINE_STATUS
     assert r.frames == 12_200 and r.outputs_differing == 0 and r.log_complete
-    assert [d["kind"] for d in r.replayed_decisions] == ["detection", "isolation", "accommodation_on"]
+    assert [d["kind"] for d in r.replayed_decisions] == ["detection", "isolation", "active_test"]
 
 
 @pytest.mark.slow

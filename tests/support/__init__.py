@@ -10,12 +10,24 @@ from pathlib import Path
 
 import can
 
+from service.config import ServiceConfig
 from sim_node.config import TimingConfig
 from sim_node.node import SimNode
 from sim_node.runtime import NodeRuntime
 
 REPO = Path(__file__).resolve().parents[2]
 """The repository's root (tests run from anywhere)."""
+
+
+def seed_policy(cfg: ServiceConfig) -> ServiceConfig:
+    """``cfg`` with the seed's policy: no active tests, every isolation accommodated. For
+    the tests of the accommodation's own mechanics (its compensation, hand-over, checks,
+    safe stop), which the shipped confirmed-only policy would reach only after a test."""
+    import dataclasses
+
+    return dataclasses.replace(
+        cfg, fdi=dataclasses.replace(cfg.fdi, active_tests="never"),
+        accommodation=dataclasses.replace(cfg.accommodation, confirmed_only=False))
 
 
 @contextlib.contextmanager
