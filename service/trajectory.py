@@ -270,6 +270,9 @@ class Trajectory:
         derivatives by the chain rule through the rate s = dtau/dt."""
         if self._rate_from == self._rate_to == 1.0:  # (running: no warp)
             return self._sample(t_s - self.paused_s)
+        if self._rate_to == 1.0 and t_s - self._ramp_start_s >= self._ramp_s:
+            self.ramp_rate(t_s, 1.0, 0.0)  # the ramp back up is over: running again
+            return self._sample(t_s - self.paused_s)
         tau, s, s1, s2 = self._warp(t_s)
         x, v, a, j = self._sample(tau)
         return TrajectoryPoint(x, v * s, a * s * s + v * s1,
