@@ -83,16 +83,23 @@ class LiveAxis:
             raise RuntimeError(f"the service's run on {self.description} ended with {code}")
 
 
+def _undisturbed(cfg: ServiceConfig) -> ServiceConfig:
+    """``cfg`` for a run that learns the axis: no active test pauses its trajectory (an
+    alarm on the sets it is to replace must not change the data it learns from)."""
+    return dataclasses.replace(cfg, fdi=dataclasses.replace(cfg.fdi, active_tests="never"))
+
+
 def commissioning_config(base: ServiceConfig) -> tuple[ServiceConfig, float]:
     """The service config of the commissioning run and the run's length: the identification
-    trajectory, accommodation off (an alarm on the old sets must not stop the run that is
-    to replace them), the standstill tests after the trajectory."""
+    trajectory, accommodation off and no active test (an alarm on the old sets must not stop
+    or pause the run that is to replace them), the standstill tests after the trajectory."""
     from service.commissioning.script import longest_scripts_s, standstill_start_s
 
     trajectory = dataclasses.replace(load_scenario(COMMISSIONING_SCENARIO).trajectory,
                                      standstill_tests=True)
-    cfg = dataclasses.replace(base, trajectory=trajectory, accommodation=dataclasses.replace(
-        base.accommodation, enabled=False))
+    cfg = _undisturbed(dataclasses.replace(
+        base, trajectory=trajectory,
+        accommodation=dataclasses.replace(base.accommodation, enabled=False)))
     start = standstill_start_s(cfg)
     assert start is not None
     return cfg, start + longest_scripts_s(cfg)
@@ -101,8 +108,8 @@ def commissioning_config(base: ServiceConfig) -> tuple[ServiceConfig, float]:
 def learning_config(base: ServiceConfig, profile: AxisProfile,
                     trajectory: TrajectoryConfig | None) -> ServiceConfig:
     """The service config of a learning run: the base with the profile so far applied, on
-    ``trajectory`` (None: the config's own)."""
-    cfg = merged_config(base, profile)
+    ``trajectory`` (None: the config's own), no active test pausing it."""
+    cfg = _undisturbed(merged_config(base, profile))
     return cfg if trajectory is None else dataclasses.replace(cfg, trajectory=trajectory)
 
 

@@ -131,3 +131,16 @@ def test_commissioning_an_off_datasheet_axis_measures_its_null_and_bulk_modulus(
     assert abs(null["hydraulic_null_command"]) < 2e-3  # the truth: the spool's centre
     assert len(standstill["decay"]) == 2
     assert any(line.startswith("standstill tests:") for line in lines)
+
+
+def test_the_runs_that_learn_the_axis_are_not_paused_by_active_tests() -> None:
+    """The shipped config runs a test on any detection; the commissioning run and the
+    learning runs must follow their trajectories whatever the old sets alarm on."""
+    from ehfdi.axis_profile import AxisProfile
+    from ehfdi.commission import commissioning_config, learning_config
+
+    base = load_service_config()
+    assert base.fdi.active_tests == "on_detection"
+    run, _ = commissioning_config(base)
+    assert run.fdi.active_tests == "never" and not run.accommodation.enabled
+    assert learning_config(base, AxisProfile(), None).fdi.active_tests == "never"
