@@ -234,9 +234,8 @@ class Pipeline:
             self.accommodation.step(t_s, fault, m.position_m - ref.position_m)
             if tests.mode != "never":
                 self._ask_for_test(tests, t_s, fault, ref, node_active)
+                ref = self._reference(t_s)  # (a test or a safe stop may have begun)
                 testing = tests.busy
-                if testing:  # a test began: the reference starts slowing to rest now
-                    ref = self._reference(t_s)
         if testing:
             assert self.monitor is not None
             result = self._test_step(tests, t_s, m, v, periods, node_active, spool)
