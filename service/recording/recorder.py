@@ -70,6 +70,10 @@ log = logging.getLogger(__name__)
 CLOSE_WAIT_S = 60.0
 """How long a blocking send (the close, a full lossless queue) waits for a writer that
 takes nothing, and the close for the writer's answers, before it gives the writer up."""
+START_WAIT_S = 600.0
+"""How long a live recorder waits for its writer's "ready": a fresh interpreter's imports,
+about a CPU second here, but measured at over 60 s in the emulated CI VM beside the
+valves' process (a start-up only: nothing is cycled yet)."""
 
 
 class _WriterPipe(NamedTuple):
@@ -155,8 +159,9 @@ class McapRecorder:
         valves' EMCY 0x8130). Runs in simulated time (``lossless``) do not wait."""
         self._write(block=True)
         try:
-            self._expect_ready()
+            self._expect_ready(START_WAIT_S)
         except OSError as exc:
+            self._writer.proc.kill()  # (one that never answered would wait on its stdin)
             self._writer.proc.wait()
             raise OSError(f"MCAP writer {exc}") from None
 
@@ -341,16 +346,16 @@ class McapRecorder:
         self._ready = answer == "ready"
         return None if self._ready else f"could not start: {answer}"
 
-    def _answer(self) -> Any:
-        """The writer's next answer on its stdout, waited for at most ``CLOSE_WAIT_S``."""
-        if not select.select([self._writer.inp], [], [], CLOSE_WAIT_S)[0]:
-            raise OSError(f"no answer within {CLOSE_WAIT_S:g} s")
+    def _answer(self, wait_s: float = CLOSE_WAIT_S) -> Any:
+        """The writer's next answer on its stdout, waited for at most ``wait_s``."""
+        if not select.select([self._writer.inp], [], [], wait_s)[0]:
+            raise OSError(f"no answer within {wait_s:g} s")
         return recv_frame(self._writer.inp)
 
-    def _expect_ready(self) -> None:
+    def _expect_ready(self, wait_s: float = CLOSE_WAIT_S) -> None:
         """Read the writer's "ready" unless read already; OSError with its reason if not."""
         if not self._ready:
-            answer = self._answer()
+            answer = self._answer(wait_s)
             if answer != "ready":
                 raise OSError(f"could not start: {answer}")
             self._ready = True

@@ -5,7 +5,8 @@ them (node ids 1 and 2), on the real SocketCAN stack (docs/multi_axis.md, "CiA 4
 The session (module fixture): ``candump -L``, the valves (real time: each SYNC answered
 when it arrives), then the service with an axes file of two CiA 408 axes at the 50 ms
 cycle of tests/vcan/test_vcan_cia408.py (the emulated VM is tens of times slower than
-the kernel's timers), until the capture holds ``RUN_SYNCS`` SYNCs; SIGINT to the service,
+the kernel's timers), until the capture holds ``RUN_SYNCS`` SYNCs after both valves had their
+first command; SIGINT to the service,
 the valves and candump. What is tested is the protocol of several valves on the kernel's
 stack: each boot by SDO in turn (the synchronous window 0x1007 written), one SYNC
 producer for both, each valve's PDOs on its own identifiers, each axis's own log. Not the
@@ -22,12 +23,28 @@ from itertools import pairwise
 
 import pytest
 
-from vcan.session import CLI, STARTUP_S, Capture, Session
+from vcan.session import CLI, STARTUP_S, Capture, Frame, Session
 from vcan.test_vcan_cia408 import CYCLE_S, _write_config
 
 NODES = (1, 2)
 SYNC, NMT = 0x080, 0x000
 RUN_SYNCS = 200
+
+
+def _cycled(capture: Capture) -> tuple[list[Frame], list[Frame]]:
+    """The SYNCs (the first ``RUN_SYNCS``) and every frame from the moment both valves had
+    their first command to the last of those SYNCs. Counted from there, not from the first
+    SYNC: in the emulated VM the service's first samples take seconds (each numba kernel
+    loaded from its cache at its first call), a start-up of the VM's, not the protocol."""
+    firsts = [next((k for k, f in enumerate(capture.frames) if f.can_id == 0x200 + n), None)
+              for n in NODES]
+    if None in firsts:
+        return [], []
+    window = capture.frames[max(k for k in firsts if k is not None):]
+    syncs = [f for f in window if f.can_id == SYNC][:RUN_SYNCS]
+    if len(syncs) == RUN_SYNCS:
+        window = window[:window.index(syncs[-1]) + 1]
+    return syncs, window
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +67,8 @@ def axes408(channel: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
                                       str(d / "svc.mcap"), *bus])
         running = [valves, service, candump]
         s.wait_for("the SYNC", lambda: "SYNC every" in service.stderr(), running, STARTUP_S)
-        s.wait_for(f"{RUN_SYNCS} SYNCs", lambda: len(s.capture.of(SYNC)) >= RUN_SYNCS, running)
+        s.wait_for(f"{RUN_SYNCS} SYNCs with both valves cycled",
+                   lambda: len(_cycled(s.capture)[0]) >= RUN_SYNCS, running)
         s.stop(service)
         s.stop(valves)
         time.sleep(0.5)
@@ -89,15 +107,17 @@ def test_one_sync_cycles_both_valves_on_their_own_identifiers(axes408: Session) 
     with their TPDOs (0x180 / 0x280 + node id) and the service commands each on its RPDO
     (0x200 + node id); neither valve raised an EMCY; each axis logged its own frames."""
     s = axes408
-    syncs = s.capture.of(SYNC)
-    stamps = [float(f.line[1:f.line.index(")")]) for f in syncs[20:RUN_SYNCS]]
+    syncs, window = _cycled(s.capture)
+    assert len(syncs) == RUN_SYNCS
+    stamps = [float(f.line[1:f.line.index(")")]) for f in syncs[20:]]
     period = statistics.median(b - a for a, b in pairwise(stamps))
     assert period == pytest.approx(CYCLE_S, rel=0.2), period
-    counters = [f.data[0] for f in syncs[:RUN_SYNCS]]
+    counters = [f.data[0] for f in syncs]
     assert all(b == a % 16 + 1 for a, b in pairwise(counters))  # one counter: one producer
     for n in NODES:
         for base in (0x180, 0x280, 0x200):
-            assert len(s.capture.of(base + n)) > RUN_SYNCS // 2, (n, hex(base + n), s.report())
+            count = sum(1 for f in window if f.can_id == base + n)
+            assert count > RUN_SYNCS // 2, (n, hex(base + n), count, s.report())
         emcy = s.capture.of(0x080 + n)
         if emcy:
             i = s.capture.frames.index(emcy[0])
