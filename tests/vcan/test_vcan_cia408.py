@@ -58,12 +58,29 @@ def _write_config(d: Path) -> Path:
     cfg["runtime"]["period_s"] = CYCLE_S
     for gain in ("arsr_gain_per_s", "velocity_arsr_gain_per_s"):
         cfg["fdi"]["residuals"][gain] = ARSR_MAX_GAIN_TIMES_PERIOD / CYCLE_S
+    # the machine's MACHINE_STATUS once per cycle (_write_node_config): its permission
+    # outlives a few cycles' delay of the emulated CPU
+    cfg["runtime"]["test_permit_timeout_s"] = 10.0
     dev = cfg["device"]
     dev.update({"profile": "cia408", "node_id": NODE, "cycle_s": CYCLE_S,
                 "heartbeat_timeout_s": 30.0, "master_heartbeat_ms": 10000,
                 "boot_timeout_s": 300.0, "sdo_timeout_s": 30.0})
     path = d / "service.yaml"
     path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return path
+
+
+def _write_node_config(d: Path) -> Path:
+    """The shipped sim node config with the machine's MACHINE_STATUS once per cycle instead
+    of every 10 ms: at 10 ms, two valves' machine frames were most of the session's
+    frames (16 700 of the first 18 550 captured, while the service started), each one
+    read by the valves, candump, the service and its writer on the emulated CPU, which
+    then had too little left for the cycle (18 samples of an axis in 190 cycles)."""
+    node = yaml.safe_load((REPO / "config" / "sim_node.yaml").read_text())
+    node["plant"] = str(REPO / "config" / "plant.yaml")
+    node["machine"]["period_s"] = CYCLE_S
+    path = d / "sim_node.yaml"
+    path.write_text(yaml.safe_dump(node, sort_keys=False))
     return path
 
 
@@ -78,7 +95,8 @@ def session(channel: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
         warmup = s.start("warm-up", [*CLI, "demo", "--scenario", "healthy", "--duration",
                                      "0.05", "--no-record"])
         valve = s.start("valve", [*CLI, "-v", "sim-node", "--profile", "cia408", "--node-id",
-                                  str(NODE), "--scenario", "healthy", *bus])
+                                  str(NODE), "--scenario", "healthy", "--config",
+                                  str(_write_node_config(d)), *bus])
         s.wait_for("valve start", lambda: "CiA 408 valve" in valve.stderr(), [valve, candump],
                    STARTUP_S)
         s.rc["warm-up"] = warmup.popen.wait(timeout=STARTUP_S)

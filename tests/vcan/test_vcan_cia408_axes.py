@@ -24,7 +24,7 @@ from itertools import pairwise
 import pytest
 
 from vcan.session import CLI, STARTUP_S, Capture, Frame, Session
-from vcan.test_vcan_cia408 import CYCLE_S, _write_config
+from vcan.test_vcan_cia408 import CYCLE_S, _write_config, _write_node_config
 
 NODES = (1, 2)
 SYNC, NMT = 0x080, 0x000
@@ -60,7 +60,8 @@ def axes408(channel: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
     try:
         candump = s.start("candump", ["stdbuf", "-oL", "candump", "-L", channel], s.capture.path)
         valves = s.start("valves", [*CLI, "-v", "sim-node", "--profile", "cia408", "--axes",
-                                    str(len(NODES)), "--scenario", "healthy", *bus])
+                                    str(len(NODES)), "--scenario", "healthy", "--config",
+                                    str(_write_node_config(d)), *bus])
         s.wait_for("valves start", lambda: "CiA 408 valve" in valves.stderr(),
                    [valves, candump], STARTUP_S)
         service = s.start("service", [*CLI, "service", "--axes", str(axes), "--record",
