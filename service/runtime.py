@@ -4,10 +4,10 @@ driver loop (``service/driver.py``).
 Two ways to drive it:
 
 - :meth:`ServiceRuntime.run` (the ``ehfdi service`` process, a bench thread): event
-  driven, blocks in ``bus.recv`` for at most ``tick_interval_s`` (1 ms) so that every
-  received frame is answered at once and :meth:`ServiceNode.tick` runs at least every
-  millisecond even when the bus is silent (the sensor timeout, safe-state commands and
-  the heartbeat depend on it);
+  driven, blocks in ``bus.recv`` until the next tick is due, so that every received
+  frame is answered at once and :meth:`ServiceNode.tick` runs every ``tick_interval_s``
+  (1 ms) even when the bus is silent (the sensor timeout, safe-state commands and the
+  heartbeat depend on it), and not more often however many frames come;
 - :meth:`ServiceRuntime.serve_pending` (the single-threaded in-process demo): handle
   every frame already waiting, without blocking, then tick once.
 
@@ -22,6 +22,7 @@ unknown); every tick ticks them all. An axis never sees another's frames.
 """
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -92,6 +93,7 @@ class ServiceRuntime:
         self.recorder = recorder
         self.driver = ServiceDriver(node, self.send, recorder)
         self.drivers = [self.driver] + [ServiceDriver(n, self.send, r) for n, r in axes]
+        self._last_tick_s = -math.inf
         self._route: dict[int, ServiceDriver] = {}
         self._shared: frozenset[int] = frozenset()
         if axes:
@@ -132,6 +134,7 @@ class ServiceRuntime:
     def tick(self) -> None:
         """Run every node's supervision now and send what it produces."""
         now = self.clock()
+        self._last_tick_s = now
         if not self._route:
             self.driver.tick(now)
             return
@@ -141,10 +144,16 @@ class ServiceRuntime:
         _handling.node_id = None
 
     def poll(self, timeout_s: float) -> bool:
-        """Wait up to ``timeout_s`` for one frame, handle it, then tick; True if one came."""
+        """Wait up to ``timeout_s`` for one frame and handle it; then tick, unless a frame
+        came and the last tick is less than ``tick_interval_s`` old (the supervision's
+        time base is the millisecond: ticking after every frame cost a whole tick of every
+        axis per frame, which on a slow CPU with several axes and their 10 ms machine
+        frames took most of the cycle). True if a frame came."""
         msg = self.bus.recv(timeout=max(timeout_s, 0.0))
         if msg is not None:
             self.dispatch(msg)
+            if self.clock() - self._last_tick_s < self.tick_interval_s:
+                return True
         self.tick()
         return msg is not None
 
@@ -170,7 +179,8 @@ class ServiceRuntime:
         deadline = None if duration_s is None else self.clock() + duration_s
         try:
             while not stop.is_set() and (deadline is None or self.clock() < deadline):
-                if self.poll(self.tick_interval_s) and self.idle is not None:
+                wait_s = self.tick_interval_s - (self.clock() - self._last_tick_s)
+                if self.poll(min(max(wait_s, 0.0), self.tick_interval_s)) and self.idle is not None:
                     self.idle()
         finally:
             self.stop()
