@@ -14,3 +14,7 @@
 
 ``sim_node`` and ``service`` import only this package, never each other.
 """
+
+from dbc.compiled import install as _install_compiled_path
+
+_install_compiled_path()  # before any compiled module can load (dbc/compiled.py)

@@ -48,4 +48,9 @@ if [ ! -f "$_stamp" ] || [ "$(cat "$_stamp")" != "$_want" ]; then
   echo "$_want" > "$_stamp"
   echo "bootstrap: ready after $((SECONDS - _start)) s" >&2
 fi
+# The compiled per-sample path (docs/performance.md): built when its sources changed since
+# the last build (a no-op otherwise); a failed build leaves the interpreted path running.
+if ! "$EHFDI_VENV/bin/python" "$EHFDI_ROOT/scripts/build_compiled.py" --if-stale >&2; then
+  echo "bootstrap: the compiled per-sample path did not build; running interpreted" >&2
+fi
 export PATH="$EHFDI_VENV/bin:$PATH"

@@ -67,11 +67,9 @@ class PermitReception:
 
 
 @dataclass(slots=True)
-class TestPermit:
+class HeldPermit:
     """The permission as the service node holds it: granted by the last frame, and not
     older than ``timeout_s`` (wall time, the runtime's clock)."""
-
-    __test__ = False  # (not a test class: pytest collects names starting with "Test")
 
     timeout_s: float
     granted: bool = False

@@ -62,7 +62,7 @@ from service.config import ServiceConfig
 from service.device import AxisSample, DevicePort, Frame, Measurement
 from service.events import CommEvents, ServiceEvent
 from service.fdi.decision import FdiStatus
-from service.machine_permit import TestPermit
+from service.machine_permit import HeldPermit
 from service.pipeline import Pipeline, StepResult
 
 log = logging.getLogger(__name__)
@@ -161,7 +161,7 @@ class ServiceNode:
         self._tx = StatusTx(confidence=CounterTx() if codec.has_message("FAULT_CONFIDENCE")
                             else None)
         self._sup = Supervision()
-        self.permit = TestPermit(cfg.runtime.test_permit_timeout_s)
+        self.permit = HeldPermit(cfg.runtime.test_permit_timeout_s)
         """The machine's permission for an active test (``Pipeline.test_permitted``)."""
         self.counts = ServiceCounts()
         self.fault_history: deque[FaultChange] = deque(maxlen=FAULT_HISTORY_LENGTH)

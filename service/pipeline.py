@@ -9,6 +9,7 @@ import logging
 from typing import NamedTuple
 
 import numpy as np
+from mypy_extensions import mypyc_attr
 
 from dbc.messages import (
     AccommodationState,
@@ -70,6 +71,7 @@ class StepResult(NamedTuple):
 STOP_RAMP_S = 0.3
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # (tests script its decisions by subclassing)
 class Pipeline:
     """Estimator + controller of the service, stepped once per sensor sample."""
 

@@ -50,4 +50,4 @@ class FlowStep:
         return verdict
 
 
-TEST = FlowStep()
+TEST: FlowStep = FlowStep()

@@ -26,4 +26,4 @@ class NullHold:
         return judge(fit, self.candidates, suspected, ctx)[0]
 
 
-TEST = NullHold()
+TEST: NullHold = NullHold()

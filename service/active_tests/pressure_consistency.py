@@ -33,4 +33,4 @@ class PressureConsistency:
         return verdict
 
 
-TEST = PressureConsistency()
+TEST: PressureConsistency = PressureConsistency()

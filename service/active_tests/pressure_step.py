@@ -97,4 +97,4 @@ def _undecided(found: IsolatedFault, suspected: IsolatedFault, compliance: float
                    "within the pair")
 
 
-TEST = PressureStep()
+TEST: PressureStep = PressureStep()

@@ -26,4 +26,4 @@ class StandstillVelocity:
         return judge(fit, self.candidates, suspected, ctx, agree_when_alike=False)[0]
 
 
-TEST = StandstillVelocity()
+TEST: StandstillVelocity = StandstillVelocity()
