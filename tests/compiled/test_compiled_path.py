@@ -2,7 +2,7 @@
 ``dbc/compiled.py``) on the same work: a fresh lockstep recording, its replay and the
 replay of the committed old log, each mode in a process of its own
 (``run_paths.py``). Identical frames, byte for byte and at the same times, and identical
-decisions; every replay a MATCH in both modes."""
+decisions; the fresh log's replay a MATCH in both modes."""
 
 import json
 import os
@@ -44,8 +44,11 @@ def test_compiled_and_interpreted_paths_send_the_same_frames_and_decide_the_same
     assert fast["mode"] == "compiled" and slow["mode"] == "interpreted (switch)"
     assert len(fast["fresh_sent"]) > 10_000
     assert fast["fresh_sent"] == slow["fresh_sent"]
+    assert fast["fresh"]["match"] and slow["fresh"]["match"]
+    # the old log has not replayed to MATCH since a deliberate change of the detection
+    # (tests/service/test_replay_compat.py): the same outcome in both modes
+    assert fast["old"]["match"] == slow["old"]["match"]
     for name in ("fresh", "old"):
-        assert fast[name]["match"] and slow[name]["match"], name
         assert fast[name]["frames"] == slow[name]["frames"] > 0, name
         assert fast[name]["decisions"] == slow[name]["decisions"], name
         assert fast[name]["decisions"], name  # (L1 and the old L2 log both decide)
