@@ -50,19 +50,19 @@ useful sense; the tracking of the profile is tested on the virtual bus
 stack: the boot, the broadcast manager's SYNC, the cycle, NMT stop and its reaction."""
 
 
-def _write_config(d: Path, cycle_s: float = CYCLE_S) -> Path:
+def _write_config(d: Path) -> Path:
     cfg = yaml.safe_load((REPO / "config" / "service.yaml").read_text())
     cfg["runtime"]["sensor_timeout_s"] = 10.0
     # one sample per SYNC: the sample period is the cycle, the reconstructions' gains at
     # the k T of service.config.at_cycle
-    cfg["runtime"]["period_s"] = cycle_s
+    cfg["runtime"]["period_s"] = CYCLE_S
     for gain in ("arsr_gain_per_s", "velocity_arsr_gain_per_s"):
-        cfg["fdi"]["residuals"][gain] = ARSR_MAX_GAIN_TIMES_PERIOD / cycle_s
+        cfg["fdi"]["residuals"][gain] = ARSR_MAX_GAIN_TIMES_PERIOD / CYCLE_S
     # the machine's MACHINE_STATUS once per cycle (_write_node_config): its permission
     # outlives a few cycles' delay of the emulated CPU
     cfg["runtime"]["test_permit_timeout_s"] = 10.0
     dev = cfg["device"]
-    dev.update({"profile": "cia408", "node_id": NODE, "cycle_s": cycle_s,
+    dev.update({"profile": "cia408", "node_id": NODE, "cycle_s": CYCLE_S,
                 "heartbeat_timeout_s": 30.0, "master_heartbeat_ms": 10000,
                 "boot_timeout_s": 300.0, "sdo_timeout_s": 30.0})
     path = d / "service.yaml"
@@ -70,7 +70,7 @@ def _write_config(d: Path, cycle_s: float = CYCLE_S) -> Path:
     return path
 
 
-def _write_node_config(d: Path, cycle_s: float = CYCLE_S) -> Path:
+def _write_node_config(d: Path) -> Path:
     """The shipped sim node config with the machine's MACHINE_STATUS once per cycle instead
     of every 10 ms: at 10 ms, two valves' machine frames were most of the session's
     frames (16 700 of the first 18 550 captured, while the service started), each one
@@ -78,7 +78,7 @@ def _write_node_config(d: Path, cycle_s: float = CYCLE_S) -> Path:
     then had too little left for the cycle (18 samples of an axis in 190 cycles)."""
     node = yaml.safe_load((REPO / "config" / "sim_node.yaml").read_text())
     node["plant"] = str(REPO / "config" / "plant.yaml")
-    node["machine"]["period_s"] = cycle_s
+    node["machine"]["period_s"] = CYCLE_S
     path = d / "sim_node.yaml"
     path.write_text(yaml.safe_dump(node, sort_keys=False))
     return path

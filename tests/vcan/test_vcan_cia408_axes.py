@@ -3,14 +3,14 @@ both on one SYNC, one ``ehfdi sim-node --profile cia408 --axes 2`` process simul
 them (node ids 1 and 2), on the real SocketCAN stack (docs/multi_axis.md, "CiA 408").
 
 The session (module fixture): ``candump -L``, the valves (real time: each SYNC answered
-when it arrives), then the service with an axes file of two CiA 408 axes at the 100 ms
-cycle (``CYCLE_S``, twice the one-valve session's: the emulated VM is tens of times slower than
+when it arrives), then the service with an axes file of two CiA 408 axes at the 50 ms
+cycle of tests/vcan/test_vcan_cia408.py (the emulated VM is tens of times slower than
 the kernel's timers), until the capture holds ``RUN_SYNCS`` SYNCs after both valves had their
 first command; SIGINT to the service,
 the valves and candump. What is tested is the protocol of several valves on the kernel's
 stack: each boot by SDO in turn (the synchronous window 0x1007 written), one SYNC
 producer for both, each valve's PDOs on its own identifiers, each axis's own log. Not the
-decisions: at 100 ms the axis is not controlled in any useful sense (one valve alone makes
+decisions: at 50 ms the axis is not controlled in any useful sense (one valve alone makes
 decisions there too); that a fault on one CiA 408 axis leaves the other's decisions alone
 is tested on the virtual bus (tests/ehfdi/test_cia408_axes.py).
 """
@@ -24,16 +24,11 @@ from itertools import pairwise
 import pytest
 
 from vcan.session import CLI, STARTUP_S, Capture, Frame, Session
-from vcan.test_vcan_cia408 import _write_config, _write_node_config
+from vcan.test_vcan_cia408 import CYCLE_S, _write_config, _write_node_config
 
 NODES = (1, 2)
 SYNC, NMT = 0x080, 0x000
 RUN_SYNCS = 200
-CYCLE_S = 0.1
-"""Twice the one-valve session's 50 ms: measured in the emulated VM at 50 ms, the service
-answered only 64-69 of 200 cycles of valve 1 on CI (every frame of two valves, their two
-logs' writers and candump share the two emulated CPUs); the cost per cycle stays, the
-time for it doubles. What is tested is the protocol, not the loop at a given rate."""
 
 
 def _cycled(capture: Capture) -> tuple[list[Frame], list[Frame]]:
@@ -56,7 +51,7 @@ def _cycled(capture: Capture) -> tuple[list[Frame], list[Frame]]:
 def axes408(channel: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Session]:
     d = tmp_path_factory.mktemp("vcan408_axes")
     s = Session(d, Capture(d / "candump.log"))
-    _write_config(d, CYCLE_S)  # d/service.yaml: the CiA 408 device, relaxed timeouts
+    _write_config(d)  # d/service.yaml: the CiA 408 device at 50 ms, relaxed timeouts
     axes = d / "axes.yaml"
     axes.write_text("base: service.yaml\naxes:\n"
                     + "".join(f"  - {{node_id: {n}, device: {{profile: cia408}}}}\n"
@@ -66,7 +61,7 @@ def axes408(channel: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
         candump = s.start("candump", ["stdbuf", "-oL", "candump", "-L", channel], s.capture.path)
         valves = s.start("valves", [*CLI, "-v", "sim-node", "--profile", "cia408", "--axes",
                                     str(len(NODES)), "--scenario", "healthy", "--config",
-                                    str(_write_node_config(d, CYCLE_S)), *bus])
+                                    str(_write_node_config(d)), *bus])
         s.wait_for("valves start", lambda: "CiA 408 valve" in valves.stderr(),
                    [valves, candump], STARTUP_S)
         service = s.start("service", [*CLI, "service", "--axes", str(axes), "--record",
@@ -87,7 +82,7 @@ def axes408(channel: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
 
 def test_each_valve_boots_in_turn_with_its_synchronous_window(axes408: Session) -> None:
     """Valve 1's boot (reset, SDO download, NMT start) ends before valve 2's begins; each
-    download writes 0x1007 = half the 100 ms cycle (50 000 us) to that valve only; the SYNC
+    download writes 0x1007 = half the 50 ms cycle (25 000 us) to that valve only; the SYNC
     starts after both are up."""
     s = axes408
     assert s.rc == {"service": 0, "valves": 0, "candump": 0}, s.report()
