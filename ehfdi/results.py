@@ -10,15 +10,21 @@ The file layout::
 
     {"result": {"name", "script", "sources", "commit", "dirty", "date", "machine"},
      "figures": [{"key", "label", "value", "unit", "goal", "met", "headline"}, ...],
-     "data": {...whatever else the script reports...}}
+     "data": {"mode": ..., ...whatever else the script reports...}}
+
+``machine`` is null for a file measured before the probe existed; its ``machine_note``
+then says so. ``data["mode"]`` is what :func:`dbc.compiled.mode` decided for the process
+that measured (``compiled`` or ``interpreted``).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
 import subprocess
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
@@ -29,6 +35,8 @@ from typing import Any
 REPOSITORY_ROOT = Path(__file__).resolve().parent.parent
 RESULTS_DIR = REPOSITORY_ROOT / "results"
 PROBE_ADDITIONS = 10_000_000
+ENVELOPE_FIELDS = frozenset({"name", "script", "sources", "commit", "dirty", "date", "machine"})
+FIGURE_FIELDS = frozenset({"key", "label", "value", "unit", "goal", "met", "headline"})
 
 
 @dataclass(frozen=True)
@@ -63,6 +71,15 @@ def machine_probe() -> dict[str, Any]:
     }
 
 
+def compiled_mode() -> str:
+    """Whether this process runs the compiled per-sample path (``dbc.compiled.mode()``)."""
+    try:
+        from dbc import compiled
+    except ImportError:
+        return "unknown"
+    return str(compiled.mode())
+
+
 def _git(*arguments: str) -> str:
     try:
         completed = subprocess.run(
@@ -74,10 +91,30 @@ def _git(*arguments: str) -> str:
 
 
 def current_commit() -> tuple[str, bool]:
-    """(HEAD's commit, whether tracked files differ from it); ("", False) outside git."""
+    """(HEAD's commit, whether tracked files differ from it); ("", False) outside git.
+
+    The result files and the page rendered from them do not count: a benchmark run after
+    another one has rewritten its file still measures the committed code."""
     commit = _git("rev-parse", "HEAD")
-    dirty = bool(_git("status", "--porcelain", "--untracked-files=no")) if commit else False
+    dirty = bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".",
+                      ":(exclude)results", ":(exclude)docs/results.md")) if commit else False
     return commit, dirty
+
+
+def add_result_options(parser: argparse.ArgumentParser, name: str) -> None:
+    """``--result NAME`` (default ``name``: the file ``results/NAME.json``) and
+    ``--no-result`` (print only, e.g. when another script runs this one for its figures)."""
+    parser.add_argument("--result", default=name, metavar="NAME",
+                        help=f"write the figures to results/NAME.json (default {name})")
+    parser.add_argument("--no-result", action="store_true",
+                        help="do not write a result file")
+
+
+def result_name(args: argparse.Namespace) -> str | None:
+    """The result file's name the options of :func:`add_result_options` chose (None: none)."""
+    if args.no_result:
+        return None
+    return str(args.result)
 
 
 def write_result(
@@ -96,6 +133,8 @@ def write_result(
     ``commit``.
     """
     commit, dirty = current_commit()
+    payload = dict(data or {})
+    payload.setdefault("mode", compiled_mode())
     document = {
         "result": {
             "name": name,
@@ -107,12 +146,48 @@ def write_result(
             "machine": machine_probe(),
         },
         "figures": [asdict(figure) for figure in figures],
-        "data": dict(data or {}),
+        "data": payload,
     }
     results_dir.mkdir(parents=True, exist_ok=True)
     path = results_dir / f"{name}.json"
-    path.write_text(json.dumps(document, indent=1, default=float) + "\n")
+    path.write_text(json.dumps(document, indent=1, default=_json_default) + "\n")
+    print(f"result written to {path}", file=sys.stderr)
     return path
+
+
+def adopt_result(
+    name: str,
+    figures: Sequence[Figure],
+    *,
+    script: str,
+    sources: Sequence[str],
+    data: Mapping[str, Any],
+    commit: str,
+    date: str,
+    results_dir: Path = RESULTS_DIR,
+) -> Path:
+    """Write a figure file measured before the result files existed: ``commit`` and
+    ``date`` are those it was produced at (the commit that added it), no machine probe."""
+    document = {
+        "result": {
+            "name": name, "script": script, "sources": list(sources), "commit": commit,
+            "dirty": False, "date": date, "machine": None,
+            "machine_note": "not taken: measured before the result files had a probe",
+        },
+        "figures": [asdict(figure) for figure in figures],
+        "data": dict(data),
+    }
+    path = results_dir / f"{name}.json"
+    path.write_text(json.dumps(document, indent=1, default=_json_default) + "\n")
+    return path
+
+
+def _json_default(value: object) -> object:
+    """numpy scalars and the like as plain numbers, anything else as its text."""
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return str(value)
 
 
 def read_result(path: Path) -> dict[str, Any]:
@@ -120,4 +195,16 @@ def read_result(path: Path) -> dict[str, Any]:
     document = json.loads(path.read_text())
     if not isinstance(document, dict) or not {"result", "figures"} <= document.keys():
         raise ValueError(f"{path}: not a result file (needs 'result' and 'figures')")
+    missing = ENVELOPE_FIELDS - document["result"].keys()
+    if missing:
+        raise ValueError(f"{path}: the envelope lacks {', '.join(sorted(missing))}")
+    for index, figure in enumerate(document["figures"]):
+        absent = FIGURE_FIELDS - figure.keys()
+        if absent:
+            raise ValueError(f"{path}: figure {index} lacks {', '.join(sorted(absent))}")
     return document
+
+
+def result_files(results_dir: Path = RESULTS_DIR) -> list[Path]:
+    """Every result file, by name."""
+    return sorted(results_dir.glob("*.json"))

@@ -5,13 +5,18 @@ decided it, pressure biases of 50 kPa and more (isolated right, isolated as a dr
 position drifts of 0.5 mm/s and more (isolated right; the true rod's distance from the
 believed position before the hold, in-process runs), second faults, harm, test motion.
 
-    python scripts/active_tests_goals.py campaign.json [--json goals.json]
+    python scripts/active_tests_goals.py campaign.json [--json goals.json] [--result NAME]
+
+``--result NAME`` writes the goals as figures to ``results/NAME.json`` (ehfdi/results.py);
+the campaign's own figures are in the file ``ehfdi campaign --result`` wrote.
 """
 
 import argparse
 import json
 from pathlib import Path
 from typing import Any
+
+from ehfdi.results import Figure, write_result
 
 Run = dict[str, Any]
 LEAKS = ("internal_leakage", "external_leakage_1", "external_leakage_2")
@@ -71,6 +76,23 @@ def mode_goals(runs: list[Run]) -> dict[str, Any]:
     }
 
 
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in name.lower()).strip("_")
+
+
+def figures(result: dict[str, dict[str, Any]]) -> list[Figure]:
+    """Every test mode's goal counts as figures (key ``goals.MODE.NAME``)."""
+    out = []
+    for mode, g in result.items():
+        for name, value in g.items():
+            unit = "mm" if "[mm]" in name else ("" if value is None else "runs")
+            if name in ("second faults", "second faults isolated right", "false alarms"):
+                unit = "faults" if name.startswith("second") else "alarms"
+            out.append(Figure(f"goals.{mode}.{_slug(name)}",
+                              f"{name.replace(' [mm]', '')} ({mode})", value, unit))
+    return out
+
+
 def goals(campaign: dict[str, Any]) -> dict[str, dict[str, Any]]:
     keys = sorted({k for a in campaign["outcomes"] for k in a["runs"]})
     return {k: mode_goals([r for a in campaign["outcomes"] for r in a["runs"].get(k, ())])
@@ -81,6 +103,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("campaign", help="a commissioned campaign's JSON with every run")
     ap.add_argument("--json", metavar="PATH", help="write the goals as JSON")
+    ap.add_argument("--result", metavar="NAME", help="write the goals to results/NAME.json")
     args = ap.parse_args()
     result = goals(json.loads(Path(args.campaign).read_text()))
     for key, g in result.items():
@@ -89,6 +112,10 @@ def main() -> int:
             print(f"  {name}: {value}")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
+    if args.result:
+        write_result(args.result, figures(result), script="scripts/active_tests_goals.py",
+                     sources=["service/active_tests", "ehfdi/campaign"],
+                     data={"campaign": args.campaign, "goals": result})
     return 0
 
 

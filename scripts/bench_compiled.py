@@ -16,7 +16,9 @@ one, each benchmark in a fresh process, so both see the same machine minutes apa
 Medians over the repeats, and the ratio compiled / interpreted of each figure. Needs the
 compiled path built (``python scripts/build_compiled.py``): exit code 1 otherwise.
 
-Usage: ``python scripts/bench_compiled.py [--repeats N] [--service-seconds S] [--json F]``.
+Usage: ``python scripts/bench_compiled.py [--repeats N] [--service-seconds S] [--json F]
+[--result NAME | --no-result]``; the figures go to ``results/compiled_path.json``
+(ehfdi/results.py; the benchmarks it runs are told ``--no-result``).
 """
 
 import argparse
@@ -32,6 +34,41 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dbc import compiled  # noqa: E402
+from ehfdi.results import Figure, add_result_options, result_name, write_result  # noqa: E402
+
+SOURCES = ["dbc", "service", "sim_node", "ehfdi/demo.py", "ehfdi/profiles", "ehfdi/campaign",
+           "scripts/build_compiled.py", "scripts/bench_replay.py", "scripts/bench_demo.py",
+           "scripts/bench_service.py"]
+"""The compiled modules (dbc.compiled.MODULES: dbc, service), what they run with, the build
+and the benchmarks this one runs."""
+#: the figures of one_mode: (label, unit, goal, whether larger is better for the goal)
+FIGURES: dict[str, tuple[str, str, str | None, float | None, bool]] = {
+    "replay_loop_x": ("replay of the 20 s L1 log, realtime factor", "x", ">= 100x", 100.0, True),
+    "replay_whole_command_x": ("replay, the whole command, realtime factor", "x", None, None,
+                               True),
+    "demo_x": ("demo, healthy 20 s, realtime factor", "x", None, None, True),
+    "demo_with_recording_x": ("demo with recording, realtime factor", "x", ">= 20x", 20.0,
+                              True),
+    "pipeline_step_median_us": ("Pipeline.step, median", "us", None, None, False),
+    "handle_median_us": ("ServiceNode.handle, median", "us", "<= 8 us", 8.0, False),
+    "handle_p99_us": ("ServiceNode.handle, p99", "us", "<= 30 us", 30.0, False),
+    "realtime_p99_us": ("real time, sensor -> command latency p99", "us", None, None, False),
+    "campaign_run_cpu_s": ("one 24 s campaign run, CPU time", "s", "<= 0.5 s", 0.5, False),
+}
+
+
+def figures(result: dict[str, Any]) -> list[Figure]:
+    """Per figure of one_mode: its median on each path, and the ratio compiled/interpreted."""
+    out = []
+    for key, (label, unit, goal, bound, larger) in FIGURES.items():
+        for mode in MODES:
+            value = result["median"][mode].get(key)
+            met = None if bound is None or value is None else (
+                value >= bound if larger else value <= bound)
+            out.append(Figure(f"{mode}.{key}", f"{label} ({mode})", value, unit, goal, met))
+        ratio = result["compiled_over_interpreted"].get(key)
+        out.append(Figure(f"ratio.{key}", f"{label}: compiled / interpreted", ratio, ""))
+    return out
 
 MODES = {"interpreted": "1", "compiled": "0"}
 CAMPAIGN_RUNS = 3
@@ -60,12 +97,13 @@ def _last_json(cmd: list[str], mode: str) -> dict[str, Any]:
 
 def one_mode(mode: str, service_seconds: float) -> dict[str, float]:
     py = sys.executable
-    rep = _last_json([py, "scripts/bench_replay.py", "--duration", "20"], mode)
+    rep = _last_json([py, "scripts/bench_replay.py", "--duration", "20", "--no-result"], mode)
     if not rep["match"]:
         raise RuntimeError(f"replay did not match ({mode})")
-    demo = _last_json([py, "scripts/bench_demo.py", "--duration", "20", "--repeats", "1"], mode)
+    demo = _last_json([py, "scripts/bench_demo.py", "--duration", "20", "--repeats", "1",
+                       "--no-result"], mode)
     svc = _last_json([py, "scripts/bench_service.py", "--seconds", str(service_seconds),
-                      "--no-record-run"], mode)
+                      "--no-record-run", "--no-result"], mode)
     camp = _last_json([py, "-c", _CAMPAIGN], mode)
     return {
         "replay_loop_x": rep["realtime_factor"],
@@ -86,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--service-seconds", type=float, default=10.0,
                     help="bench_service.py's real-time section length (default 10 s)")
     ap.add_argument("--json", type=Path, help="also write the result here")
+    add_result_options(ap, "compiled_path")
     args = ap.parse_args(argv)
     if compiled.decide() != "compiled":
         print(f"bench_compiled: the compiled path is not in use ({compiled.decide()}): "
@@ -111,6 +150,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         args.json.write_text(line + "\n")
     print(line)
+    name = result_name(args)
+    if name is not None:
+        write_result(name, figures(result), script="scripts/bench_compiled.py",
+                     sources=SOURCES, data={**result, "mode": "interpreted and compiled, "
+                                            "side by side"})
     return 0
 
 

@@ -5,7 +5,8 @@ with the service config as shipped (no axis profile, the adaptive thresholds), s
 commissioned figures have their like-for-like baseline. Prints a summary and JSON.
 
 Usage: ``python scripts/commissioned_baseline.py [--axes 100] [--seed 1] [--runs-per-axis 3]
-[--jobs 2] [--json PATH]``.
+[--jobs 2] [--json PATH] [--result NAME | --no-result]``; the figures go to
+``results/commissioned_baseline.json`` (ehfdi/results.py).
 """
 
 import argparse
@@ -20,7 +21,31 @@ from typing import Any
 from ehfdi.campaign.commissioned import SEED_STRIDE, axis_plant, false_alarm_bound_per_hour
 from ehfdi.campaign.draw import draw_run
 from ehfdi.campaign.run import judge, simulate
+from ehfdi.results import Figure, add_result_options, result_name, write_result
 from service.config import load_service_config
+
+SOURCES = ["ehfdi/campaign", "ehfdi/harness.py", "service/fdi", "service/accommodation",
+           "service/pipeline.py", "service/config.py", "config/service.yaml", "sim_node"]
+"""What the false alarms of the judged runs depend on (the campaign's draw and judge, the
+detectors, the accommodation, the plant)."""
+
+
+def figures(out: dict[str, Any]) -> list[Figure]:
+    """Per supply mode: the false alarms, the healthy time, the 95 % bound."""
+    figs = []
+    for name in ("supply_measured", "no_supply_sensor"):
+        m = out[name]
+        where = f"{name.replace('_', ' ')}, not commissioned, {m['axes']} axes"
+        figs += [
+            Figure(f"{name}.false_alarms", f"false alarms in {m['healthy_s']:.0f} s of healthy "
+                   f"time ({where})", m["false_alarms"], "alarms"),
+            Figure(f"{name}.false_alarms_on_moves", f"of those on point-to-point moves ({where})",
+                   m["false_alarms_on_moves"], "alarms"),
+            Figure(f"{name}.false_alarm_bound_per_hour",
+                   f"false-alarm rate, 95 % upper bound ({where})",
+                   m["false_alarm_bound_per_hour"], "1/h"),
+        ]
+    return figs
 
 
 def axis_runs(job: tuple[int, bool, int]) -> dict[str, Any]:
@@ -48,6 +73,7 @@ def main() -> None:
     ap.add_argument("--runs-per-axis", type=int, default=3)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json", metavar="PATH")
+    add_result_options(ap, "commissioned_baseline")
     args = ap.parse_args()
     jobs = [(a, s, args.runs_per_axis) for a in range(args.seed, args.seed + args.axes)
             for s in (True, False)]
@@ -68,6 +94,11 @@ def main() -> None:
     print(json.dumps(out, indent=1))
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
+    result = result_name(args)
+    if result is not None:
+        write_result(result, figures(out), script="scripts/commissioned_baseline.py",
+                     sources=SOURCES, data={"axes": args.axes, "seed": args.seed,
+                                            "runs_per_axis": args.runs_per_axis, **out})
 
 
 if __name__ == "__main__":

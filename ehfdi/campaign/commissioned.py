@@ -25,6 +25,7 @@ from ehfdi.campaign.report import summarise
 from ehfdi.campaign.run import RunOutcome, judge, simulate
 from ehfdi.commission import commissioning_config, learning_config
 from ehfdi.harness import run_closed_loop
+from ehfdi.results import Figure
 from ehfdi.scenario import Scenario
 from service.config import ServiceConfig, load_service_config
 from sim_node.params import PlantOverrides
@@ -301,3 +302,80 @@ def markdown(summary: dict[str, Any]) -> str:
                            + "\n")
         out.append("\n")
     return "".join(out)
+
+
+SHIPPED = ("supply_measured", "adaptive/on_detection")
+"""The (supply mode, variant/test mode) of the figures the README heads with: a supply
+transducer, the adaptive thresholds and the active tests on detection (config/service.yaml
+``fdi.active_tests``)."""
+
+
+def _percent(share: float | None) -> float | None:
+    return None if share is None else round(100.0 * share, 1)
+
+
+def variant_figures(mode_name: str, mode: dict[str, Any], variant: str,
+                    headline: bool = False) -> list[Figure]:
+    """The goal figures of one supply mode and variant (key ``MODE.VARIANT.figure``)."""
+    s = mode[variant]
+    where = f"{mode_name.replace('_', ' ')}, {variant}"
+    key = f"{mode_name}.{variant}"
+    # as goal_rows judges them (a summary written before a figure existed lacks it)
+    alarms, healthy = s["false_alarms"], s["monitored_before_faults_s"]
+    alarms_met = False if alarms else (True if healthy >= 1e5 else None)
+    harmful = s.get("harmful_runs", s["harm"])
+    accuracy = [v["isolation_accuracy_above_floor"] for v in s["classes"].values()
+                if v["isolation_accuracy_above_floor"] is not None]
+    worst = min(accuracy, default=None)
+    out = [
+        Figure(f"{key}.false_alarms_per_hour", f"false alarms per hour of healthy time ({where})",
+               s["false_alarms_per_hour"], "1/h", "0 in >= 1e5 s (bar: 0 in >= 3e4 s)",
+               alarms_met, headline),
+        Figure(f"{key}.false_alarms", f"false alarms in {s['monitored_before_faults_s']:.0f} s "
+               f"of healthy time ({where})", s["false_alarms"], "alarms"),
+        Figure(f"{key}.false_alarm_bound_per_hour",
+               f"false-alarm rate, 95 % upper bound ({where})",
+               s["false_alarm_bound_per_hour"], "1/h"),
+        Figure(f"{key}.limit_cycles", f"runs with a limit cycle, of {s['runs']} ({where})",
+               s["limit_cycles"], "runs", "0 runs", s["limit_cycles"] == 0),
+        Figure(f"{key}.status_changes_max",
+               f"status changes per fault episode, largest ({where})", s["status_changes_max"],
+               "changes", f"<= {MAX_STATUS_CHANGES} in every run",
+               s["runs_over_status_changes"] == 0),
+        Figure(f"{key}.isolation_accuracy_worst_class",
+               f"isolation right above the floor, worst class ({where})", _percent(worst), "%",
+               ">= 90 %", None if worst is None else worst >= 0.9, headline),
+        Figure(f"{key}.harmful_runs", f"accommodation harm: runs tracking > 1.1x the "
+               f"unaccommodated twin, of {s['accommodated_runs']} accommodated ({where})",
+               harmful, "runs", "0 runs", harmful == 0, headline),
+        Figure(f"{key}.second_fault_detection", f"second faults of another class detected "
+               f"({where})", _percent(s["second_fault_detection_rate"]), "%"),
+        Figure(f"{key}.safe_stops", f"safe stops, of {s['runs']} runs ({where})",
+               s["safe_stops"], "runs"),
+    ]
+    for goal, g in s["detection_goals"].items():
+        out.append(Figure(f"{key}.{goal}", f"{goal.replace('_', ' ')}, of {g['runs']} runs "
+                          f"({where})", _percent(g["met_share"]) if g["runs"] else None, "%",
+                          ">= 95 %", g["met_share"] >= 0.95 if g["runs"] else None))
+    if s.get("tests_run"):
+        motion = s["test_motion_max_m"]
+        out.append(Figure(f"{key}.test_motion_max_mm", f"a test's axis motion, largest over "
+                          f"{s['tests_run']} tests ({where})", round(motion * 1e3, 3), "mm",
+                          "<= 0.5 mm in every run", motion <= 5e-4))
+    return out
+
+
+def commissioned_figures(summary: dict[str, Any]) -> list[Figure]:
+    """Every supply mode's and variant's goal figures of a commissioned campaign's
+    summary (:func:`summarise_axes`); the shipped combination's marked as headline."""
+    out: list[Figure] = []
+    for mode_name, mode in summary.items():
+        out.append(Figure(f"{mode_name}.commissioning_s_median",
+                          f"commissioning per axis, median ({mode_name.replace('_', ' ')})",
+                          round(mode["commissioning_s_median"], 2), "s"))
+        out.append(Figure(f"{mode_name}.refused", f"axes not commissioned, of {mode['axes']} "
+                          f"({mode_name.replace('_', ' ')})", len(mode["refused"]), "axes"))
+        for variant in [k for k in mode if isinstance(mode[k], dict) and "runs" in mode[k]
+                        and k != "refused"]:
+            out += variant_figures(mode_name, mode, variant, (mode_name, variant) == SHIPPED)
+    return out

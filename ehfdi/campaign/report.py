@@ -8,6 +8,7 @@ import numpy as np
 from dbc.catalogue import Family
 from ehfdi.campaign.draw import FAULT_CLASSES
 from ehfdi.campaign.run import DETECT_WITHIN_S, FaultOutcome, RunOutcome
+from ehfdi.results import Figure
 
 #: the component classes whose isolation accuracy is a goal
 COMPONENT_CLASSES = tuple(c.name for c in FAULT_CLASSES if c.family != Family.SENSOR)
@@ -197,3 +198,28 @@ def markdown(summary: dict[str, Any]) -> str:
                 f"{summary['safe_stops']}; accommodated {summary['accommodated_runs']}, harm "
                 f"{summary['harm']}")
     return "\n".join(rows) + "\n"
+
+
+def campaign_figures(summary: dict[str, Any]) -> list[Figure]:
+    """The goals table's rows as figures (the measured text as the value), and the
+    numbers behind them."""
+    out = [Figure(f"goal.{index}", figure, measured, "", goal, met)
+           for index, (figure, goal, measured, met) in enumerate(goals(summary), 1)]
+    out += [
+        Figure("false_alarms_per_hour", "false alarms per hour of healthy time",
+               summary["false_alarms_per_hour"], "1/h"),
+        Figure("limit_cycles", f"runs with a limit cycle, of {summary['runs']}",
+               summary["limit_cycles"], "runs", "0 runs", summary["limit_cycles"] == 0),
+        Figure("harm", f"accommodated runs with harm, of {summary['accommodated_runs']}",
+               summary["harm"], "runs", "0 runs", summary["harm"] == 0),
+        Figure("safe_stops", f"safe stops, of {summary['runs']} runs", summary["safe_stops"], "runs"),
+    ]
+    for c in summary["classes"].values():
+        acc = c["isolation_accuracy_above_floor"]
+        out.append(Figure(f"{c['class']}.isolation_accuracy_above_floor",
+                          f"{c['class'].replace('_', ' ')}: isolated right above the floor",
+                          None if acc is None else round(100 * acc, 1), "%"))
+        out.append(Figure(f"{c['class']}.delay_median_s",
+                          f"{c['class'].replace('_', ' ')}: detection delay, median",
+                          c["delay_median_s"], "s"))
+    return out

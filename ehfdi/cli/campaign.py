@@ -21,9 +21,25 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from dbc.config_io import ConfigError
-from ehfdi.campaign.report import markdown, summarise
+from ehfdi.campaign.report import campaign_figures, markdown, summarise
 from ehfdi.campaign.run import RunOutcome, run_one
 from ehfdi.cluster import add_cluster_arguments, run_jobs
+from ehfdi.results import Figure, write_result
+
+#: the code a campaign's figures measure (the staleness check of tests/test_results_files.py)
+CAMPAIGN_SOURCES = ("ehfdi/campaign", "ehfdi/harness.py", "ehfdi/frame_loop.py", "service/fdi",
+                    "service/accommodation", "service/pipeline.py", "service/config.py",
+                    "config/service.yaml", "sim_node")
+COMMISSIONED_SOURCES = (*CAMPAIGN_SOURCES, "service/commissioning", "service/active_tests",
+                        "ehfdi/commission.py", "ehfdi/axis_profile.py")
+
+
+def _write_result(name: str, figures: list[Figure], sources: tuple[str, ...],
+                  doc: dict[str, object], command: list[str]) -> None:
+    """``--result NAME``: the campaign's figures in results/NAME.json, the summary as data."""
+    data = {k: v for k, v in doc.items() if k not in ("runs", "outcomes")}
+    data["command"] = "ehfdi " + " ".join(command)
+    write_result(name, figures, script="ehfdi/cli/campaign.py", sources=list(sources), data=data)
 
 if TYPE_CHECKING:
     from ehfdi.campaign.commissioned import AxisOutcome
@@ -39,6 +55,9 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     add_cluster_arguments(p)
     p.add_argument("--json", metavar="PATH", help="write every run and the summary as JSON")
     p.add_argument("--markdown", metavar="PATH", help="write the tables as Markdown")
+    p.add_argument("--result", metavar="NAME",
+                   help="also write the goal figures and the summary to results/NAME.json "
+                   "(the result file docs/results.md is rendered from: ehfdi/results.py)")
     p.add_argument("--no-supply-sensor", action="store_true",
                    help="every run without a supply pressure transducer (no SUPPLY_DATA: the "
                    "service bounds the supply by its set)")
@@ -95,12 +114,16 @@ def run(args: argparse.Namespace) -> int:
     table = markdown(summary)
     print(table, end="")
     print(f"{len(outcomes)} runs in {wall:.1f} s on {fanned.workers} workers")
+    doc = {"seeds": [args.seed, args.seed + args.runs - 1], "wall_s": wall,
+           "workers": fanned.workers, "supply_sensor": not args.no_supply_sensor,
+           "interrupted": interrupted, "summary": summary}
     if args.json:
-        doc = {"seeds": [args.seed, args.seed + args.runs - 1], "wall_s": wall, "workers": fanned.workers,
-               "supply_sensor": not args.no_supply_sensor, "interrupted": interrupted,
-               "summary": summary, "runs": [asdict(o) for o in outcomes]}
-        Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
+        full = {**doc, "runs": [asdict(o) for o in outcomes]}
+        Path(args.json).write_text(json.dumps(full, indent=1) + "\n")
         print(f"JSON written to {args.json}")
+    if args.result:
+        _write_result(args.result, campaign_figures(summary), CAMPAIGN_SOURCES, doc,
+                      sys.argv[1:])
     if args.markdown:
         Path(args.markdown).write_text(table)
         print(f"Markdown written to {args.markdown}")
@@ -127,7 +150,12 @@ def _choices(text: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...
 
 
 def _commissioned(args: argparse.Namespace) -> int:
-    from ehfdi.campaign.commissioned import TEST_MODES, VARIANTS, summarise_axes
+    from ehfdi.campaign.commissioned import (
+        TEST_MODES,
+        VARIANTS,
+        commissioned_figures,
+        summarise_axes,
+    )
     from ehfdi.campaign.commissioned import markdown as commissioned_markdown
 
     if args.learn_runs < 1 or args.runs_per_axis < 1:
@@ -153,14 +181,18 @@ def _commissioned(args: argparse.Namespace) -> int:
     table = commissioned_markdown(summary)
     print(table, end="")
     print(f"{len(axes)} axis commissionings in {wall:.1f} s on {fanned.workers} workers")
+    doc = {"commissioned": True, "axes": [args.seed, args.seed + args.runs - 1],
+           "learn_runs": args.learn_runs, "runs_per_axis": args.runs_per_axis,
+           "test_modes": list(modes_judged), "variants": list(variants),
+           "wall_s": wall, "workers": fanned.workers, "interrupted": fanned.interrupted,
+           "summary": summary}
     if args.json:
-        doc = {"commissioned": True, "axes": [args.seed, args.seed + args.runs - 1],
-               "learn_runs": args.learn_runs, "runs_per_axis": args.runs_per_axis,
-               "test_modes": list(modes_judged), "variants": list(variants),
-               "wall_s": wall, "workers": fanned.workers, "interrupted": fanned.interrupted,
-               "summary": summary, "outcomes": [asdict(a) for a in axes]}
-        Path(args.json).write_text(json.dumps(doc, indent=1, default=str) + "\n")
+        full = {**doc, "outcomes": [asdict(a) for a in axes]}
+        Path(args.json).write_text(json.dumps(full, indent=1, default=str) + "\n")
         print(f"JSON written to {args.json}")
+    if args.result:
+        _write_result(args.result, commissioned_figures(summary), COMMISSIONED_SOURCES, doc,
+                      sys.argv[1:])
     if args.markdown:
         Path(args.markdown).write_text(table)
         print(f"Markdown written to {args.markdown}")
