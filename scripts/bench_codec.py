@@ -4,7 +4,8 @@ references. Uses timeit (autorange, 7 repeats, median).
 
 Usage: ``python scripts/bench_codec.py [--repeat N]``. Prints a table and, as the last
 line, one JSON object ``{"unit": "us", "messages": {NAME: {"encode": ..., "decode": ...,
-"receive": ...}}, "reference": {...}}``.
+"receive": ...}}, "reference": {...}}``; the figures go to ``results/codec.json``
+(``--result NAME``, ``--no-result``; ehfdi/results.py).
 """
 
 import argparse
@@ -47,6 +48,10 @@ from dbc.messages import (
     ValveCommand,
 )
 from dbc.receiver import Receiver
+from ehfdi.results import Figure, add_result_options, result_name, write_result
+
+SOURCES = ["dbc/codec.py", "dbc/e2e.py", "dbc/receiver.py", "dbc/signals.py", "dbc/fast_path.py",
+           "dbc/frame.py", "dbc/messages.py", "dbc/database.py", "dbc/ehfdi.dbc"]
 
 SAMPLES: tuple[Message, ...] = (
     SensorData(0, NodeState.ACTIVE, 0.012345, 3.5e6, 1.2e6),
@@ -117,10 +122,27 @@ def bench_reference(codec: Codec, repeat: int) -> dict[str, float]:
     }
 
 
+def figures(messages: dict[str, dict[str, float]], reference: dict[str, float]) -> list[Figure]:
+    """The per-sample messages' times and the CRC's, against cantools' (the rest in data)."""
+    out = []
+    for name in ("SENSOR_DATA", "VALVE_CMD"):
+        for op in ("encode", "decode", "receive"):
+            out.append(Figure(f"{name}.{op}", f"{name} {op}, median per call",
+                              messages[name][op], "us"))
+    out += [
+        Figure("crc8_profile2", "E2E profile 2 CRC-8, median per call", reference["crc8_profile2"],
+               "us"),
+        Figure("cantools_sensor_decode", "cantools' own SENSOR_DATA decode, for comparison",
+               reference["cantools_sensor_decode"], "us"),
+    ]
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark and print the table; the last line is JSON."""
     parser = argparse.ArgumentParser(description="ehfdi codec micro-benchmark")
     parser.add_argument("--repeat", type=int, default=7, help="timeit repeats (median)")
+    add_result_options(parser, "codec")
     args = parser.parse_args(argv)
     codec = Codec()
     results = {MESSAGE_NAMES[type(m)]: bench_message(codec, m, args.repeat) for m in SAMPLES}
@@ -132,6 +154,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:30} {value:>8.2f} us")
     rounded = {n: {k: round(v, 3) for k, v in r.items()} for n, r in results.items()}
     reference = {k: round(v, 3) for k, v in reference.items()}
+    target = result_name(args)
+    if target is not None:
+        write_result(target, figures(rounded, reference), script="scripts/bench_codec.py",
+                     sources=SOURCES, data={"repeat": args.repeat, "unit": "us",
+                                            "messages": rounded, "reference": reference})
     print(json.dumps({"unit": "us", "messages": rounded, "reference": reference}))
     return 0
 

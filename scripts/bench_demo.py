@@ -13,7 +13,8 @@ in ``close()``). ``duration / writer CPU`` is the writer's own ceiling; ``durati
 
 The goal: the demo with recording at least 10x real time.
 
-Usage: ``python scripts/bench_demo.py [--duration S] [--repeats N]``.
+Usage: ``python scripts/bench_demo.py [--duration S] [--repeats N] [--result NAME |
+--no-result]``; the figures go to ``results/demo.json`` (ehfdi/results.py).
 """
 
 import argparse
@@ -27,7 +28,30 @@ from pathlib import Path
 from typing import Any
 
 from ehfdi.demo import run_scenario
+from ehfdi.results import Figure, add_result_options, result_name, write_result
 from ehfdi.scenario import load_scenario
+
+SOURCES = ["service", "dbc", "sim_node", "ehfdi/demo.py", "ehfdi/frame_loop.py", "ehfdi/wiring.py"]
+GOAL_WITH_RECORDING_X = 10.0
+
+
+def figures(out: dict[str, Any]) -> list[Figure]:
+    rec, plain = out["record"], out["no_record"]
+    where = f"healthy {out['duration_s']:g} s, median of {out['repeats']}"
+    return [
+        Figure("demo_realtime_factor", f"demo, no recording, realtime factor ({where})",
+               plain["realtime_factor"], "x"),
+        Figure("demo_with_recording_realtime_factor", f"demo with everything recorded, "
+               f"realtime factor ({where})", rec["realtime_factor"], "x",
+               f">= {GOAL_WITH_RECORDING_X:g}x", rec["realtime_factor"] >= GOAL_WITH_RECORDING_X,
+               headline=True),
+        Figure("recording_slowdown", "slowdown from recording", out["recording_slowdown"], "x"),
+        Figure("loop_ceiling_x", "with recording: the loop process's ceiling (duration / its CPU)",
+               rec["loop_ceiling_x"], "x"),
+        Figure("writer_ceiling_x", "with recording: the writer process's ceiling "
+               "(duration / its CPU)", rec["writer_ceiling_x"], "x"),
+        Figure("mcap_mb", "log size", round(rec["mcap_bytes"] / 1e6, 2), "MB"),
+    ]
 
 
 def _cpu_s(who: int) -> float:
@@ -52,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=20.0, help="simulated s per run (default 20)")
     ap.add_argument("--repeats", type=int, default=3, help="runs of each kind (default 3)")
+    add_result_options(ap, "demo")
     args = ap.parse_args(argv)
     runs: dict[str, list[dict[str, float]]] = {"no_record": [], "record": []}
     with tempfile.TemporaryDirectory() as d:
@@ -77,6 +102,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  with recording: loop process CPU {rec['loop_cpu_s']:.2f} s (ceiling "
           f"{rec['loop_ceiling_x']:.1f}x), writer process CPU {rec['writer_cpu_s']:.2f} s "
           f"(ceiling {rec['writer_ceiling_x']:.1f}x), log {rec['mcap_bytes'] / 1e6:.1f} MB")
+    target = result_name(args)
+    if target is not None:
+        write_result(target, figures(out), script="scripts/bench_demo.py", sources=SOURCES, data=out)
     print(json.dumps(out))
     return 0
 
