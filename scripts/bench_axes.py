@@ -21,7 +21,8 @@ bus does not cross processes; the GIL makes two threads one core anyway): a depl
 with the node on its own machine leaves the service the whole core, so the count is a
 lower bound. Needs root or CAP_SYS_NICE for the real-time mode (else ``--no-rt``).
 
-Usage: ``python scripts/bench_axes.py [--seconds S] [--max-axes N] [--cpu N] [--no-rt]``.
+Usage: ``python scripts/bench_axes.py [--seconds S] [--max-axes N] [--cpu N] [--no-rt]
+[--result NAME | --no-result]``; the figures go to ``results/axes.json`` (ehfdi/results.py).
 """
 
 import argparse
@@ -44,6 +45,7 @@ from dbc.config_io import ConfigError
 from dbc.messages import ControlWord, ValveCommand
 from ehfdi.axes import check_axes, numbered_axes
 from ehfdi.realtime import enter_realtime, leave_realtime
+from ehfdi.results import Figure, add_result_options, result_name, write_result
 from ehfdi.scenario import load_scenario
 from ehfdi.wiring import build_axis
 from service.config import ServiceConfig, load_service_config
@@ -53,6 +55,27 @@ from sim_node.runtime import NodeRuntime
 
 LATENCY_GOAL_US = 1000.0
 WARM_UP_S = 1.0  # one axis, discarded: the process's first steps load the compiled kernels
+AXES_GOAL = 6
+SOURCES = ["service/runtime.py", "service/node.py", "service/pipeline.py", "service/fdi",
+           "service/accommodation", "sim_node", "dbc", "ehfdi/axes.py", "ehfdi/realtime.py",
+           "ehfdi/wiring.py", "scripts/bench_service.py"]
+
+
+def figures(out: dict[str, Any]) -> list[Figure]:
+    how = "real-time mode" if out["rt"] else "normal scheduling"
+    figs = [
+        Figure("axes_meeting_goal", f"axes at 1 kHz on one core, plants on it too, with p99 <= "
+               f"1 ms and no missed deadline in {out['seconds']:g} s ({how})",
+               out["axes_meeting_goal"], "axes", f">= {AXES_GOAL}",
+               out["axes_meeting_goal"] >= AXES_GOAL),
+        Figure("axes_meeting_p99", f"axes with p99 <= 1 ms alone ({how})",
+               out["axes_meeting_p99"], "axes"),
+    ]
+    for r in out["runs"]:
+        figs.append(Figure(f"axes_{r['axes']}.latency_p99_us",
+                           f"{r['axes']} axes: worst axis's latency p99 ({how})",
+                           r["latency_p99_us"], "us"))
+    return figs
 
 
 class Latencies:
@@ -175,6 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-rt", action="store_true", help="normal scheduling")
     ap.add_argument("--keep-going", action="store_true",
                     help="try every N up to --max-axes, not only until the first miss")
+    add_result_options(ap, "axes")
     args = ap.parse_args(argv)
     cpu = args.cpu if args.cpu is not None else min(os.sched_getaffinity(0))
     out: dict[str, Any] = {"seconds": args.seconds, "cpu": cpu, "rt": not args.no_rt, "runs": []}
@@ -215,6 +239,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"axes at 1 kHz on one core with p99 <= 1 ms and no missed deadline: {best} "
           f"(goal: at least 6); with p99 <= 1 ms alone: {best_p99}"
           f"{'' if args.keep_going or best_p99 <= best else ' or more (see --keep-going)'}")
+    target = result_name(args)
+    if target is not None:
+        write_result(target, figures(out), script="scripts/bench_axes.py", sources=SOURCES,
+                     data=out)
     print(json.dumps(out))
     return 0
 

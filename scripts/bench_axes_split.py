@@ -18,7 +18,8 @@ counted. The service's kernels are loaded before, by a 1 s one-axis run on the v
 bus.
 
 Usage: ``python scripts/bench_axes_split.py [--seconds S] [--max-axes N] [--cpu N]
-[--keep-going]``.
+[--keep-going] [--result NAME | --no-result]``; the figures go to
+``results/axes_split.json`` (ehfdi/results.py).
 """
 
 import argparse
@@ -35,12 +36,21 @@ from contextlib import ExitStack
 from typing import Any
 
 import can
-from bench_axes import LATENCY_GOAL_US, WARM_UP_S, Latencies, on_buses, run_axes_threads
+from bench_axes import (
+    AXES_GOAL,
+    LATENCY_GOAL_US,
+    SOURCES,
+    WARM_UP_S,
+    Latencies,
+    on_buses,
+    run_axes_threads,
+)
 from bench_service import latency_summary
 from bench_timing import pinned
 
 from dbc.config_io import ConfigError
 from ehfdi.realtime import enter_realtime, leave_realtime
+from ehfdi.results import Figure, add_result_options, result_name, write_result
 from ehfdi.scenario import load_scenario
 from ehfdi.wiring import build_axis
 from service.runtime import ServiceRuntime
@@ -53,6 +63,21 @@ IN_NETNS = "EHFDI_BENCH_NETNS"
 NETNS_SETUP = ("ip link set lo up && ip link set lo multicast on && "
                "ip route add 224.0.0.0/4 dev lo && exec \"$@\"")
 START_TIMEOUT_S = 120.0
+
+
+def figures(out: dict[str, Any]) -> list[Figure]:
+    figs = [
+        Figure("axes_meeting_goal", f"service axes at 1 kHz on one core, plants on the other, "
+               f"p99 <= 1 ms and no missed deadline in {out['seconds']:g} s",
+               out["axes_meeting_goal"], "axes", f">= {AXES_GOAL}",
+               out["axes_meeting_goal"] >= AXES_GOAL),
+        Figure("axes_meeting_p99", "service axes with p99 <= 1 ms alone", out["axes_meeting_p99"],
+               "axes"),
+    ]
+    for r in out["runs"]:
+        figs.append(Figure(f"axes_{r['axes']}.latency_p99_us",
+                           f"{r['axes']} axes: worst axis's latency p99", r["latency_p99_us"], "us"))
+    return figs
 
 
 def _udp_bus(bus_index: int) -> can.BusABC:
@@ -159,6 +184,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument("--keep-going", action="store_true",
                     help="try every N up to --max-axes, not only until the first miss")
     ap.add_argument("--node-child", type=int, default=None, help=argparse.SUPPRESS)
+    add_result_options(ap, "axes_split")
     return ap.parse_args(argv)
 
 
@@ -220,6 +246,10 @@ def main(argv: list[str] | None = None) -> int:
     out["axes_meeting_p99"] = best_p99
     print(f"service axes at 1 kHz on CPU {cpu} (nodes on CPU {node_cpu}) with p99 <= 1 ms and "
           f"no missed deadline: {best} (goal: at least 6); with p99 <= 1 ms alone: {best_p99}")
+    target = result_name(args)
+    if target is not None:
+        write_result(target, figures(out), script="scripts/bench_axes_split.py",
+                     sources=[*SOURCES, "scripts/bench_axes.py"], data=out)
     print(json.dumps(out))
     return 0
 

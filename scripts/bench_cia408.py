@@ -20,8 +20,9 @@ p50/p99/max), cycles without both TPDOs, cycles without an RPDO.
 DBC: the node's sensor frame starts the period. The same figures with SENSOR_DATA in the
 SYNC's place and VALVE_CMD in the RPDO's.
 
-Usage: ``python scripts/bench_cia408.py [--seconds S] [--cpu N | --no-pin]``; the last
-line printed is one JSON object.
+Usage: ``python scripts/bench_cia408.py [--seconds S] [--cpu N | --no-pin] [--result NAME |
+--no-result]``; the last line printed is one JSON object; the figures go to
+``results/cia408.json`` (ehfdi/results.py).
 """
 
 import argparse
@@ -34,6 +35,7 @@ import sys
 import threading
 import time
 from itertools import pairwise
+from typing import Any
 
 import can
 import numpy as np
@@ -41,6 +43,7 @@ from bench_timing import pinned
 
 from dbc import cia408 as co
 from dbc.codec import Codec
+from ehfdi.results import Figure, add_result_options, result_name, write_result
 from ehfdi.scenario import load_scenario
 from ehfdi.wiring import build_axis
 from service.cia408_boot import boot_on_bus, start_sync
@@ -54,6 +57,31 @@ from sim_node.config import TimingConfig
 from sim_node.runtime import NodeRuntime
 
 NODE_ID = 1
+SOURCES = ["dbc/cia408.py", "service/cia408_boot.py", "service/cia408_device.py",
+           "service/runtime.py", "service/node.py", "service/pipeline.py",
+           "sim_node/cia408_runtime.py", "sim_node/cia408_valve.py", "sim_node/runtime.py",
+           "ehfdi/wiring.py"]
+
+
+def figures(out: dict[str, Any]) -> list[Figure]:
+    figs = []
+    for profile, start, answer in (("dbc", "SENSOR_DATA", "VALVE_CMD"), ("cia408", "SYNC", "RPDO1")):
+        r = out[profile]
+        where = f"{'DBC' if profile == 'dbc' else 'CiA 408'} profile, {out['seconds']:g} s"
+        figs += [
+            Figure(f"{profile}.latency_p99_us", f"{start} -> {answer} latency p99 ({where})",
+                   r["latency_p99_us"], "us"),
+            Figure(f"{profile}.latency_max_us", f"{start} -> {answer} latency max ({where})",
+                   r["latency_max_us"], "us"),
+            Figure(f"{profile}.jitter_p99_us", f"cycle jitter |interval - cycle| p99 ({where})",
+                   r["jitter_p99_us"], "us"),
+            Figure(f"{profile}.cycles_unanswered", f"cycles without an {answer}, of "
+                   f"{r['cycles']} ({where})", r["cycles_unanswered"], "cycles", "0",
+                   r["cycles_unanswered"] == 0),
+            Figure(f"{profile}.cycles_missing_data", f"cycles missing sensor data ({where})",
+                   r["cycles_missing_data"], "cycles"),
+        ]
+    return figs
 
 
 def _drain(bus: can.BusABC) -> list[tuple[int, float]]:
@@ -173,6 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=60.0, help="real time per profile (60)")
     p.add_argument("--cpu", type=int, default=0, help="pin the process to this CPU (0)")
     p.add_argument("--no-pin", action="store_true", help="do not pin")
+    add_result_options(p, "cia408")
     args = p.parse_args(argv)
     if args.seconds <= 0:
         p.error("--seconds must be positive")
@@ -197,6 +226,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r:22} {out['dbc'][r]!s:>10} {out['cia408'][r]!s:>10}")  # type: ignore[index]
     print("DBC: period = SENSOR_DATA to SENSOR_DATA, latency SENSOR_DATA -> VALVE_CMD;"
           " CiA 408: SYNC to SYNC, SYNC -> RPDO1")
+    target = result_name(args)
+    if target is not None:
+        write_result(target, figures(out), script="scripts/bench_cia408.py", sources=SOURCES,
+                     data=out)
     print(json.dumps(out))
     return 0
 

@@ -26,7 +26,8 @@ All figures come from one run of this script:
    :func:`sim_node.plant.rhs_vector` (the numba-compiled ``rhs`` packed into an array).
    The fastest matching method is then timed over the same periods.
 
-The last line printed is one JSON object with every figure.
+The last line printed is one JSON object with every figure; the figures go to
+``results/plant.json`` (``--result NAME``, ``--no-result``; ehfdi/results.py).
 """
 
 import argparse
@@ -49,6 +50,7 @@ from bench_plant_report import (
     FULL_SCALE,
     SEED,
     STATE_NAMES,
+    TARGET_REALTIME_FACTOR,
     Figures,
     IvpComparison,
     IvpTrial,
@@ -61,6 +63,7 @@ from bench_plant_report import (
 )
 from scipy.integrate import solve_ivp
 
+from ehfdi.results import Figure, add_result_options, result_name, write_result
 from sim_node.params import load_plant
 from sim_node.plant import N_STATES, integrate_period, rhs_vector
 from sim_node.simulator import Simulator
@@ -235,6 +238,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                     help="timed solve_ivp runs at the matched tolerance; median (default 3)")
     ap.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS),
                     help="solve_ivp methods to try (default: RK45 DOP853 LSODA)")
+    add_result_options(ap, "plant")
     args = ap.parse_args(argv)
     if args.seconds <= 0 or args.ivp_seconds <= 0:
         ap.error("--seconds and --ivp-seconds must be positive")
@@ -326,6 +330,28 @@ def compare_solve_ivp(rec: Recording, rk4: Rk4Accuracy, methods: Sequence[str], 
     return IvpComparison(searches, matched, timed, best, best_trial, ivp_rtf)
 
 
+SOURCES = ["sim_node", "config/plant.yaml", "scripts/bench_plant_report.py"]
+
+
+def figures(out: dict[str, Any]) -> list[Figure]:
+    rtf = out["plant_realtime_factor_median"]
+    return [
+        Figure("plant_realtime_factor", f"plant + sensors (Simulator), realtime factor, median of "
+               f"{out['repeats']}", round(rtf, 2), "x", f">= {TARGET_REALTIME_FACTOR:g}x",
+               rtf >= TARGET_REALTIME_FACTOR),
+        Figure("rk4_error", f"RK4 ({out['rk4_substeps']} substeps) error against the reference, "
+               "in sensor counts", out["rk4_error"], "scaled"),
+        Figure("rk4_replay_matches_simulator", "the replayed RK4 equals the Simulator bit for bit",
+               out["rk4_replay_matches_simulator"], ""),
+        Figure("solve_ivp_method", "fastest solve_ivp method at matched accuracy",
+               out["solve_ivp_method"], ""),
+        Figure("solve_ivp_realtime_factor", "that solve_ivp method, realtime factor",
+               out["solve_ivp_realtime_factor"], "x"),
+        Figure("speed_ratio_rk4_over_solve_ivp", "speed ratio Simulator RK4 / solve_ivp",
+               out["speed_ratio_rk4_over_solve_ivp"], ""),
+    ]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     t_script = time.perf_counter()
@@ -358,7 +384,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     fig = Figures(dt, substeps, sim_seconds, ivp_seconds, runs, rtf_median, rk4, ivp, ratio,
                   ratio_replay, total_wall)
     print_table(table_rows(args, fig))
-    print(json.dumps(result_json(args, fig)))
+    out = result_json(args, fig)
+    target = result_name(args)
+    if target is not None:
+        write_result(target, figures(out), script="scripts/bench_plant.py", sources=SOURCES,
+                     data={"seconds": args.seconds, **out})
+    print(json.dumps(out))
     return 0
 
 

@@ -18,7 +18,8 @@ Goal: with the load and the real-time mode, p99 <= 1 ms and no watchdog trip in
 60 s. Needs the privilege the mode needs (root or CAP_SYS_NICE, a memlock limit); without
 it cases 2 and 4 are reported as refused with the reason.
 
-Usage: ``python scripts/bench_realtime.py [--seconds S] [--priority N] [--cpu N]``.
+Usage: ``python scripts/bench_realtime.py [--seconds S] [--priority N] [--cpu N] [--result NAME
+| --no-result]``; the figures go to ``results/realtime_mode.json`` (ehfdi/results.py).
 """
 
 import argparse
@@ -37,8 +38,37 @@ from bench_timing import pinned
 
 from dbc.config_io import ConfigError
 from ehfdi.realtime import enter_realtime, leave_realtime
+from ehfdi.results import Figure, add_result_options, result_name, write_result
 from ehfdi.scenario import load_scenario
 from service.config import load_service_config
+
+SOURCES = ["ehfdi/realtime.py", "service/runtime.py", "service/node.py", "service/pipeline.py",
+           "sim_node/runtime.py", "dbc", "scripts/bench_service.py", "scripts/bench_timing.py"]
+CASES = {"quiet": "normal scheduling, quiet", "quiet_rt": "real-time mode, quiet",
+         "load": "normal scheduling, every CPU busy", "load_rt": "real-time mode, every CPU busy"}
+GOAL_P99_US = 1000.0
+
+
+def figures(out: dict[str, Any]) -> list[Figure]:
+    figs = []
+    for case, label in CASES.items():
+        r = out[case]
+        refused = "refused" in r
+        goal_case = case == "load_rt"
+        p99 = None if refused else r["latency_p99_us"]
+        figs += [
+            Figure(f"{case}.latency_p99_us", f"sensor -> command latency p99 ({label}, "
+                   f"{out['seconds']:g} s)", p99, "us",
+                   f"<= {GOAL_P99_US:g} us" if goal_case else None,
+                   None if not goal_case or p99 is None else p99 <= GOAL_P99_US),
+            Figure(f"{case}.missed_deadlines", f"missed 1 ms deadlines ({label})",
+                   None if refused else r["missed_deadlines"], "periods"),
+            Figure(f"{case}.watchdog_trips", f"watchdog trips ({label})",
+                   None if refused else r["watchdog_trips"], "trips",
+                   "0" if goal_case else None,
+                   None if not goal_case or refused else r["watchdog_trips"] == 0),
+        ]
+    return figs
 
 
 def _burn(cpu: int) -> None:
@@ -94,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--priority", type=int, default=50, help="SCHED_FIFO priority (default 50)")
     ap.add_argument("--cpu", type=int, default=None,
                     help="CPU the loop is pinned to (default: the lowest allowed one)")
+    add_result_options(ap, "realtime_mode")
     args = ap.parse_args(argv)
     cpu = args.cpu if args.cpu is not None else min(os.sched_getaffinity(0))
     cases = {"quiet": (None, False), "quiet_rt": (args.priority, False),
@@ -115,6 +146,10 @@ def main(argv: list[str] | None = None) -> int:
         met = lr["latency_p99_us"] <= 1000 and lr["watchdog_trips"] == 0
         print(f"goal under load with the real-time mode (p99 <= 1 ms, no watchdog trip): "
               f"{'met' if met else 'not met'}")
+    target = result_name(args)
+    if target is not None:
+        write_result(target, figures(out), script="scripts/bench_realtime.py", sources=SOURCES,
+                     data=out)
     print(json.dumps(out))
     return 0
 

@@ -10,7 +10,8 @@ from the deadline to the return of the sleep. The load is one CPU-bound process 
 (normal priority, pinned to its core: ``bench_realtime.cpu_load``). Needs root or
 CAP_SYS_NICE for the SCHED_FIFO cases (otherwise they are reported as refused).
 
-Usage: ``python scripts/bench_wakeup.py [--wakeups N] [--priority P] [--cpu K]``.
+Usage: ``python scripts/bench_wakeup.py [--wakeups N] [--priority P] [--cpu K] [--result NAME
+| --no-result]``; the figures go to ``results/wakeup.json`` (ehfdi/results.py).
 """
 
 import argparse
@@ -23,6 +24,23 @@ from typing import Any
 
 import numpy as np
 from bench_realtime import cpu_load
+
+from ehfdi.results import Figure, add_result_options, result_name, write_result
+
+SOURCES = ["scripts/bench_realtime.py"]
+"""Nothing of the service runs here: the scheduler's part alone (and the load's code)."""
+CASES = {"quiet": "normal scheduling, quiet", "quiet_fifo": "SCHED_FIFO, quiet",
+         "load": "normal scheduling, every CPU busy", "load_fifo": "SCHED_FIFO, every CPU busy"}
+
+
+def figures(out: dict[str, Any]) -> list[Figure]:
+    figs = []
+    for case, label in CASES.items():
+        r = out[case]
+        for stat in ("p99_us", "max_us"):
+            figs.append(Figure(f"{case}.{stat}", f"1 ms wake-up lateness {stat[:-3]} ({label})",
+                               r.get(stat), "us"))
+    return figs
 
 
 def _wake(cpu: int, priority: int | None, n: int, out: Any) -> None:
@@ -63,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--wakeups", type=int, default=5000, help="periods per case (default 5000)")
     ap.add_argument("--priority", type=int, default=50, help="SCHED_FIFO priority (default 50)")
     ap.add_argument("--cpu", type=int, default=None, help="CPU (default the lowest allowed)")
+    add_result_options(ap, "wakeup")
     args = ap.parse_args(argv)
     cpu = args.cpu if args.cpu is not None else min(os.sched_getaffinity(0))
     out: dict[str, Any] = {"cpu": cpu, "wakeups": args.wakeups}
@@ -75,6 +94,10 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(f"{name:10s} lateness p50 {r['p50_us']:7.1f} us  p99 {r['p99_us']:7.1f} us  "
                   f"max {r['max_us']:8.1f} us")
+    target = result_name(args)
+    if target is not None:
+        write_result(target, figures(out), script="scripts/bench_wakeup.py", sources=SOURCES,
+                     data=out)
     print(json.dumps(out))
     return 0
 
