@@ -4,7 +4,9 @@ section 1), for the reported variant adaptive (the default), learnt alone, and t
 variants compared side by side without and with the learnt one. The table is learnt first
 from a healthy run of the same axis (docs/normal_behaviour.md).
 
-    PYTHONPATH=. python scripts/bench_normal_behaviour.py [--seconds 20]
+    PYTHONPATH=. python scripts/bench_normal_behaviour.py [--seconds 20] [--result NAME | --no-result]
+
+The figures go to ``results/normal_behaviour_cost.json`` (ehfdi/results.py).
 """
 
 import argparse
@@ -15,9 +17,23 @@ import time
 import numpy as np
 
 from ehfdi.harness import run_closed_loop
+from ehfdi.results import Figure, add_result_options, result_name, write_result
 from ehfdi.scenario import load_scenario
 from service.commissioning.normal import learn_normal_behaviour
 from service.config import ServiceConfig, load_service_config
+
+SOURCES = ["service/fdi", "service/pipeline.py", "service/commissioning/normal.py",
+           "service/normal_config.py", "ehfdi/harness.py"]
+
+
+def figures(out: dict[str, dict[str, float]], seconds: float) -> list[Figure]:
+    figs = []
+    for name, r in out.items():
+        key = name.replace(" ", "_").replace("+", "_")
+        figs += [Figure(f"{key}.median_us", f"Pipeline.step, median ({name}, healthy {seconds:g} s)",
+                        r["median_us"], "us"),
+                 Figure(f"{key}.p99_us", f"Pipeline.step, p99 ({name})", r["p99_us"], "us")]
+    return figs
 
 
 def timed(cfg: ServiceConfig, seconds: float, seed: int) -> dict[str, float]:
@@ -34,6 +50,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=20.0)
+    add_result_options(p, "normal_behaviour_cost")
     a = p.parse_args()
     base = load_service_config()
     sc = dataclasses.replace(load_scenario("healthy"), duration_s=60.0, seed=3)
@@ -50,6 +67,10 @@ def main() -> None:
     out = {name: timed(cfg, a.seconds, 1) for name, cfg in cases.items()}
     for name, r in out.items():
         print(f"{name:30s} median {r['median_us']:6.2f} us, p99 {r['p99_us']:6.2f} us")
+    target = result_name(a)
+    if target is not None:
+        write_result(target, figures(out, a.seconds), script="scripts/bench_normal_behaviour.py",
+                     sources=SOURCES, data={"seconds": a.seconds, "cases": out})
     print(json.dumps(out))
 
 

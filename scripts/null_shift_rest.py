@@ -5,7 +5,9 @@ null shift of a drawn size (1-12 % of the stroke, either sign) at a drawn onset.
 
 Prints, per run and in all: the healthy rest windows' null estimates against their bound
 (the largest ratio), the check's false alarms, and for the shifted runs what the service
-isolated first and when, and the identified size against the true one. Last line JSON.
+isolated first and when, and the identified size against the true one. Last line JSON;
+the figures go to ``results/null_shift_rest.json`` (``--result NAME``, ``--no-result``;
+ehfdi/results.py).
 """
 
 import argparse
@@ -21,6 +23,7 @@ import numpy as np
 from dbc.messages import FaultKind, IsolatedFault
 from ehfdi.campaign.draw import draw_plant, log_uniform
 from ehfdi.harness import run_closed_loop
+from ehfdi.results import Figure, add_result_options, result_name, write_result
 from ehfdi.scenario import Scenario, ScenarioFault
 from service.config import load_service_config
 from service.events import EventKind
@@ -28,6 +31,27 @@ from service.fdi.null_shift import NullShiftCheck
 from service.trajectory import TrajectoryConfig
 
 RUN_S = 20.0
+SOURCES = ["service/fdi", "service/pipeline.py", "service/accommodation/null_offset.py",
+           "ehfdi/campaign/draw.py", "ehfdi/harness.py", "sim_node", "config/service.yaml"]
+
+
+def figures(s: dict[str, Any]) -> list[Figure]:
+    runs = s["runs"]
+    return [
+        Figure("healthy_null_alarms", f"healthy runs with a null-shift alarm, of {runs}",
+               s["healthy_null_alarms"], "runs", "0", s["healthy_null_alarms"] == 0),
+        Figure("healthy_runs_with_any_detection", f"healthy runs with any detection, of {runs}",
+               s["healthy_runs_with_any_detection"], "runs"),
+        Figure("healthy_max_ratio_max", "healthy rest windows: largest |estimate| / bound",
+               s["healthy_max_ratio_max"], "", "< 1", None if s["healthy_max_ratio_max"] is None
+               else s["healthy_max_ratio_max"] < 1.0),
+        Figure("null_isolated_at_all", f"shifted runs isolated as a null shift, of {runs}",
+               s["null_isolated_at_all"], "runs"),
+        Figure("null_delay_median_s", "null shift isolated after the onset, median",
+               s["null_delay_median_s"], "s"),
+        Figure("size_ratio_median", "identified / true null shift, median",
+               s["size_ratio_median"], ""),
+    ]
 
 
 def _recording_estimates() -> list[float]:
@@ -86,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=int, default=40, help="seeds (default 40)")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    add_result_options(ap, "null_shift_rest")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
     results = []
@@ -95,7 +120,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[{i}/{a.runs}] seed {r['seed']}: size {r['size'] * 100:+.2f} %, healthy "
                   f"max |u0|/bound {r['healthy_max_ratio']}, first isolated "
                   f"{r['first_isolated']} after {r['first_isolated_after_s']}", flush=True)
-    print(json.dumps(summary(results, time.perf_counter() - t0)))
+    s = summary(results, time.perf_counter() - t0)
+    target = result_name(a)
+    if target is not None:
+        write_result(target, figures(s), script="scripts/null_shift_rest.py", sources=SOURCES,
+                     data={**s, "results": results})
+    print(json.dumps(s))
     return 0
 
 

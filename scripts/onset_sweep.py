@@ -9,7 +9,8 @@ it. Printed per run: detection delay, what the fault was isolated as and when; t
 share isolated correctly. The last line printed is JSON.
 
 Usage: ``python scripts/onset_sweep.py [--scenario L1] [--from 1.5] [--to 7] [--step 0.25]
-[--seeds 1,2] [--jobs N]``.
+[--seeds 1,2] [--jobs N] [--result NAME | --no-result]``; the figures go to
+``results/onset_sweep.json`` (ehfdi/results.py).
 """
 
 import argparse
@@ -19,12 +20,32 @@ import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
 
 from ehfdi.evaluation import RunSpec, run_one
+from ehfdi.results import Figure, add_result_options, result_name, write_result
 from ehfdi.scenario import scenario_dir
+
+SOURCES = ["service/fdi", "service/pipeline.py", "ehfdi/evaluation.py", "ehfdi/harness.py",
+           "sim_node", "config/service.yaml", "config/scenarios"]
+
+
+def figures(out: dict[str, Any], start: float, stop: float, step: float) -> list[Figure]:
+    rows = out["rows"]
+    delays = [r["detection_delay_s"] for r in rows if r["detection_delay_s"] is not None]
+    where = f"{out['scenario']}, onsets {start:g}-{stop:g} s every {step:g} s"
+    return [
+        Figure("isolated_correctly", f"runs isolated correctly, of {out['runs']} ({where})",
+               out["correct"], "runs", f"{out['runs']}", out["correct"] == out["runs"]),
+        Figure("isolated_correctly_share", f"share isolated correctly ({where})",
+               round(100 * out["correct"] / out["runs"], 1) if out["runs"] else None, "%"),
+        Figure("detection_delay_max_s", f"detection delay, largest ({where})",
+               max(delays, default=None), "s"),
+        Figure("undetected", f"runs not detected ({where})", len(rows) - len(delays), "runs"),
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -36,6 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--after", type=float, default=3.0, help="run this long after the onset [s]")
     ap.add_argument("--seeds", default="1", help="comma-separated seeds (default 1)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    add_result_options(ap, "onset_sweep")
     args = ap.parse_args(argv)
     path = Path(args.scenario)
     if not path.exists():
@@ -72,8 +94,14 @@ def main(argv: list[str] | None = None) -> int:
               f"{row['isolation_delay_s']} s{'' if o.isolated_as == r.expected else '   WRONG'}")
     correct = sum(r["isolated_as"] == r["expected"] for r in rows)
     print(f"{args.scenario}: {correct}/{len(rows)} isolated correctly")
-    print(json.dumps({"scenario": args.scenario, "runs": len(rows), "correct": correct,
-                      "rows": rows}))
+    out = {"scenario": args.scenario, "runs": len(rows), "correct": correct, "rows": rows}
+    target = result_name(args)
+    if target is not None:
+        write_result(target, figures(out, args.start, args.stop, args.step),
+                     script="scripts/onset_sweep.py", sources=SOURCES,
+                     data={"from_s": args.start, "to_s": args.stop, "step_s": args.step,
+                           "after_s": args.after, "seeds": seeds, **out})
+    print(json.dumps(out))
     return 0
 
 
