@@ -31,12 +31,14 @@ import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 from cantools.database.can import Database
 
 from dbc.database import DBC_PATH, load_database
 from ehfdi.frame_load import SERVICE_MESSAGES, MessageLoad, frame_bits, frame_load, message_loads
 from ehfdi.profiles import PROFILES, get_profile
+from ehfdi.results import Figure, write_result
 from service.config import ServiceConfig
 
 __all__ = ["MAX_BUS_LOAD", "SERVICE_MESSAGES", "BusBudget", "MessageLoad", "axes_budget",
@@ -119,6 +121,18 @@ def print_table(loads: dict[str, MessageLoad], bitrate: float) -> None:
     print(f"{'total':18} {'':>5} {'':>3} {'':>8} {'':>4} {'':>5} {nominal:>9.3f} {worst:>8.3f}")
 
 
+def result_figures(summary: dict[str, Any], profile: str, cycle_ms: float) -> list[Figure]:
+    """The totals as result-file figures (ehfdi/results.py)."""
+    where = f"{profile} profile, {summary['bitrate_bit_per_s'] / 1e6:g} Mbit/s" + (
+        f", {cycle_ms:g} ms SYNC" if profile == "cia408" else "")
+    return [
+        Figure("total_worst_percent", f"bus load of one axis, worst case (stuffing) ({where})",
+               summary["total_worst_percent"], "%"),
+        Figure("total_nominal_percent", f"bus load of one axis, nominal ({where})",
+               summary["total_nominal_percent"], "%"),
+    ]
+
+
 def main(argv: list[str] | None = None) -> int:
     """Compute and print the bus load; the last line is JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -128,6 +142,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="device profile (default dbc)")
     parser.add_argument("--cycle-ms", type=float, default=1.0,
                         help="cia408: the SYNC period [ms] (default 1)")
+    parser.add_argument("--result", metavar="NAME",
+                        help="also write the totals to results/NAME.json (ehfdi/results.py)")
     args = parser.parse_args(argv)
     db = load_database(args.dbc)
     bitrate = args.bitrate or default_bitrate(db)
@@ -141,6 +157,11 @@ def main(argv: list[str] | None = None) -> int:
         "total_nominal_percent": round(sum(ld.nominal_percent for ld in loads.values()), 4),
         "messages": {name: asdict(ld) for name, ld in loads.items()},
     }
+    if args.result:
+        write_result(args.result, result_figures(summary, args.profile, args.cycle_ms),
+                     script="scripts/bus_load.py", sources=["ehfdi/bus_budget.py",
+                                                           "ehfdi/profiles", "dbc/ehfdi.dbc"],
+                     data={"profile": args.profile, "cycle_ms": args.cycle_ms, **summary})
     print(json.dumps(summary))
     return 0
 

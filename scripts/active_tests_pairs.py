@@ -5,7 +5,9 @@ suspicion of either member; prints one line per case and writes JSON.
     python scripts/active_tests_pairs.py [--seeds N] [--json results/active_tests_pairs.json]
 
 ``--commissioned-null``: the identified null's tolerance a commissioning writes (2e-3)
-instead of the datasheet's 1 %.
+instead of the datasheet's 1 %. The figures go to ``results/active_tests_pairs.json``
+(``..._commissioned_null`` with that option; ``--result NAME``, ``--no-result``;
+ehfdi/results.py).
 """
 
 import argparse
@@ -13,12 +15,15 @@ import dataclasses
 import json
 import logging
 import time
+from collections import Counter
 from pathlib import Path
+from typing import Any
 
 from dbc.messages import IsolatedFault as F
 from ehfdi.active_test_probe import force_test
 from ehfdi.commission import COMMISSIONED_NULL_TOLERANCE
 from ehfdi.evaluation import draw_plant
+from ehfdi.results import Figure, add_result_options, result_name, write_result
 from ehfdi.scenario import load_scenario
 from service.config import ServiceConfig, load_service_config
 from sim_node.params import PlantOverrides
@@ -40,6 +45,25 @@ CASES: tuple[tuple[str, dict[str, float], tuple[F, ...]], ...] = (
     ("flow gain x0.6", {"flow_gain_factor": 0.6}, (F.VALVE_GAIN_LOSS, F.CONTAMINATION_AIR)),
 )
 _FACTORS = {"bulk_modulus_pa": 2.0e8, "flow_gain_factor": 1.0}
+SOURCES = ["service/active_tests", "service/pipeline.py", "ehfdi/active_test_probe.py",
+           "ehfdi/commission.py", "ehfdi/evaluation.py", "sim_node", "config/service.yaml"]
+MOTION_GOAL_MM = 0.5
+
+
+def figures(rows: list[dict[str, Any]]) -> list[Figure]:
+    """How the forced tests ended, per outcome, and their largest motion."""
+    outcomes = Counter(r["outcome"] for r in rows)
+    healthy = [r for r in rows if r["truth"] == "healthy"]
+    motion = max((r["true_motion_mm"] for r in rows), default=0.0)
+    figs = [Figure("tests", "tests forced", len(rows), "tests"),
+            Figure("true_motion_max_mm", "a test's true axis motion, largest", motion, "mm",
+                   f"<= {MOTION_GOAL_MM:g} mm", motion <= MOTION_GOAL_MM),
+            Figure("healthy_confirmed", f"tests on a healthy axis that confirmed a fault, of "
+                   f"{len(healthy)}", sum(r["outcome"] == "CONFIRMED" for r in healthy), "tests",
+                   "0", not any(r["outcome"] == "CONFIRMED" for r in healthy))]
+    figs += [Figure(f"outcome.{name.lower()}", f"tests ending {name}", n, "tests")
+             for name, n in sorted(outcomes.items())]
+    return figs
 
 
 def _plant(seed: int | None, truth: dict[str, float]) -> PlantOverrides:
@@ -66,6 +90,7 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=2, help="drawn axes besides the datasheet's")
     ap.add_argument("--commissioned-null", action="store_true")
     ap.add_argument("--json", metavar="PATH")
+    add_result_options(ap, "active_tests_pairs")
     args = ap.parse_args()
     logging.disable(logging.WARNING)
     cfg = _config(args.commissioned_null)
@@ -91,6 +116,14 @@ def main() -> int:
         Path(args.json).write_text(json.dumps({"commissioned_null": args.commissioned_null,
                                                "rows": rows}, indent=1) + "\n")
         print(f"JSON written to {args.json}")
+    target = result_name(args)
+    if target == "active_tests_pairs" and args.commissioned_null:
+        target = "active_tests_pairs_commissioned_null"
+    if target is not None:
+        write_result(target, figures(rows), script="scripts/active_tests_pairs.py",
+                     sources=SOURCES, data={"seeds": args.seeds,
+                                            "commissioned_null": args.commissioned_null,
+                                            "rows": rows})
     return 0
 
 

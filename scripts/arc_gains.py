@@ -12,7 +12,9 @@ gains at every corner of the identified set: spool frequency and damping, sensor
 (datasheet axis) the config's four mass/bulk-modulus/flow-gain corners x the reference and
 the fast sine (scripts/arc_margins.py). Prints figures, then JSON.
 
-Usage: ``python scripts/arc_gains.py [--seeds 1 2 3] [--sensor-lag-ms 0] [--margin 1.15] [--jobs N]``.
+Usage: ``python scripts/arc_gains.py [--seeds 1 2 3] [--sensor-lag-ms 0] [--margin 1.15] [--jobs N]
+[--result NAME | --no-result]``; the figures go to ``results/arc_gains.json``
+(ehfdi/results.py).
 """
 
 import argparse
@@ -35,6 +37,7 @@ from arc_margins import FAST, LOST_RMS_MM
 from ehfdi.campaign.run import OSCILLATION_RMS, oscillation_rms
 from ehfdi.evaluation import draw_plant
 from ehfdi.harness import run_closed_loop
+from ehfdi.results import Figure, add_result_options, result_name, write_result
 from ehfdi.scenario import load_scenario
 from service.commissioning.controller_gains import (
     GAIN_MARGIN,
@@ -52,6 +55,30 @@ from sim_node.params import PlantOverrides
 DATASHEET_VALVE = (628.0, 0.7)
 #: the spool's reading: 16384 steps per 100 % stroke (the CiA 408 profile's scaling)
 SPOOL_STEPS = 16384
+SOURCES = ["service/commissioning/controller_gains.py", "service/commissioning/identify.py",
+           "service/arc.py", "service/model.py", "service/pipeline.py", "config/service.yaml",
+           "sim_node", "ehfdi/harness.py", "ehfdi/evaluation.py", "scripts/arc_margins.py"]
+
+
+def figures(results: list[dict[str, Any]]) -> list[Figure]:
+    figs = []
+    for r in results:
+        key = r["axis"].replace(" ", "_")
+        figs += [
+            Figure(f"{key}.rms_designed_mm", f"tracking RMS, designed gains ({r['axis']} axis)",
+                   r["rms_designed_mm"], "mm"),
+            Figure(f"{key}.rms_shipped_mm", f"tracking RMS, shipped gains ({r['axis']} axis)",
+                   r["rms_shipped_mm"], "mm"),
+            Figure(f"{key}.rms_pid_mm", f"tracking RMS, PID baseline ({r['axis']} axis)",
+                   r["rms_pid_mm"], "mm"),
+            Figure(f"{key}.limit_cycles", f"designed gains: corners with a limit cycle, of "
+                   f"{r['corners']} ({r['axis']} axis)", r["limit_cycles"], "corners", "0",
+                   r["limit_cycles"] == 0),
+            Figure(f"{key}.not_tracking", f"designed gains: corners not tracking "
+                   f"({r['axis']} axis)", r["not_tracking"], "corners", "0",
+                   r["not_tracking"] == 0),
+        ]
+    return figs
 
 
 def spool_reading(omega_rad_per_s: float, damping: float, period_s: float,
@@ -160,6 +187,7 @@ def main() -> None:
     ap.add_argument("--margin", type=float, default=GAIN_MARGIN,
                     help=f"the gain margin (default {GAIN_MARGIN}; 1: the equal-phase gains)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    add_result_options(ap, "arc_gains")
     a = ap.parse_args()
     t0 = time.perf_counter()
     cfg = load_service_config()
@@ -179,7 +207,12 @@ def main() -> None:
                   f"tracking, worst oscillation {r['worst_oscillation']:.3f}, worst rms "
                   f"{r['worst_corner_rms_mm']:.3f} mm", flush=True)
     print(f"{time.perf_counter() - t0:.0f} s")
-    print(json.dumps({"sensor_lag_ms": a.sensor_lag_ms, "margin": a.margin, "axes": results}))
+    out = {"sensor_lag_ms": a.sensor_lag_ms, "margin": a.margin, "axes": results}
+    target = result_name(a)
+    if target is not None:
+        write_result(target, figures(results), script="scripts/arc_gains.py", sources=SOURCES,
+                     data={"seeds": a.seeds, **out})
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":

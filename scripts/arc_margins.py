@@ -12,7 +12,10 @@ ehfdi/campaign/run.py) and the tracking RMS, then a summary and JSON.
 ``--cycle-ms N`` runs the corners on the CiA 408 profile at an N ms SYNC cycle instead
 (ehfdi/cia408_loop.py: the service sampling once per cycle, docs/cia408.md "Cycle times").
 
-Usage: ``python scripts/arc_margins.py [--set arc.k1_per_s=60 ...] [--jobs N] [--cycle-ms N]``.
+Usage: ``python scripts/arc_margins.py [--set arc.k1_per_s=60 ...] [--jobs N] [--cycle-ms N]
+[--result NAME | --no-result]``; the figures go to ``results/arc_margins.json`` (with
+``--cycle-ms N``: ``arc_margins_cia408_Nms``; with ``--set``: no file unless ``--result``
+names one, the shipped config's figures are the ones kept; ehfdi/results.py).
 """
 
 import argparse
@@ -27,6 +30,7 @@ from typing import Any
 from ehfdi.campaign.run import OSCILLATION_RMS, oscillation_rms
 from ehfdi.cia408_loop import run_cia408_loop
 from ehfdi.harness import run_closed_loop
+from ehfdi.results import Figure, add_result_options, result_name, write_result
 from ehfdi.scenario import Scenario, load_scenario
 from service.config import ServiceConfig, load_service_config
 from service.trajectory import TrajectoryConfig
@@ -39,6 +43,26 @@ from sim_node.params import PlantOverrides
 LOST_RMS_MM = 1.0
 
 FAST = TrajectoryConfig(kind="sine", amplitude_m=0.025, frequency_hz=1.5)
+SOURCES = ["service/arc.py", "service/model.py", "service/pipeline.py", "service/config.py",
+           "config/service.yaml", "sim_node", "ehfdi/harness.py", "ehfdi/cia408_loop.py",
+           "ehfdi/campaign/run.py"]
+
+
+def figures(out: dict[str, Any]) -> list[Figure]:
+    where = "DBC profile, 1 ms" if not out["cycle_ms"] else f"CiA 408, {out['cycle_ms']} ms cycle"
+    return [
+        Figure("limit_cycles", f"corners with a limit cycle, of {out['corners']} ({where})",
+               out["limit_cycles"], "corners", "0", out["limit_cycles"] == 0),
+        Figure("not_tracking", f"corners not tracking (RMS > {LOST_RMS_MM:g} mm) ({where})",
+               out["not_tracking"], "corners", "0", out["not_tracking"] == 0),
+        Figure("worst_oscillation", f"worst corner's command oscillation above 10 Hz ({where})",
+               out["worst"]["oscillation"], "", f"<= {OSCILLATION_RMS:g}",
+               out["worst"]["oscillation"] <= OSCILLATION_RMS),
+        Figure("worst_rms_mm", f"worst corner's tracking RMS ({where})",
+               max(r["rms_mm"] for r in out["results"]), "mm"),
+        Figure("nominal_rms_mm", f"nominal plant, reference sine, tracking RMS ({where})",
+               out["nominal_rms_mm"], "mm"),
+    ]
 
 
 def configured(overrides: dict[str, float]) -> ServiceConfig:
@@ -102,6 +126,7 @@ def main() -> None:
     ap.add_argument("--cycle-ms", type=int, default=0, metavar="N",
                     help="run on the CiA 408 profile at this SYNC cycle (default: the DBC "
                     "profile's in-process closed loop)")
+    add_result_options(ap, "arc_margins")
     a = ap.parse_args()
     if a.cycle_ms < 0:
         ap.error("--cycle-ms must be positive")
@@ -122,9 +147,18 @@ def main() -> None:
           f"tracking (RMS > {LOST_RMS_MM} mm); worst oscillation "
           f"{worst['oscillation']:.3f} ({worst['corner']}); nominal plant, reference sine: "
           f"rms {rms_nominal:.4f} mm; {time.perf_counter() - t0:.0f} s")
-    print(json.dumps({"overrides": overrides, "cycle_ms": a.cycle_ms, "corners": len(results),
-                      "limit_cycles": len(unstable), "not_tracking": len(lost), "worst": worst,
-                      "nominal_rms_mm": rms_nominal, "results": results}))
+    out = {"overrides": overrides, "cycle_ms": a.cycle_ms, "corners": len(results),
+           "limit_cycles": len(unstable), "not_tracking": len(lost), "worst": worst,
+           "nominal_rms_mm": rms_nominal, "results": results}
+    target = result_name(a)
+    if target == "arc_margins" and overrides:
+        target = None  # an experiment's figures are not the shipped config's
+    elif target == "arc_margins" and a.cycle_ms:
+        target = f"arc_margins_cia408_{a.cycle_ms}ms"
+    if target is not None:
+        write_result(target, figures(out), script="scripts/arc_margins.py", sources=SOURCES,
+                     data=out)
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":

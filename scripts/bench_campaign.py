@@ -13,7 +13,8 @@ Efficiency = (runs/s on 2 workers) / (2 x runs/s on 1 worker). The goals: at
 least 90 %, and 2000 runs of 20 s in at most 10 minutes on two cores (the campaign's runs
 are 24 s; the estimate scales by run length).
 
-Usage: ``python scripts/bench_campaign.py [--runs N] [--seed S] [--workers 1,2]``.
+Usage: ``python scripts/bench_campaign.py [--runs N] [--seed S] [--workers 1,2] [--result NAME
+| --no-result]``; the figures go to ``results/campaign_scaling.json`` (ehfdi/results.py).
 """
 
 import argparse
@@ -26,6 +27,28 @@ from typing import Any
 from ehfdi.campaign.draw import RUN_S
 from ehfdi.campaign.run import RunOutcome, run_one
 from ehfdi.cluster import fan_out, open_client
+from ehfdi.results import Figure, add_result_options, result_name, write_result
+
+SOURCES = ["ehfdi/cluster.py", "ehfdi/campaign", "ehfdi/harness.py", "ehfdi/frame_loop.py",
+           "service", "sim_node", "dbc"]
+EFFICIENCY_GOAL = 0.9
+ESTIMATE_GOAL_S = 600.0
+
+
+def figures(out: dict[str, Any]) -> list[Figure]:
+    figs = [Figure(f"workers_{c['workers']}.runs_per_s", f"campaign runs per second on "
+                   f"{c['workers']} worker(s), {c['runs']} runs of {out['run_duration_s']:g} s",
+                   c["runs_per_s"], "runs/s") for c in out["cases"]]
+    if "efficiency_2_workers" in out:
+        eff, est = out["efficiency_2_workers"], out["estimate_2000_runs_of_20_s_on_2_workers_s"]
+        figs += [
+            Figure("efficiency_2_workers", "scaling efficiency on 2 workers", round(100 * eff, 1),
+                   "%", f">= {100 * EFFICIENCY_GOAL:g} %", eff >= EFFICIENCY_GOAL),
+            Figure("estimate_2000_runs_min", "2000 runs of 20 s on 2 workers, estimated",
+                   round(est / 60, 1), "min", f"<= {ESTIMATE_GOAL_S / 60:g} min",
+                   est <= ESTIMATE_GOAL_S),
+        ]
+    return figs
 
 
 def _job(seed: int) -> RunOutcome:
@@ -53,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=40, help="runs per worker count (default 40)")
     ap.add_argument("--seed", type=int, default=1, help="first seed (default 1)")
     ap.add_argument("--workers", default="1,2", help="worker counts, comma separated")
+    add_result_options(ap, "campaign_scaling")
     args = ap.parse_args(argv)
     seeds = list(range(args.seed, args.seed + args.runs))
     counts = [int(w) for w in args.workers.split(",")]
@@ -72,6 +96,10 @@ def main(argv: list[str] | None = None) -> int:
         out["estimate_2000_runs_of_20_s_on_2_workers_s"] = round(est_s, 1)
         print(f"scaling efficiency on 2 workers: {eff:.1%} (goal >= 90 %)")
         print(f"2000 runs x 20 s on 2 workers: about {est_s / 60:.1f} min (goal <= 10 min)")
+    target = result_name(args)
+    if target is not None:
+        write_result(target, figures(out), script="scripts/bench_campaign.py", sources=SOURCES,
+                     data=out)
     print(json.dumps(out))
     return 0
 

@@ -20,7 +20,8 @@ modulus: the drawn liquid's (air, where drawn, lowers the effective one at low p
 counted as the service's model error, as the campaign counts it).
 
 Usage: ``PYTHONPATH=. python scripts/bench_identify.py [--plants 50] [--seed 1] [--jobs 2]
-[--json PATH]``.
+[--json PATH] [--result NAME | --no-result]``; the figures go to ``results/identify.json``
+(ehfdi/results.py).
 """
 
 import argparse
@@ -38,6 +39,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from ehfdi.results import Figure, add_result_options, result_name, write_result
+
 #: the identification's goals: relative for these, absolute for the internal leakage
 GOAL_RELATIVE = {"mass_kg": 0.05, "bulk_modulus_pa": 0.05, "flow_gain_m3_per_s_sqrt_pa": 0.05}
 GOAL_LEAK_ABS = 1e-13
@@ -49,6 +52,46 @@ LEAK_LADDER = (5e-13, 1.5e-12, 5e-12)
 #: the step's onset in the floor runs: after the campaign's earliest onset (3 s) plus the
 #: detectors' restart quiet time, well before the run's end
 LEAK_ONSET_S = 6.0
+SOURCES = ["service/commissioning", "service/recording/reader.py", "ehfdi/cli/identify.py",
+           "ehfdi/campaign/draw.py", "ehfdi/demo.py", "ehfdi/harness.py", "service/fdi",
+           "sim_node", "config/service.yaml", "config/scenarios/commissioning.yaml"]
+
+
+def figures(summary: dict[str, Any]) -> list[Figure]:
+    plants = summary["plants"]
+    figs = []
+    for key, p in summary["params"].items():
+        leak = key == "internal_leakage_m3_per_s_pa"
+        goal = f"|error| <= {GOAL_LEAK_ABS:g}" if leak else (
+            f"within {100 * GOAL_RELATIVE[key]:g} %" if key in GOAL_RELATIVE else None)
+        within = p["within_goal"]
+        figs += [
+            Figure(f"{key}.within_goal", f"{key}: plants identified within the goal, of {plants}",
+                   None if within != within else round(100 * within, 1), "%", goal),
+            Figure(f"{key}.median_error", f"{key}: error, median",
+                   p["median_error"] if leak else round(100 * p["median_error"], 2),
+                   "m^3/(s Pa)" if leak else "%"),
+            Figure(f"{key}.truth_in_set", f"{key}: truth inside the written set",
+                   round(100 * p["truth_in_set"], 1), "%"),
+        ]
+    for name in ("handwritten", "identified"):
+        c = summary[name]
+        figs += [
+            Figure(f"{name}.false_alarms", f"{name} config: false alarms in "
+                   f"{HEALTHY_RUNS * plants} healthy runs", c["false_alarms"], "alarms"),
+            Figure(f"{name}.leak_floor_median", f"{name} config: internal-leakage floor, median "
+                   "(inf: not detected up to the ladder's top)", c["leak_floor_median"],
+                   "m^3/(s Pa)"),
+        ]
+    figs += [
+        Figure("refused", f"plants the identification refused, of {plants}", summary["refused"],
+               "plants"),
+        Figure("identify_s_median", "identification per log, median",
+               round(summary["identify_s_median"], 3), "s"),
+        Figure("floor_no_worse_share", "plants whose identified floor is no worse than the "
+               "handwritten one", round(100 * summary["floor_no_worse_share"], 1), "%"),
+    ]
+    return figs
 
 
 def compare(plant: Any, rng: np.random.Generator, seed: int, configs: dict[str, Any]
@@ -211,6 +254,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--json", metavar="PATH")
+    add_result_options(ap, "identify")
     a = ap.parse_args()
     if a.plants < 1 or a.jobs < 1:
         ap.error("--plants and --jobs must be at least 1")
@@ -232,6 +276,10 @@ def main() -> None:
           f"{summary['identify_s_median']:.2f} s, max {summary['identify_s_max']:.2f} s; "
           f"{summary['wall_s']:.0f} s wall")
     text = json.dumps({"summary": summary, "results": results})
+    target = result_name(a)
+    if target is not None:
+        write_result(target, figures(summary), script="scripts/bench_identify.py",
+                     sources=SOURCES, data={"summary": summary, "results": results})
     print(text)
     if a.json:
         Path(a.json).write_text(text)

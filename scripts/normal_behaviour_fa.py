@@ -9,7 +9,9 @@ internal leakage of ``--leak`` from ``--onset``. All variants run side by side o
 samples (compare_variants), the accommodation off (a false alarm must not stop the run).
 Prints one JSON line per seed and a summary.
 
-    PYTHONPATH=. python scripts/normal_behaviour_fa.py --seeds 1 2 3 4 5 6
+    PYTHONPATH=. python scripts/normal_behaviour_fa.py --seeds 1 2 3 4 5 6 [--result NAME | --no-result]
+
+The figures go to ``results/normal_behaviour_fa.json`` (ehfdi/results.py).
 """
 
 import argparse
@@ -23,6 +25,7 @@ import numpy as np
 
 from ehfdi.campaign.draw import draw_plant, draw_run
 from ehfdi.harness import run_closed_loop
+from ehfdi.results import Figure, add_result_options, result_name, write_result
 from ehfdi.scenario import Scenario, ScenarioFault
 from service.commissioning.normal import learn_normal_behaviour
 from service.config import ServiceConfig, load_service_config
@@ -31,6 +34,49 @@ from service.trajectory import TrajectoryConfig
 from sim_node.params import PlantOverrides
 
 TRAJECTORY = TrajectoryConfig(kind="sine", amplitude_m=0.05, frequency_hz=0.5, taper_s=1.0)
+VARIANTS = ("adaptive", "fixed", "learnt")
+SOURCES = ["service/fdi", "service/commissioning/normal.py", "service/normal_config.py",
+           "service/pipeline.py", "ehfdi/campaign/draw.py", "ehfdi/harness.py", "sim_node",
+           "config/service.yaml"]
+
+
+def totals(out: list[dict[str, Any]]) -> dict[str, Any]:
+    """Over the seeds, per variant: first alarms per detector per hour, axes with any, and
+    the leakage's detection delays."""
+    hours = sum(o["healthy_hours"] for o in out)
+    summary: dict[str, Any] = {"healthy_hours": hours, "seeds": len(out)}
+    for v in VARIANTS:
+        per_det: Counter[str] = Counter()
+        for o in out:
+            for k, r in o["first_alarms_per_hour"].get(v, {}).items():
+                per_det[k] += round(r * o["healthy_hours"])
+        delays = [o["leak"][v]["detection_delay_s"] for o in out
+                  if o["leak"].get(v, {}).get("detection_delay_s") is not None]
+        summary[v] = {
+            "first_alarms_per_hour": {k: round(n / hours, 1) for k, n in per_det.items()},
+            "first_alarms_per_hour_total": round(sum(per_det.values()) / hours, 2) if hours else None,
+            "axes_with_any": sum(bool(o["first_alarms_per_hour"].get(v)) for o in out),
+            "leak_detected": len(delays),
+            "leak_delay_median_s": float(np.median(delays)) if delays else None,
+        }
+    return summary
+
+
+def figures(summary: dict[str, Any]) -> list[Figure]:
+    figs = []
+    for v in VARIANTS:
+        s = summary[v]
+        where = f"{v}, {summary['seeds']} drawn axes, {summary['healthy_hours']:.3f} h healthy"
+        figs += [
+            Figure(f"{v}.first_alarms_per_hour", f"runs' first alarms per hour, all detectors "
+                   f"({where})", s["first_alarms_per_hour_total"], "1/h"),
+            Figure(f"{v}.axes_with_any", f"axes with any false alarm, of {summary['seeds']} ({v})",
+                   s["axes_with_any"], "axes"),
+            Figure(f"{v}.leak_delay_median_s", f"internal leakage detected after the onset, "
+                   f"median, {s['leak_detected']} of {summary['seeds']} detected ({v})",
+                   s["leak_delay_median_s"], "s"),
+        ]
+    return figs
 
 
 def axis_of(seed: int, cfg: ServiceConfig, campaign: bool) -> tuple[PlantOverrides,
@@ -105,6 +151,7 @@ def main() -> None:
     p.add_argument("--campaign", action="store_true",
                    help="each seed's axis and reference as the campaign draws them (else the "
                    "reference sine, 50 mm 0.5 Hz)")
+    add_result_options(p, "normal_behaviour_fa")
     a = p.parse_args()
     with ProcessPoolExecutor() as pool:
         out = list(pool.map(one_seed, [(s, a.learn, a.judge, a.duration, a.leak, a.onset,
@@ -122,6 +169,13 @@ def main() -> None:
         print(f"{v:8s}: {hours:.3f} h healthy; runs' first alarms per detector per hour "
               f"{ {k: round(n / hours, 1) for k, n in per_det.items()} }; "
               f"axes with any: {seeds_alarmed}/{len(out)}")
+    target = result_name(a)
+    if target is not None:
+        write_result(target, figures(totals(out)), script="scripts/normal_behaviour_fa.py",
+                     sources=SOURCES, data={"seeds": a.seeds, "learn": a.learn, "judge": a.judge,
+                                            "duration_s": a.duration, "leak": a.leak,
+                                            "onset_s": a.onset, "campaign": a.campaign,
+                                            "summary": totals(out), "per_seed": out})
 
 
 if __name__ == "__main__":
