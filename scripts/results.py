@@ -75,6 +75,8 @@ def fmt_value(value: Any) -> str:
     if isinstance(value, float):
         if math.isnan(value) or math.isinf(value):
             return str(value)
+        if 1e3 <= abs(value) < 1e12:
+            return f"{value:.0f}"
         return f"{value:.4g}"
     return str(value).replace("|", "\\|")
 
