@@ -23,6 +23,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+import numpy
 import pytest
 
 from ehfdi.results import FIGURE_FIELDS, RESULTS_DIR, read_result, result_files
@@ -131,3 +132,33 @@ def test_result_is_not_stale(path: Path) -> None:
         f"{path.name} is stale: {count} commits touched {result['script']} or its sources "
         f"since {result['commit'][:10]} (at most {render.STALE_COMMITS}); measure it again "
         f"with {result['script']} or remove its figures")
+
+
+def test_write_result_writes_the_envelope(tmp_path: Path) -> None:
+    from ehfdi.results import Figure, write_result
+
+    path = write_result("probe_check", [Figure("speed", "speed of a thing", 1.5, "x", ">= 1x",
+                                               True, headline=True)],
+                        script="scripts/results.py", sources=["ehfdi/results.py"],
+                        data={"numpy_value": numpy.float64(2.5)},
+                        results_dir=tmp_path)
+    document = read_result(path)
+    result = document["result"]
+    assert result["name"] == "probe_check" and result["machine"]["probe_10M_additions_s"] > 0
+    assert document["data"]["numpy_value"] == 2.5
+    assert document["data"]["mode"].split(" ")[0] in ("compiled", "interpreted")
+    assert document["figures"][0]["headline"] is True
+
+
+def test_campaign_figures_are_the_summary_s() -> None:
+    from ehfdi.campaign.commissioned import commissioned_figures
+
+    document = read_result(RESULTS_DIR / "active_tests_campaign.json")
+    summary = document["data"]["summary"]
+    figures = {f.key: f for f in commissioned_figures(summary)}
+    shipped = summary["supply_measured"]["adaptive/on_detection"]
+    key = "supply_measured.adaptive/on_detection"
+    assert figures[f"{key}.false_alarms_per_hour"].value == shipped["false_alarms_per_hour"]
+    assert figures[f"{key}.harmful_runs"].value == shipped["harmful_runs"]
+    assert figures[f"{key}.limit_cycles"].met == (shipped["limit_cycles"] == 0)
+    assert sum(f.headline for f in figures.values()) == 3
