@@ -75,7 +75,7 @@ def figures(out: dict[str, Any]) -> list[Figure]:
                    r["latency_max_us"], "us"),
             Figure(f"{profile}.jitter_p99_us", f"cycle jitter |interval - cycle| p99 ({where})",
                    r["jitter_p99_us"], "us"),
-            Figure(f"{profile}.cycles_unanswered", f"cycles without an {answer}, of "
+            Figure(f"{profile}.cycles_unanswered", f"cycles unanswered (no {answer}), of "
                    f"{r['cycles']} ({where})", r["cycles_unanswered"], "cycles", "0",
                    r["cycles_unanswered"] == 0),
             Figure(f"{profile}.cycles_missing_data", f"cycles missing sensor data ({where})",
