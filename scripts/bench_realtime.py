@@ -60,7 +60,8 @@ def figures(out: dict[str, Any]) -> list[Figure]:
             Figure(f"{case}.latency_p99_us", f"sensor -> command latency p99 ({label}, "
                    f"{out['seconds']:g} s)", p99, "us",
                    f"<= {GOAL_P99_US:g} us" if goal_case else None,
-                   None if not goal_case or p99 is None else p99 <= GOAL_P99_US),
+                   None if not goal_case or p99 is None else p99 <= GOAL_P99_US,
+                   headline=goal_case),
             Figure(f"{case}.missed_deadlines", f"missed 1 ms deadlines ({label})",
                    None if refused else r["missed_deadlines"], "periods"),
             Figure(f"{case}.watchdog_trips", f"watchdog trips ({label})",

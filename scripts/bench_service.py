@@ -106,8 +106,7 @@ def figures(result: dict[str, Any]) -> list[Figure]:
                "sensor -> command latency p50", rt["latency_p50_us"], "us"),
         Figure("realtime_latency_p99_us", f"real time over the virtual bus, {rt['seconds']:g} s: "
                "sensor -> command latency p99", rt["latency_p99_us"], "us",
-               f"<= {LATENCY_GOAL_US:g} us", rt["latency_p99_us"] <= LATENCY_GOAL_US,
-               headline=True),
+               f"<= {LATENCY_GOAL_US:g} us", rt["latency_p99_us"] <= LATENCY_GOAL_US),
         Figure("realtime_missed_deadlines", "real time: missed 1 ms deadlines",
                rt["missed_deadlines"], "periods", "0", rt["missed_deadlines"] == 0),
         Figure("realtime_watchdog_trips", "real time: the node's watchdog trips",
