@@ -47,7 +47,7 @@ To refresh a figure, run its script and render again:
 ```
 python scripts/bench_replay.py        # or any script named in a section below
 python scripts/results.py             # rewrites this page and the README's headline table
-python scripts/results.py --check     # what CI runs: exit 1 if this page is out of date
+python scripts/results.py --check     # exit 1 if this page or the README block is out of date
 ```
 
 The campaigns write theirs with `ehfdi campaign ... --result NAME`. Files measured before
