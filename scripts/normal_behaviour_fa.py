@@ -72,9 +72,9 @@ def figures(summary: dict[str, Any]) -> list[Figure]:
                    f"({where})", s["first_alarms_per_hour_total"], "1/h"),
             Figure(f"{v}.axes_with_any", f"axes with any false alarm, of {summary['seeds']} ({v})",
                    s["axes_with_any"], "axes"),
-            Figure(f"{v}.leak_delay_median_s", f"internal leakage detected after the onset, "
-                   f"median, {s['leak_detected']} of {summary['seeds']} detected ({v})",
-                   s["leak_delay_median_s"], "s"),
+            Figure(f"{v}.leak_delay_median_s", f"leakage run: first detection minus the onset, "
+                   f"median over the {s['leak_detected']} of {summary['seeds']} detected "
+                   f"(negative: an alarm before the onset) ({v})", s["leak_delay_median_s"], "s"),
         ]
     return figs
 
