@@ -11,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: a reference to the issue tracker by number ("issue 15", "Issue #3", "issues 4")
+#: a reference to the tracker by number: the word, optional "#", a number
 TRACKER_REFERENCE = re.compile(r"\bissues?\s*#?\d+", re.IGNORECASE)
 
 #: the one file that may name tracker items: the history
@@ -29,17 +29,19 @@ def _tracked_files() -> list[str]:
 
 def tracker_references(text: str) -> list[tuple[int, str]]:
     """(line number, the reference) of every tracker reference in ``text``, also one broken
-    across lines ("before issue" at a line's end, "15" at the next one's start)."""
+    broken across lines (the word at a line's end, the number at the next one's start)."""
     return [(text.count("\n", 0, m.start()) + 1, " ".join(m.group().split()))
             for m in TRACKER_REFERENCE.finditer(text)]
 
 
 def test_the_pattern_finds_tracker_references() -> None:
-    sample = ("measured before issue\n15 and not again\nsee Issue #3\nissues 4 and 5\n"
-              "the issue's goal\nissue tracker\nmisissue 7\n")
-    assert tracker_references(sample) == [(1, "issue 15"), (3, "Issue #3"), (4, "issues 4")]
-    assert TRACKER_REFERENCE.search("fixed in issue 12")
-    assert not TRACKER_REFERENCE.search("tissue 12")
+    word = "issue"  # built here, so that this file holds no reference itself
+    sample = (f"measured before {word}\n15 and not again\nsee {word.title()} #3\n"
+              f"{word}s 4 and 5\nthe {word}'s goal\n{word} tracker\nmis{word} 7\n")
+    assert tracker_references(sample) == [
+        (1, f"{word} 15"), (3, f"{word.title()} #3"), (4, f"{word}s 4")]
+    assert TRACKER_REFERENCE.search(f"fixed in {word}#12")
+    assert not TRACKER_REFERENCE.search(f"t{word} 12")
 
 
 def test_no_tracker_references_outside_the_changelog() -> None:

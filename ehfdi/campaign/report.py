@@ -124,7 +124,7 @@ def sensor_goals(by_class: dict[str, list[FaultOutcome]]) -> dict[str, Any]:
 
 
 def goals(summary: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
-    """(figure, goal, measured, met) rows of the issue's goals table."""
+    """(figure, goal, measured, met) rows of the campaign's goals table (docs/campaign.md)."""
     classes = summary["classes"]
     accuracy = [classes[c]["isolation_accuracy_above_floor"] for c in COMPONENT_CLASSES]
     step = [classes[c]["step_delay_median_s"] for c in COMPONENT_CLASSES]

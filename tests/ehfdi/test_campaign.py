@@ -1,7 +1,7 @@
 """The randomized campaign (docs/campaign.md): a small seeded campaign through the CLI
-writes its JSON and Markdown, a healthy draw raises nothing, and the corners the issue
-found limit cycles and false alarms at (a slow spool with a lagging pressure sensor; the
-lowest supply with the largest droop) track without either."""
+writes its JSON and Markdown, a healthy draw raises nothing, and the corners where the gains
+before the margin design limit-cycled or raised false alarms (a slow spool with a lagging
+pressure sensor; the lowest supply with the largest droop) track without either."""
 
 import dataclasses
 import json

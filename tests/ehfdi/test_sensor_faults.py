@@ -77,7 +77,7 @@ def test_a_reference_mark_bounds_a_drift_correction(cfg: ServiceConfig) -> None:
     second): the correction re-anchors at every pass and corrects the rate between them, so
     the axis keeps tracking, never reaching the correction limit. Measured (seed 1): 11
     passes, tracking from 11 s 1.54x the healthy twin's (1.34x before the derivative filter's
-    exact discrete gain; the issue's 1.5x goal is now missed narrowly, so the bound is 1.6x;
+    exact discrete gain; the goal of at most 1.5x is missed narrowly, so the bound is 1.6x;
     max 0.29 mm from 9 s; 2.04x when every pass re-anchored the correction instead of the
     weighted line through the last passes: each pass's own error is up to half the rod's
     travel in a period, 0.08 mm).
@@ -91,7 +91,7 @@ def test_a_reference_mark_bounds_a_drift_correction(cfg: ServiceConfig) -> None:
     acc = marked.pipeline.accommodation
     assert acc.active is IsolatedFault.POSITION_SENSOR_DRIFT and acc.marks_seen >= 8
     assert not acc.correction_capped and acc.safe_stop_position_m is None
-    assert marked.rms(11.0) < 1.6 * healthy.rms(11.0)  # the goal was 1.5x
+    assert marked.rms(11.0) < 1.6 * healthy.rms(11.0)  # the goal is 1.5x
     assert marked.max_abs(9.0) < 1e-3
     unmarked = run_closed_loop(Scenario("u", duration_s=12.0, seed=1, faults=faults), cfg)
     assert unmarked.pipeline is not None and unmarked.pipeline.accommodation.correction_capped

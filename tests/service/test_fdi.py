@@ -189,10 +189,10 @@ def test_pressure_bias_jump_is_isolated_to_the_right_sensor(cfg: ServiceConfig) 
 # 0.599 (0.399-0.599), C1 0.799 (0.599-0.799), E1 0.399 (0.199-0.399), S1 0.000 (all: the
 # step is seen in its own sample), S3 1.526 (1.522-1.539), S4 0.030 (0.029-0.030). Bounds
 # 1.5x the largest, except where the former bound was already tighter and above this
-# seed's value (S3 2.0); S1 one sample. (The leakages are detected later than before issue
-# 15 -- 0.15-0.2 s -- since the healthy leakages of all three paths at once bound what the
-# one-path fits may read, and the parameter faults since they are raised on settled fits
-# only: docs/fdi.md, "Healthy leakages together".)
+# seed's value (S3 2.0); S1 one sample. (The leakages take 0.4-0.6 s, not the 0.15-0.2 s a
+# one-path fit alone would, because the healthy leakages of all three paths at once bound
+# what the one-path fits may read, and the parameter faults wait for settled fits:
+# docs/fdi.md, "Healthy leakages together".)
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("scenario", "expected", "max_delay_s"),
