@@ -1,9 +1,9 @@
 """Settings of the standstill tests of commissioning (docs/standstill_tests.md).
 
-Imports only dbc.config_io and the standard library, so that service/config.py can hold a
-``commissioning: StandstillConfig`` section. Every value is SI; each default's reason is
+Imports only dbc.config_io and the standard library, so that service/config.py can hold it
+as the service config's ``standstill:`` section. Every value is SI; each default's reason is
 in docs/standstill_tests.md, "Constants". The settings are grouped in sections; a section's
-key given directly under ``commissioning:`` is moved into its section (dbc/config_io.py).
+key given directly under ``standstill:`` is moved into its section (dbc/config_io.py).
 """
 
 import dataclasses

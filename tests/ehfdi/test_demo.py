@@ -46,7 +46,7 @@ def test_demo_pid_baseline_is_worse_than_arc() -> None:
     arc = run_scenario(sc, controller="arc")
     pid = run_scenario(sc, controller="pid")
     assert arc.controller == "arc" and pid.controller == "pid"
-    # measured: PID 0.0863 mm, ARC / PID 0.463 (README has the 20 s figures); x 1.5
+    # measured over these 4 s: PID 0.0863 mm, ARC / PID 0.463; bounds x 1.5
     assert pid.tracking.tracking_rms_m < 0.13e-3
     assert arc.tracking.tracking_rms_m < 0.7 * pid.tracking.tracking_rms_m
 

@@ -127,7 +127,7 @@ def test_a_drift_isolated_beyond_the_cap_is_held_with_its_rate_compensated(
     """An offset already beyond the limit when the drift is isolated is never applied (it
     would move the axis by all of it at once): the axis is held where it is, homing
     requested, and only the rate compensated, so the true axis stays put while the reading
-    drifts on (an earlier version walked with the reading: 2 mm/s)."""
+    drifts on (a frozen correction would walk with the reading: 2 mm/s)."""
     c = dataclasses.replace(cfg, accommodation=dataclasses.replace(
         cfg.accommodation, max_position_correction_m=0.001))
     sc = dataclasses.replace(load_scenario("healthy"), duration_s=12.0,

@@ -1,9 +1,8 @@
-"""A log recorded by an earlier version of the service replays with this one. For a while it
-replayed exactly (the redesign into peers, a composition root and one driver loop
-changed no frame and no decision); a later change altered the detection on purpose (the healthy
-leakages of all paths bound the one-path fits; docs/fdi.md), so the replay now finds where
-this version decides differently and still isolates the log's fault the same way
-(tests/data/replay_l2.yaml says how the log was made)."""
+"""A log recorded by an earlier version of the service replays with this one. The log's
+code detects with one-path leakage fits bounded by their own sets alone; this one bounds
+them by the healthy leakages of all paths (docs/fdi.md, "Healthy leakages together"), so
+the replay finds where the two decide differently, and this version still isolates the
+log's fault the same way (tests/data/replay_l2.yaml says how the log was made)."""
 
 from support import REPO
 
