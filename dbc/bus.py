@@ -2,7 +2,8 @@
 
 The code names no interface: ``interface``/``channel``/``bitrate``/``kwargs`` come from a
 YAML profile (``config/bus/*.yaml`` or a ``bus:`` section) and the command line options
-that :func:`can.cli.add_bus_arguments` defines (``-i``, ``-c``, ``-b``, ``--bus-kwargs``).
+that :func:`can.cli.add_bus_arguments` defines (``-i``, ``-c``, ``-b``, ``--bus-kwargs``),
+declared by ``dbc/bus_options.py`` without importing python-can (for a fast ``--help``).
 """
 
 import argparse
@@ -15,7 +16,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import can
-import can.cli
+
+from dbc import bus_options
 
 log = logging.getLogger(__name__)
 
@@ -40,8 +42,8 @@ class BusConfig:
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
-    """python-can's own bus options (-i/-c/-b/--bus-kwargs ...)."""
-    can.cli.add_bus_arguments(parser)
+    """python-can's own bus options (-i/-c/-b/--bus-kwargs ...): ``dbc/bus_options.py``."""
+    bus_options.add_bus_arguments(parser)
 
 
 def bus_kwargs(cfg: BusConfig, args: argparse.Namespace | None = None) -> dict[str, Any]:

@@ -28,6 +28,7 @@ import numpy as np
 from dbc.bus import BusConfig, open_bus
 from dbc.config_io import ConfigError
 from ehfdi.axes import check_axes
+from ehfdi.cli.progress import Progress
 from ehfdi.profiles import DemoSide, DeviceProfile, NodeFigures, get_profile
 from ehfdi.profiles.cia408 import CiA408Profile
 from ehfdi.scenario import Scenario
@@ -254,17 +255,18 @@ def _loop(side: DemoSide, srt: ServiceRuntime, take: Callable[[int], None], t0: 
     """The run: the profile's cycles until the first axis's periods are done, then the
     service's shutdown frames and the devices' way out."""
     sim0, periods = axes[0].sim, axes[0].periods
+    shown = Progress(sys.stderr) if progress else None
     k = 0
     while k < periods:
         done = side.cycle(k, srt, take, t0)
-        if progress and (k == 0 or k // 2000 != (k + done) // 2000):
-            print(f"\r  t = {sim0.t_s:6.2f} / {axes[0].scenario.duration_s:g} s, "
-                  f"{len(axes)} axes", end="", file=sys.stderr, flush=True)
+        if shown is not None and (k == 0 or k // 2000 != (k + done) // 2000):
+            shown.update(f"  t = {sim0.t_s:6.2f} / {axes[0].scenario.duration_s:g} s, "
+                         f"{len(axes)} axes")
         k += done
     srt.stop()
     side.wind_down(srt)
-    if progress:
-        print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
+    if shown is not None:
+        shown.close()
 
 
 def _recorder(record: Path | None, axis: Axis, svc: ServiceNode, profile: DeviceProfile,

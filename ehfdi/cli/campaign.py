@@ -20,23 +20,30 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from dbc.config_io import ConfigError
-from ehfdi.campaign.report import markdown, summarise
-from ehfdi.campaign.run import RunOutcome, run_one
+from ehfdi.cli.help import HelpFormatter, examples
 from ehfdi.cluster import add_cluster_arguments, run_jobs
 
 if TYPE_CHECKING:
     from ehfdi.campaign.commissioned import AxisOutcome
+    from ehfdi.campaign.run import RunOutcome
+
+EXAMPLES = examples(
+    "ehfdi campaign --runs 20 --jobs 2 --json campaign.json --markdown campaign.md",
+    "ehfdi campaign --runs 2 --seed 7 --no-supply-sensor -v   # with Dask's and the runs' logs",
+    "ehfdi campaign --commissioned --runs 4 --learn-runs 2 --runs-per-axis 2 --variants learnt",
+    "ehfdi campaign --runs 2000 --scheduler tcp://127.0.0.1:8786",
+)
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     p = sub.add_parser("campaign", help="randomized campaign over classes of conditions (no bus "
-                       "unless drawn)", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+                       "unless drawn)", description=__doc__, epilog=EXAMPLES,
+                       formatter_class=HelpFormatter)
     p.add_argument("--runs", type=int, default=200, help="runs (default 200)")
     p.add_argument("--seed", type=int, default=1, help="first seed (default 1)")
     p.add_argument("--config", help="service YAML (default config/service.yaml)")
-    add_cluster_arguments(p)
+    add_cluster_arguments(p, verbose_help="show the service's warnings from every run and "
+                          "Dask's scheduler and worker logs (-vv: debug; default: errors only)")
     p.add_argument("--json", metavar="PATH", help="write every run and the summary as JSON")
     p.add_argument("--markdown", metavar="PATH", help="write the tables as Markdown")
     p.add_argument("--no-supply-sensor", action="store_true",
@@ -61,20 +68,24 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                      "only), on_detection, at_dwell (active standstill tests); default seed")
     com.add_argument("--variants", default="adaptive,learnt", metavar="V[,V...]",
                      help="threshold variants judged (default adaptive,learnt)")
-    p.add_argument("--verbose", action="store_true",
-                   help="show the service's warnings from every run (default: errors only)")
     p.set_defaults(func=run)
 
 
-def _run(seed: int, config_path: str | None, supply_sensor: bool, verbose: bool) -> RunOutcome:
+def _run(seed: int, config_path: str | None, supply_sensor: bool,
+         verbose: bool) -> "RunOutcome":
     """One run on a worker. The service's per-run warnings (every detection, every safe
     stop) are what the report summarises; shown only with --verbose."""
+    from ehfdi.campaign.run import run_one
+
     if not verbose:
         logging.getLogger().setLevel(logging.ERROR)
     return run_one(seed, config_path=config_path, supply_sensor=supply_sensor)
 
 
 def run(args: argparse.Namespace) -> int:
+    from dbc.config_io import ConfigError
+    from ehfdi.campaign.report import markdown, summarise
+
     if args.runs < 1 or args.jobs < 1:
         raise ConfigError("command line", "--runs/--jobs", "need runs >= 1 and jobs >= 1")
     if args.commissioned:
@@ -82,9 +93,9 @@ def run(args: argparse.Namespace) -> int:
     seeds = range(args.seed, args.seed + args.runs)
     t0 = time.perf_counter()
     job = partial(_run, config_path=args.config, supply_sensor=not args.no_supply_sensor,
-                  verbose=args.verbose)
+                  verbose=bool(args.verbose))
     fanned = run_jobs(args.scheduler, args.jobs, job, list(seeds),
-                      label=lambda o: f"seed {o.seed}")
+                      label=lambda o: f"seed {o.seed}", verbose=args.verbose)
     wall = time.perf_counter() - t0
     outcomes: list[RunOutcome] = fanned.done()
     interrupted = fanned.interrupted
@@ -118,6 +129,8 @@ def _axis(job: tuple[int, bool], config_path: str | None, learn_runs: int, runs_
 
 
 def _choices(text: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]:
+    from dbc.config_io import ConfigError
+
     chosen = tuple(x.strip() for x in text.split(",") if x.strip())
     bad = [x for x in chosen if x not in allowed]
     if bad or not chosen:
@@ -127,6 +140,7 @@ def _choices(text: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...
 
 
 def _commissioned(args: argparse.Namespace) -> int:
+    from dbc.config_io import ConfigError
     from ehfdi.campaign.commissioned import TEST_MODES, VARIANTS, summarise_axes
     from ehfdi.campaign.commissioned import markdown as commissioned_markdown
 
@@ -139,11 +153,11 @@ def _commissioned(args: argparse.Namespace) -> int:
     modes_judged = _choices(args.test_modes, TEST_MODES, "--test-modes")
     variants = _choices(args.variants, VARIANTS, "--variants")
     job = partial(_axis, config_path=args.config, learn_runs=args.learn_runs,
-                  runs_per_axis=args.runs_per_axis, verbose=args.verbose, variants=variants,
-                  modes=modes_judged)
+                  runs_per_axis=args.runs_per_axis, verbose=bool(args.verbose),
+                  variants=variants, modes=modes_judged)
     fanned = run_jobs(args.scheduler, args.jobs, job, jobs,
                       label=lambda o: f"axis {o.axis_seed}"
-                      + ("" if o.supply_sensor else " (no supply sensor)"))
+                      + ("" if o.supply_sensor else " (no supply sensor)"), verbose=args.verbose)
     wall = time.perf_counter() - t0
     axes = fanned.done()
     if not axes:

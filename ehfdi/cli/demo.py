@@ -9,13 +9,22 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from dbc.config_io import ConfigError
-from ehfdi.axes import numbered_axes
-from ehfdi.demo import DemoSummary, run_axes
-from ehfdi.profiles import PROFILES, get_profile
-from ehfdi.scenario import load_scenario
-from service.config import ServiceConfig
+from ehfdi.cli.choices import PROFILE_NAMES
+from ehfdi.cli.help import HelpFormatter, examples
+
+if TYPE_CHECKING:
+    from ehfdi.demo import DemoSummary
+    from service.config import ServiceConfig
+
+EXAMPLES = examples(
+    "ehfdi demo                                  # scenario L1: an internal leakage, accommodated",
+    "ehfdi demo --scenario C1 --no-accommodation --out runs/c1-plain --json c1.json",
+    "ehfdi demo --scenario healthy --duration 5 --no-record",
+    "ehfdi demo --profile cia408 --cycle-ms 2 --axes 3 --fault-axis 2",
+    "ehfdi demo --axis-profile axis.yaml --active-tests at_dwell",
+)
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -25,6 +34,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
         description="Run a scenario end to end on python-can's virtual bus (sim node and "
         "service exchanging DBC frames every 1 ms) and print tracking RMS before and after "
         "the fault, the largest and final tracking error and the chamber pressure ranges.",
+        epilog=EXAMPLES, formatter_class=HelpFormatter,
     )
     p.add_argument("--scenario", default="L1",
                    help="scenario name (config/scenarios/NAME.yaml) or YAML path (default L1)")
@@ -44,7 +54,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    help="service config (default config/service.yaml); the scenario's "
                    "trajectory replaces its trajectory")
     p.add_argument("--realtime", action="store_true", help="real-time pacing instead of lockstep")
-    p.add_argument("--profile", choices=sorted(PROFILES), default="dbc",
+    p.add_argument("--profile", choices=PROFILE_NAMES, default="dbc",
                    help="device profile: dbc (our DBC node, default) or cia408 (the simulated "
                    "CiA 408 valve, booted by the service and cycled by its SYNC; lockstep)")
     p.add_argument("--cycle-ms", type=int, metavar="MS",
@@ -73,7 +83,7 @@ def _mm(x: float | None) -> str:
     return "-" if x is None or math.isnan(x) else f"{x * 1e3:.3f}"
 
 
-def print_summary(s: DemoSummary) -> None:
+def print_summary(s: "DemoSummary") -> None:
     print(f"scenario {s.scenario}: {s.duration_s:g} s, {s.mode}, controller {s.controller}, "
           f"{s.counts.realtime_factor:.1f}x real time")
     rows = [
@@ -109,6 +119,11 @@ def print_summary(s: DemoSummary) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from dbc.config_io import ConfigError
+    from ehfdi.axes import numbered_axes
+    from ehfdi.demo import run_axes
+    from ehfdi.scenario import load_scenario
+
     scenario = load_scenario(args.scenario)
     if args.duration is not None:
         if args.duration <= 0:
@@ -133,11 +148,11 @@ def run(args: argparse.Namespace) -> int:
         out = Path(args.out) if args.out else Path("runs") / f"{stamp}-{name}"
         out.mkdir(parents=True, exist_ok=True)
     if several:
-        summaries = run_axes(scenarios, cfgs, realtime=args.realtime,
-                             progress=sys.stderr.isatty(), record_dir=out)
+        summaries = run_axes(scenarios, cfgs, realtime=args.realtime, progress=True,
+                             record_dir=out)
         return _print_axes(args, summaries, out)
     record = out / f"{scenario.name}.mcap" if out is not None else None
-    summary = run_axes(scenarios, cfgs, realtime=args.realtime, progress=sys.stderr.isatty(),
+    summary = run_axes(scenarios, cfgs, realtime=args.realtime, progress=True,
                        records=[record])[0]
     print_summary(summary)
     if out is not None and summary.mcap is not None:
@@ -153,8 +168,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _service(args: argparse.Namespace) -> ServiceConfig | None:
+def _service(args: argparse.Namespace) -> "ServiceConfig | None":
     """The service config the options ask for (None: refused, the reason printed)."""
+    from ehfdi.profiles import PROFILES, get_profile
+
     service = _config(args)
     if args.no_accommodation:
         service = dataclasses.replace(service, accommodation=dataclasses.replace(
@@ -184,7 +201,7 @@ def _service(args: argparse.Namespace) -> ServiceConfig | None:
     return service
 
 
-def _print_axes(args: argparse.Namespace, summaries: list[DemoSummary],
+def _print_axes(args: argparse.Namespace, summaries: "list[DemoSummary]",
                 out: Path | None) -> int:
     for k, s in enumerate(summaries, 1):
         print(f"axis {k} (node id {k}):")

@@ -18,18 +18,23 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-from dbc.config_io import ConfigError
+from ehfdi.cli.help import HelpFormatter, examples
 from ehfdi.cluster import add_cluster_arguments, run_jobs
-from ehfdi.evaluation import RunSpec, markdown_table, run_one, summarise
-from ehfdi.scenario import load_scenario
+
+EXAMPLES = examples(
+    "ehfdi evaluate --runs 5 --jobs 2 --json evaluation.json --markdown evaluation.md",
+    "ehfdi evaluate --scenarios healthy,L1,C1,S3 --runs 50 --healthy-reference",
+    "ehfdi evaluate --scenarios L1 --runs 10 --no-accommodation --duration 10 -v",
+    "ehfdi evaluate --axis-profile axis.yaml --plant-seed 7 --runs 20",
+)
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     p = sub.add_parser(
         "evaluate",
         help="Monte Carlo evaluation of fault detection and isolation (no bus)",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=__doc__, epilog=EXAMPLES,
+        formatter_class=HelpFormatter,
     )
     p.add_argument("--scenarios", default="healthy,L1,C1",
                    help="comma-separated scenario names or YAML paths (default healthy,L1,C1)")
@@ -54,6 +59,10 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
 
 
 def run(args: argparse.Namespace) -> int:
+    from dbc.config_io import ConfigError
+    from ehfdi.evaluation import RunSpec, markdown_table, run_one, summarise
+    from ehfdi.scenario import load_scenario
+
     names = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     if not names or args.runs < 1 or args.jobs < 1:
         raise ConfigError("command line", "--scenarios/--runs/--jobs",
@@ -65,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
              for n in names for i in range(args.runs)]
     t0 = time.perf_counter()
     fanned = run_jobs(args.scheduler, args.jobs, run_one, specs,
-                      label=lambda o: f"{o.scenario} seed {o.seed}")
+                      label=lambda o: f"{o.scenario} seed {o.seed}", verbose=args.verbose)
     wall = time.perf_counter() - t0
     outcomes = fanned.done()
     if not outcomes:

@@ -8,16 +8,16 @@ import argparse
 import dataclasses
 import sys
 import time
+from typing import TYPE_CHECKING
 
-import can
-
-from dbc.bus import add_bus_arguments, open_bus
-from dbc.codec import Codec
-from dbc.config_io import ConfigError
+from dbc.bus_options import add_bus_arguments
 from dbc.messages import FaultInject, FaultInjectAck, FaultKind, InjectAction, InjectResult
 from dbc.secoc import FRESHNESS_UNIT_S, KEY_ENV, freshness_value, load_key, mac24
-from sim_node.config import load_sim_node_config
-from sim_node.faults import STUCK_KINDS, UNITS, FaultSpec, load_catalogue
+
+if TYPE_CHECKING:
+    import can
+
+    from dbc.codec import Codec
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -53,6 +53,9 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
 
 def build_request(args: argparse.Namespace, freshness: int) -> FaultInject:
     """The request frame's content from the arguments. Raises ConfigError on bad input."""
+    from dbc.config_io import ConfigError
+    from sim_node.faults import STUCK_KINDS, UNITS, FaultSpec, load_catalogue
+
     if args.fault is None:
         if not args.clear:
             raise ConfigError("command line", "FAULT", "give a fault id or kind, or --clear")
@@ -83,8 +86,10 @@ def build_request(args: argparse.Namespace, freshness: int) -> FaultInject:
     return FaultInject(kind, InjectAction.INJECT, ramp, magnitude, freshness, 0)
 
 
-def _signed(args: argparse.Namespace, codec: Codec, key: bytes | None,
+def _signed(args: argparse.Namespace, codec: "Codec", key: bytes | None,
             fv: int) -> tuple[FaultInject, int, bytes]:
+    from dbc.config_io import ConfigError
+
     request = build_request(args, fv & 0xFF)
     try:
         frame_id, payload = codec.encode(request)
@@ -97,6 +102,13 @@ def _signed(args: argparse.Namespace, codec: Codec, key: bytes | None,
 
 
 def run(args: argparse.Namespace) -> int:
+    import can
+
+    from dbc.bus import open_bus
+    from dbc.codec import Codec
+    from dbc.config_io import ConfigError
+    from sim_node.config import load_sim_node_config
+
     cfg, _ = load_sim_node_config(args.config)
     try:
         codec = Codec.for_node(args.node_id)
@@ -133,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
     return 1
 
 
-def _wait_ack(bus: can.BusABC, codec: Codec, ack_id: int, request: FaultInject,
+def _wait_ack(bus: "can.BusABC", codec: "Codec", ack_id: int, request: FaultInject,
               deadline: float) -> FaultInjectAck | None:
     """The node's acknowledgement of ``request`` (same freshness byte), None at the deadline."""
     while (remaining := deadline - time.monotonic()) > 0:

@@ -2,16 +2,24 @@
 
 Each subcommand module has ``add_parser(subparsers)`` and ``run(args) -> int``. Config
 errors print one line (file, key, reason) and exit 2; bus errors exit 1.
+
+Building the parser imports nothing heavy (no numpy, numba, python-can, Dask, ...: the
+test is tests/ehfdi/test_cli_help.py), so that ``--help`` and ``--version`` answer at
+once: a subcommand module imports what its command needs in its ``run``, and what its
+options offer comes from light modules (``ehfdi/cli/choices.py``, ``dbc/bus_options.py``).
 """
 
 import argparse
 import importlib
+import importlib.metadata
 import logging
 import sys
+import tomllib
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
-from dbc.bus import BusOpenError
-from dbc.config_io import ConfigError
+from ehfdi.cli.help import HelpFormatter, examples
 
 #: subcommand -> its module in ehfdi.cli. Only the module of the command given is
 #: imported (``ehfdi inject`` need not load the simulator, the service and numba's
@@ -31,13 +39,48 @@ def _command_in(argv: Sequence[str]) -> str | None:
     return None
 
 
+PYPROJECT = Path(__file__).resolve().parents[2] / "pyproject.toml"
+
+EXAMPLES = examples(
+    "ehfdi demo --scenario L1                  # a fault end to end, in one process",
+    "ehfdi campaign --runs 20 --jobs 2         # a randomized campaign on a local Dask cluster",
+    "ehfdi service -i socketcan -c can0 --record run.mcap",
+    "ehfdi report run.mcap",
+    "ehfdi demo --help                         # each command's options and examples",
+)
+
+
+def version() -> str:
+    """The installed distribution's version, else (run from a checkout) pyproject.toml's."""
+    try:
+        return importlib.metadata.version("ehfdi")
+    except importlib.metadata.PackageNotFoundError:
+        with PYPROJECT.open("rb") as f:
+            return str(tomllib.load(f)["project"]["version"])
+
+
+class _Version(argparse.Action):
+    """``--version``: prints ``ehfdi X.Y.Z`` and exits 0 (the version looked up only then)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help="print the version (ehfdi X.Y.Z) and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: str | Sequence[Any] | None, option_string: str | None = None) -> None:
+        print(f"ehfdi {version()}")
+        parser.exit(0)
+
+
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The parser, with every subcommand (``argv`` naming one: with that one only)."""
     parser = argparse.ArgumentParser(
         prog="ehfdi",
         description="CAN-bus fault detection, isolation and accommodation for "
         "electro-hydraulic servovalve/cylinder axes.",
+        epilog=EXAMPLES, formatter_class=HelpFormatter,
     )
+    parser.add_argument("--version", action=_Version)
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output (-v info, -vv debug)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -54,6 +97,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from dbc.bus import BusOpenError
+    from dbc.config_io import ConfigError
     from service.runtime import AxisLogFilter
 
     for handler in logging.getLogger().handlers:  # several axes: each line names its axis

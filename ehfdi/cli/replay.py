@@ -10,8 +10,17 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from dbc.bus import BusConfig, add_bus_arguments, open_bus
+from dbc.bus_options import add_bus_arguments
+from ehfdi.cli.help import HelpFormatter, examples
+from ehfdi.cli.progress import Progress
 from ehfdi.cluster import add_cluster_arguments, run_jobs
+
+EXAMPLES = examples(
+    "ehfdi replay run.mcap                          # the same decisions again?",
+    "ehfdi replay run.mcap --config thresholds.yaml --out replayed.mcap --json replay.json",
+    "ehfdi replay runs/ --jobs 2 --json fleet.json   # every *.mcap below runs/, on Dask",
+    "ehfdi replay run.mcap --to-bus --realtime -i socketcan -c vcan0",
+)
 
 if TYPE_CHECKING:
     from service.recording.replay import ReplayResult
@@ -32,7 +41,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
         "Several logs, or directories (every *.mcap below them), are replayed as a fleet on a "
         "Dask cluster (--scheduler, default a local cluster of --jobs workers) with one table: "
         "per log match, decisions, alarms, recovered fraction; exit code 1 if any log does not "
-        "match.",
+        "match.", epilog=EXAMPLES, formatter_class=HelpFormatter,
     )
     p.add_argument("log", metavar="LOG.mcap", nargs="+", help="a log, several, or directories")
     p.add_argument("--config", metavar="OVERRIDE.yaml",
@@ -41,8 +50,8 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--json", metavar="PATH",
                    help="write match, realtime_factor, frames, recovered_fraction, ... as JSON")
     p.add_argument("--progress", action="store_true",
-                   help="show progress on stderr also when it is not a terminal "
-                   "(it is shown on a terminal anyway)")
+                   help="show progress on stderr also when it is not a terminal (plain lines, "
+                   "at most one every 10 s; on a terminal it is shown anyway)")
     p.add_argument("--to-bus", action="store_true",
                    help="re-send the logged received frames onto a bus (bus options below)")
     p.add_argument("--realtime", action="store_true",
@@ -55,6 +64,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
 def _to_bus(args: argparse.Namespace) -> int:
     import can
 
+    from dbc.bus import BusConfig, open_bus
     from service.recording.canio import McapReader
 
     reader = McapReader(args.log)
@@ -142,7 +152,7 @@ def _fleet(args: argparse.Namespace) -> int:
         return 2
     t0 = time.perf_counter()
     fanned = run_jobs(args.scheduler, args.jobs, partial(replay_summary, config=args.config),
-                      logs, label=lambda r: Path(r["log"]).name)
+                      logs, label=lambda r: Path(r["log"]).name, verbose=args.verbose)
     wall = time.perf_counter() - t0
     rows = fanned.done()
     print(fleet_table(rows), end="")
@@ -200,23 +210,21 @@ def run(args: argparse.Namespace) -> int:
         return _to_bus(args)
     from ehfdi.profiles import replay
 
-    shown = [False]
+    shown = Progress(sys.stderr)
 
-    def progress(fraction: float, t_s: float) -> None:  # on stderr, one line rewritten
-        shown[0] = True
-        print(f"\rreplaying: {fraction:5.1%} of the log, service t = {t_s:.1f} s",
-              end="", file=sys.stderr, flush=True)
+    def progress(fraction: float, t_s: float) -> None:
+        shown.update(f"replaying: {fraction:5.1%} of the log, service t = {t_s:.1f} s")
 
     t0 = time.perf_counter()
     try:
         r = replay(path, args.config, args.out,
-                   progress=progress if sys.stderr.isatty() or args.progress else None)
+                   progress=progress if shown.terminal or args.progress else None)
     except (OSError, ValueError) as exc:
+        shown.close()
         print(f"ehfdi replay: cannot read {path}: {exc}", file=sys.stderr)
         return 2
     finally:
-        if shown[0]:
-            print(file=sys.stderr)
+        shown.close()
     _print_comparison(path, r, time.perf_counter() - t0)
     print("MATCH" if r.match else "NO MATCH")
     if args.out:
