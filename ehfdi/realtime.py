@@ -28,8 +28,6 @@ import gc
 import os
 from dataclasses import dataclass
 
-from dbc.config_io import ConfigError
-
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
 # CPython's own default threshold for a young-generation collection (gc.get_threshold()[0]
@@ -103,6 +101,8 @@ def enter_realtime(priority: int, collect_in_slack: bool = True) -> Realtime:
     fix if the system does not permit it. Call after start-up, before the loop. Without
     ``collect_in_slack`` (a loop that does not call :meth:`Realtime.idle`) the start-up
     heap is frozen but automatic collection stays on."""
+    from dbc.config_io import ConfigError
+
     low, high = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
     if not low <= priority <= high:
         raise ConfigError("command line", "--rt-priority", f"must be in {low}..{high}")

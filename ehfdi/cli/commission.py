@@ -15,11 +15,6 @@ which test and which parameter, and the config's set is kept for it.
 By default the simulated axis is commissioned in-process (``--plant-seed`` draws one off
 the datasheet, as the campaign does); ``--on-bus`` and ``ehfdi service``'s bus options
 commission the axis on that bus instead (its node must speak the device profile).
-
-Examples:
-  ehfdi commission --out axis.yaml
-  ehfdi commission --out axis.yaml --plant-seed 7 --no-supply-sensor --profile cia408
-  ehfdi commission --out axis.yaml --on-bus --interface socketcan --channel can0
 """
 
 import argparse
@@ -30,25 +25,33 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ehfdi.profiles import PROFILES
+from ehfdi.cli.choices import PROFILE_NAMES
+from ehfdi.cli.help import HelpFormatter, examples
 
 if TYPE_CHECKING:
     from ehfdi.commission import Axis
     from service.config import ServiceConfig
     from sim_node.params import PlantOverrides
 
+EXAMPLES = examples(
+    "ehfdi commission --out axis.yaml",
+    "ehfdi commission --out axis.yaml --plant-seed 7 --no-supply-sensor --profile cia408",
+    "ehfdi commission --out axis.yaml --learn-runs 2 --learn-s 10 --logs runs/axis7",
+    "ehfdi commission --out axis.yaml --on-bus --interface socketcan --channel can0",
+)
+
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     p = sub.add_parser(
         "commission", help="commission an axis (identify, standstill tests, learn) and write "
-        "its axis profile", description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+        "its axis profile", description=__doc__, epilog=EXAMPLES,
+        formatter_class=HelpFormatter)
     p.add_argument("--out", metavar="PROFILE.yaml", required=True,
                    help="the axis profile to write")
     p.add_argument("--logs", metavar="DIR",
                    help="where the runs' MCAP logs go (default runs/<time>-commission)")
     p.add_argument("--config", metavar="YAML", help="service YAML (default config/service.yaml)")
-    p.add_argument("--profile", choices=sorted(PROFILES),
+    p.add_argument("--profile", choices=PROFILE_NAMES,
                    help="device profile (default: the config's device.profile)")
     p.add_argument("--controller", choices=("arc", "pid"),
                    help="the controller of the runs (default: the config's)")

@@ -4,6 +4,14 @@ import argparse
 import sys
 from pathlib import Path
 
+from ehfdi.cli.help import HelpFormatter, examples
+
+EXAMPLES = examples(
+    "ehfdi export run.mcap run.asc                  # Vector ASCII, both directions",
+    "ehfdi export run.mcap received.log --frames rx  # can-utils candump -l",
+    "ehfdi export run.mcap sent.blf --frames tx",
+)
+
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     p = sub.add_parser(
@@ -13,6 +21,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
         "python-can's writer for OUT's suffix: .asc (Vector ASCII), .blf (Vector binary), "
         ".log (can-utils candump -l), .csv, .trc, .mf4 ... The result plays back with "
         "`python -m can.player OUT` onto any python-can bus.",
+        epilog=EXAMPLES, formatter_class=HelpFormatter,
     )
     p.add_argument("log", metavar="LOG.mcap")
     p.add_argument("out", metavar="OUT")

@@ -18,16 +18,19 @@ stored config with the written entries merged in) on a second healthy log and re
 every alarm (exit 1 if there is one) and the residuals' peak against their thresholds.
 """
 
+from __future__ import annotations  # numpy's types in the signatures: imported only to run
+
 import argparse
 import dataclasses
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-import yaml
+from ehfdi.cli.help import HelpFormatter, examples
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from service.commissioning.identify import Identified, Valve
     from service.config import ServiceConfig
 
@@ -39,12 +42,18 @@ SUPPLY_READINGS = (("/decoded/SUPPLY_DATA", "SupplyPressure"),
                    ("/decoded/CO_TPDO3", "SupplyPressure"))
 
 
-def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+EXAMPLES = examples(
+    "ehfdi identify commissioning.mcap --out identified.yaml --report identify-report",
+    "ehfdi identify run1.mcap run2.mcap --out identified.yaml --validate run3.mcap",
+)
+
+
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "identify",
         help="identify the axis' model and uncertainty sets from healthy MCAP logs",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=__doc__, epilog=EXAMPLES,
+        formatter_class=HelpFormatter,
     )
     p.add_argument("logs", nargs="+", metavar="LOG.mcap",
                    help="healthy service logs of one axis (all used together)")
@@ -66,6 +75,8 @@ def _error(msg: str) -> int:
 
 
 def _samples(data: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    import numpy as np
+
     def col(f: Any) -> np.ndarray:
         return np.array([f(d) for d in data], dtype=float)
 
@@ -81,15 +92,17 @@ def _samples(data: list[dict[str, Any]]) -> dict[str, np.ndarray]:
 @dataclasses.dataclass(frozen=True, slots=True)
 class _Log:
     path: Path
-    cfg: "ServiceConfig"
+    cfg: ServiceConfig
     samples: dict[str, np.ndarray]
     #: (setpoint, reading) per SYNC cycle, for a CiA 408 log
     spool: tuple[np.ndarray, np.ndarray] | None
 
 
-def read_identification_log(path: Path, override: Path | None = None) -> "_Log | str":
+def read_identification_log(path: Path, override: Path | None = None) -> _Log | str:
     """The log's service config (``override`` merged in), its samples and spool readings,
     or why not."""
+    import numpy as np
+
     from service.recording.reader import read_log
     from service.recording.replay import log_config
     from service.recording.schemas import TOPIC_SAMPLE
@@ -109,6 +122,8 @@ def read_identification_log(path: Path, override: Path | None = None) -> "_Log |
 def _supply(log: Any, sample_ns: np.ndarray) -> np.ndarray:
     """Per sample, the latest supply reading at or before it (NaN: none yet, or the log has
     no supply transducer)."""
+    import numpy as np
+
     for topic, field in SUPPLY_READINGS:
         readings = log.messages(topic)
         if readings:
@@ -121,6 +136,8 @@ def _supply(log: Any, sample_ns: np.ndarray) -> np.ndarray:
 
 def _spool(log: Any) -> tuple[np.ndarray, np.ndarray] | None:
     """Per reading, the last setpoint sent at or before it (the fit searches the delay)."""
+    import numpy as np
+
     sent, read = log.messages(SPOOL_SETPOINT[0]), log.messages(SPOOL_ACTUAL[0])
     if not sent or not read:
         return None
@@ -143,9 +160,9 @@ class IdentifiedAxis:
     config the logs were identified with."""
 
     names: str
-    cfg: "ServiceConfig"
-    result: "Identified"
-    valve: "Valve | str | None"
+    cfg: ServiceConfig
+    result: Identified
+    valve: Valve | str | None
     kept: dict[str, str]
     partial: dict[str, Any]
 
@@ -160,10 +177,12 @@ class IdentifiedAxis:
                    if isinstance(self.valve, str) else ""))
 
 
-def trajectory_part(cfg: "ServiceConfig", samples: dict[str, np.ndarray]
+def trajectory_part(cfg: ServiceConfig, samples: dict[str, np.ndarray]
                     ) -> dict[str, np.ndarray]:
     """A commissioning run's samples up to its standstill tests (the identification's
     equations hold in motion, not against an end stop); other logs whole."""
+    import numpy as np
+
     from service.commissioning.script import standstill_start_s
 
     start = standstill_start_s(cfg)
@@ -173,8 +192,8 @@ def trajectory_part(cfg: "ServiceConfig", samples: dict[str, np.ndarray]
     return {k: v[:end] for k, v in samples.items()}
 
 
-def identify_samples(cfg: "ServiceConfig", samples: list[dict[str, np.ndarray]],
-                     names: str) -> "Identified | str":
+def identify_samples(cfg: ServiceConfig, samples: list[dict[str, np.ndarray]],
+                     names: str) -> Identified | str:
     """:func:`identify` over the runs' samples, or the one-line reason it refused them."""
     from service.commissioning.identify import identify
 
@@ -220,6 +239,8 @@ def identify_logs(paths: list[Path]) -> IdentifiedAxis | str:
 
 
 def run(args: argparse.Namespace) -> int:
+    import yaml
+
     axis = identify_logs([Path(name) for name in args.logs])
     if isinstance(axis, str):
         return _error(axis)
@@ -236,7 +257,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def print_identified(result: "Identified", valve: "Valve | str | None",
+def print_identified(result: Identified, valve: Valve | str | None,
                       kept: dict[str, str]) -> None:
     """The identified parameters and the valve's dynamics, one line each."""
     for key, p in result.parameters.items():
@@ -254,7 +275,7 @@ def print_identified(result: "Identified", valve: "Valve | str | None",
               f"gain {valve.static_gain:.4f}")
 
 
-def identified_config(result: "Identified", valve: "Valve | str | None",
+def identified_config(result: Identified, valve: Valve | str | None,
              kept: dict[str, str]) -> dict[str, Any]:
     model: dict[str, Any] = {}
     for key, p in result.parameters.items():

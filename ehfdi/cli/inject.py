@@ -13,12 +13,19 @@ from typing import TYPE_CHECKING
 from dbc.bus_options import add_bus_arguments
 from dbc.messages import FaultInject, FaultInjectAck, FaultKind, InjectAction, InjectResult
 from dbc.secoc import FRESHNESS_UNIT_S, KEY_ENV, freshness_value, load_key, mac24
+from ehfdi.cli.help import HelpFormatter, examples
 
 if TYPE_CHECKING:
     import can
 
     from dbc.codec import Codec
 
+EXAMPLES = examples(
+    "ehfdi inject L1 -i socketcan -c vcan0              # the catalogue's L1, its size and ramp",
+    "ehfdi inject internal_leakage --magnitude 2e-12 --ramp-s 1.5 --node-id 2 -i socketcan -c vcan0",
+    "ehfdi inject L1 --clear -i socketcan -c vcan0",
+    "ehfdi inject --clear --key-file secoc.key -i socketcan -c vcan0   # every fault, authenticated",
+)
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     kinds = ", ".join(k.name for k in FaultKind)
@@ -30,6 +37,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
         "FAULT_INJECT_ACK. FAULT is a catalogue id from config/faults.yaml (L1, C1, S3, ...: "
         "its reference size and ramp are the defaults) or a fault kind (" + kinds + "). "
         "Exit 0 accepted, 1 no ack, 3 rejected by the node.",
+        epilog=EXAMPLES, formatter_class=HelpFormatter,
     )
     p.add_argument("fault", nargs="?", help="catalogue id or fault kind (omit with --clear: all)")
     p.add_argument("--magnitude", type=float,

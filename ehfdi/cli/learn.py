@@ -13,11 +13,6 @@ line) logs it cannot read or learn from.
 
 Then ``fdi.variant: learnt`` (in the profile or the config) raises the residual alarms
 from the learnt table's CUSUMs at ``fdi.mean_time_between_false_alarms_s``.
-
-example:
-  ehfdi identify commissioning.mcap --out id.yaml     # the model (then into a profile)
-  ehfdi learn shift1.mcap shift2.mcap --axis-profile axis3.yaml
-  ehfdi service --axis-profile axis3.yaml              # with fdi.variant: learnt in it
 """
 
 import argparse
@@ -26,15 +21,22 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from service.normal_config import RESIDUALS
+from ehfdi.cli.help import HelpFormatter, examples
+
+EXAMPLES = examples(
+    "ehfdi identify commissioning.mcap --out id.yaml     # the model (then into a profile)",
+    "ehfdi learn shift1.mcap shift2.mcap --axis-profile axis3.yaml",
+    "ehfdi learn shift1.mcap --axis-profile axis3.yaml --out axis3-learnt.yaml",
+    "ehfdi service --axis-profile axis3.yaml              # with fdi.variant: learnt in it",
+)
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     p = sub.add_parser(
         "learn",
         help="learn the residuals' normal behaviour from healthy MCAP logs into an axis profile",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=__doc__, epilog=EXAMPLES,
+        formatter_class=HelpFormatter,
     )
     p.add_argument("logs", nargs="+", metavar="LOG.mcap",
                    help="healthy service logs of the axis (all learnt from together)")
@@ -55,6 +57,8 @@ def _error(msg: str) -> int:
 
 def coverage_lines(table: dict[str, Any], min_blocks: int) -> list[str]:
     """Per residual: the coverage and the blocks per region (learnt ones marked)."""
+    from service.normal_config import RESIDUALS
+
     lines = []
     for name in RESIDUALS:
         regions = table["residuals"][name]["regions"]

@@ -11,10 +11,8 @@ options offer comes from light modules (``ehfdi/cli/choices.py``, ``dbc/bus_opti
 
 import argparse
 import importlib
-import importlib.metadata
 import logging
 import sys
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -52,6 +50,9 @@ EXAMPLES = examples(
 
 def version() -> str:
     """The installed distribution's version, else (run from a checkout) pyproject.toml's."""
+    import importlib.metadata  # email, zipfile, csv...: a tenth of a second, for --version only
+    import tomllib
+
     try:
         return importlib.metadata.version("ehfdi")
     except importlib.metadata.PackageNotFoundError:

@@ -10,13 +10,20 @@ import argparse
 import sys
 from pathlib import Path
 
+from ehfdi.cli.help import HelpFormatter, examples
+
+EXAMPLES = examples(
+    "ehfdi report run.mcap                          # into run.mcap's folder",
+    "ehfdi report accommodated.mcap plain.mcap --out report/",
+)
+
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     p = sub.add_parser(
         "report",
         help="plot an MCAP log (residuals, estimates, tracking, command) with a Markdown summary",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=__doc__, epilog=EXAMPLES,
+        formatter_class=HelpFormatter,
     )
     p.add_argument("logs", nargs="+", metavar="LOG.mcap",
                    help="service log(s); a second log is compared in the tracking figure")

@@ -2,13 +2,22 @@
 
 import argparse
 import dataclasses
+from typing import TYPE_CHECKING
 
-from dbc.bus import add_bus_arguments
-from dbc.config_io import ConfigError
-from ehfdi.profiles import PROFILES, get_profile
+from dbc.bus_options import add_bus_arguments
+from ehfdi.cli.choices import PROFILE_DESCRIPTIONS, PROFILE_NAMES
+from ehfdi.cli.help import HelpFormatter, examples
 from ehfdi.realtime import add_realtime_argument
-from ehfdi.service_run import serve
-from service.config import ServiceConfig
+
+if TYPE_CHECKING:
+    from service.config import ServiceConfig
+
+EXAMPLES = examples(
+    "ehfdi service -i socketcan -c can0 --record run.mcap",
+    "ehfdi service --profile cia408 --node-id 5 --cycle-ms 2 -i socketcan -c can0",
+    "ehfdi service --axis-profile axis.yaml --duration 600 -i socketcan -c can0",
+    "ehfdi service --axes config/axes.yaml --record shift.mcap",
+)
 
 
 def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -20,14 +29,15 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
         "HOLD commands, lost frames -> degraded) and sends SERVICE_STATUS every 50 ms. "
         "Stops on SIGINT/SIGTERM (or after --duration) with a final HOLD command and "
         "SERVICE_STATUS STOPPING.",
+        epilog=EXAMPLES, formatter_class=HelpFormatter,
     )
     p.add_argument("--axis-profile", metavar="PROFILE.yaml",
                    help="the axis profile `ehfdi commission` wrote: its model, gains and "
                    "learnt normal behaviour applied over the service config")
     p.add_argument("--config", help="service YAML (default config/service.yaml)")
-    p.add_argument("--profile", choices=sorted(PROFILES),
+    p.add_argument("--profile", choices=PROFILE_NAMES,
                    help="device profile (default: the config's device.profile): "
-                   + "; ".join(p.description for p in PROFILES.values()))
+                   + "; ".join(PROFILE_DESCRIPTIONS.values()))
     p.add_argument("--node-id", type=int, metavar="N",
                    help="the axis's node id (default: the config's device.node_id): dbc, 1-15, "
                    "its CAN ids follow it; cia408, the valve's CANopen node id")
@@ -55,6 +65,10 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
 
 
 def run(args: argparse.Namespace) -> int:
+    from dbc.config_io import ConfigError
+    from ehfdi.profiles import get_profile
+    from ehfdi.service_run import serve
+
     if args.axes:
         from ehfdi.cli.service_axes import run_axes
 

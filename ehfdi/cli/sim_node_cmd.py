@@ -1,25 +1,33 @@
 """``ehfdi sim-node``: run the simulated valve node on a bus until SIGINT/SIGTERM."""
 
+from __future__ import annotations  # the simulator's types in the signatures: imported to run
+
 import argparse
 import dataclasses
 import sys
+from typing import TYPE_CHECKING
 
-from dbc.bus import add_bus_arguments
-from dbc.config_io import ConfigError
-from ehfdi.cli.signals import on_sigusr1
-from ehfdi.profiles import PROFILES, DeviceProfile, get_profile
+from dbc.bus_options import add_bus_arguments
+from ehfdi.cli.choices import DEVICE_FAULTS, PROFILE_NAMES
+from ehfdi.cli.help import HelpFormatter, examples
 from ehfdi.realtime import add_realtime_argument
-from ehfdi.scenario import load_scenario
-from sim_node.config import SimNodeConfig, TimingConfig, load_sim_node_config
-from sim_node.faults import ScheduledFault
-from sim_node.node import SimNode
-from sim_node.params import PlantConfig, load_plant
-from sim_node.simulator import Simulator
 
-DEVICE_FAULTS = tuple(dict.fromkeys(f for p in PROFILES.values() for f in p.device_faults))
+if TYPE_CHECKING:
+    from ehfdi.profiles import DeviceProfile
+    from sim_node.config import SimNodeConfig
+    from sim_node.faults import ScheduledFault
+    from sim_node.node import SimNode
+    from sim_node.params import PlantConfig
+
+EXAMPLES = examples(
+    "ehfdi sim-node --scenario L1 -i socketcan -c vcan0",
+    "ehfdi sim-node --lockstep --duration 30 -i udp_multicast -c 239.74.163.2",
+    "ehfdi sim-node --profile cia408 --node-id 5 --device-fault spool-jam@12 -i socketcan -c vcan0",
+    "ehfdi sim-node --axes 3 --axis-scenario 2=C1 --scenario healthy -i socketcan -c vcan0",
+)
 
 
-def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "sim-node",
         help="run the simulated servovalve/cylinder node (DBC or CiA 408 profile)",
@@ -28,10 +36,11 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
         "cia408: a CANopen CiA 408 valve (dbc/ehfdi_valve.eds) with NMT, SDO server, the "
         "device state machine, synchronous PDOs on the master's SYNC, heartbeat and EMCY. "
         "Both accept FAULT_INJECT (ehfdi inject). Stops on SIGINT/SIGTERM.",
+        epilog=EXAMPLES, formatter_class=HelpFormatter,
     )
     p.add_argument("--config", help="sim node YAML (default config/sim_node.yaml)")
     p.add_argument("--scenario", help="scenario name or YAML: scheduled faults, seed, plant overrides")
-    p.add_argument("--profile", choices=sorted(PROFILES), default="dbc",
+    p.add_argument("--profile", choices=PROFILE_NAMES, default="dbc",
                    help="device profile (default dbc)")
     p.add_argument("--node-id", type=int, default=1, metavar="N",
                    help="the node id (default 1): dbc, 1-15, the CAN ids follow it (the first "
@@ -63,6 +72,15 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
 
 
 def run(args: argparse.Namespace) -> int:
+    from dbc.config_io import ConfigError
+    from ehfdi.cli.signals import on_sigusr1
+    from ehfdi.profiles import PROFILES, get_profile
+    from ehfdi.scenario import load_scenario
+    from sim_node.config import TimingConfig, load_sim_node_config
+    from sim_node.node import SimNode
+    from sim_node.params import load_plant
+    from sim_node.simulator import Simulator
+
     cfg, plant_path = load_sim_node_config(args.config)
     if args.test_permit is not None:
         cfg = dataclasses.replace(cfg, machine=dataclasses.replace(cfg.machine,
@@ -115,6 +133,11 @@ def _more_axes(args: argparse.Namespace, cfg: SimNodeConfig, base: PlantConfig, 
                profile: DeviceProfile) -> list[SimNode]:
     """The axes after the first (``--axes``): node ids in sequence, seeds seed + index, the
     first axis's scenario unless ``--axis-scenario`` names another."""
+    from dbc.config_io import ConfigError
+    from ehfdi.scenario import load_scenario
+    from sim_node.node import SimNode
+    from sim_node.simulator import Simulator
+
     if args.axes < 1:
         raise ConfigError("command line", "--axes", "need at least one axis")
     ids = range(args.node_id, args.node_id + args.axes)
