@@ -83,6 +83,7 @@ def open_client(scheduler: str | None, jobs: int, verbose: int = 0) -> Iterator[
     if jobs < 1:
         raise ConfigError("command line", "--jobs", "need jobs >= 1")
     import dask
+    import distributed  # noqa: F401 (first: importing it sets its logger's level, below)
 
     # distributed sets its logger to INFO when imported (distributed/config.py); the
     # scheduler and nannies of a local cluster run in this process and log through it
@@ -168,7 +169,7 @@ def cluster_line(client: Any, scheduler: str | None) -> str:
         dashboard = "no dashboard (Dask's needs bokeh: pip install bokeh)"
     else:
         dashboard = "the scheduler runs no dashboard"
-    return f"dask: {workers} workers on {where}; {dashboard}"
+    return f"dask: {workers} worker{'' if workers == 1 else 's'} on {where}; {dashboard}"
 
 
 def fan_out(client: Any, job: Callable[[T], R], args: Sequence[T],

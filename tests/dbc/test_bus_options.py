@@ -26,7 +26,7 @@ def _python_cans() -> argparse.ArgumentParser:
 
 
 def test_the_builtin_interfaces_are_python_cans() -> None:
-    assert BUILTIN_INTERFACES == tuple(sorted(can.interfaces.BACKENDS))
+    assert tuple(sorted(can.interfaces.BACKENDS)) == BUILTIN_INTERFACES
     assert set(BUILTIN_INTERFACES) <= can.VALID_INTERFACES
 
 

@@ -5,9 +5,13 @@ lowest supply with the largest droop) track without either."""
 
 import dataclasses
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
+from support import REPO
 
 from ehfdi.campaign.draw import draw_run
 from ehfdi.campaign.run import judge, run_one, simulate
@@ -78,3 +82,31 @@ def test_lowest_supply_with_largest_droop_raises_no_alarm(cfg: ServiceConfig,
     o = _corner(cfg, 24, supply_sensor, supply_pressure_pa=r.supply_pressure_pa.min,
                 supply_droop_pa_per_m3_per_s=r.supply_droop_at_rated_flow_pa.max / rated_flow)
     assert not o.limit_cycle and o.events == () and o.rms_m < 5e-4
+
+
+def _campaign_in_a_subprocess(*options: str) -> subprocess.CompletedProcess[str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
+    return subprocess.run([sys.executable, "-m", "ehfdi.cli.main", "campaign", "--jobs", "1",
+                           *options], capture_output=True, text=True, env=env, cwd=REPO,
+                          timeout=120)
+
+
+@pytest.mark.slow
+def test_a_campaign_says_where_it_runs_and_shows_dasks_logs_only_with_verbose() -> None:
+    """Default: one line naming the cluster (and its dashboard, if any), the progress as
+    plain lines (stderr is no terminal here), none of Dask's INFO life-cycle lines from the
+    scheduler, the nanny or the worker process. With -v those are shown."""
+    quiet = _campaign_in_a_subprocess("--runs", "2")
+    assert quiet.returncode == 0, quiet.stderr
+    lines = quiet.stderr.splitlines()
+    assert [line for line in lines if line.startswith("dask: ")] == [lines[0]], lines
+    assert lines[0].startswith("dask: 1 worker on a local cluster; ")
+    assert not [line for line in lines if "INFO" in line or "distributed." in line], lines
+    assert "\r" not in quiet.stderr and lines[-1].startswith("[2/2] seed "), lines
+    assert "2 runs in" in quiet.stdout
+
+    verbose = _campaign_in_a_subprocess("--runs", "1", "-v")
+    assert verbose.returncode == 0, verbose.stderr
+    assert "INFO distributed.scheduler" in verbose.stderr  # this process's scheduler
+    assert "distributed.worker - INFO" in verbose.stderr  # the worker process's own handler

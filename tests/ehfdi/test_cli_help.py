@@ -145,8 +145,8 @@ def test_version_falls_back_to_pyproject_when_not_installed(
 def test_the_light_choices_are_the_profiles() -> None:
     from ehfdi.profiles import PROFILES
 
-    assert PROFILE_DESCRIPTIONS == {name: p.description for name, p in PROFILES.items()}
+    assert {name: p.description for name, p in PROFILES.items()} == PROFILE_DESCRIPTIONS
     assert list(PROFILE_DESCRIPTIONS) == list(PROFILES)
-    assert PROFILE_NAMES == tuple(sorted(PROFILES))
-    assert DEVICE_FAULTS == tuple(dict.fromkeys(f for p in PROFILES.values()
-                                                for f in p.device_faults))
+    assert tuple(sorted(PROFILES)) == PROFILE_NAMES
+    assert tuple(dict.fromkeys(f for p in PROFILES.values()
+                                                for f in p.device_faults)) == DEVICE_FAULTS
