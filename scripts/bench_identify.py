@@ -151,12 +151,14 @@ def _median_floor(floors: list[float | None]) -> float:
 
 def run_plants(a: argparse.Namespace) -> list[dict[str, Any]]:
     """:func:`one` for each of ``--plants`` drawn plants, ``--jobs`` at a time."""
+    from ehfdi.cli.progress import Progress
+
     results = []
-    with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(a.jobs) as pool:
+    with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(a.jobs) as pool, \
+            Progress(sys.stderr) as progress:
         for k, r in enumerate(pool.map(one, [(a.seed, i, tmp) for i in range(a.plants)]), 1):
             results.append(r)
-            print(f"\r  {k} / {a.plants} plants", end="", file=sys.stderr, flush=True)
-    print(file=sys.stderr)
+            progress.update(f"  {k} / {a.plants} plants")
     return results
 
 

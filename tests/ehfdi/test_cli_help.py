@@ -148,5 +148,5 @@ def test_the_light_choices_are_the_profiles() -> None:
     assert {name: p.description for name, p in PROFILES.items()} == PROFILE_DESCRIPTIONS
     assert list(PROFILE_DESCRIPTIONS) == list(PROFILES)
     assert tuple(sorted(PROFILES)) == PROFILE_NAMES
-    assert tuple(dict.fromkeys(f for p in PROFILES.values()
-                                                for f in p.device_faults)) == DEVICE_FAULTS
+    faults = tuple(dict.fromkeys(f for p in PROFILES.values() for f in p.device_faults))
+    assert faults == DEVICE_FAULTS
