@@ -256,17 +256,20 @@ def _loop(side: DemoSide, srt: ServiceRuntime, take: Callable[[int], None], t0: 
     service's shutdown frames and the devices' way out."""
     sim0, periods = axes[0].sim, axes[0].periods
     shown = Progress(sys.stderr) if progress else None
+
+    def state() -> str:
+        return f"  t = {sim0.t_s:6.2f} / {axes[0].scenario.duration_s:g} s, {len(axes)} axes"
+
     k = 0
     while k < periods:
         done = side.cycle(k, srt, take, t0)
         if shown is not None and (k == 0 or k // 2000 != (k + done) // 2000):
-            shown.update(f"  t = {sim0.t_s:6.2f} / {axes[0].scenario.duration_s:g} s, "
-                         f"{len(axes)} axes")
+            shown.update(state())
         k += done
     srt.stop()
     side.wind_down(srt)
     if shown is not None:
-        shown.close()
+        shown.close(state())
 
 
 def _recorder(record: Path | None, axis: Axis, svc: ServiceNode, profile: DeviceProfile,
