@@ -43,7 +43,8 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.add_argument("--seed", type=int, default=1, help="first seed (default 1)")
     p.add_argument("--config", help="service YAML (default config/service.yaml)")
     add_cluster_arguments(p, verbose_help="show the service's warnings from every run and "
-                          "Dask's scheduler and worker logs (-vv: debug; default: errors only)")
+                          "Dask's scheduler and worker logs (-vv: debug; default: the runs' "
+                          "errors and Dask's warnings only)")
     p.add_argument("--json", metavar="PATH", help="write every run and the summary as JSON")
     p.add_argument("--markdown", metavar="PATH", help="write the tables as Markdown")
     p.add_argument("--no-supply-sensor", action="store_true",
