@@ -7,7 +7,11 @@ Two ways to drive it:
   driven, blocks in ``bus.recv`` until the next tick is due, so that every received
   frame is answered at once and :meth:`ServiceNode.tick` runs every ``tick_interval_s``
   (1 ms) even when the bus is silent (the sensor timeout, safe-state commands and the
-  heartbeat depend on it), and not more often however many frames come;
+  heartbeat depend on it), and not more often however many frames come. On a CPU so
+  slow that a tick of every axis takes longer than ``TICK_SHARE`` of the interval
+  (measured: its smoothed duration), the next tick is due that duration / ``TICK_SHARE``
+  after the last one began instead: the ticks never take more than that share of the
+  loop, the rest is the frames' (docs/cia408.md, "A CPU too slow for the tick");
 - :meth:`ServiceRuntime.serve_pending` (the single-threaded in-process demo): handle
   every frame already waiting, without blocking, then tick once.
 
@@ -44,6 +48,17 @@ log = logging.getLogger(__name__)
 
 Clock = Callable[[], float]
 
+TICK_SHARE = 0.25
+"""The most of the loop's time the ticks take: on a CPU where a tick of every axis lasts
+longer than ``TICK_SHARE * tick_interval_s``, the ticks are spaced by their duration /
+``TICK_SHARE`` (with a tick due every interval regardless of its duration, a tick longer
+than the interval left the frames one slot between two ticks each)."""
+
+TICK_COST_SMOOTHING = 0.1
+"""The weight of the last tick's duration in the smoothed one (a first-order filter: one
+long tick, a recorder's batch sent in it, moves it by a tenth of its length; a CPU slow
+for every tick stretches the interval within some 20 ticks)."""
+
 _handling = threading.local()
 
 
@@ -70,6 +85,9 @@ class ServiceRuntimeStats:
     frames_received: int = 0
     frames_sent: int = 0
     send_errors: int = 0
+    ticks: int = 0
+    stretched_ticks: int = 0
+    """Ticks due later than ``tick_interval_s`` after the one before (``TICK_SHARE``)."""
 
 
 class ServiceRuntime:
@@ -93,7 +111,9 @@ class ServiceRuntime:
         self.recorder = recorder
         self.driver = ServiceDriver(node, self.send, recorder)
         self.drivers = [self.driver] + [ServiceDriver(n, self.send, r) for n, r in axes]
-        self._last_tick_s = -math.inf
+        self._next_tick_s = -math.inf
+        self._tick_cost_s = 0.0
+        """The smoothed duration of a tick of every axis [s]."""
         self._route: dict[int, ServiceDriver] = {}
         self._shared: frozenset[int] = frozenset()
         if axes:
@@ -132,27 +152,35 @@ class ServiceRuntime:
         _handling.node_id = None
 
     def tick(self) -> None:
-        """Run every node's supervision now and send what it produces."""
+        """Run every node's supervision now and send what it produces; the next tick is
+        due ``tick_interval_s`` later, or the smoothed duration of a tick / ``TICK_SHARE``
+        if that is longer (a slow CPU)."""
         now = self.clock()
-        self._last_tick_s = now
         if not self._route:
             self.driver.tick(now)
-            return
-        for d in self.drivers:
-            _handling.node_id = d.node.cfg.device.node_id
-            d.tick(now)
-        _handling.node_id = None
+        else:
+            for d in self.drivers:
+                _handling.node_id = d.node.cfg.device.node_id
+                d.tick(now)
+            _handling.node_id = None
+        took_s = max(self.clock() - now, 0.0)
+        self._tick_cost_s += TICK_COST_SMOOTHING * (took_s - self._tick_cost_s)
+        spacing_s = self._tick_cost_s / TICK_SHARE
+        self.stats.ticks += 1
+        if spacing_s > self.tick_interval_s:
+            self.stats.stretched_ticks += 1
+        self._next_tick_s = now + max(self.tick_interval_s, spacing_s)
 
     def poll(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` for one frame and handle it; then tick, unless a frame
-        came and the last tick is less than ``tick_interval_s`` old (the supervision's
-        time base is the millisecond: ticking after every frame cost a whole tick of every
-        axis per frame, which on a slow CPU with several axes and their 10 ms machine
-        frames took most of the cycle). True if a frame came."""
+        came and the next tick is not due yet (the supervision's time base is the
+        millisecond: ticking after every frame cost a whole tick of every axis per frame,
+        which on a slow CPU with several axes took most of the cycle). True if a frame
+        came."""
         msg = self.bus.recv(timeout=max(timeout_s, 0.0))
         if msg is not None:
             self.dispatch(msg)
-            if self.clock() - self._last_tick_s < self.tick_interval_s:
+            if self.clock() < self._next_tick_s:
                 return True
         self.tick()
         return msg is not None
@@ -179,8 +207,8 @@ class ServiceRuntime:
         deadline = None if duration_s is None else self.clock() + duration_s
         try:
             while not stop.is_set() and (deadline is None or self.clock() < deadline):
-                wait_s = self.tick_interval_s - (self.clock() - self._last_tick_s)
-                if self.poll(min(max(wait_s, 0.0), self.tick_interval_s)) and self.idle is not None:
+                if self.poll(max(self._next_tick_s - self.clock(), 0.0)) and \
+                        self.idle is not None:
                     self.idle()
         finally:
             self.stop()

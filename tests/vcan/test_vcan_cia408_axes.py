@@ -136,12 +136,11 @@ def test_one_sync_cycles_both_valves_on_their_own_identifiers(axes408: Session) 
         assert log.recovery.complete and len(log.messages(schemas.TOPIC_RX)) > RUN_SYNCS, n
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "an open defect: in the emulated VM the service serves only about a third of the two "
-    "valves' cycles (64-69 commands in 200 SYNCs on CI; 68 of 243 locally at a 100 ms "
-    "cycle as at 50 ms, so not the CPU), though both valves answer every SYNC"))
 def test_the_service_answers_most_cycles_of_both_valves(axes408: Session) -> None:
-    """Each valve's TPDOs and the service's RPDO in more than half of the cycles."""
+    """Each valve's TPDOs and the service's RPDO in more than half of the cycles (in the
+    emulated VM a tick of both recorded axes outlasts the 1 ms tick interval: the runtime
+    spaces its ticks so that the frames keep most of the loop, docs/cia408.md, "A CPU too
+    slow for the tick")."""
     s = axes408
     _, window = _cycled(s.capture)
     for n in NODES:
