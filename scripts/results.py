@@ -55,7 +55,8 @@ the result files existed were converted: their commit and date are those of the 
 added them, and they carry no probe.
 
 **Staleness.** tests/test_results_files.py fails when more than {STALE_COMMITS} commits have
-touched a file's script or sources since the commit it was measured at. The sources are
+touched a file's script or sources since the commit it was measured at (merges not
+counted: the commits they bring in are). The sources are
 the paths whose code the figures measure, not the whole tree, so the count is of changes
 to that code; in this repository such paths take 15 to 30 commits on a busy day. Fewer
 than 25 and a day of small fixes and renames would force a 45-minute campaign again; many

@@ -7,7 +7,8 @@
     file, and nobody edits the page by hand.
 (c) Staleness: for each file, at most ``STALE_COMMITS`` (25) commits may have touched its
     script or sources since the commit it was measured at (``git rev-list --count
-    COMMIT..HEAD -- PATHS``). The sources name the code the figures measure, so the count
+    --no-merges COMMIT..HEAD -- PATHS``: a merge is not counted, the commits it brings
+    are). The sources name the code the figures measure, so the count
     is of changes to that code; those paths take 15 to 30 commits on a busy day here, so
     25 lets a figure outlive a day of small fixes and renames but not a redesign. A stale
     file is measured again (its script), or its figures removed. Needs the git history
@@ -113,8 +114,8 @@ def test_readme_block_is_replaced_only_between_markers() -> None:
 
 
 def _commits_since(result: dict[str, Any]) -> int:
-    counted = _git("rev-list", "--count", f"{result['commit']}..HEAD", "--", result["script"],
-                   *result["sources"])
+    counted = _git("rev-list", "--count", "--no-merges", f"{result['commit']}..HEAD", "--",
+                   result["script"], *result["sources"])
     assert counted.returncode == 0, (
         f"{result['name']}: commit {result['commit'][:10]} is not in this history "
         f"(a shallow clone needs the full history: git fetch --unshallow): {counted.stderr}")
@@ -162,3 +163,14 @@ def test_campaign_figures_are_the_summary_s() -> None:
     assert figures[f"{key}.harmful_runs"].value == shipped["harmful_runs"]
     assert figures[f"{key}.limit_cycles"].met == (shipped["limit_cycles"] == 0)
     assert sum(f.headline for f in figures.values()) == 3
+
+
+def test_the_staleness_count_sees_changes() -> None:
+    """The check is not blind: measured at the first commit, the service would be stale."""
+    if _git("rev-parse", "--is-inside-work-tree").stdout.strip() != "true":
+        pytest.skip("not a git checkout: the staleness of a result file is counted in commits")
+    first = _git("rev-list", "--max-parents=0", "HEAD").stdout.split()[0]
+    render = _render_module()
+    old = {"name": "first", "commit": first, "script": "service", "sources": ["dbc"]}
+    assert _commits_since(old) > render.STALE_COMMITS
+    assert _commits_since({**old, "commit": _git("rev-parse", "HEAD").stdout.strip()}) == 0
