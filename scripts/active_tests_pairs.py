@@ -2,7 +2,7 @@
 the datasheet axis and of axes drawn off it, with the fault of a pair in the plant and a
 suspicion of either member; prints one line per case and writes JSON.
 
-    python scripts/active_tests_pairs.py [--seeds N] [--json results/active_tests_pairs.json]
+    python scripts/active_tests_pairs.py [--seeds N] [--json pairs.json]
 
 ``--commissioned-null``: the identified null's tolerance a commissioning writes (2e-3)
 instead of the datasheet's 1 %. The figures go to ``results/active_tests_pairs.json``
