@@ -39,6 +39,7 @@ from service.runtime import ServiceRuntime
 from sim_node.simulator import Simulator
 
 if TYPE_CHECKING:
+    from service.recording.live import LiveAddress
     from service.recording.recorder import McapRecorder
 
 SETTLE_S = 2.0
@@ -186,7 +187,8 @@ def run_scenario_cia408(scenario: Scenario, *, channel: str | None = None,
 def run_axes(scenarios: Sequence[Scenario], services: Sequence[ServiceConfig], *,
              realtime: bool = False, channel: str | None = None, progress: bool = False,
              record_dir: Path | None = None,
-             records: Sequence[Path | None] | None = None) -> list[DemoSummary]:
+             records: Sequence[Path | None] | None = None,
+             live: "LiveAddress | None" = None) -> list[DemoSummary]:
     """Several axes (``scenarios[i]`` simulated against ``services[i]``, whose
     ``device.node_id`` sets its CAN ids) on one virtual bus, as the ``ehfdi sim-node
     --axes`` and ``ehfdi service --axes`` processes run them: the profile's simulated nodes
@@ -194,7 +196,8 @@ def run_axes(scenarios: Sequence[Scenario], services: Sequence[ServiceConfig], *
     axis gets its own summary and MCAP log (``record_dir/axis<node id>.mcap``, or
     ``records[i]``, None: not recorded); the run lasts the first scenario's duration.
     ConfigError if the axes mix profiles, do not fit their bus (``ehfdi.axes.check_axes``)
-    or the profile cannot run so."""
+    or the profile cannot run so. ``live``: the first axis's log also served live there
+    (service/recording/live.py), recorded or not."""
     profile, bus_cfg, axes = _axes(scenarios, services, channel)
     side = profile.demo_side(axes, realtime=realtime)
     several = len(axes) > 1
@@ -212,8 +215,8 @@ def run_axes(scenarios: Sequence[Scenario], services: Sequence[ServiceConfig], *
         devices = side.start(svc_bus, codecs)
         svcs = [ServiceNode(Pipeline(a.service_cfg), a.service_cfg, codec, device)
                 for a, codec, device in zip(axes, codecs, devices, strict=True)]
-        recorders = [_recorder(rec, a, svc, profile, side.mode)
-                     for rec, a, svc in zip(records, axes, svcs, strict=True)]
+        recorders = [_recorder(rec, a, svc, profile, side.mode, live if k == 0 else None)
+                     for k, (rec, a, svc) in enumerate(zip(records, axes, svcs, strict=True))]
         srt = ServiceRuntime(svc_bus, svcs[0], clock if realtime else (lambda: sim0.t_s),
                              recorder=recorders[0],
                              axes=list(zip(svcs[1:], recorders[1:], strict=True)))
@@ -222,7 +225,10 @@ def run_axes(scenarios: Sequence[Scenario], services: Sequence[ServiceConfig], *
             for truth, a, svc in zip(truths, axes, svcs, strict=True):
                 truth.take(k, a.sim, svc.pipeline)
 
-        _loop(side, srt, take, t0, axes, progress)
+        # real time is paced from here, once the recorders are up (a live or real-time
+        # recorder waits for its writer's start-up: paced from t0 the loop would first
+        # run flat out to catch up with it)
+        _loop(side, srt, take, clock(), axes, progress)
     dropped = [r.close().dropped if r is not None else 0 for r in recorders]
     wall = clock() - t0
     return [_summary(a, truth, side.figures(i), svc, wall, rec, d, side.mode, profile.name)
@@ -268,17 +274,22 @@ def _loop(side: DemoSide, srt: ServiceRuntime, take: Callable[[int], None], t0: 
 
 
 def _recorder(record: Path | None, axis: Axis, svc: ServiceNode, profile: DeviceProfile,
-              mode: str) -> "McapRecorder | None":
-    if record is None:
+              mode: str, live: "LiveAddress | None") -> "McapRecorder | None":
+    if record is None and live is None:
         return None
     from service.recording.session import open_recorder
 
     sc = axis.scenario
-    return open_recorder(record, axis.service_cfg, svc.codec, extra={
+    rec = open_recorder(record, axis.service_cfg, svc.codec, extra={
         "scenario": sc.name, "seed": sc.seed, "mode": mode,
         "fault_onset_s": min((f.onset_s for f in sc.schedule()), default="none")},
         extension=profile.log_extension(axis.service_cfg, svc.device, svc.codec),
-        lossless=mode == "lockstep")  # in lockstep the loop may wait for the writer
+        lossless=mode == "lockstep", live=live)  # in lockstep the loop may wait for the writer
+    if live is not None:
+        from ehfdi.live_option import live_url
+
+        print(f"live view: {live_url(live.host, rec.live_port)}", file=sys.stderr, flush=True)
+    return rec
 
 
 class _Truth:

@@ -20,6 +20,7 @@ import can
 from dbc.bus import open_bus
 from dbc.config_io import ConfigError
 from ehfdi.cli.signals import stop_on_signals
+from ehfdi.live_option import live_from, live_url
 from ehfdi.profiles import DeviceProfile, DeviceStartError, get_profile
 from ehfdi.realtime import realtime_from
 from service.config import ServiceConfig
@@ -29,6 +30,8 @@ from service.pipeline import Pipeline
 from service.runtime import ServiceRuntime
 
 if TYPE_CHECKING:
+    from dbc.codec import Codec
+    from service.recording.live import LiveAddress
     from service.recording.recorder import McapRecorder
 
 Groups = list[list[ServiceConfig]]
@@ -57,15 +60,18 @@ def serve(args: argparse.Namespace, cfgs: Sequence[ServiceConfig], *, several: b
         # threads sharing the GIL (one runtime per bus; python-can's SYNC task off
         # SocketCAN): hand it over often
         sys.setswitchinterval(0.0005)
+    live = live_from(args, several)
     recorders: dict[int, McapRecorder | None] = {c.device.node_id: None for c in cfgs}
     try:
         with stop_on_signals() as stop, ExitStack() as stack:
-            ran = _serve(args, profile, list(groups.values()), recorders, stop, stack, several)
+            ran = _serve(args, profile, list(groups.values()), recorders, stop, stack, several,
+                         live)
     finally:
         for n, rec in recorders.items():
             if rec is not None:
                 rs = rec.close()
-                which = f"axis {n} log" if several else f"log {args.record}"
+                which = f"axis {n} log" if several else (f"log {args.record}" if args.record
+                                                         else "live view")
                 print(f"service: {which} finished: {rs.written} messages, "
                       f"{rs.dropped} dropped", file=sys.stderr)
     if ran is None:
@@ -77,11 +83,11 @@ def serve(args: argparse.Namespace, cfgs: Sequence[ServiceConfig], *, several: b
 
 def _serve(args: argparse.Namespace, profile: DeviceProfile, groups: Groups,
            recorders: "dict[int, McapRecorder | None]", stop: threading.Event,
-           stack: ExitStack, several: bool
+           stack: ExitStack, several: bool, live: "LiveAddress | None"
            ) -> tuple[dict[int, ServiceNode], list[ServiceRuntime]] | None:
     """None when a device did not start (the reason printed, the started ones let go)."""
     buses = [stack.enter_context(open_bus(g[0].bus, args)) for g in groups]
-    nodes = _start(args, profile, groups, buses, recorders, several)
+    nodes = _start(args, profile, groups, buses, recorders, several, live)
     if nodes is None:
         return None
     runtimes = _runtimes(args, groups, buses, nodes, recorders)
@@ -106,8 +112,9 @@ def _serve(args: argparse.Namespace, profile: DeviceProfile, groups: Groups,
 
 def _start(args: argparse.Namespace, profile: DeviceProfile, groups: Groups,
            buses: list[can.BusABC], recorders: "dict[int, McapRecorder | None]",
-           several: bool) -> dict[int, ServiceNode] | None:
-    """Every axis's device started, its node built and its log opened."""
+           several: bool, live: "LiveAddress | None") -> dict[int, ServiceNode] | None:
+    """Every axis's device started, its node built and its log opened (and served live:
+    one axis only)."""
     nodes: dict[int, ServiceNode] = {}
     started: list[list[DevicePort]] = []
     axes = sum(len(g) for g in groups)
@@ -125,16 +132,28 @@ def _start(args: argparse.Namespace, profile: DeviceProfile, groups: Groups,
         for c, codec, device in zip(group, codecs, devices, strict=True):
             n = c.device.node_id
             nodes[n] = ServiceNode(Pipeline(c), c, codec, device)
-            if args.record:
-                from service.recording.session import open_recorder
-
-                extra: dict[str, object] = {"mode": "service"}
-                if several:
-                    extra["axes"] = axes
-                recorders[n] = open_recorder(
-                    axis_log(args.record, n) if several else args.record, c, codec, extra,
-                    extension=profile.log_extension(c, device, codec))
+            if args.record or live is not None:
+                recorders[n] = _recorder(args.record, c, codec, profile, device, axes, several,
+                                         live)
     return nodes
+
+
+def _recorder(record: str | None, c: ServiceConfig, codec: "Codec", profile: DeviceProfile,
+              device: DevicePort, axes: int, several: bool,
+              live: "LiveAddress | None") -> "McapRecorder":
+    """One axis's recorder: its log (``record``, None: none) and the live view."""
+    from service.recording.session import open_recorder
+
+    extra: dict[str, object] = {"mode": "service"}
+    if several:
+        extra["axes"] = axes
+    path = (axis_log(record, c.device.node_id) if several else record) if record else None
+    rec = open_recorder(path, c, codec, extra, extension=profile.log_extension(c, device, codec),
+                        live=live)
+    if live is not None:
+        print(f"service: live view on {live_url(live.host, rec.live_port)}", file=sys.stderr,
+              flush=True)
+    return rec
 
 
 def _runtimes(args: argparse.Namespace, groups: Groups, buses: list[can.BusABC],

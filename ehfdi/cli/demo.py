@@ -13,6 +13,7 @@ from pathlib import Path
 from dbc.config_io import ConfigError
 from ehfdi.axes import numbered_axes
 from ehfdi.demo import DemoSummary, run_axes
+from ehfdi.live_option import add_live_argument, live_from
 from ehfdi.profiles import PROFILES, get_profile
 from ehfdi.scenario import load_scenario
 from service.config import ServiceConfig
@@ -66,6 +67,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    "one valve; --cycle-ms 2: three; docs/multi_axis.md)")
     p.add_argument("--fault-axis", type=int, metavar="K",
                    help="with --axes: the node id that gets the scenario's faults (default N)")
+    add_live_argument(p)
     p.set_defaults(func=run)
 
 
@@ -119,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
     if service is None:
         return 2
     several = args.axes is not None or args.fault_axis is not None
+    live = live_from(args, several)
     n = args.axes if args.axes is not None else 1
     fault_axis = args.fault_axis if args.fault_axis is not None else n
     if not 1 <= fault_axis <= n:
@@ -138,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         return _print_axes(args, summaries, out)
     record = out / f"{scenario.name}.mcap" if out is not None else None
     summary = run_axes(scenarios, cfgs, realtime=args.realtime, progress=sys.stderr.isatty(),
-                       records=[record])[0]
+                       records=[record], live=live)[0]
     print_summary(summary)
     if out is not None and summary.mcap is not None:
         print(f"MCAP log: {summary.mcap}" + (f" ({summary.counts.recorder_dropped} records dropped)"

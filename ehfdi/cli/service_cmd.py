@@ -5,6 +5,7 @@ import dataclasses
 
 from dbc.bus import add_bus_arguments
 from dbc.config_io import ConfigError
+from ehfdi.live_option import add_live_argument
 from ehfdi.profiles import PROFILES, get_profile
 from ehfdi.realtime import add_realtime_argument
 from ehfdi.service_run import serve
@@ -49,6 +50,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    "(docs/multi_axis.md; config/axes.yaml); dbc or cia408 (several valves, "
                    "one SYNC per bus, each booted in turn); one log per axis with --record "
                    "(RUN.mcap -> RUN.axis<N>.mcap); refused if a bus does not fit its axes")
+    add_live_argument(p)
     add_realtime_argument(p)
     add_bus_arguments(p)
     p.set_defaults(func=run)

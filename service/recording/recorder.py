@@ -27,6 +27,10 @@ group, power loss), everything up to the last flush is on disk and reader.py rec
 it. :meth:`close` sends what is left and waits for the writer to finish the file
 (summary, index, footer).
 
+With a live address the writer also serves every message it writes over the Foxglove
+WebSocket protocol (service/recording/live.py), or only serves them (no path): nothing of
+it runs in the service's process.
+
 Log time of every message: the runtime's injected clock in integer nanoseconds (the
 simulator's clock in the lockstep demo, ``time.monotonic`` in ``ehfdi service``).
 """
@@ -57,13 +61,14 @@ from service.recording.records import (
     WindowRecord,
 )
 from service.recording.snapshot import take
-from service.recording.writer import frame_bytes, recv_frame
+from service.recording.writer import READY, frame_bytes, recv_frame
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
     from service.active_tests.report import TestReport
     from service.node import ServiceNode
+    from service.recording.live import LiveAddress
 
 log = logging.getLogger(__name__)
 
@@ -105,17 +110,23 @@ class RecorderStats:
 class McapRecorder:
     """Writes one MCAP file; see the module docstring."""
 
-    def __init__(self, path: str | Path, *, dbc_text: str, metadata: dict[str, str],
+    def __init__(self, path: str | Path | None, *, dbc_text: str, metadata: dict[str, str],
                  attachments: list[tuple[str, str, bytes]] | None = None,
                  queue_size: int = 50_000, chunk_size: int = 256 * 1024,
                  flush_interval_s: float = 0.25, batch_interval_s: float = 0.002,
                  batch_items: int = 64, lossless: bool = False,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 live: "LiveAddress | None" = None) -> None:
         """``lossless``: when the queue is full, wait for the writer instead of dropping:
         for runs in simulated time (the lockstep demo, ``replay --out``), which have no
         deadline and would otherwise outrun the writer and lose records. Never for the
-        real-time service. ``clock``: for ``batch_interval_s`` only."""
-        self.path = Path(path)
+        real-time service. ``clock``: for ``batch_interval_s`` only. ``live``: the writer
+        also serves the log's topics there (service/recording/live.py; ``live_port`` the
+        port it listens on); ``path`` None: it only serves them (no file). A live recorder
+        waits for its writer in the constructor, lossless or not: an address that cannot
+        be served fails here (OSError), before the run."""
+        self.path = Path(path) if path is not None else None
+        self.live_port: int | None = None
         self.queue_size = queue_size
         self.lossless = lossless
         self.batch_interval_s = batch_interval_s
@@ -133,8 +144,9 @@ class McapRecorder:
         self._closed = False
         self._lost: str | None = None  # why the writer is gone, once it is
         self._ready = False  # the writer's "ready" read
-        with open(self.path, "wb"):  # a path that cannot be written fails here, at once
-            pass
+        if self.path is not None:
+            with open(self.path, "wb"):  # a path that cannot be written fails here, at once
+                pass
         # a fresh interpreter (not a fork of this threaded process), same process group:
         # it ignores SIGINT (the service decides when to stop) but dies with the group
         proc = subprocess.Popen([sys.executable, "-m", "service.recording.writer"],
@@ -145,11 +157,12 @@ class McapRecorder:
         # in simulated time (lossless) the writer starts (imports, opens the file) while the
         # loop runs: what the pipe does not take yet waits in _pending; its "ready" is read
         # at the close (or when it is found gone)
-        self._pending += frame_bytes((str(self.path), dbc_text, metadata, attachments or [],
-                                      chunk_size, flush_interval_s))
+        self._pending += frame_bytes((str(self.path) if self.path is not None else None,
+                                      dbc_text, metadata, attachments or [], chunk_size,
+                                      flush_interval_s, live))
         self._pending_records = 0  # records in _pending, not all of them in the pipe yet
         self._write(block=False)
-        if not lossless:
+        if not lossless or live is not None:
             self._wait_ready()
 
     def _wait_ready(self) -> None:
@@ -343,8 +356,15 @@ class McapRecorder:
             answer = recv_frame(self._writer.inp)
         except (EOFError, OSError, pickle.UnpicklingError):
             return None
-        self._ready = answer == "ready"
+        self._ready = self._is_ready(answer)
         return None if self._ready else f"could not start: {answer}"
+
+    def _is_ready(self, answer: object) -> bool:
+        """Whether ``answer`` is the writer's ready (it carries the live view's port)."""
+        if isinstance(answer, tuple) and len(answer) == 2 and answer[0] == READY:
+            self.live_port = answer[1]
+            return True
+        return False
 
     def _answer(self, wait_s: float = CLOSE_WAIT_S) -> Any:
         """The writer's next answer on its stdout, waited for at most ``wait_s``."""
@@ -356,7 +376,7 @@ class McapRecorder:
         """Read the writer's "ready" unless read already; OSError with its reason if not."""
         if not self._ready:
             answer = self._answer(wait_s)
-            if answer != "ready":
+            if not self._is_ready(answer):
                 raise OSError(f"could not start: {answer}")
             self._ready = True
 

@@ -53,11 +53,12 @@ class LogExtension:
     decoding_dbc_text: str
 
 
-def open_recorder(path: str | Path, cfg: ServiceConfig, codec: Codec,
+def open_recorder(path: str | Path | None, cfg: ServiceConfig, codec: Codec,
                   extra: dict[str, Any] | None = None, *,
                   extension: LogExtension | None = None, **kwargs: Any) -> McapRecorder:
     """A recorder whose file carries the effective service config and ``codec``'s DBC,
-    and what the device profile's ``extension`` adds (None: nothing)."""
+    and what the device profile's ``extension`` adds (None: nothing); ``path`` None: no
+    file (a recorder for the live view only, ``live=`` in ``kwargs``)."""
     meta = {
         "software_version": software_version(),
         "python": platform.python_version(),

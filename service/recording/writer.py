@@ -3,7 +3,9 @@
 Reads length-prefixed pickles from stdin (the first one: path, DBC text, metadata,
 attachments, chunk size, flush interval; then batches of recorder tuples; ``None`` ends
 the stream) and writes the MCAP file (JSON + JSON Schema, LZ4 chunks), flushing at least
-every flush interval. On end of stream or when stdin closes (the service died) it
+every flush interval; with a live address (the first frame's last item) it also serves
+every message over the Foxglove WebSocket protocol (service/recording/live.py), and with
+no path it only serves them. On end of stream or when stdin closes (the service died) it
 finishes the file and reports the number of messages written on stdout. It ignores
 SIGINT: the service decides when to stop (and sends the end of stream).
 """
@@ -22,6 +24,7 @@ from typing import IO, Any
 import orjson
 
 from service.recording import schemas
+from service.recording.live import LiveAddress, LivePublisher, schema_name_and_data
 from service.recording.records import (
     ActiveTestRecord,
     EventRecord,
@@ -34,6 +37,9 @@ from service.recording.records import (
 from service.recording.snapshot import active_test_record, bls_record, sample_record
 
 _LEN = struct.Struct("<I")
+READY = "ready"
+"""The writer's first answer, with the live view's port (None: no live view): ``(READY,
+port)``; anything else is the reason it could not start."""
 
 
 def frame_bytes(obj: object) -> bytes:
@@ -77,38 +83,83 @@ def encode_json(obj: dict[str, Any]) -> bytes:
         return _JSON(obj).encode()
 
 
-class _Writer:
-    def __init__(self, path: str, dbc_text: str, metadata: dict[str, str],
+class _McapFile:
+    """The MCAP file: chunked, LZ4, every topic with its JSON Schema."""
+
+    def __init__(self, path: str, metadata: dict[str, str],
                  attachments: list[tuple[str, str, bytes]], chunk_size: int) -> None:
-        import cantools
         from mcap.writer import CompressionType, Writer
 
-        self.db = cantools.database.load_string(dbc_text, "dbc", strict=True)
-        self.names = {m.frame_id: m.name for m in self.db.messages}  # type: ignore[union-attr]
         self.file = open(path, "wb")  # noqa: SIM115 (closed in finish())
         self.w = Writer(self.file, chunk_size=chunk_size, compression=CompressionType.LZ4)
         self.w.start(profile=schemas.PROFILE, library="ehfdi")
+        self.metadata, self.attachments = metadata, attachments
         self.channels: dict[str, int] = {}
+
+    def started(self) -> None:
+        """After the fixed topics: the metadata and attachments, flushed."""
+        self.w.add_metadata("ehfdi", self.metadata)
+        for name, media_type, data in self.attachments:
+            self.w.add_attachment(time.time_ns(), 0, name, media_type, data)
+        self.flush()
+
+    def channel(self, topic: str, schema: schemas.JsonSchema) -> None:
+        name, data = schema_name_and_data(topic, schema)
+        sid = self.w.register_schema(name, "jsonschema", data)
+        self.channels[topic] = self.w.register_channel(topic, "json", sid)
+
+    def write(self, topic: str, t_ns: int, data: bytes, seq: int) -> None:
+        self.w.add_message(self.channels[topic], log_time=t_ns, publish_time=t_ns,
+                           sequence=seq & 0xFFFFFFFF, data=data)
+
+    def flush(self) -> None:
+        self.w.flush()  # type: ignore[no-untyped-call]
+
+    def finish(self) -> None:
+        self.w.finish()  # type: ignore[no-untyped-call]
+        self.file.close()
+
+
+class _Writer:
+    """The records' messages into the MCAP file (``path``; None: no file) and to the live
+    view (``live``; None: none)."""
+
+    def __init__(self, path: str | None, dbc_text: str, metadata: dict[str, str],
+                 attachments: list[tuple[str, str, bytes]], chunk_size: int,
+                 live: LiveAddress | None = None) -> None:
+        import cantools
+
+        self.db = cantools.database.load_string(dbc_text, "dbc", strict=True)
+        self.names = {m.frame_id: m.name for m in self.db.messages}  # type: ignore[union-attr]
+        # the server first: an address that cannot be served fails before the file is made
+        self.live = LivePublisher(live) if live is not None else None
+        self.file = _McapFile(path, metadata, attachments, chunk_size) if path is not None else None
+        self.channels: set[str] = set()
         for topic, schema in schemas.FIXED_TOPICS.items():
             self.channel(topic, schema)
-        self.w.add_metadata("ehfdi", metadata)
-        for name, media_type, data in attachments:
-            self.w.add_attachment(time.time_ns(), 0, name, media_type, data)
-        self.w.flush()  # type: ignore[no-untyped-call]
+        if self.file is not None:
+            self.file.started()
         self.written = 0
         self.last_t_ns = 0
 
-    def channel(self, topic: str, schema: schemas.JsonSchema) -> int:
-        sid = self.w.register_schema(str(schema.get("title", topic)), "jsonschema",
-                                     json.dumps(schema).encode())
-        cid = self.w.register_channel(topic, "json", sid)
-        self.channels[topic] = cid
-        return cid
+    def channel(self, topic: str, schema: schemas.JsonSchema) -> None:
+        self.channels.add(topic)
+        if self.file is not None:
+            self.file.channel(topic, schema)
+        if self.live is not None:
+            self.live.channel(topic, schema)
 
     def write(self, topic: str, t_ns: int, obj: dict[str, Any], seq: int = 0) -> None:
-        self.w.add_message(self.channels[topic], log_time=t_ns, publish_time=t_ns,
-                           sequence=seq & 0xFFFFFFFF, data=encode_json(obj))
+        data = encode_json(obj)
+        if self.file is not None:
+            self.file.write(topic, t_ns, data, seq)
+        if self.live is not None:
+            self.live.put(topic, t_ns, data)
         self.written += 1
+
+    def flush(self) -> None:
+        if self.file is not None:
+            self.file.flush()
 
     def decoded(self, t_ns: int, arbitration_id: int, data: bytes, seq: int) -> None:
         name = self.names.get(arbitration_id)
@@ -163,8 +214,14 @@ class _Writer:
             "queued": queued, "written": self.written, "dropped": dropped, "queue_depth": depth})
 
     def finish(self) -> None:
-        self.w.finish()  # type: ignore[no-untyped-call]
-        self.file.close()
+        """The file finished first (summary, index, footer), then the live view stopped."""
+        if self.file is not None:
+            self.file.finish()
+        if self.live is not None:
+            stats = self.live.close()
+            if stats.dropped:
+                print(f"live view: {stats.published} messages published, {stats.dropped} "
+                      f"dropped (queue full)", file=sys.stderr, flush=True)
 
 
 def _drop_inherited_priority() -> None:
@@ -179,13 +236,16 @@ def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _drop_inherited_priority()
     inp, out = sys.stdin.buffer, sys.stdout.buffer
-    path, dbc_text, metadata, attachments, chunk_size, flush_interval_s = recv_frame(inp)
+    path, dbc_text, metadata, attachments, chunk_size, flush_interval_s, live = recv_frame(inp)
     try:
-        w = _Writer(path, dbc_text, metadata, attachments, chunk_size)
+        w = _Writer(path, dbc_text, metadata, attachments, chunk_size, live)
+    except OSError as exc:  # the file or the live view's address: its own message
+        send_frame(out, str(exc))
+        return 1
     except Exception as exc:
         send_frame(out, f"{type(exc).__name__}: {exc}")
         return 1
-    send_frame(out, "ready")
+    send_frame(out, (READY, w.live.port if w.live is not None else None))
     next_flush = time.monotonic() + flush_interval_s
     stats = (0, 0, 0)
     try:
@@ -200,10 +260,12 @@ def main() -> int:
                     w.item(it)
                 for ev in events:
                     w.event(ev)
+                if w.live is not None:
+                    w.live.wake()
             now = time.monotonic()
             if now >= next_flush:
                 w.stats(*stats)
-                w.w.flush()  # type: ignore[no-untyped-call]
+                w.flush()
                 next_flush = now + flush_interval_s
     except (EOFError, OSError):
         pass  # the service process is gone: finish what we have
