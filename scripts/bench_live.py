@@ -1,0 +1,179 @@
+#!/usr/bin/env python
+"""Benchmark the live view's cost to the service loop (``--live``, docs/live_view.md).
+
+The loop: the service node in closed loop with the simulator, paced at its 1 ms period
+(no bus: each sample's SENSOR_DATA frame through ``ServiceNode.handle``, its VALVE_CMD
+drives the plant from the next period on), with the recorder's hot-path calls as the
+driver makes them (rx, sample, tx, tick, flush). Timed per sample with
+``time.perf_counter_ns``: from the frame's arrival to the recorder's flush, the loop's whole
+work for the sample. The simulator's step and the wait for the next period are not timed.
+
+Four modes, run in turn in every repeat (interleaved, so that all see the same machine):
+``record`` (the MCAP log, as ``ehfdi service --record``), ``record_live`` (the same with
+``--live``, and a viewer subscribed to every topic: ``scripts/live_client.py`` in a process
+of its own), ``none`` (no log) and ``live`` (``--live`` alone, the viewer subscribed).
+The process is pinned to one CPU (``--cpu``), the writer and the viewer to the others, as
+``scripts/bench_service.py`` does. Per mode: the medians over the repeats of each run's
+median and p99 [us]. The goal: ``record_live``'s p99 within 10 % of ``record``'s.
+
+Usage: ``python scripts/bench_live.py [--seconds S] [--repeats N] [--cpu N | --no-pin]``;
+the last line printed is one JSON object; the figures go to ``results/live_view.json``.
+"""
+
+import argparse
+import dataclasses
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from bench_timing import pinned, stats_us
+
+from dbc.frame import ReceivedFrame
+from dbc.messages import NodeState, SensorData, ValveCommand
+from ehfdi.live_option import live_url
+from ehfdi.results import Figure, write_result
+from ehfdi.scenario import load_scenario
+from ehfdi.wiring import build_axis
+from service.config import load_service_config
+from service.recording.live import LiveAddress
+from service.recording.recorder import McapRecorder
+from service.recording.session import open_recorder
+
+MODES = ("record", "record_live", "none", "live")
+CLIENT = Path(__file__).resolve().parent / "live_client.py"
+SUBSCRIBE_WAIT_S = 2.0
+"""The viewer's start-up (its imports, the connection, the subscriptions) before the loop."""
+
+
+def _off_cpu(pid: int) -> None:
+    """Move process ``pid`` (the writer, the viewer), every thread of it (the live view's
+    server threads start with the writer), to the CPUs this process is not pinned to."""
+    others = set(range(os.cpu_count() or 1)) - os.sched_getaffinity(0)
+    if not others:
+        return
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        os.sched_setaffinity(int(task.name), others)
+
+
+def _viewer(rec: McapRecorder | None, seconds: float) -> "subprocess.Popen[str] | None":
+    if rec is None or rec.live_port is None:
+        return None
+    proc = subprocess.Popen([sys.executable, str(CLIENT), live_url("127.0.0.1", rec.live_port),
+                             "--seconds", str(seconds + 120)], stdout=subprocess.PIPE, text=True)
+    _off_cpu(proc.pid)
+    time.sleep(SUBSCRIBE_WAIT_S)
+    return proc
+
+
+def one_run(mode: str, seconds: float, folder: Path) -> dict[str, Any]:
+    """One paced run in ``mode``: the per-sample times' figures and the viewer's counts."""
+    scenario = dataclasses.replace(load_scenario("healthy"), duration_s=seconds)
+    axis = build_axis(scenario, service=load_service_config())
+    sim, codec = axis.sim, axis.codec
+    node = axis.service_node()
+    path = folder / f"{mode}.mcap" if mode.startswith("record") else None
+    live = LiveAddress("127.0.0.1", 0) if mode.endswith("live") else None
+    rec = open_recorder(path, axis.service_cfg, codec, live=live) if mode != "none" else None
+    if rec is not None:
+        _off_cpu(rec.writer_pid)
+    viewer = _viewer(rec, seconds)
+    n, period_s = axis.periods, sim.period_s
+    times = np.empty(n, dtype=np.int64)
+    clock, pending = time.perf_counter_ns, 0.0
+    start = time.perf_counter()
+    for k in range(n):
+        if (wait_s := start + k * period_s - time.perf_counter()) > 0:
+            time.sleep(wait_s)
+        r = sim.measure()
+        t = sim.t_s
+        frame = ReceivedFrame(t, *codec.encode(SensorData(k % 16, NodeState.ACTIVE,
+                                                          r.position_m, r.p1_pa, r.p2_pa)))
+        t0 = clock()
+        if rec is not None:
+            rec.rx(frame)
+        replies = node.handle(frame)
+        if rec is not None:
+            rec.sample(t, node)
+            for f in replies:
+                rec.tx(t, *f)
+            rec.tick(t, node)
+            rec.flush()
+        times[k] = clock() - t0
+        cmd = codec.decode(*replies[0])
+        assert isinstance(cmd, ValveCommand)
+        sim.step(pending)
+        pending = cmd.spool_setpoint
+    late = time.perf_counter() - start - n * period_s
+    stats = rec.close() if rec is not None else None
+    received: dict[str, int] = {}
+    if viewer is not None:
+        out, _ = viewer.communicate(timeout=120)
+        received = json.loads(out.splitlines()[-1])["messages"]
+    return {**stats_us(times), "samples": n, "late_at_end_s": round(late, 3),
+            "recorder_dropped": stats.dropped if stats is not None else 0,
+            "viewer_messages": sum(received.values()),
+            "viewer_samples": received.get("/service/sample", 0)}
+
+
+def summary(runs: dict[str, list[dict[str, Any]]]) -> dict[str, dict[str, float]]:
+    """Per mode: medians over the repeats of the per-run median and p99 [us]."""
+    return {mode: {"median_us": statistics.median(r["median_us"] for r in rs),
+                   "p99_us": statistics.median(r["p99_us"] for r in rs),
+                   "viewer_messages": statistics.median(r["viewer_messages"] for r in rs)}
+            for mode, rs in runs.items()}
+
+
+def figures(s: dict[str, dict[str, float]]) -> list[Figure]:
+    ratio = s["record_live"]["p99_us"] / s["record"]["p99_us"]
+    alone = s["live"]["p99_us"] / s["none"]["p99_us"]
+    out = [Figure(f"{mode}_{q}", f"loop time per sample, {q[:-3]}, {mode.replace('_', ' + ')}",
+                  round(s[mode][q], 1), "us") for mode in MODES for q in ("median_us", "p99_us")]
+    return [*out,
+            Figure("p99_ratio_live_over_record", "loop p99 with --live over without (both "
+                   "recording)", round(ratio, 3), "", "<= 1.10", ratio <= 1.10, headline=True),
+            Figure("p99_ratio_live_alone_over_none", "loop p99 with --live alone over no log "
+                   "(the recorder's hot path added)", round(alone, 3), ""),
+            Figure("viewer_messages_per_run", "messages the viewer received per run "
+                   "(record + live)", s["record_live"]["viewer_messages"], "")]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=8.0, help="paced seconds per run (default 8)")
+    ap.add_argument("--repeats", type=int, default=3, help="runs of each mode (default 3)")
+    ap.add_argument("--cpu", type=int, default=0, help="the CPU the loop is pinned to (default 0)")
+    ap.add_argument("--no-pin", action="store_true", help="leave the affinity alone")
+    args = ap.parse_args(argv)
+    runs: dict[str, list[dict[str, Any]]] = {m: [] for m in MODES}
+    with tempfile.TemporaryDirectory() as d, pinned(None if args.no_pin else args.cpu):
+        for k in range(args.repeats):
+            for mode in MODES:
+                runs[mode].append(r := one_run(mode, args.seconds, Path(d)))
+                print(f"repeat {k + 1} {mode:<12} median {r['median_us']:7.1f} us  p99 "
+                      f"{r['p99_us']:7.1f} us  viewer {r['viewer_messages']} messages",
+                      flush=True)
+    s = summary(runs)
+    figs = figures(s)
+    for f in figs:
+        print(f"  {f.label}: {f.value} {f.unit}" + (f" (goal {f.goal}: {'met' if f.met else 'NOT met'})"
+                                                    if f.goal else ""))
+    data = {"seconds": args.seconds, "repeats": args.repeats, "pinned_cpu": None if args.no_pin
+            else args.cpu, "interpreted": os.environ.get("EHFDI_INTERPRETED") == "1",
+            "summary": s, "runs": runs}
+    path = write_result("live_view", figs, script="scripts/bench_live.py",
+                        sources=["service/recording", "service/node.py", "ehfdi/live_option.py"],
+                        data=data)
+    print(f"written to {path}")
+    print(json.dumps({f.key: f.value for f in figs}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
