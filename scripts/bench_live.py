@@ -24,6 +24,7 @@ import argparse
 import dataclasses
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -78,6 +79,7 @@ def one_run(mode: str, seconds: float, folder: Path) -> dict[str, Any]:
     axis = build_axis(scenario, service=load_service_config())
     sim, codec = axis.sim, axis.codec
     node = axis.service_node()
+    children_cpu_s = _children_cpu_s()
     path = folder / f"{mode}.mcap" if mode.startswith("record") else None
     live = LiveAddress("127.0.0.1", 0) if mode.endswith("live") else None
     rec = open_recorder(path, axis.service_cfg, codec, live=live) if mode != "none" else None
@@ -112,21 +114,29 @@ def one_run(mode: str, seconds: float, folder: Path) -> dict[str, Any]:
         pending = cmd.spool_setpoint
     late = time.perf_counter() - start - n * period_s
     stats = rec.close() if rec is not None else None
-    received: dict[str, int] = {}
+    viewed: dict[str, Any] = {"messages": {}, "cpu_s": 0.0}
     if viewer is not None:
         out, _ = viewer.communicate(timeout=120)
-        received = json.loads(out.splitlines()[-1])["messages"]
+        viewed = json.loads(out.splitlines()[-1])
+    received: dict[str, int] = viewed["messages"]
+    # the writer's CPU time: its process's and the viewer's (both reaped now), less the viewer's
+    writer_cpu_s = _children_cpu_s() - children_cpu_s - viewed["cpu_s"]
     return {**stats_us(times), "samples": n, "late_at_end_s": round(late, 3),
             "recorder_dropped": stats.dropped if stats is not None else 0,
             "viewer_messages": sum(received.values()),
-            "viewer_samples": received.get("/service/sample", 0)}
+            "viewer_samples": received.get("/service/sample", 0),
+            "writer_cpu_s": round(writer_cpu_s, 3), "viewer_cpu_s": viewed["cpu_s"]}
+
+
+def _children_cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def summary(runs: dict[str, list[dict[str, Any]]]) -> dict[str, dict[str, float]]:
     """Per mode: medians over the repeats of the per-run median and p99 [us]."""
-    return {mode: {"median_us": statistics.median(r["median_us"] for r in rs),
-                   "p99_us": statistics.median(r["p99_us"] for r in rs),
-                   "viewer_messages": statistics.median(r["viewer_messages"] for r in rs)}
+    keys = ("median_us", "p99_us", "viewer_messages", "writer_cpu_s", "viewer_cpu_s")
+    return {mode: {k: statistics.median(r[k] for r in rs) for k in keys}
             for mode, rs in runs.items()}
 
 
@@ -141,7 +151,13 @@ def figures(s: dict[str, dict[str, float]]) -> list[Figure]:
             Figure("p99_ratio_live_alone_over_none", "loop p99 with --live alone over no log "
                    "(the recorder's hot path added)", round(alone, 3), ""),
             Figure("viewer_messages_per_run", "messages the viewer received per run "
-                   "(record + live)", s["record_live"]["viewer_messages"], "")]
+                   "(record + live)", s["record_live"]["viewer_messages"], ""),
+            Figure("writer_cpu_record_s", "writer process CPU time per run, recording",
+                   round(s["record"]["writer_cpu_s"], 2), "s"),
+            Figure("writer_cpu_record_live_s", "writer process CPU time per run, recording "
+                   "+ live", round(s["record_live"]["writer_cpu_s"], 2), "s"),
+            Figure("viewer_cpu_s", "viewer process CPU time per run (scripts/live_client.py)",
+                   round(s["record_live"]["viewer_cpu_s"], 2), "s")]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -157,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
             for mode in MODES:
                 runs[mode].append(r := one_run(mode, args.seconds, Path(d)))
                 print(f"repeat {k + 1} {mode:<12} median {r['median_us']:7.1f} us  p99 "
-                      f"{r['p99_us']:7.1f} us  viewer {r['viewer_messages']} messages",
+                      f"{r['p99_us']:7.1f} us  writer CPU {r['writer_cpu_s']:.2f} s  viewer "
+                      f"{r['viewer_messages']} messages, CPU {r['viewer_cpu_s']:.2f} s",
                       flush=True)
     s = summary(runs)
     figs = figures(s)

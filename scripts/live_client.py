@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     got = watch(args.url, args.seconds, args.topic, keep=False)
     print(json.dumps({"subprotocol": got.subprotocol, "closed_by_server": got.closed_by_server,
                       "advertised": sorted(c["topic"] for c in got.channels.values()),
-                      "messages": got.counts}))
+                      "messages": got.counts, "cpu_s": round(time.process_time(), 3)}))
     return 0
 
 

@@ -126,7 +126,6 @@ class McapRecorder:
         waits for its writer in the constructor, lossless or not: an address that cannot
         be served fails here (OSError), before the run."""
         self.path = Path(path) if path is not None else None
-        self.live_port: int | None = None
         self.queue_size = queue_size
         self.lossless = lossless
         self.batch_interval_s = batch_interval_s
@@ -143,7 +142,7 @@ class McapRecorder:
         self._logged = _Logged()
         self._closed = False
         self._lost: str | None = None  # why the writer is gone, once it is
-        self._ready = False  # the writer's "ready" read
+        self._ready: tuple[int | None] | None = None  # the writer's ready read: (live port,)
         if self.path is not None:
             with open(self.path, "wb"):  # a path that cannot be written fails here, at once
                 pass
@@ -350,21 +349,25 @@ class McapRecorder:
 
     def _writer_says(self) -> str | None:
         """The reason a writer that could not start gave (its first answer), if any."""
-        if self._ready or not select.select([self._writer.inp], [], [], 0.2)[0]:  # (gone: at once)
+        if self._ready is not None or not select.select([self._writer.inp], [], [], 0.2)[0]:
             return None
         try:
             answer = recv_frame(self._writer.inp)
         except (EOFError, OSError, pickle.UnpicklingError):
             return None
-        self._ready = self._is_ready(answer)
-        return None if self._ready else f"could not start: {answer}"
+        return None if self._is_ready(answer) else f"could not start: {answer}"
 
     def _is_ready(self, answer: object) -> bool:
         """Whether ``answer`` is the writer's ready (it carries the live view's port)."""
         if isinstance(answer, tuple) and len(answer) == 2 and answer[0] == READY:
-            self.live_port = answer[1]
+            self._ready = (answer[1],)
             return True
         return False
+
+    @property
+    def live_port(self) -> int | None:
+        """The port the live view listens on (None: none, or the writer not ready yet)."""
+        return self._ready[0] if self._ready is not None else None
 
     def _answer(self, wait_s: float = CLOSE_WAIT_S) -> Any:
         """The writer's next answer on its stdout, waited for at most ``wait_s``."""
@@ -374,11 +377,10 @@ class McapRecorder:
 
     def _expect_ready(self, wait_s: float = CLOSE_WAIT_S) -> None:
         """Read the writer's "ready" unless read already; OSError with its reason if not."""
-        if not self._ready:
+        if self._ready is None:
             answer = self._answer(wait_s)
             if not self._is_ready(answer):
                 raise OSError(f"could not start: {answer}")
-            self._ready = True
 
     def close(self) -> RecorderStats:
         """Write everything still queued and finish the file (idempotent)."""
