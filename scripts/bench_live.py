@@ -13,7 +13,11 @@ Four modes, run in turn in every repeat (interleaved, so that all see the same m
 ``--live``, and a viewer subscribed to every topic: ``scripts/live_client.py`` in a process
 of its own), ``none`` (no log) and ``live`` (``--live`` alone, the viewer subscribed).
 The process is pinned to one CPU (``--cpu``), the writer and the viewer to the others, as
-``scripts/bench_service.py`` does. Per mode: the medians over the repeats of each run's
+``scripts/bench_service.py`` does, and runs in the real-time mode (``--rt-priority``,
+default 10, as ``ehfdi service --rt-priority``: SCHED_FIFO, memory locked; 0: normal
+scheduling), so that the other processes of a shared machine do not preempt the loop and
+what is measured is the live view's effect on it; the writer drops the policy at its start,
+the viewer is put back to normal scheduling when started. Per mode: the medians over the repeats of each run's
 median and p99 [us]. The goal: ``record_live``'s p99 within 10 % of ``record``'s.
 
 Usage: ``python scripts/bench_live.py [--seconds S] [--repeats N] [--cpu N | --no-pin]``;
@@ -39,6 +43,7 @@ from bench_timing import pinned, stats_us
 from dbc.frame import ReceivedFrame
 from dbc.messages import NodeState, SensorData, ValveCommand
 from ehfdi.live_option import live_url
+from ehfdi.realtime import enter_realtime
 from ehfdi.results import Figure, write_result
 from ehfdi.scenario import load_scenario
 from ehfdi.wiring import build_axis
@@ -69,6 +74,7 @@ def _viewer(rec: McapRecorder | None, seconds: float) -> "subprocess.Popen[str] 
     proc = subprocess.Popen([sys.executable, str(CLIENT), live_url("127.0.0.1", rec.live_port),
                              "--seconds", str(seconds + 120)], stdout=subprocess.PIPE, text=True)
     _off_cpu(proc.pid)
+    os.sched_setscheduler(proc.pid, os.SCHED_OTHER, os.sched_param(0))  # not the loop's policy
     time.sleep(SUBSCRIBE_WAIT_S)
     return proc
 
@@ -166,7 +172,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="runs of each mode (default 3)")
     ap.add_argument("--cpu", type=int, default=0, help="the CPU the loop is pinned to (default 0)")
     ap.add_argument("--no-pin", action="store_true", help="leave the affinity alone")
+    ap.add_argument("--rt-priority", type=int, default=10,
+                    help="SCHED_FIFO priority of the loop (default 10; 0: normal scheduling)")
     args = ap.parse_args(argv)
+    if args.rt_priority:
+        enter_realtime(args.rt_priority, collect_in_slack=False)
     runs: dict[str, list[dict[str, Any]]] = {m: [] for m in MODES}
     with tempfile.TemporaryDirectory() as d, pinned(None if args.no_pin else args.cpu):
         for k in range(args.repeats):
@@ -182,7 +192,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {f.label}: {f.value} {f.unit}" + (f" (goal {f.goal}: {'met' if f.met else 'NOT met'})"
                                                     if f.goal else ""))
     data = {"seconds": args.seconds, "repeats": args.repeats, "pinned_cpu": None if args.no_pin
-            else args.cpu, "interpreted": os.environ.get("EHFDI_INTERPRETED") == "1",
+            else args.cpu, "rt_priority": args.rt_priority,
+            "interpreted": os.environ.get("EHFDI_INTERPRETED") == "1",
             "summary": s, "runs": runs}
     path = write_result("live_view", figs, script="scripts/bench_live.py",
                         sources=["service/recording", "service/node.py", "ehfdi/live_option.py"],
