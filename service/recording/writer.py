@@ -1,7 +1,7 @@
 """The recorder's writer process: ``python -m service.recording.writer``.
 
-Reads length-prefixed pickles from stdin (the first one: path, DBC text, metadata,
-attachments, chunk size, flush interval; then batches of recorder tuples; ``None`` ends
+Reads length-prefixed pickles from stdin (the first one: path or None, DBC text,
+metadata, attachments, chunk size, flush interval, live address or None; then batches of recorder tuples; ``None`` ends
 the stream) and writes the MCAP file (JSON + JSON Schema, LZ4 chunks), flushing at least
 every flush interval; with a live address (the first frame's last item) it also serves
 every message over the Foxglove WebSocket protocol (service/recording/live.py), and with
