@@ -146,14 +146,25 @@ def summary(runs: dict[str, list[dict[str, Any]]]) -> dict[str, dict[str, float]
             for mode, rs in runs.items()}
 
 
-def figures(s: dict[str, dict[str, float]]) -> list[Figure]:
+def paired_ratio(runs: dict[str, list[dict[str, Any]]], with_: str, without: str) -> float:
+    """The median over the repeats of each repeat's p99 ratio (the two runs of a pair next
+    to each other in time)."""
+    return float(statistics.median(a["p99_us"] / b["p99_us"]
+                                   for a, b in zip(runs[with_], runs[without], strict=True)))
+
+
+def figures(s: dict[str, dict[str, float]], runs: dict[str, list[dict[str, Any]]]
+            ) -> list[Figure]:
     ratio = s["record_live"]["p99_us"] / s["record"]["p99_us"]
     alone = s["live"]["p99_us"] / s["none"]["p99_us"]
+    paired = paired_ratio(runs, "record_live", "record")
     out = [Figure(f"{mode}_{q}", f"loop time per sample, {q[:-3]}, {mode.replace('_', ' + ')}",
                   round(s[mode][q], 1), "us") for mode in MODES for q in ("median_us", "p99_us")]
     return [*out,
             Figure("p99_ratio_live_over_record", "loop p99 with --live over without (both "
                    "recording)", round(ratio, 3), "", "<= 1.10", ratio <= 1.10, headline=True),
+            Figure("p99_ratio_live_over_record_paired", "the same, median over the repeats of "
+                   "each repeat's ratio", round(paired, 3), "", "<= 1.10", paired <= 1.10),
             Figure("p99_ratio_live_alone_over_none", "loop p99 with --live alone over no log "
                    "(the recorder's hot path added)", round(alone, 3), ""),
             Figure("viewer_messages_per_run", "messages the viewer received per run "
@@ -187,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
                       f"{r['viewer_messages']} messages, CPU {r['viewer_cpu_s']:.2f} s",
                       flush=True)
     s = summary(runs)
-    figs = figures(s)
+    figs = figures(s, runs)
     for f in figs:
         print(f"  {f.label}: {f.value} {f.unit}" + (f" (goal {f.goal}: {'met' if f.met else 'NOT met'})"
                                                     if f.goal else ""))

@@ -1,9 +1,9 @@
 """The recorder's writer process: ``python -m service.recording.writer``.
 
 Reads length-prefixed pickles from stdin (the first one: path or None, DBC text,
-metadata, attachments, chunk size, flush interval, live address or None; then batches of recorder tuples; ``None`` ends
-the stream) and writes the MCAP file (JSON + JSON Schema, LZ4 chunks), flushing at least
-every flush interval; with a live address (the first frame's last item) it also serves
+metadata, attachments, chunk size, flush interval, live address or None; then batches of
+recorder tuples; ``None`` ends the stream) and writes the MCAP file (JSON + JSON Schema,
+LZ4 chunks), flushing at least every flush interval; with a live address it also serves
 every message over the Foxglove WebSocket protocol (service/recording/live.py), and with
 no path it only serves them. On end of stream or when stdin closes (the service died) it
 finishes the file and reports the number of messages written on stdout. It ignores
