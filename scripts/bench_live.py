@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from bench_timing import pinned, stats_us
+from bench_timing import pinned, record_sample, stats_us
 
 from dbc.frame import ReceivedFrame
 from dbc.messages import NodeState, SensorData, ValveCommand
@@ -108,11 +108,7 @@ def one_run(mode: str, seconds: float, folder: Path) -> dict[str, Any]:
             rec.rx(frame)
         replies = node.handle(frame)
         if rec is not None:
-            rec.sample(t, node)
-            for f in replies:
-                rec.tx(t, *f)
-            rec.tick(t, node)
-            rec.flush()
+            record_sample(rec, t, node, replies)
         times[k] = clock() - t0
         cmd = codec.decode(*replies[0])
         assert isinstance(cmd, ValveCommand)

@@ -56,7 +56,7 @@ from typing import Literal
 
 import can
 import numpy as np
-from bench_timing import GcPauses, pinned, stats_us, thread_wakeup_floor
+from bench_timing import GcPauses, pinned, record_sample, stats_us, thread_wakeup_floor
 
 from dbc.codec import Codec
 from dbc.frame import ReceivedFrame
@@ -122,11 +122,7 @@ def node_loop(service: ServiceConfig, scenario: Scenario,
         replies = node.handle(ReceivedFrame(t, fid, data))
         t2 = clock()
         if rec is not None:
-            rec.sample(t, node)
-            for f in replies:
-                rec.tx(t, *f)
-            rec.tick(t, node)
-            rec.flush()
+            record_sample(rec, t, node, replies)
             hot[k] = (t1 - t0) + (clock() - t2)
         handle[k] = t2 - t1
         cmd = codec.decode(*replies[0])

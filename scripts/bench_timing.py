@@ -1,7 +1,7 @@
 """What the benchmark scripts share to time code on a shared machine: duration statistics,
 pinning to one CPU, the garbage collector's pauses, and the floor any two-thread exchange
-costs here. Imported by the scripts next to it (``python scripts/NAME.py`` puts this
-folder on the path)."""
+costs here, and the recorder's calls for one sample. Imported by the scripts next to it
+(``python scripts/NAME.py`` puts this folder on the path)."""
 
 import contextlib
 import gc
@@ -9,9 +9,14 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from service.node import ServiceNode
+    from service.recording.recorder import McapRecorder
 
 
 def stats_us(ns: np.ndarray) -> dict[str, float]:
@@ -86,3 +91,14 @@ def thread_wakeup_floor(n: int = 2000) -> dict[str, float]:
         time.sleep(0.0005)
     th.join()
     return {k: v for k, v in stats_us(trips).items() if k != "max_us"}
+
+
+def record_sample(rec: "McapRecorder", t_s: float, node: "ServiceNode",
+                  replies: Sequence[tuple[int, bytes]]) -> None:
+    """The recorder's calls after a sensor frame was handled, as the service's driver
+    makes them: the sample, the frames sent, the tick, the flush."""
+    rec.sample(t_s, node)
+    for f in replies:
+        rec.tx(t_s, *f)
+    rec.tick(t_s, node)
+    rec.flush()
