@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 from dbc.bus_options import add_bus_arguments
 from ehfdi.cli.choices import PROFILE_DESCRIPTIONS, PROFILE_NAMES
 from ehfdi.cli.help import HelpFormatter, examples
+from ehfdi.live_option import add_live_argument
 from ehfdi.realtime import add_realtime_argument
 
 if TYPE_CHECKING:
@@ -59,6 +60,7 @@ def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    "(docs/multi_axis.md; config/axes.yaml); dbc or cia408 (several valves, "
                    "one SYNC per bus, each booted in turn); one log per axis with --record "
                    "(RUN.mcap -> RUN.axis<N>.mcap); refused if a bus does not fit its axes")
+    add_live_argument(p)
     add_realtime_argument(p)
     add_bus_arguments(p)
     p.set_defaults(func=run)
